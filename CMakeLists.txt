@@ -1,0 +1,65 @@
+cmake_minimum_required(VERSION 3.18)
+
+# The version lives in pyproject.toml only.
+file(STRINGS "${CMAKE_CURRENT_SOURCE_DIR}/pyproject.toml" _rg_version_line REGEX "^version = \"[0-9.]+\"")
+string(REGEX REPLACE "^version = \"([0-9.]+)\"" "\\1" RANGEGUARD_VERSION "${_rg_version_line}")
+project(rangeguard VERSION ${RANGEGUARD_VERSION} LANGUAGES CXX)
+
+set(CMAKE_CXX_STANDARD 17)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+  set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
+endif()
+
+option(RANGEGUARD_BUILD_TESTS "Build the GoogleTest suite" OFF)
+option(RANGEGUARD_BUILD_BENCHMARKS "Build the Google Benchmark binaries" OFF)
+option(RANGEGUARD_BUILD_PYTHON "Build the nanobind extension" ${SKBUILD})
+
+# Eigen 3.4: a system install, else the cmeel-eigen package of the running Python.
+find_package(Eigen3 3.4 QUIET NO_MODULE)
+if(NOT Eigen3_FOUND)
+  find_package(Python 3.9 COMPONENTS Interpreter REQUIRED)
+  execute_process(COMMAND "${Python_EXECUTABLE}" -m cmeel cmake
+                  OUTPUT_VARIABLE _rg_cmeel_prefix OUTPUT_STRIP_TRAILING_WHITESPACE RESULT_VARIABLE _rg_cmeel_rc)
+  if(_rg_cmeel_rc EQUAL 0)
+    list(APPEND CMAKE_PREFIX_PATH "${_rg_cmeel_prefix}")
+  endif()
+  find_package(Eigen3 3.4 REQUIRED NO_MODULE)
+endif()
+
+configure_file(include/rangeguard/version.hpp.in "${CMAKE_CURRENT_BINARY_DIR}/generated/rangeguard/version.hpp" @ONLY)
+
+add_library(rangeguard STATIC
+  src/status.cpp
+  src/qp.cpp
+  src/range_basis.cpp
+  src/barriers.cpp
+  src/filter_common.cpp
+  src/safety_filter.cpp
+  src/joint_space_filter.cpp
+  src/se3.cpp)
+target_include_directories(rangeguard PUBLIC
+  $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>
+  $<BUILD_INTERFACE:${CMAKE_CURRENT_BINARY_DIR}/generated>)
+target_link_libraries(rangeguard PUBLIC Eigen3::Eigen)
+set_target_properties(rangeguard PROPERTIES POSITION_INDEPENDENT_CODE ON)
+target_compile_options(rangeguard PRIVATE $<$<CXX_COMPILER_ID:GNU,Clang>:-Wall -Wextra -Wpedantic>)
+
+if(RANGEGUARD_BUILD_TESTS)
+  enable_testing()
+  add_subdirectory(tests/cpp)
+endif()
+if(RANGEGUARD_BUILD_BENCHMARKS)
+  add_subdirectory(benchmarks)
+endif()
+
+if(RANGEGUARD_BUILD_PYTHON)
+  find_package(Python 3.9 COMPONENTS Interpreter Development.Module REQUIRED)
+  execute_process(COMMAND "${Python_EXECUTABLE}" -m nanobind --cmake_dir
+                  OUTPUT_STRIP_TRAILING_WHITESPACE OUTPUT_VARIABLE nanobind_ROOT)
+  find_package(nanobind CONFIG REQUIRED)
+  nanobind_add_module(_core NB_STATIC bindings/rangeguard_bindings.cpp)
+  target_link_libraries(_core PRIVATE rangeguard)
+  install(TARGETS _core LIBRARY DESTINATION rangeguard)
+endif()

@@ -1,0 +1,126 @@
+#pragma once
+/// \file barriers.hpp
+/// Barrier functions of paper Table I. Each barrier contributes one or more rows
+///
+///     -∂h_i/∂x · u ≤ α_i(h_i(x)),    α_i(h) = κ h   (class-K, linear)
+///
+/// to the filter QP. Barriers are configured once (constructors validate and throw
+/// std::invalid_argument); evaluate() is called every step and must not allocate.
+
+#include <Eigen/Core>
+#include <functional>
+#include <memory>
+#include <string>
+
+namespace rangeguard {
+
+/// Base class of all barriers on the task state x ∈ R^m.
+class Barrier {
+ public:
+  Barrier(double kappa, std::string name);
+  virtual ~Barrier() = default;
+
+  /// Rows this barrier adds (1, or 2 for a relaxed equality).
+  virtual int num_rows() const noexcept = 0;
+  /// Smallest task dimension m this barrier can act on (e.g. offset + block size).
+  virtual int min_task_dim() const noexcept = 0;
+  /// Writes h (num_rows) and ∂h/∂x (num_rows x m) at x. Returns false if the values
+  /// are not finite (a user callback may produce NaN); never throws.
+  virtual bool evaluate(const Eigen::Ref<const Eigen::VectorXd>& x, Eigen::Ref<Eigen::VectorXd> h,
+                        Eigen::Ref<Eigen::MatrixXd> dh_dx) const noexcept = 0;
+  /// Short kind name for messages and reports ("sphere", "half_space", ...).
+  virtual const char* kind() const noexcept = 0;
+
+  /// Class-K gain κ > 0 of α(h) = κ h.
+  double kappa() const { return kappa_; }
+  const std::string& name() const { return name_; }
+
+ private:
+  double kappa_;
+  std::string name_;
+};
+
+/// Sphere obstacle on the position block p = x[offset : offset + dim]:
+///     h = ‖p − c‖² − ρ²,   ∂h/∂p = 2 (p − c)ᵀ.
+class SphereObstacle final : public Barrier {
+ public:
+  SphereObstacle(Eigen::VectorXd center, double radius, double kappa, int offset = 0,
+                 std::string name = "sphere");
+  int num_rows() const noexcept override { return 1; }
+  int min_task_dim() const noexcept override { return offset_ + static_cast<int>(center_.size()); }
+  bool evaluate(const Eigen::Ref<const Eigen::VectorXd>& x, Eigen::Ref<Eigen::VectorXd> h,
+                Eigen::Ref<Eigen::MatrixXd> dh_dx) const noexcept override;
+  const char* kind() const noexcept override { return "sphere"; }
+  const Eigen::VectorXd& center() const { return center_; }
+  double radius() const { return radius_; }
+  int offset() const { return offset_; }
+
+ private:
+  Eigen::VectorXd center_;
+  double radius_;
+  int offset_;
+};
+
+/// Half-space ("virtual wall") nᵀp ≥ d on p = x[offset : offset + dim]:
+///     h = nᵀp − d with n normalized at construction (d is scaled with it),  ∂h/∂p = nᵀ.
+class HalfSpace final : public Barrier {
+ public:
+  HalfSpace(Eigen::VectorXd normal, double d, double kappa, int offset = 0,
+            std::string name = "half_space");
+  int num_rows() const noexcept override { return 1; }
+  int min_task_dim() const noexcept override { return offset_ + static_cast<int>(normal_.size()); }
+  bool evaluate(const Eigen::Ref<const Eigen::VectorXd>& x, Eigen::Ref<Eigen::VectorXd> h,
+                Eigen::Ref<Eigen::MatrixXd> dh_dx) const noexcept override;
+  const char* kind() const noexcept override { return "half_space"; }
+  const Eigen::VectorXd& normal() const { return normal_; }
+  double d() const { return d_; }
+  int offset() const { return offset_; }
+
+ private:
+  Eigen::VectorXd normal_;
+  double d_;
+  int offset_;
+};
+
+/// User constraint function: returns c(x) and writes ∂c/∂x (1 x m, as a vector of size m).
+/// Must not allocate if the filter is used in a real-time loop.
+/// The gradient view may be strided (it is a row of the filter's constraint matrix).
+using GradientRef = Eigen::Ref<Eigen::VectorXd, 0, Eigen::InnerStride<>>;
+using ConstraintFunction = std::function<double(const Eigen::Ref<const Eigen::VectorXd>& x, GradientRef gradient)>;
+
+/// General inequality c(x) ≥ 0 (paper eq. 26-27): h = c(x).
+class GeneralInequality final : public Barrier {
+ public:
+  GeneralInequality(ConstraintFunction c, int task_dim, double kappa, std::string name = "inequality");
+  int num_rows() const noexcept override { return 1; }
+  int min_task_dim() const noexcept override { return task_dim_; }
+  bool evaluate(const Eigen::Ref<const Eigen::VectorXd>& x, Eigen::Ref<Eigen::VectorXd> h,
+                Eigen::Ref<Eigen::MatrixXd> dh_dx) const noexcept override;
+  const char* kind() const noexcept override { return "inequality"; }
+
+ private:
+  ConstraintFunction c_;
+  int task_dim_;
+};
+
+/// Relaxed equality |c(x)| ≤ ε (paper eq. 28-29): two rows h₊ = ε − c, h₋ = ε + c.
+class RelaxedEquality final : public Barrier {
+ public:
+  RelaxedEquality(ConstraintFunction c, int task_dim, double epsilon, double kappa,
+                  std::string name = "equality");
+  int num_rows() const noexcept override { return 2; }
+  int min_task_dim() const noexcept override { return task_dim_; }
+  bool evaluate(const Eigen::Ref<const Eigen::VectorXd>& x, Eigen::Ref<Eigen::VectorXd> h,
+                Eigen::Ref<Eigen::MatrixXd> dh_dx) const noexcept override;
+  const char* kind() const noexcept override { return "relaxed_equality"; }
+  double epsilon() const { return epsilon_; }
+
+ private:
+  ConstraintFunction c_;
+  int task_dim_;
+  double epsilon_;
+};
+
+using BarrierPtr = std::shared_ptr<const Barrier>;
+
+}  // namespace rangeguard

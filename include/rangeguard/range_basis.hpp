@@ -1,0 +1,63 @@
+#pragma once
+/// \file range_basis.hpp
+/// Range and left-nullspace bases of a Jacobian from its SVD (paper IV-A, eqs. 19-22).
+
+#include <Eigen/Core>
+#include <Eigen/SVD>
+
+#include "rangeguard/status.hpp"
+
+namespace rangeguard {
+
+/// Rank threshold: singular value σ_i counts as nonzero iff
+///     σ_i > max(absolute_tolerance, relative_tolerance * σ_max).
+struct RankSettings {
+  double relative_tolerance = 1e-8;
+  double absolute_tolerance = 1e-12;
+  void validate() const;
+};
+
+/// SVD J = U Σ Vᵀ of an m x n Jacobian and what the filters need from it:
+/// rank r, U_r (range basis, m x r), N = U_0 (left-nullspace basis, m x (m - r)),
+/// J† = V_r Σ_r⁻¹ U_rᵀ (n x m), σ_min, cond. Work memory is sized in the constructor;
+/// compute() does not allocate.
+class RangeBasis {
+ public:
+  RangeBasis(int task_dim, int joint_dim, RankSettings settings = {});
+
+  /// Decomposes J (task_dim x joint_dim). InvalidInput on wrong size or non-finite entries
+  /// (then rank() = 0 and every basis is empty).
+  Status compute(const Eigen::Ref<const Eigen::MatrixXd>& J) noexcept;
+
+  int task_dim() const { return m_; }
+  int joint_dim() const { return n_; }
+  int rank() const { return rank_; }
+  /// Full U (m x m) of the last decomposition.
+  const Eigen::MatrixXd& U() const { return U_; }
+  /// Range basis U_r (m x r).
+  Eigen::Block<const Eigen::MatrixXd> range() const { return U_.leftCols(rank_); }
+  /// Left-nullspace basis N = U_0 (m x (m - r)); Nᵀu = 0 iff u ∈ range(J).
+  Eigen::Block<const Eigen::MatrixXd> nullspace() const { return U_.rightCols(m_ - rank_); }
+  /// V_r Σ_r⁻¹ (n x r): maps range coordinates z (u = U_r z) to joint velocity, J† U_r z.
+  Eigen::Block<const Eigen::MatrixXd> range_to_joint() const { return VSinv_.leftCols(rank_); }
+  /// Pseudoinverse J† = V_r Σ_r⁻¹ U_rᵀ (n x m).
+  const Eigen::MatrixXd& pinv() const { return pinv_; }
+  /// All min(m, n) singular values, descending.
+  const Eigen::VectorXd& singular_values() const { return sigma_; }
+  /// Smallest of the min(m, n) singular values (0 if m or n is 0).
+  double sigma_min() const;
+  /// Largest singular value.
+  double sigma_max() const;
+  /// σ_max / σ_min (infinity when σ_min = 0).
+  double cond() const;
+  const RankSettings& settings() const { return settings_; }
+
+ private:
+  int m_, n_, rank_ = 0;
+  RankSettings settings_;
+  Eigen::JacobiSVD<Eigen::MatrixXd> svd_;
+  Eigen::MatrixXd U_, VSinv_, pinv_;
+  Eigen::VectorXd sigma_;
+};
+
+}  // namespace rangeguard

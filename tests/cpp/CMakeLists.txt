@@ -1,0 +1,14 @@
+find_package(GTest REQUIRED)
+include(GoogleTest)
+
+# One test executable per public header. Random tests read --count=N and --seed=S
+# (see test_main.cpp); ctest runs them with the defaults.
+add_library(rangeguard_test_main STATIC test_main.cpp alloc_counter.cpp)
+target_link_libraries(rangeguard_test_main PUBLIC rangeguard GTest::gtest)
+target_include_directories(rangeguard_test_main PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
+
+foreach(name status qp range_basis barriers safety_filter joint_space_filter se3)
+  add_executable(test_${name} test_${name}.cpp)
+  target_link_libraries(test_${name} PRIVATE rangeguard_test_main)
+  gtest_discover_tests(test_${name} DISCOVERY_TIMEOUT 60)
+endforeach()
