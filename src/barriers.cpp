@@ -1,1 +1,111 @@
-// (being written)
+#include "rangeguard/barriers.hpp"
+
+#include <cmath>
+#include <stdexcept>
+#include <string>
+#include <utility>
+
+namespace rangeguard {
+
+namespace {
+std::string describe(const std::string& name, const char* kind) { return "barrier '" + name + "' (" + kind + ")"; }
+
+void require_block(const Eigen::VectorXd& v, int offset, const std::string& what) {
+  if (v.size() < 1) throw std::invalid_argument(what + ": the position block must have dimension >= 1");
+  if (!v.allFinite()) throw std::invalid_argument(what + ": entries must be finite");
+  if (offset < 0) throw std::invalid_argument(what + ": offset = " + std::to_string(offset) + " must be >= 0");
+}
+}  // namespace
+
+Barrier::Barrier(double kappa, std::string name) : kappa_(kappa), name_(std::move(name)) {
+  if (!(kappa > 0.0) || !std::isfinite(kappa))
+    throw std::invalid_argument("barrier '" + name_ + "': kappa = " + std::to_string(kappa) +
+                                " is invalid; allowed: a finite kappa > 0 (alpha(h) = kappa * h)");
+}
+
+SphereObstacle::SphereObstacle(Eigen::VectorXd center, double radius, double kappa, int offset, std::string name)
+    : Barrier(kappa, std::move(name)), center_(std::move(center)), radius_(radius), offset_(offset) {
+  const std::string what = describe(this->name(), kind());
+  require_block(center_, offset_, what + " center");
+  if (!(radius >= 0.0) || !std::isfinite(radius))
+    throw std::invalid_argument(what + ": radius = " + std::to_string(radius) + " is invalid; allowed: finite radius >= 0");
+}
+
+bool SphereObstacle::evaluate(const Eigen::Ref<const Eigen::VectorXd>& x, Eigen::Ref<Eigen::VectorXd> h,
+                              Eigen::Ref<Eigen::MatrixXd> dh_dx) const noexcept {
+  const int k = static_cast<int>(center_.size());
+  const auto p = x.segment(offset_, k);
+  h(0) = (p - center_).squaredNorm() - radius_ * radius_;
+  dh_dx.row(0).setZero();
+  dh_dx.row(0).segment(offset_, k) = 2.0 * (p - center_).transpose();
+  return std::isfinite(h(0));
+}
+
+HalfSpace::HalfSpace(Eigen::VectorXd normal, double d, double kappa, int offset, std::string name)
+    : Barrier(kappa, std::move(name)), normal_(std::move(normal)), d_(d), offset_(offset) {
+  const std::string what = describe(this->name(), kind());
+  require_block(normal_, offset_, what + " normal");
+  const double norm = normal_.norm();
+  if (!(norm > 1e-12)) throw std::invalid_argument(what + ": the normal must be nonzero");
+  if (!std::isfinite(d)) throw std::invalid_argument(what + ": d must be finite");
+  normal_ /= norm;
+  d_ = d / norm;
+}
+
+bool HalfSpace::evaluate(const Eigen::Ref<const Eigen::VectorXd>& x, Eigen::Ref<Eigen::VectorXd> h,
+                         Eigen::Ref<Eigen::MatrixXd> dh_dx) const noexcept {
+  const int k = static_cast<int>(normal_.size());
+  h(0) = normal_.dot(x.segment(offset_, k)) - d_;
+  dh_dx.row(0).setZero();
+  dh_dx.row(0).segment(offset_, k) = normal_.transpose();
+  return std::isfinite(h(0));
+}
+
+GeneralInequality::GeneralInequality(ConstraintFunction c, int task_dim, double kappa, std::string name)
+    : Barrier(kappa, std::move(name)), c_(std::move(c)), task_dim_(task_dim) {
+  if (!c_) throw std::invalid_argument(describe(this->name(), kind()) + ": the constraint function is empty");
+  if (task_dim < 1) throw std::invalid_argument(describe(this->name(), kind()) + ": task_dim must be >= 1");
+}
+
+bool GeneralInequality::evaluate(const Eigen::Ref<const Eigen::VectorXd>& x, Eigen::Ref<Eigen::VectorXd> h,
+                                 Eigen::Ref<Eigen::MatrixXd> dh_dx) const noexcept {
+  dh_dx.row(0).setZero();
+  GradientRef grad(dh_dx.row(0).transpose());
+  try {
+    h(0) = c_(x, grad);
+  } catch (...) {
+    h(0) = std::nan("");
+    return false;
+  }
+  return std::isfinite(h(0)) && dh_dx.row(0).allFinite();
+}
+
+RelaxedEquality::RelaxedEquality(ConstraintFunction c, int task_dim, double epsilon, double kappa, std::string name)
+    : Barrier(kappa, std::move(name)), c_(std::move(c)), task_dim_(task_dim), epsilon_(epsilon) {
+  const std::string what = describe(this->name(), kind());
+  if (!c_) throw std::invalid_argument(what + ": the constraint function is empty");
+  if (task_dim < 1) throw std::invalid_argument(what + ": task_dim must be >= 1");
+  if (!(epsilon >= 0.0) || !std::isfinite(epsilon))
+    throw std::invalid_argument(what + ": epsilon = " + std::to_string(epsilon) + " is invalid; allowed: finite epsilon >= 0");
+}
+
+bool RelaxedEquality::evaluate(const Eigen::Ref<const Eigen::VectorXd>& x, Eigen::Ref<Eigen::VectorXd> h,
+                               Eigen::Ref<Eigen::MatrixXd> dh_dx) const noexcept {
+  dh_dx.row(0).setZero();
+  GradientRef grad(dh_dx.row(0).transpose());
+  double c = 0.0;
+  try {
+    c = c_(x, grad);
+  } catch (...) {
+    h.head(2).setConstant(std::nan(""));
+    return false;
+  }
+  // h+ = eps - c  (gradient -dc/dx),  h- = eps + c  (gradient +dc/dx)
+  dh_dx.row(1) = dh_dx.row(0);
+  dh_dx.row(0) = -dh_dx.row(1);
+  h(0) = epsilon_ - c;
+  h(1) = epsilon_ + c;
+  return std::isfinite(c) && dh_dx.topRows(2).allFinite();
+}
+
+}  // namespace rangeguard

@@ -1,1 +1,135 @@
-// (being written)
+#include "rangeguard/joint_space_filter.hpp"
+
+#include <cmath>
+#include <limits>
+#include <stdexcept>
+#include <string>
+#include <utility>
+
+#include "filter_common.hpp"
+
+namespace rangeguard {
+
+namespace {
+constexpr double kInf = std::numeric_limits<double>::infinity();
+
+const JointSpaceFilterSettings& validated(const JointSpaceFilterSettings& s) {
+  s.validate();
+  if (!(s.regularization >= 0.0) || !std::isfinite(s.regularization))
+    throw std::invalid_argument("regularization = " + std::to_string(s.regularization) +
+                                " is invalid; allowed: 0 (none, the paper's eq. 37) or a finite value > 0");
+  return s;
+}
+}  // namespace
+
+JointSpaceFilter::JointSpaceFilter(JointSpaceFilterSettings settings, std::vector<BarrierPtr> barriers)
+    : settings_(validated(settings)),
+      barriers_(std::move(barriers)),
+      num_barrier_rows_(detail::validate_barriers(settings_, barriers_)),
+      solver_(settings_.joint_dim, 0, num_barrier_rows_ + static_cast<int>(settings_.joint_velocity_limit.size()),
+              settings_.qp),
+      result_(solver_.make_result()) {
+  const int m = settings_.task_dim, n = settings_.joint_dim;
+  nin_ = num_barrier_rows_ + static_cast<int>(settings_.joint_velocity_limit.size());
+  G_.setZero(num_barrier_rows_, m);
+  hval_.setZero(num_barrier_rows_);
+  WJ_.setZero(m, n);
+  H_.setZero(n, n);
+  g_.setZero(n);
+  C_.setZero(nin_, n);
+  l_.setZero(nin_);
+  uvec_.setZero(nin_);
+  empty_eq_.setZero(0, n);
+  empty_beq_.setZero(0);
+  work_.setZero(m);
+  const int nl = static_cast<int>(settings_.joint_velocity_limit.size());
+  if (nl > 0) {
+    C_.bottomRows(nl).setIdentity();
+    l_.tail(nl) = -settings_.joint_velocity_limit;
+    uvec_.tail(nl) = settings_.joint_velocity_limit;
+  }
+}
+
+FilterOutput JointSpaceFilter::make_output() const {
+  return detail::make_output(settings_.task_dim, settings_.joint_dim, num_barrier_rows_,
+                             settings_.joint_velocity_limit.size() > 0);
+}
+
+Status JointSpaceFilter::assemble(const Eigen::Ref<const Eigen::MatrixXd>& J,
+                                  const Eigen::Ref<const Eigen::VectorXd>& x,
+                                  const Eigen::Ref<const Eigen::VectorXd>& u_nom) noexcept {
+  if (!detail::inputs_valid(settings_, J, x, u_nom)) return Status::InvalidInput;
+  if (!detail::evaluate_barriers(barriers_, x, hval_, G_)) return Status::InvalidInput;
+  // H = JᵀWJ + λI, g = −JᵀW u_nom.
+  if (settings_.weight.size() == 0)
+    WJ_ = J;
+  else
+    WJ_.noalias() = settings_.weight * J;
+  H_.noalias() = J.transpose() * WJ_;
+  H_.diagonal().array() += settings_.regularization;
+  g_.noalias() = -(WJ_.transpose() * u_nom);
+  const int nb = num_barrier_rows_;
+  if (nb > 0) {
+    C_.topRows(nb).noalias() = G_ * J;
+    C_.topRows(nb) *= -1.0;
+    l_.head(nb).setConstant(-kInf);
+    int i = 0;
+    for (const BarrierPtr& b : barriers_)
+      for (int k = 0; k < b->num_rows(); ++k, ++i) uvec_(i) = b->kappa() * hval_(i);
+  }
+  return Status::Solved;
+}
+
+Status JointSpaceFilter::filter(const Eigen::Ref<const Eigen::MatrixXd>& J,
+                                const Eigen::Ref<const Eigen::VectorXd>& x,
+                                const Eigen::Ref<const Eigen::VectorXd>& u_nom, FilterOutput& out) noexcept {
+  const auto t0 = detail::Clock::now();
+  const int m = settings_.task_dim, n = settings_.joint_dim, nb = num_barrier_rows_;
+  const int nl = static_cast<int>(settings_.joint_velocity_limit.size());
+  out.iterations = 0;
+  out.solve_time_us = 0.0;
+  out.rank = -1;
+  out.sigma_min = 0.0;
+  if (out.u.size() != m || out.qdot.size() != n || out.u_exec.size() != m || out.h.size() != nb ||
+      out.hdot.size() != nb || out.barrier_active.size() != nb || out.joint_limit_active.size() != nl) {
+    out.status = Status::InvalidInput;
+    out.total_time_us = detail::elapsed_us(t0);
+    return out.status;
+  }
+  Status status = assemble(J, x, u_nom);
+  out.decomposition_time_us = detail::elapsed_us(t0);
+  out.h = hval_;
+  if (status == Status::Solved)
+    status = solver_.solve(H_, g_, empty_eq_, empty_beq_, C_, l_, uvec_, result_);
+  out.iterations = result_.iterations;
+  out.solve_time_us = result_.solve_time_us;
+  if (!is_success(status)) {
+    detail::set_fallback(out, status);
+    out.total_time_us = detail::elapsed_us(t0);
+    return status;
+  }
+  out.qdot = result_.x();
+  out.u.noalias() = J * out.qdot;
+  out.u_exec = out.u;
+  out.hdot.noalias() = G_ * out.u_exec;
+  const auto active = result_.active();
+  for (int i = 0; i < nb; ++i) out.barrier_active(i) = active(i) != 0 ? 1 : 0;
+  for (int i = 0; i < nl; ++i) out.joint_limit_active(i) = active(nb + i);
+  out.num_active = result_.num_active;
+  out.qp_cost = detail::weighted_cost(settings_.weight, out.u, u_nom, work_);
+  out.status = settings_.regularization > 0.0 ? Status::SolvedRegularized : status;
+  out.total_time_us = detail::elapsed_us(t0);
+  return out.status;
+}
+
+QpProblem JointSpaceFilter::build_problem(const Eigen::Ref<const Eigen::MatrixXd>& J,
+                                          const Eigen::Ref<const Eigen::VectorXd>& x,
+                                          const Eigen::Ref<const Eigen::VectorXd>& u_nom) {
+  if (assemble(J, x, u_nom) != Status::Solved)
+    throw std::invalid_argument(
+        "build_problem: invalid input (J must be task_dim x joint_dim, x and u_nom of size task_dim, all finite, "
+        "and every barrier value finite)");
+  return detail::copy_problem(H_, g_, empty_eq_, empty_beq_, C_, l_, uvec_);
+}
+
+}  // namespace rangeguard

@@ -1,1 +1,196 @@
-// (being written)
+#include "rangeguard/safety_filter.hpp"
+
+#include <limits>
+#include <stdexcept>
+#include <utility>
+
+#include "filter_common.hpp"
+
+namespace rangeguard {
+
+namespace {
+constexpr double kInf = std::numeric_limits<double>::infinity();
+
+int max_inequalities(const SafetyFilterSettings& s, int barrier_rows) {
+  int rows = barrier_rows + static_cast<int>(s.joint_velocity_limit.size());
+  if (s.mode == FeasibilityMode::NullspacePair) rows += 2 * s.task_dim;
+  return rows;
+}
+
+const SafetyFilterSettings& validated(const SafetyFilterSettings& s) {
+  s.validate();
+  return s;
+}
+}  // namespace
+
+SafetyFilter::SafetyFilter(SafetyFilterSettings settings, std::vector<BarrierPtr> barriers)
+    : settings_(validated(settings)),
+      barriers_(std::move(barriers)),
+      num_barrier_rows_(detail::validate_barriers(settings_, barriers_)),
+      basis_(settings_.task_dim, settings_.joint_dim, settings_.rank),
+      solver_(settings_.task_dim, settings_.mode == FeasibilityMode::Equality ? settings_.task_dim : 0,
+              max_inequalities(settings_, num_barrier_rows_), settings_.qp),
+      result_(solver_.make_result()) {
+  const int m = settings_.task_dim;
+  weight_is_identity_ = settings_.weight.size() == 0 || settings_.weight.isIdentity(0.0);
+  const int rows = max_inequalities(settings_, num_barrier_rows_);
+  G_.setZero(num_barrier_rows_, m);
+  hval_.setZero(num_barrier_rows_);
+  H_.setZero(m, m);
+  g_.setZero(m);
+  C_.setZero(rows, m);
+  l_.setZero(rows);
+  uvec_.setZero(rows);
+  Aeq_.setZero(m, m);
+  beq_.setZero(m);
+  WU_.setZero(m, m);
+  wun_.setZero(m);
+}
+
+FilterOutput SafetyFilter::make_output() const {
+  return detail::make_output(settings_.task_dim, settings_.joint_dim, num_barrier_rows_,
+                             settings_.joint_velocity_limit.size() > 0);
+}
+
+Status SafetyFilter::assemble(const Eigen::Ref<const Eigen::MatrixXd>& J, const Eigen::Ref<const Eigen::VectorXd>& x,
+                              const Eigen::Ref<const Eigen::VectorXd>& u_nom) noexcept {
+  nvar_ = neq_ = nin_ = 0;
+  if (!detail::inputs_valid(settings_, J, x, u_nom)) return Status::InvalidInput;
+  if (basis_.compute(J) != Status::Solved) return Status::InvalidInput;
+  if (!detail::evaluate_barriers(barriers_, x, hval_, G_)) return Status::InvalidInput;
+
+  const int m = settings_.task_dim, n = settings_.joint_dim, r = basis_.rank();
+  const int nb = num_barrier_rows_;
+  const int nl = static_cast<int>(settings_.joint_velocity_limit.size());
+  const bool range_space = settings_.mode == FeasibilityMode::RangeSpace;
+  nvar_ = range_space ? r : m;
+
+  // Objective. Variable u: H = W, g = −W u_nom. Variable z (u = U_r z): H = U_rᵀ W U_r, g = −U_rᵀ W u_nom.
+  auto H = H_.topLeftCorner(nvar_, nvar_);
+  auto g = g_.head(nvar_);
+  if (range_space) {
+    const auto Ur = basis_.range();
+    if (weight_is_identity_) {
+      H.setIdentity();
+      g.noalias() = -(Ur.transpose() * u_nom);
+    } else {
+      auto WU = WU_.leftCols(r);
+      WU.noalias() = settings_.weight * Ur;
+      H.noalias() = Ur.transpose() * WU;
+      g.noalias() = -(WU.transpose() * u_nom);
+    }
+  } else if (weight_is_identity_) {
+    H.setIdentity();
+    g = -u_nom;
+  } else {
+    H = settings_.weight;
+    g.noalias() = -(settings_.weight * u_nom);
+  }
+
+  // Inequality rows: barriers, then joint-rate limits, then (nullspace_pair) ±Nᵀ.
+  int row = 0;
+  if (nb > 0) {
+    if (range_space)
+      C_.block(0, 0, nb, nvar_).noalias() = G_ * basis_.range();
+    else
+      C_.block(0, 0, nb, nvar_) = G_;
+    C_.block(0, 0, nb, nvar_) *= -1.0;  // −∂h/∂x u ≤ κ h
+    l_.head(nb).setConstant(-kInf);
+    int i = 0;
+    for (const BarrierPtr& b : barriers_)
+      for (int k = 0; k < b->num_rows(); ++k, ++i) uvec_(i) = b->kappa() * hval_(i);
+    row = nb;
+  }
+  if (nl > 0) {
+    if (range_space)
+      C_.block(row, 0, n, nvar_) = basis_.range_to_joint();
+    else
+      C_.block(row, 0, n, nvar_) = basis_.pinv();
+    l_.segment(row, n) = -settings_.joint_velocity_limit;
+    uvec_.segment(row, n) = settings_.joint_velocity_limit;
+    row += n;
+  }
+  if (settings_.mode == FeasibilityMode::NullspacePair && r < m) {
+    const int k = m - r;
+    const auto N = basis_.nullspace();
+    C_.block(row, 0, k, m) = N.transpose();
+    C_.block(row + k, 0, k, m) = -N.transpose();
+    l_.segment(row, 2 * k).setConstant(-kInf);
+    uvec_.segment(row, 2 * k).setZero();
+    row += 2 * k;
+  }
+  nin_ = row;
+  if (settings_.mode == FeasibilityMode::Equality) {
+    neq_ = m - r;
+    Aeq_.topRows(neq_) = basis_.nullspace().transpose();
+    beq_.head(neq_).setZero();
+  }
+  return Status::Solved;
+}
+
+Status SafetyFilter::filter(const Eigen::Ref<const Eigen::MatrixXd>& J, const Eigen::Ref<const Eigen::VectorXd>& x,
+                            const Eigen::Ref<const Eigen::VectorXd>& u_nom, FilterOutput& out) noexcept {
+  const auto t0 = detail::Clock::now();
+  const int m = settings_.task_dim, n = settings_.joint_dim, nb = num_barrier_rows_;
+  const int nl = static_cast<int>(settings_.joint_velocity_limit.size());
+  out.iterations = 0;
+  out.solve_time_us = 0.0;
+  if (out.u.size() != m || out.qdot.size() != n || out.u_exec.size() != m || out.h.size() != nb ||
+      out.hdot.size() != nb || out.barrier_active.size() != nb || out.joint_limit_active.size() != nl) {
+    // Mis-sized output: nothing can be written safely beyond the scalars.
+    out.status = Status::InvalidInput;
+    out.total_time_us = detail::elapsed_us(t0);
+    return out.status;
+  }
+  Status status = assemble(J, x, u_nom);
+  out.decomposition_time_us = detail::elapsed_us(t0);
+  out.rank = basis_.rank();
+  out.sigma_min = basis_.sigma_min();
+  out.h = hval_;
+  if (status != Status::Solved) {
+    detail::set_fallback(out, status);
+    out.total_time_us = detail::elapsed_us(t0);
+    return status;
+  }
+
+  status = solver_.solve(H_.topLeftCorner(nvar_, nvar_), g_.head(nvar_), Aeq_.topLeftCorner(neq_, nvar_),
+                         beq_.head(neq_), C_.topLeftCorner(nin_, nvar_), l_.head(nin_), uvec_.head(nin_), result_);
+  out.iterations = result_.iterations;
+  out.solve_time_us = result_.solve_time_us;
+  if (!is_success(status)) {
+    detail::set_fallback(out, status);
+    out.total_time_us = detail::elapsed_us(t0);
+    return status;
+  }
+
+  if (settings_.mode == FeasibilityMode::RangeSpace) {
+    out.u.noalias() = basis_.range() * result_.x();
+    out.qdot.noalias() = basis_.range_to_joint() * result_.x();
+  } else {
+    out.u = result_.x();
+    out.qdot.noalias() = basis_.pinv() * out.u;
+  }
+  out.u_exec.noalias() = J * out.qdot;
+  out.hdot.noalias() = G_ * out.u_exec;
+  const auto active = result_.active();
+  for (int i = 0; i < nb; ++i) out.barrier_active(i) = active(i) != 0 ? 1 : 0;
+  for (int i = 0; i < nl; ++i) out.joint_limit_active(i) = active(nb + i);
+  out.num_active = result_.num_active;
+  out.qp_cost = detail::weighted_cost(settings_.weight, out.u, u_nom, wun_);
+  out.status = status;
+  out.total_time_us = detail::elapsed_us(t0);
+  return status;
+}
+
+QpProblem SafetyFilter::build_problem(const Eigen::Ref<const Eigen::MatrixXd>& J,
+                                      const Eigen::Ref<const Eigen::VectorXd>& x,
+                                      const Eigen::Ref<const Eigen::VectorXd>& u_nom) {
+  if (assemble(J, x, u_nom) != Status::Solved)
+    throw std::invalid_argument(
+        "build_problem: invalid input (J must be task_dim x joint_dim, x and u_nom of size task_dim, all finite, "
+        "and every barrier value finite)");
+  return detail::copy_problem(H_.topLeftCorner(nvar_, nvar_), g_.head(nvar_), Aeq_.topLeftCorner(neq_, nvar_),
+                              beq_.head(neq_), C_.topLeftCorner(nin_, nvar_), l_.head(nin_), uvec_.head(nin_));
+}
+
+}  // namespace rangeguard

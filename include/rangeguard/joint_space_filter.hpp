@@ -49,7 +49,7 @@ class JointSpaceFilter {
   QpSolver solver_;
   QpResult result_;
   Eigen::MatrixXd G_, WJ_, H_, C_, empty_eq_;
-  Eigen::VectorXd hval_, g_, l_, uvec_, empty_beq_;
+  Eigen::VectorXd hval_, g_, l_, uvec_, empty_beq_, work_;
   int nin_ = 0;
 };
 

@@ -35,11 +35,11 @@ class RangeBasis {
   /// Full U (m x m) of the last decomposition.
   const Eigen::MatrixXd& U() const { return U_; }
   /// Range basis U_r (m x r).
-  Eigen::Block<const Eigen::MatrixXd> range() const { return U_.leftCols(rank_); }
+  Eigen::Block<const Eigen::MatrixXd, Eigen::Dynamic, Eigen::Dynamic, true> range() const { return U_.leftCols(rank_); }
   /// Left-nullspace basis N = U_0 (m x (m - r)); Nᵀu = 0 iff u ∈ range(J).
-  Eigen::Block<const Eigen::MatrixXd> nullspace() const { return U_.rightCols(m_ - rank_); }
+  Eigen::Block<const Eigen::MatrixXd, Eigen::Dynamic, Eigen::Dynamic, true> nullspace() const { return U_.rightCols(m_ - rank_); }
   /// V_r Σ_r⁻¹ (n x r): maps range coordinates z (u = U_r z) to joint velocity, J† U_r z.
-  Eigen::Block<const Eigen::MatrixXd> range_to_joint() const { return VSinv_.leftCols(rank_); }
+  Eigen::Block<const Eigen::MatrixXd, Eigen::Dynamic, Eigen::Dynamic, true> range_to_joint() const { return VSinv_.leftCols(rank_); }
   /// Pseudoinverse J† = V_r Σ_r⁻¹ U_rᵀ (n x m).
   const Eigen::MatrixXd& pinv() const { return pinv_; }
   /// All min(m, n) singular values, descending.

@@ -1,0 +1,43 @@
+#pragma once
+// Internal helpers shared by SafetyFilter and JointSpaceFilter (not installed).
+#include <Eigen/Core>
+#include <chrono>
+#include <vector>
+
+#include "rangeguard/safety_filter.hpp"
+
+namespace rangeguard::detail {
+
+/// Validates the barriers against the settings (size, Δt bound); returns the total row count.
+int validate_barriers(const FilterSettings& settings, const std::vector<BarrierPtr>& barriers);
+
+/// Evaluates every barrier at x into h (rows) and G = ∂h/∂x (rows x m). False if any value is not finite.
+bool evaluate_barriers(const std::vector<BarrierPtr>& barriers, const Eigen::Ref<const Eigen::VectorXd>& x,
+                       Eigen::Ref<Eigen::VectorXd> h, Eigen::Ref<Eigen::MatrixXd> G) noexcept;
+
+/// Sizes every field of an output for m, n and the given barrier rows.
+FilterOutput make_output(int m, int n, int barrier_rows, bool has_joint_limits);
+
+/// Writes the safe fallback (u = qdot = u_exec = 0, hdot = 0, no active rows) and the status.
+void set_fallback(FilterOutput& out, Status status) noexcept;
+
+/// True if the inputs have the configured sizes and finite entries.
+bool inputs_valid(const FilterSettings& s, const Eigen::Ref<const Eigen::MatrixXd>& J,
+                  const Eigen::Ref<const Eigen::VectorXd>& x, const Eigen::Ref<const Eigen::VectorXd>& u_nom) noexcept;
+
+/// ½ (u − u_nom)ᵀ W (u − u_nom), W = identity when weight is empty. work has size m.
+double weighted_cost(const Eigen::MatrixXd& weight, const Eigen::Ref<const Eigen::VectorXd>& u,
+                     const Eigen::Ref<const Eigen::VectorXd>& u_nom, Eigen::Ref<Eigen::VectorXd> work) noexcept;
+
+/// Copies a QP held in (views of) work buffers into an owning QpProblem.
+QpProblem copy_problem(const Eigen::Ref<const Eigen::MatrixXd>& H, const Eigen::Ref<const Eigen::VectorXd>& g,
+                       const Eigen::Ref<const Eigen::MatrixXd>& A_eq, const Eigen::Ref<const Eigen::VectorXd>& b_eq,
+                       const Eigen::Ref<const Eigen::MatrixXd>& C, const Eigen::Ref<const Eigen::VectorXd>& l,
+                       const Eigen::Ref<const Eigen::VectorXd>& u);
+
+using Clock = std::chrono::steady_clock;
+inline double elapsed_us(Clock::time_point since) noexcept {
+  return std::chrono::duration<double, std::micro>(Clock::now() - since).count();
+}
+
+}  // namespace rangeguard::detail
