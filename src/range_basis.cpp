@@ -23,6 +23,7 @@ RangeBasis::RangeBasis(int task_dim, int joint_dim, RankSettings settings)
                                 " x " + std::to_string(joint_dim) + ")");
   settings_.validate();
   svd_ = Eigen::JacobiSVD<Eigen::MatrixXd>(m_, n_, Eigen::ComputeFullU | Eigen::ComputeFullV);
+  J_.setZero(m_, n_);
   U_.setZero(m_, m_);
   VSinv_.setZero(n_, std::min(m_, n_));
   pinv_.setZero(n_, m_);
@@ -38,7 +39,9 @@ Status RangeBasis::compute(const Eigen::Ref<const Eigen::MatrixXd>& J) noexcept 
     sigma_.setZero();
     return Status::InvalidInput;
   }
-  svd_.compute(J, Eigen::ComputeFullU | Eigen::ComputeFullV);
+  // JacobiSVD::compute takes const MatrixXd&: passing the Ref would build a heap temporary.
+  J_ = J;
+  svd_.compute(J_, Eigen::ComputeFullU | Eigen::ComputeFullV);
   sigma_ = svd_.singularValues();
   U_ = svd_.matrixU();
   const double smax = sigma_.size() > 0 ? sigma_(0) : 0.0;

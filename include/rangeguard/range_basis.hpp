@@ -56,6 +56,7 @@ class RangeBasis {
   int m_, n_, rank_ = 0;
   RankSettings settings_;
   Eigen::JacobiSVD<Eigen::MatrixXd> svd_;
+  Eigen::MatrixXd J_;  // copy of the input: JacobiSVD::compute takes const MatrixXd&, so a Ref would allocate
   Eigen::MatrixXd U_, VSinv_, pinv_;
   Eigen::VectorXd sigma_;
 };
