@@ -1,0 +1,378 @@
+// Tests of RangeBasis (paper IV-A, eqs. 19-22) against independent references:
+// Jacobians built with known singular values (J = A diag(s) Bᵀ with random orthogonal A, B),
+// the four Penrose conditions, Eigen's CompleteOrthogonalDecomposition pseudoinverse and the
+// eigenvalues of JᵀJ.
+#include <gtest/gtest.h>
+
+#include <Eigen/Dense>
+#include <Eigen/QR>
+#include <cmath>
+#include <limits>
+#include <random>
+#include <stdexcept>
+#include <vector>
+
+#include "rangeguard/range_basis.hpp"
+#include "test_support.hpp"
+
+using Eigen::MatrixXd;
+using Eigen::VectorXd;
+using rangeguard::RangeBasis;
+using rangeguard::RankSettings;
+using rangeguard::Status;
+
+namespace {
+
+MatrixXd random_matrix(std::mt19937_64& rng, int rows, int cols) {
+  std::normal_distribution<double> nd(0.0, 1.0);
+  MatrixXd A(rows, cols);
+  for (int j = 0; j < cols; ++j)
+    for (int i = 0; i < rows; ++i) A(i, j) = nd(rng);
+  return A;
+}
+
+MatrixXd random_orthogonal(std::mt19937_64& rng, int k) {
+  Eigen::HouseholderQR<MatrixXd> qr(random_matrix(rng, k, k));
+  return qr.householderQ() * MatrixXd::Identity(k, k);
+}
+
+/// J = A diag(s) Bᵀ (m x n) with the given singular values (size min(m, n), any order).
+MatrixXd with_singular_values(std::mt19937_64& rng, int m, int n, const VectorXd& s) {
+  MatrixXd S = MatrixXd::Zero(m, n);
+  for (int i = 0; i < s.size(); ++i) S(i, i) = s(i);
+  return random_orthogonal(rng, m) * S * random_orthogonal(rng, n).transpose();
+}
+
+/// Checks every documented property of a RangeBasis computed from J with the expected rank.
+void check_basis(const RangeBasis& rb, const MatrixXd& J, int expected_rank, double tol) {
+  const int m = static_cast<int>(J.rows()), n = static_cast<int>(J.cols());
+  const double scale = std::max(1.0, J.norm());
+  ASSERT_EQ(rb.rank(), expected_rank);
+  const int r = rb.rank();
+  const MatrixXd Ur = rb.range();
+  const MatrixXd N = rb.nullspace();
+  const MatrixXd P = rb.pinv();
+  ASSERT_EQ(Ur.rows(), m);
+  ASSERT_EQ(Ur.cols(), r);
+  ASSERT_EQ(N.rows(), m);
+  ASSERT_EQ(N.cols(), m - r);
+  ASSERT_EQ(P.rows(), n);
+  ASSERT_EQ(P.cols(), m);
+  ASSERT_EQ(rb.U().rows(), m);
+  ASSERT_EQ(rb.U().cols(), m);
+
+  // U = [U_r N] orthogonal.
+  EXPECT_LE((rb.U().transpose() * rb.U() - MatrixXd::Identity(m, m)).norm(), tol);
+  EXPECT_LE((Ur.transpose() * Ur - MatrixXd::Identity(r, r)).norm(), tol);
+  EXPECT_LE((N.transpose() * N - MatrixXd::Identity(m - r, m - r)).norm(), tol);
+  // N spans null(Jᵀ): JᵀN = 0 and dim = m − r; U_r spans range(J): (I − U_r U_rᵀ) J = 0.
+  EXPECT_LE((J.transpose() * N).norm(), tol * scale);
+  EXPECT_LE(((MatrixXd::Identity(m, m) - Ur * Ur.transpose()) * J).norm(), tol * scale);
+
+  // Four Penrose conditions.
+  const double pscale = std::max(1.0, P.norm());
+  EXPECT_LE((J * P * J - J).norm(), tol * scale * scale * pscale) << "J J+ J = J";
+  EXPECT_LE((P * J * P - P).norm(), tol * pscale * pscale * scale) << "J+ J J+ = J+";
+  EXPECT_LE(((J * P).transpose() - J * P).norm(), tol * scale * pscale) << "(J J+)' = J J+";
+  EXPECT_LE(((P * J).transpose() - P * J).norm(), tol * scale * pscale) << "(J+ J)' = J+ J";
+  // J J+ is the orthogonal projector onto range(J) = U_r U_rᵀ.
+  EXPECT_LE((J * P - Ur * Ur.transpose()).norm(), tol * scale * pscale);
+
+  // range_to_joint = V_r Σ_r⁻¹: J V_r Σ_r⁻¹ = U_r, and (V_r Σ_r⁻¹) U_rᵀ = J+.
+  const MatrixXd R2J = rb.range_to_joint();
+  ASSERT_EQ(R2J.rows(), n);
+  ASSERT_EQ(R2J.cols(), r);
+  EXPECT_LE((J * R2J - Ur).norm(), tol * scale * pscale);
+  EXPECT_LE((R2J * Ur.transpose() - P).norm(), tol * pscale);
+}
+
+}  // namespace
+
+TEST(RangeBasis, RandomFullRankMatchesIndependentPinvAndSingularValues) {
+  std::mt19937_64 rng(rangeguard_test::seed());
+  std::uniform_int_distribution<int> dim(1, 8);
+  const int cases = rangeguard_test::count(300);
+  for (int c = 0; c < cases; ++c) {
+    const int m = dim(rng), n = dim(rng);
+    const MatrixXd J = random_matrix(rng, m, n);
+    RangeBasis rb(m, n);
+    ASSERT_EQ(rb.compute(J), Status::Solved);
+    SCOPED_TRACE("case " + std::to_string(c) + " m=" + std::to_string(m) + " n=" + std::to_string(n));
+    check_basis(rb, J, std::min(m, n), 1e-10);
+
+    // Independent pseudoinverse (complete orthogonal decomposition, not an SVD).
+    Eigen::CompleteOrthogonalDecomposition<MatrixXd> cod(J);
+    const MatrixXd Pref = cod.pseudoInverse();
+    EXPECT_LE((rb.pinv() - Pref).norm(), 1e-9 * std::max(1.0, Pref.norm()) * std::max(1.0, rb.cond()));
+
+    // Singular values from the eigenvalues of JᵀJ or JJᵀ (whichever is min(m, n) square).
+    const MatrixXd G = m <= n ? MatrixXd(J * J.transpose()) : MatrixXd(J.transpose() * J);
+    Eigen::SelfAdjointEigenSolver<MatrixXd> es(G);
+    VectorXd sref = es.eigenvalues().cwiseMax(0.0).cwiseSqrt().reverse();  // descending
+    ASSERT_EQ(rb.singular_values().size(), std::min(m, n));
+    EXPECT_LE((rb.singular_values() - sref).norm(), 1e-9 * std::max(1.0, sref(0)));
+    EXPECT_NEAR(rb.sigma_max(), sref(0), 1e-9 * std::max(1.0, sref(0)));
+    EXPECT_NEAR(rb.sigma_min(), sref(sref.size() - 1), 1e-9 * std::max(1.0, sref(0)));
+    EXPECT_NEAR(rb.cond(), rb.sigma_max() / rb.sigma_min(), 1e-12 * rb.cond());
+    EXPECT_EQ(rb.task_dim(), m);
+    EXPECT_EQ(rb.joint_dim(), n);
+  }
+}
+
+TEST(RangeBasis, UnderactuatedKnownSingularValues) {
+  // m > n: task dimension larger than joints, rank n, left nullspace of dimension m - n.
+  std::mt19937_64 rng(rangeguard_test::seed() + 1);
+  std::uniform_int_distribution<int> dim(1, 6);
+  std::uniform_real_distribution<double> sv(0.05, 3.0);
+  const int cases = rangeguard_test::count(200);
+  for (int c = 0; c < cases; ++c) {
+    const int n = dim(rng), m = n + dim(rng);
+    VectorXd s(n);
+    for (int i = 0; i < n; ++i) s(i) = sv(rng);
+    const MatrixXd J = with_singular_values(rng, m, n, s);
+    RangeBasis rb(m, n);
+    ASSERT_EQ(rb.compute(J), Status::Solved);
+    SCOPED_TRACE("case " + std::to_string(c));
+    check_basis(rb, J, n, 1e-10);
+    std::vector<double> sorted(s.data(), s.data() + n);
+    std::sort(sorted.begin(), sorted.end());
+    EXPECT_NEAR(rb.sigma_min(), sorted.front(), 1e-12);
+    EXPECT_NEAR(rb.sigma_max(), sorted.back(), 1e-12);
+    EXPECT_NEAR(rb.cond(), sorted.back() / sorted.front(), 1e-9 * sorted.back() / sorted.front());
+    // pinv of a full-column-rank J: (JᵀJ)⁻¹Jᵀ.
+    const MatrixXd Pref = (J.transpose() * J).ldlt().solve(J.transpose());
+    EXPECT_LE((rb.pinv() - Pref).norm(), 1e-9);
+    // Nᵀu = 0 iff u ∈ range(J): J q has zero left-nullspace component, a random u generally not.
+    const VectorXd q = random_matrix(rng, n, 1);
+    EXPECT_LE((rb.nullspace().transpose() * (J * q)).norm(), 1e-12 * std::max(1.0, (J * q).norm()));
+  }
+}
+
+TEST(RangeBasis, PaperExample1) {
+  // J = (−1, 1)ᵀ: J+ = ½ (−1, 1), N ∝ (1, 1)/√2 (paper eq. 15).
+  MatrixXd J(2, 1);
+  J << -1.0, 1.0;
+  RangeBasis rb(2, 1);
+  ASSERT_EQ(rb.compute(J), Status::Solved);
+  check_basis(rb, J, 1, 1e-14);
+  EXPECT_NEAR(rb.pinv()(0, 0), -0.5, 1e-15);
+  EXPECT_NEAR(rb.pinv()(0, 1), 0.5, 1e-15);
+  EXPECT_NEAR(std::abs(rb.nullspace()(0, 0)), std::sqrt(0.5), 1e-15);
+  EXPECT_NEAR(rb.nullspace()(0, 0), rb.nullspace()(1, 0), 1e-15);
+  EXPECT_NEAR(rb.sigma_min(), std::sqrt(2.0), 1e-15);
+  EXPECT_NEAR(rb.cond(), 1.0, 1e-15);
+}
+
+TEST(RangeBasis, RankDeficientRepeatedColumns) {
+  // Exactly repeated columns: rank = number of distinct (generic) columns, even when n ≥ m.
+  std::mt19937_64 rng(rangeguard_test::seed() + 2);
+  std::uniform_int_distribution<int> dim(1, 5);
+  const int cases = rangeguard_test::count(200);
+  for (int c = 0; c < cases; ++c) {
+    const int k = dim(rng);           // distinct columns
+    const int m = k + dim(rng);       // m > k so the rank is k and N is nontrivial
+    const int n = k + dim(rng) - 1;   // n ≥ k, some columns repeated
+    const MatrixXd base = random_matrix(rng, m, k);
+    MatrixXd J(m, n);
+    std::uniform_int_distribution<int> pick(0, k - 1);
+    for (int j = 0; j < n; ++j) J.col(j) = j < k ? base.col(j) : base.col(pick(rng));
+    // Shuffle the columns so the repeated ones are not all at the end.
+    std::vector<int> perm(n);
+    for (int j = 0; j < n; ++j) perm[j] = j;
+    std::shuffle(perm.begin(), perm.end(), rng);
+    MatrixXd Js(m, n);
+    for (int j = 0; j < n; ++j) Js.col(j) = J.col(perm[j]);
+    RangeBasis rb(m, n);
+    ASSERT_EQ(rb.compute(Js), Status::Solved);
+    SCOPED_TRACE("case " + std::to_string(c) + " m=" + std::to_string(m) + " n=" + std::to_string(n) +
+                 " k=" + std::to_string(k));
+    check_basis(rb, Js, k, 1e-10);
+    Eigen::CompleteOrthogonalDecomposition<MatrixXd> cod(Js);
+    cod.setThreshold(1e-10);
+    ASSERT_EQ(cod.rank(), k);
+    const MatrixXd Pref = cod.pseudoInverse();
+    EXPECT_LE((rb.pinv() - Pref).norm(), 1e-8 * std::max(1.0, Pref.norm()));
+    if (std::min(m, n) > k) {
+      EXPECT_LE(rb.sigma_min(), 1e-12);
+      // cond is σ_max / σ_min of all min(m, n) values: huge or infinite for a rank-deficient J.
+      EXPECT_GT(rb.cond(), 1e10);
+    }
+  }
+}
+
+TEST(RangeBasis, ZeroJacobian) {
+  for (auto [m, n] : {std::pair{3, 2}, std::pair{2, 3}, std::pair{4, 4}, std::pair{1, 1}}) {
+    RangeBasis rb(m, n);
+    const MatrixXd J = MatrixXd::Zero(m, n);
+    ASSERT_EQ(rb.compute(J), Status::Solved);
+    check_basis(rb, J, 0, 1e-14);
+    EXPECT_EQ(rb.pinv().norm(), 0.0);
+    EXPECT_EQ(rb.sigma_min(), 0.0);
+    EXPECT_EQ(rb.sigma_max(), 0.0);
+    EXPECT_TRUE(std::isinf(rb.cond()));
+    EXPECT_EQ(rb.nullspace().cols(), m);
+  }
+}
+
+TEST(RangeBasis, RankThresholdRelativeAndAbsolute) {
+  // σ_i counts iff σ_i > max(absolute_tolerance, relative_tolerance * σ_max).
+  std::mt19937_64 rng(rangeguard_test::seed() + 3);
+  const int m = 5, n = 3;
+  RankSettings rs;
+  rs.relative_tolerance = 1e-6;
+  rs.absolute_tolerance = 1e-9;
+  RangeBasis rb(m, n, rs);
+  EXPECT_EQ(rb.settings().relative_tolerance, 1e-6);
+  EXPECT_EQ(rb.settings().absolute_tolerance, 1e-9);
+  auto rank_of = [&](double s0, double s1, double s2) {
+    VectorXd s(3);
+    s << s0, s1, s2;
+    const MatrixXd J = with_singular_values(rng, m, n, s);
+    EXPECT_EQ(rb.compute(J), Status::Solved);
+    return rb.rank();
+  };
+  // Relative threshold dominant: σ_max = 10 -> threshold 1e-5.
+  EXPECT_EQ(rank_of(10.0, 1.0, 1.01e-5), 3);
+  EXPECT_EQ(rank_of(10.0, 1.0, 0.99e-5), 2);
+  EXPECT_EQ(rank_of(10.0, 0.99e-5, 0.5e-5), 1);
+  // Absolute threshold dominant: σ_max = 1e-4 -> relative gives 1e-10 < absolute 1e-9.
+  EXPECT_EQ(rank_of(1e-4, 1.01e-9, 1e-10), 2);
+  EXPECT_EQ(rank_of(1e-4, 0.99e-9, 1e-10), 1);
+  EXPECT_EQ(rank_of(0.99e-9, 0.5e-9, 0.1e-9), 0);  // everything below the absolute threshold
+  EXPECT_EQ(rb.nullspace().cols(), m);
+  EXPECT_EQ(rb.pinv().norm(), 0.0);
+  // The pseudoinverse uses only the kept singular values.
+  rank_of(10.0, 1.0, 0.99e-5);
+  ASSERT_EQ(rb.rank(), 2);
+  EXPECT_LE(rb.pinv().norm(), std::sqrt(1.0 / 100.0 + 1.0) + 1e-9);
+
+  // Default settings are the documented ones.
+  RankSettings def;
+  EXPECT_EQ(def.relative_tolerance, 1e-8);
+  EXPECT_EQ(def.absolute_tolerance, 1e-12);
+  RangeBasis rd(m, n);
+  VectorXd s(3);
+  s << 2.0, 2.0 * 1.5e-8, 2.0 * 0.5e-8;
+  ASSERT_EQ(rd.compute(with_singular_values(rng, m, n, s)), Status::Solved);
+  EXPECT_EQ(rd.rank(), 2);
+  s << 1e-11, 2e-12, 0.5e-12;
+  ASSERT_EQ(rd.compute(with_singular_values(rng, m, n, s)), Status::Solved);
+  EXPECT_EQ(rd.rank(), 2);
+}
+
+TEST(RangeBasis, ReuseAcrossRankChanges) {
+  // One object, alternating full-rank and rank-deficient J: nothing stale from the previous call.
+  std::mt19937_64 rng(rangeguard_test::seed() + 4);
+  const int m = 6, n = 4;
+  RangeBasis rb(m, n);
+  for (int c = 0; c < rangeguard_test::count(50); ++c) {
+    MatrixXd J = random_matrix(rng, m, n);
+    const int kind = c % 3;
+    int expected = n;
+    if (kind == 1) {
+      J.col(3) = J.col(0);
+      J.col(2) = J.col(1);
+      expected = 2;
+    } else if (kind == 2) {
+      J.setZero();
+      expected = 0;
+    }
+    ASSERT_EQ(rb.compute(J), Status::Solved);
+    check_basis(rb, J, expected, 1e-10);
+  }
+}
+
+TEST(RangeBasis, InvalidInput) {
+  const int m = 4, n = 3;
+  std::mt19937_64 rng(rangeguard_test::seed() + 5);
+  RangeBasis rb(m, n);
+  const MatrixXd good = random_matrix(rng, m, n);
+  ASSERT_EQ(rb.compute(good), Status::Solved);
+  ASSERT_EQ(rb.rank(), 3);
+
+  auto expect_invalid = [&](const MatrixXd& J, const char* what) {
+    ASSERT_EQ(rb.compute(good), Status::Solved);
+    EXPECT_EQ(rb.compute(J), Status::InvalidInput) << what;
+    EXPECT_EQ(rb.rank(), 0) << what;
+    EXPECT_EQ(rb.range().cols(), 0) << what;
+    EXPECT_EQ(rb.pinv().rows(), n) << what;
+    EXPECT_EQ(rb.pinv().cols(), m) << what;
+    EXPECT_EQ(rb.pinv().norm(), 0.0) << what;
+    EXPECT_EQ(rb.range_to_joint().cols(), 0) << what;
+  };
+  MatrixXd J = good;
+  J(1, 2) = std::numeric_limits<double>::quiet_NaN();
+  expect_invalid(J, "NaN");
+  J = good;
+  J(0, 0) = std::numeric_limits<double>::infinity();
+  expect_invalid(J, "+Inf");
+  J = good;
+  J(3, 1) = -std::numeric_limits<double>::infinity();
+  expect_invalid(J, "-Inf");
+  expect_invalid(random_matrix(rng, m + 1, n), "too many rows");
+  expect_invalid(random_matrix(rng, m, n - 1), "too few columns");
+  expect_invalid(random_matrix(rng, n, m), "transposed");
+  expect_invalid(MatrixXd(0, 0), "empty");
+  // Recovers on the next valid call.
+  ASSERT_EQ(rb.compute(good), Status::Solved);
+  check_basis(rb, good, 3, 1e-10);
+}
+
+TEST(RangeBasis, ConstructorAndSettingsErrors) {
+  EXPECT_THROW(RangeBasis(0, 3), std::invalid_argument);
+  EXPECT_THROW(RangeBasis(3, 0), std::invalid_argument);
+  EXPECT_THROW(RangeBasis(-1, 2), std::invalid_argument);
+  RankSettings bad;
+  bad.relative_tolerance = -1e-3;
+  EXPECT_THROW(bad.validate(), std::invalid_argument);
+  EXPECT_THROW(RangeBasis(3, 2, bad), std::invalid_argument);
+  bad = RankSettings{};
+  bad.relative_tolerance = std::numeric_limits<double>::quiet_NaN();
+  EXPECT_THROW(RangeBasis(3, 2, bad), std::invalid_argument);
+  bad = RankSettings{};
+  bad.relative_tolerance = 1.0;
+  EXPECT_THROW(RangeBasis(3, 2, bad), std::invalid_argument);
+  bad = RankSettings{};
+  bad.absolute_tolerance = -1.0;
+  EXPECT_THROW(RangeBasis(3, 2, bad), std::invalid_argument);
+  bad = RankSettings{};
+  bad.absolute_tolerance = std::numeric_limits<double>::infinity();
+  EXPECT_THROW(RangeBasis(3, 2, bad), std::invalid_argument);
+  try {
+    bad = RankSettings{};
+    bad.relative_tolerance = -2.0;
+    bad.validate();
+    FAIL() << "expected std::invalid_argument";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("relative_tolerance"), std::string::npos) << e.what();
+  }
+  EXPECT_NO_THROW(RankSettings{}.validate());
+}
+
+TEST(RangeBasis, ComputeDoesNotAllocate) {
+  std::mt19937_64 rng(rangeguard_test::seed() + 6);
+  for (auto [m, n] : {std::pair{6, 5}, std::pair{9, 7}, std::pair{6, 7}, std::pair{6, 6}, std::pair{2, 1},
+                      std::pair{1, 3}, std::pair{20, 12}}) {
+    RangeBasis rb(m, n);
+    std::vector<MatrixXd> Js;
+    Js.push_back(random_matrix(rng, m, n));
+    MatrixXd D = random_matrix(rng, m, n);
+    D.col(n - 1) = D.col(0);
+    Js.push_back(D);
+    Js.push_back(MatrixXd::Zero(m, n));
+    MatrixXd bad = Js[0];
+    bad(0, 0) = std::numeric_limits<double>::quiet_NaN();
+    Js.push_back(bad);
+    // A J that is a block of a larger matrix (Ref with an outer stride, no copy expected).
+    MatrixXd big = random_matrix(rng, m + 2, n + 1);
+    long allocations = 0;
+    {
+      rangeguard_test::AllocationCounter counter;
+      for (const MatrixXd& J : Js) rb.compute(J);
+      rb.compute(big.block(1, 1, m, n));
+      allocations = counter.count();
+    }
+    EXPECT_EQ(allocations, 0) << m << " x " << n;
+    EXPECT_EQ(rb.rank(), std::min(m, n));
+  }
+}
