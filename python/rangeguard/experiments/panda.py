@@ -1,0 +1,345 @@
+"""Closed-loop runs of a scenario × trajectory × method on a simulator (paper Section V).
+
+One control step at time t_k = k Δt:
+
+1. q_k from the simulator; x_k, J_k = task(q_k); locked joints' columns removed.
+2. x_d(t_k), ẋ_d(t_k) from the trajectory's targets; u_nom = ẋ_d + sat(K e(x_d, x_k)).
+3. The safety filter: u* (û for the baseline), q̇ = J† u*, u_exec = J q̇, h(x_k).
+4. The simulator applies q̇ (zeros at locked joints) for Δt.
+
+Methods: ``proposed`` = feasibility enforced (mode range_space, the default),
+``baseline`` = mode none (QP without feasibility, executed through q̇ = J†û), and the two
+other feasible modes ``nullspace_pair`` and ``equality`` for cross-checks.
+
+Metrics per run (all over the N logged steps k = 0..N−1 and the final state):
+
+* ``violation_rate``  steps with any barrier value h < 0 divided by the number of steps
+  (NaN for scenarios without barriers);
+* ``min_h``           smallest barrier value seen (NaN without barriers);
+* ``tracking_rms``    √(mean_k ‖e_ee,k‖²) with e_ee = (p_d − p, log(Rᵀ R_d)) the end-effector
+  pose error (m and rad combined); the first pose task of the scenario is "the end effector";
+* ``task_rms``        the same over the whole task error (S3: includes the link-4 position);
+* ``position_rms`` / ``orientation_rms``  the end-effector position (m) / angle (rad) parts;
+* ``qp_cost``         mean of ½ ‖u* − u_nom‖²_W.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Dict, List, Optional, Sequence
+
+import numpy as np
+
+import rangeguard as rg
+from rangeguard.robot import RobotModel
+from rangeguard.scenarios import BarrierSpec, Scenario, TrajectorySpec, position_target
+from rangeguard.sim import make_simulator
+from rangeguard.tasks import JointSelection, PoseTask, PositionTask, StackedTask, so3_exp
+
+__all__ = [
+    "METHODS",
+    "RunLog",
+    "make_robot",
+    "build_task",
+    "desired_state",
+    "nominal_velocity",
+    "make_barriers",
+    "run_trajectory",
+    "run_metrics",
+    "save_run_csv",
+]
+
+#: method name -> FeasibilityMode name
+METHODS: Dict[str, str] = {
+    "baseline": "none",
+    "proposed": "range_space",
+    "nullspace_pair": "nullspace_pair",
+    "equality": "equality",
+}
+
+
+def make_robot(scenario: Scenario) -> RobotModel:
+    r = scenario.robot
+    return RobotModel(r["urdf"], joints=r.get("joints"), fixed_joint_positions=r.get("fixed_joint_positions"))
+
+
+def build_task(scenario: Scenario, robot: RobotModel, q0: np.ndarray) -> StackedTask:
+    """The scenario's (stacked) task. Pose tasks use R_ref = their orientation at q0, so the
+    exponential coordinates start at 0 and stay far from the log singularity at π."""
+    tasks = []
+    for spec in scenario.tasks:
+        kind, frame = spec["type"], spec["frame"]
+        name = spec.get("name", frame)
+        if kind == "pose":
+            tasks.append(PoseTask(frame, reference_rotation=robot.frame_pose(q0, frame).rotation, name=name))
+        elif kind == "position":
+            tasks.append(PositionTask(frame, name=name))
+        else:
+            raise ValueError(f"unknown task type {kind!r}; use 'pose' or 'position'")
+    return StackedTask(tasks, name=scenario.name)
+
+
+def _orientation_target(spec: Dict, task: PoseTask, robot: RobotModel, q0: np.ndarray) -> np.ndarray:
+    kind = spec.get("type", "initial")
+    if kind == "initial":
+        return robot.frame_pose(q0, task.frame).rotation
+    if kind == "constant":
+        return so3_exp(spec["rotvec"])
+    raise ValueError(f"unknown orientation target type {kind!r}; use 'initial' or 'constant'")
+
+
+class _Desired:
+    """x_d(t), ẋ_d(t) of a trajectory in the stacked task's coordinates."""
+
+    def __init__(self, task: StackedTask, traj: TrajectorySpec, robot: RobotModel, q0: np.ndarray) -> None:
+        self.task = task
+        self.targets = traj.targets
+        self.rot = {}
+        for t in task.tasks:
+            if isinstance(t, PoseTask):
+                self.rot[t.name] = _orientation_target(self.targets[t.name].get("orientation", {}), t, robot, q0)
+
+    def __call__(self, time_s: float):
+        xd, xdd = [], []
+        for t in self.task.tasks:
+            p, v = position_target(self.targets[t.name]["position"], time_s)
+            if isinstance(t, PoseTask):
+                x = t.coordinates(p, self.rot[t.name])
+                xd.append(x)
+                xdd.append(t.twist_to_rate(x, v, np.zeros(3)))  # constant orientation targets
+            else:
+                xd.append(p)
+                xdd.append(v)
+        return np.concatenate(xd), np.concatenate(xdd)
+
+
+def desired_state(task: StackedTask, traj: TrajectorySpec, robot: RobotModel, q0: np.ndarray) -> Callable:
+    """A function t ↦ (x_d, ẋ_d) for the trajectory."""
+    return _Desired(task, traj, robot, q0)
+
+
+def _saturate(v: np.ndarray, vmax: Optional[float]) -> np.ndarray:
+    if vmax is None:
+        return v
+    n = float(np.linalg.norm(v))
+    return v if n <= vmax else v * (vmax / n)
+
+
+def nominal_velocity(scenario: Scenario, task: StackedTask, x: np.ndarray, x_d: np.ndarray, xdot_d: np.ndarray) -> np.ndarray:
+    """u_nom = ẋ_d + sat(K e(x_d, x)), block by block (K and saturation from the scenario)."""
+    e = task.error(x_d, x)
+    u = np.array(xdot_d, dtype=float)
+    for t in task.tasks:
+        gains = scenario.gains.get(t.name, {})
+        sats = scenario.saturation.get(t.name, {})
+        off = task.offset(t.name)
+        for block, (o, size) in t.blocks().items():
+            if block not in gains:
+                raise ValueError(f"scenario {scenario.name}: no gain for {t.name}.{block}")
+            sl = slice(off + o, off + o + size)
+            u[sl] += _saturate(float(gains[block]) * e[sl], sats.get(block))
+    return u
+
+
+def make_barriers(specs: Sequence[BarrierSpec], task: StackedTask) -> List:
+    out = []
+    for b in specs:
+        off = task.offset(b.task, b.block)
+        if b.type == "halfspace":
+            out.append(rg.HalfSpace(normal=np.asarray(b.normal, float), d=float(b.d), kappa=float(b.kappa), offset=off, name=b.name or "wall"))
+        else:
+            out.append(rg.SphereObstacle(center=np.asarray(b.center, float), radius=float(b.radius), kappa=float(b.kappa), offset=off, name=b.name or "sphere"))
+    return out
+
+
+@dataclass
+class RunLog:
+    """Arrays of one run, indexed by step k (N steps; *_final for the state after the last step)."""
+
+    scenario: str
+    trajectory: str
+    method: str
+    simulator: str
+    dt: float
+    t: np.ndarray
+    q: np.ndarray
+    x: np.ndarray
+    x_d: np.ndarray
+    u_nom: np.ndarray
+    u: np.ndarray
+    u_exec: np.ndarray
+    qdot: np.ndarray
+    h: np.ndarray  # (N, rows)
+    hdot: np.ndarray
+    qp_cost: np.ndarray
+    rank: np.ndarray
+    status: np.ndarray
+    total_time_us: np.ndarray
+    err_task: np.ndarray  # (N,) ‖e‖ of the whole task
+    err_ee: np.ndarray  # (N,) ‖e_ee‖ (pose: position and angle combined)
+    err_pos: np.ndarray  # (N,) ee position error, m
+    err_rot: np.ndarray  # (N,) ee angle error, rad
+    barrier_names: List[str]
+    h_final: np.ndarray
+    wall_time_s: float = 0.0
+    meta: Dict = field(default_factory=dict)
+
+
+def run_trajectory(
+    scenario: Scenario,
+    trajectory,
+    method: str = "proposed",
+    simulator: str = "pybullet",
+    steps: Optional[int] = None,
+    robot: Optional[RobotModel] = None,
+    on_step: Optional[Callable[[int], None]] = None,
+) -> RunLog:
+    """Run one trajectory (name or index) of a scenario with a method on a simulator."""
+    if method not in METHODS:
+        raise ValueError(f"unknown method {method!r}; choose from {sorted(METHODS)}")
+    traj = scenario.trajectory(trajectory)
+    robot = robot or make_robot(scenario)
+    q0 = np.asarray(traj.q0, dtype=float)
+    if q0.shape[0] != robot.nq:
+        raise ValueError(f"{scenario.name}/{traj.name}: q0 has {q0.shape[0]} entries, robot has {robot.nq} joints")
+    task = build_task(scenario, robot, q0)
+    sel = JointSelection.from_names(robot, scenario.locked_joints)
+    desired = desired_state(task, traj, robot, q0)
+    barriers = make_barriers(scenario.barriers_for(traj), task)
+    settings = rg.SafetyFilterSettings(
+        task_dim=task.dim,
+        joint_dim=sel.n_active,
+        mode=rg.feasibility_mode(METHODS[method]),
+        weight=None if scenario.weight is None else np.diag(np.asarray(scenario.weight, float)),
+        joint_velocity_limit=None if scenario.joint_velocity_limit is None else np.asarray(scenario.joint_velocity_limit, float),
+        dt=scenario.dt,
+    )
+    filt = rg.SafetyFilter(settings, barriers)
+    ee = next((t for t in task.tasks if isinstance(t, PoseTask)), task.tasks[0])
+    ee_sl = task.slice(ee.name)
+
+    N = scenario.steps if steps is None else int(steps)
+    m, n, nb = task.dim, robot.nq, len(barriers)
+    L = {k: np.zeros((N, m)) for k in ("x", "x_d", "u_nom", "u", "u_exec")}
+    q_log, qd_log = np.zeros((N, n)), np.zeros((N, n))
+    h_log, hd_log = np.zeros((N, nb)), np.zeros((N, nb))
+    cost, rank, status, ttime = np.zeros(N), np.zeros(N, int), np.zeros(N, int), np.zeros(N)
+    e_task, e_ee, e_pos, e_rot = np.zeros(N), np.zeros(N), np.zeros(N), np.zeros(N)
+    t0 = time.perf_counter()
+    with make_simulator(simulator, robot, scenario.dt, q0=q0) as sim:
+        for k in range(N):
+            tk = k * scenario.dt
+            q = sim.q()
+            x, J = task.evaluate(robot, q)
+            Jr = sel.reduce(J)
+            x_d, xdot_d = desired(tk)
+            u_nom = nominal_velocity(scenario, task, x, x_d, xdot_d)
+            out = filt.filter(Jr, x, u_nom)
+            qdot = sel.expand(np.asarray(out.qdot))
+            sim.step(qdot)
+            # log
+            e = task.error(x_d, x)
+            e_task[k] = np.linalg.norm(e)
+            if isinstance(ee, PoseTask):
+                xe, xde = x[ee_sl], x_d[ee_sl]
+                ep = xde[:3] - xe[:3]
+                er = ee.rotation_error(xde, xe)
+                e_pos[k], e_rot[k] = np.linalg.norm(ep), np.linalg.norm(er)
+                e_ee[k] = math.sqrt(e_pos[k] ** 2 + e_rot[k] ** 2)
+            else:
+                e_pos[k] = e_ee[k] = np.linalg.norm(e[ee_sl])
+            L["x"][k], L["x_d"][k], L["u_nom"][k] = x, x_d, u_nom
+            L["u"][k], L["u_exec"][k] = out.u, out.u_exec
+            q_log[k], qd_log[k] = q, qdot
+            if nb:
+                h_log[k], hd_log[k] = out.h, out.hdot
+            cost[k], rank[k], status[k], ttime[k] = out.qp_cost, out.rank, int(out.status.value), out.total_time_us
+            if on_step is not None:
+                on_step(k)
+        x_final = task.value(robot, sim.q())
+    h_final = np.array([_barrier_value(b, x_final) for b in barriers]) if barriers else np.zeros(0)
+    return RunLog(
+        scenario=scenario.name,
+        trajectory=traj.name,
+        method=method,
+        simulator=simulator,
+        dt=scenario.dt,
+        t=np.arange(N) * scenario.dt,
+        q=q_log,
+        qdot=qd_log,
+        h=h_log,
+        hdot=hd_log,
+        qp_cost=cost,
+        rank=rank,
+        status=status,
+        total_time_us=ttime,
+        err_task=e_task,
+        err_ee=e_ee,
+        err_pos=e_pos,
+        err_rot=e_rot,
+        barrier_names=[b.name or f"b{i}" for i, b in enumerate(scenario.barriers_for(traj))],
+        h_final=h_final,
+        wall_time_s=time.perf_counter() - t0,
+        meta={"task_dim": m, "joint_dim": sel.n_active, "locked": scenario.locked_joints},
+        **L,
+    )
+
+
+def _barrier_value(b, x: np.ndarray) -> float:
+    """Smallest h row of a barrier at task state x."""
+    h, _ = b.evaluate(np.asarray(x, dtype=float))
+    return float(np.min(h))
+
+
+def run_metrics(log: RunLog) -> Dict[str, float]:
+    """Table III metrics of one run (see module docstring)."""
+    nb = log.h.shape[1]
+    if nb:
+        hmin_step = log.h.min(axis=1)
+        viol = float(np.mean(hmin_step < 0.0))
+        min_h = float(min(hmin_step.min(), log.h_final.min()))
+    else:
+        viol, min_h = float("nan"), float("nan")
+    return {
+        "scenario": log.scenario,
+        "trajectory": log.trajectory,
+        "method": log.method,
+        "simulator": log.simulator,
+        "steps": int(log.t.size),
+        "violation_rate": viol,
+        "min_h": min_h,
+        "tracking_rms": float(np.sqrt(np.mean(log.err_ee**2))),
+        "task_rms": float(np.sqrt(np.mean(log.err_task**2))),
+        "position_rms": float(np.sqrt(np.mean(log.err_pos**2))),
+        "orientation_rms": float(np.sqrt(np.mean(log.err_rot**2))),
+        "qp_cost": float(np.mean(log.qp_cost)),
+        "max_u_mismatch": float(np.max(np.linalg.norm(log.u - log.u_exec, axis=1))),
+        "failures": int(np.sum(log.status < 0)),
+        "mean_filter_us": float(np.mean(log.total_time_us)),
+        "wall_time_s": float(log.wall_time_s),
+    }
+
+
+def save_run_csv(log: RunLog, path: Path) -> None:
+    """Per-step CSV: t, errors, h/ḣ per barrier, QP cost, rank, status, ‖u − u_exec‖, q, q̇."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    n = log.q.shape[1]
+    header = ["t", "err_ee", "err_pos", "err_rot", "err_task"]
+    header += [f"h_{nm}" for nm in log.barrier_names] + [f"hdot_{nm}" for nm in log.barrier_names]
+    header += ["qp_cost", "rank", "status", "u_mismatch", "filter_us"]
+    header += [f"q{i + 1}" for i in range(n)] + [f"qdot{i + 1}" for i in range(n)]
+    mism = np.linalg.norm(log.u - log.u_exec, axis=1)
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(header)
+        for k in range(log.t.size):
+            row = [f"{log.t[k]:.4f}", f"{log.err_ee[k]:.6e}", f"{log.err_pos[k]:.6e}", f"{log.err_rot[k]:.6e}", f"{log.err_task[k]:.6e}"]
+            row += [f"{v:.6e}" for v in log.h[k]] + [f"{v:.6e}" for v in log.hdot[k]]
+            row += [f"{log.qp_cost[k]:.6e}", int(log.rank[k]), int(log.status[k]), f"{mism[k]:.6e}", f"{log.total_time_us[k]:.2f}"]
+            row += [f"{v:.6f}" for v in log.q[k]] + [f"{v:.6f}" for v in log.qdot[k]]
+            w.writerow(row)
