@@ -1,0 +1,527 @@
+"""``rangeguard reproduce``: the paper's Examples 1–2 and Panda scenarios S1–S3 end to end.
+
+Writes to the output folder (default ``results/``):
+
+* ``table3.md`` / ``table3.csv``  Table III (one row per scenario × method × simulator) beside
+  the paper's numbers; ``runs.csv`` the per-run metrics;
+* ``runs/<simulator>/<scenario>_<trajectory>_<method>.csv`` per-step logs;
+* ``fig5_S1.png``, ``fig6_S2.png``, ``fig7_S3.png`` (PyBullet; ``*_kinematic.png`` for the
+  kinematic simulator): mean over the four trajectories, interquartile band, and for barriers
+  the minimum across trajectories dotted. Figures are drawn from the saved CSV logs only;
+* ``example1.json``, ``example2.json``, ``example2.png``;
+* ``config.json`` (arguments and the scenario files used) and ``report.md``.
+
+Wire-up for the CLI: ``add_reproduce_arguments(parser)`` and ``run_reproduce(args) -> int``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import platform
+import shutil
+import sys
+import time
+from pathlib import Path
+from typing import Dict, List, Optional, Sequence
+
+import numpy as np
+
+__all__ = ["add_reproduce_arguments", "run_reproduce", "PAPER_TABLE3", "main"]
+
+#: Table III of the paper (averages over the four trajectories).
+PAPER_TABLE3 = {
+    ("S1", "baseline"): {"violation_rate": 0.0, "tracking_rms": 0.1171, "qp_cost": 4.5963e-06},
+    ("S1", "proposed"): {"violation_rate": 0.0, "tracking_rms": 0.1171, "qp_cost": 2.2572e-03},
+    ("S2", "baseline"): {"violation_rate": 0.2537, "tracking_rms": 0.2914, "qp_cost": 1.2045e-02},
+    ("S2", "proposed"): {"violation_rate": 0.0, "tracking_rms": 0.2914, "qp_cost": 1.5519e-02},
+    ("S3", "baseline"): {"violation_rate": 0.2470, "tracking_rms": 0.3569, "qp_cost": 7.3275e-04},
+    ("S3", "proposed"): {"violation_rate": 0.0, "tracking_rms": 0.0856, "qp_cost": 1.7961e-02},
+}
+
+DEFAULT_SCENARIOS = ["S1", "S2", "S3"]
+DEFAULT_METHODS = ["baseline", "proposed"]
+SIMULATOR_CHOICES = ["pybullet", "kinematic"]
+#: supplementary tolerance for "violations deeper than numerical/sample-and-hold noise", in units of h (m)
+VIOLATION_TOL = 1e-4
+FIGURE_NAMES = {"S1": "fig5_S1", "S2": "fig6_S2", "S3": "fig7_S3"}
+
+
+def _csv_list(text: str) -> List[str]:
+    return [v.strip() for v in text.split(",") if v.strip()]
+
+
+def add_reproduce_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
+    """Options of ``rangeguard reproduce`` (documented in --help)."""
+    parser.description = (
+        "Reproduce the paper end to end: Example 1, Example 2 (Fig. 3) and the Panda scenarios S1-S3 "
+        "(Table III, Figs. 5-7) with the baseline (feasibility mode none, executed through qdot = J^+ u_hat) "
+        "and the proposed filter (feasibility enforced, mode range_space). Writes tables, figures, per-run "
+        "CSV logs and report.md to --out."
+    )
+    parser.add_argument("--scenarios", type=_csv_list, default=list(DEFAULT_SCENARIOS),
+                        help="comma-separated scenario names or JSON paths (default S1,S2,S3; names are looked up "
+                             "in $RANGEGUARD_SCENARIOS, ./scenarios and the package's scenarios)")
+    parser.add_argument("--simulator", choices=SIMULATOR_CHOICES + ["all"], default="all",
+                        help="pybullet (physics, velocity control), kinematic (q += dt*qdot) or all (default: all; "
+                             "Table III's headline rows are PyBullet's, as in the paper)")
+    parser.add_argument("--method", type=_csv_list, default=list(DEFAULT_METHODS),
+                        help="comma-separated methods: baseline, proposed, nullspace_pair, equality "
+                             "(default baseline,proposed)")
+    parser.add_argument("--trajectories", type=_csv_list, default=None,
+                        help="comma-separated trajectory names to run (default: all four of each scenario)")
+    parser.add_argument("--steps", type=int, default=None,
+                        help="override the number of control steps per run (default: duration/dt of each scenario)")
+    parser.add_argument("--out", default="results", help="output folder (default results/)")
+    parser.add_argument("--skip-examples", action="store_true", help="do not run Examples 1 and 2")
+    parser.add_argument("--no-figures", action="store_true", help="do not draw the PNG figures")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    return parser
+
+
+# ---------------------------------------------------------------------- aggregation
+def _nanmean(v: Sequence[float]) -> float:
+    a = np.asarray(v, dtype=float)
+    return float(np.mean(a)) if a.size and not np.all(np.isnan(a)) else float("nan")
+
+
+def aggregate(rows: List[Dict]) -> List[Dict]:
+    """Table III rows: mean over trajectories per (scenario, method, simulator)."""
+    keys = []
+    for r in rows:
+        k = (r["scenario"], r["method"], r["simulator"])
+        if k not in keys:
+            keys.append(k)
+    out = []
+    for sc, me, si in keys:
+        rs = [r for r in rows if (r["scenario"], r["method"], r["simulator"]) == (sc, me, si)]
+        has_cbf = not all(math.isnan(r["violation_rate"]) for r in rs)
+        paper = PAPER_TABLE3.get((sc, me), {})
+        out.append({
+            "scenario": sc,
+            "method": me,
+            "simulator": si,
+            "runs": len(rs),
+            "violation_rate": _nanmean([r["violation_rate"] for r in rs]) if has_cbf else 0.0,
+            "has_cbf": has_cbf,
+            "runs_violating": sum(1 for r in rs if r["violation_rate"] > 0) if has_cbf else 0,
+            "violation_rate_tol": _nanmean([r["violation_rate_tol"] for r in rs]) if has_cbf else 0.0,
+            "runs_violating_tol": sum(1 for r in rs if r["violation_rate_tol"] > 0) if has_cbf else 0,
+            "min_h": float(np.nanmin([r["min_h"] for r in rs])) if has_cbf else float("nan"),
+            "tracking_rms": _nanmean([r["tracking_rms"] for r in rs]),
+            "task_rms": _nanmean([r["task_rms"] for r in rs]),
+            "qp_cost": _nanmean([r["qp_cost"] for r in rs]),
+            "max_u_mismatch": float(np.max([r["max_u_mismatch"] for r in rs])),
+            "failures": int(sum(r["failures"] for r in rs)),
+            "paper_violation_rate": paper.get("violation_rate", float("nan")),
+            "paper_tracking_rms": paper.get("tracking_rms", float("nan")),
+            "paper_qp_cost": paper.get("qp_cost", float("nan")),
+        })
+    return out
+
+
+def _pct(v: float) -> str:
+    return "–" if v is None or (isinstance(v, float) and math.isnan(v)) else f"{100 * v:.2f}%"
+
+
+def _g(v: float, fmt: str) -> str:
+    return "–" if v is None or (isinstance(v, float) and math.isnan(v)) else format(v, fmt)
+
+
+def table3_markdown(table: List[Dict]) -> str:
+    lines = [
+        "| scenario | method | simulator | violation rate (h<0) | runs with h<0 | violation rate (h<−1e-4) | min h | tracking RMS | QP cost "
+        "| paper: violation | paper: tracking | paper: QP cost |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in table:
+        v = _pct(r["violation_rate"]) if r["has_cbf"] else "0.00% (no CBF)"
+        vt = _pct(r["violation_rate_tol"]) if r["has_cbf"] else "–"
+        nv = f"{r['runs_violating']}/{r['runs']}" if r["has_cbf"] else "–"
+        lines.append(
+            f"| {r['scenario']} | {r['method']} | {r['simulator']} | {v} | {nv} | {vt} | {_g(r['min_h'], '+.3e')} "
+            f"| {_g(r['tracking_rms'], '.4f')} | {_g(r['qp_cost'], '.4e')} | {_pct(r['paper_violation_rate'])} "
+            f"| {_g(r['paper_tracking_rms'], '.4f')} | {_g(r['paper_qp_cost'], '.4e')} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def _write_csv(path: Path, rows: List[Dict], columns: Sequence[str]) -> None:
+    with open(path, "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(columns), extrasaction="ignore")
+        w.writeheader()
+        for r in rows:
+            w.writerow({k: r.get(k) for k in columns})
+
+
+TABLE_COLUMNS = ["scenario", "method", "simulator", "runs", "violation_rate", "runs_violating", "violation_rate_tol",
+                 "runs_violating_tol", "min_h", "tracking_rms", "task_rms", "qp_cost", "max_u_mismatch", "failures",
+                 "paper_violation_rate", "paper_tracking_rms", "paper_qp_cost"]
+RUN_COLUMNS = ["scenario", "trajectory", "method", "simulator", "steps", "violation_rate", "violation_rate_tol", "min_h",
+               "tracking_rms", "task_rms", "position_rms", "orientation_rms", "qp_cost", "max_u_mismatch", "failures",
+               "mean_filter_us", "wall_time_s", "log"]
+
+
+# ---------------------------------------------------------------------- claims
+def check_claims(table: List[Dict], rows: List[Dict], simulator: str) -> List[Dict]:
+    """The issue's four claims, evaluated on one simulator's rows. Each: claim, held (bool/None), measured."""
+    T = {(r["scenario"], r["method"]): r for r in table if r["simulator"] == simulator}
+    R = [r for r in rows if r["simulator"] == simulator]
+    claims = []
+
+    prop = [r for r in R if r["method"] == "proposed" and not math.isnan(r["violation_rate"])]
+    prop_all = [r for r in R if r["method"] == "proposed"]
+    if prop_all:
+        strict = all(r["violation_rate"] == 0.0 and r["min_h"] > 0 for r in prop)
+        tol = all(r["violation_rate_tol"] == 0.0 for r in prop)
+        worst = min((r["min_h"] for r in prop), default=float("nan"))
+        nviol = sum(1 for r in prop if r["violation_rate"] > 0)
+        claims.append({
+            "claim": f"Proposed filter: 0.00% violations and min h > 0 in all {len(prop_all)} runs "
+                     f"({len(prop)} with barriers)",
+            "held": strict,
+            "measured": (f"{nviol}/{len(prop)} barrier runs have some step with h < 0; worst min h = {worst:+.2e} "
+                         f"(m); steps with h < −{VIOLATION_TOL:g}: {'none' if tol else 'some'}"),
+        })
+    for sc, need in (("S2", 4), ("S3", 2)):
+        b = [r for r in R if r["scenario"] == sc and r["method"] == "baseline"]
+        if b:
+            n = sum(1 for r in b if r["violation_rate"] > 0)
+            nt = sum(1 for r in b if r["violation_rate_tol"] > 0)
+            claims.append({
+                "claim": f"Baseline violates the barrier in {'all four' if need == 4 else 'at least two of the four'} {sc} runs",
+                "held": n >= min(need, len(b)),
+                "measured": f"{n}/{len(b)} runs with h < 0 ({nt}/{len(b)} deeper than {VIOLATION_TOL:g}); "
+                            f"mean violation rate {_pct(T[(sc, 'baseline')]['violation_rate'])}",
+            })
+    if ("S1", "baseline") in T and ("S1", "proposed") in T:
+        a, b = T[("S1", "baseline")]["tracking_rms"], T[("S1", "proposed")]["tracking_rms"]
+        claims.append({
+            "claim": "S1: both methods' RMS tracking errors equal to 3 significant digits",
+            "held": f"{a:.3g}" == f"{b:.3g}",
+            "measured": f"baseline {a:.6f}, proposed {b:.6f}",
+        })
+    if ("S3", "baseline") in T and ("S3", "proposed") in T:
+        a, b = T[("S3", "baseline")]["tracking_rms"], T[("S3", "proposed")]["tracking_rms"]
+        claims.append({
+            "claim": "S3: proposed tracking error clearly below the baseline's",
+            "held": b < 0.9 * a,
+            "measured": f"baseline {a:.4f}, proposed {b:.4f} (ratio {b / a:.2f}; 'clearly' taken as < 0.9)",
+        })
+    return claims
+
+
+# ---------------------------------------------------------------------- figures (from saved CSV logs)
+def _read_log(path: Path) -> Dict[str, np.ndarray]:
+    with open(path) as fh:
+        r = csv.reader(fh)
+        header = next(r)
+        data = np.array([[float(v) for v in row] for row in r])
+    return {h: data[:, i] for i, h in enumerate(header)}
+
+
+def draw_scenario_figure(scenario: str, logs: Dict[str, List[Path]], path: Path, title: str) -> None:
+    """Figs. 5–7 style: (a) barrier (if any), (b) tracking error; mean, IQR band, min dotted."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    colors = {"baseline": "tab:red", "proposed": "tab:blue", "nullspace_pair": "tab:green", "equality": "tab:purple"}
+    labels = {"baseline": "w/o feasibility (baseline)", "proposed": "w/ feasibility (proposed)"}
+    data = {m: [_read_log(p) for p in ps] for m, ps in logs.items() if ps}
+    has_h = any(any(k.startswith("h_") for k in d[0]) for d in data.values())
+    fig, axes = plt.subplots(1, 2 if has_h else 1, figsize=(11 if has_h else 6, 3.8), squeeze=False)
+    axes = axes[0]
+    for m, ds in data.items():
+        n = min(len(d["t"]) for d in ds)
+        t = ds[0]["t"][:n]
+        c = colors.get(m, None)
+        series = [("err_ee", axes[-1])]
+        if has_h:
+            series.insert(0, ("h", axes[0]))
+        for key, ax in series:
+            if key == "h":
+                Y = np.array([np.min(np.column_stack([d[k][:n] for k in d if k.startswith("h_")]), axis=1) for d in ds])
+            else:
+                Y = np.array([d[key][:n] for d in ds])
+            ax.plot(t, Y.mean(axis=0), color=c, lw=1.6, label=labels.get(m, m) + " mean")
+            q1, q3 = np.percentile(Y, [25, 75], axis=0)
+            ax.fill_between(t, q1, q3, color=c, alpha=0.2, lw=0)
+            if key == "h":
+                ax.plot(t, Y.min(axis=0), color=c, lw=1.2, ls=":", label=labels.get(m, m) + " min over trajectories")
+    if has_h:
+        axes[0].axhline(0.0, color="k", lw=0.8)
+        axes[0].set(xlabel="time [s]", ylabel="h (m)", title="(a) barrier value")
+        axes[0].legend(fontsize=7)
+    axes[-1].set(xlabel="time [s]", ylabel="‖e_ee‖ (m, rad)", title=("(b) " if has_h else "") + "end-effector tracking error")
+    axes[-1].legend(fontsize=7)
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=130)
+    plt.close(fig)
+
+
+def draw_barrier_zoom(scenario: str, logs: Dict[str, List[Path]], path: Path, title: str) -> None:
+    """Barrier minimum across trajectories on a symmetric-log axis (shows µm-level dips)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    colors = {"baseline": "tab:red", "proposed": "tab:blue", "nullspace_pair": "tab:green", "equality": "tab:purple"}
+    fig, ax = plt.subplots(figsize=(6, 3.6))
+    for m, ps in logs.items():
+        ds = [_read_log(p) for p in ps]
+        n = min(len(d["t"]) for d in ds)
+        Y = np.array([np.min(np.column_stack([d[k][:n] for k in d if k.startswith("h_")]), axis=1) for d in ds])
+        ax.plot(ds[0]["t"][:n], Y.min(axis=0), color=colors.get(m), lw=1.0, label=f"{m}: min over trajectories")
+    ax.set_yscale("symlog", linthresh=1e-7)
+    ax.axhline(0.0, color="k", lw=0.8)
+    ax.set(xlabel="time [s]", ylabel="min h (m), symlog", title=title)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=130)
+    plt.close(fig)
+
+
+# ---------------------------------------------------------------------- report
+def _claims_md(claims: List[Dict]) -> str:
+    out = ["| claim | held? | measured |", "|---|---|---|"]
+    for c in claims:
+        out.append(f"| {c['claim']} | {'yes' if c['held'] else '**no**'} | {c['measured']} |")
+    return "\n".join(out) + "\n"
+
+
+def write_report(out: Path, table: List[Dict], rows: List[Dict], claims: Dict[str, List[Dict]], figures: List[str],
+                 examples: Dict, scenarios, args, elapsed_s: float) -> None:
+    lines = ["# rangeguard reproduce — report", ""]
+    lines.append(f"Command: `rangeguard reproduce {' '.join(sys.argv[2:]) if sys.argv[1:2] == ['reproduce'] else ''}`".rstrip())
+    lines.append(f"Run time {elapsed_s:.1f} s on {platform.machine()} / Python {platform.python_version()}; "
+                 f"scenarios: {', '.join(f'{s.name} ({Path(s.path).name})' for s in scenarios)}.")
+    lines.append("")
+    if examples:
+        lines.append("## Examples 1 and 2")
+        e1 = examples.get("example1")
+        if e1:
+            b, p = e1["baseline"], e1["proposed"]
+            lines.append(f"Example 1: baseline û = {np.round(b['u'], 4).tolist()}, executed u_exec = "
+                         f"{np.round(b['u_exec'], 4).tolist()}, CBF margin after execution {b['cbf_margin_executed']:+.3f} "
+                         f"({'satisfied' if b['barrier_satisfied_executed'] else 'violated'}); proposed u* = "
+                         f"{np.round(p['u'], 4).tolist()}, margin {p['cbf_margin_executed']:+.3f} "
+                         f"({'satisfied' if p['barrier_satisfied_executed'] else 'violated'}). Paper: û = (0, 1) → "
+                         "u_exec = (−0.5, 0.5) violates; u* = (−0.1, 0.1). Data: [example1.json](example1.json).")
+        e2 = examples.get("example2")
+        if e2:
+            parts = ", ".join(f"κ = {r['kappa']:g}: min h = {r['min_h']:+.4f} ({'safe' if r['safe'] else 'violated'})" for r in e2["runs"])
+            lines.append("")
+            lines.append(f"Example 2 (Δt = {e2['dt']:g} s, 1/Δt = {e2['bound']:g}): {parts}. Paper: safe for κ ≤ 20, "
+                         "violations for κ = 25, 40. Figure: [example2.png](example2.png), data: [example2.json](example2.json).")
+        lines.append("")
+    lines.append("## Table III")
+    lines.append("")
+    lines.append("Means over the four trajectories of each scenario; `min h` is the minimum over all four runs; "
+                 "`runs with h<0` counts runs with at least one step with h < 0. The violation rate is the "
+                 "fraction of steps with h < 0 (strict, as in the paper); the column `h<−1e-4` counts only "
+                 "steps deeper than 0.1 mm, to separate sample-and-hold/numerical dips from real violations. "
+                 "Tracking RMS is √mean‖e_ee‖² of the end-effector pose error (position in m and angle in rad "
+                 "combined). Paper numbers are from its PyBullet runs. CSV: [table3.csv](table3.csv), per run: "
+                 "[runs.csv](runs.csv), per step: `runs/<simulator>/*.csv`.")
+    lines.append("")
+    lines.append(table3_markdown(table))
+    lines.append("## Claims")
+    lines.append("")
+    for sim, cl in claims.items():
+        lines.append(f"### {sim}")
+        lines.append("")
+        lines.append(_claims_md(cl))
+    lines.append("## Figures")
+    lines.append("")
+    for f in figures:
+        lines.append(f"![{f}]({f})")
+        lines.append("")
+    lines.append("## Reading")
+    lines.append("")
+    lines.extend(_reading(table, rows, claims))
+    lines.append("")
+    lines.append("Scenario design, task coordinates, gains and Δt: docs/panda_experiments.md. "
+                 "Configuration of this run: [config.json](config.json).")
+    (out / "report.md").write_text("\n".join(lines) + "\n")
+
+
+def _reading(table: List[Dict], rows: List[Dict], claims: Dict[str, List[Dict]]) -> List[str]:
+    """A short, number-driven reading of the outcome."""
+    T = {(r["scenario"], r["method"], r["simulator"]): r for r in table}
+    sims = sorted({r["simulator"] for r in table}, key=lambda s: SIMULATOR_CHOICES.index(s) if s in SIMULATOR_CHOICES else 9)
+    out = []
+    for sim in sims:
+        cl = claims.get(sim, [])
+        held = sum(1 for c in cl if c["held"])
+        out.append(f"- **{sim}**: {held} of {len(cl)} claims held as stated.")
+    prop_rows = [r for r in rows if r["method"] == "proposed" and not math.isnan(r["violation_rate"])]
+    if prop_rows:
+        worst = min(r["min_h"] for r in prop_rows)
+        deep = sum(1 for r in prop_rows if r["violation_rate_tol"] > 0)
+        if worst >= 0:
+            out.append(f"- Proposed filter: h ≥ 0 at every step of every barrier run (worst {worst:+.2e} m).")
+        elif deep == 0:
+            out.append(
+                f"- Proposed filter: the worst barrier value over all runs is {worst:+.2e} m and no step goes below "
+                f"−{VIOLATION_TOL:g} m: the dips below zero are micrometre-level and happen while sliding along an "
+                "active wall. The CBF row bounds only the first-order change, ḣ Δt ≥ −κ h Δt; over one sample the "
+                "task map x(q) is nonlinear (second-order term ½ Δt² q̇ᵀ∇²(nᵀp)q̇), and in PyBullet the motors "
+                "track q̇ only approximately, so h settles at a small negative value of order Δt instead of exactly "
+                "0. With the strict h < 0 count of the paper the 0.00% claim therefore does not hold; with a "
+                f"{VIOLATION_TOL:g} m tolerance (or a small safety margin in the wall) it does."
+            )
+        else:
+            out.append(f"- Proposed filter: {deep} run(s) go below −{VIOLATION_TOL:g} m (worst {worst:+.2e} m): a real "
+                       "violation that needs investigation (see the per-run logs).")
+    base_rows = [r for r in rows if r["method"] == "baseline" and not math.isnan(r["violation_rate"])]
+    if base_rows:
+        worst = min(r["min_h"] for r in base_rows)
+        per = ", ".join(f"{r['scenario']}/{r['trajectory']} ({r['simulator'][0]}): {100 * r['violation_rate']:.1f}%"
+                        for r in base_rows if r["violation_rate"] > 0)
+        clean = [f"{r['scenario']}/{r['trajectory']} ({r['simulator'][0]})" for r in base_rows if r["violation_rate"] == 0]
+        out.append(
+            f"- Baseline: violations down to h = {worst:+.2e} m, i.e. millimetres to centimetres, in: {per or 'none'}. "
+            + (f"No violation in {', '.join(clean)}: " if clean else "")
+            + ("when the wall row is active, û = u_nom + λñ and the executed ḣ differs from the certified one by "
+               "ñᵀ(P − I)u_nom − λ(1 − ñᵀPñ); the second term always pushes into the wall, the first has either "
+               "sign, so whether pseudoinverse execution breaks the barrier depends on where the nominal's "
+               "infeasible part points. It is not guaranteed to happen on every trajectory." if clean else "")
+        )
+    for sim in sims:
+        b, p = T.get(("S1", "baseline", sim)), T.get(("S1", "proposed", sim))
+        if b and p:
+            out.append(f"- S1 ({sim}): tracking {b['tracking_rms']:.6f} vs {p['tracking_rms']:.6f}; without an active "
+                       "constraint both execute q̇ = J†u_nom exactly (u* = P u_nom), so they coincide; the QP cost "
+                       f"differs ({b['qp_cost']:.2e} vs {p['qp_cost']:.2e}) because the proposed one measures the "
+                       "distance from u_nom to range(J).")
+        b, p = T.get(("S3", "baseline", sim)), T.get(("S3", "proposed", sim))
+        if b and p:
+            better = p["tracking_rms"] < b["tracking_rms"]
+            out.append(
+                f"- S3 ({sim}): end-effector tracking {b['tracking_rms']:.4f} (baseline) vs {p['tracking_rms']:.4f} "
+                f"(proposed). " + ("The proposed filter tracks better here." if better else
+                "The proposed filter tracks *worse*: in our S3 the elbow wall really stops link 4, which costs "
+                "end-effector accuracy, while the baseline only pretends to respect the wall (its link 4 goes "
+                f"through it, min h = {b['min_h']:+.3f} m) and so keeps more freedom for the end effector. We "
+                "could not reproduce the paper's tracking gain (0.3569 → 0.0856); the paper does not give its "
+                "link-4 targets or wall geometry, and we did not tune ours toward that number.")
+            )
+    return out
+
+
+# ---------------------------------------------------------------------- main
+def run_reproduce(args: argparse.Namespace) -> int:
+    """Run the pipeline with parsed arguments; returns a process exit code."""
+    from tqdm import tqdm
+
+    from rangeguard.experiments.panda import METHODS, make_robot, run_metrics, run_trajectory, save_run_csv
+    from rangeguard.scenarios import load_scenario
+
+    t_start = time.perf_counter()
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    for m in args.method:
+        if m not in METHODS:
+            raise ValueError(f"unknown method {m!r}; choose from {sorted(METHODS)}")
+    sims = SIMULATOR_CHOICES if args.simulator == "all" else [args.simulator]
+    scenarios = [load_scenario(s) for s in args.scenarios]
+    if args.steps is not None and args.steps < 1:
+        raise ValueError("--steps must be >= 1")
+
+    # ---- Examples 1 and 2 (functions of rangeguard.experiments.examples)
+    examples = {}
+    if not args.skip_examples:
+        from rangeguard.experiments.examples import example1_result, example2_runs, save_example2_figure
+
+        examples["example1"] = example1_result()
+        (out / "example1.json").write_text(json.dumps(examples["example1"], indent=1))
+        e2 = example2_runs(kappas=(1.0, 15.0, 25.0, 40.0), dt=0.05, radius=0.20, delta=0.02, steps=60)
+        examples["example2"] = e2
+        (out / "example2.json").write_text(json.dumps(e2, indent=1))
+        save_example2_figure(e2, out / "example2.png")
+
+    # ---- Panda scenarios
+    jobs = []
+    for sc in scenarios:
+        trajs = [t.name for t in sc.trajectories]
+        if args.trajectories:
+            trajs = [t for t in trajs if t in args.trajectories]
+        for sim in sims:
+            for m in args.method:
+                for tr in trajs:
+                    jobs.append((sc, tr, m, sim))
+    total_steps = sum((args.steps or sc.steps) for sc, *_ in jobs)
+    bar = tqdm(total=total_steps, unit="step", desc="reproduce", disable=args.quiet, dynamic_ncols=True, mininterval=0.5)
+    rows: List[Dict] = []
+    logs: Dict = {}
+    robots = {}
+    for sc, tr, m, sim in jobs:
+        bar.set_postfix_str(f"{sc.name}/{tr}/{m}/{sim}")
+        robot = robots.setdefault(sc.name, make_robot(sc))
+        counter = [0]
+
+        def tick(k, counter=counter):
+            if (k + 1) % 100 == 0:
+                bar.update(100)
+                counter[0] += 100
+
+        log = run_trajectory(sc, tr, m, sim, steps=args.steps, robot=robot, on_step=tick)
+        bar.update(log.t.size - counter[0])
+        rel = Path("runs") / sim / f"{sc.name}_{tr}_{m}.csv"
+        save_run_csv(log, out / rel)
+        met = run_metrics(log)
+        nb = log.h.shape[1]
+        met["violation_rate_tol"] = float(np.mean(log.h.min(axis=1) < -VIOLATION_TOL)) if nb else float("nan")
+        met["log"] = str(rel)
+        rows.append(met)
+        logs.setdefault((sc.name, sim), {}).setdefault(m, []).append(out / rel)
+    bar.close()
+
+    table = aggregate(rows)
+    _write_csv(out / "runs.csv", rows, RUN_COLUMNS)
+    _write_csv(out / "table3.csv", table, TABLE_COLUMNS)
+    (out / "table3.md").write_text("# Table III (reproduced)\n\n" + table3_markdown(table))
+
+    figures = []
+    if not args.no_figures:
+        for (scn, sim), lg in logs.items():
+            base = FIGURE_NAMES.get(scn, f"fig_{scn}")
+            name = f"{base}.png" if sim == "pybullet" else f"{base}_{sim}.png"
+            draw_scenario_figure(scn, lg, out / name, f"{scn} ({sim}): mean over trajectories, IQR band")
+            figures.append(name)
+            if any(r["has_cbf"] for r in table if r["scenario"] == scn and r["simulator"] == sim):
+                zname = name.replace(".png", "_barrier_symlog.png")
+                draw_barrier_zoom(scn, lg, out / zname, f"{scn} ({sim}): barrier minimum, symlog")
+                figures.append(zname)
+        if examples.get("example2"):
+            figures.append("example2.png")
+
+    claims = {sim: check_claims(table, rows, sim) for sim in sims}
+    cfg = {"args": {k: v for k, v in vars(args).items() if k != "func"},
+           "scenarios": {s.name: s.raw for s in scenarios}, "violation_tol": VIOLATION_TOL}
+    (out / "config.json").write_text(json.dumps(cfg, indent=1, default=str))
+    elapsed = time.perf_counter() - t_start
+    write_report(out, table, rows, claims, figures, examples, scenarios, args, elapsed)
+
+    if not args.quiet:
+        print(table3_markdown(table))
+        for sim, cl in claims.items():
+            for c in cl:
+                print(f"[{sim}] {'HELD' if c['held'] else 'NOT HELD'}: {c['claim']} — {c['measured']}")
+        print(f"wrote {out / 'report.md'} ({elapsed:.1f} s)")
+    return 0
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    parser = add_reproduce_arguments(argparse.ArgumentParser(prog="rangeguard reproduce"))
+    return run_reproduce(parser.parse_args(argv))
+
+
+if __name__ == "__main__":
+    sys.exit(main())
