@@ -1,1 +1,565 @@
-// (being written)
+// Dense strictly convex QP: dual active-set method of Goldfarb and Idnani (1983).
+//
+// Notation (internal). Every constraint is handled in the ">=" form  n^T x >= b  with a unit
+// normal n (the row scaled by 1/||row||):
+//   A_eq row i            n = +a_i/|a_i|, b = b_eq_i/|a_i|         (equality, always active)
+//   C row j with l = u    n = +c_j/|c_j|, b = l_j/|c_j|            (equality, always active)
+//   C row j, lower side   n = +c_j/|c_j|, b = l_j/|c_j|            side = +1
+//   C row j, upper side   n = -c_j/|c_j|, b = -u_j/|c_j|           side = -1
+// Internal stationarity is  H x + g = sum_k mult_k n_k  with mult_k >= 0 for inequalities, so the
+// multiplier of the original row (convention H x + g + A_eq^T y + C^T z = 0) is -side*mult/|row|.
+//
+// Factorizations. H = L L^T, J = L^-T. With the q active normals N (columns), J^T N = Q [R; 0]
+// is kept by Givens rotations applied to J itself (J <- J Q), so that J^T N = [R; 0]. Split
+// J = [J1 J2] (q and n-q columns). For a candidate normal n+ with d = J^T n+:
+//   primal step direction  z = J2 d2      (H^-1-projected onto the null space of the active normals)
+//   dual step direction    r = R^-1 d1    (n+ = N r + H z)
+// Adding a constraint rotates d2 onto its first entry (O(n(n-q))); dropping one restores R from
+// Hessenberg to triangular form (O(n q)). No O(n^3) work happens after the initial factorization.
+#include "rangeguard/qp.hpp"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <limits>
+#include <sstream>
+#include <stdexcept>
+#include <string>
+
+namespace rangeguard {
+namespace {
+
+constexpr double kInf = std::numeric_limits<double>::infinity();
+/// n+ counts as linearly dependent on the active normals when ||J2^T n+|| <= kDependenceTol ||J^T n+||,
+/// i.e. when the H^-1-metric sine between n+ and the span of the active normals is below this.
+constexpr double kDependenceTol = 1e-10;
+/// Entries of the dual step r at or below kDualStepTol * max|r| are treated as zero (no blocking).
+constexpr double kDualStepTol = 1e-12;
+
+enum RowKind : int { kIgnored = 0, kEquality = 1, kInequality = 2 };
+
+inline void givens(double a, double b, double& c, double& s, double& h) noexcept {
+  // Plain sqrt instead of std::hypot: several times faster, and the entries here (entries of
+  // J = L^-T Q and of J^T n with |n| = 1) are far from overflow.
+  h = std::sqrt(a * a + b * b);
+  c = a / h;
+  s = b / h;
+}
+
+// Rotates columns j0 and j1 of the top n rows of M: col0 <- c col0 + s col1, col1 <- -s col0 + c col1.
+inline void rotate_columns(Eigen::MatrixXd& M, int n, int j0, int j1, double c, double s) noexcept {
+  double* p = M.col(j0).data();
+  double* q = M.col(j1).data();
+  for (int i = 0; i < n; ++i) {
+    const double a = p[i], b = q[i];
+    p[i] = c * a + s * b;
+    q[i] = -s * a + c * b;
+  }
+}
+
+// x * 0 is 0 for finite x and NaN for +-inf and NaN, so the sum is 0 exactly when all entries are
+// finite. Column-wise reductions vectorize, unlike an early-exit loop over std::isfinite.
+template <typename Derived>
+bool all_finite(const Eigen::DenseBase<Derived>& m) noexcept {
+  double acc = 0.0;
+  for (Eigen::Index j = 0; j < m.cols(); ++j) acc += (m.derived().col(j).array() * 0.0).sum();
+  return acc == 0.0;
+}
+
+std::string describe(double v) {
+  std::ostringstream os;
+  os << v;
+  return os.str();
+}
+
+}  // namespace
+
+// ------------------------------------------------------------------------------------------------
+// Settings and result
+
+void QpSettings::validate() const {
+  if (max_iterations < 0)
+    throw std::invalid_argument("QpSettings::max_iterations must be >= 0 (0 = automatic), got " +
+                                std::to_string(max_iterations));
+  if (!(std::isfinite(feasibility_tolerance) && feasibility_tolerance > 0.0))
+    throw std::invalid_argument("QpSettings::feasibility_tolerance must be finite and > 0, got " +
+                                describe(feasibility_tolerance));
+  if (!(std::isfinite(pd_tolerance) && pd_tolerance > 0.0 && pd_tolerance < 1.0))
+    throw std::invalid_argument("QpSettings::pd_tolerance must be in (0, 1), got " + describe(pd_tolerance));
+}
+
+QpResult::QpResult(int max_variables, int max_equalities, int max_inequalities) {
+  if (max_variables < 0 || max_equalities < 0 || max_inequalities < 0)
+    throw std::invalid_argument("QpResult: maximum sizes must be >= 0, got (" + std::to_string(max_variables) +
+                                ", " + std::to_string(max_equalities) + ", " + std::to_string(max_inequalities) +
+                                ")");
+  x_ = Eigen::VectorXd::Zero(max_variables);
+  y_eq_ = Eigen::VectorXd::Zero(max_equalities);
+  z_ = Eigen::VectorXd::Zero(max_inequalities);
+  active_ = Eigen::VectorXi::Zero(max_inequalities);
+}
+
+// ------------------------------------------------------------------------------------------------
+// Solver
+
+QpSolver::QpSolver(int max_variables, int max_equalities, int max_inequalities, QpSettings settings)
+    : settings_(settings), max_n_(max_variables), max_eq_(max_equalities), max_in_(max_inequalities) {
+  if (max_variables < 0 || max_equalities < 0 || max_inequalities < 0)
+    throw std::invalid_argument("QpSolver: maximum sizes must be >= 0, got (" + std::to_string(max_variables) +
+                                ", " + std::to_string(max_equalities) + ", " + std::to_string(max_inequalities) +
+                                ")");
+  settings_.validate();
+  const int n = max_n_;
+  L_ = Eigen::MatrixXd::Zero(n, n);
+  J_ = Eigen::MatrixXd::Zero(n, n);
+  R_ = Eigen::MatrixXd::Zero(n, n);
+  x_ = Eigen::VectorXd::Zero(n);
+  d_ = Eigen::VectorXd::Zero(n);
+  step_ = Eigen::VectorXd::Zero(n);
+  r_ = Eigen::VectorXd::Zero(n);
+  normal_ = Eigen::VectorXd::Zero(n);
+  mult_ = Eigen::VectorXd::Zero(n);
+  row_norm_ = Eigen::VectorXd::Zero(max_eq_ + max_in_);
+  inv_norm_ = Eigen::VectorXd::Zero(max_eq_ + max_in_);
+  lo_scaled_ = Eigen::VectorXd::Zero(max_in_);
+  hi_scaled_ = Eigen::VectorXd::Zero(max_in_);
+  cx_ = Eigen::VectorXd::Zero(max_in_);
+  active_id_ = Eigen::VectorXi::Zero(n);
+  perm_ = Eigen::VectorXi::Zero(n);
+  active_side_ = Eigen::VectorXi::Zero(n);
+  row_kind_ = Eigen::VectorXi::Zero(max_in_);
+  row_active_ = Eigen::VectorXi::Zero(max_in_);
+  warm_row_ = Eigen::VectorXi::Zero(n);
+  warm_side_ = Eigen::VectorXi::Zero(n);
+}
+
+QpResult QpSolver::make_result() const { return QpResult(max_n_, max_eq_, max_in_); }
+
+void QpSolver::reset_warm_start() noexcept {
+  warm_count_ = 0;
+  warm_n_ = warm_eq_ = warm_in_ = -1;
+}
+
+Status QpSolver::solve(const QpProblem& p, QpResult& result) noexcept {
+  return solve(p.H, p.g, p.A_eq, p.b_eq, p.C, p.l, p.u, result);
+}
+
+Status QpSolver::solve(const Eigen::Ref<const Eigen::MatrixXd>& H, const Eigen::Ref<const Eigen::VectorXd>& g,
+                       const Eigen::Ref<const Eigen::MatrixXd>& A_eq, const Eigen::Ref<const Eigen::VectorXd>& b_eq,
+                       const Eigen::Ref<const Eigen::MatrixXd>& C, const Eigen::Ref<const Eigen::VectorXd>& l,
+                       const Eigen::Ref<const Eigen::VectorXd>& u, QpResult& result) noexcept {
+  const auto t0 = std::chrono::steady_clock::now();
+  const Status status = solve_impl(H, g, A_eq, b_eq, C, l, u, result);
+  result.status = status;
+  if (status != Status::Solved) {
+    // Documented failure output: x = 0, multipliers 0, nothing active.
+    result.x_.head(result.num_variables).setZero();
+    result.y_eq_.head(result.num_equalities).setZero();
+    result.z_.head(result.num_inequalities).setZero();
+    result.active_.head(result.num_inequalities).setZero();
+    result.num_active = 0;
+    result.objective = 0.0;
+  }
+  const auto t1 = std::chrono::steady_clock::now();
+  result.solve_time_us = std::chrono::duration<double, std::micro>(t1 - t0).count();
+  return status;
+}
+
+double QpSolver::compute_steps(int n, bool& dependent) noexcept {
+  const int q = active_count_;
+  double dd = 0.0, d2 = 0.0;
+  for (int j = 0; j < n; ++j) {
+    const double v = J_.col(j).head(n).dot(normal_.head(n));
+    d_[j] = v;
+    dd += v * v;
+    if (j >= q) d2 += v * v;
+  }
+  // z = J2 d2
+  step_.head(n).setZero();
+  for (int j = q; j < n; ++j) step_.head(n) += d_[j] * J_.col(j).head(n);
+  // r = R^-1 d1 (back substitution)
+  for (int i = q - 1; i >= 0; --i) {
+    double v = d_[i];
+    for (int k = i + 1; k < q; ++k) v -= R_(i, k) * r_[k];
+    r_[i] = v / R_(i, i);
+  }
+  dependent = !(d2 > kDependenceTol * kDependenceTol * dd);
+  return d2;
+}
+
+void QpSolver::add_to_active(int n, int id, int side, double multiplier) noexcept {
+  const int q = active_count_;
+  // Rotate d2 = d[q..n-1] onto d[q], applying the same rotations to the columns of J.
+  for (int j = n - 1; j > q; --j) {
+    if (d_[j] == 0.0) continue;
+    double c, s, h;
+    givens(d_[j - 1], d_[j], c, s, h);
+    d_[j - 1] = h;
+    d_[j] = 0.0;
+    rotate_columns(J_, n, j - 1, j, c, s);
+  }
+  for (int i = 0; i <= q; ++i) R_(i, q) = d_[i];
+  active_id_[q] = id;
+  active_side_[q] = side;
+  mult_[q] = multiplier;
+  ++active_count_;
+}
+
+void QpSolver::drop_from_active(int n, int k) noexcept {
+  const int q = active_count_;
+  // Remove column k of R; columns k+1.. shift left and R becomes upper Hessenberg from column k.
+  for (int i = k; i < q - 1; ++i) {
+    for (int row = 0; row <= i + 1; ++row) R_(row, i) = R_(row, i + 1);
+    active_id_[i] = active_id_[i + 1];
+    active_side_[i] = active_side_[i + 1];
+    mult_[i] = mult_[i + 1];
+  }
+  // Restore triangular form with rotations on rows (i, i+1), mirrored on columns (i, i+1) of J.
+  for (int i = k; i < q - 1; ++i) {
+    const double b = R_(i + 1, i);
+    if (b == 0.0) continue;
+    double c, s, h;
+    givens(R_(i, i), b, c, s, h);
+    R_(i, i) = h;
+    R_(i + 1, i) = 0.0;
+    for (int col = i + 1; col < q - 1; ++col) {
+      const double a0 = R_(i, col), a1 = R_(i + 1, col);
+      R_(i, col) = c * a0 + s * a1;
+      R_(i + 1, col) = -s * a0 + c * a1;
+    }
+    rotate_columns(J_, n, i, i + 1, c, s);
+  }
+  --active_count_;
+}
+
+Status QpSolver::solve_impl(const Eigen::Ref<const Eigen::MatrixXd>& H, const Eigen::Ref<const Eigen::VectorXd>& g,
+                            const Eigen::Ref<const Eigen::MatrixXd>& A_eq,
+                            const Eigen::Ref<const Eigen::VectorXd>& b_eq, const Eigen::Ref<const Eigen::MatrixXd>& C,
+                            const Eigen::Ref<const Eigen::VectorXd>& l, const Eigen::Ref<const Eigen::VectorXd>& u,
+                            QpResult& result) noexcept {
+  result.iterations = 0;
+  result.num_active = 0;
+  result.objective = 0.0;
+  result.num_variables = result.num_equalities = result.num_inequalities = 0;
+  // A result too small for this solver is sized once to the solver's maxima (the only heap
+  // allocation solve() can make; make_result() avoids it).
+  if (result.x_.size() < max_n_ || result.y_eq_.size() < max_eq_ || result.z_.size() < max_in_ ||
+      result.active_.size() < max_in_) {
+    result.x_ = Eigen::VectorXd::Zero(std::max<Eigen::Index>(max_n_, result.x_.size()));
+    result.y_eq_ = Eigen::VectorXd::Zero(std::max<Eigen::Index>(max_eq_, result.y_eq_.size()));
+    result.z_ = Eigen::VectorXd::Zero(std::max<Eigen::Index>(max_in_, result.z_.size()));
+    result.active_ = Eigen::VectorXi::Zero(std::max<Eigen::Index>(max_in_, result.active_.size()));
+  }
+
+  // ---- sizes -------------------------------------------------------------------------------
+  const Eigen::Index n_ = g.size(), neq_ = b_eq.size(), nin_ = l.size();
+  const bool sizes_ok = n_ <= max_n_ && neq_ <= max_eq_ && nin_ <= max_in_ && H.rows() == n_ && H.cols() == n_ &&
+                        A_eq.rows() == neq_ && (A_eq.cols() == n_ || neq_ == 0) && C.rows() == nin_ &&
+                        (C.cols() == n_ || nin_ == 0) && u.size() == nin_;
+  if (!sizes_ok) return Status::InvalidInput;  // sizes stay 0: x() is empty
+  const int n = static_cast<int>(n_), neq = static_cast<int>(neq_), nin = static_cast<int>(nin_);
+  result.num_variables = n;
+  result.num_equalities = neq;
+  result.num_inequalities = nin;
+  result.x_.head(n).setZero();
+  result.y_eq_.head(neq).setZero();
+  result.z_.head(nin).setZero();
+  result.active_.head(nin).setZero();
+
+  // ---- values ------------------------------------------------------------------------------
+  if (!all_finite(H) || !all_finite(g) || !all_finite(b_eq)) return Status::InvalidInput;
+  if (neq > 0 && !all_finite(A_eq)) return Status::InvalidInput;
+  if (nin > 0 && !all_finite(C)) return Status::InvalidInput;
+  // l and u are checked in the classification loop below.
+
+  const double tol = settings_.feasibility_tolerance;
+  const int max_it =
+      settings_.max_iterations > 0 ? settings_.max_iterations : 3 * (n + neq + 2 * nin) + 10;
+
+  // ---- row norms, scaled bounds and classification ---------------------------------------------
+  // Rows are scaled to unit norm: violations are measured in distance units and the internal
+  // normals are unit vectors. inv_norm_ is 0 for all-zero rows.
+  auto norms = row_norm_.head(neq + nin);
+  norms.setZero();
+  for (int k = 0; k < n; ++k) {
+    if (neq > 0) norms.head(neq) += A_eq.col(k).cwiseAbs2();
+    if (nin > 0) norms.tail(nin) += C.col(k).cwiseAbs2();
+  }
+  norms = norms.cwiseSqrt();  // packet sqrt and division
+  inv_norm_.head(neq + nin) = (norms.array() > 0.0).select(norms.array().inverse(), 0.0);
+  bool infeasible = false;  // reported only after all of l and u have been validated
+  for (int i = 0; i < neq; ++i)
+    if (row_norm_[i] == 0.0 && std::abs(b_eq[i]) > tol) infeasible = true;  // 0 = b with b != 0
+  for (int j = 0; j < nin; ++j) {
+    const double lo = l[j], hi = u[j], nrm = row_norm_[neq + j], inv = inv_norm_[neq + j];
+    if (std::isnan(lo) || std::isnan(hi) || lo > hi || lo == kInf || hi == -kInf) return Status::InvalidInput;
+    row_active_[j] = 0;
+    // Scaled bounds used by the violation scan; rows never scanned get (-inf, +inf).
+    lo_scaled_[j] = -kInf;
+    hi_scaled_[j] = kInf;
+    if (lo == -kInf && hi == kInf) {
+      row_kind_[j] = kIgnored;
+    } else if (nrm == 0.0) {
+      if (lo > tol || hi < -tol) infeasible = true;  // l <= 0 <= u fails
+      row_kind_[j] = kIgnored;
+    } else if (lo == hi) {
+      row_kind_[j] = kEquality;
+    } else {
+      row_kind_[j] = kInequality;
+      lo_scaled_[j] = lo * inv;
+      hi_scaled_[j] = hi * inv;
+    }
+  }
+  if (infeasible) return Status::Infeasible;
+  if (n == 0) {
+    // Every row is zero and has been checked above.
+    for (int j = 0; j < nin; ++j)
+      if (l[j] == u[j] && std::isfinite(l[j])) result.active_[j] = 1;
+    result.num_active = 0;
+    for (int j = 0; j < nin; ++j) result.num_active += result.active_[j] != 0;
+    warm_count_ = 0;
+    warm_n_ = n;
+    warm_eq_ = neq;
+    warm_in_ = nin;
+    return Status::Solved;
+  }
+
+  // ---- Cholesky with diagonal pivoting: P^T sym(H) P = L L^T -----------------------------------
+  // Only the symmetric part of H enters the objective, so sym(H) = (H + H^T)/2 is factorized.
+  // Diagonal pivoting makes the pivot test reliable: without it, the last pivot of a singular
+  // matrix such as J^T J (J 6x7) can be as large as 1e-8 * max diag after rounding; with it, the
+  // pivots of a rank-r matrix fall to roundoff level (~1e-15 relative) after r steps.
+  // Everything after the factorization works in the permuted coordinates x~ = P^T x (x_ holds x~,
+  // normals are assembled with columns in pivot order); x = P x~ is restored in the output.
+  double max_diag = 0.0;
+  for (int i = 0; i < n; ++i) {
+    perm_[i] = i;
+    r_[i] = H(i, i);  // running Schur-complement diagonal
+    max_diag = std::max(max_diag, H(i, i));
+  }
+  if (!(max_diag > 0.0)) return Status::NotPositiveDefinite;
+  const double pivot_min = settings_.pd_tolerance * max_diag;
+  auto inv_diag = step_.head(n);  // 1 / L(j, j); step_ is free until the active-set phase
+  for (int j = 0; j < n; ++j) {
+    int b = j;
+    for (int i = j + 1; i < n; ++i)
+      if (r_[i] > r_[b]) b = i;
+    if (b != j) {
+      std::swap(perm_[j], perm_[b]);
+      std::swap(r_[j], r_[b]);
+      for (int k = 0; k < j; ++k) std::swap(L_(j, k), L_(b, k));
+    }
+    const double djj = r_[j];
+    if (!(djj > pivot_min)) return Status::NotPositiveDefinite;
+    const double ljj = std::sqrt(djj), inv = 1.0 / ljj;
+    L_(j, j) = ljj;
+    inv_diag[j] = inv;
+    const int pj = perm_[j];
+    for (int i = j + 1; i < n; ++i) {
+      const int pi = perm_[i];
+      double v = 0.5 * (H(pi, pj) + H(pj, pi));
+      for (int k = 0; k < j; ++k) v -= L_(i, k) * L_(j, k);
+      v *= inv;
+      L_(i, j) = v;
+      r_[i] -= v * v;
+    }
+  }
+  // J = L^-T (upper triangular), by rows from the bottom: row i needs rows i+1.. only, and the
+  // entries of one row are independent dot products (no division chains).
+  for (int i = n - 1; i >= 0; --i) {
+    const double inv = inv_diag[i];
+    J_(i, i) = inv;
+    for (int j = i + 1; j < n; ++j) {
+      J_(j, i) = 0.0;
+      J_(i, j) = -inv * L_.col(i).segment(i + 1, j - i).dot(J_.col(j).segment(i + 1, j - i));
+    }
+  }
+  // x~0 = -H~^-1 g~ = -J (J^T g~), with g~ = P^T g.
+  for (int k = 0; k < n; ++k) normal_[k] = g[perm_[k]];
+  x_.head(n).setZero();
+  for (int j = 0; j < n; ++j) {
+    const double dj = J_.col(j).head(j + 1).dot(normal_.head(j + 1));
+    x_.head(j + 1) -= dj * J_.col(j).head(j + 1);
+  }
+  active_count_ = 0;
+  int iterations = 0;
+
+  // ---- equalities: always added first, never dropped ------------------------------------------
+  const int num_eq_total = neq + nin;
+  for (int id = 0; id < num_eq_total; ++id) {
+    double bnd;
+    if (id < neq) {
+      if (row_norm_[id] == 0.0) continue;
+      const double inv = inv_norm_[id];
+      for (int k = 0; k < n; ++k) normal_[k] = A_eq(id, perm_[k]) * inv;
+      bnd = b_eq[id] * inv;
+    } else {
+      const int j = id - neq;
+      if (row_kind_[j] != kEquality) continue;
+      const double inv = inv_norm_[id];
+      for (int k = 0; k < n; ++k) normal_[k] = C(j, perm_[k]) * inv;
+      bnd = l[j] * inv;
+    }
+    const double s = normal_.head(n).dot(x_.head(n)) - bnd;
+    bool dependent;
+    const double d2 = compute_steps(n, dependent);
+    if (dependent) {
+      // n+ lies in the span of the active equality normals: consistent (skip) or contradictory.
+      if (std::abs(s) > tol) {
+        result.iterations = iterations;
+        return Status::Infeasible;
+      }
+      continue;
+    }
+    if (iterations >= max_it) {
+      result.iterations = iterations;
+      return Status::MaxIterations;
+    }
+    const double t = -s / d2;
+    const int q = active_count_;
+    x_.head(n) += t * step_.head(n);
+    for (int k = 0; k < q; ++k) mult_[k] -= t * r_[k];
+    add_to_active(n, id, +1, t);
+    if (id >= neq) row_active_[id - neq] = +1;
+    ++iterations;
+  }
+
+  // ---- inequalities: add the most violated side, dropping blocking constraints ------------------
+  const bool use_warm = settings_.warm_start && warm_count_ > 0 && warm_n_ == n && warm_eq_ == neq && warm_in_ == nin;
+  for (;;) {
+    // C x
+    cx_.head(nin).setZero();
+    for (int k = 0; k < n; ++k) cx_.head(nin) += x_[k] * C.col(perm_[k]);
+    int p = -1, p_side = 0;
+    double worst = -tol;
+    if (use_warm) {
+      for (int w = 0; w < warm_count_; ++w) {
+        const int j = warm_row_[w];
+        if (row_kind_[j] != kInequality || row_active_[j] != 0) continue;
+        const double cxs = cx_[j] * inv_norm_[neq + j];
+        const double v = warm_side_[w] > 0 ? cxs - lo_scaled_[j] : hi_scaled_[j] - cxs;
+        if (v < worst) {  // an infinite bound gives +inf, never chosen
+          worst = v;
+          p = j;
+          p_side = warm_side_[w];
+        }
+      }
+    }
+    if (p < 0) {
+      for (int j = 0; j < nin; ++j) {
+        if (row_active_[j] != 0) continue;
+        const double cxs = cx_[j] * inv_norm_[neq + j];
+        const double v_lo = cxs - lo_scaled_[j];  // +inf when l = -inf or the row is not scanned
+        const double v_hi = hi_scaled_[j] - cxs;  // +inf when u = +inf or the row is not scanned
+        if (v_lo < worst) {
+          worst = v_lo;
+          p = j;
+          p_side = +1;
+        }
+        if (v_hi < worst) {
+          worst = v_hi;
+          p = j;
+          p_side = -1;
+        }
+      }
+    }
+    if (p < 0) break;  // primal feasible: optimal
+
+    const double inv = p_side * inv_norm_[neq + p];
+    for (int k = 0; k < n; ++k) normal_[k] = C(p, perm_[k]) * inv;
+    const double bnd = p_side > 0 ? lo_scaled_[p] : -hi_scaled_[p];
+    double u_plus = 0.0;
+    for (;;) {
+      if (iterations >= max_it) {
+        result.iterations = iterations;
+        return Status::MaxIterations;
+      }
+      const double s = normal_.head(n).dot(x_.head(n)) - bnd;
+      bool dependent;
+      const double d2 = compute_steps(n, dependent);
+      const int q = active_count_;
+      // Partial (dual) step length: the first active inequality multiplier to reach zero.
+      double r_max = 0.0;
+      for (int k = 0; k < q; ++k) r_max = std::max(r_max, std::abs(r_[k]));
+      const double r_tol = kDualStepTol * r_max;
+      double t1 = kInf;
+      int k_drop = -1;
+      for (int k = 0; k < q; ++k) {
+        if (active_id_[k] < neq || row_kind_[active_id_[k] - neq] == kEquality) continue;
+        if (r_[k] > r_tol) {
+          const double ratio = mult_[k] / r_[k];
+          if (ratio < t1) {
+            t1 = ratio;
+            k_drop = k;
+          }
+        }
+      }
+      // Full (primal) step length: makes the new constraint active.
+      const double t2 = dependent ? kInf : -s / d2;
+      if (k_drop < 0 && dependent) {
+        result.iterations = iterations;
+        return Status::Infeasible;  // n+ = N r with r <= 0 on inequalities: no dual ray bound
+      }
+      if (t2 <= t1) {
+        x_.head(n) += t2 * step_.head(n);
+        for (int k = 0; k < q; ++k) mult_[k] -= t2 * r_[k];
+        add_to_active(n, neq + p, p_side, u_plus + t2);
+        row_active_[p] = p_side;
+        ++iterations;
+        break;
+      }
+      // Partial step, then drop the blocking constraint and retry n+.
+      if (!dependent) x_.head(n) += t1 * step_.head(n);
+      for (int k = 0; k < q; ++k) {
+        mult_[k] -= t1 * r_[k];
+        const int id = active_id_[k];
+        if (id >= neq && row_kind_[id - neq] == kInequality && mult_[k] < 0.0) mult_[k] = 0.0;
+      }
+      u_plus += t1;
+      row_active_[active_id_[k_drop] - neq] = 0;
+      drop_from_active(n, k_drop);
+      ++iterations;
+    }
+  }
+
+  // ---- output --------------------------------------------------------------------------------
+  result.iterations = iterations;
+  for (int k = 0; k < n; ++k) result.x_[perm_[k]] = x_[k];
+  const int q = active_count_;
+  int warm = 0;
+  for (int k = 0; k < q; ++k) {
+    const int id = active_id_[k];
+    const int side = active_side_[k];
+    double m = mult_[k];
+    if (id < neq) {
+      result.y_eq_[id] = -m * inv_norm_[id];
+      continue;
+    }
+    const int j = id - neq;
+    if (row_kind_[j] == kInequality) {
+      if (m < 0.0) m = 0.0;
+      result.active_[j] = -side;  // side +1 = lower bound = reported -1
+      warm_row_[warm] = j;
+      warm_side_[warm] = side;
+      ++warm;
+    }
+    result.z_[j] = -side * m * inv_norm_[id];
+  }
+  int num_active = 0;
+  for (int j = 0; j < nin; ++j) {
+    if (l[j] == u[j]) result.active_[j] = result.z_[j] >= 0.0 ? 1 : -1;  // both sides active
+    num_active += result.active_[j] != 0;
+  }
+  result.num_active = num_active;
+  double obj = 0.0;
+  const auto xo = result.x_.head(n);
+  for (int j = 0; j < n; ++j) obj += xo[j] * (0.5 * H.col(j).dot(xo) + g[j]);
+  result.objective = obj;
+  warm_count_ = warm;
+  warm_n_ = n;
+  warm_eq_ = neq;
+  warm_in_ = nin;
+  return Status::Solved;
+}
+
+}  // namespace rangeguard

@@ -115,17 +115,43 @@ class QpSolver {
   int max_inequalities() const { return max_in_; }
 
  private:
+  // One solve on validated sizes; fills `result` except solve_time_us.
+  Status solve_impl(const Eigen::Ref<const Eigen::MatrixXd>& H, const Eigen::Ref<const Eigen::VectorXd>& g,
+                    const Eigen::Ref<const Eigen::MatrixXd>& A_eq, const Eigen::Ref<const Eigen::VectorXd>& b_eq,
+                    const Eigen::Ref<const Eigen::MatrixXd>& C, const Eigen::Ref<const Eigen::VectorXd>& l,
+                    const Eigen::Ref<const Eigen::VectorXd>& u, QpResult& result) noexcept;
+  // Adds the constraint whose normal is normal_ and whose d = J^T normal_ is in d_ (QR update).
+  void add_to_active(int n, int id, int side, double multiplier) noexcept;
+  // Removes active entry k (0-based position), restoring R to triangular form.
+  void drop_from_active(int n, int k) noexcept;
+  // d_ = J^T normal_, step_ = J2 d2, r_ = R^-1 d1; returns ||d2||^2 and sets dependent.
+  double compute_steps(int n, bool& dependent) noexcept;
+
   QpSettings settings_;
   int max_n_ = 0, max_eq_ = 0, max_in_ = 0;
-  // Work memory (sized in the constructor). Implementation details in qp.cpp.
-  Eigen::MatrixXd L_;        // Cholesky factor of H, then J = L^-T and its QR updates
-  Eigen::MatrixXd R_;        // upper-triangular factor of the active normals
-  Eigen::MatrixXd N_;        // unit-scaled constraint normals (rows: eq, then ineq)
-  Eigen::VectorXd bound_lo_, bound_hi_, scale_;
-  Eigen::VectorXd x_, d_, z_step_, r_, u_mult_, work_, norm_;
-  Eigen::VectorXi active_set_, side_, in_active_;
-  Eigen::VectorXi warm_set_, warm_side_;
-  int warm_count_ = -1, warm_n_ = -1, warm_eq_ = -1, warm_in_ = -1;
+  // Work memory, all sized in the constructor (roles documented in qp.cpp).
+  Eigen::MatrixXd L_;            // max_n x max_n: pivoted Cholesky factor, P^T sym(H) P = L L^T (lower)
+  Eigen::MatrixXd J_;            // max_n x max_n: J = P L^-T, then J Q after every QR update
+  Eigen::MatrixXd R_;            // max_n x max_n: upper-triangular R with J^T N_active = [R; 0]
+  Eigen::VectorXd x_;            // max_n: primal iterate
+  Eigen::VectorXd d_;            // max_n: J^T n+ for the constraint being added
+  Eigen::VectorXd step_;         // max_n: primal step direction J2 J2^T n+
+  Eigen::VectorXd r_;            // max_n: dual step direction R^-1 J1^T n+
+  Eigen::VectorXd normal_;       // max_n: unit normal n+ (">=" form) of the constraint being added
+  Eigen::VectorXd mult_;         // max_n: multipliers of the active entries (">=" form, >= 0 for inequalities)
+  Eigen::VectorXd row_norm_;     // max_eq + max_in: Euclidean norms of the rows of A_eq, then of C
+  Eigen::VectorXd inv_norm_;     // max_eq + max_in: 1 / row_norm_ (0 for all-zero rows)
+  Eigen::VectorXd lo_scaled_;    // max_in: l / |c| for inequality rows, -inf for rows never scanned
+  Eigen::VectorXd hi_scaled_;    // max_in: u / |c| for inequality rows, +inf for rows never scanned
+  Eigen::VectorXd cx_;           // max_in: C x
+  Eigen::VectorXi perm_;         // max_n: Cholesky pivot order P (perm_[k] = original index)
+  Eigen::VectorXi active_id_;    // max_n: constraint id per active entry (A_eq row i -> i, C row j -> n_eq + j)
+  Eigen::VectorXi active_side_;  // max_n: +1 normal = +row (lower side, equalities), -1 normal = -row (upper side)
+  Eigen::VectorXi row_kind_;     // max_in: 0 ignored, 1 equality (l = u), 2 inequality
+  Eigen::VectorXi row_active_;   // max_in: side of C row j in the active set, 0 if not active
+  Eigen::VectorXi warm_row_, warm_side_;  // max_n: active inequality rows and sides of the last Solved solve
+  int active_count_ = 0;         // q: number of active entries (equalities first)
+  int warm_count_ = 0, warm_n_ = -1, warm_eq_ = -1, warm_in_ = -1;
 };
 
 }  // namespace rangeguard
