@@ -298,7 +298,7 @@ def _claims_md(claims: List[Dict]) -> str:
 def write_report(out: Path, table: List[Dict], rows: List[Dict], claims: Dict[str, List[Dict]], figures: List[str],
                  examples: Dict, scenarios, args, elapsed_s: float) -> None:
     lines = ["# rangeguard reproduce — report", ""]
-    lines.append(f"Command: `rangeguard reproduce {' '.join(sys.argv[2:]) if sys.argv[1:2] == ['reproduce'] else ''}`".rstrip())
+    lines.append(f"Command: `{_command_line(args)}`")
     lines.append(f"Run time {elapsed_s:.1f} s on {platform.machine()} / Python {platform.python_version()}; "
                  f"scenarios: {', '.join(f'{s.name} ({Path(s.path).name})' for s in scenarios)}.")
     lines.append("")
@@ -308,14 +308,14 @@ def write_report(out: Path, table: List[Dict], rows: List[Dict], claims: Dict[st
         if e1:
             b, p = e1["baseline"], e1["proposed"]
             lines.append(f"Example 1: baseline û = {np.round(b['u'], 4).tolist()}, executed u_exec = "
-                         f"{np.round(b['u_exec'], 4).tolist()}, CBF margin after execution {b['cbf_margin_executed']:+.3f} "
+                         f"{np.round(b['u_exec'], 4).tolist()}, CBF margin after execution {round(b['cbf_margin_executed'], 6) + 0.0:+.3f} "
                          f"({'satisfied' if b['barrier_satisfied_executed'] else 'violated'}); proposed u* = "
-                         f"{np.round(p['u'], 4).tolist()}, margin {p['cbf_margin_executed']:+.3f} "
+                         f"{np.round(p['u'], 4).tolist()}, margin {round(p['cbf_margin_executed'], 6) + 0.0:+.3f} "
                          f"({'satisfied' if p['barrier_satisfied_executed'] else 'violated'}). Paper: û = (0, 1) → "
                          "u_exec = (−0.5, 0.5) violates; u* = (−0.1, 0.1). Data: [example1.json](example1.json).")
         e2 = examples.get("example2")
         if e2:
-            parts = ", ".join(f"κ = {r['kappa']:g}: min h = {r['min_h']:+.4f} ({'safe' if r['safe'] else 'violated'})" for r in e2["runs"])
+            parts = ", ".join(f"κ = {r['kappa']:g}: min h = {r['min_h']:+.2e} ({'safe' if r['safe'] else 'violated'})" for r in e2["runs"])
             lines.append("")
             lines.append(f"Example 2 (Δt = {e2['dt']:g} s, 1/Δt = {e2['bound']:g}): {parts}. Paper: safe for κ ≤ 20, "
                          "violations for κ = 25, 40. Figure: [example2.png](example2.png), data: [example2.json](example2.json).")
@@ -351,6 +351,23 @@ def write_report(out: Path, table: List[Dict], rows: List[Dict], claims: Dict[st
     (out / "report.md").write_text("\n".join(lines) + "\n")
 
 
+def _command_line(args: argparse.Namespace) -> str:
+    """`rangeguard reproduce` with the options that differ from the defaults."""
+    defaults = vars(add_reproduce_arguments(argparse.ArgumentParser()).parse_args([]))
+    parts = ["rangeguard reproduce"]
+    for k, v in vars(args).items():
+        if k not in defaults or v == defaults[k]:
+            continue
+        opt = "--" + k.replace("_", "-")
+        if isinstance(v, bool):
+            parts.append(opt)
+        elif isinstance(v, list):
+            parts.append(f"{opt} {','.join(map(str, v))}")
+        else:
+            parts.append(f"{opt} {v}")
+    return " ".join(parts)
+
+
 def _reading(table: List[Dict], rows: List[Dict], claims: Dict[str, List[Dict]]) -> List[str]:
     """A short, number-driven reading of the outcome."""
     T = {(r["scenario"], r["method"], r["simulator"]): r for r in table}
@@ -382,9 +399,9 @@ def _reading(table: List[Dict], rows: List[Dict], claims: Dict[str, List[Dict]])
     base_rows = [r for r in rows if r["method"] == "baseline" and not math.isnan(r["violation_rate"])]
     if base_rows:
         worst = min(r["min_h"] for r in base_rows)
-        per = ", ".join(f"{r['scenario']}/{r['trajectory']} ({r['simulator'][0]}): {100 * r['violation_rate']:.1f}%"
+        per = ", ".join(f"{r['scenario']}/{r['trajectory']} ({r['simulator']}): {100 * r['violation_rate']:.1f}%"
                         for r in base_rows if r["violation_rate"] > 0)
-        clean = [f"{r['scenario']}/{r['trajectory']} ({r['simulator'][0]})" for r in base_rows if r["violation_rate"] == 0]
+        clean = [f"{r['scenario']}/{r['trajectory']} ({r['simulator']})" for r in base_rows if r["violation_rate"] == 0]
         out.append(
             f"- Baseline: violations down to h = {worst:+.2e} m, i.e. millimetres to centimetres, in: {per or 'none'}. "
             + (f"No violation in {', '.join(clean)}: " if clean else "")
