@@ -62,4 +62,6 @@ if(RANGEGUARD_BUILD_PYTHON)
   nanobind_add_module(_core NB_STATIC bindings/rangeguard_bindings.cpp)
   target_link_libraries(_core PRIVATE rangeguard)
   install(TARGETS _core LIBRARY DESTINATION rangeguard)
+  # Scenario data ships inside the package so that `rangeguard reproduce` works from any folder.
+  install(DIRECTORY scenarios/ DESTINATION rangeguard/scenarios FILES_MATCHING PATTERN "*.json")
 endif()

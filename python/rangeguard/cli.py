@@ -88,6 +88,13 @@ def build_parser() -> argparse.ArgumentParser:
     p2.add_argument("--out", default="results", help="output folder for example2.png/json (default results/)")
     p2.add_argument("--json", action="store_true", help="print one JSON object instead of text")
     p2.set_defaults(func=cmd_example2)
+
+    from rangeguard.experiments import reproduce
+
+    p3 = sub.add_parser("reproduce", help="the main job: Examples 1-2 and the Panda scenarios S1-S3 (Table III)",
+                        description=reproduce.__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    reproduce.add_reproduce_arguments(p3)
+    p3.set_defaults(func=reproduce.run_reproduce)
     return parser
 
 
