@@ -67,7 +67,8 @@ Status JointSpaceFilter::assemble(const Eigen::Ref<const Eigen::MatrixXd>& J,
     WJ_.noalias() = settings_.weight * J;
   H_.noalias() = J.transpose() * WJ_;
   H_.diagonal().array() += settings_.regularization;
-  g_.noalias() = -(WJ_.transpose() * u_nom);
+  g_.noalias() = WJ_.transpose() * u_nom;  // negated in place: -(A * b) would allocate a temporary
+  g_ *= -1.0;
   const int nb = num_barrier_rows_;
   if (nb > 0) {
     C_.topRows(nb).noalias() = G_ * J;

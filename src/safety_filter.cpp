@@ -72,19 +72,22 @@ Status SafetyFilter::assemble(const Eigen::Ref<const Eigen::MatrixXd>& J, const 
     const auto Ur = basis_.range();
     if (weight_is_identity_) {
       H.setIdentity();
-      g.noalias() = -(Ur.transpose() * u_nom);
+      g.noalias() = Ur.transpose() * u_nom;  // negated below: -(A * b) would allocate a temporary
+      g *= -1.0;
     } else {
       auto WU = WU_.leftCols(r);
       WU.noalias() = settings_.weight * Ur;
       H.noalias() = Ur.transpose() * WU;
-      g.noalias() = -(WU.transpose() * u_nom);
+      g.noalias() = WU.transpose() * u_nom;
+      g *= -1.0;
     }
   } else if (weight_is_identity_) {
     H.setIdentity();
     g = -u_nom;
   } else {
     H = settings_.weight;
-    g.noalias() = -(settings_.weight * u_nom);
+    g.noalias() = settings_.weight * u_nom;
+    g *= -1.0;
   }
 
   // Inequality rows: barriers, then joint-rate limits, then (nullspace_pair) ±Nᵀ.
