@@ -1,7 +1,7 @@
 // Tests of RangeBasis (paper IV-A, eqs. 19-22) against independent references:
 // Jacobians built with known singular values (J = A diag(s) Bᵀ with random orthogonal A, B),
-// the four Penrose conditions, Eigen's CompleteOrthogonalDecomposition pseudoinverse and the
-// eigenvalues of JᵀJ.
+// the four Penrose conditions, a pseudoinverse from a column-pivoting QR and the eigenvalues
+// of JᵀJ.
 #include <gtest/gtest.h>
 
 #include <Eigen/Dense>
@@ -29,6 +29,18 @@ MatrixXd random_matrix(std::mt19937_64& rng, int rows, int cols) {
   for (int j = 0; j < cols; ++j)
     for (int i = 0; i < rows; ++i) A(i, j) = nd(rng);
   return A;
+}
+
+/// Pseudoinverse from a column-pivoting QR (no SVD): J = B R with B an orthonormal basis of
+/// range(J) and R = Bᵀ J of full row rank, so J† = Rᵀ (R Rᵀ)⁻¹ Bᵀ.
+MatrixXd qr_pinv(const MatrixXd& J, double threshold, int* rank = nullptr) {
+  Eigen::ColPivHouseholderQR<MatrixXd> qr(J);
+  qr.setThreshold(threshold);
+  const int r = static_cast<int>(qr.rank());
+  if (rank) *rank = r;
+  const MatrixXd B = (qr.householderQ() * MatrixXd::Identity(J.rows(), J.rows())).leftCols(r);
+  const MatrixXd R = B.transpose() * J;
+  return R.transpose() * (R * R.transpose()).ldlt().solve(B.transpose());
 }
 
 MatrixXd random_orthogonal(std::mt19937_64& rng, int k) {
@@ -100,9 +112,8 @@ TEST(RangeBasis, RandomFullRankMatchesIndependentPinvAndSingularValues) {
     SCOPED_TRACE("case " + std::to_string(c) + " m=" + std::to_string(m) + " n=" + std::to_string(n));
     check_basis(rb, J, std::min(m, n), 1e-10);
 
-    // Independent pseudoinverse (complete orthogonal decomposition, not an SVD).
-    Eigen::CompleteOrthogonalDecomposition<MatrixXd> cod(J);
-    const MatrixXd Pref = cod.pseudoInverse();
+    // Independent pseudoinverse (column-pivoting QR, not an SVD).
+    const MatrixXd Pref = qr_pinv(J, 1e-12);
     EXPECT_LE((rb.pinv() - Pref).norm(), 1e-9 * std::max(1.0, Pref.norm()) * std::max(1.0, rb.cond()));
 
     // Singular values from the eigenvalues of JᵀJ or JJᵀ (whichever is min(m, n) square).
@@ -187,10 +198,9 @@ TEST(RangeBasis, RankDeficientRepeatedColumns) {
     SCOPED_TRACE("case " + std::to_string(c) + " m=" + std::to_string(m) + " n=" + std::to_string(n) +
                  " k=" + std::to_string(k));
     check_basis(rb, Js, k, 1e-10);
-    Eigen::CompleteOrthogonalDecomposition<MatrixXd> cod(Js);
-    cod.setThreshold(1e-10);
-    ASSERT_EQ(cod.rank(), k);
-    const MatrixXd Pref = cod.pseudoInverse();
+    int qr_rank = -1;
+    const MatrixXd Pref = qr_pinv(Js, 1e-10, &qr_rank);
+    ASSERT_EQ(qr_rank, k);
     EXPECT_LE((rb.pinv() - Pref).norm(), 1e-8 * std::max(1.0, Pref.norm()));
     if (std::min(m, n) > k) {
       EXPECT_LE(rb.sigma_min(), 1e-12);
