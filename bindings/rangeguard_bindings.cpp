@@ -121,7 +121,8 @@ NB_MODULE(_core, m) {
   m.doc() = "rangeguard C++ core: QP solver, range basis, barriers, safety filters, SE(3)";
   m.attr("__version__") = rg::kVersion;
 
-  nb::enum_<rg::Status>(m, "Status", "Outcome of a solve or filter call (Solved = 0, positive = usable, negative = failure)")
+  nb::enum_<rg::Status>(m, "Status", "Outcome of a solve or filter call (Solved = 0, positive = usable, negative = failure)",
+                        nb::is_arithmetic())
       .value("Solved", rg::Status::Solved)
       .value("SolvedRegularized", rg::Status::SolvedRegularized)
       .value("InvalidInput", rg::Status::InvalidInput)
@@ -133,7 +134,7 @@ NB_MODULE(_core, m) {
   m.def("all_statuses", [] { return std::vector<rg::Status>(rg::kAllStatuses.begin(), rg::kAllStatuses.end()); },
         "Every Status value in C++ declaration order (for consistency checks).");
 
-  nb::enum_<rg::FeasibilityMode>(m, "FeasibilityMode", "How u in range(J) enters the QP")
+  nb::enum_<rg::FeasibilityMode>(m, "FeasibilityMode", "How u in range(J) enters the QP", nb::is_arithmetic())
       .value("None_", rg::FeasibilityMode::None, "baseline without feasibility (Python name None_)")
       .value("NullspacePair", rg::FeasibilityMode::NullspacePair)
       .value("Equality", rg::FeasibilityMode::Equality)

@@ -62,7 +62,7 @@ def cmd_example2(args: argparse.Namespace) -> int:
     print(f"  {'kappa':>7}  {'min h':>12}  h stayed >= 0")
     for r in res["runs"]:
         note = "  (kappa > 1/dt)" if r["kappa_above_bound"] else ""
-        print(f"  {r['kappa']:7g}  {r['min_h']:+12.5f}  {'yes' if r['safe'] else 'NO'}{note}")
+        print(f"  {r['kappa']:7g}  {r['min_h']:+12.4e}  {'yes' if r['safe'] else 'NO'}{note}")
     print(f"  figure: {png}")
     return 0
 

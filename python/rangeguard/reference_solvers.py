@@ -73,7 +73,7 @@ def solve_osqp(problem, eps_abs: float = 1e-6, eps_rel: float = 1e-6, **settings
     solver = osqp.OSQP()
     solver.setup(P=sp.csc_matrix(np.triu(H)), q=g, A=sp.csc_matrix(A), l=lo, u=hi, eps_abs=eps_abs, eps_rel=eps_rel,
                  verbose=False, **settings)
-    res = solver.solve()
+    res = solver.solve(raise_error=False)
     solved = res.info.status in ("solved",)
     x = np.asarray(res.x, float) if res.x is not None else np.full(len(g), np.nan)
     return SolveReport("osqp", x, solved, str(res.info.status), int(res.info.iter), 1e6 * res.info.solve_time,
@@ -99,7 +99,8 @@ def solve_proxqp(problem, eps_abs: float = 1e-9, eps_rel: float = 0.0, **setting
     status = str(qp.results.info.status)
     solved = status.endswith("PROXQP_SOLVED")
     return SolveReport("proxqp", np.array(qp.results.x), solved, status, int(qp.results.info.iter),
-                       float(qp.results.info.solve_time), "internal")
+                       float(qp.results.info.solve_time), "internal",
+                       {"setup_time_us": float(qp.results.info.setup_time)})
 
 
 def solve_quadprog(problem) -> SolveReport:
@@ -107,18 +108,19 @@ def solve_quadprog(problem) -> SolveReport:
     import quadprog
 
     H, g, A_eq, b_eq, C, l, u = problem_arrays(problem)
-    lo_rows = np.isfinite(l)
-    hi_rows = np.isfinite(u)
+    eq_rows = l == u  # l = u rows are equalities (as opposite inequalities quadprog may call them inconsistent)
+    lo_rows = np.isfinite(l) & ~eq_rows
+    hi_rows = np.isfinite(u) & ~eq_rows
     # quadprog: min ½xᵀGx − aᵀx s.t. Cqᵀx ≥ b, first meq rows equalities.
-    Cq = np.vstack([A_eq, C[lo_rows], -C[hi_rows]]).T
-    b = np.concatenate([b_eq, l[lo_rows], -u[hi_rows]])
+    Cq = np.vstack([A_eq, C[eq_rows], C[lo_rows], -C[hi_rows]]).T
+    b = np.concatenate([b_eq, l[eq_rows], l[lo_rows], -u[hi_rows]])
     t0 = time.perf_counter()
     try:
         if Cq.shape[1] == 0:
             x = np.linalg.solve(H, -g)
             iterations = 0
         else:
-            x, _, _, iters, _, _ = quadprog.solve_qp(H, -g, Cq, b, len(b_eq))
+            x, _, _, iters, _, _ = quadprog.solve_qp(H, -g, Cq, b, len(b_eq) + int(eq_rows.sum()))
             iterations = int(iters[0])
         elapsed = time.perf_counter() - t0
         return SolveReport("quadprog", x, True, "solved", iterations, 1e6 * elapsed, "wall")
@@ -141,7 +143,8 @@ def solve_daqp(problem, **settings) -> SolveReport:
     sense[: len(b_eq)] = 5  # ACTIVE | IMMUTABLE: an equality
     x, _, exitflag, info = daqp.solve(np.ascontiguousarray(H), g, np.ascontiguousarray(A), hi, lo, sense, **settings)
     return SolveReport("daqp", np.asarray(x), exitflag == 1, f"exitflag {exitflag}", int(info["iterations"]),
-                       1e6 * float(info["solve_time"]), "internal")
+                       1e6 * float(info["solve_time"]), "internal",
+                       {"setup_time_us": 1e6 * float(info.get("setup_time", 0.0))})
 
 
 SOLVERS: dict[str, Callable[..., SolveReport]] = {

@@ -5,8 +5,12 @@ from __future__ import annotations
 import numpy as np
 
 
-def random_qp(rng: np.random.Generator, max_n: int = 12, max_rows: int = 40):
-    """Returns (H, g, A_eq, b_eq, C, l, u, kind). kind names the degenerate structure used."""
+def random_qp(rng: np.random.Generator, max_n: int = 12, max_rows: int = 40, with_reduced: bool = False):
+    """Returns (H, g, A_eq, b_eq, C, l, u, kind). kind names the degenerate structure used.
+
+    With with_reduced=True a ninth item is the mathematically equivalent problem without the
+    degeneracy (duplicate rows dropped, the opposite-inequality pair written as one equality),
+    for references such as quadprog that reject degenerate constraint sets."""
     n = int(rng.integers(1, max_n + 1))
     M = rng.standard_normal((n, n))
     H = M @ M.T + (0.05 + rng.random()) * np.eye(n)
@@ -23,6 +27,8 @@ def random_qp(rng: np.random.Generator, max_n: int = 12, max_rows: int = 40):
     l = cx - rng.uniform(0.0, 2.0, rows)
     u = cx + rng.uniform(0.0, 2.0, rows)
     kind = "plain"
+    drop = []  # rows the reduced problem omits
+    to_eq = None  # row the reduced problem turns into an equality
     if rows:
         one_sided = rng.random(rows)
         l[one_sided < 0.3] = -np.inf
@@ -33,11 +39,13 @@ def random_qp(rng: np.random.Generator, max_n: int = 12, max_rows: int = 40):
             k = int(rng.integers(1, rows))
             C[k] = C[0]
             l[k], u[k] = l[0], u[0]
+            drop = [k]
         elif r < 0.3 and rows >= 2:  # equality written as two opposite inequalities
             kind = "equality_as_two_inequalities"
             C[1] = -C[0]
             l[0], u[0] = cx[0], np.inf
             l[1], u[1] = -cx[0], np.inf
+            drop, to_eq = [0, 1], 0
         elif r < 0.4:  # l = u rows (equalities among the inequalities)
             kind = "l_equals_u"
             k = int(rng.integers(0, rows))
@@ -51,11 +59,20 @@ def random_qp(rng: np.random.Generator, max_n: int = 12, max_rows: int = 40):
             kind = "scaled_duplicate"
             C[-1] = 3.7 * C[0]
             l[-1], u[-1] = 3.7 * l[0], 3.7 * u[0]
+            drop = [rows - 1] if rows > 1 else []
     g = rng.standard_normal(n) * 3.0
     if kind == "active_zero_multiplier":
         # x_feas is the unconstrained minimum: the active rows carry zero multipliers.
         g = -H @ x_feas
-    return H, g, A_eq, b_eq, C, l, u, kind
+    if not with_reduced:
+        return H, g, A_eq, b_eq, C, l, u, kind
+    keep = [i for i in range(rows) if i not in drop]
+    A_r, b_r = A_eq, b_eq
+    if to_eq is not None:
+        A_r = np.vstack([A_eq, C[to_eq]])
+        b_r = np.concatenate([b_eq, [l[to_eq]]])
+    reduced = (H, g, A_r, b_r, C[keep], l[keep], u[keep])
+    return H, g, A_eq, b_eq, C, l, u, kind, reduced
 
 
 def random_infeasible_qp(rng: np.random.Generator, max_n: int = 8):

@@ -16,22 +16,63 @@ def _builtin(H, g, A_eq, b_eq, C, l, u):
     return rg.solve_qp(H, g, A_eq, b_eq, C, l, u)
 
 
+def kkt_certificate(H, g, A_eq, b_eq, C, l, u, res) -> float:
+    """Largest violation of the KKT conditions by the built-in solver's x, y_eq, z (an exact
+    optimality certificate for a strictly convex QP)."""
+    x, y, z = res.x, res.y_eq, res.z
+    scale = 1.0 + np.abs(g).max() + np.abs(H).max() * (1.0 + np.abs(x).max())
+    stat = H @ x + g + A_eq.T @ y + C.T @ z
+    cx = C @ x
+    worst = np.abs(stat).max() / scale if len(x) else 0.0
+    if len(b_eq):
+        worst = max(worst, np.abs(A_eq @ x - b_eq).max())
+    if len(l):
+        worst = max(worst, np.maximum(l - cx, 0).max(), np.maximum(cx - u, 0).max())
+        # sign: z > 0 only at the upper side, z < 0 only at the lower side (complementarity)
+        up_gap = np.where(np.isfinite(u), u - cx, np.inf)
+        lo_gap = np.where(np.isfinite(l), cx - l, np.inf)
+        zscale = 1.0 + np.abs(z).max()
+        worst = max(worst, (np.maximum(z, 0) * np.minimum(up_gap, 1e300)).max() / zscale,
+                    (np.maximum(-z, 0) * np.minimum(lo_gap, 1e300)).max() / zscale)
+    return float(worst)
+
+
 def test_against_quadprog_exact(qp_count, seed):
     rng = np.random.default_rng(seed)
     kinds = {}
+    quadprog_refused = 0
+    ill_conditioned = 0
     worst = 0.0
     for case in range(qp_count):
-        H, g, A_eq, b_eq, C, l, u, kind = random_qp(rng)
+        H, g, A_eq, b_eq, C, l, u, kind, reduced = random_qp(rng, with_reduced=True)
         kinds[kind] = kinds.get(kind, 0) + 1
         res = _builtin(H, g, A_eq, b_eq, C, l, u)
         assert res.status == rg.Status.Solved, (case, kind, res)
-        ref = solve_quadprog((H, g, A_eq, b_eq, C, l, u))
-        assert ref.solved, (case, kind, ref.status)
+        # quadprog gets the equivalent non-degenerate problem (it rejects opposite-row pairs)
+        assert kkt_certificate(H, g, A_eq, b_eq, C, l, u, res) < 1e-8, (case, kind)
+        ref = solve_quadprog(reduced)
+        if not ref.solved:
+            # quadprog occasionally calls a feasible problem "inconsistent"; then the KKT certificate
+            # above is the exact check, and ProxQP at 1e-11 must agree with it.
+            quadprog_refused += 1
+            prox = solve_proxqp(reduced, eps_abs=1e-11)
+            assert prox.solved and np.linalg.norm(res.x - prox.x) / (1 + np.linalg.norm(prox.x)) < 1e-6
+            continue
         scale = 1.0 + np.linalg.norm(ref.x)
         err = np.linalg.norm(res.x - ref.x) / scale
-        worst = max(worst, err)
-        assert err < 1e-8, (case, kind, err)
+        if np.linalg.cond(H) < 1e6:
+            worst = max(worst, err)
+            assert err < 1e-8, (case, kind, err)
+        else:
+            # quadprog itself loses digits on ill-conditioned H: require the built-in objective to be
+            # at least as good (the KKT certificate above already proves optimality)
+            obj_b = kkt_residuals(reduced, res.x)["objective"]
+            obj_q = kkt_residuals(reduced, ref.x)["objective"]
+            assert obj_b <= obj_q + 1e-9 * (1 + abs(obj_q)), (case, kind, obj_b, obj_q)
+            ill_conditioned += 1
         assert kkt_residuals((H, g, A_eq, b_eq, C, l, u), res.x)["primal_violation"] < 1e-8
+    assert quadprog_refused <= 0.01 * qp_count, quadprog_refused
+    assert ill_conditioned <= 0.2 * qp_count, ill_conditioned
     # every degenerate structure was exercised
     for kind in ("duplicate_rows", "equality_as_two_inequalities", "l_equals_u", "active_zero_multiplier",
                  "scaled_duplicate", "plain"):
@@ -41,6 +82,7 @@ def test_against_quadprog_exact(qp_count, seed):
 @pytest.mark.parametrize("reference", ["osqp", "proxqp"])
 def test_against_iterative_solvers(reference, seed):
     rng = np.random.default_rng(seed + 1)
+    unsolved = 0
     for case in range(500):
         H, g, A_eq, b_eq, C, l, u, kind = random_qp(rng, max_n=10, max_rows=25)
         res = _builtin(H, g, A_eq, b_eq, C, l, u)
@@ -51,6 +93,7 @@ def test_against_iterative_solvers(reference, seed):
         else:
             ref = solve_proxqp(p, eps_abs=1e-10)
         if not ref.solved:  # an iterative solver may stall on a degenerate case; it must then say so
+            unsolved += 1
             continue
         # compare objective and solution to the reference's own accuracy
         obj_b = kkt_residuals(p, res.x)["objective"]
@@ -58,6 +101,7 @@ def test_against_iterative_solvers(reference, seed):
         viol_r = kkt_residuals(p, ref.x)["primal_violation"]
         assert obj_b <= obj_r + 1e-6 * (1 + abs(obj_r)) + 1e3 * viol_r, (case, kind)
         assert np.linalg.norm(res.x - ref.x) / (1 + np.linalg.norm(ref.x)) < 1e-4, (case, kind)
+    assert unsolved <= 25, unsolved  # the reference solved at least 95% of the cases
 
 
 def test_infeasible_reported(seed):
