@@ -1,0 +1,268 @@
+"""Short-horizon checks of the Table II stress test and of `rangeguard bench`.
+
+What is checked is what the code computes: the singular posture of the stress trajectory, σ_min
+as reported against an independent SVD, the singular joint-space Hessian, the accuracy and
+agreement counting, the C++ benchmark JSON parsing, and that every JSON output parses.
+"""
+
+import argparse
+import json
+import math
+import os
+import stat
+
+import numpy as np
+import pytest
+
+import rangeguard as rg
+from rangeguard.experiments import bench, stress
+
+
+@pytest.fixture(scope="module")
+def spec():
+    return stress.load_stress_spec()
+
+
+@pytest.fixture(scope="module")
+def samples(spec):
+    # 300 samples spread over the whole 12 s (both closest approaches are multiples of 8)
+    return stress.generate_samples(spec, stride=8)
+
+
+# ---------------------------------------------------------------------- the stress trajectory
+def test_spec_is_the_table2_setup(spec):
+    assert spec.samples == 2400
+    assert spec.dt == pytest.approx(0.005)
+    assert spec.duration == pytest.approx(12.0)
+    assert spec.n == 7
+    np.testing.assert_array_equal(spec.joint_velocity_limit, np.full(7, 0.5))
+    assert spec.weight is None  # W = I6
+    assert spec.osqp == {"eps_abs": 1e-6, "eps_rel": 1e-6}
+    assert spec.accuracy_tolerance == pytest.approx(1e-4)
+    assert spec.raw["elbow_singular_q4"] == pytest.approx(-stress.elbow_singular_angle(), abs=1e-12)
+
+
+def test_elbow_posture_is_singular(spec):
+    """q4 = −q4_s with q5 = 0 gives rank J = 5 whatever q1, q2, q3, q6, q7 (the documented family)."""
+    robot, task = stress.make_robot_and_task(spec)
+    rng = np.random.default_rng(3)
+    for _ in range(5):
+        q = rng.uniform(0.6 * robot.lower_limits, 0.6 * robot.upper_limits)
+        q[3], q[4] = -stress.elbow_singular_angle(), 0.0
+        s = np.linalg.svd(task.jacobian(robot, q), compute_uv=False)
+        assert s[-1] < 1e-8 * s[0], s
+        q[3] -= 1e-3  # 1 mrad away: σ_min ≈ 0.142 · 1e-3
+        s = np.linalg.svd(task.jacobian(robot, q), compute_uv=False)
+        assert 0.5e-4 < s[-1] < 5e-4, s
+
+
+def test_path_is_smooth_and_rests_at_waypoints(spec):
+    for t, q in zip(spec.waypoint_times, spec.waypoints):
+        qt, qd = spec.joint_path(t)
+        np.testing.assert_allclose(qt, q, atol=1e-14)
+        np.testing.assert_allclose(qd, 0.0, atol=1e-12)
+    ts = np.arange(spec.samples) * spec.dt
+    Q = np.array([spec.joint_path(t)[0] for t in ts])
+    Qd = np.array([spec.joint_path(t)[1] for t in ts])
+    # q̇ is the derivative of q (central differences) and stays below the joint-rate limit
+    np.testing.assert_allclose((Q[2:] - Q[:-2]) / (2 * spec.dt), Qd[1:-1], atol=1e-4)
+    assert np.max(np.abs(Qd)) < 0.5
+    lo, hi = stress.make_robot_and_task(spec)[0].lower_limits, stress.make_robot_and_task(spec)[0].upper_limits
+    assert np.all(Q >= lo) and np.all(Q <= hi)
+
+
+def test_singularity_level_reached(samples):
+    assert samples.sigma_min.min() < 1e-4
+    assert samples.cond_JtJ.max() > 1e8
+    assert samples.sigma_min.max() > 1e-2  # and well conditioned elsewhere
+
+
+def test_sigma_min_equals_svd_and_filter(spec, samples):
+    f = stress.make_filters(spec)["task_range"]
+    for i in range(0, len(samples.t), 17):
+        J = samples.J[i]
+        s = np.linalg.svd(J, compute_uv=False)
+        assert samples.sigma_min[i] == pytest.approx(s[-1], rel=1e-12, abs=1e-18)
+        assert samples.cond_JtJ[i] == pytest.approx((s[0] / s[-1]) ** 2, rel=1e-10)
+        out = f.filter(J, samples.x[i], samples.u_nom[i])
+        assert out.sigma_min == pytest.approx(s[-1], rel=1e-8, abs=1e-14)
+        # the task Jacobian is the PoseTask's (finite differences of x along the path)
+    k = int(np.argmin(samples.sigma_min))
+    assert samples.t[k] == pytest.approx(4.0)
+
+
+def test_problem_shapes_and_hessians(spec, samples):
+    idx = [0, int(np.argmin(samples.sigma_min)), len(samples.t) - 1]
+    sub = stress.StressSamples(samples.k[idx], samples.t[idx], samples.q[idx], samples.qdot_path[idx],
+                               samples.x[idx], samples.J[idx], samples.u_nom[idx], samples.singular_values[idx])
+    P = stress.build_problems(spec, sub)
+    for i, j in enumerate(idx):
+        J = samples.J[j]
+        tr, tl, jt = P["task_range"][i], P["task_literal"][i], P["joint"][i]
+        np.testing.assert_allclose(tr.H, np.eye(6), atol=0)
+        np.testing.assert_allclose(tl.H, np.eye(6), atol=0)
+        assert stress.hessian_condition(tr.H) == 1.0
+        np.testing.assert_allclose(jt.H, J.T @ J, atol=1e-14)
+        np.testing.assert_allclose(jt.g, -J.T @ samples.u_nom[j], atol=1e-14)
+        # the joint-space Hessian is singular: rank 6 < 7, condition ~1/eps or infinite
+        assert np.linalg.matrix_rank(jt.H) == 6
+        assert stress.hessian_condition(jt.H) > 1e13
+        np.testing.assert_allclose(jt.C, np.eye(7))
+        np.testing.assert_allclose(jt.u, 0.5)
+        # literal form rows are J† u (no ±Nᵀ rows while rank J = 6 = m)
+        np.testing.assert_allclose(tl.C, np.linalg.pinv(J), atol=1e-6 * max(1.0, np.abs(tl.C).max()))
+        res = rg.solve_qp(jt.H, jt.g, None, None, jt.C, jt.l, jt.u)
+        assert res.status == rg.Status.NotPositiveDefinite
+        res = rg.solve_qp(tr.H, tr.g, None, None, tr.C, tr.l, tr.u)
+        assert res.status == rg.Status.Solved
+
+
+# ---------------------------------------------------------------------- accuracy counting
+def _box_qp():
+    # min ½‖x‖² − (2, 0.3)·x s.t. −1 ≤ x ≤ 1: x* = (1, 0.3), f* = 0.5·1.09 − 2.09 = −1.545
+    return (np.eye(2), np.array([-2.0, -0.3]), None, None, np.eye(2), -np.ones(2), np.ones(2))
+
+
+def test_accuracy_check_counts_violation_and_gap():
+    P = _box_qp()
+    ref = stress.reference_solution(P, singular=False)
+    np.testing.assert_allclose(ref["x"], [1.0, 0.3], atol=1e-9)
+    assert ref["objective"] == pytest.approx(-1.545, abs=1e-12)
+    ok = stress.accuracy_check(P, np.array([1.0, 0.3]), ref, 1e-4)
+    assert not ok["failure"] and ok["violation"] == 0.0 and abs(ok["gap"]) < 1e-12
+    viol = stress.accuracy_check(P, np.array([1.0 + 2e-4, 0.3]), ref, 1e-4)
+    assert viol["failure"] and viol["violation"] == pytest.approx(2e-4)
+    gap = stress.accuracy_check(P, np.array([0.98, 0.3]), ref, 1e-4)  # feasible, f − f* = 0.0202
+    assert gap["failure"] and gap["violation"] == 0.0 and gap["gap"] == pytest.approx(0.0202, rel=1e-6)
+    small = stress.accuracy_check(P, np.array([1.0, 0.3 + 1e-3]), ref, 1e-4)  # gap ½·1e-6
+    assert not small["failure"]
+
+
+def test_singular_reference_uses_unique_objective():
+    # H = [[1, 1], [1, 1]] (rank 1): min ½(x1 + x2 − 1)² over the box; any x1 + x2 = 1 is optimal
+    H = np.ones((2, 2))
+    P = (H, np.array([-1.0, -1.0]), None, None, np.eye(2), -np.ones(2), np.ones(2))
+    ref = stress.reference_solution(P, singular=True)
+    assert ref["objective"] == pytest.approx(-0.5, abs=1e-9)
+    assert sum(ref["x"]) == pytest.approx(1.0, abs=1e-6)
+    assert not stress.accuracy_check(P, np.array([0.9, 0.1]), ref, 1e-4)["failure"]  # another optimum
+
+
+# ---------------------------------------------------------------------- Table II end to end (short)
+def test_table2_short_run_and_files(spec, tmp_path):
+    res = stress.compute_table2(spec, stride=8, max_samples=150)  # t in [0, 6) s: includes t = 4 s
+    N = res["samples"]
+    assert N == 150
+    assert res["min_sigma_min"] == pytest.approx(res["per_sample"]["sigma_min"].min())
+    assert res["min_sigma_min"] < 1e-4
+    F = res["formulations"]
+    assert F["task_range"]["cond_H_max"] == pytest.approx(1.0)
+    assert F["joint"]["cond_H_median"] > 1e13
+    bi = F["joint"]["solvers"]["builtin"]
+    assert bi["solved"] == 0 and bi["statuses"] == {"not_positive_definite": N}
+    for f in ("task_range", "task_literal"):
+        s = F[f]["solvers"]["builtin"]
+        assert s["solved"] == N and s["accuracy_failures"] == 0
+    o = F["joint"]["solvers"]["osqp"]
+    A = res["per_sample"]["arrays"]["joint"]
+    # the summary counts are the per-sample flags
+    assert o["accuracy_failures"] == int(np.sum(A["osqp_failure"] & A["osqp_solved"]))
+    assert o["iterations_peak"] == int(A["osqp_iterations"][A["osqp_solved"]].max())
+    assert o["solved"] == int(A["osqp_solved"].sum()) <= N
+    files = stress.write_table2(res, tmp_path, spec, command="rangeguard table2 --samples 150", plot=True)
+    summary = json.loads(open(files["json"]).read())
+    assert summary["samples"] == N and "per_sample" not in summary
+    with open(files["csv"]) as fh:
+        lines = fh.read().strip().splitlines()
+    assert len(lines) == N + 1 and lines[0].startswith("t,sigma_min,cond_JtJ")
+    md = open(files["markdown"]).read()
+    assert "Table II" in md and "| Singularity level |" in md and "rangeguard table2 --samples 150" in md
+    assert os.path.getsize(files["png"]) > 1000
+    assert json.loads(open(files["config"]).read())["name"] == "stress"
+
+
+def test_run_table2_json(tmp_path, capsys):
+    p = argparse.ArgumentParser()
+    stress.add_table2_arguments(p)
+    args = p.parse_args(["--stride", "40", "--samples", "30", "--no-plot", "--json", "--out", str(tmp_path)])
+    assert stress.run_table2(args) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["samples"] == 30 and out["stride"] == 40
+    assert set(out["formulations"]) == {"task_range", "task_literal", "joint"}
+    assert (tmp_path / "table2.md").is_file() and not (tmp_path / "table2.png").exists()
+
+
+# ---------------------------------------------------------------------- bench
+def test_agreement_counting(monkeypatch):
+    seq = bench.stress_sequence(stride=200)  # 12 QPs
+    N = len(seq.problems)
+    tm = bench.time_solvers(seq, ["builtin", "quadprog"])
+    assert tm["builtin"]["solved"].all() and tm["quadprog"]["solved"].all()
+    assert np.all(tm["quadprog"]["diff"] <= bench.AGREEMENT_TOL)
+    real = bench._solve
+
+    def perturbed(name, P):
+        r = real(name, P)
+        if name == "quadprog":
+            r.x = r.x + np.where(np.arange(len(r.x)) == 0, 2e-6, 0.0)  # just above the tolerance
+        return r
+
+    monkeypatch.setattr(bench, "_solve", perturbed)
+    tm = bench.time_solvers(seq, ["builtin", "quadprog"])
+    assert np.all(tm["quadprog"]["diff"] > bench.AGREEMENT_TOL)
+    assert int(np.sum(tm["quadprog"]["diff"] > bench.AGREEMENT_TOL)) == N
+    assert np.all(tm["builtin"]["diff"] == 0.0)
+
+
+def test_scenario_sequence_is_what_the_filter_builds():
+    seq = bench.scenario_sequence("S3", steps=20, qdot_limit=0.5, trajectories=["T1"])
+    assert len(seq.problems) == 20 and seq.m == 9 and seq.n == 7 and seq.num_barrier_rows == 1
+    P = seq.problems[5]
+    assert P.num_variables == 7 and P.num_inequalities == 1 + 7  # wall + joint-rate rows
+    np.testing.assert_allclose(P.u[1:], 0.5)
+    fi, J, x, u_nom = seq.replay[5]
+    out = seq.make_filter(fi).filter(J, x, u_nom)
+    r = rg.solve_qp(P.H, P.g, None, None, P.C, P.l, P.u)
+    assert out.status == rg.Status.Solved and r.status == rg.Status.Solved
+    f = seq.make_filter(fi)
+    f.build_problem(J, x, u_nom)
+    U_r = np.asarray(f.range_basis.range)
+    np.testing.assert_allclose(U_r @ r.x, out.u, atol=1e-9)
+
+
+def test_cpp_bench_json_parsing(tmp_path):
+    fake = {
+        "context": {"num_cpus": 2},
+        "benchmarks": [{"name": "BM_SafetyFilter/m:9/n:7/mode:3", "real_time": 1.5, "time_unit": "us",
+                        "median_call_us": 1.4, "p99_call_us": 2.0, "max_call_us": 9.0, "failures": 0,
+                        "label": "range_space"}],
+    }
+    exe = tmp_path / "bench_filter"
+    exe.write_text("#!/bin/sh\ncat <<'EOF'\n" + json.dumps(fake) + "\nEOF\n")
+    exe.chmod(exe.stat().st_mode | stat.S_IEXEC)
+    assert bench.find_cpp_bench(str(exe)) == str(exe)
+    assert bench.find_cpp_bench(str(tmp_path / "missing")) is None
+    r = bench.run_cpp_bench(str(exe))
+    c = r["cases"][0]
+    assert (c["m"], c["n"], c["mode"], c["median_call_us"]) == (9, 7, "range_space", 1.4)
+    goals = bench.evaluate_goals({"sequences": {}, "cpp_bench": r})
+    assert goals["median_filter_us_S3_cpp_bench"]["met"] is True
+
+
+def test_run_bench_json(tmp_path, capsys):
+    p = argparse.ArgumentParser()
+    bench.add_bench_arguments(p)
+    args = p.parse_args(["--steps", "10", "--sequences", "S3,stress", "--quick", "--no-cpp", "--json",
+                         "--out", str(tmp_path)])
+    assert bench.run_bench(args) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert set(out["sequences"]) == {"S3", "stress"}
+    s3 = out["sequences"]["S3"]
+    assert s3["qps"] == 40 and set(s3["solvers"]) == set(bench.SOLVER_NAMES)
+    b = s3["solvers"]["builtin"]
+    assert b["ratio_to_builtin"] == pytest.approx(1.0) and b["disagreements"] == 0 and b["solved"] == 40
+    assert s3["solvers"]["quadprog"]["timer"] == "wall" and s3["solvers"]["osqp"]["timer"] == "internal"
+    assert s3["filter_total_us"]["median"] > 0
+    assert "fallback" in out["end_to_end_source"]
+    assert (tmp_path / "bench.md").is_file()
+    assert json.loads((tmp_path / "bench.json").read_text())["sequences"]["stress"]["qps"] == 600
