@@ -1,0 +1,559 @@
+"""``rangeguard bench``: the built-in QP solver against established solvers on the filter's own QPs.
+
+QP sequences ("as the filter builds them")
+------------------------------------------
+* ``S1``, ``S2``, ``S3``: each scenario's four trajectories are run closed loop with the proposed
+  filter (mode ``range_space``) on the kinematic simulator, with joint-rate rows
+  |q̇_i| ≤ ``--qdot-limit`` (default 0.5 rad/s) added where the scenario has none (S1–S3 have
+  none; the goal's S3 size is m = 9, n = 7 with a wall *and* joint limits). At every step the
+  same filter's ``build_problem(J, x, u_nom)`` gives the QP (variable z ∈ R^r, H = I, rows: the
+  scenario's walls and the 2·n... joint-rate rows as l ≤ C z ≤ u).
+* ``stress``: the task-space (``range_space``) QPs of the Table II stress trajectory
+  (:mod:`rangeguard.experiments.stress`), 6 × 7, near-singular.
+
+Solvers and timers
+------------------
+=========  ==========================================================================  ==========
+solver     settings                                                                    timer
+=========  ==========================================================================  ==========
+builtin    rangeguard's dual active-set solver, defaults                                internal (QpResult.solve_time_us)
+osqp       eps_abs = eps_rel = 1e-6 (the paper's), otherwise defaults                   internal (info.solve_time; setup separately)
+proxqp     dense backend, eps_abs = 1e-9                                                internal (info.solve_time; setup separately)
+quadprog   Goldfarb–Idnani (two-sided rows as two one-sided)                            wall clock around the Python call
+daqp       defaults                                                                     internal (solve_time; setup separately)
+=========  ==========================================================================  ==========
+
+"solve" is each solver's own solve timer (what the issue asks for). "setup+solve" adds the
+solver's own setup timer (OSQP: KKT factorization; ProxQP: data copy/preconditioning; DAQP:
+Cholesky of H and the dual Hessian): every filter step is a *new* QP (J changes), so a real
+controller pays setup+solve each step. The built-in solver's timer covers its whole solve,
+factorization included; quadprog's wall time includes its Python wrapper.
+
+Agreement: a solver's solution agrees with the built-in one when max_i |x_i − x_builtin,i| ≤ 1e-6.
+
+End-to-end filter call
+----------------------
+``SafetyFilter::filter`` (SVD + assembly + QP) per call: from the C++ Google Benchmark
+``bench_filter`` (``--benchmark_format=json``; found in build/*/benchmarks/, build/*/tests/benchmarks/
+or given by ``--cpp-bench``) when the binary exists, *and* always from the filter's own
+``total_time_us`` (measured inside the C++ call) when the sequences are replayed through a
+fresh filter. Which source is used is printed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import glob
+import json
+import math
+import os
+import platform
+import subprocess
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Dict, List, Optional, Sequence
+
+import numpy as np
+
+__all__ = [
+    "SOLVER_NAMES",
+    "SEQUENCE_NAMES",
+    "QpSequence",
+    "scenario_sequence",
+    "stress_sequence",
+    "time_solvers",
+    "find_cpp_bench",
+    "run_cpp_bench",
+    "compute_bench",
+    "format_bench",
+    "bench_summary",
+    "add_bench_arguments",
+    "run_bench",
+]
+
+SOLVER_NAMES = ["builtin", "osqp", "proxqp", "quadprog", "daqp"]
+SEQUENCE_NAMES = ["S1", "S2", "S3", "stress"]
+AGREEMENT_TOL = 1e-6
+QUICK_STEPS = 300  # steps per trajectory in quick mode (of 2400)
+QUICK_STRESS_STRIDE = 4
+GOALS = {"median_filter_us_S3": 2.0, "speedup_vs_osqp": 20.0, "speedup_vs_fastest_other": 5.0}
+
+
+@dataclass
+class QpSequence:
+    """The QPs of one sequence plus what is needed to replay the filter calls."""
+
+    name: str
+    description: str
+    problems: list
+    m: int
+    n: int
+    num_barrier_rows: int
+    joint_velocity_limit: Optional[float]
+    replay: list = field(default_factory=list)  # [(J, x, u_nom)] for the end-to-end filter timing
+    make_filter: Any = None  # () -> SafetyFilter with the sequence's settings
+
+    @property
+    def size(self) -> str:
+        P = self.problems[0]
+        nin = max(p.num_inequalities for p in self.problems)
+        return f"m={self.m}, n={self.n}, QP {P.num_variables} vars, {nin} rows"
+
+
+# ---------------------------------------------------------------------- sequences
+def scenario_sequence(name: str, steps: Optional[int] = None, qdot_limit: float = 0.5,
+                      trajectories: Optional[Sequence[str]] = None) -> QpSequence:
+    """Closed-loop runs of a scenario's trajectories (kinematic sim, proposed filter) → their QPs."""
+    import rangeguard as rg
+    from rangeguard.experiments.panda import build_task, make_barriers, make_robot, run_trajectory
+    from rangeguard.scenarios import load_scenario
+    from rangeguard.tasks import JointSelection
+
+    sc = load_scenario(name)
+    robot = make_robot(sc)
+    sel = JointSelection.from_names(robot, sc.locked_joints)
+    added_limit = sc.joint_velocity_limit is None and qdot_limit is not None and qdot_limit > 0
+    if added_limit:
+        sc = dataclasses.replace(sc, joint_velocity_limit=[float(qdot_limit)] * sel.n_active)
+    problems, replay = [], []
+    makers = []
+    nb = 0
+    m = 0
+    for tr in sc.trajectories:
+        if trajectories and tr.name not in trajectories:
+            continue
+        log = run_trajectory(sc, tr.name, method="proposed", simulator="kinematic", steps=steps, robot=robot)
+        q0 = np.asarray(tr.q0, float)
+        task = build_task(sc, robot, q0)
+        barriers = make_barriers(sc.barriers_for(tr), task)
+        settings = rg.SafetyFilterSettings(
+            task_dim=task.dim, joint_dim=sel.n_active, mode=rg.FeasibilityMode.RangeSpace,
+            weight=None if sc.weight is None else np.diag(np.asarray(sc.weight, float)),
+            joint_velocity_limit=None if sc.joint_velocity_limit is None else np.asarray(sc.joint_velocity_limit, float),
+            dt=sc.dt)
+        filt = rg.SafetyFilter(settings, barriers)
+        nb = filt.num_barrier_rows
+        m = task.dim
+        for k in range(log.t.size):
+            J = sel.reduce(task.jacobian(robot, log.q[k]))
+            x, u_nom = log.x[k], log.u_nom[k]
+            problems.append(filt.build_problem(J, x, u_nom))
+            replay.append((len(makers), J, x, u_nom))
+        makers.append((settings, barriers))
+    lim = sc.joint_velocity_limit[0] if sc.joint_velocity_limit else None
+    desc = (f"{sc.name}: {len(makers)} trajectories x {len(problems) // max(1, len(makers))} steps, closed loop "
+            f"(kinematic sim, proposed filter)" + (f", |qdot| <= {qdot_limit:g} rad/s added" if added_limit else ""))
+    seq = QpSequence(sc.name, desc, problems, m, sel.n_active, nb, lim, replay)
+    seq.make_filter = lambda i: rg.SafetyFilter(makers[i][0], makers[i][1])
+    return seq
+
+
+def stress_sequence(stride: int = 1, scenario: Optional[str] = None) -> QpSequence:
+    """The task-space (range_space) QPs of the Table II stress trajectory."""
+    from rangeguard.experiments import stress
+
+    spec = stress.load_stress_spec(scenario)
+    S = stress.generate_samples(spec, stride=stride)
+    filters = stress.make_filters(spec)
+    f = filters["task_range"]
+    problems = [f.build_problem(S.J[i], S.x[i], S.u_nom[i]) for i in range(len(S.t))]
+    replay = [(0, S.J[i], S.x[i], S.u_nom[i]) for i in range(len(S.t))]
+    seq = QpSequence("stress", f"Table II stress trajectory, task space range_space, {len(problems)} samples"
+                     + (f" (every {stride}th)" if stride > 1 else ""), problems, 6, spec.n, 0,
+                     float(spec.joint_velocity_limit[0]), replay)
+    seq.make_filter = lambda i: stress.make_filters(spec)["task_range"]
+    return seq
+
+
+# ---------------------------------------------------------------------- timing
+def _solve(name: str, P):
+    from rangeguard import reference_solvers as rs
+
+    if name == "osqp":
+        return rs.solve_osqp(P, eps_abs=1e-6, eps_rel=1e-6)
+    if name == "proxqp":
+        return rs.solve_proxqp(P, eps_abs=1e-9)
+    return rs.SOLVERS[name](P)
+
+
+def time_solvers(seq: QpSequence, solvers: Sequence[str] = SOLVER_NAMES, repeat: int = 1) -> Dict[str, Dict[str, Any]]:
+    """Solve every QP of the sequence with every solver (repeat times; per-QP median time)."""
+    N = len(seq.problems)
+    out: Dict[str, Dict[str, Any]] = {}
+    xs: Dict[str, np.ndarray] = {}
+    for s in solvers:
+        t = np.full((N, repeat), np.nan)
+        ts = np.full((N, repeat), np.nan)
+        solved = np.zeros(N, bool)
+        it = np.zeros(N)
+        X = np.full((N, max(p.num_variables for p in seq.problems)), np.nan)
+        timer = ""
+        for rep in range(repeat):
+            for i, P in enumerate(seq.problems):
+                r = _solve(s, P)
+                t[i, rep] = r.time_us
+                ts[i, rep] = r.time_us + float(r.extra.get("setup_time_us", 0.0))
+                timer = r.timer
+                if rep == 0:
+                    solved[i] = r.solved
+                    it[i] = r.iterations
+                    X[i, : len(r.x)] = r.x
+        tm, tsm = np.median(t, axis=1), np.median(ts, axis=1)
+        xs[s] = X
+        out[s] = {"timer": timer, "solve_us": tm, "setup_solve_us": tsm, "solved": solved, "iterations": it}
+    base = xs.get("builtin")
+    for s, d in out.items():
+        if base is None:
+            d["diff"] = np.full(N, np.nan)
+            continue
+        d["diff"] = np.nanmax(np.abs(xs[s] - base), axis=1)
+        d["diff"][~(out["builtin"]["solved"] & d["solved"])] = np.inf
+    return out
+
+
+def replay_filter_times(seq: QpSequence, repeat: int = 1) -> np.ndarray:
+    """(3, N): the filter's own total_time_us, decomposition_time_us (SVD + assembly) and solve_time_us
+    (QP), all timed inside the C++ call, per replayed call (median over repeats)."""
+    filters: Dict[int, Any] = {}
+    T = np.full((3, len(seq.replay), repeat), np.nan)
+    for rep in range(repeat):
+        for i, (fi, J, x, u_nom) in enumerate(seq.replay):
+            f = filters.get(fi)
+            if f is None:
+                f = filters[fi] = seq.make_filter(fi)
+            o = f.filter(J, x, u_nom)
+            T[:, i, rep] = (o.total_time_us, o.decomposition_time_us, o.solve_time_us)
+    return np.median(T, axis=2)
+
+
+def _stats(v: np.ndarray) -> Dict[str, float]:
+    v = np.asarray(v, float)
+    v = v[np.isfinite(v)]
+    if v.size == 0:
+        return {"median": math.nan, "p99": math.nan, "max": math.nan}
+    return {"median": float(np.median(v)), "p99": float(np.percentile(v, 99)), "max": float(np.max(v))}
+
+
+# ---------------------------------------------------------------------- the C++ benchmark
+def find_cpp_bench(explicit: Optional[str] = None, root: Optional[str] = None) -> Optional[str]:
+    """Path of a built bench_filter binary: explicit path, else build/*/benchmarks or build/*/tests/benchmarks."""
+    if explicit:
+        return explicit if os.path.isfile(explicit) and os.access(explicit, os.X_OK) else None
+    roots = [Path(root)] if root else [Path.cwd(), Path(__file__).resolve().parents[3]]
+    pats = ["build/tests/benchmarks/bench_filter", "build/benchmarks/bench_filter", "build/*/benchmarks/bench_filter",
+            "build/*/tests/benchmarks/bench_filter", "build/*/*/benchmarks/bench_filter"]
+    for r in roots:
+        for pat in pats:
+            for p in sorted(glob.glob(str(r / pat))):
+                if os.path.isfile(p) and os.access(p, os.X_OK):
+                    return p
+    return None
+
+
+def run_cpp_bench(path: str, min_time_s: float = 0.2, timeout_s: float = 300.0) -> Dict[str, Any]:
+    """Run bench_filter --benchmark_format=json; {'path', 'cases': [{m, n, mode, median_call_us, ...}]}."""
+    def attempt(min_time_arg: str):
+        return subprocess.run([path, "--benchmark_format=json", f"--benchmark_min_time={min_time_arg}"],
+                              capture_output=True, text=True, timeout=timeout_s)
+
+    proc = attempt(f"{min_time_s}s")
+    if proc.returncode != 0:  # older Google Benchmark: plain seconds
+        proc = attempt(f"{min_time_s}")
+    if proc.returncode != 0:
+        raise RuntimeError(f"{path} failed ({proc.returncode}): {proc.stderr.strip()[:400]}")
+    data = json.loads(proc.stdout)
+    cases = []
+    for b in data.get("benchmarks", []):
+        name = b.get("name", "")
+        parts = dict(p.split(":", 1) for p in name.split("/")[1:] if ":" in p)
+        cases.append({
+            "name": name,
+            "m": int(parts.get("m", 0)), "n": int(parts.get("n", 0)), "mode": b.get("label", parts.get("mode", "")),
+            "real_time_us": float(b.get("real_time", math.nan)) * _unit_to_us(b.get("time_unit", "us")),
+            "median_call_us": float(b.get("median_call_us", math.nan)),
+            "p99_call_us": float(b.get("p99_call_us", math.nan)),
+            "max_call_us": float(b.get("max_call_us", math.nan)),
+            "failures": float(b.get("failures", 0.0)),
+        })
+    return {"path": path, "context": data.get("context", {}), "cases": cases}
+
+
+def _unit_to_us(unit: str) -> float:
+    return {"ns": 1e-3, "us": 1.0, "ms": 1e3, "s": 1e6}.get(unit, 1.0)
+
+
+# ---------------------------------------------------------------------- the whole benchmark
+def compute_bench(quick: bool = False, sequences: Sequence[str] = SEQUENCE_NAMES,
+                  solvers: Sequence[str] = SOLVER_NAMES, qdot_limit: float = 0.5, repeat: int = 1,
+                  steps: Optional[int] = None, cpp_bench: Optional[str] = None, run_cpp: bool = True,
+                  progress: bool = False) -> Dict[str, Any]:
+    """All measurements of `rangeguard bench` as one dict (JSON-ready after _json_ready)."""
+    import rangeguard as rg
+
+    t0 = time.perf_counter()
+    if steps is None and quick:
+        steps = QUICK_STEPS
+    if "builtin" not in solvers:
+        solvers = ["builtin", *solvers]
+    res: Dict[str, Any] = {
+        "quick": bool(quick), "steps_per_trajectory": steps, "qdot_limit": qdot_limit, "repeat": repeat,
+        "agreement_tolerance": AGREEMENT_TOL, "version": rg.__version__,
+        "machine": {"platform": platform.platform(), "processor": platform.processor(), "cpus": os.cpu_count()},
+        "timers": {"builtin": "internal (QpResult.solve_time_us)", "osqp": "internal (info.solve_time)",
+                   "proxqp": "internal (info.solve_time)", "quadprog": "wall clock around the Python call",
+                   "daqp": "internal (info solve_time)"},
+        "sequences": {},
+    }
+    for name in sequences:
+        ts = time.perf_counter()
+        if name == "stress":
+            seq = stress_sequence(stride=QUICK_STRESS_STRIDE if quick else 1)
+        else:
+            seq = scenario_sequence(name, steps=steps, qdot_limit=qdot_limit)
+        if progress:
+            print(f"[bench] {name}: {len(seq.problems)} QPs ({seq.size}) built in {time.perf_counter() - ts:.1f} s",
+                  flush=True)
+        tm = time_solvers(seq, solvers, repeat=repeat)
+        filt_us = replay_filter_times(seq, repeat=max(1, repeat))
+        base_med = _stats(tm["builtin"]["solve_us"])["median"]
+        base_tot = _stats(tm["builtin"]["setup_solve_us"])["median"]
+        srows = {}
+        for s, d in tm.items():
+            st = _stats(d["solve_us"])
+            stt = _stats(d["setup_solve_us"])
+            diff = d["diff"]
+            both = np.isfinite(diff)
+            srows[s] = {
+                "timer": d["timer"],
+                "solve_median_us": st["median"], "solve_p99_us": st["p99"], "solve_max_us": st["max"],
+                "setup_solve_median_us": stt["median"], "setup_solve_p99_us": stt["p99"],
+                "ratio_to_builtin": st["median"] / base_med if base_med > 0 else math.nan,
+                "ratio_to_builtin_setup_solve": stt["median"] / base_tot if base_tot > 0 else math.nan,
+                "solved": int(np.sum(d["solved"])), "qps": len(seq.problems),
+                "iterations_median": float(np.median(d["iterations"])), "iterations_peak": int(np.max(d["iterations"])),
+                "disagreements": int(np.sum(both & (diff > AGREEMENT_TOL))),
+                "not_compared": int(np.sum(~both)),
+                "max_diff": float(np.max(diff[both])) if both.any() else math.nan,
+                "median_diff": float(np.median(diff[both])) if both.any() else math.nan,
+            }
+        fstats = _stats(filt_us[0])
+        fstats["decomposition_median"] = _stats(filt_us[1])["median"]
+        fstats["solve_median"] = _stats(filt_us[2])["median"]
+        res["sequences"][name] = {
+            "description": seq.description, "size": seq.size, "m": seq.m, "n": seq.n,
+            "qps": len(seq.problems), "num_barrier_rows": seq.num_barrier_rows,
+            "joint_velocity_limit": seq.joint_velocity_limit,
+            "solvers": srows,
+            "filter_total_us": {"source": "SafetyFilter total_time_us (timed inside the C++ call), replayed", **fstats},
+            "wall_time_s": time.perf_counter() - ts,
+        }
+        if progress:
+            print(f"[bench] {name}: done in {time.perf_counter() - ts:.1f} s", flush=True)
+    # C++ end-to-end benchmark
+    path = find_cpp_bench(cpp_bench)
+    cpp = None
+    if run_cpp and path:
+        try:
+            cpp = run_cpp_bench(path, min_time_s=0.1 if quick else 0.5)
+        except Exception as exc:  # report, don't hide
+            cpp = {"path": path, "error": str(exc), "cases": []}
+    res["cpp_bench"] = cpp if cpp else {"path": cpp_bench, "error": "bench_filter binary not found" if not path
+                                        else "not run", "cases": []}
+    res["end_to_end_source"] = ("C++ Google Benchmark bench_filter (random J, wall + sphere + joint limits)"
+                                if cpp and cpp.get("cases") else
+                                "fallback: SafetyFilter total_time_us measured in C++ over the replayed sequences")
+    res["goals"] = evaluate_goals(res)
+    res["wall_time_s"] = time.perf_counter() - t0
+    return res
+
+
+def evaluate_goals(res: Dict[str, Any]) -> Dict[str, Any]:
+    """The issue's goals at the S3 size, each with the measured value and met/not met."""
+    g: Dict[str, Any] = {}
+    s3 = res["sequences"].get("S3")
+    cpp_case = None
+    for c in (res.get("cpp_bench") or {}).get("cases", []):
+        if c["m"] == 9 and c["n"] == 7 and str(c["mode"]) in ("range_space", "3"):
+            cpp_case = c
+    if cpp_case is not None:
+        g["median_filter_us_S3_cpp_bench"] = {"value": cpp_case["median_call_us"], "goal": GOALS["median_filter_us_S3"],
+                                              "met": cpp_case["median_call_us"] <= GOALS["median_filter_us_S3"]}
+    if s3 is None:
+        return g
+    v = s3["filter_total_us"]["median"]
+    g["median_filter_us_S3_replay"] = {"value": v, "goal": GOALS["median_filter_us_S3"], "met": v <= GOALS["median_filter_us_S3"]}
+    sv = s3["solvers"]
+    for basis, key in (("solve", "ratio_to_builtin"), ("setup_solve", "ratio_to_builtin_setup_solve")):
+        if "osqp" in sv:
+            r = sv["osqp"][key]
+            g[f"speedup_vs_osqp_{basis}"] = {"value": r, "goal": GOALS["speedup_vs_osqp"], "met": r >= GOALS["speedup_vs_osqp"]}
+        others = {s: d[key] for s, d in sv.items() if s != "builtin" and math.isfinite(d[key])}
+        if others:
+            fastest = min(others, key=others.get)
+            r = others[fastest]
+            g[f"speedup_vs_fastest_other_{basis}"] = {"value": r, "solver": fastest,
+                                                      "goal": GOALS["speedup_vs_fastest_other"],
+                                                      "met": r >= GOALS["speedup_vs_fastest_other"]}
+    g["zero_heap_allocations"] = {"value": None, "met": None,
+                                  "note": "not measurable from Python; see the C++ no-allocation tests (tests/cpp)"}
+    return g
+
+
+# ---------------------------------------------------------------------- formatting
+def _f(v, fmt=".2f") -> str:
+    if v is None or (isinstance(v, float) and not math.isfinite(v)):
+        return "n/a"
+    return format(v, fmt)
+
+
+def format_bench(res: Dict[str, Any], markdown: bool = True, command: str = "") -> str:
+    L: List[str] = []
+    hdr = ["solver", "timer", "solve median µs", "solve p99 µs", "ratio to built-in", "setup+solve median µs",
+           "setup+solve ratio", "solved", f"disagree > {AGREEMENT_TOL:g}", "max |x − x_builtin|"]
+    if markdown:
+        L.append("# rangeguard bench: built-in QP solver vs OSQP, ProxQP, quadprog, DAQP\n")
+        if command:
+            L.append(f"Reproduce: `{command}`\n")
+        L.append(f"Machine: {res['machine']['platform']}, {res['machine']['cpus']} CPUs. "
+                 f"{'Quick mode. ' if res['quick'] else ''}Per-QP times are medians over the sequence"
+                 + (f" (each QP timed {res['repeat']}× and its median taken)" if res["repeat"] > 1 else "") + ".\n")
+    for name, sq in res["sequences"].items():
+        rows = []
+        for s, d in sq["solvers"].items():
+            rows.append([s, d["timer"], _f(d["solve_median_us"]), _f(d["solve_p99_us"]), _f(d["ratio_to_builtin"], ".1f"),
+                         _f(d["setup_solve_median_us"]), _f(d["ratio_to_builtin_setup_solve"], ".1f"),
+                         f"{d['solved']}/{d['qps']}", str(d["disagreements"]) + (f" (+{d['not_compared']} unsolved)" if d["not_compared"] else ""),
+                         _f(d["max_diff"], ".1e")])
+        ft = sq["filter_total_us"]
+        title = f"{name} — {sq['description']}; {sq['size']}"
+        foot = (f"End-to-end SafetyFilter call (SVD + assembly + QP, timed inside C++, replayed over the sequence): "
+                f"median {_f(ft['median'])} µs, p99 {_f(ft['p99'])} µs, max {_f(ft['max'])} µs; of which "
+                f"SVD + assembly median {_f(ft['decomposition_median'])} µs, QP median {_f(ft['solve_median'])} µs")
+        if markdown:
+            L.append(f"## {title}\n")
+            L.append("| " + " | ".join(hdr) + " |")
+            L.append("|" + "---|" * len(hdr))
+            L += ["| " + " | ".join(r) + " |" for r in rows]
+            L.append("")
+            L.append(foot + "\n")
+        else:
+            L.append(title)
+            widths = [max(len(h), *(len(r[i]) for r in rows)) for i, h in enumerate(hdr)]
+            L.append("  " + "  ".join(h.ljust(w) for h, w in zip(hdr, widths)))
+            L += ["  " + "  ".join(c.ljust(w) for c, w in zip(r, widths)) for r in rows]
+            L.append("  " + foot)
+            L.append("")
+    cpp = res.get("cpp_bench") or {}
+    if cpp.get("cases"):
+        head = "C++ Google Benchmark bench_filter (" + cpp["path"] + "): one SafetyFilter::filter call, random J, wall + sphere + |qdot| <= 0.5"
+        rows = [[str(c["m"]), str(c["n"]), str(c["mode"]), _f(c["median_call_us"]), _f(c["p99_call_us"]),
+                 _f(c["max_call_us"]), _f(c["real_time_us"], ".3f")] for c in cpp["cases"]]
+        h2 = ["m", "n", "mode", "median_call_us", "p99_call_us", "max_call_us", "GB mean time µs"]
+        if markdown:
+            L.append("## End-to-end filter call (C++ benchmark)\n")
+            L.append(head + "\n")
+            L.append("| " + " | ".join(h2) + " |")
+            L.append("|" + "---|" * len(h2))
+            L += ["| " + " | ".join(r) + " |" for r in rows]
+            L.append("")
+        else:
+            L.append(head)
+            L += ["  " + "  ".join(r) for r in rows]
+            L.append("")
+    else:
+        L.append(f"C++ benchmark: {cpp.get('error', 'not run')}; end-to-end numbers above are the fallback "
+                 "(the filter's own total_time_us).\n")
+    L.append(("## Goals (S3 size)\n" if markdown else "Goals (S3 size):"))
+    for k, v in res["goals"].items():
+        met = {True: "met", False: "NOT met", None: "not measured here"}[v["met"]]
+        extra = f" ({v['solver']})" if "solver" in v else ""
+        val = "" if v["value"] is None else f"{v['value']:.2f}"
+        goal = f" (goal {v['goal']:g})" if "goal" in v else ""
+        note = f" — {v['note']}" if "note" in v else ""
+        L.append(("- " if markdown else "  ") + f"{k}: {val}{extra}{goal}: {met}{note}")
+    L.append("")
+    L.append(f"End-to-end source: {res['end_to_end_source']}. Total bench time {res['wall_time_s']:.1f} s.")
+    return "\n".join(L) + "\n"
+
+
+def _json_ready(obj):
+    from rangeguard.experiments.stress import _json_ready as jr
+
+    return jr(obj)
+
+
+def bench_summary(out_dir, quick: bool) -> Dict[str, Any]:
+    """Run the benchmark (quick: 300 steps per trajectory, stress every 4th sample), write
+    bench.md and bench.json to out_dir, return the JSON-ready dict."""
+    res = compute_bench(quick=quick)
+    cmd = "rangeguard bench" + (" --quick" if quick else "") + f" --out {out_dir}"
+    _write(res, Path(out_dir), cmd)
+    return _json_ready(res)
+
+
+def _write(res: Dict[str, Any], out: Path, command: str) -> Dict[str, str]:
+    out.mkdir(parents=True, exist_ok=True)
+    md, js = out / "bench.md", out / "bench.json"
+    md.write_text(format_bench(res, markdown=True, command=command))
+    js.write_text(json.dumps(_json_ready(res), indent=1))
+    return {"markdown": str(md), "json": str(js)}
+
+
+def add_bench_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--out", default="results", help="output folder for bench.md/bench.json (default results/)")
+    parser.add_argument("--quick", action="store_true",
+                        help=f"{QUICK_STEPS} steps per trajectory and every {QUICK_STRESS_STRIDE}th stress sample")
+    parser.add_argument("--steps", type=int, default=None, help="steps per trajectory (default: the full scenario)")
+    parser.add_argument("--sequences", default=",".join(SEQUENCE_NAMES),
+                        help="comma-separated subset of " + ",".join(SEQUENCE_NAMES))
+    parser.add_argument("--solvers", default=",".join(SOLVER_NAMES), help="comma-separated subset of " + ",".join(SOLVER_NAMES))
+    parser.add_argument("--qdot-limit", type=float, default=0.5,
+                        help="joint-rate limit added to scenarios without one, rad/s (default 0.5; 0 = none)")
+    parser.add_argument("--repeat", type=int, default=1, help="time every QP this many times, take the median (default 1)")
+    parser.add_argument("--cpp-bench", default=None, help="path of the bench_filter binary (default: search build/)")
+    parser.add_argument("--no-cpp", action="store_true", help="do not run the C++ benchmark")
+    parser.add_argument("--progress", action="store_true", help="print progress to stdout")
+    parser.add_argument("--json", action="store_true", help="print the results as JSON instead of the table")
+
+
+def run_bench(args: argparse.Namespace) -> int:
+    seqs = [s.strip() for s in args.sequences.split(",") if s.strip()]
+    bad = [s for s in seqs if s not in SEQUENCE_NAMES]
+    if bad:
+        raise ValueError(f"unknown sequences {bad}; choose from {SEQUENCE_NAMES}")
+    solvers = [s.strip() for s in args.solvers.split(",") if s.strip()]
+    bad = [s for s in solvers if s not in SOLVER_NAMES]
+    if bad:
+        raise ValueError(f"unknown solvers {bad}; choose from {SOLVER_NAMES}")
+    if args.repeat < 1:
+        raise ValueError("--repeat must be >= 1")
+    res = compute_bench(quick=args.quick, sequences=seqs, solvers=solvers, qdot_limit=args.qdot_limit,
+                        repeat=args.repeat, steps=args.steps, cpp_bench=args.cpp_bench, run_cpp=not args.no_cpp,
+                        progress=args.progress and not args.json)
+    parts = ["rangeguard bench"]
+    if args.quick:
+        parts.append("--quick")
+    if args.steps:
+        parts.append(f"--steps {args.steps}")
+    if seqs != SEQUENCE_NAMES:
+        parts.append(f"--sequences {','.join(seqs)}")
+    if solvers != SOLVER_NAMES:
+        parts.append(f"--solvers {','.join(solvers)}")
+    if args.qdot_limit != 0.5:
+        parts.append(f"--qdot-limit {args.qdot_limit:g}")
+    if args.repeat != 1:
+        parts.append(f"--repeat {args.repeat}")
+    if args.cpp_bench:
+        parts.append(f"--cpp-bench {args.cpp_bench}")
+    if args.no_cpp:
+        parts.append("--no-cpp")
+    parts.append(f"--out {args.out}")
+    files = _write(res, Path(args.out), " ".join(parts))
+    if args.json:
+        print(json.dumps(_json_ready(res), indent=1))
+        return 0
+    print(format_bench(res, markdown=False))
+    print("files: " + ", ".join(files.values()))
+    return 0
