@@ -145,10 +145,13 @@ Status SafetyFilter::filter(const Eigen::Ref<const Eigen::MatrixXd>& J, const Ei
     out.total_time_us = detail::elapsed_us(t0);
     return out.status;
   }
-  Status status = assemble(J, x, u_nom);
+  // assemble() decomposes J only after the input check; otherwise basis_ still holds the
+  // previous step's J, and the output documents rank = -1, sigma_min = 0 where not computed.
+  const bool decomposed = detail::inputs_valid(settings_, J, x, u_nom);
+  Status status = decomposed ? assemble(J, x, u_nom) : Status::InvalidInput;
   out.decomposition_time_us = detail::elapsed_us(t0);
-  out.rank = basis_.rank();
-  out.sigma_min = basis_.sigma_min();
+  out.rank = decomposed ? basis_.rank() : -1;
+  out.sigma_min = decomposed ? basis_.sigma_min() : 0.0;
   out.h = hval_;
   if (status != Status::Solved) {
     detail::set_fallback(out, status);

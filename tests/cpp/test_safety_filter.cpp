@@ -827,8 +827,12 @@ TEST(SafetyFilter, InvalidInputGivesZeroFallback) {
                      const Eigen::Ref<const VectorXd>& ub, const char* what) {
       ASSERT_EQ(f.filter(J, x, u_nom, out), Status::Solved) << what;
       ASSERT_GT(out.u.norm(), 0.0);  // the fallback must overwrite a previous nonzero result
+      ASSERT_EQ(out.rank, 2);
       EXPECT_EQ(f.filter(Jb, xb, ub, out), Status::InvalidInput) << what;
       expect_zero_fallback(out, Status::InvalidInput);
+      // J was not decomposed: rank = -1 and sigma_min = 0 (documented), not the previous step's.
+      EXPECT_EQ(out.rank, -1) << what;
+      EXPECT_EQ(out.sigma_min, 0.0) << what;
     };
     for (double bad : {kNaN, kInf, -kInf}) {
       MatrixXd Jb = J;
