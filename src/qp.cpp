@@ -37,6 +37,8 @@ constexpr double kDependenceTol = 1e-10;
 constexpr double kDualStepTol = 1e-12;
 
 enum RowKind : int { kIgnored = 0, kEquality = 1, kInequality = 2 };
+/// row_active_ value of a side satisfied to rounding but dependent on the active set (see below).
+constexpr int kSkipped = 2;
 
 inline void givens(double a, double b, double& c, double& s, double& h) noexcept {
   // Plain sqrt instead of std::hypot: several times faster, and the entries here (entries of
@@ -119,6 +121,7 @@ QpSolver::QpSolver(int max_variables, int max_equalities, int max_inequalities, 
   r_ = Eigen::VectorXd::Zero(n);
   normal_ = Eigen::VectorXd::Zero(n);
   mult_ = Eigen::VectorXd::Zero(n);
+  active_bound_ = Eigen::VectorXd::Zero(n);
   row_norm_ = Eigen::VectorXd::Zero(max_eq_ + max_in_);
   inv_norm_ = Eigen::VectorXd::Zero(max_eq_ + max_in_);
   lo_scaled_ = Eigen::VectorXd::Zero(max_in_);
@@ -165,6 +168,18 @@ Status QpSolver::solve(const Eigen::Ref<const Eigen::MatrixXd>& H, const Eigen::
   return status;
 }
 
+double QpSolver::dependent_residual_bound(int n, double bound) const noexcept {
+  // n+ = sum_k r_k n_k. Evaluating n_k^T x - b_k in floating point errs by about
+  // eps (|b_k| + |x|) per row (unit normals), so the residual of n+ can reach
+  // eps sum_k |r_k| (|b_k| + |x|) from rounding alone; x itself carries the rounding of earlier
+  // steps, hence a margin factor of 1e3.
+  constexpr double eps = std::numeric_limits<double>::epsilon();
+  const double xn = x_.head(n).norm();
+  double acc = std::abs(bound) + xn;
+  for (int k = 0; k < active_count_; ++k) acc += std::abs(r_[k]) * (std::abs(active_bound_[k]) + xn);
+  return settings_.feasibility_tolerance + 1e3 * eps * acc;
+}
+
 double QpSolver::compute_steps(int n, bool& dependent) noexcept {
   const int q = active_count_;
   double dd = 0.0, d2 = 0.0;
@@ -187,7 +202,7 @@ double QpSolver::compute_steps(int n, bool& dependent) noexcept {
   return d2;
 }
 
-void QpSolver::add_to_active(int n, int id, int side, double multiplier) noexcept {
+void QpSolver::add_to_active(int n, int id, int side, double bound, double multiplier) noexcept {
   const int q = active_count_;
   // Rotate d2 = d[q..n-1] onto d[q], applying the same rotations to the columns of J.
   for (int j = n - 1; j > q; --j) {
@@ -202,6 +217,7 @@ void QpSolver::add_to_active(int n, int id, int side, double multiplier) noexcep
   active_id_[q] = id;
   active_side_[q] = side;
   mult_[q] = multiplier;
+  active_bound_[q] = bound;
   ++active_count_;
 }
 
@@ -213,6 +229,7 @@ void QpSolver::drop_from_active(int n, int k) noexcept {
     active_id_[i] = active_id_[i + 1];
     active_side_[i] = active_side_[i + 1];
     mult_[i] = mult_[i + 1];
+    active_bound_[i] = active_bound_[i + 1];
   }
   // Restore triangular form with rotations on rows (i, i+1), mirrored on columns (i, i+1) of J.
   for (int i = k; i < q - 1; ++i) {
@@ -404,8 +421,10 @@ Status QpSolver::solve_impl(const Eigen::Ref<const Eigen::MatrixXd>& H, const Ei
     bool dependent;
     const double d2 = compute_steps(n, dependent);
     if (dependent) {
-      // n+ lies in the span of the active equality normals: consistent (skip) or contradictory.
-      if (std::abs(s) > tol) {
+      // n+ = N r lies in the span of the active equality normals: consistent (skip) or
+      // contradictory. Nearly parallel rows give large r and residuals at the rounding level of
+      // that combination, which must not count as a contradiction.
+      if (std::abs(s) > dependent_residual_bound(n, bnd)) {
         result.iterations = iterations;
         return Status::Infeasible;
       }
@@ -419,12 +438,13 @@ Status QpSolver::solve_impl(const Eigen::Ref<const Eigen::MatrixXd>& H, const Ei
     const int q = active_count_;
     x_.head(n) += t * step_.head(n);
     for (int k = 0; k < q; ++k) mult_[k] -= t * r_[k];
-    add_to_active(n, id, +1, t);
+    add_to_active(n, id, +1, bnd, t);
     if (id >= neq) row_active_[id - neq] = +1;
     ++iterations;
   }
 
   // ---- inequalities: add the most violated side, dropping blocking constraints ------------------
+  int num_skipped = 0;  // sides marked kSkipped in row_active_
   const bool use_warm = settings_.warm_start && warm_count_ > 0 && warm_n_ == n && warm_eq_ == neq && warm_in_ == nin;
   for (;;) {
     // C x
@@ -497,13 +517,24 @@ Status QpSolver::solve_impl(const Eigen::Ref<const Eigen::MatrixXd>& H, const Ei
       // Full (primal) step length: makes the new constraint active.
       const double t2 = dependent ? kInf : -s / d2;
       if (k_drop < 0 && dependent) {
+        // n+ = N r with r <= 0 on every active inequality: for all feasible x, n+^T x <= the value
+        // it has now, so the violation s proves infeasibility -- unless s is within the rounding
+        // error of evaluating that combination (nearly parallel active rows give large r). Such a
+        // side is skipped until the active set next loses a constraint (while the rows spanning n+
+        // stay active, steps keep n+^T x constant). A skip is possible only before any dual step
+        // for n+ (u_plus = 0); afterwards the multipliers already carry n+.
+        if (u_plus == 0.0 && -s <= dependent_residual_bound(n, bnd)) {
+          row_active_[p] = kSkipped;
+          ++num_skipped;
+          break;
+        }
         result.iterations = iterations;
-        return Status::Infeasible;  // n+ = N r with r <= 0 on inequalities: no dual ray bound
+        return Status::Infeasible;
       }
       if (t2 <= t1) {
         x_.head(n) += t2 * step_.head(n);
         for (int k = 0; k < q; ++k) mult_[k] -= t2 * r_[k];
-        add_to_active(n, neq + p, p_side, u_plus + t2);
+        add_to_active(n, neq + p, p_side, bnd, u_plus + t2);
         row_active_[p] = p_side;
         ++iterations;
         break;
@@ -519,6 +550,11 @@ Status QpSolver::solve_impl(const Eigen::Ref<const Eigen::MatrixXd>& H, const Ei
       row_active_[active_id_[k_drop] - neq] = 0;
       drop_from_active(n, k_drop);
       ++iterations;
+      if (num_skipped > 0) {  // the rows that made skipped sides dependent may be gone: rescan them
+        for (int j = 0; j < nin; ++j)
+          if (row_active_[j] == kSkipped) row_active_[j] = 0;
+        num_skipped = 0;
+      }
     }
   }
 

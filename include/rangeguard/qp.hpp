@@ -14,6 +14,14 @@
 /// when a full step would make a multiplier negative. Linear dependence among active
 /// normals (duplicate rows, an equality written as two inequalities) is handled by the
 /// method's partial steps. See docs/qp_solver.md.
+///
+/// Conventions of QpSolver::solve:
+/// - Only the symmetric part (H + Hᵀ)/2 is used (it is what the objective sees).
+/// - l_i may be -inf and u_i +inf (a row with both infinite is ignored); l_i = +inf,
+///   u_i = -inf, l_i > u_i or NaN give InvalidInput. l_i = u_i makes row i an equality.
+/// - An all-zero row of C (or A_eq) is feasible iff l_i ≤ 0 ≤ u_i (b_i = 0), within
+///   feasibility_tolerance; otherwise the problem is Infeasible.
+/// - On every status other than Solved, x, y_eq, z and active are zero and objective is 0.
 
 #include <Eigen/Core>
 
@@ -68,7 +76,8 @@ class QpResult {
   Eigen::VectorBlock<const Eigen::VectorXd> y_eq() const { return y_eq_.head(num_equalities); }
   /// Multipliers of l ≤ Cx ≤ u (n_in): z_i > 0 at the upper side, z_i < 0 at the lower side.
   Eigen::VectorBlock<const Eigen::VectorXd> z() const { return z_.head(num_inequalities); }
-  /// Active side per inequality row (n_in): +1 upper, -1 lower, 0 inactive.
+  /// Active side per inequality row (n_in): +1 upper, -1 lower, 0 inactive. A row with
+  /// l_i = u_i is always active: +1 if z_i >= 0, else -1.
   Eigen::VectorBlock<const Eigen::VectorXi> active() const { return active_.head(num_inequalities); }
 
   Status status = Status::InvalidInput;
@@ -93,8 +102,13 @@ class QpSolver {
   QpSolver(int max_variables, int max_equalities, int max_inequalities, QpSettings settings = {});
 
   /// Solves the QP. Sizes: H n x n, g n, A_eq n_eq x n, b_eq n_eq, C n_in x n, l and u n_in,
-  /// with n, n_eq, n_in at most the constructor's maxima (else InvalidInput).
+  /// with n, n_eq, n_in at most the constructor's maxima (else InvalidInput; the result's
+  /// sizes are then 0). A_eq / C with zero rows may have any number of columns.
   /// Non-finite H, g, A_eq, b_eq, C, NaN in l/u, or l_i > u_i give InvalidInput.
+  /// A result whose storage is smaller than this solver's maxima (e.g. default-constructed)
+  /// is sized once to the maxima -- the only heap allocation solve() can make; results from
+  /// make_result() never need it. With warm_start, the active set of the last Solved call is
+  /// remembered (failures leave it unchanged).
   Status solve(const Eigen::Ref<const Eigen::MatrixXd>& H, const Eigen::Ref<const Eigen::VectorXd>& g,
                const Eigen::Ref<const Eigen::MatrixXd>& A_eq, const Eigen::Ref<const Eigen::VectorXd>& b_eq,
                const Eigen::Ref<const Eigen::MatrixXd>& C, const Eigen::Ref<const Eigen::VectorXd>& l,
@@ -121,11 +135,13 @@ class QpSolver {
                     const Eigen::Ref<const Eigen::MatrixXd>& C, const Eigen::Ref<const Eigen::VectorXd>& l,
                     const Eigen::Ref<const Eigen::VectorXd>& u, QpResult& result) noexcept;
   // Adds the constraint whose normal is normal_ and whose d = J^T normal_ is in d_ (QR update).
-  void add_to_active(int n, int id, int side, double multiplier) noexcept;
+  void add_to_active(int n, int id, int side, double bound, double multiplier) noexcept;
   // Removes active entry k (0-based position), restoring R to triangular form.
   void drop_from_active(int n, int k) noexcept;
   // d_ = J^T normal_, step_ = J2 d2, r_ = R^-1 d1; returns ||d2||^2 and sets dependent.
   double compute_steps(int n, bool& dependent) noexcept;
+  // Largest residual of a dependent side (with bound `bound`, dual step in r_) explained by tolerance and rounding.
+  double dependent_residual_bound(int n, double bound) const noexcept;
 
   QpSettings settings_;
   int max_n_ = 0, max_eq_ = 0, max_in_ = 0;
@@ -139,6 +155,7 @@ class QpSolver {
   Eigen::VectorXd r_;            // max_n: dual step direction R^-1 J1^T n+
   Eigen::VectorXd normal_;       // max_n: unit normal n+ (">=" form) of the constraint being added
   Eigen::VectorXd mult_;         // max_n: multipliers of the active entries (">=" form, >= 0 for inequalities)
+  Eigen::VectorXd active_bound_; // max_n: scaled bound b_k of each active entry
   Eigen::VectorXd row_norm_;     // max_eq + max_in: Euclidean norms of the rows of A_eq, then of C
   Eigen::VectorXd inv_norm_;     // max_eq + max_in: 1 / row_norm_ (0 for all-zero rows)
   Eigen::VectorXd lo_scaled_;    // max_in: l / |c| for inequality rows, -inf for rows never scanned
@@ -148,7 +165,7 @@ class QpSolver {
   Eigen::VectorXi active_id_;    // max_n: constraint id per active entry (A_eq row i -> i, C row j -> n_eq + j)
   Eigen::VectorXi active_side_;  // max_n: +1 normal = +row (lower side, equalities), -1 normal = -row (upper side)
   Eigen::VectorXi row_kind_;     // max_in: 0 ignored, 1 equality (l = u), 2 inequality
-  Eigen::VectorXi row_active_;   // max_in: side of C row j in the active set, 0 if not active
+  Eigen::VectorXi row_active_;   // max_in: side of C row j in the active set, 0 inactive, 2 skipped (qp.cpp)
   Eigen::VectorXi warm_row_, warm_side_;  // max_n: active inequality rows and sides of the last Solved solve
   int active_count_ = 0;         // q: number of active entries (equalities first)
   int warm_count_ = 0, warm_n_ = -1, warm_eq_ = -1, warm_in_ = -1;

@@ -206,6 +206,15 @@ Constructed make_known_optimum(Rng& rng, int n, int neq, int nrows) {
     rows.u.pop_back();
     rows.z.pop_back();
   }
+  if (rng.chance(0.3)) {  // rows of very different magnitudes: c, l, u times sigma, z / sigma
+    for (int i = 0; i < rows.size(); ++i) {
+      const double sigma = std::pow(10.0, rng.uniform(-3.0, 3.0));
+      rows.c[i] *= sigma;
+      rows.l[i] *= sigma;
+      rows.u[i] *= sigma;
+      rows.z[i] /= sigma;
+    }
+  }
   rows.shuffle(rng);
   VectorXd z;
   rows.finalize(n, p, &z);
@@ -815,7 +824,7 @@ TEST(QpSolver, MaxIterations) {
 // Randomized tests
 
 TEST(QpRandom, SmallAgainstBruteForceEnumeration) {
-  const int count = rangeguard_test::count(4000);
+  const int count = rangeguard_test::count(8000);
   QpSolver solver = big_solver();
   QpResult r = solver.make_result();
   FailureLog log;
@@ -844,7 +853,7 @@ TEST(QpRandom, SmallAgainstBruteForceEnumeration) {
 }
 
 TEST(QpRandom, KnownOptimumUpToTwelveVariablesFortyRows) {
-  const int count = rangeguard_test::count(4000);
+  const int count = rangeguard_test::count(8000);
   QpSolver solver = big_solver();
   QpResult r = solver.make_result();
   FailureLog log;
@@ -871,7 +880,7 @@ TEST(QpRandom, KnownOptimumUpToTwelveVariablesFortyRows) {
 }
 
 TEST(QpRandom, RandomFeasibleKktConditions) {
-  const int count = rangeguard_test::count(1500);
+  const int count = rangeguard_test::count(3000);
   QpSolver solver = big_solver();
   QpResult r = solver.make_result();
   FailureLog log;
@@ -895,7 +904,7 @@ TEST(QpRandom, RandomFeasibleKktConditions) {
 }
 
 TEST(QpRandom, InfeasibleAreReportedInfeasible) {
-  const int count = rangeguard_test::count(1000);
+  const int count = rangeguard_test::count(2000);
   QpSolver solver = big_solver();
   QpResult r = solver.make_result();
   FailureLog log;
@@ -911,6 +920,57 @@ TEST(QpRandom, InfeasibleAreReportedInfeasible) {
       log.fail(describe("infeasible", i, seed, p) + ": status " + rangeguard::to_string(s));
   }
   EXPECT_EQ(log.failures, 0);
+}
+
+TEST(QpRandom, NearlyParallelActiveRowsAreSolved) {
+  // Known-optimum problems plus near-copies (relative perturbation 1e-8..1e-4) of active rows and
+  // equalities, all consistent at x*. The vertex is ill-conditioned, so rounding-level residuals
+  // of dependent sides must not be reported as infeasibility. Accuracy of x degrades with the
+  // conditioning (~1e-16 / perturbation, then amplified by the steps); the check is the status
+  // (must be Solved), the KKT residuals to 1e-4 and x to 1e-4 (measured worst: ~1e-5).
+  const int count = rangeguard_test::count(2000);
+  double worst_kkt = 0.0, worst_dx = 0.0;
+  QpSolver solver = big_solver();
+  QpResult r = solver.make_result();
+  FailureLog log;
+  for (int i = 0; i < count; ++i) {
+    const std::uint64_t seed = case_seed(17, i);
+    Rng rng(seed);
+    const int n = rng.integer(2, 8);
+    Constructed c = make_known_optimum(rng, n, rng.integer(0, std::min(3, n - 1)), rng.integer(1, 20));
+    QpProblem& p = c.p;
+    const int extra = rng.integer(1, 4);
+    const int m0 = p.num_inequalities();
+    p.C.conservativeResize(m0 + extra, n);
+    p.l.conservativeResize(m0 + extra);
+    p.u.conservativeResize(m0 + extra);
+    for (int e = 0; e < extra; ++e) {
+      const bool from_eq = p.num_equalities() > 0 && rng.chance(0.5);
+      VectorXd row = from_eq ? VectorXd(p.A_eq.row(rng.integer(0, p.num_equalities() - 1)).transpose())
+                             : VectorXd(p.C.row(rng.integer(0, m0 - 1)).transpose());
+      row += std::pow(10.0, rng.uniform(-8.0, -4.0)) * row.norm() * rng.vec(n);
+      const double v = row.dot(c.x_star);
+      const int t = rng.integer(0, 2);  // zero multiplier: x* stays optimal
+      p.C.row(m0 + e) = row.transpose();
+      p.l[m0 + e] = t == 1 ? -kInf : v;
+      p.u[m0 + e] = t == 0 ? kInf : v;
+    }
+    const std::string tag = describe("nearly parallel", i, seed, p);
+    if (solver.solve(p, r) != Status::Solved) {
+      log.fail(tag + ": status " + rangeguard::to_string(r.status));
+      continue;
+    }
+    const Kkt k = kkt(p, r);
+    const double residual = std::max({k.stationarity, k.primal, k.dual, k.complementarity});
+    if (!(residual <= 1e-4)) log.fail(tag + ": KKT " + k.str());
+    const double dx = (r.x() - c.x_star).lpNorm<Eigen::Infinity>() / (1.0 + c.x_star.lpNorm<Eigen::Infinity>());
+    if (!(dx <= 1e-4)) log.fail(tag + ": |x - x*| " + std::to_string(dx));
+    worst_kkt = std::max(worst_kkt, residual);
+    worst_dx = std::max(worst_dx, dx);
+  }
+  EXPECT_EQ(log.failures, 0);
+  std::printf("[ info ] %d nearly parallel problems: worst KKT residual %.2e, worst |x - x*| %.2e\n", count, worst_kkt,
+              worst_dx);
 }
 
 TEST(QpRandom, WarmStartSameAnswerFewerIterations) {
