@@ -8,10 +8,6 @@ target_link_libraries(rangeguard_test_main PUBLIC rangeguard GTest::gtest)
 target_include_directories(rangeguard_test_main PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 
 foreach(name status qp range_basis barriers safety_filter joint_space_filter se3)
-  if(NOT EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/test_${name}.cpp)  # TEMPORARY while the suite is written
-    message(WARNING "tests/cpp/test_${name}.cpp missing")
-    continue()
-  endif()
   add_executable(test_${name} test_${name}.cpp)
   target_link_libraries(test_${name} PRIVATE rangeguard_test_main)
   gtest_discover_tests(test_${name} DISCOVERY_TIMEOUT 60)
