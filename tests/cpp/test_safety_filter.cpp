@@ -566,6 +566,58 @@ TEST(SafetyFilterRandom, ModeNoneBreaksBarrierWhereFeasibleModesDoNot) {
   EXPECT_GT(none_violations, 0);
 }
 
+TEST(SafetyFilterRandom, PandaSizedProblemsModesAgree) {
+  // Paper sizes: S1/S2 (6-D task, joints 3 and 5 locked: n = 5), S3 (9-D task, n = 7), and a
+  // 9 x 7 Jacobian with two repeated columns (rank 5). Too large for the brute-force reference:
+  // the three feasible modes must agree, u* ∈ range(J), and every constraint must hold.
+  std::mt19937_64 rng(rangeguard_test::seed() + 45);
+  std::uniform_real_distribution<double> unit(0.0, 1.0);
+  const std::pair<int, int> sizes[] = {{6, 5}, {9, 7}, {9, 7}};
+  for (int c = 0; c < rangeguard_test::count(150); ++c) {
+    const auto [m, n] = sizes[c % 3];
+    Scenario s;
+    s.m = m;
+    s.n = n;
+    s.J = random_matrix(rng, m, n);
+    s.expected_rank = n;
+    if (c % 3 == 2) {
+      s.J.col(5) = s.J.col(0);
+      s.J.col(6) = s.J.col(3);
+      s.expected_rank = 5;
+    }
+    s.x = random_vector(rng, m);
+    s.u_nom = random_vector(rng, m, 2.0);
+    if (unit(rng) < 0.5) {
+      const MatrixXd A = random_matrix(rng, m, m);
+      s.W = A * A.transpose() + 0.5 * MatrixXd::Identity(m, m);
+    }
+    if (unit(rng) < 0.7) s.qlim = VectorXd::Constant(n, 0.3 + unit(rng));
+    s.G.resize(0, m);
+    const int nb = std::uniform_int_distribution<int>(1, 6)(rng);
+    for (int i = 0; i < nb; ++i) add_random_barrier(s, rng);
+    SCOPED_TRACE("case " + std::to_string(c) + ": " + describe(s));
+    const double scale = scale_of(s);
+    const RefBasis rb = reference_basis(s.J);
+    ASSERT_EQ(rb.rank, s.expected_rank);
+    std::vector<VectorXd> solutions;
+    for (FeasibilityMode mode : kFeasibleModes) {
+      SafetyFilter f(settings_for(s, mode), s.barriers);
+      FilterOutput out = f.make_output();
+      ASSERT_EQ(f.filter(s.J, s.x, s.u_nom, out), Status::Solved) << to_string(mode);
+      EXPECT_EQ(out.rank, s.expected_rank);
+      EXPECT_LE((s.J * (rb.pinv * out.u) - out.u).norm(), 1e-8 * scale) << to_string(mode);
+      EXPECT_LE((out.u_exec - out.u).norm(), 1e-8 * scale) << to_string(mode);
+      for (int i = 0; i < s.h.size(); ++i)
+        EXPECT_GE(out.hdot(i) + s.kappa(i) * s.h(i), -1e-8 * scale * (1.0 + s.G.row(i).norm()))
+            << to_string(mode) << " row " << i;
+      if (s.qlim.size() > 0) EXPECT_LE((out.qdot.cwiseAbs() - s.qlim).maxCoeff(), 1e-8) << to_string(mode);
+      solutions.push_back(out.u);
+    }
+    EXPECT_LE((solutions[0] - solutions[2]).norm(), 1e-8 * scale) << "nullspace_pair vs range_space";
+    EXPECT_LE((solutions[1] - solutions[2]).norm(), 1e-8 * scale) << "equality vs range_space";
+  }
+}
+
 // =============================================================================================
 // build_problem
 // =============================================================================================
