@@ -34,6 +34,8 @@ J_r⁻¹(φ) log(Rᵀ R_d) (the geodesic error, in exponential coordinates, mapp
 coordinate rates). For small errors it equals x_d − x. The nominal task velocity of a
 dynamical system is then u_nom = ẋ_d + K · error(x_d, x).
 
+SO(3) maps (exp, log, J_r⁻¹) come from the C++ core, ``rangeguard.se3``.
+
 Locked joints
 -------------
 :class:`JointSelection` removes the Jacobian columns of locked (failed, braked)
@@ -48,6 +50,7 @@ from typing import Dict, Iterable, List, Optional, Sequence, Tuple
 import numpy as np
 import pinocchio as pin
 
+from ._core import se3
 from .robot import RobotModel
 
 __all__ = [
@@ -56,38 +59,14 @@ __all__ = [
     "PoseTask",
     "StackedTask",
     "JointSelection",
-    "so3_exp",
-    "so3_log",
-    "so3_right_jacobian",
-    "so3_right_jacobian_inverse",
 ]
 
 
-# ---------------------------------------------------------------------- SO(3) helpers
-def so3_exp(phi: np.ndarray) -> np.ndarray:
-    """Rotation matrix exp([φ]×) (3 × 3)."""
-    return np.array(pin.exp3(np.asarray(phi, dtype=float).reshape(3)))
-
-
-def so3_log(R: np.ndarray) -> np.ndarray:
-    """Rotation vector φ (3,) with exp(φ) = R, ‖φ‖ ≤ π."""
-    return np.array(pin.log3(np.asarray(R, dtype=float)))
-
-
-def so3_right_jacobian(phi: np.ndarray) -> np.ndarray:
-    """Right Jacobian J_r(φ) of SO(3): exp(φ + δ) ≈ exp(φ) exp(J_r(φ) δ)."""
-    return np.array(pin.Jexp3(np.asarray(phi, dtype=float).reshape(3)))
-
-
-def so3_right_jacobian_inverse(phi: np.ndarray) -> np.ndarray:
-    """J_r(φ)⁻¹ = dexp⁻¹_{−φ} (closed form, valid for ‖φ‖ < 2π)."""
-    phi = np.asarray(phi, dtype=float).reshape(3)
-    th = float(np.linalg.norm(phi))
-    K = np.array([[0.0, -phi[2], phi[1]], [phi[2], 0.0, -phi[0]], [-phi[1], phi[0], 0.0]])
-    if th < 1e-6:
-        return np.eye(3) + 0.5 * K + (1.0 / 12.0) * K @ K
-    c = 1.0 / th**2 - (1.0 + np.cos(th)) / (2.0 * th * np.sin(th))
-    return np.eye(3) + 0.5 * K + c * K @ K
+# ---------------------------------------------------------------------- SO(3)
+# exp, log and J_r⁻¹ on SO(3) are the C++ core's (rangeguard.se3, docs/se3.md). Its
+# bindings take float arrays of exactly shape (3,) or (3, 3).
+def _vec3(v) -> np.ndarray:
+    return np.asarray(v, dtype=float).reshape(3)
 
 
 # ---------------------------------------------------------------------- tasks
@@ -151,18 +130,18 @@ class PoseTask(Task):
     # coordinates <-> poses
     def coordinates(self, position: np.ndarray, rotation: np.ndarray) -> np.ndarray:
         """x = [p; log(R_refᵀ R)] of a world pose (position (3,), rotation 3 × 3)."""
-        phi = so3_log(self.reference_rotation.T @ np.asarray(rotation, dtype=float))
+        phi = se3.log_so3(self.reference_rotation.T @ np.asarray(rotation, dtype=float))
         return np.concatenate([np.asarray(position, dtype=float).reshape(3), phi])
 
     def rotation(self, x: np.ndarray) -> np.ndarray:
         """World rotation R = R_ref exp(φ) of task coordinates x."""
-        return self.reference_rotation @ so3_exp(np.asarray(x)[3:6])
+        return self.reference_rotation @ se3.exp_so3(_vec3(np.asarray(x)[3:6]))
 
     def twist_to_rate(self, x: np.ndarray, v: np.ndarray, omega: np.ndarray) -> np.ndarray:
         """ẋ (6,) for origin velocity v and angular velocity ω, both in world axes (IV-G)."""
         R = self.rotation(x)
         phi = np.asarray(x)[3:6]
-        return np.concatenate([np.asarray(v, dtype=float), so3_right_jacobian_inverse(phi) @ (R.T @ omega)])
+        return np.concatenate([np.asarray(v, dtype=float), se3.right_jacobian_inverse_so3(_vec3(phi)) @ (R.T @ omega)])
 
     def evaluate(self, robot: RobotModel, q: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
         M = robot.frame_pose(q, self.frame)
@@ -171,7 +150,7 @@ class PoseTask(Task):
         J6 = robot.frame_jacobian(q, self.frame, pin.LOCAL_WORLD_ALIGNED)
         J = np.empty_like(J6)
         J[:3] = J6[:3]
-        J[3:] = so3_right_jacobian_inverse(x[3:]) @ (R.T @ J6[3:])
+        J[3:] = se3.right_jacobian_inverse_so3(_vec3(x[3:])) @ (R.T @ J6[3:])
         return x, J
 
     def error(self, x_desired: np.ndarray, x: np.ndarray) -> np.ndarray:
@@ -179,12 +158,12 @@ class PoseTask(Task):
         x = np.asarray(x, dtype=float)
         R = self.rotation(x)
         R_d = self.rotation(x_desired)
-        e_body = so3_log(R.T @ R_d)  # body-frame geodesic rotation error, rad
-        return np.concatenate([x_desired[:3] - x[:3], so3_right_jacobian_inverse(x[3:]) @ e_body])
+        e_body = se3.log_so3(R.T @ R_d)  # body-frame geodesic rotation error, rad
+        return np.concatenate([x_desired[:3] - x[:3], se3.right_jacobian_inverse_so3(_vec3(x[3:])) @ e_body])
 
     def rotation_error(self, x_desired: np.ndarray, x: np.ndarray) -> np.ndarray:
         """Geodesic rotation error log(Rᵀ R_d) (3,), rad; its norm is the angle between them."""
-        return so3_log(self.rotation(x).T @ self.rotation(x_desired))
+        return se3.log_so3(self.rotation(x).T @ self.rotation(x_desired))
 
     def blocks(self) -> Dict[str, Tuple[int, int]]:
         return {"position": (0, 3), "orientation": (3, 3)}

@@ -1,19 +1,13 @@
-"""Task models: finite-difference Jacobians, SO(3) helpers, locked joints, stacking."""
+"""Task models: finite-difference Jacobians, locked joints, stacking.
+
+The SO(3)/SE(3) maps the pose task uses are the core's rangeguard.se3 (test_se3_bindings.py)."""
 
 import numpy as np
 import pytest
 
+from rangeguard import se3
 from rangeguard.robot import RobotModel
-from rangeguard.tasks import (
-    JointSelection,
-    PoseTask,
-    PositionTask,
-    StackedTask,
-    so3_exp,
-    so3_log,
-    so3_right_jacobian,
-    so3_right_jacobian_inverse,
-)
+from rangeguard.tasks import JointSelection, PoseTask, PositionTask, StackedTask
 
 PANDA = "pybullet_data:franka_panda/panda.urdf"
 ARM = [f"panda_joint{i}" for i in range(1, 8)]
@@ -36,22 +30,6 @@ def fd_jacobian(task, robot, q, eps=1e-6):
     return np.column_stack(cols)
 
 
-def test_so3_helpers():
-    rng = np.random.default_rng(0)
-    for _ in range(20):
-        phi = rng.normal(size=3)
-        phi *= rng.uniform(0.0, 3.0) / np.linalg.norm(phi)
-        np.testing.assert_allclose(so3_log(so3_exp(phi)), phi, atol=1e-9)
-        Jr = so3_right_jacobian(phi)
-        np.testing.assert_allclose(so3_right_jacobian_inverse(phi) @ Jr, np.eye(3), atol=1e-9)
-        # exp(φ + δ) ≈ exp(φ) exp(J_r δ)
-        d = 1e-6 * rng.normal(size=3)
-        lhs = so3_exp(phi + d)
-        rhs = so3_exp(phi) @ so3_exp(Jr @ d)
-        np.testing.assert_allclose(lhs, rhs, atol=1e-11)
-    np.testing.assert_allclose(so3_right_jacobian_inverse(np.zeros(3)), np.eye(3))
-
-
 @pytest.mark.parametrize("frame", ["panda_link4", "panda_grasptarget"])
 def test_position_task_jacobian_fd(robot, frame):
     t = PositionTask(frame)
@@ -63,7 +41,7 @@ def test_position_task_jacobian_fd(robot, frame):
 
 
 def test_pose_task_jacobian_fd_with_reference_rotation(robot):
-    R_ref = robot.frame_pose(Q0, "panda_grasptarget").rotation @ so3_exp([0.3, -0.2, 0.5])
+    R_ref = robot.frame_pose(Q0, "panda_grasptarget").rotation @ se3.exp_so3(np.array([0.3, -0.2, 0.5]))
     for R in (None, R_ref):
         t = PoseTask("panda_grasptarget", reference_rotation=R)
         x, J = t.evaluate(robot, Q0)
@@ -84,7 +62,7 @@ def test_pose_twist_mapping_matches_jacobian(robot):
 
 
 def test_pose_error_is_geodesic_and_matches_difference_for_small_errors(robot):
-    t = PoseTask("panda_grasptarget", reference_rotation=so3_exp([3.0, 0.1, 0.0]))
+    t = PoseTask("panda_grasptarget", reference_rotation=se3.exp_so3(np.array([3.0, 0.1, 0.0])))
     x = t.value(robot, Q0)
     x_d = x + np.array([0.01, -0.02, 0.03, 1e-4, -2e-4, 3e-4])
     e = t.error(x_d, x)
@@ -92,7 +70,7 @@ def test_pose_error_is_geodesic_and_matches_difference_for_small_errors(robot):
     np.testing.assert_allclose(e[3:], x_d[3:] - x[3:], atol=1e-7)
     # large rotation error: its size is the geodesic angle
     R = t.rotation(x)
-    R_d = R @ so3_exp([0.0, 0.0, 1.2])
+    R_d = R @ se3.exp_so3(np.array([0.0, 0.0, 1.2]))
     x_d = t.coordinates(x[:3], R_d)
     np.testing.assert_allclose(np.linalg.norm(t.rotation_error(x_d, x)), 1.2, atol=1e-9)
     # error(x, x) == 0

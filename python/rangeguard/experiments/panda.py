@@ -38,7 +38,7 @@ import rangeguard as rg
 from rangeguard.robot import RobotModel
 from rangeguard.scenarios import BarrierSpec, Scenario, TrajectorySpec, position_target
 from rangeguard.sim import make_simulator
-from rangeguard.tasks import JointSelection, PoseTask, PositionTask, StackedTask, so3_exp
+from rangeguard.tasks import JointSelection, PoseTask, PositionTask, StackedTask
 
 __all__ = [
     "METHODS",
@@ -88,7 +88,7 @@ def _orientation_target(spec: Dict, task: PoseTask, robot: RobotModel, q0: np.nd
     if kind == "initial":
         return robot.frame_pose(q0, task.frame).rotation
     if kind == "constant":
-        return so3_exp(spec["rotvec"])
+        return rg.se3.exp_so3(np.asarray(spec["rotvec"], dtype=float).reshape(3))
     raise ValueError(f"unknown orientation target type {kind!r}; use 'initial' or 'constant'")
 
 
