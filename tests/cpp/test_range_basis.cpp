@@ -292,6 +292,39 @@ TEST(RangeBasis, ReuseAcrossRankChanges) {
   }
 }
 
+TEST(RangeBasis, LongSmoothSequenceMatchesFreshDecomposition) {
+  // A control loop calls compute() thousands of times on slowly varying Jacobians, passing
+  // through rank changes (a column that becomes a copy of another, then separates again).
+  // Results must not depend on the call history: compare with a fresh object at every step.
+  std::mt19937_64 rng(rangeguard_test::seed() + 7);
+  const int m = 9, n = 7;
+  const MatrixXd J0 = random_matrix(rng, m, n), J1 = random_matrix(rng, m, n);
+  RangeBasis rb(m, n);
+  const int steps = rangeguard_test::count(600);
+  for (int k = 0; k < steps; ++k) {
+    const double t = 0.01 * k;
+    MatrixXd J = std::cos(t) * J0 + std::sin(t) * J1;
+    const int phase = (k / 100) % 3;
+    int expected = n;
+    if (phase == 1) {
+      J.col(6) = J.col(2);  // rank drops to 6 for 100 steps
+      expected = n - 1;
+    }
+    ASSERT_EQ(rb.compute(J), Status::Solved);
+    RangeBasis fresh(m, n);
+    ASSERT_EQ(fresh.compute(J), Status::Solved);
+    SCOPED_TRACE("step " + std::to_string(k));
+    check_basis(rb, J, expected, 1e-10);
+    ASSERT_EQ(rb.rank(), fresh.rank());
+    EXPECT_LE((rb.pinv() - fresh.pinv()).norm(), 1e-9 * std::max(1.0, fresh.pinv().norm()));
+    EXPECT_LE((rb.singular_values() - fresh.singular_values()).norm(), 1e-12 * fresh.sigma_max());
+    const MatrixXd P = rb.range() * rb.range().transpose();
+    const MatrixXd Pf = fresh.range() * fresh.range().transpose();
+    EXPECT_LE((P - Pf).norm(), 1e-9);
+    if (::testing::Test::HasFailure()) break;
+  }
+}
+
 TEST(RangeBasis, InvalidInput) {
   const int m = 4, n = 3;
   std::mt19937_64 rng(rangeguard_test::seed() + 5);
