@@ -86,7 +86,6 @@ def test_sigma_min_equals_svd_and_filter(spec, samples):
         assert samples.cond_JtJ[i] == pytest.approx((s[0] / s[-1]) ** 2, rel=1e-10)
         out = f.filter(J, samples.x[i], samples.u_nom[i])
         assert out.sigma_min == pytest.approx(s[-1], rel=1e-8, abs=1e-14)
-        # the task Jacobian is the PoseTask's (finite differences of x along the path)
     k = int(np.argmin(samples.sigma_min))
     assert samples.t[k] == pytest.approx(4.0)
 

@@ -252,11 +252,14 @@ def find_cpp_bench(explicit: Optional[str] = None, root: Optional[str] = None) -
     return None
 
 
-def run_cpp_bench(path: str, min_time_s: float = 0.2, timeout_s: float = 300.0) -> Dict[str, Any]:
+def run_cpp_bench(path: str, min_time_s: float = 0.2, timeout_s: float = 300.0,
+                  benchmark_filter: Optional[str] = None) -> Dict[str, Any]:
     """Run bench_filter --benchmark_format=json; {'path', 'cases': [{m, n, mode, median_call_us, ...}]}."""
     def attempt(min_time_arg: str):
-        return subprocess.run([path, "--benchmark_format=json", f"--benchmark_min_time={min_time_arg}"],
-                              capture_output=True, text=True, timeout=timeout_s)
+        cmd = [path, "--benchmark_format=json", f"--benchmark_min_time={min_time_arg}"]
+        if benchmark_filter:
+            cmd.append(f"--benchmark_filter={benchmark_filter}")
+        return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout_s)
 
     proc = attempt(f"{min_time_s}s")
     if proc.returncode != 0:  # older Google Benchmark: plain seconds
@@ -356,7 +359,8 @@ def compute_bench(quick: bool = False, sequences: Sequence[str] = SEQUENCE_NAMES
     cpp = None
     if run_cpp and path:
         try:
-            cpp = run_cpp_bench(path, min_time_s=0.1 if quick else 0.5)
+            # quick: the default range_space mode only
+            cpp = run_cpp_bench(path, min_time_s=0.1 if quick else 0.5, benchmark_filter="mode:3" if quick else None)
         except Exception as exc:  # report, don't hide
             cpp = {"path": path, "error": str(exc), "cases": []}
     res["cpp_bench"] = cpp if cpp else {"path": cpp_bench, "error": "bench_filter binary not found" if not path
@@ -433,9 +437,9 @@ def format_bench(res: Dict[str, Any], markdown: bool = True, command: str = "") 
                 f"SVD + assembly median {_f(ft['decomposition_median'])} µs, QP median {_f(ft['solve_median'])} µs")
         if markdown:
             L.append(f"## {title}\n")
-            L.append("| " + " | ".join(hdr) + " |")
+            L.append("| " + " | ".join(_md(h) for h in hdr) + " |")
             L.append("|" + "---|" * len(hdr))
-            L += ["| " + " | ".join(r) + " |" for r in rows]
+            L += ["| " + " | ".join(_md(c) for c in r) + " |" for r in rows]
             L.append("")
             L.append(foot + "\n")
         else:
@@ -476,6 +480,10 @@ def format_bench(res: Dict[str, Any], markdown: bool = True, command: str = "") 
     L.append("")
     L.append(f"End-to-end source: {res['end_to_end_source']}. Total bench time {res['wall_time_s']:.1f} s.")
     return "\n".join(L) + "\n"
+
+
+def _md(text: str) -> str:
+    return str(text).replace("|", "\\|")
 
 
 def _json_ready(obj):

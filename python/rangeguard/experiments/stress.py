@@ -511,8 +511,17 @@ def _e(v: float, digits: int = 2) -> str:
     return f"{v:.{digits}e}"
 
 
+def _md(text: str) -> str:
+    """Escape '|' inside a Markdown table cell."""
+    return str(text).replace("|", "\\|")
+
+
+def _g(v) -> str:
+    return "n/a" if v is None or (isinstance(v, float) and not math.isfinite(v)) else f"{v:g}"
+
+
 def _solver_line(s: Dict[str, Any]) -> str:
-    return (f"{s['solved']}/{s['samples']} solved; iterations median {s['iterations_median']:g}, "
+    return (f"{s['solved']}/{s['samples']} solved; iterations median {_g(s['iterations_median'])}, "
             f"peak {s['iterations_peak']}; accuracy failures {s['accuracy_failures']}")
 
 
@@ -559,7 +568,7 @@ def solver_rows(res: Dict[str, Any]) -> List[List[str]]:
         for s, v in fs["solvers"].items():
             st = "; ".join(f"{k}: {n}" for k, n in v["statuses"].items())
             rows.append([f, s, f"{fs['cond_H_median']:.3g}", f"{fs['cond_H_max']:.3g}", f"{v['solved']}/{v['samples']}",
-                         st, f"{v['iterations_median']:g}", str(v["iterations_peak"]), str(v["accuracy_failures"]),
+                         st, _g(v["iterations_median"]), str(v["iterations_peak"]), str(v["accuracy_failures"]),
                          _e(v["max_violation"]), _e(v["max_abs_gap"]), _e(v["max_solution_error"]),
                          str(v["solution_error_above_tolerance"])])
     return rows
@@ -579,14 +588,14 @@ def format_table2(res: Dict[str, Any], markdown: bool = True, command: str = "")
         lines.append("| Item | Paper (Table II) | rangeguard |")
         lines.append("|---|---|---|")
         for item, paper, ours in rows:
-            lines.append(f"| {item} | {paper} | {ours} |")
+            lines.append(f"| {_md(item)} | {_md(paper)} | {_md(ours)} |")
         lines.append("")
         lines.append("Per formulation and solver (accuracy: violation or |f − f*| > "
                      f"{res['accuracy_tolerance']:g}; solution error for joint space is ‖J(q̇ − q̇_ref)‖):\n")
-        lines.append("| " + " | ".join(_SOLVER_HEADER) + " |")
+        lines.append("| " + " | ".join(_md(h) for h in _SOLVER_HEADER) + " |")
         lines.append("|" + "---|" * len(_SOLVER_HEADER))
         for r in solver_rows(res):
-            lines.append("| " + " | ".join(r) + " |")
+            lines.append("| " + " | ".join(_md(c) for c in r) + " |")
         lines.append("")
         lines.append(f"References: task space — {res['reference']['task']}; joint space — {res['reference']['joint']}. "
                      f"Largest spread between references: task {res['formulations']['task_range']['reference_max_spread']:.1e}, "
