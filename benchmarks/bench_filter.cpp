@@ -1,6 +1,9 @@
 // Google Benchmark: one SafetyFilter::filter call (SVD + QP assembly + solve) at the paper's
-// sizes, with a wall, a sphere and joint-rate limits. Jacobians cycle through a fixed seeded set so
-// that every call decomposes a new matrix. Besides Google Benchmark's own statistics each case
+// sizes, with a wall, a sphere and joint-rate limits. Two input sequences:
+//   random  - unrelated seeded Jacobians, every call decomposes a new matrix from scratch
+//             (the SVD's warm start cannot help: the worst case);
+//   smooth  - a closed smooth path J(k) = A cos(wk) + B sin(wk), w = 2π/2048, as a control loop
+//             sees it (≈ 0.3 % change per sample), where the warm-started SVD needs ~2 sweeps. Besides Google Benchmark's own statistics each case
 // reports the median and worst per-call time measured by the filter itself (total_time_us).
 //
 //   build/<dir>/benchmarks/bench_filter --benchmark_repetitions=5 --benchmark_report_aggregates_only=true
@@ -9,7 +12,9 @@
 #include <Eigen/Core>
 #include <algorithm>
 #include <memory>
+#include <cmath>
 #include <random>
+#include <string>
 #include <vector>
 
 #include "rangeguard/safety_filter.hpp"
@@ -25,14 +30,27 @@ struct Case {
 
 // Task state: x[0:3] is a position block (wall and sphere act on it). Each sample is built so
 // that both barriers hold at x (h > 0), and u_nom pushes towards the wall so rows become active.
-Case make_case(int m, int n, int samples, unsigned seed) {
+constexpr int kSamples = 2048;
+
+Case make_case(int m, int n, bool smooth, unsigned seed) {
   std::mt19937_64 rng(seed);
   std::normal_distribution<double> N(0.0, 1.0);
   Case c;
-  for (int s = 0; s < samples; ++s) {
+  Eigen::MatrixXd A(m, n), B(m, n);
+  for (int i = 0; i < m; ++i)
+    for (int j = 0; j < n; ++j) {
+      A(i, j) = N(rng);
+      B(i, j) = N(rng);
+    }
+  for (int s = 0; s < kSamples; ++s) {
     Eigen::MatrixXd J(m, n);
-    for (int i = 0; i < m; ++i)
-      for (int j = 0; j < n; ++j) J(i, j) = N(rng);
+    if (smooth) {
+      const double w = 2.0 * 3.14159265358979323846 * s / kSamples;
+      J = A * std::cos(w) + B * std::sin(w);
+    } else {
+      for (int i = 0; i < m; ++i)
+        for (int j = 0; j < n; ++j) J(i, j) = N(rng);
+    }
     Eigen::VectorXd x(m), u(m);
     for (int i = 0; i < m; ++i) {
       x(i) = 0.3 * N(rng);
@@ -51,6 +69,7 @@ Case make_case(int m, int n, int samples, unsigned seed) {
 void BM_SafetyFilter(benchmark::State& state) {
   const int m = static_cast<int>(state.range(0)), n = static_cast<int>(state.range(1));
   const auto mode = static_cast<FeasibilityMode>(state.range(2));
+  const bool smooth = state.range(3) != 0;
   SafetyFilterSettings s;
   s.task_dim = m;
   s.joint_dim = n;
@@ -62,13 +81,13 @@ void BM_SafetyFilter(benchmark::State& state) {
       std::make_shared<SphereObstacle>(Eigen::Vector3d(0, 0, 0), 0.3, 20.0, 0, "sphere")};
   SafetyFilter filter(s, barriers);
   FilterOutput out = filter.make_output();
-  const Case c = make_case(m, n, 256, 7u);
+  const Case c = make_case(m, n, smooth, 7u);
   std::vector<double> per_call;
   per_call.reserve(1 << 20);
   std::size_t k = 0;
   long failures = 0;
   for (auto _ : state) {
-    const std::size_t i = k++ & 255u;
+    const std::size_t i = k++ % kSamples;
     const Status st = filter.filter(c.J[i], c.x[i], c.u_nom[i], out);
     benchmark::DoNotOptimize(out.qdot.data());
     if (!is_success(st)) ++failures;
@@ -81,13 +100,15 @@ void BM_SafetyFilter(benchmark::State& state) {
     state.counters["max_call_us"] = per_call.back();
   }
   state.counters["failures"] = static_cast<double>(failures);
-  state.SetLabel(to_string(mode));
+  state.SetLabel(std::string(to_string(mode)) + (smooth ? " smooth" : " random"));
 }
 
 void sizes(benchmark::internal::Benchmark* b) {
-  for (int mode : {3, 2, 1, 0})
-    for (auto mn : {std::pair{6, 5}, std::pair{6, 7}, std::pair{9, 7}}) b->Args({mn.first, mn.second, mode});
-  b->ArgNames({"m", "n", "mode"});
+  for (int smooth : {1, 0})
+    for (int mode : {3, 2, 1, 0})
+      for (auto mn : {std::pair{6, 5}, std::pair{6, 7}, std::pair{9, 7}})
+        b->Args({mn.first, mn.second, mode, smooth});
+  b->ArgNames({"m", "n", "mode", "smooth"});
 }
 
 }  // namespace

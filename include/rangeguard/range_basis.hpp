@@ -3,7 +3,6 @@
 /// Range and left-nullspace bases of a Jacobian from its SVD (paper IV-A, eqs. 19-22).
 
 #include <Eigen/Core>
-#include <Eigen/SVD>
 
 #include "rangeguard/status.hpp"
 
@@ -14,10 +13,15 @@ namespace rangeguard {
 struct RankSettings {
   double relative_tolerance = 1e-8;
   double absolute_tolerance = 1e-12;
+  /// Start each decomposition from the previous call's U (Jacobians of a control loop change
+  /// little between samples, so the Jacobi iteration then needs one or two sweeps instead of
+  /// about seven). The result satisfies the same convergence test either way.
+  bool warm_start = true;
   void validate() const;
 };
 
-/// SVD J = U Σ Vᵀ of an m x n Jacobian and what the filters need from it:
+/// SVD J = U Σ Vᵀ of an m x n Jacobian (one-sided Jacobi on Jᵀ, see range_basis.cpp) and what
+/// the filters need from it:
 /// rank r, U_r (range basis, m x r), N = U_0 (left-nullspace basis, m x (m - r)),
 /// J† = V_r Σ_r⁻¹ U_rᵀ (n x m), σ_min, cond. Work memory is sized in the constructor;
 /// compute() does not allocate.
@@ -51,14 +55,22 @@ class RangeBasis {
   /// σ_max / σ_min (infinity when σ_min = 0).
   double cond() const;
   const RankSettings& settings() const { return settings_; }
+  /// Jacobi sweeps of the last compute() (the last one only confirms convergence).
+  int sweeps() const { return sweeps_; }
+  /// Next compute() starts from U = I.
+  void reset_warm_start() noexcept;
 
  private:
-  int m_, n_, rank_ = 0;
+  int jacobi_sweeps() noexcept;
+  static constexpr int kReorthonormalizeEvery = 16;
+
+  int m_, n_, rank_ = 0, sweeps_ = 0;
+  int calls_since_reorthonormalization_ = 0;
+  bool warm_ = false;
   RankSettings settings_;
-  Eigen::JacobiSVD<Eigen::MatrixXd> svd_;
-  Eigen::MatrixXd J_;  // copy of the input: JacobiSVD::compute takes const MatrixXd&, so a Ref would allocate
-  Eigen::MatrixXd U_, VSinv_, pinv_;
-  Eigen::VectorXd sigma_;
+  Eigen::MatrixXd B_, U_, Uwork_, Uwork2_, VSinv_, pinv_;
+  Eigen::VectorXd sigma_, norms_;
+  Eigen::VectorXi order_;
 };
 
 }  // namespace rangeguard
