@@ -58,7 +58,10 @@ FilterOutput JointSpaceFilter::make_output() const {
 Status JointSpaceFilter::assemble(const Eigen::Ref<const Eigen::MatrixXd>& J,
                                   const Eigen::Ref<const Eigen::VectorXd>& x,
                                   const Eigen::Ref<const Eigen::VectorXd>& u_nom) noexcept {
-  if (!detail::inputs_valid(settings_, J, x, u_nom)) return Status::InvalidInput;
+  if (!detail::inputs_valid(settings_, J, x, u_nom)) {
+    hval_.setConstant(std::numeric_limits<double>::quiet_NaN());  // nothing was evaluated this step
+    return Status::InvalidInput;
+  }
   if (!detail::evaluate_barriers(barriers_, x, hval_, G_)) return Status::InvalidInput;
   // H = JᵀWJ + λI, g = −JᵀW u_nom.
   if (settings_.weight.size() == 0)

@@ -55,7 +55,10 @@ FilterOutput SafetyFilter::make_output() const {
 Status SafetyFilter::assemble(const Eigen::Ref<const Eigen::MatrixXd>& J, const Eigen::Ref<const Eigen::VectorXd>& x,
                               const Eigen::Ref<const Eigen::VectorXd>& u_nom) noexcept {
   nvar_ = neq_ = nin_ = 0;
-  if (!detail::inputs_valid(settings_, J, x, u_nom)) return Status::InvalidInput;
+  if (!detail::inputs_valid(settings_, J, x, u_nom)) {
+    hval_.setConstant(std::numeric_limits<double>::quiet_NaN());  // nothing was evaluated this step
+    return Status::InvalidInput;
+  }
   if (basis_.compute(J) != Status::Solved) return Status::InvalidInput;
   if (!detail::evaluate_barriers(barriers_, x, hval_, G_)) return Status::InvalidInput;
 

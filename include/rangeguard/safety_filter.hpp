@@ -61,7 +61,7 @@ struct FilterOutput {
   Eigen::VectorXd u;       ///< u* (m): the optimizer's task velocity (û in mode None)
   Eigen::VectorXd qdot;    ///< q̇* = J† u* (n); zero on failure (safe fallback)
   Eigen::VectorXd u_exec;  ///< J q̇* (m): the task velocity the robot executes
-  Eigen::VectorXd h;       ///< barrier values, one per barrier row, in barrier order
+  Eigen::VectorXd h;       ///< barrier values, one per barrier row, in barrier order (NaN if inputs were invalid)
   Eigen::VectorXd hdot;    ///< ∂h/∂x u_exec per barrier row
   Eigen::VectorXi barrier_active;      ///< 1 where a barrier row is active in the QP
   Eigen::VectorXi joint_limit_active;  ///< +1/−1 where an upper/lower joint-rate row is active (n, or 0 if no limits)

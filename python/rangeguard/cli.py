@@ -95,6 +95,18 @@ def build_parser() -> argparse.ArgumentParser:
                         description=reproduce.__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     reproduce.add_reproduce_arguments(p3)
     p3.set_defaults(func=reproduce.run_reproduce)
+
+    from rangeguard.experiments import bench, stress
+
+    p4 = sub.add_parser("table2", help="paper Table II: task- vs joint-space QPs along a near-singular Panda path",
+                        description=stress.__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    stress.add_table2_arguments(p4)
+    p4.set_defaults(func=stress.run_table2)
+
+    p5 = sub.add_parser("bench", help="the built-in solver against OSQP, ProxQP, quadprog and DAQP on the filter's QPs",
+                        description=bench.__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    bench.add_bench_arguments(p5)
+    p5.set_defaults(func=bench.run_bench)
     return parser
 
 

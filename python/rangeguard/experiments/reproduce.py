@@ -76,6 +76,10 @@ def add_reproduce_arguments(parser: argparse.ArgumentParser) -> argparse.Argumen
                         help="override the number of control steps per run (default: duration/dt of each scenario)")
     parser.add_argument("--out", default="results", help="output folder (default results/)")
     parser.add_argument("--skip-examples", action="store_true", help="do not run Examples 1 and 2")
+    parser.add_argument("--skip-table2", action="store_true", help="do not run Table II (rangeguard table2)")
+    parser.add_argument("--skip-bench", action="store_true", help="do not run the solver benchmark (rangeguard bench)")
+    parser.add_argument("--quick-measurements", action="store_true",
+                        help="Table II on every 4th sample and a shortened benchmark (see table2/bench --quick)")
     parser.add_argument("--no-figures", action="store_true", help="do not draw the PNG figures")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     return parser
@@ -295,8 +299,34 @@ def _claims_md(claims: List[Dict]) -> str:
     return "\n".join(out) + "\n"
 
 
+def _measurements_md(measurements: Dict) -> List[str]:
+    """Report section for Table II and the solver benchmark (their own files hold the full tables)."""
+    lines = ["## Table II and solver benchmark", ""]
+    t2 = measurements.get("table2")
+    if t2:
+        lines.append(f"Table II stress test ({t2['samples']} of {t2['full_trajectory_samples']} samples): "
+                     f"min σ_min(J) = {t2['min_sigma_min']:.3g} (paper 5.7e-5), max cond(JᵀJ) = "
+                     f"{t2['max_cond_JtJ']:.3g} (paper 1.16e9). Full table beside the paper's: [table2.md](table2.md), "
+                     "[table2.csv](table2.csv), plot [table2.png](table2.png).")
+        lines.append("")
+    bench = measurements.get("bench")
+    if bench:
+        lines.append("Solver benchmark on the QP sequences the filter builds: [bench.md](bench.md) "
+                     f"({bench['end_to_end_source']}). Goals at the S3 size:")
+        lines.append("")
+        for name, g in bench["goals"].items():
+            met = {True: "met", False: "**not met**", None: "see note"}[g.get("met")]
+            value = g.get("value")
+            shown = f"{value:.3g}" if isinstance(value, (int, float)) else "–"
+            extra = f" vs {g['solver']}" if g.get("solver") else ""
+            note = f" ({g['note']})" if g.get("note") else ""
+            lines.append(f"- {name}: {shown}{extra} (goal {g.get('goal', '–')}): {met}{note}")
+        lines.append("")
+    return lines
+
+
 def write_report(out: Path, table: List[Dict], rows: List[Dict], claims: Dict[str, List[Dict]], figures: List[str],
-                 examples: Dict, scenarios, args, elapsed_s: float) -> None:
+                 examples: Dict, scenarios, args, elapsed_s: float, measurements: Optional[Dict] = None) -> None:
     lines = ["# rangeguard reproduce — report", ""]
     lines.append(f"Command: `{_command_line(args)}`")
     lines.append(f"Run time {elapsed_s:.1f} s on {platform.machine()} / Python {platform.python_version()}; "
@@ -337,6 +367,8 @@ def write_report(out: Path, table: List[Dict], rows: List[Dict], claims: Dict[st
         lines.append(f"### {sim}")
         lines.append("")
         lines.append(_claims_md(cl))
+    if measurements:
+        lines.extend(_measurements_md(measurements))
     lines.append("## Figures")
     lines.append("")
     for f in figures:
@@ -463,6 +495,21 @@ def run_reproduce(args: argparse.Namespace) -> int:
         (out / "example2.json").write_text(json.dumps(e2, indent=1))
         save_example2_figure(e2, out / "example2.png")
 
+    # ---- Table II and the solver benchmark (rangeguard table2 / bench, same code)
+    measurements = {}
+    if not args.skip_table2:
+        from rangeguard.experiments.stress import table2_summary
+
+        if not args.quiet:
+            print("Table II stress test ...", flush=True)
+        measurements["table2"] = table2_summary(out, quick=args.quick_measurements)
+    if not args.skip_bench:
+        from rangeguard.experiments.bench import bench_summary
+
+        if not args.quiet:
+            print("solver benchmark ...", flush=True)
+        measurements["bench"] = bench_summary(out, quick=args.quick_measurements)
+
     # ---- Panda scenarios
     jobs = []
     for sc in scenarios:
@@ -524,7 +571,7 @@ def run_reproduce(args: argparse.Namespace) -> int:
            "scenarios": {s.name: s.raw for s in scenarios}, "violation_tol": VIOLATION_TOL}
     (out / "config.json").write_text(json.dumps(cfg, indent=1, default=str))
     elapsed = time.perf_counter() - t_start
-    write_report(out, table, rows, claims, figures, examples, scenarios, args, elapsed)
+    write_report(out, table, rows, claims, figures, examples, scenarios, args, elapsed, measurements)
 
     if not args.quiet:
         print(table3_markdown(table))
