@@ -12,3 +12,8 @@ foreach(name status qp range_basis barriers safety_filter joint_space_filter se3
   target_link_libraries(test_${name} PRIVATE rangeguard_test_main)
   gtest_discover_tests(test_${name} DISCOVERY_TIMEOUT 60)
 endforeach()
+
+# The README's C++ quick start.
+add_executable(test_quickstart test_quickstart.cpp)
+target_link_libraries(test_quickstart PRIVATE rangeguard_test_main)
+gtest_discover_tests(test_quickstart DISCOVERY_TIMEOUT 60)
