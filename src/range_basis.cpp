@@ -22,37 +22,41 @@ RangeBasis::RangeBasis(int task_dim, int joint_dim, RankSettings settings)
     throw std::invalid_argument("RangeBasis: task_dim and joint_dim must be >= 1 (got " + std::to_string(task_dim) +
                                 " x " + std::to_string(joint_dim) + ")");
   settings_.validate();
-  B_.setZero(n_, m_);
+  const bool tall = m_ > n_;
+  const int k = tall ? n_ : m_;  // columns of the matrix being orthogonalized
+  A_.setZero(tall ? m_ : n_, k);
+  Acc_.setIdentity(k, k);
+  AccWork_.setZero(k, k);
+  AccWork2_.setZero(k, k);
   U_.setIdentity(m_, m_);
-  Uwork_.setZero(m_, m_);
-  Uwork2_.setZero(m_, m_);
+  Uprev_.setZero(m_, m_);
   VSinv_.setZero(n_, std::min(m_, n_));
   pinv_.setZero(n_, m_);
   sigma_.setZero(std::min(m_, n_));
-  norms_.setZero(m_);
-  order_.setZero(m_);
+  norms_.setZero(k);
+  order_.setZero(k);
+  c_.setZero(m_);
+  proj_.setZero(m_);
 }
 
 void RangeBasis::reset_warm_start() noexcept {
-  U_.setIdentity();
+  Acc_.setIdentity();
   calls_since_reorthonormalization_ = 0;
   warm_ = false;
 }
 
-// One-sided (Hestenes) Jacobi SVD. With B = Jᵀ U₀ (n x m) for an orthogonal U₀, plane rotations
-// applied to the columns of B (and of U) until all columns are mutually orthogonal give
-// B = Jᵀ U with column norms σ_k: then J = U Σ Vᵀ with v_k = b_k / σ_k, and U is the full m x m
-// orthogonal factor (its columns with σ_k = 0 span null(Jᵀ)). U₀ is the previous call's U when
-// warm starting (consecutive Jacobians of a control loop are close, so one or two sweeps suffice),
-// else I. The convergence test |b_iᵀb_j| ≤ ε √(‖b_i‖²‖b_j‖²) is the same either way.
+// One-sided (Hestenes) Jacobi: plane rotations applied to pairs of columns of A (and of the
+// accumulator Acc) until all columns of A are mutually orthogonal to working precision,
+// |a_iᵀa_j| ≤ 4ε ‖a_i‖‖a_j‖. Returns the number of sweeps that rotated something.
 int RangeBasis::jacobi_sweeps() noexcept {
   constexpr double kTol = 4.0 * std::numeric_limits<double>::epsilon();
   constexpr int kMaxSweeps = 60;
-  const int m = m_, n = n_;
-  double* B = B_.data();
-  double* U = U_.data();
+  const int k = static_cast<int>(A_.cols()), len = static_cast<int>(A_.rows());
+  const int acc_len = static_cast<int>(Acc_.rows());
+  double* A = A_.data();
+  double* Acc = Acc_.data();
   double dmax = 0.0;
-  for (int k = 0; k < m; ++k) dmax = std::max(dmax, B_.col(k).squaredNorm());
+  for (int c = 0; c < k; ++c) dmax = std::max(dmax, A_.col(c).squaredNorm());
   // Columns below this squared norm are numerically zero (σ ≤ 1e-15 σ_max); they are not rotated.
   const double negligible = dmax * 1e-30;
   int sweep = 0;
@@ -60,34 +64,34 @@ int RangeBasis::jacobi_sweeps() noexcept {
     // Exact squared norms at the start of each sweep; within a sweep they are updated analytically,
     // except for columns much shorter than their partner, whose update would cancel: those are
     // recomputed (this is what drives the columns of a rank-deficient J to exact zeros).
-    for (int k = 0; k < m; ++k) norms_(k) = B_.col(k).squaredNorm();
+    for (int c = 0; c < k; ++c) norms_(c) = A_.col(c).squaredNorm();
     bool rotated = false;
-    for (int i = 0; i < m - 1; ++i) {
-      for (int j = i + 1; j < m; ++j) {
+    for (int i = 0; i < k - 1; ++i) {
+      for (int j = i + 1; j < k; ++j) {
         double a = norms_(i), b = norms_(j);
         if (a <= negligible || b <= negligible) continue;
-        double* bi = B + static_cast<std::ptrdiff_t>(i) * n;
-        double* bj = B + static_cast<std::ptrdiff_t>(j) * n;
+        double* ai = A + static_cast<std::ptrdiff_t>(i) * len;
+        double* aj = A + static_cast<std::ptrdiff_t>(j) * len;
         if (std::min(a, b) < 1e-8 * std::max(a, b)) {
-          a = norms_(i) = B_.col(i).squaredNorm();
-          b = norms_(j) = B_.col(j).squaredNorm();
+          a = norms_(i) = A_.col(i).squaredNorm();
+          b = norms_(j) = A_.col(j).squaredNorm();
           if (a <= negligible || b <= negligible) continue;
         }
         double g = 0.0;
-        for (int r = 0; r < n; ++r) g += bi[r] * bj[r];
+        for (int r = 0; r < len; ++r) g += ai[r] * aj[r];
         if (std::abs(g) <= kTol * std::sqrt(a * b)) continue;
         rotated = true;
         const double zeta = (b - a) / (2.0 * g);
         const double t = (zeta >= 0.0 ? 1.0 : -1.0) / (std::abs(zeta) + std::sqrt(1.0 + zeta * zeta));
         const double c = 1.0 / std::sqrt(1.0 + t * t), s = c * t;
-        for (int r = 0; r < n; ++r) {
-          const double x = bi[r], y = bj[r];
-          bi[r] = c * x - s * y;
-          bj[r] = s * x + c * y;
+        for (int r = 0; r < len; ++r) {
+          const double x = ai[r], y = aj[r];
+          ai[r] = c * x - s * y;
+          aj[r] = s * x + c * y;
         }
-        double* ui = U + static_cast<std::ptrdiff_t>(i) * m;
-        double* uj = U + static_cast<std::ptrdiff_t>(j) * m;
-        for (int r = 0; r < m; ++r) {
+        double* ui = Acc + static_cast<std::ptrdiff_t>(i) * acc_len;
+        double* uj = Acc + static_cast<std::ptrdiff_t>(j) * acc_len;
+        for (int r = 0; r < acc_len; ++r) {
           const double x = ui[r], y = uj[r];
           ui[r] = c * x - s * y;
           uj[r] = s * x + c * y;
@@ -101,55 +105,111 @@ int RangeBasis::jacobi_sweeps() noexcept {
   return sweep;
 }
 
+// Orthonormal basis of range(U_r)^⊥ into U_ columns r..m−1 (tall J, where the Jacobi iteration
+// gives only U_r). Candidates: first the previous call's complement columns (nearly right when
+// warm starting), then the unit vector with the largest component outside the columns found so
+// far (that component is at least √((m − filled)/m) ≥ 1/√m). Each candidate is orthogonalized
+// twice (classical Gram–Schmidt twice) against the columns already in U_.
+void RangeBasis::complete_basis(int r, int r_prev) noexcept {
+  const int m = m_;
+  int filled = r;
+  auto accept = [&](double min_norm) {
+    for (int pass = 0; pass < 2; ++pass) {
+      proj_.head(filled).noalias() = U_.leftCols(filled).transpose() * c_;
+      c_.noalias() -= U_.leftCols(filled) * proj_.head(filled);
+    }
+    const double norm = c_.norm();
+    if (norm <= min_norm) return;
+    U_.col(filled++) = c_ / norm;
+  };
+  for (int cand = r_prev; cand < m && filled < m; ++cand) {
+    c_ = Uprev_.col(cand);
+    accept(0.5);
+  }
+  while (filled < m) {
+    int best = 0;
+    double best_outside = -1.0;
+    for (int i = 0; i < m; ++i) {
+      const double outside = 1.0 - U_.row(i).head(filled).squaredNorm();
+      if (outside > best_outside) {
+        best_outside = outside;
+        best = i;
+      }
+    }
+    c_.setZero();
+    c_(best) = 1.0;
+    accept(0.0);
+  }
+}
+
 Status RangeBasis::compute(const Eigen::Ref<const Eigen::MatrixXd>& J) noexcept {
   if (J.rows() != m_ || J.cols() != n_ || !J.allFinite()) {
     rank_ = 0;
     reset_warm_start();
+    U_.setIdentity();
     VSinv_.setZero();
     pinv_.setZero();
     sigma_.setZero();
     return Status::InvalidInput;
   }
-  const int m = m_, p = std::min(m_, n_);
-  if (!settings_.warm_start) U_.setIdentity();
+  const bool tall = m_ > n_;
+  const int k = static_cast<int>(A_.cols()), p = std::min(m_, n_);
+  if (!settings_.warm_start || !warm_) Acc_.setIdentity();
   if (warm_ && ++calls_since_reorthonormalization_ >= kReorthonormalizeEvery) {
-    // Rotations keep U orthogonal only to rounding; one Newton–Schulz step U ← U (3I − UᵀU) / 2
+    // Rotations keep Acc orthogonal only to rounding; one Newton–Schulz step Acc ← Acc (3I − AccᵀAcc)/2
     // removes the drift accumulated over many warm-started calls.
-    Uwork_.noalias() = U_.transpose() * U_;
-    Uwork_ *= -0.5;
-    Uwork_.diagonal().array() += 1.5;
-    Uwork2_.noalias() = U_ * Uwork_;
-    U_ = Uwork2_;
+    AccWork_.noalias() = Acc_.transpose() * Acc_;
+    AccWork_ *= -0.5;
+    AccWork_.diagonal().array() += 1.5;
+    AccWork2_.noalias() = Acc_ * AccWork_;
+    Acc_ = AccWork2_;
     calls_since_reorthonormalization_ = 0;
   }
-  B_.noalias() = J.transpose() * U_;
+  // Wide or square J: A = Jᵀ U (n x m), J = U Σ Vᵀ with U = Acc. Tall J: A = J V (m x n), J V = U_r Σ.
+  if (tall)
+    A_.noalias() = J * Acc_;
+  else
+    A_.noalias() = J.transpose() * Acc_;
   sweeps_ = jacobi_sweeps();
   warm_ = settings_.warm_start;
 
-  // Exact column norms, then order the columns by decreasing σ (selection sort, m is small).
-  for (int k = 0; k < m; ++k) {
-    norms_(k) = B_.col(k).norm();
-    order_(k) = k;
+  // Exact column norms, then order the columns by decreasing σ (selection sort, k is small).
+  for (int c = 0; c < k; ++c) {
+    norms_(c) = A_.col(c).norm();
+    order_(c) = c;
   }
-  for (int a = 0; a < m; ++a) {
+  for (int a = 0; a < k; ++a) {
     int best = a;
-    for (int b = a + 1; b < m; ++b)
+    for (int b = a + 1; b < k; ++b)
       if (norms_(order_(b)) > norms_(order_(best))) best = b;
     std::swap(order_(a), order_(best));
   }
-  for (int k = 0; k < m; ++k) Uwork_.col(k) = U_.col(order_(k));
-  U_ = Uwork_;
-  for (int k = 0; k < p; ++k) sigma_(k) = norms_(order_(k));
+  for (int c = 0; c < k; ++c) AccWork_.col(c) = Acc_.col(order_(c));
+  Acc_ = AccWork_;  // sorted: the warm start of the next call
+  for (int c = 0; c < p; ++c) sigma_(c) = norms_(order_(c));
 
   const double smax = p > 0 ? sigma_(0) : 0.0;
   const double threshold = std::max(settings_.absolute_tolerance, settings_.relative_tolerance * smax);
+  const int r_prev = rank_;
   rank_ = 0;
   while (rank_ < p && sigma_(rank_) > threshold) ++rank_;
-  // V_r Σ_r⁻¹ = b_k / σ_k²  (v_k = b_k / σ_k).
   VSinv_.setZero();
-  for (int k = 0; k < rank_; ++k) {
-    const double s = sigma_(k);
-    VSinv_.col(k) = B_.col(order_(k)) / (s * s);
+  if (tall) {
+    // v_k = Acc_k, u_k = a_k / σ_k; the rest of U completes the basis.
+    Uprev_ = U_;
+    for (int c = 0; c < rank_; ++c) {
+      const double s = sigma_(c);
+      U_.col(c) = A_.col(order_(c)) / s;
+      VSinv_.col(c) = Acc_.col(c) / s;
+    }
+    complete_basis(rank_, std::min(r_prev, rank_));
+  } else {
+    // U = Acc; v_k = a_k / σ_k, so V_r Σ_r⁻¹ has columns a_k / σ_k².
+    U_ = Acc_;
+    for (int c = 0; c < rank_; ++c) {
+      const double s = sigma_(c);
+      VSinv_.col(c) = A_.col(order_(c)) / (s * s);
+    }
   }
   pinv_.noalias() = VSinv_.leftCols(rank_) * U_.leftCols(rank_).transpose();
   return Status::Solved;

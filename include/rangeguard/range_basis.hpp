@@ -20,8 +20,8 @@ struct RankSettings {
   void validate() const;
 };
 
-/// SVD J = U Σ Vᵀ of an m x n Jacobian (one-sided Jacobi on Jᵀ, see range_basis.cpp) and what
-/// the filters need from it:
+/// SVD J = U Σ Vᵀ of an m x n Jacobian (one-sided Jacobi on Jᵀ for m ≤ n, on J for m > n; see
+/// range_basis.cpp) and what the filters need from it:
 /// rank r, U_r (range basis, m x r), N = U_0 (left-nullspace basis, m x (m - r)),
 /// J† = V_r Σ_r⁻¹ U_rᵀ (n x m), σ_min, cond. Work memory is sized in the constructor;
 /// compute() does not allocate.
@@ -36,7 +36,9 @@ class RangeBasis {
   int task_dim() const { return m_; }
   int joint_dim() const { return n_; }
   int rank() const { return rank_; }
-  /// Full U (m x m) of the last decomposition.
+  /// Full orthogonal U (m x m) of the last decomposition: columns 0..r−1 are the left singular
+  /// vectors of the nonzero singular values; columns r..m−1 are an orthonormal basis of
+  /// null(Jᵀ) (for m > n not necessarily singular vectors of singular values below the threshold).
   const Eigen::MatrixXd& U() const { return U_; }
   /// Range basis U_r (m x r).
   Eigen::Block<const Eigen::MatrixXd, Eigen::Dynamic, Eigen::Dynamic, true> range() const { return U_.leftCols(rank_); }
@@ -62,14 +64,16 @@ class RangeBasis {
 
  private:
   int jacobi_sweeps() noexcept;
+  void complete_basis(int r, int r_prev) noexcept;
   static constexpr int kReorthonormalizeEvery = 16;
 
   int m_, n_, rank_ = 0, sweeps_ = 0;
   int calls_since_reorthonormalization_ = 0;
   bool warm_ = false;
   RankSettings settings_;
-  Eigen::MatrixXd B_, U_, Uwork_, Uwork2_, VSinv_, pinv_;
-  Eigen::VectorXd sigma_, norms_;
+  // A: Jᵀ U (n x m) for m <= n, J V (m x n) for m > n; Acc: the accumulated rotations (U or V).
+  Eigen::MatrixXd A_, Acc_, AccWork_, AccWork2_, U_, Uprev_, VSinv_, pinv_;
+  Eigen::VectorXd sigma_, norms_, c_, proj_;
   Eigen::VectorXi order_;
 };
 
