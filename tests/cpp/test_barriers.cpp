@@ -11,23 +11,19 @@
 #include <string>
 
 #include "rangeguard/barriers.hpp"
+#include "test_reference.hpp"
 #include "test_support.hpp"
 
 using Eigen::MatrixXd;
 using Eigen::VectorXd;
 using namespace rangeguard;
+using rangeguard_test::random_vector;
 
 namespace {
 
 constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
 constexpr double kInf = std::numeric_limits<double>::infinity();
 
-VectorXd random_vector(std::mt19937_64& rng, int n, double scale = 1.0) {
-  std::normal_distribution<double> nd(0.0, scale);
-  VectorXd v(n);
-  for (int i = 0; i < n; ++i) v(i) = nd(rng);
-  return v;
-}
 
 /// h of a barrier at x (all rows).
 VectorXd h_at(const Barrier& b, const VectorXd& x) {
@@ -66,25 +62,6 @@ void evaluate_in_block(const Barrier& b, const VectorXd& x, VectorXd& h, MatrixX
   G = big.middleRows(row, k);
 }
 
-template <class F>
-std::string thrown_message(F&& f) {
-  try {
-    f();
-  } catch (const std::invalid_argument& e) {
-    return e.what();
-  } catch (...) {
-    return "<other exception>";
-  }
-  return "<no exception>";
-}
-
-#define EXPECT_INVALID(stmt, needle)                                                        \
-  do {                                                                                     \
-    const std::string msg_ = thrown_message([&] { stmt; });                                 \
-    EXPECT_NE(msg_, "<no exception>") << #stmt;                                             \
-    EXPECT_NE(msg_, "<other exception>") << #stmt;                                          \
-    EXPECT_NE(msg_.find(needle), std::string::npos) << #stmt << " -> \"" << msg_ << "\""; \
-  } while (0)
 
 // A smooth user constraint on R^m: c(x) = sin(x0) x1 + ½‖x‖² − 0.3 + x_{m-1}³ (needs m ≥ 2).
 double user_c(const Eigen::Ref<const VectorXd>& x, GradientRef grad) {

@@ -20,94 +20,22 @@
 #include "rangeguard/barriers.hpp"
 #include "rangeguard/joint_space_filter.hpp"
 #include "rangeguard/safety_filter.hpp"
+#include "test_reference.hpp"
 #include "test_support.hpp"
 
 using Eigen::MatrixXd;
 using Eigen::VectorXd;
 using namespace rangeguard;
+using rangeguard_test::random_matrix;
+using rangeguard_test::random_vector;
+using rangeguard_test::reference_qp;
 
 namespace {
 
 constexpr double kInf = std::numeric_limits<double>::infinity();
 constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
 
-/// minimize ½xᵀHx + gᵀx s.t. l ≤ Cx ≤ u by enumerating linearly independent active sets of
-/// one-sided rows and keeping the KKT point of least objective (unique for H ≻ 0).
-std::optional<VectorXd> reference_qp(const MatrixXd& H, const VectorXd& g, const MatrixXd& C, const VectorXd& l,
-                                     const VectorXd& u, double tol = 1e-9) {
-  const int n = static_cast<int>(g.size());
-  std::vector<VectorXd> a;
-  std::vector<double> b;
-  for (int i = 0; i < C.rows(); ++i) {
-    if (std::isfinite(u(i))) {
-      a.push_back(C.row(i).transpose());
-      b.push_back(u(i));
-    }
-    if (std::isfinite(l(i))) {
-      a.push_back(-C.row(i).transpose());
-      b.push_back(-l(i));
-    }
-  }
-  const int k = static_cast<int>(a.size());
-  auto feasible = [&](const VectorXd& x) {
-    for (int i = 0; i < k; ++i)
-      if (a[i].dot(x) > b[i] + tol * (1.0 + std::abs(b[i]) + a[i].norm() * x.norm())) return false;
-    return true;
-  };
-  std::optional<VectorXd> best;
-  double best_obj = kInf;
-  std::vector<int> S;
-  std::function<void(int)> visit = [&](int start) {
-    const int q = static_cast<int>(S.size());
-    MatrixXd A(q, n);
-    VectorXd rhs(q);
-    for (int j = 0; j < q; ++j) {
-      A.row(j) = a[S[j]].transpose();
-      rhs(j) = b[S[j]];
-    }
-    if (q > 0) {
-      Eigen::FullPivLU<MatrixXd> lu(A);
-      lu.setThreshold(1e-10);
-      if (lu.rank() != q) return;
-    }
-    MatrixXd K = MatrixXd::Zero(n + q, n + q);
-    K.topLeftCorner(n, n) = H;
-    K.topRightCorner(n, q) = A.transpose();
-    K.bottomLeftCorner(q, n) = A;
-    VectorXd r(n + q);
-    r.head(n) = -g;
-    r.tail(q) = rhs;
-    const VectorXd sol = K.fullPivLu().solve(r);
-    const VectorXd x = sol.head(n);
-    bool dual_ok = true;
-    for (int j = 0; j < q; ++j)
-      if (sol(n + j) < -tol * (1.0 + sol.cwiseAbs().maxCoeff())) dual_ok = false;
-    if (dual_ok && feasible(x)) {
-      const double obj = 0.5 * x.dot(H * x) + g.dot(x);
-      if (obj < best_obj) {
-        best_obj = obj;
-        best = x;
-      }
-    }
-    if (q >= n) return;
-    for (int i = start; i < k; ++i) {
-      S.push_back(i);
-      visit(i + 1);
-      S.pop_back();
-    }
-  };
-  visit(0);
-  return best;
-}
 
-MatrixXd random_matrix(std::mt19937_64& rng, int rows, int cols, double scale = 1.0) {
-  std::normal_distribution<double> nd(0.0, scale);
-  MatrixXd A(rows, cols);
-  for (int j = 0; j < cols; ++j)
-    for (int i = 0; i < rows; ++i) A(i, j) = nd(rng);
-  return A;
-}
-VectorXd random_vector(std::mt19937_64& rng, int n, double scale = 1.0) { return random_matrix(rng, n, 1, scale); }
 double max_abs(const VectorXd& v) { return v.size() ? v.cwiseAbs().maxCoeff() : 0.0; }
 
 struct Scenario {
@@ -222,7 +150,15 @@ std::optional<VectorXd> reference_qdot(const Scenario& s, double lambda) {
     l.tail(nl) = -s.qlim;
     u.tail(nl) = s.qlim;
   }
-  return reference_qp(H, g, C, l, u);
+  QpProblem p;
+  p.H = H;
+  p.g = g;
+  p.A_eq.resize(0, s.n);
+  p.b_eq.resize(0);
+  p.C = C;
+  p.l = l;
+  p.u = u;
+  return reference_qp(p);
 }
 
 std::string describe(const Scenario& s) {
@@ -243,25 +179,6 @@ void expect_zero_fallback(const FilterOutput& out, Status status) {
   EXPECT_EQ(out.joint_limit_active.cwiseAbs().sum(), 0);
 }
 
-template <class F>
-std::string thrown_message(F&& f) {
-  try {
-    f();
-  } catch (const std::invalid_argument& e) {
-    return e.what();
-  } catch (...) {
-    return "<other exception>";
-  }
-  return "<no exception>";
-}
-
-#define EXPECT_INVALID(stmt, needle)                                                        \
-  do {                                                                                     \
-    const std::string msg_ = thrown_message([&] { stmt; });                                 \
-    EXPECT_NE(msg_, "<no exception>") << #stmt;                                             \
-    EXPECT_NE(msg_, "<other exception>") << #stmt;                                          \
-    EXPECT_NE(msg_.find(needle), std::string::npos) << #stmt << " -> \"" << msg_ << "\""; \
-  } while (0)
 
 }  // namespace
 

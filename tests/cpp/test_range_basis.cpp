@@ -13,6 +13,7 @@
 #include <vector>
 
 #include "rangeguard/range_basis.hpp"
+#include "test_reference.hpp"
 #include "test_support.hpp"
 
 using Eigen::MatrixXd;
@@ -20,16 +21,10 @@ using Eigen::VectorXd;
 using rangeguard::RangeBasis;
 using rangeguard::RankSettings;
 using rangeguard::Status;
+using rangeguard_test::random_matrix;
 
 namespace {
 
-MatrixXd random_matrix(std::mt19937_64& rng, int rows, int cols) {
-  std::normal_distribution<double> nd(0.0, 1.0);
-  MatrixXd A(rows, cols);
-  for (int j = 0; j < cols; ++j)
-    for (int i = 0; i < rows; ++i) A(i, j) = nd(rng);
-  return A;
-}
 
 /// Pseudoinverse from a column-pivoting QR (no SVD): J = B R with B an orthonormal basis of
 /// range(J) and R = Bᵀ J of full row rank, so J† = Rᵀ (R Rᵀ)⁻¹ Bᵀ.
