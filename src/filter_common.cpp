@@ -124,6 +124,27 @@ void set_fallback(FilterOutput& out, Status status) noexcept {
   out.status = status;
 }
 
+bool output_matches(const FilterOutput& out, int m, int n, int barrier_rows, int limit_rows) noexcept {
+  return out.u.size() == m && out.qdot.size() == n && out.u_exec.size() == m && out.h.size() == barrier_rows &&
+         out.hdot.size() == barrier_rows && out.barrier_active.size() == barrier_rows &&
+         out.joint_limit_active.size() == limit_rows;
+}
+
+void set_barrier_bounds(const std::vector<BarrierPtr>& barriers, const Eigen::Ref<const Eigen::VectorXd>& h,
+                        Eigen::Ref<Eigen::VectorXd> l, Eigen::Ref<Eigen::VectorXd> u) noexcept {
+  l.setConstant(-std::numeric_limits<double>::infinity());
+  int i = 0;
+  for (const BarrierPtr& b : barriers)
+    for (int k = 0; k < b->num_rows(); ++k, ++i) u(i) = b->kappa() * h(i);
+}
+
+void report_active(const QpResult& result, int barrier_rows, int limit_rows, FilterOutput& out) noexcept {
+  const auto active = result.active();
+  for (int i = 0; i < barrier_rows; ++i) out.barrier_active(i) = active(i) != 0 ? 1 : 0;
+  for (int i = 0; i < limit_rows; ++i) out.joint_limit_active(i) = active(barrier_rows + i);
+  out.num_active = result.num_active;
+}
+
 bool inputs_valid(const FilterSettings& s, const Eigen::Ref<const Eigen::MatrixXd>& J,
                   const Eigen::Ref<const Eigen::VectorXd>& x, const Eigen::Ref<const Eigen::VectorXd>& u_nom) noexcept {
   return J.rows() == s.task_dim && J.cols() == s.joint_dim && x.size() == s.task_dim && u_nom.size() == s.task_dim &&

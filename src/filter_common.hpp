@@ -21,6 +21,21 @@ FilterOutput make_output(int m, int n, int barrier_rows, bool has_joint_limits);
 /// Writes the safe fallback (u = qdot = u_exec = 0, hdot = 0, no active rows) and the status.
 void set_fallback(FilterOutput& out, Status status) noexcept;
 
+/// True if every field of out has the sizes make_output gives for (m, n, barrier rows, limits).
+bool output_matches(const FilterOutput& out, int m, int n, int barrier_rows, int limit_rows) noexcept;
+
+/// Bounds of the barrier rows −∂h/∂x · v ≤ κ h: l = −∞, u = κ_i h_i (h in barrier order).
+void set_barrier_bounds(const std::vector<BarrierPtr>& barriers, const Eigen::Ref<const Eigen::VectorXd>& h,
+                        Eigen::Ref<Eigen::VectorXd> l, Eigen::Ref<Eigen::VectorXd> u) noexcept;
+
+/// Active barrier rows, joint-rate rows (which follow them in the QP) and their count, from a result.
+void report_active(const QpResult& result, int barrier_rows, int limit_rows, FilterOutput& out) noexcept;
+
+/// Message of build_problem's std::invalid_argument.
+inline constexpr const char* kBuildProblemInputError =
+    "build_problem: invalid input (J must be task_dim x joint_dim, x and u_nom of size task_dim, all finite, "
+    "and every barrier value finite)";
+
 /// True if the inputs have the configured sizes and finite entries.
 bool inputs_valid(const FilterSettings& s, const Eigen::Ref<const Eigen::MatrixXd>& J,
                   const Eigen::Ref<const Eigen::VectorXd>& x, const Eigen::Ref<const Eigen::VectorXd>& u_nom) noexcept;

@@ -11,8 +11,6 @@
 namespace rangeguard {
 
 namespace {
-constexpr double kInf = std::numeric_limits<double>::infinity();
-
 const JointSpaceFilterSettings& validated(const JointSpaceFilterSettings& s) {
   s.validate();
   if (!(s.regularization >= 0.0) || !std::isfinite(s.regularization))
@@ -76,10 +74,7 @@ Status JointSpaceFilter::assemble(const Eigen::Ref<const Eigen::MatrixXd>& J,
   if (nb > 0) {
     C_.topRows(nb).noalias() = G_ * J;
     C_.topRows(nb) *= -1.0;
-    l_.head(nb).setConstant(-kInf);
-    int i = 0;
-    for (const BarrierPtr& b : barriers_)
-      for (int k = 0; k < b->num_rows(); ++k, ++i) uvec_(i) = b->kappa() * hval_(i);
+    detail::set_barrier_bounds(barriers_, hval_, l_.head(nb), uvec_.head(nb));
   }
   return Status::Solved;
 }
@@ -94,8 +89,7 @@ Status JointSpaceFilter::filter(const Eigen::Ref<const Eigen::MatrixXd>& J,
   out.solve_time_us = 0.0;
   out.rank = -1;
   out.sigma_min = 0.0;
-  if (out.u.size() != m || out.qdot.size() != n || out.u_exec.size() != m || out.h.size() != nb ||
-      out.hdot.size() != nb || out.barrier_active.size() != nb || out.joint_limit_active.size() != nl) {
+  if (!detail::output_matches(out, m, n, nb, nl)) {
     out.status = Status::InvalidInput;
     out.total_time_us = detail::elapsed_us(t0);
     return out.status;
@@ -116,10 +110,7 @@ Status JointSpaceFilter::filter(const Eigen::Ref<const Eigen::MatrixXd>& J,
   out.u.noalias() = J * out.qdot;
   out.u_exec = out.u;
   out.hdot.noalias() = G_ * out.u_exec;
-  const auto active = result_.active();
-  for (int i = 0; i < nb; ++i) out.barrier_active(i) = active(i) != 0 ? 1 : 0;
-  for (int i = 0; i < nl; ++i) out.joint_limit_active(i) = active(nb + i);
-  out.num_active = result_.num_active;
+  detail::report_active(result_, nb, nl, out);
   out.qp_cost = detail::weighted_cost(settings_.weight, out.u, u_nom, work_);
   out.status = settings_.regularization > 0.0 ? Status::SolvedRegularized : status;
   out.total_time_us = detail::elapsed_us(t0);
@@ -130,9 +121,7 @@ QpProblem JointSpaceFilter::build_problem(const Eigen::Ref<const Eigen::MatrixXd
                                           const Eigen::Ref<const Eigen::VectorXd>& x,
                                           const Eigen::Ref<const Eigen::VectorXd>& u_nom) {
   if (assemble(J, x, u_nom) != Status::Solved)
-    throw std::invalid_argument(
-        "build_problem: invalid input (J must be task_dim x joint_dim, x and u_nom of size task_dim, all finite, "
-        "and every barrier value finite)");
+    throw std::invalid_argument(detail::kBuildProblemInputError);
   return detail::copy_problem(H_, g_, empty_eq_, empty_beq_, C_, l_, uvec_);
 }
 

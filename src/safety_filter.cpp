@@ -101,10 +101,7 @@ Status SafetyFilter::assemble(const Eigen::Ref<const Eigen::MatrixXd>& J, const 
     else
       C_.block(0, 0, nb, nvar_) = G_;
     C_.block(0, 0, nb, nvar_) *= -1.0;  // −∂h/∂x u ≤ κ h
-    l_.head(nb).setConstant(-kInf);
-    int i = 0;
-    for (const BarrierPtr& b : barriers_)
-      for (int k = 0; k < b->num_rows(); ++k, ++i) uvec_(i) = b->kappa() * hval_(i);
+    detail::set_barrier_bounds(barriers_, hval_, l_.head(nb), uvec_.head(nb));
     row = nb;
   }
   if (nl > 0) {
@@ -141,8 +138,7 @@ Status SafetyFilter::filter(const Eigen::Ref<const Eigen::MatrixXd>& J, const Ei
   const int nl = static_cast<int>(settings_.joint_velocity_limit.size());
   out.iterations = 0;
   out.solve_time_us = 0.0;
-  if (out.u.size() != m || out.qdot.size() != n || out.u_exec.size() != m || out.h.size() != nb ||
-      out.hdot.size() != nb || out.barrier_active.size() != nb || out.joint_limit_active.size() != nl) {
+  if (!detail::output_matches(out, m, n, nb, nl)) {
     // Mis-sized output: nothing can be written safely beyond the scalars.
     out.status = Status::InvalidInput;
     out.total_time_us = detail::elapsed_us(t0);
@@ -181,10 +177,7 @@ Status SafetyFilter::filter(const Eigen::Ref<const Eigen::MatrixXd>& J, const Ei
   }
   out.u_exec.noalias() = J * out.qdot;
   out.hdot.noalias() = G_ * out.u_exec;
-  const auto active = result_.active();
-  for (int i = 0; i < nb; ++i) out.barrier_active(i) = active(i) != 0 ? 1 : 0;
-  for (int i = 0; i < nl; ++i) out.joint_limit_active(i) = active(nb + i);
-  out.num_active = result_.num_active;
+  detail::report_active(result_, nb, nl, out);
   out.qp_cost = detail::weighted_cost(settings_.weight, out.u, u_nom, wun_);
   out.status = status;
   out.total_time_us = detail::elapsed_us(t0);
@@ -195,9 +188,7 @@ QpProblem SafetyFilter::build_problem(const Eigen::Ref<const Eigen::MatrixXd>& J
                                       const Eigen::Ref<const Eigen::VectorXd>& x,
                                       const Eigen::Ref<const Eigen::VectorXd>& u_nom) {
   if (assemble(J, x, u_nom) != Status::Solved)
-    throw std::invalid_argument(
-        "build_problem: invalid input (J must be task_dim x joint_dim, x and u_nom of size task_dim, all finite, "
-        "and every barrier value finite)");
+    throw std::invalid_argument(detail::kBuildProblemInputError);
   return detail::copy_problem(H_.topLeftCorner(nvar_, nvar_), g_.head(nvar_), Aeq_.topLeftCorner(neq_, nvar_),
                               beq_.head(neq_), C_.topLeftCorner(nin_, nvar_), l_.head(nin_), uvec_.head(nin_));
 }
