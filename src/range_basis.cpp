@@ -45,18 +45,22 @@ void RangeBasis::reset_warm_start() noexcept {
   warm_ = false;
 }
 
-// One-sided (Hestenes) Jacobi: plane rotations applied to pairs of columns of A (and of the
-// accumulator Acc) until all columns of A are mutually orthogonal to working precision,
-// |a_iᵀa_j| ≤ 4ε ‖a_i‖‖a_j‖. Returns the number of sweeps that rotated something.
-int RangeBasis::jacobi_sweeps() noexcept {
+namespace {
+
+// One-sided (Hestenes) Jacobi: plane rotations applied to pairs of the k columns of A (len rows)
+// and of the accumulator Acc (acc_len rows) until all columns of A are mutually orthogonal to
+// working precision, |a_iᵀa_j| ≤ 4ε ‖a_i‖‖a_j‖. Returns the number of sweeps that rotated.
+int jacobi_kernel(double* A, double* Acc, int k, int len, int acc_len, double* norms) noexcept {
   constexpr double kTol = 4.0 * std::numeric_limits<double>::epsilon();
   constexpr int kMaxSweeps = 60;
-  const int k = static_cast<int>(A_.cols()), len = static_cast<int>(A_.rows());
-  const int acc_len = static_cast<int>(Acc_.rows());
-  double* A = A_.data();
-  double* Acc = Acc_.data();
+  auto col_sq = [&](int c) {
+    const double* a = A + static_cast<std::ptrdiff_t>(c) * len;
+    double s = 0.0;
+    for (int r = 0; r < len; ++r) s += a[r] * a[r];
+    return s;
+  };
   double dmax = 0.0;
-  for (int c = 0; c < k; ++c) dmax = std::max(dmax, A_.col(c).squaredNorm());
+  for (int c = 0; c < k; ++c) dmax = std::max(dmax, col_sq(c));
   // Columns below this squared norm are numerically zero (σ ≤ 1e-15 σ_max); they are not rotated.
   const double negligible = dmax * 1e-30;
   int sweep = 0;
@@ -64,45 +68,71 @@ int RangeBasis::jacobi_sweeps() noexcept {
     // Exact squared norms at the start of each sweep; within a sweep they are updated analytically,
     // except for columns much shorter than their partner, whose update would cancel: those are
     // recomputed (this is what drives the columns of a rank-deficient J to exact zeros).
-    for (int c = 0; c < k; ++c) norms_(c) = A_.col(c).squaredNorm();
+    for (int c = 0; c < k; ++c) norms[c] = col_sq(c);
     bool rotated = false;
     for (int i = 0; i < k - 1; ++i) {
       for (int j = i + 1; j < k; ++j) {
-        double a = norms_(i), b = norms_(j);
+        double a = norms[i], b = norms[j];
         if (a <= negligible || b <= negligible) continue;
         double* ai = A + static_cast<std::ptrdiff_t>(i) * len;
         double* aj = A + static_cast<std::ptrdiff_t>(j) * len;
         if (std::min(a, b) < 1e-8 * std::max(a, b)) {
-          a = norms_(i) = A_.col(i).squaredNorm();
-          b = norms_(j) = A_.col(j).squaredNorm();
+          a = norms[i] = col_sq(i);
+          b = norms[j] = col_sq(j);
           if (a <= negligible || b <= negligible) continue;
         }
-        double g = 0.0;
-        for (int r = 0; r < len; ++r) g += ai[r] * aj[r];
-        if (std::abs(g) <= kTol * std::sqrt(a * b)) continue;
+        // Two partial sums shorten the dependency chain of the dot product.
+        double g0 = 0.0, g1 = 0.0;
+        int r = 0;
+        for (; r + 1 < len; r += 2) {
+          g0 += ai[r] * aj[r];
+          g1 += ai[r + 1] * aj[r + 1];
+        }
+        if (r < len) g0 += ai[r] * aj[r];
+        const double g = g0 + g1;
+        if (g * g <= kTol * kTol * (a * b)) continue;
         rotated = true;
-        const double zeta = (b - a) / (2.0 * g);
-        const double t = (zeta >= 0.0 ? 1.0 : -1.0) / (std::abs(zeta) + std::sqrt(1.0 + zeta * zeta));
-        const double c = 1.0 / std::sqrt(1.0 + t * t), s = c * t;
-        for (int r = 0; r < len; ++r) {
+        // Rotation angle: t = tan θ solves t² + 2ζt − 1 = 0 with ζ = (b − a)/(2g). Near convergence
+        // (|g| ≪ |b − a|) t = g/(b − a) and c = 1 to working precision, which saves the square roots.
+        double t, c;
+        const double diff = b - a;
+        if (std::abs(g) < 1e-8 * std::abs(diff)) {
+          t = g / diff;
+          c = 1.0;
+        } else {
+          const double zeta = diff / (2.0 * g);
+          t = (zeta >= 0.0 ? 1.0 : -1.0) / (std::abs(zeta) + std::sqrt(1.0 + zeta * zeta));
+          c = 1.0 / std::sqrt(1.0 + t * t);
+        }
+        const double s = c * t;
+        for (r = 0; r < len; ++r) {
           const double x = ai[r], y = aj[r];
           ai[r] = c * x - s * y;
           aj[r] = s * x + c * y;
         }
         double* ui = Acc + static_cast<std::ptrdiff_t>(i) * acc_len;
         double* uj = Acc + static_cast<std::ptrdiff_t>(j) * acc_len;
-        for (int r = 0; r < acc_len; ++r) {
+        for (r = 0; r < acc_len; ++r) {
           const double x = ui[r], y = uj[r];
           ui[r] = c * x - s * y;
           uj[r] = s * x + c * y;
         }
-        norms_(i) = a - t * g;
-        norms_(j) = b + t * g;
+        norms[i] = a - t * g;
+        norms[j] = b + t * g;
       }
     }
     if (!rotated) break;
   }
   return sweep;
+}
+
+}  // namespace
+
+int RangeBasis::jacobi_sweeps() noexcept {
+  const int k = static_cast<int>(A_.cols()), len = static_cast<int>(A_.rows());
+  const int acc = static_cast<int>(Acc_.rows());
+  double *A = A_.data(), *Acc = Acc_.data(), *nrm = norms_.data();
+  return jacobi_kernel(A, Acc, k, len, acc, nrm);
 }
 
 // Orthonormal basis of range(U_r)^⊥ into U_ columns r..m−1 (tall J, where the Jacobi iteration
