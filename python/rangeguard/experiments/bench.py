@@ -365,7 +365,7 @@ def compute_bench(quick: bool = False, sequences: Sequence[str] = SEQUENCE_NAMES
             cpp = {"path": path, "error": str(exc), "cases": []}
     res["cpp_bench"] = cpp if cpp else {"path": cpp_bench, "error": "bench_filter binary not found" if not path
                                         else "not run", "cases": []}
-    res["end_to_end_source"] = ("C++ Google Benchmark bench_filter (random J, wall + sphere + joint limits)"
+    res["end_to_end_source"] = ("C++ Google Benchmark bench_filter (smooth and random J sequences, wall + sphere + joint limits)"
                                 if cpp and cpp.get("cases") else
                                 "fallback: SafetyFilter total_time_us measured in C++ over the replayed sequences")
     res["goals"] = evaluate_goals(res)
@@ -377,13 +377,13 @@ def evaluate_goals(res: Dict[str, Any]) -> Dict[str, Any]:
     """The issue's goals at the S3 size, each with the measured value and met/not met."""
     g: Dict[str, Any] = {}
     s3 = res["sequences"].get("S3")
-    cpp_case = None
     for c in (res.get("cpp_bench") or {}).get("cases", []):
-        if c["m"] == 9 and c["n"] == 7 and str(c["mode"]) in ("range_space", "3"):
-            cpp_case = c
-    if cpp_case is not None:
-        g["median_filter_us_S3_cpp_bench"] = {"value": cpp_case["median_call_us"], "goal": GOALS["median_filter_us_S3"],
-                                              "met": cpp_case["median_call_us"] <= GOALS["median_filter_us_S3"]}
+        # label "range_space", or "range_space smooth" / "range_space random" (the J sequence)
+        mode, *jseq = str(c["mode"]).split()
+        if c["m"] == 9 and c["n"] == 7 and mode in ("range_space", "3"):
+            key = "median_filter_us_S3_cpp_bench" + "".join("_" + w for w in jseq)
+            g[key] = {"value": c["median_call_us"], "goal": GOALS["median_filter_us_S3"],
+                      "met": c["median_call_us"] <= GOALS["median_filter_us_S3"]}
     if s3 is None:
         return g
     v = s3["filter_total_us"]["median"]
@@ -451,7 +451,7 @@ def format_bench(res: Dict[str, Any], markdown: bool = True, command: str = "") 
             L.append("")
     cpp = res.get("cpp_bench") or {}
     if cpp.get("cases"):
-        head = "C++ Google Benchmark bench_filter (" + cpp["path"] + "): one SafetyFilter::filter call, random J, wall + sphere + |qdot| <= 0.5"
+        head = "C++ Google Benchmark bench_filter (" + cpp["path"] + "): one SafetyFilter::filter call, smooth and random J sequences, wall + sphere + |qdot| <= 0.5"
         rows = [[str(c["m"]), str(c["n"]), str(c["mode"]), _f(c["median_call_us"]), _f(c["p99_call_us"]),
                  _f(c["max_call_us"]), _f(c["real_time_us"], ".3f")] for c in cpp["cases"]]
         h2 = ["m", "n", "mode", "median_call_us", "p99_call_us", "max_call_us", "GB mean time µs"]
