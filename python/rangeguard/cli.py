@@ -91,8 +91,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     from rangeguard.experiments import reproduce
 
-    p3 = sub.add_parser("reproduce", help="the main job: Examples 1-2 and the Panda scenarios S1-S3 (Table III)",
-                        description=reproduce.__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p3 = sub.add_parser("reproduce", help="the main job: Examples 1-2, Table II, the solver benchmark and the "
+                                          "Panda scenarios S1-S3 (Table III)")
     reproduce.add_reproduce_arguments(p3)
     p3.set_defaults(func=reproduce.run_reproduce)
 

@@ -1,4 +1,5 @@
-"""``rangeguard reproduce``: the paper's Examples 1–2 and Panda scenarios S1–S3 end to end.
+"""``rangeguard reproduce``: the paper's Examples 1–2, Table II, the solver benchmark and the Panda
+scenarios S1–S3 end to end.
 
 Writes to the output folder (default ``results/``):
 
@@ -9,6 +10,8 @@ Writes to the output folder (default ``results/``):
   kinematic simulator): mean over the four trajectories, interquartile band, and for barriers
   the minimum across trajectories dotted. Figures are drawn from the saved CSV logs only;
 * ``example1.json``, ``example2.json``, ``example2.png``;
+* ``table2.md`` / ``table2.csv`` / ``table2.png`` (rangeguard.experiments.stress) and
+  ``bench.md`` / ``bench.json`` (rangeguard.experiments.bench);
 * ``config.json`` (arguments and the scenario files used) and ``report.md``.
 
 Wire-up for the CLI: ``add_reproduce_arguments(parser)`` and ``run_reproduce(args) -> int``.
@@ -56,10 +59,11 @@ def _csv_list(text: str) -> List[str]:
 def add_reproduce_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
     """Options of ``rangeguard reproduce`` (documented in --help)."""
     parser.description = (
-        "Reproduce the paper end to end: Example 1, Example 2 (Fig. 3) and the Panda scenarios S1-S3 "
-        "(Table III, Figs. 5-7) with the baseline (feasibility mode none, executed through qdot = J^+ u_hat) "
-        "and the proposed filter (feasibility enforced, mode range_space). Writes tables, figures, per-run "
-        "CSV logs and report.md to --out."
+        "Reproduce the paper end to end: Example 1, Example 2 (Fig. 3), Table II (near-singularity "
+        "stress test, as `rangeguard table2`), the solver benchmark (as `rangeguard bench`) and the Panda "
+        "scenarios S1-S3 (Table III, Figs. 5-7) with the baseline (feasibility mode none, executed through "
+        "qdot = J^+ u_hat) and the proposed filter (feasibility enforced, mode range_space). Writes tables, "
+        "figures, per-run CSV logs and report.md to --out."
     )
     parser.add_argument("--scenarios", type=_csv_list, default=list(DEFAULT_SCENARIOS),
                         help="comma-separated scenario names or JSON paths (default S1,S2,S3; names are looked up "
