@@ -150,15 +150,23 @@ def test_simulators_interface_and_another_urdf():
 
 def test_reduced_reproduce(tmp_path):
     parser = add_reproduce_arguments(argparse.ArgumentParser())
-    args = parser.parse_args(["--out", str(tmp_path), "--steps", "30", "--trajectories", "T1,T2", "--quiet"])
+    args = parser.parse_args(["--out", str(tmp_path), "--steps", "30", "--trajectories", "T1,T2", "--quiet",
+                              "--quick-measurements"])
     assert run_reproduce(args) == 0
-    for f in ("table3.md", "table3.csv", "runs.csv", "report.md", "config.json", "example2.png",
-              "fig5_S1.png", "fig6_S2.png", "fig7_S3.png", "fig7_S3_kinematic.png"):
+    for f in ("table3.md", "table3.csv", "table3_all_simulators.csv", "runs.csv", "report.md", "config.json",
+              "example2.png", "fig5_S1.png", "fig6_S2.png", "fig7_S3.png", "fig7_S3_kinematic.png",
+              "table2.md", "table2.csv", "bench.md"):
         assert (tmp_path / f).is_file(), f
     with open(tmp_path / "table3.csv") as fh:
         rows = list(csv.DictReader(fh))
-    assert len(rows) == 3 * 2 * 2
+    assert len(rows) == 3 * 2  # one per scenario x method (PyBullet)
+    assert {r["simulator"] for r in rows} == {"pybullet"}
+    assert {(r["scenario"], r["method"]) for r in rows} == {(s, m) for s in ("S1", "S2", "S3")
+                                                           for m in ("baseline", "proposed")}
     assert {"scenario", "method", "violation_rate", "min_h", "tracking_rms", "qp_cost"} <= set(rows[0])
+    with open(tmp_path / "table3_all_simulators.csv") as fh:
+        assert len(list(csv.DictReader(fh))) == 3 * 2 * 2
+    assert "Table II and solver benchmark" in (tmp_path / "report.md").read_text()
     assert (tmp_path / "runs" / "pybullet" / "S2_T1_baseline.csv").is_file()
     assert "Table III" in (tmp_path / "report.md").read_text()
     help_text = parser.format_help()

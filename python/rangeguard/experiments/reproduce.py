@@ -3,8 +3,9 @@ scenarios S1–S3 end to end.
 
 Writes to the output folder (default ``results/``):
 
-* ``table3.md`` / ``table3.csv``  Table III (one row per scenario × method × simulator) beside
-  the paper's numbers; ``runs.csv`` the per-run metrics;
+* ``table3.md``  Table III (one row per scenario × method × simulator) beside the paper's numbers;
+  ``table3.csv`` the same with one row per scenario × method for the first simulator (PyBullet by
+  default, as in the paper), ``table3_all_simulators.csv`` every row; ``runs.csv`` the per-run metrics;
 * ``runs/<simulator>/<scenario>_<trajectory>_<method>.csv`` per-step logs;
 * ``fig5_S1.png``, ``fig6_S2.png``, ``fig7_S3.png`` (PyBullet; ``*_kinematic.png`` for the
   kinematic simulator): mean over the four trajectories, interquartile band, and for barriers
@@ -361,7 +362,8 @@ def write_report(out: Path, table: List[Dict], rows: List[Dict], claims: Dict[st
                  "fraction of steps with h < 0 (strict, as in the paper); the column `h<−1e-4` counts only "
                  "steps deeper than 0.1 mm, to separate sample-and-hold/numerical dips from real violations. "
                  "Tracking RMS is √mean‖e_ee‖² of the end-effector pose error (position in m and angle in rad "
-                 "combined). Paper numbers are from its PyBullet runs. CSV: [table3.csv](table3.csv), per run: "
+                 "combined). Paper numbers are from its PyBullet runs. CSV: [table3.csv](table3.csv) (first simulator), "
+                 "[table3_all_simulators.csv](table3_all_simulators.csv) when several ran, per run: "
                  "[runs.csv](runs.csv), per step: `runs/<simulator>/*.csv`.")
     lines.append("")
     lines.append(table3_markdown(table))
@@ -553,7 +555,11 @@ def run_reproduce(args: argparse.Namespace) -> int:
 
     table = aggregate(rows)
     _write_csv(out / "runs.csv", rows, RUN_COLUMNS)
-    _write_csv(out / "table3.csv", table, TABLE_COLUMNS)
+    # table3.csv: one row per scenario × method, from the first simulator run (PyBullet by default,
+    # the paper's); every simulator's rows in table3_all_simulators.csv.
+    _write_csv(out / "table3.csv", [r for r in table if r["simulator"] == sims[0]], TABLE_COLUMNS)
+    if len(sims) > 1:
+        _write_csv(out / "table3_all_simulators.csv", table, TABLE_COLUMNS)
     (out / "table3.md").write_text("# Table III (reproduced)\n\n" + table3_markdown(table))
 
     figures = []
