@@ -62,6 +62,17 @@ if(RANGEGUARD_BUILD_PYTHON)
   nanobind_add_module(_core NB_STATIC bindings/rangeguard_bindings.cpp)
   target_link_libraries(_core PRIVATE rangeguard)
   install(TARGETS _core LIBRARY DESTINATION rangeguard)
+  # Type stubs (names, signatures, docstrings) for editors and type checkers.
+  nanobind_add_stub(_core_stub MODULE _core RECURSIVE OUTPUT_PATH stubs
+                    OUTPUT stubs/_core/__init__.pyi stubs/_core/se3.pyi
+                    PYTHON_PATH $<TARGET_FILE_DIR:_core> DEPENDS _core)
+  install(DIRECTORY "${CMAKE_CURRENT_BINARY_DIR}/stubs/_core" DESTINATION rangeguard)
+  # stubgen ran on the module as top-level `_core`; inside the package its submodule is relative.
+  install(CODE "
+    set(_stub \"\${CMAKE_INSTALL_PREFIX}/rangeguard/_core/__init__.pyi\")
+    file(READ \"\${_stub}\" _text)
+    string(REPLACE \"from _core import se3\" \"from . import se3\" _text \"\${_text}\")
+    file(WRITE \"\${_stub}\" \"\${_text}\")")
   # Scenario data ships inside the package so that `rangeguard reproduce` works from any folder.
   install(DIRECTORY scenarios/ DESTINATION rangeguard/scenarios FILES_MATCHING PATTERN "*.json")
 endif()

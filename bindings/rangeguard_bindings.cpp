@@ -91,6 +91,15 @@ void set_common(S& s, int task_dim, int joint_dim, const OptMat& weight, const O
   if (qp) s.qp = *qp;
 }
 
+std::string describe_common(const rg::FilterSettings& s) {
+  std::ostringstream o;
+  o << "task_dim=" << s.task_dim << ", joint_dim=" << s.joint_dim
+    << ", weight=" << (s.weight.size() ? "W" : "identity") << ", joint_velocity_limit="
+    << (s.joint_velocity_limit.size() ? "set" : "none") << ", dt=" << s.dt
+    << ", allow_kappa_above_sample_bound=" << (s.allow_kappa_above_sample_bound ? "True" : "False");
+  return o.str();
+}
+
 template <class C>
 void bind_common_settings(C& cls) {
   using S = typename C::Type;
@@ -238,7 +247,14 @@ NB_MODULE(_core, m) {
       .def_prop_ro("singular_values", [](const rg::RangeBasis& b) { return VectorXd(b.singular_values()); })
       .def_prop_ro("sigma_min", &rg::RangeBasis::sigma_min)
       .def_prop_ro("sigma_max", &rg::RangeBasis::sigma_max)
-      .def_prop_ro("cond", &rg::RangeBasis::cond);
+      .def_prop_ro("cond", &rg::RangeBasis::cond)
+      .def_prop_ro("sweeps", &rg::RangeBasis::sweeps, "Jacobi sweeps of the last compute()")
+      .def("__repr__", [](const rg::RangeBasis& b) {
+        std::ostringstream s;
+        s << "RangeBasis(task_dim=" << b.task_dim() << ", joint_dim=" << b.joint_dim() << ", rank=" << b.rank()
+          << ", sigma_min=" << b.sigma_min() << ")";
+        return s.str();
+      });
 
   // ---- barriers ----
   nb::class_<rg::Barrier>(m, "Barrier", "Base of all barriers: rows -dh/dx u <= kappa h")
@@ -309,7 +325,10 @@ NB_MODULE(_core, m) {
          "task_dim"_a, "joint_dim"_a, "mode"_a = rg::FeasibilityMode::RangeSpace, "weight"_a = nb::none(),
          "joint_velocity_limit"_a = nb::none(), "dt"_a = 0.0, "allow_kappa_above_sample_bound"_a = false,
          "rank"_a = nb::none(), "qp"_a = nb::none())
-      .def_rw("mode", &rg::SafetyFilterSettings::mode);
+      .def_rw("mode", &rg::SafetyFilterSettings::mode)
+      .def("__repr__", [](const rg::SafetyFilterSettings& s) {
+        return "SafetyFilterSettings(" + describe_common(s) + ", mode=" + rg::to_string(s.mode) + ")";
+      });
 
   nb::class_<rg::JointSpaceFilterSettings, rg::FilterSettings> jfs(m, "JointSpaceFilterSettings");
   jfs.def(
@@ -324,7 +343,11 @@ NB_MODULE(_core, m) {
          "task_dim"_a, "joint_dim"_a, "regularization"_a = 0.0, "weight"_a = nb::none(),
          "joint_velocity_limit"_a = nb::none(), "dt"_a = 0.0, "allow_kappa_above_sample_bound"_a = false,
          "rank"_a = nb::none(), "qp"_a = nb::none())
-      .def_rw("regularization", &rg::JointSpaceFilterSettings::regularization);
+      .def_rw("regularization", &rg::JointSpaceFilterSettings::regularization)
+      .def("__repr__", [](const rg::JointSpaceFilterSettings& s) {
+        return "JointSpaceFilterSettings(" + describe_common(s) + ", regularization=" +
+               std::to_string(s.regularization) + ")";
+      });
 
   nb::class_<rg::FilterOutput>(m, "FilterOutput")
       .def_ro("u", &rg::FilterOutput::u, "u* (m); the optimizer's u_hat in mode None_")
@@ -364,7 +387,12 @@ NB_MODULE(_core, m) {
            "The QP of this step (variable u, or z for RangeSpace) without solving it")
       .def_prop_ro("settings", &rg::SafetyFilter::settings)
       .def_prop_ro("num_barrier_rows", &rg::SafetyFilter::num_barrier_rows)
-      .def_prop_ro("range_basis", &rg::SafetyFilter::range_basis, nb::rv_policy::reference_internal);
+      .def_prop_ro("range_basis", &rg::SafetyFilter::range_basis, nb::rv_policy::reference_internal)
+      .def("__repr__", [](const rg::SafetyFilter& f) {
+        return "SafetyFilter(mode=" + std::string(rg::to_string(f.settings().mode)) + ", task_dim=" +
+               std::to_string(f.settings().task_dim) + ", joint_dim=" + std::to_string(f.settings().joint_dim) +
+               ", barriers=" + std::to_string(f.barriers().size()) + ")";
+      });
 
   nb::class_<rg::JointSpaceFilter>(m, "JointSpaceFilter", "Joint-space reformulation (paper eq. 37)")
       .def(
@@ -377,7 +405,11 @@ NB_MODULE(_core, m) {
       .def("filter", filter_call<rg::JointSpaceFilter>(), "J"_a, "x"_a, "u_nom"_a)
       .def("build_problem", &rg::JointSpaceFilter::build_problem, "J"_a, "x"_a, "u_nom"_a)
       .def_prop_ro("settings", &rg::JointSpaceFilter::settings)
-      .def_prop_ro("num_barrier_rows", &rg::JointSpaceFilter::num_barrier_rows);
+      .def_prop_ro("num_barrier_rows", &rg::JointSpaceFilter::num_barrier_rows)
+      .def("__repr__", [](const rg::JointSpaceFilter& f) {
+        return "JointSpaceFilter(task_dim=" + std::to_string(f.settings().task_dim) + ", joint_dim=" +
+               std::to_string(f.settings().joint_dim) + ", barriers=" + std::to_string(f.barriers().size()) + ")";
+      });
 
   // ---- SE(3) ----
   nb::module_ se3 = m.def_submodule("se3", "SO(3)/SE(3) exp, log, Jacobians; twists ordered (v, omega)");

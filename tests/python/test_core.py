@@ -143,3 +143,25 @@ def test_cli_example2_json(tmp_path):
     assert [r["kappa"] for r in data["runs"]] == [1.0, 25.0]
     assert [r["safe"] for r in data["runs"]] == [True, False]
     assert (tmp_path / "example2.png").stat().st_size > 1000
+
+
+def test_type_stubs_cover_public_api():
+    from pathlib import Path
+
+    stub = Path(rg.__file__).parent / "_core" / "__init__.pyi"
+    text = stub.read_text()
+    assert (Path(rg.__file__).parent / "py.typed").is_file()
+    assert "from . import se3" in text
+    for name in rg.__all__:
+        if name in ("se3", "__version__"):
+            continue
+        assert f"class {name}" in text or f"def {name}(" in text, name
+    assert "def log_se3(" in (stub.parent / "se3.pyi").read_text()
+
+
+def test_reprs_are_informative():
+    s = rg.SafetyFilterSettings(task_dim=6, joint_dim=5, dt=0.005)
+    assert "task_dim=6" in repr(s) and "range_space" in repr(s)
+    f = rg.SafetyFilter(s, [rg.HalfSpace(normal=np.array([0.0, 0.0, 1.0]), d=0.0, kappa=1.0)])
+    assert "barriers=1" in repr(f)
+    assert "rank=" in repr(f.range_basis)
