@@ -258,15 +258,11 @@ Status QpSolver::solve_impl(const Eigen::Ref<const Eigen::MatrixXd>& H, const Ei
   result.num_active = 0;
   result.objective = 0.0;
   result.num_variables = result.num_equalities = result.num_inequalities = 0;
-  // A result too small for this solver is sized once to the solver's maxima (the only heap
-  // allocation solve() can make; make_result() avoids it).
+  // A result too small for this solver (e.g. default-constructed) cannot be written without
+  // allocating: InvalidInput. make_result() gives a result of the right size.
   if (result.x_.size() < max_n_ || result.y_eq_.size() < max_eq_ || result.z_.size() < max_in_ ||
-      result.active_.size() < max_in_) {
-    result.x_ = Eigen::VectorXd::Zero(std::max<Eigen::Index>(max_n_, result.x_.size()));
-    result.y_eq_ = Eigen::VectorXd::Zero(std::max<Eigen::Index>(max_eq_, result.y_eq_.size()));
-    result.z_ = Eigen::VectorXd::Zero(std::max<Eigen::Index>(max_in_, result.z_.size()));
-    result.active_ = Eigen::VectorXi::Zero(std::max<Eigen::Index>(max_in_, result.active_.size()));
-  }
+      result.active_.size() < max_in_)
+    return Status::InvalidInput;
 
   // ---- sizes -------------------------------------------------------------------------------
   const Eigen::Index n_ = g.size(), neq_ = b_eq.size(), nin_ = l.size();

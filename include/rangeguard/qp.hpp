@@ -106,8 +106,7 @@ class QpSolver {
   /// sizes are then 0). A_eq / C with zero rows may have any number of columns.
   /// Non-finite H, g, A_eq, b_eq, C, NaN in l/u, or l_i > u_i give InvalidInput.
   /// A result whose storage is smaller than this solver's maxima (e.g. default-constructed)
-  /// is sized once to the maxima -- the only heap allocation solve() can make; results from
-  /// make_result() never need it. With warm_start, the active set of the last Solved call is
+  /// gives InvalidInput: solve() never allocates; use make_result(). With warm_start, the active set of the last Solved call is
   /// remembered (failures leave it unchanged).
   Status solve(const Eigen::Ref<const Eigen::MatrixXd>& H, const Eigen::Ref<const Eigen::VectorXd>& g,
                const Eigen::Ref<const Eigen::MatrixXd>& A_eq, const Eigen::Ref<const Eigen::VectorXd>& b_eq,

@@ -789,16 +789,23 @@ TEST(QpSolver, InvalidInput) {
   EXPECT_EQ(solver.solve(H, g, A, b, C, l, u, r), Status::Solved);
 }
 
-TEST(QpSolver, DefaultConstructedResultIsSized) {
+TEST(QpSolver, UndersizedResultIsInvalidInputWithoutAllocating) {
   QpSolver solver(2, 0, 1);
-  QpResult r;  // no storage: sized by the first solve
+  QpResult r;  // no storage: solve() must not allocate it
   MatrixXd C(1, 2);
   C << 1.0, 1.0;
   const VectorXd l = VectorXd::Constant(1, 1.0), u = VectorXd::Constant(1, kInf);
-  ASSERT_EQ(solver.solve(MatrixXd::Identity(2, 2), VectorXd::Zero(2), MatrixXd(0, 2), VectorXd(0), C, l, u, r),
-            Status::Solved);
-  EXPECT_NEAR(r.x()[0], 0.5, 1e-14);
-  EXPECT_NEAR(r.x()[1], 0.5, 1e-14);
+  const MatrixXd H = MatrixXd::Identity(2, 2), A(0, 2);
+  const VectorXd g = VectorXd::Zero(2), b(0);
+  {
+    rangeguard_test::AllocationCounter counter;
+    EXPECT_EQ(solver.solve(H, g, A, b, C, l, u, r), Status::InvalidInput);
+    EXPECT_EQ(counter.count(), 0);
+  }
+  QpResult sized = solver.make_result();
+  ASSERT_EQ(solver.solve(H, g, A, b, C, l, u, sized), Status::Solved);
+  EXPECT_NEAR(sized.x()[0], 0.5, 1e-14);
+  EXPECT_NEAR(sized.x()[1], 0.5, 1e-14);
 }
 
 TEST(QpSolver, MaxIterations) {
