@@ -36,7 +36,6 @@ RangeBasis::RangeBasis(int task_dim, int joint_dim, RankSettings settings)
   norms_.setZero(k);
   order_.setZero(k);
   c_.setZero(m_);
-  proj_.setZero(m_);
 }
 
 void RangeBasis::reset_warm_start() noexcept {
@@ -139,14 +138,21 @@ int RangeBasis::jacobi_sweeps() noexcept {
 // gives only U_r). Candidates: first the previous call's complement columns (nearly right when
 // warm starting), then the unit vector with the largest component outside the columns found so
 // far (that component is at least √((m − filled)/m) ≥ 1/√m). Each candidate is orthogonalized
-// twice (classical Gram–Schmidt twice) against the columns already in U_.
+// twice (modified Gram–Schmidt, two passes) against the columns already in U_.
 void RangeBasis::complete_basis(int r, int r_prev) noexcept {
   const int m = m_;
   int filled = r;
+  // Small fixed loops: at these sizes Eigen's general matrix-vector kernels cost more than the work.
+  const double* U = U_.data();
+  double* c = c_.data();
   auto accept = [&](double min_norm) {
     for (int pass = 0; pass < 2; ++pass) {
-      proj_.head(filled).noalias() = U_.leftCols(filled).transpose() * c_;
-      c_.noalias() -= U_.leftCols(filled) * proj_.head(filled);
+      for (int j = 0; j < filled; ++j) {
+        const double* uj = U + static_cast<std::ptrdiff_t>(j) * m;
+        double p = 0.0;
+        for (int i = 0; i < m; ++i) p += uj[i] * c[i];
+        for (int i = 0; i < m; ++i) c[i] -= p * uj[i];
+      }
     }
     const double norm = c_.norm();
     if (norm <= min_norm) return;
@@ -179,6 +185,7 @@ Status RangeBasis::compute(const Eigen::Ref<const Eigen::MatrixXd>& J) noexcept 
     U_.setIdentity();
     VSinv_.setZero();
     pinv_.setZero();
+    pinv_valid_ = true;
     sigma_.setZero();
     return Status::InvalidInput;
   }
@@ -241,8 +248,16 @@ Status RangeBasis::compute(const Eigen::Ref<const Eigen::MatrixXd>& J) noexcept 
       VSinv_.col(c) = A_.col(order_(c)) / (s * s);
     }
   }
-  pinv_.noalias() = VSinv_.leftCols(rank_) * U_.leftCols(rank_).transpose();
+  pinv_valid_ = false;  // formed on first use: the range_space filter never needs it
   return Status::Solved;
+}
+
+const Eigen::MatrixXd& RangeBasis::pinv() const noexcept {
+  if (!pinv_valid_) {
+    pinv_.noalias() = VSinv_.leftCols(rank_) * U_.leftCols(rank_).transpose();
+    pinv_valid_ = true;
+  }
+  return pinv_;
 }
 
 double RangeBasis::sigma_min() const { return sigma_.size() > 0 ? sigma_(sigma_.size() - 1) : 0.0; }

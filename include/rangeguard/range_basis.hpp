@@ -47,7 +47,8 @@ class RangeBasis {
   /// V_r Σ_r⁻¹ (n x r): maps range coordinates z (u = U_r z) to joint velocity, J† U_r z.
   Eigen::Block<const Eigen::MatrixXd, Eigen::Dynamic, Eigen::Dynamic, true> range_to_joint() const { return VSinv_.leftCols(rank_); }
   /// Pseudoinverse J† = V_r Σ_r⁻¹ U_rᵀ (n x m).
-  const Eigen::MatrixXd& pinv() const { return pinv_; }
+  /// (Formed on first use after each compute(), without allocating.)
+  const Eigen::MatrixXd& pinv() const noexcept;
   /// All min(m, n) singular values, descending.
   const Eigen::VectorXd& singular_values() const { return sigma_; }
   /// Smallest of the min(m, n) singular values (0 if m or n is 0).
@@ -70,10 +71,12 @@ class RangeBasis {
   int m_, n_, rank_ = 0, sweeps_ = 0;
   int calls_since_reorthonormalization_ = 0;
   bool warm_ = false;
+  mutable bool pinv_valid_ = true;  // pinv_ is a cache filled by pinv()
   RankSettings settings_;
   // A: Jᵀ U (n x m) for m <= n, J V (m x n) for m > n; Acc: the accumulated rotations (U or V).
-  Eigen::MatrixXd A_, Acc_, AccWork_, AccWork2_, U_, Uprev_, VSinv_, pinv_;
-  Eigen::VectorXd sigma_, norms_, c_, proj_;
+  Eigen::MatrixXd A_, Acc_, AccWork_, AccWork2_, U_, Uprev_, VSinv_;
+  mutable Eigen::MatrixXd pinv_;
+  Eigen::VectorXd sigma_, norms_, c_;
   Eigen::VectorXi order_;
 };
 
