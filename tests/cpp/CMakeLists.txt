@@ -3,7 +3,7 @@ include(GoogleTest)
 
 # One test executable per public header. Random tests read --count=N and --seed=S
 # (see test_main.cpp); ctest runs them with the defaults.
-add_library(rangeguard_test_main STATIC test_main.cpp alloc_counter.cpp test_reference.cpp)
+add_library(rangeguard_test_main STATIC test_main.cpp alloc_counter.cpp test_reference.cpp test_scenario.cpp)
 target_link_libraries(rangeguard_test_main PUBLIC rangeguard GTest::gtest)
 target_include_directories(rangeguard_test_main PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 

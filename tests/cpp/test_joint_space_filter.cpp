@@ -21,6 +21,7 @@
 #include "rangeguard/joint_space_filter.hpp"
 #include "rangeguard/safety_filter.hpp"
 #include "test_reference.hpp"
+#include "test_scenario.hpp"
 #include "test_support.hpp"
 
 using Eigen::MatrixXd;
@@ -29,6 +30,9 @@ using namespace rangeguard;
 using rangeguard_test::random_matrix;
 using rangeguard_test::random_vector;
 using rangeguard_test::reference_qp;
+using rangeguard_test::Scenario;
+using rangeguard_test::add_random_barrier;
+using rangeguard_test::expect_zero_fallback;
 
 namespace {
 
@@ -37,68 +41,6 @@ constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
 
 
 double max_abs(const VectorXd& v) { return v.size() ? v.cwiseAbs().maxCoeff() : 0.0; }
-
-struct Scenario {
-  int m = 0, n = 0;
-  MatrixXd J, W;  // W empty = identity
-  VectorXd x, u_nom, qlim;
-  std::vector<BarrierPtr> barriers;
-  MatrixXd G;  // closed-form ∂h/∂x
-  VectorXd h, kappa;
-  MatrixXd weight() const { return W.size() ? W : MatrixXd(MatrixXd::Identity(m, m)); }
-};
-
-void add_row(Scenario& s, const VectorXd& grad, double h, double kappa) {
-  const int r = static_cast<int>(s.h.size());
-  s.G.conservativeResize(r + 1, s.m);
-  s.G.row(r) = grad.transpose();
-  s.h.conservativeResize(r + 1);
-  s.h(r) = h;
-  s.kappa.conservativeResize(r + 1);
-  s.kappa(r) = kappa;
-}
-
-/// Random half-spaces, spheres and relaxed equalities, all satisfied at s.x.
-void add_random_barrier(Scenario& s, std::mt19937_64& rng) {
-  std::uniform_real_distribution<double> unit(0.0, 1.0);
-  const double kappa = 0.5 + 4.5 * unit(rng);
-  const double h0 = unit(rng) < 0.2 ? 0.0 : 0.3 * unit(rng);
-  const int m = s.m;
-  const int k = std::uniform_int_distribution<int>(1, std::min(m, 3))(rng);
-  const int offset = std::uniform_int_distribution<int>(0, m - k)(rng);
-  const VectorXd p = s.x.segment(offset, k);
-  const int kind = std::uniform_int_distribution<int>(0, 2)(rng);
-  if (kind == 0) {
-    const VectorXd nrm = random_vector(rng, k, 2.0);
-    const double d = nrm.dot(p) - h0 * nrm.norm();
-    s.barriers.push_back(std::make_shared<HalfSpace>(nrm, d, kappa, offset));
-    VectorXd grad = VectorXd::Zero(m);
-    grad.segment(offset, k) = nrm / nrm.norm();
-    add_row(s, grad, h0, kappa);
-  } else if (kind == 1) {
-    const double radius = 0.1 + 0.5 * unit(rng);
-    VectorXd dir = random_vector(rng, k);
-    dir /= dir.norm();
-    const VectorXd center = p - std::sqrt(radius * radius + h0) * dir;
-    s.barriers.push_back(std::make_shared<SphereObstacle>(center, radius, kappa, offset));
-    VectorXd grad = VectorXd::Zero(m);
-    grad.segment(offset, k) = 2.0 * (p - center);
-    add_row(s, grad, (p - center).squaredNorm() - radius * radius, kappa);
-  } else {
-    const VectorXd a = random_vector(rng, m);
-    const double eps = 0.01 + 0.1 * unit(rng);
-    const double c0 = (2.0 * unit(rng) - 1.0) * eps;
-    const double beta = a.dot(s.x) - c0;
-    s.barriers.push_back(std::make_shared<RelaxedEquality>(
-        [a, beta](const Eigen::Ref<const VectorXd>& x, GradientRef grad) {
-          for (int i = 0; i < x.size(); ++i) grad(i) = a(i);
-          return a.dot(x) - beta;
-        },
-        m, eps, kappa));
-    add_row(s, -a, eps - c0, kappa);
-    add_row(s, a, eps + c0, kappa);
-  }
-}
 
 Scenario random_scenario(std::mt19937_64& rng, int m, int n, bool weighted, bool limits) {
   std::uniform_real_distribution<double> unit(0.0, 1.0);
@@ -169,15 +111,6 @@ std::string describe(const Scenario& s) {
   return os.str();
 }
 
-void expect_zero_fallback(const FilterOutput& out, Status status) {
-  EXPECT_EQ(out.status, status);
-  EXPECT_EQ(out.u.norm(), 0.0);
-  EXPECT_EQ(out.qdot.norm(), 0.0);
-  EXPECT_EQ(out.u_exec.norm(), 0.0);
-  EXPECT_EQ(out.hdot.norm(), 0.0);
-  EXPECT_EQ(out.barrier_active.cwiseAbs().sum(), 0);
-  EXPECT_EQ(out.joint_limit_active.cwiseAbs().sum(), 0);
-}
 
 
 }  // namespace
