@@ -125,8 +125,7 @@ Status SafetyFilter::assemble(const Eigen::Ref<const Eigen::MatrixXd>& J, const 
   nin_ = row;
   if (settings_.mode == FeasibilityMode::Equality) {
     neq_ = m - r;
-    Aeq_.topRows(neq_) = basis_.nullspace().transpose();
-    beq_.head(neq_).setZero();
+    Aeq_.topRows(neq_) = basis_.nullspace().transpose();  // b_eq stays the zero set in the constructor
   }
   return Status::Solved;
 }
