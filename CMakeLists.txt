@@ -46,6 +46,14 @@ target_link_libraries(rangeguard PUBLIC Eigen3::Eigen)
 set_target_properties(rangeguard PROPERTIES POSITION_INDEPENDENT_CODE ON)
 target_compile_options(rangeguard PRIVATE $<$<CXX_COMPILER_ID:GNU,Clang>:-Wall -Wextra -Wpedantic>)
 
+# The end-to-end filter benchmark cases: used by bench_filter and by the extension's timing loop.
+if(RANGEGUARD_BUILD_BENCHMARKS OR RANGEGUARD_BUILD_PYTHON)
+  add_library(rangeguard_filter_cases STATIC benchmarks/filter_cases.cpp)
+  target_include_directories(rangeguard_filter_cases PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/benchmarks)
+  target_link_libraries(rangeguard_filter_cases PUBLIC rangeguard)
+  set_target_properties(rangeguard_filter_cases PROPERTIES POSITION_INDEPENDENT_CODE ON)
+endif()
+
 if(RANGEGUARD_BUILD_TESTS)
   enable_testing()
   add_subdirectory(tests/cpp)
@@ -59,8 +67,8 @@ if(RANGEGUARD_BUILD_PYTHON)
   execute_process(COMMAND "${Python_EXECUTABLE}" -m nanobind --cmake_dir
                   OUTPUT_STRIP_TRAILING_WHITESPACE OUTPUT_VARIABLE nanobind_ROOT)
   find_package(nanobind CONFIG REQUIRED)
-  nanobind_add_module(_core NB_STATIC bindings/rangeguard_bindings.cpp)
-  target_link_libraries(_core PRIVATE rangeguard)
+  nanobind_add_module(_core NB_STATIC bindings/rangeguard_bindings.cpp bindings/timing.cpp)
+  target_link_libraries(_core PRIVATE rangeguard rangeguard_filter_cases)
   install(TARGETS _core LIBRARY DESTINATION rangeguard)
   # Type stubs (names, signatures, docstrings) for editors and type checkers.
   nanobind_add_stub(_core_stub MODULE _core RECURSIVE OUTPUT_PATH stubs

@@ -9,7 +9,6 @@ import argparse
 import json
 import math
 import os
-import stat
 
 import numpy as np
 import pytest
@@ -229,23 +228,29 @@ def test_scenario_sequence_is_what_the_filter_builds():
     np.testing.assert_allclose(U_r @ r.x, out.u, atol=1e-9)
 
 
-def test_cpp_bench_json_parsing(tmp_path):
-    fake = {
-        "context": {"num_cpus": 2},
-        "benchmarks": [{"name": "BM_SafetyFilter/m:9/n:7/mode:3", "real_time": 1.5, "time_unit": "us",
-                        "median_call_us": 1.4, "p99_call_us": 2.0, "max_call_us": 9.0, "failures": 0,
-                        "label": "range_space"}],
-    }
-    exe = tmp_path / "bench_filter"
-    exe.write_text("#!/bin/sh\ncat <<'EOF'\n" + json.dumps(fake) + "\nEOF\n")
-    exe.chmod(exe.stat().st_mode | stat.S_IEXEC)
-    assert bench.find_cpp_bench(str(exe)) == str(exe)
-    assert bench.find_cpp_bench(str(tmp_path / "missing")) is None
-    r = bench.run_cpp_bench(str(exe))
-    c = r["cases"][0]
-    assert (c["m"], c["n"], c["mode"], c["median_call_us"]) == (9, 7, "range_space", 1.4)
+def test_cpp_filter_timings_from_the_extension():
+    # The installed package times SafetyFilter::filter in C++ itself (no separately built binary).
+    r = bench.cpp_filter_timings(quick=True, calls=300)
+    assert r["calls"] == 300
+    got = {(c["m"], c["n"], c["mode"], c["sequence"]) for c in r["cases"]}
+    assert got == {(m, n, "range_space", seq) for m, n in bench.CPP_SIZES for seq in ("smooth", "random")}
+    for c in r["cases"]:
+        assert c["failures"] == 0
+        assert 0 < c["median_call_us"] <= c["p99_call_us"] <= c["max_call_us"]
+        assert c["loop_us_per_call"] > 0
     goals = bench.evaluate_goals({"sequences": {}, "cpp_bench": r})
-    assert goals["median_filter_us_S3_cpp_bench"]["met"] is True
+    assert set(goals) == {"median_filter_us_S3_cpp_bench_smooth", "median_filter_us_S3_cpp_bench_random"}
+    s3 = [c for c in r["cases"] if (c["m"], c["n"], c["sequence"]) == (9, 7, "smooth")][0]
+    assert goals["median_filter_us_S3_cpp_bench_smooth"]["value"] == s3["median_call_us"]
+
+
+def test_cpp_timing_loop_rejects_bad_sizes():
+    from rangeguard import _core
+
+    mode = _core.FeasibilityMode.RangeSpace
+    for m, n, calls in ((2, 5, 10), (6, 0, 10), (6, 5, 0)):
+        with pytest.raises(ValueError):
+            _core.time_filter_calls(m, n, mode, True, calls)
 
 
 def test_run_bench_json(tmp_path, capsys):

@@ -33,23 +33,23 @@ Agreement: a solver's solution agrees with the built-in one when max_i |x_i − 
 
 End-to-end filter call
 ----------------------
-``SafetyFilter::filter`` (SVD + assembly + QP) per call: from the C++ Google Benchmark
-``bench_filter`` (``--benchmark_format=json``; found in build/*/benchmarks/, build/*/tests/benchmarks/
-or given by ``--cpp-bench``) when the binary exists, *and* always from the filter's own
-``total_time_us`` (measured inside the C++ call) when the sequences are replayed through a
-fresh filter. Which source is used is printed.
+``SafetyFilter::filter`` (SVD + assembly + QP) per call, measured two ways, both inside C++:
+
+* the extension's timing loop ``rangeguard._core.time_filter_calls`` on the cases of
+  ``benchmarks/filter_cases.hpp`` (the same cases as the Google Benchmark binary ``bench_filter``:
+  6 × 5, 6 × 7, 9 × 7, wall + sphere + |q̇| ≤ 0.5, smooth and random J sequences), so the
+  installed package reports it without a separately built binary;
+* the filter's own ``total_time_us`` when each sequence above is replayed through a fresh filter.
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
-import glob
 import json
 import math
 import os
 import platform
-import subprocess
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -64,8 +64,7 @@ __all__ = [
     "scenario_sequence",
     "stress_sequence",
     "time_solvers",
-    "find_cpp_bench",
-    "run_cpp_bench",
+    "cpp_filter_timings",
     "compute_bench",
     "format_bench",
     "bench_summary",
@@ -236,61 +235,36 @@ def _stats(v: np.ndarray) -> Dict[str, float]:
     return {"median": float(np.median(v)), "p99": float(np.percentile(v, 99)), "max": float(np.max(v))}
 
 
-# ---------------------------------------------------------------------- the C++ benchmark
-def find_cpp_bench(explicit: Optional[str] = None, root: Optional[str] = None) -> Optional[str]:
-    """Path of a built bench_filter binary: explicit path, else build/*/benchmarks or build/*/tests/benchmarks."""
-    if explicit:
-        return explicit if os.path.isfile(explicit) and os.access(explicit, os.X_OK) else None
-    roots = [Path(root)] if root else [Path.cwd(), Path(__file__).resolve().parents[3]]
-    pats = ["build/tests/benchmarks/bench_filter", "build/benchmarks/bench_filter", "build/*/benchmarks/bench_filter",
-            "build/*/tests/benchmarks/bench_filter", "build/*/*/benchmarks/bench_filter"]
-    for r in roots:
-        for pat in pats:
-            for p in sorted(glob.glob(str(r / pat))):
-                if os.path.isfile(p) and os.access(p, os.X_OK):
-                    return p
-    return None
+# ---------------------------------------------------------------------- the C++ timing loop
+CPP_SIZES = [(6, 5), (6, 7), (9, 7)]
+CPP_MODES = ["range_space", "equality", "nullspace_pair", "none"]
+CPP_CALLS = 20000  # per case; quick: CPP_QUICK_CALLS, range_space only
+CPP_QUICK_CALLS = 4000
 
 
-def run_cpp_bench(path: str, min_time_s: float = 0.2, timeout_s: float = 300.0,
-                  benchmark_filter: Optional[str] = None) -> Dict[str, Any]:
-    """Run bench_filter --benchmark_format=json; {'path', 'cases': [{m, n, mode, median_call_us, ...}]}."""
-    def attempt(min_time_arg: str):
-        cmd = [path, "--benchmark_format=json", f"--benchmark_min_time={min_time_arg}"]
-        if benchmark_filter:
-            cmd.append(f"--benchmark_filter={benchmark_filter}")
-        return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout_s)
+def cpp_filter_timings(quick: bool = False, calls: Optional[int] = None) -> Dict[str, Any]:
+    """Per-call SafetyFilter::filter times from the extension's C++ loop (rangeguard._core.time_filter_calls)
+    for every size x mode x J sequence; {'calls', 'cases': [{m, n, mode, sequence, median_call_us, ...}]}."""
+    from rangeguard import _core
 
-    proc = attempt(f"{min_time_s}s")
-    if proc.returncode != 0:  # older Google Benchmark: plain seconds
-        proc = attempt(f"{min_time_s}")
-    if proc.returncode != 0:
-        raise RuntimeError(f"{path} failed ({proc.returncode}): {proc.stderr.strip()[:400]}")
-    data = json.loads(proc.stdout)
+    calls = calls or (CPP_QUICK_CALLS if quick else CPP_CALLS)
+    modes = CPP_MODES[:1] if quick else CPP_MODES
     cases = []
-    for b in data.get("benchmarks", []):
-        name = b.get("name", "")
-        parts = dict(p.split(":", 1) for p in name.split("/")[1:] if ":" in p)
-        cases.append({
-            "name": name,
-            "m": int(parts.get("m", 0)), "n": int(parts.get("n", 0)), "mode": b.get("label", parts.get("mode", "")),
-            "real_time_us": float(b.get("real_time", math.nan)) * _unit_to_us(b.get("time_unit", "us")),
-            "median_call_us": float(b.get("median_call_us", math.nan)),
-            "p99_call_us": float(b.get("p99_call_us", math.nan)),
-            "max_call_us": float(b.get("max_call_us", math.nan)),
-            "failures": float(b.get("failures", 0.0)),
-        })
-    return {"path": path, "context": data.get("context", {}), "cases": cases}
-
-
-def _unit_to_us(unit: str) -> float:
-    return {"ns": 1e-3, "us": 1.0, "ms": 1e3, "s": 1e6}.get(unit, 1.0)
+    for smooth in (True, False):
+        for mode in modes:
+            for m, n in CPP_SIZES:
+                t = _core.time_filter_calls(m, n, _core.feasibility_mode(mode), smooth, calls)
+                st = _stats(np.asarray(t["call_us"]))
+                cases.append({"m": m, "n": n, "mode": mode, "sequence": "smooth" if smooth else "random",
+                              "median_call_us": st["median"], "p99_call_us": st["p99"], "max_call_us": st["max"],
+                              "loop_us_per_call": float(t["loop_us_per_call"]), "failures": int(t["failures"])})
+    return {"calls": calls, "cases": cases}
 
 
 # ---------------------------------------------------------------------- the whole benchmark
 def compute_bench(quick: bool = False, sequences: Sequence[str] = SEQUENCE_NAMES,
                   solvers: Sequence[str] = SOLVER_NAMES, qdot_limit: float = 0.5, repeat: int = 1,
-                  steps: Optional[int] = None, cpp_bench: Optional[str] = None, run_cpp: bool = True,
+                  steps: Optional[int] = None, run_cpp: bool = True,
                   progress: bool = False) -> Dict[str, Any]:
     """All measurements of `rangeguard bench` as one dict (JSON-ready after _json_ready)."""
     import rangeguard as rg
@@ -354,19 +328,11 @@ def compute_bench(quick: bool = False, sequences: Sequence[str] = SEQUENCE_NAMES
         }
         if progress:
             print(f"[bench] {name}: done in {time.perf_counter() - ts:.1f} s", flush=True)
-    # C++ end-to-end benchmark
-    path = find_cpp_bench(cpp_bench)
-    cpp = None
-    if run_cpp and path:
-        try:
-            # quick: the default range_space mode only
-            cpp = run_cpp_bench(path, min_time_s=0.1 if quick else 0.5, benchmark_filter="mode:3" if quick else None)
-        except Exception as exc:  # report, don't hide
-            cpp = {"path": path, "error": str(exc), "cases": []}
-    res["cpp_bench"] = cpp if cpp else {"path": cpp_bench, "error": "bench_filter binary not found" if not path
-                                        else "not run", "cases": []}
-    res["end_to_end_source"] = ("C++ Google Benchmark bench_filter (smooth and random J sequences, wall + sphere + joint limits)"
-                                if cpp and cpp.get("cases") else
+    # C++ end-to-end timing loop (in the extension)
+    res["cpp_bench"] = cpp_filter_timings(quick=quick) if run_cpp else {"error": "not run (--no-cpp)", "cases": []}
+    res["end_to_end_source"] = ("C++ timing loop in the extension (rangeguard._core.time_filter_calls: smooth and random "
+                                "J sequences, wall + sphere + joint limits) and the replayed sequences"
+                                if run_cpp else
                                 "fallback: SafetyFilter total_time_us measured in C++ over the replayed sequences")
     res["goals"] = evaluate_goals(res)
     res["wall_time_s"] = time.perf_counter() - t0
@@ -378,10 +344,8 @@ def evaluate_goals(res: Dict[str, Any]) -> Dict[str, Any]:
     g: Dict[str, Any] = {}
     s3 = res["sequences"].get("S3")
     for c in (res.get("cpp_bench") or {}).get("cases", []):
-        # label "range_space", or "range_space smooth" / "range_space random" (the J sequence)
-        mode, *jseq = str(c["mode"]).split()
-        if c["m"] == 9 and c["n"] == 7 and mode in ("range_space", "3"):
-            key = "median_filter_us_S3_cpp_bench" + "".join("_" + w for w in jseq)
+        if c["m"] == 9 and c["n"] == 7 and c["mode"] == "range_space":
+            key = "median_filter_us_S3_cpp_bench_" + c["sequence"]
             g[key] = {"value": c["median_call_us"], "goal": GOALS["median_filter_us_S3"],
                       "met": c["median_call_us"] <= GOALS["median_filter_us_S3"]}
     if s3 is None:
@@ -451,12 +415,14 @@ def format_bench(res: Dict[str, Any], markdown: bool = True, command: str = "") 
             L.append("")
     cpp = res.get("cpp_bench") or {}
     if cpp.get("cases"):
-        head = "C++ Google Benchmark bench_filter (" + cpp["path"] + "): one SafetyFilter::filter call, smooth and random J sequences, wall + sphere + |qdot| <= 0.5"
-        rows = [[str(c["m"]), str(c["n"]), str(c["mode"]), _f(c["median_call_us"]), _f(c["p99_call_us"]),
-                 _f(c["max_call_us"]), _f(c["real_time_us"], ".3f")] for c in cpp["cases"]]
-        h2 = ["m", "n", "mode", "median_call_us", "p99_call_us", "max_call_us", "GB mean time µs"]
+        head = (f"C++ timing loop in the extension (rangeguard._core.time_filter_calls, {cpp['calls']} calls per case): "
+                "one SafetyFilter::filter call, smooth and random J sequences, wall + sphere + |qdot| <= 0.5; "
+                "the Google Benchmark binary bench_filter runs the same cases")
+        rows = [[str(c["m"]), str(c["n"]), str(c["mode"]), c["sequence"], _f(c["median_call_us"]), _f(c["p99_call_us"]),
+                 _f(c["max_call_us"]), _f(c["loop_us_per_call"], ".3f"), str(c["failures"])] for c in cpp["cases"]]
+        h2 = ["m", "n", "mode", "J sequence", "median_call_us", "p99_call_us", "max_call_us", "loop µs/call", "failures"]
         if markdown:
-            L.append("## End-to-end filter call (C++ benchmark)\n")
+            L.append("## End-to-end filter call (C++ timing loop)\n")
             L.append(head + "\n")
             L.append("| " + " | ".join(h2) + " |")
             L.append("|" + "---|" * len(h2))
@@ -467,7 +433,7 @@ def format_bench(res: Dict[str, Any], markdown: bool = True, command: str = "") 
             L += ["  " + "  ".join(r) for r in rows]
             L.append("")
     else:
-        L.append(f"C++ benchmark: {cpp.get('error', 'not run')}; end-to-end numbers above are the fallback "
+        L.append(f"C++ timing loop: {cpp.get('error', 'not run')}; end-to-end numbers above are the fallback "
                  "(the filter's own total_time_us).\n")
     L.append(("## Goals (S3 size)\n" if markdown else "Goals (S3 size):"))
     for k, v in res["goals"].items():
@@ -520,8 +486,7 @@ def add_bench_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--qdot-limit", type=float, default=0.5,
                         help="joint-rate limit added to scenarios without one, rad/s (default 0.5; 0 = none)")
     parser.add_argument("--repeat", type=int, default=1, help="time every QP this many times, take the median (default 1)")
-    parser.add_argument("--cpp-bench", default=None, help="path of the bench_filter binary (default: search build/)")
-    parser.add_argument("--no-cpp", action="store_true", help="do not run the C++ benchmark")
+    parser.add_argument("--no-cpp", action="store_true", help="do not run the C++ end-to-end filter timing loop")
     parser.add_argument("--progress", action="store_true", help="print progress to stdout")
     parser.add_argument("--json", action="store_true", help="print the results as JSON instead of the table")
 
@@ -538,7 +503,7 @@ def run_bench(args: argparse.Namespace) -> int:
     if args.repeat < 1:
         raise ValueError("--repeat must be >= 1")
     res = compute_bench(quick=args.quick, sequences=seqs, solvers=solvers, qdot_limit=args.qdot_limit,
-                        repeat=args.repeat, steps=args.steps, cpp_bench=args.cpp_bench, run_cpp=not args.no_cpp,
+                        repeat=args.repeat, steps=args.steps, run_cpp=not args.no_cpp,
                         progress=args.progress and not args.json)
     parts = ["rangeguard bench"]
     if args.quick:
@@ -553,8 +518,6 @@ def run_bench(args: argparse.Namespace) -> int:
         parts.append(f"--qdot-limit {args.qdot_limit:g}")
     if args.repeat != 1:
         parts.append(f"--repeat {args.repeat}")
-    if args.cpp_bench:
-        parts.append(f"--cpp-bench {args.cpp_bench}")
     if args.no_cpp:
         parts.append("--no-cpp")
     parts.append(f"--out {args.out}")
