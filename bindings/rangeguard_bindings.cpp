@@ -126,9 +126,12 @@ auto filter_call() {
 
 }  // namespace
 
+void bind_timing(nb::module_& m);  // bindings/timing.cpp
+
 NB_MODULE(_core, m) {
   m.doc() = "rangeguard C++ core: QP solver, range basis, barriers, safety filters, SE(3)";
   m.attr("__version__") = rg::kVersion;
+  bind_timing(m);
 
   nb::enum_<rg::Status>(m, "Status", "Outcome of a solve or filter call (Solved = 0, positive = usable, negative = failure)",
                         nb::is_arithmetic())
