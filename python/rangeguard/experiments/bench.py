@@ -502,6 +502,12 @@ def run_bench(args: argparse.Namespace) -> int:
         raise ValueError(f"unknown solvers {bad}; choose from {SOLVER_NAMES}")
     if args.repeat < 1:
         raise ValueError("--repeat must be >= 1")
+    if not seqs or not solvers:
+        raise ValueError("--sequences and --solvers need at least one name each")
+    if args.steps is not None and args.steps < 1:
+        raise ValueError(f"--steps must be >= 1, got {args.steps}")
+    if not (math.isfinite(args.qdot_limit) and args.qdot_limit >= 0):
+        raise ValueError(f"--qdot-limit must be a finite number >= 0 rad/s (0 = none), got {args.qdot_limit:g}")
     res = compute_bench(quick=args.quick, sequences=seqs, solvers=solvers, qdot_limit=args.qdot_limit,
                         repeat=args.repeat, steps=args.steps, run_cpp=not args.no_cpp,
                         progress=args.progress and not args.json)
