@@ -15,6 +15,7 @@ endif()
 option(RANGEGUARD_BUILD_TESTS "Build the GoogleTest suite" OFF)
 option(RANGEGUARD_BUILD_BENCHMARKS "Build the Google Benchmark binaries" OFF)
 option(RANGEGUARD_BUILD_PYTHON "Build the nanobind extension" ${SKBUILD})
+option(RANGEGUARD_BUILD_ROBOT "Build the robot layer rangeguard::robot (Pinocchio from the pin wheel, cmake/robot.cmake)" OFF)
 
 # Eigen 3.4: a system install, else the cmeel-eigen package of the running Python.
 find_package(Eigen3 3.4 QUIET NO_MODULE)
@@ -28,6 +29,8 @@ if(NOT Eigen3_FOUND)
   find_package(Eigen3 3.4 REQUIRED NO_MODULE)
 endif()
 
+include(cmake/sanitizers.cmake)
+
 configure_file(include/rangeguard/version.hpp.in "${CMAKE_CURRENT_BINARY_DIR}/generated/rangeguard/version.hpp" @ONLY)
 
 add_library(rangeguard STATIC
@@ -38,7 +41,8 @@ add_library(rangeguard STATIC
   src/filter_common.cpp
   src/safety_filter.cpp
   src/joint_space_filter.cpp
-  src/se3.cpp)
+  src/se3.cpp
+  src/configuration_barriers.cpp)
 target_include_directories(rangeguard PUBLIC
   $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>
   $<BUILD_INTERFACE:${CMAKE_CURRENT_BINARY_DIR}/generated>)
@@ -60,6 +64,9 @@ if(RANGEGUARD_BUILD_TESTS)
 endif()
 if(RANGEGUARD_BUILD_BENCHMARKS)
   add_subdirectory(benchmarks)
+endif()
+if(RANGEGUARD_BUILD_ROBOT)
+  include(cmake/robot.cmake)
 endif()
 
 if(RANGEGUARD_BUILD_PYTHON)

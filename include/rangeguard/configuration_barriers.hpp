@@ -1,0 +1,250 @@
+#pragma once
+/// \file configuration_barriers.hpp
+/// Barriers on the configuration q (DESIGN.md §1 "Beyond the paper"): constraints h(q) ≥ 0 that
+/// are not part of the task vector x (joint position limits, collision spheres on links against
+/// the world, pairs of link spheres). Each barrier writes h (num_rows) and ∂h/∂q
+/// (num_rows × n_active) from kinematic data the robot layer provides every step:
+///
+///   q                 the positions of the *active* (non-locked) joints, n_active, rad or m;
+///   points            world positions of link points, 3 × P, m (point i = column i);
+///   point_jacobians   their linear Jacobians ∂p_i/∂q, 3P × n_active (rows 3i..3i+2 = point i),
+///                     active columns only, so locked joints never enter.
+///
+/// A filter turns them into rows on its QP variable (docs/robot_layer.md):
+///
+///   −∂h/∂q · J† u ≤ κ h(q)            (u the task velocity, J† the active-column pseudoinverse)
+///   −∂h/∂q · V_r Σ_r⁻¹ z ≤ κ h(q)     (range_space, u = U_r z)
+///
+/// ConfigurationBarrierSet::constraint_rows() forms them from any joint map (J† or V_r Σ_r⁻¹).
+///
+/// Construction validates and throws std::invalid_argument; evaluate() is noexcept, allocates
+/// nothing and returns false when sizes do not match or a value is not finite.
+
+#include <Eigen/Core>
+#include <memory>
+#include <string>
+#include <vector>
+
+namespace rangeguard {
+
+/// Base class of all barriers on the configuration.
+class ConfigurationBarrier {
+ public:
+  ConfigurationBarrier(double kappa, std::string name);
+  virtual ~ConfigurationBarrier() = default;
+
+  /// Rows this barrier adds.
+  virtual int num_rows() const noexcept = 0;
+  /// Number of active joints this barrier needs exactly (joint limits), or 0 for "any".
+  virtual int required_joints() const noexcept { return 0; }
+  /// Smallest number of link points P it reads (largest point index + 1), 0 if none.
+  virtual int min_points() const noexcept { return 0; }
+  /// Writes h (num_rows) and ∂h/∂q (num_rows × n_active). Returns false on a size mismatch
+  /// (q.size() ≠ dh_dq.cols(), point_jacobians not 3P × n_active, too few points, h or dh_dq not
+  /// num_rows long) or a non-finite input or output; never throws, never allocates.
+  virtual bool evaluate(const Eigen::Ref<const Eigen::VectorXd>& q,
+                        const Eigen::Ref<const Eigen::Matrix3Xd>& points,
+                        const Eigen::Ref<const Eigen::MatrixXd>& point_jacobians,
+                        Eigen::Ref<Eigen::VectorXd> h, Eigen::Ref<Eigen::MatrixXd> dh_dq) const noexcept = 0;
+  /// Short kind name ("joint_position_limits", "link_sphere_obstacle", ...).
+  virtual const char* kind() const noexcept = 0;
+
+  /// Class-K gain κ > 0 of α(h) = κ h, 1/s.
+  double kappa() const { return kappa_; }
+  const std::string& name() const { return name_; }
+
+ protected:
+  /// Common size checks of evaluate() (everything except the barrier-specific point count).
+  bool sizes_ok(const Eigen::Ref<const Eigen::VectorXd>& q, const Eigen::Ref<const Eigen::Matrix3Xd>& points,
+                const Eigen::Ref<const Eigen::MatrixXd>& point_jacobians, const Eigen::Ref<Eigen::VectorXd>& h,
+                const Eigen::Ref<Eigen::MatrixXd>& dh_dq) const noexcept;
+
+ private:
+  double kappa_;
+  std::string name_;
+};
+
+using ConfigurationBarrierPtr = std::shared_ptr<const ConfigurationBarrier>;
+
+/// A collision sphere attached to a link: the index of its centre in the robot layer's list of
+/// link points (robot::LinkPoints) and its radius ρ ≥ 0, m.
+struct LinkSphere {
+  int point = 0;
+  double radius = 0.0;
+};
+
+/// Joint position limits with a margin δ ≥ 0, two rows per active joint i (rows 2i, 2i+1):
+///     h_2i   = q_i − (lower_i + δ),      ∂h/∂q = +e_iᵀ
+///     h_2i+1 = (upper_i − δ) − q_i,      ∂h/∂q = −e_iᵀ
+/// lower/upper (rad or m) are those of the active joints, in the order of q; finite, with
+/// lower_i + δ < upper_i − δ.
+class JointPositionLimits final : public ConfigurationBarrier {
+ public:
+  JointPositionLimits(Eigen::VectorXd lower, Eigen::VectorXd upper, double margin, double kappa,
+                      std::string name = "joint_position_limits");
+  int num_rows() const noexcept override { return 2 * static_cast<int>(lower_.size()); }
+  int required_joints() const noexcept override { return static_cast<int>(lower_.size()); }
+  bool evaluate(const Eigen::Ref<const Eigen::VectorXd>& q, const Eigen::Ref<const Eigen::Matrix3Xd>& points,
+                const Eigen::Ref<const Eigen::MatrixXd>& point_jacobians, Eigen::Ref<Eigen::VectorXd> h,
+                Eigen::Ref<Eigen::MatrixXd> dh_dq) const noexcept override;
+  const char* kind() const noexcept override { return "joint_position_limits"; }
+  const Eigen::VectorXd& lower() const { return lower_; }
+  const Eigen::VectorXd& upper() const { return upper_; }
+  double margin() const { return margin_; }
+
+ private:
+  Eigen::VectorXd lower_, upper_;
+  double margin_;
+};
+
+/// Link sphere (p, ρ) against a world sphere (c, R), as a distance in metres:
+///     h = ‖p − c‖ − ρ − R,   ∂h/∂q = eᵀ J_p,  e = (p − c)/‖p − c‖.
+/// At p = c exactly the gradient is undefined and is written as 0 (h < 0 there anyway).
+class LinkSphereObstacle final : public ConfigurationBarrier {
+ public:
+  LinkSphereObstacle(LinkSphere sphere, const Eigen::Vector3d& center, double radius, double kappa,
+                     std::string name = "link_sphere_obstacle");
+  int num_rows() const noexcept override { return 1; }
+  int min_points() const noexcept override { return sphere_.point + 1; }
+  bool evaluate(const Eigen::Ref<const Eigen::VectorXd>& q, const Eigen::Ref<const Eigen::Matrix3Xd>& points,
+                const Eigen::Ref<const Eigen::MatrixXd>& point_jacobians, Eigen::Ref<Eigen::VectorXd> h,
+                Eigen::Ref<Eigen::MatrixXd> dh_dq) const noexcept override;
+  const char* kind() const noexcept override { return "link_sphere_obstacle"; }
+  const LinkSphere& sphere() const { return sphere_; }
+  const Eigen::Vector3d& center() const { return center_; }
+  double radius() const { return radius_; }
+
+ private:
+  LinkSphere sphere_;
+  Eigen::Vector3d center_;
+  double radius_;
+};
+
+/// Link sphere (p, ρ) against the half-space nᵀx ≥ d (a wall, a table top):
+///     h = nᵀp − d − ρ  (n normalized at construction, d scaled with it),  ∂h/∂q = nᵀ J_p.
+class LinkSphereHalfSpace final : public ConfigurationBarrier {
+ public:
+  LinkSphereHalfSpace(LinkSphere sphere, const Eigen::Vector3d& normal, double d, double kappa,
+                      std::string name = "link_sphere_half_space");
+  int num_rows() const noexcept override { return 1; }
+  int min_points() const noexcept override { return sphere_.point + 1; }
+  bool evaluate(const Eigen::Ref<const Eigen::VectorXd>& q, const Eigen::Ref<const Eigen::Matrix3Xd>& points,
+                const Eigen::Ref<const Eigen::MatrixXd>& point_jacobians, Eigen::Ref<Eigen::VectorXd> h,
+                Eigen::Ref<Eigen::MatrixXd> dh_dq) const noexcept override;
+  const char* kind() const noexcept override { return "link_sphere_half_space"; }
+  const LinkSphere& sphere() const { return sphere_; }
+  const Eigen::Vector3d& normal() const { return normal_; }
+  double d() const { return d_; }
+
+ private:
+  LinkSphere sphere_;
+  Eigen::Vector3d normal_;
+  double d_;
+};
+
+/// Link sphere (p, ρ) against a solid box: centre c, rotation R (box axes in world columns;
+/// identity = axis-aligned), half extents a > 0, m. With r = Rᵀ(p − c) the point in box axes
+/// and r̄ = clamp(r, −a, a) its closest point on the box,
+///     outside (r ≠ r̄):  s = ‖r − r̄‖                     (exact Euclidean distance)
+///     inside  (r = r̄):  s = max_i (|r_i| − a_i) ≤ 0     (minus the distance to the nearest face)
+///     h = s − ρ,   ∂h/∂p = (R g)ᵀ with g = (r − r̄)/s outside, sign(r_k) e_k inside (k the argmax).
+/// Smoothness: s is C¹ outside the box and its Hessian there is bounded by 1/s (0 in front of a
+/// face, 1/s around an edge or corner), so on {h ≥ 0} with ρ > 0 it is bounded by 1/ρ: the
+/// constant M of the between-samples bound (DESIGN.md §1) stays finite without rounding the box.
+/// Inside the box (h < −ρ, already a collision) s is continuous with a kink where two faces are
+/// equally near.
+class LinkSphereBox final : public ConfigurationBarrier {
+ public:
+  /// Oriented box.
+  LinkSphereBox(LinkSphere sphere, const Eigen::Vector3d& center, const Eigen::Matrix3d& rotation,
+                const Eigen::Vector3d& half_extents, double kappa, std::string name = "link_sphere_box");
+  /// Axis-aligned box.
+  LinkSphereBox(LinkSphere sphere, const Eigen::Vector3d& center, const Eigen::Vector3d& half_extents,
+                double kappa, std::string name = "link_sphere_box");
+  int num_rows() const noexcept override { return 1; }
+  int min_points() const noexcept override { return sphere_.point + 1; }
+  bool evaluate(const Eigen::Ref<const Eigen::VectorXd>& q, const Eigen::Ref<const Eigen::Matrix3Xd>& points,
+                const Eigen::Ref<const Eigen::MatrixXd>& point_jacobians, Eigen::Ref<Eigen::VectorXd> h,
+                Eigen::Ref<Eigen::MatrixXd> dh_dq) const noexcept override;
+  const char* kind() const noexcept override { return "link_sphere_box"; }
+  const LinkSphere& sphere() const { return sphere_; }
+  const Eigen::Vector3d& center() const { return center_; }
+  const Eigen::Matrix3d& rotation() const { return rotation_; }
+  const Eigen::Vector3d& half_extents() const { return half_extents_; }
+  /// Signed distance s of a world point to the box and its gradient ∂s/∂p (world axes), m.
+  double signed_distance(const Eigen::Vector3d& p, Eigen::Vector3d& gradient) const noexcept;
+
+ private:
+  LinkSphere sphere_;
+  Eigen::Vector3d center_;
+  Eigen::Matrix3d rotation_;
+  Eigen::Vector3d half_extents_;
+};
+
+/// Self-collision between two link spheres a and b:
+///     h = ‖p_a − p_b‖ − ρ_a − ρ_b,   ∂h/∂q = eᵀ (J_a − J_b),  e = (p_a − p_b)/‖p_a − p_b‖.
+/// At p_a = p_b exactly the gradient is written as 0.
+class LinkSpherePair final : public ConfigurationBarrier {
+ public:
+  LinkSpherePair(LinkSphere a, LinkSphere b, double kappa, std::string name = "link_sphere_pair");
+  int num_rows() const noexcept override { return 1; }
+  int min_points() const noexcept override { return (a_.point > b_.point ? a_.point : b_.point) + 1; }
+  bool evaluate(const Eigen::Ref<const Eigen::VectorXd>& q, const Eigen::Ref<const Eigen::Matrix3Xd>& points,
+                const Eigen::Ref<const Eigen::MatrixXd>& point_jacobians, Eigen::Ref<Eigen::VectorXd> h,
+                Eigen::Ref<Eigen::MatrixXd> dh_dq) const noexcept override;
+  const char* kind() const noexcept override { return "link_sphere_pair"; }
+  const LinkSphere& a() const { return a_; }
+  const LinkSphere& b() const { return b_; }
+
+ private:
+  LinkSphere a_, b_;
+};
+
+/// An ordered list of configuration barriers, validated once against the sizes of the robot
+/// (n_active joints, P link points) and the control period, stacked into one h / ∂h/∂q per step.
+class ConfigurationBarrierSet {
+ public:
+  /// Throws std::invalid_argument if a barrier is null, a joint-limit barrier does not have
+  /// n_active joints, a barrier reads a point index ≥ num_points, or (dt > 0) some κ > 1/dt
+  /// (the sample-and-hold bound, paper eq. 35). dt = 0: the period is not known, no κ check.
+  ConfigurationBarrierSet(std::vector<ConfigurationBarrierPtr> barriers, int n_active, int num_points,
+                          double dt = 0.0);
+
+  int num_rows() const noexcept { return num_rows_; }
+  int n_active() const noexcept { return n_active_; }
+  int num_points() const noexcept { return num_points_; }
+  const std::vector<ConfigurationBarrierPtr>& barriers() const { return barriers_; }
+  /// κ of every row (num_rows), 1/s.
+  const Eigen::VectorXd& row_kappa() const { return row_kappa_; }
+  /// Index in barriers() of the barrier that owns each row (num_rows).
+  const std::vector<int>& row_barrier() const { return row_barrier_; }
+
+  /// Stacked h (num_rows) and ∂h/∂q (num_rows × n_active), barriers in order. False on a size
+  /// mismatch or a non-finite value (h and dh_dq are then unspecified).
+  bool evaluate(const Eigen::Ref<const Eigen::VectorXd>& q, const Eigen::Ref<const Eigen::Matrix3Xd>& points,
+                const Eigen::Ref<const Eigen::MatrixXd>& point_jacobians, Eigen::Ref<Eigen::VectorXd> h,
+                Eigen::Ref<Eigen::MatrixXd> dh_dq) const noexcept;
+
+  /// The filter rows A w ≤ b of the barriers for a QP variable w whose joint velocity is
+  /// q̇ = joint_map · w: A = −∂h/∂q · joint_map (num_rows × k), b = κ ∘ h. joint_map is J†
+  /// (n_active × m, w = u) or V_r Σ_r⁻¹ (n_active × r, w = z in range_space). False on a size
+  /// mismatch. Allocation-free for the sizes of an arm (Eigen's small-product path).
+  bool constraint_rows(const Eigen::Ref<const Eigen::MatrixXd>& dh_dq, const Eigen::Ref<const Eigen::VectorXd>& h,
+                       const Eigen::Ref<const Eigen::MatrixXd>& joint_map, Eigen::Ref<Eigen::MatrixXd> A,
+                       Eigen::Ref<Eigen::VectorXd> b) const noexcept;
+
+  /// ḣ = ∂h/∂q · q̇ for an executed joint velocity q̇ (n_active). False on a size mismatch.
+  static bool rate(const Eigen::Ref<const Eigen::MatrixXd>& dh_dq, const Eigen::Ref<const Eigen::VectorXd>& qdot,
+                   Eigen::Ref<Eigen::VectorXd> hdot) noexcept;
+
+ private:
+  std::vector<ConfigurationBarrierPtr> barriers_;
+  std::vector<int> row_offset_;
+  std::vector<int> row_barrier_;
+  Eigen::VectorXd row_kappa_;
+  int num_rows_ = 0;
+  int n_active_ = 0;
+  int num_points_ = 0;
+};
+
+}  // namespace rangeguard

@@ -1,0 +1,321 @@
+#include "rangeguard/configuration_barriers.hpp"
+
+#include <cmath>
+#include <stdexcept>
+#include <string>
+#include <utility>
+
+namespace rangeguard {
+
+namespace {
+std::string describe(const std::string& name, const char* kind) { return "barrier '" + name + "' (" + kind + ")"; }
+
+/// Coordinates above this are rejected: squares and sums of them must not overflow.
+constexpr double kMaxCoordinate = 1e150;
+
+void require_sphere(const LinkSphere& s, const std::string& what) {
+  if (s.point < 0)
+    throw std::invalid_argument(what + ": link point index = " + std::to_string(s.point) +
+                                " is invalid; allowed: an index >= 0 into the robot layer's link points");
+  if (!(s.radius >= 0.0) || !std::isfinite(s.radius) || s.radius > kMaxCoordinate)
+    throw std::invalid_argument(what + ": link sphere radius = " + std::to_string(s.radius) +
+                                " is invalid; allowed: 0 <= radius <= 1e150 (m)");
+}
+
+void require_vector(const Eigen::Vector3d& v, const std::string& what) {
+  if (!v.allFinite() || v.cwiseAbs().maxCoeff() > kMaxCoordinate)
+    throw std::invalid_argument(what + " must be finite with entries of at most 1e150 in absolute value");
+}
+
+double sign_of(double v) { return v < 0.0 ? -1.0 : 1.0; }
+}  // namespace
+
+// ------------------------------------------------------------------------------------ base
+ConfigurationBarrier::ConfigurationBarrier(double kappa, std::string name) : kappa_(kappa), name_(std::move(name)) {
+  if (!(kappa > 0.0) || !std::isfinite(kappa))
+    throw std::invalid_argument("barrier '" + name_ + "': kappa = " + std::to_string(kappa) +
+                                " is invalid; allowed: a finite kappa > 0 (alpha(h) = kappa * h)");
+}
+
+bool ConfigurationBarrier::sizes_ok(const Eigen::Ref<const Eigen::VectorXd>& q,
+                                    const Eigen::Ref<const Eigen::Matrix3Xd>& points,
+                                    const Eigen::Ref<const Eigen::MatrixXd>& point_jacobians,
+                                    const Eigen::Ref<Eigen::VectorXd>& h,
+                                    const Eigen::Ref<Eigen::MatrixXd>& dh_dq) const noexcept {
+  const int rows = num_rows();
+  if (h.size() != rows || dh_dq.rows() != rows) return false;
+  if (q.size() != dh_dq.cols()) return false;
+  if (required_joints() > 0 && q.size() != required_joints()) return false;
+  if (points.cols() < min_points()) return false;
+  if (min_points() > 0 && (point_jacobians.rows() != 3 * points.cols() || point_jacobians.cols() != dh_dq.cols()))
+    return false;
+  return true;
+}
+
+// ------------------------------------------------------------------------------------ joint limits
+JointPositionLimits::JointPositionLimits(Eigen::VectorXd lower, Eigen::VectorXd upper, double margin, double kappa,
+                                         std::string name)
+    : ConfigurationBarrier(kappa, std::move(name)), lower_(std::move(lower)), upper_(std::move(upper)), margin_(margin) {
+  const std::string what = describe(this->name(), kind());
+  if (lower_.size() < 1)
+    throw std::invalid_argument(what + ": no joints; allowed: lower and upper of size n_active >= 1");
+  if (upper_.size() != lower_.size())
+    throw std::invalid_argument(what + ": lower has " + std::to_string(lower_.size()) + " entries, upper " +
+                                std::to_string(upper_.size()) + "; allowed: the same size n_active");
+  if (!(margin >= 0.0) || !std::isfinite(margin))
+    throw std::invalid_argument(what + ": margin = " + std::to_string(margin) +
+                                " is invalid; allowed: a finite margin >= 0 (rad or m)");
+  for (Eigen::Index i = 0; i < lower_.size(); ++i) {
+    const std::string joint = what + ": joint " + std::to_string(i);
+    if (!std::isfinite(lower_(i)) || !std::isfinite(upper_(i)))
+      throw std::invalid_argument(joint + " has a non-finite limit [" + std::to_string(lower_(i)) + ", " +
+                                  std::to_string(upper_(i)) + "]; allowed: finite limits (leave an unlimited "
+                                  "joint out of the barrier)");
+    if (!(lower_(i) + margin < upper_(i) - margin))
+      throw std::invalid_argument(joint + ": lower + margin = " + std::to_string(lower_(i) + margin) +
+                                  " is not below upper - margin = " + std::to_string(upper_(i) - margin) +
+                                  "; allowed: lower + margin < upper - margin");
+  }
+}
+
+bool JointPositionLimits::evaluate(const Eigen::Ref<const Eigen::VectorXd>& q,
+                                   const Eigen::Ref<const Eigen::Matrix3Xd>& points,
+                                   const Eigen::Ref<const Eigen::MatrixXd>& point_jacobians,
+                                   Eigen::Ref<Eigen::VectorXd> h, Eigen::Ref<Eigen::MatrixXd> dh_dq) const noexcept {
+  if (!sizes_ok(q, points, point_jacobians, h, dh_dq)) return false;
+  dh_dq.setZero();
+  for (Eigen::Index i = 0; i < lower_.size(); ++i) {
+    h(2 * i) = q(i) - (lower_(i) + margin_);
+    h(2 * i + 1) = (upper_(i) - margin_) - q(i);
+    dh_dq(2 * i, i) = 1.0;
+    dh_dq(2 * i + 1, i) = -1.0;
+  }
+  return h.allFinite();
+}
+
+// ------------------------------------------------------------------------------------ sphere vs sphere
+LinkSphereObstacle::LinkSphereObstacle(LinkSphere sphere, const Eigen::Vector3d& center, double radius,
+                                       double kappa, std::string name)
+    : ConfigurationBarrier(kappa, std::move(name)), sphere_(sphere), center_(center), radius_(radius) {
+  const std::string what = describe(this->name(), kind());
+  require_sphere(sphere_, what);
+  require_vector(center_, what + ": center");
+  if (!(radius >= 0.0) || !std::isfinite(radius) || radius > kMaxCoordinate)
+    throw std::invalid_argument(what + ": obstacle radius = " + std::to_string(radius) +
+                                " is invalid; allowed: 0 <= radius <= 1e150 (m)");
+}
+
+bool LinkSphereObstacle::evaluate(const Eigen::Ref<const Eigen::VectorXd>& q,
+                                  const Eigen::Ref<const Eigen::Matrix3Xd>& points,
+                                  const Eigen::Ref<const Eigen::MatrixXd>& point_jacobians,
+                                  Eigen::Ref<Eigen::VectorXd> h, Eigen::Ref<Eigen::MatrixXd> dh_dq) const noexcept {
+  if (!sizes_ok(q, points, point_jacobians, h, dh_dq)) return false;
+  const Eigen::Vector3d diff = points.col(sphere_.point) - center_;
+  const double dist = diff.norm();
+  h(0) = dist - sphere_.radius - radius_;
+  if (dist > 0.0)
+    dh_dq.row(0).noalias() = (diff / dist).transpose() * point_jacobians.middleRows<3>(3 * sphere_.point);
+  else
+    dh_dq.row(0).setZero();
+  return std::isfinite(h(0)) && dh_dq.allFinite();
+}
+
+// ------------------------------------------------------------------------------------ half-space
+LinkSphereHalfSpace::LinkSphereHalfSpace(LinkSphere sphere, const Eigen::Vector3d& normal, double d, double kappa,
+                                         std::string name)
+    : ConfigurationBarrier(kappa, std::move(name)), sphere_(sphere), normal_(normal), d_(d) {
+  const std::string what = describe(this->name(), kind());
+  require_sphere(sphere_, what);
+  if (!normal_.allFinite()) throw std::invalid_argument(what + ": normal must be finite");
+  const double norm = normal_.stableNorm();
+  if (!(norm > 0.0) || !std::isfinite(norm))
+    throw std::invalid_argument(what + ": normal has norm " + std::to_string(norm) +
+                                "; allowed: a finite, nonzero normal (it is normalized)");
+  if (!std::isfinite(d)) throw std::invalid_argument(what + ": d must be finite (m)");
+  normal_ /= norm;
+  d_ = d / norm;
+  if (!std::isfinite(d_) || std::abs(d_) > kMaxCoordinate)
+    throw std::invalid_argument(what + ": d / |normal| must be at most 1e150 in absolute value");
+}
+
+bool LinkSphereHalfSpace::evaluate(const Eigen::Ref<const Eigen::VectorXd>& q,
+                                   const Eigen::Ref<const Eigen::Matrix3Xd>& points,
+                                   const Eigen::Ref<const Eigen::MatrixXd>& point_jacobians,
+                                   Eigen::Ref<Eigen::VectorXd> h, Eigen::Ref<Eigen::MatrixXd> dh_dq) const noexcept {
+  if (!sizes_ok(q, points, point_jacobians, h, dh_dq)) return false;
+  h(0) = normal_.dot(points.col(sphere_.point)) - d_ - sphere_.radius;
+  dh_dq.row(0).noalias() = normal_.transpose() * point_jacobians.middleRows<3>(3 * sphere_.point);
+  return std::isfinite(h(0)) && dh_dq.allFinite();
+}
+
+// ------------------------------------------------------------------------------------ box
+LinkSphereBox::LinkSphereBox(LinkSphere sphere, const Eigen::Vector3d& center, const Eigen::Matrix3d& rotation,
+                             const Eigen::Vector3d& half_extents, double kappa, std::string name)
+    : ConfigurationBarrier(kappa, std::move(name)),
+      sphere_(sphere),
+      center_(center),
+      rotation_(rotation),
+      half_extents_(half_extents) {
+  const std::string what = describe(this->name(), kind());
+  require_sphere(sphere_, what);
+  require_vector(center_, what + ": center");
+  require_vector(half_extents_, what + ": half_extents");
+  if (!(half_extents_.minCoeff() > 0.0))
+    throw std::invalid_argument(what + ": half_extents must all be > 0 (m)");
+  if (!rotation_.allFinite() || !(rotation_.transpose() * rotation_).isApprox(Eigen::Matrix3d::Identity(), 1e-9) ||
+      !(rotation_.determinant() > 0.0))
+    throw std::invalid_argument(what + ": rotation must be a rotation matrix (RᵀR = I to 1e-9, det R = +1)");
+}
+
+LinkSphereBox::LinkSphereBox(LinkSphere sphere, const Eigen::Vector3d& center, const Eigen::Vector3d& half_extents,
+                             double kappa, std::string name)
+    : LinkSphereBox(sphere, center, Eigen::Matrix3d::Identity(), half_extents, kappa, std::move(name)) {}
+
+double LinkSphereBox::signed_distance(const Eigen::Vector3d& p, Eigen::Vector3d& gradient) const noexcept {
+  const Eigen::Vector3d r = rotation_.transpose() * (p - center_);
+  const Eigen::Vector3d closest = r.cwiseMax(-half_extents_).cwiseMin(half_extents_);
+  const Eigen::Vector3d out = r - closest;
+  const double dist = out.norm();
+  Eigen::Vector3d g_local;
+  double s;
+  if (dist > 0.0) {
+    s = dist;
+    g_local = out / dist;
+  } else {
+    int k = 0;
+    s = std::abs(r(0)) - half_extents_(0);
+    for (int i = 1; i < 3; ++i) {
+      const double si = std::abs(r(i)) - half_extents_(i);
+      if (si > s) {
+        s = si;
+        k = i;
+      }
+    }
+    g_local.setZero();
+    g_local(k) = sign_of(r(k));
+  }
+  gradient = rotation_ * g_local;
+  return s;
+}
+
+bool LinkSphereBox::evaluate(const Eigen::Ref<const Eigen::VectorXd>& q,
+                             const Eigen::Ref<const Eigen::Matrix3Xd>& points,
+                             const Eigen::Ref<const Eigen::MatrixXd>& point_jacobians, Eigen::Ref<Eigen::VectorXd> h,
+                             Eigen::Ref<Eigen::MatrixXd> dh_dq) const noexcept {
+  if (!sizes_ok(q, points, point_jacobians, h, dh_dq)) return false;
+  Eigen::Vector3d g;
+  h(0) = signed_distance(points.col(sphere_.point), g) - sphere_.radius;
+  dh_dq.row(0).noalias() = g.transpose() * point_jacobians.middleRows<3>(3 * sphere_.point);
+  return std::isfinite(h(0)) && dh_dq.allFinite();
+}
+
+// ------------------------------------------------------------------------------------ self-collision
+LinkSpherePair::LinkSpherePair(LinkSphere a, LinkSphere b, double kappa, std::string name)
+    : ConfigurationBarrier(kappa, std::move(name)), a_(a), b_(b) {
+  const std::string what = describe(this->name(), kind());
+  require_sphere(a_, what + " sphere a");
+  require_sphere(b_, what + " sphere b");
+  if (a_.point == b_.point)
+    throw std::invalid_argument(what + ": both spheres are on link point " + std::to_string(a_.point) +
+                                "; allowed: two different link points");
+}
+
+bool LinkSpherePair::evaluate(const Eigen::Ref<const Eigen::VectorXd>& q,
+                              const Eigen::Ref<const Eigen::Matrix3Xd>& points,
+                              const Eigen::Ref<const Eigen::MatrixXd>& point_jacobians,
+                              Eigen::Ref<Eigen::VectorXd> h, Eigen::Ref<Eigen::MatrixXd> dh_dq) const noexcept {
+  if (!sizes_ok(q, points, point_jacobians, h, dh_dq)) return false;
+  const Eigen::Vector3d diff = points.col(a_.point) - points.col(b_.point);
+  const double dist = diff.norm();
+  h(0) = dist - a_.radius - b_.radius;
+  if (dist > 0.0) {
+    const Eigen::Vector3d e = diff / dist;
+    dh_dq.row(0).noalias() = e.transpose() * point_jacobians.middleRows<3>(3 * a_.point);
+    dh_dq.row(0).noalias() -= e.transpose() * point_jacobians.middleRows<3>(3 * b_.point);
+  } else {
+    dh_dq.row(0).setZero();
+  }
+  return std::isfinite(h(0)) && dh_dq.allFinite();
+}
+
+// ------------------------------------------------------------------------------------ set
+ConfigurationBarrierSet::ConfigurationBarrierSet(std::vector<ConfigurationBarrierPtr> barriers, int n_active,
+                                                 int num_points, double dt)
+    : barriers_(std::move(barriers)), n_active_(n_active), num_points_(num_points) {
+  if (n_active < 1)
+    throw std::invalid_argument("configuration barriers: n_active = " + std::to_string(n_active) +
+                                "; allowed: the number of active joints, >= 1");
+  if (num_points < 0)
+    throw std::invalid_argument("configuration barriers: num_points = " + std::to_string(num_points) +
+                                "; allowed: the number of link points, >= 0");
+  if (!(dt >= 0.0) || !std::isfinite(dt))
+    throw std::invalid_argument("configuration barriers: dt = " + std::to_string(dt) +
+                                "; allowed: the control period in s (> 0), or 0 if unknown");
+  int rows = 0;
+  for (std::size_t i = 0; i < barriers_.size(); ++i) {
+    const auto& b = barriers_[i];
+    if (!b) throw std::invalid_argument("configuration barriers: entry " + std::to_string(i) + " is null");
+    const std::string what = describe(b->name(), b->kind());
+    if (b->required_joints() > 0 && b->required_joints() != n_active)
+      throw std::invalid_argument(what + " is for " + std::to_string(b->required_joints()) + " joints, the robot has " +
+                                  std::to_string(n_active) + " active joints; allowed: exactly n_active");
+    if (b->min_points() > num_points)
+      throw std::invalid_argument(what + " reads link point " + std::to_string(b->min_points() - 1) + ", there are " +
+                                  std::to_string(num_points) + " link points; allowed: indices 0.." +
+                                  std::to_string(num_points - 1));
+    if (dt > 0.0 && b->kappa() * dt > 1.0)
+      throw std::invalid_argument(what + ": kappa = " + std::to_string(b->kappa()) + " exceeds 1/dt = " +
+                                  std::to_string(1.0 / dt) + "; allowed: kappa <= 1/dt (sample-and-hold, eq. 35)");
+    row_offset_.push_back(rows);
+    for (int r = 0; r < b->num_rows(); ++r) row_barrier_.push_back(static_cast<int>(i));
+    rows += b->num_rows();
+  }
+  num_rows_ = rows;
+  row_kappa_.resize(rows);
+  for (int r = 0; r < rows; ++r) row_kappa_(r) = barriers_[static_cast<std::size_t>(row_barrier_[r])]->kappa();
+}
+
+bool ConfigurationBarrierSet::evaluate(const Eigen::Ref<const Eigen::VectorXd>& q,
+                                       const Eigen::Ref<const Eigen::Matrix3Xd>& points,
+                                       const Eigen::Ref<const Eigen::MatrixXd>& point_jacobians,
+                                       Eigen::Ref<Eigen::VectorXd> h, Eigen::Ref<Eigen::MatrixXd> dh_dq) const noexcept {
+  if (q.size() != n_active_ || points.cols() != num_points_ || point_jacobians.rows() != 3 * num_points_ ||
+      (num_points_ > 0 && point_jacobians.cols() != n_active_) || h.size() != num_rows_ ||
+      dh_dq.rows() != num_rows_ || dh_dq.cols() != n_active_)
+    return false;
+  bool ok = true;
+  for (std::size_t i = 0; i < barriers_.size(); ++i) {
+    const int off = row_offset_[i];
+    const int k = barriers_[i]->num_rows();
+    ok = barriers_[i]->evaluate(q, points, point_jacobians, h.segment(off, k), dh_dq.middleRows(off, k)) && ok;
+  }
+  return ok;
+}
+
+bool ConfigurationBarrierSet::constraint_rows(const Eigen::Ref<const Eigen::MatrixXd>& dh_dq,
+                                              const Eigen::Ref<const Eigen::VectorXd>& h,
+                                              const Eigen::Ref<const Eigen::MatrixXd>& joint_map,
+                                              Eigen::Ref<Eigen::MatrixXd> A, Eigen::Ref<Eigen::VectorXd> b) const noexcept {
+  if (dh_dq.rows() != num_rows_ || dh_dq.cols() != n_active_ || h.size() != num_rows_ ||
+      joint_map.rows() != n_active_ || A.rows() != num_rows_ || A.cols() != joint_map.cols() || b.size() != num_rows_)
+    return false;
+  // Plain loops: Eigen's GEMM path for a dynamic product may use a blocking workspace.
+  for (Eigen::Index r = 0; r < A.rows(); ++r)
+    for (Eigen::Index c = 0; c < A.cols(); ++c) {
+      double s = 0.0;
+      for (Eigen::Index j = 0; j < n_active_; ++j) s += dh_dq(r, j) * joint_map(j, c);
+      A(r, c) = -s;
+    }
+  b = row_kappa_.cwiseProduct(h);
+  return A.allFinite() && b.allFinite();
+}
+
+bool ConfigurationBarrierSet::rate(const Eigen::Ref<const Eigen::MatrixXd>& dh_dq,
+                                   const Eigen::Ref<const Eigen::VectorXd>& qdot,
+                                   Eigen::Ref<Eigen::VectorXd> hdot) noexcept {
+  if (dh_dq.cols() != qdot.size() || hdot.size() != dh_dq.rows()) return false;
+  for (Eigen::Index r = 0; r < dh_dq.rows(); ++r) hdot(r) = dh_dq.row(r).dot(qdot);
+  return hdot.allFinite();
+}
+
+}  // namespace rangeguard
