@@ -1,21 +1,43 @@
-"""Command line of rangeguard: ``rangeguard <command> [options]``; ``--help`` on each command."""
+"""Command line of rangeguard: ``rangeguard <command> [options]``; ``--help`` on each command.
+
+Exit codes: 0 success; 1 the command ran but something failed (e.g. filter steps that did not
+succeed; the results say which), or an internal error; 2 bad input (arguments, scenario files,
+missing files, an output folder that cannot be written); 130 interrupted (Ctrl-C). Errors are one
+line on stderr, ``rangeguard <command>: error: ...``; set RANGEGUARD_TRACEBACK=1 to see the Python
+traceback of an unexpected error as well.
+"""
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
+import os
 import sys
 from pathlib import Path
 from typing import Sequence
 
+EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with a one-line error message (no usage block) and exit code 2."""
+
+    def error(self, message: str):  # noqa: D401 - argparse API
+        self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
 
 def _floats(text: str) -> list[float]:
+    """Comma-separated finite numbers > 0 (CBF gains)."""
     try:
         values = [float(v) for v in text.split(",") if v.strip()]
     except ValueError as exc:
         raise argparse.ArgumentTypeError(f"expected a comma-separated list of numbers, got {text!r}") from exc
     if not values:
         raise argparse.ArgumentTypeError("expected at least one number")
+    bad = [v for v in values if not (math.isfinite(v) and v > 0)]
+    if bad:
+        raise argparse.ArgumentTypeError(f"expected finite numbers > 0, got {text!r}")
     return values
 
 
@@ -53,24 +75,35 @@ def cmd_example2(args: argparse.Namespace) -> int:
     (out / "example2.json").write_text(json.dumps(res, indent=1))
     if args.json:
         summary = {k: v for k, v in res.items() if k != "runs"}
-        summary["runs"] = [{k: r[k] for k in ("kappa", "min_h", "safe", "kappa_above_bound")} for r in res["runs"]]
+        summary["runs"] = [{k: r[k] for k in ("kappa", "min_h", "safe", "kappa_above_bound", "failed_steps")}
+                           for r in res["runs"]]
         summary["figure"] = str(png)
         print(json.dumps(summary, indent=2))
-        return 0
+        return _example2_exit(res)
     print(f"Example 2: sample-and-hold, Δt = {res['dt']:g} s (bound 1/Δt = {res['bound']:g}), r = {res['radius']:g},"
           f" δ = {res['delta']:g}, u_nom = {tuple(res['u_nom'])}, {res['steps']} steps")
     print(f"  {'kappa':>7}  {'min h':>12}  h stayed >= 0")
     for r in res["runs"]:
         note = "  (kappa > 1/dt)" if r["kappa_above_bound"] else ""
+        if r["failed_steps"]:
+            note += f"  ({r['failed_steps']} of {res['steps']} filter steps FAILED: {', '.join(r['statuses'])})"
         print(f"  {r['kappa']:7g}  {r['min_h']:+12.4e}  {'yes' if r['safe'] else 'NO'}{note}")
     print(f"  figure: {png}")
-    return 0
+    return _example2_exit(res)
+
+
+def _example2_exit(res: dict) -> int:
+    failed = sum(r["failed_steps"] for r in res["runs"])
+    if failed:
+        print(f"rangeguard example2: error: {failed} filter steps failed; those runs are not safe", file=sys.stderr)
+        return EXIT_FAILED
+    return EXIT_OK
 
 
 def build_parser() -> argparse.ArgumentParser:
     import rangeguard
 
-    parser = argparse.ArgumentParser(prog="rangeguard", description=__doc__)
+    parser = _Parser(prog="rangeguard", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--version", action="version", version=f"rangeguard {rangeguard.__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
 
@@ -78,13 +111,17 @@ def build_parser() -> argparse.ArgumentParser:
     p1.add_argument("--json", action="store_true", help="print one JSON object instead of text")
     p1.set_defaults(func=cmd_example1)
 
+    from rangeguard.experiments.cliutil import finite_float, positive_int
+
     p2 = sub.add_parser("example2", help="paper Example 2 / Fig. 3: CBF gain vs sample time")
     p2.add_argument("--kappa", type=_floats, default=[1.0, 15.0, 25.0, 40.0],
                     help="comma-separated CBF gains (default 1,15,25,40)")
-    p2.add_argument("--dt", type=float, default=0.05, help="sample time in s (default 0.05)")
-    p2.add_argument("--radius", type=float, default=0.20, help="obstacle radius r (default 0.20)")
-    p2.add_argument("--delta", type=float, default=0.02, help="initial distance to the boundary δ (default 0.02)")
-    p2.add_argument("--steps", type=int, default=60, help="number of samples (default 60 = 3 s)")
+    p2.add_argument("--dt", type=finite_float(0.0, strict=True), default=0.05, help="sample time in s (default 0.05)")
+    p2.add_argument("--radius", type=finite_float(0.0, strict=True), default=0.20,
+                    help="obstacle radius r (default 0.20)")
+    p2.add_argument("--delta", type=finite_float(), default=0.02,
+                    help="initial distance to the boundary δ (default 0.02; negative starts inside the obstacle)")
+    p2.add_argument("--steps", type=positive_int, default=60, help="number of samples (default 60 = 3 s)")
     p2.add_argument("--out", default="results", help="output folder for example2.png/json (default results/)")
     p2.add_argument("--json", action="store_true", help="print one JSON object instead of text")
     p2.set_defaults(func=cmd_example2)
@@ -111,13 +148,62 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    """Run one command; returns the exit code (see the module docstring). Never shows a traceback
+    for bad input; KeyboardInterrupt gives a one-line message and 130."""
     try:
+        parser = build_parser()
+        args = parser.parse_args(argv)
+    except KeyboardInterrupt:
+        print("rangeguard: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    name = f"rangeguard {args.command}"
+    created: list = []
+    rc = EXIT_FAILED
+    try:
+        rc = _run(args, created)
+        return rc
+    finally:
+        if rc != EXIT_OK and created:  # a command that stopped early leaves no empty folders behind
+            from rangeguard.experiments.cliutil import remove_if_empty
+
+            remove_if_empty(created)
+
+
+def _run(args: argparse.Namespace, created: list) -> int:
+    name = f"rangeguard {args.command}"
+    try:
+        if getattr(args, "out", None) is not None:
+            from rangeguard.experiments.cliutil import prepare_output_dir
+
+            prepare_output_dir(args.out, created)  # before any work: an unwritable folder is reported at once
         return int(args.func(args) or 0)
-    except ValueError as exc:
-        print(f"rangeguard {args.command}: error: {exc}", file=sys.stderr)
-        return 2
+    except KeyboardInterrupt as exc:
+        detail = str(exc).strip()
+        print(f"{name}: {detail or 'interrupted'}", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except (ValueError, OSError) as exc:  # bad input: arguments, scenario files, paths, output folders
+        _maybe_traceback()
+        print(f"{name}: error: {_one_line(exc)}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except Exception as exc:  # noqa: BLE001 - a bug: still one line, the traceback on request
+        _maybe_traceback()
+        print(f"{name}: internal error: {type(exc).__name__}: {_one_line(exc)} "
+              "(set RANGEGUARD_TRACEBACK=1 for the traceback)", file=sys.stderr)
+        return EXIT_FAILED
+
+
+def _one_line(exc: BaseException) -> str:
+    text = str(exc)
+    if isinstance(exc, OSError) and exc.filename and exc.strerror:
+        text = f"{exc.strerror}: {exc.filename}"
+    return " ".join(text.split()) or type(exc).__name__
+
+
+def _maybe_traceback() -> None:
+    if os.environ.get("RANGEGUARD_TRACEBACK"):
+        import traceback
+
+        traceback.print_exc()
 
 
 if __name__ == "__main__":

@@ -48,6 +48,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Dict, List, Optional, Tuple
@@ -56,6 +57,9 @@ import numpy as np
 
 __all__ = [
     "Scenario",
+    "ScenarioError",
+    "NAME_PATTERN",
+    "check_name",
     "TrajectorySpec",
     "BarrierSpec",
     "load_scenario",
@@ -63,6 +67,152 @@ __all__ = [
     "scenario_search_path",
     "position_target",
 ]
+
+
+# ---------------------------------------------------------------------- validation
+#: Names of scenarios, trajectories, tasks and barriers: a letter or digit, then letters, digits,
+#: '_' or '-', at most 64 characters. They become file names (``runs/<sim>/<scenario>_<trajectory>_<method>.csv``)
+#: and CSV column names, so nothing that could leave the results folder is accepted.
+NAME_PATTERN = r"[A-Za-z0-9][A-Za-z0-9_-]{0,63}"
+_NAME_RE = re.compile(NAME_PATTERN + r"\Z")
+
+#: Block sizes of each task type (``tasks[i].type``).
+TASK_BLOCKS: Dict[str, Dict[str, int]] = {
+    "pose": {"position": 3, "orientation": 3},
+    "position": {"position": 3},
+}
+
+
+class ScenarioError(ValueError):
+    """A scenario file that cannot be used; the message names the file, the field and what is allowed."""
+
+
+def check_name(value: Any, where: str) -> str:
+    """``value`` if it is a valid name (see :data:`NAME_PATTERN`), else :class:`ScenarioError`."""
+    if not isinstance(value, str) or not _NAME_RE.match(value):
+        raise ScenarioError(
+            f"{where}: {value!r} is not a valid name; use 1-64 letters, digits, '_' or '-', starting with a letter or digit")
+    return value
+
+
+def _number(value: Any, where: str, *, minimum: Optional[float] = None, strict: bool = False,
+            integer: bool = False) -> float:
+    """A finite JSON number (not a string, not a bool), optionally bounded below (``strict``: >)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or (integer and not float(value).is_integer()):
+        kind = "an integer" if integer else "a number"
+        raise ScenarioError(f"{where}: must be {kind}, got {value!r} ({type(value).__name__})")
+    v = float(value)
+    if not math.isfinite(v):
+        raise ScenarioError(f"{where}: must be a finite number, got {value!r}")
+    if minimum is not None and (v <= minimum if strict else v < minimum):
+        raise ScenarioError(f"{where}: must be {'>' if strict else '>='} {minimum:g}, got {value!r}")
+    return v
+
+
+def _vector(value: Any, where: str, size: Optional[int] = None, *, positive: bool = False) -> List[float]:
+    if not isinstance(value, (list, tuple)):
+        raise ScenarioError(f"{where}: must be a list of {size if size else 'some'} numbers, got {value!r}")
+    if size is not None and len(value) != size:
+        raise ScenarioError(f"{where}: must have {size} entries, got {len(value)}")
+    if not value:
+        raise ScenarioError(f"{where}: must not be empty")
+    return [_number(v, f"{where}[{i}]", minimum=0.0 if positive else None, strict=positive) for i, v in enumerate(value)]
+
+
+def _mapping(value: Any, where: str) -> Dict[str, Any]:
+    if not isinstance(value, dict):
+        raise ScenarioError(f"{where}: must be an object {{...}}, got {value!r}")
+    return value
+
+
+def _list(value: Any, where: str, *, nonempty: bool = False) -> list:
+    if not isinstance(value, list):
+        raise ScenarioError(f"{where}: must be a list [...], got {value!r}")
+    if nonempty and not value:
+        raise ScenarioError(f"{where}: must contain at least one entry")
+    return value
+
+
+def _string(value: Any, where: str) -> str:
+    if not isinstance(value, str) or not value:
+        raise ScenarioError(f"{where}: must be a non-empty string, got {value!r}")
+    return value
+
+
+def _require(d: Dict[str, Any], keys, what: str) -> None:
+    missing = [k for k in keys if k not in d]
+    if missing:
+        raise ScenarioError(f"{what}: missing fields {missing}")
+
+
+def _no_extra(d: Dict[str, Any], allowed, what: str) -> None:
+    extra = sorted(set(d) - set(allowed))
+    if extra:
+        raise ScenarioError(f"{what}: unknown fields {extra}; allowed {sorted(allowed)}")
+
+
+def _unique(names: List[str], what: str) -> None:
+    seen = set()
+    for n in names:
+        if n in seen:
+            raise ScenarioError(f"{what}: duplicate name {n!r}; names must be unique (they name the output files)")
+        seen.add(n)
+
+
+def _check_position_target(spec: Any, where: str) -> None:
+    spec = _mapping(spec, where)
+    kind = spec.get("type")
+    if kind == "constant":
+        _require(spec, ("point",), where)
+        _no_extra(spec, ("type", "point"), where)
+        _vector(spec["point"], f"{where}.point", 3)
+    elif kind in ("ellipse", "figure8"):
+        _require(spec, ("center", "u", "period"), where)
+        _no_extra(spec, ("type", "center", "u", "v", "period", "phase"), where)
+        _vector(spec["center"], f"{where}.center", 3)
+        _vector(spec["u"], f"{where}.u", 3)
+        if "v" in spec:
+            _vector(spec["v"], f"{where}.v", 3)
+        _number(spec["period"], f"{where}.period (s)", minimum=0.0, strict=True)
+        if "phase" in spec:
+            _number(spec["phase"], f"{where}.phase (rad)")
+    else:
+        raise ScenarioError(f"{where}.type: must be 'constant', 'ellipse' or 'figure8', got {kind!r}")
+
+
+def _check_orientation_target(spec: Any, where: str) -> None:
+    spec = _mapping(spec, where)
+    kind = spec.get("type", "initial")
+    if kind == "initial":
+        _no_extra(spec, ("type",), where)
+    elif kind == "constant":
+        _require(spec, ("rotvec",), where)
+        _no_extra(spec, ("type", "rotvec"), where)
+        _vector(spec["rotvec"], f"{where}.rotvec", 3)
+    else:
+        raise ScenarioError(f"{where}.type: must be 'initial' or 'constant', got {kind!r}")
+
+
+def _check_gain_table(table: Any, where: str, blocks: Dict[str, Dict[str, int]], *, required: bool) -> None:
+    """gains / saturation: {task: {block: value >= 0 (gains) or > 0 (saturation)}}."""
+    table = _mapping(table, where)
+    for task, per_block in table.items():
+        if task not in blocks:
+            raise ScenarioError(f"{where}.{task}: no task named {task!r}; tasks: {sorted(blocks)}")
+        per_block = _mapping(per_block, f"{where}.{task}")
+        for block, v in per_block.items():
+            if block not in blocks[task]:
+                raise ScenarioError(f"{where}.{task}.{block}: task {task!r} has no block {block!r}; "
+                                    f"blocks: {sorted(blocks[task])}")
+            if required:  # gains K, 1/s: K >= 0 (a negative gain reverses the feedback)
+                _number(v, f"{where}.{task}.{block} (1/s)", minimum=0.0)
+            elif v is not None:  # saturation: > 0, or null for none
+                _number(v, f"{where}.{task}.{block}", minimum=0.0, strict=True)
+    if required:
+        for task, bl in blocks.items():
+            for block in bl:
+                if block not in table.get(task, {}):
+                    raise ScenarioError(f"{where}: no gain for {task}.{block}")
 
 
 # ---------------------------------------------------------------------- data classes
@@ -79,19 +229,43 @@ class BarrierSpec:
     name: str = ""
 
     @classmethod
-    def from_dict(cls, d: Dict[str, Any]) -> "BarrierSpec":
-        _require(d, ("type", "task", "kappa"), "barrier")
+    def from_dict(cls, d: Dict[str, Any], where: str = "barrier",
+                  blocks: Optional[Dict[str, Dict[str, int]]] = None) -> "BarrierSpec":
+        """Validated barrier entry. ``blocks`` ({task: {block: size}}) checks the task, the block and
+        the sizes of ``normal`` / ``center`` against the block they act on."""
+        d = _mapping(d, where)
+        _require(d, ("type", "task", "kappa"), where)
         if d["type"] not in ("halfspace", "sphere"):
-            raise ValueError(f"barrier type must be 'halfspace' or 'sphere', got {d['type']!r}")
-        if d["type"] == "halfspace":
-            _require(d, ("normal", "d"), "halfspace barrier")
-        else:
-            _require(d, ("center", "radius"), "sphere barrier")
+            raise ScenarioError(f"{where}.type: must be 'halfspace' or 'sphere', got {d['type']!r}")
         known = {f for f in cls.__dataclass_fields__}
-        extra = set(d) - known
-        if extra:
-            raise ValueError(f"unknown barrier fields {sorted(extra)}; allowed {sorted(known)}")
-        return cls(**d)
+        _no_extra(d, known, where)
+        if d["type"] == "halfspace":
+            _require(d, ("normal", "d"), f"{where} (halfspace)")
+        else:
+            _require(d, ("center", "radius"), f"{where} (sphere)")
+        task = _string(d["task"], f"{where}.task")
+        block = d.get("block", "position")
+        size = None
+        if blocks is not None:
+            if task not in blocks:
+                raise ScenarioError(f"{where}.task: no task named {task!r}; tasks: {sorted(blocks)}")
+            if block not in blocks[task]:
+                raise ScenarioError(f"{where}.block: task {task!r} has no block {block!r}; blocks: {sorted(blocks[task])}")
+            size = blocks[task][block]
+        name = d.get("name", "")
+        if name != "":
+            check_name(name, f"{where}.name")
+        kappa = _number(d["kappa"], f"{where}.kappa (1/s)", minimum=0.0, strict=True)
+        spec = cls(type=d["type"], task=task, block=block, kappa=kappa, name=name)
+        if d["type"] == "halfspace":
+            spec.normal = _vector(d["normal"], f"{where}.normal", size)
+            if not any(v != 0.0 for v in spec.normal):
+                raise ScenarioError(f"{where}.normal: must not be the zero vector")
+            spec.d = _number(d["d"], f"{where}.d (m)")
+        else:
+            spec.center = _vector(d["center"], f"{where}.center", size)
+            spec.radius = _number(d["radius"], f"{where}.radius (m)", minimum=0.0, strict=True)
+        return spec
 
 
 @dataclass
@@ -134,60 +308,145 @@ class Scenario:
         for t in self.trajectories:
             if t.name == name_or_index:
                 return t
-        raise ValueError(f"scenario {self.name} has no trajectory {name_or_index!r}")
+        raise ValueError(f"scenario {self.name} has no trajectory {name_or_index!r}; "
+                         f"it has {[t.name for t in self.trajectories]}")
 
     @classmethod
-    def from_dict(cls, d: Dict[str, Any], path: Optional[str] = None) -> "Scenario":
-        _require(d, ("name", "robot", "tasks", "dt", "duration", "gains", "trajectories"), "scenario")
-        dt, duration = float(d["dt"]), float(d["duration"])
-        if not dt > 0 or not duration > 0:
-            raise ValueError(f"scenario {d['name']}: dt and duration must be > 0")
-        task_names = [t.get("name", t.get("frame")) for t in d["tasks"]]
+    def from_dict(cls, d: Dict[str, Any], path: Optional[str] = None, check_files: bool = True) -> "Scenario":
+        """Validate a scenario dictionary (the parsed JSON) and build the Scenario.
+
+        Every field is checked here, before anything runs; a :class:`ScenarioError` (a ValueError)
+        names the file, the field and what is allowed. ``check_files``: also check that the robot's
+        URDF file exists.
+        """
+        src = f" ({path})" if path else ""
+        d = _mapping(d, f"scenario{src}")
+        name = d.get("name", "?")
+        pre = f"scenario {name!r}{src}"
+        _require(d, ("name", "robot", "tasks", "dt", "duration", "gains", "trajectories"), pre)
+        _no_extra(d, ("name", "description", "robot", "tasks", "dt", "duration", "gains", "saturation",
+                      "trajectories", "locked_joints", "barriers", "weight", "joint_velocity_limit"), pre)
+        check_name(name, f"{pre}: name")
+        dt = _number(d["dt"], f"{pre}: dt (s)", minimum=0.0, strict=True)
+        duration = _number(d["duration"], f"{pre}: duration (s)", minimum=0.0, strict=True)
+        if duration < dt * (1 - 1e-12):
+            raise ScenarioError(f"{pre}: duration (s) must be >= dt = {dt:g} s (at least one step), got {duration:g}")
+
+        robot = _mapping(d["robot"], f"{pre}: robot")
+        _require(robot, ("urdf",), f"{pre}: robot")
+        _no_extra(robot, ("urdf", "joints", "fixed_joint_positions"), f"{pre}: robot")
+        _string(robot["urdf"], f"{pre}: robot.urdf")
+        if check_files:
+            from rangeguard.robot import resolve_urdf_path
+
+            try:
+                resolve_urdf_path(robot["urdf"])
+            except FileNotFoundError as exc:
+                raise ScenarioError(f"{pre}: robot.urdf: {exc}") from None
+        joints = None
+        if robot.get("joints") is not None:
+            joints = [_string(j, f"{pre}: robot.joints[{i}]")
+                      for i, j in enumerate(_list(robot["joints"], f"{pre}: robot.joints", nonempty=True))]
+            if len(set(joints)) != len(joints):
+                raise ScenarioError(f"{pre}: robot.joints: duplicate joint names {joints}")
+        for jn, v in _mapping(robot.get("fixed_joint_positions") or {}, f"{pre}: robot.fixed_joint_positions").items():
+            _number(v, f"{pre}: robot.fixed_joint_positions.{jn}")
+
+        tasks = _list(d["tasks"], f"{pre}: tasks", nonempty=True)
+        blocks: Dict[str, Dict[str, int]] = {}
+        for i, t in enumerate(tasks):
+            w = f"{pre}: tasks[{i}]"
+            t = _mapping(t, w)
+            _require(t, ("type", "frame"), w)
+            _no_extra(t, ("type", "frame", "name"), w)
+            if t["type"] not in TASK_BLOCKS:
+                raise ScenarioError(f"{w}.type: must be one of {sorted(TASK_BLOCKS)}, got {t['type']!r}")
+            _string(t["frame"], f"{w}.frame")
+            tn = check_name(t.get("name", t["frame"]), f"{w}.name")
+            if tn in blocks:
+                raise ScenarioError(f"{pre}: tasks: duplicate task name {tn!r}")
+            blocks[tn] = dict(TASK_BLOCKS[t["type"]])
+        task_dim = sum(sum(b.values()) for b in blocks.values())
+
+        _check_gain_table(d["gains"], f"{pre}: gains", blocks, required=True)
+        _check_gain_table(d.get("saturation") or {}, f"{pre}: saturation", blocks, required=False)
+
+        locked = [_string(j, f"{pre}: locked_joints[{i}]")
+                  for i, j in enumerate(_list(d.get("locked_joints") or [], f"{pre}: locked_joints"))]
+        if len(set(locked)) != len(locked):
+            raise ScenarioError(f"{pre}: locked_joints: duplicate names {locked}")
+        if joints is not None:
+            unknown = [j for j in locked if j not in joints]
+            if unknown:
+                raise ScenarioError(f"{pre}: locked_joints: {unknown} are not in robot.joints {joints}")
+        weight = d.get("weight")
+        if weight is not None:
+            weight = _vector(weight, f"{pre}: weight (diagonal of W)", task_dim, positive=True)
+        qlim = d.get("joint_velocity_limit")
+        if qlim is not None:
+            n_active = None if joints is None else len(joints) - len(locked)
+            qlim = _vector(qlim, f"{pre}: joint_velocity_limit (rad/s, one per active joint)", n_active, positive=True)
+
+        shared = [BarrierSpec.from_dict(b, f"{pre}: barriers[{i}]", blocks)
+                  for i, b in enumerate(_list(d.get("barriers") or [], f"{pre}: barriers"))]
         trajs = []
-        for i, t in enumerate(d["trajectories"]):
-            _require(t, ("q0", "targets"), f"trajectory {i}")
-            missing = [n for n in task_names if n not in t["targets"]]
+        for i, t in enumerate(_list(d["trajectories"], f"{pre}: trajectories", nonempty=True)):
+            w = f"{pre}: trajectories[{i}]"
+            t = _mapping(t, w)
+            _require(t, ("q0", "targets"), w)
+            _no_extra(t, ("name", "description", "q0", "targets", "barriers"), w)
+            tname = check_name(t.get("name", f"T{i + 1}"), f"{w}.name")
+            w = f"{pre}: trajectory {tname}"
+            q0 = _vector(t["q0"], f"{w}: q0 (rad)", None if joints is None else len(joints))
+            targets = _mapping(t["targets"], f"{w}: targets")
+            missing = [n for n in blocks if n not in targets]
             if missing:
-                raise ValueError(f"scenario {d['name']} trajectory {t.get('name', i)}: no target for tasks {missing}")
-            trajs.append(
-                TrajectorySpec(
-                    name=t.get("name", f"T{i + 1}"),
-                    q0=[float(v) for v in t["q0"]],
-                    targets=t["targets"],
-                    barriers=[BarrierSpec.from_dict(b) for b in t.get("barriers", [])],
-                    description=t.get("description", ""),
-                )
-            )
+                raise ScenarioError(f"{w}: targets: no target for tasks {missing}")
+            extra = [n for n in targets if n not in blocks]
+            if extra:
+                raise ScenarioError(f"{w}: targets: {extra} are not tasks; tasks: {sorted(blocks)}")
+            for tn, tgt in targets.items():
+                tgt = _mapping(tgt, f"{w}: targets.{tn}")
+                _require(tgt, ("position",), f"{w}: targets.{tn}")
+                _no_extra(tgt, tuple(blocks[tn]), f"{w}: targets.{tn}")
+                _check_position_target(tgt["position"], f"{w}: targets.{tn}.position")
+                if "orientation" in tgt:
+                    _check_orientation_target(tgt["orientation"], f"{w}: targets.{tn}.orientation")
+            own = [BarrierSpec.from_dict(b, f"{w}: barriers[{j}]", blocks)
+                   for j, b in enumerate(_list(t.get("barriers") or [], f"{w}: barriers"))]
+            desc = t.get("description", "")
+            if not isinstance(desc, str):
+                raise ScenarioError(f"{w}: description must be a string")
+            trajs.append(TrajectorySpec(name=tname, q0=q0, targets=targets, barriers=own, description=desc))
+        _unique([t.name for t in trajs], f"{pre}: trajectories")
+
         sc = cls(
-            name=d["name"],
+            name=name,
             description=d.get("description", ""),
-            robot=d["robot"],
-            tasks=d["tasks"],
+            robot=robot,
+            tasks=tasks,
             dt=dt,
             duration=duration,
             gains=d["gains"],
-            saturation=d.get("saturation", {}),
+            saturation=d.get("saturation") or {},
             trajectories=trajs,
-            locked_joints=list(d.get("locked_joints", [])),
-            barriers=[BarrierSpec.from_dict(b) for b in d.get("barriers", [])],
-            weight=d.get("weight"),
-            joint_velocity_limit=d.get("joint_velocity_limit"),
+            locked_joints=locked,
+            barriers=shared,
+            weight=weight,
+            joint_velocity_limit=qlim,
             path=path,
             raw=d,
         )
         for tr in sc.trajectories:
+            named = [b.name for b in sc.barriers_for(tr) if b.name]
+            if len(set(named)) != len(named):
+                raise ScenarioError(f"{pre}: trajectory {tr.name}: duplicate barrier names {named} "
+                                    "(they name the h_<name> columns of the logs)")
             for b in sc.barriers_for(tr):
-                if b.task not in task_names:
-                    raise ValueError(f"scenario {sc.name}: barrier {b.name!r} on unknown task {b.task!r}")
                 if b.kappa * dt > 1.0 + 1e-12:
-                    raise ValueError(f"scenario {sc.name}: barrier {b.name!r} has κ = {b.kappa} > 1/Δt = {1 / dt:g}")
+                    raise ScenarioError(f"{pre}: barrier {b.name!r} has κ = {b.kappa:g} > 1/Δt = {1 / dt:g} "
+                                        "(sample-and-hold bound, paper eq. 35)")
         return sc
-
-
-def _require(d: Dict[str, Any], keys, what: str) -> None:
-    missing = [k for k in keys if k not in d]
-    if missing:
-        raise ValueError(f"{what}: missing fields {missing}")
 
 
 # ---------------------------------------------------------------------- files
@@ -234,8 +493,13 @@ def load_scenario(name_or_path: str) -> Scenario:
                 f"scenario {name_or_path!r} not found; known: {sorted(found)}; searched {[str(s) for s in scenario_search_path()]}"
             )
         p = found[name_or_path]
-    with open(p) as fh:
-        d = json.load(fh)
+    try:
+        with open(p, encoding="utf-8") as fh:
+            d = json.load(fh)
+    except json.JSONDecodeError as exc:
+        raise ScenarioError(f"scenario file {p}: not valid JSON: {exc}") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ScenarioError(f"scenario file {p}: cannot be read: {exc}") from None
     return Scenario.from_dict(d, path=str(p))
 
 

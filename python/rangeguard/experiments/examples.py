@@ -57,10 +57,21 @@ def example2_runs(
 ) -> dict:
     """Example 2 / Fig. 3: ẋ = u with sample-and-hold u(t) = u_k, circular obstacle at the
     origin, x₀ = (r + δ, 0). The filter knows Δt; gains above 1/Δt are accepted only through the
-    explicit opt-out allow_kappa_above_sample_bound, since reproducing them is the point."""
-    if dt <= 0 or radius <= 0 or steps < 1:
+    explicit opt-out allow_kappa_above_sample_bound, since reproducing them is the point.
+
+    h is evaluated from the sampled state, h_k = ‖x_k‖² − r², not taken from the filter output, and
+    a run is ``safe`` only if h_k ≥ 0 at every sample *and* every filter step succeeded
+    (``failed_steps`` counts the others; q̇ = 0 is applied on a failed step)."""
+    for label, v in (("dt", dt), ("radius", radius), ("delta", delta)):
+        if not math.isfinite(float(v)):
+            raise ValueError(f"example2: {label} must be a finite number, got {v}")
+    if not all(math.isfinite(float(k)) and float(k) > 0 for k in kappas) or len(kappas) == 0:
+        raise ValueError(f"example2: kappa must be one or more finite numbers > 0, got {list(kappas)}")
+    if dt <= 0 or radius <= 0 or int(steps) != steps or steps < 1:
         raise ValueError("example2 needs dt > 0, radius > 0 and steps >= 1")
     u_nom_v = np.asarray(u_nom, dtype=float)
+    if not np.all(np.isfinite(u_nom_v)):
+        raise ValueError(f"example2: u_nom must be finite, got {u_nom_v.tolist()}")
     J = np.eye(2)
     runs = []
     for kappa in kappas:
@@ -69,22 +80,26 @@ def example2_runs(
         obstacle = rg.SphereObstacle(center=np.zeros(2), radius=radius, kappa=float(kappa), name="obstacle")
         f = rg.SafetyFilter(settings, [obstacle])
         x = np.array([radius + delta, 0.0])
-        xs, hs, statuses = [x.copy()], [], []
+        xs, hs, statuses, failed = [x.copy()], [], [], 0
         for _ in range(steps):
+            hs.append(float(np.sum(x**2) - radius**2))
             out = f.filter(J, x, u_nom_v)
-            hs.append(float(out.h[0]))
             statuses.append(rg.status_to_string(out.status))
-            x = x + dt * out.u_exec
+            if rg.is_success(out.status):
+                x = x + dt * np.asarray(out.u_exec)
+            else:  # a failed step certifies nothing; the robot is sent q̇ = 0
+                failed += 1
             xs.append(x.copy())
         hs.append(float(np.sum(x**2) - radius**2))
-        min_h = float(min(hs))
+        min_h = float(min(hs)) if all(math.isfinite(h) for h in hs) else float("nan")
         runs.append(
             {
                 "kappa": float(kappa),
                 "kappa_above_bound": bool(above),
                 "min_h": min_h,
-                "safe": bool(min_h >= 0.0),
-                "failed_steps": int(sum(s not in ("solved",) for s in statuses)),
+                "safe": bool(failed == 0 and min_h >= 0.0),
+                "failed_steps": int(failed),
+                "statuses": sorted(set(statuses)),
                 "h": hs,
                 "x": [p.tolist() for p in xs],
             }

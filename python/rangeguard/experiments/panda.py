@@ -13,9 +13,14 @@ other feasible modes ``nullspace_pair`` and ``equality`` for cross-checks.
 
 Metrics per run (all over the N logged steps k = 0..N−1 and the final state):
 
-* ``violation_rate``  steps with any barrier value h < 0 divided by the number of steps
-  (NaN for scenarios without barriers);
-* ``min_h``           smallest barrier value seen (NaN without barriers);
+* ``failures``        steps whose filter status is not a success (``rg.is_success``); on such a
+  step the robot gets q̇ = 0 and nothing is certified;
+* ``violation_rate``  steps with any barrier value h < 0 *or a failed filter step*, divided by the
+  number of steps (a failed step counts as a violation: its safety is not certified); NaN for
+  scenarios without barriers;
+* ``min_h``           smallest barrier value seen (NaN without barriers). On failed steps the
+  logged h is the barrier evaluated at the state x_k (the filter's own h is not trusted there)
+  and ḣ is NaN;
 * ``tracking_rms``    √(mean_k ‖e_ee,k‖²) with e_ee = (p_d − p, log(Rᵀ R_d)) the end-effector
   pose error (m and rad combined); the first pose task of the scenario is "the end effector";
 * ``task_rms``        the same over the whole task error (S3: includes the link-4 position);
@@ -50,6 +55,7 @@ __all__ = [
     "make_barriers",
     "run_trajectory",
     "run_metrics",
+    "step_unsafe",
     "save_run_csv",
 ]
 
@@ -177,7 +183,7 @@ class RunLog:
     hdot: np.ndarray
     qp_cost: np.ndarray
     rank: np.ndarray
-    status: np.ndarray
+    status: np.ndarray  # int(Status.value) per step
     total_time_us: np.ndarray
     err_task: np.ndarray  # (N,) ‖e‖ of the whole task
     err_ee: np.ndarray  # (N,) ‖e_ee‖ (pose: position and angle combined)
@@ -187,6 +193,13 @@ class RunLog:
     h_final: np.ndarray
     wall_time_s: float = 0.0
     meta: Dict = field(default_factory=dict)
+    failed: Optional[np.ndarray] = None  # (N,) bool: not rg.is_success(status); None = derive from status < 0
+
+    def failed_steps(self) -> np.ndarray:
+        """(N,) bool: steps whose filter status was not a success."""
+        if self.failed is not None:
+            return np.asarray(self.failed, dtype=bool)
+        return np.asarray(self.status) < 0
 
 
 def run_trajectory(
@@ -228,6 +241,7 @@ def run_trajectory(
     q_log, qd_log = np.zeros((N, n)), np.zeros((N, n))
     h_log, hd_log = np.zeros((N, nb)), np.zeros((N, nb))
     cost, rank, status, ttime = np.zeros(N), np.zeros(N, int), np.zeros(N, int), np.zeros(N)
+    failed = np.zeros(N, dtype=bool)
     e_task, e_ee, e_pos, e_rot = np.zeros(N), np.zeros(N), np.zeros(N), np.zeros(N)
     t0 = time.perf_counter()
     with make_simulator(simulator, robot, scenario.dt, q0=q0) as sim:
@@ -255,8 +269,14 @@ def run_trajectory(
             L["x"][k], L["x_d"][k], L["u_nom"][k] = x, x_d, u_nom
             L["u"][k], L["u_exec"][k] = out.u, out.u_exec
             q_log[k], qd_log[k] = q, qdot
+            ok = rg.is_success(out.status)
+            failed[k] = not ok
             if nb:
-                h_log[k], hd_log[k] = out.h, out.hdot
+                if ok:
+                    h_log[k], hd_log[k] = out.h, out.hdot
+                else:  # the filter's h is not trusted on a failed step: evaluate the barriers at x_k
+                    h_log[k] = _barrier_rows(barriers, x, nb)
+                    hd_log[k] = np.nan
             cost[k], rank[k], status[k], ttime[k] = out.qp_cost, out.rank, int(out.status.value), out.total_time_us
             if on_step is not None:
                 on_step(k)
@@ -285,8 +305,23 @@ def run_trajectory(
         h_final=h_final,
         wall_time_s=time.perf_counter() - t0,
         meta={"task_dim": m, "joint_dim": sel.n_active, "locked": scenario.locked_joints},
+        failed=failed,
         **L,
     )
+
+
+def _barrier_rows(barriers, x: np.ndarray, nb: int) -> np.ndarray:
+    """The barriers' h rows at task state x (NaN where a barrier cannot be evaluated)."""
+    rows = []
+    for b in barriers:
+        try:
+            h, _ = b.evaluate(np.asarray(x, dtype=float))
+            rows.extend(np.atleast_1d(np.asarray(h, dtype=float)).tolist())
+        except Exception:  # noqa: BLE001 - a barrier that cannot be evaluated: unknown h
+            rows.append(float("nan"))
+    out = np.full(nb, np.nan)
+    out[: min(nb, len(rows))] = rows[:nb]
+    return out
 
 
 def _barrier_value(b, x: np.ndarray) -> float:
@@ -295,13 +330,26 @@ def _barrier_value(b, x: np.ndarray) -> float:
     return float(np.min(h))
 
 
+def step_unsafe(h: np.ndarray, failed: np.ndarray, tol: float = 0.0) -> np.ndarray:
+    """(N,) bool: step k is unsafe if its filter step failed, or any barrier row has h < −tol, or an
+    h row is not a number (nothing certifies such a step)."""
+    h = np.asarray(h, dtype=float)
+    bad = np.asarray(failed, dtype=bool).copy()
+    if h.ndim == 2 and h.shape[1]:
+        bad |= np.any(~np.isfinite(h), axis=1) | np.any(h < -tol, axis=1)
+    return bad
+
+
 def run_metrics(log: RunLog) -> Dict[str, float]:
     """Table III metrics of one run (see module docstring)."""
     nb = log.h.shape[1]
+    failed = log.failed_steps()
     if nb:
-        hmin_step = log.h.min(axis=1)
-        viol = float(np.mean(hmin_step < 0.0))
-        min_h = float(min(hmin_step.min(), log.h_final.min()))
+        unsafe = step_unsafe(log.h, failed)
+        viol = float(np.mean(unsafe)) if unsafe.size else float("nan")
+        hs = np.concatenate([log.h.ravel(), np.ravel(log.h_final)])
+        hs = hs[np.isfinite(hs)]
+        min_h = float(hs.min()) if hs.size else float("nan")
     else:
         viol, min_h = float("nan"), float("nan")
     return {
@@ -318,7 +366,7 @@ def run_metrics(log: RunLog) -> Dict[str, float]:
         "orientation_rms": float(np.sqrt(np.mean(log.err_rot**2))),
         "qp_cost": float(np.mean(log.qp_cost)),
         "max_u_mismatch": float(np.max(np.linalg.norm(log.u - log.u_exec, axis=1))),
-        "failures": int(np.sum(log.status < 0)),
+        "failures": int(np.sum(failed)),
         "mean_filter_us": float(np.mean(log.total_time_us)),
         "wall_time_s": float(log.wall_time_s),
     }

@@ -33,6 +33,9 @@ from typing import Dict, List, Optional, Sequence
 
 import numpy as np
 
+from rangeguard.experiments.cliutil import StagedOutput, name_list
+from rangeguard.experiments.cliutil import positive_int as _positive_int
+
 __all__ = ["add_reproduce_arguments", "run_reproduce", "PAPER_TABLE3", "main"]
 
 #: Table III of the paper (averages over the four trajectories).
@@ -46,6 +49,12 @@ PAPER_TABLE3 = {
 }
 
 DEFAULT_SCENARIOS = ["S1", "S2", "S3"]
+#: every top-level name a reproduce run can write (used to tidy folders written before manifests existed)
+OUTPUT_NAMES = ["table3.md", "table3.csv", "table3_all_simulators.csv", "runs.csv", "runs", "config.json", "report.md",
+                "example1.json", "example2.json", "example2.png", "table2.md", "table2.csv", "table2.json",
+                "table2_config.json", "table2.png", "bench.md", "bench.json",
+                *[f"{b}{sfx}" for b in ("fig5_S1", "fig6_S2", "fig7_S3") for sfx in
+                  (".png", "_barrier_symlog.png", "_kinematic.png", "_kinematic_barrier_symlog.png")]]
 DEFAULT_METHODS = ["baseline", "proposed"]
 SIMULATOR_CHOICES = ["pybullet", "kinematic"]
 #: supplementary tolerance for "violations deeper than numerical/sample-and-hold noise", in units of h (m)
@@ -54,7 +63,8 @@ FIGURE_NAMES = {"S1": "fig5_S1", "S2": "fig6_S2", "S3": "fig7_S3"}
 
 
 def _csv_list(text: str) -> List[str]:
-    return [v.strip() for v in text.split(",") if v.strip()]
+    """argparse type: comma-separated names, at least one, no duplicates."""
+    return name_list(text)
 
 
 def add_reproduce_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
@@ -77,7 +87,7 @@ def add_reproduce_arguments(parser: argparse.ArgumentParser) -> argparse.Argumen
                              "(default baseline,proposed)")
     parser.add_argument("--trajectories", type=_csv_list, default=None,
                         help="comma-separated trajectory names to run (default: all four of each scenario)")
-    parser.add_argument("--steps", type=int, default=None,
+    parser.add_argument("--steps", type=_positive_int, default=None,
                         help="override the number of control steps per run (default: duration/dt of each scenario)")
     parser.add_argument("--out", default="results", help="output folder (default results/)")
     parser.add_argument("--skip-examples", action="store_true", help="do not run Examples 1 and 2")
@@ -94,6 +104,12 @@ def add_reproduce_arguments(parser: argparse.ArgumentParser) -> argparse.Argumen
 def _nanmean(v: Sequence[float]) -> float:
     a = np.asarray(v, dtype=float)
     return float(np.mean(a)) if a.size and not np.all(np.isnan(a)) else float("nan")
+
+
+def _nanmin(v: Sequence[float]) -> float:
+    a = np.asarray(v, dtype=float)
+    a = a[np.isfinite(a)]
+    return float(a.min()) if a.size else float("nan")
 
 
 def aggregate(rows: List[Dict]) -> List[Dict]:
@@ -118,12 +134,13 @@ def aggregate(rows: List[Dict]) -> List[Dict]:
             "runs_violating": sum(1 for r in rs if r["violation_rate"] > 0) if has_cbf else 0,
             "violation_rate_tol": _nanmean([r["violation_rate_tol"] for r in rs]) if has_cbf else 0.0,
             "runs_violating_tol": sum(1 for r in rs if r["violation_rate_tol"] > 0) if has_cbf else 0,
-            "min_h": float(np.nanmin([r["min_h"] for r in rs])) if has_cbf else float("nan"),
+            "min_h": _nanmin([r["min_h"] for r in rs]) if has_cbf else float("nan"),
             "tracking_rms": _nanmean([r["tracking_rms"] for r in rs]),
             "task_rms": _nanmean([r["task_rms"] for r in rs]),
             "qp_cost": _nanmean([r["qp_cost"] for r in rs]),
             "max_u_mismatch": float(np.max([r["max_u_mismatch"] for r in rs])),
             "failures": int(sum(r["failures"] for r in rs)),
+            "steps": int(sum(r["steps"] for r in rs)),
             "paper_violation_rate": paper.get("violation_rate", float("nan")),
             "paper_tracking_rms": paper.get("tracking_rms", float("nan")),
             "paper_qp_cost": paper.get("qp_cost", float("nan")),
@@ -141,16 +158,21 @@ def _g(v: float, fmt: str) -> str:
 
 def table3_markdown(table: List[Dict]) -> str:
     lines = [
-        "| scenario | method | simulator | violation rate (h<0) | runs with h<0 | violation rate (h<−1e-4) | min h | tracking RMS | QP cost "
-        "| paper: violation | paper: tracking | paper: QP cost |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| scenario | method | simulator | violation rate (h<0 or failed) | runs with h<0 or failed | violation rate (h<−1e-4 or failed) "
+        "| min h | failed steps | tracking RMS | QP cost | paper: violation | paper: tracking | paper: QP cost |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in table:
-        v = _pct(r["violation_rate"]) if r["has_cbf"] else "0.00% (no CBF)"
+        if r["has_cbf"]:
+            v = _pct(r["violation_rate"])
+        else:
+            v = "0.00% (no CBF)" if not r["failures"] else "– (no CBF)"
+        nf = r["failures"]
+        failed = f"**{nf}/{r.get('steps', '?')} FAILED**" if nf else "0"
         vt = _pct(r["violation_rate_tol"]) if r["has_cbf"] else "–"
         nv = f"{r['runs_violating']}/{r['runs']}" if r["has_cbf"] else "–"
         lines.append(
-            f"| {r['scenario']} | {r['method']} | {r['simulator']} | {v} | {nv} | {vt} | {_g(r['min_h'], '+.3e')} "
+            f"| {r['scenario']} | {r['method']} | {r['simulator']} | {v} | {nv} | {vt} | {_g(r['min_h'], '+.3e')} | {failed} "
             f"| {_g(r['tracking_rms'], '.4f')} | {_g(r['qp_cost'], '.4e')} | {_pct(r['paper_violation_rate'])} "
             f"| {_g(r['paper_tracking_rms'], '.4f')} | {_g(r['paper_qp_cost'], '.4e')} |"
         )
@@ -165,7 +187,7 @@ def _write_csv(path: Path, rows: List[Dict], columns: Sequence[str]) -> None:
             w.writerow({k: r.get(k) for k in columns})
 
 
-TABLE_COLUMNS = ["scenario", "method", "simulator", "runs", "violation_rate", "runs_violating", "violation_rate_tol",
+TABLE_COLUMNS = ["scenario", "method", "simulator", "runs", "steps", "violation_rate", "runs_violating", "violation_rate_tol",
                  "runs_violating_tol", "min_h", "tracking_rms", "task_rms", "qp_cost", "max_u_mismatch", "failures",
                  "paper_violation_rate", "paper_tracking_rms", "paper_qp_cost"]
 RUN_COLUMNS = ["scenario", "trajectory", "method", "simulator", "steps", "violation_rate", "violation_rate_tol", "min_h",
@@ -183,16 +205,18 @@ def check_claims(table: List[Dict], rows: List[Dict], simulator: str) -> List[Di
     prop = [r for r in R if r["method"] == "proposed" and not math.isnan(r["violation_rate"])]
     prop_all = [r for r in R if r["method"] == "proposed"]
     if prop_all:
-        strict = all(r["violation_rate"] == 0.0 and r["min_h"] > 0 for r in prop)
+        nfail = sum(r["failures"] for r in prop_all)
+        strict = nfail == 0 and all(r["violation_rate"] == 0.0 and r["min_h"] > 0 for r in prop)
         tol = all(r["violation_rate_tol"] == 0.0 for r in prop)
-        worst = min((r["min_h"] for r in prop), default=float("nan"))
+        worst = _nanmin([r["min_h"] for r in prop])
         nviol = sum(1 for r in prop if r["violation_rate"] > 0)
         claims.append({
             "claim": f"Proposed filter: 0.00% violations and min h > 0 in all {len(prop_all)} runs "
                      f"({len(prop)} with barriers)",
             "held": strict,
             "measured": (f"{nviol}/{len(prop)} barrier runs have some step with h < 0; worst min h = {worst:+.2e} "
-                         f"(m); steps with h < −{VIOLATION_TOL:g}: {'none' if tol else 'some'}"),
+                         f"(m); steps with h < −{VIOLATION_TOL:g}: {'none' if tol else 'some'}"
+                         + (f"; **{nfail} failed filter steps** (counted as violations)" if nfail else "")),
         })
     for sc, need in (("S2", 4), ("S3", 2)):
         b = [r for r in R if r["scenario"] == sc and r["method"] == "baseline"]
@@ -337,6 +361,14 @@ def write_report(out: Path, table: List[Dict], rows: List[Dict], claims: Dict[st
     lines.append(f"Run time {elapsed_s:.1f} s on {platform.machine()} / Python {platform.python_version()}; "
                  f"scenarios: {', '.join(f'{s.name} ({Path(s.path).name})' for s in scenarios)}.")
     lines.append("")
+    failed_runs = [r for r in rows if r["failures"]]
+    if failed_runs:
+        lines.append(f"**{sum(r['failures'] for r in failed_runs)} filter steps FAILED** (status not a success, q̇ = 0 "
+                     "sent, nothing certified) in " + ", ".join(f"{r['scenario']}/{r['trajectory']}/{r['method']}/"
+                     f"{r['simulator']} ({r['failures']} of {r['steps']})" for r in failed_runs)
+                     + ". Failed steps count as violations in every violation rate below; `status` in the "
+                     "per-step logs says which status each step had.")
+        lines.append("")
     if examples:
         lines.append("## Examples 1 and 2")
         e1 = examples.get("example1")
@@ -358,9 +390,11 @@ def write_report(out: Path, table: List[Dict], rows: List[Dict], claims: Dict[st
     lines.append("## Table III")
     lines.append("")
     lines.append("Means over the four trajectories of each scenario; `min h` is the minimum over all four runs; "
-                 "`runs with h<0` counts runs with at least one step with h < 0. The violation rate is the "
-                 "fraction of steps with h < 0 (strict, as in the paper); the column `h<−1e-4` counts only "
-                 "steps deeper than 0.1 mm, to separate sample-and-hold/numerical dips from real violations. "
+                 "`runs with h<0` counts runs with at least one step with h < 0 or a failed filter step. The "
+                 "violation rate is the fraction of steps with h < 0 (strict, as in the paper) or whose filter step "
+                 "failed (not certified, so never counted as safe); the column `h<−1e-4` counts only "
+                 "steps deeper than 0.1 mm (and failed steps), to separate sample-and-hold/numerical dips from real "
+                 "violations. `failed steps` counts steps whose filter status was not a success. "
                  "Tracking RMS is √mean‖e_ee‖² of the end-effector pose error (position in m and angle in rad "
                  "combined). Paper numbers are from its PyBullet runs. CSV: [table3.csv](table3.csv) (first simulator), "
                  "[table3_all_simulators.csv](table3_all_simulators.csv) when several ran, per run: "
@@ -471,24 +505,81 @@ def _reading(table: List[Dict], rows: List[Dict], claims: Dict[str, List[Dict]])
 
 
 # ---------------------------------------------------------------------- main
+def _select_jobs(scenarios, args, sims) -> List[tuple]:
+    """(scenario, trajectory, method, simulator) of every run; refuses selections that run nothing."""
+    names = [sc.name for sc in scenarios]
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:
+        raise ValueError(f"--scenarios: scenario names {dup} appear more than once (their logs would overwrite "
+                         "each other); give each scenario once")
+    wanted = list(args.trajectories or [])
+    known = {t.name for sc in scenarios for t in sc.trajectories}
+    unknown = [t for t in wanted if t not in known]
+    if unknown:
+        raise ValueError(f"--trajectories: {unknown} not found in scenarios {names}; "
+                         + "; ".join(f"{sc.name} has {[t.name for t in sc.trajectories]}" for sc in scenarios))
+    jobs = []
+    for sc in scenarios:
+        trajs = [t.name for t in sc.trajectories if not wanted or t.name in wanted]
+        if not trajs:
+            raise ValueError(f"--trajectories {','.join(wanted)}: selects no trajectory of scenario {sc.name} "
+                             f"(it has {[t.name for t in sc.trajectories]}); drop it from --scenarios or add one of them")
+        for sim in sims:
+            for m in args.method:
+                for tr in trajs:
+                    jobs.append((sc, tr, m, sim))
+    return jobs
+
+
 def run_reproduce(args: argparse.Namespace) -> int:
-    """Run the pipeline with parsed arguments; returns a process exit code."""
+    """Run the pipeline with parsed arguments; returns a process exit code.
+
+    Everything is written into ``<out>/incomplete-run/`` and moved into ``<out>`` at the end
+    (:class:`~rangeguard.experiments.cliutil.StagedOutput`): ``<out>`` holds either the previous or
+    this run's complete results, never a mix. On Ctrl-C the staging folder stays, marked
+    INCOMPLETE, and KeyboardInterrupt is re-raised with a message saying so. Returns 1 (after
+    writing complete results) when some filter step failed, 0 otherwise.
+    """
     from tqdm import tqdm
 
-    from rangeguard.experiments.panda import METHODS, make_robot, run_metrics, run_trajectory, save_run_csv
+    from rangeguard.experiments.panda import METHODS, make_robot, run_metrics, run_trajectory, save_run_csv, step_unsafe
     from rangeguard.scenarios import load_scenario
 
     t_start = time.perf_counter()
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    # ---- everything the run needs is checked before anything is written or computed
+    if not args.method or not args.scenarios:
+        raise ValueError("--method and --scenarios need at least one name each")
     for m in args.method:
         if m not in METHODS:
-            raise ValueError(f"unknown method {m!r}; choose from {sorted(METHODS)}")
+            raise ValueError(f"--method: unknown method {m!r}; choose from {sorted(METHODS)}")
+    if args.steps is not None and args.steps < 1:
+        raise ValueError(f"--steps must be >= 1, got {args.steps}")
     sims = SIMULATOR_CHOICES if args.simulator == "all" else [args.simulator]
     scenarios = [load_scenario(s) for s in args.scenarios]
-    if args.steps is not None and args.steps < 1:
-        raise ValueError("--steps must be >= 1")
+    jobs = _select_jobs(scenarios, args, sims)
+    robots = {sc.name: make_robot(sc) for sc in scenarios}  # a URDF or joint problem shows up now
 
+    stage = StagedOutput(args.out, _command_line(args), legacy_names=OUTPUT_NAMES)
+    final = Path(args.out)
+    out = stage.path
+    try:
+        rc = _run_into(out, final, args, scenarios, jobs, robots, sims, t_start, tqdm,
+                       run_trajectory, run_metrics, save_run_csv, step_unsafe)
+    except KeyboardInterrupt:
+        stage.abandon("interrupted (Ctrl-C)")
+        raise KeyboardInterrupt(f"interrupted; {final} is unchanged, the partial run is in {out} "
+                                f"(marked {out / 'INCOMPLETE'})") from None
+    except BaseException as exc:
+        stage.abandon(f"stopped by an error: {type(exc).__name__}: {exc}")
+        raise
+    stage.commit()
+    if not args.quiet:
+        print(f"wrote {final / 'report.md'} ({time.perf_counter() - t_start:.1f} s)")
+    return rc
+
+
+def _run_into(out: Path, final: Path, args, scenarios, jobs, robots, sims, t_start, tqdm,
+              run_trajectory, run_metrics, save_run_csv, step_unsafe) -> int:
     # ---- Examples 1 and 2 (functions of rangeguard.experiments.examples)
     examples = {}
     if not args.skip_examples:
@@ -517,41 +608,34 @@ def run_reproduce(args: argparse.Namespace) -> int:
         measurements["bench"] = bench_summary(out, quick=args.quick_measurements)
 
     # ---- Panda scenarios
-    jobs = []
-    for sc in scenarios:
-        trajs = [t.name for t in sc.trajectories]
-        if args.trajectories:
-            trajs = [t for t in trajs if t in args.trajectories]
-        for sim in sims:
-            for m in args.method:
-                for tr in trajs:
-                    jobs.append((sc, tr, m, sim))
     total_steps = sum((args.steps or sc.steps) for sc, *_ in jobs)
     bar = tqdm(total=total_steps, unit="step", desc="reproduce", disable=args.quiet, dynamic_ncols=True, mininterval=0.5)
     rows: List[Dict] = []
     logs: Dict = {}
-    robots = {}
-    for sc, tr, m, sim in jobs:
-        bar.set_postfix_str(f"{sc.name}/{tr}/{m}/{sim}")
-        robot = robots.setdefault(sc.name, make_robot(sc))
-        counter = [0]
+    try:
+        for sc, tr, m, sim in jobs:
+            bar.set_postfix_str(f"{sc.name}/{tr}/{m}/{sim}")
+            robot = robots[sc.name]
+            counter = [0]
 
-        def tick(k, counter=counter):
-            if (k + 1) % 100 == 0:
-                bar.update(100)
-                counter[0] += 100
+            def tick(k, counter=counter):
+                if (k + 1) % 100 == 0:
+                    bar.update(100)
+                    counter[0] += 100
 
-        log = run_trajectory(sc, tr, m, sim, steps=args.steps, robot=robot, on_step=tick)
-        bar.update(log.t.size - counter[0])
-        rel = Path("runs") / sim / f"{sc.name}_{tr}_{m}.csv"
-        save_run_csv(log, out / rel)
-        met = run_metrics(log)
-        nb = log.h.shape[1]
-        met["violation_rate_tol"] = float(np.mean(log.h.min(axis=1) < -VIOLATION_TOL)) if nb else float("nan")
-        met["log"] = str(rel)
-        rows.append(met)
-        logs.setdefault((sc.name, sim), {}).setdefault(m, []).append(out / rel)
-    bar.close()
+            log = run_trajectory(sc, tr, m, sim, steps=args.steps, robot=robot, on_step=tick)
+            bar.update(log.t.size - counter[0])
+            rel = Path("runs") / sim / f"{sc.name}_{tr}_{m}.csv"
+            save_run_csv(log, out / rel)
+            met = run_metrics(log)
+            nb = log.h.shape[1]
+            met["violation_rate_tol"] = (float(np.mean(step_unsafe(log.h, log.failed_steps(), VIOLATION_TOL)))
+                                         if nb else float("nan"))
+            met["log"] = str(rel)
+            rows.append(met)
+            logs.setdefault((sc.name, sim), {}).setdefault(m, []).append(out / rel)
+    finally:
+        bar.close()
 
     table = aggregate(rows)
     _write_csv(out / "runs.csv", rows, RUN_COLUMNS)
@@ -583,12 +667,17 @@ def run_reproduce(args: argparse.Namespace) -> int:
     elapsed = time.perf_counter() - t_start
     write_report(out, table, rows, claims, figures, examples, scenarios, args, elapsed, measurements)
 
+    failed = sum(r["failures"] for r in rows)
     if not args.quiet:
         print(table3_markdown(table))
         for sim, cl in claims.items():
             for c in cl:
                 print(f"[{sim}] {'HELD' if c['held'] else 'NOT HELD'}: {c['claim']} — {c['measured']}")
-        print(f"wrote {out / 'report.md'} ({elapsed:.1f} s)")
+    if failed:
+        bad = sorted({f"{r['scenario']}/{r['trajectory']}/{r['method']}/{r['simulator']}" for r in rows if r["failures"]})
+        print(f"rangeguard reproduce: {failed} filter steps failed (counted as violations) in {len(bad)} runs: "
+              f"{', '.join(bad[:6])}{' ...' if len(bad) > 6 else ''}; see {final / 'report.md'}", file=sys.stderr)
+        return 1
     return 0
 
 

@@ -263,8 +263,12 @@ def make_robot_and_task(spec: StressSpec):
 
 def generate_samples(spec: StressSpec, stride: int = 1, max_samples: Optional[int] = None) -> StressSamples:
     """Evaluate the path, task and nominal at samples k = 0, stride, 2·stride, ... (< N)."""
+    if int(stride) != stride or stride < 1:
+        raise ValueError(f"stride must be an integer >= 1, got {stride}")
+    if max_samples is not None and (int(max_samples) != max_samples or max_samples < 1):
+        raise ValueError(f"max_samples must be an integer >= 1 (or None for all), got {max_samples}")
     robot, task = make_robot_and_task(spec)
-    ks = np.arange(0, spec.samples, max(1, int(stride)))
+    ks = np.arange(0, spec.samples, int(stride))
     if max_samples is not None:
         ks = ks[: int(max_samples)]
     N, n = len(ks), spec.n
@@ -725,8 +729,12 @@ def add_table2_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--scenario", default=None, help="stress trajectory JSON (default: scenarios/stress.json)")
     parser.add_argument("--out", default="results", help="output folder (default results/)")
     parser.add_argument("--quick", action="store_true", help=f"every {QUICK_STRIDE}th sample only (600 of 2400)")
-    parser.add_argument("--stride", type=int, default=None, help="use every k-th sample (overrides --quick)")
-    parser.add_argument("--samples", type=int, default=None, help="stop after this many samples (for tests)")
+    from rangeguard.experiments.cliutil import positive_int
+
+    parser.add_argument("--stride", type=positive_int, default=None,
+                        help="use every k-th sample, k >= 1 (overrides --quick)")
+    parser.add_argument("--samples", type=positive_int, default=None,
+                        help="stop after this many samples, >= 1 (for tests)")
     parser.add_argument("--no-plot", action="store_true", help="skip the PNG")
     parser.add_argument("--progress", action="store_true", help="show a progress bar")
     parser.add_argument("--json", action="store_true", help="print the summary as JSON instead of the table")
@@ -734,9 +742,11 @@ def add_table2_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run_table2(args: argparse.Namespace) -> int:
     spec = load_stress_spec(args.scenario)
-    stride = args.stride if args.stride else (QUICK_STRIDE if args.quick else 1)
-    if stride < 1:
-        raise ValueError("--stride must be >= 1")
+    if args.stride is not None and args.stride < 1:
+        raise ValueError(f"--stride must be >= 1, got {args.stride}")
+    if args.samples is not None and args.samples < 1:
+        raise ValueError(f"--samples must be >= 1, got {args.samples}")
+    stride = args.stride if args.stride is not None else (QUICK_STRIDE if args.quick else 1)
     res = compute_table2(spec, stride=stride, max_samples=args.samples, progress=args.progress)
     parts = ["rangeguard table2"]
     if args.scenario:
