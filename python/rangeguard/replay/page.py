@@ -1,0 +1,277 @@
+"""The replay page: one self-contained HTML file per run or group of runs.
+
+Everything the page needs is inside the file: the three.js subset (``vendor/three-subset.min.js``),
+the viewer script (``viewer.js``), the robot meshes (decimated, quantized, base64) and the per-frame
+link placements. It opens from disk with no server and fetches nothing.
+
+Frames: the logs have one row per control step (200 Hz in S1–S3); the page shows them subsampled
+to ``fps`` frames per second of run time (default 30, nearest logged step), at most ``max_frames``
+frames. The plots keep every logged step (thinned to at most 4000 points per curve).
+"""
+
+from __future__ import annotations
+
+import functools
+import html
+import json
+import math
+from pathlib import Path
+from typing import Dict, List, Optional, Sequence
+
+import numpy as np
+
+from rangeguard.replay.meshes import decimate, encode_mesh, load_mesh, urdf_visuals
+from rangeguard.replay.runs import Kinematics, RunData
+
+__all__ = ["replay_data", "write_replay", "METHOD_STYLE", "DEFAULT_FPS", "DEFAULT_MESH_CELL"]
+
+DEFAULT_FPS = 30.0
+DEFAULT_MESH_CELL = 0.003  # m, vertex-clustering cell of the mesh decimation
+DEFAULT_MAX_FRAMES = 3000
+MAX_PLOT_POINTS = 4000
+#: colour, tint (how much of the run colour is mixed into the mesh colour) and opacity per method
+METHOD_STYLE = {
+    "baseline": {"color": "#d62728", "tint": 0.7, "opacity": 0.42},
+    "proposed": {"color": "#1f77b4", "tint": 0.5, "opacity": 1.0},
+    "nullspace_pair": {"color": "#2ca02c", "tint": 0.5, "opacity": 0.6},
+    "equality": {"color": "#9467bd", "tint": 0.5, "opacity": 0.6},
+}
+_EXTRA_COLORS = ["#ff7f0e", "#8c564b", "#e377c2", "#17becf"]
+_HERE = Path(__file__).resolve().parent
+
+
+def _b64f(a) -> str:
+    import base64
+
+    return base64.b64encode(np.ascontiguousarray(a, dtype="<f4").tobytes()).decode("ascii")
+
+
+@functools.lru_cache(maxsize=128)
+def _encoded_mesh(path: str, cell: float) -> Dict:
+    return encode_mesh(decimate(load_mesh(path), cell))
+
+
+def _quat_z_to(n: np.ndarray) -> List[float]:
+    """Quaternion (x, y, z, w) rotating +z onto the unit vector n."""
+    z = np.array([0.0, 0.0, 1.0])
+    c = float(np.dot(z, n))
+    if c < -1 + 1e-9:
+        return [1.0, 0.0, 0.0, 0.0]
+    axis = np.cross(z, n)
+    q = np.array([axis[0], axis[1], axis[2], 1.0 + c])
+    return (q / np.linalg.norm(q)).tolist()
+
+
+def _thin(t: np.ndarray, y: np.ndarray, n: int = MAX_PLOT_POINTS):
+    if t.size <= n:
+        return t, y
+    idx = np.unique(np.linspace(0, t.size - 1, n).round().astype(int))
+    return t[idx], y[idx]
+
+
+def _styles(runs: Sequence[RunData]) -> List[Dict]:
+    out, extra = [], iter(_EXTRA_COLORS * 4)
+    seen = set()
+    for i, r in enumerate(runs):
+        st = dict(METHOD_STYLE.get(r.method, {"color": next(extra), "tint": 0.5, "opacity": 1.0 if i == 0 else 0.5}))
+        if st["color"] in seen:  # two runs of the same method (e.g. two simulators): keep them apart
+            st = {"color": next(extra), "tint": 0.6, "opacity": 0.5}
+        seen.add(st["color"])
+        out.append(st)
+    return out
+
+
+def _primitives(run: RunData, first_positions: Dict[str, np.ndarray]) -> List[Dict]:
+    """World shapes of a run's barriers: a wall (half-space on a task position) as a square of the
+    plane nᵀp = d centred at the constrained point's start projected onto it; a sphere obstacle as a
+    sphere. Barriers on other blocks (orientation) have no place in the world and are not drawn."""
+    sc = run.scenario
+    traj = sc.trajectory(run.trajectory)
+    out = []
+    for b in sc.barriers_for(traj):
+        if b.block != "position":
+            continue
+        if b.type == "halfspace":
+            n = np.asarray(b.normal, float)
+            nn = float(np.linalg.norm(n))
+            n, d = n / nn, float(b.d) / nn
+            p0 = first_positions.get(b.task, np.zeros(3))
+            c = p0 - (float(n @ p0) - d) * n
+            out.append({"kind": "plane", "name": b.name or "wall", "task": b.task, "size": 0.5,
+                        "pose": c.round(6).tolist() + _quat_z_to(n), "normal": n.tolist(), "d": d,
+                        "color": "#ff8c1a", "opacity": 0.28})
+        elif b.type == "sphere":
+            out.append({"kind": "sphere", "name": b.name or "sphere", "task": b.task, "radius": float(b.radius),
+                        "pose": [float(v) for v in b.center] + [0.0, 0.0, 0.0, 1.0], "color": "#ff8c1a", "opacity": 0.3})
+    return out
+
+
+def _metrics(run: RunData) -> Dict[str, float]:
+    names = run.barrier_names
+    out = {"tracking_rms": float(np.sqrt(np.mean(run.columns["err_ee"] ** 2))) if "err_ee" in run.columns else math.nan}
+    if names:
+        H = np.column_stack([run.h(n) for n in names])
+        if np.isfinite(H).any():
+            out["min_h"] = float(np.nanmin(H))
+            out["violation_rate"] = float(np.mean(np.any(H < 0, axis=1)))
+    return {k: v for k, v in out.items() if math.isfinite(v)}
+
+
+def replay_data(runs: Sequence[RunData], *, fps: float = DEFAULT_FPS, mesh_cell: float = DEFAULT_MESH_CELL,
+                max_frames: int = DEFAULT_MAX_FRAMES) -> Dict:
+    """The JSON the page reads (see viewer.js): meshes, robots, per-run poses, trails, targets,
+    primitives, plot series and frame times."""
+    from rangeguard.scenarios import position_target
+
+    if not runs:
+        raise ValueError("a replay needs at least one run")
+    if not (fps > 0 and math.isfinite(fps)):
+        raise ValueError(f"fps must be a finite number > 0, got {fps}")
+    t_end = max(float(r.t[-1]) for r in runs)
+    step = max(1.0 / fps, t_end / max(max_frames - 1, 1))
+    frame_times = np.arange(0.0, t_end + 1e-9, step) if t_end > 0 else np.zeros(1)
+    meshes: List[Dict] = []
+    mesh_ids: Dict[str, int] = {}
+    robots: List[Dict] = []
+    robot_ids: Dict[tuple, int] = {}
+    kin: Dict[int, Kinematics] = {}
+    out_runs, primitives, prim_keys = [], [], set()
+    lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
+    styles = _styles(runs)
+    for r, st in zip(runs, styles):
+        sc = r.scenario
+        key = (sc.robot["urdf"], tuple(sc.robot.get("joints") or ()), json.dumps(sc.robot.get("fixed_joint_positions"), sort_keys=True))
+        if key not in robot_ids:
+            from rangeguard.robot import resolve_urdf_path
+
+            visuals = urdf_visuals(resolve_urdf_path(sc.robot["urdf"]))
+            links: List[Dict] = []
+            names: List[str] = []
+            for v in visuals:
+                if v.link not in names:
+                    names.append(v.link)
+                    links.append({"name": v.link, "visuals": []})
+                entry = {"origin": v.origin.round(7).tolist(), "scale": list(v.scale)}
+                if v.color is not None:
+                    entry["color"] = "#%02x%02x%02x" % tuple(int(round(255 * max(0.0, min(1.0, c)))) for c in v.color[:3])
+                if v.kind == "mesh":
+                    if v.mesh_path not in mesh_ids:
+                        mesh_ids[v.mesh_path] = len(meshes)
+                        meshes.append(_encoded_mesh(v.mesh_path, float(mesh_cell)))
+                    entry["mesh"] = mesh_ids[v.mesh_path]
+                elif v.kind == "box":
+                    entry.update(kind="box", size=list(v.size))
+                elif v.kind == "cylinder":
+                    entry.update(kind="cylinder", radius=v.size[0], length=v.size[1])
+                elif v.kind == "sphere":
+                    entry.update(kind="sphere", radius=v.size[0])
+                links[names.index(v.link)]["visuals"].append(entry)
+            robot_ids[key] = len(robots)
+            robots.append({"urdf": sc.robot["urdf"], "links": links})
+            kin[robot_ids[key]] = Kinematics(sc, names)
+        rid = robot_ids[key]
+        idx = np.clip(np.searchsorted(r.t, frame_times - 1e-9), 0, len(r.t) - 1)
+        frames = [t["frame"] for t in sc.tasks]
+        P, X = kin[rid].poses(r.q[idx], frames)
+        lo, hi = np.minimum(lo, P[:, :, :3].reshape(-1, 3).min(axis=0)), np.maximum(hi, P[:, :, :3].reshape(-1, 3).max(axis=0))
+        task_names = [t.get("name", t["frame"]) for t in sc.tasks]
+        first = {nm: X[0, j] for j, nm in enumerate(task_names)}
+        trails = [{"name": nm, "frame": fr, "points": _b64f(X[:, j])} for j, (nm, fr) in enumerate(zip(task_names, frames))]
+        traj = sc.trajectory(r.trajectory)
+        targets = []
+        for nm in task_names:
+            spec = traj.targets.get(nm, {}).get("position")
+            if spec is None:
+                continue
+            pts = np.array([position_target(spec, float(t))[0] for t in r.t[idx]])
+            if spec.get("type") == "constant" and nm != task_names[0]:
+                pass  # a held point (S3's elbow) is still drawn, as a marker without a path
+            targets.append({"name": nm, "points": _b64f(pts)})
+        for p in _primitives(r, first):
+            k = json.dumps({a: p[a] for a in p if a not in ("task",)}, sort_keys=True)
+            if k not in prim_keys:
+                prim_keys.add(k)
+                primitives.append(p)
+                c = np.asarray(p["pose"][:3])
+                ext = 0.5 * p.get("size", 2 * p.get("radius", 0.0))
+                lo, hi = np.minimum(lo, c - ext), np.maximum(hi, c + ext)
+        out_runs.append({"label": r.label, "method": r.method, "simulator": r.simulator, "scenario": sc.name,
+                         "trajectory": r.trajectory, "log": r.path.name, "robot": rid, "poses": _b64f(P), **st,
+                         "trails": trails, "targets": targets, "link_primitives": [], "metrics": _metrics(r)})
+    plots = []
+    hs = []
+    for r, st in zip(runs, styles):
+        for j, nm in enumerate(r.barrier_names):
+            t, y = _thin(r.t, r.h(nm))
+            hs.append({"label": f"{r.method}: h {nm}", "color": st["color"], "dash": j % 2 == 1, "t": _b64f(t), "y": _b64f(y)})
+    if hs:
+        plots.append({"title": "barrier h(t) (m); h < 0 is a violation", "zero": True, "series": hs})
+    es = []
+    for r, st in zip(runs, styles):
+        if "err_ee" in r.columns:
+            t, y = _thin(r.t, r.columns["err_ee"])
+            es.append({"label": f"{r.method}: ‖e_ee‖", "color": st["color"], "dash": False, "t": _b64f(t), "y": _b64f(y)})
+    if es:
+        plots.append({"title": "end-effector tracking error ‖e_ee‖ (m and rad combined)", "zero": False, "series": es})
+    return {
+        "format": 1,
+        "frame_times": frame_times.round(6).tolist(),
+        "frame_step_s": step,
+        "meshes": meshes,
+        "robots": robots,
+        "runs": out_runs,
+        "primitives": primitives,
+        "plots": plots,
+        "bounds": [lo.tolist(), hi.tolist()],
+        "camera_dir": [0.9, -1.6, 0.7],
+    }
+
+
+def _legend(data: Dict) -> str:
+    parts = []
+    for i, r in enumerate(data["runs"]):
+        m = r["metrics"]
+        bits = [f"tracking RMS {m['tracking_rms']:.4f}"] if "tracking_rms" in m else []
+        if "min_h" in m:
+            bits.append(f"min h {m['min_h']:+.2e} m")
+            bits.append(f"h&lt;0 on {100 * m['violation_rate']:.1f}% of steps")
+        look = "translucent" if r["opacity"] < 1 else "solid"
+        parts.append(f'<label><input type="checkbox" data-run="{i}" checked><span class="swatch" style="background:{r["color"]}"></span>'
+                     f'<b>{html.escape(r["method"])}</b> ({look}; {html.escape(r["simulator"])}, {html.escape(r["log"])}): '
+                     f'{", ".join(bits)}</label>')
+    return " ".join(parts)
+
+
+def write_replay(runs: Sequence[RunData], path, *, title: Optional[str] = None, fps: float = DEFAULT_FPS,
+                 mesh_cell: float = DEFAULT_MESH_CELL, max_frames: int = DEFAULT_MAX_FRAMES) -> Path:
+    """Write the replay of one or more runs (drawn together) to ``path`` (an .html file); returns it."""
+    import rangeguard
+
+    data = replay_data(runs, fps=fps, mesh_cell=mesh_cell, max_frames=max_frames)
+    first = runs[0]
+    if title is None:
+        same = len({(r.scenario.name, r.trajectory) for r in runs}) == 1
+        title = (f"{first.scenario.name} / {first.trajectory}: " if same else "") + " vs ".join(
+            r.method if same else r.label for r in runs)
+    nf = len(data["frame_times"])
+    prim = ", ".join(f"{p['kind']} {p['name']} ({p['task']})" for p in data["primitives"]) or "none"
+    note = (f"{nf} frames, one per {data['frame_step_s'] * 1000:.0f} ms of run time (logs: every control step; "
+            f"plots: every logged step). Orange: barrier geometry ({html.escape(prim)}). Green: targets. "
+            "Lines: end-effector and task-point trails. Drag to orbit, scroll to zoom, space = play/pause, "
+            "←/→ = step, click a plot to jump; #t=SECONDS in the address opens at that time.")
+    text = (_HERE / "template.html").read_text(encoding="utf-8")
+    three = (_HERE / "vendor" / "three-subset.min.js").read_text(encoding="utf-8")
+    viewer = (_HERE / "viewer.js").read_text(encoding="utf-8")
+    blob = json.dumps(data, separators=(",", ":"), allow_nan=False).replace("</", "<\\/")
+    for k, v in (("__TITLE__", html.escape(title)), ("__VERSION__", html.escape(rangeguard.__version__)),
+                 ("__LEGEND__", _legend(data)), ("__NOTE__", note)):
+        text = text.replace(k, v)
+    # the big parts last, so nothing inside them is taken for a placeholder
+    head, rest = text.split("__DATA__")
+    rest_a, rest_b = rest.split("__THREE__")
+    rest_b1, rest_b2 = rest_b.split("__VIEWER__")
+    out = Path(path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(head + blob + rest_a + three.replace("</script", "<\\/script") + rest_b1
+                   + viewer.replace("</script", "<\\/script") + rest_b2, encoding="utf-8")
+    return out

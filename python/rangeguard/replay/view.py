@@ -1,0 +1,88 @@
+"""``rangeguard view RUN [RUN2 ...]``: the 3-D replay of saved runs as one HTML file (and optionally
+a Rerun recording). Wire-up for the CLI: ``add_view_arguments(parser)`` and ``run_view(args) -> int``."""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+from rangeguard.replay.page import DEFAULT_FPS, DEFAULT_MESH_CELL
+
+__all__ = ["add_view_arguments", "run_view", "default_output"]
+
+
+def _positive(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not (v > 0 and v < float("inf")):
+        raise argparse.ArgumentTypeError(f"expected a finite number > 0, got {text!r}")
+    return v
+
+
+def _nonnegative(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not (v >= 0 and v < float("inf")):
+        raise argparse.ArgumentTypeError(f"expected a finite number >= 0, got {text!r}")
+    return v
+
+
+def add_view_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
+    parser.description = (
+        "Write a 3-D replay of saved runs: one self-contained HTML file (opens offline from disk, no server) "
+        "with the arm of every run drawn together (baseline translucent red, proposed solid blue), the barrier "
+        "geometry, targets and trails, a time slider with play/pause, and h(t) and tracking-error plots whose "
+        "cursor follows the slider. RUN is a per-step log written by `rangeguard reproduce` "
+        "(<out>/runs/<simulator>/<scenario>_<trajectory>_<method>.csv); give two to compare them.")
+    parser.add_argument("runs", nargs="+", metavar="RUN", help="per-step CSV log(s) of rangeguard reproduce")
+    parser.add_argument("-o", "--output", default=None,
+                        help="HTML file to write (default: next to the first log, <scenario>_<trajectory>[_<method>].html)")
+    parser.add_argument("--scenario", default=None,
+                        help="scenario name or JSON file of the runs (default: <out>/config.json of the reproduce run, "
+                             "else the scenario named in the log's file name)")
+    parser.add_argument("--fps", type=_positive, default=DEFAULT_FPS,
+                        help=f"frames per second of run time in the page (default {DEFAULT_FPS:g}; logs are at 1/dt)")
+    parser.add_argument("--mesh-cell", type=_nonnegative, default=DEFAULT_MESH_CELL,
+                        help=f"mesh decimation cell in m (default {DEFAULT_MESH_CELL:g}; 0 keeps the full meshes)")
+    parser.add_argument("--rrd", default=None, help="also write a Rerun recording to this .rrd file "
+                                                    "(needs pip install 'rangeguard[rerun]')")
+    parser.add_argument("--quiet", action="store_true", help="print nothing on success")
+    return parser
+
+
+def default_output(runs) -> Path:
+    first = runs[0]
+    same = len({(r.scenario.name, r.trajectory) for r in runs}) == 1
+    if same and len(runs) > 1:
+        name = f"{first.scenario.name}_{first.trajectory}.html"
+    else:
+        name = "_vs_".join(r.path.stem for r in runs) + ".html"
+    return first.path.parent / name
+
+
+def run_view(args: argparse.Namespace) -> int:
+    from rangeguard.replay import load_run, write_replay
+
+    t0 = time.perf_counter()
+    paths = [Path(p) for p in args.runs]
+    if len(set(p.resolve() for p in paths)) != len(paths):
+        raise ValueError("the same run log is given twice")
+    runs = [load_run(p, scenario=args.scenario) for p in paths]
+    out = Path(args.output) if args.output else default_output(runs)
+    if out.suffix.lower() not in (".html", ".htm"):
+        raise ValueError(f"--output {out}: the replay is an HTML file; give a name ending in .html")
+    write_replay(runs, out, fps=args.fps, mesh_cell=args.mesh_cell)
+    if not args.quiet:
+        print(f"wrote {out} ({out.stat().st_size / 1e6:.1f} MB, {time.perf_counter() - t0:.1f} s); open it in a browser")
+    if args.rrd:
+        from rangeguard.replay import write_rerun
+
+        rrd = write_rerun(runs, args.rrd, mesh_cell=args.mesh_cell)
+        if not args.quiet:
+            print(f"wrote {rrd} ({Path(rrd).stat().st_size / 1e6:.1f} MB); open it with `rerun {rrd}`")
+    return 0
