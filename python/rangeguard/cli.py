@@ -144,6 +144,12 @@ def build_parser() -> argparse.ArgumentParser:
                         description=bench.__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     bench.add_bench_arguments(p5)
     p5.set_defaults(func=bench.run_bench)
+
+    from rangeguard.replay import view
+
+    p6 = sub.add_parser("view", help="3-D replay of saved runs (baseline beside proposed) as one offline HTML file")
+    view.add_view_arguments(p6)
+    p6.set_defaults(func=view.run_view)
     return parser
 
 

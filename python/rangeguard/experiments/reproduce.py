@@ -13,6 +13,8 @@ Writes to the output folder (default ``results/``):
 * ``example1.json``, ``example2.json``, ``example2.png``;
 * ``table2.md`` / ``table2.csv`` / ``table2.png`` (rangeguard.experiments.stress) and
   ``bench.md`` / ``bench.json`` (rangeguard.experiments.bench);
+* ``replays/<simulator>/<scenario>_<trajectory>.html``: 3-D replays, every method of a trajectory
+  together, for the first simulator (rangeguard.replay; ``--no-replays`` skips them);
 * ``config.json`` (arguments and the scenario files used) and ``report.md``.
 
 Wire-up for the CLI: ``add_reproduce_arguments(parser)`` and ``run_reproduce(args) -> int``.
@@ -52,7 +54,7 @@ DEFAULT_SCENARIOS = ["S1", "S2", "S3"]
 #: every top-level name a reproduce run can write (used to tidy folders written before manifests existed)
 OUTPUT_NAMES = ["table3.md", "table3.csv", "table3_all_simulators.csv", "runs.csv", "runs", "config.json", "report.md",
                 "example1.json", "example2.json", "example2.png", "table2.md", "table2.csv", "table2.json",
-                "table2_config.json", "table2.png", "bench.md", "bench.json",
+                "table2_config.json", "table2.png", "bench.md", "bench.json", "replays",
                 *[f"{b}{sfx}" for b in ("fig5_S1", "fig6_S2", "fig7_S3") for sfx in
                   (".png", "_barrier_symlog.png", "_kinematic.png", "_kinematic_barrier_symlog.png")]]
 DEFAULT_METHODS = ["baseline", "proposed"]
@@ -96,6 +98,9 @@ def add_reproduce_arguments(parser: argparse.ArgumentParser) -> argparse.Argumen
     parser.add_argument("--quick-measurements", action="store_true",
                         help="Table II on every 4th sample and a shortened benchmark (see table2/bench --quick)")
     parser.add_argument("--no-figures", action="store_true", help="do not draw the PNG figures")
+    parser.add_argument("--no-replays", action="store_true",
+                        help="do not write the 3-D replays (replays/<simulator>/<scenario>_<trajectory>.html, one per "
+                             "scenario trajectory of the first simulator; see rangeguard view)")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     return parser
 
@@ -355,7 +360,8 @@ def _measurements_md(measurements: Dict) -> List[str]:
 
 
 def write_report(out: Path, table: List[Dict], rows: List[Dict], claims: Dict[str, List[Dict]], figures: List[str],
-                 examples: Dict, scenarios, args, elapsed_s: float, measurements: Optional[Dict] = None) -> None:
+                 examples: Dict, scenarios, args, elapsed_s: float, measurements: Optional[Dict] = None,
+                 replays: Sequence[str] = ()) -> None:
     lines = ["# rangeguard reproduce — report", ""]
     lines.append(f"Command: `{_command_line(args)}`")
     lines.append(f"Run time {elapsed_s:.1f} s on {platform.machine()} / Python {platform.python_version()}; "
@@ -409,6 +415,15 @@ def write_report(out: Path, table: List[Dict], rows: List[Dict], claims: Dict[st
         lines.append(_claims_md(cl))
     if measurements:
         lines.extend(_measurements_md(measurements))
+    if replays:
+        lines.append("## 3-D replays")
+        lines.append("")
+        lines.append("One self-contained HTML file per scenario trajectory (opens offline in a browser): the arm of "
+                     "every method together (baseline translucent red, proposed solid blue), the walls, targets and "
+                     "trails, a time slider, and h(t) and tracking-error plots (docs/replay.md).")
+        lines.append("")
+        lines.append(" · ".join(f"[{Path(r).stem}]({r})" for r in replays))
+        lines.append("")
     lines.append("## Figures")
     lines.append("")
     for f in figures:
@@ -660,12 +675,18 @@ def _run_into(out: Path, final: Path, args, scenarios, jobs, robots, sims, t_sta
         if examples.get("example2"):
             figures.append("example2.png")
 
+    replays = []
+    if not args.no_replays:
+        from rangeguard.replay.batch import write_reproduce_replays
+
+        replays = write_reproduce_replays(out, logs, scenarios, sims[0])
+
     claims = {sim: check_claims(table, rows, sim) for sim in sims}
     cfg = {"args": {k: v for k, v in vars(args).items() if k != "func"},
            "scenarios": {s.name: s.raw for s in scenarios}, "violation_tol": VIOLATION_TOL}
     (out / "config.json").write_text(json.dumps(cfg, indent=1, default=str))
     elapsed = time.perf_counter() - t_start
-    write_report(out, table, rows, claims, figures, examples, scenarios, args, elapsed, measurements)
+    write_report(out, table, rows, claims, figures, examples, scenarios, args, elapsed, measurements, replays=replays)
 
     failed = sum(r["failures"] for r in rows)
     if not args.quiet:
