@@ -82,7 +82,7 @@ def example2_runs(
         x = np.array([radius + delta, 0.0])
         xs, hs, statuses, failed = [x.copy()], [], [], 0
         for _ in range(steps):
-            hs.append(float(np.sum(x**2) - radius**2))
+            hs.append(_h(x, radius))
             out = f.filter(J, x, u_nom_v)
             statuses.append(rg.status_to_string(out.status))
             if rg.is_success(out.status):
@@ -90,7 +90,7 @@ def example2_runs(
             else:  # a failed step certifies nothing; the robot is sent q̇ = 0
                 failed += 1
             xs.append(x.copy())
-        hs.append(float(np.sum(x**2) - radius**2))
+        hs.append(_h(x, radius))
         min_h = float(min(hs)) if all(math.isfinite(h) for h in hs) else float("nan")
         runs.append(
             {
@@ -106,6 +106,12 @@ def example2_runs(
         )
     return {"dt": dt, "bound": 1.0 / dt, "radius": radius, "delta": delta, "steps": steps,
             "u_nom": u_nom_v.tolist(), "runs": runs}
+
+
+def _h(x: np.ndarray, radius: float) -> float:
+    """h = ‖x‖² − r² of Example 2's obstacle (NaN/inf when it overflows, never an exception)."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        return float(np.dot(x, x) - np.float64(radius) * np.float64(radius))
 
 
 def save_example2_figure(result: dict, path) -> None:
