@@ -41,6 +41,12 @@ Orientation targets: ``{"type": "initial"}`` (hold the orientation at q0) or
 
 The nominal task velocity per task block is u_nom = ẋ_d + sat(K e), with e the task
 error (``Task.error``) and sat scaling the vector down to the block's saturation norm.
+
+Every field is validated by :meth:`Scenario.from_dict` when the file is loaded (types, finite
+numbers, dt > 0, duration >= dt, period > 0, gains >= 0, saturation > 0, normal/center sizes equal
+to the block they act on, names matching :data:`NAME_PATTERN`, unique trajectory and barrier
+names, at least one trajectory, an existing URDF); a :class:`ScenarioError` (a ValueError) names
+the file, the field and what is allowed. The rules: docs/scenario_format.md.
 """
 
 from __future__ import annotations
