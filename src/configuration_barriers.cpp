@@ -1,5 +1,7 @@
 #include "rangeguard/configuration_barriers.hpp"
 
+#include <Eigen/LU>  // determinant
+
 #include <cmath>
 #include <stdexcept>
 #include <string>

@@ -1,5 +1,7 @@
 #include "rangeguard/robot/tasks.hpp"
 
+#include <Eigen/LU>  // determinant
+
 #include <cmath>
 #include <set>
 #include <stdexcept>

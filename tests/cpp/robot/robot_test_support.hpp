@@ -1,0 +1,98 @@
+#pragma once
+// Shared helpers of the robot-layer tests: a small URDF with every joint kind, the pybullet_data
+// arms (path from RANGEGUARD_PYBULLET_DATA, set by cmake/robot.cmake), random configurations and
+// central differences.
+#include <gtest/gtest.h>
+
+#include <Eigen/Core>
+#include <cstdlib>
+#include <functional>
+#include <random>
+#include <stdexcept>
+#include <string>
+
+#include "rangeguard/robot/robot_model.hpp"
+#include "rangeguard/se3.hpp"
+#include "test_support.hpp"
+
+namespace rangeguard_test {
+
+/// A 4-link arm with a revolute (z), a revolute (y), a prismatic (x), a continuous joint (z, not
+/// controllable: nq = 2), a fixed tool frame and a revolute "finger" on a side branch.
+inline const char* kToyUrdf = R"(<?xml version="1.0"?>
+<robot name="toy">
+  <link name="base"/>
+  <link name="l1"/> <link name="l2"/> <link name="l3"/> <link name="l4"/> <link name="tool"/> <link name="finger"/>
+  <joint name="j1" type="revolute"><parent link="base"/><child link="l1"/>
+    <origin xyz="0 0 0.3" rpy="0 0 0"/><axis xyz="0 0 1"/><limit lower="-2.5" upper="2.5" velocity="1.5" effort="10"/></joint>
+  <joint name="j2" type="revolute"><parent link="l1"/><child link="l2"/>
+    <origin xyz="0 0.05 0.2" rpy="0.3 0 0"/><axis xyz="0 1 0"/><limit lower="-1.5" upper="1.7" velocity="2.0" effort="10"/></joint>
+  <joint name="j3" type="prismatic"><parent link="l2"/><child link="l3"/>
+    <origin xyz="0.25 0 0" rpy="0 0.2 0.1"/><axis xyz="1 0 0"/><limit lower="0.0" upper="0.3" velocity="0.5" effort="10"/></joint>
+  <joint name="j4" type="continuous"><parent link="l3"/><child link="l4"/>
+    <origin xyz="0.1 0 0" rpy="0 0 0"/><axis xyz="0 0 1"/></joint>
+  <joint name="tool_joint" type="fixed"><parent link="l4"/><child link="tool"/>
+    <origin xyz="0.05 0.02 0.1" rpy="0.1 -0.2 0.3"/></joint>
+  <joint name="finger_joint" type="revolute"><parent link="l2"/><child link="finger"/>
+    <origin xyz="0.1 0 0.05" rpy="0 0 0"/><axis xyz="1 0 0"/><limit lower="-0.5" upper="0.5" velocity="1.0" effort="1"/></joint>
+</robot>
+)";
+
+/// pybullet_data directory: RANGEGUARD_PYBULLET_DATA from the environment, else the one found at
+/// configuration (cmake/robot.cmake). A missing directory fails the loading tests.
+inline std::string pybullet_data() {
+  const char* p = std::getenv("RANGEGUARD_PYBULLET_DATA");
+  return p && *p ? p : RANGEGUARD_PYBULLET_DATA_DEFAULT;
+}
+
+inline rangeguard::robot::RobotModelSettings panda_settings() {
+  rangeguard::robot::RobotModelSettings s;
+  for (int i = 1; i <= 7; ++i) s.joints.push_back("panda_joint" + std::to_string(i));
+  s.fixed_joint_positions = {{"panda_finger_joint1", 0.02}, {"panda_finger_joint2", 0.02}};
+  return s;
+}
+
+inline rangeguard::robot::RobotModel load_panda(rangeguard::robot::RobotModelSettings s = panda_settings()) {
+  return rangeguard::robot::RobotModel::from_urdf_file(pybullet_data() + "/franka_panda/panda.urdf", s);
+}
+
+inline rangeguard::robot::RobotModel load_iiwa(const rangeguard::robot::RobotModelSettings& s = {}) {
+  return rangeguard::robot::RobotModel::from_urdf_file(pybullet_data() + "/kuka_iiwa/model.urdf", s);
+}
+
+/// Random configuration inside the limits (10%..90% of each range).
+inline Eigen::VectorXd random_q(const rangeguard::robot::RobotModel& robot, std::mt19937_64& rng) {
+  std::uniform_real_distribution<double> u(0.1, 0.9);
+  Eigen::VectorXd q(robot.nq());
+  for (int i = 0; i < robot.nq(); ++i) {
+    const double lo = robot.lower_limits()(i), hi = robot.upper_limits()(i);
+    q(i) = lo + (hi - lo) * u(rng);
+  }
+  return q;
+}
+
+/// Central-difference Jacobian of f: R^n -> R^m at q.
+inline Eigen::MatrixXd numeric_jacobian(const std::function<Eigen::VectorXd(const Eigen::VectorXd&)>& f,
+                                        const Eigen::VectorXd& q, double eps = 1e-6) {
+  const Eigen::VectorXd f0 = f(q);
+  Eigen::MatrixXd J(f0.size(), q.size());
+  for (Eigen::Index i = 0; i < q.size(); ++i) {
+    Eigen::VectorXd qp = q, qm = q;
+    qp(i) += eps;
+    qm(i) -= eps;
+    J.col(i) = (f(qp) - f(qm)) / (2 * eps);
+  }
+  return J;
+}
+
+}  // namespace rangeguard_test
+
+#define EXPECT_INVALID_ARG_WITH(stmt, text)                                                    \
+  do {                                                                                         \
+    try {                                                                                      \
+      stmt;                                                                                    \
+      ADD_FAILURE() << "no std::invalid_argument from " #stmt;                                 \
+    } catch (const std::invalid_argument& e) {                                                 \
+      EXPECT_NE(std::string(e.what()).find(text), std::string::npos) << "message: " << e.what(); \
+    }                                                                                          \
+  } while (0)
