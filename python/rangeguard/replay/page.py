@@ -32,7 +32,7 @@ MAX_PLOT_POINTS = 4000
 #: colour, tint (how much of the run colour is mixed into the mesh colour) and opacity per method
 METHOD_STYLE = {
     "baseline": {"color": "#d62728", "tint": 0.7, "opacity": 0.42},
-    "proposed": {"color": "#1f77b4", "tint": 0.5, "opacity": 1.0},
+    "proposed": {"color": "#1f77b4", "tint": 0.6, "opacity": 1.0},
     "nullspace_pair": {"color": "#2ca02c", "tint": 0.5, "opacity": 0.6},
     "equality": {"color": "#9467bd", "tint": 0.5, "opacity": 0.6},
 }
@@ -130,6 +130,8 @@ def replay_data(runs: Sequence[RunData], *, fps: float = DEFAULT_FPS, mesh_cell:
     t_end = max(float(r.t[-1]) for r in runs)
     step = max(1.0 / fps, t_end / max(max_frames - 1, 1))
     frame_times = np.arange(0.0, t_end + 1e-9, step) if t_end > 0 else np.zeros(1)
+    if frame_times[-1] < t_end - 1e-9:  # the last logged step is always shown
+        frame_times = np.append(frame_times, t_end)
     meshes: List[Dict] = []
     mesh_ids: Dict[str, int] = {}
     robots: List[Dict] = []

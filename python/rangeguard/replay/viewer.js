@@ -210,7 +210,7 @@
   function Plot(el, spec) {
     var canvas = document.createElement("canvas");
     el.appendChild(canvas);
-    var ctx = canvas.getContext("2d");
+    var ctx = canvas.getContext("2d", { willReadFrequently: true });
     var series = spec.series.map(function (s) { return { spec: s, t: f32(s.t), y: f32(s.y) }; });
     var ymin = Infinity, ymax = -Infinity, tmax = 0;
     series.forEach(function (s) {
