@@ -377,3 +377,17 @@ def test_ctrl_c_exits_130_and_leaves_old_results_untouched(tmp_path):
     res = run_cli("reproduce", "--scenarios", "S2", *QUICK, "--out", out, cwd=tmp_path)
     assert res.returncode == 0, res.stderr
     assert not (out / "incomplete-run").exists() and not (out / "INCOMPLETE").exists()
+
+
+def test_second_run_into_a_folder_being_written_is_refused(tmp_path):
+    out = tmp_path / "results"
+    staging = out / "incomplete-run"
+    staging.mkdir(parents=True)
+    (staging / "INCOMPLETE").write_text(json.dumps({"state": "running", "pid": os.getpid()}))  # a live process
+    res = run_cli("reproduce", "--scenarios", "S2", *QUICK, "--out", out, cwd=tmp_path)
+    assert_one_line_error(res, "rangeguard reproduce: error:", "another run", str(os.getpid()))
+    assert json.loads((staging / "INCOMPLETE").read_text())["pid"] == os.getpid()  # left alone
+    (staging / "INCOMPLETE").write_text(json.dumps({"state": "running", "pid": 2**22 + 12345}))  # no such process
+    res = run_cli("reproduce", "--scenarios", "S2", *QUICK, "--out", out, cwd=tmp_path)
+    assert res.returncode == 0, res.stderr
+    assert not staging.exists() and (out / "report.md").is_file()

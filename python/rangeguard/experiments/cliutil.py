@@ -174,8 +174,8 @@ class StagedOutput:
         if self.staging.exists():
             pid = self._marker_pid()
             if pid is not None and _pid_alive(pid):
-                raise OutputError(f"another run (pid {pid}) is writing into {self.staging}; wait for it or "
-                                  "choose another --out")
+                raise OutputError(f"another run (pid {pid}) is writing into {self.staging}; wait for it, choose "
+                                  "another --out, or delete that folder if no run is going on")
             _remove(self.staging)  # a previous run's leftovers: replaced by this run
         self.staging.mkdir()
         self._write_marker("running", "")
