@@ -218,3 +218,24 @@ def test_replay_in_headless_chromium(replay_file):
         assert px.std() > 15, f"t={t}: the 3-D view is nearly uniform (std {px.std():.1f})"
     change = np.mean(np.abs(shots[0.0] - shots[1.9]).sum(axis=2) > 30)
     assert change > 0.005, f"the pictures at t=0 and t=1.9 s differ in only {change:.2%} of the 3-D view"
+
+
+# ---------------------------------------------------------------------- Rerun (optional extra)
+def test_rerun_recording(s3_logs, tmp_path):
+    pytest.importorskip("rerun", reason="needs the optional rerun-sdk (pip install 'rangeguard[rerun]')")
+    import rerun.chunk
+
+    from rangeguard.replay import write_rerun
+
+    _, paths = s3_logs
+    rrd = write_rerun([load_run(p) for p in paths], tmp_path / "S3_T1.rrd", fps=10)
+    rows = {}
+    for chunk in rerun.chunk.RrdReader(rrd).stream():
+        rows[chunk.entity_path] = rows.get(chunk.entity_path, 0) + chunk.num_rows
+    for method in ("baseline", "proposed"):
+        assert rows[f"/world/{method}/panda_link4"] == int(np.floor((STEPS - 1) * 0.005 * 10)) + 2  # poses over time
+        assert rows[f"/world/{method}/panda_link4/visual0/part0"] == 1  # its mesh, static
+        assert rows[f"/plots/h/{method}/link4_wall"] >= STEPS  # h at every logged step
+        assert rows[f"/plots/err_ee/{method}"] >= STEPS
+        assert f"/world/{method}/target/ee" in rows and f"/world/{method}/trail/ee" in rows
+    assert "/world/barriers/link4_wall" in rows
