@@ -1,5 +1,6 @@
 #include "rangeguard/barriers.hpp"
 
+#include <climits>
 #include <cmath>
 #include <stdexcept>
 #include <string>
@@ -14,6 +15,12 @@ void require_block(const Eigen::VectorXd& v, int offset, const std::string& what
   if (v.size() < 1) throw std::invalid_argument(what + ": the position block must have dimension >= 1");
   if (!v.allFinite()) throw std::invalid_argument(what + ": entries must be finite");
   if (offset < 0) throw std::invalid_argument(what + ": offset = " + std::to_string(offset) + " must be >= 0");
+  // offset + size must fit an int (min_task_dim() returns it): compare without overflowing.
+  if (static_cast<long long>(offset) + static_cast<long long>(v.size()) > static_cast<long long>(INT_MAX))
+    throw std::invalid_argument(what + ": offset = " + std::to_string(offset) + " with a block of " +
+                                std::to_string(v.size()) + " entries exceeds the largest task dimension " +
+                                std::to_string(INT_MAX) + "; allowed: 0 <= offset <= " +
+                                std::to_string(static_cast<long long>(INT_MAX) - v.size()));
 }
 }  // namespace
 
@@ -27,8 +34,11 @@ SphereObstacle::SphereObstacle(Eigen::VectorXd center, double radius, double kap
     : Barrier(kappa, std::move(name)), center_(std::move(center)), radius_(radius), offset_(offset) {
   const std::string what = describe(this->name(), kind());
   require_block(center_, offset_, what + " center");
-  if (!(radius >= 0.0) || !std::isfinite(radius))
-    throw std::invalid_argument(what + ": radius = " + std::to_string(radius) + " is invalid; allowed: finite radius >= 0");
+  if (!(radius >= 0.0) || !std::isfinite(radius) || radius > kMaxSphereCoordinate)
+    throw std::invalid_argument(what + ": radius = " + std::to_string(radius) +
+                                " is invalid; allowed: 0 <= radius <= 1e150 (radius^2 must not overflow)");
+  if (center_.cwiseAbs().maxCoeff() > kMaxSphereCoordinate)
+    throw std::invalid_argument(what + ": center entries must be at most 1e150 in absolute value");
 }
 
 bool SphereObstacle::evaluate(const Eigen::Ref<const Eigen::VectorXd>& x, Eigen::Ref<Eigen::VectorXd> h,
@@ -45,11 +55,16 @@ HalfSpace::HalfSpace(Eigen::VectorXd normal, double d, double kappa, int offset,
     : Barrier(kappa, std::move(name)), normal_(std::move(normal)), d_(d), offset_(offset) {
   const std::string what = describe(this->name(), kind());
   require_block(normal_, offset_, what + " normal");
-  const double norm = normal_.norm();
-  if (!(norm > 1e-12)) throw std::invalid_argument(what + ": the normal must be nonzero");
+  // stableNorm: a plain norm() overflows for entries above ~1e154 (normal (1e200, 0) would become a
+  // zero row) and underflows below ~1e-162.
+  const double norm = normal_.stableNorm();
+  if (!(norm > 0.0) || !std::isfinite(norm)) throw std::invalid_argument(what + ": the normal must be nonzero");
   if (!std::isfinite(d)) throw std::invalid_argument(what + ": d must be finite");
   normal_ /= norm;
+  normal_ /= normal_.norm();  // one more pass: unit norm to rounding after a tiny or huge normal
   d_ = d / norm;
+  if (!std::isfinite(d_))
+    throw std::invalid_argument(what + ": d / |normal| overflows; scale the normal and d together");
 }
 
 bool HalfSpace::evaluate(const Eigen::Ref<const Eigen::VectorXd>& x, Eigen::Ref<Eigen::VectorXd> h,
@@ -69,15 +84,26 @@ GeneralInequality::GeneralInequality(ConstraintFunction c, int task_dim, double 
 
 bool GeneralInequality::evaluate(const Eigen::Ref<const Eigen::VectorXd>& x, Eigen::Ref<Eigen::VectorXd> h,
                                  Eigen::Ref<Eigen::MatrixXd> dh_dx) const noexcept {
+  return evaluate_checked(x, h, dh_dx) == InputError::None;
+}
+
+InputError GeneralInequality::evaluate_checked(const Eigen::Ref<const Eigen::VectorXd>& x,
+                                               Eigen::Ref<Eigen::VectorXd> h,
+                                               Eigen::Ref<Eigen::MatrixXd> dh_dx) const noexcept {
   dh_dx.row(0).setZero();
+  if (x.size() != task_dim_ || dh_dx.cols() != task_dim_) {  // the function writes a gradient of task_dim_
+    h(0) = std::nan("");
+    return InputError::StateSize;
+  }
   GradientRef grad(dh_dx.row(0).transpose());
   try {
     h(0) = c_(x, grad);
   } catch (...) {
     h(0) = std::nan("");
-    return false;
+    dh_dx.row(0).setZero();
+    return InputError::BarrierCallbackFailed;
   }
-  return std::isfinite(h(0)) && dh_dx.row(0).allFinite();
+  return std::isfinite(h(0)) && dh_dx.row(0).allFinite() ? InputError::None : InputError::BarrierNotFinite;
 }
 
 RelaxedEquality::RelaxedEquality(ConstraintFunction c, int task_dim, double epsilon, double kappa, std::string name)
@@ -91,21 +117,32 @@ RelaxedEquality::RelaxedEquality(ConstraintFunction c, int task_dim, double epsi
 
 bool RelaxedEquality::evaluate(const Eigen::Ref<const Eigen::VectorXd>& x, Eigen::Ref<Eigen::VectorXd> h,
                                Eigen::Ref<Eigen::MatrixXd> dh_dx) const noexcept {
-  dh_dx.row(0).setZero();
+  return evaluate_checked(x, h, dh_dx) == InputError::None;
+}
+
+InputError RelaxedEquality::evaluate_checked(const Eigen::Ref<const Eigen::VectorXd>& x,
+                                             Eigen::Ref<Eigen::VectorXd> h,
+                                             Eigen::Ref<Eigen::MatrixXd> dh_dx) const noexcept {
+  dh_dx.topRows(2).setZero();
+  if (x.size() != task_dim_ || dh_dx.cols() != task_dim_) {
+    h.head(2).setConstant(std::nan(""));
+    return InputError::StateSize;
+  }
   GradientRef grad(dh_dx.row(0).transpose());
   double c = 0.0;
   try {
     c = c_(x, grad);
   } catch (...) {
     h.head(2).setConstant(std::nan(""));
-    return false;
+    dh_dx.topRows(2).setZero();
+    return InputError::BarrierCallbackFailed;
   }
   // h+ = eps - c  (gradient -dc/dx),  h- = eps + c  (gradient +dc/dx)
   dh_dx.row(1) = dh_dx.row(0);
   dh_dx.row(0) = -dh_dx.row(1);
   h(0) = epsilon_ - c;
   h(1) = epsilon_ + c;
-  return std::isfinite(c) && dh_dx.topRows(2).allFinite();
+  return std::isfinite(c) && dh_dx.topRows(2).allFinite() ? InputError::None : InputError::BarrierNotFinite;
 }
 
 }  // namespace rangeguard

@@ -56,6 +56,9 @@ void FilterSettings::validate() const {
                                     std::to_string(joint_velocity_limit(i)) +
                                     " is invalid; allowed: > 0 (+inf = unlimited)");
   }
+  if (!(verification_tolerance > 0.0) || !std::isfinite(verification_tolerance))
+    throw std::invalid_argument("verification_tolerance = " + std::to_string(verification_tolerance) +
+                                " is invalid; allowed: a finite value > 0");
   if (!(dt >= 0.0) || !std::isfinite(dt))
     throw std::invalid_argument("dt = " + std::to_string(dt) + " is invalid; allowed: 0 (unknown) or a sample time > 0 s");
   rank.validate();
@@ -70,7 +73,11 @@ int validate_barriers(const FilterSettings& settings, const std::vector<BarrierP
     const BarrierPtr& b = barriers[i];
     if (!b) throw std::invalid_argument("barrier #" + std::to_string(i) + " is null");
     const std::string what = "barrier '" + b->name() + "' (" + b->kind() + ")";
-    if (b->min_task_dim() > settings.task_dim)
+    if (b->required_task_dim() > 0 && b->required_task_dim() != settings.task_dim)
+      throw std::invalid_argument(what + " was made with task_dim = " + std::to_string(b->required_task_dim()) +
+                                  " but the filter has task_dim = " + std::to_string(settings.task_dim) +
+                                  "; its constraint function's gradient must have exactly task_dim entries");
+    if (b->min_task_dim() > settings.task_dim || b->min_task_dim() < 1)
       throw std::invalid_argument(what + " needs a task of dimension >= " + std::to_string(b->min_task_dim()) +
                                   " but task_dim = " + std::to_string(settings.task_dim));
     if (settings.dt > 0.0 && !settings.allow_kappa_above_sample_bound) {
@@ -88,16 +95,25 @@ int validate_barriers(const FilterSettings& settings, const std::vector<BarrierP
   return rows;
 }
 
-bool evaluate_barriers(const std::vector<BarrierPtr>& barriers, const Eigen::Ref<const Eigen::VectorXd>& x,
-                       Eigen::Ref<Eigen::VectorXd> h, Eigen::Ref<Eigen::MatrixXd> G) noexcept {
-  bool ok = true;
+InputError evaluate_barriers(const std::vector<BarrierPtr>& barriers, const Eigen::Ref<const Eigen::VectorXd>& x,
+                             Eigen::Ref<Eigen::VectorXd> h, Eigen::Ref<Eigen::MatrixXd> G) noexcept {
+  InputError first = InputError::None;
   int row = 0;
   for (const BarrierPtr& b : barriers) {
     const int k = b->num_rows();
-    ok = b->evaluate(x, h.segment(row, k), G.middleRows(row, k)) && ok;
+    InputError e = b->evaluate_checked(x, h.segment(row, k), G.middleRows(row, k));
+    if (e == InputError::None) {
+      for (int i = row; i < row + k; ++i)
+        if (!(std::abs(h(i)) <= kMaxInputMagnitude) || !(std::abs(b->kappa() * h(i)) <= kMaxInputMagnitude) ||
+            !(G.row(i).cwiseAbs().maxCoeff() <= kMaxInputMagnitude))
+          e = InputError::BarrierMagnitude;
+    } else if (e == InputError::StateSize) {
+      e = InputError::BarrierNotFinite;  // cannot happen inside a filter: sizes are checked when it is built
+    }
+    if (first == InputError::None) first = e;
     row += k;
   }
-  return ok;
+  return first;
 }
 
 FilterOutput make_output(int m, int n, int barrier_rows, bool has_joint_limits) {
@@ -112,7 +128,19 @@ FilterOutput make_output(int m, int n, int barrier_rows, bool has_joint_limits) 
   return out;
 }
 
-void set_fallback(FilterOutput& out, Status status) noexcept {
+void set_scalar_failure(FilterOutput& out, Status status, InputError error) noexcept {
+  out.status = status;
+  out.input_error = error;
+  out.iterations = 0;
+  out.num_active = 0;
+  out.qp_cost = 0.0;
+  out.rank = -1;
+  out.sigma_min = 0.0;
+  out.decomposition_time_us = 0.0;
+  out.solve_time_us = 0.0;
+}
+
+void set_fallback(FilterOutput& out, Status status, InputError error) noexcept {
   out.u.setZero();
   out.qdot.setZero();
   out.u_exec.setZero();
@@ -122,6 +150,7 @@ void set_fallback(FilterOutput& out, Status status) noexcept {
   out.num_active = 0;
   out.qp_cost = 0.0;
   out.status = status;
+  out.input_error = status == Status::InvalidInput ? error : InputError::None;
 }
 
 bool output_matches(const FilterOutput& out, int m, int n, int barrier_rows, int limit_rows) noexcept {
@@ -145,11 +174,80 @@ void report_active(const QpResult& result, int barrier_rows, int limit_rows, Fil
   out.num_active = result.num_active;
 }
 
-bool inputs_valid(const FilterSettings& s, const Eigen::Ref<const Eigen::MatrixXd>& J,
-                  const Eigen::Ref<const Eigen::VectorXd>& x, const Eigen::Ref<const Eigen::VectorXd>& u_nom) noexcept {
-  return J.rows() == s.task_dim && J.cols() == s.joint_dim && x.size() == s.task_dim && u_nom.size() == s.task_dim &&
-         J.allFinite() && x.allFinite() && u_nom.allFinite();
+namespace {
+// 0 = finite and within kMaxInputMagnitude, 1 = not finite, 2 = too large.
+template <typename Derived>
+int magnitude_class(const Eigen::MatrixBase<Derived>& m) noexcept {
+  int result = 0;
+  for (Eigen::Index j = 0; j < m.cols(); ++j)
+    for (Eigen::Index i = 0; i < m.rows(); ++i) {
+      const double v = std::abs(m(i, j));
+      if (!(v <= kMaxInputMagnitude)) {
+        if (!(v < std::numeric_limits<double>::infinity())) return 1;  // +inf or NaN
+        result = 2;
+      }
+    }
+  return result;
 }
+}  // namespace
+
+InputError check_inputs(const FilterSettings& s, const Eigen::Ref<const Eigen::MatrixXd>& J,
+                        const Eigen::Ref<const Eigen::VectorXd>& x,
+                        const Eigen::Ref<const Eigen::VectorXd>& u_nom) noexcept {
+  if (J.rows() != s.task_dim || J.cols() != s.joint_dim) return InputError::JacobianShape;
+  if (x.size() != s.task_dim) return InputError::StateSize;
+  if (u_nom.size() != s.task_dim) return InputError::NominalSize;
+  switch (magnitude_class(J)) {
+    case 1: return InputError::JacobianNotFinite;
+    case 2: return InputError::JacobianMagnitude;
+    default: break;
+  }
+  switch (magnitude_class(x)) {
+    case 1: return InputError::StateNotFinite;
+    case 2: return InputError::StateMagnitude;
+    default: break;
+  }
+  switch (magnitude_class(u_nom)) {
+    case 1: return InputError::NominalNotFinite;
+    case 2: return InputError::NominalMagnitude;
+    default: break;
+  }
+  return InputError::None;
+}
+
+InputError check_joint_limit(const FilterSettings& s, const Eigen::Ref<const Eigen::VectorXd>& limit) noexcept {
+  if (s.joint_velocity_limit.size() == 0) return InputError::JointLimitsNotConfigured;
+  if (limit.size() != s.joint_dim) return InputError::JointLimitSize;
+  for (Eigen::Index i = 0; i < limit.size(); ++i)
+    if (!(limit(i) > 0.0)) return InputError::JointLimitInvalid;
+  return InputError::None;
+}
+
+bool verify_step(const FilterSettings& s, const std::vector<BarrierPtr>& barriers,
+                 const Eigen::Ref<const Eigen::VectorXd>& h, const Eigen::Ref<const Eigen::MatrixXd>& G,
+                 const Eigen::Ref<const Eigen::MatrixXd>& barrier_rows,
+                 const Eigen::Ref<const Eigen::VectorXd>& u_barrier, const FilterOutput& out) noexcept {
+  const double tau = s.verification_tolerance;
+  if (magnitude_class(out.u) == 1 || magnitude_class(out.qdot) == 1 || magnitude_class(out.u_exec) == 1 ||
+      magnitude_class(out.hdot) == 1)
+    return false;
+  const auto& lim = s.joint_velocity_limit;
+  for (Eigen::Index i = 0; i < lim.size(); ++i)
+    if (std::isfinite(lim(i)) && !(std::abs(out.qdot(i)) <= lim(i) + tau * std::max(1.0, lim(i)))) return false;
+  const double row_tol = std::max(tau, 10.0 * s.qp.feasibility_tolerance);
+  int i = 0;
+  for (const BarrierPtr& b : barriers)
+    for (int k = 0; k < b->num_rows(); ++k, ++i) {
+      const double kh = b->kappa() * h(i);
+      double gu = 0.0;  // ∂h_i/∂x · u, explicit loop (no temporaries)
+      for (Eigen::Index j = 0; j < G.cols(); ++j) gu += G(i, j) * u_barrier(j);
+      const double violation = -gu - kh;
+      const double allowed = tau * (1.0 + std::abs(kh)) + row_tol * barrier_rows.row(i).norm();
+      if (!(violation <= allowed)) return false;
+    }
+  return true;
+}
+
 
 double weighted_cost(const Eigen::MatrixXd& weight, const Eigen::Ref<const Eigen::VectorXd>& u,
                      const Eigen::Ref<const Eigen::VectorXd>& u_nom, Eigen::Ref<Eigen::VectorXd> work) noexcept {

@@ -11,15 +11,22 @@ namespace rangeguard::detail {
 /// Validates the barriers against the settings (size, Δt bound); returns the total row count.
 int validate_barriers(const FilterSettings& settings, const std::vector<BarrierPtr>& barriers);
 
-/// Evaluates every barrier at x into h (rows) and G = ∂h/∂x (rows x m). False if any value is not finite.
-bool evaluate_barriers(const std::vector<BarrierPtr>& barriers, const Eigen::Ref<const Eigen::VectorXd>& x,
-                       Eigen::Ref<Eigen::VectorXd> h, Eigen::Ref<Eigen::MatrixXd> G) noexcept;
+/// Evaluates every barrier at x into h (rows) and G = ∂h/∂x (rows x m). Returns the first failure:
+/// BarrierCallbackFailed, BarrierNotFinite, or BarrierMagnitude (|h|, |κh| or a gradient entry above
+/// kMaxInputMagnitude); None if all rows are usable. Every barrier is evaluated; rows of a barrier
+/// that failed hold NaN in h.
+InputError evaluate_barriers(const std::vector<BarrierPtr>& barriers, const Eigen::Ref<const Eigen::VectorXd>& x,
+                             Eigen::Ref<Eigen::VectorXd> h, Eigen::Ref<Eigen::MatrixXd> G) noexcept;
 
 /// Sizes every field of an output for m, n and the given barrier rows.
 FilterOutput make_output(int m, int n, int barrier_rows, bool has_joint_limits);
 
-/// Writes the safe fallback (u = qdot = u_exec = 0, hdot = 0, no active rows) and the status.
-void set_fallback(FilterOutput& out, Status status) noexcept;
+/// Writes the safe fallback (u = qdot = u_exec = 0, hdot = 0, no active rows), the status and the
+/// input error (None unless status is InvalidInput).
+void set_fallback(FilterOutput& out, Status status, InputError error = InputError::None) noexcept;
+
+/// Scalars of an output that could not be written beyond them (mis-sized, or Busy).
+void set_scalar_failure(FilterOutput& out, Status status, InputError error) noexcept;
 
 /// True if every field of out has the sizes make_output gives for (m, n, barrier rows, limits).
 bool output_matches(const FilterOutput& out, int m, int n, int barrier_rows, int limit_rows) noexcept;
@@ -36,9 +43,24 @@ inline constexpr const char* kBuildProblemInputError =
     "build_problem: invalid input (J must be task_dim x joint_dim, x and u_nom of size task_dim, all finite, "
     "and every barrier value finite)";
 
-/// True if the inputs have the configured sizes and finite entries.
-bool inputs_valid(const FilterSettings& s, const Eigen::Ref<const Eigen::MatrixXd>& J,
-                  const Eigen::Ref<const Eigen::VectorXd>& x, const Eigen::Ref<const Eigen::VectorXd>& u_nom) noexcept;
+/// The first failed check of the inputs (sizes, then finiteness, then magnitude, in the order J, x,
+/// u_nom), or None.
+InputError check_inputs(const FilterSettings& s, const Eigen::Ref<const Eigen::MatrixXd>& J,
+                        const Eigen::Ref<const Eigen::VectorXd>& x,
+                        const Eigen::Ref<const Eigen::VectorXd>& u_nom) noexcept;
+
+/// Checks a new joint-velocity limit against the settings (the filter's current limits).
+InputError check_joint_limit(const FilterSettings& s, const Eigen::Ref<const Eigen::VectorXd>& limit) noexcept;
+
+/// Post-solve verification of FilterSettings::verification_tolerance. barrier_rows: the QP rows of
+/// the barriers in the QP's variable (for their norms); u_barrier: the task velocity the barrier rows
+/// are checked with (u_exec, or u* in mode None).
+bool verify_step(const FilterSettings& s, const std::vector<BarrierPtr>& barriers,
+                 const Eigen::Ref<const Eigen::VectorXd>& h, const Eigen::Ref<const Eigen::MatrixXd>& G,
+                 const Eigen::Ref<const Eigen::MatrixXd>& barrier_rows,
+                 const Eigen::Ref<const Eigen::VectorXd>& u_barrier, const FilterOutput& out) noexcept;
+
+
 
 /// ½ (u − u_nom)ᵀ W (u − u_nom), W = identity when weight is empty. work has size m.
 double weighted_cost(const Eigen::MatrixXd& weight, const Eigen::Ref<const Eigen::VectorXd>& u,

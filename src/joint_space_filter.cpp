@@ -27,6 +27,7 @@ JointSpaceFilter::JointSpaceFilter(JointSpaceFilterSettings settings, std::vecto
       solver_(settings_.joint_dim, 0, num_barrier_rows_ + static_cast<int>(settings_.joint_velocity_limit.size()),
               settings_.qp),
       result_(solver_.make_result()) {
+  if (settings_.regularization > 0.0) solver_.set_pivot_floor(0.5 * settings_.regularization);
   const int m = settings_.task_dim, n = settings_.joint_dim;
   nin_ = num_barrier_rows_ + static_cast<int>(settings_.joint_velocity_limit.size());
   G_.setZero(num_barrier_rows_, m);
@@ -55,12 +56,14 @@ FilterOutput JointSpaceFilter::make_output() const {
 
 Status JointSpaceFilter::assemble(const Eigen::Ref<const Eigen::MatrixXd>& J,
                                   const Eigen::Ref<const Eigen::VectorXd>& x,
-                                  const Eigen::Ref<const Eigen::VectorXd>& u_nom) noexcept {
-  if (!detail::inputs_valid(settings_, J, x, u_nom)) {
+                                  const Eigen::Ref<const Eigen::VectorXd>& u_nom, InputError& error) noexcept {
+  error = detail::check_inputs(settings_, J, x, u_nom);
+  if (error != InputError::None) {
     hval_.setConstant(std::numeric_limits<double>::quiet_NaN());  // nothing was evaluated this step
     return Status::InvalidInput;
   }
-  if (!detail::evaluate_barriers(barriers_, x, hval_, G_)) return Status::InvalidInput;
+  error = detail::evaluate_barriers(barriers_, x, hval_, G_);
+  if (error != InputError::None) return Status::InvalidInput;
   // H = JᵀWJ + λI, g = −JᵀW u_nom.
   if (settings_.weight.size() == 0)
     WJ_ = J;
@@ -76,6 +79,11 @@ Status JointSpaceFilter::assemble(const Eigen::Ref<const Eigen::MatrixXd>& J,
     C_.topRows(nb) *= -1.0;
     detail::set_barrier_bounds(barriers_, hval_, l_.head(nb), uvec_.head(nb));
   }
+  const int nl = static_cast<int>(settings_.joint_velocity_limit.size());
+  if (nl > 0) {  // identity rows (norm 1): the QP holds them in rad/s already
+    l_.tail(nl) = -settings_.joint_velocity_limit;
+    uvec_.tail(nl) = settings_.joint_velocity_limit;
+  }
   return Status::Solved;
 }
 
@@ -85,20 +93,32 @@ Status JointSpaceFilter::filter(const Eigen::Ref<const Eigen::MatrixXd>& J,
   const auto t0 = detail::Clock::now();
   const int m = settings_.task_dim, n = settings_.joint_dim, nb = num_barrier_rows_;
   const int nl = static_cast<int>(settings_.joint_velocity_limit.size());
+  const bool sized = detail::output_matches(out, m, n, nb, nl);
+  detail::BusyGuard guard(busy_);
+  if (!sized || !guard.owned()) {
+    const Status status = sized ? Status::Busy : Status::InvalidInput;
+    detail::set_scalar_failure(out, status, sized ? InputError::None : InputError::OutputSize);
+    if (sized) {
+      detail::set_fallback(out, status);
+      out.h.setConstant(std::numeric_limits<double>::quiet_NaN());
+    }
+    out.total_time_us = detail::elapsed_us(t0);
+    return status;
+  }
   out.iterations = 0;
   out.solve_time_us = 0.0;
   out.rank = -1;
   out.sigma_min = 0.0;
-  if (!detail::output_matches(out, m, n, nb, nl)) {
-    out.status = Status::InvalidInput;
-    out.total_time_us = detail::elapsed_us(t0);
-    return out.status;
-  }
-  Status status = assemble(J, x, u_nom);
+  InputError error = InputError::None;
+  Status status = assemble(J, x, u_nom, error);
   out.decomposition_time_us = detail::elapsed_us(t0);
   out.h = hval_;
-  if (status == Status::Solved)
-    status = solver_.solve(H_, g_, empty_eq_, empty_beq_, C_, l_, uvec_, result_);
+  if (status != Status::Solved) {
+    detail::set_fallback(out, status, error);  // iterations and solve time stay this call's (0)
+    out.total_time_us = detail::elapsed_us(t0);
+    return status;
+  }
+  status = solver_.solve(H_, g_, empty_eq_, empty_beq_, C_, l_, uvec_, result_);
   out.iterations = result_.iterations;
   out.solve_time_us = result_.solve_time_us;
   if (!is_success(status)) {
@@ -110,18 +130,38 @@ Status JointSpaceFilter::filter(const Eigen::Ref<const Eigen::MatrixXd>& J,
   out.u.noalias() = J * out.qdot;
   out.u_exec = out.u;
   out.hdot.noalias() = G_ * out.u_exec;
+  if (!detail::verify_step(settings_, barriers_, hval_, G_, C_.topRows(nb), out.u_exec, out)) {
+    detail::set_fallback(out, Status::NumericalError);
+    out.total_time_us = detail::elapsed_us(t0);
+    return Status::NumericalError;
+  }
   detail::report_active(result_, nb, nl, out);
   out.qp_cost = detail::weighted_cost(settings_.weight, out.u, u_nom, work_);
   out.status = settings_.regularization > 0.0 ? Status::SolvedRegularized : status;
+  out.input_error = InputError::None;
   out.total_time_us = detail::elapsed_us(t0);
   return out.status;
+}
+
+Status JointSpaceFilter::set_joint_velocity_limit(const Eigen::Ref<const Eigen::VectorXd>& limit,
+                                                  InputError* error) noexcept {
+  detail::BusyGuard guard(busy_);
+  if (!guard.owned()) return Status::Busy;
+  const InputError e = detail::check_joint_limit(settings_, limit);
+  if (error) *error = e;
+  if (e != InputError::None) return Status::InvalidInput;
+  settings_.joint_velocity_limit = limit;  // same size: no allocation; assemble() copies it into the bounds
+  return Status::Solved;
 }
 
 QpProblem JointSpaceFilter::build_problem(const Eigen::Ref<const Eigen::MatrixXd>& J,
                                           const Eigen::Ref<const Eigen::VectorXd>& x,
                                           const Eigen::Ref<const Eigen::VectorXd>& u_nom) {
-  if (assemble(J, x, u_nom) != Status::Solved)
-    throw std::invalid_argument(detail::kBuildProblemInputError);
+  detail::BusyGuard guard(busy_);
+  if (!guard.owned()) throw std::runtime_error("build_problem: the filter is busy with another call");
+  InputError error = InputError::None;
+  if (assemble(J, x, u_nom, error) != Status::Solved)
+    throw std::invalid_argument(std::string(detail::kBuildProblemInputError) + ": " + describe(error));
   return detail::copy_problem(H_, g_, empty_eq_, empty_beq_, C_, l_, uvec_);
 }
 

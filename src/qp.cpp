@@ -35,6 +35,9 @@ constexpr double kInf = std::numeric_limits<double>::infinity();
 constexpr double kDependenceTol = 1e-10;
 /// Entries of the dual step r at or below kDualStepTol * max|r| are treated as zero (no blocking).
 constexpr double kDualStepTol = 1e-12;
+/// Row norms from a plain sum of squares are exact to rounding in [kSafeNormLow, kSafeNormHigh];
+/// outside it the sum may have overflowed or underflowed and the norm is recomputed with scaling.
+constexpr double kSafeNormLow = 1e-140, kSafeNormHigh = 1e140;
 
 enum RowKind : int { kIgnored = 0, kEquality = 1, kInequality = 2 };
 /// row_active_ value of a side satisfied to rounding but dependent on the active set (see below).
@@ -137,6 +140,8 @@ QpSolver::QpSolver(int max_variables, int max_equalities, int max_inequalities, 
 }
 
 QpResult QpSolver::make_result() const { return QpResult(max_n_, max_eq_, max_in_); }
+
+void QpSolver::set_pivot_floor(double floor) noexcept { pivot_floor_ = floor > 0.0 && std::isfinite(floor) ? floor : 0.0; }
 
 void QpSolver::reset_warm_start() noexcept {
   warm_count_ = 0;
@@ -299,6 +304,27 @@ Status QpSolver::solve_impl(const Eigen::Ref<const Eigen::MatrixXd>& H, const Ei
     if (nin > 0) norms.tail(nin) += C.col(k).cwiseAbs2();
   }
   norms = norms.cwiseSqrt();  // packet sqrt and division
+  // The sum of squares overflows for entries above ~1e154 and underflows below ~1e-162, which would
+  // turn such rows into zero or ignored rows. Those rows get their norm again with scaling by the
+  // largest entry (exact in the result's precision). Rows whose norm is below the smallest normal
+  // double cannot be scaled to unit norm: InvalidInput.
+  for (int id = 0; id < neq + nin; ++id) {
+    const double v = norms[id];
+    if (v >= kSafeNormLow && v <= kSafeNormHigh) continue;
+    double amax = 0.0;
+    for (int k = 0; k < n; ++k) amax = std::max(amax, std::abs(id < neq ? A_eq(id, k) : C(id - neq, k)));
+    if (amax == 0.0) {
+      norms[id] = 0.0;
+      continue;
+    }
+    double ss = 0.0;
+    for (int k = 0; k < n; ++k) {
+      const double e = (id < neq ? A_eq(id, k) : C(id - neq, k)) / amax;
+      ss += e * e;
+    }
+    norms[id] = amax * std::sqrt(ss);
+    if (!(norms[id] >= std::numeric_limits<double>::min()) || !std::isfinite(norms[id])) return Status::InvalidInput;
+  }
   inv_norm_.head(neq + nin) = (norms.array() > 0.0).select(norms.array().inverse(), 0.0);
   bool infeasible = false;  // reported only after all of l and u have been validated
   for (int i = 0; i < neq; ++i)
@@ -351,7 +377,8 @@ Status QpSolver::solve_impl(const Eigen::Ref<const Eigen::MatrixXd>& H, const Ei
     max_diag = std::max(max_diag, H(i, i));
   }
   if (!(max_diag > 0.0)) return Status::NotPositiveDefinite;
-  const double pivot_min = settings_.pd_tolerance * max_diag;
+  double pivot_min = settings_.pd_tolerance * max_diag;
+  if (pivot_floor_ > 0.0) pivot_min = std::min(pivot_min, pivot_floor_);  // caller knows H ⪰ 2 floor I
   auto inv_diag = step_.head(n);  // 1 / L(j, j); step_ is free until the active-set phase
   for (int j = 0; j < n; ++j) {
     int b = j;
@@ -396,6 +423,8 @@ Status QpSolver::solve_impl(const Eigen::Ref<const Eigen::MatrixXd>& H, const Ei
   }
   active_count_ = 0;
   int iterations = 0;
+  // H⁻¹g beyond the double range (e.g. H = 1e-300, g = 1e10): no representable answer.
+  if (!all_finite(x_.head(n))) return Status::NumericalError;
 
   // ---- equalities: always added first, never dropped ------------------------------------------
   const int num_eq_total = neq + nin;
@@ -443,6 +472,7 @@ Status QpSolver::solve_impl(const Eigen::Ref<const Eigen::MatrixXd>& H, const Ei
   int num_skipped = 0;  // sides marked kSkipped in row_active_
   const bool use_warm = settings_.warm_start && warm_count_ > 0 && warm_n_ == n && warm_eq_ == neq && warm_in_ == nin;
   for (;;) {
+    if (nin == 0) break;  // no inequality rows (C may then have any number of columns)
     // C x
     cx_.head(nin).setZero();
     for (int k = 0; k < n; ++k) cx_.head(nin) += x_[k] * C.col(perm_[k]);
@@ -556,6 +586,7 @@ Status QpSolver::solve_impl(const Eigen::Ref<const Eigen::MatrixXd>& H, const Ei
 
   // ---- output --------------------------------------------------------------------------------
   result.iterations = iterations;
+  if (!all_finite(x_.head(n)) || !all_finite(mult_.head(active_count_))) return Status::NumericalError;
   for (int k = 0; k < n; ++k) result.x_[perm_[k]] = x_[k];
   const int q = active_count_;
   int warm = 0;

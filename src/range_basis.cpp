@@ -185,9 +185,20 @@ Status RangeBasis::compute(const Eigen::Ref<const Eigen::MatrixXd>& J) noexcept 
     U_.setIdentity();
     VSinv_.setZero();
     pinv_.setZero();
-    pinv_valid_ = true;
+    pinv_state_.value.store(2, std::memory_order_release);
     sigma_.setZero();
     return Status::InvalidInput;
+  }
+  // Scale by a power of two (exact) when the entries are far from 1: the Jacobi tests square products
+  // of squared column norms, which overflow above column norms of ~1e77 and underflow below ~1e-77.
+  {
+    const double amax = J.cwiseAbs().maxCoeff();
+    input_scale_ = 1.0;
+    if (amax > 1e60 || (amax < 1e-60 && amax > 0.0)) {
+      int e = 0;
+      std::frexp(amax, &e);
+      input_scale_ = std::ldexp(1.0, -e);  // amax * scale in [0.5, 1)
+    }
   }
   const bool tall = m_ > n_;
   const int k = static_cast<int>(A_.cols()), p = std::min(m_, n_);
@@ -207,6 +218,7 @@ Status RangeBasis::compute(const Eigen::Ref<const Eigen::MatrixXd>& J) noexcept 
     A_.noalias() = J * Acc_;
   else
     A_.noalias() = J.transpose() * Acc_;
+  if (input_scale_ != 1.0) A_ *= input_scale_;
   sweeps_ = jacobi_sweeps();
   warm_ = settings_.warm_start;
 
@@ -223,7 +235,8 @@ Status RangeBasis::compute(const Eigen::Ref<const Eigen::MatrixXd>& J) noexcept 
   }
   for (int c = 0; c < k; ++c) AccWork_.col(c) = Acc_.col(order_(c));
   Acc_ = AccWork_;  // sorted: the warm start of the next call
-  for (int c = 0; c < p; ++c) sigma_(c) = norms_(order_(c));
+  const double unscale = 1.0 / input_scale_;  // exact (a power of two)
+  for (int c = 0; c < p; ++c) sigma_(c) = norms_(order_(c)) * unscale;
 
   const double smax = p > 0 ? sigma_(0) : 0.0;
   const double threshold = std::max(settings_.absolute_tolerance, settings_.relative_tolerance * smax);
@@ -235,8 +248,8 @@ Status RangeBasis::compute(const Eigen::Ref<const Eigen::MatrixXd>& J) noexcept 
     // v_k = Acc_k, u_k = a_k / σ_k; the rest of U completes the basis.
     Uprev_ = U_;
     for (int c = 0; c < rank_; ++c) {
-      const double s = sigma_(c);
-      U_.col(c) = A_.col(order_(c)) / s;
+      const double s = sigma_(c), scaled = norms_(order_(c));  // scaled = σ · input_scale_
+      U_.col(c) = A_.col(order_(c)) / scaled;
       VSinv_.col(c) = Acc_.col(c) / s;
     }
     complete_basis(rank_, std::min(r_prev, rank_));
@@ -244,19 +257,26 @@ Status RangeBasis::compute(const Eigen::Ref<const Eigen::MatrixXd>& J) noexcept 
     // U = Acc; v_k = a_k / σ_k, so V_r Σ_r⁻¹ has columns a_k / σ_k².
     U_ = Acc_;
     for (int c = 0; c < rank_; ++c) {
-      const double s = sigma_(c);
-      VSinv_.col(c) = A_.col(order_(c)) / (s * s);
+      const double s = sigma_(c), scaled = norms_(order_(c));  // v_k = a_k / scaled, V Σ⁻¹ col = v_k / σ_k
+      VSinv_.col(c) = (A_.col(order_(c)) / scaled) / s;
     }
   }
-  pinv_valid_ = false;  // formed on first use: the range_space filter never needs it
+  // formed on first use: the range_space filter never needs it
+  pinv_state_.value.store(0, std::memory_order_release);
   return Status::Solved;
 }
 
 const Eigen::MatrixXd& RangeBasis::pinv() const noexcept {
-  if (!pinv_valid_) {
+  auto& state = pinv_state_.value;
+  if (state.load(std::memory_order_acquire) == 2) return pinv_;
+  int expected = 0;
+  if (state.compare_exchange_strong(expected, 1, std::memory_order_acq_rel)) {
     pinv_.noalias() = VSinv_.leftCols(rank_) * U_.leftCols(rank_).transpose();
-    pinv_valid_ = true;
+    state.store(2, std::memory_order_release);
+    return pinv_;
   }
+  while (state.load(std::memory_order_acquire) != 2) {
+  }  // another reader is forming it (a few hundred flops)
   return pinv_;
 }
 

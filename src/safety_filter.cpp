@@ -1,7 +1,10 @@
 #include "rangeguard/safety_filter.hpp"
 
+#include <algorithm>
+#include <cmath>
 #include <limits>
 #include <stdexcept>
+#include <string>
 #include <utility>
 
 #include "filter_common.hpp"
@@ -53,14 +56,22 @@ FilterOutput SafetyFilter::make_output() const {
 }
 
 Status SafetyFilter::assemble(const Eigen::Ref<const Eigen::MatrixXd>& J, const Eigen::Ref<const Eigen::VectorXd>& x,
-                              const Eigen::Ref<const Eigen::VectorXd>& u_nom) noexcept {
+                              const Eigen::Ref<const Eigen::VectorXd>& u_nom, InputError& error) noexcept {
   nvar_ = neq_ = nin_ = 0;
-  if (!detail::inputs_valid(settings_, J, x, u_nom)) {
+  decomposed_ = false;
+  error = detail::check_inputs(settings_, J, x, u_nom);
+  if (error != InputError::None) {
     hval_.setConstant(std::numeric_limits<double>::quiet_NaN());  // nothing was evaluated this step
     return Status::InvalidInput;
   }
-  if (basis_.compute(J) != Status::Solved) return Status::InvalidInput;
-  if (!detail::evaluate_barriers(barriers_, x, hval_, G_)) return Status::InvalidInput;
+  if (basis_.compute(J) != Status::Solved) {
+    hval_.setConstant(std::numeric_limits<double>::quiet_NaN());
+    error = InputError::JacobianNotFinite;
+    return Status::InvalidInput;
+  }
+  decomposed_ = true;
+  error = detail::evaluate_barriers(barriers_, x, hval_, G_);
+  if (error != InputError::None) return Status::InvalidInput;
 
   const int m = settings_.task_dim, n = settings_.joint_dim, r = basis_.rank();
   const int nb = num_barrier_rows_;
@@ -135,24 +146,31 @@ Status SafetyFilter::filter(const Eigen::Ref<const Eigen::MatrixXd>& J, const Ei
   const auto t0 = detail::Clock::now();
   const int m = settings_.task_dim, n = settings_.joint_dim, nb = num_barrier_rows_;
   const int nl = static_cast<int>(settings_.joint_velocity_limit.size());
+  const bool sized = detail::output_matches(out, m, n, nb, nl);
+  detail::BusyGuard guard(busy_);
+  if (!sized || !guard.owned()) {
+    // Mis-sized output: nothing can be written safely beyond the scalars. Busy: the running call owns
+    // the work memory; this one writes only its own output.
+    const Status status = sized ? Status::Busy : Status::InvalidInput;
+    detail::set_scalar_failure(out, status, sized ? InputError::None : InputError::OutputSize);
+    if (sized) {
+      detail::set_fallback(out, status);
+      out.h.setConstant(std::numeric_limits<double>::quiet_NaN());
+    }
+    out.total_time_us = detail::elapsed_us(t0);
+    return status;
+  }
   out.iterations = 0;
   out.solve_time_us = 0.0;
-  if (!detail::output_matches(out, m, n, nb, nl)) {
-    // Mis-sized output: nothing can be written safely beyond the scalars.
-    out.status = Status::InvalidInput;
-    out.total_time_us = detail::elapsed_us(t0);
-    return out.status;
-  }
-  // assemble() decomposes J only after the input check; otherwise basis_ still holds the
-  // previous step's J, and the output documents rank = -1, sigma_min = 0 where not computed.
-  const bool decomposed = detail::inputs_valid(settings_, J, x, u_nom);
-  Status status = decomposed ? assemble(J, x, u_nom) : Status::InvalidInput;
+  InputError error = InputError::None;
+  Status status = assemble(J, x, u_nom, error);
   out.decomposition_time_us = detail::elapsed_us(t0);
-  out.rank = decomposed ? basis_.rank() : -1;
-  out.sigma_min = decomposed ? basis_.sigma_min() : 0.0;
+  // rank = -1, sigma_min = 0 where J was not decomposed (basis_ then still holds an older J).
+  out.rank = decomposed_ ? basis_.rank() : -1;
+  out.sigma_min = decomposed_ ? basis_.sigma_min() : 0.0;
   out.h = hval_;
   if (status != Status::Solved) {
-    detail::set_fallback(out, status);
+    detail::set_fallback(out, status, error);
     out.total_time_us = detail::elapsed_us(t0);
     return status;
   }
@@ -167,6 +185,57 @@ Status SafetyFilter::filter(const Eigen::Ref<const Eigen::MatrixXd>& J, const Ei
     return status;
   }
 
+  compute_velocities(J, out);
+  // Joint-rate rows in rad/s. The QP holds a row to feasibility_tolerance · ‖row‖, and a row of J†
+  // has norm ≈ 1/σ_r, so an inactive row may exceed its limit by up to 1e-10/σ_r rad/s. A row that
+  // exceeds it by more than the verification tolerance is exceeded by the optimum of the problem
+  // without that row, so the optimum of the full problem has the row active: it is re-solved with
+  // those rows as equalities q̇_i = ±q̇_lim,i (at most a few passes; the QP's equalities hold exactly).
+  if (nl > 0) {
+    const int first = nb;  // joint-rate rows follow the barrier rows
+    for (int pass = 0; pass < 3; ++pass) {
+      bool changed = false;
+      for (int i = 0; i < n; ++i) {
+        const double lim = settings_.joint_velocity_limit(i);
+        if (!std::isfinite(lim) || std::abs(out.qdot(i)) <= lim + 0.5 * settings_.verification_tolerance * std::max(1.0, lim))
+          continue;
+        const double side = out.qdot(i) > 0.0 ? lim : -lim;
+        l_(first + i) = uvec_(first + i) = side;
+        changed = true;
+      }
+      if (!changed) break;
+      status = solver_.solve(H_.topLeftCorner(nvar_, nvar_), g_.head(nvar_), Aeq_.topLeftCorner(neq_, nvar_),
+                             beq_.head(neq_), C_.topLeftCorner(nin_, nvar_), l_.head(nin_), uvec_.head(nin_),
+                             result_);
+      out.iterations += result_.iterations;
+      out.solve_time_us += result_.solve_time_us;
+      if (!is_success(status)) {
+        detail::set_fallback(out, status);
+        out.total_time_us = detail::elapsed_us(t0);
+        return status;
+      }
+      compute_velocities(J, out);
+    }
+  }
+  out.hdot.noalias() = G_ * out.u_exec;
+  // Mode None executes J J† û, which may break the barriers by design: its barrier rows are checked
+  // with the optimizer's û; every other mode with what the robot executes.
+  const bool none = settings_.mode == FeasibilityMode::None;
+  if (!detail::verify_step(settings_, barriers_, hval_, G_, C_.topLeftCorner(nb, nvar_), none ? out.u : out.u_exec,
+                           out)) {
+    detail::set_fallback(out, Status::NumericalError);
+    out.total_time_us = detail::elapsed_us(t0);
+    return Status::NumericalError;
+  }
+  detail::report_active(result_, nb, nl, out);
+  out.qp_cost = detail::weighted_cost(settings_.weight, out.u, u_nom, wun_);
+  out.status = status;
+  out.input_error = InputError::None;
+  out.total_time_us = detail::elapsed_us(t0);
+  return status;
+}
+
+void SafetyFilter::compute_velocities(const Eigen::Ref<const Eigen::MatrixXd>& J, FilterOutput& out) const noexcept {
   if (settings_.mode == FeasibilityMode::RangeSpace) {
     out.u.noalias() = basis_.range() * result_.x();
     out.qdot.noalias() = basis_.range_to_joint() * result_.x();
@@ -175,19 +244,27 @@ Status SafetyFilter::filter(const Eigen::Ref<const Eigen::MatrixXd>& J, const Ei
     out.qdot.noalias() = basis_.pinv() * out.u;
   }
   out.u_exec.noalias() = J * out.qdot;
-  out.hdot.noalias() = G_ * out.u_exec;
-  detail::report_active(result_, nb, nl, out);
-  out.qp_cost = detail::weighted_cost(settings_.weight, out.u, u_nom, wun_);
-  out.status = status;
-  out.total_time_us = detail::elapsed_us(t0);
-  return status;
+}
+
+Status SafetyFilter::set_joint_velocity_limit(const Eigen::Ref<const Eigen::VectorXd>& limit,
+                                              InputError* error) noexcept {
+  detail::BusyGuard guard(busy_);
+  if (!guard.owned()) return Status::Busy;
+  const InputError e = detail::check_joint_limit(settings_, limit);
+  if (error) *error = e;
+  if (e != InputError::None) return Status::InvalidInput;
+  settings_.joint_velocity_limit = limit;  // same size: no allocation
+  return Status::Solved;
 }
 
 QpProblem SafetyFilter::build_problem(const Eigen::Ref<const Eigen::MatrixXd>& J,
                                       const Eigen::Ref<const Eigen::VectorXd>& x,
                                       const Eigen::Ref<const Eigen::VectorXd>& u_nom) {
-  if (assemble(J, x, u_nom) != Status::Solved)
-    throw std::invalid_argument(detail::kBuildProblemInputError);
+  detail::BusyGuard guard(busy_);
+  if (!guard.owned()) throw std::runtime_error("build_problem: the filter is busy with another call");
+  InputError error = InputError::None;
+  if (assemble(J, x, u_nom, error) != Status::Solved)
+    throw std::invalid_argument(std::string(detail::kBuildProblemInputError) + ": " + describe(error));
   return detail::copy_problem(H_.topLeftCorner(nvar_, nvar_), g_.head(nvar_), Aeq_.topLeftCorner(neq_, nvar_),
                               beq_.head(neq_), C_.topLeftCorner(nin_, nvar_), l_.head(nin_), uvec_.head(nin_));
 }

@@ -1,5 +1,6 @@
 #include "rangeguard/se3.hpp"
 
+#include <Eigen/LU>
 #include <cmath>
 
 namespace rangeguard::se3 {
@@ -122,6 +123,18 @@ Matrix3d exp_so3(const Vector3d& phi) noexcept {
   const Coefficients k = so3_coefficients(phi.norm());
   const Matrix3d P = hat(phi);
   return Matrix3d::Identity() + k.s * P + k.a * (P * P);
+}
+
+bool is_rotation(const Matrix3d& R, double tolerance) noexcept {
+  if (!R.allFinite()) return false;
+  const double orth = (R.transpose() * R - Matrix3d::Identity()).cwiseAbs().maxCoeff();
+  return orth <= tolerance && std::abs(R.determinant() - 1.0) <= tolerance;
+}
+
+bool is_rigid_transform(const Eigen::Matrix4d& T, double tolerance) noexcept {
+  if (!T.allFinite() || !is_rotation(T.topLeftCorner<3, 3>(), tolerance)) return false;
+  const Eigen::RowVector4d bottom(0.0, 0.0, 0.0, 1.0);
+  return (T.row(3) - bottom).cwiseAbs().maxCoeff() <= tolerance;
 }
 
 Vector3d log_so3(const Matrix3d& R) noexcept {

@@ -12,6 +12,8 @@
 #include <memory>
 #include <string>
 
+#include "rangeguard/status.hpp"
+
 namespace rangeguard {
 
 /// Base class of all barriers on the task state x ∈ R^m.
@@ -22,12 +24,23 @@ class Barrier {
 
   /// Rows this barrier adds (1, or 2 for a relaxed equality).
   virtual int num_rows() const noexcept = 0;
-  /// Smallest task dimension m this barrier can act on (e.g. offset + block size).
+  /// Smallest task dimension m this barrier can act on (e.g. offset + block size; never overflows:
+  /// the constructors refuse offsets with offset + block size > INT_MAX).
   virtual int min_task_dim() const noexcept = 0;
+  /// The exact task dimension this barrier needs, or 0 if any m >= min_task_dim() works.
+  /// Barriers with a user function (GeneralInequality, RelaxedEquality) need m == their task_dim:
+  /// the function's gradient is a full row of length m. Filters check this when they are built.
+  virtual int required_task_dim() const noexcept { return 0; }
   /// Writes h (num_rows) and ∂h/∂x (num_rows x m) at x. Returns false if the values
   /// are not finite (a user callback may produce NaN); never throws.
   virtual bool evaluate(const Eigen::Ref<const Eigen::VectorXd>& x, Eigen::Ref<Eigen::VectorXd> h,
                         Eigen::Ref<Eigen::MatrixXd> dh_dx) const noexcept = 0;
+  /// Same as evaluate(), with the reason of a failure: None on success, BarrierNotFinite for
+  /// non-finite values, BarrierCallbackFailed when a user constraint function threw. The filters call this.
+  virtual InputError evaluate_checked(const Eigen::Ref<const Eigen::VectorXd>& x, Eigen::Ref<Eigen::VectorXd> h,
+                                      Eigen::Ref<Eigen::MatrixXd> dh_dx) const noexcept {
+    return evaluate(x, h, dh_dx) ? InputError::None : InputError::BarrierNotFinite;
+  }
   /// Short kind name for messages and reports ("sphere", "half_space", ...).
   virtual const char* kind() const noexcept = 0;
 
@@ -42,8 +55,12 @@ class Barrier {
 
 /// Sphere obstacle on the position block p = x[offset : offset + dim]:
 ///     h = ‖p − c‖² − ρ²,   ∂h/∂p = 2 (p − c)ᵀ.
+/// The constructor refuses radius or |center| entries above kMaxSphereCoordinate (ρ² would overflow
+/// and every step would be InvalidInput) and offsets < 0 or with offset + dim > INT_MAX.
 class SphereObstacle final : public Barrier {
  public:
+  /// Largest accepted radius and |center| entry.
+  static constexpr double kMaxSphereCoordinate = 1e150;
   SphereObstacle(Eigen::VectorXd center, double radius, double kappa, int offset = 0,
                  std::string name = "sphere");
   int num_rows() const noexcept override { return 1; }
@@ -63,6 +80,8 @@ class SphereObstacle final : public Barrier {
 
 /// Half-space ("virtual wall") nᵀp ≥ d on p = x[offset : offset + dim]:
 ///     h = nᵀp − d with n normalized at construction (d is scaled with it),  ∂h/∂p = nᵀ.
+/// The normal is normalized without overflow or underflow (any finite nonzero normal, e.g. (1e200, 0),
+/// gives a unit normal); offsets < 0 or with offset + dim > INT_MAX are refused.
 class HalfSpace final : public Barrier {
  public:
   HalfSpace(Eigen::VectorXd normal, double d, double kappa, int offset = 0,
@@ -89,14 +108,22 @@ using GradientRef = Eigen::Ref<Eigen::VectorXd, 0, Eigen::InnerStride<>>;
 using ConstraintFunction = std::function<double(const Eigen::Ref<const Eigen::VectorXd>& x, GradientRef gradient)>;
 
 /// General inequality c(x) ≥ 0 (paper eq. 26-27): h = c(x).
+/// task_dim must equal the task_dim of every filter the barrier is used in (checked when the filter
+/// is built): the gradient the function writes is a full row of ∂h/∂x. An exception thrown by the
+/// function is caught; the step then fails with InputError::BarrierCallbackFailed.
 class GeneralInequality final : public Barrier {
  public:
   GeneralInequality(ConstraintFunction c, int task_dim, double kappa, std::string name = "inequality");
   int num_rows() const noexcept override { return 1; }
   int min_task_dim() const noexcept override { return task_dim_; }
+  int required_task_dim() const noexcept override { return task_dim_; }
+  int task_dim() const noexcept { return task_dim_; }
   bool evaluate(const Eigen::Ref<const Eigen::VectorXd>& x, Eigen::Ref<Eigen::VectorXd> h,
                 Eigen::Ref<Eigen::MatrixXd> dh_dx) const noexcept override;
+  InputError evaluate_checked(const Eigen::Ref<const Eigen::VectorXd>& x, Eigen::Ref<Eigen::VectorXd> h,
+                              Eigen::Ref<Eigen::MatrixXd> dh_dx) const noexcept override;
   const char* kind() const noexcept override { return "inequality"; }
+  const ConstraintFunction& function() const noexcept { return c_; }
 
  private:
   ConstraintFunction c_;
@@ -104,15 +131,21 @@ class GeneralInequality final : public Barrier {
 };
 
 /// Relaxed equality |c(x)| ≤ ε (paper eq. 28-29): two rows h₊ = ε − c, h₋ = ε + c.
+/// Same task_dim and exception rules as GeneralInequality.
 class RelaxedEquality final : public Barrier {
  public:
   RelaxedEquality(ConstraintFunction c, int task_dim, double epsilon, double kappa,
                   std::string name = "equality");
   int num_rows() const noexcept override { return 2; }
   int min_task_dim() const noexcept override { return task_dim_; }
+  int required_task_dim() const noexcept override { return task_dim_; }
+  int task_dim() const noexcept { return task_dim_; }
   bool evaluate(const Eigen::Ref<const Eigen::VectorXd>& x, Eigen::Ref<Eigen::VectorXd> h,
                 Eigen::Ref<Eigen::MatrixXd> dh_dx) const noexcept override;
+  InputError evaluate_checked(const Eigen::Ref<const Eigen::VectorXd>& x, Eigen::Ref<Eigen::VectorXd> h,
+                              Eigen::Ref<Eigen::MatrixXd> dh_dx) const noexcept override;
   const char* kind() const noexcept override { return "relaxed_equality"; }
+  const ConstraintFunction& function() const noexcept { return c_; }
   double epsilon() const { return epsilon_; }
 
  private:

@@ -8,6 +8,13 @@
 /// Its Hessian JᵀWJ is singular whenever rank J < n (always for a redundant arm), which is
 /// the paper's point; the built-in solver then returns NotPositiveDefinite unless a
 /// regularization λ > 0 is configured.
+///
+/// What λ > 0 guarantees: H = JᵀWJ + λI ⪰ λI, and the solver is told so (QpSolver::set_pivot_floor(λ/2)),
+/// so every Cholesky pivot above λ/2 is accepted whatever pd_tolerance says. NotPositiveDefinite can
+/// then only come from rounding in forming JᵀWJ that exceeds λ/2 (about n ε ‖J‖²‖W‖, ε = 2.2e-16),
+/// e.g. λ = 1e-14 with ‖J‖ ≈ 1 is solved (SolvedRegularized).
+///
+/// Same verification, thread rule and input reasons as SafetyFilter (safety_filter.hpp).
 
 #include <Eigen/Core>
 #include <vector>
@@ -30,6 +37,9 @@ class JointSpaceFilter {
   Status filter(const Eigen::Ref<const Eigen::MatrixXd>& J, const Eigen::Ref<const Eigen::VectorXd>& x,
                 const Eigen::Ref<const Eigen::VectorXd>& u_nom, FilterOutput& out) noexcept;
 
+  /// Online change of the joint-velocity limits; same contract as SafetyFilter::set_joint_velocity_limit.
+  Status set_joint_velocity_limit(const Eigen::Ref<const Eigen::VectorXd>& limit, InputError* error = nullptr) noexcept;
+
   /// The QP in q̇ without solving it. Throws std::invalid_argument on bad input.
   QpProblem build_problem(const Eigen::Ref<const Eigen::MatrixXd>& J, const Eigen::Ref<const Eigen::VectorXd>& x,
                           const Eigen::Ref<const Eigen::VectorXd>& u_nom);
@@ -41,8 +51,9 @@ class JointSpaceFilter {
 
  private:
   Status assemble(const Eigen::Ref<const Eigen::MatrixXd>& J, const Eigen::Ref<const Eigen::VectorXd>& x,
-                  const Eigen::Ref<const Eigen::VectorXd>& u_nom) noexcept;
+                  const Eigen::Ref<const Eigen::VectorXd>& u_nom, InputError& error) noexcept;
 
+  detail::BusyFlag busy_;
   JointSpaceFilterSettings settings_;
   std::vector<BarrierPtr> barriers_;
   int num_barrier_rows_ = 0;

@@ -21,6 +21,11 @@
 ///   u_i = -inf, l_i > u_i or NaN give InvalidInput. l_i = u_i makes row i an equality.
 /// - An all-zero row of C (or A_eq) is feasible iff l_i ≤ 0 ≤ u_i (b_i = 0), within
 ///   feasibility_tolerance; otherwise the problem is Infeasible.
+/// - Rows of any finite magnitude are scaled to unit norm without overflow or underflow (norms
+///   from ~1e-308 to ~1e308); a nonzero row whose norm is below the smallest normal double
+///   (~2.2e-308) gives InvalidInput.
+/// - An iterate or multiplier that leaves the double range (e.g. H = 1e-300, g = 1e10, where
+///   x = −H⁻¹g ≈ −1e310) gives NumericalError, never a non-finite x with Solved.
 /// - On every status other than Solved, x, y_eq, z and active are zero and objective is 0.
 
 #include <Eigen/Core>
@@ -119,6 +124,12 @@ class QpSolver {
   /// A result sized for this solver's maxima.
   QpResult make_result() const;
 
+  /// Tells the solver that H ⪰ 2·floor·I (e.g. a Hessian regularized by λ = 2·floor): Cholesky pivots
+  /// above floor are then accepted even when they are below pd_tolerance · max diag(H). 0 (default)
+  /// = only the relative pd_tolerance test. Negative or non-finite values are treated as 0.
+  void set_pivot_floor(double floor) noexcept;
+  double pivot_floor() const noexcept { return pivot_floor_; }
+
   /// Forget the stored active set used by warm start.
   void reset_warm_start() noexcept;
 
@@ -168,6 +179,7 @@ class QpSolver {
   Eigen::VectorXi warm_row_, warm_side_;  // max_n: active inequality rows and sides of the last Solved solve
   int active_count_ = 0;         // q: number of active entries (equalities first)
   int warm_count_ = 0, warm_n_ = -1, warm_eq_ = -1, warm_in_ = -1;
+  double pivot_floor_ = 0.0;
 };
 
 }  // namespace rangeguard

@@ -3,6 +3,7 @@
 /// Range and left-nullspace bases of a Jacobian from its SVD (paper IV-A, eqs. 19-22).
 
 #include <Eigen/Core>
+#include <atomic>
 
 #include "rangeguard/status.hpp"
 
@@ -25,6 +26,14 @@ struct RankSettings {
 /// rank r, U_r (range basis, m x r), N = U_0 (left-nullspace basis, m x (m - r)),
 /// J† = V_r Σ_r⁻¹ U_rᵀ (n x m), σ_min, cond. Work memory is sized in the constructor;
 /// compute() does not allocate.
+///
+/// Magnitudes: J is scaled by a power of two (exact) before the Jacobi iteration when its largest entry
+/// is outside [1e-60, 1e60], so any finite J decomposes correctly (e.g. 1e80·[[1,1],[1,1]] has rank 1).
+///
+/// Thread rule: compute() and reset_warm_start() write; every const member function only reads, and
+/// any number of threads may call const members at the same time (pinv() forms its cache once per
+/// compute(), guarded by an atomic: concurrent first calls wait for one thread to form it). No const
+/// member may run concurrently with compute().
 class RangeBasis {
  public:
   RangeBasis(int task_dim, int joint_dim, RankSettings settings = {});
@@ -47,7 +56,7 @@ class RangeBasis {
   /// V_r Σ_r⁻¹ (n x r): maps range coordinates z (u = U_r z) to joint velocity, J† U_r z.
   Eigen::Block<const Eigen::MatrixXd, Eigen::Dynamic, Eigen::Dynamic, true> range_to_joint() const { return VSinv_.leftCols(rank_); }
   /// Pseudoinverse J† = V_r Σ_r⁻¹ U_rᵀ (n x m).
-  /// (Formed on first use after each compute(), without allocating.)
+  /// (Formed on first use after each compute(), without allocating; safe for concurrent readers.)
   const Eigen::MatrixXd& pinv() const noexcept;
   /// All min(m, n) singular values, descending.
   const Eigen::VectorXd& singular_values() const { return sigma_; }
@@ -71,7 +80,19 @@ class RangeBasis {
   int m_, n_, rank_ = 0, sweeps_ = 0;
   int calls_since_reorthonormalization_ = 0;
   bool warm_ = false;
-  mutable bool pinv_valid_ = true;  // pinv_ is a cache filled by pinv()
+  // State of the pinv_ cache: 0 stale, 1 being formed by one reader, 2 valid. Copies of a basis copy
+  // a valid cache and otherwise start stale.
+  struct CacheState {
+    mutable std::atomic<int> value{2};
+    CacheState() = default;
+    CacheState(const CacheState& o) noexcept : value(o.value.load() == 2 ? 2 : 0) {}
+    CacheState& operator=(const CacheState& o) noexcept {
+      value.store(o.value.load() == 2 ? 2 : 0);
+      return *this;
+    }
+  };
+  CacheState pinv_state_;
+  double input_scale_ = 1.0;  // power of two applied to J before the iteration
   RankSettings settings_;
   // A: Jᵀ U (n x m) for m <= n, J V (m x n) for m > n; Acc: the accumulated rotations (U or V).
   Eigen::MatrixXd A_, Acc_, AccWork_, AccWork2_, U_, Uprev_, VSinv_;

@@ -9,8 +9,18 @@
 ///
 /// Executed velocity in every mode: q̇* = J† u*, u_exec = J q̇*. The output reports h and
 /// ḣ = ∂h/∂x u_exec, i.e. what the robot really does, not what the optimizer certified.
+///
+/// A positive status is verified after the solve, in the rows' own units (see
+/// FilterSettings::verification_tolerance); an answer that fails the check is NumericalError.
+///
+/// Thread rule: one filter object serves one call at a time. A call that finds the object in use
+/// (another thread, or a barrier callback that calls the same filter) returns Status::Busy with the
+/// zero fallback and leaves the running call untouched; the check is one atomic exchange (no lock,
+/// no allocation). Use one filter per thread. Const accessors (settings(), barriers(), range_basis())
+/// must not be read while a call runs on another thread. See docs/robustness.md.
 
 #include <Eigen/Core>
+#include <atomic>
 #include <string>
 #include <vector>
 
@@ -45,6 +55,15 @@ struct FilterSettings {
   double dt = 0.0;
   /// Accept κ > 1/Δt (only to reproduce the unstable cases of Example 2).
   bool allow_kappa_above_sample_bound = false;
+  /// Post-solve check τ of a positive status, in the rows' own units:
+  ///   joint-rate rows   |q̇_i| ≤ q̇_lim,i + τ max(1, q̇_lim,i)                        [rad/s or m/s]
+  ///                     (SafetyFilter re-solves with a row as an equality where the QP's per-unit-row
+  ///                     tolerance let q̇_i exceed the limit by more than τ/2, e.g. for tiny σ_r)
+  ///   barrier rows      −∂h_i/∂x u ≤ κ_i h_i + τ (1 + |κ_i h_i|) + max(τ, 10 tol_qp) ‖c_i‖
+  /// with u = u_exec (u* in mode None, whose executed velocity may break barriers by design), tol_qp
+  /// the QP's feasibility_tolerance and c_i the row in the QP's variable. A step that fails it, or has
+  /// non-finite outputs, is Status::NumericalError with the zero fallback. Allowed: finite, > 0.
+  double verification_tolerance = 1e-9;
   RankSettings rank;
   QpSettings qp;
 
@@ -66,15 +85,49 @@ struct FilterOutput {
   Eigen::VectorXi barrier_active;      ///< 1 where a barrier row is active in the QP
   Eigen::VectorXi joint_limit_active;  ///< +1/−1 where an upper/lower joint-rate row is active (n, or 0 if no limits)
   Status status = Status::InvalidInput;
+  /// Why the step was InvalidInput (which input, which check); None on every other status.
+  InputError input_error = InputError::None;
   int rank = 0;             ///< rank of J by the configured threshold (-1 where not computed)
-  int iterations = 0;       ///< QP solver iterations
+  int iterations = 0;       ///< QP solver iterations of this call (0 if the QP was not solved)
   int num_active = 0;       ///< active inequality rows of the QP
   double qp_cost = 0.0;     ///< ½ ‖u* − u_nom‖²_W
   double sigma_min = 0.0;   ///< smallest singular value of J (0 where not computed)
   double decomposition_time_us = 0.0;  ///< SVD (task space) or Hessian assembly (joint space)
-  double solve_time_us = 0.0;          ///< QP solve
+  double solve_time_us = 0.0;          ///< QP solve of this call (0 if the QP was not solved)
   double total_time_us = 0.0;          ///< whole filter() call
 };
+
+namespace detail {
+/// Lock-free "in use" flag of a filter. Copies start free (a copied filter is a new object).
+class BusyFlag {
+ public:
+  BusyFlag() = default;
+  BusyFlag(const BusyFlag&) noexcept {}
+  BusyFlag& operator=(const BusyFlag&) noexcept { return *this; }
+  /// True if the flag was free and is now taken by the caller.
+  bool try_acquire() noexcept { return !busy_.exchange(true, std::memory_order_acquire); }
+  void release() noexcept { busy_.store(false, std::memory_order_release); }
+
+ private:
+  std::atomic<bool> busy_{false};
+};
+
+/// Takes a BusyFlag for the lifetime of the guard, if it was free.
+class BusyGuard {
+ public:
+  explicit BusyGuard(BusyFlag& flag) noexcept : flag_(flag), owned_(flag.try_acquire()) {}
+  ~BusyGuard() {
+    if (owned_) flag_.release();
+  }
+  BusyGuard(const BusyGuard&) = delete;
+  BusyGuard& operator=(const BusyGuard&) = delete;
+  bool owned() const noexcept { return owned_; }
+
+ private:
+  BusyFlag& flag_;
+  bool owned_;
+};
+}  // namespace detail
 
 /// The task-space safety filter. Construct once; call filter() every control step.
 class SafetyFilter {
@@ -84,9 +137,20 @@ class SafetyFilter {
 
   /// One filter step at task state x (m) with Jacobian J (m x n) and nominal u_nom (m).
   /// Never throws, allocates or prints. On InvalidInput / Infeasible / other failures,
-  /// out.u = out.qdot = out.u_exec = 0 and out.status says why.
+  /// out.u = out.qdot = out.u_exec = 0 and out.status says why; on InvalidInput out.input_error
+  /// names the input and the check. out.h is NaN wherever h could not be evaluated this step
+  /// (every entry when an input check failed), and iterations / solve_time_us are this call's.
+  /// Busy when the filter is already running a call (see the thread rule above).
   Status filter(const Eigen::Ref<const Eigen::MatrixXd>& J, const Eigen::Ref<const Eigen::VectorXd>& x,
                 const Eigen::Ref<const Eigen::VectorXd>& u_nom, FilterOutput& out) noexcept;
+
+  /// Online change of the joint-velocity limits q̇_lim (n entries, each > 0, +inf = unlimited),
+  /// effective from the next filter() call. Never allocates or throws. Returns Solved, or
+  /// InvalidInput with *error (if given) set to JointLimitSize, JointLimitInvalid, or
+  /// JointLimitsNotConfigured for a filter built without limits (its QP has no joint-rate rows;
+  /// build the filter with limits, e.g. +inf, to change them online); Busy during a filter() call.
+  /// On failure the limits are unchanged.
+  Status set_joint_velocity_limit(const Eigen::Ref<const Eigen::VectorXd>& limit, InputError* error = nullptr) noexcept;
 
   /// The QP this step would solve, in the mode's own variable (u, or z for RangeSpace),
   /// without solving it. Throws std::invalid_argument on bad input (not real-time).
@@ -102,8 +166,11 @@ class SafetyFilter {
 
  private:
   Status assemble(const Eigen::Ref<const Eigen::MatrixXd>& J, const Eigen::Ref<const Eigen::VectorXd>& x,
-                  const Eigen::Ref<const Eigen::VectorXd>& u_nom) noexcept;
+                  const Eigen::Ref<const Eigen::VectorXd>& u_nom, InputError& error) noexcept;
+  // u, q̇ = J† u and u_exec = J q̇ from the last QP solution.
+  void compute_velocities(const Eigen::Ref<const Eigen::MatrixXd>& J, FilterOutput& out) const noexcept;
 
+  detail::BusyFlag busy_;
   SafetyFilterSettings settings_;
   std::vector<BarrierPtr> barriers_;
   int num_barrier_rows_ = 0;
@@ -117,6 +184,7 @@ class SafetyFilter {
   Eigen::MatrixXd H_, C_, Aeq_, WU_;
   Eigen::VectorXd g_, l_, uvec_, beq_, wun_;
   int nvar_ = 0, neq_ = 0, nin_ = 0;
+  bool decomposed_ = false;
 };
 
 }  // namespace rangeguard

@@ -32,7 +32,10 @@
 /// * log returns θ ∈ [0, π]. The inverse Jacobians are singular at θ = 2π, 4π, …; they are
 ///   exact for every θ the logarithm can return.
 /// * log_so3 / log_se3 assume a proper rotation (RᵀR = I, det R = 1 up to rounding);
-///   the bottom row of T is ignored.
+///   the bottom row of T is ignored. For a matrix that is not a rotation the result is some
+///   finite or non-finite vector with no meaning (e.g. [0, 0, 0] for a matrix of ones): these
+///   real-time functions do not check. Check with is_rotation() / is_rigid_transform() where the
+///   input is not known to be a rotation. The Python bindings check and raise ValueError.
 
 #include <Eigen/Core>
 
@@ -45,6 +48,15 @@ using Matrix6d = Eigen::Matrix<double, 6, 6>;
 inline constexpr double kTaylorAngle = 0.5;
 /// log_so3 uses the symmetric-part axis extraction when θ > π − kNearPiAngle [rad].
 inline constexpr double kNearPiAngle = 0.5;
+
+/// Tolerance of is_rotation: max |RᵀR − I|_ij and |det R − 1|.
+inline constexpr double kRotationTolerance = 1e-6;
+
+/// True if R is finite, max_ij |(RᵀR − I)_ij| ≤ tolerance and |det R − 1| ≤ tolerance.
+bool is_rotation(const Eigen::Matrix3d& R, double tolerance = kRotationTolerance) noexcept;
+/// True if the top-left block is_rotation, the translation is finite and the bottom row is [0 0 0 1]
+/// (within tolerance).
+bool is_rigid_transform(const Eigen::Matrix4d& T, double tolerance = kRotationTolerance) noexcept;
 
 /// Skew-symmetric matrix w^ with (w^) v = w × v.
 Eigen::Matrix3d hat(const Eigen::Vector3d& w) noexcept;

@@ -1081,37 +1081,6 @@ TEST(QpSolver, SolveDoesNotAllocate) {
   EXPECT_EQ(v.size(), 100);
 }
 
-TEST(QpSolver, TypicalSolveTime) {
-  // A filter-sized QP: 9 variables, 30 rows, a few active. Reports the median solve time.
-  Rng rng(case_seed(16, 0));
-  QpSolver solver(9, 0, 30);
-  QpResult r = solver.make_result();
-  std::vector<double> times;
-  std::vector<int> actives;
-  for (int i = 0; i < 200; ++i) {
-    QpProblem p;
-    p.H = random_pd(rng, 9);
-    p.g = rng.vec(9);
-    p.C = rng.mat(30, 9);
-    const VectorXd x0 = -p.H.llt().solve(p.g);
-    p.l = VectorXd::Constant(30, -kInf);
-    p.u = p.C * x0 + VectorXd::NullaryExpr(30, [&](Eigen::Index) { return rng.uniform(-0.3, 3.0); });
-    double best = 1e300;
-    for (int rep = 0; rep < 50; ++rep) {
-      solver.solve(p, r);
-      best = std::min(best, r.solve_time_us);
-    }
-    ASSERT_EQ(r.status, Status::Solved);
-    times.push_back(best);
-    actives.push_back(r.num_active);
-  }
-  std::sort(times.begin(), times.end());
-  double mean_active = 0;
-  for (int a : actives) mean_active += a;
-  mean_active /= actives.size();
-  std::printf("[ info ] n = 9, 30 rows, mean %.1f active: median %.3f us, max %.3f us\n", mean_active,
-              times[times.size() / 2], times.back());
-  EXPECT_LT(times[times.size() / 2], 50.0);  // loose: only catches gross regressions (Debug builds too)
-}
+// Solve times are measured by benchmarks/bench_filter.cpp, not asserted in unit tests (issue 14).
 
 }  // namespace
