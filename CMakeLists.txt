@@ -68,6 +68,9 @@ endif()
 if(RANGEGUARD_BUILD_ROBOT)
   include(cmake/robot.cmake)
 endif()
+if(NOT SKBUILD)
+  include(cmake/install.cmake)  # cmake --install: find_package(rangeguard), rangeguard::rangeguard / rangeguard::robot
+endif()
 
 if(RANGEGUARD_BUILD_PYTHON)
   find_package(Python 3.9 COMPONENTS Interpreter Development.Module REQUIRED)
