@@ -29,8 +29,6 @@ if(NOT Eigen3_FOUND)
   find_package(Eigen3 3.4 REQUIRED NO_MODULE)
 endif()
 
-include(cmake/sanitizers.cmake)
-
 configure_file(include/rangeguard/version.hpp.in "${CMAKE_CURRENT_BINARY_DIR}/generated/rangeguard/version.hpp" @ONLY)
 
 add_library(rangeguard STATIC
