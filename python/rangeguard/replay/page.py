@@ -225,7 +225,7 @@ def replay_data(runs: Sequence[RunData], *, fps: float = DEFAULT_FPS, mesh_cell:
         "primitives": primitives,
         "plots": plots,
         "bounds": [lo.tolist(), hi.tolist()],
-        "camera_dir": [0.9, -1.6, 0.7],
+        "camera_dir": [0.35, -1.6, 0.55],
     }
 
 

@@ -160,7 +160,7 @@
       var line = lineOf(pts, r.color, 0.9);
       line.geometry.setDrawRange(0, 1);
       scene.add(line);
-      var marker = dot(0.008, r.color);
+      var marker = dot(0.012, r.color);
       scene.add(marker);
       return { spec: tr, points: pts, line: line, marker: marker };
     });
