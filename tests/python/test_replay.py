@@ -239,3 +239,49 @@ def test_rerun_recording(s3_logs, tmp_path):
         assert rows[f"/plots/err_ee/{method}"] >= STEPS
         assert f"/world/{method}/target/ee" in rows and f"/world/{method}/trail/ee" in rows
     assert "/world/barriers/link4_wall" in rows
+
+
+# ---------------------------------------------------------------------- reproduce, another robot
+def test_reproduce_writes_and_links_replays(tmp_path):
+    from rangeguard.experiments.reproduce import add_reproduce_arguments, run_reproduce
+
+    import argparse
+
+    common = ["--scenarios", "S2", "--trajectories", "T1", "--simulator", "kinematic", "--steps", "30",
+              "--skip-examples", "--skip-table2", "--skip-bench", "--no-figures", "--quiet"]
+    parser = add_reproduce_arguments(argparse.ArgumentParser())
+    assert run_reproduce(parser.parse_args(common + ["--out", str(tmp_path / "a")])) == 0
+    page = tmp_path / "a" / "replays" / "kinematic" / "S2_T1.html"
+    assert page.is_file()
+    assert "[S2_T1](replays/kinematic/S2_T1.html)" in (tmp_path / "a" / "report.md").read_text()
+    blob = re.search(r'id="rg-data">(.*?)</script>', page.read_text(), re.S).group(1)
+    assert [r["method"] for r in json.loads(blob)["runs"]] == ["baseline", "proposed"]
+    assert run_reproduce(parser.parse_args(common + ["--out", str(tmp_path / "b"), "--no-replays"])) == 0
+    assert not (tmp_path / "b" / "replays").exists()
+    assert "3-D replays" not in (tmp_path / "b" / "report.md").read_text()
+
+
+def test_replay_of_another_robot(tmp_path):
+    """Nothing is Panda-specific: PyBullet's KUKA iiwa (OBJ meshes, URDF material colours)
+    with a sphere obstacle, from a scenario file."""
+    sc = {
+        "name": "K1", "robot": {"urdf": "pybullet_data:kuka_iiwa/model.urdf"},
+        "tasks": [{"type": "position", "frame": "lbr_iiwa_link_7", "name": "ee"}],
+        "dt": 0.005, "duration": 0.25, "gains": {"ee": {"position": 2.0}},
+        "trajectories": [{"name": "T1", "q0": [0.1, 0.5, -0.2, -1.2, 0.3, 0.8, 0.0],
+                          "targets": {"ee": {"position": {"type": "constant", "point": [0.45, 0.1, 0.55]}}},
+                          "barriers": [{"type": "sphere", "task": "ee", "center": [0.5, 0.0, 0.75], "radius": 0.05,
+                                        "kappa": 5.0, "name": "ball"}]}],
+    }
+    path = tmp_path / "K1.json"
+    path.write_text(json.dumps(sc))
+    scenario = load_scenario(str(path))
+    log = run_trajectory(scenario, "T1", "proposed", "kinematic")
+    csv_path = tmp_path / "runs" / "kinematic" / "K1_T1_proposed.csv"
+    save_run_csv(log, csv_path)
+    run = load_run(csv_path, scenario=str(path))
+    data = replay_data([run])
+    assert [lk["name"] for lk in data["robots"][0]["links"]] == [f"lbr_iiwa_link_{i}" for i in range(8)]
+    assert data["primitives"][0]["kind"] == "sphere" and data["primitives"][0]["radius"] == 0.05
+    assert "#" in data["robots"][0]["links"][1]["visuals"][0]["color"]  # the URDF's material colour
+    assert write_replay([run], tmp_path / "K1.html").stat().st_size < 3e6
