@@ -12,6 +12,8 @@
 #include <sstream>
 #include <stdexcept>
 #include <string>
+#include <type_traits>
+#include <utility>
 #include <vector>
 
 #include "rangeguard/barriers.hpp"
@@ -61,26 +63,184 @@ std::vector<rg::BarrierPtr> to_const(const std::vector<std::shared_ptr<rg::Barri
   return {barriers.begin(), barriers.end()};
 }
 
-// Wraps a Python callable c(x) -> (value, gradient) as a ConstraintFunction.
+// ---- Python exceptions raised inside constraint callbacks -------------------------------------
+// A callback runs inside a noexcept C++ filter step, which cannot propagate exceptions. The
+// callback stores the Python exception in the ErrorSlot of the binding call that runs the step
+// (one slot per call, on its stack; t_slot points at the innermost one of this thread), throws a
+// C++ exception that the barrier turns into InputError::BarrierCallbackFailed, and the binding
+// re-raises the stored exception once the step has returned. Every BaseException is kept,
+// KeyboardInterrupt and SystemExit included; only the first one of a step is kept.
+struct ErrorSlot {
+  std::optional<nb::python_error> error;
+};
+thread_local ErrorSlot* t_slot = nullptr;
+
+class SlotScope {
+ public:
+  explicit SlotScope(ErrorSlot& slot) noexcept : previous_(t_slot) { t_slot = &slot; }
+  ~SlotScope() { t_slot = previous_; }
+  SlotScope(const SlotScope&) = delete;
+  SlotScope& operator=(const SlotScope&) = delete;
+
+ private:
+  ErrorSlot* previous_;
+};
+
+struct CallbackFailed : std::exception {
+  const char* what() const noexcept override { return "constraint callback failed"; }
+};
+
+// Stores the Python error currently set (the GIL is held) in the active slot.
+void keep_current_python_error() {
+  nb::python_error error;  // fetches and clears the error indicator
+  if (t_slot && !t_slot->error) t_slot->error.emplace(std::move(error));
+}
+
+void keep_error(PyObject* type, const std::string& message) {
+  PyErr_SetString(type, message.c_str());
+  keep_current_python_error();
+}
+
+// The functor held by the std::function of a callback barrier. fn is visited by the barrier's
+// tp_traverse and dropped by its tp_clear, so reference cycles through the callable (a module-level
+// function refers to the module's globals, which refer to the barrier) are collected.
+struct PyConstraint {
+  mutable nb::object fn;
+  int task_dim;
+
+  double operator()(const Eigen::Ref<const VectorXd>& x, rg::GradientRef grad) const {
+    nb::gil_scoped_acquire gil;
+    if (!fn.is_valid()) {
+      keep_error(PyExc_RuntimeError, "the constraint function was released by the garbage collector");
+      throw CallbackFailed();
+    }
+    const std::string shape = "the constraint function must return (value: float, gradient: array of shape (" +
+                              std::to_string(task_dim) + ",))";
+    try {
+      nb::object res = fn(VectorXd(x));
+      if (!nb::isinstance<nb::tuple>(res) || nb::len(res) != 2) {
+        keep_error(PyExc_TypeError, shape + ", got " + nb::cast<std::string>(nb::repr(res)));
+        throw CallbackFailed();
+      }
+      nb::tuple tup = nb::borrow<nb::tuple>(res);
+      double value = 0.0;
+      VectorXd gvec;
+      bool grad_ok = nb::try_cast(tup[1], gvec);
+      if (!grad_ok && PySequence_Check(tup[1].ptr())) {  // a list or tuple gradient: through numpy
+        nb::object arr = nb::module_::import_("numpy").attr("asarray")(tup[1], "dtype"_a = "float64");
+        grad_ok = nb::try_cast(arr, gvec);
+      }
+      if (!nb::try_cast(tup[0], value) || !grad_ok) {
+        keep_error(PyExc_TypeError, shape + "; the value or the gradient could not be converted");
+        throw CallbackFailed();
+      }
+      if (gvec.size() != task_dim || grad.size() != task_dim) {
+        keep_error(PyExc_ValueError, shape + ", got a gradient of " + std::to_string(gvec.size()) + " entries");
+        throw CallbackFailed();
+      }
+      grad = gvec;
+      return value;
+    } catch (nb::python_error& e) {  // any BaseException raised by the callable
+      if (t_slot && !t_slot->error) t_slot->error.emplace(std::move(e));
+      throw CallbackFailed();
+    } catch (nb::builtin_exception& e) {
+      keep_error(PyExc_TypeError, std::string("constraint function: ") + e.what());
+      throw CallbackFailed();
+    } catch (nb::cast_error&) {
+      keep_error(PyExc_TypeError, shape);
+      throw CallbackFailed();
+    }
+  }
+};
+
 rg::ConstraintFunction wrap_constraint(nb::object fn, int task_dim) {
   if (!PyCallable_Check(fn.ptr())) throw nb::type_error("the constraint function must be callable: c(x) -> (value, gradient)");
-  return [fn, task_dim](const Eigen::Ref<const VectorXd>& x, rg::GradientRef grad) -> double {
-    nb::gil_scoped_acquire gil;
-    nb::object res = fn(VectorXd(x));
-    nb::tuple tup = nb::cast<nb::tuple>(res);
-    if (tup.size() != 2) throw std::runtime_error("constraint function must return (value, gradient)");
-    const double value = nb::cast<double>(tup[0]);
-    const VectorXd gvec = nb::cast<VectorXd>(tup[1]);
-    if (gvec.size() != task_dim) throw std::runtime_error("constraint gradient has the wrong size");
-    grad = gvec;
-    return value;
+  return PyConstraint{std::move(fn), task_dim};
+}
+
+template <class B>
+const PyConstraint* py_constraint(PyObject* self) {
+  if (!nb::inst_ready(self)) return nullptr;
+  return nb::inst_ptr<B>(self)->function().template target<PyConstraint>();
+}
+
+template <class B>
+int callback_traverse(PyObject* self, visitproc visit, void* arg) {
+  Py_VISIT(Py_TYPE(self));
+  if (const PyConstraint* c = py_constraint<B>(self)) Py_VISIT(c->fn.ptr());
+  return 0;
+}
+
+template <class B>
+int callback_clear(PyObject* self) {
+  if (const PyConstraint* c = py_constraint<B>(self)) c->fn.reset();
+  return 0;
+}
+
+template <class B>
+PyType_Slot* callback_slots() {
+  static PyType_Slot slots[] = {{Py_tp_traverse, (void*)callback_traverse<B>},
+                                {Py_tp_clear, (void*)callback_clear<B>},
+                                {0, nullptr}};
+  return slots;
+}
+
+// Filters own one Python reference per barrier (the shared_ptr deleter); traversing them lets the
+// garbage collector see cycles that run through a filter.
+template <class F>
+int filter_traverse(PyObject* self, visitproc visit, void* arg) {
+  Py_VISIT(Py_TYPE(self));
+  if (!nb::inst_ready(self)) return 0;
+  for (const rg::BarrierPtr& b : nb::inst_ptr<F>(self)->barriers()) {
+    nb::handle h = nb::find(b.get());
+    if (h.is_valid()) Py_VISIT(h.ptr());
+  }
+  return 0;
+}
+
+template <class F>
+PyType_Slot* filter_slots() {
+  static PyType_Slot slots[] = {{Py_tp_traverse, (void*)filter_traverse<F>}, {0, nullptr}};
+  return slots;
+}
+
+// Runs f (a C++ call that may run callbacks) and re-raises the first Python exception a callback
+// raised. With release_gil, the GIL is released around f (callbacks take it back).
+template <class Fn>
+auto run_with_callbacks(bool release_gil, Fn&& f) {
+  ErrorSlot slot;
+  SlotScope scope(slot);
+  auto call = [&] {
+    if (release_gil) {
+      nb::gil_scoped_release release;
+      return f();
+    }
+    return f();
   };
+  try {
+    if constexpr (std::is_void_v<decltype(f())>) {
+      call();
+      if (slot.error) throw std::move(*slot.error);
+    } else {
+      auto result = call();
+      if (slot.error) throw std::move(*slot.error);
+      return result;
+    }
+  } catch (nb::python_error&) {
+    throw;
+  } catch (...) {
+    // A C++ error caused by a failed callback (e.g. build_problem's invalid_argument): the callback's
+    // Python exception is the one to raise.
+    if (slot.error) throw std::move(*slot.error);
+    throw;
+  }
 }
 
 template <class S>
 void set_common(S& s, int task_dim, int joint_dim, const OptMat& weight, const OptVec& joint_velocity_limit,
                 double dt, bool allow, const std::optional<rg::RankSettings>& rank,
-                const std::optional<rg::QpSettings>& qp) {
+                const std::optional<rg::QpSettings>& qp, double verification_tolerance) {
+  s.verification_tolerance = verification_tolerance;
   s.task_dim = task_dim;
   s.joint_dim = joint_dim;
   s.weight = weight.value_or(MatrixXd());
@@ -96,7 +256,8 @@ std::string describe_common(const rg::FilterSettings& s) {
   o << "task_dim=" << s.task_dim << ", joint_dim=" << s.joint_dim
     << ", weight=" << (s.weight.size() ? "W" : "identity") << ", joint_velocity_limit="
     << (s.joint_velocity_limit.size() ? "set" : "none") << ", dt=" << s.dt
-    << ", allow_kappa_above_sample_bound=" << (s.allow_kappa_above_sample_bound ? "True" : "False");
+    << ", allow_kappa_above_sample_bound=" << (s.allow_kappa_above_sample_bound ? "True" : "False")
+    << ", verification_tolerance=" << s.verification_tolerance;
   return o.str();
 }
 
@@ -109,6 +270,8 @@ void bind_common_settings(C& cls) {
       .def_rw("joint_velocity_limit", &S::joint_velocity_limit, "qdot_lim (n), empty = none")
       .def_rw("dt", &S::dt, "sample time [s]; 0 = unknown. When > 0, kappa <= 1/dt is enforced")
       .def_rw("allow_kappa_above_sample_bound", &S::allow_kappa_above_sample_bound)
+      .def_rw("verification_tolerance", &S::verification_tolerance,
+              "post-solve check tolerance of a positive status (rows' own units; see safety_filter.hpp)")
       .def_rw("rank", &S::rank)
       .def_rw("qp", &S::qp)
       .def("validate", &S::validate);
@@ -119,32 +282,106 @@ auto filter_call() {
   return [](F& f, const Eigen::Ref<const MatrixXd>& J, const Eigen::Ref<const VectorXd>& x,
             const Eigen::Ref<const VectorXd>& u_nom) {
     rg::FilterOutput out = f.make_output();
-    f.filter(J, x, u_nom, out);
+    run_with_callbacks(true, [&] { f.filter(J, x, u_nom, out); });
     return out;
   };
 }
 
+template <class F>
+auto build_problem_call() {
+  return [](F& f, const Eigen::Ref<const MatrixXd>& J, const Eigen::Ref<const VectorXd>& x,
+            const Eigen::Ref<const VectorXd>& u_nom) {
+    return run_with_callbacks(false, [&] { return f.build_problem(J, x, u_nom); });
+  };
+}
+
+template <class F>
+auto set_limit_call() {
+  return [](F& f, const Eigen::Ref<const VectorXd>& limit) {
+    rg::InputError error = rg::InputError::None;
+    const rg::Status status = f.set_joint_velocity_limit(limit, &error);
+    if (status == rg::Status::Busy)
+      throw std::runtime_error("set_joint_velocity_limit: the filter is busy with a filter() call in another thread");
+    if (status != rg::Status::Solved) {
+      std::string msg = std::string("set_joint_velocity_limit: ") + rg::describe(error) + " (" + rg::to_string(error) + ")";
+      if (error == rg::InputError::JointLimitSize)
+        msg += ": got " + std::to_string(limit.size()) + ", need " + std::to_string(f.settings().joint_dim);
+      throw nb::value_error(msg.c_str());
+    }
+  };
+}
+
+template <class S>
+S settings_copy(const S& s) {
+  return s;
+}
+
+const char* kSettingsDoc =
+    "A copy of the settings the filter was built with (current joint_velocity_limit included). "
+    "Changing the copy does not change the filter: use set_joint_velocity_limit() online, or build a new filter.";
+
 }  // namespace
 
 void bind_timing(nb::module_& m);  // bindings/timing.cpp
+void bind_robot(nb::module_& m);   // bindings/robot_bindings.cpp
 
 NB_MODULE(_core, m) {
   m.doc() = "rangeguard C++ core: QP solver, range basis, barriers, safety filters, SE(3)";
   m.attr("__version__") = rg::kVersion;
   bind_timing(m);
+  bind_robot(m);
 
-  nb::enum_<rg::Status>(m, "Status", "Outcome of a solve or filter call (Solved = 0, positive = usable, negative = failure)",
-                        nb::is_arithmetic())
-      .value("Solved", rg::Status::Solved)
-      .value("SolvedRegularized", rg::Status::SolvedRegularized)
-      .value("InvalidInput", rg::Status::InvalidInput)
-      .value("Infeasible", rg::Status::Infeasible)
-      .value("NotPositiveDefinite", rg::Status::NotPositiveDefinite)
-      .value("MaxIterations", rg::Status::MaxIterations);
+  auto status_enum =
+      nb::enum_<rg::Status>(m, "Status",
+                            "Outcome of a solve or filter call (Solved = 0, positive = usable, negative = failure).\n"
+                            "Test success with is_success(status) or out.ok; bool(status) raises TypeError.",
+                            nb::is_arithmetic())
+          .value("Solved", rg::Status::Solved)
+          .value("SolvedRegularized", rg::Status::SolvedRegularized)
+          .value("InvalidInput", rg::Status::InvalidInput)
+          .value("Infeasible", rg::Status::Infeasible)
+          .value("NotPositiveDefinite", rg::Status::NotPositiveDefinite)
+          .value("MaxIterations", rg::Status::MaxIterations)
+          .value("Busy", rg::Status::Busy)
+          .value("NumericalError", rg::Status::NumericalError);
+  // Solved is 0, so `if out.status:` would read backwards. Make the idiom impossible.
+  status_enum.attr("__bool__") = nb::cpp_function(
+      [](nb::handle) -> bool {
+        throw nb::type_error(
+            "the truth value of a Status is ambiguous (Solved is 0); use rangeguard.is_success(status) or out.ok");
+      },
+      nb::is_method());
   m.def("status_to_string", [](rg::Status s) { return std::string(rg::to_string(s)); }, "status"_a);
   m.def("is_success", [](rg::Status s) { return rg::is_success(s); }, "status"_a);
   m.def("all_statuses", [] { return std::vector<rg::Status>(rg::kAllStatuses.begin(), rg::kAllStatuses.end()); },
         "Every Status value in C++ declaration order (for consistency checks).");
+
+  nb::enum_<rg::InputError>(m, "InputError", "Why a step was InvalidInput: which input and which check (None_ = no error)",
+                            nb::is_arithmetic())
+      .value("None_", rg::InputError::None, "no input error (Python name None_)")
+      .value("OutputSize", rg::InputError::OutputSize)
+      .value("JacobianShape", rg::InputError::JacobianShape)
+      .value("JacobianNotFinite", rg::InputError::JacobianNotFinite)
+      .value("JacobianMagnitude", rg::InputError::JacobianMagnitude)
+      .value("StateSize", rg::InputError::StateSize)
+      .value("StateNotFinite", rg::InputError::StateNotFinite)
+      .value("StateMagnitude", rg::InputError::StateMagnitude)
+      .value("NominalSize", rg::InputError::NominalSize)
+      .value("NominalNotFinite", rg::InputError::NominalNotFinite)
+      .value("NominalMagnitude", rg::InputError::NominalMagnitude)
+      .value("BarrierNotFinite", rg::InputError::BarrierNotFinite)
+      .value("BarrierMagnitude", rg::InputError::BarrierMagnitude)
+      .value("BarrierCallbackFailed", rg::InputError::BarrierCallbackFailed)
+      .value("JointLimitSize", rg::InputError::JointLimitSize)
+      .value("JointLimitInvalid", rg::InputError::JointLimitInvalid)
+      .value("JointLimitsNotConfigured", rg::InputError::JointLimitsNotConfigured);
+  m.def("input_error_to_string", [](rg::InputError e) { return std::string(rg::to_string(e)); }, "error"_a);
+  m.def("describe_input_error", [](rg::InputError e) { return std::string(rg::describe(e)); }, "error"_a,
+        "One-sentence description of an input error (what was wrong, what is allowed).");
+  m.def("all_input_errors",
+        [] { return std::vector<rg::InputError>(rg::kAllInputErrors.begin(), rg::kAllInputErrors.end()); },
+        "Every InputError value in C++ declaration order (for consistency checks).");
+  m.attr("MAX_INPUT_MAGNITUDE") = rg::kMaxInputMagnitude;
 
   nb::enum_<rg::FeasibilityMode>(m, "FeasibilityMode", "How u in range(J) enters the QP", nb::is_arithmetic())
       .value("None_", rg::FeasibilityMode::None, "baseline without feasibility (Python name None_)")
@@ -269,9 +506,15 @@ NB_MODULE(_core, m) {
           "evaluate",
           [](const rg::Barrier& b, const VectorXd& x) {
             if (x.size() < b.min_task_dim()) throw nb::value_error("x is shorter than the barrier's task block");
+            if (b.required_task_dim() > 0 && x.size() != b.required_task_dim())
+              throw nb::value_error(("x must have exactly task_dim = " + std::to_string(b.required_task_dim()) +
+                                     " entries for this barrier, got " + std::to_string(x.size()))
+                                        .c_str());
             VectorXd h(b.num_rows());
             MatrixXd G = MatrixXd::Zero(b.num_rows(), x.size());
-            if (!b.evaluate(x, h, G)) throw nb::value_error("barrier evaluation gave non-finite values");
+            const rg::InputError e = run_with_callbacks(false, [&] { return b.evaluate_checked(x, h, G); });
+            if (e != rg::InputError::None)
+              throw nb::value_error((std::string("barrier evaluation failed: ") + rg::describe(e)).c_str());
             return nb::make_tuple(h, G);
           },
           "x"_a, "Returns (h, dh_dx) at x: h has num_rows entries, dh_dx is num_rows x len(x).")
@@ -294,22 +537,30 @@ NB_MODULE(_core, m) {
       .def_prop_ro("d", &rg::HalfSpace::d)
       .def_prop_ro("offset", &rg::HalfSpace::offset);
   nb::class_<rg::GeneralInequality, rg::Barrier>(m, "GeneralInequality",
-                                                 "c(x) >= 0 from a callable c(x) -> (value, gradient (m,))")
+                                                 "c(x) >= 0 from a callable c(x) -> (value, gradient (m,)).\n"
+                                                 "task_dim must equal the filter's task_dim. An exception raised by the\n"
+                                                 "callable fails the step (BarrierCallbackFailed) and is re-raised when\n"
+                                                 "filter() returns.",
+                                                 nb::type_slots(callback_slots<rg::GeneralInequality>()))
       .def(
           "__init__",
           [](rg::GeneralInequality* self, nb::object fn, int task_dim, double kappa, std::string name) {
             new (self) rg::GeneralInequality(wrap_constraint(fn, task_dim), task_dim, kappa, std::move(name));
           },
-          "function"_a, "task_dim"_a, "kappa"_a, "name"_a = "inequality");
+          "function"_a, "task_dim"_a, "kappa"_a, "name"_a = "inequality")
+      .def_prop_ro("task_dim", &rg::GeneralInequality::task_dim);
   nb::class_<rg::RelaxedEquality, rg::Barrier>(m, "RelaxedEquality",
-                                               "|c(x)| <= epsilon from a callable c(x) -> (value, gradient (m,)); 2 rows")
+                                               "|c(x)| <= epsilon from a callable c(x) -> (value, gradient (m,)); 2 rows.\n"
+                                               "Same task_dim and exception rules as GeneralInequality.",
+                                               nb::type_slots(callback_slots<rg::RelaxedEquality>()))
       .def(
           "__init__",
           [](rg::RelaxedEquality* self, nb::object fn, int task_dim, double epsilon, double kappa, std::string name) {
             new (self) rg::RelaxedEquality(wrap_constraint(fn, task_dim), task_dim, epsilon, kappa, std::move(name));
           },
           "function"_a, "task_dim"_a, "epsilon"_a, "kappa"_a, "name"_a = "equality")
-      .def_prop_ro("epsilon", &rg::RelaxedEquality::epsilon);
+      .def_prop_ro("epsilon", &rg::RelaxedEquality::epsilon)
+      .def_prop_ro("task_dim", &rg::RelaxedEquality::task_dim);
 
   // ---- filters ----
   nb::class_<rg::FilterSettings> common(m, "FilterSettings");
@@ -320,14 +571,14 @@ NB_MODULE(_core, m) {
          "__init__",
          [](rg::SafetyFilterSettings* s, int task_dim, int joint_dim, rg::FeasibilityMode mode, const OptMat& weight,
             const OptVec& qlim, double dt, bool allow, const std::optional<rg::RankSettings>& rank,
-            const std::optional<rg::QpSettings>& qp) {
+            const std::optional<rg::QpSettings>& qp, double verification_tolerance) {
            new (s) rg::SafetyFilterSettings();
-           set_common(*s, task_dim, joint_dim, weight, qlim, dt, allow, rank, qp);
+           set_common(*s, task_dim, joint_dim, weight, qlim, dt, allow, rank, qp, verification_tolerance);
            s->mode = mode;
          },
          "task_dim"_a, "joint_dim"_a, "mode"_a = rg::FeasibilityMode::RangeSpace, "weight"_a = nb::none(),
          "joint_velocity_limit"_a = nb::none(), "dt"_a = 0.0, "allow_kappa_above_sample_bound"_a = false,
-         "rank"_a = nb::none(), "qp"_a = nb::none())
+         "rank"_a = nb::none(), "qp"_a = nb::none(), "verification_tolerance"_a = 1e-9)
       .def_rw("mode", &rg::SafetyFilterSettings::mode)
       .def("__repr__", [](const rg::SafetyFilterSettings& s) {
         return "SafetyFilterSettings(" + describe_common(s) + ", mode=" + rg::to_string(s.mode) + ")";
@@ -338,14 +589,14 @@ NB_MODULE(_core, m) {
          "__init__",
          [](rg::JointSpaceFilterSettings* s, int task_dim, int joint_dim, double regularization, const OptMat& weight,
             const OptVec& qlim, double dt, bool allow, const std::optional<rg::RankSettings>& rank,
-            const std::optional<rg::QpSettings>& qp) {
+            const std::optional<rg::QpSettings>& qp, double verification_tolerance) {
            new (s) rg::JointSpaceFilterSettings();
-           set_common(*s, task_dim, joint_dim, weight, qlim, dt, allow, rank, qp);
+           set_common(*s, task_dim, joint_dim, weight, qlim, dt, allow, rank, qp, verification_tolerance);
            s->regularization = regularization;
          },
          "task_dim"_a, "joint_dim"_a, "regularization"_a = 0.0, "weight"_a = nb::none(),
          "joint_velocity_limit"_a = nb::none(), "dt"_a = 0.0, "allow_kappa_above_sample_bound"_a = false,
-         "rank"_a = nb::none(), "qp"_a = nb::none())
+         "rank"_a = nb::none(), "qp"_a = nb::none(), "verification_tolerance"_a = 1e-9)
       .def_rw("regularization", &rg::JointSpaceFilterSettings::regularization)
       .def("__repr__", [](const rg::JointSpaceFilterSettings& s) {
         return "JointSpaceFilterSettings(" + describe_common(s) + ", regularization=" +
@@ -361,6 +612,20 @@ NB_MODULE(_core, m) {
       .def_ro("barrier_active", &rg::FilterOutput::barrier_active)
       .def_ro("joint_limit_active", &rg::FilterOutput::joint_limit_active)
       .def_ro("status", &rg::FilterOutput::status)
+      .def_ro("input_error", &rg::FilterOutput::input_error,
+              "why the step was InvalidInput (which input, which check); InputError.None_ otherwise")
+      .def_prop_ro("ok", [](const rg::FilterOutput& o) { return rg::is_success(o.status); },
+                   "True for Solved and every usable (positive) status: is_success(status)")
+      .def_prop_ro(
+          "reason",
+          [](const rg::FilterOutput& o) {
+            std::string r = rg::to_string(o.status);
+            if (o.status == rg::Status::InvalidInput)
+              r += std::string(": ") + rg::to_string(o.input_error) + " (" + rg::describe(o.input_error) + ")";
+            return r;
+          },
+          "readable status, with the input error of an InvalidInput step, e.g. "
+          "'invalid_input: jacobian_shape (J must be task_dim x joint_dim (is it transposed?))'")
       .def_ro("rank", &rg::FilterOutput::rank)
       .def_ro("iterations", &rg::FilterOutput::iterations)
       .def_ro("num_active", &rg::FilterOutput::num_active)
@@ -371,24 +636,34 @@ NB_MODULE(_core, m) {
       .def_ro("total_time_us", &rg::FilterOutput::total_time_us)
       .def("__repr__", [](const rg::FilterOutput& o) {
         std::ostringstream s;
-        s << "FilterOutput(status=" << rg::to_string(o.status) << ", rank=" << o.rank << ", iterations=" << o.iterations
+        s << "FilterOutput(status=" << rg::to_string(o.status);
+        if (o.status == rg::Status::InvalidInput) s << ", input_error=" << rg::to_string(o.input_error);
+        s << ", rank=" << o.rank << ", iterations=" << o.iterations
           << ", qp_cost=" << o.qp_cost << ", total_time_us=" << o.total_time_us << ")";
         return s.str();
       });
 
-  nb::class_<rg::SafetyFilter>(m, "SafetyFilter", "Task-space CBF-QP safety filter with motion feasibility")
+  nb::class_<rg::SafetyFilter>(m, "SafetyFilter",
+                                "Task-space CBF-QP safety filter with motion feasibility.\n"
+                                "One call at a time per filter: a concurrent or re-entrant call returns Status.Busy.",
+                                nb::type_slots(filter_slots<rg::SafetyFilter>()))
       .def(
           "__init__",
           [](rg::SafetyFilter* f, const rg::SafetyFilterSettings& s,
              const std::vector<std::shared_ptr<rg::Barrier>>& barriers) {
             new (f) rg::SafetyFilter(s, to_const(barriers));
           },
-          "settings"_a, "barriers"_a = std::vector<std::shared_ptr<rg::Barrier>>{}, nb::keep_alive<1, 3>())
+          "settings"_a, "barriers"_a = std::vector<std::shared_ptr<rg::Barrier>>{})
       .def("filter", filter_call<rg::SafetyFilter>(), "J"_a, "x"_a, "u_nom"_a,
-           "One filter step: J (m x n), x (m), u_nom (m) -> FilterOutput")
-      .def("build_problem", &rg::SafetyFilter::build_problem, "J"_a, "x"_a, "u_nom"_a,
+           "One filter step: J (m x n), x (m), u_nom (m) -> FilterOutput. Releases the GIL; an exception\n"
+           "raised by a barrier callback fails the step and is re-raised here.")
+      .def("build_problem", build_problem_call<rg::SafetyFilter>(), "J"_a, "x"_a, "u_nom"_a,
            "The QP of this step (variable u, or z for RangeSpace) without solving it")
-      .def_prop_ro("settings", &rg::SafetyFilter::settings)
+      .def("set_joint_velocity_limit", set_limit_call<rg::SafetyFilter>(), "limit"_a,
+           "Online change of the joint velocity limits (n entries > 0, inf = unlimited), effective from the next\n"
+           "filter() call; no allocation. ValueError for a wrong size, an entry <= 0 or NaN, or a filter built\n"
+           "without limits (build it with limits, e.g. inf, to change them online).")
+      .def_prop_ro("settings", [](const rg::SafetyFilter& f) { return settings_copy(f.settings()); }, kSettingsDoc)
       .def_prop_ro("num_barrier_rows", &rg::SafetyFilter::num_barrier_rows)
       .def_prop_ro("range_basis", &rg::SafetyFilter::range_basis, nb::rv_policy::reference_internal)
       .def("__repr__", [](const rg::SafetyFilter& f) {
@@ -397,17 +672,21 @@ NB_MODULE(_core, m) {
                ", barriers=" + std::to_string(f.barriers().size()) + ")";
       });
 
-  nb::class_<rg::JointSpaceFilter>(m, "JointSpaceFilter", "Joint-space reformulation (paper eq. 37)")
+  nb::class_<rg::JointSpaceFilter>(m, "JointSpaceFilter", "Joint-space reformulation (paper eq. 37)",
+                                    nb::type_slots(filter_slots<rg::JointSpaceFilter>()))
       .def(
           "__init__",
           [](rg::JointSpaceFilter* f, const rg::JointSpaceFilterSettings& s,
              const std::vector<std::shared_ptr<rg::Barrier>>& barriers) {
             new (f) rg::JointSpaceFilter(s, to_const(barriers));
           },
-          "settings"_a, "barriers"_a = std::vector<std::shared_ptr<rg::Barrier>>{}, nb::keep_alive<1, 3>())
+          "settings"_a, "barriers"_a = std::vector<std::shared_ptr<rg::Barrier>>{})
       .def("filter", filter_call<rg::JointSpaceFilter>(), "J"_a, "x"_a, "u_nom"_a)
-      .def("build_problem", &rg::JointSpaceFilter::build_problem, "J"_a, "x"_a, "u_nom"_a)
-      .def_prop_ro("settings", &rg::JointSpaceFilter::settings)
+      .def("build_problem", build_problem_call<rg::JointSpaceFilter>(), "J"_a, "x"_a, "u_nom"_a)
+      .def("set_joint_velocity_limit", set_limit_call<rg::JointSpaceFilter>(), "limit"_a,
+           "Online change of the joint velocity limits; same rules as SafetyFilter.set_joint_velocity_limit.")
+      .def_prop_ro("settings", [](const rg::JointSpaceFilter& f) { return settings_copy(f.settings()); },
+                   kSettingsDoc)
       .def_prop_ro("num_barrier_rows", &rg::JointSpaceFilter::num_barrier_rows)
       .def("__repr__", [](const rg::JointSpaceFilter& f) {
         return "JointSpaceFilter(task_dim=" + std::to_string(f.settings().task_dim) + ", joint_dim=" +
@@ -420,13 +699,32 @@ NB_MODULE(_core, m) {
   se3.def("hat", &s3::hat, "w"_a);
   se3.def("vee", &s3::vee, "W"_a);
   se3.def("exp_so3", &s3::exp_so3, "phi"_a);
-  se3.def("log_so3", &s3::log_so3, "R"_a);
+  se3.def("is_rotation", &s3::is_rotation, "R"_a, "tolerance"_a = s3::kRotationTolerance,
+          "True if R is finite, |R'R - I| <= tolerance entrywise and |det R - 1| <= tolerance.");
+  se3.def("is_rigid_transform", &s3::is_rigid_transform, "T"_a, "tolerance"_a = s3::kRotationTolerance);
+  se3.def(
+      "log_so3",
+      [](const Eigen::Matrix3d& R) {
+        if (!s3::is_rotation(R))
+          throw nb::value_error(
+              "log_so3: R is not a rotation matrix (need R'R = I and det R = 1 within 1e-6, finite entries)");
+        return s3::log_so3(R);
+      },
+      "R"_a, "Rotation vector phi with exp_so3(phi) = R, |phi| in [0, pi]. ValueError if R is not a rotation.");
   se3.def("left_jacobian_so3", &s3::left_jacobian_so3, "phi"_a);
   se3.def("left_jacobian_inverse_so3", &s3::left_jacobian_inverse_so3, "phi"_a);
   se3.def("right_jacobian_so3", &s3::right_jacobian_so3, "phi"_a);
   se3.def("right_jacobian_inverse_so3", &s3::right_jacobian_inverse_so3, "phi"_a);
   se3.def("exp_se3", &s3::exp_se3, "xi"_a);
-  se3.def("log_se3", &s3::log_se3, "T"_a);
+  se3.def(
+      "log_se3",
+      [](const Eigen::Matrix4d& T) {
+        if (!s3::is_rigid_transform(T))
+          throw nb::value_error(
+              "log_se3: T is not a rigid transform (need a rotation block, finite translation, bottom row [0, 0, 0, 1])");
+        return s3::log_se3(T);
+      },
+      "T"_a, "xi = (rho, phi) with exp_se3(xi) = T. ValueError if T is not a rigid transform.");
   se3.def("left_jacobian_se3", &s3::left_jacobian_se3, "xi"_a);
   se3.def("left_jacobian_inverse_se3", &s3::left_jacobian_inverse_se3, "xi"_a);
   se3.def("right_jacobian_se3", &s3::right_jacobian_se3, "xi"_a);
