@@ -47,7 +47,11 @@ def s3_logs(tmp_path_factory):
 def replay_file(s3_logs):
     out, paths = s3_logs
     runs = [load_run(p) for p in paths]
-    return write_replay(runs, out / "S3_T1.html")
+    # shapes the scenarios do not have yet: a table (world box) and a collision sphere on link 4
+    extra = [{"kind": "box", "name": "table", "size": [0.8, 1.2, 0.04], "pose": [0.5, 0.0, -0.02, 0, 0, 0, 1],
+              "color": "#8c6d46", "opacity": 1.0},
+             {"kind": "sphere", "name": "link4_sphere", "link": "panda_link4", "radius": 0.07, "pose": [0, 0, 0, 0, 0, 0, 1]}]
+    return write_replay(runs, out / "S3_T1.html", extra_primitives=extra)
 
 
 # ---------------------------------------------------------------------- meshes
@@ -143,6 +147,8 @@ def test_page_is_self_contained_and_small(replay_file):
     blob = re.search(r'<script type="application/json" id="rg-data">(.*?)</script>', text, re.S).group(1)
     data = json.loads(blob)
     assert len(data["runs"]) == 2 and data["meshes"]
+    assert [p["name"] for p in data["primitives"]] == ["link4_wall", "table"]
+    assert data["runs"][0]["link_primitives"][0]["link"] == 4  # panda_link4's index in the link list
 
 
 def test_view_command(s3_logs, tmp_path, capsys):

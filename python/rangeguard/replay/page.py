@@ -118,9 +118,16 @@ def _metrics(run: RunData) -> Dict[str, float]:
 
 
 def replay_data(runs: Sequence[RunData], *, fps: float = DEFAULT_FPS, mesh_cell: float = DEFAULT_MESH_CELL,
-                max_frames: int = DEFAULT_MAX_FRAMES) -> Dict:
+                max_frames: int = DEFAULT_MAX_FRAMES, extra_primitives: Sequence[Dict] = ()) -> Dict:
     """The JSON the page reads (see viewer.js): meshes, robots, per-run poses, trails, targets,
-    primitives, plot series and frame times."""
+    primitives, plot series and frame times.
+
+    ``extra_primitives``: more shapes beside the scenario's barriers, each a dict with ``kind``
+    ("sphere" with ``radius``, "box" with ``size`` (3,), "cylinder" with ``radius``/``length`` along
+    z, "plane" with ``size``), ``pose`` [x y z qx qy qz qw] and optionally ``name``, ``color``,
+    ``opacity``. With ``link`` (a link name) the shape is attached to that link of every run and
+    ``pose`` is in the link frame (collision spheres of links); without it, it is a world shape
+    (a table)."""
     from rangeguard.scenarios import position_target
 
     if not runs:
@@ -197,9 +204,20 @@ def replay_data(runs: Sequence[RunData], *, fps: float = DEFAULT_FPS, mesh_cell:
                 c = np.asarray(p["pose"][:3])
                 ext = 0.5 * p.get("size", 2 * p.get("radius", 0.0))
                 lo, hi = np.minimum(lo, c - ext), np.maximum(hi, c + ext)
+        link_names = [lk["name"] for lk in robots[rid]["links"]]
+        attached = []
+        for p in extra_primitives:
+            if p.get("link") is not None:
+                if p["link"] not in link_names:
+                    raise ValueError(f"primitive {p.get('name', p['kind'])!r}: link {p['link']!r} has no visual; "
+                                     f"links: {link_names}")
+                attached.append({**p, "link": link_names.index(p["link"])})
         out_runs.append({"label": r.label, "method": r.method, "simulator": r.simulator, "scenario": sc.name,
                          "trajectory": r.trajectory, "log": r.path.name, "robot": rid, "poses": _b64f(P), **st,
-                         "trails": trails, "targets": targets, "link_primitives": [], "metrics": _metrics(r)})
+                         "trails": trails, "targets": targets, "link_primitives": attached, "metrics": _metrics(r)})
+    for p in extra_primitives:
+        if p.get("link") is None:
+            primitives.append({"name": p.get("kind"), "task": "", **p})
     plots = []
     hs = []
     for r, st in zip(runs, styles):
@@ -245,18 +263,21 @@ def _legend(data: Dict) -> str:
 
 
 def write_replay(runs: Sequence[RunData], path, *, title: Optional[str] = None, fps: float = DEFAULT_FPS,
-                 mesh_cell: float = DEFAULT_MESH_CELL, max_frames: int = DEFAULT_MAX_FRAMES) -> Path:
-    """Write the replay of one or more runs (drawn together) to ``path`` (an .html file); returns it."""
+                 mesh_cell: float = DEFAULT_MESH_CELL, max_frames: int = DEFAULT_MAX_FRAMES,
+                 extra_primitives: Sequence[Dict] = ()) -> Path:
+    """Write the replay of one or more runs (drawn together) to ``path`` (an .html file); returns it.
+    ``extra_primitives``: see :func:`replay_data`."""
     import rangeguard
 
-    data = replay_data(runs, fps=fps, mesh_cell=mesh_cell, max_frames=max_frames)
+    data = replay_data(runs, fps=fps, mesh_cell=mesh_cell, max_frames=max_frames, extra_primitives=extra_primitives)
     first = runs[0]
     if title is None:
         same = len({(r.scenario.name, r.trajectory) for r in runs}) == 1
         title = (f"{first.scenario.name} / {first.trajectory}: " if same else "") + " vs ".join(
             r.method if same else r.label for r in runs)
     nf = len(data["frame_times"])
-    prim = ", ".join(f"{p['kind']} {p['name']} ({p['task']})" for p in data["primitives"]) or "none"
+    prim = ", ".join(f"{p['kind']} {p['name']}" + (f" ({p['task']})" if p.get("task") else "")
+                     for p in data["primitives"]) or "none"
     note = (f"{nf} frames, one per {data['frame_step_s'] * 1000:.0f} ms of run time (logs: every control step; "
             f"plots: every logged step). Orange: barrier geometry ({html.escape(prim)}). Green: targets. "
             "Lines: end-effector and task-point trails. Drag to orbit, scroll to zoom, space = play/pause, "

@@ -149,7 +149,7 @@
     });
     // link-attached primitives (collision spheres of links, once scenarios have them)
     var attached = (r.link_primitives || []).map(function (p) {
-      var o = primitive(p, r.color, 0.25);
+      var o = primitive(p, p.color || r.color, p.opacity === undefined ? 0.25 : p.opacity);
       place(o, p.pose);
       links[p.link].add(o);
       return o;
