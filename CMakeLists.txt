@@ -29,6 +29,8 @@ if(NOT Eigen3_FOUND)
   find_package(Eigen3 3.4 REQUIRED NO_MODULE)
 endif()
 
+include(cmake/sanitizers.cmake)
+
 configure_file(include/rangeguard/version.hpp.in "${CMAKE_CURRENT_BINARY_DIR}/generated/rangeguard/version.hpp" @ONLY)
 
 add_library(rangeguard STATIC
@@ -62,6 +64,9 @@ if(RANGEGUARD_BUILD_TESTS)
 endif()
 if(RANGEGUARD_BUILD_BENCHMARKS)
   add_subdirectory(benchmarks)
+endif()
+if(RANGEGUARD_BUILD_FUZZERS)
+  add_subdirectory(fuzz)
 endif()
 if(RANGEGUARD_BUILD_ROBOT)
   include(cmake/robot.cmake)

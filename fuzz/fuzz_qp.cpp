@@ -1,0 +1,76 @@
+// libFuzzer harness: QpSolver::solve (the built-in dense dual active-set solver) on arbitrary
+// bytes: H (often symmetric positive definite, sometimes arbitrary), g, A_eq, b_eq, C, l, u with
+// special values, repeated and zero rows. Contract: Solved means a finite x satisfying every
+// row to the solver's tolerance; every other status means x = 0. See fuzz/README.md.
+#include <cmath>
+#include <cstdint>
+#include <cstdio>
+#include <cstdlib>
+
+#include "fuzz_input.hpp"
+#include "rangeguard/qp.hpp"
+
+using namespace rangeguard;
+using rangeguard_fuzz::FuzzInput;
+
+namespace {
+
+// |row · x − bound| allowed: the solver's tolerance per unit-normalised row, plus rounding of the product.
+double row_tolerance(const Eigen::Ref<const Eigen::RowVectorXd>& row, const Eigen::VectorXd& x, double tol) {
+  const double magnitude = (row.cwiseAbs() * x.cwiseAbs()).sum();
+  return (tol + 1e-12) * row.norm() + 1e-12 * magnitude + 1e-300;
+}
+
+}  // namespace
+
+extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
+  FuzzInput in(data, size);
+  const int n = in.integer(0, 9), neq = in.integer(0, 3), nin = in.integer(0, 12);
+  QpSettings settings;
+  settings.warm_start = in.flag();
+  if (in.flag()) settings.max_iterations = in.integer(0, 20);
+  QpSolver solver(9, 3, 12, settings);
+  QpResult result = solver.make_result();
+  const int problems = in.integer(1, 3);
+  for (int p = 0; p < problems; ++p) {
+    Eigen::MatrixXd H;
+    if (in.flag()) {
+      H = in.matrix(n, n);
+    } else {
+      const Eigen::MatrixXd A = in.matrix(n, n, in.flag());
+      H = A * A.transpose() + in.integer(0, 3) * Eigen::MatrixXd::Identity(n, n);
+    }
+    const Eigen::VectorXd g = in.vector(n, in.flag());
+    const Eigen::MatrixXd Aeq = in.matrix(neq, n, in.flag());
+    const Eigen::VectorXd beq = in.vector(neq, in.flag());
+    const Eigen::MatrixXd C = in.matrix(nin, n, in.flag());
+    Eigen::VectorXd l = in.vector(nin, in.flag()), u = in.vector(nin, in.flag());
+    for (int i = 0; i < nin; ++i) {
+      switch (in.integer(0, 3)) {
+        case 0: l(i) = -std::numeric_limits<double>::infinity(); break;
+        case 1: u(i) = std::numeric_limits<double>::infinity(); break;
+        case 2: if (l(i) > u(i)) std::swap(l(i), u(i)); break;
+        default: break;
+      }
+    }
+    const Status st = solver.solve(H, g, Aeq, beq, C, l, u, result);
+    RG_FUZZ_CHECK(st == result.status, "returned status differs from result.status");
+    if (st != Status::Solved) {
+      RG_FUZZ_CHECK(result.x().isZero(0.0), "failure without x = 0");
+      continue;
+    }
+    const Eigen::VectorXd x = result.x();
+    RG_FUZZ_CHECK(x.allFinite(), "Solved with a non-finite x");
+    RG_FUZZ_CHECK(std::isfinite(result.objective), "Solved with a non-finite objective");
+    const double tol = settings.feasibility_tolerance;
+    for (int i = 0; i < neq; ++i)
+      RG_FUZZ_CHECK(std::abs(Aeq.row(i).dot(x) - beq(i)) <= row_tolerance(Aeq.row(i), x, tol) + 1e-12 * std::abs(beq(i)),
+                    "Solved with an equality row violated");
+    for (int i = 0; i < nin; ++i) {
+      const double cx = C.row(i).dot(x), t = row_tolerance(C.row(i), x, tol);
+      RG_FUZZ_CHECK(cx <= u(i) + t + 1e-12 * std::abs(u(i)), "Solved with an upper bound violated");
+      RG_FUZZ_CHECK(cx >= l(i) - t - 1e-12 * std::abs(l(i)), "Solved with a lower bound violated");
+    }
+  }
+  return 0;
+}

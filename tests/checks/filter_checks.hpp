@@ -1,0 +1,76 @@
+#pragma once
+// What every filter output must satisfy, checked from the inputs alone (shared by the libFuzzer
+// harnesses in fuzz/ and the million-call run in tests/million/):
+//   failure status  -> the documented zero fallback (u = q̇ = u_exec = 0);
+//   success status  -> finite values, u_exec = J q̇, |q̇_i| ≤ q̇_lim,i, and every barrier row's
+//                      certificate −∂h/∂x · v ≤ κ h for the executed v = u_exec (the optimizer's
+//                      û in the baseline mode None, which does not certify execution),
+// each to a relative tolerance on the size of the terms involved.
+#include <Eigen/Core>
+#include <algorithm>
+#include <cmath>
+#include <vector>
+
+#include "rangeguard/barriers.hpp"
+#include "rangeguard/safety_filter.hpp"
+#include "rangeguard/status.hpp"
+
+namespace rangeguard_checks {
+
+/// Relative tolerance of the checks ("to 1e-9 relative").
+inline constexpr double kRelTol = 1e-9;
+/// Absolute slack of a joint-rate limit, rad/s (or m/s): below any physical meaning, it only
+/// admits the rounding of q̇ = J† u for limits near zero (e.g. 1e-300 rad/s).
+inline constexpr double kJointRateAbsTol = 1e-12;
+
+struct CheckContext {
+  std::vector<rangeguard::BarrierPtr> barriers;
+  Eigen::VectorXd joint_velocity_limit;  // empty = none
+  bool certifies_execution = true;       // false for FeasibilityMode::None
+};
+
+/// nullptr if out is consistent with the contract above, else what failed.
+/// The certificate's tolerance is relative to the size of the step's own terms and of the request:
+/// 1e-9 · (Σ_j |∂h/∂x_j| · max(|v_j|, ‖u_nom‖∞) + |κh|), since rounding in u is relative to u_nom.
+inline const char* check_filter_output(const CheckContext& c, const Eigen::Ref<const Eigen::MatrixXd>& J,
+                                       const Eigen::Ref<const Eigen::VectorXd>& x,
+                                       const Eigen::Ref<const Eigen::VectorXd>& u_nom, rangeguard::Status status,
+                                       const rangeguard::FilterOutput& out) {
+  using rangeguard::is_success;
+  if (!is_success(status)) {
+    if (out.status != status) return "out.status differs from the returned status";
+    if (!out.u.isZero(0.0) || !out.qdot.isZero(0.0) || !out.u_exec.isZero(0.0)) return "failure without the zero fallback";
+    return nullptr;
+  }
+  if (!out.u.allFinite() || !out.qdot.allFinite() || !out.u_exec.allFinite()) return "success with non-finite u, qdot or u_exec";
+  if (!out.h.allFinite() || !out.hdot.allFinite()) return "success with non-finite h or hdot";
+  // u_exec = J q̇ (products of finite numbers; the tolerance scales with the terms)
+  const Eigen::VectorXd Jq = J * out.qdot;
+  const double jq_scale = (J.cwiseAbs() * out.qdot.cwiseAbs()).maxCoeff();
+  if (J.rows() > 0 && (Jq - out.u_exec).cwiseAbs().maxCoeff() > kRelTol * jq_scale + 1e-300) return "u_exec != J qdot";
+  const auto& lim = c.joint_velocity_limit;
+  if (lim.size() > 0)
+    for (Eigen::Index i = 0; i < lim.size(); ++i)
+      if (std::abs(out.qdot(i)) > lim(i) * (1.0 + kRelTol) + kJointRateAbsTol) return "joint-rate limit broken";
+  const Eigen::VectorXd& v = c.certifies_execution ? out.u_exec : out.u;
+  const int m = static_cast<int>(x.size());
+  int row = 0;
+  for (const auto& b : c.barriers) {
+    const int k = b->num_rows();
+    Eigen::VectorXd h(k);
+    Eigen::MatrixXd G(k, m);
+    G.setZero();
+    if (!b->evaluate(x, h, G)) return "success although a barrier value is not finite";
+    for (int i = 0; i < k; ++i, ++row) {
+      const double lhs = -G.row(i).dot(v);
+      const double rhs = b->kappa() * h(i);
+      const double request = u_nom.size() ? u_nom.cwiseAbs().maxCoeff() : 0.0;
+      const double scale = (G.row(i).cwiseAbs() * v.cwiseAbs().cwiseMax(request)).sum() + std::abs(rhs);
+      if (lhs > rhs + kRelTol * scale + 1e-300) return "barrier certificate broken";
+      if (std::abs(out.h(row) - h(i)) > kRelTol * std::abs(h(i)) + 1e-300) return "reported h differs from the barrier";
+    }
+  }
+  return nullptr;
+}
+
+}  // namespace rangeguard_checks

@@ -1,0 +1,328 @@
+// A million random SafetyFilter calls, checked against an independent reference (issue 10):
+//
+//   million_calls [--calls=N] [--seed=S] [--report=PATH]
+//
+// Random sizes m ≤ 12, n ≤ 9, ranks 1 … min(m, n), Jacobian scales 1e-6 … 1e6, the feasible
+// modes (range_space, equality, nullspace_pair) and the baseline mode none, identity or random
+// SPD weights, 0–4 barriers of every kind (satisfied at x, so u = 0 is feasible), joint-rate
+// limits on 60 % of the episodes. An episode builds one filter and calls it 4 times with new J
+// and u_nom (warm starts of the SVD and the QP are exercised).
+//
+// Pass means, over all calls: no crash; no broken joint-rate limit; on every successful call the
+// executed certificate −∂h/∂x · u_exec ≤ κh to 1e-9 relative (tests/checks/filter_checks.hpp);
+// every feasible-mode call Solved with the rank of the construction; and q̇ within 1e-7 relative
+// of the reference: the primal active-set method in long double (primal_reference.hpp) on the
+// problem written in joint-velocity coordinates q̇ = V_r w from Eigen's own SVD, itself checked
+// against brute-force KKT enumeration (tests/cpp/test_reference.hpp) on every call with at most
+// 8 one-sided rows. Prints the worst cases found; exit status 0 on pass.
+#include <Eigen/Dense>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <cstring>
+#include <memory>
+#include <random>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include "filter_checks.hpp"
+#include "primal_reference.hpp"
+#include "rangeguard/barriers.hpp"
+#include "rangeguard/safety_filter.hpp"
+#include "test_reference.hpp"
+
+using namespace rangeguard;
+using Eigen::MatrixXd;
+using Eigen::VectorXd;
+using rangeguard_million::MatL;
+using rangeguard_million::VecL;
+
+namespace {
+
+struct Worst {
+  double value = 0.0;
+  std::string where;
+  void update(double v, const std::string& w) {
+    if (v > value) {
+      value = v;
+      where = w;
+    }
+  }
+};
+
+MatrixXd random_orthogonal(std::mt19937_64& rng, int k) {
+  std::normal_distribution<double> N(0.0, 1.0);
+  MatrixXd A(k, k);
+  for (int i = 0; i < k; ++i)
+    for (int j = 0; j < k; ++j) A(i, j) = N(rng);
+  Eigen::HouseholderQR<MatrixXd> qr(A);
+  return qr.householderQ() * MatrixXd::Identity(k, k);
+}
+
+double log_uniform(std::mt19937_64& rng, double lo_exp, double hi_exp) {
+  return std::pow(10.0, std::uniform_real_distribution<double>(lo_exp, hi_exp)(rng));
+}
+
+ConstraintFunction linear(VectorXd a, double b) {
+  return [a, b](const Eigen::Ref<const VectorXd>& x, GradientRef grad) -> double {
+    grad = a;
+    return a.dot(x) + b;
+  };
+}
+
+// Barriers satisfied at x (h ≥ 0, sometimes exactly 0), with gradients of size g_scale and
+// values around h_scale (so that rows become active for task velocities of that size).
+template <class M>
+std::string to_text(const M& v, const Eigen::IOFormat& f) {
+  std::ostringstream os;
+  os << v.format(f);
+  return os.str();
+}
+
+std::vector<BarrierPtr> random_barriers(std::mt19937_64& rng, const VectorXd& x, double g_scale, double h_scale) {
+  std::normal_distribution<double> N(0.0, 1.0);
+  std::uniform_real_distribution<double> U(0.0, 1.0);
+  const int m = static_cast<int>(x.size());
+  std::vector<BarrierPtr> out;
+  const int count = static_cast<int>(U(rng) * 5);
+  for (int k = 0; k < count; ++k) {
+    const double kappa = 0.5 + 199.5 * U(rng);
+    const double h0 = U(rng) < 0.1 ? 0.0 : std::abs(N(rng)) * h_scale / kappa;
+    const int dim = std::min(3, m);
+    const int offset = static_cast<int>(U(rng) * (m - dim + 1));
+    switch (static_cast<int>(U(rng) * 4)) {
+      case 0: {  // half-space nᵀp ≥ d, h = nᵀp − d = h0 (‖n‖ = 1, so scale x instead)
+        VectorXd nrm(dim);
+        for (int i = 0; i < dim; ++i) nrm(i) = N(rng);
+        nrm.normalize();
+        const double d = nrm.dot(x.segment(offset, dim)) - h0;
+        out.push_back(std::make_shared<HalfSpace>(nrm, d, kappa, offset));
+        break;
+      }
+      case 1: {  // sphere, h = ‖p − c‖² − ρ² = h0 · (gradient scale)
+        VectorXd dir(dim);
+        for (int i = 0; i < dim; ++i) dir(i) = N(rng);
+        dir.normalize();
+        const double rho = (0.1 + U(rng)) * g_scale;
+        const double dist = std::sqrt(rho * rho + h0 * g_scale);
+        const VectorXd c = x.segment(offset, dim) - dist * dir;
+        out.push_back(std::make_shared<SphereObstacle>(c, rho, kappa, offset));
+        break;
+      }
+      case 2: {  // c(x) = aᵀx + b ≥ 0 with c = h0
+        VectorXd a(m);
+        for (int i = 0; i < m; ++i) a(i) = N(rng) * g_scale;
+        out.push_back(std::make_shared<GeneralInequality>(linear(a, h0 - a.dot(x)), m, kappa));
+        break;
+      }
+      default: {  // |c(x)| ≤ ε with c(x) inside the band
+        VectorXd a(m);
+        for (int i = 0; i < m; ++i) a(i) = N(rng) * g_scale;
+        const double eps = h0 + 1e-3 * h_scale / kappa;
+        const double c0 = (2.0 * U(rng) - 1.0) * (eps - 0.5 * h0);
+        out.push_back(std::make_shared<RelaxedEquality>(linear(a, c0 - a.dot(x)), m, eps, kappa));
+        break;
+      }
+    }
+  }
+  return out;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  long calls = 1000000;
+  unsigned long long seed = 20261216ull;
+  int verbose = 0;  // print the first N failures in full
+  for (int i = 1; i < argc; ++i) {
+    if (std::strncmp(argv[i], "--calls=", 8) == 0) calls = std::atol(argv[i] + 8);
+    else if (std::strncmp(argv[i], "--seed=", 7) == 0) seed = std::strtoull(argv[i] + 7, nullptr, 10);
+    else if (std::strncmp(argv[i], "--verbose=", 10) == 0) verbose = std::atoi(argv[i] + 10);
+    else {
+      std::fprintf(stderr, "usage: million_calls [--calls=N] [--seed=S] [--verbose=K]\n");
+      return 2;
+    }
+  }
+  std::mt19937_64 rng(seed);
+  std::normal_distribution<double> N(0.0, 1.0);
+  std::uniform_real_distribution<double> U(0.0, 1.0);
+  const auto t0 = std::chrono::steady_clock::now();
+
+  long done = 0, successes = 0, referenced = 0, brute_checked = 0;
+  long broken_limits = 0, broken_contract = 0, disagreements = 0, refused = 0, rank_mismatch = 0, reference_failed = 0,
+       brute_disagreements = 0;
+  Worst worst_disagreement, worst_brute;
+  std::string first_contract_failure;
+  const FeasibilityMode modes[] = {FeasibilityMode::RangeSpace, FeasibilityMode::Equality, FeasibilityMode::NullspacePair,
+                                   FeasibilityMode::None};
+  while (done < calls) {
+    const int m = 1 + static_cast<int>(U(rng) * 12), n = 1 + static_cast<int>(U(rng) * 9);
+    const int r = 1 + static_cast<int>(U(rng) * std::min(m, n));
+    const double scale = log_uniform(rng, -6, 6);   // size of J
+    const double qscale = log_uniform(rng, -2, 1);  // joint velocities, rad/s
+    const double uscale = scale * qscale;           // task velocities
+    const double u_draw = U(rng);
+    const FeasibilityMode mode = modes[u_draw < 0.3 ? 0 : u_draw < 0.55 ? 1 : u_draw < 0.8 ? 2 : 3];
+    SafetyFilterSettings s;
+    s.task_dim = m;
+    s.joint_dim = n;
+    s.mode = mode;
+    s.dt = 0.005;
+    if (U(rng) < 0.3) {
+      MatrixXd Q = random_orthogonal(rng, m);
+      VectorXd d(m);
+      for (int i = 0; i < m; ++i) d(i) = log_uniform(rng, 0, 2);
+      s.weight = Q * d.asDiagonal() * Q.transpose();
+      s.weight = 0.5 * (s.weight + s.weight.transpose());
+    }
+    if (U(rng) < 0.6) {
+      s.joint_velocity_limit.resize(n);
+      for (int i = 0; i < n; ++i) s.joint_velocity_limit(i) = qscale * (0.2 + 1.8 * U(rng));
+    }
+    VectorXd x(m);
+    for (int i = 0; i < m; ++i) x(i) = N(rng);
+    rangeguard_checks::CheckContext ctx;
+    ctx.barriers = random_barriers(rng, x, 1.0, uscale);
+    ctx.joint_velocity_limit = s.joint_velocity_limit;
+    ctx.certifies_execution = mode != FeasibilityMode::None;
+    SafetyFilter filter(s, ctx.barriers);
+    FilterOutput out = filter.make_output();
+    // Barrier data at x (fixed over the episode).
+    int rows = 0;
+    for (const auto& b : ctx.barriers) rows += b->num_rows();
+    MatrixXd G = MatrixXd::Zero(rows, m);
+    VectorXd h(rows), kh(rows);
+    for (int i = 0, row = 0; i < static_cast<int>(ctx.barriers.size()); ++i) {
+      const int k = ctx.barriers[i]->num_rows();
+      ctx.barriers[i]->evaluate(x, h.segment(row, k), G.middleRows(row, k));
+      kh.segment(row, k) = ctx.barriers[i]->kappa() * h.segment(row, k);
+      row += k;
+    }
+    const MatrixXd Ufull = random_orthogonal(rng, m), Vfull = random_orthogonal(rng, n);
+    for (int step = 0; step < 4 && done < calls; ++step, ++done) {
+      // J = U_r Σ V_rᵀ with σ in scale · [1e-2, 1]; consecutive steps rotate the bases a little.
+      const MatrixXd Ur = Ufull.leftCols(r), Vr = Vfull.leftCols(r);
+      VectorXd sigma(r);
+      for (int i = 0; i < r; ++i) sigma(i) = scale * log_uniform(rng, -2, 0);
+      const MatrixXd J = Ur * sigma.asDiagonal() * Vr.transpose();
+      VectorXd u_nom(m);
+      for (int i = 0; i < m; ++i) u_nom(i) = N(rng) * uscale * 1.5;
+      const Status st = filter.filter(J, x, u_nom, out);
+      if (is_success(st)) ++successes;
+      char where[160];
+      std::snprintf(where, sizeof where, "call %ld: m=%d n=%d r=%d mode=%s scale=%.1e limits=%d barrier rows=%d", done, m,
+                    n, r, to_string(mode), scale, static_cast<int>(s.joint_velocity_limit.size() > 0), rows);
+      if (const char* why = rangeguard_checks::check_filter_output(ctx, J, x, u_nom, st, out)) {
+        if (verbose > 0) {
+          --verbose;
+          Eigen::IOFormat f(6, 0, ", ", "; ", "[", "]");
+          std::printf("FAIL %s at %s\n  status %s sigma_min %.3e\n  u = %s\n  u_exec = %s\n  qdot = %s\n  lim = %s\n  "
+                      "-G u_exec = %s\n  kappa h = %s\n", why, where, to_string(st), out.sigma_min,
+                      to_text(out.u.transpose(), f).c_str(), to_text(out.u_exec.transpose(), f).c_str(),
+                      to_text(out.qdot.transpose(), f).c_str(), to_text(s.joint_velocity_limit.transpose(), f).c_str(),
+                      to_text((-(G * out.u_exec)).transpose(), f).c_str(), to_text(kh.transpose(), f).c_str());
+        }
+        if (std::strcmp(why, "joint-rate limit broken") == 0) ++broken_limits;
+        else ++broken_contract;
+        if (first_contract_failure.empty()) first_contract_failure = std::string(why) + " at " + where;
+      }
+      if (mode == FeasibilityMode::None) continue;
+      if (!is_success(st)) {
+        ++refused;
+        if (verbose > 0) {
+          --verbose;
+          std::printf("REFUSED (%s, input_error %d) at %s\n", to_string(st), static_cast<int>(out.input_error), where);
+        }
+        if (first_contract_failure.empty())
+          first_contract_failure = std::string("feasible problem refused (") + to_string(st) + ") at " + where;
+        continue;
+      }
+      if (out.rank != r) ++rank_mismatch;
+      // Reference in q̇ = V_r w, from Eigen's SVD of J (not the library's RangeBasis).
+      Eigen::JacobiSVD<MatrixXd> svd(J, Eigen::ComputeFullU | Eigen::ComputeFullV);
+      const MatrixXd Us = svd.matrixU().leftCols(r), Vs = svd.matrixV().leftCols(r);
+      const VectorXd ss = svd.singularValues().head(r);
+      const MatL Wl = (s.weight.size() ? s.weight : MatrixXd(MatrixXd::Identity(m, m))).cast<long double>();
+      const MatL US = (Us * ss.asDiagonal()).cast<long double>();
+      // Normalized so that every quantity is O(1) whatever the scales: w = qscale · y, objective
+      // divided by (scale · qscale)², barrier rows by their norms, joint rows by qscale.
+      const long double ql = qscale, sl = scale;
+      const MatL Hl = US.transpose() * Wl * US / (sl * sl);
+      const VecL gl = -(US.transpose() * Wl * u_nom.cast<long double>()) / (sl * sl * ql);
+      const int nl = static_cast<int>(s.joint_velocity_limit.size());
+      MatL Al(rows + 2 * nl, r);
+      VecL bl(rows + 2 * nl);
+      for (int i = 0; i < rows; ++i) {
+        const VecL a = -(US.transpose() * G.row(i).transpose().cast<long double>()) * ql;
+        const long double norm = a.norm();
+        Al.row(i) = (norm > 0 ? VecL(a / norm) : a).transpose();
+        bl(i) = norm > 0 ? static_cast<long double>(kh(i)) / norm : static_cast<long double>(kh(i));
+      }
+      if (nl) {
+        Al.middleRows(rows, nl) = Vs.cast<long double>();
+        Al.bottomRows(nl) = -Vs.cast<long double>();
+        bl.segment(rows, nl) = s.joint_velocity_limit.cast<long double>() / ql;
+        bl.tail(nl) = s.joint_velocity_limit.cast<long double>() / ql;
+      }
+      const auto ref = rangeguard_million::primal_active_set(Hl, gl, Al, bl);
+      if (!ref) {
+        ++reference_failed;
+        continue;
+      }
+      ++referenced;
+      const VectorXd qref = (Vs.cast<long double>() * ref->w * ql).cast<double>();
+      const VectorXd qfree = Vs * ss.cwiseInverse().asDiagonal() * Us.transpose() * u_nom;
+      const double denom = std::max({qref.cwiseAbs().maxCoeff(), qfree.cwiseAbs().maxCoeff(), 1e-300});
+      const double dis = (out.qdot - qref).cwiseAbs().maxCoeff() / denom;
+      worst_disagreement.update(dis, where);
+      if (dis > 1e-7) {
+        ++disagreements;
+        if (verbose > 0) {
+          --verbose;
+          Eigen::IOFormat f(6, 0, ", ", "; ", "[", "]");
+          std::printf("DISAGREE %.3e at %s\n  qdot = %s\n  qref = %s\n  qfree = %s\n  reference active %d, filter active %d\n",
+                      dis, where, to_text(out.qdot.transpose(), f).c_str(), to_text(qref.transpose(), f).c_str(),
+                      to_text(qfree.transpose(), f).c_str(), ref->active, out.num_active);
+        }
+      }
+      if (Al.rows() <= 8) {  // brute-force KKT enumeration cross-checks the reference itself
+        QpProblem p;
+        p.H = Hl.cast<double>();
+        p.g = gl.cast<double>();
+        p.A_eq.resize(0, r);
+        p.b_eq.resize(0);
+        p.C = Al.cast<double>();
+        p.l = VectorXd::Constant(Al.rows(), -std::numeric_limits<double>::infinity());
+        p.u = bl.cast<double>();
+        const auto brute = rangeguard_test::reference_qp(p, 1e-9);
+        ++brute_checked;
+        if (!brute) {
+          ++brute_disagreements;
+        } else {
+          const VectorXd qb = Vs * *brute * qscale;
+          const double bd = (qb - qref).cwiseAbs().maxCoeff() / denom;
+          worst_brute.update(bd, where);
+          if (bd > 1e-7) ++brute_disagreements;
+        }
+      }
+    }
+  }
+  const double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  std::printf("million_calls: %ld calls (seed %llu) in %.1f s; %ld successes\n", done, seed, secs, successes);
+  std::printf("  broken joint-rate limits: %ld\n  other contract failures (fallback, finiteness, u_exec, certificate): %ld\n",
+              broken_limits, broken_contract);
+  std::printf("  feasible-mode calls refused: %ld; rank different from the construction: %ld\n", refused, rank_mismatch);
+  std::printf("  compared with the primal reference: %ld (reference hit its iteration limit: %ld); disagreements > 1e-7: %ld\n",
+              referenced, reference_failed, disagreements);
+  std::printf("  worst disagreement %.3e at %s\n", worst_disagreement.value, worst_disagreement.where.c_str());
+  std::printf("  reference cross-checked by brute-force KKT enumeration: %ld calls, %ld disagreements > 1e-7, worst %.3e%s%s\n",
+              brute_checked, brute_disagreements, worst_brute.value, worst_brute.where.empty() ? "" : " at ",
+              worst_brute.where.c_str());
+  if (!first_contract_failure.empty()) std::printf("  first failure: %s\n", first_contract_failure.c_str());
+  const bool pass = broken_limits == 0 && broken_contract == 0 && refused == 0 && rank_mismatch == 0 && disagreements == 0 &&
+                    reference_failed == 0 && brute_disagreements == 0;
+  std::printf("%s\n", pass ? "million_calls: PASS" : "million_calls: FAIL");
+  return pass ? 0 : 1;
+}
