@@ -64,12 +64,8 @@ Status PositionTask::evaluate(const RobotModel& robot, RobotData& data, Eigen::R
 }
 
 // ------------------------------------------------------------------------------------ pose
-PoseTask::PoseTask(const RobotModel& robot, const std::string& frame, const Eigen::Matrix3d& reference_rotation,
-                   std::string name)
-    : Task(name.empty() ? frame : std::move(name), 6),
-      frame_(frame),
-      frame_id_(robot.frame_id(frame)),
-      reference_rotation_(reference_rotation) {
+PoseCoordinates::PoseCoordinates(const Eigen::Matrix3d& reference_rotation, const std::string& owner)
+    : reference_rotation_(reference_rotation) {
   // numpy.allclose(RᵀR, I, atol=1e-8) as in Python, plus det R > 0 (a reflection has no log).
   bool ok = reference_rotation_.allFinite();
   if (ok) {
@@ -80,25 +76,25 @@ PoseTask::PoseTask(const RobotModel& robot, const std::string& frame, const Eige
     ok = ok && reference_rotation_.determinant() > 0.0;
   }
   if (!ok)
-    throw std::invalid_argument("PoseTask '" + this->name() +
-                                "': reference_rotation must be a 3x3 rotation matrix (RᵀR = I to 1e-8, det R = +1)");
-  bind(robot);
+    throw std::invalid_argument(owner +
+                                ": reference_rotation must be a 3x3 rotation matrix (RᵀR = I to 1e-8, det R = +1)");
 }
 
-Eigen::Matrix<double, 6, 1> PoseTask::coordinates(const Eigen::Vector3d& position,
-                                                  const Eigen::Matrix3d& rotation) const noexcept {
+Eigen::Matrix<double, 6, 1> PoseCoordinates::coordinates(const Eigen::Vector3d& position,
+                                                         const Eigen::Matrix3d& rotation) const noexcept {
   Eigen::Matrix<double, 6, 1> x;
   x.head<3>() = position;
   x.tail<3>() = se3::log_so3(reference_rotation_.transpose() * rotation);
   return x;
 }
 
-Eigen::Matrix3d PoseTask::rotation(const Eigen::Ref<const Eigen::VectorXd>& x) const noexcept {
+Eigen::Matrix3d PoseCoordinates::rotation(const Eigen::Ref<const Eigen::VectorXd>& x) const noexcept {
   return reference_rotation_ * se3::exp_so3(Eigen::Vector3d(x.segment<3>(3)));
 }
 
-Eigen::Matrix<double, 6, 1> PoseTask::twist_to_rate(const Eigen::Ref<const Eigen::VectorXd>& x, const Eigen::Vector3d& v,
-                                                    const Eigen::Vector3d& omega) const noexcept {
+Eigen::Matrix<double, 6, 1> PoseCoordinates::twist_to_rate(const Eigen::Ref<const Eigen::VectorXd>& x,
+                                                           const Eigen::Vector3d& v,
+                                                           const Eigen::Vector3d& omega) const noexcept {
   const Eigen::Vector3d phi = x.segment<3>(3);
   const Eigen::Matrix3d R = rotation(x);
   const Eigen::Vector3d omega_body = R.transpose() * omega;
@@ -108,11 +104,29 @@ Eigen::Matrix<double, 6, 1> PoseTask::twist_to_rate(const Eigen::Ref<const Eigen
   return rate;
 }
 
-Eigen::Vector3d PoseTask::rotation_error(const Eigen::Ref<const Eigen::VectorXd>& x_desired,
-                                         const Eigen::Ref<const Eigen::VectorXd>& x) const noexcept {
+Eigen::Vector3d PoseCoordinates::rotation_error(const Eigen::Ref<const Eigen::VectorXd>& x_desired,
+                                                const Eigen::Ref<const Eigen::VectorXd>& x) const noexcept {
   const Eigen::Matrix3d R = rotation(x);
   const Eigen::Matrix3d R_d = rotation(x_desired);
   return se3::log_so3(R.transpose() * R_d);
+}
+
+Status PoseCoordinates::error(const Eigen::Ref<const Eigen::VectorXd>& x_desired,
+                              const Eigen::Ref<const Eigen::VectorXd>& x, Eigen::Ref<Eigen::VectorXd> e) const noexcept {
+  if (x_desired.size() != 6 || x.size() != 6 || e.size() != 6) return Status::InvalidInput;
+  const Eigen::Vector3d e_body = rotation_error(x_desired, x);  // body-frame geodesic error, rad
+  e.head<3>() = x_desired.head<3>() - x.head<3>();
+  e.tail<3>() = se3::right_jacobian_inverse_so3(Eigen::Vector3d(x.segment<3>(3))) * e_body;
+  return e.allFinite() ? Status::Solved : Status::InvalidInput;
+}
+
+PoseTask::PoseTask(const RobotModel& robot, const std::string& frame, const Eigen::Matrix3d& reference_rotation,
+                   std::string name)
+    : Task(name.empty() ? frame : std::move(name), 6),
+      frame_(frame),
+      frame_id_(robot.frame_id(frame)),
+      coordinates_(reference_rotation, "PoseTask '" + this->name() + "'") {
+  bind(robot);
 }
 
 Status PoseTask::evaluate(const RobotModel& robot, RobotData& data, Eigen::Ref<Eigen::VectorXd> x,
@@ -133,15 +147,6 @@ Status PoseTask::evaluate(const RobotModel& robot, RobotData& data, Eigen::Ref<E
     J.col(c).tail<3>() = Jr_inv * w_body;
   }
   return x.allFinite() && J.allFinite() ? Status::Solved : Status::InvalidInput;
-}
-
-Status PoseTask::error(const Eigen::Ref<const Eigen::VectorXd>& x_desired, const Eigen::Ref<const Eigen::VectorXd>& x,
-                       Eigen::Ref<Eigen::VectorXd> e) const noexcept {
-  if (x_desired.size() != 6 || x.size() != 6 || e.size() != 6) return Status::InvalidInput;
-  const Eigen::Vector3d e_body = rotation_error(x_desired, x);  // body-frame geodesic error, rad
-  e.head<3>() = x_desired.head<3>() - x.head<3>();
-  e.tail<3>() = se3::right_jacobian_inverse_so3(Eigen::Vector3d(x.segment<3>(3))) * e_body;
-  return e.allFinite() ? Status::Solved : Status::InvalidInput;
 }
 
 // ------------------------------------------------------------------------------------ stack

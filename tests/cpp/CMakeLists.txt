@@ -12,6 +12,10 @@ foreach(name status qp range_basis barriers safety_filter joint_space_filter se3
   target_link_libraries(test_${name} PRIVATE rangeguard_test_main)
   gtest_discover_tests(test_${name} DISCOVERY_TIMEOUT 60)
 endforeach()
+# Configuration barriers are core (Eigen only); their test sits with the robot layer's tests.
+add_executable(test_configuration_barriers robot/test_configuration_barriers.cpp)
+target_link_libraries(test_configuration_barriers PRIVATE rangeguard_test_main)
+gtest_discover_tests(test_configuration_barriers DISCOVERY_TIMEOUT 60)
 # The bad-input suite runs filters from several threads (Busy detection, concurrent RangeBasis readers).
 find_package(Threads REQUIRED)
 target_link_libraries(test_bad_input PRIVATE Threads::Threads)

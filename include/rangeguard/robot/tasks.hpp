@@ -103,19 +103,15 @@ class PositionTask final : public Task {
   int frame_id_;
 };
 
-/// 6-D pose [world position; exponential coordinates of R_refᵀ R] (m = 6).
-class PoseTask final : public Task {
+/// The coordinate maps of a pose task, which depend only on its reference rotation R_ref (no
+/// robot): x = [p; φ] with φ = log(R_refᵀ R). PoseTask holds one; it is also usable alone (the
+/// Python PoseTask computes errors of a task not yet bound to a robot with it).
+class PoseCoordinates {
  public:
-  /// reference_rotation: a rotation matrix (RᵀR = I to 1e-8, det > 0); throws otherwise.
-  PoseTask(const RobotModel& robot, const std::string& frame,
-           const Eigen::Matrix3d& reference_rotation = Eigen::Matrix3d::Identity(), std::string name = "");
-  Status evaluate(const RobotModel& robot, RobotData& data, Eigen::Ref<Eigen::VectorXd> x,
-                  Eigen::Ref<Eigen::MatrixXd> J) const noexcept override;
-  /// [x_d,p − x_p; J_r⁻¹(φ) log(Rᵀ R_d)].
-  Status error(const Eigen::Ref<const Eigen::VectorXd>& x_desired, const Eigen::Ref<const Eigen::VectorXd>& x,
-               Eigen::Ref<Eigen::VectorXd> e) const noexcept override;
-  std::vector<TaskBlock> blocks() const override { return {{"position", 0, 3}, {"orientation", 3, 3}}; }
-  const char* kind() const noexcept override { return "pose"; }
+  /// reference_rotation: a rotation matrix (RᵀR = I to 1e-8, det > 0); throws
+  /// std::invalid_argument otherwise, naming `owner` (e.g. "PoseTask 'ee'").
+  explicit PoseCoordinates(const Eigen::Matrix3d& reference_rotation = Eigen::Matrix3d::Identity(),
+                           const std::string& owner = "PoseCoordinates");
 
   /// x = [p; log(R_refᵀ R)] of a world pose.
   Eigen::Matrix<double, 6, 1> coordinates(const Eigen::Vector3d& position, const Eigen::Matrix3d& rotation) const noexcept;
@@ -127,15 +123,58 @@ class PoseTask final : public Task {
   /// Geodesic rotation error log(Rᵀ R_d) (3), rad.
   Eigen::Vector3d rotation_error(const Eigen::Ref<const Eigen::VectorXd>& x_desired,
                                  const Eigen::Ref<const Eigen::VectorXd>& x) const noexcept;
+  /// e = [x_d,p − x_p; J_r⁻¹(φ) log(Rᵀ R_d)] (6). InvalidInput on sizes ≠ 6 or a non-finite e.
+  Status error(const Eigen::Ref<const Eigen::VectorXd>& x_desired, const Eigen::Ref<const Eigen::VectorXd>& x,
+               Eigen::Ref<Eigen::VectorXd> e) const noexcept;
+
+  const Eigen::Matrix3d& reference_rotation() const noexcept { return reference_rotation_; }
+
+ private:
+  Eigen::Matrix3d reference_rotation_;
+};
+
+/// 6-D pose [world position; exponential coordinates of R_refᵀ R] (m = 6).
+class PoseTask final : public Task {
+ public:
+  /// reference_rotation: a rotation matrix (RᵀR = I to 1e-8, det > 0); throws otherwise.
+  PoseTask(const RobotModel& robot, const std::string& frame,
+           const Eigen::Matrix3d& reference_rotation = Eigen::Matrix3d::Identity(), std::string name = "");
+  Status evaluate(const RobotModel& robot, RobotData& data, Eigen::Ref<Eigen::VectorXd> x,
+                  Eigen::Ref<Eigen::MatrixXd> J) const noexcept override;
+  /// [x_d,p − x_p; J_r⁻¹(φ) log(Rᵀ R_d)].
+  Status error(const Eigen::Ref<const Eigen::VectorXd>& x_desired, const Eigen::Ref<const Eigen::VectorXd>& x,
+               Eigen::Ref<Eigen::VectorXd> e) const noexcept override {
+    return coordinates_.error(x_desired, x, e);
+  }
+  std::vector<TaskBlock> blocks() const override { return {{"position", 0, 3}, {"orientation", 3, 3}}; }
+  const char* kind() const noexcept override { return "pose"; }
+
+  /// x = [p; log(R_refᵀ R)] of a world pose.
+  Eigen::Matrix<double, 6, 1> coordinates(const Eigen::Vector3d& position, const Eigen::Matrix3d& rotation) const noexcept {
+    return coordinates_.coordinates(position, rotation);
+  }
+  /// World rotation R = R_ref exp(φ) of task coordinates x (6).
+  Eigen::Matrix3d rotation(const Eigen::Ref<const Eigen::VectorXd>& x) const noexcept { return coordinates_.rotation(x); }
+  /// ẋ (6) for an origin velocity v and angular velocity ω, both in world axes (IV-G).
+  Eigen::Matrix<double, 6, 1> twist_to_rate(const Eigen::Ref<const Eigen::VectorXd>& x, const Eigen::Vector3d& v,
+                                            const Eigen::Vector3d& omega) const noexcept {
+    return coordinates_.twist_to_rate(x, v, omega);
+  }
+  /// Geodesic rotation error log(Rᵀ R_d) (3), rad.
+  Eigen::Vector3d rotation_error(const Eigen::Ref<const Eigen::VectorXd>& x_desired,
+                                 const Eigen::Ref<const Eigen::VectorXd>& x) const noexcept {
+    return coordinates_.rotation_error(x_desired, x);
+  }
 
   const std::string& frame() const noexcept { return frame_; }
   int frame_id() const noexcept { return frame_id_; }
-  const Eigen::Matrix3d& reference_rotation() const noexcept { return reference_rotation_; }
+  const Eigen::Matrix3d& reference_rotation() const noexcept { return coordinates_.reference_rotation(); }
+  const PoseCoordinates& pose_coordinates() const noexcept { return coordinates_; }
 
  private:
   std::string frame_;
   int frame_id_;
-  Eigen::Matrix3d reference_rotation_;
+  PoseCoordinates coordinates_;
 };
 
 /// Augmented task: the tasks' x and J stacked in order.

@@ -1,7 +1,7 @@
 #pragma once
 // Shared helpers of the robot-layer tests: a small URDF with every joint kind, the pybullet_data
 // arms (path from RANGEGUARD_PYBULLET_DATA, set by cmake/robot.cmake), random configurations and
-// central differences.
+// central differences (fd_support.hpp, Eigen only).
 #include <gtest/gtest.h>
 
 #include <Eigen/Core>
@@ -13,6 +13,7 @@
 
 #include "rangeguard/robot/robot_model.hpp"
 #include "rangeguard/se3.hpp"
+#include "fd_support.hpp"
 #include "test_support.hpp"
 
 namespace rangeguard_test {
@@ -71,28 +72,4 @@ inline Eigen::VectorXd random_q(const rangeguard::robot::RobotModel& robot, std:
   return q;
 }
 
-/// Central-difference Jacobian of f: R^n -> R^m at q.
-inline Eigen::MatrixXd numeric_jacobian(const std::function<Eigen::VectorXd(const Eigen::VectorXd&)>& f,
-                                        const Eigen::VectorXd& q, double eps = 1e-6) {
-  const Eigen::VectorXd f0 = f(q);
-  Eigen::MatrixXd J(f0.size(), q.size());
-  for (Eigen::Index i = 0; i < q.size(); ++i) {
-    Eigen::VectorXd qp = q, qm = q;
-    qp(i) += eps;
-    qm(i) -= eps;
-    J.col(i) = (f(qp) - f(qm)) / (2 * eps);
-  }
-  return J;
-}
-
 }  // namespace rangeguard_test
-
-#define EXPECT_INVALID_ARG_WITH(stmt, text)                                                    \
-  do {                                                                                         \
-    try {                                                                                      \
-      stmt;                                                                                    \
-      ADD_FAILURE() << "no std::invalid_argument from " #stmt;                                 \
-    } catch (const std::invalid_argument& e) {                                                 \
-      EXPECT_NE(std::string(e.what()).find(text), std::string::npos) << "message: " << e.what(); \
-    }                                                                                          \
-  } while (0)

@@ -2,6 +2,7 @@
 // finite-difference checks of every gradient through a synthetic smooth kinematic map,
 // closed-form values, bad inputs of every constructor argument, set validation, filter rows and
 // allocation-free evaluation. (Through the real Panda kinematics: test_link_points.cpp.)
+// Eigen only: built with the core tests (tests/cpp/CMakeLists.txt), robot layer or not.
 #include <gtest/gtest.h>
 
 #include <cmath>
@@ -10,7 +11,8 @@
 #include <random>
 
 #include "rangeguard/configuration_barriers.hpp"
-#include "robot_test_support.hpp"
+#include "fd_support.hpp"
+#include "test_support.hpp"
 
 using namespace rangeguard;
 using rangeguard_test::numeric_jacobian;
