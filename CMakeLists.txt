@@ -80,20 +80,32 @@ if(RANGEGUARD_BUILD_PYTHON)
   execute_process(COMMAND "${Python_EXECUTABLE}" -m nanobind --cmake_dir
                   OUTPUT_STRIP_TRAILING_WHITESPACE OUTPUT_VARIABLE nanobind_ROOT)
   find_package(nanobind CONFIG REQUIRED)
-  nanobind_add_module(_core NB_STATIC bindings/rangeguard_bindings.cpp bindings/timing.cpp)
-  target_link_libraries(_core PRIVATE rangeguard rangeguard_filter_cases)
+  # The extension binds the robot layer too (rangeguard._core.robot): Pinocchio from the `pin` wheel.
+  if(NOT TARGET rangeguard_robot)
+    include(cmake/robot.cmake)
+  endif()
+  nanobind_add_module(_core NB_STATIC bindings/rangeguard_bindings.cpp bindings/timing.cpp bindings/robot_bindings.cpp)
+  target_link_libraries(_core PRIVATE rangeguard rangeguard_robot rangeguard_filter_cases)
+  # scikit-build-core drops the build RPATH: find libpinocchio_*.so (and the cmeel libraries they
+  # need) in the installed pin's site-packages/cmeel.prefix/lib, next to site-packages/rangeguard/,
+  # so that `import rangeguard` works without `import pinocchio` first.
+  set_target_properties(_core PROPERTIES INSTALL_RPATH "$ORIGIN/../cmeel.prefix/lib")
   install(TARGETS _core LIBRARY DESTINATION rangeguard)
   # Type stubs (names, signatures, docstrings) for editors and type checkers.
   nanobind_add_stub(_core_stub MODULE _core RECURSIVE OUTPUT_PATH stubs
-                    OUTPUT stubs/_core/__init__.pyi stubs/_core/se3.pyi
+                    OUTPUT stubs/_core/__init__.pyi stubs/_core/se3.pyi stubs/_core/robot.pyi
                     PYTHON_PATH $<TARGET_FILE_DIR:_core> DEPENDS _core)
   install(DIRECTORY "${CMAKE_CURRENT_BINARY_DIR}/stubs/_core" DESTINATION rangeguard)
-  # stubgen ran on the module as top-level `_core`; inside the package its submodule is relative.
+  # stubgen ran on the module as top-level `_core`; inside the package its submodules are relative.
   install(CODE "
-    set(_stub \"\${CMAKE_INSTALL_PREFIX}/rangeguard/_core/__init__.pyi\")
-    file(READ \"\${_stub}\" _text)
-    string(REPLACE \"from _core import se3\" \"from . import se3\" _text \"\${_text}\")
-    file(WRITE \"\${_stub}\" \"\${_text}\")")
+    file(GLOB _stubs \"\${CMAKE_INSTALL_PREFIX}/rangeguard/_core/*.pyi\")
+    foreach(_stub IN LISTS _stubs)
+      file(READ \"\${_stub}\" _text)
+      string(REPLACE \"from _core import \" \"from . import \" _text \"\${_text}\")
+      string(REPLACE \"\nimport _core\n\" \"\nfrom rangeguard import _core\n\" _text \"\${_text}\")
+      string(REPLACE \"from . import robot as robot, se3 as se3\" \"from . import robot as robot\nfrom . import se3 as se3\" _text \"\${_text}\")
+      file(WRITE \"\${_stub}\" \"\${_text}\")
+    endforeach()")
   # Scenario data ships inside the package so that `rangeguard reproduce` works from any folder.
   install(DIRECTORY scenarios/ DESTINATION rangeguard/scenarios FILES_MATCHING PATTERN "*.json")
 endif()

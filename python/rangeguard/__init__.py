@@ -75,3 +75,27 @@ __all__ = [
     "solve_qp",
     "status_to_string",
 ]
+
+# Barriers on the configuration q (joint position limits, link spheres against spheres, walls and
+# boxes, self-collision pairs; docs/robot_layer.md). The robot layer itself: rangeguard.robot.
+from ._core import (  # noqa: E402
+    ConfigurationBarrier,
+    ConfigurationBarrierSet,
+    JointPositionLimits,
+    LinkSphere,
+    LinkSphereBox,
+    LinkSphereHalfSpace,
+    LinkSphereObstacle,
+    LinkSpherePair,
+)
+
+__all__ += [
+    "ConfigurationBarrier",
+    "ConfigurationBarrierSet",
+    "JointPositionLimits",
+    "LinkSphere",
+    "LinkSphereBox",
+    "LinkSphereHalfSpace",
+    "LinkSphereObstacle",
+    "LinkSpherePair",
+]

@@ -1,4 +1,4 @@
-"""Kinematics of any fixed-base URDF arm through Pinocchio.
+"""Kinematics of any fixed-base URDF arm: a thin wrapper over the C++ robot layer.
 
 A :class:`RobotModel` is loaded from a URDF file and a list of *controlled* joints
 (the arm). Every other movable joint of the URDF (grippers, fingers, ...) is held at
@@ -7,28 +7,49 @@ a fixed value, so the configuration the user sees is the arm configuration
 works on its full vector. The mapping is generic: nothing here knows about a
 particular robot.
 
+The kinematics are the C++ ``rangeguard::robot::RobotModel`` (bound as
+``rangeguard._core.robot.RobotModel``, on Pinocchio's compiled library): this class holds one
+(``cpp``) and its work memory (``cpp_data``) and adds the Python conveniences (URDF paths
+``"pybullet_data:..."``, methods that take q, pinocchio.SE3 poses). The C++ objects are what
+``rangeguard.tasks`` evaluates, so there is one implementation of every kinematic quantity.
+
 Conventions
 -----------
-* Frame poses are world-frame ``pin.SE3`` placements (rotation ``R``, translation ``p``).
+* Frame poses are world-frame placements (rotation ``R``, translation ``p``).
 * :meth:`RobotModel.frame_jacobian` returns a ``6 × n`` Jacobian with rows
   ``[v; ω]`` (linear first, Pinocchio's order) and one column per controlled joint,
-  in the reference frame asked for (default ``LOCAL_WORLD_ALIGNED``: the velocity of
-  the frame origin and the angular velocity, both in world axes).
+  in the reference frame asked for (default ``LocalWorldAligned``: the velocity of
+  the frame origin and the angular velocity, both in world axes). Pinocchio's
+  ``pinocchio.LOCAL_WORLD_ALIGNED`` / ``LOCAL`` / ``WORLD`` are accepted too.
 * Units: rad and m for revolute and prismatic joints, m/s and rad/s for velocities.
+* Limits: :attr:`RobotModel.lower_limits`, :attr:`~RobotModel.upper_limits` and
+  :attr:`~RobotModel.velocity_limits` are the URDF's, for the controlled joints.
 """
 
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass
-from typing import Dict, Iterable, List, Optional, Sequence
+from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
-import pinocchio as pin
 
-__all__ = ["RobotModel", "resolve_urdf_path", "ReferenceFrame"]
+from ._core import Status
+from ._core import robot as _cpp
 
-ReferenceFrame = pin.ReferenceFrame
+__all__ = [
+    "RobotModel",
+    "resolve_urdf_path",
+    "ReferenceFrame",
+    "LinkPoint",
+    "LinkPoints",
+    "link_points",
+    "make_joint_position_limits",
+]
+
+ReferenceFrame = _cpp.ReferenceFrame
+LinkPoint = _cpp.LinkPoint
+LinkPoints = _cpp.LinkPoints
+_LWA = _cpp.ReferenceFrame.LocalWorldAligned
 
 
 def resolve_urdf_path(path: str) -> str:
@@ -48,18 +69,21 @@ def resolve_urdf_path(path: str) -> str:
     return path
 
 
-@dataclass(frozen=True)
-class _JointInfo:
-    name: str
-    idx_q: int
-    idx_v: int
-    lower: float
-    upper: float
-    velocity_limit: float
+def _reference(reference) -> "ReferenceFrame":
+    """The C++ ReferenceFrame of a C++ or Pinocchio (same numbering) reference frame."""
+    if isinstance(reference, _cpp.ReferenceFrame):
+        return reference
+    try:
+        return _cpp.ReferenceFrame(int(reference))
+    except (TypeError, ValueError):
+        raise ValueError(
+            f"reference {reference!r} is not a reference frame; allowed: rangeguard.robot.ReferenceFrame."
+            "World/Local/LocalWorldAligned or pinocchio.WORLD/LOCAL/LOCAL_WORLD_ALIGNED"
+        ) from None
 
 
 class RobotModel:
-    """A fixed-base arm loaded from a URDF into Pinocchio.
+    """A fixed-base arm loaded from a URDF (the C++ robot layer on Pinocchio).
 
     Parameters
     ----------
@@ -72,9 +96,17 @@ class RobotModel:
     fixed_joint_positions:
         Values (rad or m) for non-controlled movable joints; any not listed are held at
         Pinocchio's neutral configuration clipped into the joint limits.
+    locked_joints:
+        Controlled joints the filter may not move (``cpp.joint_selection``); they stay in q and
+        in every Jacobian of this class. Default: none.
 
-    The model/data split follows Pinocchio: ``self.model`` is immutable, ``self.data``
-    is the work memory updated by :meth:`update`.
+    Raises ``FileNotFoundError`` for a missing file and ``ValueError`` naming the argument and
+    what is allowed for everything else (unknown or repeated joints, a joint with more than one
+    degree of freedom, a fixed joint that is also controlled, ...).
+
+    ``cpp`` is the immutable C++ model, ``cpp_data`` the work memory updated by :meth:`update`.
+    ``model`` / ``data`` are a Python Pinocchio model of the same URDF, built on first use, for
+    tools that need Pinocchio's Python API (visualizers); the kinematics here do not use them.
     """
 
     def __init__(
@@ -82,143 +114,164 @@ class RobotModel:
         urdf_path: str,
         joints: Optional[Sequence[str]] = None,
         fixed_joint_positions: Optional[Dict[str, float]] = None,
+        locked_joints: Optional[Sequence[str]] = None,
     ) -> None:
         self.urdf_path = resolve_urdf_path(urdf_path)
-        self.model = pin.buildModelFromUrdf(self.urdf_path)
-        self.data = self.model.createData()
-        m = self.model
-        one_dof = [m.names[i] for i in range(1, m.njoints) if m.joints[i].nq == 1 and m.joints[i].nv == 1]
-        if joints is None:
-            joints = one_dof
-        joints = list(joints)
-        if len(set(joints)) != len(joints):
-            raise ValueError(f"duplicate joint names in {joints}")
-        infos: List[_JointInfo] = []
-        for name in joints:
-            if not m.existJointName(name):
-                raise ValueError(f"joint '{name}' not in {self.urdf_path}; movable joints: {one_dof}")
-            jid = m.getJointId(name)
-            jm = m.joints[jid]
-            if jm.nq != 1 or jm.nv != 1:
-                raise ValueError(f"joint '{name}' has nq={jm.nq}, nv={jm.nv}; only 1-DoF joints can be controlled")
-            infos.append(
-                _JointInfo(
-                    name=name,
-                    idx_q=jm.idx_q,
-                    idx_v=jm.idx_v,
-                    lower=float(m.lowerPositionLimit[jm.idx_q]),
-                    upper=float(m.upperPositionLimit[jm.idx_q]),
-                    velocity_limit=float(m.velocityLimit[jm.idx_v]),
-                )
-            )
-        self._joints = infos
-        self.joint_names: List[str] = [j.name for j in infos]
-        self._idx_q = np.array([j.idx_q for j in infos], dtype=int)
-        self._idx_v = np.array([j.idx_v for j in infos], dtype=int)
-
-        # Full configuration with the non-controlled joints held.
-        q_full = pin.neutral(m).copy()
-        finite = np.isfinite(m.lowerPositionLimit) & np.isfinite(m.upperPositionLimit)
-        q_full[finite] = np.clip(q_full[finite], m.lowerPositionLimit[finite], m.upperPositionLimit[finite])
-        self.fixed_joint_positions: Dict[str, float] = {}
-        for name, value in (fixed_joint_positions or {}).items():
-            if not m.existJointName(name):
-                raise ValueError(f"fixed joint '{name}' not in {self.urdf_path}")
-            if name in self.joint_names:
-                raise ValueError(f"joint '{name}' is controlled and cannot also be fixed")
-            jm = m.joints[m.getJointId(name)]
-            if jm.nq != 1:
-                raise ValueError(f"fixed joint '{name}' must be 1-DoF")
-            q_full[jm.idx_q] = float(value)
-            self.fixed_joint_positions[name] = float(value)
-        self._q_full = q_full
-        self._last_q: Optional[np.ndarray] = None
+        settings = _cpp.RobotModelSettings(
+            joints=None if joints is None else [str(j) for j in joints],
+            fixed_joint_positions=None
+            if fixed_joint_positions is None
+            else {str(k): float(v) for k, v in dict(fixed_joint_positions).items()},
+            locked_joints=None if locked_joints is None else [str(j) for j in locked_joints],
+        )
+        self.cpp = _cpp.RobotModel.from_urdf_file(self.urdf_path, settings)
+        self.cpp_data = self.cpp.make_data()
+        self.joint_names: List[str] = list(self.cpp.joint_names)
+        self.fixed_joint_positions: Dict[str, float] = dict(self.cpp.fixed_joint_positions)
+        self._pin_model = None
+        self._pin_data = None
+        self._last_q = None  # kept for callers that reset it; the C++ update is always run
 
     # ------------------------------------------------------------------ sizes, limits
     @property
     def nq(self) -> int:
         """Number of controlled joints n."""
-        return len(self._joints)
+        return self.cpp.nq
 
     @property
     def lower_limits(self) -> np.ndarray:
-        """Lower position limits of the controlled joints (n,)."""
-        return np.array([j.lower for j in self._joints])
+        """URDF lower position limits of the controlled joints (n,), rad or m."""
+        return self.cpp.lower_limits
 
     @property
     def upper_limits(self) -> np.ndarray:
-        """Upper position limits of the controlled joints (n,)."""
-        return np.array([j.upper for j in self._joints])
+        """URDF upper position limits of the controlled joints (n,), rad or m."""
+        return self.cpp.upper_limits
 
     @property
     def velocity_limits(self) -> np.ndarray:
         """URDF velocity limits of the controlled joints (n,), rad/s or m/s."""
-        return np.array([j.velocity_limit for j in self._joints])
+        return self.cpp.velocity_limits
+
+    @property
+    def locked_joints(self) -> List[str]:
+        """Names of the locked controlled joints (the ``locked_joints`` argument)."""
+        return list(self.cpp.locked_joint_names)
 
     def joint_index(self, name: str) -> int:
-        """0-based position of a controlled joint in the arm vector q."""
-        try:
-            return self.joint_names.index(name)
-        except ValueError:
-            raise ValueError(f"'{name}' is not a controlled joint; controlled: {self.joint_names}") from None
+        """0-based position of a controlled joint in the arm vector q (ValueError listing them)."""
+        return self.cpp.joint_index(name)
 
     def has_frame(self, name: str) -> bool:
-        return self.model.existFrame(name)
+        return self.cpp.has_frame(name)
 
     def frame_id(self, name: str) -> int:
-        if not self.model.existFrame(name):
-            raise ValueError(f"frame '{name}' not in {self.urdf_path}")
-        return self.model.getFrameId(name)
+        """Pinocchio frame index of a frame (ValueError listing the frames)."""
+        return self.cpp.frame_id(name)
+
+    @property
+    def frame_names(self) -> List[str]:
+        return list(self.cpp.frame_names)
+
+    # ------------------------------------------------------------------ Python Pinocchio (optional)
+    @property
+    def model(self):
+        """A Python ``pinocchio.Model`` of the same URDF (built on first use; not used by this class)."""
+        if self._pin_model is None:
+            import pinocchio as pin
+
+            self._pin_model = pin.buildModelFromUrdf(self.urdf_path)
+        return self._pin_model
+
+    @property
+    def data(self):
+        """A ``pinocchio.Data`` of :attr:`model` (work memory of the Python Pinocchio model)."""
+        if self._pin_data is None:
+            self._pin_data = self.model.createData()
+        return self._pin_data
 
     # ------------------------------------------------------------------ configuration
     def full_configuration(self, q: np.ndarray) -> np.ndarray:
-        """Pinocchio configuration (model.nq,) for arm configuration q (n,)."""
-        q = np.asarray(q, dtype=float).reshape(-1)
-        if q.shape[0] != self.nq:
-            raise ValueError(f"q has {q.shape[0]} entries, expected {self.nq} ({self.joint_names})")
-        qf = self._q_full.copy()
-        qf[self._idx_q] = q
-        return qf
+        """Pinocchio configuration (full_nq,) for arm configuration q (n,)."""
+        return self.cpp.full_configuration(self._q(q))
 
     def arm_configuration(self, q_full: np.ndarray) -> np.ndarray:
         """Arm configuration (n,) extracted from a full Pinocchio configuration."""
-        return np.asarray(q_full, dtype=float)[self._idx_q].copy()
+        return self.cpp.arm_configuration(np.asarray(q_full, dtype=float).reshape(-1))
 
     def neutral(self) -> np.ndarray:
         """Neutral arm configuration (Pinocchio's neutral, clipped to the limits)."""
-        return self._q_full[self._idx_q].copy()
+        return self.cpp.neutral()
+
+    def _q(self, q) -> np.ndarray:
+        q = np.asarray(q, dtype=float).reshape(-1)
+        if q.shape[0] != self.nq:
+            raise ValueError(f"q has {q.shape[0]} entries, expected {self.nq} ({self.joint_names})")
+        return q
 
     def update(self, q: np.ndarray) -> None:
-        """Forward kinematics, frame placements and joint Jacobians at q (cached)."""
-        q = np.asarray(q, dtype=float).reshape(-1)
-        if self._last_q is not None and self._last_q.shape == q.shape and np.array_equal(self._last_q, q):
-            return
-        qf = self.full_configuration(q)
-        pin.computeJointJacobians(self.model, self.data, qf)  # also runs forward kinematics
-        pin.updateFramePlacements(self.model, self.data)
-        self._last_q = q.copy()
+        """Forward kinematics, frame placements and joint Jacobians at q (n,) into ``cpp_data``."""
+        q = self._q(q)
+        status = self.cpp.update(self.cpp_data, q)
+        if status != Status.Solved:
+            raise ValueError(f"RobotModel.update: q must be finite (n = {self.nq}); got {q.tolist()}")
 
     # ------------------------------------------------------------------ kinematics
-    def frame_pose(self, q: np.ndarray, frame: str) -> pin.SE3:
-        """World placement of a frame at q (a copy)."""
+    def frame_placement(self, q: np.ndarray, frame: str) -> Tuple[np.ndarray, np.ndarray]:
+        """(rotation (3, 3), translation (3,) m): world placement of a frame at q."""
         self.update(q)
-        return pin.SE3(self.data.oMf[self.frame_id(frame)])
+        return self.cpp.frame_pose(self.cpp_data, self.frame_id(frame))
+
+    def frame_pose(self, q: np.ndarray, frame: str):
+        """World placement of a frame at q as a ``pinocchio.SE3`` (a copy)."""
+        import pinocchio as pin
+
+        R, p = self.frame_placement(q, frame)
+        return pin.SE3(R, p)
 
     def frame_position(self, q: np.ndarray, frame: str) -> np.ndarray:
         """World position (3,) of a frame's origin, m."""
-        return self.frame_pose(q, frame).translation.copy()
+        return self.frame_placement(q, frame)[1]
 
-    def frame_jacobian(
-        self, q: np.ndarray, frame: str, reference: "pin.ReferenceFrame" = pin.LOCAL_WORLD_ALIGNED
-    ) -> np.ndarray:
+    def frame_jacobian(self, q: np.ndarray, frame: str, reference=_LWA) -> np.ndarray:
         """Frame Jacobian (6 × n), rows [v; ω], columns = controlled joints.
 
-        ``reference``: ``pin.LOCAL_WORLD_ALIGNED`` (default: origin velocity and angular
-        velocity in world axes), ``pin.LOCAL`` (body twist) or ``pin.WORLD`` (spatial twist).
+        ``reference``: ``ReferenceFrame.LocalWorldAligned`` (default: origin velocity and angular
+        velocity in world axes), ``ReferenceFrame.Local`` (body twist) or ``ReferenceFrame.World``
+        (spatial twist); Pinocchio's ``pinocchio.LOCAL_WORLD_ALIGNED`` etc. are accepted.
         """
         self.update(q)
-        Jf = pin.getFrameJacobian(self.model, self.data, self.frame_id(frame), reference)
-        return np.array(Jf[:, self._idx_v])
+        return self.cpp.frame_jacobian(self.cpp_data, self.frame_id(frame), _reference(reference))
+
+    def point_jacobian(self, q: np.ndarray, frame: str, offset=(0.0, 0.0, 0.0)) -> Tuple[np.ndarray, np.ndarray]:
+        """(position (3,) m, J (3 × n)) of a point at ``offset`` (m, frame axes) in a frame, at q."""
+        self.update(q)
+        return self.cpp.point_jacobian(self.cpp_data, self.frame_id(frame), np.asarray(offset, dtype=float).reshape(3))
 
     def __repr__(self) -> str:
         return f"RobotModel(urdf='{os.path.basename(self.urdf_path)}', joints={self.joint_names})"
+
+
+def _cpp_robot(robot):
+    return robot.cpp if isinstance(robot, RobotModel) else robot
+
+
+def link_points(robot, points: Sequence) -> "LinkPoints":
+    """:class:`LinkPoints` (collision-sphere centres) on a robot: ``points`` are :class:`LinkPoint`
+    or ``(frame, offset)`` / ``(frame, offset, name)`` tuples (offset (3,) in frame axes, m).
+    Evaluate with ``lp.evaluate(robot.cpp, robot.cpp_data)`` after ``robot.update(q)``."""
+    pts = []
+    for p in points:
+        if isinstance(p, LinkPoint):
+            pts.append(p)
+        else:
+            frame, offset, *name = p
+            pts.append(LinkPoint(frame, np.asarray(offset, dtype=float).reshape(3), *name))
+    return LinkPoints(_cpp_robot(robot), pts)
+
+
+def make_joint_position_limits(robot, margin: float, kappa: float, name: str = "joint_position_limits"):
+    """``JointPositionLimits`` of the robot's active joints from its URDF, with a margin (rad or m)
+    and κ (1/s)."""
+    return _cpp.make_joint_position_limits(_cpp_robot(robot), float(margin), float(kappa), name)
+

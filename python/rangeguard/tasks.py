@@ -34,7 +34,14 @@ J_r⁻¹(φ) log(Rᵀ R_d) (the geodesic error, in exponential coordinates, mapp
 coordinate rates). For small errors it equals x_d − x. The nominal task velocity of a
 dynamical system is then u_nom = ẋ_d + K · error(x_d, x).
 
-SO(3) maps (exp, log, J_r⁻¹) come from the C++ core, ``rangeguard.se3``.
+Implementation
+--------------
+Every task here is a thin wrapper over the C++ task of the robot layer
+(``rangeguard._core.robot.PositionTask`` / ``PoseTask`` / ``StackedTask`` / ``JointSelection``,
+include/rangeguard/robot/tasks.hpp), which is the one implementation of x, J and the errors.
+A Python task is made without a robot, as before; the first ``evaluate(robot, q)`` builds the
+C++ task on that robot (``task.cpp_task(robot)``) and later calls reuse it. Errors of a pose
+task that was never evaluated use the same C++ maps (``PoseCoordinates``).
 
 Locked joints
 -------------
@@ -48,9 +55,8 @@ from __future__ import annotations
 from typing import Dict, Iterable, List, Optional, Sequence, Tuple
 
 import numpy as np
-import pinocchio as pin
 
-from ._core import se3
+from ._core import robot as _cpp
 from .robot import RobotModel
 
 __all__ = [
@@ -62,23 +68,39 @@ __all__ = [
 ]
 
 
-# ---------------------------------------------------------------------- SO(3)
-# exp, log and J_r⁻¹ on SO(3) are the C++ core's (rangeguard.se3, docs/se3.md). Its
-# bindings take float arrays of exactly shape (3,) or (3, 3).
-def _vec3(v) -> np.ndarray:
-    return np.asarray(v, dtype=float).reshape(3)
+def _vec(v, n: int, what: str) -> np.ndarray:
+    v = np.asarray(v, dtype=float).reshape(-1)
+    if v.shape[0] != n:
+        raise ValueError(f"{what} has {v.shape[0]} entries, expected {n}")
+    return v
 
 
 # ---------------------------------------------------------------------- tasks
 class Task:
-    """Base class: a map q → x (dim,) with Jacobian ∂x/∂q (dim × n)."""
+    """Base class: a map q → x (dim,) with Jacobian ∂x/∂q (dim × n), evaluated in C++."""
 
     name: str = "task"
     dim: int = 0
 
-    def evaluate(self, robot: RobotModel, q: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
-        """(x, J) at q."""
+    def __init__(self) -> None:
+        self._robot: Optional[RobotModel] = None
+        self._cpp = None
+
+    def _make_cpp(self, robot: RobotModel):
         raise NotImplementedError
+
+    def cpp_task(self, robot: RobotModel):
+        """The C++ task (``rangeguard._core.robot.Task``) of this task on ``robot`` (built once)."""
+        if self._robot is not robot:
+            self._cpp = self._make_cpp(robot)
+            self._robot = robot
+        return self._cpp
+
+    def evaluate(self, robot: RobotModel, q: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+        """(x (dim,), J (dim × n)) at q."""
+        task = self.cpp_task(robot)
+        robot.update(q)
+        return task.evaluate(robot.cpp, robot.cpp_data)
 
     def value(self, robot: RobotModel, q: np.ndarray) -> np.ndarray:
         return self.evaluate(robot, q)[0]
@@ -88,7 +110,13 @@ class Task:
 
     def error(self, x_desired: np.ndarray, x: np.ndarray) -> np.ndarray:
         """Coordinate error toward x_desired (dim,); x_d − x for Euclidean tasks."""
-        return np.asarray(x_desired, dtype=float) - np.asarray(x, dtype=float)
+        x_desired, x = _vec(x_desired, self.dim, "x_desired"), _vec(x, self.dim, "x")
+        if self._cpp is not None:
+            return self._cpp.error(x_desired, x)
+        return self._unbound_error(x_desired, x)
+
+    def _unbound_error(self, x_desired: np.ndarray, x: np.ndarray) -> np.ndarray:
+        return x_desired - x
 
     def blocks(self) -> Dict[str, Tuple[int, int]]:
         """Named blocks {name: (offset, size)} of x, e.g. {'position': (0, 3)}."""
@@ -96,17 +124,16 @@ class Task:
 
 
 class PositionTask(Task):
-    """World position of a frame origin (3-D). See module docstring."""
+    """World position of a frame origin (3-D, m). See module docstring."""
 
     def __init__(self, frame: str, name: Optional[str] = None) -> None:
+        super().__init__()
         self.frame = frame
         self.name = name or frame
         self.dim = 3
 
-    def evaluate(self, robot: RobotModel, q: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
-        x = robot.frame_position(q, self.frame)
-        J = robot.frame_jacobian(q, self.frame, pin.LOCAL_WORLD_ALIGNED)[:3]
-        return x, J
+    def _make_cpp(self, robot: RobotModel):
+        return _cpp.PositionTask(robot.cpp, self.frame, self.name)
 
     def blocks(self) -> Dict[str, Tuple[int, int]]:
         return {"position": (0, 3)}
@@ -116,54 +143,45 @@ class PositionTask(Task):
 
 
 class PoseTask(Task):
-    """6-D pose [world position; exponential coordinates of R_refᵀ R]. See module docstring."""
+    """6-D pose [world position (m); exponential coordinates of R_refᵀ R (rad)]. See module docstring.
+
+    ``reference_rotation`` (3 × 3, default identity) must be a rotation (RᵀR = I to 1e-8,
+    det R = +1); ValueError otherwise.
+    """
 
     def __init__(self, frame: str, reference_rotation: Optional[np.ndarray] = None, name: Optional[str] = None) -> None:
+        super().__init__()
         self.frame = frame
         self.name = name or frame
         self.dim = 6
         R_ref = np.eye(3) if reference_rotation is None else np.asarray(reference_rotation, dtype=float)
-        if R_ref.shape != (3, 3) or not np.allclose(R_ref.T @ R_ref, np.eye(3), atol=1e-8):
-            raise ValueError("reference_rotation must be a 3x3 rotation matrix")
-        self.reference_rotation = R_ref
+        if R_ref.shape != (3, 3):
+            raise ValueError(f"reference_rotation must be a 3x3 rotation matrix, got shape {R_ref.shape}")
+        self._coords = _cpp.PoseCoordinates(R_ref, f"PoseTask '{self.name}'")
+        self.reference_rotation = self._coords.reference_rotation
+
+    def _make_cpp(self, robot: RobotModel):
+        return _cpp.PoseTask(robot.cpp, self.frame, self.reference_rotation, self.name)
 
     # coordinates <-> poses
     def coordinates(self, position: np.ndarray, rotation: np.ndarray) -> np.ndarray:
-        """x = [p; log(R_refᵀ R)] of a world pose (position (3,), rotation 3 × 3)."""
-        phi = se3.log_so3(self.reference_rotation.T @ np.asarray(rotation, dtype=float))
-        return np.concatenate([np.asarray(position, dtype=float).reshape(3), phi])
+        """x = [p; log(R_refᵀ R)] (6,) of a world pose (position (3,), rotation 3 × 3)."""
+        return self._coords.coordinates(_vec(position, 3, "position"), np.asarray(rotation, dtype=float))
 
     def rotation(self, x: np.ndarray) -> np.ndarray:
-        """World rotation R = R_ref exp(φ) of task coordinates x."""
-        return self.reference_rotation @ se3.exp_so3(_vec3(np.asarray(x)[3:6]))
+        """World rotation R = R_ref exp(φ) (3 × 3) of task coordinates x (6,)."""
+        return self._coords.rotation(_vec(x, 6, "x"))
 
     def twist_to_rate(self, x: np.ndarray, v: np.ndarray, omega: np.ndarray) -> np.ndarray:
-        """ẋ (6,) for origin velocity v and angular velocity ω, both in world axes (IV-G)."""
-        R = self.rotation(x)
-        phi = np.asarray(x)[3:6]
-        return np.concatenate([np.asarray(v, dtype=float), se3.right_jacobian_inverse_so3(_vec3(phi)) @ (R.T @ omega)])
+        """ẋ (6,) for origin velocity v (m/s) and angular velocity ω (rad/s), both in world axes (IV-G)."""
+        return self._coords.twist_to_rate(_vec(x, 6, "x"), _vec(v, 3, "v"), _vec(omega, 3, "omega"))
 
-    def evaluate(self, robot: RobotModel, q: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
-        M = robot.frame_pose(q, self.frame)
-        R = M.rotation
-        x = self.coordinates(M.translation, R)
-        J6 = robot.frame_jacobian(q, self.frame, pin.LOCAL_WORLD_ALIGNED)
-        J = np.empty_like(J6)
-        J[:3] = J6[:3]
-        J[3:] = se3.right_jacobian_inverse_so3(_vec3(x[3:])) @ (R.T @ J6[3:])
-        return x, J
-
-    def error(self, x_desired: np.ndarray, x: np.ndarray) -> np.ndarray:
-        x_desired = np.asarray(x_desired, dtype=float)
-        x = np.asarray(x, dtype=float)
-        R = self.rotation(x)
-        R_d = self.rotation(x_desired)
-        e_body = se3.log_so3(R.T @ R_d)  # body-frame geodesic rotation error, rad
-        return np.concatenate([x_desired[:3] - x[:3], se3.right_jacobian_inverse_so3(_vec3(x[3:])) @ e_body])
+    def _unbound_error(self, x_desired: np.ndarray, x: np.ndarray) -> np.ndarray:
+        return self._coords.error(x_desired, x)
 
     def rotation_error(self, x_desired: np.ndarray, x: np.ndarray) -> np.ndarray:
         """Geodesic rotation error log(Rᵀ R_d) (3,), rad; its norm is the angle between them."""
-        return se3.log_so3(self.rotation(x).T @ self.rotation(x_desired))
+        return self._coords.rotation_error(_vec(x_desired, 6, "x_desired"), _vec(x, 6, "x"))
 
     def blocks(self) -> Dict[str, Tuple[int, int]]:
         return {"position": (0, 3), "orientation": (3, 3)}
@@ -176,6 +194,7 @@ class StackedTask(Task):
     """Augmented task: the tasks' x and J stacked in order (dim = Σ dims)."""
 
     def __init__(self, tasks: Sequence[Task], name: str = "stack") -> None:
+        super().__init__()
         if not tasks:
             raise ValueError("StackedTask needs at least one task")
         names = [t.name for t in tasks]
@@ -189,6 +208,9 @@ class StackedTask(Task):
             self._offsets[t.name] = off
             off += t.dim
         self.dim = off
+
+    def _make_cpp(self, robot: RobotModel):
+        return _cpp.StackedTask([t.cpp_task(robot) for t in self.tasks], self.name)
 
     def offset(self, task_name: str, block: Optional[str] = None) -> int:
         """Offset in x of a task (and optionally one of its named blocks, e.g. 'position')."""
@@ -207,19 +229,13 @@ class StackedTask(Task):
         for t in self.tasks:
             if t.name == task_name:
                 return t
-        raise ValueError(f"no task '{task_name}' in stack")
+        raise ValueError(f"no task '{task_name}' in stack; tasks: {list(self._offsets)}")
 
     def slice(self, task_name: str) -> slice:
         off = self.offset(task_name)
         return slice(off, off + self.task(task_name).dim)
 
-    def evaluate(self, robot: RobotModel, q: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
-        xs, Js = zip(*(t.evaluate(robot, q) for t in self.tasks))
-        return np.concatenate(xs), np.vstack(Js)
-
-    def error(self, x_desired: np.ndarray, x: np.ndarray) -> np.ndarray:
-        x_desired = np.asarray(x_desired, dtype=float)
-        x = np.asarray(x, dtype=float)
+    def _unbound_error(self, x_desired: np.ndarray, x: np.ndarray) -> np.ndarray:
         return np.concatenate([t.error(x_desired[self.slice(t.name)], x[self.slice(t.name)]) for t in self.tasks])
 
     def blocks(self) -> Dict[str, Tuple[int, int]]:
@@ -236,17 +252,16 @@ class StackedTask(Task):
 class JointSelection:
     """Which arm joints the filter may move; locked joints' Jacobian columns are removed.
 
-    ``JointSelection(n, locked=[2, 4])`` locks the 3rd and 5th joints (0-based indices).
+    ``JointSelection(n, locked=[2, 4])`` locks the 3rd and 5th joints (0-based indices;
+    duplicates are merged; ValueError for an index outside 0..n−1). A wrapper of the C++
+    ``JointSelection`` (``cpp``).
     """
 
     def __init__(self, n: int, locked: Iterable[int] = ()) -> None:
-        locked = sorted(set(int(i) for i in locked))
-        for i in locked:
-            if not 0 <= i < n:
-                raise ValueError(f"locked joint index {i} out of range 0..{n - 1}")
-        self.n = int(n)
-        self.locked = np.array(locked, dtype=int)
-        self.active = np.array([i for i in range(n) if i not in locked], dtype=int)
+        self.cpp = _cpp.JointSelection(int(n), [int(i) for i in locked])
+        self.n = self.cpp.n
+        self.locked = np.array(self.cpp.locked, dtype=int)
+        self.active = np.array(self.cpp.active, dtype=int)
 
     @classmethod
     def from_names(cls, robot: RobotModel, locked_names: Iterable[str]) -> "JointSelection":
@@ -254,20 +269,19 @@ class JointSelection:
 
     @property
     def n_active(self) -> int:
-        return int(self.active.size)
+        return self.cpp.n_active
 
     def reduce(self, J: np.ndarray) -> np.ndarray:
-        """J[:, active] (m × n_active)."""
-        J = np.asarray(J)
-        if J.shape[1] != self.n:
-            raise ValueError(f"J has {J.shape[1]} columns, expected {self.n}")
-        return J[:, self.active]
+        """J[:, active] (m × n_active) of J (m × n)."""
+        return self.cpp.reduce(np.asarray(J, dtype=float))
+
+    def select(self, v: np.ndarray) -> np.ndarray:
+        """v[active] (n_active,) of v (n,), e.g. q or the joint limits."""
+        return self.cpp.select(np.asarray(v, dtype=float).reshape(-1))
 
     def expand(self, qdot_active: np.ndarray) -> np.ndarray:
         """Full q̇ (n,) with zeros at the locked joints."""
-        qdot = np.zeros(self.n)
-        qdot[self.active] = qdot_active
-        return qdot
+        return self.cpp.expand(np.asarray(qdot_active, dtype=float).reshape(-1))
 
     def __repr__(self) -> str:
         return f"JointSelection(n={self.n}, locked={self.locked.tolist()})"

@@ -1,14 +1,19 @@
 #!/usr/bin/env python3
-"""Reference values of today's Python robot layer (python/rangeguard/robot.py + tasks.py) for the
-C++ robot layer's test (test_python_reference.cpp), on the pybullet_data Panda and KUKA iiwa.
+"""Reference values of the Python robot layer (python/rangeguard/robot.py + tasks.py) for the C++
+robot layer's test (test_python_reference.cpp), on the pybullet_data Panda and KUKA iiwa.
+
+python_reference.txt next to this script is FROZEN: it was written by this script from the
+pure-Python robot layer on Python Pinocchio (commit 9bb7c0b), before robot.py and tasks.py became
+bindings of the C++ layer. It is the independent reference both are held to:
+test_python_reference.cpp checks the C++ layer against it (1e-9), and
+tests/python/test_robot_cpp_reference.py checks that today's Python layer, run through this
+script, still computes it (1e-9). Regenerating it from today's code would compare the C++ layer
+with itself, so writing to that path needs --overwrite-frozen-reference.
 
 Writes one value a line: ``<key> <count> <values...>`` (matrices row-major, doubles as repr, so
 the file holds the exact doubles Python computed). Usage:
 
-    python tests/cpp/robot/make_python_reference.py [out]   # default: python_reference.txt here
-
-tests/python/test_robot_cpp_reference.py regenerates it and checks that the committed file still
-matches the Python code, so C++ == committed file == Python.
+    python tests/cpp/robot/make_python_reference.py OUT
 """
 
 from __future__ import annotations
@@ -109,5 +114,14 @@ def read(path: str) -> Dict[str, np.ndarray]:
     return out
 
 
+FROZEN = os.path.join(HERE, "python_reference.txt")
+
+
 if __name__ == "__main__":
-    write(generate(), sys.argv[1] if len(sys.argv) > 1 else os.path.join(HERE, "python_reference.txt"))
+    args = [a for a in sys.argv[1:] if a != "--overwrite-frozen-reference"]
+    if len(args) != 1:
+        sys.exit("usage: make_python_reference.py OUT  (see the module docstring)")
+    if os.path.abspath(args[0]) == FROZEN and "--overwrite-frozen-reference" not in sys.argv:
+        sys.exit(f"{FROZEN} is frozen reference data of the pre-binding Python layer; "
+                 "write elsewhere, or pass --overwrite-frozen-reference")
+    write(generate(), args[0])

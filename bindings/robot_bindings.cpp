@@ -1,0 +1,701 @@
+// nanobind bindings of the robot layer (rangeguard::robot, on Pinocchio) as rangeguard._core.robot,
+// and of the configuration barriers of the core (rangeguard/configuration_barriers.hpp) in
+// rangeguard._core. C++ names; numpy in and out.
+//
+// Per-step C++ calls write into caller-owned buffers and return a Status. Their bindings return
+// new numpy arrays and raise ValueError when the C++ call does not return Solved (wrong sizes, a
+// non-finite input, data of another model, data never updated), except RobotModel.update, which
+// returns the Status as in C++. Construction errors (std::invalid_argument) are ValueError.
+// Python Pinocchio objects (boost.python) cannot cross into nanobind: robots come from URDF paths
+// or strings.
+#include <nanobind/eigen/dense.h>
+#include <nanobind/nanobind.h>
+#include <nanobind/stl/map.h>
+#include <nanobind/stl/optional.h>
+#include <nanobind/stl/pair.h>
+#include <nanobind/stl/shared_ptr.h>
+#include <nanobind/stl/string.h>
+#include <nanobind/stl/tuple.h>
+#include <nanobind/stl/vector.h>
+
+#include <Eigen/Core>
+#include <memory>
+#include <optional>
+#include <sstream>
+#include <string>
+#include <tuple>
+#include <utility>
+#include <vector>
+
+#include "rangeguard/configuration_barriers.hpp"
+#include "rangeguard/robot/joint_selection.hpp"
+#include "rangeguard/robot/link_points.hpp"
+#include "rangeguard/robot/robot_model.hpp"
+#include "rangeguard/robot/tasks.hpp"
+#include "rangeguard/status.hpp"
+
+namespace nb = nanobind;
+using namespace nb::literals;
+using Eigen::Matrix3d;
+using Eigen::Matrix3Xd;
+using Eigen::MatrixXd;
+using Eigen::Vector3d;
+using Eigen::VectorXd;
+namespace rg = rangeguard;
+namespace rb = rangeguard::robot;
+
+namespace {
+
+using CRefV = Eigen::Ref<const VectorXd>;
+using CRefM = Eigen::Ref<const MatrixXd>;
+using CRef3X = Eigen::Ref<const Matrix3Xd>;
+
+void check(rg::Status st, const std::string& what) {
+  if (st != rg::Status::Solved) throw nb::value_error((what + ": " + rg::to_string(st)).c_str());
+}
+
+std::string size_text(Eigen::Index n) { return std::to_string(n); }
+
+std::string list_text(const std::vector<std::string>& v) {
+  std::string s = "[";
+  for (std::size_t i = 0; i < v.size(); ++i) s += (i ? ", '" : "'") + v[i] + "'";
+  return s + "]";
+}
+
+std::string list_text(const std::vector<int>& v) {
+  std::string s = "[";
+  for (std::size_t i = 0; i < v.size(); ++i) s += (i ? ", " : "") + std::to_string(v[i]);
+  return s + "]";
+}
+
+// Size checks with messages naming the argument, its shape and the allowed one.
+void need_size(const char* fn, const char* arg, Eigen::Index got, Eigen::Index want, const char* unit = "") {
+  if (got != want)
+    throw nb::value_error((std::string(fn) + ": " + arg + " has " + size_text(got) + " entries, expected " +
+                           size_text(want) + unit)
+                              .c_str());
+}
+
+void need_shape(const char* fn, const char* arg, Eigen::Index rows, Eigen::Index cols, Eigen::Index want_rows,
+                Eigen::Index want_cols) {
+  if (rows != want_rows || cols != want_cols)
+    throw nb::value_error((std::string(fn) + ": " + arg + " has shape (" + size_text(rows) + ", " + size_text(cols) +
+                           "), expected (" + size_text(want_rows) + ", " + size_text(want_cols) + ")")
+                              .c_str());
+}
+
+// The data must belong to the model (same loaded model); the C++ call would return InvalidInput.
+void need_updated(const rb::RobotData& data, const char* fn) {
+  if (!data.updated())
+    throw nb::value_error((std::string(fn) + ": the data was never updated; call robot.update(data, q) first").c_str());
+}
+
+std::vector<rb::TaskPtr> to_const(const std::vector<std::shared_ptr<rb::Task>>& tasks) {
+  return {tasks.begin(), tasks.end()};
+}
+std::vector<rg::ConfigurationBarrierPtr> to_const(const std::vector<std::shared_ptr<rg::ConfigurationBarrier>>& b) {
+  return {b.begin(), b.end()};
+}
+
+std::string task_repr(const rb::Task& t) {
+  std::ostringstream s;
+  if (auto* p = dynamic_cast<const rb::PositionTask*>(&t)) {
+    s << "PositionTask(frame='" << p->frame() << "', name='" << p->name() << "')";
+  } else if (auto* q = dynamic_cast<const rb::PoseTask*>(&t)) {
+    s << "PoseTask(frame='" << q->frame() << "', name='" << q->name() << "')";
+  } else if (auto* st = dynamic_cast<const rb::StackedTask*>(&t)) {
+    s << "StackedTask(name='" << st->name() << "', dim=" << st->dim() << ", tasks=[";
+    for (std::size_t i = 0; i < st->tasks().size(); ++i) s << (i ? ", " : "") << task_repr(*st->tasks()[i]);
+    s << "])";
+  } else {
+    s << "Task(name='" << t.name() << "', dim=" << t.dim() << ")";
+  }
+  return s.str();
+}
+
+std::tuple<VectorXd, MatrixXd> task_evaluate(const rb::Task& t, const rb::RobotModel& robot, rb::RobotData& data) {
+  if (!t.built_for(robot))
+    throw nb::value_error(("Task '" + t.name() + "'.evaluate: the task was built on another robot model").c_str());
+  need_updated(data, "Task.evaluate");
+  VectorXd x(t.dim());
+  MatrixXd J(t.dim(), t.nq());
+  check(t.evaluate(robot, data, x, J), "Task '" + t.name() + "'.evaluate (data of another robot model, or a non-finite value)");
+  return {std::move(x), std::move(J)};
+}
+
+VectorXd task_error(const rb::Task& t, const CRefV& x_desired, const CRefV& x) {
+  need_size("Task.error", "x_desired", x_desired.size(), t.dim());
+  need_size("Task.error", "x", x.size(), t.dim());
+  VectorXd e(t.dim());
+  check(t.error(x_desired, x, e), "Task '" + t.name() + "'.error (a non-finite value)");
+  return e;
+}
+
+void need_pose_x(const char* fn, const char* arg, const CRefV& x) { need_size(fn, arg, x.size(), 6); }
+
+rb::RobotModelSettings make_settings(std::optional<std::vector<std::string>> joints,
+                                     std::optional<std::map<std::string, double>> fixed,
+                                     std::optional<std::vector<std::string>> locked) {
+  rb::RobotModelSettings s;
+  if (joints) s.joints = *joints;
+  if (fixed) s.fixed_joint_positions = *fixed;
+  if (locked) s.locked_joints = *locked;
+  return s;
+}
+
+template <class B>
+std::tuple<VectorXd, MatrixXd> barrier_evaluate(const B& b, int rows, const CRefV& q, const CRef3X& points,
+                                                const CRefM& point_jacobians, const char* fn) {
+  if (point_jacobians.rows() != 3 * points.cols() || point_jacobians.cols() != q.size())
+    throw nb::value_error((std::string(fn) + ": point_jacobians has shape (" + size_text(point_jacobians.rows()) +
+                           ", " + size_text(point_jacobians.cols()) + "), expected (3 * points.shape[1], len(q)) = (" +
+                           size_text(3 * points.cols()) + ", " + size_text(q.size()) + ")")
+                              .c_str());
+  VectorXd h(rows);
+  MatrixXd dh(rows, q.size());
+  if (!b.evaluate(q, points, point_jacobians, h, dh))
+    throw nb::value_error((std::string(fn) +
+                           ": sizes do not fit (joint-limit size, too few points) or a value is not finite")
+                              .c_str());
+  return {std::move(h), std::move(dh)};
+}
+
+}  // namespace
+
+void bind_robot(nb::module_& m) {
+  // ================================================================ configuration barriers (core)
+  nb::class_<rg::LinkSphere>(m, "LinkSphere",
+                             "A collision sphere on a link: index of its centre in the robot's LinkPoints and radius "
+                             "(m, >= 0)")
+      .def(
+          "__init__", [](rg::LinkSphere* s, int point, double radius) { new (s) rg::LinkSphere{point, radius}; },
+          "point"_a, "radius"_a = 0.0)
+      .def_rw("point", &rg::LinkSphere::point, "index of the sphere centre in LinkPoints")
+      .def_rw("radius", &rg::LinkSphere::radius, "radius, m")
+      .def("__repr__", [](const rg::LinkSphere& s) {
+        std::ostringstream o;
+        o << "LinkSphere(point=" << s.point << ", radius=" << s.radius << ")";
+        return o.str();
+      });
+
+  nb::class_<rg::ConfigurationBarrier>(
+      m, "ConfigurationBarrier",
+      "Base of the barriers h(q) >= 0 on the configuration. evaluate(q, points, point_jacobians) -> (h, dh_dq):\n"
+      "q (n_active,) active joint positions (rad or m), points (3, P) world link points (m), point_jacobians\n"
+      "(3P, n_active) their linear Jacobians; h (num_rows,) in m or rad, dh_dq (num_rows, n_active).")
+      .def_prop_ro("kappa", &rg::ConfigurationBarrier::kappa, "class-K gain of alpha(h) = kappa h, 1/s")
+      .def_prop_ro("name", &rg::ConfigurationBarrier::name)
+      .def_prop_ro("kind", [](const rg::ConfigurationBarrier& b) { return std::string(b.kind()); })
+      .def_prop_ro("num_rows", &rg::ConfigurationBarrier::num_rows)
+      .def_prop_ro("required_joints", &rg::ConfigurationBarrier::required_joints,
+                   "number of active joints this barrier needs (joint limits), 0 = any")
+      .def_prop_ro("min_points", &rg::ConfigurationBarrier::min_points, "largest link-point index read + 1")
+      .def(
+          "evaluate",
+          [](const rg::ConfigurationBarrier& b, const CRefV& q, const CRef3X& points, const CRefM& point_jacobians) {
+            return barrier_evaluate(b, b.num_rows(), q, points, point_jacobians, "ConfigurationBarrier.evaluate");
+          },
+          "q"_a, "points"_a, "point_jacobians"_a,
+          "(h (num_rows,), dh_dq (num_rows, n_active)). ValueError on sizes that do not fit or non-finite values.")
+      .def("__repr__", [](const rg::ConfigurationBarrier& b) {
+        std::ostringstream o;
+        o << "ConfigurationBarrier(kind='" << b.kind() << "', name='" << b.name() << "', rows=" << b.num_rows()
+          << ", kappa=" << b.kappa() << ")";
+        return o.str();
+      });
+
+  nb::class_<rg::JointPositionLimits, rg::ConfigurationBarrier>(
+      m, "JointPositionLimits",
+      "Rows 2i, 2i+1: q_i - (lower_i + margin) >= 0 and (upper_i - margin) - q_i >= 0 for the active joints\n"
+      "(lower, upper: (n_active,), rad or m; margin >= 0 in the same unit; kappa 1/s).")
+      .def(nb::init<VectorXd, VectorXd, double, double, std::string>(), "lower"_a, "upper"_a, "margin"_a = 0.0,
+           "kappa"_a, "name"_a = "joint_position_limits")
+      .def_prop_ro("lower", [](const rg::JointPositionLimits& b) { return VectorXd(b.lower()); }, "(n_active,)")
+      .def_prop_ro("upper", [](const rg::JointPositionLimits& b) { return VectorXd(b.upper()); }, "(n_active,)")
+      .def_prop_ro("margin", &rg::JointPositionLimits::margin);
+
+  nb::class_<rg::LinkSphereObstacle, rg::ConfigurationBarrier>(
+      m, "LinkSphereObstacle", "Link sphere (p, rho) against a world sphere (center (3,), radius): h = |p - c| - rho - R, m")
+      .def(nb::init<rg::LinkSphere, const Vector3d&, double, double, std::string>(), "sphere"_a, "center"_a, "radius"_a,
+           "kappa"_a, "name"_a = "link_sphere_obstacle")
+      .def_prop_ro("sphere", &rg::LinkSphereObstacle::sphere)
+      .def_prop_ro("center", [](const rg::LinkSphereObstacle& b) { return Vector3d(b.center()); }, "(3,), m")
+      .def_prop_ro("radius", &rg::LinkSphereObstacle::radius);
+
+  nb::class_<rg::LinkSphereHalfSpace, rg::ConfigurationBarrier>(
+      m, "LinkSphereHalfSpace",
+      "Link sphere (p, rho) against the half-space n'x >= d (a wall, a table): h = n'p - d - rho, m (n normalized)")
+      .def(nb::init<rg::LinkSphere, const Vector3d&, double, double, std::string>(), "sphere"_a, "normal"_a, "d"_a,
+           "kappa"_a, "name"_a = "link_sphere_half_space")
+      .def_prop_ro("sphere", &rg::LinkSphereHalfSpace::sphere)
+      .def_prop_ro("normal", [](const rg::LinkSphereHalfSpace& b) { return Vector3d(b.normal()); }, "unit normal (3,)")
+      .def_prop_ro("d", &rg::LinkSphereHalfSpace::d);
+
+  nb::class_<rg::LinkSphereBox, rg::ConfigurationBarrier>(
+      m, "LinkSphereBox",
+      "Link sphere (p, rho) against a solid box: center (3,), half_extents (3,) > 0 (m), rotation (3, 3) with the\n"
+      "box axes as columns (default identity = axis-aligned). h = s(p) - rho, s the signed distance to the box, m.")
+      .def(
+          "__init__",
+          [](rg::LinkSphereBox* b, rg::LinkSphere sphere, const Vector3d& center, const Vector3d& half_extents,
+             double kappa, std::optional<Matrix3d> rotation, std::string name) {
+            new (b) rg::LinkSphereBox(sphere, center, rotation.value_or(Matrix3d::Identity()), half_extents, kappa,
+                                      std::move(name));
+          },
+          "sphere"_a, "center"_a, "half_extents"_a, "kappa"_a, "rotation"_a = nb::none(), "name"_a = "link_sphere_box")
+      .def_prop_ro("sphere", &rg::LinkSphereBox::sphere)
+      .def_prop_ro("center", [](const rg::LinkSphereBox& b) { return Vector3d(b.center()); }, "(3,), m")
+      .def_prop_ro("rotation", [](const rg::LinkSphereBox& b) { return Matrix3d(b.rotation()); }, "(3, 3), box axes as columns")
+      .def_prop_ro("half_extents", [](const rg::LinkSphereBox& b) { return Vector3d(b.half_extents()); }, "(3,), m")
+      .def(
+          "signed_distance",
+          [](const rg::LinkSphereBox& b, const Vector3d& p) {
+            Vector3d g;
+            const double s = b.signed_distance(p, g);
+            return std::make_pair(s, g);
+          },
+          "p"_a, "(s, ds/dp (3,)): signed distance (m) of a world point to the box and its gradient");
+
+  nb::class_<rg::LinkSpherePair, rg::ConfigurationBarrier>(
+      m, "LinkSpherePair", "Self-collision of link spheres a and b: h = |p_a - p_b| - rho_a - rho_b, m")
+      .def(nb::init<rg::LinkSphere, rg::LinkSphere, double, std::string>(), "a"_a, "b"_a, "kappa"_a,
+           "name"_a = "link_sphere_pair")
+      .def_prop_ro("a", &rg::LinkSpherePair::a)
+      .def_prop_ro("b", &rg::LinkSpherePair::b);
+
+  nb::class_<rg::ConfigurationBarrierSet>(
+      m, "ConfigurationBarrierSet",
+      "Configuration barriers validated once against n_active joints, num_points link points and the period dt\n"
+      "(s; kappa <= 1/dt when dt > 0), stacked into one h / dh_dq per step.")
+      .def(
+          "__init__",
+          [](rg::ConfigurationBarrierSet* s, const std::vector<std::shared_ptr<rg::ConfigurationBarrier>>& barriers,
+             int n_active, int num_points, double dt) {
+            new (s) rg::ConfigurationBarrierSet(to_const(barriers), n_active, num_points, dt);
+          },
+          "barriers"_a, "n_active"_a, "num_points"_a, "dt"_a = 0.0)
+      .def_prop_ro("num_rows", &rg::ConfigurationBarrierSet::num_rows)
+      .def_prop_ro("n_active", &rg::ConfigurationBarrierSet::n_active)
+      .def_prop_ro("num_points", &rg::ConfigurationBarrierSet::num_points)
+      .def_prop_ro("barriers",
+                   [](const rg::ConfigurationBarrierSet& s) {
+                     std::vector<std::shared_ptr<rg::ConfigurationBarrier>> out;
+                     for (const auto& b : s.barriers()) out.push_back(std::const_pointer_cast<rg::ConfigurationBarrier>(b));
+                     return out;
+                   })
+      .def_prop_ro("row_kappa", [](const rg::ConfigurationBarrierSet& s) { return VectorXd(s.row_kappa()); }, "kappa of every row (num_rows,), 1/s")
+      .def_prop_ro("row_barrier", &rg::ConfigurationBarrierSet::row_barrier, "index of each row's barrier")
+      .def(
+          "evaluate",
+          [](const rg::ConfigurationBarrierSet& s, const CRefV& q, const CRef3X& points, const CRefM& point_jacobians) {
+            return barrier_evaluate(s, s.num_rows(), q, points, point_jacobians, "ConfigurationBarrierSet.evaluate");
+          },
+          "q"_a, "points"_a, "point_jacobians"_a, "(h (num_rows,), dh_dq (num_rows, n_active)), barriers in order")
+      .def(
+          "constraint_rows",
+          [](const rg::ConfigurationBarrierSet& s, const CRefM& dh_dq, const CRefV& h, const CRefM& joint_map) {
+            need_shape("ConfigurationBarrierSet.constraint_rows", "dh_dq", dh_dq.rows(), dh_dq.cols(), s.num_rows(),
+                       s.n_active());
+            need_size("ConfigurationBarrierSet.constraint_rows", "h", h.size(), s.num_rows());
+            if (joint_map.rows() != s.n_active())
+              throw nb::value_error(("ConfigurationBarrierSet.constraint_rows: joint_map has " +
+                                     size_text(joint_map.rows()) + " rows, expected n_active = " +
+                                     std::to_string(s.n_active()))
+                                        .c_str());
+            MatrixXd A(s.num_rows(), joint_map.cols());
+            VectorXd b(s.num_rows());
+            if (!s.constraint_rows(dh_dq, h, joint_map, A, b))
+              throw nb::value_error("ConfigurationBarrierSet.constraint_rows: sizes do not fit");
+            return std::make_pair(std::move(A), std::move(b));
+          },
+          "dh_dq"_a, "h"_a, "joint_map"_a,
+          "Rows A w <= b for a QP variable w with qdot = joint_map w: A = -dh_dq joint_map (num_rows, k), b = kappa h.\n"
+          "joint_map is J^+ (n_active, m) or V_r Sigma_r^-1 (n_active, r) in range_space.")
+      .def_static(
+          "rate",
+          [](const CRefM& dh_dq, const CRefV& qdot) {
+            need_size("ConfigurationBarrierSet.rate", "qdot", qdot.size(), dh_dq.cols());
+            VectorXd hdot(dh_dq.rows());
+            rg::ConfigurationBarrierSet::rate(dh_dq, qdot, hdot);
+            return hdot;
+          },
+          "dh_dq"_a, "qdot"_a, "hdot = dh_dq qdot (num_rows,) for an executed joint velocity qdot (n_active,)")
+      .def("__repr__", [](const rg::ConfigurationBarrierSet& s) {
+        return "ConfigurationBarrierSet(barriers=" + std::to_string(s.barriers().size()) +
+               ", rows=" + std::to_string(s.num_rows()) + ", n_active=" + std::to_string(s.n_active()) +
+               ", num_points=" + std::to_string(s.num_points()) + ")";
+      });
+
+  // ================================================================ robot layer
+  nb::module_ r = m.def_submodule(
+      "robot",
+      "The robot layer on Pinocchio (rangeguard::robot): RobotModel / RobotData from a URDF, tasks, joint\n"
+      "selection, link points. Units: rad and m, rad/s and m/s; Jacobian rows [v; omega], one column per\n"
+      "controlled joint. Python wrappers with the task-first API: rangeguard.robot, rangeguard.tasks.");
+
+  nb::enum_<rb::ReferenceFrame>(r, "ReferenceFrame",
+                                "Pinocchio's reference frames, with Pinocchio's numbering (int(pinocchio.LOCAL) == 1)",
+                                nb::is_arithmetic())
+      .value("World", rb::ReferenceFrame::World, "spatial twist: velocity of the point at the world origin, world axes")
+      .value("Local", rb::ReferenceFrame::Local, "body twist: frame origin, frame axes")
+      .value("LocalWorldAligned", rb::ReferenceFrame::LocalWorldAligned,
+             "frame origin, world axes (the default of this layer)");
+
+  nb::class_<rb::RobotModelSettings>(r, "RobotModelSettings", "How a robot is made from its URDF")
+      .def(
+          "__init__",
+          [](rb::RobotModelSettings* s, std::optional<std::vector<std::string>> joints,
+             std::optional<std::map<std::string, double>> fixed, std::optional<std::vector<std::string>> locked) {
+            new (s) rb::RobotModelSettings(make_settings(std::move(joints), std::move(fixed), std::move(locked)));
+          },
+          "joints"_a = nb::none(), "fixed_joint_positions"_a = nb::none(), "locked_joints"_a = nb::none())
+      .def_rw("joints", &rb::RobotModelSettings::joints,
+              "controlled joints in the order of q; empty = every 1-DoF joint in Pinocchio's order")
+      .def_rw("fixed_joint_positions", &rb::RobotModelSettings::fixed_joint_positions,
+              "positions (rad or m) of non-controlled 1-DoF joints, by name")
+      .def_rw("locked_joints", &rb::RobotModelSettings::locked_joints, "controlled joints the filter may not move")
+      .def("__repr__", [](const rb::RobotModelSettings& s) {
+        return "RobotModelSettings(joints=" + list_text(s.joints) + ", fixed_joint_positions=" +
+               std::to_string(s.fixed_joint_positions.size()) + " joints, locked_joints=" + list_text(s.locked_joints) +
+               ")";
+      });
+
+  nb::class_<rb::JointSelection>(r, "JointSelection",
+                                 "Which of n controlled joints the filter may move; locked joints' Jacobian columns are "
+                                 "removed and their velocity is 0")
+      .def(nb::init<int, std::vector<int>>(), "n"_a, "locked"_a = std::vector<int>{},
+           "n >= 0 joints, 0-based locked indices (duplicates merged). ValueError if an index is outside 0..n-1.")
+      .def_prop_ro("n", &rb::JointSelection::n)
+      .def_prop_ro("n_active", &rb::JointSelection::n_active)
+      .def_prop_ro("active", &rb::JointSelection::active, "ascending indices of the active joints")
+      .def_prop_ro("locked", &rb::JointSelection::locked, "ascending indices of the locked joints")
+      .def("is_locked", &rb::JointSelection::is_locked, "i"_a)
+      .def(
+          "reduce",
+          [](const rb::JointSelection& s, const CRefM& J) {
+            if (J.cols() != s.n())
+              throw nb::value_error(("JointSelection.reduce: J has " + size_text(J.cols()) + " columns, expected " +
+                                     std::to_string(s.n()))
+                                        .c_str());
+            MatrixXd out(J.rows(), s.n_active());
+            check(s.reduce(J, out), "JointSelection.reduce");
+            return out;
+          },
+          "J"_a, "J[:, active] (m, n_active) of J (m, n)")
+      .def(
+          "select",
+          [](const rb::JointSelection& s, const CRefV& v) {
+            need_size("JointSelection.select", "v", v.size(), s.n());
+            VectorXd out(s.n_active());
+            check(s.select(v, out), "JointSelection.select");
+            return out;
+          },
+          "v"_a, "v[active] (n_active,) of v (n,), e.g. q or the joint limits")
+      .def(
+          "expand",
+          [](const rb::JointSelection& s, const CRefV& qdot_active) {
+            need_size("JointSelection.expand", "qdot_active", qdot_active.size(), s.n_active());
+            VectorXd out(s.n());
+            check(s.expand(qdot_active, out), "JointSelection.expand");
+            return out;
+          },
+          "qdot_active"_a, "qdot (n,) with qdot[active] = qdot_active and 0 at the locked joints")
+      .def("__repr__", [](const rb::JointSelection& s) {
+        return "JointSelection(n=" + std::to_string(s.n()) + ", locked=" + list_text(s.locked()) + ")";
+      });
+
+  nb::class_<rb::RobotData>(r, "RobotData", "Work memory of a RobotModel (RobotModel.make_data()); one per control loop")
+      .def_prop_ro("updated", &rb::RobotData::updated, "True once update() succeeded")
+      .def_prop_ro("q", [](const rb::RobotData& d) { return d.updated() ? VectorXd(d.q()) : VectorXd(0); },
+                   "controlled configuration (n,) of the last successful update (empty before)")
+      .def("__repr__", [](const rb::RobotData& d) {
+        return std::string("RobotData(updated=") + (d.updated() ? "True" : "False") + ")";
+      });
+
+  nb::class_<rb::RobotModel>(
+      r, "RobotModel",
+      "A fixed-base arm from a URDF (immutable; Pinocchio's Model/Data split). Controlled joints in the order of q\n"
+      "(n,), the other movable joints held fixed, locked joints among the controlled ones. Frame Jacobians are\n"
+      "(6, n) with rows [v; omega]; positions in m, angles in rad.")
+      .def_static(
+          "from_urdf_file",
+          [](const std::string& path, std::optional<rb::RobotModelSettings> settings) {
+            return rb::RobotModel::from_urdf_file(path, settings.value_or(rb::RobotModelSettings{}));
+          },
+          "path"_a, "settings"_a = nb::none(),
+          "Load a URDF file. ValueError if it cannot be read or parsed, or the settings do not fit the model.")
+      .def_static(
+          "from_urdf_string",
+          [](const std::string& xml, std::optional<rb::RobotModelSettings> settings, const std::string& source_name) {
+            return rb::RobotModel::from_urdf_string(xml, settings.value_or(rb::RobotModelSettings{}), source_name);
+          },
+          "xml"_a, "settings"_a = nb::none(), "source_name"_a = "<urdf string>", "Load a URDF given as XML text.")
+      .def("make_data", &rb::RobotModel::make_data, "Work memory for this model")
+      .def_prop_ro("nq", &rb::RobotModel::nq, "number of controlled joints n")
+      .def_prop_ro("n_active", &rb::RobotModel::n_active, "number of controlled, not locked joints")
+      .def_prop_ro("full_nq", &rb::RobotModel::full_nq, "size of Pinocchio's configuration (all joints)")
+      .def_prop_ro("full_nv", &rb::RobotModel::full_nv, "size of Pinocchio's tangent vector (all joints)")
+      .def_prop_ro("joint_names", &rb::RobotModel::joint_names, "controlled joints, in the order of q")
+      .def_prop_ro("movable_joint_names", &rb::RobotModel::movable_joint_names,
+                   "every 1-DoF joint of the URDF, in Pinocchio's order")
+      .def_prop_ro("fixed_joint_positions", &rb::RobotModel::fixed_joint_positions,
+                   "given positions of non-controlled joints (rad or m)")
+      .def_prop_ro("locked_joint_names", &rb::RobotModel::locked_joint_names)
+      .def_prop_ro("source", &rb::RobotModel::source, "the URDF path, or the string's source_name")
+      .def_prop_ro("lower_limits", [](const rb::RobotModel& r) { return VectorXd(r.lower_limits()); }, "URDF lower position limits (n,), rad or m")
+      .def_prop_ro("upper_limits", [](const rb::RobotModel& r) { return VectorXd(r.upper_limits()); }, "URDF upper position limits (n,), rad or m")
+      .def_prop_ro("velocity_limits", [](const rb::RobotModel& r) { return VectorXd(r.velocity_limits()); }, "URDF velocity limits (n,), rad/s or m/s")
+      .def_prop_ro("joint_selection", &rb::RobotModel::joint_selection, "active/locked split of settings.locked_joints")
+      .def("make_joint_selection", &rb::RobotModel::make_joint_selection, "locked_names"_a,
+           "Another JointSelection with these controlled joints locked. ValueError on an unknown name.")
+      .def("joint_index", &rb::RobotModel::joint_index, "name"_a,
+           "0-based position of a controlled joint in q. ValueError, listing the controlled joints.")
+      .def("has_frame", &rb::RobotModel::has_frame, "name"_a)
+      .def("frame_id", &rb::RobotModel::frame_id, "name"_a,
+           "Pinocchio frame index of a frame by name. ValueError, listing the frames.")
+      .def_prop_ro("frame_names", &rb::RobotModel::frame_names)
+      .def_prop_ro("num_frames", &rb::RobotModel::num_frames)
+      .def("neutral", &rb::RobotModel::neutral, "Neutral arm configuration (n,): Pinocchio's neutral clipped into the limits")
+      .def(
+          "full_configuration",
+          [](const rb::RobotModel& robot, const CRefV& q) {
+            need_size("RobotModel.full_configuration", "q", q.size(), robot.nq());
+            VectorXd q_full(robot.full_nq());
+            check(robot.full_configuration(q, q_full), "RobotModel.full_configuration");
+            return q_full;
+          },
+          "q"_a, "Pinocchio configuration (full_nq,) for the arm configuration q (n,), other joints at their fixed values")
+      .def(
+          "arm_configuration",
+          [](const rb::RobotModel& robot, const CRefV& q_full) {
+            need_size("RobotModel.arm_configuration", "q_full", q_full.size(), robot.full_nq());
+            VectorXd q(robot.nq());
+            check(robot.arm_configuration(q_full, q), "RobotModel.arm_configuration");
+            return q;
+          },
+          "q_full"_a, "Arm configuration (n,) from a full Pinocchio configuration (full_nq,)")
+      .def(
+          "update",
+          [](const rb::RobotModel& robot, rb::RobotData& data, const CRefV& q) { return robot.update(data, q); },
+          "data"_a, "q"_a,
+          "Forward kinematics, joint Jacobians and frame placements at q (n,). Returns Status (InvalidInput on a\n"
+          "wrong size, a non-finite q or data of another model), as the C++ call.")
+      .def(
+          "frame_pose",
+          [](const rb::RobotModel& robot, const rb::RobotData& data, int frame) {
+            need_updated(data, "RobotModel.frame_pose");
+            Matrix3d R;
+            Vector3d p;
+            check(robot.frame_pose(data, frame, R, p), "RobotModel.frame_pose (unknown frame index or data of another model)");
+            return std::make_pair(R, p);
+          },
+          "data"_a, "frame"_a, "(rotation (3, 3), translation (3,) m): world placement of a frame at the last update")
+      .def(
+          "frame_jacobian",
+          [](const rb::RobotModel& robot, rb::RobotData& data, int frame, rb::ReferenceFrame reference) {
+            need_updated(data, "RobotModel.frame_jacobian");
+            MatrixXd J(6, robot.nq());
+            check(robot.frame_jacobian(data, frame, reference, J),
+                  "RobotModel.frame_jacobian (unknown frame index or reference, or data of another model)");
+            return J;
+          },
+          "data"_a, "frame"_a, "reference"_a = rb::ReferenceFrame::LocalWorldAligned,
+          "Frame Jacobian (6, n), rows [v (m/s); omega (rad/s)] per unit joint velocity, columns = controlled joints")
+      .def(
+          "frame_jacobian_active",
+          [](const rb::RobotModel& robot, rb::RobotData& data, int frame, rb::ReferenceFrame reference) {
+            need_updated(data, "RobotModel.frame_jacobian_active");
+            MatrixXd J(6, robot.n_active());
+            check(robot.frame_jacobian_active(data, frame, reference, J), "RobotModel.frame_jacobian_active");
+            return J;
+          },
+          "data"_a, "frame"_a, "reference"_a = rb::ReferenceFrame::LocalWorldAligned,
+          "Frame Jacobian of the active (non-locked) columns only, (6, n_active)")
+      .def(
+          "point_jacobian",
+          [](const rb::RobotModel& robot, rb::RobotData& data, int frame, const Vector3d& offset, bool active_columns) {
+            need_updated(data, "RobotModel.point_jacobian");
+            Vector3d p;
+            MatrixXd J(3, active_columns ? robot.n_active() : robot.nq());
+            check(robot.point_jacobian(data, frame, offset, p, J, active_columns), "RobotModel.point_jacobian");
+            return std::make_pair(p, std::move(J));
+          },
+          "data"_a, "frame"_a, "offset"_a = Vector3d::Zero(), "active_columns"_a = false,
+          "(position (3,) m, J (3, n) or (3, n_active)): world position of a point at `offset` (m, frame axes) in a\n"
+          "frame and its linear Jacobian")
+      .def("same_model", &rb::RobotModel::same_model, "other"_a, "True if both refer to the same loaded model")
+      .def("__repr__", [](const rb::RobotModel& robot) {
+        std::string s = robot.source();
+        const auto slash = s.find_last_of('/');
+        if (slash != std::string::npos) s = s.substr(slash + 1);
+        return "RobotModel(urdf='" + s + "', joints=" + list_text(robot.joint_names()) +
+               (robot.locked_joint_names().empty() ? "" : ", locked=" + list_text(robot.locked_joint_names())) + ")";
+      });
+
+  nb::class_<rb::TaskBlock>(r, "TaskBlock", "A named block of the task vector: x[offset:offset+size]")
+      .def_ro("name", &rb::TaskBlock::name)
+      .def_ro("offset", &rb::TaskBlock::offset)
+      .def_ro("size", &rb::TaskBlock::size)
+      .def("__repr__", [](const rb::TaskBlock& b) {
+        return "TaskBlock(name='" + b.name + "', offset=" + std::to_string(b.offset) + ", size=" + std::to_string(b.size) +
+               ")";
+      });
+
+  nb::class_<rb::Task>(r, "Task",
+                       "Base of the tasks: x (dim,) and J = dx/dq (dim, n) at the last robot.update(data, q).")
+      .def_prop_ro("name", &rb::Task::name)
+      .def_prop_ro("dim", &rb::Task::dim, "task dimension m")
+      .def_prop_ro("nq", &rb::Task::nq, "controlled joints n of the robot the task was built for (columns of J)")
+      .def_prop_ro("kind", [](const rb::Task& t) { return std::string(t.kind()); }, "'position', 'pose' or 'stack'")
+      .def("evaluate", &task_evaluate, "robot"_a, "data"_a,
+           "(x (dim,), J (dim, n)) at the configuration of the last robot.update(data, q)")
+      .def("error", &task_error, "x_desired"_a, "x"_a,
+           "Coordinate error toward x_desired (dim,): x_d - x for positions, J_r^-1(phi) log(R'R_d) for orientations")
+      .def("blocks", &rb::Task::blocks, "Named blocks of x (list of TaskBlock)")
+      .def("built_for", &rb::Task::built_for, "robot"_a)
+      .def("__repr__", &task_repr);
+
+  nb::class_<rb::PositionTask, rb::Task>(r, "PositionTask", "World position of a frame origin (dim 3, m)")
+      .def(nb::init<const rb::RobotModel&, const std::string&, std::string>(), "robot"_a, "frame"_a, "name"_a = "",
+           "name: default the frame name. ValueError on an unknown frame, listing the frames.")
+      .def_prop_ro("frame", &rb::PositionTask::frame)
+      .def_prop_ro("frame_id", &rb::PositionTask::frame_id);
+
+  nb::class_<rb::PoseCoordinates>(r, "PoseCoordinates",
+                                  "The coordinate maps of a pose task x = [p; log(R_ref' R)] (no robot needed)")
+      .def(nb::init<const Matrix3d&, const std::string&>(), "reference_rotation"_a = Matrix3d::Identity(),
+           "owner"_a = "PoseCoordinates", "ValueError if reference_rotation (3, 3) is not a rotation")
+      .def_prop_ro("reference_rotation", [](const rb::PoseCoordinates& c) { return Matrix3d(c.reference_rotation()); }, "R_ref (3, 3)")
+      .def("coordinates", &rb::PoseCoordinates::coordinates, "position"_a, "rotation"_a,
+           "x (6,) = [p (m); log(R_ref' R) (rad)] of a world pose (position (3,), rotation (3, 3))")
+      .def(
+          "rotation",
+          [](const rb::PoseCoordinates& c, const CRefV& x) {
+            need_pose_x("PoseCoordinates.rotation", "x", x);
+            return c.rotation(x);
+          },
+          "x"_a, "World rotation R = R_ref exp(phi) (3, 3) of task coordinates x (6,)")
+      .def(
+          "twist_to_rate",
+          [](const rb::PoseCoordinates& c, const CRefV& x, const Vector3d& v, const Vector3d& omega) {
+            need_pose_x("PoseCoordinates.twist_to_rate", "x", x);
+            return c.twist_to_rate(x, v, omega);
+          },
+          "x"_a, "v"_a, "omega"_a, "xdot (6,) for origin velocity v (m/s) and angular velocity omega (rad/s), world axes")
+      .def(
+          "rotation_error",
+          [](const rb::PoseCoordinates& c, const CRefV& x_desired, const CRefV& x) {
+            need_pose_x("PoseCoordinates.rotation_error", "x_desired", x_desired);
+            need_pose_x("PoseCoordinates.rotation_error", "x", x);
+            return c.rotation_error(x_desired, x);
+          },
+          "x_desired"_a, "x"_a, "Geodesic rotation error log(R' R_d) (3,), rad")
+      .def(
+          "error",
+          [](const rb::PoseCoordinates& c, const CRefV& x_desired, const CRefV& x) {
+            need_pose_x("PoseCoordinates.error", "x_desired", x_desired);
+            need_pose_x("PoseCoordinates.error", "x", x);
+            VectorXd e(6);
+            check(c.error(x_desired, x, e), "PoseCoordinates.error (a non-finite value)");
+            return e;
+          },
+          "x_desired"_a, "x"_a, "[x_d,p - x_p; J_r^-1(phi) log(R' R_d)] (6,)");
+
+  nb::class_<rb::PoseTask, rb::Task>(
+      r, "PoseTask",
+      "6-D pose [world position (m); exponential coordinates phi = log(R_ref' R) (rad)], J = [J_v; J_r^-1(phi) R' J_w]")
+      .def(nb::init<const rb::RobotModel&, const std::string&, const Matrix3d&, std::string>(), "robot"_a, "frame"_a,
+           "reference_rotation"_a = Matrix3d::Identity(), "name"_a = "",
+           "ValueError on an unknown frame or a reference_rotation (3, 3) that is not a rotation")
+      .def_prop_ro("frame", &rb::PoseTask::frame)
+      .def_prop_ro("frame_id", &rb::PoseTask::frame_id)
+      .def_prop_ro("reference_rotation", [](const rb::PoseTask& t) { return Matrix3d(t.reference_rotation()); }, "R_ref (3, 3)")
+      .def_prop_ro("pose_coordinates", &rb::PoseTask::pose_coordinates)
+      .def("coordinates", &rb::PoseTask::coordinates, "position"_a, "rotation"_a,
+           "x (6,) = [p; log(R_ref' R)] of a world pose")
+      .def(
+          "rotation",
+          [](const rb::PoseTask& t, const CRefV& x) {
+            need_pose_x("PoseTask.rotation", "x", x);
+            return t.rotation(x);
+          },
+          "x"_a, "World rotation R_ref exp(phi) (3, 3)")
+      .def(
+          "twist_to_rate",
+          [](const rb::PoseTask& t, const CRefV& x, const Vector3d& v, const Vector3d& omega) {
+            need_pose_x("PoseTask.twist_to_rate", "x", x);
+            return t.twist_to_rate(x, v, omega);
+          },
+          "x"_a, "v"_a, "omega"_a, "xdot (6,) for a world-axes twist (v m/s, omega rad/s)")
+      .def(
+          "rotation_error",
+          [](const rb::PoseTask& t, const CRefV& x_desired, const CRefV& x) {
+            need_pose_x("PoseTask.rotation_error", "x_desired", x_desired);
+            need_pose_x("PoseTask.rotation_error", "x", x);
+            return t.rotation_error(x_desired, x);
+          },
+          "x_desired"_a, "x"_a, "Geodesic rotation error log(R' R_d) (3,), rad");
+
+  nb::class_<rb::StackedTask, rb::Task>(r, "StackedTask", "Augmented task: the tasks' x and J stacked in order")
+      .def(
+          "__init__",
+          [](rb::StackedTask* t, const std::vector<std::shared_ptr<rb::Task>>& tasks, std::string name) {
+            new (t) rb::StackedTask(to_const(tasks), std::move(name));
+          },
+          "tasks"_a, "name"_a = "stack",
+          "ValueError if tasks is empty, names repeat, or the tasks were built on different robot models")
+      .def_prop_ro("tasks",
+                   [](const rb::StackedTask& t) {
+                     std::vector<std::shared_ptr<rb::Task>> out;
+                     for (const auto& p : t.tasks()) out.push_back(std::const_pointer_cast<rb::Task>(p));
+                     return out;
+                   })
+      .def("offset", &rb::StackedTask::offset, "task_name"_a, "block"_a = "",
+           "Offset in x of a task, and optionally of one of its blocks ('position'). ValueError, listing the names.")
+      .def(
+          "task", [](const rb::StackedTask& t, const std::string& name) { return std::const_pointer_cast<rb::Task>(t.task(name)); },
+          "task_name"_a);
+
+  nb::class_<rb::LinkPoint>(r, "LinkPoint", "A point fixed in a frame: offset (3,) in the frame's axes, m")
+      .def(
+          "__init__",
+          [](rb::LinkPoint* p, std::string frame, const Vector3d& offset, std::string name) {
+            new (p) rb::LinkPoint{std::move(frame), offset, std::move(name)};
+          },
+          "frame"_a, "offset"_a = Vector3d::Zero(), "name"_a = "")
+      .def_rw("frame", &rb::LinkPoint::frame)
+      .def_rw("offset", &rb::LinkPoint::offset)
+      .def_rw("name", &rb::LinkPoint::name, "default '<frame>:<index>'")
+      .def("__repr__", [](const rb::LinkPoint& p) {
+        std::ostringstream o;
+        o << "LinkPoint(frame='" << p.frame << "', offset=[" << p.offset.x() << ", " << p.offset.y() << ", "
+          << p.offset.z() << "], name='" << p.name << "')";
+        return o.str();
+      });
+
+  nb::class_<rb::LinkPoints>(r, "LinkPoints",
+                             "Points on links (collision-sphere centres): world positions (3, P) and linear Jacobians "
+                             "(3P, n_active), active columns only")
+      .def(nb::init<const rb::RobotModel&, std::vector<rb::LinkPoint>>(), "robot"_a, "points"_a,
+           "ValueError on an unknown frame, a non-finite offset or repeated names")
+      .def_prop_ro("size", &rb::LinkPoints::size, "number of points P")
+      .def_prop_ro("points", &rb::LinkPoints::points)
+      .def("index", &rb::LinkPoints::index, "name"_a, "Index of a point by name (what LinkSphere.point refers to)")
+      .def(
+          "evaluate",
+          [](const rb::LinkPoints& lp, const rb::RobotModel& robot, rb::RobotData& data) {
+            need_updated(data, "LinkPoints.evaluate");
+            Matrix3Xd P(3, lp.size());
+            MatrixXd J(3 * lp.size(), robot.n_active());
+            check(lp.evaluate(robot, data, P, J), "LinkPoints.evaluate (data or robot of another model)");
+            return std::make_pair(std::move(P), std::move(J));
+          },
+          "robot"_a, "data"_a,
+          "(positions (3, P) m, jacobians (3P, n_active): rows 3i..3i+2 = dp_i/dq_active) at the last update")
+      .def("__len__", &rb::LinkPoints::size)
+      .def("__repr__", [](const rb::LinkPoints& lp) { return "LinkPoints(size=" + std::to_string(lp.size()) + ")"; });
+
+  r.def("make_joint_position_limits", &rb::make_joint_position_limits, "robot"_a, "margin"_a, "kappa"_a,
+        "name"_a = "joint_position_limits",
+        "JointPositionLimits of the robot's active joints from its URDF, with a margin (rad or m) and kappa (1/s)");
+}
