@@ -11,6 +11,7 @@
 #include <random>
 
 #include "rangeguard/configuration_barriers.hpp"
+#include "rangeguard/se3.hpp"
 #include "fd_support.hpp"
 #include "test_support.hpp"
 
