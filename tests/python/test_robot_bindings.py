@@ -241,3 +241,21 @@ def test_python_step_time(panda):
     med = float(np.median(times)) * 1e6
     print(f"Python task.evaluate + reduce + error (S3 task): median {med:.1f} us")
     assert med < 2000  # a sanity bound on a loaded machine, not the benchmark
+
+
+def test_pin_is_pinned_identically_for_build_and_runtime():
+    """The libpinocchio .so files carry no soname version: the wheel's build and runtime pins must agree,
+    and the environment must run the pinned version."""
+    tomllib = pytest.importorskip("tomllib")
+    from importlib import metadata
+
+    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    with open(os.path.join(root, "pyproject.toml"), "rb") as fh:
+        meta = tomllib.load(fh)
+
+    def pins(reqs):
+        return {r.split("==")[0]: r.split("==")[1] for r in reqs if r.startswith(("pin==", "libpinocchio=="))}
+
+    build, run = pins(meta["build-system"]["requires"]), pins(meta["project"]["dependencies"])
+    assert set(build) == {"pin", "libpinocchio"} and build == run
+    assert metadata.version("libpinocchio") == run["libpinocchio"]
