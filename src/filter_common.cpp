@@ -226,7 +226,7 @@ InputError check_joint_limit(const FilterSettings& s, const Eigen::Ref<const Eig
 bool verify_step(const FilterSettings& s, const std::vector<BarrierPtr>& barriers,
                  const Eigen::Ref<const Eigen::VectorXd>& h, const Eigen::Ref<const Eigen::MatrixXd>& G,
                  const Eigen::Ref<const Eigen::MatrixXd>& barrier_rows,
-                 const Eigen::Ref<const Eigen::VectorXd>& u_barrier, const FilterOutput& out) noexcept {
+                 const Eigen::Ref<const Eigen::VectorXd>& u_barrier, double request, const FilterOutput& out) noexcept {
   const double tau = s.verification_tolerance;
   if (magnitude_class(out.u) == 1 || magnitude_class(out.qdot) == 1 || magnitude_class(out.u_exec) == 1 ||
       magnitude_class(out.hdot) == 1)
@@ -239,10 +239,20 @@ bool verify_step(const FilterSettings& s, const std::vector<BarrierPtr>& barrier
   for (const BarrierPtr& b : barriers)
     for (int k = 0; k < b->num_rows(); ++k, ++i) {
       const double kh = b->kappa() * h(i);
-      double gu = 0.0;  // ∂h_i/∂x · u, explicit loop (no temporaries)
-      for (Eigen::Index j = 0; j < G.cols(); ++j) gu += G(i, j) * u_barrier(j);
+      // ∂h_i/∂x · u, Σ_j |∂h_i/∂x_j u_j| and Σ_j |∂h_i/∂x_j|, explicit loop (no temporaries)
+      double gu = 0.0, gu_abs = 0.0, g_abs = 0.0;
+      for (Eigen::Index j = 0; j < G.cols(); ++j) {
+        gu += G(i, j) * u_barrier(j);
+        gu_abs += std::abs(G(i, j) * u_barrier(j));
+        g_abs += std::abs(G(i, j));
+      }
       const double violation = -gu - kh;
-      const double allowed = tau * (1.0 + std::abs(kh)) + row_tol * barrier_rows.row(i).norm();
+      // τ relative to the terms' size (rounding of ∂h/∂x · u at large velocities), plus the rounding
+      // of u itself, which is relative to the request u_nom even where u is near zero (64 ε, or τ if
+      // smaller), never below the absolute floor τ and the QP's own row tolerance.
+      const double request_rounding = std::min(tau, 64.0 * std::numeric_limits<double>::epsilon());
+      const double allowed = tau * (1.0 + std::abs(kh) + gu_abs) + request_rounding * g_abs * request +
+                             row_tol * barrier_rows.row(i).norm();
       if (!(violation <= allowed)) return false;
     }
   return true;

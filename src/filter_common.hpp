@@ -54,11 +54,12 @@ InputError check_joint_limit(const FilterSettings& s, const Eigen::Ref<const Eig
 
 /// Post-solve verification of FilterSettings::verification_tolerance. barrier_rows: the QP rows of
 /// the barriers in the QP's variable (for their norms); u_barrier: the task velocity the barrier rows
-/// are checked with (u_exec, or u* in mode None).
+/// are checked with (u_exec, or u* in mode None); request: ‖u_nom‖∞, the size of the step's velocities
+/// (rounding in the solution is relative to it, also where the solution itself is near zero).
 bool verify_step(const FilterSettings& s, const std::vector<BarrierPtr>& barriers,
                  const Eigen::Ref<const Eigen::VectorXd>& h, const Eigen::Ref<const Eigen::MatrixXd>& G,
                  const Eigen::Ref<const Eigen::MatrixXd>& barrier_rows,
-                 const Eigen::Ref<const Eigen::VectorXd>& u_barrier, const FilterOutput& out) noexcept;
+                 const Eigen::Ref<const Eigen::VectorXd>& u_barrier, double request, const FilterOutput& out) noexcept;
 
 
 

@@ -175,6 +175,7 @@ Status SafetyFilter::filter(const Eigen::Ref<const Eigen::MatrixXd>& J, const Ei
     return status;
   }
 
+  scale_problem(u_nom);
   status = solver_.solve(H_.topLeftCorner(nvar_, nvar_), g_.head(nvar_), Aeq_.topLeftCorner(neq_, nvar_),
                          beq_.head(neq_), C_.topLeftCorner(nin_, nvar_), l_.head(nin_), uvec_.head(nin_), result_);
   out.iterations = result_.iterations;
@@ -199,7 +200,7 @@ Status SafetyFilter::filter(const Eigen::Ref<const Eigen::MatrixXd>& J, const Ei
         const double lim = settings_.joint_velocity_limit(i);
         if (!std::isfinite(lim) || std::abs(out.qdot(i)) <= lim + 0.5 * settings_.verification_tolerance * std::max(1.0, lim))
           continue;
-        const double side = out.qdot(i) > 0.0 ? lim : -lim;
+        const double side = (out.qdot(i) > 0.0 ? lim : -lim) / velocity_scale_;
         l_(first + i) = uvec_(first + i) = side;
         changed = true;
       }
@@ -221,8 +222,9 @@ Status SafetyFilter::filter(const Eigen::Ref<const Eigen::MatrixXd>& J, const Ei
   // Mode None executes J J† û, which may break the barriers by design: its barrier rows are checked
   // with the optimizer's û; every other mode with what the robot executes.
   const bool none = settings_.mode == FeasibilityMode::None;
+  const double request = u_nom.size() ? u_nom.cwiseAbs().maxCoeff() : 0.0;
   if (!detail::verify_step(settings_, barriers_, hval_, G_, C_.topLeftCorner(nb, nvar_), none ? out.u : out.u_exec,
-                           out)) {
+                           request, out)) {
     detail::set_fallback(out, Status::NumericalError);
     out.total_time_us = detail::elapsed_us(t0);
     return Status::NumericalError;
@@ -239,11 +241,39 @@ void SafetyFilter::compute_velocities(const Eigen::Ref<const Eigen::MatrixXd>& J
   if (settings_.mode == FeasibilityMode::RangeSpace) {
     out.u.noalias() = basis_.range() * result_.x();
     out.qdot.noalias() = basis_.range_to_joint() * result_.x();
+    out.u *= velocity_scale_;
+    out.qdot *= velocity_scale_;
   } else {
-    out.u = result_.x();
+    out.u = result_.x() * velocity_scale_;
     out.qdot.noalias() = basis_.pinv() * out.u;
   }
   out.u_exec.noalias() = J * out.qdot;
+}
+
+// The QP's tolerances are absolute (1e-10 per unit-normalised row), so a step whose velocities are
+// 1e-8 would be solved to 1 % and one whose velocities are 1e8 beyond double precision. The QP is
+// therefore solved in v = u / s: ½ vᵀHv + (g/s)ᵀv, l/s ≤ C v ≤ u/s (the objective is scaled by 1/s²,
+// the equalities Nᵀ v = 0 are homogeneous), with s the power of two nearest the larger of ‖u_nom‖∞
+// and the task velocity the violated barrier rows demand (|κh| / ‖row‖ where κh < 0). A power of two
+// makes the scaling exact in floating point; s = 1 when both are 0.
+void SafetyFilter::scale_problem(const Eigen::Ref<const Eigen::VectorXd>& u_nom) noexcept {
+  double scale = u_nom.size() ? u_nom.cwiseAbs().maxCoeff() : 0.0;
+  for (int i = 0; i < num_barrier_rows_; ++i) {
+    const double bound = uvec_(i);
+    if (bound < 0.0) {
+      const double norm = C_.row(i).head(nvar_).norm();
+      if (norm > 0.0) scale = std::max(scale, -bound / norm);
+    }
+  }
+  velocity_scale_ = 1.0;
+  if (!(scale > 0.0) || !std::isfinite(scale)) return;
+  int exponent = 0;
+  std::frexp(scale, &exponent);
+  velocity_scale_ = std::ldexp(1.0, exponent - 1);
+  const double inv = 1.0 / velocity_scale_;
+  g_.head(nvar_) *= inv;
+  l_.head(nin_) *= inv;
+  uvec_.head(nin_) *= inv;
 }
 
 Status SafetyFilter::set_joint_velocity_limit(const Eigen::Ref<const Eigen::VectorXd>& limit,

@@ -167,8 +167,11 @@ class SafetyFilter {
  private:
   Status assemble(const Eigen::Ref<const Eigen::MatrixXd>& J, const Eigen::Ref<const Eigen::VectorXd>& x,
                   const Eigen::Ref<const Eigen::VectorXd>& u_nom, InputError& error) noexcept;
-  // u, q̇ = J† u and u_exec = J q̇ from the last QP solution.
+  // u, q̇ = J† u and u_exec = J q̇ from the last QP solution (times velocity_scale_).
   void compute_velocities(const Eigen::Ref<const Eigen::MatrixXd>& J, FilterOutput& out) const noexcept;
+  // Divides g and the bounds of the assembled QP by a power of two near the step's velocity scale,
+  // so that the solver's absolute tolerances are relative to the request (see filter()).
+  void scale_problem(const Eigen::Ref<const Eigen::VectorXd>& u_nom) noexcept;
 
   detail::BusyFlag busy_;
   SafetyFilterSettings settings_;
@@ -185,6 +188,7 @@ class SafetyFilter {
   Eigen::VectorXd g_, l_, uvec_, beq_, wun_;
   int nvar_ = 0, neq_ = 0, nin_ = 0;
   bool decomposed_ = false;
+  double velocity_scale_ = 1.0;  // the QP of filter() is solved in u / velocity_scale_
 };
 
 }  // namespace rangeguard

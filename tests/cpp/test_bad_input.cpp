@@ -369,7 +369,10 @@ TEST(BadInputNumerics, HugeNominalIsSolvedWithConstraintsHeldOrRefused) {
       if (is_success(st)) {
         for (int i = 0; i < 4; ++i) EXPECT_LE(std::abs(out.qdot(i)), 1.0 + 1e-9) << scale << " " << to_string(mode);
         if (mode != FeasibilityMode::None)
-          EXPECT_GE(out.u_exec(0) + 1.0 * 0.3, -1e-9) << scale << " " << to_string(mode);  // ḣ + κh >= 0
+          // ḣ + κh >= 0 to the verification rule: 1e-9, plus the rounding of u relative to the
+          // request (64 ε ‖u_nom‖∞ ‖∂h/∂x‖₁), which no double computation can beat.
+          EXPECT_GE(out.u_exec(0) + 1.0 * 0.3, -1e-9 - 64 * 2.3e-16 * u_nom.cwiseAbs().maxCoeff())
+              << scale << " " << to_string(mode);
       } else {
         ++refused;
         expect_zero_fallback(out, st);
