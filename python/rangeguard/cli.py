@@ -145,6 +145,13 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_bench_arguments(p5)
     p5.set_defaults(func=bench.run_bench)
 
+    from rangeguard.experiments import campaign
+
+    p7 = sub.add_parser("campaign", help="N random closed-loop scenarios (Panda, KUKA iiwa), baseline against proposed, "
+                                         "local cores or a Ray cluster; violation statistics and worst cases")
+    campaign.add_campaign_arguments(p7)
+    p7.set_defaults(func=campaign.run_campaign)
+
     from rangeguard.replay import view
 
     p6 = sub.add_parser("view", help="3-D replay of saved runs (baseline beside proposed) as one offline HTML file")

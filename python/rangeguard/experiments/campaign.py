@@ -1,0 +1,692 @@
+"""``rangeguard campaign``: many random closed-loop scenarios, baseline against proposed filter.
+
+Each campaign run ``i`` is one random scenario, a function of ``(seed, i)`` alone
+(:func:`random_scenario`), written as a scenario dictionary that the scenario loader accepts
+(:meth:`rangeguard.scenarios.Scenario.from_dict`, the rules of docs/scenario_format.md) and run
+with the closed loop that ``rangeguard reproduce`` uses (:func:`rangeguard.experiments.panda.run_trajectory`)
+for every selected method and simulator. Random over:
+
+* the arm: the Franka Panda (``franka_panda/panda.urdf``) or the KUKA iiwa (``kuka_iiwa/model.urdf``),
+  both from pybullet_data; q0 around a bent home configuration, away from the joint limits;
+* the task: the end-effector pose (6-D), or the pose plus the elbow (link 4) position (9-D, the
+  elbow held at its initial position, as in S3);
+* locked joints: 0-2 of the 7 (pose task) or 0-1 (pose + elbow), locked at q0;
+* the target: a constant point, an ellipse or a figure eight whose centre lies 0.10-0.25 m from the
+  initial end-effector position p0;
+* barriers between the start and the target: a wall on the end effector (normal from the target
+  back to p0, tilted at random, 2-6 cm in front of p0, the whole target behind it), a sphere on the
+  line from p0 to the target (1.5-5 cm surface gap at p0, off the line by up to 3 cm), or both;
+  with the elbow task, a wall in front of the elbow with probability 1/2. κ log-uniform in [1, 20] 1/s;
+* joint-rate limits: 0.3-1.5 rad/s per active joint (below both arms' URDF limits); with
+  ``--unlimited F`` a fraction F of the scenarios has none. Without them nothing bounds q̇ = J†u near
+  a singular configuration, and one sample-and-hold step of a huge q̇ can jump through a barrier that
+  the first-order CBF row certified (the campaign finds such runs: docs/campaign.md);
+* gains K in [1, 3] 1/s, saturation 0.2 m/s and 0.6 rad/s, Δt = 5 ms, duration ``--duration``.
+
+Configuration barriers (joint position limits, link spheres) are not in the scenario format yet,
+so the campaign does not randomize them.
+
+Per run: steps with h < 0, steps with h < −1e-4 ("persistent" violations, below the sample-and-hold
+dips), failed filter steps, worst h (over the steps and the final state), tracking RMS. h is in
+the barrier's own units: m for walls, m² for spheres (h = ‖p − c‖² − ρ²).
+
+Runs go to a local process pool (``--workers``, default all cores) or a Ray cluster (``--ray``);
+the results do not depend on either (each run is seeded by ``(seed, i)``, results are sorted by
+``i``). Writes into ``--out`` the way ``reproduce`` does (staged in ``incomplete-run/``):
+``campaign.md``, ``campaign.json``, ``runs.csv``, ``campaign.png`` and ``worst/<name>.json``, the
+worst runs as scenario files for ``rangeguard reproduce --scenarios worst/<name>.json``.
+
+Wire-up for the CLI: ``add_campaign_arguments(parser)`` and ``run_campaign(args) -> int``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import os
+import platform
+import sys
+import time
+from pathlib import Path
+from typing import Dict, List, Optional, Sequence, Tuple
+
+import numpy as np
+
+from rangeguard.experiments.cliutil import StagedOutput, finite_float, name_list, positive_int
+
+__all__ = ["ROBOTS", "random_scenario", "run_one", "add_campaign_arguments", "run_campaign", "main"]
+
+#: Threshold of a "persistent" violation, in units of h (as reproduce's VIOLATION_TOL)
+PERSISTENT_TOL = 1e-4
+DT = 0.005  # s
+SIMULATOR_CHOICES = ["kinematic", "pybullet"]
+DEFAULT_METHODS = ["baseline", "proposed"]
+OUTPUT_NAMES = ["campaign.md", "campaign.json", "runs.csv", "campaign.png", "worst"]
+
+#: The arms: URDF, controlled joints, fixed joints, end-effector and elbow frames, home q and spread (rad)
+ROBOTS: Dict[str, Dict] = {
+    "panda": {
+        "urdf": "pybullet_data:franka_panda/panda.urdf",
+        "joints": [f"panda_joint{i}" for i in range(1, 8)],
+        "fixed_joint_positions": {"panda_finger_joint1": 0.02, "panda_finger_joint2": 0.02},
+        "ee": "panda_grasptarget",
+        "elbow": "panda_link4",
+        "q_home": [0.0, -0.5, 0.0, -2.1, 0.0, 1.7, 0.8],
+        "q_spread": [0.6, 0.35, 0.6, 0.35, 0.6, 0.35, 0.6],
+    },
+    "iiwa": {
+        "urdf": "pybullet_data:kuka_iiwa/model.urdf",
+        "joints": [f"lbr_iiwa_joint_{i}" for i in range(1, 8)],
+        "fixed_joint_positions": None,
+        "ee": "lbr_iiwa_link_7",
+        "elbow": "lbr_iiwa_link_4",
+        "q_home": [0.0, 0.6, 0.0, -1.3, 0.0, 1.0, 0.0],
+        "q_spread": [0.6, 0.35, 0.6, 0.35, 0.6, 0.35, 0.6],
+    },
+}
+
+_ROBOT_CACHE: Dict[str, object] = {}
+
+
+def _robot(name: str):
+    """RobotModel of an arm of :data:`ROBOTS`, loaded once per process."""
+    if name not in _ROBOT_CACHE:
+        from rangeguard.robot import RobotModel
+
+        r = ROBOTS[name]
+        _ROBOT_CACHE[name] = RobotModel(r["urdf"], joints=r["joints"], fixed_joint_positions=r["fixed_joint_positions"])
+    return _ROBOT_CACHE[name]
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    return v / np.linalg.norm(v)
+
+
+def _r(v, nd: int = 6):
+    """Rounded plain-JSON numbers (the scenario is run exactly as written to its file)."""
+    if isinstance(v, (list, tuple, np.ndarray)):
+        return [_r(x, nd) for x in v]
+    return round(float(v), nd) + 0.0
+
+
+def scenario_name(seed: int, index: int) -> str:
+    return f"C{seed}-{index:06d}"
+
+
+def random_scenario(seed: int, index: int, robots: Sequence[str] = ("panda", "iiwa"), duration: float = 2.0,
+                    unlimited: float = 0.0) -> Dict:
+    """The scenario dictionary of campaign run ``index`` (a function of ``(seed, index)``, the robot
+    list, the duration and the fraction ``unlimited`` of scenarios without joint-rate limits only).
+    Rules: the module docstring."""
+    rng = np.random.default_rng(np.random.SeedSequence([int(seed), int(index)]))
+    arm = str(robots[int(rng.integers(len(robots)))])
+    spec = ROBOTS[arm]
+    robot = _robot(arm)
+    lo, hi = np.asarray(robot.lower_limits) + 0.25, np.asarray(robot.upper_limits) - 0.25
+    q0 = np.clip(np.asarray(spec["q_home"]) + rng.uniform(-1, 1, 7) * np.asarray(spec["q_spread"]), lo, hi)
+    q0 = np.asarray(_r(q0, 4))
+    with_elbow = bool(rng.random() < 0.35)
+    n_locked = int(rng.choice([0, 1], p=[0.5, 0.5])) if with_elbow else int(rng.choice([0, 1, 2], p=[0.2, 0.4, 0.4]))
+    locked = sorted(int(j) for j in rng.choice(np.arange(1, 7), size=n_locked, replace=False))  # never the base joint
+    p0 = np.asarray(robot.frame_position(q0, spec["ee"]), dtype=float)
+
+    # target: centre at distance D from p0 in a random direction
+    direction = _unit(rng.standard_normal(3))
+    D = rng.uniform(0.10, 0.25)
+    pc = p0 + D * direction
+    kind = ["constant", "ellipse", "figure8"][int(rng.integers(3))]
+    amp = rng.uniform(0.02, 0.06)
+    a, b = _unit(rng.standard_normal(3)) * amp, _unit(rng.standard_normal(3)) * amp * rng.uniform(0.0, 1.0)
+    if kind == "constant":
+        target = {"type": "constant", "point": _r(pc, 4)}
+        pts = pc[None, :]
+    else:
+        period = rng.uniform(2.0, 6.0)
+        target = {"type": kind, "center": _r(pc, 4), "u": _r(a, 4), "v": _r(b, 4), "period": _r(period, 3),
+                  "phase": _r(rng.uniform(0, 2 * math.pi), 3)}
+        th = np.linspace(0, 2 * math.pi, 64)
+        if kind == "ellipse":
+            pts = pc + np.outer(np.cos(th), a) + np.outer(np.sin(th), b)
+        else:
+            pts = pc + np.outer(np.sin(th), a) + np.outer(np.sin(th) * np.cos(th), b)
+
+    def kappa() -> float:
+        return _r(math.exp(rng.uniform(math.log(1.0), math.log(20.0))), 3)
+
+    barriers: List[Dict] = []
+    which = ["wall", "sphere", "both"][int(rng.integers(3))]
+    if which in ("wall", "both"):
+        margin = rng.uniform(0.02, 0.06)
+        for tilt in (0.4, 0.2, 0.0):  # the whole target must lie behind the wall
+            n = _unit(-direction + tilt * rng.standard_normal(3))
+            d = float(n @ p0 - margin)
+            if np.max(pts @ n - d) < -0.01:
+                break
+        barriers.append({"type": "halfspace", "task": "ee", "block": "position", "normal": _r(n, 5),
+                         "d": _r(float(n @ p0) - margin, 5), "kappa": kappa(), "name": "wall"})
+    if which in ("sphere", "both"):
+        gap = rng.uniform(0.015, 0.05)
+        side = _unit(np.cross(direction, rng.standard_normal(3)))
+        c = p0 + rng.uniform(0.5, 0.8) * (pc - p0) + rng.uniform(0.0, 0.03) * side
+        rho = max(float(np.linalg.norm(p0 - c)) - gap, 0.01)
+        barriers.append({"type": "sphere", "task": "ee", "block": "position", "center": _r(c, 5),
+                         "radius": _r(rho, 5), "kappa": kappa(), "name": "sphere"})
+    tasks = [{"type": "pose", "frame": spec["ee"], "name": "ee"}]
+    K = _r(rng.uniform(1.0, 3.0), 3)
+    gains = {"ee": {"position": K, "orientation": K}}
+    saturation = {"ee": {"position": 0.2, "orientation": 0.6}}
+    targets = {"ee": {"position": target, "orientation": {"type": "initial"}}}
+    if with_elbow:
+        pe = np.asarray(robot.frame_position(q0, spec["elbow"]), dtype=float)
+        tasks.append({"type": "position", "frame": spec["elbow"], "name": "elbow"})
+        gains["elbow"] = {"position": K}
+        saturation["elbow"] = {"position": 0.2}
+        targets["elbow"] = {"position": {"type": "constant", "point": _r(pe, 5)}}
+        if rng.random() < 0.5:
+            n = _unit(rng.standard_normal(3))
+            barriers.append({"type": "halfspace", "task": "elbow", "block": "position", "normal": _r(n, 5),
+                             "d": _r(float(n @ pe) - rng.uniform(0.005, 0.03), 5), "kappa": kappa(),
+                             "name": "elbow_wall"})
+    n_active = 7 - len(locked)
+    qlim = _r(rng.uniform(0.3, 1.5, n_active), 3)
+    if rng.random() < unlimited:
+        qlim = None
+    locked_names = [spec["joints"][j] for j in locked]
+    robot_d = {"urdf": spec["urdf"], "joints": list(spec["joints"])}
+    if spec["fixed_joint_positions"]:
+        robot_d["fixed_joint_positions"] = dict(spec["fixed_joint_positions"])
+    desc = (f"rangeguard campaign seed {seed} run {index}: {arm}, task {'pose+elbow' if with_elbow else 'pose'}, "
+            f"locked {locked_names or 'none'}, target {kind} {D:.3f} m from p0, barriers "
+            f"{[b['name'] for b in barriers]}, joint-rate limits {'yes' if qlim else 'no'}")
+    return {
+        "name": scenario_name(seed, index),
+        "description": desc,
+        "robot": robot_d,
+        "locked_joints": locked_names,
+        "tasks": tasks,
+        "dt": DT,
+        "duration": float(duration),
+        "weight": None,
+        "joint_velocity_limit": qlim,
+        "gains": gains,
+        "saturation": saturation,
+        "barriers": [],
+        "trajectories": [{"name": "T1", "q0": q0.tolist(), "targets": targets, "barriers": barriers}],
+    }
+
+
+def run_one(seed: int, index: int, robots: Sequence[str], duration: float, methods: Sequence[str],
+            simulators: Sequence[str], unlimited: float = 0.0) -> List[Dict]:
+    """Build campaign scenario ``index`` and run it with every method on every simulator through
+    :func:`rangeguard.experiments.panda.run_trajectory` (the loop of ``rangeguard reproduce``).
+    Returns one metrics row per (simulator, method)."""
+    from rangeguard.experiments.panda import run_metrics, run_trajectory, step_unsafe
+    from rangeguard.scenarios import Scenario
+
+    d = json.loads(json.dumps(random_scenario(seed, index, robots, duration, unlimited)))  # exactly what the file holds
+    sc = Scenario.from_dict(d)
+    arm = next(k for k, v in ROBOTS.items() if v["urdf"] == d["robot"]["urdf"])
+    robot = _robot(arm)
+    info = {
+        "index": int(index),
+        "name": sc.name,
+        "robot": arm,
+        "task": "pose+elbow" if len(sc.tasks) > 1 else "pose",
+        "locked": len(sc.locked_joints),
+        "barriers": ",".join(b["name"] for b in d["trajectories"][0]["barriers"]),
+        "joint_rate_limits": sc.joint_velocity_limit is not None,
+    }
+    rows = []
+    for sim in simulators:
+        for m in methods:
+            log = run_trajectory(sc, "T1", m, sim, robot=robot)
+            met = run_metrics(log)
+            failed = log.failed_steps()
+            none = np.zeros_like(failed)
+            rows.append({
+                **info,
+                "simulator": sim,
+                "method": m,
+                "steps": int(log.t.size),
+                "neg_steps": int(np.sum(step_unsafe(log.h, none, 0.0))),
+                "persistent_steps": int(np.sum(step_unsafe(log.h, none, PERSISTENT_TOL))),
+                "failed_steps": int(np.sum(failed)),
+                "min_h": met["min_h"],
+                "tracking_rms": met["tracking_rms"],
+                "max_u_mismatch": met["max_u_mismatch"],
+                "wall_time_s": met["wall_time_s"],
+            })
+    return rows
+
+
+def _run_chunk(task: Tuple) -> List[Dict]:
+    seed, indices, robots, duration, methods, simulators, unlimited = task
+    out: List[Dict] = []
+    for i in indices:
+        out.extend(run_one(seed, i, robots, duration, methods, simulators, unlimited))
+    return out
+
+
+# ---------------------------------------------------------------------- arguments
+def _nonneg_int(text: str) -> int:
+    try:
+        v = int(text)
+    except (TypeError, ValueError):
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}") from None
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}")
+    return v
+
+
+def _fraction(text: str) -> float:
+    v = finite_float(0.0)(text)
+    if v > 1.0:
+        raise argparse.ArgumentTypeError(f"expected a fraction in [0, 1], got {text!r}")
+    return v
+
+
+def _address(text: str) -> str:
+    if not text.strip():
+        raise argparse.ArgumentTypeError("expected a Ray address (host:port, ray://host:port), 'local' or 'auto'")
+    return text.strip()
+
+
+def add_campaign_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
+    """Options of ``rangeguard campaign`` (documented in --help)."""
+    parser.description = (
+        "Run N random closed-loop scenarios (Panda or KUKA iiwa, locked joints, walls and spheres between the "
+        "start and the target, random targets and joint-rate limits) with the baseline and the proposed filter "
+        "in the kinematic and PyBullet simulators; report violation statistics (campaign.md, campaign.json, "
+        "runs.csv, campaign.png) and save the worst runs as scenario files (worst/*.json) for "
+        "`rangeguard reproduce --scenarios`. Results depend only on --seed, --runs, --robots and --duration, "
+        "never on --workers or --ray.")
+    parser.add_argument("--runs", type=positive_int, default=100, help="number of random scenarios (default 100)")
+    parser.add_argument("--seed", type=_nonneg_int, default=0, help="campaign seed, an integer >= 0 (default 0)")
+    parser.add_argument("--simulator", choices=SIMULATOR_CHOICES + ["all"], default="all",
+                        help="kinematic (q += dt*qdot), pybullet (physics, velocity control) or all (default)")
+    parser.add_argument("--method", type=name_list, default=list(DEFAULT_METHODS),
+                        help="comma-separated methods: baseline, proposed, nullspace_pair, equality (default baseline,proposed)")
+    parser.add_argument("--robots", type=name_list, default=list(ROBOTS),
+                        help=f"comma-separated arms to draw from: {', '.join(ROBOTS)} (default both)")
+    parser.add_argument("--duration", type=finite_float(0.0, strict=True), default=2.0,
+                        help=f"simulated time per run in s, >= dt = {DT:g} s (default 2.0 = {round(2.0 / DT)} steps)")
+    parser.add_argument("--unlimited", type=_fraction, default=0.0,
+                        help="fraction of the scenarios without joint-rate limits, in [0, 1] (default 0: every scenario "
+                             "has limits, as every real arm does)")
+    parser.add_argument("--workers", type=positive_int, default=None,
+                        help="local worker processes (default: all cores); not with --ray")
+    parser.add_argument("--ray", type=_address, default=None, metavar="ADDRESS",
+                        help="run on a Ray cluster at ADDRESS (host:port or ray://host:port); 'local' starts a local "
+                             "instance, 'auto' connects to a running one (or the one this process started) and starts a "
+                             "local one if there is none (needs pip install 'rangeguard[ray]')")
+    parser.add_argument("--worst", type=_nonneg_int, default=5,
+                        help="save the K worst runs per method and simulator as scenario files in worst/ (default 5)")
+    parser.add_argument("--out", default="results/campaign", help="output folder (default results/campaign)")
+    parser.add_argument("--no-figures", action="store_true", help="do not draw campaign.png")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    return parser
+
+
+def _check_args(args: argparse.Namespace) -> List[str]:
+    from rangeguard.experiments.panda import METHODS
+
+    for m in args.method:
+        if m not in METHODS:
+            raise ValueError(f"--method: unknown method {m!r}; choose from {sorted(METHODS)}")
+    for r in args.robots:
+        if r not in ROBOTS:
+            raise ValueError(f"--robots: unknown arm {r!r}; choose from {sorted(ROBOTS)}")
+    if args.duration < DT * (1 - 1e-12):
+        raise ValueError(f"--duration must be >= dt = {DT:g} s (at least one step), got {args.duration:g}")
+    if args.ray is not None and args.workers is not None:
+        raise ValueError("--workers and --ray exclude each other (Ray schedules on the cluster's CPUs); give one")
+    if args.ray is not None:
+        try:
+            import ray  # noqa: F401
+        except ImportError:
+            raise ValueError("--ray needs Ray: pip install 'rangeguard[ray]'") from None
+    return SIMULATOR_CHOICES if args.simulator == "all" else [args.simulator]
+
+
+def _command_line(args: argparse.Namespace) -> str:
+    defaults = vars(add_campaign_arguments(argparse.ArgumentParser()).parse_args([]))
+    parts = ["rangeguard campaign"]
+    for k, v in vars(args).items():
+        if k not in defaults or v == defaults[k]:
+            continue
+        opt = "--" + k.replace("_", "-")
+        if isinstance(v, bool):
+            parts.append(opt)
+        elif isinstance(v, list):
+            parts.append(f"{opt} {','.join(map(str, v))}")
+        else:
+            parts.append(f"{opt} {v}")
+    return " ".join(parts)
+
+
+# ---------------------------------------------------------------------- execution
+def _chunks(args, sims) -> List[Tuple]:
+    n_par = max(1, args.workers or os.cpu_count() or 1)
+    size = max(1, min(20, args.runs // (8 * n_par)))
+    idx = list(range(args.runs))
+    return [(args.seed, idx[i:i + size], list(args.robots), float(args.duration), list(args.method), list(sims),
+             float(args.unlimited))
+            for i in range(0, len(idx), size)]
+
+
+def _run_local(tasks, workers: int, bar) -> List[Dict]:
+    import multiprocessing
+    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+
+    rows: List[Dict] = []
+    if workers == 1:
+        for t in tasks:
+            rows.extend(_run_chunk(t))
+            bar.update(len(t[1]))
+        return rows
+    ex = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"))
+    try:
+        pending = {ex.submit(_run_chunk, t): t for t in tasks}
+        while pending:
+            done, _ = wait(pending, return_when=FIRST_COMPLETED)
+            for f in done:
+                t = pending.pop(f)
+                rows.extend(f.result())
+                bar.update(len(t[1]))
+    except BaseException:
+        ex.shutdown(wait=False, cancel_futures=True)
+        for p in list(getattr(ex, "_processes", {}).values()):  # our own workers, by handle
+            p.terminate()
+        raise
+    ex.shutdown()
+    return rows
+
+
+def _ray_connect(address: str):
+    """(ray module, CPUs, started here?)"""
+    import ray
+
+    started = False
+    if not ray.is_initialized() and address not in ("local", "auto"):
+        _check_reachable(address)
+    if not ray.is_initialized():
+        kw = {"include_dashboard": False, "log_to_driver": False}
+        try:
+            if address == "local":
+                ray.init(**kw)
+                started = True
+            elif address == "auto":
+                try:
+                    ray.init(address="auto", **kw)
+                except (ConnectionError, RuntimeError):
+                    ray.init(**kw)
+                started = True
+            else:
+                ray.init(address=address, **kw)
+                started = True
+        except (ConnectionError, RuntimeError, ValueError) as exc:
+            raise ValueError(f"--ray {address}: cannot connect to a Ray cluster: {' '.join(str(exc).split())[:300]}") from None
+    cpus = int(ray.cluster_resources().get("CPU", 1))
+    return ray, cpus, started
+
+
+def _check_reachable(address: str, timeout_s: float = 5.0) -> None:
+    """Refuse an address whose host:port does not accept a TCP connection (Ray itself retries for minutes)."""
+    import socket
+
+    hostport = address.split("://", 1)[-1].rstrip("/")
+    host, sep, port = hostport.rpartition(":")
+    if not sep or not host or not port.isdigit():
+        raise ValueError(f"--ray {address}: expected host:port, ray://host:port, 'local' or 'auto'")
+    try:
+        socket.create_connection((host.strip("[]"), int(port)), timeout=timeout_s).close()
+    except OSError as exc:
+        raise ValueError(f"--ray {address}: cannot reach {host}:{port}: {exc.strerror or exc}") from None
+
+
+def _run_ray(ray, tasks, bar) -> List[Dict]:
+    remote = ray.remote(num_cpus=1)(_run_chunk)
+    refs = {remote.remote(t): t for t in tasks}
+    rows: List[Dict] = []
+    try:
+        pending = list(refs)
+        while pending:
+            done, pending = ray.wait(pending, num_returns=1)
+            for r in done:
+                rows.extend(ray.get(r))
+                bar.update(len(refs[r][1]))
+    except BaseException:
+        for r in refs:
+            ray.cancel(r, force=True)
+        raise
+    return rows
+
+
+# ---------------------------------------------------------------------- statistics and report
+def summarize(rows: List[Dict], methods, sims) -> List[Dict]:
+    out = []
+    for sim in sims:
+        for m in methods:
+            rs = [r for r in rows if r["simulator"] == sim and r["method"] == m]
+            if not rs:
+                continue
+            steps = sum(r["steps"] for r in rs)
+            mh = np.array([r["min_h"] for r in rs], dtype=float)
+            worst = min(rs, key=lambda r: (r["min_h"] if math.isfinite(r["min_h"]) else -math.inf))
+            out.append({
+                "simulator": sim, "method": m, "runs": len(rs), "steps": steps,
+                "neg_steps": sum(r["neg_steps"] for r in rs),
+                "neg_runs": sum(1 for r in rs if r["neg_steps"]),
+                "persistent_steps": sum(r["persistent_steps"] for r in rs),
+                "persistent_runs": sum(1 for r in rs if r["persistent_steps"]),
+                "failed_steps": sum(r["failed_steps"] for r in rs),
+                "failed_runs": sum(1 for r in rs if r["failed_steps"]),
+                "worst_h": float(np.nanmin(mh)) if np.isfinite(mh).any() else float("nan"),
+                "worst_run": worst["name"],
+                "median_min_h": float(np.nanmedian(mh)),
+                "tracking_rms_mean": float(np.mean([r["tracking_rms"] for r in rs])),
+                "tracking_rms_median": float(np.median([r["tracking_rms"] for r in rs])),
+                "max_u_mismatch": float(np.max([r["max_u_mismatch"] for r in rs])),
+                "mean_run_time_s": float(np.mean([r["wall_time_s"] for r in rs])),
+            })
+    return out
+
+
+def worst_runs(rows: List[Dict], k: int) -> List[Dict]:
+    """The k worst runs per (simulator, method): failed steps first, then the smallest min h."""
+    if k <= 0:
+        return []
+    picked, seen = [], set()
+    keys = sorted({(r["simulator"], r["method"]) for r in rows})
+    for sim, m in keys:
+        rs = sorted((r for r in rows if r["simulator"] == sim and r["method"] == m),
+                    key=lambda r: (-r["failed_steps"], r["min_h"] if math.isfinite(r["min_h"]) else -math.inf, r["index"]))
+        for r in rs[:k]:
+            picked.append({"for": f"{m}/{sim}", **r, "file": f"worst/{r['name']}.json"})
+            seen.add(r["index"])
+    return picked
+
+
+RUN_COLUMNS = ["index", "name", "robot", "task", "locked", "barriers", "joint_rate_limits", "simulator", "method", "steps",
+               "neg_steps", "persistent_steps", "failed_steps", "min_h", "tracking_rms", "max_u_mismatch", "wall_time_s"]
+
+
+def _g(v, fmt):
+    return "–" if v is None or (isinstance(v, float) and math.isnan(v)) else format(v, fmt)
+
+
+def summary_markdown(summary: List[Dict]) -> str:
+    lines = ["| simulator | method | runs | steps with h<0 | runs with h<0 | steps h<−1e-4 (persistent) | runs persistent "
+             "| failed steps | worst h | median min h | tracking RMS mean / median |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for s in summary:
+        lines.append(
+            f"| {s['simulator']} | {s['method']} | {s['runs']} | {s['neg_steps']} ({100 * s['neg_steps'] / s['steps']:.2f}%) "
+            f"| {s['neg_runs']} | {s['persistent_steps']} ({100 * s['persistent_steps'] / s['steps']:.2f}%) "
+            f"| {s['persistent_runs']} | {s['failed_steps']} ({s['failed_runs']} runs) | {_g(s['worst_h'], '+.3e')} "
+            f"| {_g(s['median_min_h'], '+.3e')} | {s['tracking_rms_mean']:.4f} / {s['tracking_rms_median']:.4f} |")
+    return "\n".join(lines) + "\n"
+
+
+def draw_figure(rows: List[Dict], methods, sims, path: Path) -> None:
+    """Per simulator: the distribution (empirical CDF) of each run's min h, symlog axis."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    colors = {"baseline": "tab:red", "proposed": "tab:blue", "nullspace_pair": "tab:green", "equality": "tab:purple"}
+    fig, axes = plt.subplots(1, len(sims), figsize=(5.5 * len(sims), 3.8), squeeze=False)
+    for ax, sim in zip(axes[0], sims):
+        for m in methods:
+            v = np.sort([r["min_h"] for r in rows if r["simulator"] == sim and r["method"] == m and math.isfinite(r["min_h"])])
+            if v.size:
+                ax.step(v, np.arange(1, v.size + 1) / v.size, where="post", color=colors.get(m), label=f"{m} ({v.size} runs)")
+        ax.axvline(0.0, color="k", lw=0.8)
+        ax.axvline(-PERSISTENT_TOL, color="k", lw=0.8, ls="--", label="h = −1e-4")
+        ax.set_xscale("symlog", linthresh=1e-6)
+        ax.set(xlabel="min h of the run (m or m²), symlog", ylabel="fraction of runs ≤", title=f"{sim}")
+        ax.legend(fontsize=7, loc="upper left")
+    fig.suptitle("rangeguard campaign: worst barrier value per run", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=130)
+    plt.close(fig)
+
+
+def write_report(out: Path, args, summary, worst, timing: Dict, figure: bool) -> None:
+    lines = ["# rangeguard campaign — report", ""]
+    lines.append(f"Command: `{timing['command']}`")
+    lines.append("")
+    lines.append(f"{args.runs} random scenarios (seed {args.seed}, arms {', '.join(args.robots)}, {args.duration:g} s at "
+                 f"Δt = {DT:g} s = {round(args.duration / DT)} steps each) × methods {', '.join(args.method)} × simulators "
+                 f"{', '.join(timing['simulators'])} = {timing['closed_loop_runs']} closed-loop runs in "
+                 f"{timing['elapsed_s']:.1f} s on {timing['cores']} cores ({timing['backend']}): "
+                 f"{timing['runs_per_s']:.2f} runs/s, {timing['runs_per_s_per_core']:.2f} runs/s per core; "
+                 f"{platform.machine()}, Python {platform.python_version()}.")
+    lines.append("")
+    lines.append("A step counts in `h<0` if any barrier row is below 0, in `persistent` if below −1e-4 (deeper "
+                 "than the micrometre sample-and-hold dips; h in m for walls, m² for spheres); failed steps (filter "
+                 "status not a success, q̇ = 0 sent, nothing certified) are counted separately. Worst h is over "
+                 "every step and the final state of every run. Per run: [runs.csv](runs.csv); everything in "
+                 "[campaign.json](campaign.json).")
+    lines.append("")
+    lines.append(summary_markdown(summary))
+    prop = [s for s in summary if s["method"] == "proposed"]
+    for s in prop:
+        ok = s["persistent_steps"] == 0 and s["failed_steps"] == 0
+        lines.append(f"- proposed, {s['simulator']}: {s['persistent_steps']} persistent violations and "
+                     f"{s['failed_steps']} failed steps in {s['runs']} runs "
+                     f"({'goal met' if ok else '**goal not met**'}; worst h {_g(s['worst_h'], '+.2e')} in {s['worst_run']}).")
+    lines.append("")
+    if figure:
+        lines.append("![distribution of the worst barrier value per run](campaign.png)")
+        lines.append("")
+    if worst:
+        lines.append("## Worst runs (scenario files)")
+        lines.append("")
+        lines.append("Re-run one with `rangeguard reproduce --scenarios <file> --simulator <simulator> --skip-examples "
+                     "--skip-table2 --skip-bench --out <folder>` (the same closed loop and scenario).")
+        lines.append("")
+        lines.append("| worst for | file | robot | task | locked | barriers | rate limits | min h | h<0 steps | persistent | failed |")
+        lines.append("|---|---|---|---|---|---|---|---|---|---|---|")
+        for w in worst:
+            lines.append(f"| {w['for']} | [{w['file']}]({w['file']}) | {w['robot']} | {w['task']} | {w['locked']} | {w['barriers']} "
+                         f"| {'yes' if w['joint_rate_limits'] else 'no'} | {_g(w['min_h'], '+.3e')} | {w['neg_steps']} "
+                         f"| {w['persistent_steps']} | {w['failed_steps']} |")
+        lines.append("")
+    lines.append("Scenario rules: `rangeguard.experiments.campaign` (module docstring) and docs/campaign.md.")
+    (out / "campaign.md").write_text("\n".join(lines) + "\n")
+
+
+def run_campaign(args: argparse.Namespace) -> int:
+    """Run the campaign with parsed arguments; returns the exit code (0; 1 if a filter step failed or the
+    proposed filter had a persistent violation; bad options raise ValueError, exit 2 through the CLI)."""
+    from tqdm import tqdm
+
+    t0 = time.perf_counter()
+    sims = _check_args(args)
+    for r in args.robots:  # a missing URDF or joint shows up before anything is written
+        _robot(r)
+    command = _command_line(args)
+    ray_started, ray = False, None
+    if args.ray is not None:  # an unreachable cluster is bad input: refused before anything is written
+        ray, cores, ray_started = _ray_connect(args.ray)
+        backend = f"Ray at {args.ray}"
+    else:
+        cores = args.workers or os.cpu_count() or 1
+        backend = "local process pool" if cores > 1 else "this process"
+    try:
+        stage = StagedOutput(args.out, command, legacy_names=OUTPUT_NAMES)
+    except BaseException:
+        if ray_started:
+            ray.shutdown()
+        raise
+    final, out = Path(args.out), stage.path
+    try:
+        tasks = _chunks(args, sims)
+        bar = tqdm(total=args.runs, unit="scenario", desc="campaign", disable=args.quiet, dynamic_ncols=True, mininterval=0.5)
+        t_run = time.perf_counter()
+        try:
+            rows = _run_ray(ray, tasks, bar) if ray is not None else _run_local(tasks, cores, bar)
+        finally:
+            bar.close()
+        elapsed = time.perf_counter() - t_run
+        rows.sort(key=lambda r: (r["index"], sims.index(r["simulator"]), args.method.index(r["method"])))
+        n_loops = len(rows)
+        timing = {"command": command, "elapsed_s": elapsed, "cores": cores, "backend": backend, "simulators": sims,
+                  "closed_loop_runs": n_loops, "runs_per_s": n_loops / elapsed,
+                  "runs_per_s_per_core": n_loops / elapsed / cores}
+        summary = summarize(rows, args.method, sims)
+        worst = worst_runs(rows, args.worst)
+        if worst:
+            (out / "worst").mkdir()
+            for idx in sorted({w["index"] for w in worst}):
+                d = random_scenario(args.seed, idx, args.robots, args.duration, args.unlimited)
+                (out / "worst" / f"{d['name']}.json").write_text(json.dumps(d, indent=1) + "\n")
+        with open(out / "runs.csv", "w", newline="") as fh:
+            w = csv.DictWriter(fh, fieldnames=RUN_COLUMNS, extrasaction="ignore")
+            w.writeheader()
+            w.writerows(rows)
+        figure = not args.no_figures
+        if figure:
+            draw_figure(rows, args.method, sims, out / "campaign.png")
+        cfg = {k: v for k, v in vars(args).items() if k != "func"}
+        (out / "campaign.json").write_text(json.dumps({
+            "config": cfg, "dt": DT, "persistent_tol": PERSISTENT_TOL, "timing": timing, "summary": summary,
+            "worst": worst}, indent=1, default=str) + "\n")
+        write_report(out, args, summary, worst, timing, figure)
+        (out / "report.md").unlink(missing_ok=True)  # the staging placeholder; the report is campaign.md
+    except KeyboardInterrupt:
+        stage.abandon("interrupted (Ctrl-C)")
+        raise KeyboardInterrupt(f"interrupted; {final} is unchanged, the partial run is in {out} "
+                                f"(marked {out / 'INCOMPLETE'})") from None
+    except BaseException as exc:
+        stage.abandon(f"stopped by an error: {type(exc).__name__}: {exc}")
+        raise
+    finally:
+        if ray_started:
+            ray.shutdown()
+    stage.commit()
+    total = time.perf_counter() - t0
+    failed = sum(s["failed_steps"] for s in summary)
+    persistent = sum(s["persistent_steps"] for s in summary if s["method"] == "proposed")
+    if not args.quiet:
+        print(summary_markdown(summary))
+        print(f"{n_loops} closed-loop runs in {elapsed:.1f} s on {cores} cores: {timing['runs_per_s_per_core']:.2f} "
+              f"runs/s per core; wrote {final / 'campaign.md'} ({total:.1f} s)")
+    if failed or persistent:
+        print(f"rangeguard campaign: {failed} failed filter steps, {persistent} persistent violations (h < "
+              f"-{PERSISTENT_TOL:g}) of the proposed filter; see {final / 'campaign.md'}", file=sys.stderr)
+        return 1
+    return 0
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    parser = add_campaign_arguments(argparse.ArgumentParser(prog="rangeguard campaign"))
+    return run_campaign(parser.parse_args(argv))
+
+
+if __name__ == "__main__":
+    sys.exit(main())
