@@ -374,7 +374,9 @@ NB_MODULE(_core, m) {
       .value("BarrierCallbackFailed", rg::InputError::BarrierCallbackFailed)
       .value("JointLimitSize", rg::InputError::JointLimitSize)
       .value("JointLimitInvalid", rg::InputError::JointLimitInvalid)
-      .value("JointLimitsNotConfigured", rg::InputError::JointLimitsNotConfigured);
+      .value("JointLimitsNotConfigured", rg::InputError::JointLimitsNotConfigured)
+      .value("ConfigurationSize", rg::InputError::ConfigurationSize)
+      .value("ConfigurationMissing", rg::InputError::ConfigurationMissing);
   m.def("input_error_to_string", [](rg::InputError e) { return std::string(rg::to_string(e)); }, "error"_a);
   m.def("describe_input_error", [](rg::InputError e) { return std::string(rg::describe(e)); }, "error"_a,
         "One-sentence description of an input error (what was wrong, what is allowed).");
@@ -611,6 +613,10 @@ NB_MODULE(_core, m) {
       .def_ro("hdot", &rg::FilterOutput::hdot, "dh/dx u_exec per barrier row")
       .def_ro("barrier_active", &rg::FilterOutput::barrier_active)
       .def_ro("joint_limit_active", &rg::FilterOutput::joint_limit_active)
+      .def_ro("configuration_h", &rg::FilterOutput::configuration_h,
+              "configuration-barrier values c(q) per row (0 rows without configuration barriers)")
+      .def_ro("configuration_hdot", &rg::FilterOutput::configuration_hdot, "dc/dq qdot per configuration row")
+      .def_ro("configuration_active", &rg::FilterOutput::configuration_active)
       .def_ro("status", &rg::FilterOutput::status)
       .def_ro("input_error", &rg::FilterOutput::input_error,
               "why the step was InvalidInput (which input, which check); InputError.None_ otherwise")

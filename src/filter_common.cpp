@@ -116,7 +116,7 @@ InputError evaluate_barriers(const std::vector<BarrierPtr>& barriers, const Eige
   return first;
 }
 
-FilterOutput make_output(int m, int n, int barrier_rows, bool has_joint_limits) {
+FilterOutput make_output(int m, int n, int barrier_rows, bool has_joint_limits, int configuration_rows) {
   FilterOutput out;
   out.u.setZero(m);
   out.qdot.setZero(n);
@@ -125,6 +125,9 @@ FilterOutput make_output(int m, int n, int barrier_rows, bool has_joint_limits) 
   out.hdot.setZero(barrier_rows);
   out.barrier_active.setZero(barrier_rows);
   out.joint_limit_active.setZero(has_joint_limits ? n : 0);
+  out.configuration_h.setZero(configuration_rows);
+  out.configuration_hdot.setZero(configuration_rows);
+  out.configuration_active.setZero(configuration_rows);
   return out;
 }
 
@@ -147,16 +150,20 @@ void set_fallback(FilterOutput& out, Status status, InputError error) noexcept {
   out.hdot.setZero();
   out.barrier_active.setZero();
   out.joint_limit_active.setZero();
+  out.configuration_hdot.setZero();
+  out.configuration_active.setZero();
   out.num_active = 0;
   out.qp_cost = 0.0;
   out.status = status;
   out.input_error = status == Status::InvalidInput ? error : InputError::None;
 }
 
-bool output_matches(const FilterOutput& out, int m, int n, int barrier_rows, int limit_rows) noexcept {
+bool output_matches(const FilterOutput& out, int m, int n, int barrier_rows, int limit_rows,
+                    int configuration_rows) noexcept {
   return out.u.size() == m && out.qdot.size() == n && out.u_exec.size() == m && out.h.size() == barrier_rows &&
          out.hdot.size() == barrier_rows && out.barrier_active.size() == barrier_rows &&
-         out.joint_limit_active.size() == limit_rows;
+         out.joint_limit_active.size() == limit_rows && out.configuration_h.size() == configuration_rows &&
+         out.configuration_hdot.size() == configuration_rows && out.configuration_active.size() == configuration_rows;
 }
 
 void set_barrier_bounds(const std::vector<BarrierPtr>& barriers, const Eigen::Ref<const Eigen::VectorXd>& h,
@@ -172,6 +179,12 @@ void report_active(const QpResult& result, int barrier_rows, int limit_rows, Fil
   for (int i = 0; i < barrier_rows; ++i) out.barrier_active(i) = active(i) != 0 ? 1 : 0;
   for (int i = 0; i < limit_rows; ++i) out.joint_limit_active(i) = active(barrier_rows + i);
   out.num_active = result.num_active;
+}
+
+void report_configuration_active(const QpResult& result, int first, FilterOutput& out) noexcept {
+  const auto active = result.active();
+  for (Eigen::Index i = 0; i < out.configuration_active.size(); ++i)
+    out.configuration_active(i) = active(first + i) != 0 ? 1 : 0;
 }
 
 namespace {
@@ -258,6 +271,31 @@ bool verify_step(const FilterSettings& s, const std::vector<BarrierPtr>& barrier
   return true;
 }
 
+bool verify_configuration(const FilterSettings& s, const Eigen::Ref<const Eigen::VectorXd>& kappa,
+                          const Eigen::Ref<const Eigen::VectorXd>& c, const Eigen::Ref<const Eigen::MatrixXd>& G,
+                          const Eigen::Ref<const Eigen::MatrixXd>& rows, const Eigen::Ref<const Eigen::VectorXd>& qdot,
+                          double request, double variable_scale) noexcept {
+  const double tau = s.verification_tolerance;
+  const double row_tol = std::max(tau, 10.0 * s.qp.feasibility_tolerance);
+  const double request_rounding = std::min(tau, 64.0 * std::numeric_limits<double>::epsilon());
+  for (Eigen::Index i = 0; i < c.size(); ++i) {
+    const double kh = kappa(i) * c(i);
+    double gq = 0.0, gq_abs = 0.0;
+    for (Eigen::Index j = 0; j < G.cols(); ++j) {
+      gq += G(i, j) * qdot(j);
+      gq_abs += std::abs(G(i, j) * qdot(j));
+    }
+    double r_abs = 0.0, r_sq = 0.0;
+    for (Eigen::Index j = 0; j < rows.cols(); ++j) {
+      r_abs += std::abs(rows(i, j));
+      r_sq += rows(i, j) * rows(i, j);
+    }
+    const double allowed = tau * (1.0 + std::abs(kh) + gq_abs) + request_rounding * r_abs * request +
+                           row_tol * std::sqrt(r_sq) * variable_scale;
+    if (!(-gq - kh <= allowed)) return false;
+  }
+  return true;
+}
 
 double weighted_cost(const Eigen::MatrixXd& weight, const Eigen::Ref<const Eigen::VectorXd>& u,
                      const Eigen::Ref<const Eigen::VectorXd>& u_nom, Eigen::Ref<Eigen::VectorXd> work) noexcept {

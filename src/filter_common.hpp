@@ -19,7 +19,7 @@ InputError evaluate_barriers(const std::vector<BarrierPtr>& barriers, const Eige
                              Eigen::Ref<Eigen::VectorXd> h, Eigen::Ref<Eigen::MatrixXd> G) noexcept;
 
 /// Sizes every field of an output for m, n and the given barrier rows.
-FilterOutput make_output(int m, int n, int barrier_rows, bool has_joint_limits);
+FilterOutput make_output(int m, int n, int barrier_rows, bool has_joint_limits, int configuration_rows = 0);
 
 /// Writes the safe fallback (u = qdot = u_exec = 0, hdot = 0, no active rows), the status and the
 /// input error (None unless status is InvalidInput).
@@ -29,7 +29,8 @@ void set_fallback(FilterOutput& out, Status status, InputError error = InputErro
 void set_scalar_failure(FilterOutput& out, Status status, InputError error) noexcept;
 
 /// True if every field of out has the sizes make_output gives for (m, n, barrier rows, limits).
-bool output_matches(const FilterOutput& out, int m, int n, int barrier_rows, int limit_rows) noexcept;
+bool output_matches(const FilterOutput& out, int m, int n, int barrier_rows, int limit_rows,
+                    int configuration_rows = 0) noexcept;
 
 /// Bounds of the barrier rows −∂h/∂x · v ≤ κ h: l = −∞, u = κ_i h_i (h in barrier order).
 void set_barrier_bounds(const std::vector<BarrierPtr>& barriers, const Eigen::Ref<const Eigen::VectorXd>& h,
@@ -37,6 +38,18 @@ void set_barrier_bounds(const std::vector<BarrierPtr>& barriers, const Eigen::Re
 
 /// Active barrier rows, joint-rate rows (which follow them in the QP) and their count, from a result.
 void report_active(const QpResult& result, int barrier_rows, int limit_rows, FilterOutput& out) noexcept;
+/// Active configuration rows (which start at QP row `first`).
+void report_configuration_active(const QpResult& result, int first, FilterOutput& out) noexcept;
+
+/// Post-solve check of the configuration rows with the executed joint velocity q̇:
+///   −∂c_i/∂q q̇ ≤ κ_i c_i + τ (1 + |κ_i c_i| + Σ_j |∂c_i/∂q_j q̇_j|) + min(τ, 64 ε) ‖r_i‖₁ request
+///                 + max(τ, 10 tol_qp) ‖r_i‖ s
+/// with r_i the row in the QP's variable and s the unit the QP was solved in (variable_scale; its
+/// tolerance per unit-normalised row is in that unit): the task-barrier rule, in c's units.
+bool verify_configuration(const FilterSettings& s, const Eigen::Ref<const Eigen::VectorXd>& kappa,
+                          const Eigen::Ref<const Eigen::VectorXd>& c, const Eigen::Ref<const Eigen::MatrixXd>& G,
+                          const Eigen::Ref<const Eigen::MatrixXd>& rows, const Eigen::Ref<const Eigen::VectorXd>& qdot,
+                          double request, double variable_scale) noexcept;
 
 /// Message of build_problem's std::invalid_argument.
 inline constexpr const char* kBuildProblemInputError =

@@ -14,8 +14,8 @@ namespace rangeguard {
 namespace {
 constexpr double kInf = std::numeric_limits<double>::infinity();
 
-int max_inequalities(const SafetyFilterSettings& s, int barrier_rows) {
-  int rows = barrier_rows + static_cast<int>(s.joint_velocity_limit.size());
+int max_inequalities(const SafetyFilterSettings& s, int barrier_rows, int configuration_rows) {
+  int rows = barrier_rows + static_cast<int>(s.joint_velocity_limit.size()) + configuration_rows;
   if (s.mode == FeasibilityMode::NullspacePair) rows += 2 * s.task_dim;
   return rows;
 }
@@ -24,21 +24,45 @@ const SafetyFilterSettings& validated(const SafetyFilterSettings& s) {
   s.validate();
   return s;
 }
+
+// Row count of a configuration set, after checking it against the settings.
+int validate_configuration(const SafetyFilterSettings& s, const ConfigurationBarrierSet* set) {
+  if (!set) return 0;
+  if (set->n_active() != s.joint_dim)
+    throw std::invalid_argument("configuration barrier set was made for n_active = " + std::to_string(set->n_active()) +
+                                " joints but the filter has joint_dim = " + std::to_string(s.joint_dim) +
+                                "; allowed: n_active = joint_dim (the active, non-locked joints)");
+  if (s.dt > 0.0 && !s.allow_kappa_above_sample_bound) {
+    const double bound = 1.0 / s.dt;
+    for (const auto& b : set->barriers())
+      if (b->kappa() > bound * (1.0 + 1e-12))
+        throw std::invalid_argument("configuration barrier '" + b->name() + "' (" + b->kind() + "): kappa = " +
+                                    std::to_string(b->kappa()) + " exceeds the sample-and-hold bound 1/dt = " +
+                                    std::to_string(bound) + " (paper eq. 35); use kappa <= " + std::to_string(bound) +
+                                    " or set allow_kappa_above_sample_bound = true");
+  }
+  return set->num_rows();
+}
 }  // namespace
 
-SafetyFilter::SafetyFilter(SafetyFilterSettings settings, std::vector<BarrierPtr> barriers)
+SafetyFilter::SafetyFilter(SafetyFilterSettings settings, std::vector<BarrierPtr> barriers,
+                           std::shared_ptr<const ConfigurationBarrierSet> configuration)
     : settings_(validated(settings)),
       barriers_(std::move(barriers)),
       num_barrier_rows_(detail::validate_barriers(settings_, barriers_)),
+      configuration_(std::move(configuration)),
+      num_config_rows_(validate_configuration(settings_, configuration_.get())),
       basis_(settings_.task_dim, settings_.joint_dim, settings_.rank),
       solver_(settings_.task_dim, settings_.mode == FeasibilityMode::Equality ? settings_.task_dim : 0,
-              max_inequalities(settings_, num_barrier_rows_), settings_.qp),
+              max_inequalities(settings_, num_barrier_rows_, num_config_rows_), settings_.qp),
       result_(solver_.make_result()) {
   const int m = settings_.task_dim;
   weight_is_identity_ = settings_.weight.size() == 0 || settings_.weight.isIdentity(0.0);
-  const int rows = max_inequalities(settings_, num_barrier_rows_);
+  const int rows = max_inequalities(settings_, num_barrier_rows_, num_config_rows_);
   G_.setZero(num_barrier_rows_, m);
   hval_.setZero(num_barrier_rows_);
+  Gc_.setZero(num_config_rows_, settings_.joint_dim);
+  hc_.setZero(num_config_rows_);
   H_.setZero(m, m);
   g_.setZero(m);
   C_.setZero(rows, m);
@@ -52,25 +76,50 @@ SafetyFilter::SafetyFilter(SafetyFilterSettings settings, std::vector<BarrierPtr
 
 FilterOutput SafetyFilter::make_output() const {
   return detail::make_output(settings_.task_dim, settings_.joint_dim, num_barrier_rows_,
-                             settings_.joint_velocity_limit.size() > 0);
+                             settings_.joint_velocity_limit.size() > 0, num_config_rows_);
+}
+
+InputError SafetyFilter::evaluate_configuration(const ConfigurationViews& c) noexcept {
+  if (num_config_rows_ == 0) return InputError::None;
+  if (!c.q) return InputError::ConfigurationMissing;
+  const auto& q = *c.q;
+  const auto& points = *c.points;
+  const auto& pj = *c.point_jacobians;
+  const int n = settings_.joint_dim, P = configuration_->num_points();
+  if (q.size() != n || points.cols() != P || pj.rows() != 3 * P || pj.cols() != n)
+    return InputError::ConfigurationSize;
+  if (!configuration_->evaluate(q, points, pj, hc_, Gc_)) return InputError::BarrierNotFinite;
+  const auto& kappa = configuration_->row_kappa();
+  for (int i = 0; i < num_config_rows_; ++i)
+    if (!(std::abs(hc_(i)) <= kMaxInputMagnitude) || !(std::abs(kappa(i) * hc_(i)) <= kMaxInputMagnitude) ||
+        !(Gc_.row(i).cwiseAbs().maxCoeff() <= kMaxInputMagnitude))
+      return InputError::BarrierMagnitude;
+  return InputError::None;
 }
 
 Status SafetyFilter::assemble(const Eigen::Ref<const Eigen::MatrixXd>& J, const Eigen::Ref<const Eigen::VectorXd>& x,
-                              const Eigen::Ref<const Eigen::VectorXd>& u_nom, InputError& error) noexcept {
+                              const Eigen::Ref<const Eigen::VectorXd>& u_nom, const ConfigurationViews& c,
+                              InputError& error) noexcept {
+  constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
   nvar_ = neq_ = nin_ = 0;
   decomposed_ = false;
   error = detail::check_inputs(settings_, J, x, u_nom);
   if (error != InputError::None) {
-    hval_.setConstant(std::numeric_limits<double>::quiet_NaN());  // nothing was evaluated this step
+    hval_.setConstant(kNaN);  // nothing was evaluated this step
+    hc_.setConstant(kNaN);
     return Status::InvalidInput;
   }
   if (basis_.compute(J) != Status::Solved) {
-    hval_.setConstant(std::numeric_limits<double>::quiet_NaN());
+    hval_.setConstant(kNaN);
+    hc_.setConstant(kNaN);
     error = InputError::JacobianNotFinite;
     return Status::InvalidInput;
   }
   decomposed_ = true;
   error = detail::evaluate_barriers(barriers_, x, hval_, G_);
+  const InputError config_error = evaluate_configuration(c);
+  if (config_error != InputError::None) hc_.setConstant(kNaN);
+  if (error == InputError::None) error = config_error;
   if (error != InputError::None) return Status::InvalidInput;
 
   const int m = settings_.task_dim, n = settings_.joint_dim, r = basis_.rank();
@@ -124,6 +173,17 @@ Status SafetyFilter::assemble(const Eigen::Ref<const Eigen::MatrixXd>& J, const 
     uvec_.segment(row, n) = settings_.joint_velocity_limit;
     row += n;
   }
+  if (num_config_rows_ > 0) {
+    // −∂c/∂q · (joint map) w ≤ κ c, with q̇ = V_r Σ_r⁻¹ z (range_space) or J† u.
+    const int nc = num_config_rows_;
+    if (range_space)
+      configuration_->constraint_rows(Gc_, hc_, basis_.range_to_joint(), C_.block(row, 0, nc, nvar_),
+                                      uvec_.segment(row, nc));
+    else
+      configuration_->constraint_rows(Gc_, hc_, basis_.pinv(), C_.block(row, 0, nc, nvar_), uvec_.segment(row, nc));
+    l_.segment(row, nc).setConstant(-kInf);
+    row += nc;
+  }
   if (settings_.mode == FeasibilityMode::NullspacePair && r < m) {
     const int k = m - r;
     const auto N = basis_.nullspace();
@@ -143,10 +203,24 @@ Status SafetyFilter::assemble(const Eigen::Ref<const Eigen::MatrixXd>& J, const 
 
 Status SafetyFilter::filter(const Eigen::Ref<const Eigen::MatrixXd>& J, const Eigen::Ref<const Eigen::VectorXd>& x,
                             const Eigen::Ref<const Eigen::VectorXd>& u_nom, FilterOutput& out) noexcept {
+  return run(J, x, u_nom, ConfigurationViews{}, out);
+}
+
+Status SafetyFilter::filter(const Eigen::Ref<const Eigen::MatrixXd>& J, const Eigen::Ref<const Eigen::VectorXd>& x,
+                            const Eigen::Ref<const Eigen::VectorXd>& u_nom, const Eigen::Ref<const Eigen::VectorXd>& q,
+                            const Eigen::Ref<const Eigen::Matrix3Xd>& points,
+                            const Eigen::Ref<const Eigen::MatrixXd>& point_jacobians, FilterOutput& out) noexcept {
+  return run(J, x, u_nom, ConfigurationViews{&q, &points, &point_jacobians}, out);
+}
+
+Status SafetyFilter::run(const Eigen::Ref<const Eigen::MatrixXd>& J, const Eigen::Ref<const Eigen::VectorXd>& x,
+                         const Eigen::Ref<const Eigen::VectorXd>& u_nom, const ConfigurationViews& c,
+                         FilterOutput& out) noexcept {
   const auto t0 = detail::Clock::now();
   const int m = settings_.task_dim, n = settings_.joint_dim, nb = num_barrier_rows_;
   const int nl = static_cast<int>(settings_.joint_velocity_limit.size());
-  const bool sized = detail::output_matches(out, m, n, nb, nl);
+  const int nc = num_config_rows_;
+  const bool sized = detail::output_matches(out, m, n, nb, nl, nc);
   detail::BusyGuard guard(busy_);
   if (!sized || !guard.owned()) {
     // Mis-sized output: nothing can be written safely beyond the scalars. Busy: the running call owns
@@ -156,6 +230,7 @@ Status SafetyFilter::filter(const Eigen::Ref<const Eigen::MatrixXd>& J, const Ei
     if (sized) {
       detail::set_fallback(out, status);
       out.h.setConstant(std::numeric_limits<double>::quiet_NaN());
+      out.configuration_h.setConstant(std::numeric_limits<double>::quiet_NaN());
     }
     out.total_time_us = detail::elapsed_us(t0);
     return status;
@@ -163,12 +238,13 @@ Status SafetyFilter::filter(const Eigen::Ref<const Eigen::MatrixXd>& J, const Ei
   out.iterations = 0;
   out.solve_time_us = 0.0;
   InputError error = InputError::None;
-  Status status = assemble(J, x, u_nom, error);
+  Status status = assemble(J, x, u_nom, c, error);
   out.decomposition_time_us = detail::elapsed_us(t0);
   // rank = -1, sigma_min = 0 where J was not decomposed (basis_ then still holds an older J).
   out.rank = decomposed_ ? basis_.rank() : -1;
   out.sigma_min = decomposed_ ? basis_.sigma_min() : 0.0;
   out.h = hval_;
+  out.configuration_h = hc_;
   if (status != Status::Solved) {
     detail::set_fallback(out, status, error);
     out.total_time_us = detail::elapsed_us(t0);
@@ -219,17 +295,22 @@ Status SafetyFilter::filter(const Eigen::Ref<const Eigen::MatrixXd>& J, const Ei
     }
   }
   out.hdot.noalias() = G_ * out.u_exec;
+  if (nc > 0) ConfigurationBarrierSet::rate(Gc_, out.qdot, out.configuration_hdot);
   // Mode None executes J J† û, which may break the barriers by design: its barrier rows are checked
   // with the optimizer's û; every other mode with what the robot executes.
   const bool none = settings_.mode == FeasibilityMode::None;
   const double request = u_nom.size() ? u_nom.cwiseAbs().maxCoeff() : 0.0;
   if (!detail::verify_step(settings_, barriers_, hval_, G_, C_.topLeftCorner(nb, nvar_), none ? out.u : out.u_exec,
-                           request, out)) {
+                           request, velocity_scale_, out) ||
+      (nc > 0 && !detail::verify_configuration(settings_, configuration_->row_kappa(), hc_, Gc_,
+                                               C_.block(nb + nl, 0, nc, nvar_), out.qdot, request,
+                                               velocity_scale_))) {
     detail::set_fallback(out, Status::NumericalError);
     out.total_time_us = detail::elapsed_us(t0);
     return Status::NumericalError;
   }
   detail::report_active(result_, nb, nl, out);
+  if (nc > 0) detail::report_configuration_active(result_, nb + nl, out);
   out.qp_cost = detail::weighted_cost(settings_.weight, out.u, u_nom, wun_);
   out.status = status;
   out.input_error = InputError::None;
@@ -258,13 +339,18 @@ void SafetyFilter::compute_velocities(const Eigen::Ref<const Eigen::MatrixXd>& J
 // makes the scaling exact in floating point; s = 1 when both are 0.
 void SafetyFilter::scale_problem(const Eigen::Ref<const Eigen::VectorXd>& u_nom) noexcept {
   double scale = u_nom.size() ? u_nom.cwiseAbs().maxCoeff() : 0.0;
-  for (int i = 0; i < num_barrier_rows_; ++i) {
+  // Task-barrier rows (first) and configuration rows (after the joint-rate rows): their κh does not
+  // depend on the task, so a violated configuration row demands |κc| / ‖row‖ like a task row.
+  const int first_config = num_barrier_rows_ + static_cast<int>(settings_.joint_velocity_limit.size());
+  auto demand = [&](int i) {
     const double bound = uvec_(i);
     if (bound < 0.0) {
       const double norm = C_.row(i).head(nvar_).norm();
       if (norm > 0.0) scale = std::max(scale, -bound / norm);
     }
-  }
+  };
+  for (int i = 0; i < num_barrier_rows_; ++i) demand(i);
+  for (int i = first_config; i < first_config + num_config_rows_; ++i) demand(i);
   velocity_scale_ = 1.0;
   if (!(scale > 0.0) || !std::isfinite(scale)) return;
   int exponent = 0;
@@ -290,10 +376,24 @@ Status SafetyFilter::set_joint_velocity_limit(const Eigen::Ref<const Eigen::Vect
 QpProblem SafetyFilter::build_problem(const Eigen::Ref<const Eigen::MatrixXd>& J,
                                       const Eigen::Ref<const Eigen::VectorXd>& x,
                                       const Eigen::Ref<const Eigen::VectorXd>& u_nom) {
+  return build(J, x, u_nom, ConfigurationViews{});
+}
+
+QpProblem SafetyFilter::build_problem(const Eigen::Ref<const Eigen::MatrixXd>& J,
+                                      const Eigen::Ref<const Eigen::VectorXd>& x,
+                                      const Eigen::Ref<const Eigen::VectorXd>& u_nom,
+                                      const Eigen::Ref<const Eigen::VectorXd>& q,
+                                      const Eigen::Ref<const Eigen::Matrix3Xd>& points,
+                                      const Eigen::Ref<const Eigen::MatrixXd>& point_jacobians) {
+  return build(J, x, u_nom, ConfigurationViews{&q, &points, &point_jacobians});
+}
+
+QpProblem SafetyFilter::build(const Eigen::Ref<const Eigen::MatrixXd>& J, const Eigen::Ref<const Eigen::VectorXd>& x,
+                              const Eigen::Ref<const Eigen::VectorXd>& u_nom, const ConfigurationViews& c) {
   detail::BusyGuard guard(busy_);
   if (!guard.owned()) throw std::runtime_error("build_problem: the filter is busy with another call");
   InputError error = InputError::None;
-  if (assemble(J, x, u_nom, error) != Status::Solved)
+  if (assemble(J, x, u_nom, c, error) != Status::Solved)
     throw std::invalid_argument(std::string(detail::kBuildProblemInputError) + ": " + describe(error));
   return detail::copy_problem(H_.topLeftCorner(nvar_, nvar_), g_.head(nvar_), Aeq_.topLeftCorner(neq_, nvar_),
                               beq_.head(neq_), C_.topLeftCorner(nin_, nvar_), l_.head(nin_), uvec_.head(nin_));

@@ -35,6 +35,8 @@ const char* to_string(InputError error) noexcept {
     case InputError::JointLimitSize: return "joint_limit_size";
     case InputError::JointLimitInvalid: return "joint_limit_invalid";
     case InputError::JointLimitsNotConfigured: return "joint_limits_not_configured";
+    case InputError::ConfigurationSize: return "configuration_size";
+    case InputError::ConfigurationMissing: return "configuration_missing";
   }
   return "unknown";
 }
@@ -63,6 +65,11 @@ const char* describe(InputError error) noexcept {
       return "every joint velocity limit must be > 0 (+inf = unlimited; NaN is not allowed)";
     case InputError::JointLimitsNotConfigured:
       return "the filter was built without joint velocity limits; build it with limits to change them online";
+    case InputError::ConfigurationSize:
+      return "configuration input must be q (joint_dim active joints), link points 3 x P and their Jacobians "
+             "3P x joint_dim, with P the configuration barrier set's num_points";
+    case InputError::ConfigurationMissing:
+      return "the filter has configuration barriers; call filter(J, x, u_nom, q, points, point_jacobians, out)";
   }
   return "unknown input error";
 }

@@ -6,6 +6,13 @@
 ///     subject to N(q)ᵀ u = 0                    (motion feasibility, by mode)
 ///                −∂h_i/∂x u ≤ κ_i h_i(x)        (one row per barrier row)
 ///                −q̇_lim ≤ J† u ≤ q̇_lim          (optional joint-rate rows)
+///                −∂c_j/∂q J† u ≤ κ_j c_j(q)     (optional configuration-barrier rows)
+///
+/// Configuration barriers (rangeguard/configuration_barriers.hpp: joint position limits, link
+/// spheres against the world, self-collision pairs) constrain the executed joint velocity
+/// q̇ = J† u; in RangeSpace the row is −∂c/∂q V_r Σ_r⁻¹ z ≤ κ c. QP row order: task barriers,
+/// joint-rate rows, configuration rows, then (NullspacePair) ±Nᵀ. Without a configuration set the
+/// QP is exactly the one without these rows.
 ///
 /// Executed velocity in every mode: q̇* = J† u*, u_exec = J q̇*. The output reports h and
 /// ḣ = ∂h/∂x u_exec, i.e. what the robot really does, not what the optimizer certified.
@@ -25,6 +32,7 @@
 #include <vector>
 
 #include "rangeguard/barriers.hpp"
+#include "rangeguard/configuration_barriers.hpp"
 #include "rangeguard/qp.hpp"
 #include "rangeguard/range_basis.hpp"
 #include "rangeguard/status.hpp"
@@ -84,6 +92,10 @@ struct FilterOutput {
   Eigen::VectorXd hdot;    ///< ∂h/∂x u_exec per barrier row
   Eigen::VectorXi barrier_active;      ///< 1 where a barrier row is active in the QP
   Eigen::VectorXi joint_limit_active;  ///< +1/−1 where an upper/lower joint-rate row is active (n, or 0 if no limits)
+  /// Configuration-barrier rows (size = the set's num_rows(), 0 without a set), in the set's row order:
+  Eigen::VectorXd configuration_h;     ///< c(q) per row (NaN where it could not be evaluated this step)
+  Eigen::VectorXd configuration_hdot;  ///< ∂c/∂q q̇ per row, q̇ the executed joint velocity
+  Eigen::VectorXi configuration_active;  ///< 1 where a configuration row is active in the QP
   Status status = Status::InvalidInput;
   /// Why the step was InvalidInput (which input, which check); None on every other status.
   InputError input_error = InputError::None;
@@ -133,7 +145,11 @@ class BusyGuard {
 class SafetyFilter {
  public:
   /// Throws std::invalid_argument on any configuration error (sizes, κ, W, limits, Δt bound).
-  SafetyFilter(SafetyFilterSettings settings, std::vector<BarrierPtr> barriers = {});
+  /// configuration: optional barriers on q; its n_active must equal joint_dim, and with dt > 0 each
+  /// κ ≤ 1/dt (unless allow_kappa_above_sample_bound). A filter with a configuration set must be
+  /// called with the configuration overload of filter().
+  SafetyFilter(SafetyFilterSettings settings, std::vector<BarrierPtr> barriers = {},
+               std::shared_ptr<const ConfigurationBarrierSet> configuration = nullptr);
 
   /// One filter step at task state x (m) with Jacobian J (m x n) and nominal u_nom (m).
   /// Never throws, allocates or prints. On InvalidInput / Infeasible / other failures,
@@ -141,8 +157,19 @@ class SafetyFilter {
   /// names the input and the check. out.h is NaN wherever h could not be evaluated this step
   /// (every entry when an input check failed), and iterations / solve_time_us are this call's.
   /// Busy when the filter is already running a call (see the thread rule above).
+  /// On a filter with configuration barriers this is InvalidInput (ConfigurationMissing).
   Status filter(const Eigen::Ref<const Eigen::MatrixXd>& J, const Eigen::Ref<const Eigen::VectorXd>& x,
                 const Eigen::Ref<const Eigen::VectorXd>& u_nom, FilterOutput& out) noexcept;
+
+  /// The same step with the configuration barriers: q the active joints' positions (joint_dim),
+  /// points the link points' world positions (3 × P) and point_jacobians their linear Jacobians over
+  /// the active joints (3P × joint_dim), P = configuration()->num_points() (robot::LinkPoints gives
+  /// both). Wrong sizes: InvalidInput (ConfigurationSize); non-finite or huge values: BarrierNotFinite
+  /// / BarrierMagnitude. On a filter without configuration barriers the extra inputs are ignored.
+  Status filter(const Eigen::Ref<const Eigen::MatrixXd>& J, const Eigen::Ref<const Eigen::VectorXd>& x,
+                const Eigen::Ref<const Eigen::VectorXd>& u_nom, const Eigen::Ref<const Eigen::VectorXd>& q,
+                const Eigen::Ref<const Eigen::Matrix3Xd>& points,
+                const Eigen::Ref<const Eigen::MatrixXd>& point_jacobians, FilterOutput& out) noexcept;
 
   /// Online change of the joint-velocity limits q̇_lim (n entries, each > 0, +inf = unlimited),
   /// effective from the next filter() call. Never allocates or throws. Returns Solved, or
@@ -156,17 +183,38 @@ class SafetyFilter {
   /// without solving it. Throws std::invalid_argument on bad input (not real-time).
   QpProblem build_problem(const Eigen::Ref<const Eigen::MatrixXd>& J, const Eigen::Ref<const Eigen::VectorXd>& x,
                           const Eigen::Ref<const Eigen::VectorXd>& u_nom);
+  /// The same with the configuration barriers' rows (inputs as in the configuration filter()).
+  QpProblem build_problem(const Eigen::Ref<const Eigen::MatrixXd>& J, const Eigen::Ref<const Eigen::VectorXd>& x,
+                          const Eigen::Ref<const Eigen::VectorXd>& u_nom, const Eigen::Ref<const Eigen::VectorXd>& q,
+                          const Eigen::Ref<const Eigen::Matrix3Xd>& points,
+                          const Eigen::Ref<const Eigen::MatrixXd>& point_jacobians);
 
   FilterOutput make_output() const;
   const SafetyFilterSettings& settings() const { return settings_; }
   const std::vector<BarrierPtr>& barriers() const { return barriers_; }
   int num_barrier_rows() const { return num_barrier_rows_; }
+  /// The configuration barriers (null if none) and their row count.
+  const std::shared_ptr<const ConfigurationBarrierSet>& configuration() const { return configuration_; }
+  int num_configuration_rows() const { return num_config_rows_; }
   /// Decomposition of the last J passed to filter() or build_problem().
   const RangeBasis& range_basis() const { return basis_; }
 
  private:
+  // Configuration inputs of a step (null pointers: none given).
+  struct ConfigurationViews {
+    const Eigen::Ref<const Eigen::VectorXd>* q = nullptr;
+    const Eigen::Ref<const Eigen::Matrix3Xd>* points = nullptr;
+    const Eigen::Ref<const Eigen::MatrixXd>* point_jacobians = nullptr;
+  };
+  Status run(const Eigen::Ref<const Eigen::MatrixXd>& J, const Eigen::Ref<const Eigen::VectorXd>& x,
+             const Eigen::Ref<const Eigen::VectorXd>& u_nom, const ConfigurationViews& c, FilterOutput& out) noexcept;
   Status assemble(const Eigen::Ref<const Eigen::MatrixXd>& J, const Eigen::Ref<const Eigen::VectorXd>& x,
-                  const Eigen::Ref<const Eigen::VectorXd>& u_nom, InputError& error) noexcept;
+                  const Eigen::Ref<const Eigen::VectorXd>& u_nom, const ConfigurationViews& c,
+                  InputError& error) noexcept;
+  // Evaluates the configuration barriers into hc_ / Gc_ (None, or the input error).
+  InputError evaluate_configuration(const ConfigurationViews& c) noexcept;
+  QpProblem build(const Eigen::Ref<const Eigen::MatrixXd>& J, const Eigen::Ref<const Eigen::VectorXd>& x,
+                  const Eigen::Ref<const Eigen::VectorXd>& u_nom, const ConfigurationViews& c);
   // u, q̇ = J† u and u_exec = J q̇ from the last QP solution (times velocity_scale_).
   void compute_velocities(const Eigen::Ref<const Eigen::MatrixXd>& J, FilterOutput& out) const noexcept;
   // Divides g and the bounds of the assembled QP by a power of two near the step's velocity scale,
@@ -177,6 +225,8 @@ class SafetyFilter {
   SafetyFilterSettings settings_;
   std::vector<BarrierPtr> barriers_;
   int num_barrier_rows_ = 0;
+  std::shared_ptr<const ConfigurationBarrierSet> configuration_;
+  int num_config_rows_ = 0;
   bool weight_is_identity_ = true;
   RangeBasis basis_;
   QpSolver solver_;
@@ -184,6 +234,8 @@ class SafetyFilter {
   // Work memory.
   Eigen::MatrixXd G_;      // barrier gradients ∂h/∂x (rows x m)
   Eigen::VectorXd hval_;   // barrier values
+  Eigen::MatrixXd Gc_;     // configuration gradients ∂c/∂q (config rows x n)
+  Eigen::VectorXd hc_;     // configuration values c(q)
   Eigen::MatrixXd H_, C_, Aeq_, WU_;
   Eigen::VectorXd g_, l_, uvec_, beq_, wun_;
   int nvar_ = 0, neq_ = 0, nin_ = 0;

@@ -55,16 +55,19 @@ enum class InputError : int {
   JointLimitSize = 14,         ///< a new joint-velocity limit does not have joint_dim entries
   JointLimitInvalid = 15,      ///< a new joint-velocity limit entry is not > 0 (NaN included; +inf allowed)
   JointLimitsNotConfigured = 16,  ///< set_joint_velocity_limit on a filter built without limits
+  ConfigurationSize = 17,      ///< configuration input (q, link points, point Jacobians) of the wrong size
+  ConfigurationMissing = 18,   ///< a filter with configuration barriers was called without configuration input
 };
 
 /// Every InputError value, in declaration order. The Python bindings are tested against it.
-inline constexpr std::array<InputError, 17> kAllInputErrors = {
+inline constexpr std::array<InputError, 19> kAllInputErrors = {
     InputError::None,              InputError::OutputSize,        InputError::JacobianShape,
     InputError::JacobianNotFinite, InputError::JacobianMagnitude, InputError::StateSize,
     InputError::StateNotFinite,    InputError::StateMagnitude,    InputError::NominalSize,
     InputError::NominalNotFinite,  InputError::NominalMagnitude,  InputError::BarrierNotFinite,
     InputError::BarrierMagnitude,  InputError::BarrierCallbackFailed, InputError::JointLimitSize,
-    InputError::JointLimitInvalid, InputError::JointLimitsNotConfigured};
+    InputError::JointLimitInvalid, InputError::JointLimitsNotConfigured, InputError::ConfigurationSize,
+    InputError::ConfigurationMissing};
 
 /// Stable snake_case name of an input error ("jacobian_shape", "barrier_callback_failed", ...).
 const char* to_string(InputError error) noexcept;
