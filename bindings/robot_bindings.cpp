@@ -28,6 +28,7 @@
 #include <vector>
 
 #include "rangeguard/configuration_barriers.hpp"
+#include "rangeguard/robot/controller.hpp"
 #include "rangeguard/robot/joint_selection.hpp"
 #include "rangeguard/robot/link_points.hpp"
 #include "rangeguard/robot/robot_model.hpp"
@@ -698,4 +699,105 @@ void bind_robot(nb::module_& m) {
   r.def("make_joint_position_limits", &rb::make_joint_position_limits, "robot"_a, "margin"_a, "kappa"_a,
         "name"_a = "joint_position_limits",
         "JointPositionLimits of the robot's active joints from its URDF, with a margin (rad or m) and kappa (1/s)");
+
+  // ---- SafeVelocityController (rangeguard/robot/controller.hpp) ----
+  nb::enum_<rb::VelocityLimitSource>(r, "VelocityLimitSource",
+                                     "Where the controller's joint-rate limits come from (default Urdf)")
+      .value("Urdf", rb::VelocityLimitSource::Urdf, "the URDF's velocity limits of the active joints")
+      .value("Custom", rb::VelocityLimitSource::Custom, "ControllerSettings.custom_velocity_limit")
+      .value("Unlimited", rb::VelocityLimitSource::Unlimited,
+             "no joint-rate limits: an explicit choice, warned about at construction");
+  r.def("velocity_limit_source", &rb::velocity_limit_source_from_string, "name"_a,
+        "'urdf', 'custom' or 'unlimited' -> VelocityLimitSource (ValueError otherwise)");
+
+  nb::class_<rb::ControllerSettings>(r, "ControllerSettings",
+                                     "Settings of a SafeVelocityController: filter settings (task_dim / joint_dim 0 = "
+                                     "from the task and robot; joint_velocity_limit empty), velocity_limits, "
+                                     "custom_velocity_limit (n_active, rad/s), gains and saturation per task block")
+      .def(nb::init<>())
+      .def_rw("filter", &rb::ControllerSettings::filter)
+      .def_rw("velocity_limits", &rb::ControllerSettings::velocity_limits)
+      .def_rw("custom_velocity_limit", &rb::ControllerSettings::custom_velocity_limit)
+      .def_rw("gains", &rb::ControllerSettings::gains, "K >= 0 (1/s) per task block name (every block needs one)")
+      .def_rw("saturation", &rb::ControllerSettings::saturation, "bound > 0 on |K e| per block (others: none)");
+
+  nb::class_<rb::ControllerOutput>(r, "ControllerOutput", "Output of one controller step")
+      .def_ro("qdot", &rb::ControllerOutput::qdot, "(nq,) joint velocity command, rad/s; 0 at locked joints and on failure")
+      .def_ro("x", &rb::ControllerOutput::x, "(m,) task state")
+      .def_ro("error", &rb::ControllerOutput::error, "(m,) task error e(x_d, x)")
+      .def_ro("u_nom", &rb::ControllerOutput::u_nom, "(m,) nominal task velocity")
+      .def_ro("J", &rb::ControllerOutput::J, "(m, n_active) task Jacobian of the active joints")
+      .def_ro("filter", &rb::ControllerOutput::filter, "the filter's FilterOutput")
+      .def_ro("status", &rb::ControllerOutput::status)
+      .def_prop_ro("ok", [](const rb::ControllerOutput& o) { return rg::is_success(o.status); })
+      .def_prop_ro("reason",
+                   [](const rb::ControllerOutput& o) {
+                     if (*o.reason) return std::string(o.reason);
+                     if (o.status == rg::Status::InvalidInput)
+                       return std::string(rg::to_string(o.filter.input_error)) + ": " + rg::describe(o.filter.input_error);
+                     return rg::is_success(o.status) ? std::string() : std::string(rg::to_string(o.status));
+                   })
+      .def_ro("max_abs_qdot", &rb::ControllerOutput::max_abs_qdot)
+      .def_ro("kinematics_time_us", &rb::ControllerOutput::kinematics_time_us)
+      .def_ro("total_time_us", &rb::ControllerOutput::total_time_us)
+      .def("__repr__", [](const rb::ControllerOutput& o) {
+        std::ostringstream s;
+        s << "ControllerOutput(status=" << rg::to_string(o.status) << ", max_abs_qdot=" << o.max_abs_qdot
+          << ", total_time_us=" << o.total_time_us << ")";
+        return s.str();
+      });
+
+  nb::class_<rb::SafeVelocityController>(
+      r, "SafeVelocityController",
+      "Robot, task, safety filter and nominal law u_nom = xdot_d + sat(K e) in one object; step() per control step.\n"
+      "URDF velocity limits apply by default; VelocityLimitSource.Unlimited warns (UserWarning).")
+      .def(
+          "__init__",
+          [](rb::SafeVelocityController* c, const rb::RobotModel& robot, const std::shared_ptr<rb::Task>& task,
+             const rb::ControllerSettings& settings, const std::vector<std::shared_ptr<rg::Barrier>>& barriers,
+             const std::vector<rb::LinkPoint>& link_points,
+             const std::vector<std::shared_ptr<rg::ConfigurationBarrier>>& configuration_barriers) {
+            if (settings.velocity_limits == rb::VelocityLimitSource::Unlimited &&
+                PyErr_WarnEx(PyExc_UserWarning, rb::kUnlimitedVelocityWarning, 1) != 0)
+              throw nb::python_error();
+            std::vector<rg::BarrierPtr> tb(barriers.begin(), barriers.end());
+            new (c) rb::SafeVelocityController(robot, task, settings, std::move(tb), link_points,
+                                               to_const(configuration_barriers));
+          },
+          "robot"_a, "task"_a, "settings"_a, "barriers"_a = std::vector<std::shared_ptr<rg::Barrier>>{},
+          "link_points"_a = std::vector<rb::LinkPoint>{},
+          "configuration_barriers"_a = std::vector<std::shared_ptr<rg::ConfigurationBarrier>>{},
+          "barriers act on the task vector x; configuration_barriers on q (LinkSphere.point indexes link_points).\n"
+          "ValueError naming what is wrong.")
+      .def(
+          "step",
+          [](rb::SafeVelocityController& c, const CRefV& q, const CRefV& x_desired, const CRefV& xdot_desired) {
+            rb::ControllerOutput out = c.make_output();
+            c.step(q, x_desired, xdot_desired, out);
+            return out;
+          },
+          "q"_a, "x_desired"_a, "xdot_desired"_a,
+          "One control step: q (nq,), x_desired (m,), xdot_desired (m,) -> ControllerOutput (check .ok)")
+      .def(
+          "step_nominal",
+          [](rb::SafeVelocityController& c, const CRefV& q, const CRefV& u_nom) {
+            rb::ControllerOutput out = c.make_output();
+            c.step_nominal(q, u_nom, out);
+            return out;
+          },
+          "q"_a, "u_nom"_a, "One control step with a given nominal task velocity u_nom (m,)")
+      .def_prop_ro("warnings", &rb::SafeVelocityController::warnings)
+      .def_prop_ro("velocity_limit", &rb::SafeVelocityController::velocity_limit,
+                   "joint-rate limits in use (n_active,), empty when unlimited")
+      .def_prop_ro("nq", &rb::SafeVelocityController::nq)
+      .def_prop_ro("n_active", &rb::SafeVelocityController::n_active)
+      .def_prop_ro("task_dim", &rb::SafeVelocityController::task_dim)
+      .def_prop_ro("num_barrier_rows", [](const rb::SafeVelocityController& c) { return c.filter().num_barrier_rows(); })
+      .def_prop_ro("num_configuration_rows",
+                   [](const rb::SafeVelocityController& c) { return c.filter().num_configuration_rows(); })
+      .def("__repr__", [](const rb::SafeVelocityController& c) {
+        return "SafeVelocityController(nq=" + std::to_string(c.nq()) + ", n_active=" + std::to_string(c.n_active()) +
+               ", task_dim=" + std::to_string(c.task_dim()) + ", velocity_limits=" +
+               rb::to_string(c.settings().velocity_limits) + ")";
+      });
 }

@@ -33,7 +33,8 @@ add_library(rangeguard_robot STATIC
   src/robot/robot_model.cpp
   src/robot/joint_selection.cpp
   src/robot/tasks.cpp
-  src/robot/link_points.cpp)
+  src/robot/link_points.cpp
+  src/robot/controller.cpp)
 add_library(rangeguard::robot ALIAS rangeguard_robot)
 target_link_libraries(rangeguard_robot PUBLIC rangeguard pinocchio::pinocchio_default pinocchio::pinocchio_parsers)
 set_target_properties(rangeguard_robot PROPERTIES POSITION_INDEPENDENT_CODE ON)
@@ -59,7 +60,7 @@ if(RANGEGUARD_BUILD_TESTS)
     message(FATAL_ERROR "The robot tests need pybullet_data (pip install pybullet) in the Python found "
                         "(${Python_EXECUTABLE}); or set -DRANGEGUARD_PYBULLET_DATA=<dir>")
   endif()
-  foreach(name robot_model tasks link_points python_reference)
+  foreach(name robot_model tasks link_points python_reference controller)
     add_executable(test_robot_${name} tests/cpp/robot/test_${name}.cpp)
     target_link_libraries(test_robot_${name} PRIVATE rangeguard_robot rangeguard_test_main)
     target_include_directories(test_robot_${name} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/tests/cpp/robot)

@@ -1,0 +1,138 @@
+#pragma once
+/// \file controller.hpp
+/// SafeVelocityController: one safe velocity-control step of an arm (issue 8, deliverable 3).
+///
+/// Owns the robot model and its work data, the task, the link points of the collision spheres, the
+/// safety filter (task barriers and configuration barriers) and the nominal law
+///
+///     u_nom = ẋ_d + sat(K e(x_d, x))        per task block: K a gain (1/s), sat a bound on ‖K e‖
+///
+/// One call per control step, step(q, x_d, ẋ_d, out) (or step_nominal(q, u_nom, out)):
+///   robot.update(q) → task x, J → J of the active joints → link points and their Jacobians →
+///   u_nom → SafetyFilter (rows −∂h/∂x u ≤ κh on x, −∂c/∂q J†u ≤ κc on q, joint-rate limits) →
+///   q̇ (all controlled joints, 0 at locked joints).
+/// The step is noexcept, allocates nothing, prints nothing; its status is the filter's, or
+/// InvalidInput (with out.reason) for a wrong q / x_d / ẋ_d; every failure leaves q̇ = 0.
+///
+/// Joint velocity limits (issue 12): by default the URDF's velocity limits of the active joints are
+/// joint-rate rows of the filter. Running without any limit is the explicit choice
+/// VelocityLimitSource::Unlimited, and it is recorded in warnings() at construction (the Python
+/// binding also issues a UserWarning).
+
+#include <Eigen/Core>
+#include <map>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "rangeguard/barriers.hpp"
+#include "rangeguard/configuration_barriers.hpp"
+#include "rangeguard/robot/link_points.hpp"
+#include "rangeguard/robot/robot_model.hpp"
+#include "rangeguard/robot/tasks.hpp"
+#include "rangeguard/safety_filter.hpp"
+#include "rangeguard/status.hpp"
+
+namespace rangeguard::robot {
+
+/// Where the filter's joint-rate limits come from.
+enum class VelocityLimitSource : int {
+  Urdf = 0,       ///< the URDF's velocity limits of the active joints (default)
+  Custom = 1,     ///< ControllerSettings::custom_velocity_limit
+  Unlimited = 2,  ///< no joint-rate rows at all: an explicit choice, warned about at construction
+};
+const char* to_string(VelocityLimitSource source) noexcept;
+/// The warning a controller built with VelocityLimitSource::Unlimited records (warnings()).
+inline constexpr const char* kUnlimitedVelocityWarning =
+    "velocity_limits = unlimited: the filter has no joint-rate limits and may command joint velocities no robot "
+    "can execute near singular configurations (issue 12); the URDF limits apply by default";
+/// "urdf", "custom", "unlimited"; throws std::invalid_argument otherwise.
+VelocityLimitSource velocity_limit_source_from_string(const std::string& name);
+
+struct ControllerSettings {
+  /// Filter settings. task_dim / joint_dim: 0 (filled in from the task and the robot's active
+  /// joints) or exactly those values. joint_velocity_limit must stay empty: use velocity_limits.
+  SafetyFilterSettings filter;
+  VelocityLimitSource velocity_limits = VelocityLimitSource::Urdf;
+  /// Limits of the active joints (n_active entries, each > 0, +inf = unlimited), rad/s or m/s;
+  /// used only with VelocityLimitSource::Custom.
+  Eigen::VectorXd custom_velocity_limit;
+  /// Gain K ≥ 0 (1/s) of every task block, by block name: "position", "orientation" for a single
+  /// task, "<task>.<block>" for a stacked task (Task::blocks()). Every block needs one.
+  std::map<std::string, double> gains;
+  /// Bound (> 0, same units as ẋ) on ‖K e‖ of a block; blocks not listed are not saturated.
+  std::map<std::string, double> saturation;
+};
+
+/// Output of one step; the caller owns it (SafeVelocityController::make_output()).
+struct ControllerOutput {
+  Eigen::VectorXd qdot;   ///< joint velocity command, all nq controlled joints, 0 at locked joints (0 on failure)
+  Eigen::VectorXd x;      ///< task state x(q) (m)
+  Eigen::VectorXd error;  ///< task error e(x_d, x) (m; 0 in step_nominal)
+  Eigen::VectorXd u_nom;  ///< nominal task velocity given to the filter (m)
+  Eigen::MatrixXd J;      ///< task Jacobian of the active joints (m × n_active)
+  FilterOutput filter;    ///< the filter's output (u, q̇ of the active joints, u_exec, h, ḣ, configuration rows, ...)
+  Status status = Status::InvalidInput;
+  /// Why a step failed before the filter ran (static text, e.g. "q must have nq entries"), or "".
+  const char* reason = "";
+  double max_abs_qdot = 0.0;        ///< max_i |q̇_i|, rad/s
+  double kinematics_time_us = 0.0;  ///< FK, Jacobians, task, link points, nominal law
+  double total_time_us = 0.0;       ///< the whole step
+};
+
+class SafeVelocityController {
+ public:
+  /// task: built on robot. task_barriers act on the task vector x; link_points are the collision
+  /// sphere centres the configuration barriers index (LinkSphere::point); configuration_barriers
+  /// act on q (joint position limits: make_joint_position_limits(robot, margin, kappa)).
+  /// Throws std::invalid_argument naming what is wrong and what is allowed.
+  SafeVelocityController(const RobotModel& robot, TaskPtr task, ControllerSettings settings,
+                         std::vector<BarrierPtr> task_barriers = {}, std::vector<LinkPoint> link_points = {},
+                         std::vector<ConfigurationBarrierPtr> configuration_barriers = {});
+
+  /// One control step at joint positions q (nq) toward x_desired (m) with feed-forward
+  /// xdot_desired (m). Never throws or allocates.
+  Status step(const Eigen::Ref<const Eigen::VectorXd>& q, const Eigen::Ref<const Eigen::VectorXd>& x_desired,
+              const Eigen::Ref<const Eigen::VectorXd>& xdot_desired, ControllerOutput& out) noexcept;
+  /// The same with a given nominal task velocity u_nom (m) instead of the nominal law.
+  Status step_nominal(const Eigen::Ref<const Eigen::VectorXd>& q, const Eigen::Ref<const Eigen::VectorXd>& u_nom,
+                      ControllerOutput& out) noexcept;
+
+  ControllerOutput make_output() const;
+  /// Configuration warnings (e.g. running without velocity limits); empty when none.
+  const std::vector<std::string>& warnings() const noexcept { return warnings_; }
+  const RobotModel& robot() const noexcept { return robot_; }
+  const TaskPtr& task() const noexcept { return task_; }
+  const SafetyFilter& filter() const noexcept { return filter_; }
+  const LinkPoints* link_points() const noexcept { return points_.get(); }
+  /// The joint-rate limits in use (n_active; empty for Unlimited).
+  const Eigen::VectorXd& velocity_limit() const noexcept { return filter_.settings().joint_velocity_limit; }
+  const ControllerSettings& settings() const noexcept { return settings_; }
+  int nq() const noexcept { return robot_.nq(); }
+  int n_active() const noexcept { return robot_.n_active(); }
+  int task_dim() const noexcept { return task_->dim(); }
+
+ private:
+  struct NominalBlock {
+    int offset, size;
+    double gain, max_norm;  // max_norm = +inf: not saturated
+  };
+  Status run(const Eigen::Ref<const Eigen::VectorXd>& q, const Eigen::Ref<const Eigen::VectorXd>* x_desired,
+             const Eigen::Ref<const Eigen::VectorXd>& velocity, ControllerOutput& out) noexcept;
+
+  RobotModel robot_;
+  RobotData data_;
+  TaskPtr task_;
+  std::vector<std::string> warnings_;  // before settings_: prepared() writes it
+  ControllerSettings settings_;
+  std::vector<NominalBlock> nominal_;
+  std::unique_ptr<LinkPoints> points_;
+  SafetyFilter filter_;
+  // Work memory.
+  Eigen::MatrixXd J_full_;
+  Eigen::VectorXd q_active_;
+  Eigen::Matrix3Xd positions_;
+  Eigen::MatrixXd point_jacobians_;
+};
+
+}  // namespace rangeguard::robot

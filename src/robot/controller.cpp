@@ -1,0 +1,242 @@
+#include "rangeguard/robot/controller.hpp"
+
+#include <chrono>
+#include <cmath>
+#include <limits>
+#include <sstream>
+#include <stdexcept>
+#include <utility>
+
+namespace rangeguard::robot {
+
+namespace {
+using Clock = std::chrono::steady_clock;
+double elapsed_us(Clock::time_point since) noexcept {
+  return std::chrono::duration<double, std::micro>(Clock::now() - since).count();
+}
+constexpr double kInf = std::numeric_limits<double>::infinity();
+
+std::string join_blocks(const std::vector<TaskBlock>& blocks) {
+  std::string s;
+  for (const auto& b : blocks) s += (s.empty() ? "" : ", ") + b.name;
+  return s;
+}
+
+// The filter settings the controller runs with: sizes filled in, joint-rate limits from the source.
+ControllerSettings prepared(ControllerSettings s, const RobotModel& robot, const TaskPtr& task,
+                            std::vector<std::string>& warnings) {
+  if (!task) throw std::invalid_argument("SafeVelocityController: task is null; allowed: a task built on the robot");
+  if (!task->built_for(robot))
+    throw std::invalid_argument("SafeVelocityController: task '" + task->name() +
+                                "' was built on another robot model; allowed: a task built on this robot");
+  const int m = task->dim(), n = robot.n_active();
+  if (n < 1) throw std::invalid_argument("SafeVelocityController: every joint is locked; allowed: >= 1 active joint");
+  if (s.filter.task_dim != 0 && s.filter.task_dim != m)
+    throw std::invalid_argument("ControllerSettings.filter.task_dim = " + std::to_string(s.filter.task_dim) +
+                                "; allowed: 0 (from the task) or the task's dimension " + std::to_string(m));
+  if (s.filter.joint_dim != 0 && s.filter.joint_dim != n)
+    throw std::invalid_argument("ControllerSettings.filter.joint_dim = " + std::to_string(s.filter.joint_dim) +
+                                "; allowed: 0 (from the robot) or its number of active joints " + std::to_string(n));
+  if (s.filter.joint_velocity_limit.size() != 0)
+    throw std::invalid_argument(
+        "ControllerSettings.filter.joint_velocity_limit must be empty; set velocity_limits (urdf, custom with "
+        "custom_velocity_limit, or unlimited)");
+  s.filter.task_dim = m;
+  s.filter.joint_dim = n;
+  const auto& active = robot.joint_selection().active();
+  switch (s.velocity_limits) {
+    case VelocityLimitSource::Urdf: {
+      Eigen::VectorXd lim(n);
+      for (int i = 0; i < n; ++i) {
+        lim(i) = robot.velocity_limits()(active[i]);
+        if (!(lim(i) > 0.0))
+          throw std::invalid_argument("URDF velocity limit of joint '" + robot.joint_names()[active[i]] + "' is " +
+                                      std::to_string(lim(i)) +
+                                      "; allowed: > 0. Give limits with velocity_limits = custom, or choose "
+                                      "velocity_limits = unlimited explicitly");
+      }
+      s.filter.joint_velocity_limit = lim;
+      break;
+    }
+    case VelocityLimitSource::Custom:
+      if (s.custom_velocity_limit.size() != n)
+        throw std::invalid_argument("ControllerSettings.custom_velocity_limit has " +
+                                    std::to_string(s.custom_velocity_limit.size()) +
+                                    " entries; allowed: one per active joint (" + std::to_string(n) + ")");
+      s.filter.joint_velocity_limit = s.custom_velocity_limit;  // validated (> 0) by the filter
+      break;
+    case VelocityLimitSource::Unlimited:
+      if (s.custom_velocity_limit.size() != 0)
+        throw std::invalid_argument(
+            "ControllerSettings.custom_velocity_limit is given but velocity_limits = unlimited; allowed: empty, or "
+            "velocity_limits = custom");
+      warnings.push_back(kUnlimitedVelocityWarning);
+      break;
+    default:
+      throw std::invalid_argument("ControllerSettings.velocity_limits is invalid; allowed: urdf, custom, unlimited");
+  }
+  return s;
+}
+
+std::shared_ptr<const ConfigurationBarrierSet> make_set(std::vector<ConfigurationBarrierPtr> barriers, int n_active,
+                                                        int num_points, double dt) {
+  if (barriers.empty()) return nullptr;  // the filter without configuration rows (the paper's QP)
+  return std::make_shared<ConfigurationBarrierSet>(std::move(barriers), n_active, num_points, dt);
+}
+}  // namespace
+
+const char* to_string(VelocityLimitSource source) noexcept {
+  switch (source) {
+    case VelocityLimitSource::Urdf: return "urdf";
+    case VelocityLimitSource::Custom: return "custom";
+    case VelocityLimitSource::Unlimited: return "unlimited";
+  }
+  return "unknown";
+}
+
+VelocityLimitSource velocity_limit_source_from_string(const std::string& name) {
+  for (auto s : {VelocityLimitSource::Urdf, VelocityLimitSource::Custom, VelocityLimitSource::Unlimited})
+    if (name == to_string(s)) return s;
+  throw std::invalid_argument("unknown velocity limit source '" + name + "'; allowed: urdf, custom, unlimited");
+}
+
+SafeVelocityController::SafeVelocityController(const RobotModel& robot, TaskPtr task, ControllerSettings settings,
+                                               std::vector<BarrierPtr> task_barriers,
+                                               std::vector<LinkPoint> link_points,
+                                               std::vector<ConfigurationBarrierPtr> configuration_barriers)
+    : robot_(robot),
+      data_(robot.make_data()),
+      task_(std::move(task)),
+      settings_(prepared(std::move(settings), robot_, task_, warnings_)),
+      points_(link_points.empty() ? nullptr : std::make_unique<LinkPoints>(robot_, std::move(link_points))),
+      filter_(settings_.filter, std::move(task_barriers),
+              make_set(std::move(configuration_barriers), robot_.n_active(), points_ ? points_->size() : 0,
+                       settings_.filter.dt)) {
+  const int m = task_->dim(), n = robot_.n_active(), P = points_ ? points_->size() : 0;
+  // Nominal law: one gain (and optional saturation) per task block, by name.
+  const std::vector<TaskBlock> blocks = task_->blocks();
+  for (const auto& [name, gain] : settings_.gains) {
+    bool known = false;
+    for (const auto& b : blocks) known = known || b.name == name;
+    if (!known)
+      throw std::invalid_argument("ControllerSettings.gains has unknown block '" + name + "'; allowed: " +
+                                  join_blocks(blocks));
+    if (!(gain >= 0.0) || !std::isfinite(gain))
+      throw std::invalid_argument("ControllerSettings.gains['" + name + "'] = " + std::to_string(gain) +
+                                  "; allowed: finite, >= 0 (1/s)");
+  }
+  for (const auto& [name, bound] : settings_.saturation) {
+    bool known = false;
+    for (const auto& b : blocks) known = known || b.name == name;
+    if (!known)
+      throw std::invalid_argument("ControllerSettings.saturation has unknown block '" + name + "'; allowed: " +
+                                  join_blocks(blocks));
+    if (!(bound > 0.0))
+      throw std::invalid_argument("ControllerSettings.saturation['" + name + "'] = " + std::to_string(bound) +
+                                  "; allowed: > 0 (+inf = none)");
+  }
+  for (const auto& b : blocks) {
+    const auto g = settings_.gains.find(b.name);
+    if (g == settings_.gains.end())
+      throw std::invalid_argument("ControllerSettings.gains has no gain for block '" + b.name +
+                                  "'; every block needs one: " + join_blocks(blocks));
+    const auto sat = settings_.saturation.find(b.name);
+    nominal_.push_back({b.offset, b.size, g->second, sat == settings_.saturation.end() ? kInf : sat->second});
+  }
+  J_full_.setZero(m, robot_.nq());
+  q_active_.setZero(n);
+  positions_.setZero(3, P);
+  point_jacobians_.setZero(3 * P, n);
+}
+
+ControllerOutput SafeVelocityController::make_output() const {
+  ControllerOutput out;
+  const int m = task_->dim();
+  out.qdot.setZero(robot_.nq());
+  out.x.setZero(m);
+  out.error.setZero(m);
+  out.u_nom.setZero(m);
+  out.J.setZero(m, robot_.n_active());
+  out.filter = filter_.make_output();
+  return out;
+}
+
+Status SafeVelocityController::step(const Eigen::Ref<const Eigen::VectorXd>& q,
+                                    const Eigen::Ref<const Eigen::VectorXd>& x_desired,
+                                    const Eigen::Ref<const Eigen::VectorXd>& xdot_desired,
+                                    ControllerOutput& out) noexcept {
+  return run(q, &x_desired, xdot_desired, out);
+}
+
+Status SafeVelocityController::step_nominal(const Eigen::Ref<const Eigen::VectorXd>& q,
+                                            const Eigen::Ref<const Eigen::VectorXd>& u_nom,
+                                            ControllerOutput& out) noexcept {
+  return run(q, nullptr, u_nom, out);
+}
+
+Status SafeVelocityController::run(const Eigen::Ref<const Eigen::VectorXd>& q,
+                                   const Eigen::Ref<const Eigen::VectorXd>* x_desired,
+                                   const Eigen::Ref<const Eigen::VectorXd>& velocity, ControllerOutput& out) noexcept {
+  const auto t0 = Clock::now();
+  const int m = task_->dim(), n = robot_.n_active(), nq = robot_.nq();
+  auto fail = [&](const char* reason) {
+    out.status = Status::InvalidInput;
+    out.reason = reason;
+    if (out.qdot.size() == nq) out.qdot.setZero();
+    out.max_abs_qdot = 0.0;
+    out.kinematics_time_us = elapsed_us(t0);
+    out.total_time_us = out.kinematics_time_us;
+    return Status::InvalidInput;
+  };
+  if (out.qdot.size() != nq || out.x.size() != m || out.error.size() != m || out.u_nom.size() != m ||
+      out.J.rows() != m || out.J.cols() != n)
+    return fail("the output was not made by this controller's make_output()");
+  if (q.size() != nq) return fail("q must have nq entries (the controlled joints, locked ones included)");
+  if (!q.allFinite()) return fail("q has NaN or infinite entries");
+  if (velocity.size() != m || (x_desired && x_desired->size() != m))
+    return fail(x_desired ? "x_desired and xdot_desired must have task_dim entries"
+                          : "u_nom must have task_dim entries");
+  if (!velocity.allFinite() || (x_desired && !x_desired->allFinite()))
+    return fail(x_desired ? "x_desired or xdot_desired has NaN or infinite entries" : "u_nom has NaN or infinite entries");
+  if (robot_.update(data_, q) != Status::Solved) return fail("robot kinematics failed at q");
+  if (task_->evaluate(robot_, data_, out.x, J_full_) != Status::Solved) return fail("task evaluation failed at q");
+  const JointSelection& sel = robot_.joint_selection();
+  sel.reduce(J_full_, out.J);
+  sel.select(q, q_active_);
+  if (points_ && points_->evaluate(robot_, data_, positions_, point_jacobians_) != Status::Solved)
+    return fail("link point evaluation failed at q");
+  if (x_desired) {
+    if (task_->error(*x_desired, out.x, out.error) != Status::Solved) return fail("task error is not finite");
+    out.u_nom = velocity;
+    for (const NominalBlock& b : nominal_) {
+      auto seg = out.u_nom.segment(b.offset, b.size);
+      const auto e = out.error.segment(b.offset, b.size);
+      // u += sat(K e): K e scaled back to max_norm where its norm exceeds it.
+      double norm2 = 0.0;
+      for (int i = 0; i < b.size; ++i) norm2 += (b.gain * e(i)) * (b.gain * e(i));
+      const double norm = std::sqrt(norm2);
+      if (norm <= b.max_norm)
+        for (int i = 0; i < b.size; ++i) seg(i) += b.gain * e(i);
+      else
+        for (int i = 0; i < b.size; ++i) seg(i) += b.gain * e(i) * (b.max_norm / norm);
+    }
+  } else {
+    out.error.setZero();
+    out.u_nom = velocity;
+  }
+  out.kinematics_time_us = elapsed_us(t0);
+  const Status status = filter_.filter(out.J, out.x, out.u_nom, q_active_, positions_, point_jacobians_, out.filter);
+  out.status = status;
+  out.reason = "";
+  if (is_success(status)) {
+    sel.expand(out.filter.qdot, out.qdot);
+    out.max_abs_qdot = out.filter.qdot.size() ? out.filter.qdot.cwiseAbs().maxCoeff() : 0.0;
+  } else {
+    out.qdot.setZero();
+    out.max_abs_qdot = 0.0;
+  }
+  out.total_time_us = elapsed_us(t0);
+  return status;
+}
+
+}  // namespace rangeguard::robot

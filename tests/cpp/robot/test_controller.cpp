@@ -1,0 +1,247 @@
+// SafeVelocityController on the Panda: equal to the pipeline composed by hand, URDF velocity limits
+// by default, the explicit unlimited choice and its warning, locked joints, a closed loop against
+// joint limits / link spheres, configuration and per-step errors, 0 allocations, step time (printed).
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <memory>
+#include <vector>
+
+#include "rangeguard/robot/controller.hpp"
+#include "rangeguard/robot/link_points.hpp"
+#include "rangeguard/robot/tasks.hpp"
+#include "robot_test_support.hpp"
+#include "test_reference.hpp"
+
+using namespace rangeguard;
+using namespace rangeguard::robot;
+using rangeguard_test::load_panda;
+using rangeguard_test::panda_settings;
+
+namespace {
+Eigen::VectorXd panda_q0() {
+  Eigen::VectorXd q(7);
+  q << 0.0, -0.4, 0.0, -2.2, 0.0, 1.9, 0.8;
+  return q;
+}
+
+ControllerSettings position_settings(double gain = 2.0, double sat = 0.3) {
+  ControllerSettings s;
+  s.filter.dt = 0.01;
+  s.gains = {{"position", gain}};
+  s.saturation = {{"position", sat}};
+  return s;
+}
+}  // namespace
+
+TEST(SafeVelocityController, EqualsThePipelineComposedByHand) {
+  RobotModelSettings rs = panda_settings();
+  rs.locked_joints = {"panda_joint3", "panda_joint5"};
+  const RobotModel robot = load_panda(rs);
+  auto task = std::make_shared<PositionTask>(robot, "panda_grasptarget");
+  auto wall = std::make_shared<HalfSpace>(Eigen::Vector3d(-1, 0, 0), -0.62, 20.0, 0, "wall");
+  ControllerSettings cs = position_settings();
+  SafeVelocityController c(robot, task, cs, {wall});
+  EXPECT_TRUE(c.warnings().empty());
+  ASSERT_EQ(c.velocity_limit().size(), 5);
+  const auto& active = robot.joint_selection().active();
+  for (int i = 0; i < 5; ++i) EXPECT_EQ(c.velocity_limit()(i), robot.velocity_limits()(active[i]));
+
+  // The same step by hand: kinematics, u_nom = ẋ_d + sat(K (x_d − x)), a filter of the same settings.
+  SafetyFilterSettings fs;
+  fs.task_dim = 3;
+  fs.joint_dim = 5;
+  fs.dt = 0.01;
+  fs.joint_velocity_limit = c.velocity_limit();
+  SafetyFilter f(fs, {wall});
+  FilterOutput fo = f.make_output();
+  RobotData data = robot.make_data();
+  ControllerOutput out = c.make_output();
+  std::mt19937_64 rng(3);
+  for (int k = 0; k < 50; ++k) {
+    const Eigen::VectorXd q = panda_q0() + 0.3 * rangeguard_test::random_vector(rng, 7);
+    const Eigen::Vector3d xd = Eigen::Vector3d(0.7, 0.1, 0.4) + 0.1 * rangeguard_test::random_vector(rng, 3);
+    const Eigen::Vector3d xdd = 0.05 * rangeguard_test::random_vector(rng, 3);
+    ASSERT_EQ(c.step(q, xd, xdd, out), Status::Solved);
+    ASSERT_EQ(robot.update(data, q), Status::Solved);
+    Eigen::VectorXd x(3);
+    Eigen::MatrixXd J(3, 7), Ja(3, 5);
+    ASSERT_EQ(task->evaluate(robot, data, x, J), Status::Solved);
+    robot.joint_selection().reduce(J, Ja);
+    Eigen::Vector3d v = 2.0 * (xd - x);
+    if (v.norm() > 0.3) v *= 0.3 / v.norm();
+    const Eigen::Vector3d u_nom = xdd + v;
+    ASSERT_EQ(f.filter(Ja, x, u_nom, fo), Status::Solved);
+    EXPECT_LE((out.u_nom - u_nom).lpNorm<Eigen::Infinity>(), 1e-15);
+    EXPECT_LE((out.filter.qdot - fo.qdot).lpNorm<Eigen::Infinity>(), 1e-12);
+    EXPECT_EQ(out.qdot(2), 0.0);
+    EXPECT_EQ(out.qdot(4), 0.0);
+    EXPECT_EQ(out.qdot(0), out.filter.qdot(0));
+    EXPECT_EQ(out.qdot(6), out.filter.qdot(4));
+    EXPECT_EQ(out.max_abs_qdot, out.filter.qdot.cwiseAbs().maxCoeff());
+    EXPECT_NEAR(out.max_abs_qdot, fo.qdot.cwiseAbs().maxCoeff(), 1e-12);
+    EXPECT_DOUBLE_EQ(out.filter.h(0), fo.h(0));
+    // step_nominal with that u_nom gives the same command.
+    ControllerOutput o2 = c.make_output();
+    ASSERT_EQ(c.step_nominal(q, u_nom, o2), Status::Solved);
+    EXPECT_LE((o2.qdot - out.qdot).lpNorm<Eigen::Infinity>(), 1e-12);
+  }
+}
+
+TEST(SafeVelocityController, UnlimitedIsAnExplicitChoiceThatWarns) {
+  const RobotModel robot = load_panda();
+  auto task = std::make_shared<PositionTask>(robot, "panda_grasptarget");
+  ControllerSettings cs = position_settings();
+  cs.velocity_limits = VelocityLimitSource::Unlimited;
+  SafeVelocityController c(robot, task, cs);
+  ASSERT_EQ(c.warnings().size(), 1u);
+  EXPECT_NE(c.warnings()[0].find("unlimited"), std::string::npos);
+  EXPECT_EQ(c.velocity_limit().size(), 0);
+  cs.velocity_limits = VelocityLimitSource::Custom;
+  cs.custom_velocity_limit = Eigen::VectorXd::Constant(7, 0.5);
+  SafeVelocityController c2(robot, task, cs);
+  EXPECT_TRUE(c2.warnings().empty());
+  EXPECT_EQ(c2.velocity_limit(), cs.custom_velocity_limit);
+  EXPECT_EQ(velocity_limit_source_from_string("urdf"), VelocityLimitSource::Urdf);
+  EXPECT_INVALID(velocity_limit_source_from_string("off"), "allowed: urdf, custom, unlimited");
+}
+
+TEST(SafeVelocityController, ConfigurationErrorsNameWhatIsWrong) {
+  const RobotModel robot = load_panda();
+  const RobotModel other = load_panda();
+  auto task = std::make_shared<PoseTask>(robot, "panda_grasptarget");
+  ControllerSettings cs;
+  cs.gains = {{"position", 1.0}};
+  EXPECT_INVALID(SafeVelocityController(robot, task, cs), "no gain for block 'orientation'");
+  cs.gains = {{"position", 1.0}, {"orientation", 1.0}, {"elbow", 1.0}};
+  EXPECT_INVALID(SafeVelocityController(robot, task, cs), "unknown block 'elbow'; allowed: position, orientation");
+  cs.gains = {{"position", 1.0}, {"orientation", -1.0}};
+  EXPECT_INVALID(SafeVelocityController(robot, task, cs), "allowed: finite, >= 0");
+  cs.gains = {{"position", 1.0}, {"orientation", 1.0}};
+  cs.saturation = {{"position", 0.0}};
+  EXPECT_INVALID(SafeVelocityController(robot, task, cs), "saturation['position']");
+  cs.saturation = {};
+  cs.velocity_limits = VelocityLimitSource::Custom;
+  EXPECT_INVALID(SafeVelocityController(robot, task, cs), "custom_velocity_limit has 0 entries");
+  cs.velocity_limits = VelocityLimitSource::Urdf;
+  cs.filter.joint_velocity_limit = Eigen::VectorXd::Ones(7);
+  EXPECT_INVALID(SafeVelocityController(robot, task, cs), "joint_velocity_limit must be empty");
+  cs.filter.joint_velocity_limit.resize(0);
+  cs.filter.task_dim = 3;
+  EXPECT_INVALID(SafeVelocityController(robot, task, cs), "task's dimension 6");
+  cs.filter.task_dim = 0;
+  EXPECT_INVALID(SafeVelocityController(other, task, cs), "built on another robot model");
+  EXPECT_INVALID(SafeVelocityController(robot, nullptr, cs), "task is null");
+  EXPECT_INVALID(SafeVelocityController(robot, task, cs, {}, {{"no_such_frame", Eigen::Vector3d::Zero(), "p"}}),
+                 "no_such_frame");
+  // κ of a configuration barrier above 1/dt.
+  cs.filter.dt = 0.01;
+  EXPECT_INVALID(SafeVelocityController(robot, task, cs, {}, {}, {make_joint_position_limits(robot, 0.05, 200.0)}),
+                 "1/dt");
+  EXPECT_NO_THROW(SafeVelocityController(robot, task, cs, {}, {}, {make_joint_position_limits(robot, 0.05, 100.0)}));
+}
+
+TEST(SafeVelocityController, PerStepErrorsReturnInvalidInputWithZeroVelocity) {
+  const RobotModel robot = load_panda();
+  auto task = std::make_shared<PositionTask>(robot, "panda_grasptarget");
+  SafeVelocityController c(robot, task, position_settings());
+  ControllerOutput out = c.make_output();
+  const Eigen::VectorXd q = panda_q0();
+  const Eigen::Vector3d xd(0.5, 0, 0.5), v = Eigen::Vector3d::Zero();
+  ASSERT_EQ(c.step(q, xd, v, out), Status::Solved);
+  EXPECT_GT(out.qdot.norm(), 0.0);
+  EXPECT_EQ(c.step(q.head(6), xd, v, out), Status::InvalidInput);
+  EXPECT_NE(std::string(out.reason).find("nq entries"), std::string::npos);
+  EXPECT_EQ(out.qdot.norm(), 0.0);
+  Eigen::VectorXd qn = q;
+  qn(3) = std::nan("");
+  EXPECT_EQ(c.step(qn, xd, v, out), Status::InvalidInput);
+  EXPECT_EQ(c.step(q, Eigen::Vector2d::Zero(), v, out), Status::InvalidInput);
+  EXPECT_EQ(c.step(q, xd, Eigen::Vector3d(0, std::nan(""), 0), out), Status::InvalidInput);
+  EXPECT_EQ(c.step_nominal(q, Eigen::Vector3d(0, 1e300 * 1e300, 0), out), Status::InvalidInput);
+  ControllerOutput bad;
+  EXPECT_EQ(c.step(q, xd, v, bad), Status::InvalidInput);
+  EXPECT_NE(std::string(bad.reason).find("make_output"), std::string::npos);
+  ASSERT_EQ(c.step(q, xd, v, out), Status::Solved);
+  EXPECT_STREQ(out.reason, "");
+}
+
+// Closed loop (q ← q + Δt q̇) toward a target the arm can reach only through its joint limits and a
+// table: joint limits with a margin, an elbow sphere above the table, a self-collision pair. Every
+// configuration row stays ≥ −1e-4 and |q̇| ≤ the URDF limits on every step.
+TEST(SafeVelocityController, ClosedLoopKeepsEveryConfigurationRowAndTheVelocityLimits) {
+  const RobotModel robot = load_panda();
+  auto task = std::make_shared<PositionTask>(robot, "panda_grasptarget");
+  ControllerSettings cs = position_settings(3.0, 0.5);
+  const double dt = cs.filter.dt;
+  std::vector<LinkPoint> pts{{"panda_link4", Eigen::Vector3d::Zero(), "elbow"},
+                             {"panda_link7", Eigen::Vector3d::Zero(), "wrist"},
+                             {"panda_link0", Eigen::Vector3d(0, 0, 0.2), "base"}};
+  std::vector<ConfigurationBarrierPtr> cb{
+      make_joint_position_limits(robot, 0.05, 10.0),
+      std::make_shared<LinkSphereHalfSpace>(LinkSphere{0, 0.08}, Eigen::Vector3d(0, 0, 1), 0.35, 10.0, "elbow_table"),
+      std::make_shared<LinkSphereHalfSpace>(LinkSphere{1, 0.08}, Eigen::Vector3d(0, 0, 1), 0.15, 10.0, "wrist_table"),
+      std::make_shared<LinkSpherePair>(LinkSphere{1, 0.08}, LinkSphere{2, 0.12}, 10.0, "wrist_base")};
+  SafeVelocityController c(robot, task, cs, {}, pts, cb);
+  ControllerOutput out = c.make_output();
+  Eigen::VectorXd q = panda_q0();
+  const Eigen::Vector3d target(0.1, 0.2, 0.05);  // low, near the base: below what the wrist may reach
+  double min_h = 1e9;
+  int active = 0;
+  for (int k = 0; k < 400; ++k) {
+    ASSERT_TRUE(is_success(c.step(q, target, Eigen::Vector3d::Zero(), out))) << k;
+    min_h = std::min(min_h, out.filter.configuration_h.minCoeff());
+    active += out.filter.configuration_active.sum() > 0;
+    for (int i = 0; i < 7; ++i) ASSERT_LE(std::abs(out.qdot(i)), robot.velocity_limits()(i) * (1 + 1e-9));
+    q += dt * out.qdot;
+  }
+  Eigen::VectorXd hc = out.filter.configuration_h;
+  EXPECT_GT(min_h, -1e-4);
+  EXPECT_GT(active, 10);  // the loop pushes against the rows
+}
+
+TEST(SafeVelocityController, StepAllocatesNothingAndPrintsItsTime) {
+  // S3 size: 6-D pose + link-4 position (m = 9), joints 3 and 5 locked... here all 7 active, joint
+  // limits and 10 link spheres against a table.
+  const RobotModel robot = load_panda();
+  auto pose = std::make_shared<PoseTask>(robot, "panda_grasptarget", Eigen::Matrix3d::Identity(), "ee");
+  auto elbow = std::make_shared<PositionTask>(robot, "panda_link4", "elbow");
+  auto task = std::make_shared<StackedTask>(std::vector<TaskPtr>{pose, elbow});
+  ControllerSettings cs;
+  cs.filter.dt = 0.01;
+  cs.gains = {{"ee.position", 2.0}, {"ee.orientation", 2.0}, {"elbow.position", 1.0}};
+  std::vector<LinkPoint> pts;
+  std::vector<ConfigurationBarrierPtr> cb{make_joint_position_limits(robot, 0.05, 10.0)};
+  for (int i = 0; i < 10; ++i) {
+    pts.push_back({"panda_link" + std::to_string(1 + i % 7), Eigen::Vector3d(0, 0, 0.01 * i), "s" + std::to_string(i)});
+    cb.push_back(std::make_shared<LinkSphereHalfSpace>(LinkSphere{i, 0.05}, Eigen::Vector3d(0, 0, 1), -0.5, 10.0));
+  }
+  SafeVelocityController c(robot, task, cs, {}, pts, cb);
+  ControllerOutput out = c.make_output();
+  const Eigen::VectorXd q = panda_q0();
+  Eigen::VectorXd xd(9), v = Eigen::VectorXd::Zero(9);
+  ASSERT_EQ(c.step(q, Eigen::VectorXd::Zero(9), v, out), Status::Solved);
+  xd = out.x;
+  xd(0) += 0.05;
+  std::vector<double> t;
+  {
+    rangeguard_test::AllocationCounter counter;
+    for (int k = 0; k < 2000; ++k) {
+      const auto t0 = std::chrono::steady_clock::now();
+      c.step(q, xd, v, out);
+      t.push_back(std::chrono::duration<double, std::micro>(std::chrono::steady_clock::now() - t0).count());
+      if (k == 0) t.reserve(2000);
+    }
+    // t.push_back allocated when growing: count only what the controller did.
+    EXPECT_LE(counter.count(), 1 + 12);
+  }
+  rangeguard_test::AllocationCounter counter;
+  for (int k = 0; k < 100; ++k) c.step(q, xd, v, out);
+  EXPECT_EQ(counter.count(), 0);
+  ASSERT_EQ(out.status, Status::Solved);
+  std::sort(t.begin(), t.end());
+  std::printf("[controller step, S3 size + joint limits + 10 spheres] median %.2f us, p99 %.2f us (%d config rows)\n",
+              t[t.size() / 2], t[t.size() * 99 / 100], c.filter().num_configuration_rows());
+}
