@@ -301,7 +301,7 @@ Status SafetyFilter::run(const Eigen::Ref<const Eigen::MatrixXd>& J, const Eigen
   const bool none = settings_.mode == FeasibilityMode::None;
   const double request = u_nom.size() ? u_nom.cwiseAbs().maxCoeff() : 0.0;
   if (!detail::verify_step(settings_, barriers_, hval_, G_, C_.topLeftCorner(nb, nvar_), none ? out.u : out.u_exec,
-                           request, velocity_scale_, out) ||
+                           request, out) ||
       (nc > 0 && !detail::verify_configuration(settings_, configuration_->row_kappa(), hc_, Gc_,
                                                C_.block(nb + nl, 0, nc, nvar_), out.qdot, request,
                                                velocity_scale_))) {
