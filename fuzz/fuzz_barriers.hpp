@@ -92,7 +92,16 @@ inline std::vector<rangeguard::BarrierPtr> decode_barriers(FuzzInput& in, int m)
 
 /// Prints a failing case (for the finding's report; not on any hot path).
 inline void dump_case(const rangeguard::FilterSettings& s, const Eigen::MatrixXd& J, const Eigen::VectorXd& x,
-                      const Eigen::VectorXd& u_nom, const rangeguard::FilterOutput& out) {
+                      const Eigen::VectorXd& u_nom, const rangeguard::FilterOutput& out,
+                      const std::vector<rangeguard::BarrierPtr>& barriers = {}) {
+  for (const auto& b : barriers) {
+    Eigen::VectorXd h(b->num_rows());
+    Eigen::MatrixXd G = Eigen::MatrixXd::Zero(b->num_rows(), x.size());
+    const bool ok = b->evaluate(x, h, G);
+    std::cerr << b->kind() << " kappa = " << b->kappa() << " ok = " << ok << " h = " << h.transpose()
+              << "\n  dh/dx = " << G << "\n  -dh/dx u_exec = " << (-(G * out.u_exec)).transpose()
+              << "  kappa h = " << (b->kappa() * h).transpose() << "\n";
+  }
   Eigen::IOFormat f(Eigen::FullPrecision, 0, ", ", ";\n", "[", "]");
   std::cerr << "m = " << s.task_dim << ", n = " << s.joint_dim << ", dt = " << s.dt << "\nlimit = "
             << s.joint_velocity_limit.transpose().format(f) << "\nJ =\n" << J.format(f) << "\nx = "

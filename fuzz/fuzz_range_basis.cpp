@@ -7,6 +7,7 @@
 #include <cstdint>
 #include <cstdio>
 #include <cstdlib>
+#include <iostream>
 
 #include "fuzz_input.hpp"
 #include "rangeguard/range_basis.hpp"
@@ -30,6 +31,10 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
     }
     if (st != Status::Solved) continue;  // a documented refusal (e.g. magnitudes out of range)
     const Eigen::VectorXd& s = basis.singular_values();
+    if (!s.allFinite()) {
+      Eigen::IOFormat f(Eigen::FullPrecision, 0, ", ", ";\n", "[", "]");
+      std::cerr << "J =\n" << J.format(f) << "\nsigma = " << s.transpose().format(f) << "\n";
+    }
     RG_FUZZ_CHECK(s.allFinite(), "non-finite singular value");
     for (Eigen::Index i = 0; i < s.size(); ++i) {
       RG_FUZZ_CHECK(s(i) >= 0.0, "negative singular value");

@@ -26,6 +26,7 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
   rangeguard_checks::CheckContext ctx;
   ctx.certifies_execution = s.mode != FeasibilityMode::None;
   ctx.joint_velocity_limit = s.joint_velocity_limit;
+  ctx.certificate_absolute_floor = s.verification_tolerance;
   try {
     ctx.barriers = rangeguard_fuzz::decode_barriers(in, m);
     SafetyFilter filter(s, ctx.barriers);
@@ -37,7 +38,7 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
       const Eigen::VectorXd u_nom = in.vector(m, in.flag());
       const Status st = filter.filter(J, x, u_nom, out);
       const char* why = rangeguard_checks::check_filter_output(ctx, J, x, u_nom, st, out);
-      if (why) rangeguard_fuzz::dump_case(s, J, x, u_nom, out);
+      if (why) rangeguard_fuzz::dump_case(s, J, x, u_nom, out, ctx.barriers);
       RG_FUZZ_CHECK(why == nullptr, why);
     }
   } catch (const std::invalid_argument&) {

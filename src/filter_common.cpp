@@ -239,7 +239,8 @@ InputError check_joint_limit(const FilterSettings& s, const Eigen::Ref<const Eig
 bool verify_step(const FilterSettings& s, const std::vector<BarrierPtr>& barriers,
                  const Eigen::Ref<const Eigen::VectorXd>& h, const Eigen::Ref<const Eigen::MatrixXd>& G,
                  const Eigen::Ref<const Eigen::MatrixXd>& barrier_rows,
-                 const Eigen::Ref<const Eigen::VectorXd>& u_barrier, double request, const FilterOutput& out) noexcept {
+                 const Eigen::Ref<const Eigen::VectorXd>& u_barrier, double request, double variable_scale,
+                 const FilterOutput& out) noexcept {
   const double tau = s.verification_tolerance;
   if (magnitude_class(out.u) == 1 || magnitude_class(out.qdot) == 1 || magnitude_class(out.u_exec) == 1 ||
       magnitude_class(out.hdot) == 1)
@@ -265,7 +266,7 @@ bool verify_step(const FilterSettings& s, const std::vector<BarrierPtr>& barrier
       // smaller), never below the absolute floor τ and the QP's own row tolerance.
       const double request_rounding = std::min(tau, 64.0 * std::numeric_limits<double>::epsilon());
       const double allowed = tau * (1.0 + std::abs(kh) + gu_abs) + request_rounding * g_abs * request +
-                             row_tol * barrier_rows.row(i).norm();
+                             row_tol * barrier_rows.row(i).norm() * variable_scale;
       if (!(violation <= allowed)) return false;
     }
   return true;
@@ -295,6 +296,24 @@ bool verify_configuration(const FilterSettings& s, const Eigen::Ref<const Eigen:
     if (!(-gq - kh <= allowed)) return false;
   }
   return true;
+}
+
+double power_of_two_scale(double magnitude) noexcept {
+  if (!(magnitude > 0.0) || !std::isfinite(magnitude)) return 1.0;
+  int exponent = 0;
+  std::frexp(magnitude, &exponent);
+  return std::ldexp(1.0, exponent - 1);
+}
+
+double demanded_velocity(const Eigen::Ref<const Eigen::MatrixXd>& C, const Eigen::Ref<const Eigen::VectorXd>& upper,
+                         int rows) noexcept {
+  double v = 0.0;
+  for (int i = 0; i < rows; ++i)
+    if (upper(i) < 0.0) {
+      const double norm = C.row(i).norm();
+      if (norm > 0.0) v = std::max(v, -upper(i) / norm);
+    }
+  return v;
 }
 
 double weighted_cost(const Eigen::MatrixXd& weight, const Eigen::Ref<const Eigen::VectorXd>& u,

@@ -68,11 +68,23 @@ InputError check_joint_limit(const FilterSettings& s, const Eigen::Ref<const Eig
 /// Post-solve verification of FilterSettings::verification_tolerance. barrier_rows: the QP rows of
 /// the barriers in the QP's variable (for their norms); u_barrier: the task velocity the barrier rows
 /// are checked with (u_exec, or u* in mode None); request: ‖u_nom‖∞, the size of the step's velocities
-/// (rounding in the solution is relative to it, also where the solution itself is near zero).
+/// (rounding in the solution is relative to it, also where the solution itself is near zero);
+/// variable_scale: the unit the QP was solved in (its tolerance per unit-normalised row is in it).
 bool verify_step(const FilterSettings& s, const std::vector<BarrierPtr>& barriers,
                  const Eigen::Ref<const Eigen::VectorXd>& h, const Eigen::Ref<const Eigen::MatrixXd>& G,
                  const Eigen::Ref<const Eigen::MatrixXd>& barrier_rows,
-                 const Eigen::Ref<const Eigen::VectorXd>& u_barrier, double request, const FilterOutput& out) noexcept;
+                 const Eigen::Ref<const Eigen::VectorXd>& u_barrier, double request, double variable_scale,
+                 const FilterOutput& out) noexcept;
+
+/// The power of two nearest a positive finite magnitude (1 for 0, negative or non-finite ones): the
+/// unit a filter solves its QP in, so that the solver's absolute tolerances become relative. A power
+/// of two scales without rounding.
+double power_of_two_scale(double magnitude) noexcept;
+
+/// The largest |bound| / ‖row‖ over the rows with a negative upper bound among the first `rows`
+/// (barrier rows whose κh < 0: the velocity they demand), 0 if none.
+double demanded_velocity(const Eigen::Ref<const Eigen::MatrixXd>& C, const Eigen::Ref<const Eigen::VectorXd>& upper,
+                         int rows) noexcept;
 
 
 

@@ -118,6 +118,15 @@ Status JointSpaceFilter::filter(const Eigen::Ref<const Eigen::MatrixXd>& J,
     out.total_time_us = detail::elapsed_us(t0);
     return status;
   }
+  // Solved in q̇ / s, s the power of two nearest the unconstrained q̇'s size ‖g‖∞ / max diag(H) or
+  // the velocity violated barrier rows demand, so that the solver's absolute tolerances are relative
+  // (as in SafetyFilter::scale_problem; ½ vᵀHv + (g/s)ᵀv, l/s ≤ C v ≤ u/s, q̇ = s v).
+  const double hmax = H_.diagonal().maxCoeff();
+  const double scale = detail::power_of_two_scale(std::max(
+      hmax > 0.0 ? g_.cwiseAbs().maxCoeff() / hmax : 0.0, detail::demanded_velocity(C_, uvec_, nb)));
+  g_ /= scale;
+  l_ /= scale;
+  uvec_ /= scale;
   status = solver_.solve(H_, g_, empty_eq_, empty_beq_, C_, l_, uvec_, result_);
   out.iterations = result_.iterations;
   out.solve_time_us = result_.solve_time_us;
@@ -126,12 +135,12 @@ Status JointSpaceFilter::filter(const Eigen::Ref<const Eigen::MatrixXd>& J,
     out.total_time_us = detail::elapsed_us(t0);
     return status;
   }
-  out.qdot = result_.x();
+  out.qdot = result_.x() * scale;
   out.u.noalias() = J * out.qdot;
   out.u_exec = out.u;
   out.hdot.noalias() = G_ * out.u_exec;
   const double request = u_nom.size() ? u_nom.cwiseAbs().maxCoeff() : 0.0;
-  if (!detail::verify_step(settings_, barriers_, hval_, G_, C_.topRows(nb), out.u_exec, request, out)) {
+  if (!detail::verify_step(settings_, barriers_, hval_, G_, C_.topRows(nb), out.u_exec, request, scale, out)) {
     detail::set_fallback(out, Status::NumericalError);
     out.total_time_us = detail::elapsed_us(t0);
     return Status::NumericalError;

@@ -39,6 +39,8 @@ constexpr double kDualStepTol = 1e-12;
 /// outside it the sum may have overflowed or underflowed and the norm is recomputed with scaling.
 constexpr double kSafeNormLow = 1e-140, kSafeNormHigh = 1e140;
 
+/// An equality row holds at Solved to this many feasibility tolerances (unit-normalised) plus rounding.
+constexpr double kEqualityResidualFactor = 100.0;
 enum RowKind : int { kIgnored = 0, kEquality = 1, kInequality = 2 };
 /// row_active_ value of a side satisfied to rounding but dependent on the active set (see below).
 constexpr int kSkipped = 2;
@@ -587,6 +589,25 @@ Status QpSolver::solve_impl(const Eigen::Ref<const Eigen::MatrixXd>& H, const Ei
   // ---- output --------------------------------------------------------------------------------
   result.iterations = iterations;
   if (!all_finite(x_.head(n)) || !all_finite(mult_.head(active_count_))) return Status::NumericalError;
+  // Equalities are added first and never rescanned: a later step can only keep them, but the step
+  // that made one active can lose it to cancellation when the unconstrained minimum is far away
+  // (H = 4e-16, g = -4, x = 1e16 - 4 * 2.5e15 = 0 instead of 1 for the row x = 1). Such an answer
+  // is refused rather than returned as Solved (the inequalities were just checked by the scan). The
+  // bound leaves room for nearly parallel equality rows, whose residuals carry their conditioning.
+  for (int id = 0; id < neq + nin; ++id) {
+    const bool eq_row = id < neq;
+    if (eq_row ? row_norm_[id] == 0.0 : row_kind_[id - neq] != kEquality) continue;
+    const double inv = inv_norm_[id];
+    const double bnd = (eq_row ? b_eq[id] : l[id - neq]) * inv;
+    double value = 0.0, magnitude = std::abs(bnd);
+    for (int k = 0; k < n; ++k) {
+      const double e = (eq_row ? A_eq(id, perm_[k]) : C(id - neq, perm_[k])) * inv * x_[k];
+      value += e;
+      magnitude += std::abs(e);
+    }
+    if (std::abs(value - bnd) > kEqualityResidualFactor * tol + 1e3 * n * std::numeric_limits<double>::epsilon() * magnitude)
+      return Status::NumericalError;
+  }
   for (int k = 0; k < n; ++k) result.x_[perm_[k]] = x_[k];
   const int q = active_count_;
   int warm = 0;
@@ -617,6 +638,7 @@ Status QpSolver::solve_impl(const Eigen::Ref<const Eigen::MatrixXd>& H, const Ei
   double obj = 0.0;
   const auto xo = result.x_.head(n);
   for (int j = 0; j < n; ++j) obj += xo[j] * (0.5 * H.col(j).dot(xo) + g[j]);
+  if (!std::isfinite(obj)) return Status::NumericalError;  // x representable, ½xᵀHx + gᵀx not
   result.objective = obj;
   warm_count_ = warm;
   warm_n_ = n;

@@ -237,6 +237,10 @@ Status RangeBasis::compute(const Eigen::Ref<const Eigen::MatrixXd>& J) noexcept 
   Acc_ = AccWork_;  // sorted: the warm start of the next call
   const double unscale = 1.0 / input_scale_;  // exact (a power of two)
   for (int c = 0; c < p; ++c) sigma_(c) = norms_(order_(c)) * unscale;
+  if (p > 0 && !std::isfinite(sigma_(0))) {  // σ_max beyond the double range (entries near DBL_MAX)
+    rank_ = 0;
+    return Status::NumericalError;
+  }
 
   const double smax = p > 0 ? sigma_(0) : 0.0;
   const double threshold = std::max(settings_.absolute_tolerance, settings_.relative_tolerance * smax);

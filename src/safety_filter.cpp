@@ -301,7 +301,7 @@ Status SafetyFilter::run(const Eigen::Ref<const Eigen::MatrixXd>& J, const Eigen
   const bool none = settings_.mode == FeasibilityMode::None;
   const double request = u_nom.size() ? u_nom.cwiseAbs().maxCoeff() : 0.0;
   if (!detail::verify_step(settings_, barriers_, hval_, G_, C_.topLeftCorner(nb, nvar_), none ? out.u : out.u_exec,
-                           request, out) ||
+                           request, velocity_scale_, out) ||
       (nc > 0 && !detail::verify_configuration(settings_, configuration_->row_kappa(), hc_, Gc_,
                                                C_.block(nb + nl, 0, nc, nvar_), out.qdot, request,
                                                velocity_scale_))) {
@@ -338,24 +338,16 @@ void SafetyFilter::compute_velocities(const Eigen::Ref<const Eigen::MatrixXd>& J
 // and the task velocity the violated barrier rows demand (|κh| / ‖row‖ where κh < 0). A power of two
 // makes the scaling exact in floating point; s = 1 when both are 0.
 void SafetyFilter::scale_problem(const Eigen::Ref<const Eigen::VectorXd>& u_nom) noexcept {
-  double scale = u_nom.size() ? u_nom.cwiseAbs().maxCoeff() : 0.0;
+  const double request = u_nom.size() ? u_nom.cwiseAbs().maxCoeff() : 0.0;
   // Task-barrier rows (first) and configuration rows (after the joint-rate rows): their κh does not
   // depend on the task, so a violated configuration row demands |κc| / ‖row‖ like a task row.
   const int first_config = num_barrier_rows_ + static_cast<int>(settings_.joint_velocity_limit.size());
-  auto demand = [&](int i) {
-    const double bound = uvec_(i);
-    if (bound < 0.0) {
-      const double norm = C_.row(i).head(nvar_).norm();
-      if (norm > 0.0) scale = std::max(scale, -bound / norm);
-    }
-  };
-  for (int i = 0; i < num_barrier_rows_; ++i) demand(i);
-  for (int i = first_config; i < first_config + num_config_rows_; ++i) demand(i);
-  velocity_scale_ = 1.0;
-  if (!(scale > 0.0) || !std::isfinite(scale)) return;
-  int exponent = 0;
-  std::frexp(scale, &exponent);
-  velocity_scale_ = std::ldexp(1.0, exponent - 1);
+  const double demand = std::max(
+      detail::demanded_velocity(C_.topLeftCorner(num_barrier_rows_, nvar_), uvec_.head(num_barrier_rows_),
+                                num_barrier_rows_),
+      detail::demanded_velocity(C_.block(first_config, 0, num_config_rows_, nvar_),
+                                uvec_.segment(first_config, num_config_rows_), num_config_rows_));
+  velocity_scale_ = detail::power_of_two_scale(std::max(request, demand));
   const double inv = 1.0 / velocity_scale_;
   g_.head(nvar_) *= inv;
   l_.head(nin_) *= inv;

@@ -26,6 +26,10 @@
 ///   (~2.2e-308) gives InvalidInput.
 /// - An iterate or multiplier that leaves the double range (e.g. H = 1e-300, g = 1e10, where
 ///   x = −H⁻¹g ≈ −1e310) gives NumericalError, never a non-finite x with Solved.
+/// - At Solved every inequality side holds to feasibility_tolerance and every equality row to
+///   100 · feasibility_tolerance (both per unit-normalised row) plus rounding; an equality that a
+///   step lost to cancellation (a far unconstrained minimum, e.g. H = 4e-16, g = −4, row x = 1)
+///   gives NumericalError instead.
 /// - On every status other than Solved, x, y_eq, z and active are zero and objective is 0.
 
 #include <Eigen/Core>

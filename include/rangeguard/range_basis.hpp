@@ -38,8 +38,9 @@ class RangeBasis {
  public:
   RangeBasis(int task_dim, int joint_dim, RankSettings settings = {});
 
-  /// Decomposes J (task_dim x joint_dim). InvalidInput on wrong size or non-finite entries
-  /// (then rank() = 0 and every basis is empty).
+  /// Decomposes J (task_dim x joint_dim). InvalidInput on wrong size or non-finite entries, and
+  /// NumericalError when σ_max is beyond the double range (entries near DBL_MAX); then rank() = 0
+  /// and every basis is empty.
   Status compute(const Eigen::Ref<const Eigen::MatrixXd>& J) noexcept;
 
   int task_dim() const { return m_; }

@@ -19,14 +19,19 @@ namespace rangeguard_checks {
 
 /// Relative tolerance of the checks ("to 1e-9 relative").
 inline constexpr double kRelTol = 1e-9;
-/// Absolute slack of a joint-rate limit, rad/s (or m/s): below any physical meaning, it only
-/// admits the rounding of q̇ = J† u for limits near zero (e.g. 1e-300 rad/s).
-inline constexpr double kJointRateAbsTol = 1e-12;
+/// A joint-rate limit holds when |q̇_i| ≤ q̇_lim,i + kRelTol · max(1, q̇_lim,i): 1e-9 relative, and
+/// 1e-9 rad/s (or m/s) absolute for limits below 1, far below any physical meaning; it admits the
+/// rounding of q̇ = J† u for limits near zero (e.g. 1e-300 rad/s). This is the filters' documented
+/// verification rule (docs/robustness.md).
 
 struct CheckContext {
   std::vector<rangeguard::BarrierPtr> barriers;
   Eigen::VectorXd joint_velocity_limit;  // empty = none
   bool certifies_execution = true;       // false for FeasibilityMode::None
+  /// Absolute slack of a certificate, in the units of ḣ: 0 (strictly relative; the million-call run)
+  /// or the filters' documented verification floor τ = 1e-9 (the fuzzers, whose inputs include
+  /// rows that no velocity can satisfy by less than that, e.g. a zero gradient with κh = −4e-11).
+  double certificate_absolute_floor = 0.0;
 };
 
 /// nullptr if out is consistent with the contract above, else what failed.
@@ -51,7 +56,7 @@ inline const char* check_filter_output(const CheckContext& c, const Eigen::Ref<c
   const auto& lim = c.joint_velocity_limit;
   if (lim.size() > 0)
     for (Eigen::Index i = 0; i < lim.size(); ++i)
-      if (std::abs(out.qdot(i)) > lim(i) * (1.0 + kRelTol) + kJointRateAbsTol) return "joint-rate limit broken";
+      if (std::abs(out.qdot(i)) > lim(i) + kRelTol * std::max(1.0, lim(i))) return "joint-rate limit broken";
   const Eigen::VectorXd& v = c.certifies_execution ? out.u_exec : out.u;
   const int m = static_cast<int>(x.size());
   int row = 0;
@@ -66,7 +71,7 @@ inline const char* check_filter_output(const CheckContext& c, const Eigen::Ref<c
       const double rhs = b->kappa() * h(i);
       const double request = u_nom.size() ? u_nom.cwiseAbs().maxCoeff() : 0.0;
       const double scale = (G.row(i).cwiseAbs() * v.cwiseAbs().cwiseMax(request)).sum() + std::abs(rhs);
-      if (lhs > rhs + kRelTol * scale + 1e-300) return "barrier certificate broken";
+      if (lhs > rhs + kRelTol * scale + c.certificate_absolute_floor + 1e-300) return "barrier certificate broken";
       if (std::abs(out.h(row) - h(i)) > kRelTol * std::abs(h(i)) + 1e-300) return "reported h differs from the barrier";
     }
   }

@@ -2,7 +2,10 @@ find_package(GTest REQUIRED)
 include(GoogleTest)
 
 # One test executable per public header. Random tests read --count=N and --seed=S
-# (see test_main.cpp); ctest runs them with the defaults.
+# (see test_main.cpp); ctest runs them with the defaults, or with RANGEGUARD_TEST_ARGS (e.g.
+# --count=20 for the sanitizer build of scripts/run-cpp-checks, where the brute-force references
+# of the default counts would take many minutes).
+set(RANGEGUARD_TEST_ARGS "" CACHE STRING "Extra arguments for every GoogleTest case run by ctest (e.g. --count=20)")
 add_library(rangeguard_test_main STATIC test_main.cpp alloc_counter.cpp test_reference.cpp test_scenario.cpp)
 target_link_libraries(rangeguard_test_main PUBLIC rangeguard GTest::gtest)
 target_include_directories(rangeguard_test_main PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
@@ -10,12 +13,12 @@ target_include_directories(rangeguard_test_main PUBLIC ${CMAKE_CURRENT_SOURCE_DI
 foreach(name status qp range_basis barriers safety_filter joint_space_filter se3 bad_input configuration_filter)
   add_executable(test_${name} test_${name}.cpp)
   target_link_libraries(test_${name} PRIVATE rangeguard_test_main)
-  gtest_discover_tests(test_${name} DISCOVERY_TIMEOUT 60)
+  gtest_discover_tests(test_${name} DISCOVERY_TIMEOUT 60 EXTRA_ARGS ${RANGEGUARD_TEST_ARGS})
 endforeach()
 # Configuration barriers are core (Eigen only); their test sits with the robot layer's tests.
 add_executable(test_configuration_barriers robot/test_configuration_barriers.cpp)
 target_link_libraries(test_configuration_barriers PRIVATE rangeguard_test_main)
-gtest_discover_tests(test_configuration_barriers DISCOVERY_TIMEOUT 60)
+gtest_discover_tests(test_configuration_barriers DISCOVERY_TIMEOUT 60 EXTRA_ARGS ${RANGEGUARD_TEST_ARGS})
 # The bad-input suite runs filters from several threads (Busy detection, concurrent RangeBasis readers).
 find_package(Threads REQUIRED)
 target_link_libraries(test_bad_input PRIVATE Threads::Threads)
