@@ -14,15 +14,6 @@
 using namespace rangeguard;
 using rangeguard_fuzz::FuzzInput;
 
-namespace {
-
-// |row · x − bound| allowed: the solver's tolerance per unit-normalised row, plus rounding of the product.
-double row_tolerance(const Eigen::Ref<const Eigen::RowVectorXd>& row, const Eigen::VectorXd& x, double tol) {
-  const double magnitude = (row.cwiseAbs() * x.cwiseAbs()).sum();
-  return (tol + 1e-12) * row.norm() + 1e-12 * magnitude + 1e-300;
-}
-
-}  // namespace
 
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
   FuzzInput in(data, size);
@@ -67,17 +58,36 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
                 << "\nb_eq = " << beq.transpose().format(f) << "\nC =\n" << C.format(f) << "\nl = " << l.transpose().format(f)
                 << "\nu = " << u.transpose().format(f) << "\nx = " << x.transpose().format(f) << "\n";
     };
-    if (!x.allFinite() || (neq > 0 && !((Aeq * x - beq).array().abs() <= 1.0).all())) dump();
+    if (!x.allFinite()) dump();
     RG_FUZZ_CHECK(x.allFinite(), "Solved with a non-finite x");
     RG_FUZZ_CHECK(std::isfinite(result.objective), "Solved with a non-finite objective");
     const double tol = settings.feasibility_tolerance;
-    for (int i = 0; i < neq; ++i)
-      RG_FUZZ_CHECK(std::abs(Aeq.row(i).dot(x) - beq(i)) <= row_tolerance(Aeq.row(i), x, 100 * tol) + 1e-12 * std::abs(beq(i)),
-                    "Solved with an equality row violated");
+    // Each row checked in the solver's documented units (qp.hpp): scaled to unit norm (first by its
+    // largest entry, so that neither the check nor the norm overflows), an inequality side to tol
+    // and an equality to 100 tol, plus rounding 1e3 n ε (Σ|a_j x_j| + |b|); an all-zero row needs
+    // |b| ≤ tol.
+    auto holds = [&](const Eigen::Ref<const Eigen::RowVectorXd>& row, double lo, double hi, double row_tol) {
+      const double amax = row.size() ? row.cwiseAbs().maxCoeff() : 0.0;
+      if (amax == 0.0) return lo <= tol && hi >= -tol;
+      const Eigen::RowVectorXd a = row / amax;
+      const double norm = a.norm();
+      double value = 0.0, magnitude = 0.0;
+      for (Eigen::Index j = 0; j < a.size(); ++j) {
+        value += a(j) / norm * x(j);
+        magnitude += std::abs(a(j) / norm * x(j));
+      }
+      const double sl = lo / amax / norm, sh = hi / amax / norm;
+      const double slack = row_tol + 1e3 * n * 2.3e-16 * (magnitude + (std::isfinite(sl) ? std::abs(sl) : 0.0) +
+                                                           (std::isfinite(sh) ? std::abs(sh) : 0.0));
+      return value >= sl - slack && value <= sh + slack;
+    };
+    for (int i = 0; i < neq; ++i) {
+      if (!holds(Aeq.row(i), beq(i), beq(i), 100 * tol)) dump();
+      RG_FUZZ_CHECK(holds(Aeq.row(i), beq(i), beq(i), 100 * tol), "Solved with an equality row violated");
+    }
     for (int i = 0; i < nin; ++i) {
-      const double cx = C.row(i).dot(x), t = row_tolerance(C.row(i), x, tol);
-      RG_FUZZ_CHECK(cx <= u(i) + t + 1e-12 * std::abs(u(i)), "Solved with an upper bound violated");
-      RG_FUZZ_CHECK(cx >= l(i) - t - 1e-12 * std::abs(l(i)), "Solved with a lower bound violated");
+      if (!holds(C.row(i), l(i), u(i), tol)) dump();
+      RG_FUZZ_CHECK(holds(C.row(i), l(i), u(i), tol), "Solved with an inequality row violated");
     }
   }
   return 0;

@@ -131,6 +131,7 @@ QpSolver::QpSolver(int max_variables, int max_equalities, int max_inequalities, 
   inv_norm_ = Eigen::VectorXd::Zero(max_eq_ + max_in_);
   lo_scaled_ = Eigen::VectorXd::Zero(max_in_);
   hi_scaled_ = Eigen::VectorXd::Zero(max_in_);
+  skip_slack_ = Eigen::VectorXd::Zero(max_in_);
   cx_ = Eigen::VectorXd::Zero(max_in_);
   active_id_ = Eigen::VectorXi::Zero(n);
   perm_ = Eigen::VectorXi::Zero(n);
@@ -551,8 +552,10 @@ Status QpSolver::solve_impl(const Eigen::Ref<const Eigen::MatrixXd>& H, const Ei
         // side is skipped until the active set next loses a constraint (while the rows spanning n+
         // stay active, steps keep n+^T x constant). A skip is possible only before any dual step
         // for n+ (u_plus = 0); afterwards the multipliers already carry n+.
-        if (u_plus == 0.0 && -s <= dependent_residual_bound(n, bnd)) {
+        const double skip_bound = dependent_residual_bound(n, bnd);
+        if (u_plus == 0.0 && -s <= skip_bound) {
           row_active_[p] = kSkipped;
+          skip_slack_[p] = skip_bound;
           ++num_skipped;
           break;
         }
@@ -599,6 +602,7 @@ Status QpSolver::solve_impl(const Eigen::Ref<const Eigen::MatrixXd>& H, const Ei
     if (eq_row ? row_norm_[id] == 0.0 : row_kind_[id - neq] != kEquality) continue;
     const double inv = inv_norm_[id];
     const double bnd = (eq_row ? b_eq[id] : l[id - neq]) * inv;
+    if (!std::isfinite(bnd)) return Status::NumericalError;  // b / ‖a‖ beyond the double range
     double value = 0.0, magnitude = std::abs(bnd);
     for (int k = 0; k < n; ++k) {
       const double e = (eq_row ? A_eq(id, perm_[k]) : C(id - neq, perm_[k])) * inv * x_[k];
@@ -607,6 +611,24 @@ Status QpSolver::solve_impl(const Eigen::Ref<const Eigen::MatrixXd>& H, const Ei
     }
     if (std::abs(value - bnd) > kEqualityResidualFactor * tol + 1e3 * n * std::numeric_limits<double>::epsilon() * magnitude)
       return Status::NumericalError;
+  }
+  // Active sides and sides skipped as dependent within rounding (see the scan) are not rescanned
+  // either. An active side lost to the same cancellation (H = 1e-299, g = 2.1, row -3.8 x <= -4:
+  // x = 0), or a skipped one whose "rounding" was in fact a violation (rows of norm 1e-304 against
+  // 4, x = 1e304), is refused too.
+  for (int j = 0; j < nin; ++j) {
+    if (row_kind_[j] != kInequality || row_active_[j] == 0) continue;
+    const double inv = inv_norm_[neq + j];
+    double value = 0.0, magnitude = 0.0;
+    for (int k = 0; k < n; ++k) {
+      const double e = C(j, perm_[k]) * inv * x_[k];
+      value += e;
+      magnitude += std::abs(e);
+    }
+    // The skip-time bound carries the conditioning of nearly parallel rows, capped at 1e-6 relative.
+    const double slack = std::max(tol + 1e3 * n * std::numeric_limits<double>::epsilon() * magnitude,
+                                  row_active_[j] == kSkipped ? std::min(2.0 * skip_slack_[j], 1e-6 * (1.0 + magnitude)) : 0.0);
+    if (value < lo_scaled_[j] - slack || value > hi_scaled_[j] + slack) return Status::NumericalError;
   }
   for (int k = 0; k < n; ++k) result.x_[perm_[k]] = x_[k];
   const int q = active_count_;

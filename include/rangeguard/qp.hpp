@@ -174,6 +174,7 @@ class QpSolver {
   Eigen::VectorXd inv_norm_;     // max_eq + max_in: 1 / row_norm_ (0 for all-zero rows)
   Eigen::VectorXd lo_scaled_;    // max_in: l / |c| for inequality rows, -inf for rows never scanned
   Eigen::VectorXd hi_scaled_;    // max_in: u / |c| for inequality rows, +inf for rows never scanned
+  Eigen::VectorXd skip_slack_;   // max_in: the rounding bound a side was skipped as dependent with
   Eigen::VectorXd cx_;           // max_in: C x
   Eigen::VectorXi perm_;         // max_n: Cholesky pivot order P (perm_[k] = original index)
   Eigen::VectorXi active_id_;    // max_n: constraint id per active entry (A_eq row i -> i, C row j -> n_eq + j)
