@@ -21,7 +21,7 @@ Q0 = np.array([0.0, -0.4, 0.0, -2.2, 0.0, 1.9, 0.8])
 
 def panda(locked=None) -> RobotModel:
     return RobotModel(
-        "franka_panda/panda.urdf",
+        "pybullet_data:franka_panda/panda.urdf",
         joints=PANDA_JOINTS,
         fixed_joint_positions={"panda_finger_joint1": 0.02, "panda_finger_joint2": 0.02},
         locked_joints=locked,
