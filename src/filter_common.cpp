@@ -139,6 +139,10 @@ void set_scalar_failure(FilterOutput& out, Status status, InputError error) noex
   out.qp_cost = 0.0;
   out.rank = -1;
   out.sigma_min = 0.0;
+  out.sigma_max = 0.0;
+  out.sigma_range_min = 0.0;
+  out.max_abs_qdot = 0.0;
+  out.warnings = 0u;
   out.decomposition_time_us = 0.0;
   out.solve_time_us = 0.0;
 }
@@ -154,6 +158,8 @@ void set_fallback(FilterOutput& out, Status status, InputError error) noexcept {
   out.configuration_active.setZero();
   out.num_active = 0;
   out.qp_cost = 0.0;
+  out.max_abs_qdot = 0.0;
+  out.warnings &= ~static_cast<unsigned>(FilterWarning::JointRateExtreme);  // the fallback q̇ = 0
   out.status = status;
   out.input_error = status == Status::InvalidInput ? error : InputError::None;
 }

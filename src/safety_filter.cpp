@@ -8,6 +8,7 @@
 #include <utility>
 
 #include "filter_common.hpp"
+#include "singularity.hpp"
 
 namespace rangeguard {
 
@@ -72,6 +73,19 @@ SafetyFilter::SafetyFilter(SafetyFilterSettings settings, std::vector<BarrierPtr
   beq_.setZero(m);
   WU_.setZero(m, m);
   wun_.setZero(m);
+  if (settings_.singularity.damping > 0.0) {
+    TU_.setZero(m, m);
+    TJ_.setZero(settings_.joint_dim, m);
+    effort_.setZero(m);
+  }
+}
+
+Eigen::Block<const Eigen::MatrixXd, Eigen::Dynamic, Eigen::Dynamic, true> SafetyFilter::task_map() const {
+  return damped_ ? TU_.leftCols(basis_.rank()) : basis_.range();
+}
+
+Eigen::Block<const Eigen::MatrixXd, Eigen::Dynamic, Eigen::Dynamic, true> SafetyFilter::joint_map() const {
+  return damped_ ? TJ_.leftCols(basis_.rank()) : basis_.range_to_joint();
 }
 
 FilterOutput SafetyFilter::make_output() const {
@@ -127,20 +141,26 @@ Status SafetyFilter::assemble(const Eigen::Ref<const Eigen::MatrixXd>& J, const 
   const int nl = static_cast<int>(settings_.joint_velocity_limit.size());
   const bool range_space = settings_.mode == FeasibilityMode::RangeSpace;
   nvar_ = range_space ? r : m;
+  // Damped execution (singularity.damping = λ > 0, RangeSpace only; docs/singularity.md): the maps
+  // U_r and V_r Σ_r⁻¹ below become U_r diag(a) and V_r diag(a) Σ_r⁻¹, a_i = σ_i/√(σ_i² + λ²), and the
+  // Hessian gains diag(λ²/(σ_i² + λ²)), i.e. the QP minimizes ½‖u_exec − u_nom‖²_W + ½λ²‖q̇‖².
+  damped_ = range_space && settings_.singularity.damping > 0.0;
+  if (damped_) detail::damped_range_maps(basis_, settings_.singularity.damping, TU_, TJ_, effort_);
 
   // Objective. Variable u: H = W, g = −W u_nom. Variable z (u = U_r z): H = U_rᵀ W U_r, g = −U_rᵀ W u_nom.
   auto H = H_.topLeftCorner(nvar_, nvar_);
   auto g = g_.head(nvar_);
   if (range_space) {
-    const auto Ur = basis_.range();
+    const auto Ur = task_map();
     if (weight_is_identity_) {
-      H.setIdentity();
+      H.setIdentity();  // damped: diag(a_i² + λ²/(σ_i² + λ²)) = I
       g.noalias() = Ur.transpose() * u_nom;  // negated below: -(A * b) would allocate a temporary
       g *= -1.0;
     } else {
       auto WU = WU_.leftCols(r);
       WU.noalias() = settings_.weight * Ur;
       H.noalias() = Ur.transpose() * WU;
+      if (damped_) H.diagonal() += effort_.head(r);
       g.noalias() = WU.transpose() * u_nom;
       g *= -1.0;
     }
@@ -157,7 +177,7 @@ Status SafetyFilter::assemble(const Eigen::Ref<const Eigen::MatrixXd>& J, const 
   int row = 0;
   if (nb > 0) {
     if (range_space)
-      C_.block(0, 0, nb, nvar_).noalias() = G_ * basis_.range();
+      C_.block(0, 0, nb, nvar_).noalias() = G_ * task_map();
     else
       C_.block(0, 0, nb, nvar_) = G_;
     C_.block(0, 0, nb, nvar_) *= -1.0;  // −∂h/∂x u ≤ κ h
@@ -166,7 +186,7 @@ Status SafetyFilter::assemble(const Eigen::Ref<const Eigen::MatrixXd>& J, const 
   }
   if (nl > 0) {
     if (range_space)
-      C_.block(row, 0, n, nvar_) = basis_.range_to_joint();
+      C_.block(row, 0, n, nvar_) = joint_map();
     else
       C_.block(row, 0, n, nvar_) = basis_.pinv();
     l_.segment(row, n) = -settings_.joint_velocity_limit;
@@ -177,7 +197,7 @@ Status SafetyFilter::assemble(const Eigen::Ref<const Eigen::MatrixXd>& J, const 
     // −∂c/∂q · (joint map) w ≤ κ c, with q̇ = V_r Σ_r⁻¹ z (range_space) or J† u.
     const int nc = num_config_rows_;
     if (range_space)
-      configuration_->constraint_rows(Gc_, hc_, basis_.range_to_joint(), C_.block(row, 0, nc, nvar_),
+      configuration_->constraint_rows(Gc_, hc_, joint_map(), C_.block(row, 0, nc, nvar_),
                                       uvec_.segment(row, nc));
     else
       configuration_->constraint_rows(Gc_, hc_, basis_.pinv(), C_.block(row, 0, nc, nvar_), uvec_.segment(row, nc));
@@ -243,6 +263,10 @@ Status SafetyFilter::run(const Eigen::Ref<const Eigen::MatrixXd>& J, const Eigen
   // rank = -1, sigma_min = 0 where J was not decomposed (basis_ then still holds an older J).
   out.rank = decomposed_ ? basis_.rank() : -1;
   out.sigma_min = decomposed_ ? basis_.sigma_min() : 0.0;
+  out.sigma_max = decomposed_ ? basis_.sigma_max() : 0.0;
+  out.sigma_range_min = decomposed_ ? detail::sigma_range_min(basis_) : 0.0;
+  out.max_abs_qdot = 0.0;
+  out.warnings = detail::singularity_warnings(settings_, decomposed_, out.sigma_range_min, nullptr);
   out.h = hval_;
   out.configuration_h = hc_;
   if (status != Status::Solved) {
@@ -312,6 +336,11 @@ Status SafetyFilter::run(const Eigen::Ref<const Eigen::MatrixXd>& J, const Eigen
   detail::report_active(result_, nb, nl, out);
   if (nc > 0) detail::report_configuration_active(result_, nb + nl, out);
   out.qp_cost = detail::weighted_cost(settings_.weight, out.u, u_nom, wun_);
+  out.max_abs_qdot = n > 0 ? out.qdot.cwiseAbs().maxCoeff() : 0.0;
+  {
+    const Eigen::Ref<const Eigen::VectorXd> qdot(out.qdot);
+    out.warnings = detail::singularity_warnings(settings_, true, out.sigma_range_min, &qdot);
+  }
   out.status = status;
   out.input_error = InputError::None;
   out.total_time_us = detail::elapsed_us(t0);
@@ -320,8 +349,8 @@ Status SafetyFilter::run(const Eigen::Ref<const Eigen::MatrixXd>& J, const Eigen
 
 void SafetyFilter::compute_velocities(const Eigen::Ref<const Eigen::MatrixXd>& J, FilterOutput& out) const noexcept {
   if (settings_.mode == FeasibilityMode::RangeSpace) {
-    out.u.noalias() = basis_.range() * result_.x();
-    out.qdot.noalias() = basis_.range_to_joint() * result_.x();
+    out.u.noalias() = task_map() * result_.x();
+    out.qdot.noalias() = joint_map() * result_.x();
     out.u *= velocity_scale_;
     out.qdot *= velocity_scale_;
   } else {

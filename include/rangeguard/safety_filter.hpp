@@ -79,9 +79,40 @@ struct FilterSettings {
   void validate() const;
 };
 
+/// Singularity robustness and per-step warnings of SafetyFilter (docs/singularity.md).
+struct SingularitySettings {
+  /// Damping λ ≥ 0, in J's units (e.g. m/rad): the QP minimizes ½‖u_exec − u_nom‖²_W + ½λ²‖q̇‖²
+  /// over executed velocities u_exec = J q̇ ∈ range(J), certified as they are executed; without active
+  /// rows q̇ = (JᵀJ + λ²I)⁻¹Jᵀ u_nom (damped least squares), and ‖q̇‖₂ ≤ ‖u_nom‖_W / λ whenever u = 0
+  /// is feasible. 0 (default) = off: the paper's QP, bit for bit. > 0 needs mode RangeSpace.
+  double damping = 0.0;
+  /// FilterWarning::NearSingular when σ_r, the smallest singular value counted in the rank
+  /// (1/‖J†‖), is below this level (J's units). 0 = never. Allowed: finite, ≥ 0.
+  double warning_sigma = 1e-3;
+  /// FilterWarning::JointRateExtreme when some |q̇_i| > warning_joint_rate_i (rad/s or m/s). Empty
+  /// (default) = joint_velocity_limit (then, with limits, it cannot fire: the limits are verified; it
+  /// never fires without limits). n entries, each > 0, +inf = no warning for that joint.
+  /// SafeVelocityController fills it with the URDF limits when empty.
+  Eigen::VectorXd warning_joint_rate;
+};
+
 struct SafetyFilterSettings : FilterSettings {
   FeasibilityMode mode = FeasibilityMode::RangeSpace;
+  SingularitySettings singularity;
+  /// FilterSettings::validate() and the singularity settings; throws std::invalid_argument.
+  void validate() const;
 };
+
+/// Bits of FilterOutput::warnings: the step's status is unchanged (e.g. Solved), the command is
+/// certified, but the user should act (slow down, leave the configuration, enable damping).
+enum class FilterWarning : unsigned {
+  NearSingular = 1u,      ///< σ_r < SingularitySettings::warning_sigma
+  JointRateExtreme = 2u,  ///< some |q̇_i| > SingularitySettings::warning_joint_rate_i
+};
+const char* to_string(FilterWarning warning) noexcept;
+inline bool has_warning(unsigned warnings, FilterWarning w) noexcept {
+  return (warnings & static_cast<unsigned>(w)) != 0u;
+}
 
 /// Per-step output; the caller owns it. Sized by make_output(); filter() never resizes.
 struct FilterOutput {
@@ -104,6 +135,11 @@ struct FilterOutput {
   int num_active = 0;       ///< active inequality rows of the QP
   double qp_cost = 0.0;     ///< ½ ‖u* − u_nom‖²_W
   double sigma_min = 0.0;   ///< smallest singular value of J (0 where not computed)
+  /// Singularity diagnostics (SafetyFilter; 0 in JointSpaceFilter and where J was not decomposed):
+  double sigma_max = 0.0;        ///< largest singular value of J
+  double sigma_range_min = 0.0;  ///< σ_r, smallest singular value counted in the rank: ‖J†‖ = 1/σ_r
+  double max_abs_qdot = 0.0;     ///< max_i |q̇_i| of the command (0 on failure: the fallback is 0)
+  unsigned warnings = 0u;        ///< FilterWarning bits (see SingularitySettings), beside the status
   double decomposition_time_us = 0.0;  ///< SVD (task space) or Hessian assembly (joint space)
   double solve_time_us = 0.0;          ///< QP solve of this call (0 if the QP was not solved)
   double total_time_us = 0.0;          ///< whole filter() call
@@ -215,6 +251,10 @@ class SafetyFilter {
   InputError evaluate_configuration(const ConfigurationViews& c) noexcept;
   QpProblem build(const Eigen::Ref<const Eigen::MatrixXd>& J, const Eigen::Ref<const Eigen::VectorXd>& x,
                   const Eigen::Ref<const Eigen::VectorXd>& u_nom, const ConfigurationViews& c);
+  // Maps from the RangeSpace QP variable to the task velocity and to q̇: U_r and V_r Σ_r⁻¹, or with
+  // damping their scaled copies TU_ / TJ_ (docs/singularity.md).
+  Eigen::Block<const Eigen::MatrixXd, Eigen::Dynamic, Eigen::Dynamic, true> task_map() const;
+  Eigen::Block<const Eigen::MatrixXd, Eigen::Dynamic, Eigen::Dynamic, true> joint_map() const;
   // u, q̇ = J† u and u_exec = J q̇ from the last QP solution (times velocity_scale_).
   void compute_velocities(const Eigen::Ref<const Eigen::MatrixXd>& J, FilterOutput& out) const noexcept;
   // Divides g and the bounds of the assembled QP by a power of two near the step's velocity scale,
@@ -238,6 +278,9 @@ class SafetyFilter {
   Eigen::VectorXd hc_;     // configuration values c(q)
   Eigen::MatrixXd H_, C_, Aeq_, WU_;
   Eigen::VectorXd g_, l_, uvec_, beq_, wun_;
+  Eigen::MatrixXd TU_, TJ_;  // damped task and joint maps (m x m, n x m; first r columns used)
+  Eigen::VectorXd effort_;   // λ²/(σ_i² + λ²), the damping's diagonal Hessian term in the QP variable
+  bool damped_ = false;      // this step's maps are the damped ones
   int nvar_ = 0, neq_ = 0, nin_ = 0;
   bool decomposed_ = false;
   double velocity_scale_ = 1.0;  // the QP of filter() is solved in u / velocity_scale_

@@ -1,0 +1,34 @@
+#pragma once
+// Internal helpers of SafetyFilter's singularity robustness and warnings (not installed); the math
+// is derived in docs/singularity.md.
+#include <Eigen/Core>
+
+#include "rangeguard/range_basis.hpp"
+#include "rangeguard/safety_filter.hpp"
+
+namespace rangeguard::detail {
+
+/// Checks SafetyFilterSettings::singularity against the rest of the settings; throws
+/// std::invalid_argument naming the field and what is allowed.
+void validate_singularity(const SafetyFilterSettings& s);
+
+/// σ_r, the smallest singular value counted in the rank (0 for rank 0).
+double sigma_range_min(const RangeBasis& basis) noexcept;
+
+/// Damped execution in the RangeSpace variable y (docs/singularity.md): for the r range directions,
+/// with a_i = σ_i / √(σ_i² + λ²),
+///   task_map(:, i)  = a_i u_i                     (u_exec = U_r diag(a) y = J q̇)
+///   joint_map(:, i) = a_i v_i / σ_i = v_i / √(σ_i² + λ²)   (q̇)
+///   effort(i)       = λ² / (σ_i² + λ²)            (½λ²‖q̇‖² = ½ Σ effort_i y_i²)
+/// so that ½‖u_exec − u_nom‖²_W + ½λ²‖q̇‖² = ½ yᵀ(diag(a) U_rᵀ W U_r diag(a) + diag(effort)) y − ...
+/// (identity Hessian for W = I). Writes the first r columns / entries; never allocates.
+void damped_range_maps(const RangeBasis& basis, double lambda, Eigen::Ref<Eigen::MatrixXd> task_map,
+                       Eigen::Ref<Eigen::MatrixXd> joint_map, Eigen::Ref<Eigen::VectorXd> effort) noexcept;
+
+/// FilterWarning bits of a step: NearSingular from σ_r (when J was decomposed), JointRateExtreme from
+/// the command q̇ (when there is one) against warning_joint_rate, or the joint-velocity limits where
+/// it is empty.
+unsigned singularity_warnings(const SafetyFilterSettings& s, bool decomposed, double sigma_r,
+                              const Eigen::Ref<const Eigen::VectorXd>* qdot) noexcept;
+
+}  // namespace rangeguard::detail

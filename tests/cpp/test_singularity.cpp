@@ -1,0 +1,311 @@
+// Singularity robustness of SafetyFilter (docs/singularity.md): damped execution against an
+// independent reference, the diagnostics and warnings, validation, and no allocation per call.
+//
+// Reference: Eigen's JacobiSVD of J (not the library's one-sided Jacobi) gives V_r, the rank by the
+// same threshold rule, and the QP of damped execution written in the joint velocity itself,
+//     q̇ = V_r c:  minimize ½‖J V_r c − u_nom‖²_W + ½λ²‖c‖²
+//                 subject to −∂h/∂x J V_r c ≤ κh,  −q̇_lim ≤ V_r c ≤ q̇_lim,
+// solved by brute-force KKT enumeration (test_reference.hpp). Nothing of the filter's variable
+// (y, the maps U_r diag(a), V_r diag(a) Σ⁻¹) appears in it.
+#include <gtest/gtest.h>
+
+#include <Eigen/Dense>
+#include <Eigen/SVD>
+#include <cmath>
+#include <limits>
+#include <random>
+#include <vector>
+
+#include "rangeguard/barriers.hpp"
+#include "rangeguard/safety_filter.hpp"
+#include "test_reference.hpp"
+#include "test_scenario.hpp"
+#include "test_support.hpp"
+
+using Eigen::MatrixXd;
+using Eigen::VectorXd;
+using namespace rangeguard;
+using rangeguard_test::random_matrix;
+using rangeguard_test::random_vector;
+using rangeguard_test::reference_qp;
+using rangeguard_test::Scenario;
+
+namespace {
+
+constexpr double kInf = std::numeric_limits<double>::infinity();
+
+MatrixXd random_orthogonal(std::mt19937_64& rng, int k) {
+  Eigen::HouseholderQR<MatrixXd> qr(random_matrix(rng, k, k));
+  return qr.householderQ() * MatrixXd::Identity(k, k);
+}
+
+// J = U diag(σ) Vᵀ with chosen singular values: O(1), near-singular (1e-5 .. 1e-2) or exactly 0.
+MatrixXd near_singular_jacobian(std::mt19937_64& rng, int m, int n, VectorXd& sigma) {
+  const int p = std::min(m, n);
+  std::uniform_real_distribution<double> unit(0.0, 1.0);
+  sigma.resize(p);
+  for (int i = 0; i < p; ++i) {
+    const double kind = unit(rng);
+    sigma(i) = kind < 0.5 ? 0.3 + unit(rng) : (kind < 0.85 ? std::pow(10.0, -5.0 + 3.0 * unit(rng)) : 0.0);
+  }
+  sigma(0) = 0.5 + unit(rng);  // at least one O(1) direction
+  MatrixXd S = MatrixXd::Zero(m, n);
+  for (int i = 0; i < p; ++i) S(i, i) = sigma(i);
+  return random_orthogonal(rng, m) * S * random_orthogonal(rng, n).transpose();
+}
+
+Scenario damped_scenario(std::mt19937_64& rng, bool weighted, bool limits) {
+  std::uniform_int_distribution<int> dim(1, 5);
+  Scenario s;
+  s.m = dim(rng);
+  s.n = dim(rng);
+  VectorXd sigma;
+  s.J = near_singular_jacobian(rng, s.m, s.n, sigma);
+  s.x = random_vector(rng, s.m);
+  s.u_nom = random_vector(rng, s.m, 2.0);
+  if (weighted) {
+    const MatrixXd A = random_matrix(rng, s.m, s.m);
+    s.W = A * A.transpose() + 0.5 * MatrixXd::Identity(s.m, s.m);
+  }
+  if (limits) {
+    s.qlim.resize(s.n);
+    std::uniform_real_distribution<double> unit(0.0, 1.0);
+    for (int i = 0; i < s.n; ++i) s.qlim(i) = 0.2 + 1.3 * unit(rng);
+  }
+  s.G.resize(0, s.m);
+  const int nb = std::uniform_int_distribution<int>(0, 3)(rng);
+  for (int i = 0; i < nb; ++i) rangeguard_test::add_random_barrier(s, rng);
+  return s;
+}
+
+SafetyFilterSettings damped_settings(const Scenario& s, double lambda) {
+  SafetyFilterSettings st;
+  st.task_dim = s.m;
+  st.joint_dim = s.n;
+  st.weight = s.W;
+  st.joint_velocity_limit = s.qlim;
+  st.singularity.damping = lambda;
+  return st;
+}
+
+// V_r of J from Eigen's JacobiSVD, rank by the filter's documented rule (RankSettings defaults).
+MatrixXd reference_row_basis(const MatrixXd& J) {
+  Eigen::JacobiSVD<MatrixXd> svd(J, Eigen::ComputeFullV);
+  const VectorXd& sv = svd.singularValues();
+  const double threshold = std::max(1e-12, 1e-8 * (sv.size() ? sv(0) : 0.0));
+  int r = 0;
+  while (r < sv.size() && sv(r) > threshold) ++r;
+  return svd.matrixV().leftCols(r);
+}
+
+// The reference joint velocity of damped execution (see the file comment).
+std::optional<VectorXd> reference_damped_qdot(const Scenario& s, double lambda) {
+  const MatrixXd Vr = reference_row_basis(s.J);
+  const int r = static_cast<int>(Vr.cols());
+  const MatrixXd W = s.weight();
+  const MatrixXd JV = s.J * Vr;
+  const int nb = static_cast<int>(s.h.size()), nl = static_cast<int>(s.qlim.size());
+  QpProblem p;
+  p.H = JV.transpose() * W * JV + lambda * lambda * MatrixXd::Identity(r, r);
+  p.g = -JV.transpose() * W * s.u_nom;
+  p.A_eq.resize(0, r);
+  p.b_eq.resize(0);
+  p.C.resize(nb + nl, r);
+  p.l.resize(nb + nl);
+  p.u.resize(nb + nl);
+  if (nb > 0) {
+    p.C.topRows(nb) = -s.G * JV;
+    p.l.head(nb).setConstant(-kInf);
+    p.u.head(nb) = s.kappa.cwiseProduct(s.h);
+  }
+  if (nl > 0) {
+    p.C.bottomRows(nl) = Vr;
+    p.l.tail(nl) = -s.qlim;
+    p.u.tail(nl) = s.qlim;
+  }
+  const auto c = reference_qp(p, 1e-10);
+  if (!c) return std::nullopt;
+  return VectorXd(Vr * *c);
+}
+
+TEST(Singularity, DampedExecutionMatchesBruteForceReference) {
+  std::mt19937_64 rng(rangeguard_test::seed() + 1200);
+  std::uniform_real_distribution<double> unit(0.0, 1.0);
+  const int cases = rangeguard_test::count(300);
+  int compared = 0, with_active_rows = 0;
+  for (int c = 0; c < cases; ++c) {
+    const Scenario s = damped_scenario(rng, c % 3 == 1, c % 2 == 0);
+    const double lambda = std::pow(10.0, -3.0 + 2.5 * unit(rng));  // 1e-3 .. 0.3
+    SafetyFilter f(damped_settings(s, lambda), s.barriers);
+    FilterOutput out = f.make_output();
+    const Status status = f.filter(s.J, s.x, s.u_nom, out);
+    const auto ref = reference_damped_qdot(s, lambda);
+    ASSERT_TRUE(ref.has_value()) << "case " << c;  // q̇ = 0 is feasible (h ≥ 0): never infeasible
+    ASSERT_EQ(status, Status::Solved) << "case " << c;
+    const double scale = 1.0 + ref->norm();
+    EXPECT_LE((out.qdot - *ref).norm(), 1e-6 * scale) << "case " << c << " lambda " << lambda;
+    // What the robot executes is J q̇; the certificate holds for it (not for the request).
+    const VectorXd u_exec = s.J * out.qdot;
+    EXPECT_LE((out.u_exec - u_exec).norm(), 1e-12 * (1.0 + u_exec.norm())) << "case " << c;
+    for (int i = 0; i < s.h.size(); ++i)
+      EXPECT_LE(-s.G.row(i).dot(u_exec), s.kappa(i) * s.h(i) + 1e-8 * (1.0 + u_exec.norm())) << "case " << c;
+    for (int i = 0; i < s.qlim.size(); ++i) EXPECT_LE(std::abs(out.qdot(i)), s.qlim(i) * (1.0 + 1e-9)) << "case " << c;
+    // With u = 0 feasible, the optimum's cost is at most ½‖u_nom‖²_W, so ½λ²‖q̇‖² ≤ ½‖u_nom‖²_W.
+    const double unom_w = std::sqrt(s.u_nom.dot(s.weight() * s.u_nom));
+    EXPECT_LE(out.qdot.norm(), unom_w / lambda * (1.0 + 1e-9)) << "case " << c;
+    ++compared;
+    if (out.num_active > 0) ++with_active_rows;
+  }
+  EXPECT_EQ(compared, cases);
+  EXPECT_GT(with_active_rows, cases / 10);  // the comparison covers constrained optima, not only DLS
+}
+
+TEST(Singularity, DampedWithoutActiveRowsIsDampedLeastSquares) {
+  std::mt19937_64 rng(rangeguard_test::seed() + 1201);
+  std::uniform_real_distribution<double> unit(0.0, 1.0);
+  for (int c = 0; c < rangeguard_test::count(100); ++c) {
+    const int m = 1 + c % 6, n = 1 + (c / 6) % 7;
+    VectorXd sigma;
+    const MatrixXd J = near_singular_jacobian(rng, m, n, sigma);
+    const double lambda = std::pow(10.0, -3.0 + 2.5 * unit(rng));
+    SafetyFilterSettings st;
+    st.task_dim = m;
+    st.joint_dim = n;
+    st.singularity.damping = lambda;
+    SafetyFilter f(st);
+    FilterOutput out = f.make_output();
+    const VectorXd u_nom = random_vector(rng, m);
+    ASSERT_EQ(f.filter(J, VectorXd::Zero(m), u_nom, out), Status::Solved);
+    // (JᵀJ + λ²I)⁻¹ Jᵀ u_nom, the closed form of damped least squares (exact zero σ add nothing).
+    const VectorXd dls = (J.transpose() * J + lambda * lambda * MatrixXd::Identity(n, n)).ldlt().solve(J.transpose() * u_nom);
+    EXPECT_LE((out.qdot - dls).norm(), 1e-8 * (1.0 + dls.norm())) << "case " << c;
+    EXPECT_LE(out.qdot.norm(), u_nom.norm() / (2.0 * lambda) * (1.0 + 1e-9));  // max σ/(σ²+λ²) = 1/(2λ)
+  }
+}
+
+TEST(Singularity, DiagnosticsMatchReferenceSvd) {
+  std::mt19937_64 rng(rangeguard_test::seed() + 1202);
+  for (int c = 0; c < rangeguard_test::count(60); ++c) {
+    const Scenario s = damped_scenario(rng, false, c % 2 == 0);
+    SafetyFilterSettings st = damped_settings(s, c % 3 == 0 ? 0.0 : 0.05);
+    st.singularity.warning_sigma = 0.0;  // warnings tested below
+    SafetyFilter f(st, s.barriers);
+    FilterOutput out = f.make_output();
+    ASSERT_EQ(f.filter(s.J, s.x, s.u_nom, out), Status::Solved);
+    Eigen::JacobiSVD<MatrixXd> svd(s.J);
+    const VectorXd& sv = svd.singularValues();
+    const int r = static_cast<int>(reference_row_basis(s.J).cols());
+    EXPECT_EQ(out.rank, r);
+    EXPECT_NEAR(out.sigma_max, sv(0), 1e-12 * sv(0));
+    EXPECT_NEAR(out.sigma_range_min, sv(r - 1), 1e-9 * sv(0));
+    EXPECT_EQ(out.max_abs_qdot, out.qdot.cwiseAbs().maxCoeff());
+    EXPECT_EQ(out.warnings, 0u);
+  }
+}
+
+TEST(Singularity, WarningsFireAtTheirLevels) {
+  // J = diag(1, σ2) on two joints: σ_r = σ2, q̇ = J† u_nom = (u1, u2/σ2) undamped.
+  SafetyFilterSettings st;
+  st.task_dim = 2;
+  st.joint_dim = 2;
+  st.singularity.warning_sigma = 1e-3;
+  st.singularity.warning_joint_rate = VectorXd::Constant(2, 10.0);
+  SafetyFilter f(st);
+  FilterOutput out = f.make_output();
+  const VectorXd x = VectorXd::Zero(2);
+  struct Case {
+    double sigma2, u2;
+    bool near_singular, extreme;
+  };
+  for (const Case& c : {Case{0.5, 1.0, false, false}, Case{2e-3, 1e-2, false, false}, Case{5e-4, 1e-3, true, false},
+                        Case{0.5, 6.0, false, true}, Case{5e-4, 1.0, true, true}, Case{0.1, 0.999, false, false}}) {
+    MatrixXd J = MatrixXd::Identity(2, 2);
+    J(1, 1) = c.sigma2;
+    const VectorXd u_nom = (VectorXd(2) << 0.5, c.u2).finished();
+    ASSERT_EQ(f.filter(J, x, u_nom, out), Status::Solved);
+    EXPECT_NEAR(out.sigma_range_min, c.sigma2, 1e-15);
+    EXPECT_NEAR(out.max_abs_qdot, std::max(0.5, c.u2 / c.sigma2), 1e-9 * (c.u2 / c.sigma2));
+    EXPECT_EQ(has_warning(out.warnings, FilterWarning::NearSingular), c.near_singular) << c.sigma2;
+    EXPECT_EQ(has_warning(out.warnings, FilterWarning::JointRateExtreme), c.extreme) << c.sigma2 << " " << c.u2;
+  }
+  // Without warning_joint_rate the limits are the level: an active limit row is not a warning.
+  SafetyFilterSettings lim = st;
+  lim.singularity.warning_joint_rate.resize(0);
+  lim.joint_velocity_limit = VectorXd::Constant(2, 1.0);
+  SafetyFilter g(lim);
+  FilterOutput go = g.make_output();
+  MatrixXd J = MatrixXd::Identity(2, 2);
+  J(1, 1) = 0.01;
+  ASSERT_EQ(g.filter(J, x, (VectorXd(2) << 0.5, 1.0).finished(), go), Status::Solved);
+  EXPECT_NEAR(go.max_abs_qdot, 1.0, 1e-9);  // the limit row is active
+  EXPECT_EQ(go.joint_limit_active(1), 1);
+  EXPECT_FALSE(has_warning(go.warnings, FilterWarning::JointRateExtreme));
+  // A failed step: q̇ = 0, so no JointRateExtreme, but σ_r is still reported.
+  J(1, 1) = 1e-4;
+  ASSERT_EQ(g.filter(J, x, (VectorXd(2) << std::nan(""), 1.0).finished(), go), Status::InvalidInput);
+  EXPECT_EQ(go.max_abs_qdot, 0.0);
+  EXPECT_EQ(go.warnings, 0u);  // inputs rejected before J was decomposed
+}
+
+TEST(Singularity, SettingsAreValidated) {
+  SafetyFilterSettings st;
+  st.task_dim = 3;
+  st.joint_dim = 2;
+  st.singularity.damping = -1.0;
+  EXPECT_INVALID(SafetyFilter{st}, "singularity.damping");
+  st.singularity.damping = std::nan("");
+  EXPECT_INVALID(SafetyFilter{st}, "singularity.damping");
+  st.singularity.damping = kInf;
+  EXPECT_INVALID(SafetyFilter{st}, "singularity.damping");
+  st.singularity.damping = 0.1;
+  st.mode = FeasibilityMode::Equality;
+  EXPECT_INVALID(SafetyFilter{st}, "needs mode = range_space");
+  st.mode = FeasibilityMode::RangeSpace;
+  EXPECT_NO_THROW(SafetyFilter{st});
+  st.singularity.warning_sigma = -1e-3;
+  EXPECT_INVALID(SafetyFilter{st}, "singularity.warning_sigma");
+  st.singularity.warning_sigma = 1e-3;
+  st.singularity.warning_joint_rate = VectorXd::Constant(3, 1.0);
+  EXPECT_INVALID(SafetyFilter{st}, "warning_joint_rate has 3 entries");
+  st.singularity.warning_joint_rate = (VectorXd(2) << 1.0, 0.0).finished();
+  EXPECT_INVALID(SafetyFilter{st}, "warning_joint_rate[1]");
+  st.singularity.warning_joint_rate = (VectorXd(2) << 1.0, kInf).finished();
+  EXPECT_NO_THROW(SafetyFilter{st});
+}
+
+TEST(Singularity, DampedFilterDoesNotAllocate) {
+  std::mt19937_64 rng(rangeguard_test::seed() + 1203);
+  const int m = 6, n = 7;
+  std::vector<MatrixXd> Js;
+  VectorXd sigma;
+  for (int i = 0; i < 4; ++i) Js.push_back(near_singular_jacobian(rng, m, n, sigma));
+  Js.push_back(MatrixXd::Zero(m, n));
+  const VectorXd x = 0.1 * random_vector(rng, m);
+  const VectorXd u_nom = random_vector(rng, m);
+  std::vector<BarrierPtr> barriers{
+      std::make_shared<HalfSpace>(Eigen::Vector3d(1.0, 0.0, 0.0), x(0) - 0.01, 5.0, 0),
+      std::make_shared<SphereObstacle>(Eigen::Vector3d(x.head(3) + Eigen::Vector3d(0.0, 0.2, 0.0)), 0.15, 2.0)};
+  const MatrixXd A = random_matrix(rng, m, m);
+  for (bool weighted : {false, true}) {
+    SafetyFilterSettings st;
+    st.task_dim = m;
+    st.joint_dim = n;
+    st.singularity.damping = 0.05;
+    st.joint_velocity_limit = VectorXd::Constant(n, 2.0);
+    if (weighted) st.weight = A * A.transpose() + MatrixXd::Identity(m, m);
+    SafetyFilter f(st, barriers);
+    FilterOutput out = f.make_output();
+    int solved = 0;
+    long allocations = 0;
+    {
+      rangeguard_test::AllocationCounter counter;
+      for (int rep = 0; rep < 2; ++rep)
+        for (const MatrixXd& J : Js) solved += f.filter(J, x, u_nom, out) == Status::Solved;
+      allocations = counter.count();
+    }
+    EXPECT_EQ(allocations, 0) << (weighted ? "weighted" : "identity");
+    EXPECT_EQ(solved, 2 * static_cast<int>(Js.size()));
+  }
+}
+
+}  // namespace
