@@ -568,22 +568,65 @@ NB_MODULE(_core, m) {
   nb::class_<rg::FilterSettings> common(m, "FilterSettings");
   bind_common_settings(common);
 
+  nb::class_<rg::SingularitySettings>(m, "SingularitySettings",
+                                      "Singularity robustness and per-step warnings (docs/singularity.md)")
+      .def(
+          "__init__",
+          [](rg::SingularitySettings* g, double damping, double warning_sigma, const OptVec& warning_joint_rate) {
+            new (g) rg::SingularitySettings();
+            g->damping = damping;
+            g->warning_sigma = warning_sigma;
+            g->warning_joint_rate = warning_joint_rate.value_or(VectorXd());
+          },
+          "damping"_a = 0.0, "warning_sigma"_a = rg::SingularitySettings{}.warning_sigma,
+          "warning_joint_rate"_a = nb::none())
+      .def_rw("damping", &rg::SingularitySettings::damping,
+              "lambda >= 0 (J's units): damped execution, min 1/2|u_exec - u_nom|_W^2 + 1/2 lambda^2 |qdot|^2 with "
+              "u_exec certified; 0 = off (the paper's QP); > 0 needs mode range_space")
+      .def_rw("warning_sigma", &rg::SingularitySettings::warning_sigma,
+              "FilterWarning.NearSingular when sigma_range_min < this (0 = never)")
+      .def_rw("warning_joint_rate", &rg::SingularitySettings::warning_joint_rate,
+              "FilterWarning.JointRateExtreme when some |qdot_i| exceeds this (n, > 0, inf = none); empty = the "
+              "joint velocity limits")
+      .def("__repr__", [](const rg::SingularitySettings& g) {
+        std::ostringstream o;
+        o << "SingularitySettings(damping=" << g.damping << ", warning_sigma=" << g.warning_sigma
+          << ", warning_joint_rate=" << (g.warning_joint_rate.size() ? "set" : "limits") << ")";
+        return o.str();
+      });
+
+  nb::enum_<rg::FilterWarning>(m, "FilterWarning",
+                               "Bits of FilterOutput.warnings (beside the status; the step is still certified)",
+                               nb::is_arithmetic())
+      .value("NearSingular", rg::FilterWarning::NearSingular, "sigma_range_min < singularity.warning_sigma")
+      .value("JointRateExtreme", rg::FilterWarning::JointRateExtreme,
+             "some |qdot_i| > singularity.warning_joint_rate_i");
+
   nb::class_<rg::SafetyFilterSettings, rg::FilterSettings> sfs(m, "SafetyFilterSettings");
   sfs.def(
          "__init__",
          [](rg::SafetyFilterSettings* s, int task_dim, int joint_dim, rg::FeasibilityMode mode, const OptMat& weight,
             const OptVec& qlim, double dt, bool allow, const std::optional<rg::RankSettings>& rank,
-            const std::optional<rg::QpSettings>& qp, double verification_tolerance) {
+            const std::optional<rg::QpSettings>& qp, double verification_tolerance,
+            const std::optional<rg::SingularitySettings>& singularity) {
            new (s) rg::SafetyFilterSettings();
            set_common(*s, task_dim, joint_dim, weight, qlim, dt, allow, rank, qp, verification_tolerance);
            s->mode = mode;
+           if (singularity) s->singularity = *singularity;
          },
          "task_dim"_a, "joint_dim"_a, "mode"_a = rg::FeasibilityMode::RangeSpace, "weight"_a = nb::none(),
          "joint_velocity_limit"_a = nb::none(), "dt"_a = 0.0, "allow_kappa_above_sample_bound"_a = false,
-         "rank"_a = nb::none(), "qp"_a = nb::none(), "verification_tolerance"_a = 1e-9)
+         "rank"_a = nb::none(), "qp"_a = nb::none(), "verification_tolerance"_a = 1e-9,
+         "singularity"_a = nb::none())
       .def_rw("mode", &rg::SafetyFilterSettings::mode)
+      .def_rw("singularity", &rg::SafetyFilterSettings::singularity,
+              "SingularitySettings: damping (default 0 = off) and the warning levels")
+      .def("validate", &rg::SafetyFilterSettings::validate)
       .def("__repr__", [](const rg::SafetyFilterSettings& s) {
-        return "SafetyFilterSettings(" + describe_common(s) + ", mode=" + rg::to_string(s.mode) + ")";
+        std::ostringstream o;
+        o << "SafetyFilterSettings(" << describe_common(s) << ", mode=" << rg::to_string(s.mode)
+          << ", singularity.damping=" << s.singularity.damping << ")";
+        return o.str();
       });
 
   nb::class_<rg::JointSpaceFilterSettings, rg::FilterSettings> jfs(m, "JointSpaceFilterSettings");
@@ -637,6 +680,21 @@ NB_MODULE(_core, m) {
       .def_ro("num_active", &rg::FilterOutput::num_active)
       .def_ro("qp_cost", &rg::FilterOutput::qp_cost, "1/2 |u* - u_nom|_W^2")
       .def_ro("sigma_min", &rg::FilterOutput::sigma_min)
+      .def_ro("sigma_max", &rg::FilterOutput::sigma_max, "largest singular value of J (SafetyFilter)")
+      .def_ro("sigma_range_min", &rg::FilterOutput::sigma_range_min,
+              "smallest singular value counted in the rank: |J^+| = 1/sigma_range_min (SafetyFilter)")
+      .def_ro("max_abs_qdot", &rg::FilterOutput::max_abs_qdot, "max_i |qdot_i| of the command (SafetyFilter)")
+      .def_ro("warnings", &rg::FilterOutput::warnings,
+              "FilterWarning bits, e.g. out.warnings & FilterWarning.NearSingular (SafetyFilter)")
+      .def_prop_ro(
+          "warning_names",
+          [](const rg::FilterOutput& o) {
+            std::vector<std::string> names;
+            for (auto w : {rg::FilterWarning::NearSingular, rg::FilterWarning::JointRateExtreme})
+              if (rg::has_warning(o.warnings, w)) names.emplace_back(rg::to_string(w));
+            return names;
+          },
+          "the set FilterWarning bits by name ('near_singular', 'joint_rate_extreme')")
       .def_ro("decomposition_time_us", &rg::FilterOutput::decomposition_time_us)
       .def_ro("solve_time_us", &rg::FilterOutput::solve_time_us)
       .def_ro("total_time_us", &rg::FilterOutput::total_time_us)

@@ -738,6 +738,7 @@ void bind_robot(nb::module_& m) {
                      return rg::is_success(o.status) ? std::string() : std::string(rg::to_string(o.status));
                    })
       .def_ro("max_abs_qdot", &rb::ControllerOutput::max_abs_qdot)
+      .def_ro("warnings", &rb::ControllerOutput::warnings, "the filter's FilterWarning bits (filter.warnings)")
       .def_ro("kinematics_time_us", &rb::ControllerOutput::kinematics_time_us)
       .def_ro("total_time_us", &rb::ControllerOutput::total_time_us)
       .def("__repr__", [](const rb::ControllerOutput& o) {

@@ -60,7 +60,7 @@ if(RANGEGUARD_BUILD_TESTS)
     message(FATAL_ERROR "The robot tests need pybullet_data (pip install pybullet) in the Python found "
                         "(${Python_EXECUTABLE}); or set -DRANGEGUARD_PYBULLET_DATA=<dir>")
   endif()
-  foreach(name robot_model tasks link_points python_reference controller)
+  foreach(name robot_model tasks link_points python_reference controller singularity_closed_loop)
     add_executable(test_robot_${name} tests/cpp/robot/test_${name}.cpp)
     target_link_libraries(test_robot_${name} PRIVATE rangeguard_robot rangeguard_test_main)
     target_include_directories(test_robot_${name} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/tests/cpp/robot)

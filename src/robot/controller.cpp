@@ -44,6 +44,16 @@ ControllerSettings prepared(ControllerSettings s, const RobotModel& robot, const
   s.filter.task_dim = m;
   s.filter.joint_dim = n;
   const auto& active = robot.joint_selection().active();
+  // FilterWarning::JointRateExtreme against the URDF's limits unless given (issue 12): it fires when
+  // a command exceeds what the robot can execute, whichever limits the filter enforces.
+  if (s.filter.singularity.warning_joint_rate.size() == 0) {
+    Eigen::VectorXd level(n);
+    for (int i = 0; i < n; ++i) {
+      const double lim = robot.velocity_limits()(active[i]);
+      level(i) = lim > 0.0 && std::isfinite(lim) ? lim : kInf;
+    }
+    s.filter.singularity.warning_joint_rate = level;
+  }
   switch (s.velocity_limits) {
     case VelocityLimitSource::Urdf: {
       Eigen::VectorXd lim(n);
@@ -184,6 +194,7 @@ Status SafeVelocityController::run(const Eigen::Ref<const Eigen::VectorXd>& q,
     out.reason = reason;
     if (out.qdot.size() == nq) out.qdot.setZero();
     out.max_abs_qdot = 0.0;
+    out.warnings = 0u;
     out.kinematics_time_us = elapsed_us(t0);
     out.total_time_us = out.kinematics_time_us;
     return Status::InvalidInput;
@@ -228,6 +239,7 @@ Status SafeVelocityController::run(const Eigen::Ref<const Eigen::VectorXd>& q,
   const Status status = filter_.filter(out.J, out.x, out.u_nom, q_active_, positions_, point_jacobians_, out.filter);
   out.status = status;
   out.reason = "";
+  out.warnings = out.filter.warnings;  // NearSingular / JointRateExtreme, also beside a failure
   if (is_success(status)) {
     sel.expand(out.filter.qdot, out.qdot);
     out.max_abs_qdot = out.filter.qdot.size() ? out.filter.qdot.cwiseAbs().maxCoeff() : 0.0;

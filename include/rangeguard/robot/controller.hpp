@@ -76,6 +76,10 @@ struct ControllerOutput {
   /// Why a step failed before the filter ran (static text, e.g. "q must have nq entries"), or "".
   const char* reason = "";
   double max_abs_qdot = 0.0;        ///< max_i |q̇_i|, rad/s
+  /// The filter's FilterWarning bits (filter.warnings; 0 when the step failed before the filter ran).
+  /// SafeVelocityController checks JointRateExtreme against the URDF limits unless
+  /// ControllerSettings::filter.singularity.warning_joint_rate is given.
+  unsigned warnings = 0u;
   double kinematics_time_us = 0.0;  ///< FK, Jacobians, task, link points, nominal law
   double total_time_us = 0.0;       ///< the whole step
 };
