@@ -572,17 +572,22 @@ NB_MODULE(_core, m) {
                                       "Singularity robustness and per-step warnings (docs/singularity.md)")
       .def(
           "__init__",
-          [](rg::SingularitySettings* g, double damping, double warning_sigma, const OptVec& warning_joint_rate) {
+          [](rg::SingularitySettings* g, double damping, double damping_region, double warning_sigma,
+             const OptVec& warning_joint_rate) {
             new (g) rg::SingularitySettings();
             g->damping = damping;
+            g->damping_region = damping_region;
             g->warning_sigma = warning_sigma;
             g->warning_joint_rate = warning_joint_rate.value_or(VectorXd());
           },
-          "damping"_a = 0.0, "warning_sigma"_a = rg::SingularitySettings{}.warning_sigma,
+          "damping"_a = 0.0, "damping_region"_a = 0.0, "warning_sigma"_a = rg::SingularitySettings{}.warning_sigma,
           "warning_joint_rate"_a = nb::none())
       .def_rw("damping", &rg::SingularitySettings::damping,
               "lambda >= 0 (J's units): damped execution, min 1/2|u_exec - u_nom|_W^2 + 1/2 lambda^2 |qdot|^2 with "
               "u_exec certified; 0 = off (the paper's QP); > 0 needs mode range_space")
+      .def_rw("damping_region", &rg::SingularitySettings::damping_region,
+              "epsilon >= 0: 0 = damping in every direction; > 0 = lambda_i^2 = lambda^2 (1 - (sigma_i/epsilon)^2) "
+              "where sigma_i < epsilon, undamped elsewhere")
       .def_rw("warning_sigma", &rg::SingularitySettings::warning_sigma,
               "FilterWarning.NearSingular when sigma_range_min < this (0 = never)")
       .def_rw("warning_joint_rate", &rg::SingularitySettings::warning_joint_rate,
@@ -590,7 +595,8 @@ NB_MODULE(_core, m) {
               "joint velocity limits")
       .def("__repr__", [](const rg::SingularitySettings& g) {
         std::ostringstream o;
-        o << "SingularitySettings(damping=" << g.damping << ", warning_sigma=" << g.warning_sigma
+        o << "SingularitySettings(damping=" << g.damping << ", damping_region=" << g.damping_region
+          << ", warning_sigma=" << g.warning_sigma
           << ", warning_joint_rate=" << (g.warning_joint_rate.size() ? "set" : "limits") << ")";
         return o.str();
       });

@@ -143,9 +143,11 @@ Status SafetyFilter::assemble(const Eigen::Ref<const Eigen::MatrixXd>& J, const 
   nvar_ = range_space ? r : m;
   // Damped execution (singularity.damping = λ > 0, RangeSpace only; docs/singularity.md): the maps
   // U_r and V_r Σ_r⁻¹ below become U_r diag(a) and V_r diag(a) Σ_r⁻¹, a_i = σ_i/√(σ_i² + λ²), and the
-  // Hessian gains diag(λ²/(σ_i² + λ²)), i.e. the QP minimizes ½‖u_exec − u_nom‖²_W + ½λ²‖q̇‖².
+  // Hessian gains diag(λ²/(σ_i² + λ²)), i.e. the QP minimizes ½‖u_exec − u_nom‖²_W + ½λ²‖q̇‖² (per
+  // direction λ_i with a damping region).
   damped_ = range_space && settings_.singularity.damping > 0.0;
-  if (damped_) detail::damped_range_maps(basis_, settings_.singularity.damping, TU_, TJ_, effort_);
+  if (damped_) detail::damped_range_maps(basis_, settings_.singularity.damping, settings_.singularity.damping_region, TU_,
+                                          TJ_, effort_);
 
   // Objective. Variable u: H = W, g = −W u_nom. Variable z (u = U_r z): H = U_rᵀ W U_r, g = −U_rᵀ W u_nom.
   auto H = H_.topLeftCorner(nvar_, nvar_);

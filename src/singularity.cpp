@@ -30,6 +30,10 @@ void validate_singularity(const SafetyFilterSettings& s) {
   if (g.damping > 0.0 && s.mode != FeasibilityMode::RangeSpace)
     throw std::invalid_argument(std::string("singularity.damping > 0 needs mode = range_space (mode is ") +
                                 to_string(s.mode) + "); allowed: damping = 0 with any mode");
+  if (!(g.damping_region >= 0.0) || !std::isfinite(g.damping_region))
+    throw std::invalid_argument("singularity.damping_region = " + std::to_string(g.damping_region) +
+                                " is invalid; allowed: 0 (damping in every direction) or a finite value > 0 "
+                                "(J's units: damping only where sigma_i < damping_region)");
   if (!(g.warning_sigma >= 0.0) || !std::isfinite(g.warning_sigma))
     throw std::invalid_argument("singularity.warning_sigma = " + std::to_string(g.warning_sigma) +
                                 " is invalid; allowed: 0 (never) or a finite value > 0 (J's units)");
@@ -51,16 +55,24 @@ double sigma_range_min(const RangeBasis& basis) noexcept {
   return r > 0 ? basis.singular_values()(r - 1) : 0.0;
 }
 
-void damped_range_maps(const RangeBasis& basis, double lambda, Eigen::Ref<Eigen::MatrixXd> task_map,
+double direction_damping(double sigma, double lambda, double region) noexcept {
+  if (region <= 0.0) return lambda;
+  if (sigma >= region) return 0.0;
+  const double t = sigma / region;
+  return lambda * std::sqrt((1.0 - t) * (1.0 + t));
+}
+
+void damped_range_maps(const RangeBasis& basis, double lambda, double region, Eigen::Ref<Eigen::MatrixXd> task_map,
                        Eigen::Ref<Eigen::MatrixXd> joint_map, Eigen::Ref<Eigen::VectorXd> effort) noexcept {
   const int r = basis.rank();
   const auto& sigma = basis.singular_values();
   const auto Ur = basis.range();
   const auto VS = basis.range_to_joint();  // columns v_i / σ_i
   for (int i = 0; i < r; ++i) {
-    const double norm = std::hypot(sigma(i), lambda);  // √(σ² + λ²) without overflow
+    const double li = direction_damping(sigma(i), lambda, region);
+    const double norm = std::hypot(sigma(i), li);  // √(σ² + λ_i²) without overflow; σ exactly when λ_i = 0
     const double a = sigma(i) / norm;
-    const double e = lambda / norm;
+    const double e = li / norm;
     task_map.col(i) = a * Ur.col(i);
     joint_map.col(i) = a * VS.col(i);
     effort(i) = e * e;

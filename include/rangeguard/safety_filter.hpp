@@ -86,6 +86,10 @@ struct SingularitySettings {
   /// rows q̇ = (JᵀJ + λ²I)⁻¹Jᵀ u_nom (damped least squares), and ‖q̇‖₂ ≤ ‖u_nom‖_W / λ whenever u = 0
   /// is feasible. 0 (default) = off: the paper's QP, bit for bit. > 0 needs mode RangeSpace.
   double damping = 0.0;
+  /// ε ≥ 0 (J's units): where the damping acts. 0 (default) = λ in every direction (constant
+  /// damping); ε > 0 = per-direction λ_i² = λ² (1 − (σ_i/ε)²) for σ_i < ε and 0 elsewhere, so
+  /// directions with σ_i ≥ ε, and steps whose σ_r ≥ ε, are executed exactly as undamped.
+  double damping_region = 0.0;
   /// FilterWarning::NearSingular when σ_r, the smallest singular value counted in the rank
   /// (1/‖J†‖), is below this level (J's units). 0 = never. Allowed: finite, ≥ 0.
   double warning_sigma = 1e-3;

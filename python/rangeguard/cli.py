@@ -152,6 +152,14 @@ def build_parser() -> argparse.ArgumentParser:
     campaign.add_campaign_arguments(p7)
     p7.set_defaults(func=campaign.run_campaign)
 
+    from rangeguard.experiments import singularity
+
+    p8 = sub.add_parser("singularity", help="singularity robustness options (off, damped, rank floor) on the Table II "
+                                            "stress path and random near-singular closed loops",
+                        description=singularity.__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    singularity.add_singularity_arguments(p8)
+    p8.set_defaults(func=singularity.run_singularity)
+
     from rangeguard.replay import view
 
     p6 = sub.add_parser("view", help="3-D replay of saved runs (baseline beside proposed) as one offline HTML file")

@@ -88,25 +88,34 @@ SafetyFilterSettings damped_settings(const Scenario& s, double lambda) {
   return st;
 }
 
-// V_r of J from Eigen's JacobiSVD, rank by the filter's documented rule (RankSettings defaults).
-MatrixXd reference_row_basis(const MatrixXd& J) {
+// V_r of J from Eigen's JacobiSVD, rank by the filter's documented rule (RankSettings defaults);
+// sigma_r: the r singular values.
+MatrixXd reference_row_basis(const MatrixXd& J, VectorXd* sigma_r = nullptr) {
   Eigen::JacobiSVD<MatrixXd> svd(J, Eigen::ComputeFullV);
   const VectorXd& sv = svd.singularValues();
   const double threshold = std::max(1e-12, 1e-8 * (sv.size() ? sv(0) : 0.0));
   int r = 0;
   while (r < sv.size() && sv(r) > threshold) ++r;
+  if (sigma_r) *sigma_r = sv.head(r);
   return svd.matrixV().leftCols(r);
 }
 
-// The reference joint velocity of damped execution (see the file comment).
-std::optional<VectorXd> reference_damped_qdot(const Scenario& s, double lambda) {
-  const MatrixXd Vr = reference_row_basis(s.J);
+// The reference joint velocity of damped execution (see the file comment), with the damping of
+// direction i: λ_i² = λ² in every direction (region 0), else λ² (1 − (σ_i/ε)²) where σ_i < ε.
+std::optional<VectorXd> reference_damped_qdot(const Scenario& s, double lambda, double region = 0.0) {
+  VectorXd sigma;
+  const MatrixXd Vr = reference_row_basis(s.J, &sigma);
   const int r = static_cast<int>(Vr.cols());
+  VectorXd lambda2(r);
+  for (int i = 0; i < r; ++i)
+    lambda2(i) = region == 0.0 ? lambda * lambda
+                               : lambda * lambda * std::max(0.0, 1.0 - (sigma(i) / region) * (sigma(i) / region));
   const MatrixXd W = s.weight();
   const MatrixXd JV = s.J * Vr;
   const int nb = static_cast<int>(s.h.size()), nl = static_cast<int>(s.qlim.size());
   QpProblem p;
-  p.H = JV.transpose() * W * JV + lambda * lambda * MatrixXd::Identity(r, r);
+  p.H = JV.transpose() * W * JV;
+  p.H.diagonal() += lambda2;
   p.g = -JV.transpose() * W * s.u_nom;
   p.A_eq.resize(0, r);
   p.b_eq.resize(0);
@@ -136,10 +145,13 @@ TEST(Singularity, DampedExecutionMatchesBruteForceReference) {
   for (int c = 0; c < cases; ++c) {
     const Scenario s = damped_scenario(rng, c % 3 == 1, c % 2 == 0);
     const double lambda = std::pow(10.0, -3.0 + 2.5 * unit(rng));  // 1e-3 .. 0.3
-    SafetyFilter f(damped_settings(s, lambda), s.barriers);
+    const double region = c % 4 < 2 ? 0.0 : std::pow(10.0, -3.0 + 3.0 * unit(rng));  // 0, or 1e-3 .. 1
+    SafetyFilterSettings st = damped_settings(s, lambda);
+    st.singularity.damping_region = region;
+    SafetyFilter f(st, s.barriers);
     FilterOutput out = f.make_output();
     const Status status = f.filter(s.J, s.x, s.u_nom, out);
-    const auto ref = reference_damped_qdot(s, lambda);
+    const auto ref = reference_damped_qdot(s, lambda, region);
     ASSERT_TRUE(ref.has_value()) << "case " << c;  // q̇ = 0 is feasible (h ≥ 0): never infeasible
     ASSERT_EQ(status, Status::Solved) << "case " << c;
     const double scale = 1.0 + ref->norm();
@@ -152,7 +164,7 @@ TEST(Singularity, DampedExecutionMatchesBruteForceReference) {
     for (int i = 0; i < s.qlim.size(); ++i) EXPECT_LE(std::abs(out.qdot(i)), s.qlim(i) * (1.0 + 1e-9)) << "case " << c;
     // With u = 0 feasible, the optimum's cost is at most ½‖u_nom‖²_W, so ½λ²‖q̇‖² ≤ ½‖u_nom‖²_W.
     const double unom_w = std::sqrt(s.u_nom.dot(s.weight() * s.u_nom));
-    EXPECT_LE(out.qdot.norm(), unom_w / lambda * (1.0 + 1e-9)) << "case " << c;
+    if (region == 0.0) EXPECT_LE(out.qdot.norm(), unom_w / lambda * (1.0 + 1e-9)) << "case " << c;
     ++compared;
     if (out.num_active > 0) ++with_active_rows;
   }
@@ -181,6 +193,32 @@ TEST(Singularity, DampedWithoutActiveRowsIsDampedLeastSquares) {
     EXPECT_LE((out.qdot - dls).norm(), 1e-8 * (1.0 + dls.norm())) << "case " << c;
     EXPECT_LE(out.qdot.norm(), u_nom.norm() / (2.0 * lambda) * (1.0 + 1e-9));  // max σ/(σ²+λ²) = 1/(2λ)
   }
+}
+
+TEST(Singularity, DampingRegionLeavesWellConditionedStepsUndamped) {
+  // σ_r ≥ ε: every λ_i = 0, a_i = 1 and effort_i = 0 exactly, so the step equals the undamped one
+  // bit for bit; below ε it differs.
+  std::mt19937_64 rng(rangeguard_test::seed() + 1204);
+  int differ = 0;
+  for (int c = 0; c < rangeguard_test::count(60); ++c) {
+    const Scenario s = damped_scenario(rng, c % 2 == 1, c % 3 == 0);
+    SafetyFilterSettings st = damped_settings(s, 0.1);
+    Eigen::JacobiSVD<MatrixXd> svd(s.J);
+    const double sigma_r = reference_row_basis(s.J).cols() ? svd.singularValues()(reference_row_basis(s.J).cols() - 1) : 0.0;
+    st.singularity.damping_region = c % 2 == 0 ? 0.5 * sigma_r : 2.0 * sigma_r;
+    SafetyFilter damped(st, s.barriers);
+    SafetyFilter plain(damped_settings(s, 0.0), s.barriers);
+    FilterOutput a = damped.make_output(), b = plain.make_output();
+    ASSERT_EQ(damped.filter(s.J, s.x, s.u_nom, a), Status::Solved);
+    ASSERT_EQ(plain.filter(s.J, s.x, s.u_nom, b), Status::Solved);
+    if (c % 2 == 0) {
+      EXPECT_EQ(a.qdot, b.qdot) << "case " << c;
+      EXPECT_EQ(a.u_exec, b.u_exec) << "case " << c;
+    } else {
+      differ += (a.qdot - b.qdot).norm() > 1e-12;
+    }
+  }
+  EXPECT_GT(differ, 0);
 }
 
 TEST(Singularity, DiagnosticsMatchReferenceSvd) {
@@ -261,6 +299,12 @@ TEST(Singularity, SettingsAreValidated) {
   st.mode = FeasibilityMode::Equality;
   EXPECT_INVALID(SafetyFilter{st}, "needs mode = range_space");
   st.mode = FeasibilityMode::RangeSpace;
+  EXPECT_NO_THROW(SafetyFilter{st});
+  st.singularity.damping_region = -0.1;
+  EXPECT_INVALID(SafetyFilter{st}, "singularity.damping_region");
+  st.singularity.damping_region = kInf;
+  EXPECT_INVALID(SafetyFilter{st}, "singularity.damping_region");
+  st.singularity.damping_region = 0.1;
   EXPECT_NO_THROW(SafetyFilter{st});
   st.singularity.warning_sigma = -1e-3;
   EXPECT_INVALID(SafetyFilter{st}, "singularity.warning_sigma");
