@@ -1,7 +1,8 @@
 // libFuzzer harness: SafetyFilter construction and filter() on arbitrary bytes (sizes, mode,
-// settings, barriers, J, x, u_nom with NaN/Inf/huge/tiny/denormal entries and repeated rows and
+// singularity damping, settings, barriers, J, x, u_nom with NaN/Inf/huge/tiny/denormal entries and repeated rows and
 // columns). Configuration errors must be std::invalid_argument; every filter() output must pass
 // rangeguard_checks::check_filter_output. See fuzz/README.md.
+#include <cmath>
 #include <cstdint>
 #include <cstdio>
 #include <cstdlib>
@@ -21,7 +22,15 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
   s.task_dim = in.integer(1, 12);
   s.joint_dim = in.integer(1, 9);
   const int m = s.task_dim, n = s.joint_dim;
-  s.mode = static_cast<FeasibilityMode>(in.integer(0, 3));
+  // The mode byte's low two bits give the mode (as in.integer(0, 3) would); its upper bits, in
+  // range_space mode, the singularity damping λ = 10^(k − 4) (k = 0..3) and its region (0, or 10 λ)
+  // when (bits & 3) == 3, so the corpus's bytes keep their positions.
+  const unsigned mode_byte = in.byte();
+  s.mode = static_cast<FeasibilityMode>(mode_byte % 4u);
+  if (s.mode == FeasibilityMode::RangeSpace && ((mode_byte >> 2) & 3u) == 3u) {
+    s.singularity.damping = std::pow(10.0, static_cast<double>((mode_byte >> 4) & 3u) - 4.0);
+    s.singularity.damping_region = (mode_byte >> 6) & 1u ? 10.0 * s.singularity.damping : 0.0;
+  }
   rangeguard_fuzz::decode_common_settings(in, s);
   rangeguard_checks::CheckContext ctx;
   ctx.certifies_execution = s.mode != FeasibilityMode::None;

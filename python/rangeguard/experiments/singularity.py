@@ -12,16 +12,17 @@ Two benchmarks:
 
 1. **Table II stress path** (``scenarios/stress.json``, see ``rangeguard table2``): the Panda joint
    path that stretches the elbow to σ_min ≈ 5e-5, open loop, W = I, |q̇_i| ≤ 0.5 rad/s, no barriers.
-   Reported: path tracking RMS/max ‖u_exec − J q̇_path‖ (the path's own task velocity: what the
-   probe-free motion needs), nominal tracking RMS ‖u_exec − u_nom‖, max |q̇|, solved steps, steps
-   with FilterWarning.NearSingular (the default level 1e-3).
+   Reported: tracking RMS ‖u_exec − u_nom‖ over all samples, over the benign ones (σ_min(J) ≥ 0.05)
+   and over the near-singular ones, max |q̇|, solved steps, steps with FilterWarning.NearSingular
+   (the default level 1e-3).
 2. **Random near-singular closed loops**: the pybullet_data Panda and KUKA iiwa, one random joint
    locked (the 6-D pose Jacobian is 6 × 6), started at the most singular of 300 random
    configurations, constant task velocity (0.3 m/s toward a wall 3 cm ahead, 0.2 rad/s-scale random
    rotation), kinematic simulator q ← q + q̇ Δt (Δt = 5 ms), through SafeVelocityController.
    Reported: min h over all runs (h from forward kinematics at the simulated state), the executed
    certificate max_k (−ḣ_exec − κh) with ḣ_exec = ∂h/∂x J q̇ (≤ 0: the executed velocity satisfies
-   the CBF row), max |q̇_i| / URDF limit, RMS ‖u_exec − u_nom‖, and the steps with each warning.
+   the CBF row), max |q̇_i| / URDF limit, RMS ‖u_exec − u_nom‖ (the wall stops the translation in
+   every option alike) and of its rotation rows ‖ω_exec − ω‖, and the steps with each warning.
    The option ``off`` runs twice: with the URDF limits (the default) and ``unlimited`` (the
    issue's configuration).
 
@@ -41,7 +42,9 @@ import numpy as np
 __all__ = ["Option", "parse_options", "stress_comparison", "closed_loop_comparison", "run_singularity",
            "add_singularity_arguments"]
 
-DEFAULT_OPTIONS = "off,damped:0.02,damped:0.05,damped:0.1,damped:0.1:0.05,damped:0.1:0.1,floor:0.01"
+DEFAULT_OPTIONS = "off,damped:0.02,damped:0.05,damped:0.1,damped:0.05:0.05,damped:0.1:0.05,damped:0.1:0.1,floor:0.01"
+#: Samples with σ_min(J) at least this count as benign (far from the singularity) in the stress table.
+BENIGN_SIGMA = 0.05
 
 
 class Option:
@@ -108,19 +111,21 @@ def stress_comparison(options: Sequence[Option], stride: int = 1) -> Dict[str, A
                                     joint_velocity_limit=spec.joint_velocity_limit, dt=spec.dt)
         opt.apply(s)
         f = rg.SafetyFilter(s, [])
-        path_err, nom_err, max_qd, solved, near, sig = [], [], 0.0, 0, 0, math.inf
+        nom_err, sigma, max_qd, solved, near, sig = [], [], 0.0, 0, 0, math.inf
         for i in range(len(samples.t)):
             out = f.filter(samples.J[i], samples.x[i], samples.u_nom[i])
             solved += int(out.status == rg.Status.Solved)
-            u = np.asarray(out.u_exec)
-            path_err.append(float(np.linalg.norm(u - samples.J[i] @ samples.qdot_path[i])))
-            nom_err.append(float(np.linalg.norm(u - samples.u_nom[i])))
+            nom_err.append(float(np.linalg.norm(np.asarray(out.u_exec) - samples.u_nom[i])))
+            sigma.append(float(samples.singular_values[i, -1]))
             max_qd = max(max_qd, out.max_abs_qdot)
             near += int(bool(out.warnings & int(rg.FilterWarning.NearSingular)))
             sig = min(sig, out.sigma_range_min)
-        pe, ne = np.asarray(path_err), np.asarray(nom_err)
-        rows[opt.label] = dict(samples=len(samples.t), solved=solved, path_rms=float(np.sqrt(np.mean(pe**2))),
-                               path_max=float(pe.max()), nominal_rms=float(np.sqrt(np.mean(ne**2))),
+        ne, sv = np.asarray(nom_err), np.asarray(sigma)
+        benign = sv >= BENIGN_SIGMA
+        rows[opt.label] = dict(samples=len(samples.t), solved=solved, nominal_rms=float(np.sqrt(np.mean(ne**2))),
+                               benign_samples=int(benign.sum()),
+                               benign_rms=float(np.sqrt(np.mean(ne[benign] ** 2))) if benign.any() else 0.0,
+                               near_rms=float(np.sqrt(np.mean(ne[~benign] ** 2))) if (~benign).any() else 0.0,
                                max_abs_qdot=max_qd, near_singular_steps=near, min_sigma_range=sig)
     return dict(path=spec.path, limit=float(np.max(spec.joint_velocity_limit)), rows=rows)
 
@@ -199,8 +204,8 @@ def _closed_loop(case: Dict[str, Any], opt: Option, steps: int, dt: float, unlim
     urdf = np.asarray(robot.velocity_limits)[active]
     u_nom = np.concatenate([0.3 * case["direction"], case["omega"]])
     q = np.array(case["q0"], float)
-    res = dict(min_h=math.inf, certificate=-math.inf, max_ratio=0.0, max_qdot=0.0, err2=0.0, steps=0, failed=0,
-               near=0, extreme=0)
+    res = dict(min_h=math.inf, certificate=-math.inf, max_ratio=0.0, max_qdot=0.0, err2=0.0, rot2=0.0, steps=0,
+               failed=0, near=0, extreme=0)
     for _ in range(steps):
         out = ctrl.step_nominal(q, u_nom)
         if not out.ok:
@@ -215,6 +220,7 @@ def _closed_loop(case: Dict[str, Any], opt: Option, steps: int, dt: float, unlim
         res["max_ratio"] = max(res["max_ratio"], float(np.max(np.abs(qd) / urdf)))
         res["max_qdot"] = max(res["max_qdot"], out.max_abs_qdot)
         res["err2"] += float(np.sum((np.asarray(f.u_exec) - u_nom) ** 2))
+        res["rot2"] += float(np.sum((np.asarray(f.u_exec)[3:] - u_nom[3:]) ** 2))
         res["near"] += int(bool(out.warnings & int(rg.FilterWarning.NearSingular)))
         res["extreme"] += int(bool(out.warnings & int(rg.FilterWarning.JointRateExtreme)))
         q = q + dt * np.asarray(out.qdot)
@@ -238,6 +244,7 @@ def closed_loop_comparison(options: Sequence[Option], runs: int = 10, seed: int 
             max_qdot_over_urdf=max(r["max_ratio"] for r in rs),
             max_abs_qdot=max(r["max_qdot"] for r in rs),
             tracking_rms=math.sqrt(sum(r["err2"] for r in rs) / max(total, 1)),
+            rotation_rms=math.sqrt(sum(r["rot2"] for r in rs) / max(total, 1)),
             near_singular_steps=sum(r["near"] for r in rs),
             joint_rate_extreme_steps=sum(r["extreme"] for r in rs))
     return dict(runs_per_arm=runs, seed=seed, steps=steps, dt=dt,
@@ -257,12 +264,13 @@ def format_tables(result: Dict[str, Any]) -> str:
     if s:
         lines += [f"Table II stress path ({s['rows'][next(iter(s['rows']))]['samples']} samples, "
                   f"|qdot_i| <= {s['limit']:g} rad/s, open loop, no barriers)", "",
-                  "| option | solved | path tracking RMS | path tracking max | nominal tracking RMS | max abs qdot "
-                  "(rad/s) | NearSingular steps | min sigma_r |",
+                  f"| option | solved | tracking RMS | tracking RMS, sigma_min >= {BENIGN_SIGMA:g} "
+                  f"({s['rows'][next(iter(s['rows']))]['benign_samples']} samples) | tracking RMS, below | "
+                  "max abs qdot (rad/s) | NearSingular steps | min sigma_r |",
                   "|---|---|---|---|---|---|---|---|"]
         for k, r in s["rows"].items():
-            lines.append(f"| {k} | {r['solved']}/{r['samples']} | {_fmt(r['path_rms'])} | {_fmt(r['path_max'])} | "
-                         f"{_fmt(r['nominal_rms'])} | {_fmt(r['max_abs_qdot'])} | {r['near_singular_steps']} | "
+            lines.append(f"| {k} | {r['solved']}/{r['samples']} | {_fmt(r['nominal_rms'])} | {_fmt(r['benign_rms'])} | "
+                         f"{_fmt(r['near_rms'])} | {_fmt(r['max_abs_qdot'])} | {r['near_singular_steps']} | "
                          f"{_fmt(r['min_sigma_range'])} |")
         lines.append("")
     c = result.get("closed_loop")
@@ -270,13 +278,13 @@ def format_tables(result: Dict[str, Any]) -> str:
         lines += [f"Random near-singular closed loops ({c['runs_per_arm']} per arm, Panda and iiwa, seed {c['seed']}, "
                   f"{c['steps']} steps of {c['dt']:g} s; min sigma_r at the starts {c['min_sigma0']:.2g})", "",
                   "| option | failed runs | min h (m) | runs with h < -1e-4 | executed certificate max | "
-                  "max abs qdot / URDF | max abs qdot (rad/s) | tracking RMS | NearSingular steps | "
-                  "JointRateExtreme steps |",
-                  "|---|---|---|---|---|---|---|---|---|---|"]
+                  "max abs qdot / URDF | max abs qdot (rad/s) | tracking RMS | rotation tracking RMS | "
+                  "NearSingular steps | JointRateExtreme steps |",
+                  "|---|---|---|---|---|---|---|---|---|---|---|"]
         for k, r in c["rows"].items():
             lines.append(f"| {k} | {r['failed_runs']}/{r['runs']} | {_fmt(r['min_h'])} | {r['runs_below_1e4']} | "
                          f"{_fmt(r['max_certificate'])} | {_fmt(r['max_qdot_over_urdf'])} | {_fmt(r['max_abs_qdot'])} | "
-                         f"{_fmt(r['tracking_rms'])} | {r['near_singular_steps']}/{r['steps']} | "
+                         f"{_fmt(r['tracking_rms'])} | {_fmt(r['rotation_rms'])} | {r['near_singular_steps']}/{r['steps']} | "
                          f"{r['joint_rate_extreme_steps']} |")
     return "\n".join(lines)
 

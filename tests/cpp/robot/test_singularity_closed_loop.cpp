@@ -14,6 +14,7 @@
 
 #include <Eigen/SVD>
 #include <algorithm>
+#include <utility>
 #include <cstdio>
 #include <cmath>
 #include <memory>
@@ -64,7 +65,7 @@ struct RunResult {
 // One closed loop; every per-step check is an EXPECT inside.
 RunResult run(const RobotModel& robot, const std::string& frame, const Eigen::VectorXd& q0,
               const Eigen::Vector3d& direction, const Eigen::Vector3d& omega, VelocityLimitSource limits,
-              double damping, const std::string& what) {
+              double damping, double region, const std::string& what) {
   auto task = std::make_shared<PoseTask>(robot, frame);
   RobotData data = robot.make_data();
   Eigen::VectorXd x(6);
@@ -78,6 +79,7 @@ RunResult run(const RobotModel& robot, const std::string& frame, const Eigen::Ve
   ControllerSettings cs;
   cs.filter.dt = kDt;
   cs.filter.singularity.damping = damping;
+  cs.filter.singularity.damping_region = region;
   cs.filter.singularity.warning_sigma = kWarningSigma;
   cs.velocity_limits = limits;
   cs.gains = {{"position", 1.0}, {"orientation", 1.0}};
@@ -153,10 +155,11 @@ TEST(SingularityClosedLoop, RandomNearSingularRunsOnBothArms) {
       direction.normalize();
       const Eigen::Vector3d omega = 0.2 * rangeguard_test::random_vector(rng, 3);
       const std::string what = arm.name + " locked " + locked + " sigma_r(q0) " + std::to_string(best_sigma);
-      for (double damping : {0.0, 0.05}) {
+      // Undamped, constant damping λ = 0.05, and the recommended λ = 0.05 in the region ε = 0.05.
+      for (const auto& [damping, region] : {std::pair{0.0, 0.0}, std::pair{0.05, 0.0}, std::pair{0.05, 0.05}}) {
         const RunResult res =
-            run(robot, arm.frame, best, direction, omega, VelocityLimitSource::Urdf, damping,
-                what + " urdf damping " + std::to_string(damping));
+            run(robot, arm.frame, best, direction, omega, VelocityLimitSource::Urdf, damping, region,
+                what + " urdf damping " + std::to_string(damping) + " region " + std::to_string(region));
         EXPECT_LE(res.max_ratio, 1.0 + 1e-9) << what;  // no |q̇_i| above its URDF limit
         EXPECT_EQ(res.extreme, 0) << what;             // URDF limits enforced: never extreme
         // Undamped, the URDF limits still allow 10 rad/s (iiwa) along near-singular directions, and
@@ -170,12 +173,12 @@ TEST(SingularityClosedLoop, RandomNearSingularRunsOnBothArms) {
       }
       // The configuration: no limits. The warning must report the commands beyond the URDF
       // limits (checked step by step inside run()).
-      const RunResult unl = run(robot, arm.frame, best, direction, omega, VelocityLimitSource::Unlimited, 0.0,
+      const RunResult unl = run(robot, arm.frame, best, direction, omega, VelocityLimitSource::Unlimited, 0.0, 0.0,
                                 what + " unlimited");
       extreme_unlimited += unl.extreme;
     }
   }
-  std::printf("near-singular closed loops, URDF limits: min h undamped %.3g m, damped (0.05) %.3g m; "
+  std::printf("near-singular closed loops, URDF limits: min h undamped %.3g m, damped (λ = 0.05, ε = 0 or 0.05) %.3g m; "
               "%d near-singular / %d benign steps; %d unlimited steps beyond the URDF limits\n",
               worst_h_undamped, worst_h_damped, near_singular_steps, benign_steps, extreme_unlimited);
   EXPECT_GT(near_singular_steps, 0);  // the runs reach σ_r below the level ...
