@@ -162,3 +162,28 @@ def test_controller_forwards_warnings_and_checks_the_urdf_limits():
     assert np.all(np.abs(lim_out.filter.qdot) <= urdf * (1 + 1e-9))
     assert np.any(np.abs(unl_out.filter.qdot) > urdf)  # the case: beyond what the arm can do ...
     assert unl_out.warnings & rg.FilterWarning.JointRateExtreme  # ... and flagged
+
+
+def test_singularity_command_compares_the_options(tmp_path):
+    pytest.importorskip("pybullet_data")
+    from rangeguard.cli import main
+
+    assert main(["singularity", "--runs", "1", "--steps", "60", "--stride", "60", "--options",
+                 "off,damped:0.05:0.05,floor:0.01", "--out", str(tmp_path)]) == 0
+    import json
+
+    res = json.loads((tmp_path / "singularity.json").read_text())
+    rows = res["closed_loop"]["rows"]
+    assert set(rows) == {"off (unlimited)", "off", "damped:0.05:0.05", "floor:0.01"}
+    for label, r in rows.items():
+        assert r["failed_runs"] == 0 and r["steps"] == 2 * 60
+        assert r["max_certificate"] <= 1e-9, label  # the executed velocity satisfies the row in every option
+        if label != "off (unlimited)":
+            assert r["max_qdot_over_urdf"] <= 1 + 1e-9 and r["joint_rate_extreme_steps"] == 0
+    stress = res["stress"]["rows"]
+    assert all(r["solved"] == r["samples"] == 40 for r in stress.values())
+    assert all(r["max_abs_qdot"] <= 0.5 * (1 + 1e-9) for r in stress.values())
+    # the region leaves the benign samples exactly as the paper's QP
+    assert stress["damped:0.05:0.05"]["benign_rms"] == stress["off"]["benign_rms"]
+    with pytest.raises(SystemExit):
+        main(["singularity", "--options", "damped:-1"])
