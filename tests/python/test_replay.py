@@ -267,6 +267,28 @@ def test_reproduce_writes_and_links_replays(tmp_path):
     assert "3-D replays" not in (tmp_path / "b" / "report.md").read_text()
 
 
+def test_reproduce_writes_rerun_recordings(tmp_path):
+    """`reproduce --rrd`: a Rerun recording beside each replay, with every method of the trajectory."""
+    pytest.importorskip("rerun", reason="needs the optional rerun-sdk (pip install 'rangeguard[rerun]')")
+    import rerun.chunk
+
+    from rangeguard.experiments.reproduce import add_reproduce_arguments, run_reproduce
+
+    import argparse
+
+    common = ["--scenarios", "S2", "--trajectories", "T1", "--simulator", "kinematic", "--steps", "30",
+              "--skip-examples", "--skip-table2", "--skip-bench", "--no-figures", "--quiet"]
+    parser = add_reproduce_arguments(argparse.ArgumentParser())
+    assert run_reproduce(parser.parse_args(common + ["--out", str(tmp_path / "a"), "--rrd"])) == 0
+    rrd = tmp_path / "a" / "replays" / "kinematic" / "S2_T1.rrd"
+    entities = {chunk.entity_path for chunk in rerun.chunk.RrdReader(rrd).stream()}
+    for method in ("baseline", "proposed"):
+        assert f"/plots/err_ee/{method}" in entities and f"/world/{method}/panda_link4" in entities
+    with pytest.raises(ValueError, match="--no-replays"):
+        run_reproduce(parser.parse_args(common + ["--out", str(tmp_path / "b"), "--rrd", "--no-replays"]))
+    assert not (tmp_path / "b").exists()
+
+
 def test_replay_of_another_robot(tmp_path):
     """Nothing is Panda-specific: PyBullet's KUKA iiwa (OBJ meshes, URDF material colours)
     with a sphere obstacle, from a scenario file."""

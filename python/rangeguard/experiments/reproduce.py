@@ -14,7 +14,8 @@ Writes to the output folder (default ``results/``):
 * ``table2.md`` / ``table2.csv`` / ``table2.png`` (rangeguard.experiments.stress) and
   ``bench.md`` / ``bench.json`` (rangeguard.experiments.bench);
 * ``replays/<simulator>/<scenario>_<trajectory>.html``: 3-D replays, every method of a trajectory
-  together, for the first simulator (rangeguard.replay; ``--no-replays`` skips them);
+  together, for the first simulator (rangeguard.replay; ``--no-replays`` skips them), and with
+  ``--rrd`` a Rerun recording ``<scenario>_<trajectory>.rrd`` beside each (``rangeguard[rerun]``);
 * ``config.json`` (arguments and the scenario files used) and ``report.md``.
 
 Wire-up for the CLI: ``add_reproduce_arguments(parser)`` and ``run_reproduce(args) -> int``.
@@ -101,6 +102,9 @@ def add_reproduce_arguments(parser: argparse.ArgumentParser) -> argparse.Argumen
     parser.add_argument("--no-replays", action="store_true",
                         help="do not write the 3-D replays (replays/<simulator>/<scenario>_<trajectory>.html, one per "
                              "scenario trajectory of the first simulator; see rangeguard view)")
+    parser.add_argument("--rrd", action="store_true",
+                        help="also write a Rerun recording beside each replay (replays/<simulator>/<scenario>_"
+                             "<trajectory>.rrd; needs pip install 'rangeguard[rerun]')")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     return parser
 
@@ -569,6 +573,13 @@ def run_reproduce(args: argparse.Namespace) -> int:
             raise ValueError(f"--method: unknown method {m!r}; choose from {sorted(METHODS)}")
     if args.steps is not None and args.steps < 1:
         raise ValueError(f"--steps must be >= 1, got {args.steps}")
+    if args.rrd and args.no_replays:
+        raise ValueError("--rrd writes a Rerun recording beside each replay; it cannot be combined with --no-replays")
+    if args.rrd:
+        try:
+            import rerun  # noqa: F401
+        except ImportError:
+            raise ValueError("--rrd needs the optional rerun-sdk: pip install 'rangeguard[rerun]'") from None
     sims = SIMULATOR_CHOICES if args.simulator == "all" else [args.simulator]
     scenarios = [load_scenario(s) for s in args.scenarios]
     jobs = _select_jobs(scenarios, args, sims)
@@ -679,7 +690,7 @@ def _run_into(out: Path, final: Path, args, scenarios, jobs, robots, sims, t_sta
     if not args.no_replays:
         from rangeguard.replay.batch import write_reproduce_replays
 
-        replays = write_reproduce_replays(out, logs, scenarios, sims[0])
+        replays = write_reproduce_replays(out, logs, scenarios, sims[0], rerun=args.rrd)
 
     claims = {sim: check_claims(table, rows, sim) for sim in sims}
     cfg = {"args": {k: v for k, v in vars(args).items() if k != "func"},
