@@ -17,6 +17,11 @@
 /// Executed velocity in every mode: q̇* = J† u*, u_exec = J q̇*. The output reports h and
 /// ḣ = ∂h/∂x u_exec, i.e. what the robot really does, not what the optimizer certified.
 ///
+/// Optional singularity robustness (SingularitySettings::damping, default off; docs/singularity.md):
+/// damped execution adds ½λ²‖q̇‖² to the objective with every row on the executed u_exec = J q̇, so
+/// the certificate stays exact; u* is then the executed task velocity. Per-step diagnostics beside
+/// the status: FilterOutput::sigma_range_min, max_abs_qdot, warnings (FilterWarning).
+///
 /// A positive status is verified after the solve, in the rows' own units (see
 /// FilterSettings::verification_tolerance); an answer that fails the check is NumericalError.
 ///
@@ -137,7 +142,7 @@ struct FilterOutput {
   int rank = 0;             ///< rank of J by the configured threshold (-1 where not computed)
   int iterations = 0;       ///< QP solver iterations of this call (0 if the QP was not solved)
   int num_active = 0;       ///< active inequality rows of the QP
-  double qp_cost = 0.0;     ///< ½ ‖u* − u_nom‖²_W
+  double qp_cost = 0.0;     ///< ½ ‖u* − u_nom‖²_W (with damping: the tracking part, without ½λ²‖q̇‖²)
   double sigma_min = 0.0;   ///< smallest singular value of J (0 where not computed)
   /// Singularity diagnostics (SafetyFilter; 0 in JointSpaceFilter and where J was not decomposed):
   double sigma_max = 0.0;        ///< largest singular value of J
