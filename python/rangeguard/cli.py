@@ -182,8 +182,22 @@ def main(argv: Sequence[str] | None = None) -> int:
             remove_if_empty(created)
 
 
+def _one_line_warnings(name: str):
+    """warnings.showwarning that prints 'rangeguard <command>: warning: <message>', one line each (a
+    configuration warning such as a scenario's "unlimited" joint velocities; Python's filters still
+    decide which are shown: once per message by default)."""
+
+    def show(message, category, filename, lineno, file=None, line=None):
+        print(f"{name}: warning: {_one_line(message)}", file=file or sys.stderr)
+
+    return show
+
+
 def _run(args: argparse.Namespace, created: list) -> int:
     name = f"rangeguard {args.command}"
+    import warnings
+
+    warnings.showwarning = _one_line_warnings(name)
     try:
         if getattr(args, "out", None) is not None:
             from rangeguard.experiments.cliutil import prepare_output_dir

@@ -12,7 +12,9 @@ A scenario is a JSON file (see ``scenarios/*.json`` and docs/panda_experiments.m
                 {"type": "position", "frame": "panda_link4", "name": "link4"}],
       "dt": 0.005, "duration": 10.0,                         # s
       "weight": null,                                        # task weight W (null = I)
-      "joint_velocity_limit": null,                          # rad/s per active joint, or null
+      "joint_velocity_limit": "unlimited",                   # "urdf" (default, also null/absent): the URDF's
+                                                             # limits; "unlimited" (warned); a number or a
+                                                             # list of one per active joint (rad/s)
       "gains":      {"ee": {"position": 2.0, "orientation": 2.0}},   # K, 1/s
       "saturation": {"ee": {"position": 0.2, "orientation": 0.6}},   # max ‖K e‖ per block
       "barriers": [ ... ],                                   # shared by all trajectories
@@ -23,6 +25,11 @@ A scenario is a JSON file (see ``scenarios/*.json`` and docs/panda_experiments.m
          "barriers": [ ... ]}                                # this trajectory's own barriers
       ]
     }
+
+Configuration barriers (on q, run by the C++ controller): ``"link_spheres": [{"name", "frame",
+"offset", "radius"}]`` and ``"configuration_barriers": [...]`` with types ``joint_limits`` (URDF
+limits, ``margin``), ``sphere``, ``halfspace``, ``box`` (a link sphere against the world) and ``pair``
+(self-collision of two link spheres); docs/scenario_format.md.
 
 Barrier entries: ``{"type": "halfspace", "task": "ee", "block": "position",
 "normal": [nx, ny, nz], "d": d, "kappa": κ, "name": "wall"}`` (h = nᵀp − d, n normalized)
@@ -57,17 +64,20 @@ import os
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Dict, List, Optional, Tuple
+from typing import Any, Dict, List, Optional, Tuple, Union
 
 import numpy as np
 
 __all__ = [
     "Scenario",
     "ScenarioError",
+    "VELOCITY_LIMIT_CHOICES",
     "NAME_PATTERN",
     "check_name",
     "TrajectorySpec",
     "BarrierSpec",
+    "LinkSphereSpec",
+    "ConfigurationBarrierSpec",
     "load_scenario",
     "list_scenarios",
     "scenario_search_path",
@@ -221,6 +231,27 @@ def _check_gain_table(table: Any, where: str, blocks: Dict[str, Dict[str, int]],
                     raise ScenarioError(f"{where}: no gain for {task}.{block}")
 
 
+#: The spellings of ``joint_velocity_limit`` that are not numbers.
+VELOCITY_LIMIT_CHOICES = ("urdf", "unlimited")
+
+
+def _velocity_limit(value: Any, where: str, n_active: Optional[int]):
+    """(source, custom limits) of a ``joint_velocity_limit`` entry: absent / null / "urdf" → the URDF's
+    limits; "unlimited" → none (explicit); a number > 0 → that limit on every active joint; a list →
+    one number > 0 per active joint."""
+    if value is None or value == "urdf":
+        return "urdf", None
+    if value == "unlimited":
+        return "unlimited", None
+    if isinstance(value, str):
+        raise ScenarioError(f"{where}: {value!r} is not allowed; use \"urdf\" (the default: the URDF's velocity "
+                            "limits), \"unlimited\" (no joint-rate limits), a number > 0 (rad/s, every active "
+                            "joint) or a list of one number > 0 per active joint")
+    if isinstance(value, (list, tuple)):
+        return "custom", _vector(value, f"{where} (rad/s, one per active joint)", n_active, positive=True)
+    return "custom", _number(value, f"{where} (rad/s)", minimum=0.0, strict=True)
+
+
 # ---------------------------------------------------------------------- data classes
 @dataclass
 class BarrierSpec:
@@ -275,6 +306,101 @@ class BarrierSpec:
 
 
 @dataclass
+class LinkSphereSpec:
+    """A collision sphere on a link (``link_spheres[i]``): its centre at ``offset`` (m, frame axes) in
+    ``frame``, radius ``radius`` (m, >= 0)."""
+
+    name: str
+    frame: str
+    offset: List[float]
+    radius: float
+
+    @classmethod
+    def from_dict(cls, d: Any, where: str) -> "LinkSphereSpec":
+        d = _mapping(d, where)
+        _require(d, ("name", "frame", "radius"), where)
+        _no_extra(d, ("name", "frame", "offset", "radius"), where)
+        return cls(name=check_name(d["name"], f"{where}.name"), frame=_string(d["frame"], f"{where}.frame"),
+                   offset=_vector(d.get("offset", [0.0, 0.0, 0.0]), f"{where}.offset (m)", 3),
+                   radius=_number(d["radius"], f"{where}.radius (m)", minimum=0.0))
+
+
+#: Fields of each configuration-barrier type (besides "type", "kappa" and the optional "name").
+CONFIGURATION_BARRIER_FIELDS: Dict[str, Tuple[Tuple[str, ...], Tuple[str, ...]]] = {
+    # type: (required, optional)
+    "joint_limits": ((), ("margin",)),
+    "sphere": (("sphere", "center", "radius"), ()),
+    "halfspace": (("sphere", "normal", "d"), ()),
+    "box": (("sphere", "center", "half_extents"), ("rotvec",)),
+    "pair": (("spheres",), ()),
+}
+
+
+@dataclass
+class ConfigurationBarrierSpec:
+    """A barrier on the configuration (``configuration_barriers[i]``, docs/scenario_format.md)."""
+
+    type: str
+    kappa: float
+    name: str
+    spheres: List[str] = field(default_factory=list)  # the link spheres it acts on (1, or 2 for a pair)
+    margin: float = 0.0  # joint_limits, rad or m
+    center: Optional[List[float]] = None  # sphere, box (m)
+    radius: float = 0.0  # sphere (m)
+    normal: Optional[List[float]] = None  # halfspace
+    d: float = 0.0  # halfspace (m)
+    half_extents: Optional[List[float]] = None  # box (m)
+    rotvec: Optional[List[float]] = None  # box orientation exp(rotvec) (rad); None = axis-aligned
+
+    @classmethod
+    def from_dict(cls, d: Any, where: str, spheres: Dict[str, "LinkSphereSpec"]) -> "ConfigurationBarrierSpec":
+        d = _mapping(d, where)
+        kind = d.get("type")
+        if kind not in CONFIGURATION_BARRIER_FIELDS:
+            raise ScenarioError(f"{where}.type: must be one of {sorted(CONFIGURATION_BARRIER_FIELDS)}, got {kind!r}")
+        required, optional = CONFIGURATION_BARRIER_FIELDS[kind]
+        _require(d, ("kappa",) + required, f"{where} ({kind})")
+        _no_extra(d, ("type", "kappa", "name") + required + optional, f"{where} ({kind})")
+        kappa = _number(d["kappa"], f"{where}.kappa (1/s)", minimum=0.0, strict=True)
+
+        def sphere(v: Any, w: str) -> str:
+            if not isinstance(v, str) or v not in spheres:
+                raise ScenarioError(f"{w}: {v!r} is not a link sphere; link_spheres: {sorted(spheres)}")
+            return v
+
+        spec = cls(type=kind, kappa=kappa, name="")
+        if kind == "joint_limits":
+            spec.margin = _number(d.get("margin", 0.0), f"{where}.margin (rad or m)", minimum=0.0)
+            default = "joint_limits"
+        elif kind == "pair":
+            pair = _list(d["spheres"], f"{where}.spheres")
+            if len(pair) != 2:
+                raise ScenarioError(f"{where}.spheres: must name 2 link spheres, got {len(pair)}")
+            spec.spheres = [sphere(v, f"{where}.spheres[{i}]") for i, v in enumerate(pair)]
+            if spec.spheres[0] == spec.spheres[1]:
+                raise ScenarioError(f"{where}.spheres: must name 2 different link spheres, got {spec.spheres}")
+            default = "_".join(spec.spheres)
+        else:
+            spec.spheres = [sphere(d["sphere"], f"{where}.sphere")]
+            default = f"{spec.spheres[0]}_{kind}"
+            if kind == "sphere":
+                spec.center = _vector(d["center"], f"{where}.center (m)", 3)
+                spec.radius = _number(d["radius"], f"{where}.radius (m)", minimum=0.0)
+            elif kind == "halfspace":
+                spec.normal = _vector(d["normal"], f"{where}.normal", 3)
+                if not any(v != 0.0 for v in spec.normal):
+                    raise ScenarioError(f"{where}.normal: must not be the zero vector")
+                spec.d = _number(d["d"], f"{where}.d (m)")
+            else:  # box
+                spec.center = _vector(d["center"], f"{where}.center (m)", 3)
+                spec.half_extents = _vector(d["half_extents"], f"{where}.half_extents (m)", 3, positive=True)
+                if "rotvec" in d:
+                    spec.rotvec = _vector(d["rotvec"], f"{where}.rotvec (rad)", 3)
+        spec.name = check_name(d.get("name", default), f"{where}.name")
+        return spec
+
+
+@dataclass
 class TrajectorySpec:
     name: str
     q0: List[float]
@@ -297,9 +423,66 @@ class Scenario:
     locked_joints: List[str] = field(default_factory=list)
     barriers: List[BarrierSpec] = field(default_factory=list)
     weight: Optional[List[float]] = None
-    joint_velocity_limit: Optional[List[float]] = None
+    #: where the joint-rate limits come from: "urdf" (default: the URDF's velocity limits of the active
+    #: joints), "custom" (:attr:`joint_velocity_limit`) or "unlimited" (the explicit choice, warned about)
+    velocity_limits: str = "urdf"
+    #: the custom limits (rad/s): one number for every active joint or one per active joint; None unless custom
+    joint_velocity_limit: Optional[Union[float, List[float]]] = None
+    link_spheres: List[LinkSphereSpec] = field(default_factory=list)
+    configuration_barriers: List[ConfigurationBarrierSpec] = field(default_factory=list)
     path: Optional[str] = None
     raw: Dict[str, Any] = field(default_factory=dict)
+
+    def velocity_limit(self, robot) -> Optional[np.ndarray]:
+        """The joint-rate limits (n_active,) rad/s the scenario's controller uses on ``robot`` (a
+        :class:`rangeguard.robot.RobotModel` with the scenario's locked joints), or None for "unlimited"."""
+        n_active = robot.cpp.n_active
+        if self.velocity_limits == "unlimited":
+            return None
+        if self.velocity_limits == "urdf":
+            return np.asarray(robot.velocity_limits, dtype=float)[robot.cpp.joint_selection.active]
+        lim = self.joint_velocity_limit
+        if isinstance(lim, (int, float)):
+            return np.full(n_active, float(lim))
+        if len(lim) != n_active:
+            raise ScenarioError(f"scenario {self.name!r}: joint_velocity_limit has {len(lim)} entries; allowed: one "
+                                f"number, or one per active joint ({n_active})")
+        return np.asarray(lim, dtype=float)
+
+    def make_configuration_barriers(self, robot) -> Tuple[list, list]:
+        """(link points, configuration barriers) of the scenario on ``robot`` (a
+        :class:`rangeguard.robot.RobotModel` with the scenario's locked joints), in file order: the
+        ``rangeguard._core.robot.LinkPoint`` list (one per link sphere) and the C++ barriers
+        (``JointPositionLimits`` from the URDF, ``LinkSphereObstacle``, ``LinkSphereHalfSpace``,
+        ``LinkSphereBox``, ``LinkSpherePair``) for ``SafeVelocityController``."""
+        import rangeguard as rg
+        from rangeguard import se3
+        from rangeguard.robot import LinkPoint, make_joint_position_limits
+
+        points, index = [], {}
+        for i, sp in enumerate(self.link_spheres):
+            if not robot.has_frame(sp.frame):
+                raise ScenarioError(f"scenario {self.name!r}: link_spheres[{i}].frame: {sp.frame!r} is not a frame of "
+                                    f"{os.path.basename(robot.urdf_path)} (RobotModel.frame_names lists them)")
+            index[sp.name] = rg.LinkSphere(len(points), sp.radius)
+            points.append(LinkPoint(sp.frame, np.asarray(sp.offset, dtype=float), sp.name))
+        out = []
+        for b in self.configuration_barriers:
+            if b.type == "joint_limits":
+                out.append(make_joint_position_limits(robot, b.margin, b.kappa, b.name))
+            elif b.type == "sphere":
+                out.append(rg.LinkSphereObstacle(index[b.spheres[0]], np.asarray(b.center, float), b.radius, b.kappa,
+                                                 b.name))
+            elif b.type == "halfspace":
+                out.append(rg.LinkSphereHalfSpace(index[b.spheres[0]], np.asarray(b.normal, float), b.d, b.kappa,
+                                                  b.name))
+            elif b.type == "box":
+                rot = None if b.rotvec is None else se3.exp_so3(np.asarray(b.rotvec, float))
+                out.append(rg.LinkSphereBox(index[b.spheres[0]], np.asarray(b.center, float),
+                                            np.asarray(b.half_extents, float), b.kappa, rot, b.name))
+            else:
+                out.append(rg.LinkSpherePair(index[b.spheres[0]], index[b.spheres[1]], b.kappa, b.name))
+        return points, out
 
     @property
     def steps(self) -> int:
@@ -331,7 +514,8 @@ class Scenario:
         pre = f"scenario {name!r}{src}"
         _require(d, ("name", "robot", "tasks", "dt", "duration", "gains", "trajectories"), pre)
         _no_extra(d, ("name", "description", "robot", "tasks", "dt", "duration", "gains", "saturation",
-                      "trajectories", "locked_joints", "barriers", "weight", "joint_velocity_limit"), pre)
+                      "trajectories", "locked_joints", "barriers", "weight", "joint_velocity_limit",
+                      "link_spheres", "configuration_barriers"), pre)
         check_name(name, f"{pre}: name")
         dt = _number(d["dt"], f"{pre}: dt (s)", minimum=0.0, strict=True)
         duration = _number(d["duration"], f"{pre}: duration (s)", minimum=0.0, strict=True)
@@ -388,11 +572,15 @@ class Scenario:
         weight = d.get("weight")
         if weight is not None:
             weight = _vector(weight, f"{pre}: weight (diagonal of W)", task_dim, positive=True)
-        qlim = d.get("joint_velocity_limit")
-        if qlim is not None:
-            n_active = None if joints is None else len(joints) - len(locked)
-            qlim = _vector(qlim, f"{pre}: joint_velocity_limit (rad/s, one per active joint)", n_active, positive=True)
+        velocity_limits, qlim = _velocity_limit(d.get("joint_velocity_limit"), f"{pre}: joint_velocity_limit",
+                                                None if joints is None else len(joints) - len(locked))
 
+        link_spheres = [LinkSphereSpec.from_dict(sp, f"{pre}: link_spheres[{i}]")
+                        for i, sp in enumerate(_list(d.get("link_spheres") or [], f"{pre}: link_spheres"))]
+        _unique([sp.name for sp in link_spheres], f"{pre}: link_spheres")
+        sphere_index = {sp.name: sp for sp in link_spheres}
+        config = [ConfigurationBarrierSpec.from_dict(b, f"{pre}: configuration_barriers[{i}]", sphere_index)
+                  for i, b in enumerate(_list(d.get("configuration_barriers") or [], f"{pre}: configuration_barriers"))]
         shared = [BarrierSpec.from_dict(b, f"{pre}: barriers[{i}]", blocks)
                   for i, b in enumerate(_list(d.get("barriers") or [], f"{pre}: barriers"))]
         trajs = []
@@ -439,16 +627,19 @@ class Scenario:
             locked_joints=locked,
             barriers=shared,
             weight=weight,
+            velocity_limits=velocity_limits,
             joint_velocity_limit=qlim,
+            link_spheres=link_spheres,
+            configuration_barriers=config,
             path=path,
             raw=d,
         )
         for tr in sc.trajectories:
-            named = [b.name for b in sc.barriers_for(tr) if b.name]
+            named = [b.name for b in sc.barriers_for(tr) if b.name] + [b.name for b in config]
             if len(set(named)) != len(named):
-                raise ScenarioError(f"{pre}: trajectory {tr.name}: duplicate barrier names {named} "
-                                    "(they name the h_<name> columns of the logs)")
-            for b in sc.barriers_for(tr):
+                raise ScenarioError(f"{pre}: trajectory {tr.name}: duplicate barrier names {named} (barriers and "
+                                    "configuration_barriers; they name the h_<name> columns of the logs)")
+            for b in list(sc.barriers_for(tr)) + list(config):
                 if b.kappa * dt > 1.0 + 1e-12:
                     raise ScenarioError(f"{pre}: barrier {b.name!r} has κ = {b.kappa:g} > 1/Δt = {1 / dt:g} "
                                         "(sample-and-hold bound, paper eq. 35)")

@@ -42,10 +42,13 @@ def run_cli(*args, cwd=None, timeout=300):
 
 
 def assert_one_line_error(res, *words, code=2):
-    """Non-zero exit ``code``, stderr exactly one line 'rangeguard <cmd>: ...' naming ``words``, no traceback."""
+    """Non-zero exit ``code``, stderr exactly one line 'rangeguard <cmd>: ...' naming ``words``, no traceback
+    (besides one-line 'rangeguard <cmd>: warning: ...' lines, e.g. S1-S3's explicit unlimited joint velocities)."""
     err = res.stderr
     assert "Traceback" not in err, err
-    lines = [ln for ln in err.splitlines() if ln.strip()]
+    warned = [ln for ln in err.splitlines() if ": warning: " in ln]
+    assert all(ln.startswith("rangeguard ") for ln in warned), err
+    lines = [ln for ln in err.splitlines() if ln.strip() and ": warning: " not in ln]
     assert len(lines) == 1, err
     assert lines[0].startswith("rangeguard"), lines[0]
     assert res.returncode == code, (res.returncode, err)
@@ -277,13 +280,14 @@ def test_good_example2_still_exits_zero(tmp_path):
 
 
 # ---------------------------------------------------------------------- failed steps count as failures
-_PATCH_NAN_GAIN = """
+_PATCH_NAN_TARGET = """
 import sys, rangeguard.scenarios as sc
 from rangeguard import cli
 orig = sc.Scenario.from_dict.__func__
 def patched(cls, *a, **k):
     s = orig(cls, *a, **k)
-    s.gains["ee"]["position"] = float("nan")   # passes nothing but NaN into the filter: every step fails
+    for t in s.trajectories:  # a NaN desired position: the controller step refuses it, every step fails
+        t.targets["ee"]["position"]["center"] = [float("nan")] * 3
     return s
 sc.Scenario.from_dict = classmethod(patched)
 sys.exit(cli.main(sys.argv[1:]))
@@ -291,10 +295,11 @@ sys.exit(cli.main(sys.argv[1:]))
 
 
 def test_failed_steps_are_violations_in_table3_and_report(tmp_path):
-    # The loader refuses a NaN gain now; this patches it in after loading to check that the
-    # statistics themselves never call a failed step safe (the issue's 0.00 % / min h +0.000).
+    # The loader refuses a NaN target (and the controller a NaN gain) now; this patches one in after
+    # loading to check that the statistics themselves never call a failed step safe (the issue's
+    # 0.00 % / min h +0.000).
     out = tmp_path / "results"
-    res = subprocess.run([sys.executable, "-c", _PATCH_NAN_GAIN, "reproduce", "--scenarios", "S2", *QUICK,
+    res = subprocess.run([sys.executable, "-c", _PATCH_NAN_TARGET, "reproduce", "--scenarios", "S2", *QUICK,
                           "--method", "proposed", "--out", str(out)], capture_output=True, text=True, cwd=tmp_path,
                          env=_env(), timeout=300)
     line = assert_one_line_error(res, "rangeguard reproduce:", "5 filter steps failed", code=1)

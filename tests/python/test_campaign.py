@@ -47,7 +47,7 @@ def test_random_scenarios_are_valid_and_varied():
         arm = next(k for k, v in ROBOTS.items() if v["urdf"] == d["robot"]["urdf"])
         seen["arm"].add(arm)
         seen["locked"].add(len(sc.locked_joints))
-        seen["qlim"].add(sc.joint_velocity_limit is not None)
+        seen["qlim"].add(sc.velocity_limits)
         seen["tasks"].add(len(sc.tasks))
         tr = d["trajectories"][0]
         q0 = np.array(tr["q0"])
@@ -67,7 +67,7 @@ def test_random_scenarios_are_valid_and_varied():
     assert seen["arm"] == {"panda", "iiwa"}
     assert seen["locked"] == {0, 1, 2}
     assert seen["barrier"] == {"halfspace", "sphere"}
-    assert seen["qlim"] == {True, False} and seen["tasks"] == {1, 2}
+    assert seen["qlim"] == {"custom", "unlimited"} and seen["tasks"] == {1, 2}
 
 
 def test_campaign_both_simulators(tmp_path):

@@ -4,8 +4,8 @@ QP sequences ("as the filter builds them")
 ------------------------------------------
 * ``S1``, ``S2``, ``S3``: each scenario's four trajectories are run closed loop with the proposed
   filter (mode ``range_space``) on the kinematic simulator, with joint-rate rows
-  |q̇_i| ≤ ``--qdot-limit`` (default 0.5 rad/s) added where the scenario has none (S1–S3 have
-  none; the goal's S3 size is m = 9, n = 7 with a wall *and* joint limits). At every step the
+  |q̇_i| ≤ ``--qdot-limit`` (default 0.5 rad/s) instead of a scenario's ``"unlimited"`` (S1–S3 are
+  unlimited; the goal's S3 size is m = 9, n = 7 with a wall *and* joint limits). At every step the
   same filter's ``build_problem(J, x, u_nom)`` gives the QP (variable z ∈ R^r, H = I, rows: the
   scenario's walls and the 2·n... joint-rate rows as l ≤ C z ≤ u).
 * ``stress``: the task-space (``range_space``) QPs of the Table II stress trajectory
@@ -113,9 +113,10 @@ def scenario_sequence(name: str, steps: Optional[int] = None, qdot_limit: float 
     sc = load_scenario(name)
     robot = make_robot(sc)
     sel = JointSelection.from_names(robot, sc.locked_joints)
-    added_limit = sc.joint_velocity_limit is None and qdot_limit is not None and qdot_limit > 0
+    added_limit = sc.velocity_limits == "unlimited" and qdot_limit is not None and qdot_limit > 0
     if added_limit:
-        sc = dataclasses.replace(sc, joint_velocity_limit=[float(qdot_limit)] * sel.n_active)
+        sc = dataclasses.replace(sc, velocity_limits="custom", joint_velocity_limit=float(qdot_limit))
+    qlim = sc.velocity_limit(robot)  # what the scenario's controller uses (None: unlimited)
     problems, replay = [], []
     makers = []
     nb = 0
@@ -130,8 +131,7 @@ def scenario_sequence(name: str, steps: Optional[int] = None, qdot_limit: float 
         settings = rg.SafetyFilterSettings(
             task_dim=task.dim, joint_dim=sel.n_active, mode=rg.FeasibilityMode.RangeSpace,
             weight=None if sc.weight is None else np.diag(np.asarray(sc.weight, float)),
-            joint_velocity_limit=None if sc.joint_velocity_limit is None else np.asarray(sc.joint_velocity_limit, float),
-            dt=sc.dt)
+            joint_velocity_limit=qlim, dt=sc.dt)
         filt = rg.SafetyFilter(settings, barriers)
         nb = filt.num_barrier_rows
         m = task.dim
@@ -141,7 +141,7 @@ def scenario_sequence(name: str, steps: Optional[int] = None, qdot_limit: float 
             problems.append(filt.build_problem(J, x, u_nom))
             replay.append((len(makers), J, x, u_nom))
         makers.append((settings, barriers))
-    lim = sc.joint_velocity_limit[0] if sc.joint_velocity_limit else None
+    lim = None if qlim is None else float(qlim[0])
     desc = (f"{sc.name}: {len(makers)} trajectories x {len(problems) // max(1, len(makers))} steps, closed loop "
             f"(kinematic sim, proposed filter)" + (f", |qdot| <= {qdot_limit:g} rad/s added" if added_limit else ""))
     seq = QpSequence(sc.name, desc, problems, m, sel.n_active, nb, lim, replay)

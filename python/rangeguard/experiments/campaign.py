@@ -18,13 +18,13 @@ for every selected method and simulator. Random over:
   line from p0 to the target (1.5-5 cm surface gap at p0, off the line by up to 3 cm), or both;
   with the elbow task, a wall in front of the elbow with probability 1/2. κ log-uniform in [1, 20] 1/s;
 * joint-rate limits: 0.3-1.5 rad/s per active joint (below both arms' URDF limits); with
-  ``--unlimited F`` a fraction F of the scenarios has none. Without them nothing bounds q̇ = J†u near
+  ``--unlimited F`` a fraction F of the scenarios has none (``"joint_velocity_limit": "unlimited"``). Without them nothing bounds q̇ = J†u near
   a singular configuration, and one sample-and-hold step of a huge q̇ can jump through a barrier that
   the first-order CBF row certified (the campaign finds such runs: docs/campaign.md);
 * gains K in [1, 3] 1/s, saturation 0.2 m/s and 0.6 rad/s, Δt = 5 ms, duration ``--duration``.
 
-Configuration barriers (joint position limits, link spheres) are not in the scenario format yet,
-so the campaign does not randomize them.
+Configuration barriers (joint position limits, link spheres: ``link_spheres`` /
+``configuration_barriers`` of the scenario format) are not randomized by the campaign.
 
 Per run: steps with h < 0, steps with h < −1e-4 ("persistent" violations, below the sample-and-hold
 dips), failed filter steps, worst h (over the steps and the final state), tracking RMS. h is in
@@ -90,14 +90,16 @@ ROBOTS: Dict[str, Dict] = {
 _ROBOT_CACHE: Dict[str, object] = {}
 
 
-def _robot(name: str):
-    """RobotModel of an arm of :data:`ROBOTS`, loaded once per process."""
-    if name not in _ROBOT_CACHE:
+def _robot(name: str, locked: Sequence[str] = ()):
+    """RobotModel of an arm of :data:`ROBOTS` with the given locked joints, loaded once per process."""
+    key = (name, tuple(sorted(locked)))
+    if key not in _ROBOT_CACHE:
         from rangeguard.robot import RobotModel
 
         r = ROBOTS[name]
-        _ROBOT_CACHE[name] = RobotModel(r["urdf"], joints=r["joints"], fixed_joint_positions=r["fixed_joint_positions"])
-    return _ROBOT_CACHE[name]
+        _ROBOT_CACHE[key] = RobotModel(r["urdf"], joints=r["joints"], fixed_joint_positions=r["fixed_joint_positions"],
+                                       locked_joints=list(locked) or None)
+    return _ROBOT_CACHE[key]
 
 
 def _unit(v: np.ndarray) -> np.ndarray:
@@ -192,14 +194,14 @@ def random_scenario(seed: int, index: int, robots: Sequence[str] = ("panda", "ii
     n_active = 7 - len(locked)
     qlim = _r(rng.uniform(0.3, 1.5, n_active), 3)
     if rng.random() < unlimited:
-        qlim = None
+        qlim = "unlimited"  # the explicit choice (a warning per scenario); null would mean the URDF's limits
     locked_names = [spec["joints"][j] for j in locked]
     robot_d = {"urdf": spec["urdf"], "joints": list(spec["joints"])}
     if spec["fixed_joint_positions"]:
         robot_d["fixed_joint_positions"] = dict(spec["fixed_joint_positions"])
     desc = (f"rangeguard campaign seed {seed} run {index}: {arm}, task {'pose+elbow' if with_elbow else 'pose'}, "
             f"locked {locked_names or 'none'}, target {kind} {D:.3f} m from p0, barriers "
-            f"{[b['name'] for b in barriers]}, joint-rate limits {'yes' if qlim else 'no'}")
+            f"{[b['name'] for b in barriers]}, joint-rate limits {'no' if qlim == 'unlimited' else 'yes'}")
     return {
         "name": scenario_name(seed, index),
         "description": desc,
@@ -228,7 +230,7 @@ def run_one(seed: int, index: int, robots: Sequence[str], duration: float, metho
     d = json.loads(json.dumps(random_scenario(seed, index, robots, duration, unlimited)))  # exactly what the file holds
     sc = Scenario.from_dict(d)
     arm = next(k for k, v in ROBOTS.items() if v["urdf"] == d["robot"]["urdf"])
-    robot = _robot(arm)
+    robot = _robot(arm, sc.locked_joints)
     info = {
         "index": int(index),
         "name": sc.name,
@@ -236,7 +238,7 @@ def run_one(seed: int, index: int, robots: Sequence[str], duration: float, metho
         "task": "pose+elbow" if len(sc.tasks) > 1 else "pose",
         "locked": len(sc.locked_joints),
         "barriers": ",".join(b["name"] for b in d["trajectories"][0]["barriers"]),
-        "joint_rate_limits": sc.joint_velocity_limit is not None,
+        "joint_rate_limits": sc.velocity_limits != "unlimited",
     }
     rows = []
     for sim in simulators:

@@ -136,7 +136,7 @@ def _base() -> Dict:
         "dt": DT,
         "duration": DURATION,
         "weight": None,
-        "joint_velocity_limit": None,
+        "joint_velocity_limit": "unlimited",  # the paper's S1-S3 have no joint-rate limits (explicit, warned)
     }
 
 

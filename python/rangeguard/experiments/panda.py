@@ -2,10 +2,15 @@
 
 One control step at time t_k = k Δt:
 
-1. q_k from the simulator; x_k, J_k = task(q_k); locked joints' columns removed.
-2. x_d(t_k), ẋ_d(t_k) from the trajectory's targets; u_nom = ẋ_d + sat(K e(x_d, x_k)).
-3. The safety filter: u* (û for the baseline), q̇ = J† u*, u_exec = J q̇, h(x_k).
-4. The simulator applies q̇ (zeros at locked joints) for Δt.
+1. q_k from the simulator; x_d(t_k), ẋ_d(t_k) from the trajectory's targets.
+2. One call of the C++ controller ``rangeguard._core.robot.SafeVelocityController`` (the one a C++
+   or Python user runs, :func:`make_controller`): x_k, J_k = task(q_k) with the locked joints'
+   columns removed, u_nom = ẋ_d + sat(K e(x_d, x_k)), the safety filter (u*, û for the baseline),
+   q̇ = J† u*, u_exec = J q̇, h(x_k).
+3. The simulator applies q̇ (zeros at locked joints) for Δt.
+
+Joint-rate limits: the scenario's ``joint_velocity_limit`` (docs/scenario_format.md): the URDF's by
+default, custom numbers, or the explicit "unlimited" of the paper's S1-S3 (warned once per scenario).
 
 Methods: ``proposed`` = feasibility enforced (mode range_space, the default),
 ``baseline`` = mode none (QP without feasibility, executed through q̇ = J†û), and the two
@@ -33,6 +38,7 @@ from __future__ import annotations
 import csv
 import math
 import time
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Dict, List, Optional, Sequence
@@ -40,10 +46,11 @@ from typing import Callable, Dict, List, Optional, Sequence
 import numpy as np
 
 import rangeguard as rg
-from rangeguard.robot import RobotModel
+from rangeguard._core import robot as _cr
+from rangeguard.robot import RobotModel, link_points
 from rangeguard.scenarios import BarrierSpec, Scenario, TrajectorySpec, position_target
 from rangeguard.sim import make_simulator
-from rangeguard.tasks import JointSelection, PoseTask, PositionTask, StackedTask
+from rangeguard.tasks import PoseTask, PositionTask, StackedTask
 
 __all__ = [
     "METHODS",
@@ -51,8 +58,8 @@ __all__ = [
     "make_robot",
     "build_task",
     "desired_state",
-    "nominal_velocity",
     "make_barriers",
+    "make_controller",
     "run_trajectory",
     "run_metrics",
     "step_unsafe",
@@ -69,8 +76,10 @@ METHODS: Dict[str, str] = {
 
 
 def make_robot(scenario: Scenario) -> RobotModel:
+    """The scenario's robot, with its locked joints (``locked_joints``)."""
     r = scenario.robot
-    return RobotModel(r["urdf"], joints=r.get("joints"), fixed_joint_positions=r.get("fixed_joint_positions"))
+    return RobotModel(r["urdf"], joints=r.get("joints"), fixed_joint_positions=r.get("fixed_joint_positions"),
+                      locked_joints=list(scenario.locked_joints) or None)
 
 
 def build_task(scenario: Scenario, robot: RobotModel, q0: np.ndarray) -> StackedTask:
@@ -128,29 +137,6 @@ def desired_state(task: StackedTask, traj: TrajectorySpec, robot: RobotModel, q0
     return _Desired(task, traj, robot, q0)
 
 
-def _saturate(v: np.ndarray, vmax: Optional[float]) -> np.ndarray:
-    if vmax is None:
-        return v
-    n = float(np.linalg.norm(v))
-    return v if n <= vmax else v * (vmax / n)
-
-
-def nominal_velocity(scenario: Scenario, task: StackedTask, x: np.ndarray, x_d: np.ndarray, xdot_d: np.ndarray) -> np.ndarray:
-    """u_nom = ẋ_d + sat(K e(x_d, x)), block by block (K and saturation from the scenario)."""
-    e = task.error(x_d, x)
-    u = np.array(xdot_d, dtype=float)
-    for t in task.tasks:
-        gains = scenario.gains.get(t.name, {})
-        sats = scenario.saturation.get(t.name, {})
-        off = task.offset(t.name)
-        for block, (o, size) in t.blocks().items():
-            if block not in gains:
-                raise ValueError(f"scenario {scenario.name}: no gain for {t.name}.{block}")
-            sl = slice(off + o, off + o + size)
-            u[sl] += _saturate(float(gains[block]) * e[sl], sats.get(block))
-    return u
-
-
 def make_barriers(specs: Sequence[BarrierSpec], task: StackedTask) -> List:
     out = []
     for b in specs:
@@ -160,6 +146,50 @@ def make_barriers(specs: Sequence[BarrierSpec], task: StackedTask) -> List:
         else:
             out.append(rg.SphereObstacle(center=np.asarray(b.center, float), radius=float(b.radius), kappa=float(b.kappa), offset=off, name=b.name or "sphere"))
     return out
+
+
+def make_controller(scenario: Scenario, robot: RobotModel, task: StackedTask, barriers: Sequence = (),
+                    method: str = "proposed"):
+    """The C++ ``SafeVelocityController`` of a scenario: ``robot`` (with the scenario's locked joints),
+    ``task`` (:func:`build_task`), task ``barriers`` (:func:`make_barriers`), the method's feasibility
+    mode, W, Δt, the gains and saturation per block, the scenario's joint-rate limits and its link
+    spheres and configuration barriers. A scenario that chose ``"joint_velocity_limit": "unlimited"``
+    gets one UserWarning naming it."""
+    if method not in METHODS:
+        raise ValueError(f"unknown method {method!r}; choose from {sorted(METHODS)}")
+    if sorted(robot.locked_joints) != sorted(scenario.locked_joints):
+        raise ValueError(f"scenario {scenario.name}: the robot's locked joints {robot.locked_joints} are not the "
+                         f"scenario's {scenario.locked_joints}; build it with make_robot(scenario)")
+    s = _cr.ControllerSettings()
+    s.filter = rg.SafetyFilterSettings(
+        task_dim=task.dim,
+        joint_dim=robot.cpp.n_active,
+        mode=rg.feasibility_mode(METHODS[method]),
+        weight=None if scenario.weight is None else np.diag(np.asarray(scenario.weight, float)),
+        dt=scenario.dt,
+    )
+    s.velocity_limits = _cr.velocity_limit_source(scenario.velocity_limits)
+    if scenario.velocity_limits == "custom":
+        s.custom_velocity_limit = scenario.velocity_limit(robot)
+    gains, sats = {}, {}
+    for t in task.tasks:
+        for block in t.blocks():
+            key = f"{t.name}.{block}"
+            if block not in scenario.gains.get(t.name, {}):
+                raise ValueError(f"scenario {scenario.name}: no gain for {key}")
+            gains[key] = float(scenario.gains[t.name][block])
+            sat = scenario.saturation.get(t.name, {}).get(block)
+            if sat is not None:
+                sats[key] = float(sat)
+    s.gains, s.saturation = gains, sats
+    points, configuration = scenario.make_configuration_barriers(robot)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        ctrl = _cr.SafeVelocityController(robot.cpp, task.cpp_task(robot), s, barriers=list(barriers),
+                                          link_points=points, configuration_barriers=configuration)
+    for w in caught:  # once per controller, naming the scenario
+        warnings.warn(f"scenario {scenario.name!r}: {w.message}", w.category, stacklevel=2)
+    return ctrl
 
 
 @dataclass
@@ -219,24 +249,22 @@ def run_trajectory(
     q0 = np.asarray(traj.q0, dtype=float)
     if q0.shape[0] != robot.nq:
         raise ValueError(f"{scenario.name}/{traj.name}: q0 has {q0.shape[0]} entries, robot has {robot.nq} joints")
+    if sorted(robot.locked_joints) != sorted(scenario.locked_joints):
+        raise ValueError(f"scenario {scenario.name}: robot= has locked joints {robot.locked_joints}, the scenario "
+                         f"{scenario.locked_joints}; pass make_robot(scenario)")
     task = build_task(scenario, robot, q0)
-    sel = JointSelection.from_names(robot, scenario.locked_joints)
     desired = desired_state(task, traj, robot, q0)
     barriers = make_barriers(scenario.barriers_for(traj), task)
-    settings = rg.SafetyFilterSettings(
-        task_dim=task.dim,
-        joint_dim=sel.n_active,
-        mode=rg.feasibility_mode(METHODS[method]),
-        weight=None if scenario.weight is None else np.diag(np.asarray(scenario.weight, float)),
-        joint_velocity_limit=None if scenario.joint_velocity_limit is None else np.asarray(scenario.joint_velocity_limit, float),
-        dt=scenario.dt,
-    )
-    filt = rg.SafetyFilter(settings, barriers)
+    ctrl = make_controller(scenario, robot, task, barriers, method)
     ee = next((t for t in task.tasks if isinstance(t, PoseTask)), task.tasks[0])
     ee_sl = task.slice(ee.name)
 
+    # Configuration barriers: one log column per barrier (its smallest row; ḣ of that row), after the task barriers.
+    cfg_points, cfg = scenario.make_configuration_barriers(robot)
+    cfg_rows = np.cumsum([0] + [b.num_rows for b in cfg])
+    nt = len(barriers)
     N = scenario.steps if steps is None else int(steps)
-    m, n, nb = task.dim, robot.nq, len(barriers)
+    m, n, nb = task.dim, robot.nq, nt + len(cfg)
     L = {k: np.zeros((N, m)) for k in ("x", "x_d", "u_nom", "u", "u_exec")}
     q_log, qd_log = np.zeros((N, n)), np.zeros((N, n))
     h_log, hd_log = np.zeros((N, nb)), np.zeros((N, nb))
@@ -246,17 +274,14 @@ def run_trajectory(
     t0 = time.perf_counter()
     with make_simulator(simulator, robot, scenario.dt, q0=q0) as sim:
         for k in range(N):
-            tk = k * scenario.dt
             q = sim.q()
-            x, J = task.evaluate(robot, q)
-            Jr = sel.reduce(J)
-            x_d, xdot_d = desired(tk)
-            u_nom = nominal_velocity(scenario, task, x, x_d, xdot_d)
-            out = filt.filter(Jr, x, u_nom)
-            qdot = sel.expand(np.asarray(out.qdot))
+            x_d, xdot_d = desired(k * scenario.dt)
+            out = ctrl.step(q, x_d, xdot_d)  # the whole control step, in C++
+            qdot = np.asarray(out.qdot)
             sim.step(qdot)
             # log
-            e = task.error(x_d, x)
+            f = out.filter
+            x, e = np.asarray(out.x), np.asarray(out.error)
             e_task[k] = np.linalg.norm(e)
             if isinstance(ee, PoseTask):
                 xe, xde = x[ee_sl], x_d[ee_sl]
@@ -266,22 +291,29 @@ def run_trajectory(
                 e_ee[k] = math.sqrt(e_pos[k] ** 2 + e_rot[k] ** 2)
             else:
                 e_pos[k] = e_ee[k] = np.linalg.norm(e[ee_sl])
-            L["x"][k], L["x_d"][k], L["u_nom"][k] = x, x_d, u_nom
-            L["u"][k], L["u_exec"][k] = out.u, out.u_exec
+            L["x"][k], L["x_d"][k], L["u_nom"][k] = x, x_d, out.u_nom
+            L["u"][k], L["u_exec"][k] = f.u, f.u_exec
             q_log[k], qd_log[k] = q, qdot
             ok = rg.is_success(out.status)
             failed[k] = not ok
             if nb:
                 if ok:
-                    h_log[k], hd_log[k] = out.h, out.hdot
-                else:  # the filter's h is not trusted on a failed step: evaluate the barriers at x_k
-                    h_log[k] = _barrier_rows(barriers, x, nb)
+                    h_log[k, :nt], hd_log[k, :nt] = f.h, f.hdot
+                    ch, chd = np.asarray(f.configuration_h), np.asarray(f.configuration_hdot)
+                    for j in range(len(cfg)):
+                        r = cfg_rows[j] + int(np.argmin(ch[cfg_rows[j]:cfg_rows[j + 1]]))
+                        h_log[k, nt + j], hd_log[k, nt + j] = ch[r], chd[r]
+                else:  # the filter's h is not trusted on a failed step: evaluate the task barriers at x_k
+                    h_log[k] = np.nan
+                    h_log[k, :nt] = _barrier_rows(barriers, x, nt)
                     hd_log[k] = np.nan
-            cost[k], rank[k], status[k], ttime[k] = out.qp_cost, out.rank, int(out.status.value), out.total_time_us
+            cost[k], rank[k], status[k], ttime[k] = f.qp_cost, f.rank, int(out.status.value), f.total_time_us
             if on_step is not None:
                 on_step(k)
-        x_final = task.value(robot, sim.q())
-    h_final = np.array([_barrier_value(b, x_final) for b in barriers]) if barriers else np.zeros(0)
+        q_final = sim.q()
+        x_final = task.value(robot, q_final)
+    h_final = np.array([_barrier_value(b, x_final) for b in barriers] +
+                       _configuration_values(robot, cfg_points, cfg, q_final))
     return RunLog(
         scenario=scenario.name,
         trajectory=traj.name,
@@ -301,10 +333,11 @@ def run_trajectory(
         err_ee=e_ee,
         err_pos=e_pos,
         err_rot=e_rot,
-        barrier_names=[b.name or f"b{i}" for i, b in enumerate(scenario.barriers_for(traj))],
+        barrier_names=[b.name or f"b{i}" for i, b in enumerate(scenario.barriers_for(traj))] + [b.name for b in cfg],
         h_final=h_final,
         wall_time_s=time.perf_counter() - t0,
-        meta={"task_dim": m, "joint_dim": sel.n_active, "locked": scenario.locked_joints},
+        meta={"task_dim": m, "joint_dim": ctrl.n_active, "locked": scenario.locked_joints,
+              "velocity_limits": scenario.velocity_limits},
         failed=failed,
         **L,
     )
@@ -322,6 +355,19 @@ def _barrier_rows(barriers, x: np.ndarray, nb: int) -> np.ndarray:
     out = np.full(nb, np.nan)
     out[: min(nb, len(rows))] = rows[:nb]
     return out
+
+
+def _configuration_values(robot: RobotModel, points, barriers, q: np.ndarray) -> List[float]:
+    """Smallest h row of each configuration barrier at arm configuration q."""
+    if not barriers:
+        return []
+    robot.update(q)
+    P = np.zeros((3, 0)) if not points else None
+    J = np.zeros((0, robot.cpp.n_active)) if not points else None
+    if points:
+        P, J = link_points(robot, points).evaluate(robot.cpp, robot.cpp_data)
+    qa = np.asarray(q, dtype=float)[robot.cpp.joint_selection.active]
+    return [float(np.min(b.evaluate(qa, P, J)[0])) for b in barriers]
 
 
 def _barrier_value(b, x: np.ndarray) -> float:
