@@ -71,6 +71,23 @@ if(RANGEGUARD_BUILD_FUZZERS)
 endif()
 if(RANGEGUARD_BUILD_ROBOT)
   include(cmake/robot.cmake)
+  option(RANGEGUARD_BUILD_EXAMPLES "Build the C++ examples of examples/ (needs the robot layer)" ${RANGEGUARD_BUILD_TESTS})
+  if(RANGEGUARD_BUILD_EXAMPLES)
+    add_subdirectory(examples)
+    if(RANGEGUARD_BUILD_TESTS)
+      # Each example runs; tests/examples/check_examples.py checks its output (01: every number against the
+      # Python run of the same case, which needs the rangeguard package in this Python; 02: no barrier row
+      # below -1e-4 on any step).
+      find_package(Python 3.9 COMPONENTS Interpreter REQUIRED)
+      foreach(name 01_closed_loop 02_configuration_barriers)
+        string(SUBSTRING ${name} 0 2 number)
+        add_test(NAME example_${name}
+                 COMMAND ${Python_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/tests/examples/check_examples.py ${number}
+                         $<TARGET_FILE:example_${name}> ${RANGEGUARD_PYBULLET_DATA}/franka_panda/panda.urdf)
+        set_tests_properties(example_${name} PROPERTIES TIMEOUT 300)
+      endforeach()
+    endif()
+  endif()
 endif()
 if(NOT SKBUILD)
   include(cmake/install.cmake)  # cmake --install: find_package(rangeguard), rangeguard::rangeguard / rangeguard::robot

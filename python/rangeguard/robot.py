@@ -44,12 +44,26 @@ __all__ = [
     "LinkPoints",
     "link_points",
     "make_joint_position_limits",
+    "SafeVelocityController",
+    "ControllerSettings",
+    "ControllerOutput",
+    "VelocityLimitSource",
+    "velocity_limit_source",
 ]
 
 ReferenceFrame = _cpp.ReferenceFrame
 LinkPoint = _cpp.LinkPoint
 LinkPoints = _cpp.LinkPoints
 _LWA = _cpp.ReferenceFrame.LocalWorldAligned
+#: The C++ controller (rangeguard/robot/controller.hpp): robot, task, filter and nominal law in one
+#: step. ``ControllerSettings().velocity_limits`` is ``VelocityLimitSource.Urdf`` (the URDF's joint
+#: velocity limits) by default; ``VelocityLimitSource.Unlimited`` is the explicit choice without
+#: limits and issues a UserWarning when the controller is built. Give it ``robot.cpp``.
+SafeVelocityController = _cpp.SafeVelocityController
+ControllerSettings = _cpp.ControllerSettings
+ControllerOutput = _cpp.ControllerOutput
+VelocityLimitSource = _cpp.VelocityLimitSource
+velocity_limit_source = _cpp.velocity_limit_source
 
 
 def resolve_urdf_path(path: str) -> str:

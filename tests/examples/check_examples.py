@@ -1,0 +1,76 @@
+#!/usr/bin/env python3
+"""Runs a C++ example of examples/ and checks its output (CTest: example_01_closed_loop, example_02_...).
+
+    check_examples.py 01 <01_closed_loop binary> <panda.urdf>
+        every per-step number (h of the wall, position error, max |qdot|, q) equals the Python run of the
+        same case to 1e-9: rangeguard.experiments.panda.run_trajectory on scenarios/S2.json, trajectory T1,
+        method proposed, kinematic simulator, with the URDF joint velocity limits (the controller default).
+    check_examples.py 02 <02_configuration_barriers binary> <panda.urdf>
+        the program's per-step CSV has no barrier row below -1e-4, every barrier kind is active on some
+        step, and its own summary line agrees.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+
+TOLERANCE = 1e-9
+
+
+def run(binary: str, urdf: str, *args: str):
+    res = subprocess.run([binary, urdf, *args], capture_output=True, text=True, timeout=240)
+    sys.stderr.write(res.stderr)
+    lines = res.stdout.splitlines()
+    header = lines[0].split(",")
+    rows = np.array([[float(v) for v in ln.split(",")] for ln in lines[1:] if not ln.startswith("#")])
+    summary = [ln for ln in lines if ln.startswith("#")]
+    print(*summary, sep="\n")
+    return res.returncode, header, rows, summary
+
+
+def check_01(binary: str, urdf: str) -> int:
+    from rangeguard.experiments.panda import run_trajectory
+    from rangeguard.scenarios import load_scenario
+
+    steps = 2400
+    rc, header, rows, _ = run(binary, urdf, str(steps))
+    assert rc == 0, f"01_closed_loop exited with {rc}"
+    assert rows.shape == (steps, 12), rows.shape
+    sc = load_scenario("S2")
+    sc.velocity_limits, sc.joint_velocity_limit = "urdf", None  # the C++ example keeps the controller default
+    log = run_trajectory(sc, "T1", "proposed", "kinematic", steps=steps)
+    col = {h: i for i, h in enumerate(header)}
+    want = {"h_wall": log.h[:, 0], "err_pos": log.err_pos, "max_abs_qdot": np.max(np.abs(log.qdot), axis=1)}
+    want.update({f"q{i + 1}": log.q[:, i] for i in range(7)})
+    worst = 0.0
+    for name, ref in want.items():
+        diff = float(np.max(np.abs(rows[:, col[name]] - ref)))
+        worst = max(worst, diff)
+        assert diff <= TOLERANCE, f"{name}: C++ and Python differ by {diff:.3g}"
+    assert np.min(log.h) > -1e-4 and np.min(log.h) < 0.01  # the wall is reached and holds
+    print(f"01_closed_loop equals the Python run of S2 T1 over {steps} steps: largest difference {worst:.3g}")
+    return 0
+
+
+def check_02(binary: str, urdf: str) -> int:
+    rc, header, rows, summary = run(binary, urdf)
+    h_cols = [i for i, h in enumerate(header) if h.startswith("h_")]
+    assert len(h_cols) >= 4, header
+    H = rows[:, h_cols]
+    below = int(np.sum(np.any(H < -1e-4, axis=1)))
+    assert below == 0, f"{below} steps with a barrier row below -1e-4"
+    for i in h_cols:  # every barrier matters: each comes within 1 cm (or 0.05 rad) of its boundary
+        assert np.min(rows[:, i]) < 0.01, f"{header[i]} is never approached (min {np.min(rows[:, i]):.3g})"
+    assert rc == 0, f"02_configuration_barriers exited with {rc}"
+    assert any("steps with a row below -1e-4: 0" in s for s in summary), summary
+    print(f"02_configuration_barriers: {rows.shape[0]} steps, 0 below -1e-4; min per barrier "
+          + ", ".join(f"{header[i]} {np.min(rows[:, i]):.3g}" for i in h_cols))
+    return 0
+
+
+if __name__ == "__main__":
+    which, binary, urdf = sys.argv[1:4]
+    sys.exit({"01": check_01, "02": check_02}[which](binary, urdf))
