@@ -237,8 +237,12 @@ TEST(SafeVelocityController, StepAllocatesNothingAndPrintsItsTime) {
     // t.push_back allocated when growing: count only what the controller did.
     EXPECT_LE(counter.count(), 1 + 12);
   }
+  Eigen::VectorXd qk = q;
   rangeguard_test::AllocationCounter counter;
-  for (int k = 0; k < 100; ++k) c.step(q, xd, v, out);
+  for (int k = 0; k < 300; ++k) {  // a closed loop: q changes every step, rows become active
+    c.step(qk, xd, v, out);
+    qk += 0.01 * out.qdot;
+  }
   EXPECT_EQ(counter.count(), 0);
   ASSERT_EQ(out.status, Status::Solved);
   std::sort(t.begin(), t.end());
