@@ -656,15 +656,47 @@ NB_MODULE(_core, m) {
       .def(
           "__init__",
           [](rg::SafetyFilter* f, const rg::SafetyFilterSettings& s,
-             const std::vector<std::shared_ptr<rg::Barrier>>& barriers) {
-            new (f) rg::SafetyFilter(s, to_const(barriers));
+             const std::vector<std::shared_ptr<rg::Barrier>>& barriers,
+             const std::shared_ptr<rg::ConfigurationBarrierSet>& configuration) {
+            new (f) rg::SafetyFilter(s, to_const(barriers), configuration);
           },
-          "settings"_a, "barriers"_a = std::vector<std::shared_ptr<rg::Barrier>>{})
+          "settings"_a, "barriers"_a = std::vector<std::shared_ptr<rg::Barrier>>{}, "configuration"_a = nb::none(),
+          "barriers act on the task vector x; configuration (a ConfigurationBarrierSet with n_active = joint_dim,\n"
+          "or None) on the joint positions: such a filter is called with filter(J, x, u_nom, q, points,\n"
+          "point_jacobians).")
       .def("filter", filter_call<rg::SafetyFilter>(), "J"_a, "x"_a, "u_nom"_a,
            "One filter step: J (m x n), x (m), u_nom (m) -> FilterOutput. Releases the GIL; an exception\n"
            "raised by a barrier callback fails the step and is re-raised here.")
+      .def(
+          "filter",
+          [](rg::SafetyFilter& f, const Eigen::Ref<const MatrixXd>& J, const Eigen::Ref<const VectorXd>& x,
+             const Eigen::Ref<const VectorXd>& u_nom, const Eigen::Ref<const VectorXd>& q,
+             const Eigen::Ref<const Eigen::Matrix3Xd>& points, const Eigen::Ref<const MatrixXd>& point_jacobians) {
+            rg::FilterOutput out = f.make_output();
+            run_with_callbacks(true, [&] { f.filter(J, x, u_nom, q, points, point_jacobians, out); });
+            return out;
+          },
+          "J"_a, "x"_a, "u_nom"_a, "q"_a, "points"_a, "point_jacobians"_a,
+          "The step with the configuration barriers: q (n) active joint positions, points (3, P) world link\n"
+          "points (m), point_jacobians (3P, n) their linear Jacobians over the active joints (LinkPoints.evaluate\n"
+          "gives both). out.configuration_h / configuration_hdot / configuration_active report every row.")
       .def("build_problem", build_problem_call<rg::SafetyFilter>(), "J"_a, "x"_a, "u_nom"_a,
            "The QP of this step (variable u, or z for RangeSpace) without solving it")
+      .def(
+          "build_problem",
+          [](rg::SafetyFilter& f, const Eigen::Ref<const MatrixXd>& J, const Eigen::Ref<const VectorXd>& x,
+             const Eigen::Ref<const VectorXd>& u_nom, const Eigen::Ref<const VectorXd>& q,
+             const Eigen::Ref<const Eigen::Matrix3Xd>& points, const Eigen::Ref<const MatrixXd>& point_jacobians) {
+            return run_with_callbacks(false, [&] { return f.build_problem(J, x, u_nom, q, points, point_jacobians); });
+          },
+          "J"_a, "x"_a, "u_nom"_a, "q"_a, "points"_a, "point_jacobians"_a,
+          "The QP of this step with the configuration barriers' rows, without solving it")
+      .def_prop_ro("num_configuration_rows", &rg::SafetyFilter::num_configuration_rows)
+      .def_prop_ro("configuration",
+                   [](const rg::SafetyFilter& f) {
+                     return std::const_pointer_cast<rg::ConfigurationBarrierSet>(f.configuration());
+                   },
+                   "the ConfigurationBarrierSet (None without configuration barriers)")
       .def("set_joint_velocity_limit", set_limit_call<rg::SafetyFilter>(), "limit"_a,
            "Online change of the joint velocity limits (n entries > 0, inf = unlimited), effective from the next\n"
            "filter() call; no allocation. ValueError for a wrong size, an entry <= 0 or NaN, or a filter built\n"
