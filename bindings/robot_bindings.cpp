@@ -21,6 +21,7 @@
 #include <Eigen/Core>
 #include <memory>
 #include <optional>
+#include <chrono>
 #include <sstream>
 #include <string>
 #include <tuple>
@@ -786,6 +787,48 @@ void bind_robot(nb::module_& m) {
             return out;
           },
           "q"_a, "u_nom"_a, "One control step with a given nominal task velocity u_nom (m,)")
+      .def(
+          "time_steps",
+          [](rb::SafeVelocityController& c, const CRefM& q, const CRefM& x_desired, const CRefM& xdot_desired) {
+            const Eigen::Index N = q.rows();
+            if (q.cols() != c.nq() || x_desired.rows() != N || xdot_desired.rows() != N ||
+                x_desired.cols() != c.task_dim() || xdot_desired.cols() != c.task_dim() || N < 1)
+              throw nb::value_error(("SafeVelocityController.time_steps: q must be (N, " + std::to_string(c.nq()) +
+                                     "), x_desired and xdot_desired (N, " + std::to_string(c.task_dim()) +
+                                     "), N >= 1")
+                                        .c_str());
+            // Row-major copies of the inputs and all outputs, made before the loop: the loop itself
+            // only calls step() (no allocation, no Python).
+            const Eigen::MatrixXd Q = q.transpose(), Xd = x_desired.transpose(), Xdd = xdot_desired.transpose();
+            VectorXd call_us(N), kin_us(N), filter_us(N);
+            rb::ControllerOutput out = c.make_output();
+            int failures = 0;
+            double loop_us = 0.0;
+            {
+              nb::gil_scoped_release release;
+              const auto t0 = std::chrono::steady_clock::now();
+              for (Eigen::Index k = 0; k < N; ++k) {
+                failures += !rg::is_success(c.step(Q.col(k), Xd.col(k), Xdd.col(k), out));
+                call_us(k) = out.total_time_us;
+                kin_us(k) = out.kinematics_time_us;
+                filter_us(k) = out.filter.total_time_us;
+              }
+              loop_us = std::chrono::duration<double, std::micro>(std::chrono::steady_clock::now() - t0).count();
+            }
+            nb::dict d;
+            d["call_us"] = call_us;
+            d["kinematics_us"] = kin_us;
+            d["filter_us"] = filter_us;
+            d["loop_us_per_call"] = loop_us / static_cast<double>(N);
+            d["failures"] = failures;
+            return d;
+          },
+          "q"_a, "x_desired"_a, "xdot_desired"_a,
+          "Times N consecutive step() calls in C++ (one output, the GIL released) on the rows of q (N, nq),\n"
+          "x_desired and xdot_desired (N, m). Returns {'call_us': each step's total_time_us, 'kinematics_us',\n"
+          "'filter_us' (the SafetyFilter call inside the step),"
+          "'loop_us_per_call': loop wall time / N, 'failures': steps not solved} (µs). For benchmarks\n"
+          "(`rangeguard bench`); the controller's state is what those steps leave.")
       .def_prop_ro("warnings", &rb::SafeVelocityController::warnings)
       .def_prop_ro("velocity_limit", &rb::SafeVelocityController::velocity_limit,
                    "joint-rate limits in use (n_active,), empty when unlimited")

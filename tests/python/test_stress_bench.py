@@ -270,3 +270,53 @@ def test_run_bench_json(tmp_path, capsys):
     assert "fallback" in out["end_to_end_source"]
     assert (tmp_path / "bench.md").is_file()
     assert json.loads((tmp_path / "bench.json").read_text())["sequences"]["stress"]["qps"] == 600
+
+
+def test_controller_step_timings():
+    """The whole controller step at the S3 size with joint limits and 10 link spheres, timed in C++ and
+    from Python; the C++ loop's steps are the same steps as step() (same q̇ on the same states)."""
+    r = bench.controller_step_timings(steps=60)
+    assert r["steps"] == 60 and r["task_dim"] == 9 and r["n_active"] == 7
+    assert r["configuration_rows"] == 2 * 7 + 10 and r["task_barrier_rows"] == 1
+    assert r["failures"] == 0 and r["closed_loop_failures"] == 0
+    for key in ("cpp_step_us", "cpp_filter_us", "cpp_kinematics_us", "python_step_us"):
+        assert 0 < r[key]["median"] <= r[key]["p99"] <= r[key]["max"], key
+    assert r["cpp_filter_us"]["median"] < r["cpp_step_us"]["median"] < r["python_step_us"]["median"]
+    goals = bench.evaluate_goals({"sequences": {}, "controller": r})
+    assert goals["controller_step_median_us_cpp"]["value"] == r["cpp_step_us"]["median"]
+    assert goals["controller_step_median_us_python"]["goal"] == 40.0
+    text = bench.format_bench({"quick": True, "repeat": 1, "machine": {"platform": "x", "cpus": 2}, "sequences": {},
+                               "cpp_bench": {}, "controller": r, "goals": goals, "end_to_end_source": "x",
+                               "wall_time_s": 1.0})
+    assert "Whole controller step" in text and "filter alone" in text
+
+
+def test_time_steps_equals_step():
+    import warnings
+
+    from rangeguard.experiments.panda import build_task, make_barriers, make_controller, make_robot
+    from rangeguard.scenarios import Scenario
+
+    sc = Scenario.from_dict(bench.controller_scenario(20))
+    robot = make_robot(sc)
+    tr = sc.trajectories[0]
+    q0 = np.asarray(tr.q0, float)
+    rng = np.random.default_rng(2)
+    Q = q0 + 0.05 * rng.standard_normal((5, 7))
+    Xd = np.zeros((5, 9))
+    outs = []
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        for _ in range(2):
+            task = build_task(sc, robot, q0)
+            outs.append(make_controller(sc, robot, task, make_barriers(sc.barriers_for(tr), task)))
+    a, b = outs
+    for k in range(5):
+        Xd[k] = np.asarray(a.step(Q[k], np.zeros(9), np.zeros(9)).x) + 0.01
+    steps = [a.step(Q[k], Xd[k], np.zeros(9)) for k in range(5)]
+    t = b.time_steps(Q, Xd, np.zeros((5, 9)))
+    assert t["failures"] == 0 and t["call_us"].shape == (5,)
+    last = b.step(Q[4], Xd[4], np.zeros(9))
+    np.testing.assert_allclose(np.asarray(last.qdot), np.asarray(steps[4].qdot), atol=1e-12)
+    with pytest.raises(ValueError, match=r"q must be \(N, 7\)"):
+        b.time_steps(Q[:, :6], Xd, np.zeros((5, 9)))

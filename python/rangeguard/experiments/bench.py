@@ -77,7 +77,8 @@ SEQUENCE_NAMES = ["S1", "S2", "S3", "stress"]
 AGREEMENT_TOL = 1e-6
 QUICK_STEPS = 300  # steps per trajectory in quick mode (of 2400)
 QUICK_STRESS_STRIDE = 4
-GOALS = {"median_filter_us_S3": 2.0, "speedup_vs_osqp": 20.0, "speedup_vs_fastest_other": 5.0}
+GOALS = {"median_filter_us_S3": 2.0, "speedup_vs_osqp": 20.0, "speedup_vs_fastest_other": 5.0,
+         "controller_step_us_cpp": 8.0, "controller_step_us_python": 40.0}
 
 
 @dataclass
@@ -261,6 +262,85 @@ def cpp_filter_timings(quick: bool = False, calls: Optional[int] = None) -> Dict
     return {"calls": calls, "cases": cases}
 
 
+# ---------------------------------------------------------------------- the whole controller step
+CONTROLLER_STEPS = 2400  # steps of S3 T1 (12 s); quick: CONTROLLER_QUICK_STEPS
+CONTROLLER_QUICK_STEPS = 600
+#: 10 link spheres (frame, offset (m), radius (m)) of the controller benchmark, each against the table z >= 0
+CONTROLLER_SPHERES = [("panda_link2", 0.0, 0.08), ("panda_link3", 0.0, 0.08), ("panda_link4", 0.0, 0.08),
+                      ("panda_link5", 0.0, 0.08), ("panda_link5", -0.1, 0.07), ("panda_link6", 0.0, 0.07),
+                      ("panda_link7", 0.0, 0.06), ("panda_link7", 0.05, 0.06), ("panda_hand", 0.0, 0.06),
+                      ("panda_hand", 0.05, 0.05)]
+
+
+def controller_scenario(steps: int = CONTROLLER_STEPS) -> Dict[str, Any]:
+    """The controller benchmark case as a scenario dictionary: S3 (6-D pose + link-4 position, m = 9,
+    7 joints) with the URDF joint velocity limits, the URDF joint position limits (margin 0.05 rad) and
+    10 link spheres against a table z >= 0 (24 configuration rows)."""
+    from rangeguard.scenarios import list_scenarios
+
+    with open(list_scenarios()["S3"], encoding="utf-8") as fh:
+        d = json.load(fh)
+    d["name"] = "S3-controller-bench"
+    d["joint_velocity_limit"] = "urdf"
+    d["duration"] = steps * d["dt"]
+    d["link_spheres"] = [{"name": f"s{i}", "frame": f, "offset": [0.0, 0.0, dz], "radius": r}
+                         for i, (f, dz, r) in enumerate(CONTROLLER_SPHERES)]
+    d["configuration_barriers"] = [{"type": "joint_limits", "margin": 0.05, "kappa": 10.0}] + [
+        {"type": "halfspace", "sphere": f"s{i}", "normal": [0.0, 0.0, 1.0], "d": 0.0, "kappa": 10.0}
+        for i in range(len(CONTROLLER_SPHERES))]
+    return d
+
+
+def controller_step_timings(quick: bool = False, steps: Optional[int] = None) -> Dict[str, Any]:
+    """The whole control step (SafeVelocityController.step: kinematics, tasks, barriers, filter) at the S3
+    size with joint limits and 10 link spheres, on the states of a closed-loop run of S3 T1 (kinematic
+    simulator): timed in C++ (SafeVelocityController.time_steps: each step's total_time_us, the filter
+    call inside it, one preallocated output) and as the Python call ``controller.step(q, x_d, xdot_d)``
+    (perf_counter around it, output included)."""
+    import warnings
+
+    from rangeguard.experiments.panda import build_task, desired_state, make_barriers, make_controller, make_robot
+    from rangeguard.experiments.panda import run_trajectory
+    from rangeguard.scenarios import Scenario
+
+    N = steps or (CONTROLLER_QUICK_STEPS if quick else CONTROLLER_STEPS)
+    sc = Scenario.from_dict(controller_scenario(N))
+    robot = make_robot(sc)
+    tr = sc.trajectories[0]
+    log = run_trajectory(sc, tr.name, "proposed", "kinematic", robot=robot)
+    q0 = np.asarray(tr.q0, float)
+
+    def fresh():
+        task = build_task(sc, robot, q0)
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")  # the benchmark case has limits: no warning expected
+            return make_controller(sc, robot, task, make_barriers(sc.barriers_for(tr), task), "proposed"), task
+
+    ctrl, task = fresh()
+    desired = desired_state(task, tr, robot, q0)
+    Xdd = np.array([desired(t)[1] for t in log.t])
+    Q, Xd = np.ascontiguousarray(log.q), np.ascontiguousarray(log.x_d)
+    ctrl.time_steps(Q[: min(N, 200)], Xd[: min(N, 200)], Xdd[: min(N, 200)])  # warm-up
+    ctrl, _ = fresh()
+    cpp = ctrl.time_steps(Q, Xd, Xdd)
+    ctrl, _ = fresh()
+    py = np.zeros(N)
+    for k in range(N):
+        t0 = time.perf_counter()
+        ctrl.step(Q[k], Xd[k], Xdd[k])
+        py[k] = (time.perf_counter() - t0) * 1e6
+    return {
+        "case": "S3 T1 (pose + link-4 position, m = 9, 7 joints), URDF velocity limits, URDF joint limits "
+                f"(margin 0.05 rad) and {len(CONTROLLER_SPHERES)} link spheres against a table z >= 0",
+        "steps": N, "task_dim": ctrl.task_dim, "n_active": ctrl.n_active,
+        "configuration_rows": ctrl.num_configuration_rows, "task_barrier_rows": ctrl.num_barrier_rows,
+        "failures": int(cpp["failures"]), "closed_loop_failures": int(np.sum(log.failed_steps())),
+        "cpp_step_us": _stats(cpp["call_us"]), "cpp_filter_us": _stats(cpp["filter_us"]),
+        "cpp_kinematics_us": _stats(cpp["kinematics_us"]), "cpp_loop_us_per_call": float(cpp["loop_us_per_call"]),
+        "python_step_us": _stats(py),
+    }
+
+
 # ---------------------------------------------------------------------- the whole benchmark
 def compute_bench(quick: bool = False, sequences: Sequence[str] = SEQUENCE_NAMES,
                   solvers: Sequence[str] = SOLVER_NAMES, qdot_limit: float = 0.5, repeat: int = 1,
@@ -330,6 +410,11 @@ def compute_bench(quick: bool = False, sequences: Sequence[str] = SEQUENCE_NAMES
             print(f"[bench] {name}: done in {time.perf_counter() - ts:.1f} s", flush=True)
     # C++ end-to-end timing loop (in the extension)
     res["cpp_bench"] = cpp_filter_timings(quick=quick) if run_cpp else {"error": "not run (--no-cpp)", "cases": []}
+    # The whole controller step (robot layer + filter), C++ and Python
+    ts = time.perf_counter()
+    res["controller"] = controller_step_timings(quick=quick) if run_cpp else {"error": "not run (--no-cpp)"}
+    if progress and run_cpp:
+        print(f"[bench] controller step: done in {time.perf_counter() - ts:.1f} s", flush=True)
     res["end_to_end_source"] = ("C++ timing loop in the extension (rangeguard._core.time_filter_calls: smooth and random "
                                 "J sequences, wall + sphere + joint limits) and the replayed sequences"
                                 if run_cpp else
@@ -348,6 +433,12 @@ def evaluate_goals(res: Dict[str, Any]) -> Dict[str, Any]:
             key = "median_filter_us_S3_cpp_bench_" + c["sequence"]
             g[key] = {"value": c["median_call_us"], "goal": GOALS["median_filter_us_S3"],
                       "met": c["median_call_us"] <= GOALS["median_filter_us_S3"]}
+    ctl = res.get("controller") or {}
+    for key, field, goal in (("controller_step_median_us_cpp", "cpp_step_us", "controller_step_us_cpp"),
+                             ("controller_step_median_us_python", "python_step_us", "controller_step_us_python")):
+        if field in ctl:
+            v = ctl[field]["median"]
+            g[key] = {"value": v, "goal": GOALS[goal], "met": v <= GOALS[goal]}
     if s3 is None:
         return g
     v = s3["filter_total_us"]["median"]
@@ -365,7 +456,8 @@ def evaluate_goals(res: Dict[str, Any]) -> Dict[str, Any]:
                                                       "goal": GOALS["speedup_vs_fastest_other"],
                                                       "met": r >= GOALS["speedup_vs_fastest_other"]}
     g["zero_heap_allocations"] = {"value": None, "met": None,
-                                  "note": "not measurable from Python; see the C++ no-allocation tests (tests/cpp)"}
+                                  "note": "not measurable from Python; see the C++ no-allocation tests (tests/cpp; "
+                                          "the controller step: test_robot_controller, StepAllocatesNothingAndPrintsItsTime)"}
     return g
 
 
@@ -435,6 +527,28 @@ def format_bench(res: Dict[str, Any], markdown: bool = True, command: str = "") 
     else:
         L.append(f"C++ timing loop: {cpp.get('error', 'not run')}; end-to-end numbers above are the fallback "
                  "(the filter's own total_time_us).\n")
+    ctl = res.get("controller") or {}
+    if "cpp_step_us" in ctl:
+        head = (f"Whole control step (SafeVelocityController.step: kinematics, tasks, link spheres, barriers, filter), "
+                f"{ctl['case']}; m = {ctl['task_dim']}, {ctl['n_active']} joints, {ctl['configuration_rows']} "
+                f"configuration rows; {ctl['steps']} states of the closed loop, {ctl['failures']} failed steps")
+        rows = [["C++ step (time_steps, total_time_us)", ctl["cpp_step_us"]],
+                ["  of which the filter alone (its total_time_us)", ctl["cpp_filter_us"]],
+                ["  of which kinematics + tasks + link points + nominal", ctl["cpp_kinematics_us"]],
+                ["Python controller.step(q, x_d, xdot_d) (perf_counter)", ctl["python_step_us"]]]
+        rows = [[r[0], _f(r[1]["median"]), _f(r[1]["p99"]), _f(r[1]["max"])] for r in rows]
+        h3 = ["call", "median µs", "p99 µs", "max µs"]
+        if markdown:
+            L.append("## Whole controller step (robot layer + filter)\n")
+            L.append(head + "\n")
+            L.append("| " + " | ".join(h3) + " |")
+            L.append("|" + "---|" * len(h3))
+            L += ["| " + " | ".join(_md(c) for c in r) + " |" for r in rows]
+            L.append("")
+        else:
+            L.append(head)
+            L += ["  " + "  ".join(r) for r in rows]
+            L.append("")
     L.append(("## Goals (S3 size)\n" if markdown else "Goals (S3 size):"))
     for k, v in res["goals"].items():
         met = {True: "met", False: "NOT met", None: "not measured here"}[v["met"]]
