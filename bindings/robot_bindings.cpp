@@ -757,8 +757,8 @@ void bind_robot(nb::module_& m) {
           [](rb::SafeVelocityController* c, const rb::RobotModel& robot, const std::shared_ptr<rb::Task>& task,
              const rb::ControllerSettings& settings, const std::vector<std::shared_ptr<rg::Barrier>>& barriers,
              const std::vector<rb::LinkPoint>& link_points,
-             const std::vector<std::shared_ptr<rg::ConfigurationBarrier>>& configuration_barriers) {
-            if (settings.velocity_limits == rb::VelocityLimitSource::Unlimited &&
+             const std::vector<std::shared_ptr<rg::ConfigurationBarrier>>& configuration_barriers, bool warn) {
+            if (warn && settings.velocity_limits == rb::VelocityLimitSource::Unlimited &&
                 PyErr_WarnEx(PyExc_UserWarning, rb::kUnlimitedVelocityWarning, 1) != 0)
               throw nb::python_error();
             std::vector<rg::BarrierPtr> tb(barriers.begin(), barriers.end());
@@ -767,9 +767,10 @@ void bind_robot(nb::module_& m) {
           },
           "robot"_a, "task"_a, "settings"_a, "barriers"_a = std::vector<std::shared_ptr<rg::Barrier>>{},
           "link_points"_a = std::vector<rb::LinkPoint>{},
-          "configuration_barriers"_a = std::vector<std::shared_ptr<rg::ConfigurationBarrier>>{},
+          "configuration_barriers"_a = std::vector<std::shared_ptr<rg::ConfigurationBarrier>>{}, "warn"_a = true,
           "barriers act on the task vector x; configuration_barriers on q (LinkSphere.point indexes link_points).\n"
-          "ValueError naming what is wrong.")
+          "ValueError naming what is wrong. warn=False: do not issue the UserWarnings of .warnings here (a caller\n"
+          "that issues them itself, e.g. naming its scenario).")
       .def(
           "step",
           [](rb::SafeVelocityController& c, const CRefV& q, const CRefV& x_desired, const CRefV& xdot_desired) {

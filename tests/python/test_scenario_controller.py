@@ -221,3 +221,24 @@ def test_unknown_link_frame_is_refused_when_the_controller_is_built():
     sc = _scenario(d)
     with pytest.raises(ScenarioError, match=r"link_spheres\[0\]\.frame: 'panda_knee' is not a frame of panda.urdf"):
         _controller(sc)
+
+
+def test_unlimited_warning_is_shown_once_per_scenario_per_process():
+    """With Python's default warning filters, reproduce-like runs warn once per unlimited scenario (not per
+    run, not per step); the CLI prints it as one line."""
+    import subprocess
+    import sys
+
+    code = ("from rangeguard.experiments.panda import run_trajectory\n"
+            "from rangeguard.scenarios import load_scenario\n"
+            "for name in ('S1', 'S2', 'S1'):\n"
+            "    sc = load_scenario(name)\n"
+            "    for i in range(len(sc.trajectories)):\n"
+            "        for m in ('baseline', 'proposed'):\n"
+            "            run_trajectory(sc, i, m, 'kinematic', steps=3)\n")
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300,
+                         cwd=str(list_scenarios()["S1"].parent.parent))
+    assert res.returncode == 0, res.stderr
+    warned = [ln for ln in res.stderr.splitlines() if "UserWarning" in ln]
+    assert len(warned) == 2, res.stderr
+    assert "scenario 'S1': velocity_limits = unlimited" in warned[0] and "scenario 'S2'" in warned[1]

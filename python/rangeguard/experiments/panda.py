@@ -183,12 +183,10 @@ def make_controller(scenario: Scenario, robot: RobotModel, task: StackedTask, ba
                 sats[key] = float(sat)
     s.gains, s.saturation = gains, sats
     points, configuration = scenario.make_configuration_barriers(robot)
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        ctrl = _cr.SafeVelocityController(robot.cpp, task.cpp_task(robot), s, barriers=list(barriers),
-                                          link_points=points, configuration_barriers=configuration)
-    for w in caught:  # once per controller, naming the scenario
-        warnings.warn(f"scenario {scenario.name!r}: {w.message}", w.category, stacklevel=2)
+    ctrl = _cr.SafeVelocityController(robot.cpp, task.cpp_task(robot), s, barriers=list(barriers),
+                                      link_points=points, configuration_barriers=configuration, warn=False)
+    for text in ctrl.warnings:  # naming the scenario; Python's filters show it once per scenario by default
+        warnings.warn(f"scenario {scenario.name!r}: {text}", UserWarning, stacklevel=2)
     return ctrl
 
 
