@@ -435,6 +435,9 @@ NB_MODULE(_core, m) {
                    "inequality multipliers (n_in): > 0 at upper side, < 0 at lower side")
       .def_prop_ro("active", [](const rg::QpResult& r) { return Eigen::VectorXi(r.active()); },
                    "+1 upper active, -1 lower active, 0 inactive (n_in)")
+      .def_prop_ro("dependent_slack", [](const rg::QpResult& r) { return VectorXd(r.dependent_slack()); },
+                   "per inequality row (n_in): 0, or the distance a side skipped as dependent on nearly parallel "
+                   "active rows is held to instead of feasibility_tolerance")
       .def_ro("status", &rg::QpResult::status)
       .def_ro("iterations", &rg::QpResult::iterations)
       .def_ro("num_active", &rg::QpResult::num_active)

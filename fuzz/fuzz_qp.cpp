@@ -64,8 +64,8 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
     const double tol = settings.feasibility_tolerance;
     // Each row checked in the solver's documented units (qp.hpp): scaled to unit norm (first by its
     // largest entry, so that neither the check nor the norm overflows), an inequality side to tol
-    // and an equality to 100 tol, plus rounding 1e3 n ε (Σ|a_j x_j| + |b|); an all-zero row needs
-    // |b| ≤ tol.
+    // and an equality (a row of A_eq, or of C with l_i = u_i) to 100 tol, plus rounding
+    // 1e3 n ε (Σ|a_j x_j| + |b|); an all-zero row needs |b| ≤ tol.
     auto holds = [&](const Eigen::Ref<const Eigen::RowVectorXd>& row, double lo, double hi, double row_tol) {
       const double amax = row.size() ? row.cwiseAbs().maxCoeff() : 0.0;
       if (amax == 0.0) return lo <= tol && hi >= -tol;
@@ -81,13 +81,30 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
                                                            (std::isfinite(sh) ? std::abs(sh) : 0.0));
       return value >= sl - slack && value <= sh + slack;
     };
+    // dependent_slack ≤ max(tol + rounding, 1e-6 (1 + Σ|a_j x_j|) ) for the unit-normalised row a
+    auto holds_bound = [&](const Eigen::Ref<const Eigen::RowVectorXd>& row, double dep) {
+      const double amax = row.size() ? row.cwiseAbs().maxCoeff() : 0.0;
+      if (dep == 0.0) return true;
+      if (amax == 0.0) return false;
+      const Eigen::RowVectorXd a = row / amax;
+      const double norm = a.norm();
+      double magnitude = 0.0;
+      for (Eigen::Index j = 0; j < a.size(); ++j) magnitude += std::abs(a(j) / norm * x(j));
+      return dep <= std::max(tol + 1e3 * n * 2.3e-16 * magnitude, 1e-6 * (1.0 + magnitude)) * (1 + 1e-12);
+    };
     for (int i = 0; i < neq; ++i) {
       if (!holds(Aeq.row(i), beq(i), beq(i), 100 * tol)) dump();
       RG_FUZZ_CHECK(holds(Aeq.row(i), beq(i), beq(i), 100 * tol), "Solved with an equality row violated");
     }
     for (int i = 0; i < nin; ++i) {
-      if (!holds(C.row(i), l(i), u(i), tol)) dump();
-      RG_FUZZ_CHECK(holds(C.row(i), l(i), u(i), tol), "Solved with an inequality row violated");
+      // l_i = u_i makes row i an equality (qp.hpp), held to 100 tol like A_eq's rows; a side skipped
+      // as dependent on nearly parallel active rows is held to its reported dependent_slack, which
+      // qp.hpp bounds by 1e-6 (1 + Σ|c_j x_j|/‖c‖) beyond tol and rounding.
+      const double dep = result.dependent_slack()(i);
+      RG_FUZZ_CHECK(dep >= 0.0 && holds_bound(C.row(i), dep), "dependent_slack beyond its documented bound");
+      const double row_tol = std::max(l(i) == u(i) ? 100 * tol : tol, dep);
+      if (!holds(C.row(i), l(i), u(i), row_tol)) dump();
+      RG_FUZZ_CHECK(holds(C.row(i), l(i), u(i), row_tol), "Solved with an inequality row violated");
     }
   }
   return 0;

@@ -104,6 +104,7 @@ QpResult::QpResult(int max_variables, int max_equalities, int max_inequalities) 
   y_eq_ = Eigen::VectorXd::Zero(max_equalities);
   z_ = Eigen::VectorXd::Zero(max_inequalities);
   active_ = Eigen::VectorXi::Zero(max_inequalities);
+  dependent_slack_ = Eigen::VectorXd::Zero(max_inequalities);
 }
 
 // ------------------------------------------------------------------------------------------------
@@ -168,6 +169,7 @@ Status QpSolver::solve(const Eigen::Ref<const Eigen::MatrixXd>& H, const Eigen::
     result.y_eq_.head(result.num_equalities).setZero();
     result.z_.head(result.num_inequalities).setZero();
     result.active_.head(result.num_inequalities).setZero();
+    result.dependent_slack_.head(result.num_inequalities).setZero();
     result.num_active = 0;
     result.objective = 0.0;
   }
@@ -269,7 +271,7 @@ Status QpSolver::solve_impl(const Eigen::Ref<const Eigen::MatrixXd>& H, const Ei
   // A result too small for this solver (e.g. default-constructed) cannot be written without
   // allocating: InvalidInput. make_result() gives a result of the right size.
   if (result.x_.size() < max_n_ || result.y_eq_.size() < max_eq_ || result.z_.size() < max_in_ ||
-      result.active_.size() < max_in_)
+      result.active_.size() < max_in_ || result.dependent_slack_.size() < max_in_)
     return Status::InvalidInput;
 
   // ---- sizes -------------------------------------------------------------------------------
@@ -286,6 +288,7 @@ Status QpSolver::solve_impl(const Eigen::Ref<const Eigen::MatrixXd>& H, const Ei
   result.y_eq_.head(neq).setZero();
   result.z_.head(nin).setZero();
   result.active_.head(nin).setZero();
+  result.dependent_slack_.head(nin).setZero();
 
   // ---- values ------------------------------------------------------------------------------
   if (!all_finite(H) || !all_finite(g) || !all_finite(b_eq)) return Status::InvalidInput;
@@ -476,16 +479,31 @@ Status QpSolver::solve_impl(const Eigen::Ref<const Eigen::MatrixXd>& H, const Ei
   const bool use_warm = settings_.warm_start && warm_count_ > 0 && warm_n_ == n && warm_eq_ == neq && warm_in_ == nin;
   for (;;) {
     if (nin == 0) break;  // no inequality rows (C may then have any number of columns)
-    // C x
+    // C x per unit-normalised row. Rows of huge entries (up to ~1e308, scaled by their largest entry
+    // at setup) times a large x overflow in C x itself; a NaN or inf there would never look violated
+    // (found by fuzz_qp: rows of 1.8e300, x ~ 4e8, Solved with violations of 5e7). Those rows are
+    // evaluated again, already scaled; one whose value is still not finite is NumericalError.
     cx_.head(nin).setZero();
     for (int k = 0; k < n; ++k) cx_.head(nin) += x_[k] * C.col(perm_[k]);
+    for (int j = 0; j < nin; ++j) {
+      const double inv = inv_norm_[neq + j];
+      cx_[j] *= inv;
+      if (std::isfinite(cx_[j])) continue;
+      double v = 0.0;
+      for (int k = 0; k < n; ++k) v += (C(j, perm_[k]) * inv) * x_[k];
+      if (!std::isfinite(v)) {  // x beyond the double range, or a row value that is
+        result.iterations = iterations;
+        return Status::NumericalError;
+      }
+      cx_[j] = v;
+    }
     int p = -1, p_side = 0;
     double worst = -tol;
     if (use_warm) {
       for (int w = 0; w < warm_count_; ++w) {
         const int j = warm_row_[w];
         if (row_kind_[j] != kInequality || row_active_[j] != 0) continue;
-        const double cxs = cx_[j] * inv_norm_[neq + j];
+        const double cxs = cx_[j];
         const double v = warm_side_[w] > 0 ? cxs - lo_scaled_[j] : hi_scaled_[j] - cxs;
         if (v < worst) {  // an infinite bound gives +inf, never chosen
           worst = v;
@@ -497,7 +515,7 @@ Status QpSolver::solve_impl(const Eigen::Ref<const Eigen::MatrixXd>& H, const Ei
     if (p < 0) {
       for (int j = 0; j < nin; ++j) {
         if (row_active_[j] != 0) continue;
-        const double cxs = cx_[j] * inv_norm_[neq + j];
+        const double cxs = cx_[j];
         const double v_lo = cxs - lo_scaled_[j];  // +inf when l = -inf or the row is not scanned
         const double v_hi = hi_scaled_[j] - cxs;  // +inf when u = +inf or the row is not scanned
         if (v_lo < worst) {
@@ -561,6 +579,13 @@ Status QpSolver::solve_impl(const Eigen::Ref<const Eigen::MatrixXd>& H, const Ei
         }
         result.iterations = iterations;
         return Status::Infeasible;
+      }
+      if (k_drop < 0 && !(t2 <= t1)) {
+        // No blocking constraint (t1 = inf) and no full step: t2 is NaN because the violation s is
+        // (an earlier step took x beyond the double range). Without this the partial step below
+        // would drop active entry -1 (found by fuzz_qp: a heap read before active_id_).
+        result.iterations = iterations;
+        return Status::NumericalError;
       }
       if (t2 <= t1) {
         x_.head(n) += t2 * step_.head(n);
@@ -629,6 +654,7 @@ Status QpSolver::solve_impl(const Eigen::Ref<const Eigen::MatrixXd>& H, const Ei
     const double slack = std::max(tol + 1e3 * n * std::numeric_limits<double>::epsilon() * magnitude,
                                   row_active_[j] == kSkipped ? std::min(2.0 * skip_slack_[j], 1e-6 * (1.0 + magnitude)) : 0.0);
     if (value < lo_scaled_[j] - slack || value > hi_scaled_[j] + slack) return Status::NumericalError;
+    if (row_active_[j] == kSkipped) result.dependent_slack_[j] = slack;
   }
   for (int k = 0; k < n; ++k) result.x_[perm_[k]] = x_[k];
   const int q = active_count_;

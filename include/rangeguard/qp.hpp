@@ -27,7 +27,8 @@
 /// - An iterate or multiplier that leaves the double range (e.g. H = 1e-300, g = 1e10, where
 ///   x = −H⁻¹g ≈ −1e310) gives NumericalError, never a non-finite x with Solved.
 /// - At Solved every inequality side holds to feasibility_tolerance and every equality row to
-///   100 · feasibility_tolerance (both per unit-normalised row) plus rounding; an equality that a
+///   100 · feasibility_tolerance (both per unit-normalised row) plus rounding, except sides skipped
+///   as dependent on nearly parallel active rows, which hold to QpResult::dependent_slack(); an equality that a
 ///   step lost to cancellation (a far unconstrained minimum, e.g. H = 4e-16, g = −4, row x = 1)
 ///   gives NumericalError instead.
 /// - On every status other than Solved, x, y_eq, z and active are zero and objective is 0.
@@ -88,6 +89,11 @@ class QpResult {
   /// Active side per inequality row (n_in): +1 upper, -1 lower, 0 inactive. A row with
   /// l_i = u_i is always active: +1 if z_i >= 0, else -1.
   Eigen::VectorBlock<const Eigen::VectorXi> active() const { return active_.head(num_inequalities); }
+  /// Per inequality row (n_in): 0, or, for a side the solver skipped as dependent on the active rows
+  /// within rounding (nearly parallel rows; docs/qp_solver.md), the distance (unit-normalised row) it
+  /// is held to instead of feasibility_tolerance: at most max(tol + rounding, min(2 · the skip-time
+  /// rounding bound, 1e-6 (1 + Σ|c_j x_j|/‖c‖))). Zero on failure.
+  Eigen::VectorBlock<const Eigen::VectorXd> dependent_slack() const { return dependent_slack_.head(num_inequalities); }
 
   Status status = Status::InvalidInput;
   int iterations = 0;          ///< constraints added plus dropped
@@ -100,7 +106,7 @@ class QpResult {
 
  private:
   friend class QpSolver;
-  Eigen::VectorXd x_, y_eq_, z_;
+  Eigen::VectorXd x_, y_eq_, z_, dependent_slack_;
   Eigen::VectorXi active_;
 };
 
@@ -175,7 +181,7 @@ class QpSolver {
   Eigen::VectorXd lo_scaled_;    // max_in: l / |c| for inequality rows, -inf for rows never scanned
   Eigen::VectorXd hi_scaled_;    // max_in: u / |c| for inequality rows, +inf for rows never scanned
   Eigen::VectorXd skip_slack_;   // max_in: the rounding bound a side was skipped as dependent with
-  Eigen::VectorXd cx_;           // max_in: C x
+  Eigen::VectorXd cx_;           // max_in: C x per unit-normalised row (scan)
   Eigen::VectorXi perm_;         // max_n: Cholesky pivot order P (perm_[k] = original index)
   Eigen::VectorXi active_id_;    // max_n: constraint id per active entry (A_eq row i -> i, C row j -> n_eq + j)
   Eigen::VectorXi active_side_;  // max_n: +1 normal = +row (lower side, equalities), -1 normal = -row (upper side)

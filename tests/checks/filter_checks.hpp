@@ -36,7 +36,9 @@ struct CheckContext {
 
 /// nullptr if out is consistent with the contract above, else what failed.
 /// The certificate's tolerance is relative to the size of the step's own terms and of the request:
-/// 1e-9 · (Σ_j |∂h/∂x_j| · max(|v_j|, ‖u_nom‖∞) + |κh|), since rounding in u is relative to u_nom.
+/// 1e-9 · (Σ_j |∂h/∂x_j| · max(|v_j|, ‖u_nom‖∞, (|J| |q̇|)_j) + |κh|), since rounding in u is
+/// relative to u_nom, and v = u_exec = J q̇ cannot be evaluated in double more accurately than
+/// ε (|J| |q̇|)_j (a tiny J with a huge q̇ near a singularity: terms of 4e9 cancelling to 92).
 inline const char* check_filter_output(const CheckContext& c, const Eigen::Ref<const Eigen::MatrixXd>& J,
                                        const Eigen::Ref<const Eigen::VectorXd>& x,
                                        const Eigen::Ref<const Eigen::VectorXd>& u_nom, rangeguard::Status status,
@@ -58,6 +60,7 @@ inline const char* check_filter_output(const CheckContext& c, const Eigen::Ref<c
     for (Eigen::Index i = 0; i < lim.size(); ++i)
       if (std::abs(out.qdot(i)) > lim(i) + kRelTol * std::max(1.0, lim(i))) return "joint-rate limit broken";
   const Eigen::VectorXd& v = c.certifies_execution ? out.u_exec : out.u;
+  const Eigen::VectorXd jq_terms = J.cwiseAbs() * out.qdot.cwiseAbs();  // (|J| |q̇|)_j
   const int m = static_cast<int>(x.size());
   int row = 0;
   for (const auto& b : c.barriers) {
@@ -70,7 +73,9 @@ inline const char* check_filter_output(const CheckContext& c, const Eigen::Ref<c
       const double lhs = -G.row(i).dot(v);
       const double rhs = b->kappa() * h(i);
       const double request = u_nom.size() ? u_nom.cwiseAbs().maxCoeff() : 0.0;
-      const double scale = (G.row(i).cwiseAbs() * v.cwiseAbs().cwiseMax(request)).sum() + std::abs(rhs);
+      Eigen::VectorXd terms = v.cwiseAbs().cwiseMax(request);
+      if (c.certifies_execution) terms = terms.cwiseMax(jq_terms);
+      const double scale = (G.row(i).cwiseAbs() * terms).sum() + std::abs(rhs);
       if (lhs > rhs + kRelTol * scale + c.certificate_absolute_floor + 1e-300) return "barrier certificate broken";
       if (std::abs(out.h(row) - h(i)) > kRelTol * std::abs(h(i)) + 1e-300) return "reported h differs from the barrier";
     }

@@ -937,6 +937,7 @@ TEST(QpRandom, NearlyParallelActiveRowsAreSolved) {
   // (must be Solved), the KKT residuals to 1e-4 and x to 1e-4 (measured worst: ~1e-5).
   const int count = rangeguard_test::count(2000);
   double worst_kkt = 0.0, worst_dx = 0.0;
+  int skipped_sides = 0;
   QpSolver solver = big_solver();
   QpResult r = solver.make_result();
   FailureLog log;
@@ -972,12 +973,30 @@ TEST(QpRandom, NearlyParallelActiveRowsAreSolved) {
     if (!(residual <= 1e-4)) log.fail(tag + ": KKT " + k.str());
     const double dx = (r.x() - c.x_star).lpNorm<Eigen::Infinity>() / (1.0 + c.x_star.lpNorm<Eigen::Infinity>());
     if (!(dx <= 1e-4)) log.fail(tag + ": |x - x*| " + std::to_string(dx));
+    // Every inequality side holds to max(tol + rounding, the solver's reported dependent_slack)
+    // (an l = u row, an equality, to 100 tol),
+    // and that slack stays within its documented cap 1e-6 (1 + Σ|c_j x_j| / ‖c‖).
+    for (int j = 0; j < p.num_inequalities(); ++j) {
+      const double norm = p.C.row(j).norm();
+      if (norm == 0.0) continue;  // an all-zero row (the known-optimum builder makes some)
+      const double value = p.C.row(j).dot(r.x()) / norm;
+      const double magnitude = (p.C.row(j).cwiseAbs() * r.x().cwiseAbs()).sum() / norm;
+      const double dep = r.dependent_slack()(j);
+      if (dep > 0.0) ++skipped_sides;
+      if (!(dep >= 0.0 && dep <= std::max(1e-10 + 1e3 * n * 2.3e-16 * magnitude, 1e-6 * (1.0 + magnitude)) * (1 + 1e-12)))
+        log.fail(tag + ": dependent_slack " + std::to_string(dep) + " beyond its cap");
+      const double row_tol = p.l[j] == p.u[j] ? 1e-8 : 1e-10;  // l = u rows are equalities: 100 tol
+      const double slack = std::max(row_tol + 1e3 * n * 2.3e-16 * (magnitude + std::abs(value)), dep);
+      if (value < p.l[j] / norm - slack || value > p.u[j] / norm + slack)
+        log.fail(tag + ": row " + std::to_string(j) + " violated beyond its reported slack");
+    }
     worst_kkt = std::max(worst_kkt, residual);
     worst_dx = std::max(worst_dx, dx);
   }
   EXPECT_EQ(log.failures, 0);
-  std::printf("[ info ] %d nearly parallel problems: worst KKT residual %.2e, worst |x - x*| %.2e\n", count, worst_kkt,
-              worst_dx);
+  EXPECT_GT(skipped_sides, 0) << "the cases no longer exercise dependent (skipped) sides";
+  std::printf("[ info ] %d nearly parallel problems: worst KKT residual %.2e, worst |x - x*| %.2e, %d sides skipped as "
+              "dependent\n", count, worst_kkt, worst_dx, skipped_sides);
 }
 
 TEST(QpRandom, WarmStartSameAnswerFewerIterations) {

@@ -128,6 +128,17 @@ def test_solve_qp_shapes_and_defaults():
     res = rg.solve_qp(H, g, C=np.array([[1.0, 0.0]]), u=np.array([0.5]))  # l defaults to -inf
     np.testing.assert_allclose(res.x, [0.5, 1.0], atol=1e-12)
     assert res.iterations >= 1 and res.solve_time_us >= 0.0
+    np.testing.assert_array_equal(res.dependent_slack, [0.0])  # nothing skipped as dependent
+    # a row that is a near-copy of an active row plus an equality (nearly parallel): the solver may
+    # skip it as dependent, and then reports the slack it holds that row to, within the documented cap
+    C = np.array([[1.0, 1.0], [1.0, 1.0 + 1e-9]])
+    res = rg.solve_qp(H, np.array([-2.0, -2.0]), A_eq=np.array([[1.0, -1.0]]), b_eq=np.array([0.0]),
+                      C=C, u=np.array([1.0, 1.0 + 5e-10]))
+    assert res.status == rg.Status.Solved and res.dependent_slack.shape == (2,)
+    for row, hi, dep in zip(C, [1.0, 1.0 + 5e-10], res.dependent_slack):
+        norm = np.linalg.norm(row)
+        assert row @ res.x / norm <= hi / norm + max(1e-10 + 1e-12, dep)
+        assert 0.0 <= dep <= 1e-6 * (1.0 + np.abs(row / norm * res.x).sum())
     with pytest.raises(ValueError):
         rg.solve_qp(np.eye(3), g)
     with pytest.raises(ValueError):
