@@ -147,8 +147,6 @@ def _robot(arm: str, locked: Optional[List[str]] = None):
 
 
 def _controller(robot, frame: str, opt: Option, wall, dt: float, unlimited: bool = False):
-    import warnings
-
     from rangeguard._core import robot as cr
 
     s = cr.ControllerSettings()
@@ -160,9 +158,8 @@ def _controller(robot, frame: str, opt: Option, wall, dt: float, unlimited: bool
     if unlimited:
         s.velocity_limits = cr.VelocityLimitSource.Unlimited
     task = cr.PoseTask(robot.cpp, frame, np.eye(3), "ee")
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # the unlimited choice warns; it is the point here
-        return cr.SafeVelocityController(robot.cpp, task, s, barriers=[wall] if wall is not None else [])
+    # warn=False: the unlimited choice is the point of that variant (the table names it)
+    return cr.SafeVelocityController(robot.cpp, task, s, barriers=[wall] if wall is not None else [], warn=False)
 
 
 def _cases(runs: int, seed: int, dt: float) -> List[Dict[str, Any]]:
