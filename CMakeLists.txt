@@ -40,6 +40,7 @@ add_library(rangeguard STATIC
   src/barriers.cpp
   src/filter_common.cpp
   src/safety_filter.cpp
+  src/recovery.cpp
   src/joint_space_filter.cpp
   src/se3.cpp
   src/configuration_barriers.cpp)

@@ -338,6 +338,7 @@ NB_MODULE(_core, m) {
                             nb::is_arithmetic())
           .value("Solved", rg::Status::Solved)
           .value("SolvedRegularized", rg::Status::SolvedRegularized)
+          .value("Relaxed", rg::Status::Relaxed)
           .value("InvalidInput", rg::Status::InvalidInput)
           .value("Infeasible", rg::Status::Infeasible)
           .value("NotPositiveDefinite", rg::Status::NotPositiveDefinite)
@@ -376,7 +377,9 @@ NB_MODULE(_core, m) {
       .value("JointLimitInvalid", rg::InputError::JointLimitInvalid)
       .value("JointLimitsNotConfigured", rg::InputError::JointLimitsNotConfigured)
       .value("ConfigurationSize", rg::InputError::ConfigurationSize)
-      .value("ConfigurationMissing", rg::InputError::ConfigurationMissing);
+      .value("ConfigurationMissing", rg::InputError::ConfigurationMissing)
+      .value("BarrierMarginSize", rg::InputError::BarrierMarginSize)
+      .value("BarrierMarginInvalid", rg::InputError::BarrierMarginInvalid);
   m.def("input_error_to_string", [](rg::InputError e) { return std::string(rg::to_string(e)); }, "error"_a);
   m.def("describe_input_error", [](rg::InputError e) { return std::string(rg::describe(e)); }, "error"_a,
         "One-sentence description of an input error (what was wrong, what is allowed).");
@@ -393,6 +396,16 @@ NB_MODULE(_core, m) {
   m.def("feasibility_mode", &rg::feasibility_mode_from_string, "name"_a,
         "FeasibilityMode from 'none', 'nullspace_pair', 'equality' or 'range_space'.");
   m.def("feasibility_mode_name", [](rg::FeasibilityMode mode) { return std::string(rg::to_string(mode)); }, "mode"_a);
+  nb::enum_<rg::InfeasibleResponse>(m, "InfeasibleResponse",
+                                    "What SafetyFilter does when its QP admits no point (docs/recovery.md)",
+                                    nb::is_arithmetic())
+      .value("Stop", rg::InfeasibleResponse::Stop, "Status.Infeasible with the zero fallback (default)")
+      .value("LeastViolation", rg::InfeasibleResponse::LeastViolation,
+             "barrier rows relaxed by the least weighted slack (Status.Relaxed), joint-rate rows hard");
+  m.def("infeasible_response", &rg::infeasible_response_from_string, "name"_a,
+        "InfeasibleResponse from 'stop' or 'least_violation'.");
+  m.def("infeasible_response_name",
+        [](rg::InfeasibleResponse r) { return std::string(rg::to_string(r)); }, "response"_a);
 
   // ---- QP ----
   nb::class_<rg::QpSettings>(m, "QpSettings")
@@ -573,17 +586,26 @@ NB_MODULE(_core, m) {
          "__init__",
          [](rg::SafetyFilterSettings* s, int task_dim, int joint_dim, rg::FeasibilityMode mode, const OptMat& weight,
             const OptVec& qlim, double dt, bool allow, const std::optional<rg::RankSettings>& rank,
-            const std::optional<rg::QpSettings>& qp, double verification_tolerance) {
+            const std::optional<rg::QpSettings>& qp, double verification_tolerance, rg::InfeasibleResponse infeasible,
+            const OptVec& relaxation_weight) {
            new (s) rg::SafetyFilterSettings();
            set_common(*s, task_dim, joint_dim, weight, qlim, dt, allow, rank, qp, verification_tolerance);
            s->mode = mode;
+           s->infeasible = infeasible;
+           s->relaxation_weight = relaxation_weight.value_or(VectorXd());
          },
          "task_dim"_a, "joint_dim"_a, "mode"_a = rg::FeasibilityMode::RangeSpace, "weight"_a = nb::none(),
          "joint_velocity_limit"_a = nb::none(), "dt"_a = 0.0, "allow_kappa_above_sample_bound"_a = false,
-         "rank"_a = nb::none(), "qp"_a = nb::none(), "verification_tolerance"_a = 1e-9)
+         "rank"_a = nb::none(), "qp"_a = nb::none(), "verification_tolerance"_a = 1e-9,
+         "infeasible"_a = rg::InfeasibleResponse::Stop, "relaxation_weight"_a = nb::none())
       .def_rw("mode", &rg::SafetyFilterSettings::mode)
+      .def_rw("infeasible", &rg::SafetyFilterSettings::infeasible,
+              "response to an infeasible QP: InfeasibleResponse.Stop (default) or LeastViolation")
+      .def_rw("relaxation_weight", &rg::SafetyFilterSettings::relaxation_weight,
+              "LeastViolation: slack weight per barrier row (task rows, then configuration rows); empty = 1")
       .def("__repr__", [](const rg::SafetyFilterSettings& s) {
-        return "SafetyFilterSettings(" + describe_common(s) + ", mode=" + rg::to_string(s.mode) + ")";
+        return "SafetyFilterSettings(" + describe_common(s) + ", mode=" + rg::to_string(s.mode) +
+               ", infeasible=" + rg::to_string(s.infeasible) + ")";
       });
 
   nb::class_<rg::JointSpaceFilterSettings, rg::FilterSettings> jfs(m, "JointSpaceFilterSettings");
@@ -617,6 +639,13 @@ NB_MODULE(_core, m) {
               "configuration-barrier values c(q) per row (0 rows without configuration barriers)")
       .def_ro("configuration_hdot", &rg::FilterOutput::configuration_hdot, "dc/dq qdot per configuration row")
       .def_ro("configuration_active", &rg::FilterOutput::configuration_active)
+      .def_ro("slack", &rg::FilterOutput::slack,
+              "slack s >= 0 per task-barrier row (nonzero only on Status.Relaxed; the row is relaxed where s > 0)")
+      .def_ro("configuration_slack", &rg::FilterOutput::configuration_slack, "slack per configuration row")
+      .def_ro("hdot_certified", &rg::FilterOutput::hdot_certified,
+              "the rate certified per task-barrier row: hdot >= -(kappa h - margin + slack)")
+      .def_ro("configuration_hdot_certified", &rg::FilterOutput::configuration_hdot_certified,
+              "the rate certified per configuration row")
       .def_ro("status", &rg::FilterOutput::status)
       .def_ro("input_error", &rg::FilterOutput::input_error,
               "why the step was InvalidInput (which input, which check); InputError.None_ otherwise")
@@ -669,6 +698,30 @@ NB_MODULE(_core, m) {
            "Online change of the joint velocity limits (n entries > 0, inf = unlimited), effective from the next\n"
            "filter() call; no allocation. ValueError for a wrong size, an entry <= 0 or NaN, or a filter built\n"
            "without limits (build it with limits, e.g. inf, to change them online).")
+      .def(
+          "build_relaxation_problem",
+          [](rg::SafetyFilter& f, const Eigen::Ref<const MatrixXd>& J, const Eigen::Ref<const VectorXd>& x,
+             const Eigen::Ref<const VectorXd>& u_nom) {
+            return run_with_callbacks(false, [&] { return f.build_relaxation_problem(J, x, u_nom); });
+          },
+          "J"_a, "x"_a, "u_nom"_a,
+          "LeastViolation filters: the least-violation stage of this step, in (v, slack) (docs/recovery.md)")
+      .def(
+          "set_barrier_margin",
+          [](rg::SafetyFilter& f, const Eigen::Ref<const VectorXd>& task_margin, const OptVec& configuration_margin) {
+            rg::InputError error = rg::InputError::None;
+            const VectorXd cm = configuration_margin.value_or(VectorXd::Zero(f.num_configuration_rows()));
+            const rg::Status status = f.set_barrier_margin(task_margin, cm, &error);
+            if (status == rg::Status::Busy)
+              throw std::runtime_error("set_barrier_margin: the filter is busy with a filter() call in another thread");
+            if (status != rg::Status::Solved)
+              throw nb::value_error((std::string("set_barrier_margin: ") + rg::describe(error) + " (" +
+                                     rg::to_string(error) + ")")
+                                        .c_str());
+          },
+          "task_margin"_a, "configuration_margin"_a = nb::none(),
+          "Per-row margins mu >= 0 (h/s): rows become -dh/dx u <= kappa h - mu (docs/sampled_data.md)")
+      .def_prop_ro("barrier_margin", &rg::SafetyFilter::barrier_margin)
       .def_prop_ro("settings", [](const rg::SafetyFilter& f) { return settings_copy(f.settings()); }, kSettingsDoc)
       .def_prop_ro("num_barrier_rows", &rg::SafetyFilter::num_barrier_rows)
       .def_prop_ro("range_basis", &rg::SafetyFilter::range_basis, nb::rv_policy::reference_internal)

@@ -128,6 +128,10 @@ FilterOutput make_output(int m, int n, int barrier_rows, bool has_joint_limits, 
   out.configuration_h.setZero(configuration_rows);
   out.configuration_hdot.setZero(configuration_rows);
   out.configuration_active.setZero(configuration_rows);
+  out.slack.setZero(barrier_rows);
+  out.configuration_slack.setZero(configuration_rows);
+  out.hdot_certified.setZero(barrier_rows);
+  out.configuration_hdot_certified.setZero(configuration_rows);
   return out;
 }
 
@@ -152,6 +156,10 @@ void set_fallback(FilterOutput& out, Status status, InputError error) noexcept {
   out.joint_limit_active.setZero();
   out.configuration_hdot.setZero();
   out.configuration_active.setZero();
+  out.slack.setZero();
+  out.configuration_slack.setZero();
+  out.hdot_certified.setZero();
+  out.configuration_hdot_certified.setZero();
   out.num_active = 0;
   out.qp_cost = 0.0;
   out.status = status;
@@ -163,7 +171,9 @@ bool output_matches(const FilterOutput& out, int m, int n, int barrier_rows, int
   return out.u.size() == m && out.qdot.size() == n && out.u_exec.size() == m && out.h.size() == barrier_rows &&
          out.hdot.size() == barrier_rows && out.barrier_active.size() == barrier_rows &&
          out.joint_limit_active.size() == limit_rows && out.configuration_h.size() == configuration_rows &&
-         out.configuration_hdot.size() == configuration_rows && out.configuration_active.size() == configuration_rows;
+         out.configuration_hdot.size() == configuration_rows && out.configuration_active.size() == configuration_rows &&
+         out.slack.size() == barrier_rows && out.configuration_slack.size() == configuration_rows &&
+         out.hdot_certified.size() == barrier_rows && out.configuration_hdot_certified.size() == configuration_rows;
 }
 
 void set_barrier_bounds(const std::vector<BarrierPtr>& barriers, const Eigen::Ref<const Eigen::VectorXd>& h,
@@ -240,7 +250,7 @@ bool verify_step(const FilterSettings& s, const std::vector<BarrierPtr>& barrier
                  const Eigen::Ref<const Eigen::VectorXd>& h, const Eigen::Ref<const Eigen::MatrixXd>& G,
                  const Eigen::Ref<const Eigen::MatrixXd>& barrier_rows,
                  const Eigen::Ref<const Eigen::VectorXd>& u_barrier, double request, double variable_scale,
-                 const FilterOutput& out) noexcept {
+                 const FilterOutput& out, const Eigen::VectorXd* bound_offset) noexcept {
   const double tau = s.verification_tolerance;
   if (magnitude_class(out.u) == 1 || magnitude_class(out.qdot) == 1 || magnitude_class(out.u_exec) == 1 ||
       magnitude_class(out.hdot) == 1)
@@ -252,7 +262,7 @@ bool verify_step(const FilterSettings& s, const std::vector<BarrierPtr>& barrier
   int i = 0;
   for (const BarrierPtr& b : barriers)
     for (int k = 0; k < b->num_rows(); ++k, ++i) {
-      const double kh = b->kappa() * h(i);
+      const double kh = b->kappa() * h(i) + (bound_offset ? (*bound_offset)(i) : 0.0);
       // ∂h_i/∂x · u, Σ_j |∂h_i/∂x_j u_j| and Σ_j |∂h_i/∂x_j|, explicit loop (no temporaries)
       double gu = 0.0, gu_abs = 0.0, g_abs = 0.0;
       for (Eigen::Index j = 0; j < G.cols(); ++j) {
@@ -275,12 +285,12 @@ bool verify_step(const FilterSettings& s, const std::vector<BarrierPtr>& barrier
 bool verify_configuration(const FilterSettings& s, const Eigen::Ref<const Eigen::VectorXd>& kappa,
                           const Eigen::Ref<const Eigen::VectorXd>& c, const Eigen::Ref<const Eigen::MatrixXd>& G,
                           const Eigen::Ref<const Eigen::MatrixXd>& rows, const Eigen::Ref<const Eigen::VectorXd>& qdot,
-                          double request, double variable_scale) noexcept {
+                          double request, double variable_scale, const Eigen::VectorXd* bound_offset) noexcept {
   const double tau = s.verification_tolerance;
   const double row_tol = std::max(tau, 10.0 * s.qp.feasibility_tolerance);
   const double request_rounding = std::min(tau, 64.0 * std::numeric_limits<double>::epsilon());
   for (Eigen::Index i = 0; i < c.size(); ++i) {
-    const double kh = kappa(i) * c(i);
+    const double kh = kappa(i) * c(i) + (bound_offset ? (*bound_offset)(i) : 0.0);
     double gq = 0.0, gq_abs = 0.0;
     for (Eigen::Index j = 0; j < G.cols(); ++j) {
       gq += G(i, j) * qdot(j);

@@ -49,7 +49,7 @@ void report_configuration_active(const QpResult& result, int first, FilterOutput
 bool verify_configuration(const FilterSettings& s, const Eigen::Ref<const Eigen::VectorXd>& kappa,
                           const Eigen::Ref<const Eigen::VectorXd>& c, const Eigen::Ref<const Eigen::MatrixXd>& G,
                           const Eigen::Ref<const Eigen::MatrixXd>& rows, const Eigen::Ref<const Eigen::VectorXd>& qdot,
-                          double request, double variable_scale) noexcept;
+                          double request, double variable_scale, const Eigen::VectorXd* bound_offset = nullptr) noexcept;
 
 /// Message of build_problem's std::invalid_argument.
 inline constexpr const char* kBuildProblemInputError =
@@ -65,7 +65,8 @@ InputError check_inputs(const FilterSettings& s, const Eigen::Ref<const Eigen::M
 /// Checks a new joint-velocity limit against the settings (the filter's current limits).
 InputError check_joint_limit(const FilterSettings& s, const Eigen::Ref<const Eigen::VectorXd>& limit) noexcept;
 
-/// Post-solve verification of FilterSettings::verification_tolerance. barrier_rows: the QP rows of
+/// Post-solve verification of FilterSettings::verification_tolerance. bound_offset (optional, one entry
+/// per row): added to κ_i h_i, i.e. the row's bound is κh − μ + s (margin μ, slack s). barrier_rows: the QP rows of
 /// the barriers in the QP's variable (for their norms); u_barrier: the task velocity the barrier rows
 /// are checked with (u_exec, or u* in mode None); request: ‖u_nom‖∞, the size of the step's velocities
 /// (rounding in the solution is relative to it, also where the solution itself is near zero);
@@ -74,7 +75,11 @@ bool verify_step(const FilterSettings& s, const std::vector<BarrierPtr>& barrier
                  const Eigen::Ref<const Eigen::VectorXd>& h, const Eigen::Ref<const Eigen::MatrixXd>& G,
                  const Eigen::Ref<const Eigen::MatrixXd>& barrier_rows,
                  const Eigen::Ref<const Eigen::VectorXd>& u_barrier, double request, double variable_scale,
-                 const FilterOutput& out) noexcept;
+                 const FilterOutput& out, const Eigen::VectorXd* bound_offset = nullptr) noexcept;
+
+/// Variables of the least-violation QP of SafetyFilter (task_dim + soft rows), or 0 when the
+/// settings' infeasible response is Stop (no recovery memory). src/recovery.cpp.
+int relaxation_variables(const SafetyFilterSettings& s, int soft_rows) noexcept;
 
 /// The power of two nearest a positive finite magnitude (1 for 0, negative or non-finite ones): the
 /// unit a filter solves its QP in, so that the solver's absolute tolerances become relative. A power

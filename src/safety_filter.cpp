@@ -55,8 +55,20 @@ SafetyFilter::SafetyFilter(SafetyFilterSettings settings, std::vector<BarrierPtr
       basis_(settings_.task_dim, settings_.joint_dim, settings_.rank),
       solver_(settings_.task_dim, settings_.mode == FeasibilityMode::Equality ? settings_.task_dim : 0,
               max_inequalities(settings_, num_barrier_rows_, num_config_rows_), settings_.qp),
-      result_(solver_.make_result()) {
+      result_(solver_.make_result()),
+      relax_solver_(detail::relaxation_variables(settings_, num_barrier_rows_ + num_config_rows_),
+                    detail::relaxation_variables(settings_, num_barrier_rows_ + num_config_rows_) > 0 &&
+                            settings_.mode == FeasibilityMode::Equality
+                        ? settings_.task_dim
+                        : 0,
+                    detail::relaxation_variables(settings_, num_barrier_rows_ + num_config_rows_) > 0
+                        ? max_inequalities(settings_, num_barrier_rows_, num_config_rows_) + num_barrier_rows_ +
+                              num_config_rows_
+                        : 0,
+                    settings_.qp),
+      relax_result_(relax_solver_.make_result()) {
   const int m = settings_.task_dim;
+  allocate_recovery();
   weight_is_identity_ = settings_.weight.size() == 0 || settings_.weight.isIdentity(0.0);
   const int rows = max_inequalities(settings_, num_barrier_rows_, num_config_rows_);
   G_.setZero(num_barrier_rows_, m);
@@ -162,6 +174,7 @@ Status SafetyFilter::assemble(const Eigen::Ref<const Eigen::MatrixXd>& J, const 
       C_.block(0, 0, nb, nvar_) = G_;
     C_.block(0, 0, nb, nvar_) *= -1.0;  // −∂h/∂x u ≤ κ h
     detail::set_barrier_bounds(barriers_, hval_, l_.head(nb), uvec_.head(nb));
+    if (has_margin_) uvec_.head(nb) -= margin_;  // −∂h/∂x u ≤ κh − μ (docs/sampled_data.md)
     row = nb;
   }
   if (nl > 0) {
@@ -182,6 +195,7 @@ Status SafetyFilter::assemble(const Eigen::Ref<const Eigen::MatrixXd>& J, const 
     else
       configuration_->constraint_rows(Gc_, hc_, basis_.pinv(), C_.block(row, 0, nc, nvar_), uvec_.segment(row, nc));
     l_.segment(row, nc).setConstant(-kInf);
+    if (has_margin_) uvec_.segment(row, nc) -= config_margin_;
     row += nc;
   }
   if (settings_.mode == FeasibilityMode::NullspacePair && r < m) {
@@ -256,6 +270,16 @@ Status SafetyFilter::run(const Eigen::Ref<const Eigen::MatrixXd>& J, const Eigen
                          beq_.head(neq_), C_.topLeftCorner(nin_, nvar_), l_.head(nin_), uvec_.head(nin_), result_);
   out.iterations = result_.iterations;
   out.solve_time_us = result_.solve_time_us;
+  bool relaxed = false;
+  if (status == Status::Infeasible && settings_.infeasible == InfeasibleResponse::LeastViolation) {
+    // Recovery (src/recovery.cpp): least violation of the barrier rows, then tracking with it fixed.
+    int iterations = 0;
+    double time_us = 0.0;
+    status = solve_least_violation(iterations, time_us);
+    out.iterations += iterations;
+    out.solve_time_us += time_us;
+    relaxed = is_success(status);
+  }
   if (!is_success(status)) {
     detail::set_fallback(out, status);
     out.total_time_us = detail::elapsed_us(t0);
@@ -300,11 +324,14 @@ Status SafetyFilter::run(const Eigen::Ref<const Eigen::MatrixXd>& J, const Eigen
   // with the optimizer's û; every other mode with what the robot executes.
   const bool none = settings_.mode == FeasibilityMode::None;
   const double request = u_nom.size() ? u_nom.cwiseAbs().maxCoeff() : 0.0;
+  // Rows with a margin or a slack are checked against their own bound κh − μ + s.
+  const bool shifted = relaxed || has_margin_;
+  if (shifted) set_bound_offsets(relaxed);
   if (!detail::verify_step(settings_, barriers_, hval_, G_, C_.topLeftCorner(nb, nvar_), none ? out.u : out.u_exec,
-                           request, velocity_scale_, out) ||
+                           request, velocity_scale_, out, shifted ? &offset_ : nullptr) ||
       (nc > 0 && !detail::verify_configuration(settings_, configuration_->row_kappa(), hc_, Gc_,
                                                C_.block(nb + nl, 0, nc, nvar_), out.qdot, request,
-                                               velocity_scale_))) {
+                                               velocity_scale_, shifted ? &config_offset_ : nullptr))) {
     detail::set_fallback(out, Status::NumericalError);
     out.total_time_us = detail::elapsed_us(t0);
     return Status::NumericalError;
@@ -312,6 +339,8 @@ Status SafetyFilter::run(const Eigen::Ref<const Eigen::MatrixXd>& J, const Eigen
   detail::report_active(result_, nb, nl, out);
   if (nc > 0) detail::report_configuration_active(result_, nb + nl, out);
   out.qp_cost = detail::weighted_cost(settings_.weight, out.u, u_nom, wun_);
+  report_rows(out, relaxed);
+  if (relaxed) status = Status::Relaxed;
   out.status = status;
   out.input_error = InputError::None;
   out.total_time_us = detail::elapsed_us(t0);

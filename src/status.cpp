@@ -6,6 +6,7 @@ const char* to_string(Status status) noexcept {
   switch (status) {
     case Status::Solved: return "solved";
     case Status::SolvedRegularized: return "solved_regularized";
+    case Status::Relaxed: return "relaxed";
     case Status::InvalidInput: return "invalid_input";
     case Status::Infeasible: return "infeasible";
     case Status::NotPositiveDefinite: return "not_positive_definite";
@@ -37,6 +38,8 @@ const char* to_string(InputError error) noexcept {
     case InputError::JointLimitsNotConfigured: return "joint_limits_not_configured";
     case InputError::ConfigurationSize: return "configuration_size";
     case InputError::ConfigurationMissing: return "configuration_missing";
+    case InputError::BarrierMarginSize: return "barrier_margin_size";
+    case InputError::BarrierMarginInvalid: return "barrier_margin_invalid";
   }
   return "unknown";
 }
@@ -70,6 +73,9 @@ const char* describe(InputError error) noexcept {
              "3P x joint_dim, with P the configuration barrier set's num_points";
     case InputError::ConfigurationMissing:
       return "the filter has configuration barriers; call filter(J, x, u_nom, q, points, point_jacobians, out)";
+    case InputError::BarrierMarginSize:
+      return "barrier margins need one entry per task-barrier row and one per configuration row";
+    case InputError::BarrierMarginInvalid: return "every barrier margin must be finite and >= 0";
   }
   return "unknown input error";
 }

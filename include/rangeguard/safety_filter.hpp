@@ -51,6 +51,17 @@ const char* to_string(FeasibilityMode mode) noexcept;
 /// Parses "none", "nullspace_pair", "equality", "range_space"; throws std::invalid_argument otherwise.
 FeasibilityMode feasibility_mode_from_string(const std::string& name);
 
+/// What SafetyFilter does when the QP admits no point (docs/recovery.md).
+enum class InfeasibleResponse : int {
+  Stop = 0,            ///< Status::Infeasible with the zero fallback (the paper's behaviour; default)
+  LeastViolation = 1,  ///< joint-rate and feasibility rows stay hard; barrier rows (task and configuration)
+                       ///< are relaxed by the smallest weighted slack, then the tracking objective is
+                       ///< minimized with that slack fixed (lexicographic); Status::Relaxed
+};
+const char* to_string(InfeasibleResponse response) noexcept;
+/// Parses "stop", "least_violation"; throws std::invalid_argument otherwise.
+InfeasibleResponse infeasible_response_from_string(const std::string& name);
+
 /// Settings shared by SafetyFilter and JointSpaceFilter.
 struct FilterSettings {
   int task_dim = 0;   ///< m, rows of J
@@ -81,6 +92,13 @@ struct FilterSettings {
 
 struct SafetyFilterSettings : FilterSettings {
   FeasibilityMode mode = FeasibilityMode::RangeSpace;
+  /// Response to an infeasible QP (docs/recovery.md). Default Stop.
+  InfeasibleResponse infeasible = InfeasibleResponse::Stop;
+  /// LeastViolation only: weight ω_i of each barrier row's slack in ½ Σ ω_i s_i², task-barrier rows
+  /// first, then configuration rows (num_barrier_rows() + num_configuration_rows() entries, each finite
+  /// and > 0; a larger weight relaxes that row less). Empty = 1 for every row (slack in the rows' own
+  /// units, h/s).
+  Eigen::VectorXd relaxation_weight;
 };
 
 /// Per-step output; the caller owns it. Sized by make_output(); filter() never resizes.
@@ -96,6 +114,16 @@ struct FilterOutput {
   Eigen::VectorXd configuration_h;     ///< c(q) per row (NaN where it could not be evaluated this step)
   Eigen::VectorXd configuration_hdot;  ///< ∂c/∂q q̇ per row, q̇ the executed joint velocity
   Eigen::VectorXi configuration_active;  ///< 1 where a configuration row is active in the QP
+  /// Per barrier row (task rows: size of h; configuration rows: size of configuration_h): the slack s_i ≥ 0
+  /// by which the row's bound was relaxed (−∂h/∂x u ≤ κh − μ + s, in h/s). Nonzero only on Status::Relaxed
+  /// (a row is relaxed where its slack is > 0); 0 on every other status.
+  Eigen::VectorXd slack;
+  Eigen::VectorXd configuration_slack;
+  /// The rate the step certifies per row: ḣ ≥ −(κh − μ + s), μ the row's margin (set_barrier_margin),
+  /// s its slack. Compare with hdot / configuration_hdot (executed).
+  /// 0 on failure, and in JointSpaceFilter outputs (SafetyFilter only).
+  Eigen::VectorXd hdot_certified;
+  Eigen::VectorXd configuration_hdot_certified;
   Status status = Status::InvalidInput;
   /// Why the step was InvalidInput (which input, which check); None on every other status.
   InputError input_error = InputError::None;
@@ -179,6 +207,33 @@ class SafetyFilter {
   /// On failure the limits are unchanged.
   Status set_joint_velocity_limit(const Eigen::Ref<const Eigen::VectorXd>& limit, InputError* error = nullptr) noexcept;
 
+  /// Online per-row margins μ ≥ 0 (h/s) that tighten the barrier rows to −∂h/∂x u ≤ κh − μ (task rows,
+  /// num_barrier_rows() entries) and −∂c/∂q q̇ ≤ κc − μ (configuration rows, num_configuration_rows()
+  /// entries), effective from the next filter() call until changed: the sampled-data margin of
+  /// docs/sampled_data.md, which the robot layer computes per step. Default 0 (the paper's rows, exactly).
+  /// Never allocates or throws. Returns Solved, or InvalidInput with *error set to BarrierMarginSize /
+  /// BarrierMarginInvalid (an entry not finite or < 0); Busy during a filter() call. On failure the
+  /// margins are unchanged.
+  Status set_barrier_margin(const Eigen::Ref<const Eigen::VectorXd>& task_margin,
+                            const Eigen::Ref<const Eigen::VectorXd>& configuration_margin,
+                            InputError* error = nullptr) noexcept;
+  const Eigen::VectorXd& barrier_margin() const noexcept { return margin_; }
+  const Eigen::VectorXd& configuration_margin() const noexcept { return config_margin_; }
+
+  /// The first (least-violation) stage of the LeastViolation recovery at this step, whether or not the
+  /// step is infeasible: the QP in w = (v, σ), v the variable of build_problem() (same units) and σ the
+  /// slacks of the task-barrier rows then the configuration rows (h/s), docs/recovery.md. Throws
+  /// std::invalid_argument on bad input or on a filter whose infeasible setting is Stop (not real-time).
+  QpProblem build_relaxation_problem(const Eigen::Ref<const Eigen::MatrixXd>& J,
+                                     const Eigen::Ref<const Eigen::VectorXd>& x,
+                                     const Eigen::Ref<const Eigen::VectorXd>& u_nom);
+  QpProblem build_relaxation_problem(const Eigen::Ref<const Eigen::MatrixXd>& J,
+                                     const Eigen::Ref<const Eigen::VectorXd>& x,
+                                     const Eigen::Ref<const Eigen::VectorXd>& u_nom,
+                                     const Eigen::Ref<const Eigen::VectorXd>& q,
+                                     const Eigen::Ref<const Eigen::Matrix3Xd>& points,
+                                     const Eigen::Ref<const Eigen::MatrixXd>& point_jacobians);
+
   /// The QP this step would solve, in the mode's own variable (u, or z for RangeSpace),
   /// without solving it. Throws std::invalid_argument on bad input (not real-time).
   QpProblem build_problem(const Eigen::Ref<const Eigen::MatrixXd>& J, const Eigen::Ref<const Eigen::VectorXd>& x,
@@ -220,6 +275,20 @@ class SafetyFilter {
   // Divides g and the bounds of the assembled QP by a power of two near the step's velocity scale,
   // so that the solver's absolute tolerances are relative to the request (see filter()).
   void scale_problem(const Eigen::Ref<const Eigen::VectorXd>& u_nom) noexcept;
+  // Recovery (src/recovery.cpp). Assembles the least-violation QP of the assembled, scaled step in
+  // Hx_ .. ux_ (sizes nvar_ + ns, neq_, nin_ + ns, ns = barrier + configuration rows).
+  void assemble_relaxation() noexcept;
+  // Solves it, writes the slack into slack_ (scaled units) and relaxes the soft rows' upper bounds in
+  // uvec_ by it; then solves the relaxed QP with solver_ into result_. Returns that solve's status.
+  Status solve_least_violation(int& iterations, double& solve_time_us) noexcept;
+  // Writes out.slack, out.configuration_slack (real units) and the certified rates.
+  void report_rows(FilterOutput& out, bool relaxed) const noexcept;
+  // offset_ / config_offset_ = s − μ per row in real units (s = 0 unless relaxed).
+  void set_bound_offsets(bool relaxed) noexcept;
+  // Sizes the margin, slack and recovery buffers (constructor; validates relaxation_weight).
+  void allocate_recovery();
+  QpProblem build_relaxation(const Eigen::Ref<const Eigen::MatrixXd>& J, const Eigen::Ref<const Eigen::VectorXd>& x,
+                             const Eigen::Ref<const Eigen::VectorXd>& u_nom, const ConfigurationViews& c);
 
   detail::BusyFlag busy_;
   SafetyFilterSettings settings_;
@@ -241,6 +310,17 @@ class SafetyFilter {
   int nvar_ = 0, neq_ = 0, nin_ = 0;
   bool decomposed_ = false;
   double velocity_scale_ = 1.0;  // the QP of filter() is solved in u / velocity_scale_
+  // Sampled-data margins μ (task rows, configuration rows), real units; zero by default.
+  Eigen::VectorXd margin_, config_margin_;
+  bool has_margin_ = false;
+  // Recovery work memory (sized at construction only with InfeasibleResponse::LeastViolation).
+  Eigen::VectorXd relax_weight_;  // ω per soft row (task then configuration rows)
+  Eigen::VectorXd slack_;         // σ per soft row, scaled units (0 unless the step was relaxed)
+  Eigen::VectorXd offset_, config_offset_;  // s − μ per row in real units (verification)
+  Eigen::MatrixXd Hx_, Cx_, Aeqx_;
+  Eigen::VectorXd gx_, lx_, ux_, beqx_;
+  QpSolver relax_solver_;
+  QpResult relax_result_;
 };
 
 }  // namespace rangeguard

@@ -16,6 +16,10 @@ namespace rangeguard {
 enum class Status : int {
   Solved = 0,                ///< optimal to the solver's tolerance (and, in the filters, verified)
   SolvedRegularized = 1,     ///< solved after adding the configured Hessian regularization
+  /// The constraints admitted no point, and the filter's least-violation recovery
+  /// (SafetyFilterSettings::infeasible = LeastViolation, docs/recovery.md) relaxed barrier rows by the
+  /// smallest weighted slack (FilterOutput::slack); joint-rate rows hold. Usable, verified like Solved.
+  Relaxed = 2,
   InvalidInput = -1,         ///< NaN/Inf, wrong sizes, out-of-range magnitudes, or l > u (see InputError)
   Infeasible = -2,           ///< the constraints admit no point
   NotPositiveDefinite = -3,  ///< Hessian is not (numerically) positive definite
@@ -25,8 +29,8 @@ enum class Status : int {
 };
 
 /// Every Status value, in declaration order. The Python bindings are tested against it.
-inline constexpr std::array<Status, 8> kAllStatuses = {
-    Status::Solved,     Status::SolvedRegularized,   Status::InvalidInput, Status::Infeasible,
+inline constexpr std::array<Status, 9> kAllStatuses = {
+    Status::Solved,     Status::SolvedRegularized,   Status::Relaxed,      Status::InvalidInput, Status::Infeasible,
     Status::NotPositiveDefinite, Status::MaxIterations, Status::Busy,    Status::NumericalError};
 
 /// Stable snake_case name of a status ("solved", "infeasible", ...).
@@ -57,17 +61,19 @@ enum class InputError : int {
   JointLimitsNotConfigured = 16,  ///< set_joint_velocity_limit on a filter built without limits
   ConfigurationSize = 17,      ///< configuration input (q, link points, point Jacobians) of the wrong size
   ConfigurationMissing = 18,   ///< a filter with configuration barriers was called without configuration input
+  BarrierMarginSize = 19,      ///< a barrier margin (set_barrier_margin) does not have one entry per row
+  BarrierMarginInvalid = 20,   ///< a barrier margin entry is not finite or is < 0
 };
 
 /// Every InputError value, in declaration order. The Python bindings are tested against it.
-inline constexpr std::array<InputError, 19> kAllInputErrors = {
+inline constexpr std::array<InputError, 21> kAllInputErrors = {
     InputError::None,              InputError::OutputSize,        InputError::JacobianShape,
     InputError::JacobianNotFinite, InputError::JacobianMagnitude, InputError::StateSize,
     InputError::StateNotFinite,    InputError::StateMagnitude,    InputError::NominalSize,
     InputError::NominalNotFinite,  InputError::NominalMagnitude,  InputError::BarrierNotFinite,
     InputError::BarrierMagnitude,  InputError::BarrierCallbackFailed, InputError::JointLimitSize,
     InputError::JointLimitInvalid, InputError::JointLimitsNotConfigured, InputError::ConfigurationSize,
-    InputError::ConfigurationMissing};
+    InputError::ConfigurationMissing, InputError::BarrierMarginSize, InputError::BarrierMarginInvalid};
 
 /// Stable snake_case name of an input error ("jacobian_shape", "barrier_callback_failed", ...).
 const char* to_string(InputError error) noexcept;

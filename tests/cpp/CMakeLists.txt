@@ -10,7 +10,7 @@ add_library(rangeguard_test_main STATIC test_main.cpp alloc_counter.cpp test_ref
 target_link_libraries(rangeguard_test_main PUBLIC rangeguard GTest::gtest)
 target_include_directories(rangeguard_test_main PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 
-foreach(name status qp range_basis barriers safety_filter joint_space_filter se3 bad_input configuration_filter)
+foreach(name status qp range_basis barriers safety_filter joint_space_filter se3 bad_input configuration_filter recovery)
   add_executable(test_${name} test_${name}.cpp)
   target_link_libraries(test_${name} PRIVATE rangeguard_test_main)
   gtest_discover_tests(test_${name} DISCOVERY_TIMEOUT 60 EXTRA_ARGS ${RANGEGUARD_TEST_ARGS})

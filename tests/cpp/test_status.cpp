@@ -20,7 +20,7 @@ TEST(Status, NamesAreUniqueAndKnown) {
 TEST(Status, SignConvention) {
   EXPECT_EQ(static_cast<int>(Status::Solved), 0);
   for (Status s : rangeguard::kAllStatuses) {
-    bool usable = s == Status::Solved || s == Status::SolvedRegularized;
+    bool usable = s == Status::Solved || s == Status::SolvedRegularized || s == Status::Relaxed;
     EXPECT_EQ(rangeguard::is_success(s), usable) << rangeguard::to_string(s);
   }
 }
