@@ -710,6 +710,14 @@ void bind_robot(nb::module_& m) {
   r.def("velocity_limit_source", &rb::velocity_limit_source_from_string, "name"_a,
         "'urdf', 'custom' or 'unlimited' -> VelocityLimitSource (ValueError otherwise)");
 
+  nb::class_<rb::SampledDataSettings>(r, "SampledDataSettings",
+                                      "Sampled-data guarantee of the controller (docs/sampled_data.md); off by default")
+      .def(nb::init<>())
+      .def_rw("enabled", &rb::SampledDataSettings::enabled)
+      .def_rw("speed_growth", &rb::SampledDataSettings::speed_growth,
+              "gamma >= 1: speed box min(limit, max(floor, gamma |previous qdot|)) per joint")
+      .def_rw("speed_floor", &rb::SampledDataSettings::speed_floor, "smallest speed box (rad/s), > 0");
+
   nb::class_<rb::ControllerSettings>(r, "ControllerSettings",
                                      "Settings of a SafeVelocityController: filter settings (task_dim / joint_dim 0 = "
                                      "from the task and robot; joint_velocity_limit empty), velocity_limits, "
@@ -719,7 +727,9 @@ void bind_robot(nb::module_& m) {
       .def_rw("velocity_limits", &rb::ControllerSettings::velocity_limits)
       .def_rw("custom_velocity_limit", &rb::ControllerSettings::custom_velocity_limit)
       .def_rw("gains", &rb::ControllerSettings::gains, "K >= 0 (1/s) per task block name (every block needs one)")
-      .def_rw("saturation", &rb::ControllerSettings::saturation, "bound > 0 on |K e| per block (others: none)");
+      .def_rw("saturation", &rb::ControllerSettings::saturation, "bound > 0 on |K e| per block (others: none)")
+      .def_rw("sampled_data", &rb::ControllerSettings::sampled_data,
+              "SampledDataSettings (off by default: the paper's rows exactly)");
 
   nb::class_<rb::ControllerOutput>(r, "ControllerOutput", "Output of one controller step")
       .def_ro("qdot", &rb::ControllerOutput::qdot, "(nq,) joint velocity command, rad/s; 0 at locked joints and on failure")
@@ -737,6 +747,11 @@ void bind_robot(nb::module_& m) {
                        return std::string(rg::to_string(o.filter.input_error)) + ": " + rg::describe(o.filter.input_error);
                      return rg::is_success(o.status) ? std::string() : std::string(rg::to_string(o.status));
                    })
+      .def_ro("speed_box", &rb::ControllerOutput::speed_box, "sampled-data speed box (n_active,); empty when off")
+      .def_ro("barrier_margin", &rb::ControllerOutput::barrier_margin,
+              "sampled-data margin per task-barrier row (h/s); empty when off")
+      .def_ro("configuration_margin", &rb::ControllerOutput::configuration_margin,
+              "sampled-data margin per configuration row; empty when off")
       .def_ro("max_abs_qdot", &rb::ControllerOutput::max_abs_qdot)
       .def_ro("kinematics_time_us", &rb::ControllerOutput::kinematics_time_us)
       .def_ro("total_time_us", &rb::ControllerOutput::total_time_us)
@@ -786,6 +801,8 @@ void bind_robot(nb::module_& m) {
             return out;
           },
           "q"_a, "u_nom"_a, "One control step with a given nominal task velocity u_nom (m,)")
+      .def("reset", &rb::SafeVelocityController::reset,
+           "Forget the previous command (the sampled-data speed box restarts at its floor)")
       .def_prop_ro("warnings", &rb::SafeVelocityController::warnings)
       .def_prop_ro("velocity_limit", &rb::SafeVelocityController::velocity_limit,
                    "joint-rate limits in use (n_active,), empty when unlimited")

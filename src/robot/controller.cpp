@@ -147,6 +147,8 @@ SafeVelocityController::SafeVelocityController(const RobotModel& robot, TaskPtr 
   q_active_.setZero(n);
   positions_.setZero(3, P);
   point_jacobians_.setZero(3 * P, n);
+  last_qdot_.setZero(n);
+  prepare_sampled_data(filter_.barriers());
 }
 
 ControllerOutput SafeVelocityController::make_output() const {
@@ -158,6 +160,11 @@ ControllerOutput SafeVelocityController::make_output() const {
   out.u_nom.setZero(m);
   out.J.setZero(m, robot_.n_active());
   out.filter = filter_.make_output();
+  if (sampled_) {
+    out.speed_box.setZero(robot_.n_active());
+    out.barrier_margin.setZero(filter_.num_barrier_rows());
+    out.configuration_margin.setZero(filter_.num_configuration_rows());
+  }
   return out;
 }
 
@@ -189,7 +196,9 @@ Status SafeVelocityController::run(const Eigen::Ref<const Eigen::VectorXd>& q,
     return Status::InvalidInput;
   };
   if (out.qdot.size() != nq || out.x.size() != m || out.error.size() != m || out.u_nom.size() != m ||
-      out.J.rows() != m || out.J.cols() != n)
+      out.J.rows() != m || out.J.cols() != n ||
+      (sampled_ && (out.speed_box.size() != n || out.barrier_margin.size() != filter_.num_barrier_rows() ||
+                    out.configuration_margin.size() != filter_.num_configuration_rows())))
     return fail("the output was not made by this controller's make_output()");
   if (q.size() != nq) return fail("q must have nq entries (the controlled joints, locked ones included)");
   if (!q.allFinite()) return fail("q has NaN or infinite entries");
@@ -224,6 +233,7 @@ Status SafeVelocityController::run(const Eigen::Ref<const Eigen::VectorXd>& q,
     out.error.setZero();
     out.u_nom = velocity;
   }
+  if (sampled_ && apply_sampled_data(out) != Status::Solved) return fail("sampled-data margin is not finite");
   out.kinematics_time_us = elapsed_us(t0);
   const Status status = filter_.filter(out.J, out.x, out.u_nom, q_active_, positions_, point_jacobians_, out.filter);
   out.status = status;
@@ -231,9 +241,11 @@ Status SafeVelocityController::run(const Eigen::Ref<const Eigen::VectorXd>& q,
   if (is_success(status)) {
     sel.expand(out.filter.qdot, out.qdot);
     out.max_abs_qdot = out.filter.qdot.size() ? out.filter.qdot.cwiseAbs().maxCoeff() : 0.0;
+    last_qdot_ = out.filter.qdot;
   } else {
     out.qdot.setZero();
     out.max_abs_qdot = 0.0;
+    last_qdot_.setZero();
   }
   out.total_time_us = elapsed_us(t0);
   return status;

@@ -11,6 +11,7 @@
 #include <vector>
 
 #include "rangeguard/barriers.hpp"
+#include "rangeguard/configuration_barriers.hpp"
 #include "rangeguard/safety_filter.hpp"
 #include "test_reference.hpp"
 #include "test_support.hpp"
@@ -303,4 +304,37 @@ TEST(Recovery, SettingsAreValidated) {
                  "least_violation");
   EXPECT_EQ(infeasible_response_from_string("least_violation"), InfeasibleResponse::LeastViolation);
   EXPECT_INVALID(infeasible_response_from_string("soft"), "allowed: stop, least_violation");
+}
+
+// Configuration rows are soft too: joint 0 starts 5 cm beyond its upper position limit, whose row
+// asks for q̇₀ ≤ κc = −0.25 rad/s against a rate limit of 0.1 rad/s: the least violation runs the
+// joint back at the limit with slack 0.15; the slack also matches brute-force KKT of stage 1.
+TEST(Recovery, ConfigurationRowsAreRelaxed) {
+  const int n = 2;
+  std::vector<ConfigurationBarrierPtr> cb{
+      std::make_shared<JointPositionLimits>(Eigen::Vector2d(-1.0, -1.0), Eigen::Vector2d(1.0, 1.0), 0.0, 5.0)};
+  auto set = std::make_shared<ConfigurationBarrierSet>(cb, n, 0);
+  SafetyFilter f(recovery_settings(2, n, VectorXd::Constant(n, 0.1)), {}, set);
+  FilterOutput out = f.make_output();
+  const MatrixXd J = MatrixXd::Identity(2, 2);
+  const Eigen::Vector2d q(1.05, 0.0);
+  const Eigen::Matrix3Xd points(3, 0);
+  const MatrixXd pj(0, n);
+  const VectorXd u_nom = Eigen::Vector2d(0.05, 0.02);
+  ASSERT_EQ(f.filter(J, q, u_nom, q, points, pj, out), Status::Relaxed);
+  int relaxed_rows = 0;
+  for (int i = 0; i < out.configuration_slack.size(); ++i)
+    if (out.configuration_slack(i) > 0.0) {
+      ++relaxed_rows;
+      EXPECT_NEAR(out.configuration_slack(i), 0.25 - 0.1, 1e-9);
+      EXPECT_NEAR(out.configuration_hdot(i), out.configuration_hdot_certified(i), 1e-9);
+    }
+  EXPECT_EQ(relaxed_rows, 1);
+  EXPECT_NEAR(out.qdot(0), -0.1, 1e-12);
+  EXPECT_NEAR(out.qdot(1), 0.02, 1e-9);
+  const QpProblem p1 = f.build_relaxation_problem(J, q, u_nom, q, points, pj);
+  const auto ref = reference_qp(p1);
+  ASSERT_TRUE(ref.has_value());
+  const VectorXd s_ref = ref->tail(out.configuration_slack.size());
+  EXPECT_LT((s_ref - out.configuration_slack).cwiseAbs().maxCoeff(), 1e-9);
 }

@@ -49,6 +49,18 @@ inline constexpr const char* kUnlimitedVelocityWarning =
 /// "urdf", "custom", "unlimited"; throws std::invalid_argument otherwise.
 VelocityLimitSource velocity_limit_source_from_string(const std::string& name);
 
+/// Sampled-data guarantee (docs/sampled_data.md): per step, a speed box |q̇_i| ≤ v̄_i (joint-rate rows)
+/// and a margin μ per barrier row from a bound on the second-order change of h over one sample, so
+/// that h(q_{k+1}) ≥ 0 follows from h(q_k) ≥ 0 for the kinematic model q_{k+1} = q_k + Δt q̇.
+/// Off by default: the paper's rows, exactly.
+struct SampledDataSettings {
+  bool enabled = false;
+  /// γ ≥ 1: v̄_i = min(q̇_lim,i, max(speed_floor, γ |q̇_{k−1,i}|)), q̇_{k−1} the previous step's command.
+  double speed_growth = 2.0;
+  /// Smallest speed box (rad/s or m/s, > 0): the speed the arm may always start with.
+  double speed_floor = 0.2;
+};
+
 struct ControllerSettings {
   /// Filter settings. task_dim / joint_dim: 0 (filled in from the task and the robot's active
   /// joints) or exactly those values. joint_velocity_limit must stay empty: use velocity_limits.
@@ -62,6 +74,9 @@ struct ControllerSettings {
   std::map<std::string, double> gains;
   /// Bound (> 0, same units as ẋ) on ‖K e‖ of a block; blocks not listed are not saturated.
   std::map<std::string, double> saturation;
+  /// Off by default. Needs filter.dt > 0 and joint-rate limits (velocity_limits urdf or custom); the
+  /// supported barriers are listed in docs/sampled_data.md (others: std::invalid_argument).
+  SampledDataSettings sampled_data;
 };
 
 /// Output of one step; the caller owns it (SafeVelocityController::make_output()).
@@ -75,6 +90,9 @@ struct ControllerOutput {
   Status status = Status::InvalidInput;
   /// Why a step failed before the filter ran (static text, e.g. "q must have nq entries"), or "".
   const char* reason = "";
+  /// Sampled-data guarantee only (empty when off): the step's speed box v̄ (n_active) and the margins μ
+  /// of the task-barrier rows and configuration rows (h/s) the filter ran with.
+  Eigen::VectorXd speed_box, barrier_margin, configuration_margin;
   double max_abs_qdot = 0.0;        ///< max_i |q̇_i|, rad/s
   double kinematics_time_us = 0.0;  ///< FK, Jacobians, task, link points, nominal law
   double total_time_us = 0.0;       ///< the whole step
@@ -99,6 +117,8 @@ class SafeVelocityController {
                       ControllerOutput& out) noexcept;
 
   ControllerOutput make_output() const;
+  /// Forgets the previous command (the speed box of the sampled-data guarantee restarts at its floor).
+  void reset() noexcept { last_qdot_.setZero(); }
   /// Configuration warnings (e.g. running without velocity limits); empty when none.
   const std::vector<std::string>& warnings() const noexcept { return warnings_; }
   const RobotModel& robot() const noexcept { return robot_; }
@@ -119,6 +139,18 @@ class SafeVelocityController {
   };
   Status run(const Eigen::Ref<const Eigen::VectorXd>& q, const Eigen::Ref<const Eigen::VectorXd>* x_desired,
              const Eigen::Ref<const Eigen::VectorXd>& velocity, ControllerOutput& out) noexcept;
+  // Sampled-data guarantee (src/robot/sampled_data.cpp).
+  struct MarginRow {
+    int kind = 0;    // 0: no second-order term; 1: linear in a point; 2: squared sphere; 3: pair of points
+    int source = 0;  // task rows: offset of the position block in x; configuration rows: point index a
+    int point_b = 0;
+    double lipschitz = 1.0;  // |∇f| of the convex function of the point(s) (kind 1, 3)
+    Eigen::Vector3d center = Eigen::Vector3d::Zero();
+  };
+  void prepare_sampled_data(const std::vector<BarrierPtr>& task_barriers);
+  // Second-order bound S = Σ_jl v̄_j v̄_l max(c̄_j, c̄_l) of a point with linear Jacobian Jp (3 × n_active).
+  double point_curvature(const Eigen::Ref<const Eigen::MatrixXd>& Jp) noexcept;
+  Status apply_sampled_data(ControllerOutput& out) noexcept;
 
   RobotModel robot_;
   RobotData data_;
@@ -133,6 +165,10 @@ class SafeVelocityController {
   Eigen::VectorXd q_active_;
   Eigen::Matrix3Xd positions_;
   Eigen::MatrixXd point_jacobians_;
+  // Sampled-data guarantee work memory (sized at construction when enabled).
+  bool sampled_ = false;
+  std::vector<MarginRow> task_margin_rows_, config_margin_rows_;
+  Eigen::VectorXd full_limit_, vbar_, last_qdot_, colnorm_, margin_task_, margin_config_;
 };
 
 }  // namespace rangeguard::robot

@@ -245,3 +245,49 @@ TEST(SafeVelocityController, StepAllocatesNothingAndPrintsItsTime) {
   std::printf("[controller step, S3 size + joint limits + 10 spheres] median %.2f us, p99 %.2f us (%d config rows)\n",
               t[t.size() / 2], t[t.size() * 99 / 100], c.filter().num_configuration_rows());
 }
+
+// Sampled-data guarantee (docs/sampled_data.md): the closed loop above against a wall on the
+// end-effector, link spheres on tables and a self-collision pair, on the kinematic model: every row
+// stays >= 0 at every sample with the guarantee on; the step still allocates nothing.
+TEST(SafeVelocityController, SampledDataGuaranteeKeepsEveryRowNonNegative) {
+  const RobotModel robot = load_panda();
+  auto task = std::make_shared<PositionTask>(robot, "panda_grasptarget");
+  std::vector<LinkPoint> pts{{"panda_link4", Eigen::Vector3d::Zero(), "elbow"},
+                             {"panda_link7", Eigen::Vector3d::Zero(), "wrist"},
+                             {"panda_link0", Eigen::Vector3d(0, 0, 0.2), "base"}};
+  std::vector<ConfigurationBarrierPtr> cb{
+      make_joint_position_limits(robot, 0.05, 10.0),
+      std::make_shared<LinkSphereHalfSpace>(LinkSphere{0, 0.08}, Eigen::Vector3d(0, 0, 1), 0.35, 10.0, "elbow_table"),
+      std::make_shared<LinkSphereHalfSpace>(LinkSphere{1, 0.08}, Eigen::Vector3d(0, 0, 1), 0.15, 10.0, "wrist_table"),
+      std::make_shared<LinkSpherePair>(LinkSphere{1, 0.08}, LinkSphere{2, 0.12}, 10.0, "wrist_base")};
+  const Eigen::Vector3d target(0.1, 0.2, 0.05);
+  double min_h[2] = {1e9, 1e9};
+  for (const bool sampled : {false, true}) {
+    ControllerSettings cs = position_settings(3.0, 0.5);
+    cs.sampled_data.enabled = sampled;
+    const double dt = cs.filter.dt;
+    // a wall in front of the start, hit at an angle (the arm slides along it toward the target)
+    auto wall = std::make_shared<HalfSpace>(Eigen::Vector3d(-0.8, -0.6, 0.0), -0.45, 20.0, 0, "wall");
+    SafeVelocityController c(robot, task, cs, {wall}, pts, cb);
+    ControllerOutput out = c.make_output();
+    Eigen::VectorXd q = panda_q0();
+    for (int k = 0; k < 400; ++k) {
+      ASSERT_TRUE(is_success(c.step(q, target, Eigen::Vector3d::Zero(), out))) << k;
+      min_h[sampled] = std::min({min_h[sampled], out.filter.configuration_h.minCoeff(), out.filter.h.minCoeff()});
+      if (sampled) {
+        ASSERT_EQ(out.barrier_margin.size(), 1);
+        EXPECT_GE(out.barrier_margin.minCoeff(), 0.0);
+        for (int i = 0; i < 7; ++i) ASSERT_LE(std::abs(out.qdot(i)), out.speed_box(i) * (1 + 1e-9));
+      }
+      q += dt * out.qdot;
+    }
+    if (sampled) {
+      const Eigen::VectorXd x_d = target, zero = Eigen::VectorXd::Zero(3);  // no temporaries in the loop
+      rangeguard_test::AllocationCounter counter;
+      for (int k = 0; k < 20; ++k) c.step(q, x_d, zero, out);
+      EXPECT_EQ(counter.count(), 0);
+    }
+  }
+  std::printf("[sampled data] min h without the guarantee %.3e, with it %.3e\n", min_h[0], min_h[1]);
+  EXPECT_GE(min_h[1], 0.0);
+}
