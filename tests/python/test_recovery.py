@@ -66,10 +66,12 @@ def test_relaxed_steps_match_reference_solvers(seed):
         if not ref2.solved:
             ref2 = solve_proxqp(p2, eps_abs=1e-11)
         assert ref2.solved, case
-        u_ref = f.range_basis.range() @ ref2.x if mode == rg.FeasibilityMode.RangeSpace else ref2.x
+        u_ref = f.range_basis.range @ ref2.x if mode == rg.FeasibilityMode.RangeSpace else ref2.x
         np.testing.assert_allclose(out.u, u_ref, atol=1e-6 * (1 + np.linalg.norm(u_ref)))
-        # the certified rate is what the relaxed row promises, and the executed rate keeps it
-        assert np.all(out.hdot >= out.hdot_certified - 1e-8)
+        # the certified rate is what the relaxed row promises, and the executed rate keeps it (mode None_
+        # executes J J^+ u_hat, which may break rows by design: its rows hold for u_hat)
+        hdot = out.hdot if mode != rg.FeasibilityMode.None_ else np.array([b.normal @ out.u for b in barriers])
+        assert np.all(hdot >= out.hdot_certified - 1e-8), (case, mode)
     assert relaxed >= 20, relaxed
 
 
