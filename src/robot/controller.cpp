@@ -71,6 +71,8 @@ ControllerSettings prepared(ControllerSettings s, const RobotModel& robot, const
             "ControllerSettings.custom_velocity_limit is given but velocity_limits = unlimited; allowed: empty, or "
             "velocity_limits = custom");
       warnings.push_back(kUnlimitedVelocityWarning);
+      // The sampled-data guarantee's speed box is a joint-rate row: the filter gets rows at +inf.
+      if (s.sampled_data.enabled) s.filter.joint_velocity_limit = Eigen::VectorXd::Constant(n, kInf);
       break;
     default:
       throw std::invalid_argument("ControllerSettings.velocity_limits is invalid; allowed: urdf, custom, unlimited");

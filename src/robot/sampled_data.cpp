@@ -32,9 +32,6 @@ void SafeVelocityController::prepare_sampled_data(const std::vector<BarrierPtr>&
   if (!(settings_.filter.dt > 0.0))
     throw std::invalid_argument("ControllerSettings.sampled_data.enabled needs filter.dt > 0 (the sample time); "
                                 "allowed: dt > 0");
-  if (settings_.velocity_limits == VelocityLimitSource::Unlimited)
-    throw std::invalid_argument("ControllerSettings.sampled_data.enabled needs joint-rate limits (its speed box is a "
-                                "joint-rate row); allowed: velocity_limits = urdf or custom");
   if (!(sd.speed_growth >= 1.0) || !std::isfinite(sd.speed_growth))
     throw std::invalid_argument("ControllerSettings.sampled_data.speed_growth = " + std::to_string(sd.speed_growth) +
                                 "; allowed: finite, >= 1");

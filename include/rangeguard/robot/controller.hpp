@@ -74,8 +74,8 @@ struct ControllerSettings {
   std::map<std::string, double> gains;
   /// Bound (> 0, same units as ẋ) on ‖K e‖ of a block; blocks not listed are not saturated.
   std::map<std::string, double> saturation;
-  /// Off by default. Needs filter.dt > 0 and joint-rate limits (velocity_limits urdf or custom); the
-  /// supported barriers are listed in docs/sampled_data.md (others: std::invalid_argument).
+  /// Off by default. Needs filter.dt > 0; the supported barriers are listed in docs/sampled_data.md
+  /// (others: std::invalid_argument). With velocity_limits = Unlimited the speed box is the only limit.
   SampledDataSettings sampled_data;
 };
 
