@@ -4,7 +4,8 @@
 //   failure status  -> the documented zero fallback (u = q̇ = u_exec = 0);
 //   success status  -> finite values, u_exec = J q̇, |q̇_i| ≤ q̇_lim,i, and every barrier row's
 //                      certificate −∂h/∂x · v ≤ κ h for the executed v = u_exec (the optimizer's
-//                      û in the baseline mode None, which does not certify execution),
+//                      û in the baseline mode None, which does not certify execution), relaxed by
+//                      out.slack on a Relaxed step,
 // each to a relative tolerance on the size of the terms involved.
 #include <Eigen/Core>
 #include <algorithm>
@@ -71,7 +72,10 @@ inline const char* check_filter_output(const CheckContext& c, const Eigen::Ref<c
     if (!b->evaluate(x, h, G)) return "success although a barrier value is not finite";
     for (int i = 0; i < k; ++i, ++row) {
       const double lhs = -G.row(i).dot(v);
-      const double rhs = b->kappa() * h(i);
+      // a Relaxed step certifies the row relaxed by its reported slack (docs/recovery.md; 0 otherwise)
+      const double slack = out.slack.size() > row ? out.slack(row) : 0.0;
+      if (!(slack >= 0.0) || (slack > 0.0 && status != rangeguard::Status::Relaxed)) return "slack without Relaxed";
+      const double rhs = b->kappa() * h(i) + slack;
       const double request = u_nom.size() ? u_nom.cwiseAbs().maxCoeff() : 0.0;
       Eigen::VectorXd terms = v.cwiseAbs().cwiseMax(request);
       if (c.certifies_execution) terms = terms.cwiseMax(jq_terms);
