@@ -338,3 +338,22 @@ TEST(Recovery, ConfigurationRowsAreRelaxed) {
   const VectorXd s_ref = ref->tail(out.configuration_slack.size());
   EXPECT_LT((s_ref - out.configuration_slack).cwiseAbs().maxCoeff(), 1e-9);
 }
+
+// A zero Jacobian (rank 0: no variable in range_space) inside a wall: nothing can move, the least
+// violation is the whole demand s = −κh, the step is Relaxed with q̇ = 0, in every mode.
+TEST(Recovery, ZeroJacobianRelaxesTheWholeDemand) {
+  std::vector<BarrierPtr> wall{std::make_shared<HalfSpace>(Eigen::Vector2d(1.0, 0.0), 0.1, 5.0)};
+  for (FeasibilityMode mode : kAllModes) {
+    SafetyFilter f(recovery_settings(2, 3, VectorXd::Constant(3, 1.0), 0.01, mode), wall);
+    FilterOutput out = f.make_output();
+    const Status status = f.filter(MatrixXd::Zero(2, 3), VectorXd::Zero(2), Eigen::Vector2d(0.3, 0.1), out);
+    if (mode == FeasibilityMode::None) {
+      // mode None solves in u without feasibility rows: u₁ ≥ 0.5 is reachable in u, so it is not infeasible
+      EXPECT_EQ(status, Status::Solved);
+      continue;
+    }
+    ASSERT_EQ(status, Status::Relaxed) << to_string(mode);
+    EXPECT_NEAR(out.slack(0), 0.5, 1e-9) << to_string(mode);
+    EXPECT_EQ(out.qdot.norm(), 0.0);
+  }
+}
