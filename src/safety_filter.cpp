@@ -20,6 +20,15 @@ int max_inequalities(const SafetyFilterSettings& s, int barrier_rows, int config
   return rows;
 }
 
+// Sizes of the least-violation QP (src/recovery.cpp): all rows plus σ ≥ 0 per soft row; none with Stop.
+bool recovers(const SafetyFilterSettings& s) { return s.infeasible == InfeasibleResponse::LeastViolation; }
+int relaxation_equalities(const SafetyFilterSettings& s) {
+  return recovers(s) && s.mode == FeasibilityMode::Equality ? s.task_dim : 0;
+}
+int relaxation_inequalities(const SafetyFilterSettings& s, int barrier_rows, int configuration_rows) {
+  return recovers(s) ? max_inequalities(s, barrier_rows, configuration_rows) + barrier_rows + configuration_rows : 0;
+}
+
 const SafetyFilterSettings& validated(const SafetyFilterSettings& s) {
   s.validate();
   return s;
@@ -57,15 +66,8 @@ SafetyFilter::SafetyFilter(SafetyFilterSettings settings, std::vector<BarrierPtr
               max_inequalities(settings_, num_barrier_rows_, num_config_rows_), settings_.qp),
       result_(solver_.make_result()),
       relax_solver_(detail::relaxation_variables(settings_, num_barrier_rows_ + num_config_rows_),
-                    detail::relaxation_variables(settings_, num_barrier_rows_ + num_config_rows_) > 0 &&
-                            settings_.mode == FeasibilityMode::Equality
-                        ? settings_.task_dim
-                        : 0,
-                    detail::relaxation_variables(settings_, num_barrier_rows_ + num_config_rows_) > 0
-                        ? max_inequalities(settings_, num_barrier_rows_, num_config_rows_) + num_barrier_rows_ +
-                              num_config_rows_
-                        : 0,
-                    settings_.qp),
+                    relaxation_equalities(settings_),
+                    relaxation_inequalities(settings_, num_barrier_rows_, num_config_rows_), settings_.qp),
       relax_result_(relax_solver_.make_result()) {
   const int m = settings_.task_dim;
   allocate_recovery();
