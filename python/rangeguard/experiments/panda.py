@@ -14,7 +14,9 @@ default, custom numbers, or the explicit "unlimited" of the paper's S1-S3 (warne
 
 Methods: ``proposed`` = feasibility enforced (mode range_space, the default),
 ``baseline`` = mode none (QP without feasibility, executed through q̇ = J†û), and the two
-other feasible modes ``nullspace_pair`` and ``equality`` for cross-checks.
+other feasible modes ``nullspace_pair`` and ``equality`` for cross-checks. ``sampled_data`` =
+``proposed`` with the controller's sampled-data guarantee (docs/sampled_data.md: a speed box and a
+margin per barrier row so that h ≥ 0 at every sample for the kinematic model).
 
 Metrics per run (all over the N logged steps k = 0..N−1 and the final state):
 
@@ -72,7 +74,10 @@ METHODS: Dict[str, str] = {
     "proposed": "range_space",
     "nullspace_pair": "nullspace_pair",
     "equality": "equality",
+    "sampled_data": "range_space",
 }
+#: methods that run the controller's sampled-data guarantee (ControllerSettings.sampled_data)
+SAMPLED_DATA_METHODS = frozenset({"sampled_data"})
 
 
 def make_robot(scenario: Scenario) -> RobotModel:
@@ -182,6 +187,10 @@ def make_controller(scenario: Scenario, robot: RobotModel, task: StackedTask, ba
             if sat is not None:
                 sats[key] = float(sat)
     s.gains, s.saturation = gains, sats
+    if method in SAMPLED_DATA_METHODS:
+        sd = s.sampled_data  # a copy: modified, then assigned back
+        sd.enabled = True
+        s.sampled_data = sd
     points, configuration = scenario.make_configuration_barriers(robot)
     ctrl = _cr.SafeVelocityController(robot.cpp, task.cpp_task(robot), s, barriers=list(barriers),
                                       link_points=points, configuration_barriers=configuration, warn=False)
@@ -222,6 +231,11 @@ class RunLog:
     wall_time_s: float = 0.0
     meta: Dict = field(default_factory=dict)
     failed: Optional[np.ndarray] = None  # (N,) bool: not rg.is_success(status); None = derive from status < 0
+    # Per barrier column (as h), NaN on failed steps: the rate the step certified (ḣ ≥ −(κh − μ + s)),
+    # the slack s of a Relaxed step (docs/recovery.md) and the sampled-data margin μ (0 when off).
+    hdot_certified: Optional[np.ndarray] = None
+    slack: Optional[np.ndarray] = None
+    margin: Optional[np.ndarray] = None
 
     def failed_steps(self) -> np.ndarray:
         """(N,) bool: steps whose filter status was not a success."""
@@ -266,6 +280,7 @@ def run_trajectory(
     L = {k: np.zeros((N, m)) for k in ("x", "x_d", "u_nom", "u", "u_exec")}
     q_log, qd_log = np.zeros((N, n)), np.zeros((N, n))
     h_log, hd_log = np.zeros((N, nb)), np.zeros((N, nb))
+    cert_log, slack_log, margin_log = np.full((N, nb), np.nan), np.full((N, nb), np.nan), np.full((N, nb), np.nan)
     cost, rank, status, ttime = np.zeros(N), np.zeros(N, int), np.zeros(N, int), np.zeros(N)
     failed = np.zeros(N, dtype=bool)
     e_task, e_ee, e_pos, e_rot = np.zeros(N), np.zeros(N), np.zeros(N), np.zeros(N)
@@ -297,10 +312,16 @@ def run_trajectory(
             if nb:
                 if ok:
                     h_log[k, :nt], hd_log[k, :nt] = f.h, f.hdot
+                    cert_log[k, :nt], slack_log[k, :nt] = f.hdot_certified, f.slack
+                    tm, cm = np.asarray(out.barrier_margin), np.asarray(out.configuration_margin)
+                    margin_log[k, :nt] = tm if tm.size else 0.0
                     ch, chd = np.asarray(f.configuration_h), np.asarray(f.configuration_hdot)
+                    cc, cs = np.asarray(f.configuration_hdot_certified), np.asarray(f.configuration_slack)
                     for j in range(len(cfg)):
                         r = cfg_rows[j] + int(np.argmin(ch[cfg_rows[j]:cfg_rows[j + 1]]))
                         h_log[k, nt + j], hd_log[k, nt + j] = ch[r], chd[r]
+                        cert_log[k, nt + j], slack_log[k, nt + j] = cc[r], cs[r]
+                        margin_log[k, nt + j] = cm[r] if cm.size else 0.0
                 else:  # the filter's h is not trusted on a failed step: evaluate the task barriers at x_k
                     h_log[k] = np.nan
                     h_log[k, :nt] = _barrier_rows(barriers, x, nt)
@@ -337,6 +358,9 @@ def run_trajectory(
         meta={"task_dim": m, "joint_dim": ctrl.n_active, "locked": scenario.locked_joints,
               "velocity_limits": scenario.velocity_limits},
         failed=failed,
+        hdot_certified=cert_log,
+        slack=slack_log,
+        margin=margin_log,
         **L,
     )
 
@@ -411,6 +435,12 @@ def run_metrics(log: RunLog) -> Dict[str, float]:
         "qp_cost": float(np.mean(log.qp_cost)),
         "max_u_mismatch": float(np.max(np.linalg.norm(log.u - log.u_exec, axis=1))),
         "failures": int(np.sum(failed)),
+        "relaxed_steps": int(np.sum(np.asarray(log.status) == int(rg.Status.Relaxed.value))),
+        # simulator velocity tracking: max_k ‖(q_{k+1} − q_k)/Δt − q̇_k‖∞ (0 on the kinematic simulator)
+        "qdot_tracking_max": (float(np.max(np.abs(np.diff(log.q, axis=0) / log.dt - log.qdot[:-1])))
+                              if log.t.size > 1 else 0.0),
+        "mean_margin": (float(np.nanmean(log.margin)) if log.margin is not None and log.margin.size
+                        and not np.all(np.isnan(log.margin)) else 0.0),
         "mean_filter_us": float(np.mean(log.total_time_us)),
         "wall_time_s": float(log.wall_time_s),
     }
@@ -425,6 +455,10 @@ def save_run_csv(log: RunLog, path: Path) -> None:
     header += [f"h_{nm}" for nm in log.barrier_names] + [f"hdot_{nm}" for nm in log.barrier_names]
     header += ["qp_cost", "rank", "status", "u_mismatch", "filter_us"]
     header += [f"q{i + 1}" for i in range(n)] + [f"qdot{i + 1}" for i in range(n)]
+    diag = log.hdot_certified is not None
+    if diag:  # per barrier: certified rate, slack, margin, relaxed flag (issue 9)
+        for key in ("hdotcert", "slack", "margin", "relaxed"):
+            header += [f"{key}_{nm}" for nm in log.barrier_names]
     mism = np.linalg.norm(log.u - log.u_exec, axis=1)
     with open(path, "w", newline="") as fh:
         w = csv.writer(fh)
@@ -434,4 +468,7 @@ def save_run_csv(log: RunLog, path: Path) -> None:
             row += [f"{v:.6e}" for v in log.h[k]] + [f"{v:.6e}" for v in log.hdot[k]]
             row += [f"{log.qp_cost[k]:.6e}", int(log.rank[k]), int(log.status[k]), f"{mism[k]:.6e}", f"{log.total_time_us[k]:.2f}"]
             row += [f"{v:.6f}" for v in log.q[k]] + [f"{v:.6f}" for v in log.qdot[k]]
+            if diag:
+                row += [f"{v:.6e}" for v in log.hdot_certified[k]] + [f"{v:.6e}" for v in log.slack[k]]
+                row += [f"{v:.6e}" for v in log.margin[k]] + [int(v > 0) for v in np.nan_to_num(log.slack[k])]
             w.writerow(row)

@@ -86,8 +86,9 @@ def add_reproduce_arguments(parser: argparse.ArgumentParser) -> argparse.Argumen
                         help="pybullet (physics, velocity control), kinematic (q += dt*qdot) or all (default: all; "
                              "Table III's headline rows are PyBullet's, as in the paper)")
     parser.add_argument("--method", type=_csv_list, default=list(DEFAULT_METHODS),
-                        help="comma-separated methods: baseline, proposed, nullspace_pair, equality "
-                             "(default baseline,proposed)")
+                        help="comma-separated methods: baseline, proposed, nullspace_pair, equality, sampled_data "
+                             "(proposed with the sampled-data guarantee, docs/sampled_data.md) (default "
+                             "baseline,proposed)")
     parser.add_argument("--trajectories", type=_csv_list, default=None,
                         help="comma-separated trajectory names to run (default: all four of each scenario)")
     parser.add_argument("--steps", type=_positive_int, default=None,
@@ -271,7 +272,8 @@ def draw_scenario_figure(scenario: str, logs: Dict[str, List[Path]], path: Path,
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    colors = {"baseline": "tab:red", "proposed": "tab:blue", "nullspace_pair": "tab:green", "equality": "tab:purple"}
+    colors = {"baseline": "tab:red", "proposed": "tab:blue", "nullspace_pair": "tab:green", "equality": "tab:purple",
+              "sampled_data": "tab:orange"}
     labels = {"baseline": "w/o feasibility (baseline)", "proposed": "w/ feasibility (proposed)"}
     data = {m: [_read_log(p) for p in ps] for m, ps in logs.items() if ps}
     has_h = any(any(k.startswith("h_") for k in d[0]) for d in data.values())
@@ -313,7 +315,8 @@ def draw_barrier_zoom(scenario: str, logs: Dict[str, List[Path]], path: Path, ti
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    colors = {"baseline": "tab:red", "proposed": "tab:blue", "nullspace_pair": "tab:green", "equality": "tab:purple"}
+    colors = {"baseline": "tab:red", "proposed": "tab:blue", "nullspace_pair": "tab:green", "equality": "tab:purple",
+              "sampled_data": "tab:orange"}
     fig, ax = plt.subplots(figsize=(6, 3.6))
     for m, ps in logs.items():
         ds = [_read_log(p) for p in ps]
@@ -360,6 +363,41 @@ def _measurements_md(measurements: Dict) -> List[str]:
             note = f" ({g['note']})" if g.get("note") else ""
             lines.append(f"- {name}: {shown}{extra} (goal {g.get('goal', '–')}): {met}{note}")
         lines.append("")
+    return lines
+
+
+def _count(row: Dict, rate: str) -> int:
+    """Steps of a run counted by one of its violation rates (0 without barriers)."""
+    v = row[rate]
+    return int(round(v * row["steps"])) if np.isfinite(v) else 0
+
+
+def _sampled_data_md(rows: List[Dict]) -> List[str]:
+    """The sampled-data method beside proposed: strict and persistent violations, the margin it spends,
+    the simulator's joint-velocity tracking error (what the kinematic guarantee does not cover)."""
+    if not any(r["method"] == "sampled_data" for r in rows):
+        return []
+    lines = ["## Sampled-data guarantee (method sampled_data)", "",
+             "`sampled_data` is `proposed` with the controller's sampled-data guarantee (docs/sampled_data.md): "
+             "h ≥ 0 at every sample for the kinematic model q_{k+1} = q_k + Δt q̇. Steps with h < 0 (strict) "
+             f"and h < −{VIOLATION_TOL:g} (persistent) side by side, summed over the trajectories; `q̇ tracking` is "
+             "max_k ‖(q_{k+1} − q_k)/Δt − q̇_k‖∞ (rad/s), the simulator's velocity-tracking error, which the "
+             "kinematic guarantee does not model; `margin` the mean μ over rows and steps (h/s).", "",
+             "| scenario | simulator | method | steps | steps h<0 | steps h<−1e-4 | min h | q̇ tracking (rad/s) | "
+             "mean margin | tracking RMS |", "|---|---|---|---|---|---|---|---|---|---|"]
+    keys = sorted({(r["scenario"], r["simulator"]) for r in rows if r["method"] == "sampled_data"})
+    for sc, si in keys:
+        for me in ("proposed", "sampled_data"):
+            rs = [r for r in rows if (r["scenario"], r["simulator"], r["method"]) == (sc, si, me)]
+            if not rs:
+                continue
+            strict = sum(_count(r, "violation_rate") for r in rs)
+            persistent = sum(_count(r, "violation_rate_tol") for r in rs)
+            lines.append(f"| {sc} | {si} | {me} | {sum(r['steps'] for r in rs)} | {strict} | "
+                         f"{persistent} | {_g(_nanmin([r['min_h'] for r in rs]), '+.3e')} | "
+                         f"{max(r['qdot_tracking_max'] for r in rs):.2e} | {_nanmean([r['mean_margin'] for r in rs]):.2e} | "
+                         f"{_nanmean([r['tracking_rms'] for r in rs]):.4f} |")
+    lines.append("")
     return lines
 
 
@@ -417,6 +455,7 @@ def write_report(out: Path, table: List[Dict], rows: List[Dict], claims: Dict[st
         lines.append(f"### {sim}")
         lines.append("")
         lines.append(_claims_md(cl))
+    lines.extend(_sampled_data_md(rows))
     if measurements:
         lines.extend(_measurements_md(measurements))
     if replays:
