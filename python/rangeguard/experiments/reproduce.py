@@ -57,7 +57,8 @@ OUTPUT_NAMES = ["table3.md", "table3.csv", "table3_all_simulators.csv", "runs.cs
                 "example1.json", "example2.json", "example2.png", "table2.md", "table2.csv", "table2.json",
                 "table2_config.json", "table2.png", "bench.md", "bench.json", "replays",
                 *[f"{b}{sfx}" for b in ("fig5_S1", "fig6_S2", "fig7_S3") for sfx in
-                  (".png", "_barrier_symlog.png", "_kinematic.png", "_kinematic_barrier_symlog.png")]]
+                  (".png", "_barrier_symlog.png", "_kinematic.png", "_kinematic_barrier_symlog.png",
+                   "_diagnostics.png", "_kinematic_diagnostics.png")]]
 DEFAULT_METHODS = ["baseline", "proposed"]
 SIMULATOR_CHOICES = ["pybullet", "kinematic"]
 #: supplementary tolerance for "violations deeper than numerical/sample-and-hold noise", in units of h (m)
@@ -330,6 +331,45 @@ def draw_barrier_zoom(scenario: str, logs: Dict[str, List[Path]], path: Path, ti
     fig.tight_layout()
     fig.savefig(path, dpi=130)
     plt.close(fig)
+
+
+def draw_row_diagnostics(logs: Dict[str, List[Path]], path: Path, title: str) -> bool:
+    """Per-step diagnostics of the barrier column that comes closest to 0 (issue 9): h, and the executed
+    ḣ beside the certified ḣ ≥ −(κh − μ + s) and the margin μ, for the first trajectory of each method
+    whose logs carry them. False (nothing drawn) when no log has them."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    colors = {"baseline": "tab:red", "proposed": "tab:blue", "nullspace_pair": "tab:green", "equality": "tab:purple",
+              "sampled_data": "tab:orange"}
+    data = {m: _read_log(ps[0]) for m, ps in logs.items() if ps}
+    data = {m: d for m, d in data.items() if any(k.startswith("hdotcert_") for k in d)}
+    names = [k[2:] for k in next(iter(data.values()), {}) if k.startswith("h_")]
+    if not data or not names:
+        return False
+    name = min(names, key=lambda nm: min(np.nanmin(d[f"h_{nm}"]) for d in data.values()))
+    fig, axes = plt.subplots(1, 2, figsize=(11, 3.8), squeeze=False)
+    axes = axes[0]
+    for m, d in data.items():
+        c = colors.get(m)
+        axes[0].plot(d["t"], d[f"h_{name}"], color=c, lw=1.0, label=f"{m}: h")
+        axes[1].plot(d["t"], d[f"hdot_{name}"], color=c, lw=1.0, label=f"{m}: executed dh/dt")
+        axes[1].plot(d["t"], d[f"hdotcert_{name}"], color=c, lw=0.8, ls="--", label=f"{m}: certified dh/dt")
+        if np.nanmax(d[f"margin_{name}"]) > 0:
+            axes[1].plot(d["t"], d[f"margin_{name}"], color=c, lw=0.8, ls=":", label=f"{m}: margin μ")
+    axes[0].set_yscale("symlog", linthresh=1e-7)
+    axes[0].axhline(0.0, color="k", lw=0.8)
+    axes[0].set(xlabel="time [s]", ylabel="h (m), symlog", title=f"(a) h of {name}")
+    axes[1].set(xlabel="time [s]", ylabel="m/s", title="(b) executed vs certified dh/dt, margin")
+    for ax in axes:
+        ax.legend(fontsize=7)
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=130)
+    plt.close(fig)
+    return True
 
 
 # ---------------------------------------------------------------------- report
@@ -722,6 +762,10 @@ def _run_into(out: Path, final: Path, args, scenarios, jobs, robots, sims, t_sta
                 zname = name.replace(".png", "_barrier_symlog.png")
                 draw_barrier_zoom(scn, lg, out / zname, f"{scn} ({sim}): barrier minimum, symlog")
                 figures.append(zname)
+                if "sampled_data" in lg:  # per-row diagnostics where the margin adds something
+                    dname = name.replace(".png", "_diagnostics.png")
+                    if draw_row_diagnostics(lg, out / dname, f"{scn} ({sim}): first trajectory, closest barrier"):
+                        figures.append(dname)
         if examples.get("example2"):
             figures.append("example2.png")
 
