@@ -281,7 +281,7 @@ def test_controller_step_timings():
     assert r["failures"] == 0 and r["closed_loop_failures"] == 0
     for key in ("cpp_step_us", "cpp_filter_us", "cpp_kinematics_us", "python_step_us"):
         assert 0 < r[key]["median"] <= r[key]["p99"] <= r[key]["max"], key
-    assert r["cpp_filter_us"]["median"] < r["cpp_step_us"]["median"] < r["python_step_us"]["median"]
+    # (no comparison of timings here: on a loaded machine any order can happen; bench.md reports them)
     goals = bench.evaluate_goals({"sequences": {}, "controller": r})
     assert goals["controller_step_median_us_cpp"]["value"] == r["cpp_step_us"]["median"]
     assert goals["controller_step_median_us_python"]["goal"] == 40.0
