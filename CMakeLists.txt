@@ -41,6 +41,7 @@ add_library(rangeguard STATIC
   src/filter_common.cpp
   src/safety_filter.cpp
   src/singularity.cpp
+  src/recovery.cpp
   src/joint_space_filter.cpp
   src/se3.cpp
   src/configuration_barriers.cpp)
