@@ -45,7 +45,7 @@ const char* to_string(VelocityLimitSource source) noexcept;
 /// The warning a controller built with VelocityLimitSource::Unlimited records (warnings()).
 inline constexpr const char* kUnlimitedVelocityWarning =
     "velocity_limits = unlimited: the filter has no joint-rate limits and may command joint velocities no robot "
-    "can execute near singular configurations (issue 12); the URDF limits apply by default";
+    "can execute near singular configurations (docs/singularity.md); the URDF limits apply by default";
 /// "urdf", "custom", "unlimited"; throws std::invalid_argument otherwise.
 VelocityLimitSource velocity_limit_source_from_string(const std::string& name);
 
