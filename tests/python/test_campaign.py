@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from rangeguard.cli import main
-from rangeguard.experiments.campaign import ROBOTS, random_scenario, run_one
+from rangeguard.experiments.campaign import CONFIGURATION_KINDS, ROBOTS, configuration_kind, random_scenario, run_one
 from rangeguard.robot import RobotModel
 from rangeguard.scenarios import Scenario
 
@@ -39,10 +39,10 @@ def test_random_scenarios_are_valid_and_varied():
     has the whole target behind it."""
     robots = {k: RobotModel(v["urdf"], joints=v["joints"], fixed_joint_positions=v["fixed_joint_positions"])
               for k, v in ROBOTS.items()}
-    seen = {"arm": set(), "locked": set(), "barrier": set(), "qlim": set(), "tasks": set()}
+    seen = {"arm": set(), "locked": set(), "barrier": set(), "qlim": set(), "tasks": set(), "config": set()}
     for i in range(60):
-        d = random_scenario(3, i, unlimited=0.5)
-        assert d == random_scenario(3, i, unlimited=0.5)  # a function of (seed, index) only
+        d = random_scenario(3, i, unlimited=0.3, urdf_limits=0.3)
+        assert d == random_scenario(3, i, unlimited=0.3, urdf_limits=0.3)  # a function of (seed, index) only
         sc = Scenario.from_dict(json.loads(json.dumps(d)))
         arm = next(k for k, v in ROBOTS.items() if v["urdf"] == d["robot"]["urdf"])
         seen["arm"].add(arm)
@@ -64,11 +64,60 @@ def test_random_scenarios_are_valid_and_varied():
                     assert n @ c - b["d"] < 0  # the target is behind the wall
             else:
                 assert np.linalg.norm(p - np.array(b["center"])) > b["radius"]
+        _check_configuration_barriers_at_q0(robots[arm], d, seen["config"])
+    assert seen["config"] == {"joint_limits", "halfspace", "box", "sphere", "pair"}
     assert seen["arm"] == {"panda", "iiwa"}
     assert seen["locked"] == {0, 1, 2}
     assert seen["barrier"] == {"halfspace", "sphere"}
-    assert seen["qlim"] == {"custom", "unlimited"} and seen["tasks"] == {1, 2}
+    assert seen["qlim"] == {"custom", "urdf", "unlimited"} and seen["tasks"] == {1, 2}
+    assert not random_scenario(3, 0, configuration=False)["configuration_barriers"]
 
+
+def _box_distance(p, centre, half, rotvec):
+    """Signed distance from p to a box, by its closed form in the box axes (rotation by Rodrigues)."""
+    th = np.linalg.norm(rotvec)
+    R = np.eye(3)
+    if th > 0:
+        k = np.asarray(rotvec) / th
+        K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+        R = np.eye(3) + np.sin(th) * K + (1 - np.cos(th)) * K @ K
+    local = R.T @ (np.asarray(p) - centre)
+    q = np.abs(local) - half
+    return np.linalg.norm(np.maximum(q, 0)) + min(np.max(q), 0.0)
+
+
+def _check_configuration_barriers_at_q0(robot, d, seen):
+    """Every configuration barrier of a campaign scenario starts with h > 0 (recomputed here from the
+    frame positions and the URDF limits, not with the C++ barriers), and not far away (the run can reach it)."""
+    q0 = np.array(d["trajectories"][0]["q0"])
+    sph = {s["name"]: (robot.frame_position(q0, s["frame"]) + np.asarray(s.get("offset", [0, 0, 0])), s["radius"])
+           for s in d["link_spheres"]}
+    used, closest = set(), {}
+    active = [j for j, name in enumerate(d["robot"]["joints"]) if name not in d["locked_joints"]]
+    for b in d["configuration_barriers"]:
+        seen.add(b["type"])
+        if b["type"] == "joint_limits":
+            qa = q0[active]
+            lo, hi = np.asarray(robot.lower_limits)[active], np.asarray(robot.upper_limits)[active]
+            h = min(np.min(qa - lo - b["margin"]), np.min(hi - b["margin"] - qa))
+        elif b["type"] == "pair":
+            (pa, ra), (pb, rb) = sph[b["spheres"][0]], sph[b["spheres"][1]]
+            h = np.linalg.norm(pa - pb) - ra - rb
+            used |= set(b["spheres"])
+        else:
+            p, r = sph[b["sphere"]]
+            used.add(b["sphere"])
+            if b["type"] == "sphere":
+                h = np.linalg.norm(p - b["center"]) - b["radius"] - r
+            elif b["type"] == "halfspace":
+                n = np.asarray(b["normal"], float)
+                h = n @ p / np.linalg.norm(n) - b["d"] - r
+            else:
+                h = _box_distance(p, np.asarray(b["center"]), np.asarray(b["half_extents"]), np.asarray(b["rotvec"])) - r
+        assert h > 1e-4, (d["name"], b, h)
+        closest[b["type"]] = min(h, closest.get(b["type"], np.inf))
+    assert all(h < 0.15 for h in closest.values()), (d["name"], closest)
+    assert used == set(sph)  # no unused link sphere
 
 def test_campaign_both_simulators(tmp_path):
     out = tmp_path / "c"
@@ -117,6 +166,8 @@ def test_worst_case_reruns_through_reproduce(tmp_path):
     rows = _read_runs(out / "runs.csv")
     files = sorted((out / "worst").glob("*.json"))
     assert files
+    with_config = [f for f in files if json.loads(f.read_text())["configuration_barriers"]]
+    assert with_config  # a worst case with configuration barriers (joint limits, link spheres) re-runs too
     for f in files:
         name = f.stem
         rep = tmp_path / f"rep_{name}"
@@ -130,6 +181,19 @@ def test_worst_case_reruns_through_reproduce(tmp_path):
             assert float(rr[r["method"]]["min_h"]) == pytest.approx(float(r["min_h"]), rel=1e-12, abs=1e-15)
             assert float(rr[r["method"]]["tracking_rms"]) == pytest.approx(float(r["tracking_rms"]), rel=1e-12)
             assert int(rr[r["method"]]["failures"]) == int(r["failed_steps"])
+            # each configuration barrier's column of reproduce's per-step log (7 digits) against the campaign's
+            # min h of its kind (which also includes the final state, so it can only be lower)
+            d = json.loads(f.read_text())
+            with open(rep / "runs" / "kinematic" / f"{name}_T1_{r['method']}.csv") as fh:
+                steps = list(csv.DictReader(fh))
+            for kind in CONFIGURATION_KINDS:
+                cols = [f"h_{b['name']}" for b in d["configuration_barriers"] if configuration_kind(b) == kind]
+                if not cols:
+                    assert r[f"min_h_{kind}"] == "nan"
+                    continue
+                logged = min(float(s[c]) for s in steps for c in cols)
+                assert float(r[f"min_h_{kind}"]) <= logged + 1e-6 * abs(logged) + 1e-12, (kind, r[f"min_h_{kind}"], logged)
+                assert float(r[f"min_h_{kind}"]) >= float(r["min_h"])
 
 
 def test_run_one_matches_campaign_rows():

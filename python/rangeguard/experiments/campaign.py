@@ -18,17 +18,30 @@ for every selected method and simulator. Random over:
   line from p0 to the target (1.5-5 cm surface gap at p0, off the line by up to 3 cm), or both;
   with the elbow task, a wall in front of the elbow with probability 1/2. κ log-uniform in [1, 20] 1/s;
 * joint-rate limits: 0.3-1.5 rad/s per active joint (below both arms' URDF limits); with
-  ``--unlimited F`` a fraction F of the scenarios has none (``"joint_velocity_limit": "unlimited"``). Without them nothing bounds q̇ = J†u near
+  ``--unlimited F`` a fraction F of the scenarios has none (``"joint_velocity_limit": "unlimited"``),
+  and of the others a fraction ``--urdf-limits`` (default 0.2) the URDF's own velocity limits
+  (``"urdf"``: Panda 2.175-2.61 rad/s, iiwa 10 rad/s). Without limits nothing bounds q̇ = J†u near
   a singular configuration, and one sample-and-hold step of a huge q̇ can jump through a barrier that
   the first-order CBF row certified (the campaign finds such runs: docs/campaign.md);
+* configuration barriers (``link_spheres`` / ``configuration_barriers`` of the scenario format; each
+  kind drawn independently, none with ``--no-configuration-barriers``), every one placed so that
+  h(q0) > 0 (checked with the C++ barriers at q0; one that is not would be dropped) and close enough
+  to be reached:
+  - joint position limits (URDF) with probability 1/2, the margin leaving the nearest active joint
+    0.02-0.12 rad from its barrier;
+  - a table under the elbow (link 4, sphere 5-9 cm) and forearm (link 6, 4-7 cm) spheres,
+    probability 1/2: the half-space z ≥ d or a box (half extents 0.2-0.5 × 0.2-0.5 × 0.05-0.2 m,
+    rotated about z) whose top is 1-5 cm below the lower sphere;
+  - a world sphere (3-8 cm) 1-4 cm from the forearm sphere, roughly in the direction the end
+    effector is sent, probability 0.35;
+  - a self-collision pair, probability 0.35: a hand sphere (4-8 cm) against a shoulder (link 2)
+    keep-out sphere whose radius leaves a 1-5 cm gap;
 * gains K in [1, 3] 1/s, saturation 0.2 m/s and 0.6 rad/s, Δt = 5 ms, duration ``--duration``.
 
-Configuration barriers (joint position limits, link spheres: ``link_spheres`` /
-``configuration_barriers`` of the scenario format) are not randomized by the campaign.
-
 Per run: steps with h < 0, steps with h < −1e-4 ("persistent" violations, below the sample-and-hold
-dips), failed filter steps, worst h (over the steps and the final state), tracking RMS. h is in
-the barrier's own units: m for walls, m² for spheres (h = ‖p − c‖² − ρ²).
+dips), failed filter steps, worst h (over the steps and the final state), tracking RMS, and the
+min h of each configuration-barrier kind. h is in the barrier's own units: m for walls, m² for task
+spheres (h = ‖p − c‖² − ρ²), m for link-sphere barriers (distances), rad for joint limits.
 
 Runs go to a local process pool (``--workers``, default all cores) or a Ray cluster (``--ray``);
 the results do not depend on either (each run is seeded by ``(seed, i)``, results are sorted by
@@ -73,6 +86,9 @@ ROBOTS: Dict[str, Dict] = {
         "fixed_joint_positions": {"panda_finger_joint1": 0.02, "panda_finger_joint2": 0.02},
         "ee": "panda_grasptarget",
         "elbow": "panda_link4",
+        "shoulder": "panda_link2",
+        "forearm": "panda_link6",
+        "hand": "panda_hand",
         "q_home": [0.0, -0.5, 0.0, -2.1, 0.0, 1.7, 0.8],
         "q_spread": [0.6, 0.35, 0.6, 0.35, 0.6, 0.35, 0.6],
     },
@@ -82,6 +98,9 @@ ROBOTS: Dict[str, Dict] = {
         "fixed_joint_positions": None,
         "ee": "lbr_iiwa_link_7",
         "elbow": "lbr_iiwa_link_4",
+        "shoulder": "lbr_iiwa_link_2",
+        "forearm": "lbr_iiwa_link_6",
+        "hand": "lbr_iiwa_link_7",
         "q_home": [0.0, 0.6, 0.0, -1.3, 0.0, 1.0, 0.0],
         "q_spread": [0.6, 0.35, 0.6, 0.35, 0.6, 0.35, 0.6],
     },
@@ -117,11 +136,82 @@ def scenario_name(seed: int, index: int) -> str:
     return f"C{seed}-{index:06d}"
 
 
+#: Probabilities of each configuration-barrier kind in a scenario (drawn independently)
+P_JOINT_LIMITS, P_TABLE, P_WORLD_SPHERE, P_PAIR = 0.5, 0.5, 0.35, 0.35
+#: Default fraction of the scenarios with the URDF's own joint-rate limits (``--urdf-limits``)
+URDF_LIMITS = 0.2
+
+
+def _configuration_barriers(rng: np.random.Generator, spec: Dict, robot, q0: np.ndarray, locked: Sequence[int],
+                            direction: np.ndarray, kappa) -> Tuple[List[Dict], List[Dict]]:
+    """(link_spheres, configuration_barriers) entries of one scenario, every one with 0 < h(q0) small
+    enough to be reached: joint position limits whose margin leaves the nearest active joint 0.02-0.12
+    rad from its barrier; elbow and forearm spheres above a table (a half-space, or a box rotated
+    about z) 1-5 cm below them; a world sphere 1-4 cm from the forearm sphere, roughly in the
+    direction the end effector is sent; a hand sphere against a shoulder keep-out sphere whose radius
+    leaves a 1-5 cm gap (self-collision pair). Rules: the module docstring."""
+    spheres: List[Dict] = []
+    barriers: List[Dict] = []
+    pos = {k: np.asarray(robot.frame_position(q0, spec[k]), dtype=float) for k in ("elbow", "forearm", "hand", "shoulder")}
+    draw = rng.random(4)  # which kinds, always four draws (one stream per run)
+    if draw[0] < P_JOINT_LIMITS:
+        active = [j for j in range(7) if j not in set(locked)]
+        lo, hi = np.asarray(robot.lower_limits)[active], np.asarray(robot.upper_limits)[active]
+        qa = q0[active]
+        dmin = float(np.min(np.minimum(qa - lo, hi - qa)))
+        margin = max(0.0, dmin - rng.uniform(0.02, 0.12))
+        barriers.append({"type": "joint_limits", "margin": _r(margin, 4), "kappa": kappa(), "name": "joint_limits"})
+    if draw[1] < P_TABLE:
+        r_el, r_fa = _r(rng.uniform(0.05, 0.09), 4), _r(rng.uniform(0.04, 0.07), 4)
+        spheres += [{"name": "elbow", "frame": spec["elbow"], "radius": r_el},
+                    {"name": "forearm", "frame": spec["forearm"], "radius": r_fa}]
+        top = min(pos["elbow"][2] - r_el, pos["forearm"][2] - r_fa) - rng.uniform(0.01, 0.05)
+        if rng.random() < 0.5:
+            for sp in ("elbow", "forearm"):
+                barriers.append({"type": "halfspace", "sphere": sp, "normal": [0.0, 0.0, 1.0], "d": _r(top, 5),
+                                 "kappa": kappa(), "name": f"{sp}_table"})
+        else:
+            half = np.array([rng.uniform(0.2, 0.5), rng.uniform(0.2, 0.5), rng.uniform(0.05, 0.2)])
+            xy = 0.5 * (pos["elbow"][:2] + pos["forearm"][:2]) + rng.uniform(-0.1, 0.1, 2)
+            centre = [xy[0], xy[1], top - half[2]]
+            rot = [0.0, 0.0, rng.uniform(-math.pi, math.pi)]
+            for sp in ("elbow", "forearm"):
+                barriers.append({"type": "box", "sphere": sp, "center": _r(centre, 5), "half_extents": _r(half, 4),
+                                 "rotvec": _r(rot, 4), "kappa": kappa(), "name": f"{sp}_box"})
+    if draw[2] < P_WORLD_SPHERE:
+        if not any(sp["name"] == "forearm" for sp in spheres):
+            spheres.append({"name": "forearm", "frame": spec["forearm"], "radius": _r(rng.uniform(0.04, 0.07), 4)})
+        r_fa = next(sp["radius"] for sp in spheres if sp["name"] == "forearm")
+        R = rng.uniform(0.03, 0.08)
+        toward = _unit(direction + 0.5 * rng.standard_normal(3))
+        c = pos["forearm"] + (r_fa + R + rng.uniform(0.01, 0.04)) * toward
+        barriers.append({"type": "sphere", "sphere": "forearm", "center": _r(c, 5), "radius": _r(R, 5),
+                         "kappa": kappa(), "name": "forearm_obstacle"})
+    if draw[3] < P_PAIR:
+        r_h = rng.uniform(0.04, 0.08)
+        r_s = float(np.linalg.norm(pos["hand"] - pos["shoulder"])) - r_h - rng.uniform(0.01, 0.05)
+        if r_s > 0.02:
+            spheres += [{"name": "hand", "frame": spec["hand"], "radius": _r(r_h, 4)},
+                        {"name": "shoulder", "frame": spec["shoulder"], "radius": _r(r_s, 4)}]
+            barriers.append({"type": "pair", "spheres": ["hand", "shoulder"], "kappa": kappa(), "name": "hand_shoulder"})
+    return spheres, barriers
+
+
+def configuration_kind(b: Dict) -> str:
+    """The kind a configuration-barrier entry is reported under: joint_limits, table (half-space),
+    box, world_sphere or pair."""
+    return {"joint_limits": "joint_limits", "halfspace": "table", "box": "box", "sphere": "world_sphere",
+            "pair": "pair"}[b["type"]]
+
+
+CONFIGURATION_KINDS = ["joint_limits", "table", "box", "world_sphere", "pair"]
+
+
 def random_scenario(seed: int, index: int, robots: Sequence[str] = ("panda", "iiwa"), duration: float = 2.0,
-                    unlimited: float = 0.0) -> Dict:
+                    unlimited: float = 0.0, urdf_limits: float = URDF_LIMITS, configuration: bool = True) -> Dict:
     """The scenario dictionary of campaign run ``index`` (a function of ``(seed, index)``, the robot
-    list, the duration and the fraction ``unlimited`` of scenarios without joint-rate limits only).
-    Rules: the module docstring."""
+    list, the duration, the fractions ``unlimited`` (no joint-rate limits) and ``urdf_limits`` (the
+    URDF's limits) and ``configuration`` (draw configuration barriers) only). Rules: the module docstring."""
     rng = np.random.default_rng(np.random.SeedSequence([int(seed), int(index)]))
     arm = str(robots[int(rng.integers(len(robots)))])
     spec = ROBOTS[arm]
@@ -193,16 +283,23 @@ def random_scenario(seed: int, index: int, robots: Sequence[str] = ("panda", "ii
                              "name": "elbow_wall"})
     n_active = 7 - len(locked)
     qlim = _r(rng.uniform(0.3, 1.5, n_active), 3)
-    if rng.random() < unlimited:
-        qlim = "unlimited"  # the explicit choice (a warning per scenario); null would mean the URDF's limits
+    u_unl, u_urdf = rng.random(2)
+    if u_unl < unlimited:
+        qlim = "unlimited"  # the explicit choice (a warning per scenario)
+    elif u_urdf < urdf_limits:
+        qlim = "urdf"  # the URDF's velocity limits of the active joints (as null or absent)
+    link_spheres, config = [], []
+    if configuration:
+        link_spheres, config = _configuration_barriers(rng, spec, robot, q0, locked, direction, kappa)
     locked_names = [spec["joints"][j] for j in locked]
     robot_d = {"urdf": spec["urdf"], "joints": list(spec["joints"])}
     if spec["fixed_joint_positions"]:
         robot_d["fixed_joint_positions"] = dict(spec["fixed_joint_positions"])
     desc = (f"rangeguard campaign seed {seed} run {index}: {arm}, task {'pose+elbow' if with_elbow else 'pose'}, "
             f"locked {locked_names or 'none'}, target {kind} {D:.3f} m from p0, barriers "
-            f"{[b['name'] for b in barriers]}, joint-rate limits {'no' if qlim == 'unlimited' else 'yes'}")
-    return {
+            f"{[b['name'] for b in barriers]}, configuration barriers {{}}, joint-rate limits "
+            f"{'none' if qlim == 'unlimited' else 'URDF' if qlim == 'urdf' else 'random'}")
+    d = {
         "name": scenario_name(seed, index),
         "description": desc,
         "robot": robot_d,
@@ -215,19 +312,46 @@ def random_scenario(seed: int, index: int, robots: Sequence[str] = ("panda", "ii
         "gains": gains,
         "saturation": saturation,
         "barriers": [],
+        "link_spheres": link_spheres,
+        "configuration_barriers": config,
         "trajectories": [{"name": "T1", "q0": q0.tolist(), "targets": targets, "barriers": barriers}],
     }
+    if config:  # checked: every configuration barrier starts satisfied (h(q0) > 1e-4); any other is dropped
+        kept = _satisfied_at_q0(d)
+        if len(kept) < len(config):
+            used = {s for b in kept for s in ([b["sphere"]] if "sphere" in b else b.get("spheres", []))}
+            d["configuration_barriers"] = kept
+            d["link_spheres"] = [sp for sp in link_spheres if sp["name"] in used]
+    d["description"] = desc.replace("{}", str([b["name"] for b in d["configuration_barriers"]]))
+    return d
+
+
+def _satisfied_at_q0(d: Dict) -> List[Dict]:
+    """The configuration barriers of scenario dictionary ``d`` whose h at q0 is > 1e-4, evaluated with
+    the C++ barriers the controller runs (built by the scenario loader); placement makes all of them
+    so, this is the check."""
+    from rangeguard.experiments.panda import _configuration_values
+    from rangeguard.scenarios import Scenario
+
+    sc = Scenario.from_dict(json.loads(json.dumps(d)))
+    arm = next(k for k, v in ROBOTS.items() if v["urdf"] == d["robot"]["urdf"])
+    robot = _robot(arm, sc.locked_joints)
+    points, cpp = sc.make_configuration_barriers(robot)
+    h = _configuration_values(robot, points, cpp, np.asarray(d["trajectories"][0]["q0"], dtype=float))
+    return [b for b, v in zip(d["configuration_barriers"], h) if v > PERSISTENT_TOL]
 
 
 def run_one(seed: int, index: int, robots: Sequence[str], duration: float, methods: Sequence[str],
-            simulators: Sequence[str], unlimited: float = 0.0) -> List[Dict]:
+            simulators: Sequence[str], unlimited: float = 0.0, urdf_limits: float = URDF_LIMITS,
+            configuration: bool = True) -> List[Dict]:
     """Build campaign scenario ``index`` and run it with every method on every simulator through
     :func:`rangeguard.experiments.panda.run_trajectory` (the loop of ``rangeguard reproduce``).
     Returns one metrics row per (simulator, method)."""
     from rangeguard.experiments.panda import run_metrics, run_trajectory, step_unsafe
     from rangeguard.scenarios import Scenario
 
-    d = json.loads(json.dumps(random_scenario(seed, index, robots, duration, unlimited)))  # exactly what the file holds
+    d = json.loads(json.dumps(random_scenario(seed, index, robots, duration, unlimited, urdf_limits,
+                                              configuration)))  # exactly what the file holds
     sc = Scenario.from_dict(d)
     arm = next(k for k, v in ROBOTS.items() if v["urdf"] == d["robot"]["urdf"])
     robot = _robot(arm, sc.locked_joints)
@@ -238,8 +362,11 @@ def run_one(seed: int, index: int, robots: Sequence[str], duration: float, metho
         "task": "pose+elbow" if len(sc.tasks) > 1 else "pose",
         "locked": len(sc.locked_joints),
         "barriers": ",".join(b["name"] for b in d["trajectories"][0]["barriers"]),
-        "joint_rate_limits": sc.velocity_limits != "unlimited",
+        "joint_rate_limits": {"custom": "random", "urdf": "URDF", "unlimited": "none"}[sc.velocity_limits],
+        "configuration": ",".join(b["name"] for b in d["configuration_barriers"]),
     }
+    n_task = len(d["trajectories"][0]["barriers"])
+    kinds = [configuration_kind(b) for b in d["configuration_barriers"]]
     rows = []
     for sim in simulators:
         for m in methods:
@@ -247,6 +374,12 @@ def run_one(seed: int, index: int, robots: Sequence[str], duration: float, metho
             met = run_metrics(log)
             failed = log.failed_steps()
             none = np.zeros_like(failed)
+            per_kind = {}  # min h over the steps and the final state of each configuration-barrier kind
+            for k in CONFIGURATION_KINDS:
+                cols = [n_task + j for j, kk in enumerate(kinds) if kk == k]
+                v = np.concatenate([log.h[:, cols].ravel(), np.asarray(log.h_final)[cols]]) if cols else np.array([])
+                v = v[np.isfinite(v)]
+                per_kind[f"min_h_{k}"] = float(v.min()) if v.size else (float("nan"))
             rows.append({
                 **info,
                 "simulator": sim,
@@ -259,15 +392,16 @@ def run_one(seed: int, index: int, robots: Sequence[str], duration: float, metho
                 "tracking_rms": met["tracking_rms"],
                 "max_u_mismatch": met["max_u_mismatch"],
                 "wall_time_s": met["wall_time_s"],
+                **per_kind,
             })
     return rows
 
 
 def _run_chunk(task: Tuple) -> List[Dict]:
-    seed, indices, robots, duration, methods, simulators, unlimited = task
+    seed, indices, robots, duration, methods, simulators, unlimited, urdf_limits, configuration = task
     out: List[Dict] = []
     for i in indices:
-        out.extend(run_one(seed, i, robots, duration, methods, simulators, unlimited))
+        out.extend(run_one(seed, i, robots, duration, methods, simulators, unlimited, urdf_limits, configuration))
     return out
 
 
@@ -302,8 +436,8 @@ def add_campaign_arguments(parser: argparse.ArgumentParser) -> argparse.Argument
         "start and the target, random targets and joint-rate limits) with the baseline and the proposed filter "
         "in the kinematic and PyBullet simulators; report violation statistics (campaign.md, campaign.json, "
         "runs.csv, campaign.png) and save the worst runs as scenario files (worst/*.json) for "
-        "`rangeguard reproduce --scenarios`. Results depend only on --seed, --runs, --robots and --duration, "
-        "never on --workers or --ray.")
+        "`rangeguard reproduce --scenarios`. Results depend only on --seed, --runs, --robots, --duration, "
+        "--unlimited, --urdf-limits and --no-configuration-barriers, never on --workers or --ray.")
     parser.add_argument("--runs", type=positive_int, default=100, help="number of random scenarios (default 100)")
     parser.add_argument("--seed", type=_nonneg_int, default=0, help="campaign seed, an integer >= 0 (default 0)")
     parser.add_argument("--simulator", choices=SIMULATOR_CHOICES + ["all"], default="all",
@@ -317,6 +451,12 @@ def add_campaign_arguments(parser: argparse.ArgumentParser) -> argparse.Argument
     parser.add_argument("--unlimited", type=_fraction, default=0.0,
                         help="fraction of the scenarios without joint-rate limits, in [0, 1] (default 0: every scenario "
                              "has limits, as every real arm does)")
+    parser.add_argument("--urdf-limits", type=_fraction, default=URDF_LIMITS,
+                        help=f"fraction of the scenarios with joint-rate limits that use the URDF's velocity limits "
+                             f"instead of random ones (0.3-1.5 rad/s), in [0, 1] (default {URDF_LIMITS:g})")
+    parser.add_argument("--no-configuration-barriers", action="store_true",
+                        help="draw no configuration barriers (joint position limits, link spheres against a table, a "
+                             "box, a world sphere, a self-collision pair), as the campaign before issue 10's update")
     parser.add_argument("--workers", type=positive_int, default=None,
                         help="local worker processes (default: all cores); not with --ray")
     parser.add_argument("--ray", type=_address, default=None, metavar="ADDRESS",
@@ -374,7 +514,7 @@ def _chunks(args, sims) -> List[Tuple]:
     size = max(1, min(20, args.runs // (8 * n_par)))
     idx = list(range(args.runs))
     return [(args.seed, idx[i:i + size], list(args.robots), float(args.duration), list(args.method), list(sims),
-             float(args.unlimited))
+             float(args.unlimited), float(args.urdf_limits), not args.no_configuration_barriers)
             for i in range(0, len(idx), size)]
 
 
@@ -496,6 +636,38 @@ def summarize(rows: List[Dict], methods, sims) -> List[Dict]:
     return out
 
 
+#: A configuration barrier counts as reached in a run if its min h came within this of 0 (m or rad)
+REACHED_TOL = 5e-3
+
+
+def summarize_configuration(rows: List[Dict], methods, sims) -> List[Dict]:
+    """Per simulator, method and configuration-barrier kind: the runs that had it, the runs whose min
+    h of that kind came within 5 mm (rad) of 0, went below 0 and below −1e-4, and the worst and median min h."""
+    out = []
+    for sim in sims:
+        for m in methods:
+            rs = [r for r in rows if r["simulator"] == sim and r["method"] == m]
+            for k in CONFIGURATION_KINDS:
+                v = np.array([r[f"min_h_{k}"] for r in rs], dtype=float)
+                v = v[np.isfinite(v)]
+                if not v.size:
+                    continue
+                out.append({"simulator": sim, "method": m, "kind": k, "runs": int(v.size),
+                            "reached_runs": int(np.sum(v < REACHED_TOL)), "neg_runs": int(np.sum(v < 0)),
+                            "persistent_runs": int(np.sum(v < -PERSISTENT_TOL)), "worst_h": float(v.min()),
+                            "median_min_h": float(np.median(v))})
+    return out
+
+
+def configuration_markdown(cs: List[Dict]) -> str:
+    lines = ["| simulator | method | configuration barrier | runs with it | runs reaching h<5e-3 | runs h<0 "
+             "| runs h<−1e-4 | worst h | median min h |", "|---|---|---|---|---|---|---|---|---|"]
+    for c in cs:
+        lines.append(f"| {c['simulator']} | {c['method']} | {c['kind']} | {c['runs']} | {c['reached_runs']} | {c['neg_runs']} "
+                     f"| {c['persistent_runs']} | {c['worst_h']:+.3e} | {c['median_min_h']:+.3e} |")
+    return "\n".join(lines) + "\n"
+
+
 def worst_runs(rows: List[Dict], k: int) -> List[Dict]:
     """The k worst runs per (simulator, method): failed steps first, then the smallest min h."""
     if k <= 0:
@@ -511,8 +683,9 @@ def worst_runs(rows: List[Dict], k: int) -> List[Dict]:
     return picked
 
 
-RUN_COLUMNS = ["index", "name", "robot", "task", "locked", "barriers", "joint_rate_limits", "simulator", "method", "steps",
-               "neg_steps", "persistent_steps", "failed_steps", "min_h", "tracking_rms", "max_u_mismatch", "wall_time_s"]
+RUN_COLUMNS = ["index", "name", "robot", "task", "locked", "barriers", "configuration", "joint_rate_limits", "simulator",
+               "method", "steps", "neg_steps", "persistent_steps", "failed_steps", "min_h"] + \
+    [f"min_h_{k}" for k in CONFIGURATION_KINDS] + ["tracking_rms", "max_u_mismatch", "wall_time_s"]
 
 
 def _g(v, fmt):
@@ -557,7 +730,7 @@ def draw_figure(rows: List[Dict], methods, sims, path: Path) -> None:
     plt.close(fig)
 
 
-def write_report(out: Path, args, summary, worst, timing: Dict, figure: bool) -> None:
+def write_report(out: Path, args, summary, config_summary, worst, timing: Dict, figure: bool) -> None:
     lines = ["# rangeguard campaign — report", ""]
     lines.append(f"Command: `{timing['command']}`")
     lines.append("")
@@ -575,6 +748,11 @@ def write_report(out: Path, args, summary, worst, timing: Dict, figure: bool) ->
                  "[campaign.json](campaign.json).")
     lines.append("")
     lines.append(summary_markdown(summary))
+    if config_summary:
+        lines.append("Configuration barriers (their own columns of h: m for link spheres, rad for joint limits; "
+                     "'reaching' = the run's min h of that kind below 5e-3, i.e. the barrier was active):")
+        lines.append("")
+        lines.append(configuration_markdown(config_summary))
     prop = [s for s in summary if s["method"] == "proposed"]
     for s in prop:
         ok = s["persistent_steps"] == 0 and s["failed_steps"] == 0
@@ -591,11 +769,12 @@ def write_report(out: Path, args, summary, worst, timing: Dict, figure: bool) ->
         lines.append("Re-run one with `rangeguard reproduce --scenarios <file> --simulator <simulator> --skip-examples "
                      "--skip-table2 --skip-bench --out <folder>` (the same closed loop and scenario).")
         lines.append("")
-        lines.append("| worst for | file | robot | task | locked | barriers | rate limits | min h | h<0 steps | persistent | failed |")
-        lines.append("|---|---|---|---|---|---|---|---|---|---|---|")
+        lines.append("| worst for | file | robot | task | locked | barriers | configuration barriers | rate limits | min h "
+                     "| h<0 steps | persistent | failed |")
+        lines.append("|---|---|---|---|---|---|---|---|---|---|---|---|")
         for w in worst:
             lines.append(f"| {w['for']} | [{w['file']}]({w['file']}) | {w['robot']} | {w['task']} | {w['locked']} | {w['barriers']} "
-                         f"| {'yes' if w['joint_rate_limits'] else 'no'} | {_g(w['min_h'], '+.3e')} | {w['neg_steps']} "
+                         f"| {w['configuration'] or '–'} | {w['joint_rate_limits']} | {_g(w['min_h'], '+.3e')} | {w['neg_steps']} "
                          f"| {w['persistent_steps']} | {w['failed_steps']} |")
         lines.append("")
     lines.append("Scenario rules: `rangeguard.experiments.campaign` (module docstring) and docs/campaign.md.")
@@ -641,11 +820,13 @@ def run_campaign(args: argparse.Namespace) -> int:
                   "closed_loop_runs": n_loops, "runs_per_s": n_loops / elapsed,
                   "runs_per_s_per_core": n_loops / elapsed / cores}
         summary = summarize(rows, args.method, sims)
+        config_summary = summarize_configuration(rows, args.method, sims)
         worst = worst_runs(rows, args.worst)
         if worst:
             (out / "worst").mkdir()
             for idx in sorted({w["index"] for w in worst}):
-                d = random_scenario(args.seed, idx, args.robots, args.duration, args.unlimited)
+                d = random_scenario(args.seed, idx, args.robots, args.duration, args.unlimited, args.urdf_limits,
+                                    not args.no_configuration_barriers)
                 (out / "worst" / f"{d['name']}.json").write_text(json.dumps(d, indent=1) + "\n")
         with open(out / "runs.csv", "w", newline="") as fh:
             w = csv.DictWriter(fh, fieldnames=RUN_COLUMNS, extrasaction="ignore")
@@ -657,8 +838,8 @@ def run_campaign(args: argparse.Namespace) -> int:
         cfg = {k: v for k, v in vars(args).items() if k != "func"}
         (out / "campaign.json").write_text(json.dumps({
             "config": cfg, "dt": DT, "persistent_tol": PERSISTENT_TOL, "timing": timing, "summary": summary,
-            "worst": worst}, indent=1, default=str) + "\n")
-        write_report(out, args, summary, worst, timing, figure)
+            "configuration_summary": config_summary, "worst": worst}, indent=1, default=str) + "\n")
+        write_report(out, args, summary, config_summary, worst, timing, figure)
         (out / "report.md").unlink(missing_ok=True)  # the staging placeholder; the report is campaign.md
     except KeyboardInterrupt:
         stage.abandon("interrupted (Ctrl-C)")
@@ -676,6 +857,8 @@ def run_campaign(args: argparse.Namespace) -> int:
     persistent = sum(s["persistent_steps"] for s in summary if s["method"] == "proposed")
     if not args.quiet:
         print(summary_markdown(summary))
+        if config_summary:
+            print(configuration_markdown(config_summary))
         print(f"{n_loops} closed-loop runs in {elapsed:.1f} s on {cores} cores: {timing['runs_per_s_per_core']:.2f} "
               f"runs/s per core; wrote {final / 'campaign.md'} ({total:.1f} s)")
     if failed or persistent:
