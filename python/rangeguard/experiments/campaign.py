@@ -433,7 +433,8 @@ def add_campaign_arguments(parser: argparse.ArgumentParser) -> argparse.Argument
     """Options of ``rangeguard campaign`` (documented in --help)."""
     parser.description = (
         "Run N random closed-loop scenarios (Panda or KUKA iiwa, locked joints, walls and spheres between the "
-        "start and the target, random targets and joint-rate limits) with the baseline and the proposed filter "
+        "start and the target, random targets and joint-rate limits, configuration barriers: joint position limits, "
+        "link spheres against a table, a box, a world sphere and each other) with the baseline and the proposed filter "
         "in the kinematic and PyBullet simulators; report violation statistics (campaign.md, campaign.json, "
         "runs.csv, campaign.png) and save the worst runs as scenario files (worst/*.json) for "
         "`rangeguard reproduce --scenarios`. Results depend only on --seed, --runs, --robots, --duration, "
@@ -742,7 +743,8 @@ def write_report(out: Path, args, summary, config_summary, worst, timing: Dict, 
                  f"{platform.machine()}, Python {platform.python_version()}.")
     lines.append("")
     lines.append("A step counts in `h<0` if any barrier row is below 0, in `persistent` if below −1e-4 (deeper "
-                 "than the micrometre sample-and-hold dips; h in m for walls, m² for spheres); failed steps (filter "
+                 "than the micrometre sample-and-hold dips; h in m for walls, m² for task-space spheres, m for link "
+                 "spheres, rad for joint limits); failed steps (filter "
                  "status not a success, q̇ = 0 sent, nothing certified) are counted separately. Worst h is over "
                  "every step and the final state of every run. Per run: [runs.csv](runs.csv); everything in "
                  "[campaign.json](campaign.json).")
