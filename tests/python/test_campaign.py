@@ -220,6 +220,7 @@ def _cli(*args):
     (["--method", "proposed,proposed"], "duplicate"),
     (["--robots", "ur5"], "ur5"),
     (["--unlimited", "1.5"], "--unlimited"),
+    (["--urdf-limits", "-0.1"], "--urdf-limits"),
     (["--simulator", "mujoco"], "--simulator"),
     (["--ray", ""], "--ray"),
     (["--ray", "local", "--workers", "2"], "--workers"),

@@ -457,7 +457,7 @@ def add_campaign_arguments(parser: argparse.ArgumentParser) -> argparse.Argument
                              f"instead of random ones (0.3-1.5 rad/s), in [0, 1] (default {URDF_LIMITS:g})")
     parser.add_argument("--no-configuration-barriers", action="store_true",
                         help="draw no configuration barriers (joint position limits, link spheres against a table, a "
-                             "box, a world sphere, a self-collision pair), as the campaign before issue 10's update")
+                             "box, a world sphere, a self-collision pair): only the task-space walls and spheres")
     parser.add_argument("--workers", type=positive_int, default=None,
                         help="local worker processes (default: all cores); not with --ray")
     parser.add_argument("--ray", type=_address, default=None, metavar="ADDRESS",
