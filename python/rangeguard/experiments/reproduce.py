@@ -57,7 +57,8 @@ OUTPUT_NAMES = ["table3.md", "table3.csv", "table3_all_simulators.csv", "runs.cs
                 "example1.json", "example2.json", "example2.png", "table2.md", "table2.csv", "table2.json",
                 "table2_config.json", "table2.png", "bench.md", "bench.json", "replays",
                 *[f"{b}{sfx}" for b in ("fig5_S1", "fig6_S2", "fig7_S3") for sfx in
-                  (".png", "_barrier_symlog.png", "_kinematic.png", "_kinematic_barrier_symlog.png")]]
+                  (".png", "_barrier_symlog.png", "_kinematic.png", "_kinematic_barrier_symlog.png",
+                   "_diagnostics.png", "_kinematic_diagnostics.png")]]
 DEFAULT_METHODS = ["baseline", "proposed"]
 SIMULATOR_CHOICES = ["pybullet", "kinematic"]
 #: supplementary tolerance for "violations deeper than numerical/sample-and-hold noise", in units of h (m)
@@ -86,8 +87,9 @@ def add_reproduce_arguments(parser: argparse.ArgumentParser) -> argparse.Argumen
                         help="pybullet (physics, velocity control), kinematic (q += dt*qdot) or all (default: all; "
                              "Table III's headline rows are PyBullet's, as in the paper)")
     parser.add_argument("--method", type=_csv_list, default=list(DEFAULT_METHODS),
-                        help="comma-separated methods: baseline, proposed, nullspace_pair, equality "
-                             "(default baseline,proposed)")
+                        help="comma-separated methods: baseline, proposed, nullspace_pair, equality, sampled_data "
+                             "(proposed with the sampled-data guarantee, docs/sampled_data.md) (default "
+                             "baseline,proposed)")
     parser.add_argument("--trajectories", type=_csv_list, default=None,
                         help="comma-separated trajectory names to run (default: all four of each scenario)")
     parser.add_argument("--steps", type=_positive_int, default=None,
@@ -271,7 +273,8 @@ def draw_scenario_figure(scenario: str, logs: Dict[str, List[Path]], path: Path,
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    colors = {"baseline": "tab:red", "proposed": "tab:blue", "nullspace_pair": "tab:green", "equality": "tab:purple"}
+    colors = {"baseline": "tab:red", "proposed": "tab:blue", "nullspace_pair": "tab:green", "equality": "tab:purple",
+              "sampled_data": "tab:orange"}
     labels = {"baseline": "w/o feasibility (baseline)", "proposed": "w/ feasibility (proposed)"}
     data = {m: [_read_log(p) for p in ps] for m, ps in logs.items() if ps}
     has_h = any(any(k.startswith("h_") for k in d[0]) for d in data.values())
@@ -313,7 +316,8 @@ def draw_barrier_zoom(scenario: str, logs: Dict[str, List[Path]], path: Path, ti
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    colors = {"baseline": "tab:red", "proposed": "tab:blue", "nullspace_pair": "tab:green", "equality": "tab:purple"}
+    colors = {"baseline": "tab:red", "proposed": "tab:blue", "nullspace_pair": "tab:green", "equality": "tab:purple",
+              "sampled_data": "tab:orange"}
     fig, ax = plt.subplots(figsize=(6, 3.6))
     for m, ps in logs.items():
         ds = [_read_log(p) for p in ps]
@@ -327,6 +331,45 @@ def draw_barrier_zoom(scenario: str, logs: Dict[str, List[Path]], path: Path, ti
     fig.tight_layout()
     fig.savefig(path, dpi=130)
     plt.close(fig)
+
+
+def draw_row_diagnostics(logs: Dict[str, List[Path]], path: Path, title: str) -> bool:
+    """Per-step diagnostics of the barrier column that comes closest to 0 (issue 9): h, and the executed
+    ḣ beside the certified ḣ ≥ −(κh − μ + s) and the margin μ, for the first trajectory of each method
+    whose logs carry them. False (nothing drawn) when no log has them."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    colors = {"baseline": "tab:red", "proposed": "tab:blue", "nullspace_pair": "tab:green", "equality": "tab:purple",
+              "sampled_data": "tab:orange"}
+    data = {m: _read_log(ps[0]) for m, ps in logs.items() if ps}
+    data = {m: d for m, d in data.items() if any(k.startswith("hdotcert_") for k in d)}
+    names = [k[2:] for k in next(iter(data.values()), {}) if k.startswith("h_")]
+    if not data or not names:
+        return False
+    name = min(names, key=lambda nm: min(np.nanmin(d[f"h_{nm}"]) for d in data.values()))
+    fig, axes = plt.subplots(1, 2, figsize=(11, 3.8), squeeze=False)
+    axes = axes[0]
+    for m, d in data.items():
+        c = colors.get(m)
+        axes[0].plot(d["t"], d[f"h_{name}"], color=c, lw=1.0, label=f"{m}: h")
+        axes[1].plot(d["t"], d[f"hdot_{name}"], color=c, lw=1.0, label=f"{m}: executed dh/dt")
+        axes[1].plot(d["t"], d[f"hdotcert_{name}"], color=c, lw=0.8, ls="--", label=f"{m}: certified dh/dt")
+        if np.nanmax(d[f"margin_{name}"]) > 0:
+            axes[1].plot(d["t"], d[f"margin_{name}"], color=c, lw=0.8, ls=":", label=f"{m}: margin μ")
+    axes[0].set_yscale("symlog", linthresh=1e-7)
+    axes[0].axhline(0.0, color="k", lw=0.8)
+    axes[0].set(xlabel="time [s]", ylabel="h (m), symlog", title=f"(a) h of {name}")
+    axes[1].set(xlabel="time [s]", ylabel="m/s", title="(b) executed vs certified dh/dt, margin")
+    for ax in axes:
+        ax.legend(fontsize=7)
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=130)
+    plt.close(fig)
+    return True
 
 
 # ---------------------------------------------------------------------- report
@@ -360,6 +403,41 @@ def _measurements_md(measurements: Dict) -> List[str]:
             note = f" ({g['note']})" if g.get("note") else ""
             lines.append(f"- {name}: {shown}{extra} (goal {g.get('goal', '–')}): {met}{note}")
         lines.append("")
+    return lines
+
+
+def _count(row: Dict, rate: str) -> int:
+    """Steps of a run counted by one of its violation rates (0 without barriers)."""
+    v = row[rate]
+    return int(round(v * row["steps"])) if np.isfinite(v) else 0
+
+
+def _sampled_data_md(rows: List[Dict]) -> List[str]:
+    """The sampled-data method beside proposed: strict and persistent violations, the margin it spends,
+    the simulator's joint-velocity tracking error (what the kinematic guarantee does not cover)."""
+    if not any(r["method"] == "sampled_data" for r in rows):
+        return []
+    lines = ["## Sampled-data guarantee (method sampled_data)", "",
+             "`sampled_data` is `proposed` with the controller's sampled-data guarantee (docs/sampled_data.md): "
+             "h ≥ 0 at every sample for the kinematic model q_{k+1} = q_k + Δt q̇. Steps with h < 0 (strict) "
+             f"and h < −{VIOLATION_TOL:g} (persistent) side by side, summed over the trajectories; `q̇ tracking` is "
+             "max_k ‖(q_{k+1} − q_k)/Δt − q̇_k‖∞ (rad/s), the simulator's velocity-tracking error, which the "
+             "kinematic guarantee does not model; `margin` the mean μ over rows and steps (h/s).", "",
+             "| scenario | simulator | method | steps | steps h<0 | steps h<−1e-4 | min h | q̇ tracking (rad/s) | "
+             "mean margin | tracking RMS |", "|---|---|---|---|---|---|---|---|---|---|"]
+    keys = sorted({(r["scenario"], r["simulator"]) for r in rows if r["method"] == "sampled_data"})
+    for sc, si in keys:
+        for me in ("proposed", "sampled_data"):
+            rs = [r for r in rows if (r["scenario"], r["simulator"], r["method"]) == (sc, si, me)]
+            if not rs:
+                continue
+            strict = sum(_count(r, "violation_rate") for r in rs)
+            persistent = sum(_count(r, "violation_rate_tol") for r in rs)
+            lines.append(f"| {sc} | {si} | {me} | {sum(r['steps'] for r in rs)} | {strict} | "
+                         f"{persistent} | {_g(_nanmin([r['min_h'] for r in rs]), '+.3e')} | "
+                         f"{max(r['qdot_tracking_max'] for r in rs):.2e} | {_nanmean([r['mean_margin'] for r in rs]):.2e} | "
+                         f"{_nanmean([r['tracking_rms'] for r in rs]):.4f} |")
+    lines.append("")
     return lines
 
 
@@ -417,6 +495,7 @@ def write_report(out: Path, table: List[Dict], rows: List[Dict], claims: Dict[st
         lines.append(f"### {sim}")
         lines.append("")
         lines.append(_claims_md(cl))
+    lines.extend(_sampled_data_md(rows))
     if measurements:
         lines.extend(_measurements_md(measurements))
     if replays:
@@ -683,6 +762,10 @@ def _run_into(out: Path, final: Path, args, scenarios, jobs, robots, sims, t_sta
                 zname = name.replace(".png", "_barrier_symlog.png")
                 draw_barrier_zoom(scn, lg, out / zname, f"{scn} ({sim}): barrier minimum, symlog")
                 figures.append(zname)
+                if "sampled_data" in lg:  # per-row diagnostics where the margin adds something
+                    dname = name.replace(".png", "_diagnostics.png")
+                    if draw_row_diagnostics(lg, out / dname, f"{scn} ({sim}): first trajectory, closest barrier"):
+                        figures.append(dname)
         if examples.get("example2"):
             figures.append("example2.png")
 
