@@ -108,7 +108,8 @@ inline void dump_case(const rangeguard::FilterSettings& s, const Eigen::MatrixXd
             << x.transpose().format(f) << "\nu_nom = " << u_nom.transpose().format(f) << "\nstatus = "
             << rangeguard::to_string(out.status) << ", rank = " << out.rank << ", sigma_min = " << out.sigma_min
             << "\nu = " << out.u.transpose().format(f) << "\nqdot = " << out.qdot.transpose().format(f)
-            << "\nu_exec = " << out.u_exec.transpose().format(f) << "\nh = " << out.h.transpose().format(f) << "\n";
+            << "\nu_exec = " << out.u_exec.transpose().format(f) << "\nh = " << out.h.transpose().format(f) << "\nslack = " << out.slack.transpose().format(f)
+            << "\nhdot_certified = " << out.hdot_certified.transpose().format(f) << "\n";
 }
 
 }  // namespace rangeguard_fuzz

@@ -24,8 +24,10 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
   const int m = s.task_dim, n = s.joint_dim;
   // The mode byte's low two bits give the mode (as in.integer(0, 3) would); its upper bits, in
   // range_space mode, the singularity damping λ = 10^(k − 4) (k = 0..3) and its region (0, or 10 λ)
-  // when (bits & 3) == 3, so the corpus's bytes keep their positions.
+  // when (bits & 3) == 3, so the corpus's bytes keep their positions. Bit 7 selects the
+  // least-violation recovery (InfeasibleResponse::LeastViolation: Relaxed steps with slack).
   const unsigned mode_byte = in.byte();
+  if (mode_byte & 0x80u) s.infeasible = InfeasibleResponse::LeastViolation;
   s.mode = static_cast<FeasibilityMode>(mode_byte % 4u);
   if (s.mode == FeasibilityMode::RangeSpace && ((mode_byte >> 2) & 3u) == 3u) {
     s.singularity.damping = std::pow(10.0, static_cast<double>((mode_byte >> 4) & 3u) - 4.0);

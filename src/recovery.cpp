@@ -139,8 +139,32 @@ Status SafetyFilter::solve_least_violation(int& iterations, double& solve_time_u
     double cv = 0.0;
     for (int j = 0; j < nv; ++j) cv += C_(row, j) * w(j);
     const double s = cv - uvec_(row);
-    slack_(k) = s > 0.0 && std::isfinite(s) ? s : 0.0;
+    // plus the rounding of cv − u and of u + s (4 ε of the terms), so that v₁ stays feasible for the
+    // relaxed row after the sum is rounded, even when stage 2 runs at a much smaller scale (below)
+    const double rounding = 4.0 * std::numeric_limits<double>::epsilon() * (std::abs(cv) + std::abs(uvec_(row)));
+    slack_(k) = s > 0.0 && std::isfinite(s) ? s + rounding : 0.0;
     uvec_(row) += slack_(k);
+  }
+  // The velocity scale was chosen for the demand of the violated rows; relaxed, they may demand far
+  // less (a row asking for 2.7e12 relaxed to 1e-5), and the other rows' bounds would then sit below
+  // the QP's absolute tolerance (found by fuzz_safety_filter: a relaxed wall row answered 15 m/s off
+  // at scale 2.2e12). Stage 2 is solved at the scale of the relaxed problem (powers of two: exact).
+  {
+    const int first_config = nb + nl;
+    const double old_scale = velocity_scale_;
+    const double demand =
+        old_scale * std::max(detail::demanded_velocity(C_.topLeftCorner(nb, nv), uvec_.head(nb), nb),
+                             detail::demanded_velocity(C_.block(first_config, 0, nc, nv),
+                                                       uvec_.segment(first_config, nc), nc));
+    const double new_scale = detail::power_of_two_scale(std::max(request_, demand));
+    const double factor = old_scale / new_scale;
+    if (factor != 1.0) {
+      g_.head(nv) *= factor;
+      l_.head(nin_) *= factor;
+      uvec_.head(nin_) *= factor;
+      slack_.head(ns) *= factor;
+      velocity_scale_ = new_scale;
+    }
   }
   status = solver_.solve(H_.topLeftCorner(nv, nv), g_.head(nv), Aeq_.topLeftCorner(neq_, nv), beq_.head(neq_),
                          C_.topLeftCorner(nin_, nv), l_.head(nin_), uvec_.head(nin_), result_);

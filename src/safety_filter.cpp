@@ -401,6 +401,7 @@ void SafetyFilter::compute_velocities(const Eigen::Ref<const Eigen::MatrixXd>& J
 // makes the scaling exact in floating point; s = 1 when both are 0.
 void SafetyFilter::scale_problem(const Eigen::Ref<const Eigen::VectorXd>& u_nom) noexcept {
   const double request = u_nom.size() ? u_nom.cwiseAbs().maxCoeff() : 0.0;
+  request_ = request;
   // Task-barrier rows (first) and configuration rows (after the joint-rate rows): their κh does not
   // depend on the task, so a violated configuration row demands |κc| / ‖row‖ like a task row.
   const int first_config = num_barrier_rows_ + static_cast<int>(settings_.joint_velocity_limit.size());

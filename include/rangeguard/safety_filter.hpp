@@ -362,6 +362,7 @@ class SafetyFilter {
   int nvar_ = 0, neq_ = 0, nin_ = 0;
   bool decomposed_ = false;
   double velocity_scale_ = 1.0;  // the QP of filter() is solved in u / velocity_scale_
+  double request_ = 0.0;         // ‖u_nom‖∞ of the step (scale_problem; recovery rescales with it)
   // Sampled-data margins μ (task rows, configuration rows), real units; zero by default.
   Eigen::VectorXd margin_, config_margin_;
   bool has_margin_ = false;

@@ -79,7 +79,9 @@ inline const char* check_filter_output(const CheckContext& c, const Eigen::Ref<c
       const double request = u_nom.size() ? u_nom.cwiseAbs().maxCoeff() : 0.0;
       Eigen::VectorXd terms = v.cwiseAbs().cwiseMax(request);
       if (c.certifies_execution) terms = terms.cwiseMax(jq_terms);
-      const double scale = (G.row(i).cwiseAbs() * terms).sum() + std::abs(rhs);
+      // the terms of the bound are κh and the slack, each to its own precision (a slack of 4525 on
+      // κh = −4525 leaves a bound of −3e-8 that no solver output holds to better than ~1e-9 · 4525)
+      const double scale = (G.row(i).cwiseAbs() * terms).sum() + std::abs(b->kappa() * h(i)) + slack;
       if (lhs > rhs + kRelTol * scale + c.certificate_absolute_floor + 1e-300) return "barrier certificate broken";
       if (std::abs(out.h(row) - h(i)) > kRelTol * std::abs(h(i)) + 1e-300) return "reported h differs from the barrier";
     }
