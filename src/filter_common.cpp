@@ -252,6 +252,17 @@ InputError check_joint_limit(const FilterSettings& s, const Eigen::Ref<const Eig
   return InputError::None;
 }
 
+// The velocity scale at which row i's QP tolerance is meaningful: the QP holds every row to
+// tol · variable_scale (one scale for the whole step, the largest demand), but a row whose own
+// demand |κh| / ‖row‖ and the request are far smaller needs its tolerance at its own scale. A row
+// of demand 6 beside one of 5.7e19 was otherwise accepted 10 units off (found by
+// fuzz_safety_filter); such a step is NumericalError instead.
+static double row_scale(double variable_scale, double request, double kh, double row_norm) noexcept {
+  if (!(row_norm > 0.0)) return variable_scale;
+  const double own = std::max(request, std::abs(kh) / row_norm);
+  return std::min(variable_scale, std::max(own, std::numeric_limits<double>::min()));
+}
+
 bool verify_step(const FilterSettings& s, const std::vector<BarrierPtr>& barriers,
                  const Eigen::Ref<const Eigen::VectorXd>& h, const Eigen::Ref<const Eigen::MatrixXd>& G,
                  const Eigen::Ref<const Eigen::MatrixXd>& barrier_rows,
@@ -281,8 +292,9 @@ bool verify_step(const FilterSettings& s, const std::vector<BarrierPtr>& barrier
       // of u itself, which is relative to the request u_nom even where u is near zero (64 ε, or τ if
       // smaller), never below the absolute floor τ and the QP's own row tolerance.
       const double request_rounding = std::min(tau, 64.0 * std::numeric_limits<double>::epsilon());
+      const double row_norm = barrier_rows.row(i).norm();
       const double allowed = tau * (1.0 + std::abs(kh) + gu_abs) + request_rounding * g_abs * request +
-                             row_tol * barrier_rows.row(i).norm() * variable_scale;
+                             row_tol * row_norm * row_scale(variable_scale, request, kh, row_norm);
       if (!(violation <= allowed)) return false;
     }
   return true;
@@ -307,8 +319,9 @@ bool verify_configuration(const FilterSettings& s, const Eigen::Ref<const Eigen:
       r_abs += std::abs(rows(i, j));
       r_sq += rows(i, j) * rows(i, j);
     }
+    const double row_norm = std::sqrt(r_sq);
     const double allowed = tau * (1.0 + std::abs(kh) + gq_abs) + request_rounding * r_abs * request +
-                           row_tol * std::sqrt(r_sq) * variable_scale;
+                           row_tol * row_norm * row_scale(variable_scale, request, kh, row_norm);
     if (!(-gq - kh <= allowed)) return false;
   }
   return true;

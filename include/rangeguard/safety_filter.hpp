@@ -83,9 +83,11 @@ struct FilterSettings {
   ///   joint-rate rows   |q̇_i| ≤ q̇_lim,i + τ max(1, q̇_lim,i)                        [rad/s or m/s]
   ///                     (SafetyFilter re-solves with a row as an equality where the QP's per-unit-row
   ///                     tolerance let q̇_i exceed the limit by more than τ/2, e.g. for tiny σ_r)
-  ///   barrier rows      −∂h_i/∂x u ≤ κ_i h_i + τ (1 + |κ_i h_i|) + max(τ, 10 tol_qp) ‖c_i‖
+  ///   barrier rows      −∂h_i/∂x u ≤ κ_i h_i + τ (1 + |κ_i h_i|) + max(τ, 10 tol_qp) ‖c_i‖ s_i
   /// with u = u_exec (u* in mode None, whose executed velocity may break barriers by design), tol_qp
-  /// the QP's feasibility_tolerance and c_i the row in the QP's variable. A step that fails it, or has
+  /// the QP's feasibility_tolerance, c_i the row in the QP's variable and s_i the row's own velocity
+  /// scale min(s, max(‖u_nom‖∞, |κ_i h_i| / ‖c_i‖)), s the step's (a row far smaller than the step's
+  /// largest demand is held at its own scale, not the QP's). A step that fails it, or has
   /// non-finite outputs, is Status::NumericalError with the zero fallback. Allowed: finite, > 0.
   double verification_tolerance = 1e-9;
   RankSettings rank;
