@@ -719,12 +719,16 @@ void bind_robot(nb::module_& m) {
               "gamma >= 1: speed box min(limit, max(floor, gamma |previous qdot|)) per joint")
       .def_rw("speed_floor", &rb::SampledDataSettings::speed_floor, "smallest speed box (rad/s), > 0");
 
+  r.attr("DEFAULT_SINGULARITY_DAMPING") = rb::kDefaultSingularityDamping;
+  r.attr("DEFAULT_SINGULARITY_DAMPING_REGION") = rb::kDefaultSingularityDampingRegion;
   nb::class_<rb::ControllerSettings>(r, "ControllerSettings",
                                      "Settings of a SafeVelocityController: filter settings (task_dim / joint_dim 0 = "
                                      "from the task and robot; joint_velocity_limit empty), velocity_limits, "
                                      "custom_velocity_limit (n_active, rad/s), gains and saturation per task block")
       .def(nb::init<>())
-      .def_rw("filter", &rb::ControllerSettings::filter)
+      .def_rw("filter", &rb::ControllerSettings::filter,
+              "SafetyFilterSettings; default: damped execution near singularities (singularity.damping = "
+              "DEFAULT_SINGULARITY_DAMPING, damping_region = DEFAULT_SINGULARITY_DAMPING_REGION); damping = 0 = off")
       .def_rw("velocity_limits", &rb::ControllerSettings::velocity_limits)
       .def_rw("custom_velocity_limit", &rb::ControllerSettings::custom_velocity_limit)
       .def_rw("gains", &rb::ControllerSettings::gains, "K >= 0 (1/s) per task block name (every block needs one)")
@@ -849,6 +853,9 @@ void bind_robot(nb::module_& m) {
           "'loop_us_per_call': loop wall time / N, 'failures': steps not solved} (µs). For benchmarks\n"
           "(`rangeguard bench`); the controller's state is what those steps leave.")
       .def_prop_ro("warnings", &rb::SafeVelocityController::warnings)
+      .def_prop_ro(
+          "settings", [](const rb::SafeVelocityController& c) { return c.settings(); },
+          "a copy of the ControllerSettings in use (sizes and joint-rate limits filled in)")
       .def_prop_ro("velocity_limit", &rb::SafeVelocityController::velocity_limit,
                    "joint-rate limits in use (n_active,), empty when unlimited")
       .def_prop_ro("nq", &rb::SafeVelocityController::nq)

@@ -61,10 +61,30 @@ struct SampledDataSettings {
   double speed_floor = 0.2;
 };
 
+/// Singularity robustness of the robot layer by default (issue 12; docs/singularity.md,
+/// "Recommendation"): damped execution with λ = 0.05 in the region ε = 0.05 (J's units: m/rad for
+/// position rows, rad/rad for orientation rows). Steps whose σ_r ≥ ε are the paper's QP bit for bit.
+inline constexpr double kDefaultSingularityDamping = 0.05;
+inline constexpr double kDefaultSingularityDampingRegion = 0.05;
+
+/// The filter settings of a default ControllerSettings: SafetyFilterSettings{} (the paper's filter,
+/// mode RangeSpace) with singularity.damping = kDefaultSingularityDamping and damping_region =
+/// kDefaultSingularityDampingRegion. The core SafetyFilter's own default stays undamped.
+inline SafetyFilterSettings default_controller_filter_settings() {
+  SafetyFilterSettings s;
+  s.singularity.damping = kDefaultSingularityDamping;
+  s.singularity.damping_region = kDefaultSingularityDampingRegion;
+  return s;
+}
+
 struct ControllerSettings {
   /// Filter settings. task_dim / joint_dim: 0 (filled in from the task and the robot's active
   /// joints) or exactly those values. joint_velocity_limit must stay empty: use velocity_limits.
-  SafetyFilterSettings filter;
+  /// Default: default_controller_filter_settings(), i.e. damped execution near singularities.
+  /// Turning it off (the paper's undamped QP): filter.singularity.damping = 0. Damping > 0 needs
+  /// mode RangeSpace, so a controller with another mode must set damping = 0 (std::invalid_argument
+  /// otherwise, naming singularity.damping).
+  SafetyFilterSettings filter = default_controller_filter_settings();
   VelocityLimitSource velocity_limits = VelocityLimitSource::Urdf;
   /// Limits of the active joints (n_active entries, each > 0, +inf = unlimited), rad/s or m/s;
   /// used only with VelocityLimitSource::Custom.

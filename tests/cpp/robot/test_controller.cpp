@@ -55,6 +55,8 @@ TEST(SafeVelocityController, EqualsThePipelineComposedByHand) {
   fs.joint_dim = 5;
   fs.dt = 0.01;
   fs.joint_velocity_limit = c.velocity_limit();
+  fs.singularity.damping = kDefaultSingularityDamping;  // the controller's default damping
+  fs.singularity.damping_region = kDefaultSingularityDampingRegion;
   SafetyFilter f(fs, {wall});
   FilterOutput fo = f.make_output();
   RobotData data = robot.make_data();

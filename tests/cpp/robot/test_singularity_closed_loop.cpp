@@ -4,9 +4,11 @@
 // Each run locks one random joint (the 6-D pose Jacobian of the 6 active joints is square), starts
 // at the most singular of many random configurations (σ_r of J, checked against Eigen's JacobiSVD),
 // and commands a constant task velocity toward a wall 3 cm ahead of the end effector. Checked:
-//   - URDF limits (default), undamped and damped: every |q̇_i| ≤ its URDF limit; damped, h ≥ −1e-4 at
-//     every simulated state (h recomputed from the robot's forward kinematics, not the filter's);
-//     undamped, the worst h is printed (it is not within 1e-4: see the comment in the test);
+//   - the default ControllerSettings (URDF limits, damping kDefaultSingularityDamping in the region
+//     kDefaultSingularityDampingRegion), explicitly undamped, and constant damping: every |q̇_i| ≤ its
+//     URDF limit; default and damped, h ≥ −1e-4 at every simulated state (h recomputed from the
+//     robot's forward kinematics, not the filter's); undamped, the worst h is printed (it is not
+//     within 1e-4: see the comment in the test);
 //   - NearSingular is set exactly on the steps whose σ_r (JacobiSVD of out.J) is below the level,
 //     JointRateExtreme exactly on the steps whose command exceeds the URDF limits (so never with
 //     URDF limits), and both occur in the runs (the checks are not vacuous).
@@ -18,6 +20,7 @@
 #include <cstdio>
 #include <cmath>
 #include <memory>
+#include <optional>
 #include <random>
 #include <string>
 #include <vector>
@@ -65,7 +68,7 @@ struct RunResult {
 // One closed loop; every per-step check is an EXPECT inside.
 RunResult run(const RobotModel& robot, const std::string& frame, const Eigen::VectorXd& q0,
               const Eigen::Vector3d& direction, const Eigen::Vector3d& omega, VelocityLimitSource limits,
-              double damping, double region, const std::string& what) {
+              std::optional<std::pair<double, double>> damping, const std::string& what) {
   auto task = std::make_shared<PoseTask>(robot, frame);
   RobotData data = robot.make_data();
   Eigen::VectorXd x(6);
@@ -76,10 +79,12 @@ RunResult run(const RobotModel& robot, const std::string& frame, const Eigen::Ve
   const Eigen::Vector3d n = -direction;
   const double d = n.dot(x.head<3>()) - 0.03;
   auto wall = std::make_shared<HalfSpace>(n, d, 20.0, 0, "wall");
-  ControllerSettings cs;
+  ControllerSettings cs;  // no damping given: the controller's default
   cs.filter.dt = kDt;
-  cs.filter.singularity.damping = damping;
-  cs.filter.singularity.damping_region = region;
+  if (damping) {
+    cs.filter.singularity.damping = damping->first;
+    cs.filter.singularity.damping_region = damping->second;
+  }
   cs.filter.singularity.warning_sigma = kWarningSigma;
   cs.velocity_limits = limits;
   cs.gains = {{"position", 1.0}, {"orientation", 1.0}};
@@ -126,7 +131,11 @@ TEST(SingularityClosedLoop, RandomNearSingularRunsOnBothArms) {
   std::mt19937_64 rng(rangeguard_test::seed() + 1250);
   const int runs = rangeguard_test::count(4);
   int near_singular_steps = 0, benign_steps = 0, extreme_unlimited = 0;
-  double worst_h_damped = 1e300, worst_h_undamped = 1e300;
+  double worst_h_default = 1e300, worst_h_damped = 1e300, worst_h_undamped = 1e300;
+  // The default is the documented recommendation (docs/singularity.md).
+  EXPECT_EQ(ControllerSettings{}.filter.singularity.damping, kDefaultSingularityDamping);
+  EXPECT_EQ(ControllerSettings{}.filter.singularity.damping_region, kDefaultSingularityDampingRegion);
+  EXPECT_EQ(SafetyFilterSettings{}.singularity.damping, 0.0);  // the core filter stays the paper's
   for (const Arm& arm : {panda(), iiwa()}) {
     const RobotModel full = RobotModel::from_urdf_file(arm.urdf, arm.settings);
     for (int r = 0; r < runs; ++r) {
@@ -155,32 +164,39 @@ TEST(SingularityClosedLoop, RandomNearSingularRunsOnBothArms) {
       direction.normalize();
       const Eigen::Vector3d omega = 0.2 * rangeguard_test::random_vector(rng, 3);
       const std::string what = arm.name + " locked " + locked + " sigma_r(q0) " + std::to_string(best_sigma);
-      // Undamped, constant damping λ = 0.05, and the recommended λ = 0.05 in the region ε = 0.05.
-      for (const auto& [damping, region] : {std::pair{0.0, 0.0}, std::pair{0.05, 0.0}, std::pair{0.05, 0.05}}) {
+      // The default settings (the recommended λ = 0.05 in the region ε = 0.05), undamped (damping = 0:
+      // the explicit off), and constant damping λ = 0.05.
+      using Damping = std::optional<std::pair<double, double>>;
+      for (const Damping& damping : {Damping{}, Damping{{0.0, 0.0}}, Damping{{0.05, 0.0}}}) {
+        const std::string label =
+            damping ? " damping " + std::to_string(damping->first) + " region " + std::to_string(damping->second)
+                    : " default settings";
         const RunResult res =
-            run(robot, arm.frame, best, direction, omega, VelocityLimitSource::Urdf, damping, region,
-                what + " urdf damping " + std::to_string(damping) + " region " + std::to_string(region));
+            run(robot, arm.frame, best, direction, omega, VelocityLimitSource::Urdf, damping, what + " urdf" + label);
+        const bool damped = !damping || damping->first > 0.0;
         EXPECT_LE(res.max_ratio, 1.0 + 1e-9) << what;  // no |q̇_i| above its URDF limit
         EXPECT_EQ(res.extreme, 0) << what;             // URDF limits enforced: never extreme
         // Undamped, the URDF limits still allow 10 rad/s (iiwa) along near-singular directions, and
         // the wall row, linear in q̇, misses the second-order motion of one 5 ms step: h reaches
         // about −2e-3 m in some runs (printed below; docs/singularity.md). Damping keeps q̇ small
-        // there: the bound h ≥ −1e-4 is asserted for the damped runs.
-        if (damping > 0.0) EXPECT_GE(res.min_h, -1e-4) << what << " damping " << damping;
-        (damping > 0.0 ? worst_h_damped : worst_h_undamped) = std::min(damping > 0.0 ? worst_h_damped : worst_h_undamped, res.min_h);
+        // there: the bound h ≥ −1e-4 is asserted for the default and the damped runs.
+        if (damped) EXPECT_GE(res.min_h, -1e-4) << what << label;
+        double& worst = !damping ? worst_h_default : (damped ? worst_h_damped : worst_h_undamped);
+        worst = std::min(worst, res.min_h);
         near_singular_steps += res.near_singular;
         benign_steps += res.steps - res.near_singular;
       }
       // The configuration: no limits. The warning must report the commands beyond the URDF
       // limits (checked step by step inside run()).
-      const RunResult unl = run(robot, arm.frame, best, direction, omega, VelocityLimitSource::Unlimited, 0.0, 0.0,
+      const RunResult unl = run(robot, arm.frame, best, direction, omega, VelocityLimitSource::Unlimited, Damping{{0.0, 0.0}},
                                 what + " unlimited");
       extreme_unlimited += unl.extreme;
     }
   }
-  std::printf("near-singular closed loops, URDF limits: min h undamped %.3g m, damped (λ = 0.05, ε = 0 or 0.05) %.3g m; "
-              "%d near-singular / %d benign steps; %d unlimited steps beyond the URDF limits\n",
-              worst_h_undamped, worst_h_damped, near_singular_steps, benign_steps, extreme_unlimited);
+  std::printf("near-singular closed loops, URDF limits: min h default (λ = 0.05, ε = 0.05) %.3g m, undamped %.3g m, "
+              "constant damping λ = 0.05 %.3g m; %d near-singular / %d benign steps; %d unlimited steps beyond the "
+              "URDF limits\n",
+              worst_h_default, worst_h_undamped, worst_h_damped, near_singular_steps, benign_steps, extreme_unlimited);
   EXPECT_GT(near_singular_steps, 0);  // the runs reach σ_r below the level ...
   EXPECT_GT(benign_steps, 0);         // ... and leave it
   EXPECT_GT(extreme_unlimited, 0);    // unlimited runs command more than the URDF allows
