@@ -49,6 +49,8 @@ __all__ = [
     "ControllerOutput",
     "VelocityLimitSource",
     "velocity_limit_source",
+    "DEFAULT_SINGULARITY_DAMPING",
+    "DEFAULT_SINGULARITY_DAMPING_REGION",
 ]
 
 ReferenceFrame = _cpp.ReferenceFrame
@@ -64,6 +66,10 @@ ControllerSettings = _cpp.ControllerSettings
 ControllerOutput = _cpp.ControllerOutput
 VelocityLimitSource = _cpp.VelocityLimitSource
 velocity_limit_source = _cpp.velocity_limit_source
+#: ``ControllerSettings().filter.singularity``: damped execution λ = 0.05 in the region ε = 0.05 by
+#: default (docs/singularity.md); ``damping = 0`` turns it off (the paper's undamped QP).
+DEFAULT_SINGULARITY_DAMPING = _cpp.DEFAULT_SINGULARITY_DAMPING
+DEFAULT_SINGULARITY_DAMPING_REGION = _cpp.DEFAULT_SINGULARITY_DAMPING_REGION
 
 
 def resolve_urdf_path(path: str) -> str:

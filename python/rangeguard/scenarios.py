@@ -252,6 +252,25 @@ def _velocity_limit(value: Any, where: str, n_active: Optional[int]):
     return "custom", _number(value, f"{where} (rad/s)", minimum=0.0, strict=True)
 
 
+def _singularity(value: Any, where: str) -> Optional[Tuple[float, float]]:
+    """(damping λ, region ε) of a ``singularity`` entry: absent / null → None (the controller's
+    default, DEFAULT_SINGULARITY_DAMPING in DEFAULT_SINGULARITY_DAMPING_REGION); "off" → (0, 0), the
+    paper's undamped QP; {"damping": λ >= 0, "region": ε >= 0 (optional, default 0)} → (λ, ε)."""
+    if value is None:
+        return None
+    if value == "off":
+        return 0.0, 0.0
+    if not isinstance(value, dict):
+        raise ScenarioError(f"{where}: {value!r} is not allowed; use \"off\" (no damping), "
+                            "{\"damping\": lambda >= 0, \"region\": epsilon >= 0} or leave it out (the controller's "
+                            "default: damping 0.05 in the region 0.05)")
+    _require(value, ("damping",), where)
+    _no_extra(value, ("damping", "region"), where)
+    damping = _number(value["damping"], f"{where}.damping (J's units, e.g. m/rad)", minimum=0.0)
+    region = _number(value.get("region", 0.0), f"{where}.region (J's units; 0 = every direction)", minimum=0.0)
+    return damping, region
+
+
 # ---------------------------------------------------------------------- data classes
 @dataclass
 class BarrierSpec:
@@ -430,6 +449,9 @@ class Scenario:
     joint_velocity_limit: Optional[Union[float, List[float]]] = None
     link_spheres: List[LinkSphereSpec] = field(default_factory=list)
     configuration_barriers: List[ConfigurationBarrierSpec] = field(default_factory=list)
+    #: singularity damping (λ, ε) of the controller's filter for the range-space methods; None = the
+    #: controller's default (DEFAULT_SINGULARITY_DAMPING, DEFAULT_SINGULARITY_DAMPING_REGION), (0, 0) = "off"
+    singularity: Optional[Tuple[float, float]] = None
     path: Optional[str] = None
     raw: Dict[str, Any] = field(default_factory=dict)
 
@@ -515,7 +537,7 @@ class Scenario:
         _require(d, ("name", "robot", "tasks", "dt", "duration", "gains", "trajectories"), pre)
         _no_extra(d, ("name", "description", "robot", "tasks", "dt", "duration", "gains", "saturation",
                       "trajectories", "locked_joints", "barriers", "weight", "joint_velocity_limit",
-                      "link_spheres", "configuration_barriers"), pre)
+                      "link_spheres", "configuration_barriers", "singularity"), pre)
         check_name(name, f"{pre}: name")
         dt = _number(d["dt"], f"{pre}: dt (s)", minimum=0.0, strict=True)
         duration = _number(d["duration"], f"{pre}: duration (s)", minimum=0.0, strict=True)
@@ -574,6 +596,7 @@ class Scenario:
             weight = _vector(weight, f"{pre}: weight (diagonal of W)", task_dim, positive=True)
         velocity_limits, qlim = _velocity_limit(d.get("joint_velocity_limit"), f"{pre}: joint_velocity_limit",
                                                 None if joints is None else len(joints) - len(locked))
+        singularity = _singularity(d.get("singularity"), f"{pre}: singularity")
 
         link_spheres = [LinkSphereSpec.from_dict(sp, f"{pre}: link_spheres[{i}]")
                         for i, sp in enumerate(_list(d.get("link_spheres") or [], f"{pre}: link_spheres"))]
@@ -631,6 +654,7 @@ class Scenario:
             joint_velocity_limit=qlim,
             link_spheres=link_spheres,
             configuration_barriers=config,
+            singularity=singularity,
             path=path,
             raw=d,
         )

@@ -40,7 +40,8 @@ def check_01(binary: str, urdf: str) -> int:
     assert rc == 0, f"01_closed_loop exited with {rc}"
     assert rows.shape == (steps, 12), rows.shape
     sc = load_scenario("S2")
-    sc.velocity_limits, sc.joint_velocity_limit = "urdf", None  # the C++ example keeps the controller default
+    # the C++ example keeps the controller defaults: URDF limits and singularity damping
+    sc.velocity_limits, sc.joint_velocity_limit, sc.singularity = "urdf", None, None
     log = run_trajectory(sc, "T1", "proposed", "kinematic", steps=steps)
     col = {h: i for i, h in enumerate(header)}
     want = {"h_wall": log.h[:, 0], "err_pos": log.err_pos, "max_abs_qdot": np.max(np.abs(log.qdot), axis=1)}

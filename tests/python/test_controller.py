@@ -49,7 +49,9 @@ def test_step_equals_the_pipeline_by_hand_with_locked_joints_and_urdf_limits():
     active = [0, 1, 3, 5, 6]
     np.testing.assert_array_equal(ctrl.velocity_limit, robot.velocity_limits[active])
     filt = rg.SafetyFilter(
-        rg.SafetyFilterSettings(task_dim=3, joint_dim=5, dt=0.01, joint_velocity_limit=robot.velocity_limits[active]),
+        rg.SafetyFilterSettings(task_dim=3, joint_dim=5, dt=0.01, joint_velocity_limit=robot.velocity_limits[active],
+                                singularity=rg.SingularitySettings(damping=cr.DEFAULT_SINGULARITY_DAMPING,
+                                                                   damping_region=cr.DEFAULT_SINGULARITY_DAMPING_REGION)),
         [wall],
     )
     data = robot.cpp.make_data()

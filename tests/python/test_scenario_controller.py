@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 
 import rangeguard as rg
+from rangeguard._core import robot as cr
 from rangeguard.experiments.panda import build_task, make_controller, make_robot, run_metrics, run_trajectory
 from rangeguard.scenarios import Scenario, ScenarioError, list_scenarios
 
@@ -100,6 +101,61 @@ def test_number_and_list():
 def test_bad_velocity_limits_are_refused(value, match):
     d = _raw("S2")
     d["joint_velocity_limit"] = value
+    with pytest.raises(ScenarioError, match=match) as exc:
+        _scenario(d)
+    assert "\n" not in str(exc.value)
+
+
+# ---------------------------------------------------------------------- singularity damping
+def test_paper_scenarios_are_explicitly_undamped():
+    for name in ("S1", "S2", "S3"):
+        assert _raw(name)["singularity"] == "off"
+        sc = _scenario(_raw(name))
+        assert sc.singularity == (0.0, 0.0)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # the paper scenarios are unlimited (warned)
+            _, ctrl = _controller(sc)
+        g = ctrl.settings.filter.singularity
+        assert (g.damping, g.damping_region) == (0.0, 0.0)
+
+
+@pytest.mark.parametrize("value, want", [
+    (None, (cr.DEFAULT_SINGULARITY_DAMPING, cr.DEFAULT_SINGULARITY_DAMPING_REGION)),  # absent: the default
+    ("off", (0.0, 0.0)),
+    ({"damping": 0.1}, (0.1, 0.0)),
+    ({"damping": 0.02, "region": 0.08}, (0.02, 0.08)),
+])
+def test_singularity_reaches_the_controller(value, want):
+    d = _raw("S2")
+    del d["singularity"]
+    if value is not None:
+        d["singularity"] = value
+    sc = _scenario(d)
+    for method, expected in (("proposed", want), ("sampled_data", want), ("baseline", (0.0, 0.0))):
+        robot = make_robot(sc)
+        task = build_task(sc, robot, np.asarray(sc.trajectories[0].q0, float))
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # S2 is unlimited (warned)
+            g = make_controller(sc, robot, task, [], method).settings.filter.singularity
+        assert (g.damping, g.damping_region) == expected, method
+    assert cr.ControllerSettings().filter.singularity.damping == cr.DEFAULT_SINGULARITY_DAMPING == 0.05
+    assert cr.ControllerSettings().filter.singularity.damping_region == cr.DEFAULT_SINGULARITY_DAMPING_REGION == 0.05
+    assert rg.SafetyFilterSettings().singularity.damping == 0.0  # the core filter stays the paper's
+
+
+@pytest.mark.parametrize("value, match", [
+    ("on", r"singularity: 'on' is not allowed; use \"off\""),
+    (0.05, r"singularity: 0.05 is not allowed"),
+    ({}, r"singularity: missing fields \['damping'\]"),
+    ({"damping": -0.1}, r"singularity.damping \(J's units, e.g. m/rad\): must be >= 0"),
+    ({"damping": "0.1"}, r"singularity.damping .*: must be a number"),
+    ({"damping": 0.05, "region": float("inf")}, r"singularity.region .*: must be a finite number"),
+    ({"damping": 0.05, "region": -1}, r"singularity.region .*: must be >= 0"),
+    ({"damping": 0.05, "epsilon": 0.05}, r"singularity: unknown fields \['epsilon'\]"),
+])
+def test_bad_singularity_is_refused(value, match):
+    d = _raw("S2")
+    d["singularity"] = value
     with pytest.raises(ScenarioError, match=match) as exc:
         _scenario(d)
     assert "\n" not in str(exc.value)

@@ -114,6 +114,7 @@ KEY_ORDER = [
     "duration",
     "weight",
     "joint_velocity_limit",
+    "singularity",
     "gains",
     "saturation",
     "barriers",
@@ -137,6 +138,7 @@ def _base() -> Dict:
         "duration": DURATION,
         "weight": None,
         "joint_velocity_limit": "unlimited",  # the paper's S1-S3 have no joint-rate limits (explicit, warned)
+        "singularity": "off",  # the paper's filter is undamped (the controller's default damps: docs/singularity.md)
     }
 
 

@@ -158,13 +158,22 @@ def make_controller(scenario: Scenario, robot: RobotModel, task: StackedTask, ba
     """The C++ ``SafeVelocityController`` of a scenario: ``robot`` (with the scenario's locked joints),
     ``task`` (:func:`build_task`), task ``barriers`` (:func:`make_barriers`), the method's feasibility
     mode, W, Δt, the gains and saturation per block, the scenario's joint-rate limits and its link
-    spheres and configuration barriers. A scenario that chose ``"joint_velocity_limit": "unlimited"``
-    gets one UserWarning naming it."""
+    spheres and configuration barriers, and the scenario's ``singularity`` damping (absent: the
+    controller's default; range-space methods only, the others run undamped). A scenario that chose
+    ``"joint_velocity_limit": "unlimited"`` gets one UserWarning naming it."""
     if method not in METHODS:
         raise ValueError(f"unknown method {method!r}; choose from {sorted(METHODS)}")
     if sorted(robot.locked_joints) != sorted(scenario.locked_joints):
         raise ValueError(f"scenario {scenario.name}: the robot's locked joints {robot.locked_joints} are not the "
                          f"scenario's {scenario.locked_joints}; build it with make_robot(scenario)")
+    # Singularity damping (docs/singularity.md): the scenario's "singularity" entry, else the
+    # controller's default. Damped execution is defined on the range-space QP: the other modes
+    # (the paper's baseline and ablations) always run undamped.
+    if METHODS[method] == "range_space":
+        damping, region = scenario.singularity if scenario.singularity is not None else (
+            _cr.DEFAULT_SINGULARITY_DAMPING, _cr.DEFAULT_SINGULARITY_DAMPING_REGION)
+    else:
+        damping, region = 0.0, 0.0
     s = _cr.ControllerSettings()
     s.filter = rg.SafetyFilterSettings(
         task_dim=task.dim,
@@ -172,6 +181,7 @@ def make_controller(scenario: Scenario, robot: RobotModel, task: StackedTask, ba
         mode=rg.feasibility_mode(METHODS[method]),
         weight=None if scenario.weight is None else np.diag(np.asarray(scenario.weight, float)),
         dt=scenario.dt,
+        singularity=rg.SingularitySettings(damping=damping, damping_region=region),
     )
     s.velocity_limits = _cr.velocity_limit_source(scenario.velocity_limits)
     if scenario.velocity_limits == "custom":

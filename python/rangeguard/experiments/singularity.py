@@ -70,12 +70,13 @@ class Option:
         """Writes the option into a SafetyFilterSettings (in place)."""
         import rangeguard as rg
 
-        if self.kind == "damped":
-            g = settings.singularity
-            g.damping = self.value
-            g.damping_region = self.region
-            settings.singularity = g
-        elif self.kind == "floor":
+        # Explicit for every kind: a default ControllerSettings' filter is already damped
+        # (DEFAULT_SINGULARITY_DAMPING), and off / floor mean no damping.
+        g = settings.singularity
+        g.damping = self.value if self.kind == "damped" else 0.0
+        g.damping_region = self.region if self.kind == "damped" else 0.0
+        settings.singularity = g
+        if self.kind == "floor":
             settings.rank = rg.RankSettings(absolute_tolerance=self.value)
 
 
