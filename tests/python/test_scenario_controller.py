@@ -140,7 +140,7 @@ def test_singularity_reaches_the_controller(value, want):
         assert (g.damping, g.damping_region) == expected, method
     assert cr.ControllerSettings().filter.singularity.damping == cr.DEFAULT_SINGULARITY_DAMPING == 0.05
     assert cr.ControllerSettings().filter.singularity.damping_region == cr.DEFAULT_SINGULARITY_DAMPING_REGION == 0.05
-    assert rg.SafetyFilterSettings().singularity.damping == 0.0  # the core filter stays the paper's
+    assert rg.SafetyFilterSettings(task_dim=6, joint_dim=6).singularity.damping == 0.0  # the core filter: the paper's
 
 
 @pytest.mark.parametrize("value, match", [
