@@ -93,6 +93,20 @@ double demanded_velocity(const Eigen::Ref<const Eigen::MatrixXd>& C, const Eigen
 
 
 
+/// y = A x by columns (y may not alias x). At the filters' sizes (m, n <= 12) this plain loop is
+/// cheaper than Eigen's dynamic-size matrix-vector kernel, whose setup dominates such small products.
+inline void small_matvec(const Eigen::Ref<const Eigen::MatrixXd>& A, const Eigen::Ref<const Eigen::VectorXd>& x,
+                         Eigen::Ref<Eigen::VectorXd> y) noexcept {
+  const Eigen::Index rows = A.rows(), cols = A.cols();
+  double* out = y.data();
+  for (Eigen::Index i = 0; i < rows; ++i) out[i] = 0.0;
+  for (Eigen::Index k = 0; k < cols; ++k) {
+    const double* a = A.col(k).data();
+    const double w = x[k];
+    for (Eigen::Index i = 0; i < rows; ++i) out[i] += a[i] * w;
+  }
+}
+
 /// ½ (u − u_nom)ᵀ W (u − u_nom), W = identity when weight is empty. work has size m.
 double weighted_cost(const Eigen::MatrixXd& weight, const Eigen::Ref<const Eigen::VectorXd>& u,
                      const Eigen::Ref<const Eigen::VectorXd>& u_nom, Eigen::Ref<Eigen::VectorXd> work) noexcept;

@@ -65,12 +65,56 @@ inline void rotate_columns(Eigen::MatrixXd& M, int n, int j0, int j1, double c, 
 }
 
 // x * 0 is 0 for finite x and NaN for +-inf and NaN, so the sum is 0 exactly when all entries are
-// finite. Column-wise reductions vectorize, unlike an early-exit loop over std::isfinite.
+// finite. Plain loops over the columns (no early exit): at the filter's sizes (n <= 12) Eigen's
+// dynamic-size reductions spend more on alignment peeling than on the arithmetic.
+// Four independent sums: one chain of dependent additions would cost an add latency per entry.
+bool all_finite(const double* v, Eigen::Index n) noexcept {
+  double a0 = 0.0, a1 = 0.0, a2 = 0.0, a3 = 0.0;
+  Eigen::Index i = 0;
+  for (; i + 3 < n; i += 4) {
+    a0 += v[i] * 0.0;
+    a1 += v[i + 1] * 0.0;
+    a2 += v[i + 2] * 0.0;
+    a3 += v[i + 3] * 0.0;
+  }
+  for (; i < n; ++i) a0 += v[i] * 0.0;
+  return (a0 + a1) + (a2 + a3) == 0.0;
+}
 template <typename Derived>
 bool all_finite(const Eigen::DenseBase<Derived>& m) noexcept {
-  double acc = 0.0;
-  for (Eigen::Index j = 0; j < m.cols(); ++j) acc += (m.derived().col(j).array() * 0.0).sum();
-  return acc == 0.0;
+  const Eigen::Index rows = m.rows(), cols = m.cols(), stride = m.derived().outerStride();
+  const double* d = m.derived().data();
+  if (stride == rows || cols <= 1) return all_finite(d, rows * cols);  // contiguous
+  bool ok = true;
+  for (Eigen::Index j = 0; j < cols; ++j) ok &= all_finite(d + j * stride, rows);
+  return ok;
+}
+
+// Small dense kernels on raw pointers (n <= 12 here, see above). dot: two partial sums, even and odd.
+inline double dot(const double* __restrict a, const double* __restrict b, int n) noexcept {
+  double s0 = 0.0, s1 = 0.0;
+  int i = 0;
+  for (; i + 1 < n; i += 2) {
+    s0 += a[i] * b[i];
+    s1 += a[i + 1] * b[i + 1];
+  }
+  if (i < n) s0 += a[i] * b[i];
+  return s0 + s1;
+}
+inline void axpy(double alpha, const double* __restrict x, double* __restrict y, int n) noexcept {
+  for (int i = 0; i < n; ++i) y[i] += alpha * x[i];
+}
+
+// True when H is exactly the identity (then P^T sym(H) P = L L^T has P = L = I).
+bool is_identity(const Eigen::Ref<const Eigen::MatrixXd>& H) noexcept {
+  const Eigen::Index n = H.rows();
+  bool identity = true;
+  for (Eigen::Index j = 0; j < n; ++j) {
+    const double* c = H.col(j).data();
+    for (Eigen::Index i = 0; i < n; ++i) identity &= c[i] == (i == j ? 1.0 : 0.0);  // NaN compares false
+    if (!identity) return false;
+  }
+  return true;
 }
 
 std::string describe(double v) {
@@ -193,15 +237,17 @@ double QpSolver::dependent_residual_bound(int n, double bound) const noexcept {
 double QpSolver::compute_steps(int n, bool& dependent) noexcept {
   const int q = active_count_;
   double dd = 0.0, d2 = 0.0;
+  const double* nrm = normal_.data();
   for (int j = 0; j < n; ++j) {
-    const double v = J_.col(j).head(n).dot(normal_.head(n));
+    const double v = dot(J_.col(j).data(), nrm, n);
     d_[j] = v;
     dd += v * v;
     if (j >= q) d2 += v * v;
   }
   // z = J2 d2
-  step_.head(n).setZero();
-  for (int j = q; j < n; ++j) step_.head(n) += d_[j] * J_.col(j).head(n);
+  double* z = step_.data();
+  for (int i = 0; i < n; ++i) z[i] = 0.0;
+  for (int j = q; j < n; ++j) axpy(d_[j], J_.col(j).data(), z, n);
   // r = R^-1 d1 (back substitution)
   for (int i = q - 1; i >= 0; --i) {
     double v = d_[i];
@@ -291,7 +337,9 @@ Status QpSolver::solve_impl(const Eigen::Ref<const Eigen::MatrixXd>& H, const Ei
   result.dependent_slack_.head(nin).setZero();
 
   // ---- values ------------------------------------------------------------------------------
-  if (!all_finite(H) || !all_finite(g) || !all_finite(b_eq)) return Status::InvalidInput;
+  // H = I (checked exactly) takes the factorization-free path below; it is finite.
+  const bool identity_hessian = is_identity(H);
+  if ((!identity_hessian && !all_finite(H)) || !all_finite(g) || !all_finite(b_eq)) return Status::InvalidInput;
   if (neq > 0 && !all_finite(A_eq)) return Status::InvalidInput;
   if (nin > 0 && !all_finite(C)) return Status::InvalidInput;
   // l and u are checked in the classification loop below.
@@ -306,8 +354,15 @@ Status QpSolver::solve_impl(const Eigen::Ref<const Eigen::MatrixXd>& H, const Ei
   auto norms = row_norm_.head(neq + nin);
   norms.setZero();
   for (int k = 0; k < n; ++k) {
-    if (neq > 0) norms.head(neq) += A_eq.col(k).cwiseAbs2();
-    if (nin > 0) norms.tail(nin) += C.col(k).cwiseAbs2();
+    double* nr = norms.data();
+    if (neq > 0) {
+      const double* a = A_eq.col(k).data();
+      for (int i = 0; i < neq; ++i) nr[i] += a[i] * a[i];
+    }
+    if (nin > 0) {
+      const double* c = C.col(k).data();
+      for (int i = 0; i < nin; ++i) nr[neq + i] += c[i] * c[i];
+    }
   }
   norms = norms.cwiseSqrt();  // packet sqrt and division
   // The sum of squares overflows for entries above ~1e154 and underflows below ~1e-162, which would
@@ -376,61 +431,72 @@ Status QpSolver::solve_impl(const Eigen::Ref<const Eigen::MatrixXd>& H, const Ei
   // pivots of a rank-r matrix fall to roundoff level (~1e-15 relative) after r steps.
   // Everything after the factorization works in the permuted coordinates x~ = P^T x (x_ holds x~,
   // normals are assembled with columns in pivot order); x = P x~ is restored in the output.
-  double max_diag = 0.0;
-  for (int i = 0; i < n; ++i) {
-    perm_[i] = i;
-    r_[i] = H(i, i);  // running Schur-complement diagonal
-    max_diag = std::max(max_diag, H(i, i));
-  }
-  if (!(max_diag > 0.0)) return Status::NotPositiveDefinite;
-  double pivot_min = settings_.pd_tolerance * max_diag;
-  if (pivot_floor_ > 0.0) pivot_min = std::min(pivot_min, pivot_floor_);  // caller knows H ⪰ 2 floor I
-  auto inv_diag = step_.head(n);  // 1 / L(j, j); step_ is free until the active-set phase
-  for (int j = 0; j < n; ++j) {
-    int b = j;
-    for (int i = j + 1; i < n; ++i)
-      if (r_[i] > r_[b]) b = i;
-    if (b != j) {
-      std::swap(perm_[j], perm_[b]);
-      std::swap(r_[j], r_[b]);
-      for (int k = 0; k < j; ++k) std::swap(L_(j, k), L_(b, k));
+  // Fast path: H = I exactly (the range-space filter with W = I). The factorization below would give
+  // P = I, L = I, J = I and x~0 = -g exactly (every pivot is 1, every off-diagonal product 0), so it is
+  // skipped; what follows is the same arithmetic as for any other H.
+  if (identity_hessian) {
+    for (int i = 0; i < n; ++i) {
+      perm_[i] = i;
+      x_[i] = -g[i];
     }
-    const double djj = r_[j];
-    if (!(djj > pivot_min)) return Status::NotPositiveDefinite;
-    const double ljj = std::sqrt(djj), inv = 1.0 / ljj;
-    L_(j, j) = ljj;
-    inv_diag[j] = inv;
-    const int pj = perm_[j];
-    for (int i = j + 1; i < n; ++i) {
-      const int pi = perm_[i];
-      double v = 0.5 * (H(pi, pj) + H(pj, pi));
-      for (int k = 0; k < j; ++k) v -= L_(i, k) * L_(j, k);
-      v *= inv;
-      L_(i, j) = v;
-      r_[i] -= v * v;
+    J_.topLeftCorner(n, n).setIdentity();
+  } else {
+    double max_diag = 0.0;
+    for (int i = 0; i < n; ++i) {
+      perm_[i] = i;
+      r_[i] = H(i, i);  // running Schur-complement diagonal
+      max_diag = std::max(max_diag, H(i, i));
     }
-  }
-  // J = L^-T (upper triangular), by rows from the bottom: row i needs rows i+1.. only, and the
-  // entries of one row are independent dot products (no division chains).
-  for (int i = n - 1; i >= 0; --i) {
-    const double inv = inv_diag[i];
-    J_(i, i) = inv;
-    for (int j = i + 1; j < n; ++j) {
-      J_(j, i) = 0.0;
-      J_(i, j) = -inv * L_.col(i).segment(i + 1, j - i).dot(J_.col(j).segment(i + 1, j - i));
+    if (!(max_diag > 0.0)) return Status::NotPositiveDefinite;
+    double pivot_min = settings_.pd_tolerance * max_diag;
+    if (pivot_floor_ > 0.0) pivot_min = std::min(pivot_min, pivot_floor_);  // caller knows H ⪰ 2 floor I
+    auto inv_diag = step_.head(n);  // 1 / L(j, j); step_ is free until the active-set phase
+    for (int j = 0; j < n; ++j) {
+      int b = j;
+      for (int i = j + 1; i < n; ++i)
+        if (r_[i] > r_[b]) b = i;
+      if (b != j) {
+        std::swap(perm_[j], perm_[b]);
+        std::swap(r_[j], r_[b]);
+        for (int k = 0; k < j; ++k) std::swap(L_(j, k), L_(b, k));
+      }
+      const double djj = r_[j];
+      if (!(djj > pivot_min)) return Status::NotPositiveDefinite;
+      const double ljj = std::sqrt(djj), inv = 1.0 / ljj;
+      L_(j, j) = ljj;
+      inv_diag[j] = inv;
+      const int pj = perm_[j];
+      for (int i = j + 1; i < n; ++i) {
+        const int pi = perm_[i];
+        double v = 0.5 * (H(pi, pj) + H(pj, pi));
+        for (int k = 0; k < j; ++k) v -= L_(i, k) * L_(j, k);
+        v *= inv;
+        L_(i, j) = v;
+        r_[i] -= v * v;
+      }
     }
-  }
-  // x~0 = -H~^-1 g~ = -J (J^T g~), with g~ = P^T g.
-  for (int k = 0; k < n; ++k) normal_[k] = g[perm_[k]];
-  x_.head(n).setZero();
-  for (int j = 0; j < n; ++j) {
-    const double dj = J_.col(j).head(j + 1).dot(normal_.head(j + 1));
-    x_.head(j + 1) -= dj * J_.col(j).head(j + 1);
+    // J = L^-T (upper triangular), by rows from the bottom: row i needs rows i+1.. only, and the
+    // entries of one row are independent dot products (no division chains).
+    for (int i = n - 1; i >= 0; --i) {
+      const double inv = inv_diag[i];
+      J_(i, i) = inv;
+      for (int j = i + 1; j < n; ++j) {
+        J_(j, i) = 0.0;
+        J_(i, j) = -inv * L_.col(i).segment(i + 1, j - i).dot(J_.col(j).segment(i + 1, j - i));
+      }
+    }
+    // x~0 = -H~^-1 g~ = -J (J^T g~), with g~ = P^T g.
+    for (int k = 0; k < n; ++k) normal_[k] = g[perm_[k]];
+    x_.head(n).setZero();
+    for (int j = 0; j < n; ++j) {
+      const double dj = J_.col(j).head(j + 1).dot(normal_.head(j + 1));
+      x_.head(j + 1) -= dj * J_.col(j).head(j + 1);
+    }
   }
   active_count_ = 0;
   int iterations = 0;
   // H⁻¹g beyond the double range (e.g. H = 1e-300, g = 1e10): no representable answer.
-  if (!all_finite(x_.head(n))) return Status::NumericalError;
+  if (!all_finite(x_.data(), n)) return Status::NumericalError;
 
   // ---- equalities: always added first, never dropped ------------------------------------------
   const int num_eq_total = neq + nin;
@@ -448,7 +514,7 @@ Status QpSolver::solve_impl(const Eigen::Ref<const Eigen::MatrixXd>& H, const Ei
       for (int k = 0; k < n; ++k) normal_[k] = C(j, perm_[k]) * inv;
       bnd = l[j] * inv;
     }
-    const double s = normal_.head(n).dot(x_.head(n)) - bnd;
+    const double s = dot(normal_.data(), x_.data(), n) - bnd;
     bool dependent;
     const double d2 = compute_steps(n, dependent);
     if (dependent) {
@@ -467,7 +533,7 @@ Status QpSolver::solve_impl(const Eigen::Ref<const Eigen::MatrixXd>& H, const Ei
     }
     const double t = -s / d2;
     const int q = active_count_;
-    x_.head(n) += t * step_.head(n);
+    axpy(t, step_.data(), x_.data(), n);
     for (int k = 0; k < q; ++k) mult_[k] -= t * r_[k];
     add_to_active(n, id, +1, bnd, t);
     if (id >= neq) row_active_[id - neq] = +1;
@@ -483,8 +549,9 @@ Status QpSolver::solve_impl(const Eigen::Ref<const Eigen::MatrixXd>& H, const Ei
     // at setup) times a large x overflow in C x itself; a NaN or inf there would never look violated
     // (found by fuzz_qp: rows of 1.8e300, x ~ 4e8, Solved with violations of 5e7). Those rows are
     // evaluated again, already scaled; one whose value is still not finite is NumericalError.
-    cx_.head(nin).setZero();
-    for (int k = 0; k < n; ++k) cx_.head(nin) += x_[k] * C.col(perm_[k]);
+    double* cx = cx_.data();
+    for (int j = 0; j < nin; ++j) cx[j] = 0.0;
+    for (int k = 0; k < n; ++k) axpy(x_[k], C.col(perm_[k]).data(), cx, nin);
     for (int j = 0; j < nin; ++j) {
       const double inv = inv_norm_[neq + j];
       cx_[j] *= inv;
@@ -541,7 +608,7 @@ Status QpSolver::solve_impl(const Eigen::Ref<const Eigen::MatrixXd>& H, const Ei
         result.iterations = iterations;
         return Status::MaxIterations;
       }
-      const double s = normal_.head(n).dot(x_.head(n)) - bnd;
+      const double s = dot(normal_.data(), x_.data(), n) - bnd;
       bool dependent;
       const double d2 = compute_steps(n, dependent);
       const int q = active_count_;
@@ -588,7 +655,7 @@ Status QpSolver::solve_impl(const Eigen::Ref<const Eigen::MatrixXd>& H, const Ei
         return Status::NumericalError;
       }
       if (t2 <= t1) {
-        x_.head(n) += t2 * step_.head(n);
+        axpy(t2, step_.data(), x_.data(), n);
         for (int k = 0; k < q; ++k) mult_[k] -= t2 * r_[k];
         add_to_active(n, neq + p, p_side, bnd, u_plus + t2);
         row_active_[p] = p_side;
@@ -596,7 +663,7 @@ Status QpSolver::solve_impl(const Eigen::Ref<const Eigen::MatrixXd>& H, const Ei
         break;
       }
       // Partial step, then drop the blocking constraint and retry n+.
-      if (!dependent) x_.head(n) += t1 * step_.head(n);
+      if (!dependent) axpy(t1, step_.data(), x_.data(), n);
       for (int k = 0; k < q; ++k) {
         mult_[k] -= t1 * r_[k];
         const int id = active_id_[k];
@@ -616,7 +683,7 @@ Status QpSolver::solve_impl(const Eigen::Ref<const Eigen::MatrixXd>& H, const Ei
 
   // ---- output --------------------------------------------------------------------------------
   result.iterations = iterations;
-  if (!all_finite(x_.head(n)) || !all_finite(mult_.head(active_count_))) return Status::NumericalError;
+  if (!all_finite(x_.data(), n) || !all_finite(mult_.data(), active_count_)) return Status::NumericalError;
   // Equalities are added first and never rescanned: a later step can only keep them, but the step
   // that made one active can lose it to cancellation when the unconstrained minimum is far away
   // (H = 4e-16, g = -4, x = 1e16 - 4 * 2.5e15 = 0 instead of 1 for the row x = 1). Such an answer
@@ -685,7 +752,10 @@ Status QpSolver::solve_impl(const Eigen::Ref<const Eigen::MatrixXd>& H, const Ei
   result.num_active = num_active;
   double obj = 0.0;
   const auto xo = result.x_.head(n);
-  for (int j = 0; j < n; ++j) obj += xo[j] * (0.5 * H.col(j).dot(xo) + g[j]);
+  if (identity_hessian)
+    for (int j = 0; j < n; ++j) obj += xo[j] * (0.5 * xo[j] + g[j]);
+  else
+    for (int j = 0; j < n; ++j) obj += xo[j] * (0.5 * H.col(j).dot(xo) + g[j]);
   if (!std::isfinite(obj)) return Status::NumericalError;  // x representable, ½xᵀHx + gᵀx not
   result.objective = obj;
   warm_count_ = warm;

@@ -2,6 +2,13 @@
 
 #include <cmath>
 #include <limits>
+
+#if defined(__SSE2__) || defined(_M_X64)
+#include <emmintrin.h>
+#define RANGEGUARD_SSE2 1
+#else
+#define RANGEGUARD_SSE2 0
+#endif
 #include <stdexcept>
 #include <string>
 
@@ -24,8 +31,10 @@ RangeBasis::RangeBasis(int task_dim, int joint_dim, RankSettings settings)
   settings_.validate();
   const bool tall = m_ > n_;
   const int k = tall ? n_ : m_;  // columns of the matrix being orthogonalized
-  A_.setZero(tall ? m_ : n_, k);
-  Acc_.setIdentity(k, k);
+  // W = [A; Acc] per column: A is m x n (tall) or n x m, Acc the k x k accumulated rotations.
+  W_.setZero((tall ? m_ : n_) + k, k);
+  W_.bottomRows(k).setIdentity();
+  Wsorted_.setZero(W_.rows(), k);
   AccWork_.setZero(k, k);
   AccWork2_.setZero(k, k);
   U_.setIdentity(m_, m_);
@@ -39,21 +48,31 @@ RangeBasis::RangeBasis(int task_dim, int joint_dim, RankSettings settings)
 }
 
 void RangeBasis::reset_warm_start() noexcept {
-  Acc_.setIdentity();
+  W_.bottomRows(W_.cols()).setIdentity();
   calls_since_reorthonormalization_ = 0;
   warm_ = false;
 }
 
 namespace {
 
-// One-sided (Hestenes) Jacobi: plane rotations applied to pairs of the k columns of A (len rows)
-// and of the accumulator Acc (acc_len rows) until all columns of A are mutually orthogonal to
-// working precision, |a_iᵀa_j| ≤ 4ε ‖a_i‖‖a_j‖. Returns the number of sweeps that rotated.
-int jacobi_kernel(double* A, double* Acc, int k, int len, int acc_len, double* norms) noexcept {
+// One-sided (Hestenes) Jacobi on the stacked work matrix W (tot rows, k columns, column-major): the
+// top len rows of each column are a column of A, the bottom tot − len rows the same column of the
+// accumulator Acc, so that one plane rotation updates both with one loop over a contiguous column.
+// Rotations are applied until all columns of A are mutually orthogonal to working precision,
+// |a_iᵀa_j| ≤ 4ε ‖a_i‖‖a_j‖. Returns the number of sweeps that rotated.
+//
+// kLen, kTot > 0 fix the sizes at compile time (the common shapes, whose loops the compiler then
+// unrolls); 0 takes them from len, tot. Every variant (fixed or run-time sizes, SSE2 or scalar) performs
+// the same floating-point operations in the same order, so the results are identical.
+template <int kLen, int kTot>
+int jacobi_kernel(double* W, int k, int len_rt, int tot_rt, double* norms) noexcept {
+  const int len = kLen > 0 ? kLen : len_rt;
+  const int tot = kTot > 0 ? kTot : tot_rt;
   constexpr double kTol = 4.0 * std::numeric_limits<double>::epsilon();
   constexpr int kMaxSweeps = 60;
+  auto col = [&](int c) { return W + static_cast<std::ptrdiff_t>(c) * tot; };
   auto col_sq = [&](int c) {
-    const double* a = A + static_cast<std::ptrdiff_t>(c) * len;
+    const double* a = col(c);
     double s = 0.0;
     for (int r = 0; r < len; ++r) s += a[r] * a[r];
     return s;
@@ -73,20 +92,30 @@ int jacobi_kernel(double* A, double* Acc, int k, int len, int acc_len, double* n
       for (int j = i + 1; j < k; ++j) {
         double a = norms[i], b = norms[j];
         if (a <= negligible || b <= negligible) continue;
-        double* ai = A + static_cast<std::ptrdiff_t>(i) * len;
-        double* aj = A + static_cast<std::ptrdiff_t>(j) * len;
+        double* __restrict ai = col(i);
+        double* __restrict aj = col(j);
         if (std::min(a, b) < 1e-8 * std::max(a, b)) {
           a = norms[i] = col_sq(i);
           b = norms[j] = col_sq(j);
           if (a <= negligible || b <= negligible) continue;
         }
-        // Two partial sums shorten the dependency chain of the dot product.
+        // Two partial sums (even and odd rows) shorten the dependency chain of the dot product; with
+        // SSE2 they are the two lanes of one register (the same sums in the same order).
         double g0 = 0.0, g1 = 0.0;
         int r = 0;
+#if RANGEGUARD_SSE2
+        {
+          __m128d acc = _mm_setzero_pd();
+          for (; r + 1 < len; r += 2) acc = _mm_add_pd(acc, _mm_mul_pd(_mm_loadu_pd(ai + r), _mm_loadu_pd(aj + r)));
+          g0 = _mm_cvtsd_f64(acc);
+          g1 = _mm_cvtsd_f64(_mm_unpackhi_pd(acc, acc));
+        }
+#else
         for (; r + 1 < len; r += 2) {
           g0 += ai[r] * aj[r];
           g1 += ai[r + 1] * aj[r + 1];
         }
+#endif
         if (r < len) g0 += ai[r] * aj[r];
         const double g = g0 + g1;
         if (g * g <= kTol * kTol * (a * b)) continue;
@@ -104,17 +133,22 @@ int jacobi_kernel(double* A, double* Acc, int k, int len, int acc_len, double* n
           c = 1.0 / std::sqrt(1.0 + t * t);
         }
         const double s = c * t;
-        for (r = 0; r < len; ++r) {
+        // The column of A and the column of Acc below it (element by element: vectorizing changes nothing).
+        r = 0;
+#if RANGEGUARD_SSE2
+        {
+          const __m128d cc = _mm_set1_pd(c), ss = _mm_set1_pd(s);
+          for (; r + 1 < tot; r += 2) {
+            const __m128d x = _mm_loadu_pd(ai + r), y = _mm_loadu_pd(aj + r);
+            _mm_storeu_pd(ai + r, _mm_sub_pd(_mm_mul_pd(cc, x), _mm_mul_pd(ss, y)));
+            _mm_storeu_pd(aj + r, _mm_add_pd(_mm_mul_pd(ss, x), _mm_mul_pd(cc, y)));
+          }
+        }
+#endif
+        for (; r < tot; ++r) {
           const double x = ai[r], y = aj[r];
           ai[r] = c * x - s * y;
           aj[r] = s * x + c * y;
-        }
-        double* ui = Acc + static_cast<std::ptrdiff_t>(i) * acc_len;
-        double* uj = Acc + static_cast<std::ptrdiff_t>(j) * acc_len;
-        for (r = 0; r < acc_len; ++r) {
-          const double x = ui[r], y = uj[r];
-          ui[r] = c * x - s * y;
-          uj[r] = s * x + c * y;
         }
         norms[i] = a - t * g;
         norms[j] = b + t * g;
@@ -128,10 +162,16 @@ int jacobi_kernel(double* A, double* Acc, int k, int len, int acc_len, double* n
 }  // namespace
 
 int RangeBasis::jacobi_sweeps() noexcept {
-  const int k = static_cast<int>(A_.cols()), len = static_cast<int>(A_.rows());
-  const int acc = static_cast<int>(Acc_.rows());
-  double *A = A_.data(), *Acc = Acc_.data(), *nrm = norms_.data();
-  return jacobi_kernel(A, Acc, k, len, acc, nrm);
+  const int k = static_cast<int>(W_.cols()), tot = static_cast<int>(W_.rows()), len = tot - k;
+  double *W = W_.data(), *nrm = norms_.data();
+  // Fixed-size kernels for the shapes of the paper's arms (tall 9 x 7 and 6 x 5: A = J V is m x n;
+  // wide 6 x 7 and square 6 x 6, 7 x 7: A = Jᵀ U is n x m), the run-time-sized one otherwise.
+  if (len == 9 && k == 7) return jacobi_kernel<9, 16>(W, k, len, tot, nrm);
+  if (len == 6 && k == 5) return jacobi_kernel<6, 11>(W, k, len, tot, nrm);
+  if (len == 7 && k == 6) return jacobi_kernel<7, 13>(W, k, len, tot, nrm);
+  if (len == 6 && k == 6) return jacobi_kernel<6, 12>(W, k, len, tot, nrm);
+  if (len == 7 && k == 7) return jacobi_kernel<7, 14>(W, k, len, tot, nrm);
+  return jacobi_kernel<0, 0>(W, k, len, tot, nrm);
 }
 
 // Orthonormal basis of range(U_r)^⊥ into U_ columns r..m−1 (tall J, where the Jacobi iteration
@@ -201,30 +241,52 @@ Status RangeBasis::compute(const Eigen::Ref<const Eigen::MatrixXd>& J) noexcept 
     }
   }
   const bool tall = m_ > n_;
-  const int k = static_cast<int>(A_.cols()), p = std::min(m_, n_);
-  if (!settings_.warm_start || !warm_) Acc_.setIdentity();
+  const int k = static_cast<int>(W_.cols()), p = std::min(m_, n_);
+  const int len = static_cast<int>(W_.rows()) - k;  // rows of A
+  auto Acc = W_.bottomRows(k);
+  if (!settings_.warm_start || !warm_) Acc.setIdentity();
   if (warm_ && ++calls_since_reorthonormalization_ >= kReorthonormalizeEvery) {
     // Rotations keep Acc orthogonal only to rounding; one Newton–Schulz step Acc ← Acc (3I − AccᵀAcc)/2
-    // removes the drift accumulated over many warm-started calls.
-    AccWork_.noalias() = Acc_.transpose() * Acc_;
+    // removes the drift accumulated over many warm-started calls. (Coefficient-wise products: at
+    // k ≤ 12 Eigen's blocked GEMM costs more than the arithmetic.)
+    AccWork_.noalias() = Acc.transpose().lazyProduct(Acc);
     AccWork_ *= -0.5;
     AccWork_.diagonal().array() += 1.5;
-    AccWork2_.noalias() = Acc_ * AccWork_;
-    Acc_ = AccWork2_;
+    AccWork2_.noalias() = Acc.lazyProduct(AccWork_);
+    Acc = AccWork2_;
     calls_since_reorthonormalization_ = 0;
   }
   // Wide or square J: A = Jᵀ U (n x m), J = U Σ Vᵀ with U = Acc. Tall J: A = J V (m x n), J V = U_r Σ.
-  if (tall)
-    A_.noalias() = J * Acc_;
-  else
-    A_.noalias() = J.transpose() * Acc_;
-  if (input_scale_ != 1.0) A_ *= input_scale_;
+  // The power-of-two input scale is applied to Acc's entries (exact) before the product.
+  {
+    const double sc = input_scale_;
+    const int rows = static_cast<int>(J.rows()), cols = static_cast<int>(J.cols());
+    for (int c = 0; c < k; ++c) {
+      double* a = W_.col(c).data();
+      const double* acc = a + len;
+      if (tall) {  // a = J (s acc), column by column of J
+        for (int i = 0; i < len; ++i) a[i] = 0.0;
+        for (int t = 0; t < cols; ++t) {
+          const double w = sc * acc[t];
+          const double* jt = J.col(t).data();
+          for (int i = 0; i < rows; ++i) a[i] += jt[i] * w;
+        }
+      } else {  // a_i = J(:, i)ᵀ (s acc)
+        for (int i = 0; i < cols; ++i) {
+          const double* ji = J.col(i).data();
+          double v = 0.0;
+          for (int t = 0; t < rows; ++t) v += ji[t] * (sc * acc[t]);
+          a[i] = v;
+        }
+      }
+    }
+  }
   sweeps_ = jacobi_sweeps();
   warm_ = settings_.warm_start;
 
   // Exact column norms, then order the columns by decreasing σ (selection sort, k is small).
   for (int c = 0; c < k; ++c) {
-    norms_(c) = A_.col(c).norm();
+    norms_(c) = W_.col(c).head(len).norm();
     order_(c) = c;
   }
   for (int a = 0; a < k; ++a) {
@@ -233,8 +295,8 @@ Status RangeBasis::compute(const Eigen::Ref<const Eigen::MatrixXd>& J) noexcept 
       if (norms_(order_(b)) > norms_(order_(best))) best = b;
     std::swap(order_(a), order_(best));
   }
-  for (int c = 0; c < k; ++c) AccWork_.col(c) = Acc_.col(order_(c));
-  Acc_ = AccWork_;  // sorted: the warm start of the next call
+  for (int c = 0; c < k; ++c) Wsorted_.col(c) = W_.col(order_(c));
+  W_.swap(Wsorted_);  // sorted (its Acc is the warm start of the next call); O(1), no allocation
   const double unscale = 1.0 / input_scale_;  // exact (a power of two)
   for (int c = 0; c < p; ++c) sigma_(c) = norms_(order_(c)) * unscale;
   if (p > 0 && !std::isfinite(sigma_(0))) {  // σ_max beyond the double range (entries near DBL_MAX)
@@ -248,21 +310,23 @@ Status RangeBasis::compute(const Eigen::Ref<const Eigen::MatrixXd>& J) noexcept 
   rank_ = 0;
   while (rank_ < p && sigma_(rank_) > threshold) ++rank_;
   VSinv_.setZero();
+  const auto A = W_.topRows(len);
+  const auto AccSorted = W_.bottomRows(k);
   if (tall) {
     // v_k = Acc_k, u_k = a_k / σ_k; the rest of U completes the basis.
-    Uprev_ = U_;
+    U_.swap(Uprev_);  // every column of U_ is written below
     for (int c = 0; c < rank_; ++c) {
       const double s = sigma_(c), scaled = norms_(order_(c));  // scaled = σ · input_scale_
-      U_.col(c) = A_.col(order_(c)) / scaled;
-      VSinv_.col(c) = Acc_.col(c) / s;
+      U_.col(c) = A.col(c) / scaled;
+      VSinv_.col(c) = AccSorted.col(c) / s;
     }
     complete_basis(rank_, std::min(r_prev, rank_));
   } else {
     // U = Acc; v_k = a_k / σ_k, so V_r Σ_r⁻¹ has columns a_k / σ_k².
-    U_ = Acc_;
+    U_ = AccSorted;
     for (int c = 0; c < rank_; ++c) {
       const double s = sigma_(c), scaled = norms_(order_(c));  // v_k = a_k / scaled, V Σ⁻¹ col = v_k / σ_k
-      VSinv_.col(c) = (A_.col(order_(c)) / scaled) / s;
+      VSinv_.col(c) = (A.col(c) / scaled) / s;
     }
   }
   // formed on first use: the range_space filter never needs it

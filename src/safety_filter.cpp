@@ -170,8 +170,7 @@ Status SafetyFilter::assemble(const Eigen::Ref<const Eigen::MatrixXd>& J, const 
     const auto Ur = task_map();
     if (weight_is_identity_) {
       H.setIdentity();  // damped: diag(a_i² + λ²/(σ_i² + λ²)) = I
-      g.noalias() = Ur.transpose() * u_nom;  // negated below: -(A * b) would allocate a temporary
-      g *= -1.0;
+      for (int k = 0; k < r; ++k) g[k] = -Ur.col(k).dot(u_nom);  // g = −U_rᵀ u_nom
     } else {
       auto WU = WU_.leftCols(r);
       WU.noalias() = settings_.weight * Ur;
@@ -346,7 +345,7 @@ Status SafetyFilter::run(const Eigen::Ref<const Eigen::MatrixXd>& J, const Eigen
       compute_velocities(J, out);
     }
   }
-  out.hdot.noalias() = G_ * out.u_exec;
+  detail::small_matvec(G_, out.u_exec, out.hdot);
   if (nc > 0) ConfigurationBarrierSet::rate(Gc_, out.qdot, out.configuration_hdot);
   // Mode None executes J J† û, which may break the barriers by design: its barrier rows are checked
   // with the optimizer's û; every other mode with what the robot executes.
@@ -382,15 +381,15 @@ Status SafetyFilter::run(const Eigen::Ref<const Eigen::MatrixXd>& J, const Eigen
 
 void SafetyFilter::compute_velocities(const Eigen::Ref<const Eigen::MatrixXd>& J, FilterOutput& out) const noexcept {
   if (settings_.mode == FeasibilityMode::RangeSpace) {
-    out.u.noalias() = task_map() * result_.x();
-    out.qdot.noalias() = joint_map() * result_.x();
+    detail::small_matvec(task_map(), result_.x(), out.u);
+    detail::small_matvec(joint_map(), result_.x(), out.qdot);
     out.u *= velocity_scale_;
     out.qdot *= velocity_scale_;
   } else {
     out.u = result_.x() * velocity_scale_;
-    out.qdot.noalias() = basis_.pinv() * out.u;
+    detail::small_matvec(basis_.pinv(), out.u, out.qdot);
   }
-  out.u_exec.noalias() = J * out.qdot;
+  detail::small_matvec(J, out.qdot, out.u_exec);
 }
 
 // The QP's tolerances are absolute (1e-10 per unit-normalised row), so a step whose velocities are

@@ -95,8 +95,10 @@ class RangeBasis {
   CacheState pinv_state_;
   double input_scale_ = 1.0;  // power of two applied to J before the iteration
   RankSettings settings_;
-  // A: Jᵀ U (n x m) for m <= n, J V (m x n) for m > n; Acc: the accumulated rotations (U or V).
-  Eigen::MatrixXd A_, Acc_, AccWork_, AccWork2_, U_, Uprev_, VSinv_;
+  // W = [A; Acc], column by column: A = Jᵀ U (n x m) for m <= n, J V (m x n) for m > n, stacked on
+  // Acc, the k x k accumulated rotations (U or V), so one rotation updates a contiguous column.
+  // Wsorted: the columns of W in decreasing-σ order (swapped with W after each decomposition).
+  Eigen::MatrixXd W_, Wsorted_, AccWork_, AccWork2_, U_, Uprev_, VSinv_;
   mutable Eigen::MatrixXd pinv_;
   Eigen::VectorXd sigma_, norms_, c_;
   Eigen::VectorXi order_;

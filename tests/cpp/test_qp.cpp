@@ -61,7 +61,16 @@ std::uint64_t case_seed(std::uint64_t test_id, int i) {
   return rangeguard_test::seed() * 1000003ull + test_id * 7919ull + static_cast<std::uint64_t>(i);
 }
 
+/// When set (IdentityHessian below), every generator's H is exactly I: the solver's H = I fast path,
+/// checked against the same references as the general path.
+bool g_identity_hessian = false;
+struct IdentityHessian {
+  IdentityHessian() { g_identity_hessian = true; }
+  ~IdentityHessian() { g_identity_hessian = false; }
+};
+
 MatrixXd random_pd(Rng& rng, int n) {
+  if (g_identity_hessian) return MatrixXd::Identity(n, n);
   const MatrixXd M = rng.mat(n, n);
   MatrixXd H = M * M.transpose() / n;
   H.diagonal().array() += rng.uniform(0.05, 1.0);
@@ -1101,5 +1110,143 @@ TEST(QpSolver, SolveDoesNotAllocate) {
 }
 
 // Solve times are measured by benchmarks/bench_filter.cpp, not asserted in unit tests (issue 14).
+
+}  // namespace
+
+// ------------------------------------------------------------------------------------------------
+// The H = I fast path (no factorization) and warm starts that begin from a wrong active set
+
+namespace {
+
+TEST(QpIdentity, AgainstBruteForceEnumeration) {
+  const IdentityHessian identity;
+  const int count = rangeguard_test::count(6000);
+  QpSolver solver = big_solver();
+  QpResult r = solver.make_result();
+  FailureLog log;
+  int feasible = 0, infeasible = 0;
+  for (int i = 0; i < count; ++i) {
+    const std::uint64_t seed = case_seed(30, i);
+    Rng rng(seed);
+    const int n = rng.integer(1, 6);
+    const int neq = rng.integer(0, std::min(2, n));
+    const int nrows = rng.integer(0, 6);
+    const int kind = rng.integer(0, 9);
+    QpProblem p;
+    if (kind < 5) p = make_known_optimum(rng, n, neq, nrows).p;
+    else if (kind < 8) p = make_random_feasible(rng, n, neq, nrows);
+    else p = make_infeasible(rng, n, neq, std::min(nrows, 3));
+    ASSERT_TRUE(p.H.isIdentity(0.0));
+    const Reference ref = brute_force(p);
+    (ref.feasible ? feasible : infeasible)++;
+    solver.solve(p, r);
+    check_against_reference(p, ref, r, describe("H = I, brute force", i, seed, p), log);
+  }
+  EXPECT_EQ(log.failures, 0);
+  EXPECT_GT(feasible, count / 2);
+  EXPECT_GT(infeasible, count / 20);
+}
+
+TEST(QpIdentity, KnownOptimumAndKkt) {
+  const IdentityHessian identity;
+  const int count = rangeguard_test::count(6000);
+  QpSolver solver = big_solver();
+  QpResult r = solver.make_result();
+  FailureLog log;
+  for (int i = 0; i < count; ++i) {
+    const std::uint64_t seed = case_seed(31, i);
+    Rng rng(seed);
+    const int n = rng.integer(1, 12);
+    const int neq = rng.integer(0, std::min(4, n));
+    const Constructed c = make_known_optimum(rng, n, neq, rng.integer(0, 40));
+    Reference ref;
+    ref.feasible = true;
+    ref.x = c.x_star;
+    ref.objective = objective(c.p, c.x_star);
+    solver.solve(c.p, r);
+    check_against_reference(c.p, ref, r, describe("H = I, known optimum", i, seed, c.p), log);
+    // And a random feasible problem of the same size: KKT of the returned pair.
+    const QpProblem q = make_random_feasible(rng, n, std::min(neq, n - 1), rng.integer(0, 40));
+    const std::string tag = describe("H = I, random feasible", i, seed, q);
+    if (solver.solve(q, r) != Status::Solved) log.fail(tag + ": status " + rangeguard::to_string(r.status));
+    else if (!(kkt(q, r).worst() <= kTol)) log.fail(tag + ": KKT " + kkt(q, r).str());
+  }
+  EXPECT_EQ(log.failures, 0);
+}
+
+// The fast path against the factorizing path on the same minimizer: H = I, g and H = 2I, 2g (the
+// objective doubled) have the same x; statuses, active sets and x must agree.
+TEST(QpIdentity, SameAnswerAsTheFactorizingPath) {
+  const IdentityHessian identity;
+  const int count = rangeguard_test::count(6000);
+  QpSolver solver = big_solver();
+  QpResult r = solver.make_result(), r2 = solver.make_result();
+  FailureLog log;
+  int solved = 0;
+  for (int i = 0; i < count; ++i) {
+    const std::uint64_t seed = case_seed(32, i);
+    Rng rng(seed);
+    const int n = rng.integer(1, 12);
+    const int neq = rng.integer(0, std::min(3, n - 1));
+    const int nrows = rng.integer(0, 30);
+    const int kind = rng.integer(0, 9);
+    QpProblem p;
+    if (kind < 5) p = make_known_optimum(rng, n, neq, nrows).p;
+    else if (kind < 8) p = make_random_feasible(rng, n, neq, nrows);
+    else p = make_infeasible(rng, n, neq, std::min(nrows, 3));
+    QpProblem p2 = p;
+    p2.H *= 2.0;
+    p2.g *= 2.0;
+    const Status s1 = solver.solve(p, r), s2 = solver.solve(p2, r2);
+    const std::string tag = describe("H = I vs 2I", i, seed, p);
+    if (s1 != s2) {
+      log.fail(tag + ": status " + rangeguard::to_string(s1) + " vs " + rangeguard::to_string(s2));
+      continue;
+    }
+    if (s1 != Status::Solved) continue;
+    ++solved;
+    const double dx = (r.x() - r2.x()).lpNorm<Eigen::Infinity>() / (1.0 + r2.x().lpNorm<Eigen::Infinity>());
+    if (!(dx <= 1e-9)) log.fail(tag + ": |x - x_2I| " + std::to_string(dx));
+    if (!(std::abs(2.0 * r.objective - r2.objective) <= 1e-9 * (1.0 + std::abs(r2.objective))))
+      log.fail(tag + ": objective");
+  }
+  EXPECT_EQ(log.failures, 0);
+  EXPECT_GT(solved, count / 2);
+}
+
+// Warm start from an unrelated previous problem (a wrong active set, rows of the right count): the
+// answer must still be the brute-force optimum, for general H and for H = I.
+void warm_start_from_wrong_active_set(bool identity_h, std::uint64_t test_id) {
+  g_identity_hessian = identity_h;
+  const int count = rangeguard_test::count(3000);
+  QpSettings ws;
+  ws.warm_start = true;
+  QpSolver warm = big_solver(ws);
+  QpResult r = warm.make_result();
+  FailureLog log;
+  int warm_used = 0;
+  for (int i = 0; i < count; ++i) {
+    const std::uint64_t seed = case_seed(test_id, i);
+    Rng rng(seed);
+    const int n = rng.integer(1, 6);
+    const int neq = rng.integer(0, std::min(2, n - 1));
+    const int nrows = rng.integer(1, 6);
+    // First an unrelated problem of the same sizes (its active set is stored), then the one checked.
+    const QpProblem first = make_known_optimum(rng, n, neq, nrows).p;
+    const QpProblem p = rng.chance(0.8) ? make_known_optimum(rng, n, neq, nrows).p
+                                         : make_infeasible(rng, n, neq, std::min(nrows, 3));
+    if (warm.solve(first, r) == Status::Solved && r.num_active > 0) ++warm_used;
+    const Reference ref = brute_force(p);
+    warm.solve(p, r);
+    check_against_reference(p, ref, r, describe(identity_h ? "warm, wrong set, H = I" : "warm, wrong set", i, seed, p),
+                            log);
+  }
+  g_identity_hessian = false;
+  EXPECT_EQ(log.failures, 0);
+  EXPECT_GT(warm_used, count / 4) << "the first problems should leave active sets to start from";
+}
+
+TEST(QpWarmStart, WrongPreviousActiveSetGeneralHessian) { warm_start_from_wrong_active_set(false, 33); }
+TEST(QpWarmStart, WrongPreviousActiveSetIdentityHessian) { warm_start_from_wrong_active_set(true, 34); }
 
 }  // namespace

@@ -5,16 +5,18 @@ from __future__ import annotations
 import numpy as np
 
 
-def random_qp(rng: np.random.Generator, max_n: int = 12, max_rows: int = 40, with_reduced: bool = False):
+def random_qp(rng: np.random.Generator, max_n: int = 12, max_rows: int = 40, with_reduced: bool = False,
+              identity_hessian: bool = False):
     """Returns (H, g, A_eq, b_eq, C, l, u, kind). kind names the degenerate structure used.
 
     With with_reduced=True a ninth item is the mathematically equivalent problem without the
     degeneracy (duplicate rows dropped, the opposite-inequality pair written as one equality),
-    for references such as quadprog that reject degenerate constraint sets."""
+    for references such as quadprog that reject degenerate constraint sets. identity_hessian=True
+    gives H = I exactly (the built-in solver's factorization-free path)."""
     n = int(rng.integers(1, max_n + 1))
     M = rng.standard_normal((n, n))
-    H = M @ M.T + (0.05 + rng.random()) * np.eye(n)
-    if rng.random() < 0.2:  # badly scaled but PD
+    H = np.eye(n) if identity_hessian else M @ M.T + (0.05 + rng.random()) * np.eye(n)
+    if rng.random() < 0.2 and not identity_hessian:  # badly scaled but PD
         d = 10.0 ** rng.uniform(-2, 2, n)
         H = np.diag(d) @ H @ np.diag(d)
     rows = int(rng.integers(0, max_rows + 1))

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import rangeguard as rg
-from rangeguard.reference_solvers import kkt_residuals, solve_osqp, solve_proxqp, solve_quadprog
+from rangeguard.reference_solvers import kkt_residuals, solve_daqp, solve_osqp, solve_proxqp, solve_quadprog
 from random_qp import random_infeasible_qp, random_qp
 
 
@@ -145,3 +145,42 @@ def test_solve_qp_shapes_and_defaults():
         rg.solve_qp(H, g, A_eq=np.ones((1, 2)))
     nan = rg.solve_qp(H, np.array([np.nan, 0.0]))
     assert nan.status == rg.Status.InvalidInput
+
+
+def test_identity_hessian_against_quadprog_and_daqp(qp_count, seed):
+    """H = I exactly (the built-in solver's factorization-free path, the range-space filter's QP): against
+    quadprog (exact active set) and DAQP, both to 1e-9, and the KKT certificate."""
+    rng = np.random.default_rng(seed + 3)
+    compared = {"quadprog": 0, "daqp": 0}
+    for case in range(qp_count):
+        H, g, A_eq, b_eq, C, l, u, kind, reduced = random_qp(rng, with_reduced=True, identity_hessian=True)
+        assert np.array_equal(H, np.eye(len(g)))
+        res = _builtin(H, g, A_eq, b_eq, C, l, u)
+        assert res.status == rg.Status.Solved, (case, kind, res)
+        assert kkt_certificate(H, g, A_eq, b_eq, C, l, u, res) < 1e-8, (case, kind)
+        for name, solve in (("quadprog", solve_quadprog), ("daqp", solve_daqp)):
+            ref = solve(reduced)
+            if not ref.solved:  # a reference may refuse a degenerate-but-feasible case; the certificate holds
+                continue
+            compared[name] += 1
+            err = np.abs(res.x - ref.x).max() / (1.0 + np.abs(ref.x).max())
+            assert err < 1e-9, (name, case, kind, err)
+    assert min(compared.values()) >= 0.95 * qp_count, compared
+
+
+@pytest.mark.parametrize("scenario", ["S1", "S2", "S3"])
+def test_filter_qps_against_quadprog_and_daqp(scenario):
+    """The QPs the range-space filter builds on S1-S3 (H = I, joint-rate rows): the built-in solver agrees
+    with quadprog and DAQP to 1e-9 on every one (what `rangeguard bench` reports as qp_max_diff_vs_*)."""
+    from rangeguard.experiments import bench
+
+    seq = bench.scenario_sequence(scenario, steps=150)
+    for i, P in enumerate(seq.problems):
+        p = (P.H, P.g, P.A_eq, P.b_eq, P.C, P.l, P.u)
+        assert np.array_equal(P.H, np.eye(P.num_variables))
+        res = _builtin(*p)
+        assert res.status == rg.Status.Solved, (i, res)
+        for solve in (solve_quadprog, solve_daqp):
+            ref = solve(p)
+            assert ref.solved, (i, ref)
+            assert np.abs(res.x - ref.x).max() <= 1e-9 * (1.0 + np.abs(ref.x).max()), (i, ref.solver)

@@ -239,9 +239,10 @@ def test_cpp_filter_timings_from_the_extension():
         assert 0 < c["median_call_us"] <= c["p99_call_us"] <= c["max_call_us"]
         assert c["loop_us_per_call"] > 0
     goals = bench.evaluate_goals({"sequences": {}, "cpp_bench": r})
-    assert set(goals) == {"median_filter_us_S3_cpp_bench_smooth", "median_filter_us_S3_cpp_bench_random"}
-    s3 = [c for c in r["cases"] if (c["m"], c["n"], c["sequence"]) == (9, 7, "smooth")][0]
-    assert goals["median_filter_us_S3_cpp_bench_smooth"]["value"] == s3["median_call_us"]
+    assert set(goals) == {"median_filter_us_random_9x7", "zero_heap_allocations"}
+    s3 = [c for c in r["cases"] if (c["m"], c["n"], c["sequence"]) == (9, 7, "random")][0]
+    assert goals["median_filter_us_random_9x7"]["value"] == s3["median_call_us"]
+    assert goals["median_filter_us_random_9x7"]["goal"] == 3.0
 
 
 def test_cpp_timing_loop_rejects_bad_sizes():

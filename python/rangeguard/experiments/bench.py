@@ -77,8 +77,12 @@ SEQUENCE_NAMES = ["S1", "S2", "S3", "stress"]
 AGREEMENT_TOL = 1e-6
 QUICK_STEPS = 300  # steps per trajectory in quick mode (of 2400)
 QUICK_STRESS_STRIDE = 4
-GOALS = {"median_filter_us_S3": 2.0, "speedup_vs_osqp": 20.0, "speedup_vs_fastest_other": 5.0,
-         "controller_step_us_cpp": 8.0, "controller_step_us_python": 40.0}
+#: Issue 13's goals (medians in one run, next to the reference solvers). Filter: the S3 size, 9 x 7, wall +
+#: joint-rate limits; QP: setup+solve against DAQP and OSQP on each of S1-S3, agreement with quadprog and DAQP.
+GOALS = {"median_filter_us_S3_replay": 1.5, "median_filter_us_random_9x7": 3.0, "qp_speedup_vs_daqp": 5.0,
+         "qp_speedup_vs_osqp": 40.0, "qp_agreement": 1e-9, "controller_step_us_cpp": 5.0,
+         "controller_step_us_python": 40.0}
+GOAL_SEQUENCES = ["S1", "S2", "S3"]
 
 
 @dataclass
@@ -425,39 +429,42 @@ def compute_bench(quick: bool = False, sequences: Sequence[str] = SEQUENCE_NAMES
 
 
 def evaluate_goals(res: Dict[str, Any]) -> Dict[str, Any]:
-    """The issue's goals at the S3 size, each with the measured value and met/not met."""
+    """Issue 13's goals, each with the measured value (medians of this run) and met / not met."""
     g: Dict[str, Any] = {}
-    s3 = res["sequences"].get("S3")
+    v = (res["sequences"].get("S3") or {}).get("filter_total_us", {}).get("median")
+    if v is not None:
+        g["median_filter_us_S3_replay"] = {"value": v, "goal": GOALS["median_filter_us_S3_replay"], "op": "<=",
+                                           "met": v <= GOALS["median_filter_us_S3_replay"]}
     for c in (res.get("cpp_bench") or {}).get("cases", []):
-        if c["m"] == 9 and c["n"] == 7 and c["mode"] == "range_space":
-            key = "median_filter_us_S3_cpp_bench_" + c["sequence"]
-            g[key] = {"value": c["median_call_us"], "goal": GOALS["median_filter_us_S3"],
-                      "met": c["median_call_us"] <= GOALS["median_filter_us_S3"]}
+        if (c["m"], c["n"], c["mode"], c["sequence"]) == (9, 7, "range_space", "random"):
+            g["median_filter_us_random_9x7"] = {"value": c["median_call_us"], "goal": GOALS["median_filter_us_random_9x7"],
+                                                "op": "<=", "met": c["median_call_us"] <= GOALS["median_filter_us_random_9x7"]}
+    for name in GOAL_SEQUENCES:
+        sq = res["sequences"].get(name)
+        if sq is None:
+            continue
+        sv = sq["solvers"]
+        for solver, key in (("daqp", "qp_speedup_vs_daqp"), ("osqp", "qp_speedup_vs_osqp")):
+            if solver in sv:
+                r = sv[solver]["ratio_to_builtin_setup_solve"]
+                g[f"{key}_setup_solve_{name}"] = {"value": r, "goal": GOALS[key], "op": ">=", "met": r >= GOALS[key]}
+        for solver in ("quadprog", "daqp"):
+            if solver in sv:
+                d = sv[solver]
+                worst = d["max_diff"] if d["not_compared"] == 0 else math.inf
+                g[f"qp_max_diff_vs_{solver}_{name}"] = {
+                    "value": worst, "goal": GOALS["qp_agreement"], "op": "<=", "met": worst <= GOALS["qp_agreement"],
+                    **({"note": f"{d['not_compared']} QPs not solved by both"} if d["not_compared"] else {})}
     ctl = res.get("controller") or {}
-    for key, field, goal in (("controller_step_median_us_cpp", "cpp_step_us", "controller_step_us_cpp"),
-                             ("controller_step_median_us_python", "python_step_us", "controller_step_us_python")):
-        if field in ctl:
-            v = ctl[field]["median"]
-            g[key] = {"value": v, "goal": GOALS[goal], "met": v <= GOALS[goal]}
-    if s3 is None:
-        return g
-    v = s3["filter_total_us"]["median"]
-    g["median_filter_us_S3_replay"] = {"value": v, "goal": GOALS["median_filter_us_S3"], "met": v <= GOALS["median_filter_us_S3"]}
-    sv = s3["solvers"]
-    for basis, key in (("solve", "ratio_to_builtin"), ("setup_solve", "ratio_to_builtin_setup_solve")):
-        if "osqp" in sv:
-            r = sv["osqp"][key]
-            g[f"speedup_vs_osqp_{basis}"] = {"value": r, "goal": GOALS["speedup_vs_osqp"], "met": r >= GOALS["speedup_vs_osqp"]}
-        others = {s: d[key] for s, d in sv.items() if s != "builtin" and math.isfinite(d[key])}
-        if others:
-            fastest = min(others, key=others.get)
-            r = others[fastest]
-            g[f"speedup_vs_fastest_other_{basis}"] = {"value": r, "solver": fastest,
-                                                      "goal": GOALS["speedup_vs_fastest_other"],
-                                                      "met": r >= GOALS["speedup_vs_fastest_other"]}
-    g["zero_heap_allocations"] = {"value": None, "met": None,
-                                  "note": "not measurable from Python; see the C++ no-allocation tests (tests/cpp; "
-                                          "the controller step: test_robot_controller, StepAllocatesNothingAndPrintsItsTime)"}
+    for key, fld, goal in (("controller_step_median_us_cpp", "cpp_step_us", "controller_step_us_cpp"),
+                           ("controller_step_median_us_python", "python_step_us", "controller_step_us_python")):
+        if fld in ctl:
+            v = ctl[fld]["median"]
+            g[key] = {"value": v, "goal": GOALS[goal], "op": "<=", "met": v <= GOALS[goal]}
+    if res["sequences"] or res.get("cpp_bench", {}).get("cases"):
+        g["zero_heap_allocations"] = {"value": None, "met": None,
+                                      "note": "not measurable from Python; see the C++ no-allocation tests (tests/cpp; "
+                                              "the controller step: test_robot_controller, StepAllocatesNothingAndPrintsItsTime)"}
     return g
 
 
@@ -549,14 +556,22 @@ def format_bench(res: Dict[str, Any], markdown: bool = True, command: str = "") 
             L.append(head)
             L += ["  " + "  ".join(r) for r in rows]
             L.append("")
-    L.append(("## Goals (S3 size)\n" if markdown else "Goals (S3 size):"))
+    L.append("## Goals (issue 13)\n" if markdown else "Goals (issue 13): goal, measured, met")
+    grows = []
     for k, v in res["goals"].items():
-        met = {True: "met", False: "NOT met", None: "not measured here"}[v["met"]]
-        extra = f" ({v['solver']})" if "solver" in v else ""
-        val = "" if v["value"] is None else f"{v['value']:.2f}"
-        goal = f" (goal {v['goal']:g})" if "goal" in v else ""
-        note = f" — {v['note']}" if "note" in v else ""
-        L.append(("- " if markdown else "  ") + f"{k}: {val}{extra}{goal}: {met}{note}")
+        met = {True: "yes", False: "NO", None: "not measured here"}[v["met"]]
+        goal = f"{v.get('op', '')} {v['goal']:g}".strip() if "goal" in v else "0"
+        val = "–" if v["value"] is None else f"{v['value']:.3g}"
+        grows.append([k, goal, val, met + (f" ({v['note']})" if "note" in v else "")])
+    gh = ["goal", "target", "measured", "met"]
+    if markdown:
+        L.append("| " + " | ".join(gh) + " |")
+        L.append("|" + "---|" * len(gh))
+        L += ["| " + " | ".join(_md(c) for c in r) + " |" for r in grows]
+    elif grows:
+        widths = [max(len(h), *(len(r[i]) for r in grows)) for i, h in enumerate(gh)]
+        L.append("  " + "  ".join(h.ljust(w) for h, w in zip(gh, widths)))
+        L += ["  " + "  ".join(c.ljust(w) for c, w in zip(r, widths)) for r in grows]
     L.append("")
     L.append(f"End-to-end source: {res['end_to_end_source']}. Total bench time {res['wall_time_s']:.1f} s.")
     return "\n".join(L) + "\n"

@@ -393,7 +393,7 @@ def _measurements_md(measurements: Dict) -> List[str]:
     bench = measurements.get("bench")
     if bench:
         lines.append("Solver benchmark on the QP sequences the filter builds: [bench.md](bench.md) "
-                     f"({bench['end_to_end_source']}). Goals at the S3 size:")
+                     f"({bench['end_to_end_source']}). Goals (issue 13):")
         lines.append("")
         for name, g in bench["goals"].items():
             met = {True: "met", False: "**not met**", None: "see note"}[g.get("met")]
