@@ -6,6 +6,7 @@
 
 #include <Eigen/Dense>
 #include <Eigen/QR>
+#include <algorithm>
 #include <cmath>
 #include <limits>
 #include <random>
@@ -122,6 +123,43 @@ TEST(RangeBasis, RandomFullRankMatchesIndependentPinvAndSingularValues) {
     EXPECT_NEAR(rb.cond(), rb.sigma_max() / rb.sigma_min(), 1e-12 * rb.cond());
     EXPECT_EQ(rb.task_dim(), m);
     EXPECT_EQ(rb.joint_dim(), n);
+  }
+}
+
+// Every fixed-size Jacobi kernel (tall 9 x 7 and 6 x 5, wide 6 x 7, square 6 x 6 and 7 x 7) and the
+// run-time-sized one (the other shapes), cold and warm-started along a smooth sequence, full rank and
+// rank-deficient: singular values against the known ones and every property of check_basis.
+TEST(RangeBasis, FixedSizeKernelsAndFallbackKnownSingularValues) {
+  std::mt19937_64 rng(rangeguard_test::seed() + 40);
+  std::uniform_real_distribution<double> sv(0.05, 3.0);
+  const std::vector<std::pair<int, int>> shapes = {{9, 7}, {6, 5}, {6, 7}, {6, 6}, {7, 7},  // fixed-size kernels
+                                                   {8, 7}, {5, 9}, {12, 9}, {7, 3}, {3, 3}};  // run-time-sized
+  const int cases = rangeguard_test::count(40);
+  for (const auto& [m, n] : shapes) {
+    for (int c = 0; c < cases; ++c) {
+      const int p = std::min(m, n);
+      const int rank = c % 3 == 0 ? std::max(1, p - 1 - c % 2) : p;  // every third J rank-deficient
+      VectorXd s = VectorXd::Zero(p);
+      for (int i = 0; i < rank; ++i) s(i) = sv(rng);
+      const MatrixXd J0 = with_singular_values(rng, m, n, s), J1 = with_singular_values(rng, m, n, s);
+      RangeBasis warm(m, n), cold(m, n, RankSettings{1e-8, 1e-12, false});
+      std::vector<double> sorted(s.data(), s.data() + p);
+      std::sort(sorted.rbegin(), sorted.rend());
+      for (int k = 0; k < 8; ++k) {  // J(θ) = cos θ J0 + sin θ J1: a smooth path, warm starts
+        const double th = 0.01 * k;
+        const MatrixXd J = std::cos(th) * J0 + std::sin(th) * J1;
+        SCOPED_TRACE(std::to_string(m) + " x " + std::to_string(n) + " case " + std::to_string(c) + " step " +
+                     std::to_string(k));
+        for (RangeBasis* rb : {&warm, &cold}) {
+          ASSERT_EQ(rb->compute(J), Status::Solved);
+          const int expected = Eigen::FullPivLU<MatrixXd>(J).setThreshold(1e-10).rank();
+          check_basis(*rb, J, expected, 1e-10);
+          if (k == 0)
+            for (int i = 0; i < p; ++i) EXPECT_NEAR(rb->singular_values()(i), sorted[i], 1e-12 * sorted[0]);
+        }
+        EXPECT_LE((warm.singular_values() - cold.singular_values()).norm(), 1e-12 * warm.sigma_max());
+      }
+    }
   }
 }
 
