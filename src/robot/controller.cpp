@@ -246,9 +246,29 @@ Status SafeVelocityController::run(const Eigen::Ref<const Eigen::VectorXd>& q,
     out.error.setZero();
     out.u_nom = velocity;
   }
-  if (sampled_ && apply_sampled_data(out) != Status::Solved) return fail("sampled-data margin is not finite");
+  if (sampled_ && apply_sampled_data(out, 1.0) != Status::Solved) return fail("sampled-data margin is not finite");
   out.kinematics_time_us = elapsed_us(t0);
-  const Status status = filter_.filter(out.J, out.x, out.u_nom, q_active_, positions_, point_jacobians_, out.filter);
+  Status status = filter_.filter(out.J, out.x, out.u_nom, q_active_, positions_, point_jacobians_, out.filter);
+  if (sampled_ && (status == Status::Infeasible || status == Status::Relaxed)) {
+    // The margins grow with the square of the speed box, and q̇ = 0 keeps h where it is: when the
+    // box's margins leave no command (or only a relaxed one), halve the box (margins ÷ 4) and solve
+    // again, up to kSampledDataRetries times (docs/sampled_data.md, "When the margin leaves no command").
+    // If none is Solved, the full box's result is restored (Stop or LeastViolation as configured).
+    bool solved = false;
+    double shrink = 1.0;
+    for (int k = 0; k < kSampledDataRetries && !solved; ++k) {
+      shrink *= 0.5;
+      if (apply_sampled_data(out, shrink) != Status::Solved) return fail("sampled-data margin is not finite");
+      solved = filter_.filter(out.J, out.x, out.u_nom, q_active_, positions_, point_jacobians_, out.filter) ==
+               Status::Solved;
+    }
+    if (solved) {
+      status = Status::Solved;
+    } else {
+      if (apply_sampled_data(out, 1.0) != Status::Solved) return fail("sampled-data margin is not finite");
+      status = filter_.filter(out.J, out.x, out.u_nom, q_active_, positions_, point_jacobians_, out.filter);
+    }
+  }
   out.status = status;
   out.reason = "";
   out.warnings = out.filter.warnings;  // NearSingular / JointRateExtreme, also beside a failure

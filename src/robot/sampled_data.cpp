@@ -110,12 +110,12 @@ double SafeVelocityController::point_curvature(const Eigen::Ref<const Eigen::Mat
   return s;
 }
 
-Status SafeVelocityController::apply_sampled_data(ControllerOutput& out) noexcept {
+Status SafeVelocityController::apply_sampled_data(ControllerOutput& out, double shrink) noexcept {
   const SampledDataSettings& sd = settings_.sampled_data;
   const int n = robot_.n_active();
   const double dt = settings_.filter.dt;
   for (int i = 0; i < n; ++i)
-    vbar_(i) = std::min(full_limit_(i), std::max(sd.speed_floor, sd.speed_growth * std::abs(last_qdot_(i))));
+    vbar_(i) = shrink * std::min(full_limit_(i), std::max(sd.speed_floor, sd.speed_growth * std::abs(last_qdot_(i))));
   // Task rows: f convex in the point p (linear, or ‖p − c‖² − ρ²), so over the step
   // f(p₁) ≥ f(p₀) + ∇f(p₀)ᵀ(p₁ − p₀) and p₁ − p₀ = Δt J_p q̇ + r with ‖r‖ ≤ ½ Δt² S: the row's change is
   // at least Δt ∇φ q̇ − ½ Δt² ‖∇f(p₀)‖ S, hence μ = ½ Δt ‖∇f(p₀)‖ S.

@@ -53,6 +53,9 @@ VelocityLimitSource velocity_limit_source_from_string(const std::string& name);
 /// and a margin μ per barrier row from a bound on the second-order change of h over one sample, so
 /// that h(q_{k+1}) ≥ 0 follows from h(q_k) ≥ 0 for the kinematic model q_{k+1} = q_k + Δt q̇.
 /// Off by default: the paper's rows, exactly.
+/// With the guarantee on, a step whose QP is Infeasible or Relaxed under the speed box is solved again
+/// with the box halved (margins ÷ 4), up to this many times; the first Solved one is the step's result.
+inline constexpr int kSampledDataRetries = 10;
 struct SampledDataSettings {
   bool enabled = false;
   /// γ ≥ 1: v̄_i = min(q̇_lim,i, max(speed_floor, γ |q̇_{k−1,i}|)), q̇_{k−1} the previous step's command.
@@ -174,7 +177,8 @@ class SafeVelocityController {
   void prepare_sampled_data(const std::vector<BarrierPtr>& task_barriers);
   // Second-order bound S = Σ_jl v̄_j v̄_l max(c̄_j, c̄_l) of a point with linear Jacobian Jp (3 × n_active).
   double point_curvature(const Eigen::Ref<const Eigen::MatrixXd>& Jp) noexcept;
-  Status apply_sampled_data(ControllerOutput& out) noexcept;
+  // Sets the speed box (the growth rule times `shrink`, 0 < shrink ≤ 1) and the margins it implies.
+  Status apply_sampled_data(ControllerOutput& out, double shrink) noexcept;
 
   RobotModel robot_;
   RobotData data_;

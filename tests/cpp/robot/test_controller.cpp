@@ -297,3 +297,73 @@ TEST(SafeVelocityController, SampledDataGuaranteeKeepsEveryRowNonNegative) {
   std::printf("[sampled data] min h without the guarantee %.3e, with it %.3e\n", min_h[0], min_h[1]);
   EXPECT_GE(min_h[1], 0.0);
 }
+
+// Sampled-data guarantee at a row whose margin for the growth rule's box leaves no command: the end
+// effector 1 µm from a wall with κ = 1, a 10 rad/s box (custom limits and speed floor) and Δt = 0.02 s
+// give μ, which grows with the box squared, above any escape the box allows. The controller halves the box until the QP is Solved (docs/sampled_data.md, "When
+// the margin leaves no command"): the reported box is a power-of-two fraction of the growth rule's,
+// the row holds with its margin, and h at the next sample (forward kinematics) is ≥ 0. Between two
+// opposite walls, 1 cm inside both, no box helps (the rows ask nᵀṗ ≥ 0.01 and −nᵀṗ ≥ 0.01): the full box's result is restored (Stop: Infeasible and q̇ = 0; LeastViolation:
+// Relaxed).
+TEST(SafeVelocityController, SampledDataHalvesTheBoxWhenTheMarginLeavesNoCommand) {
+  const RobotModel robot = load_panda();
+  auto task = std::make_shared<PositionTask>(robot, "panda_grasptarget");
+  RobotData data = robot.make_data();
+  Eigen::VectorXd p(3);
+  Eigen::MatrixXd Jp(3, 7);
+  const Eigen::VectorXd q0 = panda_q0();
+  ASSERT_EQ(robot.update(data, q0), Status::Solved);
+  ASSERT_EQ(task->evaluate(robot, data, p, Jp), Status::Solved);
+  const Eigen::Vector3d n(0.0, 0.6, 0.8);  // wall normal (into the free side)
+  const auto h_at = [&](const Eigen::VectorXd& q, double d) {
+    EXPECT_EQ(robot.update(data, q), Status::Solved);
+    EXPECT_EQ(task->evaluate(robot, data, p, Jp), Status::Solved);
+    return n.dot(p) - d;
+  };
+  const Eigen::Vector3d u_nom = -0.3 * n;  // straight into the wall
+  for (const double h0 : {1e-6, -0.01}) {
+    for (const InfeasibleResponse response : {InfeasibleResponse::Stop, InfeasibleResponse::LeastViolation}) {
+      ControllerSettings cs = position_settings();
+      cs.filter.dt = 0.02;
+      cs.filter.infeasible = response;
+      cs.sampled_data.enabled = true;
+      cs.velocity_limits = VelocityLimitSource::Custom;
+      cs.custom_velocity_limit = Eigen::VectorXd::Constant(7, 10.0);
+      cs.sampled_data.speed_floor = 10.0;
+      ASSERT_EQ(robot.update(data, q0), Status::Solved);
+      ASSERT_EQ(task->evaluate(robot, data, p, Jp), Status::Solved);
+      const double wall_d = n.dot(p) - h0;
+      std::vector<BarrierPtr> walls{std::make_shared<HalfSpace>(n, wall_d, 1.0, 0, "wall")};
+      if (h0 < 0)  // the opposite wall, −nᵀp ≥ −nᵀp₀ − h0: also h0 inside
+        walls.push_back(std::make_shared<HalfSpace>(-n, -n.dot(p) - h0, 1.0, 0, "opposite_wall"));
+      SafeVelocityController c(robot, task, cs, walls);
+      ControllerOutput out = c.make_output();
+      const Status status = c.step_nominal(q0, u_nom, out);
+      const Eigen::VectorXd full_box = Eigen::VectorXd::Constant(7, 10.0);  // the growth rule's box at the first step
+      const std::string what = std::string(to_string(response)) + " h0 " + std::to_string(h0);
+      if (h0 > 0) {
+        ASSERT_EQ(status, Status::Solved) << what;
+        const double ratio = out.speed_box(0) / full_box(0);
+        EXPECT_LT(ratio, 1.0) << what << ": the box was not shrunk, so the case does not exercise the retry";
+        EXPECT_EQ(ratio, std::exp2(std::round(std::log2(ratio)))) << what;  // a power of two
+        EXPECT_GE(ratio, std::exp2(-kSampledDataRetries)) << what;
+        for (int i = 0; i < 7; ++i) {
+          EXPECT_NEAR(out.speed_box(i), ratio * full_box(i), 1e-15) << what;
+          EXPECT_LE(std::abs(out.qdot(i)), out.speed_box(i) * (1 + 1e-9)) << what;
+        }
+        // The row with its margin: −ḣ ≤ κh − μ, i.e. ḣ ≥ μ − κh.
+        EXPECT_GE(out.filter.hdot(0), out.barrier_margin(0) - out.filter.h(0) - 1e-9) << what;
+        EXPECT_GE(h_at(q0 + cs.filter.dt * out.qdot, wall_d), 0.0) << what;
+      } else if (response == InfeasibleResponse::Stop) {
+        EXPECT_EQ(status, Status::Infeasible) << what;
+        EXPECT_EQ(out.qdot.norm(), 0.0) << what;
+        for (int i = 0; i < 7; ++i) EXPECT_EQ(out.speed_box(i), full_box(i)) << what;
+      } else {
+        EXPECT_EQ(status, Status::Relaxed) << what;
+        for (int i = 0; i < 7; ++i) EXPECT_EQ(out.speed_box(i), full_box(i)) << what;
+        EXPECT_GT(out.filter.slack.maxCoeff(), 0.0) << what;  // a reported, bounded violation
+        EXPECT_TRUE(out.qdot.allFinite()) << what;
+      }
+    }
+  }
+}

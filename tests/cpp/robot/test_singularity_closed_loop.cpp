@@ -9,6 +9,8 @@
 //     URDF limit; default and damped, h ≥ −1e-4 at every simulated state (h recomputed from the
 //     robot's forward kinematics, not the filter's); undamped, the worst h is printed (it is not
 //     within 1e-4: see the comment in the test);
+//   - the default settings with the opt-in sampled-data guarantee: the same limits, and h ≥ 0 at
+//     every sample (to 1e-9), however many runs (--count);
 //   - NearSingular is set exactly on the steps whose σ_r (JacobiSVD of out.J) is below the level,
 //     JointRateExtreme exactly on the steps whose command exceeds the URDF limits (so never with
 //     URDF limits), and both occur in the runs (the checks are not vacuous).
@@ -68,7 +70,8 @@ struct RunResult {
 // One closed loop; every per-step check is an EXPECT inside.
 RunResult run(const RobotModel& robot, const std::string& frame, const Eigen::VectorXd& q0,
               const Eigen::Vector3d& direction, const Eigen::Vector3d& omega, VelocityLimitSource limits,
-              std::optional<std::pair<double, double>> damping, const std::string& what) {
+              std::optional<std::pair<double, double>> damping, const std::string& what,
+              bool sampled_data = false) {
   auto task = std::make_shared<PoseTask>(robot, frame);
   RobotData data = robot.make_data();
   Eigen::VectorXd x(6);
@@ -88,6 +91,7 @@ RunResult run(const RobotModel& robot, const std::string& frame, const Eigen::Ve
   cs.filter.singularity.warning_sigma = kWarningSigma;
   cs.velocity_limits = limits;
   cs.gains = {{"position", 1.0}, {"orientation", 1.0}};
+  cs.sampled_data.enabled = sampled_data;
   SafeVelocityController c(robot, task, cs, {wall});
   const auto& active = robot.joint_selection().active();
   Eigen::VectorXd urdf(c.n_active());
@@ -131,7 +135,7 @@ TEST(SingularityClosedLoop, RandomNearSingularRunsOnBothArms) {
   std::mt19937_64 rng(rangeguard_test::seed() + 1250);
   const int runs = rangeguard_test::count(4);
   int near_singular_steps = 0, benign_steps = 0, extreme_unlimited = 0;
-  double worst_h_default = 1e300, worst_h_damped = 1e300, worst_h_undamped = 1e300;
+  double worst_h_default = 1e300, worst_h_damped = 1e300, worst_h_undamped = 1e300, worst_h_sampled = 1e300;
   // The default is the documented recommendation (docs/singularity.md).
   EXPECT_EQ(ControllerSettings{}.filter.singularity.damping, kDefaultSingularityDamping);
   EXPECT_EQ(ControllerSettings{}.filter.singularity.damping_region, kDefaultSingularityDampingRegion);
@@ -186,6 +190,17 @@ TEST(SingularityClosedLoop, RandomNearSingularRunsOnBothArms) {
         near_singular_steps += res.near_singular;
         benign_steps += res.steps - res.near_singular;
       }
+      // The default settings with the opt-in sampled-data guarantee (docs/sampled_data.md): the
+      // wall row carries the margin of the second-order term, so h ≥ 0 at every sample (to the
+      // QP's tolerance), near singular configurations included, however many runs.
+      {
+        const RunResult res = run(robot, arm.frame, best, direction, omega, VelocityLimitSource::Urdf, Damping{},
+                                  what + " urdf default settings + sampled_data", true);
+        EXPECT_LE(res.max_ratio, 1.0 + 1e-9) << what;
+        EXPECT_EQ(res.extreme, 0) << what;
+        EXPECT_GE(res.min_h, -1e-9) << what << " sampled_data";
+        worst_h_sampled = std::min(worst_h_sampled, res.min_h);
+      }
       // The configuration: no limits. The warning must report the commands beyond the URDF
       // limits (checked step by step inside run()).
       const RunResult unl = run(robot, arm.frame, best, direction, omega, VelocityLimitSource::Unlimited, Damping{{0.0, 0.0}},
@@ -194,9 +209,9 @@ TEST(SingularityClosedLoop, RandomNearSingularRunsOnBothArms) {
     }
   }
   std::printf("near-singular closed loops, URDF limits: min h default (λ = 0.05, ε = 0.05) %.3g m, undamped %.3g m, "
-              "constant damping λ = 0.05 %.3g m; %d near-singular / %d benign steps; %d unlimited steps beyond the "
+              "constant damping λ = 0.05 %.3g m, default + sampled_data %.3g m; %d near-singular / %d benign steps; %d unlimited steps beyond the "
               "URDF limits\n",
-              worst_h_default, worst_h_undamped, worst_h_damped, near_singular_steps, benign_steps, extreme_unlimited);
+              worst_h_default, worst_h_undamped, worst_h_damped, worst_h_sampled, near_singular_steps, benign_steps, extreme_unlimited);
   EXPECT_GT(near_singular_steps, 0);  // the runs reach σ_r below the level ...
   EXPECT_GT(benign_steps, 0);         // ... and leave it
   EXPECT_GT(extreme_unlimited, 0);    // unlimited runs command more than the URDF allows
