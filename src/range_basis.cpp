@@ -257,29 +257,31 @@ Status RangeBasis::compute(const Eigen::Ref<const Eigen::MatrixXd>& J) noexcept 
     calls_since_reorthonormalization_ = 0;
   }
   // Wide or square J: A = Jᵀ U (n x m), J = U Σ Vᵀ with U = Acc. Tall J: A = J V (m x n), J V = U_r Σ.
-  // The power-of-two input scale is applied to Acc's entries (exact) before the product.
+  // The power-of-two input scale is applied to A after the product, as before this code used plain
+  // loops: applying it to Acc first would turn an infinite scale (J subnormal: 2^1051) into NaN in A,
+  // and from there into the rotations and the warm start (found by fuzz_range_basis).
   {
-    const double sc = input_scale_;
     const int rows = static_cast<int>(J.rows()), cols = static_cast<int>(J.cols());
     for (int c = 0; c < k; ++c) {
       double* a = W_.col(c).data();
       const double* acc = a + len;
-      if (tall) {  // a = J (s acc), column by column of J
+      if (tall) {  // a = J acc, column by column of J
         for (int i = 0; i < len; ++i) a[i] = 0.0;
         for (int t = 0; t < cols; ++t) {
-          const double w = sc * acc[t];
+          const double w = acc[t];
           const double* jt = J.col(t).data();
           for (int i = 0; i < rows; ++i) a[i] += jt[i] * w;
         }
-      } else {  // a_i = J(:, i)ᵀ (s acc)
+      } else {  // a_i = J(:, i)ᵀ acc
         for (int i = 0; i < cols; ++i) {
           const double* ji = J.col(i).data();
           double v = 0.0;
-          for (int t = 0; t < rows; ++t) v += ji[t] * (sc * acc[t]);
+          for (int t = 0; t < rows; ++t) v += ji[t] * acc[t];
           a[i] = v;
         }
       }
     }
+    if (input_scale_ != 1.0) W_.topRows(len) *= input_scale_;
   }
   sweeps_ = jacobi_sweeps();
   warm_ = settings_.warm_start;
@@ -301,6 +303,7 @@ Status RangeBasis::compute(const Eigen::Ref<const Eigen::MatrixXd>& J) noexcept 
   for (int c = 0; c < p; ++c) sigma_(c) = norms_(order_(c)) * unscale;
   if (p > 0 && !std::isfinite(sigma_(0))) {  // σ_max beyond the double range (entries near DBL_MAX)
     rank_ = 0;
+    reset_warm_start();  // the rotations may have met inf or NaN: never start the next call from them
     return Status::NumericalError;
   }
 
