@@ -38,7 +38,7 @@ RangeBasis::RangeBasis(int task_dim, int joint_dim, RankSettings settings)
   AccWork_.setZero(k, k);
   AccWork2_.setZero(k, k);
   U_.setIdentity(m_, m_);
-  Uprev_.setZero(m_, m_);
+  Uprev_.setZero(m_, m_);  // U_ = I counts as completed (rank 0): the first completion starts from I
   VSinv_.setZero(n_, std::min(m_, n_));
   pinv_.setZero(n_, m_);
   sigma_.setZero(std::min(m_, n_));
@@ -51,6 +51,17 @@ void RangeBasis::reset_warm_start() noexcept {
   W_.bottomRows(W_.cols()).setIdentity();
   calls_since_reorthonormalization_ = 0;
   warm_ = false;
+}
+
+// Rank 0, U = I (complete), J† = 0, no warm start: the state after a failed compute().
+void RangeBasis::clear_decomposition() noexcept {
+  rank_ = 0;
+  reset_warm_start();
+  U_.setIdentity();
+  complement_state_.value.store(2, std::memory_order_release);
+  VSinv_.setZero();
+  pinv_.setZero();
+  pinv_state_.value.store(2, std::memory_order_release);
 }
 
 namespace {
@@ -179,7 +190,7 @@ int RangeBasis::jacobi_sweeps() noexcept {
 // warm starting), then the unit vector with the largest component outside the columns found so
 // far (that component is at least √((m − filled)/m) ≥ 1/√m). Each candidate is orthogonalized
 // twice (modified Gram–Schmidt, two passes) against the columns already in U_.
-void RangeBasis::complete_basis(int r, int r_prev) noexcept {
+void RangeBasis::complete_basis(int r, int r_prev) const noexcept {
   const int m = m_;
   int filled = r;
   // Small fixed loops: at these sizes Eigen's general matrix-vector kernels cost more than the work.
@@ -220,12 +231,7 @@ void RangeBasis::complete_basis(int r, int r_prev) noexcept {
 
 Status RangeBasis::compute(const Eigen::Ref<const Eigen::MatrixXd>& J) noexcept {
   if (J.rows() != m_ || J.cols() != n_ || !J.allFinite()) {
-    rank_ = 0;
-    reset_warm_start();
-    U_.setIdentity();
-    VSinv_.setZero();
-    pinv_.setZero();
-    pinv_state_.value.store(2, std::memory_order_release);
+    clear_decomposition();
     sigma_.setZero();
     return Status::InvalidInput;
   }
@@ -302,8 +308,7 @@ Status RangeBasis::compute(const Eigen::Ref<const Eigen::MatrixXd>& J) noexcept 
   const double unscale = 1.0 / input_scale_;  // exact (a power of two)
   for (int c = 0; c < p; ++c) sigma_(c) = norms_(order_(c)) * unscale;
   if (p > 0 && !std::isfinite(sigma_(0))) {  // σ_max beyond the double range (entries near DBL_MAX)
-    rank_ = 0;
-    reset_warm_start();  // the rotations may have met inf or NaN: never start the next call from them
+    clear_decomposition();  // the rotations may have met inf or NaN: never start the next call from them
     return Status::NumericalError;
   }
 
@@ -316,14 +321,18 @@ Status RangeBasis::compute(const Eigen::Ref<const Eigen::MatrixXd>& J) noexcept 
   const auto A = W_.topRows(len);
   const auto AccSorted = W_.bottomRows(k);
   if (tall) {
-    // v_k = Acc_k, u_k = a_k / σ_k; the rest of U completes the basis.
-    U_.swap(Uprev_);  // every column of U_ is written below
+    // v_k = Acc_k, u_k = a_k / σ_k; the rest of U completes the basis, on first use (U(), nullspace()).
+    // The completion starts from the complement of the last completed U: keep that one in Uprev_.
+    if (complement_state_.value.load(std::memory_order_acquire) == 2) {
+      U_.swap(Uprev_);
+      prev_rank_ = r_prev;
+    }
     for (int c = 0; c < rank_; ++c) {
       const double s = sigma_(c), scaled = norms_(order_(c));  // scaled = σ · input_scale_
       U_.col(c) = A.col(c) / scaled;
       VSinv_.col(c) = AccSorted.col(c) / s;
     }
-    complete_basis(rank_, std::min(r_prev, rank_));
+    complement_state_.value.store(0, std::memory_order_release);
   } else {
     // U = Acc; v_k = a_k / σ_k, so V_r Σ_r⁻¹ has columns a_k / σ_k².
     U_ = AccSorted;
@@ -335,6 +344,20 @@ Status RangeBasis::compute(const Eigen::Ref<const Eigen::MatrixXd>& J) noexcept 
   // formed on first use: the range_space filter never needs it
   pinv_state_.value.store(0, std::memory_order_release);
   return Status::Solved;
+}
+
+const Eigen::MatrixXd& RangeBasis::U() const noexcept {
+  auto& state = complement_state_.value;
+  if (state.load(std::memory_order_acquire) == 2) return U_;
+  int expected = 0;
+  if (state.compare_exchange_strong(expected, 1, std::memory_order_acq_rel)) {
+    complete_basis(rank_, std::min(prev_rank_, rank_));
+    state.store(2, std::memory_order_release);
+    return U_;
+  }
+  while (state.load(std::memory_order_acquire) != 2) {
+  }  // another reader is completing it
+  return U_;
 }
 
 const Eigen::MatrixXd& RangeBasis::pinv() const noexcept {

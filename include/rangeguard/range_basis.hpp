@@ -31,8 +31,9 @@ struct RankSettings {
 /// is outside [1e-60, 1e60], so any finite J decomposes correctly (e.g. 1e80·[[1,1],[1,1]] has rank 1).
 ///
 /// Thread rule: compute() and reset_warm_start() write; every const member function only reads, and
-/// any number of threads may call const members at the same time (pinv() forms its cache once per
-/// compute(), guarded by an atomic: concurrent first calls wait for one thread to form it). No const
+/// any number of threads may call const members at the same time (pinv(), and U()/nullspace() for
+/// m > n, form their caches once per compute(), guarded by an atomic: concurrent first calls wait for
+/// one thread to form it). No const
 /// member may run concurrently with compute().
 class RangeBasis {
  public:
@@ -49,11 +50,13 @@ class RangeBasis {
   /// Full orthogonal U (m x m) of the last decomposition: columns 0..r−1 are the left singular
   /// vectors of the nonzero singular values; columns r..m−1 are an orthonormal basis of
   /// null(Jᵀ) (for m > n not necessarily singular vectors of singular values below the threshold).
-  const Eigen::MatrixXd& U() const { return U_; }
+  /// For m > n the columns r..m−1 are formed on first use after each compute() (the range_space
+  /// filter never needs them), starting from those of the last basis that was completed.
+  const Eigen::MatrixXd& U() const noexcept;
   /// Range basis U_r (m x r).
-  Eigen::Block<const Eigen::MatrixXd, Eigen::Dynamic, Eigen::Dynamic, true> range() const { return U_.leftCols(rank_); }
+  Eigen::Block<const Eigen::MatrixXd, Eigen::Dynamic, Eigen::Dynamic, true> range() const { return static_cast<const Eigen::MatrixXd&>(U_).leftCols(rank_); }
   /// Left-nullspace basis N = U_0 (m x (m - r)); Nᵀu = 0 iff u ∈ range(J).
-  Eigen::Block<const Eigen::MatrixXd, Eigen::Dynamic, Eigen::Dynamic, true> nullspace() const { return U_.rightCols(m_ - rank_); }
+  Eigen::Block<const Eigen::MatrixXd, Eigen::Dynamic, Eigen::Dynamic, true> nullspace() const { return U().rightCols(m_ - rank_); }
   /// V_r Σ_r⁻¹ (n x r): maps range coordinates z (u = U_r z) to joint velocity, J† U_r z.
   Eigen::Block<const Eigen::MatrixXd, Eigen::Dynamic, Eigen::Dynamic, true> range_to_joint() const { return VSinv_.leftCols(rank_); }
   /// Pseudoinverse J† = V_r Σ_r⁻¹ U_rᵀ (n x m).
@@ -75,7 +78,8 @@ class RangeBasis {
 
  private:
   int jacobi_sweeps() noexcept;
-  void complete_basis(int r, int r_prev) noexcept;
+  void complete_basis(int r, int r_prev) const noexcept;
+  void clear_decomposition() noexcept;
   static constexpr int kReorthonormalizeEvery = 16;
 
   int m_, n_, rank_ = 0, sweeps_ = 0;
@@ -93,14 +97,19 @@ class RangeBasis {
     }
   };
   CacheState pinv_state_;
+  // State of U_'s complement columns r..m−1 (m > n only; always valid otherwise), same protocol.
+  // Uprev_ holds the last completed U, of rank prev_rank_: the candidates for the next completion.
+  CacheState complement_state_;
+  int prev_rank_ = 0;
   double input_scale_ = 1.0;  // power of two applied to J before the iteration
   RankSettings settings_;
   // W = [A; Acc], column by column: A = Jᵀ U (n x m) for m <= n, J V (m x n) for m > n, stacked on
   // Acc, the k x k accumulated rotations (U or V), so one rotation updates a contiguous column.
   // Wsorted: the columns of W in decreasing-σ order (swapped with W after each decomposition).
-  Eigen::MatrixXd W_, Wsorted_, AccWork_, AccWork2_, U_, Uprev_, VSinv_;
-  mutable Eigen::MatrixXd pinv_;
-  Eigen::VectorXd sigma_, norms_, c_;
+  Eigen::MatrixXd W_, Wsorted_, AccWork_, AccWork2_, VSinv_;
+  mutable Eigen::MatrixXd U_, Uprev_, pinv_;
+  Eigen::VectorXd sigma_, norms_;
+  mutable Eigen::VectorXd c_;
   Eigen::VectorXi order_;
 };
 

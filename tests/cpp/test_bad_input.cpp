@@ -529,6 +529,33 @@ TEST(BadInputRangeBasis, ConcurrentConstReadersOfPinvAgree) {
   EXPECT_LT((copy.pinv() - ref).cwiseAbs().maxCoeff(), 1e-12);
 }
 
+TEST(BadInputRangeBasis, ConcurrentConstReadersOfTheLazyComplementAgree) {
+  // Tall J (m > n): U's complement columns are formed on first use. Two threads read nullspace() right
+  // after compute(): both must see one orthonormal basis of null(Jᵀ), the same one.
+  MatrixXd J(5, 3);
+  J << 1, 2, 0, 0, 1, 3, 2, 0, 1, 1, 0, 0, 0, 1, 1;
+  RangeBasis b(5, 3);
+  for (int round = 0; round < 200; ++round) {
+    J(0, 0) = 1.0 + 1e-3 * round;
+    ASSERT_EQ(b.compute(J), Status::Solved);
+    std::atomic<int> go{0};
+    MatrixXd n1, n2;
+    auto reader = [&](MatrixXd& N) {
+      go.fetch_add(1);
+      while (go.load() < 2) {
+      }
+      N = b.nullspace();
+    };
+    std::thread t1(reader, std::ref(n1)), t2(reader, std::ref(n2));
+    t1.join();
+    t2.join();
+    ASSERT_EQ(n1.cols(), 2);
+    ASSERT_EQ((n1 - n2).cwiseAbs().maxCoeff(), 0.0);
+    ASSERT_LT((J.transpose() * n1).cwiseAbs().maxCoeff(), 1e-12);
+    ASSERT_LT((n1.transpose() * n1 - MatrixXd::Identity(2, 2)).cwiseAbs().maxCoeff(), 1e-12);
+  }
+}
+
 // ---- joint-space regularization -----------------------------------------------------------------
 
 TEST(BadInputJointSpace, TinyPositiveRegularizationIsSolved) {

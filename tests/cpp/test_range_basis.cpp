@@ -425,6 +425,37 @@ TEST(RangeBasis, ConstructorAndSettingsErrors) {
   EXPECT_NO_THROW(RankSettings{}.validate());
 }
 
+TEST(RangeBasis, LazyComplementIsRightWheneverItIsRead) {
+  // Tall J: the complement columns of U are formed on first use after compute(), starting from the
+  // last completed basis. Reading them only now and then (here every 1st, 3rd or 7th call, through
+  // a rank change) must give the same subspace null(Jᵀ) as reading them at every call, and the
+  // range, J† and σ must not depend on whether they were read at all.
+  std::mt19937_64 rng(rangeguard_test::seed() + 9);
+  const int m = 9, n = 7;
+  const MatrixXd J0 = random_matrix(rng, m, n), J1 = random_matrix(rng, m, n);
+  for (int every : {1, 3, 7}) {
+    RangeBasis lazy(m, n), eager(m, n);
+    for (int k = 0; k < rangeguard_test::count(300); ++k) {
+      MatrixXd J = std::cos(0.01 * k) * J0 + std::sin(0.01 * k) * J1;
+      if ((k / 50) % 2 == 1) J.col(6) = J.col(2);  // rank 6 for 50 calls
+      ASSERT_EQ(lazy.compute(J), Status::Solved);
+      ASSERT_EQ(eager.compute(J), Status::Solved);
+      const MatrixXd Ne = eager.nullspace();
+      ASSERT_EQ(lazy.rank(), eager.rank());
+      EXPECT_EQ((lazy.range() - eager.range()).cwiseAbs().maxCoeff(), 0.0);
+      EXPECT_EQ((lazy.range_to_joint() - eager.range_to_joint()).cwiseAbs().maxCoeff(), 0.0);
+      EXPECT_EQ((lazy.singular_values() - eager.singular_values()).cwiseAbs().maxCoeff(), 0.0);
+      if (k % every != 0) continue;
+      SCOPED_TRACE("every " + std::to_string(every) + ", call " + std::to_string(k));
+      check_basis(lazy, J, eager.rank(), 1e-10);
+      const MatrixXd Nl = lazy.nullspace();
+      EXPECT_LE((Nl * Nl.transpose() - Ne * Ne.transpose()).norm(), 1e-10);
+      if (every == 1) EXPECT_EQ((Nl - Ne).cwiseAbs().maxCoeff(), 0.0);  // read every call: the same columns
+      if (::testing::Test::HasFailure()) return;
+    }
+  }
+}
+
 TEST(RangeBasis, ComputeDoesNotAllocate) {
   std::mt19937_64 rng(rangeguard_test::seed() + 6);
   for (auto [m, n] : {std::pair{6, 5}, std::pair{9, 7}, std::pair{6, 7}, std::pair{6, 6}, std::pair{2, 1},
@@ -446,6 +477,7 @@ TEST(RangeBasis, ComputeDoesNotAllocate) {
       rangeguard_test::AllocationCounter counter;
       for (const MatrixXd& J : Js) rb.compute(J);
       rb.compute(big.block(1, 1, m, n));
+      (void)rb.nullspace();  // forms U's complement (m > n) on first use: no allocation either
       allocations = counter.count();
     }
     EXPECT_EQ(allocations, 0) << m << " x " << n;
