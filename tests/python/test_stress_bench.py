@@ -321,3 +321,22 @@ def test_time_steps_equals_step():
     np.testing.assert_allclose(np.asarray(last.qdot), np.asarray(steps[4].qdot), atol=1e-12)
     with pytest.raises(ValueError, match=r"q must be \(N, 7\)"):
         b.time_steps(Q[:, :6], Xd, np.zeros((5, 9)))
+
+
+def test_interleave_script_runs_each_interpreter_and_prints_medians():
+    # benchmarks/interleave.py (docs/bench.md quotes its output): one round with this interpreter
+    # twice, as a user compares two builds; every number it prints is a positive time.
+    import re
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parents[2] / "benchmarks" / "interleave.py"
+    out = subprocess.run([sys.executable, str(script), "--rounds", "1", sys.executable, sys.executable],
+                         check=True, capture_output=True, text=True, timeout=600).stdout
+    rounds = [l for l in out.splitlines() if l.startswith("round 1")]
+    assert len(rounds) == 2
+    medians = out.split("medians over the rounds (us):")[1].strip().splitlines()
+    assert len(medians) == 1  # the same interpreter twice is one entry
+    values = [float(v) for v in re.findall(r"(?:smooth|random|step) ([0-9.]+)", medians[0])]
+    assert len(values) == 3 and all(v > 0 for v in values)
