@@ -322,6 +322,14 @@ QpProblem make_infeasible(Rng& rng, int n, int neq, int nrows) {
   return p;
 }
 
+/// Known optimum (5 in 10), random feasible (3 in 10) or infeasible (2 in 10), drawn from rng.
+QpProblem make_mixed(Rng& rng, int n, int neq, int nrows) {
+  const int kind = rng.integer(0, 9);
+  if (kind < 5) return make_known_optimum(rng, n, neq, nrows).p;
+  if (kind < 8) return make_random_feasible(rng, n, neq, nrows);
+  return make_infeasible(rng, n, neq, std::min(nrows, 3));
+}
+
 // ------------------------------------------------------------------------------------------------
 // References
 
@@ -839,34 +847,34 @@ TEST(QpSolver, MaxIterations) {
 // ------------------------------------------------------------------------------------------------
 // Randomized tests
 
-TEST(QpRandom, SmallAgainstBruteForceEnumeration) {
-  const int count = rangeguard_test::count(8000);
+/// count small mixed problems (n <= 6, <= 2 equalities, <= 6 rows) of seed stream `stream` against
+/// brute-force KKT enumeration (when g_identity_hessian is set, every H is I: the fast path).
+void brute_force_cases(int stream, int count, const char* label) {
   QpSolver solver = big_solver();
   QpResult r = solver.make_result();
   FailureLog log;
   int feasible = 0, infeasible = 0;
   for (int i = 0; i < count; ++i) {
-    const std::uint64_t seed = case_seed(10, i);
+    const std::uint64_t seed = case_seed(stream, i);
     Rng rng(seed);
     const int n = rng.integer(1, 6);
     const int neq = rng.integer(0, std::min(2, n));
     const int nrows = rng.integer(0, 6);
-    const int kind = rng.integer(0, 9);
-    QpProblem p;
-    if (kind < 5) p = make_known_optimum(rng, n, neq, nrows).p;
-    else if (kind < 8) p = make_random_feasible(rng, n, neq, nrows);
-    else p = make_infeasible(rng, n, neq, std::min(nrows, 3));
+    const QpProblem p = make_mixed(rng, n, neq, nrows);
+    if (g_identity_hessian) ASSERT_TRUE(p.H.isIdentity(0.0));
     const Reference ref = brute_force(p);
     (ref.feasible ? feasible : infeasible)++;
     solver.solve(p, r);
-    check_against_reference(p, ref, r, describe("brute force", i, seed, p), log);
+    check_against_reference(p, ref, r, describe(label, i, seed, p), log);
   }
   EXPECT_EQ(log.failures, 0);
   EXPECT_GT(feasible, count / 2);
   EXPECT_GT(infeasible, count / 20);
-  std::printf("[ info ] %d problems vs brute-force KKT enumeration: %d feasible, %d infeasible\n", count, feasible,
-              infeasible);
+  std::printf("[ info ] %d problems vs brute-force KKT enumeration (%s): %d feasible, %d infeasible\n", count, label,
+              feasible, infeasible);
 }
+
+TEST(QpRandom, SmallAgainstBruteForceEnumeration) { brute_force_cases(10, rangeguard_test::count(8000), "brute force"); }
 
 TEST(QpRandom, KnownOptimumUpToTwelveVariablesFortyRows) {
   const int count = rangeguard_test::count(8000);
@@ -1120,31 +1128,7 @@ namespace {
 
 TEST(QpIdentity, AgainstBruteForceEnumeration) {
   const IdentityHessian identity;
-  const int count = rangeguard_test::count(6000);
-  QpSolver solver = big_solver();
-  QpResult r = solver.make_result();
-  FailureLog log;
-  int feasible = 0, infeasible = 0;
-  for (int i = 0; i < count; ++i) {
-    const std::uint64_t seed = case_seed(30, i);
-    Rng rng(seed);
-    const int n = rng.integer(1, 6);
-    const int neq = rng.integer(0, std::min(2, n));
-    const int nrows = rng.integer(0, 6);
-    const int kind = rng.integer(0, 9);
-    QpProblem p;
-    if (kind < 5) p = make_known_optimum(rng, n, neq, nrows).p;
-    else if (kind < 8) p = make_random_feasible(rng, n, neq, nrows);
-    else p = make_infeasible(rng, n, neq, std::min(nrows, 3));
-    ASSERT_TRUE(p.H.isIdentity(0.0));
-    const Reference ref = brute_force(p);
-    (ref.feasible ? feasible : infeasible)++;
-    solver.solve(p, r);
-    check_against_reference(p, ref, r, describe("H = I, brute force", i, seed, p), log);
-  }
-  EXPECT_EQ(log.failures, 0);
-  EXPECT_GT(feasible, count / 2);
-  EXPECT_GT(infeasible, count / 20);
+  brute_force_cases(30, rangeguard_test::count(6000), "H = I, brute force");
 }
 
 TEST(QpIdentity, KnownOptimumAndKkt) {
@@ -1189,11 +1173,7 @@ TEST(QpIdentity, SameAnswerAsTheFactorizingPath) {
     const int n = rng.integer(1, 12);
     const int neq = rng.integer(0, std::min(3, n - 1));
     const int nrows = rng.integer(0, 30);
-    const int kind = rng.integer(0, 9);
-    QpProblem p;
-    if (kind < 5) p = make_known_optimum(rng, n, neq, nrows).p;
-    else if (kind < 8) p = make_random_feasible(rng, n, neq, nrows);
-    else p = make_infeasible(rng, n, neq, std::min(nrows, 3));
+    const QpProblem p = make_mixed(rng, n, neq, nrows);
     QpProblem p2 = p;
     p2.H *= 2.0;
     p2.g *= 2.0;
