@@ -35,11 +35,19 @@ def main(argv=None) -> int:
     ap.add_argument("pythons", nargs="+", help="Python interpreters, each with a rangeguard installed")
     ap.add_argument("--rounds", type=int, default=4)
     args = ap.parse_args(argv)
+    if args.rounds < 1:
+        ap.error(f"--rounds must be >= 1 (got {args.rounds})")
     results = {p: [] for p in args.pythons}
     for r in range(args.rounds):
         for p in args.pythons:
-            line = subprocess.run([p, "-c", PROBE], check=True, capture_output=True, text=True).stdout.split()
-            results[p].append([float(v) for v in line])
+            try:
+                run = subprocess.run([p, "-c", PROBE], capture_output=True, text=True)
+            except OSError as e:
+                ap.error(f"cannot run {p}: {e}")
+            if run.returncode != 0:
+                last = (run.stderr.strip().splitlines() or ["(no output)"])[-1]
+                ap.error(f"{p} could not run the probe (does it have rangeguard installed?): {last}")
+            results[p].append([float(v) for v in run.stdout.split()])
             print(f"round {r + 1}  {p}: " + "  ".join(f"{c} {v:.2f} us" for c, v in zip(COLUMNS, results[p][-1])),
                   flush=True)
     print("medians over the rounds (us):")

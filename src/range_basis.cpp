@@ -58,10 +58,10 @@ void RangeBasis::clear_decomposition() noexcept {
   rank_ = 0;
   reset_warm_start();
   U_.setIdentity();
-  complement_state_.value.store(2, std::memory_order_release);
+  complement_state_.set(true);
   VSinv_.setZero();
   pinv_.setZero();
-  pinv_state_.value.store(2, std::memory_order_release);
+  pinv_state_.set(true);
 }
 
 namespace {
@@ -323,7 +323,7 @@ Status RangeBasis::compute(const Eigen::Ref<const Eigen::MatrixXd>& J) noexcept 
   if (tall) {
     // v_k = Acc_k, u_k = a_k / σ_k; the rest of U completes the basis, on first use (U(), nullspace()).
     // The completion starts from the complement of the last completed U: keep that one in Uprev_.
-    if (complement_state_.value.load(std::memory_order_acquire) == 2) {
+    if (complement_state_.valid()) {
       U_.swap(Uprev_);
       prev_rank_ = r_prev;
     }
@@ -332,7 +332,7 @@ Status RangeBasis::compute(const Eigen::Ref<const Eigen::MatrixXd>& J) noexcept 
       U_.col(c) = A.col(c) / scaled;
       VSinv_.col(c) = AccSorted.col(c) / s;
     }
-    complement_state_.value.store(0, std::memory_order_release);
+    complement_state_.set(false);
   } else {
     // U = Acc; v_k = a_k / σ_k, so V_r Σ_r⁻¹ has columns a_k / σ_k².
     U_ = AccSorted;
@@ -342,35 +342,17 @@ Status RangeBasis::compute(const Eigen::Ref<const Eigen::MatrixXd>& J) noexcept 
     }
   }
   // formed on first use: the range_space filter never needs it
-  pinv_state_.value.store(0, std::memory_order_release);
+  pinv_state_.set(false);
   return Status::Solved;
 }
 
 const Eigen::MatrixXd& RangeBasis::U() const noexcept {
-  auto& state = complement_state_.value;
-  if (state.load(std::memory_order_acquire) == 2) return U_;
-  int expected = 0;
-  if (state.compare_exchange_strong(expected, 1, std::memory_order_acq_rel)) {
-    complete_basis(rank_, std::min(prev_rank_, rank_));
-    state.store(2, std::memory_order_release);
-    return U_;
-  }
-  while (state.load(std::memory_order_acquire) != 2) {
-  }  // another reader is completing it
+  complement_state_.form_once([this] { complete_basis(rank_, std::min(prev_rank_, rank_)); });
   return U_;
 }
 
 const Eigen::MatrixXd& RangeBasis::pinv() const noexcept {
-  auto& state = pinv_state_.value;
-  if (state.load(std::memory_order_acquire) == 2) return pinv_;
-  int expected = 0;
-  if (state.compare_exchange_strong(expected, 1, std::memory_order_acq_rel)) {
-    pinv_.noalias() = VSinv_.leftCols(rank_) * U_.leftCols(rank_).transpose();
-    state.store(2, std::memory_order_release);
-    return pinv_;
-  }
-  while (state.load(std::memory_order_acquire) != 2) {
-  }  // another reader is forming it (a few hundred flops)
+  pinv_state_.form_once([this] { pinv_.noalias() = VSinv_.leftCols(rank_) * U_.leftCols(rank_).transpose(); });
   return pinv_;
 }
 

@@ -40,8 +40,9 @@ class RangeBasis {
   RangeBasis(int task_dim, int joint_dim, RankSettings settings = {});
 
   /// Decomposes J (task_dim x joint_dim). InvalidInput on wrong size or non-finite entries, and
-  /// NumericalError when σ_max is beyond the double range (entries near DBL_MAX); then rank() = 0
-  /// and every basis is empty.
+  /// NumericalError when σ_max is beyond the double range (entries near DBL_MAX); then rank() = 0,
+  /// range() and range_to_joint() are empty, U() = I (nullspace() is all of R^m), J† = 0, and the next
+  /// call starts cold.
   Status compute(const Eigen::Ref<const Eigen::MatrixXd>& J) noexcept;
 
   int task_dim() const { return m_; }
@@ -85,8 +86,8 @@ class RangeBasis {
   int m_, n_, rank_ = 0, sweeps_ = 0;
   int calls_since_reorthonormalization_ = 0;
   bool warm_ = false;
-  // State of the pinv_ cache: 0 stale, 1 being formed by one reader, 2 valid. Copies of a basis copy
-  // a valid cache and otherwise start stale.
+  // State of a cache formed on first use after compute(): 0 stale, 1 being formed by one reader,
+  // 2 valid. Copies of a basis copy a valid cache and otherwise start stale.
   struct CacheState {
     mutable std::atomic<int> value{2};
     CacheState() = default;
@@ -95,9 +96,24 @@ class RangeBasis {
       value.store(o.value.load() == 2 ? 2 : 0);
       return *this;
     }
+    bool valid() const noexcept { return value.load(std::memory_order_acquire) == 2; }
+    void set(bool is_valid) noexcept { value.store(is_valid ? 2 : 0, std::memory_order_release); }
+    /// Runs form() once if stale; concurrent callers wait until the one that runs it is done.
+    template <typename Form>
+    void form_once(Form&& form) const noexcept {
+      if (valid()) return;
+      int expected = 0;
+      if (value.compare_exchange_strong(expected, 1, std::memory_order_acq_rel)) {
+        form();
+        value.store(2, std::memory_order_release);
+        return;
+      }
+      while (!valid()) {
+      }  // another reader is forming it (a few hundred flops)
+    }
   };
-  CacheState pinv_state_;
-  // State of U_'s complement columns r..m−1 (m > n only; always valid otherwise), same protocol.
+  CacheState pinv_state_;  // pinv_
+  // State of U_'s complement columns r..m−1 (m > n only; always valid otherwise).
   // Uprev_ holds the last completed U, of rank prev_rank_: the candidates for the next completion.
   CacheState complement_state_;
   int prev_rank_ = 0;

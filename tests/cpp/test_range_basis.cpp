@@ -394,6 +394,28 @@ TEST(RangeBasis, InvalidInput) {
   check_basis(rb, good, 3, 1e-10);
 }
 
+TEST(RangeBasis, NumericalErrorLeavesNoStaleBasis) {
+  // σ_max beyond the double range: NumericalError, and nothing of the previous call survives (J† was
+  // cached from it before; for m > n the complement is formed lazily from the last completed U).
+  for (auto [m, n] : {std::pair{4, 3}, std::pair{3, 4}}) {
+    std::mt19937_64 rng(rangeguard_test::seed() + 11);
+    RangeBasis rb(m, n);
+    const MatrixXd good = random_matrix(rng, m, n);
+    ASSERT_EQ(rb.compute(good), Status::Solved);
+    ASSERT_GT(rb.pinv().norm(), 0.0);  // J† formed (and cached) for the good J
+    const MatrixXd huge = MatrixXd::Constant(m, n, 0.9 * std::numeric_limits<double>::max());
+    ASSERT_EQ(rb.compute(huge), Status::NumericalError) << m << " x " << n;
+    EXPECT_EQ(rb.rank(), 0);
+    EXPECT_EQ(rb.range().cols(), 0);
+    EXPECT_EQ(rb.range_to_joint().cols(), 0);
+    EXPECT_EQ(rb.pinv().norm(), 0.0);
+    EXPECT_EQ((rb.U() - MatrixXd::Identity(m, m)).norm(), 0.0);
+    EXPECT_EQ(rb.nullspace().cols(), m);
+    ASSERT_EQ(rb.compute(good), Status::Solved);
+    check_basis(rb, good, std::min(m, n), 1e-10);
+  }
+}
+
 TEST(RangeBasis, ConstructorAndSettingsErrors) {
   EXPECT_THROW(RangeBasis(0, 3), std::invalid_argument);
   EXPECT_THROW(RangeBasis(3, 0), std::invalid_argument);

@@ -340,3 +340,21 @@ def test_interleave_script_runs_each_interpreter_and_prints_medians():
     assert len(medians) == 1  # the same interpreter twice is one entry
     values = [float(v) for v in re.findall(r"(?:smooth|random|step) ([0-9.]+)", medians[0])]
     assert len(values) == 3 and all(v > 0 for v in values)
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--rounds", "0", "PY"], "--rounds must be >= 1"),
+    (["--rounds", "1", "/nonexistent/python"], "cannot run /nonexistent/python"),
+    (["--rounds", "1", "/bin/false"], "could not run the probe"),
+])
+def test_interleave_script_rejects_bad_arguments(args, message):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parents[2] / "benchmarks" / "interleave.py"
+    args = [sys.executable if a == "PY" else a for a in args]
+    run = subprocess.run([sys.executable, str(script), *args], capture_output=True, text=True, timeout=120)
+    assert run.returncode == 2
+    assert message in run.stderr
+    assert "Traceback" not in run.stderr
