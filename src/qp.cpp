@@ -390,6 +390,7 @@ Status QpSolver::solve_impl(const Eigen::Ref<const Eigen::MatrixXd>& H, const Ei
   }
   inv_norm_.head(neq + nin) = (norms.array() > 0.0).select(norms.array().inverse(), 0.0);
   bool infeasible = false;  // reported only after all of l and u have been validated
+  int num_equality_rows = 0;  // rows of C with l = u
   for (int i = 0; i < neq; ++i)
     if (row_norm_[i] == 0.0 && std::abs(b_eq[i]) > tol) infeasible = true;  // 0 = b with b != 0
   for (int j = 0; j < nin; ++j) {
@@ -406,6 +407,7 @@ Status QpSolver::solve_impl(const Eigen::Ref<const Eigen::MatrixXd>& H, const Ei
       row_kind_[j] = kIgnored;
     } else if (lo == hi) {
       row_kind_[j] = kEquality;
+      ++num_equality_rows;
     } else {
       row_kind_[j] = kInequality;
       lo_scaled_[j] = lo * inv;
@@ -542,11 +544,93 @@ Status QpSolver::solve_impl(const Eigen::Ref<const Eigen::MatrixXd>& H, const Ei
     ++iterations;
   }
 
-  // ---- inequalities: add the most violated side, dropping blocking constraints ------------------
   int num_skipped = 0;  // sides marked kSkipped in row_active_
+  // Equality rows (A_eq and l = u rows of C): +1 if one misses its bound by more than
+  // kEqualityResidualFactor tolerances plus the rounding of its evaluation, -1 if a bound b/‖a‖ is
+  // beyond the double range, else 0.
+  auto check_equalities = [&]() noexcept {
+    for (int id = 0; id < neq + nin; ++id) {
+      const bool eq_row = id < neq;
+      if (eq_row ? row_norm_[id] == 0.0 : row_kind_[id - neq] != kEquality) continue;
+      const double inv = inv_norm_[id];
+      const double bnd = (eq_row ? b_eq[id] : l[id - neq]) * inv;
+      if (!std::isfinite(bnd)) return -1;
+      double value = 0.0, magnitude = std::abs(bnd);
+      for (int k = 0; k < n; ++k) {
+        const double e = (eq_row ? A_eq(id, perm_[k]) : C(id - neq, perm_[k])) * inv * x_[k];
+        value += e;
+        magnitude += std::abs(e);
+      }
+      if (std::abs(value - bnd) >
+          kEqualityResidualFactor * tol + 1e3 * n * std::numeric_limits<double>::epsilon() * magnitude)
+        return 1;
+    }
+    return 0;
+  };
+  // One refinement step on the active set: the least-H-norm correction that puts every active
+  // constraint back on its bound, with the multipliers that keep stationarity. With res = b − Nᵀx and
+  // N = H J1 R (from Jᵀ N = [R; 0]): Δx = J1 R⁻ᵀ res gives Nᵀ Δx = res, and H Δx = N R⁻¹ R⁻ᵀ res.
+  // Steps taken while nearly parallel rows are active leave rounding in the directions they were
+  // meant to keep fixed (an equality off by 2.8e-6 after three nearly parallel active rows, seen with
+  // clang builds); the refined x is then scanned again like any other iterate.
+  auto refine_active = [&]() noexcept {
+    const int q = active_count_;
+    double* w = d_.data();
+    for (int k = 0; k < q; ++k) {
+      const int id = active_id_[k];
+      const double inv = active_side_[k] * inv_norm_[id];
+      double v = 0.0;
+      for (int c = 0; c < n; ++c) v += (id < neq ? A_eq(id, perm_[c]) : C(id - neq, perm_[c])) * inv * x_[c];
+      w[k] = active_bound_[k] - v;
+    }
+    for (int i = 0; i < q; ++i) {  // w = R⁻ᵀ res (forward substitution with Rᵀ)
+      double v = w[i];
+      for (int k = 0; k < i; ++k) v -= R_(k, i) * w[k];
+      w[i] = v / R_(i, i);
+    }
+    for (int k = 0; k < q; ++k) axpy(w[k], J_.col(k).data(), x_.data(), n);
+    for (int i = q - 1; i >= 0; --i) {  // mult += R⁻¹ w (back substitution)
+      double v = w[i];
+      for (int k = i + 1; k < q; ++k) v -= R_(i, k) * r_[k];
+      r_[i] = v / R_(i, i);
+      mult_[i] += r_[i];
+      const int id = active_id_[i];  // an active inequality's multiplier stays >= 0
+      if (id >= neq && row_kind_[id - neq] == kInequality && mult_[i] < 0.0) mult_[i] = 0.0;
+    }
+    if (num_skipped > 0) {  // x moved: sides skipped as dependent at the old x are scanned again
+      for (int j = 0; j < nin; ++j)
+        if (row_active_[j] == kSkipped) row_active_[j] = 0;
+      num_skipped = 0;
+    }
+  };
+  constexpr int kMaxRefinements = 2;
+  int refinements = 0;
+  bool equalities_checked = false;
+  // At a primal-feasible iterate: 1 = refined, scan again; 0 = done; -1 = NumericalError.
+  auto refine_if_needed = [&]() noexcept {
+    const int state = neq > 0 || num_equality_rows > 0 ? check_equalities() : 0;
+    if (state == 1 && refinements < kMaxRefinements) {
+      refine_active();
+      ++refinements;
+      return 1;
+    }
+    if (state == -1) return -1;
+    equalities_checked = state == 0;
+    return 0;
+  };
+
+  // ---- inequalities: add the most violated side, dropping blocking constraints ------------------
   const bool use_warm = settings_.warm_start && warm_count_ > 0 && warm_n_ == n && warm_eq_ == neq && warm_in_ == nin;
   for (;;) {
-    if (nin == 0) break;  // no inequality rows (C may then have any number of columns)
+    if (nin == 0) {  // no inequality rows (C may then have any number of columns)
+      const int next = refine_if_needed();
+      if (next == 1) continue;
+      if (next == -1) {
+        result.iterations = iterations;
+        return Status::NumericalError;
+      }
+      break;
+    }
     // C x per unit-normalised row. Rows of huge entries (up to ~1e308, scaled by their largest entry
     // at setup) times a large x overflow in C x itself; a NaN or inf there would never look violated
     // (found by fuzz_qp: rows of 1.8e300, x ~ 4e8, Solved with violations of 5e7). Those rows are
@@ -599,7 +683,15 @@ Status QpSolver::solve_impl(const Eigen::Ref<const Eigen::MatrixXd>& H, const Ei
         }
       }
     }
-    if (p < 0) break;  // primal feasible: optimal
+    if (p < 0) {  // primal feasible: optimal once the equality rows hold (else refined, scanned again)
+      const int next = refine_if_needed();
+      if (next == 1) continue;
+      if (next == -1) {
+        result.iterations = iterations;
+        return Status::NumericalError;
+      }
+      break;
+    }
 
     const double inv = p_side * inv_norm_[neq + p];
     for (int k = 0; k < n; ++k) normal_[k] = C(p, perm_[k]) * inv;
@@ -640,6 +732,15 @@ Status QpSolver::solve_impl(const Eigen::Ref<const Eigen::MatrixXd>& H, const Ei
         // stay active, steps keep n+^T x constant). A skip is possible only before any dual step
         // for n+ (u_plus = 0); afterwards the multipliers already carry n+.
         const double skip_bound = dependent_residual_bound(n, bnd);
+        // A violation beyond half the cap that a skipped side is held to at the end (1e-6 relative)
+        // is first checked against a refined x: drift of the active rows along n+ (rounding of steps
+        // taken with nearly parallel rows active) shows up here as violation.
+        if (u_plus == 0.0 && -s <= skip_bound && -s > 0.5e-6 * (1.0 + std::abs(bnd)) &&
+            refinements < kMaxRefinements) {
+          refine_active();
+          ++refinements;
+          continue;
+        }
         if (u_plus == 0.0 && -s <= skip_bound) {
           row_active_[p] = kSkipped;
           skip_slack_[p] = skip_bound;
@@ -686,26 +787,14 @@ Status QpSolver::solve_impl(const Eigen::Ref<const Eigen::MatrixXd>& H, const Ei
   // ---- output --------------------------------------------------------------------------------
   result.iterations = iterations;
   if (!all_finite(x_.data(), n) || !all_finite(mult_.data(), active_count_)) return Status::NumericalError;
-  // Equalities are added first and never rescanned: a later step can only keep them, but the step
-  // that made one active can lose it to cancellation when the unconstrained minimum is far away
-  // (H = 4e-16, g = -4, x = 1e16 - 4 * 2.5e15 = 0 instead of 1 for the row x = 1). Such an answer
-  // is refused rather than returned as Solved (the inequalities were just checked by the scan). The
-  // bound leaves room for nearly parallel equality rows, whose residuals carry their conditioning.
-  for (int id = 0; id < neq + nin; ++id) {
-    const bool eq_row = id < neq;
-    if (eq_row ? row_norm_[id] == 0.0 : row_kind_[id - neq] != kEquality) continue;
-    const double inv = inv_norm_[id];
-    const double bnd = (eq_row ? b_eq[id] : l[id - neq]) * inv;
-    if (!std::isfinite(bnd)) return Status::NumericalError;  // b / ‖a‖ beyond the double range
-    double value = 0.0, magnitude = std::abs(bnd);
-    for (int k = 0; k < n; ++k) {
-      const double e = (eq_row ? A_eq(id, perm_[k]) : C(id - neq, perm_[k])) * inv * x_[k];
-      value += e;
-      magnitude += std::abs(e);
-    }
-    if (std::abs(value - bnd) > kEqualityResidualFactor * tol + 1e3 * n * std::numeric_limits<double>::epsilon() * magnitude)
-      return Status::NumericalError;
-  }
+  // Equalities are added first and never rescanned: a later step can only keep them in exact
+  // arithmetic, but the step that made one active can lose it to cancellation when the unconstrained
+  // minimum is far away (H = 4e-16, g = -4, x = 1e16 - 4 * 2.5e15 = 0 instead of 1 for the row x = 1),
+  // and steps with nearly parallel active rows leave rounding in it. Each primal-feasible iterate
+  // checked them (check_equalities) and refined the active set up to kMaxRefinements times; one that
+  // still misses its bound is refused rather than returned as Solved. The bound leaves room for nearly
+  // parallel equality rows, whose residuals carry their conditioning.
+  if (!equalities_checked) return Status::NumericalError;
   // Active sides and sides skipped as dependent within rounding (see the scan) are not rescanned
   // either. An active side lost to the same cancellation (H = 1e-299, g = 2.1, row -3.8 x <= -4:
   // x = 0), or a skipped one whose "rounding" was in fact a violation (rows of norm 1e-304 against

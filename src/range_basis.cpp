@@ -145,21 +145,37 @@ int jacobi_kernel(double* W, int k, int len_rt, int tot_rt, double* norms) noexc
         }
         const double s = c * t;
         // The column of A and the column of Acc below it (element by element: vectorizing changes nothing).
+        // c = 1 (every rotation near convergence, most of a warm-started call's) skips the products
+        // by c, which are exact then: the same results with a third fewer operations.
         r = 0;
+        if (c == 1.0) {
 #if RANGEGUARD_SSE2
-        {
+          const __m128d ss = _mm_set1_pd(s);
+          for (; r + 1 < tot; r += 2) {
+            const __m128d x = _mm_loadu_pd(ai + r), y = _mm_loadu_pd(aj + r);
+            _mm_storeu_pd(ai + r, _mm_sub_pd(x, _mm_mul_pd(ss, y)));
+            _mm_storeu_pd(aj + r, _mm_add_pd(_mm_mul_pd(ss, x), y));
+          }
+#endif
+          for (; r < tot; ++r) {
+            const double x = ai[r], y = aj[r];
+            ai[r] = x - s * y;
+            aj[r] = s * x + y;
+          }
+        } else {
+#if RANGEGUARD_SSE2
           const __m128d cc = _mm_set1_pd(c), ss = _mm_set1_pd(s);
           for (; r + 1 < tot; r += 2) {
             const __m128d x = _mm_loadu_pd(ai + r), y = _mm_loadu_pd(aj + r);
             _mm_storeu_pd(ai + r, _mm_sub_pd(_mm_mul_pd(cc, x), _mm_mul_pd(ss, y)));
             _mm_storeu_pd(aj + r, _mm_add_pd(_mm_mul_pd(ss, x), _mm_mul_pd(cc, y)));
           }
-        }
 #endif
-        for (; r < tot; ++r) {
-          const double x = ai[r], y = aj[r];
-          ai[r] = c * x - s * y;
-          aj[r] = s * x + c * y;
+          for (; r < tot; ++r) {
+            const double x = ai[r], y = aj[r];
+            ai[r] = c * x - s * y;
+            aj[r] = s * x + c * y;
+          }
         }
         norms[i] = a - t * g;
         norms[j] = b + t * g;
@@ -230,7 +246,22 @@ void RangeBasis::complete_basis(int r, int r_prev) const noexcept {
 }
 
 Status RangeBasis::compute(const Eigen::Ref<const Eigen::MatrixXd>& J) noexcept {
-  if (J.rows() != m_ || J.cols() != n_ || !J.allFinite()) {
+  // One pass over J for both input checks: finite entries (x * 0 is 0 exactly when x is finite) and
+  // the largest magnitude (plain loops: Eigen's two dynamic-size reductions cost more than this at 9 x 7).
+  double amax = 0.0;
+  bool finite = J.rows() == m_ && J.cols() == n_;
+  if (finite) {
+    double nonfinite = 0.0;
+    for (Eigen::Index c = 0; c < J.cols(); ++c) {
+      const double* jc = J.col(c).data();
+      for (Eigen::Index r = 0; r < J.rows(); ++r) {
+        nonfinite += jc[r] * 0.0;
+        amax = std::max(amax, std::abs(jc[r]));
+      }
+    }
+    finite = nonfinite == 0.0;
+  }
+  if (!finite) {
     clear_decomposition();
     sigma_.setZero();
     return Status::InvalidInput;
@@ -238,7 +269,6 @@ Status RangeBasis::compute(const Eigen::Ref<const Eigen::MatrixXd>& J) noexcept 
   // Scale by a power of two (exact) when the entries are far from 1: the Jacobi tests square products
   // of squared column norms, which overflow above column norms of ~1e77 and underflow below ~1e-77.
   {
-    const double amax = J.cwiseAbs().maxCoeff();
     input_scale_ = 1.0;
     if (amax > 1e60 || (amax < 1e-60 && amax > 0.0)) {
       int e = 0;

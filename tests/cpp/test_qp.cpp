@@ -711,6 +711,49 @@ TEST(QpSolver, HandmadeDegenerateRows) {
   EXPECT_LE(kkt(p, r).worst(), 1e-12) << kkt(p, r).str();
 }
 
+TEST(QpSolver, EqualityLostToCancellationIsRefined) {
+  // H = 4e-16, g = -4: the unconstrained minimum is 1e16, and the step onto the equality x = 1 cancels
+  // to x = 0 (1e16 - 4 * 2.5e15). The refinement on the active set restores x = 1 with its multiplier
+  // (x H + g + y = 0: y = 4 - 4e-16); before it, this was refused as NumericalError. The same with
+  // the equality as an l = u row, and with a second variable and an inequality.
+  QpSolver solver(2, 1, 2);
+  QpResult r = solver.make_result();
+  QpProblem p;
+  p.H = MatrixXd::Constant(1, 1, 4e-16);
+  p.g = VectorXd::Constant(1, -4.0);
+  p.A_eq = MatrixXd::Ones(1, 1);
+  p.b_eq = VectorXd::Ones(1);
+  p.C.resize(0, 1);
+  ASSERT_EQ(solver.solve(p, r), Status::Solved);
+  EXPECT_NEAR(r.x()[0], 1.0, 1e-15);
+  EXPECT_NEAR(r.y_eq()[0], 4.0, 1e-14);
+  EXPECT_LE(kkt(p, r).worst(), 1e-14) << kkt(p, r).str();
+
+  QpProblem q;
+  q.H = MatrixXd::Constant(1, 1, 4e-16);
+  q.g = VectorXd::Constant(1, -4.0);
+  q.A_eq.resize(0, 1);
+  q.C = MatrixXd::Ones(1, 1);
+  q.l = q.u = VectorXd::Ones(1);
+  ASSERT_EQ(solver.solve(q, r), Status::Solved);
+  EXPECT_NEAR(r.x()[0], 1.0, 1e-15);
+  EXPECT_NEAR(r.z()[0], 4.0, 1e-14);
+  EXPECT_LE(kkt(q, r).worst(), 1e-14) << kkt(q, r).str();
+
+  QpProblem t;  // x0 = 1 (equality) and x0 + x1 <= 3 (active), both met from an unconstrained minimum at 1e16
+  t.H = MatrixXd::Identity(2, 2) * 4e-16;
+  t.g = Eigen::Vector2d(-4.0, -4.0);
+  t.A_eq = Eigen::RowVector2d(1.0, 0.0);
+  t.b_eq = VectorXd::Ones(1);
+  t.C = Eigen::RowVector2d(1.0, 1.0);
+  t.l = VectorXd::Constant(1, -kInf);
+  t.u = VectorXd::Constant(1, 3.0);
+  ASSERT_EQ(solver.solve(t, r), Status::Solved);
+  EXPECT_NEAR(r.x()[0], 1.0, 1e-15);
+  EXPECT_NEAR(r.x()[1], 2.0, 1e-15);
+  EXPECT_LE(kkt(t, r).worst(), 1e-14) << kkt(t, r).str();
+}
+
 TEST(QpSolver, NotPositiveDefinite) {
   Rng rng(case_seed(2, 0));
   QpSolver solver(7, 0, 7);
