@@ -258,7 +258,24 @@ def test_list_gradient_is_accepted():
     np.testing.assert_allclose(out.u_exec[0], -0.5, atol=1e-12)
 
 
-def test_real_sigint_during_a_control_loop_is_not_lost():
+@pytest.fixture
+def python_sigint_handling():
+    """Python's own Ctrl-C handling for the test: default_int_handler installed (signal.signal also
+    re-installs Python's C-level handler) and SIGINT unblocked in this (main) thread, both restored
+    afterwards. These tests are about the extension passing on the KeyboardInterrupt that Python's
+    handler raises; a library loaded by an earlier test in the same pytest-xdist worker can leave
+    SIGINT with another disposition (seen once in a clean-clone CI run: both tests below did not
+    raise in worker gw0, while every earlier and later run passed)."""
+    old_handler = signal.signal(signal.SIGINT, signal.default_int_handler)
+    old_mask = signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old_mask)
+        signal.signal(signal.SIGINT, old_handler)
+
+
+def test_real_sigint_during_a_control_loop_is_not_lost(python_sigint_handling):
     f = rg.SafetyFilter(
         rg.SafetyFilterSettings(task_dim=3, joint_dim=4),
         [rg.GeneralInequality(lambda x: (x[0], np.array([1.0, 0.0, 0.0])), 3, 1.0)],
@@ -277,7 +294,7 @@ def test_real_sigint_during_a_control_loop_is_not_lost():
     assert steps > 0
 
 
-def test_sigint_raised_inside_the_callback_is_reraised():
+def test_sigint_raised_inside_the_callback_is_reraised(python_sigint_handling):
     def c(x):
         signal.raise_signal(signal.SIGINT)
         return x[0], np.array([1.0, 0.0, 0.0])
