@@ -95,15 +95,38 @@ double demanded_velocity(const Eigen::Ref<const Eigen::MatrixXd>& C, const Eigen
 
 /// y = A x by columns (y may not alias x). At the filters' sizes (m, n <= 12) this plain loop is
 /// cheaper than Eigen's dynamic-size matrix-vector kernel, whose setup dominates such small products.
+/// kRows > 0 fixes the row count (the sums stay in registers); every variant adds the same products in
+/// the same order, so the results are identical.
+template <int kRows>
+inline void matvec_columns(const double* A, Eigen::Index ld, Eigen::Index rows_rt, Eigen::Index cols, const double* x,
+                           double* out) noexcept {
+  if constexpr (kRows > 0) {
+    double s[kRows] = {};
+    for (Eigen::Index k = 0; k < cols; ++k) {
+      const double* a = A + k * ld;
+      const double w = x[k];
+      for (int i = 0; i < kRows; ++i) s[i] += a[i] * w;
+    }
+    for (int i = 0; i < kRows; ++i) out[i] = s[i];
+  } else {
+    for (Eigen::Index i = 0; i < rows_rt; ++i) out[i] = 0.0;
+    for (Eigen::Index k = 0; k < cols; ++k) {
+      const double* a = A + k * ld;
+      const double w = x[k];
+      for (Eigen::Index i = 0; i < rows_rt; ++i) out[i] += a[i] * w;
+    }
+  }
+}
 inline void small_matvec(const Eigen::Ref<const Eigen::MatrixXd>& A, const Eigen::Ref<const Eigen::VectorXd>& x,
                          Eigen::Ref<Eigen::VectorXd> y) noexcept {
-  const Eigen::Index rows = A.rows(), cols = A.cols();
+  const Eigen::Index rows = A.rows(), cols = A.cols(), ld = A.outerStride();
+  const double *a = A.data(), *xv = x.data();
   double* out = y.data();
-  for (Eigen::Index i = 0; i < rows; ++i) out[i] = 0.0;
-  for (Eigen::Index k = 0; k < cols; ++k) {
-    const double* a = A.col(k).data();
-    const double w = x[k];
-    for (Eigen::Index i = 0; i < rows; ++i) out[i] += a[i] * w;
+  switch (rows) {  // the paper's arms: m = 9 or 6, n = 7 or 5
+    case 9: matvec_columns<9>(a, ld, rows, cols, xv, out); break;
+    case 7: matvec_columns<7>(a, ld, rows, cols, xv, out); break;
+    case 6: matvec_columns<6>(a, ld, rows, cols, xv, out); break;
+    default: matvec_columns<0>(a, ld, rows, cols, xv, out);
   }
 }
 

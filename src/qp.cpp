@@ -16,6 +16,8 @@
 //   dual step direction    r = R^-1 d1    (n+ = N r + H z)
 // Adding a constraint rotates d2 onto its first entry (O(n(n-q))); dropping one restores R from
 // Hessenberg to triangular form (O(n q)). No O(n^3) work happens after the initial factorization.
+// H = I exactly (the range-space filter with W = I): J is orthogonal, J2 J2^T = I - J1 J1^T, so only
+// J1 is kept: z = n+ - J1 J1^T n+ by Gram-Schmidt (twice), and the new column of J1 is z / ||z||.
 #include "rangeguard/qp.hpp"
 
 #include <algorithm>
@@ -44,6 +46,9 @@ constexpr double kEqualityResidualFactor = 100.0;
 enum RowKind : int { kIgnored = 0, kEquality = 1, kInequality = 2 };
 /// row_active_ value of a side satisfied to rounding but dependent on the active set (see below).
 constexpr int kSkipped = 2;
+/// A skipped side holds at Solved to at most this relative distance, kSkippedSideCap (1 + Σ|c_j x_j|/‖c‖)
+/// (QpResult::dependent_slack).
+constexpr double kSkippedSideCap = 1e-6;
 
 inline void givens(double a, double b, double& c, double& s, double& h) noexcept {
   // Plain sqrt instead of std::hypot: several times faster, and the entries here (entries of
@@ -104,17 +109,34 @@ inline double dot(const double* __restrict a, const double* __restrict b, int n)
 inline void axpy(double alpha, const double* __restrict x, double* __restrict y, int n) noexcept {
   for (int i = 0; i < n; ++i) y[i] += alpha * x[i];
 }
+inline void add_squares(const double* __restrict x, double* __restrict acc, int n) noexcept {
+  for (int i = 0; i < n; ++i) acc[i] += x[i] * x[i];
+}
 
-// True when H is exactly the identity (then P^T sym(H) P = L L^T has P = L = I).
+// True when H is exactly the identity (then P^T sym(H) P = L L^T has P = L = I). A sum of absolute
+// values is 0 exactly when every term is (no cancellation; a subnormal stays nonzero, NaN and inf
+// are not 0), and unlike a chain of compares it vectorizes. With contiguous columns the entries
+// between two diagonal entries form one run of n.
 bool is_identity(const Eigen::Ref<const Eigen::MatrixXd>& H) noexcept {
-  const Eigen::Index n = H.rows();
-  bool identity = true;
-  for (Eigen::Index j = 0; j < n; ++j) {
-    const double* c = H.col(j).data();
-    for (Eigen::Index i = 0; i < n; ++i) identity &= c[i] == (i == j ? 1.0 : 0.0);  // NaN compares false
-    if (!identity) return false;
+  const int n = static_cast<int>(H.rows());
+  const double* d = H.data();
+  const std::ptrdiff_t stride = H.outerStride();
+  for (int j = 0; j < n; ++j)
+    if (!(d[j * (stride + 1)] == 1.0)) return false;  // NaN compares false
+  double off = 0.0;
+  if (stride == n) {
+    for (int j = 0; j + 1 < n; ++j) {
+      const double* run = d + j * (n + 1) + 1;
+      for (int i = 0; i < n; ++i) off += std::abs(run[i]);
+    }
+  } else {
+    for (int j = 0; j < n; ++j) {
+      const double* c = d + j * stride;
+      for (int i = 0; i < j; ++i) off += std::abs(c[i]);
+      for (int i = j + 1; i < n; ++i) off += std::abs(c[i]);
+    }
   }
-  return true;
+  return off == 0.0;
 }
 
 std::string describe(double v) {
@@ -236,6 +258,34 @@ double QpSolver::dependent_residual_bound(int n, double bound) const noexcept {
 
 double QpSolver::compute_steps(int n, bool& dependent) noexcept {
   const int q = active_count_;
+  if (identity_hessian_) {
+    // H = I: J is orthogonal and only J1 (an orthonormal basis of the active normals) is kept.
+    // d1 = J1ᵀ n+, z = n+ − J1 d1 (classical Gram–Schmidt, twice: the second pass restores the
+    // orthogonality the first loses when n+ is nearly in the span), ‖d2‖ = ‖z‖ since J2 J2ᵀ = I − J1 J1ᵀ.
+    double* z = step_.data();
+    const double* nv = normal_.data();
+    for (int i = 0; i < n; ++i) z[i] = nv[i];
+    for (int k = 0; k < q; ++k) d_[k] = 0.0;
+    if (q > 0) {
+      for (int pass = 0; pass < 2; ++pass) {
+        for (int k = 0; k < q; ++k) {
+          const double c = dot(J_.col(k).data(), z, n);
+          d_[k] += c;
+          r_[k] = c;  // scratch: this pass's coefficients
+        }
+        for (int k = 0; k < q; ++k) axpy(-r_[k], J_.col(k).data(), z, n);
+      }
+    }
+    const double d2 = dot(z, z, n);
+    const double dd = dot(nv, nv, n);
+    for (int i = q - 1; i >= 0; --i) {  // r = R^-1 d1
+      double v = d_[i];
+      for (int k = i + 1; k < q; ++k) v -= R_(i, k) * r_[k];
+      r_[i] = v / R_(i, i);
+    }
+    dependent = !(d2 > kDependenceTol * kDependenceTol * dd);
+    return d2;
+  }
   double dd = 0.0, d2 = 0.0;
   for (int j = 0; j < n; ++j) {
     // Eigen's dot here, not the two-sum loop below: with the latter one nearly-parallel case of
@@ -262,8 +312,15 @@ double QpSolver::compute_steps(int n, bool& dependent) noexcept {
 
 void QpSolver::add_to_active(int n, int id, int side, double bound, double multiplier) noexcept {
   const int q = active_count_;
+  if (identity_hessian_) {
+    // H = I: the new column of J1 is z/‖z‖ (z = step_ from compute_steps), R's new column [d1; ‖z‖].
+    const double h = std::sqrt(dot(step_.data(), step_.data(), n)), inv = 1.0 / h;
+    double* jq = J_.col(q).data();
+    for (int i = 0; i < n; ++i) jq[i] = step_[i] * inv;
+    d_[q] = h;
+  }
   // Rotate d2 = d[q..n-1] onto d[q], applying the same rotations to the columns of J.
-  for (int j = n - 1; j > q; --j) {
+  for (int j = identity_hessian_ ? q : n - 1; j > q; --j) {  // (H = I: nothing to rotate)
     if (d_[j] == 0.0) continue;
     double c, s, h;
     givens(d_[j - 1], d_[j], c, s, h);
@@ -332,19 +389,21 @@ Status QpSolver::solve_impl(const Eigen::Ref<const Eigen::MatrixXd>& H, const Ei
   result.num_variables = n;
   result.num_equalities = neq;
   result.num_inequalities = nin;
-  result.x_.head(n).setZero();
-  result.y_eq_.head(neq).setZero();
-  result.z_.head(nin).setZero();
-  result.active_.head(nin).setZero();
-  result.dependent_slack_.head(nin).setZero();
+  // Entries the output loop does not write stay zero (x is written in full at Solved, and solve()
+  // zeroes everything on failure). Plain loops: Eigen's setZero on a dynamic head calls memset.
+  for (int i = 0; i < neq; ++i) result.y_eq_[i] = 0.0;
+  for (int j = 0; j < nin; ++j) {
+    result.z_[j] = 0.0;
+    result.active_[j] = 0;
+    result.dependent_slack_[j] = 0.0;
+  }
 
   // ---- values ------------------------------------------------------------------------------
   // H = I (checked exactly) takes the factorization-free path below; it is finite.
   const bool identity_hessian = is_identity(H);
+  identity_hessian_ = identity_hessian;
   if ((!identity_hessian && !all_finite(H)) || !all_finite(g) || !all_finite(b_eq)) return Status::InvalidInput;
-  if (neq > 0 && !all_finite(A_eq)) return Status::InvalidInput;
-  if (nin > 0 && !all_finite(C)) return Status::InvalidInput;
-  // l and u are checked in the classification loop below.
+  // A_eq and C are checked with their row norms below, l and u in the classification loop.
 
   const double tol = settings_.feasibility_tolerance;
   const int max_it =
@@ -353,29 +412,27 @@ Status QpSolver::solve_impl(const Eigen::Ref<const Eigen::MatrixXd>& H, const Ei
   // ---- row norms, scaled bounds and classification ---------------------------------------------
   // Rows are scaled to unit norm: violations are measured in distance units and the internal
   // normals are unit vectors. inv_norm_ is 0 for all-zero rows.
-  auto norms = row_norm_.head(neq + nin);
-  norms.setZero();
+  double* norms = row_norm_.data();
+  for (int id = 0; id < neq + nin; ++id) norms[id] = 0.0;
   for (int k = 0; k < n; ++k) {
-    double* nr = norms.data();
-    if (neq > 0) {
-      const double* a = A_eq.col(k).data();
-      for (int i = 0; i < neq; ++i) nr[i] += a[i] * a[i];
-    }
-    if (nin > 0) {
-      const double* c = C.col(k).data();
-      for (int i = 0; i < nin; ++i) nr[neq + i] += c[i] * c[i];
-    }
+    if (neq > 0) add_squares(A_eq.col(k).data(), norms, neq);
+    if (nin > 0) add_squares(C.col(k).data(), norms + neq, nin);
   }
-  norms = norms.cwiseSqrt();  // packet sqrt and division
-  // The sum of squares overflows for entries above ~1e154 and underflows below ~1e-162, which would
-  // turn such rows into zero or ignored rows. Those rows get their norm again with scaling by the
-  // largest entry (exact in the result's precision). Rows whose norm is below the smallest normal
-  // double cannot be scaled to unit norm: InvalidInput.
+  for (int id = 0; id < neq + nin; ++id) norms[id] = std::sqrt(norms[id]);
+  // A norm in [kSafeNormLow, kSafeNormHigh] comes from finite entries only. Outside it (an inf or
+  // NaN entry, or a sum that overflowed for entries above ~1e154 or underflowed below ~1e-162, which
+  // would turn the row into a zero or ignored row) the row's entries are checked for finiteness and
+  // its norm is computed again with scaling by the largest entry (exact in the result's precision).
+  // Rows whose norm is below the smallest normal double cannot be scaled to unit norm: InvalidInput.
   for (int id = 0; id < neq + nin; ++id) {
     const double v = norms[id];
     if (v >= kSafeNormLow && v <= kSafeNormHigh) continue;
     double amax = 0.0;
-    for (int k = 0; k < n; ++k) amax = std::max(amax, std::abs(id < neq ? A_eq(id, k) : C(id - neq, k)));
+    for (int k = 0; k < n; ++k) {
+      const double e = id < neq ? A_eq(id, k) : C(id - neq, k);
+      if (!std::isfinite(e)) return Status::InvalidInput;
+      amax = std::max(amax, std::abs(e));
+    }
     if (amax == 0.0) {
       norms[id] = 0.0;
       continue;
@@ -388,7 +445,7 @@ Status QpSolver::solve_impl(const Eigen::Ref<const Eigen::MatrixXd>& H, const Ei
     norms[id] = amax * std::sqrt(ss);
     if (!(norms[id] >= std::numeric_limits<double>::min()) || !std::isfinite(norms[id])) return Status::InvalidInput;
   }
-  inv_norm_.head(neq + nin) = (norms.array() > 0.0).select(norms.array().inverse(), 0.0);
+  for (int id = 0; id < neq + nin; ++id) inv_norm_[id] = norms[id] > 0.0 ? 1.0 / norms[id] : 0.0;
   bool infeasible = false;  // reported only after all of l and u have been validated
   int num_equality_rows = 0;  // rows of C with l = u
   for (int i = 0; i < neq; ++i)
@@ -437,13 +494,13 @@ Status QpSolver::solve_impl(const Eigen::Ref<const Eigen::MatrixXd>& H, const Ei
   // normals are assembled with columns in pivot order); x = P x~ is restored in the output.
   // Fast path: H = I exactly (the range-space filter with W = I). The factorization below would give
   // P = I, L = I, J = I and x~0 = -g exactly (every pivot is 1, every off-diagonal product 0), so it is
-  // skipped; what follows is the same arithmetic as for any other H.
+  // skipped. J then stays orthogonal, and the active-set updates keep only J1 (compute_steps,
+  // add_to_active): O(n q) per step instead of rotating all n columns of J.
   if (identity_hessian) {
     for (int i = 0; i < n; ++i) {
       perm_[i] = i;
       x_[i] = -g[i];
     }
-    J_.topLeftCorner(n, n).setIdentity();
   } else {
     double max_diag = 0.0;
     for (int i = 0; i < n; ++i) {
@@ -499,8 +556,8 @@ Status QpSolver::solve_impl(const Eigen::Ref<const Eigen::MatrixXd>& H, const Ei
   }
   active_count_ = 0;
   int iterations = 0;
-  // H⁻¹g beyond the double range (e.g. H = 1e-300, g = 1e10): no representable answer.
-  if (!all_finite(x_.data(), n)) return Status::NumericalError;
+  // H⁻¹g beyond the double range (e.g. H = 1e-300, g = 1e10): no representable answer. (H = I: x = -g.)
+  if (!identity_hessian && !all_finite(x_.data(), n)) return Status::NumericalError;
 
   // ---- equalities: always added first, never dropped ------------------------------------------
   const int num_eq_total = neq + nin;
@@ -606,42 +663,25 @@ Status QpSolver::solve_impl(const Eigen::Ref<const Eigen::MatrixXd>& H, const Ei
   constexpr int kMaxRefinements = 2;
   int refinements = 0;
   bool equalities_checked = false;
-  // At a primal-feasible iterate: 1 = refined, scan again; 0 = done; -1 = NumericalError.
-  auto refine_if_needed = [&]() noexcept {
-    const int state = neq > 0 || num_equality_rows > 0 ? check_equalities() : 0;
-    if (state == 1 && refinements < kMaxRefinements) {
-      refine_active();
-      ++refinements;
-      return 1;
-    }
-    if (state == -1) return -1;
-    equalities_checked = state == 0;
-    return 0;
-  };
 
   // ---- inequalities: add the most violated side, dropping blocking constraints ------------------
   const bool use_warm = settings_.warm_start && warm_count_ > 0 && warm_n_ == n && warm_eq_ == neq && warm_in_ == nin;
   for (;;) {
-    if (nin == 0) {  // no inequality rows (C may then have any number of columns)
-      const int next = refine_if_needed();
-      if (next == 1) continue;
-      if (next == -1) {
-        result.iterations = iterations;
-        return Status::NumericalError;
-      }
-      break;
-    }
     // C x per unit-normalised row. Rows of huge entries (up to ~1e308, scaled by their largest entry
     // at setup) times a large x overflow in C x itself; a NaN or inf there would never look violated
     // (found by fuzz_qp: rows of 1.8e300, x ~ 4e8, Solved with violations of 5e7). Those rows are
     // evaluated again, already scaled; one whose value is still not finite is NumericalError.
     double* cx = cx_.data();
-    for (int j = 0; j < nin; ++j) cx[j] = 0.0;
-    for (int k = 0; k < n; ++k) axpy(x_[k], C.col(perm_[k]).data(), cx, nin);
-    for (int j = 0; j < nin; ++j) {
-      const double inv = inv_norm_[neq + j];
-      cx_[j] *= inv;
+    if (nin > 0) {  // (without rows, C may have any number of columns; nothing below is then scanned)
+      const double x0 = x_[0];
+      const double* c0 = C.col(perm_[0]).data();
+      for (int j = 0; j < nin; ++j) cx[j] = x0 * c0[j];  // (n >= 1 here)
+      for (int k = 1; k < n; ++k) axpy(x_[k], C.col(perm_[k]).data(), cx, nin);
+    }
+    for (int j = 0; j < nin; ++j) cx[j] *= inv_norm_[neq + j];
+    for (int j = 0; !all_finite(cx, nin) && j < nin; ++j) {
       if (std::isfinite(cx_[j])) continue;
+      const double inv = inv_norm_[neq + j];
       double v = 0.0;
       for (int k = 0; k < n; ++k) v += (C(j, perm_[k]) * inv) * x_[k];
       if (!std::isfinite(v)) {  // x beyond the double range, or a row value that is
@@ -684,12 +724,17 @@ Status QpSolver::solve_impl(const Eigen::Ref<const Eigen::MatrixXd>& H, const Ei
       }
     }
     if (p < 0) {  // primal feasible: optimal once the equality rows hold (else refined, scanned again)
-      const int next = refine_if_needed();
-      if (next == 1) continue;
-      if (next == -1) {
+      const int state = neq > 0 || num_equality_rows > 0 ? check_equalities() : 0;
+      if (state == 1 && refinements < kMaxRefinements) {
+        refine_active();
+        ++refinements;
+        continue;
+      }
+      if (state == -1) {
         result.iterations = iterations;
         return Status::NumericalError;
       }
+      equalities_checked = state == 0;
       break;
     }
 
@@ -732,10 +777,10 @@ Status QpSolver::solve_impl(const Eigen::Ref<const Eigen::MatrixXd>& H, const Ei
         // stay active, steps keep n+^T x constant). A skip is possible only before any dual step
         // for n+ (u_plus = 0); afterwards the multipliers already carry n+.
         const double skip_bound = dependent_residual_bound(n, bnd);
-        // A violation beyond half the cap that a skipped side is held to at the end (1e-6 relative)
-        // is first checked against a refined x: drift of the active rows along n+ (rounding of steps
-        // taken with nearly parallel rows active) shows up here as violation.
-        if (u_plus == 0.0 && -s <= skip_bound && -s > 0.5e-6 * (1.0 + std::abs(bnd)) &&
+        // A violation beyond half the cap that a skipped side is held to at the end is first checked
+        // against a refined x: drift of the active rows along n+ (rounding of steps taken with nearly
+        // parallel rows active) shows up here as violation.
+        if (u_plus == 0.0 && -s <= skip_bound && -s > 0.5 * kSkippedSideCap * (1.0 + std::abs(bnd)) &&
             refinements < kMaxRefinements) {
           refine_active();
           ++refinements;
@@ -808,9 +853,11 @@ Status QpSolver::solve_impl(const Eigen::Ref<const Eigen::MatrixXd>& H, const Ei
       value += e;
       magnitude += std::abs(e);
     }
-    // The skip-time bound carries the conditioning of nearly parallel rows, capped at 1e-6 relative.
+    // The skip-time bound carries the conditioning of nearly parallel rows, capped at kSkippedSideCap.
     const double slack = std::max(tol + 1e3 * n * std::numeric_limits<double>::epsilon() * magnitude,
-                                  row_active_[j] == kSkipped ? std::min(2.0 * skip_slack_[j], 1e-6 * (1.0 + magnitude)) : 0.0);
+                                  row_active_[j] == kSkipped
+                                      ? std::min(2.0 * skip_slack_[j], kSkippedSideCap * (1.0 + magnitude))
+                                      : 0.0);
     if (value < lo_scaled_[j] - slack || value > hi_scaled_[j] + slack) return Status::NumericalError;
     if (row_active_[j] == kSkipped) result.dependent_slack_[j] = slack;
   }

@@ -71,6 +71,7 @@ namespace {
 // accumulator Acc, so that one plane rotation updates both with one loop over a contiguous column.
 // Rotations are applied until all columns of A are mutually orthogonal to working precision,
 // |a_iᵀa_j| ≤ 4ε ‖a_i‖‖a_j‖. Returns the number of sweeps that rotated.
+
 //
 // kLen, kTot > 0 fix the sizes at compile time (the common shapes, whose loops the compiler then
 // unrolls); 0 takes them from len, tot. Every variant (fixed or run-time sizes, SSE2 or scalar) performs
@@ -186,6 +187,45 @@ int jacobi_kernel(double* W, int k, int len_rt, int tot_rt, double* norms) noexc
   return sweep;
 }
 
+// The top len rows of W's k columns from J and the accumulator below them: tall J (m > n), a = J acc
+// (column c of J V); wide or square J, a_i = J(:, i)ᵀ acc (column c of Jᵀ U). kRows > 0 fixes the row
+// count of J at compile time (the loops over it unroll and the tall sums stay in registers); every
+// variant adds the same products in the same order (t = 0, 1, ...), so the results are identical.
+template <int kRows>
+void form_work_matrix(const double* J, std::ptrdiff_t ld, int rows_rt, int cols, bool tall, double* W, int k,
+                      int tot) noexcept {
+  const int rows = kRows > 0 ? kRows : rows_rt;
+  for (int c = 0; c < k; ++c) {
+    double* a = W + static_cast<std::ptrdiff_t>(c) * tot;
+    const double* acc = a + (tall ? rows : cols);
+    if (tall) {
+      if constexpr (kRows > 0) {
+        double s[kRows] = {};
+        for (int t = 0; t < cols; ++t) {
+          const double w = acc[t];
+          const double* jt = J + t * ld;
+          for (int i = 0; i < kRows; ++i) s[i] += jt[i] * w;
+        }
+        for (int i = 0; i < kRows; ++i) a[i] = s[i];
+      } else {
+        for (int i = 0; i < rows; ++i) a[i] = 0.0;
+        for (int t = 0; t < cols; ++t) {
+          const double w = acc[t];
+          const double* jt = J + t * ld;
+          for (int i = 0; i < rows; ++i) a[i] += jt[i] * w;
+        }
+      }
+    } else {
+      for (int i = 0; i < cols; ++i) {
+        const double* ji = J + i * ld;
+        double v = 0.0;
+        for (int t = 0; t < rows; ++t) v += ji[t] * acc[t];
+        a[i] = v;
+      }
+    }
+  }
+}
+
 }  // namespace
 
 int RangeBasis::jacobi_sweeps() noexcept {
@@ -297,26 +337,13 @@ Status RangeBasis::compute(const Eigen::Ref<const Eigen::MatrixXd>& J) noexcept 
   // loops: applying it to Acc first would turn an infinite scale (J subnormal: 2^1051) into NaN in A,
   // and from there into the rotations and the warm start (found by fuzz_range_basis).
   {
-    const int rows = static_cast<int>(J.rows()), cols = static_cast<int>(J.cols());
-    for (int c = 0; c < k; ++c) {
-      double* a = W_.col(c).data();
-      const double* acc = a + len;
-      if (tall) {  // a = J acc, column by column of J
-        for (int i = 0; i < len; ++i) a[i] = 0.0;
-        for (int t = 0; t < cols; ++t) {
-          const double w = acc[t];
-          const double* jt = J.col(t).data();
-          for (int i = 0; i < rows; ++i) a[i] += jt[i] * w;
-        }
-      } else {  // a_i = J(:, i)ᵀ acc
-        for (int i = 0; i < cols; ++i) {
-          const double* ji = J.col(i).data();
-          double v = 0.0;
-          for (int t = 0; t < rows; ++t) v += ji[t] * acc[t];
-          a[i] = v;
-        }
-      }
-    }
+    const int rows = static_cast<int>(J.rows()), cols = static_cast<int>(J.cols()), tot = static_cast<int>(W_.rows());
+    const double* Jd = J.data();
+    const std::ptrdiff_t ld = J.outerStride();
+    double* W = W_.data();
+    if (rows == 9) form_work_matrix<9>(Jd, ld, rows, cols, tall, W, k, tot);  // the paper's 9 x 7
+    else if (rows == 6) form_work_matrix<6>(Jd, ld, rows, cols, tall, W, k, tot);  // 6 x 5, 6 x 6, 6 x 7
+    else form_work_matrix<0>(Jd, ld, rows, cols, tall, W, k, tot);
     if (input_scale_ != 1.0) W_.topRows(len) *= input_scale_;
   }
   sweeps_ = jacobi_sweeps();

@@ -191,6 +191,7 @@ class QpSolver {
   int active_count_ = 0;         // q: number of active entries (equalities first)
   int warm_count_ = 0, warm_n_ = -1, warm_eq_ = -1, warm_in_ = -1;
   double pivot_floor_ = 0.0;
+  bool identity_hessian_ = false;  // this solve's H is exactly I: J holds only J1 (qp.cpp)
 };
 
 }  // namespace rangeguard

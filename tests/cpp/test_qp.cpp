@@ -970,13 +970,15 @@ TEST(QpRandom, RandomFeasibleKktConditions) {
   EXPECT_EQ(log.failures, 0);
 }
 
-TEST(QpRandom, InfeasibleAreReportedInfeasible) {
+// With identity_h, every H is I (the solver's H = I path); the seeds differ between the two runs.
+void infeasible_cases(bool identity_h, std::uint64_t test_id) {
+  g_identity_hessian = identity_h;
   const int count = rangeguard_test::count(2000);
   QpSolver solver = big_solver();
   QpResult r = solver.make_result();
   FailureLog log;
   for (int i = 0; i < count; ++i) {
-    const std::uint64_t seed = case_seed(13, i);
+    const std::uint64_t seed = case_seed(test_id, i);
     Rng rng(seed);
     const int n = rng.integer(1, 12);
     const int neq = rng.integer(0, std::min(4, n - 1));
@@ -984,17 +986,22 @@ TEST(QpRandom, InfeasibleAreReportedInfeasible) {
     const QpProblem p = make_infeasible(rng, n, neq, nrows);
     const Status s = solver.solve(p, r);
     if (s != Status::Infeasible || !r.x().isZero(0.0) || r.num_active != 0)
-      log.fail(describe("infeasible", i, seed, p) + ": status " + rangeguard::to_string(s));
+      log.fail(describe(identity_h ? "infeasible, H = I" : "infeasible", i, seed, p) + ": status " +
+               rangeguard::to_string(s));
   }
+  g_identity_hessian = false;
   EXPECT_EQ(log.failures, 0);
 }
 
-TEST(QpRandom, NearlyParallelActiveRowsAreSolved) {
+TEST(QpRandom, InfeasibleAreReportedInfeasible) { infeasible_cases(false, 13); }
+
+void nearly_parallel_cases(bool identity_h, std::uint64_t test_id) {
   // Known-optimum problems plus near-copies (relative perturbation 1e-8..1e-4) of active rows and
   // equalities, all consistent at x*. The vertex is ill-conditioned, so rounding-level residuals
   // of dependent sides must not be reported as infeasibility. Accuracy of x degrades with the
   // conditioning (~1e-16 / perturbation, then amplified by the steps); the check is the status
   // (must be Solved), the KKT residuals to 1e-4 and x to 1e-4 (measured worst: ~1e-5).
+  g_identity_hessian = identity_h;
   const int count = rangeguard_test::count(2000);
   double worst_kkt = 0.0, worst_dx = 0.0;
   int skipped_sides = 0;
@@ -1002,7 +1009,7 @@ TEST(QpRandom, NearlyParallelActiveRowsAreSolved) {
   QpResult r = solver.make_result();
   FailureLog log;
   for (int i = 0; i < count; ++i) {
-    const std::uint64_t seed = case_seed(17, i);
+    const std::uint64_t seed = case_seed(test_id, i);
     Rng rng(seed);
     const int n = rng.integer(2, 8);
     Constructed c = make_known_optimum(rng, n, rng.integer(0, std::min(3, n - 1)), rng.integer(1, 20));
@@ -1023,7 +1030,7 @@ TEST(QpRandom, NearlyParallelActiveRowsAreSolved) {
       p.l[m0 + e] = t == 1 ? -kInf : v;
       p.u[m0 + e] = t == 0 ? kInf : v;
     }
-    const std::string tag = describe("nearly parallel", i, seed, p);
+    const std::string tag = describe(identity_h ? "nearly parallel, H = I" : "nearly parallel", i, seed, p);
     if (solver.solve(p, r) != Status::Solved) {
       log.fail(tag + ": status " + rangeguard::to_string(r.status));
       continue;
@@ -1053,11 +1060,14 @@ TEST(QpRandom, NearlyParallelActiveRowsAreSolved) {
     worst_kkt = std::max(worst_kkt, residual);
     worst_dx = std::max(worst_dx, dx);
   }
+  g_identity_hessian = false;
   EXPECT_EQ(log.failures, 0);
   EXPECT_GT(skipped_sides, 0) << "the cases no longer exercise dependent (skipped) sides";
-  std::printf("[ info ] %d nearly parallel problems: worst KKT residual %.2e, worst |x - x*| %.2e, %d sides skipped as "
-              "dependent\n", count, worst_kkt, worst_dx, skipped_sides);
+  std::printf("[ info ] %d nearly parallel problems%s: worst KKT residual %.2e, worst |x - x*| %.2e, %d sides skipped "
+              "as dependent\n", count, identity_h ? " (H = I)" : "", worst_kkt, worst_dx, skipped_sides);
 }
+
+TEST(QpRandom, NearlyParallelActiveRowsAreSolved) { nearly_parallel_cases(false, 17); }
 
 TEST(QpRandom, WarmStartSameAnswerFewerIterations) {
   const int sequences = rangeguard_test::count(200);
@@ -1173,6 +1183,10 @@ TEST(QpIdentity, AgainstBruteForceEnumeration) {
   const IdentityHessian identity;
   brute_force_cases(30, rangeguard_test::count(6000), "H = I, brute force");
 }
+
+// The cases that put the Gram-Schmidt updates of J1 at the rounding edge: nearly parallel active rows.
+TEST(QpIdentity, NearlyParallelActiveRowsAreSolved) { nearly_parallel_cases(true, 35); }
+TEST(QpIdentity, InfeasibleAreReportedInfeasible) { infeasible_cases(true, 36); }
 
 TEST(QpIdentity, KnownOptimumAndKkt) {
   const IdentityHessian identity;
