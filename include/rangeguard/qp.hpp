@@ -154,11 +154,12 @@ class QpSolver {
                     const Eigen::Ref<const Eigen::MatrixXd>& A_eq, const Eigen::Ref<const Eigen::VectorXd>& b_eq,
                     const Eigen::Ref<const Eigen::MatrixXd>& C, const Eigen::Ref<const Eigen::VectorXd>& l,
                     const Eigen::Ref<const Eigen::VectorXd>& u, QpResult& result) noexcept;
-  // Adds the constraint whose normal is normal_ and whose d = J^T normal_ is in d_ (QR update).
+  // Adds the constraint whose normal is normal_ and whose d = J^T normal_ is in d_ (QR update; H = I:
+  // appends step_/|step_| to J1).
   void add_to_active(int n, int id, int side, double bound, double multiplier) noexcept;
   // Removes active entry k (0-based position), restoring R to triangular form.
   void drop_from_active(int n, int k) noexcept;
-  // d_ = J^T normal_, step_ = J2 d2, r_ = R^-1 d1; returns ||d2||^2 and sets dependent.
+  // d_ = J^T normal_ (H = I: d1 only), step_ = J2 d2, r_ = R^-1 d1; returns ||d2||^2 and sets dependent.
   double compute_steps(int n, bool& dependent) noexcept;
   // Largest residual of a dependent side (with bound `bound`, dual step in r_) explained by tolerance and rounding.
   double dependent_residual_bound(int n, double bound) const noexcept;
@@ -167,7 +168,7 @@ class QpSolver {
   int max_n_ = 0, max_eq_ = 0, max_in_ = 0;
   // Work memory, all sized in the constructor (roles documented in qp.cpp).
   Eigen::MatrixXd L_;            // max_n x max_n: pivoted Cholesky factor, P^T sym(H) P = L L^T (lower)
-  Eigen::MatrixXd J_;            // max_n x max_n: J = P L^-T, then J Q after every QR update
+  Eigen::MatrixXd J_;            // max_n x max_n: J = P L^-T, then J Q after every QR update (H = I: J1 only)
   Eigen::MatrixXd R_;            // max_n x max_n: upper-triangular R with J^T N_active = [R; 0]
   Eigen::VectorXd x_;            // max_n: primal iterate
   Eigen::VectorXd d_;            // max_n: J^T n+ for the constraint being added
