@@ -358,3 +358,38 @@ def test_interleave_script_rejects_bad_arguments(args, message):
     assert run.returncode == 2
     assert message in run.stderr
     assert "Traceback" not in run.stderr
+
+
+def test_dump_qps_script_writes_the_sequence_in_the_profile_qp_format(tmp_path):
+    # benchmarks/dump_qps.py (the input of benchmarks/profile_qp, whose instruction counts
+    # docs/bench.md quotes): run as a user does, then read back by the layout of qp_dump.hpp and
+    # compared with the sequence it was built from.
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parents[2] / "benchmarks" / "dump_qps.py"
+    out = tmp_path / "s3.bin"
+    run = subprocess.run([sys.executable, str(script), "S3", "2", str(out)], capture_output=True, text=True,
+                         timeout=600)
+    assert run.returncode == 0, run.stderr
+    problems = bench.scenario_sequence("S3", steps=2).problems
+    assert f"{len(problems)} QPs" in run.stdout
+    raw = out.read_bytes()
+    count = int(np.frombuffer(raw[:8], np.int64)[0])
+    assert count == len(problems)
+    pos = 8
+    for P in problems:
+        n, neq, nin = (int(v) for v in np.frombuffer(raw[pos:pos + 24], np.int64))
+        pos += 24
+        assert (n, neq, nin) == (P.num_variables, P.num_equalities, P.num_inequalities)
+        for a, shape in ((P.H, (n, n)), (P.g, (n,)), (P.A_eq, (neq, n)), (P.b_eq, (neq,)), (P.C, (nin, n)),
+                         (P.l, (nin,)), (P.u, (nin,))):
+            size = int(np.prod(shape))
+            got = np.frombuffer(raw[pos:pos + 8 * size], np.float64).reshape(shape, order="F")
+            pos += 8 * size
+            np.testing.assert_array_equal(got, np.asarray(a, float).reshape(shape))
+    assert pos == len(raw)
+    bad = subprocess.run([sys.executable, str(script), "S3", "0", str(out)], capture_output=True, text=True,
+                         timeout=120)
+    assert bad.returncode == 2 and "steps must be >= 1" in bad.stderr

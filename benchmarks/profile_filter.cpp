@@ -1,0 +1,74 @@
+// Profiling driver: CALLS consecutive SafetyFilter::filter calls on the bench_filter case (range_space,
+// wall + sphere + |q̇| ≤ 0.5, the smooth or random Jacobian sequence of filter_cases.hpp). Meant for
+// instruction counts, which a loaded machine does not disturb (docs/bench.md):
+//
+//   valgrind --tool=callgrind --toggle-collect='rangeguard::SafetyFilter::filter*' build/tests/benchmarks/profile_filter smooth 3000
+//
+// Usage: profile_filter smooth|random [CALLS=3000] [M=9 N=7] [--dump-qps FILE]
+// --dump-qps also writes the QP of every call (build_problem, in the format of qp_dump.hpp) for
+// profile_qp. Prints the median times and the failure count; exits 1 on a failed call.
+#include <algorithm>
+#include <cstdio>
+#include <cstdlib>
+#include <cstring>
+#include <vector>
+
+#include "filter_cases.hpp"
+#include "qp_dump.hpp"
+
+using namespace rangeguard;
+
+int main(int argc, char** argv) {
+  std::vector<const char*> pos;
+  const char* dump = nullptr;
+  for (int i = 1; i < argc; ++i) {
+    if (std::strcmp(argv[i], "--dump-qps") == 0 && i + 1 < argc) dump = argv[++i];
+    else pos.push_back(argv[i]);
+  }
+  if (pos.empty() || (std::strcmp(pos[0], "smooth") != 0 && std::strcmp(pos[0], "random") != 0)) {
+    std::fprintf(stderr, "usage: profile_filter smooth|random [CALLS=3000] [M=9 N=7] [--dump-qps FILE]\n");
+    return 2;
+  }
+  const bool smooth = std::strcmp(pos[0], "smooth") == 0;
+  const int calls = pos.size() > 1 ? std::atoi(pos[1]) : 3000;
+  const int m = pos.size() > 2 ? std::atoi(pos[2]) : 9, n = pos.size() > 3 ? std::atoi(pos[3]) : 7;
+  if (calls < 1 || m < 3 || n < 1) {
+    std::fprintf(stderr, "profile_filter: CALLS >= 1, M >= 3 and N >= 1 are required\n");
+    return 2;
+  }
+  const bench::FilterCase c = bench::make_filter_case(m, n, smooth);
+  SafetyFilter f = bench::make_benchmark_filter(m, n, FeasibilityMode::RangeSpace);
+  FilterOutput out = f.make_output();
+  std::vector<double> total(calls), solve(calls);
+  long failures = 0, iterations = 0;
+  for (int k = 0; k < calls; ++k) {
+    const int i = k % bench::kSamples;
+    if (!is_success(f.filter(c.J[i], c.x[i], c.u_nom[i], out))) ++failures;
+    total[k] = out.total_time_us;
+    solve[k] = out.solve_time_us;
+    iterations += out.iterations;
+  }
+  if (dump) {
+    std::FILE* file = std::fopen(dump, "wb");
+    if (!file) {
+      std::fprintf(stderr, "profile_filter: cannot write %s\n", dump);
+      return 2;
+    }
+    const std::int64_t count = calls;
+    std::fwrite(&count, sizeof count, 1, file);
+    SafetyFilter g = bench::make_benchmark_filter(m, n, FeasibilityMode::RangeSpace);
+    for (int k = 0; k < calls; ++k) {
+      const int i = k % bench::kSamples;
+      bench::write_qp(file, g.build_problem(c.J[i], c.x[i], c.u_nom[i]));
+    }
+    std::fclose(file);
+  }
+  auto median = [](std::vector<double> v) {
+    std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
+    return v[v.size() / 2];
+  };
+  std::printf("%s %dx%d, %d calls: median call %.3f us, median QP %.3f us, mean iterations %.2f, failures %ld\n",
+              smooth ? "smooth" : "random", m, n, calls, median(total), median(solve),
+              static_cast<double>(iterations) / calls, failures);
+  return failures == 0 ? 0 : 1;
+}
