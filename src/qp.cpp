@@ -276,7 +276,10 @@ double QpSolver::compute_steps(int n, bool& dependent) noexcept {
         for (int k = 0; k < q; ++k) axpy(-r_[k], J_.col(k).data(), z, n);
       }
     }
-    const double d2 = dot(z, z, n);
+    // q = n active normals (independent, else they would not be active) span everything: n+ is
+    // dependent. Exact here as in the factorized form (whose J2 then has no columns), rather than
+    // left to the rounding of z, so that add_to_active never writes column n of J.
+    const double d2 = q < n ? dot(z, z, n) : 0.0;
     const double dd = dot(nv, nv, n);
     for (int i = q - 1; i >= 0; --i) {  // r = R^-1 d1
       double v = d_[i];
