@@ -18,4 +18,21 @@ if(RANGEGUARD_BUILD_TESTS)
                        PASS_REGULAR_EXPRESSION "200 QPs x 2 passes, .* not solved 0")
   add_test(NAME profile_qp_rejects_a_bad_file COMMAND profile_qp ${CMAKE_CURRENT_SOURCE_DIR}/CMakeLists.txt)
   set_tests_properties(profile_qp_rejects_a_bad_file PROPERTIES WILL_FAIL TRUE)
+  # Bad arguments print the usage (and exit 2).
+  add_test(NAME profile_qp_rejects_bad_passes COMMAND profile_qp ${CMAKE_CURRENT_BINARY_DIR}/profile_qps.bin 2x)
+  set_tests_properties(profile_qp_rejects_bad_passes PROPERTIES FIXTURES_REQUIRED profile_qps
+                       PASS_REGULAR_EXPRESSION "usage: profile_qp DUMP")
+  add_test(NAME profile_filter_rejects_bad_arguments COMMAND profile_filter smooth 12x)
+  set_tests_properties(profile_filter_rejects_bad_arguments PROPERTIES
+                       PASS_REGULAR_EXPRESSION "CALLS in 1..10000000, M in 3..100 and N in 1..100 are required")
+  # --results: the first pass's outputs, the same whatever the number of passes (bitwise comparisons).
+  add_test(NAME profile_qp_writes_results
+           COMMAND profile_qp ${CMAKE_CURRENT_BINARY_DIR}/profile_qps.bin 1 --results ${CMAKE_CURRENT_BINARY_DIR}/results1.bin)
+  add_test(NAME profile_qp_writes_the_same_results
+           COMMAND profile_qp ${CMAKE_CURRENT_BINARY_DIR}/profile_qps.bin 3 --results ${CMAKE_CURRENT_BINARY_DIR}/results3.bin)
+  set_tests_properties(profile_qp_writes_results profile_qp_writes_the_same_results PROPERTIES
+                       FIXTURES_REQUIRED profile_qps FIXTURES_SETUP profile_results)
+  add_test(NAME profile_qp_results_agree COMMAND ${CMAKE_COMMAND} -E compare_files
+           ${CMAKE_CURRENT_BINARY_DIR}/results1.bin ${CMAKE_CURRENT_BINARY_DIR}/results3.bin)
+  set_tests_properties(profile_qp_results_agree PROPERTIES FIXTURES_REQUIRED profile_results)
 endif()

@@ -2,6 +2,9 @@
 benchmarks/qp_dump.hpp, for benchmarks/profile_qp (instruction counts, docs/bench.md).
 
     python benchmarks/dump_qps.py S3 300 build/qp_S3.bin    # 300 steps per trajectory
+
+For `stress` STEPS is checked but not used: that sequence is the fixed 2400-sample Table II
+trajectory (docs/table2.md).
 """
 
 from __future__ import annotations
@@ -28,7 +31,7 @@ def main(argv=None) -> int:
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("sequence", choices=list(bench.SEQUENCE_NAMES))
-    ap.add_argument("steps", type=int, help="steps per trajectory (>= 1)")
+    ap.add_argument("steps", type=int, help="steps per trajectory (>= 1; not used for stress, a fixed 2400-sample trajectory)")
     ap.add_argument("out", help="output file")
     args = ap.parse_args(argv)
     if args.steps < 1:

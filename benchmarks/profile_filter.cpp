@@ -18,6 +18,17 @@
 
 using namespace rangeguard;
 
+namespace {
+// A whole decimal integer in [lo, hi] (atoi would read "abc" as 0 and "12x" as 12).
+bool parse_int(const char* text, long lo, long hi, int& out) {
+  char* end = nullptr;
+  const long v = std::strtol(text, &end, 10);
+  if (end == text || *end != '\0' || v < lo || v > hi) return false;
+  out = static_cast<int>(v);
+  return true;
+}
+}  // namespace
+
 int main(int argc, char** argv) {
   std::vector<const char*> pos;
   const char* dump = nullptr;
@@ -30,10 +41,10 @@ int main(int argc, char** argv) {
     return 2;
   }
   const bool smooth = std::strcmp(pos[0], "smooth") == 0;
-  const int calls = pos.size() > 1 ? std::atoi(pos[1]) : 3000;
-  const int m = pos.size() > 2 ? std::atoi(pos[2]) : 9, n = pos.size() > 3 ? std::atoi(pos[3]) : 7;
-  if (calls < 1 || m < 3 || n < 1) {
-    std::fprintf(stderr, "profile_filter: CALLS >= 1, M >= 3 and N >= 1 are required\n");
+  int calls = 3000, m = 9, n = 7;
+  if (pos.size() > 4 || (pos.size() > 1 && !parse_int(pos[1], 1, 10000000, calls)) ||
+      (pos.size() > 2 && !parse_int(pos[2], 3, 100, m)) || (pos.size() > 3 && !parse_int(pos[3], 1, 100, n))) {
+    std::fprintf(stderr, "profile_filter: CALLS in 1..10000000, M in 3..100 and N in 1..100 are required (integers)\n");
     return 2;
   }
   const bench::FilterCase c = bench::make_filter_case(m, n, smooth);

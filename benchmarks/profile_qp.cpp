@@ -5,11 +5,14 @@
 //   python benchmarks/dump_qps.py S3 300 build/qp_S3.bin
 //   valgrind --tool=callgrind --toggle-collect='rangeguard::QpSolver::solve(*' build/tests/benchmarks/profile_qp build/qp_S3.bin 1
 //
-// Prints the QP count, the median solve_time_us, the total iterations and the statuses; exits 1
-// if the file is not a dump or a QP was not solved.
+// Prints the QP count, the median solve_time_us, the total iterations and the statuses; exits 1 if
+// a QP was not solved, 2 on bad arguments or a file that is not a dump. With --results OUT it also
+// writes every solve's output of the first pass (qp_dump.hpp, write_result), so that two builds can
+// be compared bit for bit (cmp OUT1 OUT2).
 #include <algorithm>
 #include <cstdio>
 #include <cstdlib>
+#include <cstring>
 #include <vector>
 
 #include "qp_dump.hpp"
@@ -17,16 +20,30 @@
 using namespace rangeguard;
 
 int main(int argc, char** argv) {
-  if (argc < 2) {
-    std::fprintf(stderr, "usage: profile_qp DUMP [PASSES=1]\n");
+  const char* results_path = nullptr;
+  std::vector<const char*> args;
+  for (int i = 1; i < argc; ++i) {
+    if (std::strcmp(argv[i], "--results") == 0 && i + 1 < argc)
+      results_path = argv[++i];
+    else
+      args.push_back(argv[i]);
+  }
+  char* end = nullptr;
+  const long passes = args.size() > 1 ? std::strtol(args[1], &end, 10) : 1;
+  if (args.empty() || args.size() > 2 || (args.size() > 1 && (*end != '\0' || passes < 1 || passes > 100000))) {
+    std::fprintf(stderr, "usage: profile_qp DUMP [PASSES=1, 1..100000] [--results OUT]\n");
     return 2;
   }
-  const int passes = argc > 2 ? std::atoi(argv[2]) : 1;
   std::vector<QpProblem> qps;
-  if (!bench::read_qps(argv[1], qps) || passes < 1) return 2;
+  if (!bench::read_qps(args[0], qps)) return 2;
+  std::FILE* out = nullptr;
+  if (results_path != nullptr && (out = std::fopen(results_path, "wb")) == nullptr) {
+    std::fprintf(stderr, "cannot write %s\n", results_path);
+    return 2;
+  }
   std::vector<double> times;
   long iterations = 0, not_solved = 0;
-  for (int pass = 0; pass < passes; ++pass)
+  for (long pass = 0; pass < passes; ++pass)
     for (const QpProblem& p : qps) {
       QpSolver solver(p.num_variables(), p.num_equalities(), p.num_inequalities());
       QpResult r = solver.make_result();
@@ -34,14 +51,16 @@ int main(int argc, char** argv) {
       // would switch off again on entering the inner call).
       if (solver.solve(p.H, p.g, p.A_eq, p.b_eq, p.C, p.l, p.u, r) != Status::Solved) ++not_solved;
       times.push_back(r.solve_time_us);
+      if (out != nullptr && pass == 0) bench::write_result(out, r);
       iterations += r.iterations;
     }
+  if (out != nullptr) std::fclose(out);
   if (times.empty()) {
-    std::printf("%s: 0 QPs\n", argv[1]);
+    std::printf("%s: 0 QPs\n", args[0]);
     return 0;
   }
   std::nth_element(times.begin(), times.begin() + times.size() / 2, times.end());
-  std::printf("%s: %zu QPs x %d passes, median solve_time_us %.3f, iterations %ld, not solved %ld\n", argv[1],
+  std::printf("%s: %zu QPs x %ld passes, median solve_time_us %.3f, iterations %ld, not solved %ld\n", args[0],
               qps.size(), passes, times[times.size() / 2], iterations, not_solved);
   return not_solved == 0 ? 0 : 1;
 }

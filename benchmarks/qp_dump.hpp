@@ -10,17 +10,42 @@
 
 namespace rangeguard::bench {
 
+/// The seven fields in file order (one list for the writer and the reader).
+template <typename Problem, typename F>
+void for_each_field(Problem& p, F&& f) {
+  f(p.H);
+  f(p.g);
+  f(p.A_eq);
+  f(p.b_eq);
+  f(p.C);
+  f(p.l);
+  f(p.u);
+}
+
 inline void write_qp(std::FILE* f, const QpProblem& p) {
   const std::int64_t d[3] = {p.num_variables(), p.num_equalities(), p.num_inequalities()};
   std::fwrite(d, sizeof d[0], 3, f);
-  auto put = [f](const double* v, Eigen::Index k) { std::fwrite(v, sizeof(double), static_cast<std::size_t>(k), f); };
-  put(p.H.data(), p.H.size());
-  put(p.g.data(), p.g.size());
-  put(p.A_eq.data(), p.A_eq.size());
-  put(p.b_eq.data(), p.b_eq.size());
-  put(p.C.data(), p.C.size());
-  put(p.l.data(), p.l.size());
-  put(p.u.data(), p.u.size());
+  for_each_field(p, [f](const auto& v) { std::fwrite(v.data(), sizeof(double), static_cast<std::size_t>(v.size()), f); });
+}
+
+/// One solve's output, for bitwise before/after comparisons (profile_qp --results): status,
+/// iterations, num_active, objective, then x (n), y_eq (n_eq), z (n_in), active (n_in, as doubles)
+/// and dependent_slack (n_in), all as doubles.
+inline void write_result(std::FILE* f, const QpResult& r) {
+  const double head[4] = {static_cast<double>(static_cast<int>(r.status)), static_cast<double>(r.iterations),
+                          static_cast<double>(r.num_active), r.objective};
+  std::fwrite(head, sizeof(double), 4, f);
+  auto put = [f](const auto& v) {
+    for (Eigen::Index i = 0; i < v.size(); ++i) {
+      const double e = static_cast<double>(v[i]);
+      std::fwrite(&e, sizeof e, 1, f);
+    }
+  };
+  put(r.x());
+  put(r.y_eq());
+  put(r.z());
+  put(r.active());
+  put(r.dependent_slack());
 }
 
 /// Reads a whole dump; false (and a message on stderr) if the file is missing, truncated or has
@@ -33,8 +58,9 @@ inline bool read_qps(const char* path, std::vector<QpProblem>& out) {
   }
   std::int64_t count = 0;
   bool ok = std::fread(&count, sizeof count, 1, f) == 1 && count >= 0;
-  auto get = [f, &ok](Eigen::Index k, double* v) {
-    ok = ok && std::fread(v, sizeof(double), static_cast<std::size_t>(k), f) == static_cast<std::size_t>(k);
+  auto get = [f, &ok](auto& v) {
+    const auto k = static_cast<std::size_t>(v.size());
+    ok = ok && std::fread(v.data(), sizeof(double), k, f) == k;
   };
   for (std::int64_t i = 0; ok && i < count; ++i) {
     std::int64_t d[3];
@@ -49,13 +75,7 @@ inline bool read_qps(const char* path, std::vector<QpProblem>& out) {
     p.C.resize(d[2], d[0]);
     p.l.resize(d[2]);
     p.u.resize(d[2]);
-    get(p.H.size(), p.H.data());
-    get(p.g.size(), p.g.data());
-    get(p.A_eq.size(), p.A_eq.data());
-    get(p.b_eq.size(), p.b_eq.data());
-    get(p.C.size(), p.C.data());
-    get(p.l.size(), p.l.data());
-    get(p.u.size(), p.u.data());
+    for_each_field(p, get);
     out.push_back(std::move(p));
   }
   std::fclose(f);
