@@ -112,6 +112,14 @@ inline void axpy(double alpha, const double* __restrict x, double* __restrict y,
 inline void add_squares(const double* __restrict x, double* __restrict acc, int n) noexcept {
   for (int i = 0; i < n; ++i) acc[i] += x[i] * x[i];
 }
+// acc += c², y += alpha c (one column of C: its squared row norms and its share of C x).
+inline void add_squares_axpy(const double* __restrict c, double alpha, double* __restrict acc, double* __restrict y,
+                             int n) noexcept {
+  for (int i = 0; i < n; ++i) {
+    acc[i] += c[i] * c[i];
+    y[i] += alpha * c[i];
+  }
+}
 
 // True when H is exactly the identity (then P^T sym(H) P = L L^T has P = L = I). A sum of absolute
 // values is 0 exactly when every term is (no cancellation; a subnormal stays nonzero, NaN and inf
@@ -393,19 +401,16 @@ Status QpSolver::solve_impl(const Eigen::Ref<const Eigen::MatrixXd>& H, const Ei
   result.num_equalities = neq;
   result.num_inequalities = nin;
   // Entries the output loop does not write stay zero (x is written in full at Solved, and solve()
-  // zeroes everything on failure). Plain loops: Eigen's setZero on a dynamic head calls memset.
+  // zeroes everything on failure); z, active and dependent_slack are zeroed in the row loop below.
+  // Plain loops: Eigen's setZero on a dynamic head calls memset.
   for (int i = 0; i < neq; ++i) result.y_eq_[i] = 0.0;
-  for (int j = 0; j < nin; ++j) {
-    result.z_[j] = 0.0;
-    result.active_[j] = 0;
-    result.dependent_slack_[j] = 0.0;
-  }
 
   // ---- values ------------------------------------------------------------------------------
   // H = I (checked exactly) takes the factorization-free path below; it is finite.
   const bool identity_hessian = is_identity(H);
   identity_hessian_ = identity_hessian;
-  if ((!identity_hessian && !all_finite(H)) || !all_finite(g) || !all_finite(b_eq)) return Status::InvalidInput;
+  if ((!identity_hessian && !all_finite(H)) || !all_finite(g) || (neq > 0 && !all_finite(b_eq)))
+    return Status::InvalidInput;
   // A_eq and C are checked with their row norms below, l and u in the classification loop.
 
   const double tol = settings_.feasibility_tolerance;
@@ -415,47 +420,81 @@ Status QpSolver::solve_impl(const Eigen::Ref<const Eigen::MatrixXd>& H, const Ei
   // ---- row norms, scaled bounds and classification ---------------------------------------------
   // Rows are scaled to unit norm: violations are measured in distance units and the internal
   // normals are unit vectors. inv_norm_ is 0 for all-zero rows.
+  // With H = I the unconstrained optimum x0 = -g is known before any factorization, so C x0 (the
+  // first violation scan's values) is summed in the same pass over C as the squared row norms: the
+  // same products in the same order as the scan (cx = x0_0 c_0, then += x0_k c_k), scaled by 1/‖c_j‖
+  // in the row loop below.
   double* norms = row_norm_.data();
-  for (int id = 0; id < neq + nin; ++id) norms[id] = 0.0;
-  for (int k = 0; k < n; ++k) {
-    if (neq > 0) add_squares(A_eq.col(k).data(), norms, neq);
-    if (nin > 0) add_squares(C.col(k).data(), norms + neq, nin);
+  double* cx = cx_.data();
+  const bool cx_from_norms = identity_hessian && n > 0 && nin > 0;
+  auto sum_squares = [n](const auto& M, double* acc, int rows) noexcept {  // acc = Σ_k M(:, k)²
+    if (n == 0) {
+      for (int i = 0; i < rows; ++i) acc[i] = 0.0;
+      return;
+    }
+    const double* c0 = M.col(0).data();
+    for (int i = 0; i < rows; ++i) acc[i] = c0[i] * c0[i];
+    for (int k = 1; k < n; ++k) add_squares(M.col(k).data(), acc, rows);
+  };
+  if (neq > 0) sum_squares(A_eq, norms, neq);
+  if (cx_from_norms) {
+    double* acc = norms + neq;
+    const double x0 = -g[0];
+    const double* c0 = C.col(0).data();
+    for (int j = 0; j < nin; ++j) {
+      acc[j] = c0[j] * c0[j];
+      cx[j] = x0 * c0[j];
+    }
+    for (int k = 1; k < n; ++k) add_squares_axpy(C.col(k).data(), -g[k], acc, cx, nin);
+  } else if (nin > 0) {
+    sum_squares(C, norms + neq, nin);
   }
-  for (int id = 0; id < neq + nin; ++id) norms[id] = std::sqrt(norms[id]);
   // A norm in [kSafeNormLow, kSafeNormHigh] comes from finite entries only. Outside it (an inf or
   // NaN entry, or a sum that overflowed for entries above ~1e154 or underflowed below ~1e-162, which
   // would turn the row into a zero or ignored row) the row's entries are checked for finiteness and
   // its norm is computed again with scaling by the largest entry (exact in the result's precision).
   // Rows whose norm is below the smallest normal double cannot be scaled to unit norm: InvalidInput.
-  for (int id = 0; id < neq + nin; ++id) {
-    const double v = norms[id];
-    if (v >= kSafeNormLow && v <= kSafeNormHigh) continue;
+  // Returns the norm, or -1 for InvalidInput.
+  auto checked_norm = [n](const auto& M, int row, double sum) noexcept {
+    const double v = std::sqrt(sum);
+    if (v >= kSafeNormLow && v <= kSafeNormHigh) return v;
     double amax = 0.0;
     for (int k = 0; k < n; ++k) {
-      const double e = id < neq ? A_eq(id, k) : C(id - neq, k);
-      if (!std::isfinite(e)) return Status::InvalidInput;
+      const double e = M(row, k);
+      if (!std::isfinite(e)) return -1.0;
       amax = std::max(amax, std::abs(e));
     }
-    if (amax == 0.0) {
-      norms[id] = 0.0;
-      continue;
-    }
+    if (amax == 0.0) return 0.0;
     double ss = 0.0;
     for (int k = 0; k < n; ++k) {
-      const double e = (id < neq ? A_eq(id, k) : C(id - neq, k)) / amax;
+      const double e = M(row, k) / amax;
       ss += e * e;
     }
-    norms[id] = amax * std::sqrt(ss);
-    if (!(norms[id] >= std::numeric_limits<double>::min()) || !std::isfinite(norms[id])) return Status::InvalidInput;
-  }
-  for (int id = 0; id < neq + nin; ++id) inv_norm_[id] = norms[id] > 0.0 ? 1.0 / norms[id] : 0.0;
+    const double r = amax * std::sqrt(ss);
+    return r >= std::numeric_limits<double>::min() && std::isfinite(r) ? r : -1.0;
+  };
   bool infeasible = false;  // reported only after all of l and u have been validated
-  int num_equality_rows = 0;  // rows of C with l = u
-  for (int i = 0; i < neq; ++i)
-    if (row_norm_[i] == 0.0 && std::abs(b_eq[i]) > tol) infeasible = true;  // 0 = b with b != 0
+  for (int i = 0; i < neq; ++i) {
+    const double v = checked_norm(A_eq, i, norms[i]);
+    if (v < 0.0) return Status::InvalidInput;
+    norms[i] = v;
+    inv_norm_[i] = v > 0.0 ? 1.0 / v : 0.0;
+    if (v == 0.0 && std::abs(b_eq[i]) > tol) infeasible = true;  // 0 = b with b != 0
+  }
+  int num_equality_rows = 0;  // rows of C with l = u (nonzero rows: kEquality)
+  int num_equal_bounds = 0;   // rows of C with l = u, zero rows included (reported active)
   for (int j = 0; j < nin; ++j) {
-    const double lo = l[j], hi = u[j], nrm = row_norm_[neq + j], inv = inv_norm_[neq + j];
+    const double nrm = checked_norm(C, j, norms[neq + j]);
+    if (nrm < 0.0) return Status::InvalidInput;
+    const double inv = nrm > 0.0 ? 1.0 / nrm : 0.0;
+    norms[neq + j] = nrm;
+    inv_norm_[neq + j] = inv;
+    result.z_[j] = 0.0;
+    result.active_[j] = 0;
+    result.dependent_slack_[j] = 0.0;
+    const double lo = l[j], hi = u[j];
     if (std::isnan(lo) || std::isnan(hi) || lo > hi || lo == kInf || hi == -kInf) return Status::InvalidInput;
+    num_equal_bounds += lo == hi;
     row_active_[j] = 0;
     // Scaled bounds used by the violation scan; rows never scanned get (-inf, +inf).
     lo_scaled_[j] = -kInf;
@@ -473,6 +512,7 @@ Status QpSolver::solve_impl(const Eigen::Ref<const Eigen::MatrixXd>& H, const Ei
       lo_scaled_[j] = lo * inv;
       hi_scaled_[j] = hi * inv;
     }
+    if (cx_from_norms) cx[j] *= inv;
   }
   if (infeasible) return Status::Infeasible;
   if (n == 0) {
@@ -563,7 +603,7 @@ Status QpSolver::solve_impl(const Eigen::Ref<const Eigen::MatrixXd>& H, const Ei
   if (!identity_hessian && !all_finite(x_.data(), n)) return Status::NumericalError;
 
   // ---- equalities: always added first, never dropped ------------------------------------------
-  const int num_eq_total = neq + nin;
+  const int num_eq_total = neq > 0 || num_equality_rows > 0 ? neq + nin : 0;
   for (int id = 0; id < num_eq_total; ++id) {
     double bnd;
     if (id < neq) {
@@ -669,19 +709,22 @@ Status QpSolver::solve_impl(const Eigen::Ref<const Eigen::MatrixXd>& H, const Ei
 
   // ---- inequalities: add the most violated side, dropping blocking constraints ------------------
   const bool use_warm = settings_.warm_start && warm_count_ > 0 && warm_n_ == n && warm_eq_ == neq && warm_in_ == nin;
+  // C x0 from the row-norm pass (H = I) is the first scan's, unless an equality step moved x.
+  bool cx_current = cx_from_norms && iterations == 0;
   for (;;) {
     // C x per unit-normalised row. Rows of huge entries (up to ~1e308, scaled by their largest entry
     // at setup) times a large x overflow in C x itself; a NaN or inf there would never look violated
     // (found by fuzz_qp: rows of 1.8e300, x ~ 4e8, Solved with violations of 5e7). Those rows are
     // evaluated again, already scaled; one whose value is still not finite is NumericalError.
-    double* cx = cx_.data();
-    if (nin > 0) {  // (without rows, C may have any number of columns; nothing below is then scanned)
+    if (cx_current) {
+      cx_current = false;
+    } else if (nin > 0) {  // (without rows, C may have any number of columns; nothing is then scanned)
       const double x0 = x_[0];
       const double* c0 = C.col(perm_[0]).data();
       for (int j = 0; j < nin; ++j) cx[j] = x0 * c0[j];  // (n >= 1 here)
       for (int k = 1; k < n; ++k) axpy(x_[k], C.col(perm_[k]).data(), cx, nin);
+      for (int j = 0; j < nin; ++j) cx[j] *= inv_norm_[neq + j];
     }
-    for (int j = 0; j < nin; ++j) cx[j] *= inv_norm_[neq + j];
     for (int j = 0; !all_finite(cx, nin) && j < nin; ++j) {
       if (std::isfinite(cx_[j])) continue;
       const double inv = inv_norm_[neq + j];
@@ -834,7 +877,9 @@ Status QpSolver::solve_impl(const Eigen::Ref<const Eigen::MatrixXd>& H, const Ei
 
   // ---- output --------------------------------------------------------------------------------
   result.iterations = iterations;
-  if (!all_finite(x_.data(), n) || !all_finite(mult_.data(), active_count_)) return Status::NumericalError;
+  // (Without a step x is x0, already checked; without an active constraint there is no multiplier.)
+  if ((iterations > 0 && !all_finite(x_.data(), n)) || (active_count_ > 0 && !all_finite(mult_.data(), active_count_)))
+    return Status::NumericalError;
   // Equalities are added first and never rescanned: a later step can only keep them in exact
   // arithmetic, but the step that made one active can lose it to cancellation when the unconstrained
   // minimum is far away (H = 4e-16, g = -4, x = 1e16 - 4 * 2.5e15 = 0 instead of 1 for the row x = 1),
@@ -846,8 +891,9 @@ Status QpSolver::solve_impl(const Eigen::Ref<const Eigen::MatrixXd>& H, const Ei
   // Active sides and sides skipped as dependent within rounding (see the scan) are not rescanned
   // either. An active side lost to the same cancellation (H = 1e-299, g = 2.1, row -3.8 x <= -4:
   // x = 0), or a skipped one whose "rounding" was in fact a violation (rows of norm 1e-304 against
-  // 4, x = 1e304), is refused too.
-  for (int j = 0; j < nin; ++j) {
+  // 4, x = 1e304), is refused too. (Such sides are in the active set or counted in num_skipped.)
+  const int rows_to_check = active_count_ > 0 || num_skipped > 0 ? nin : 0;
+  for (int j = 0; j < rows_to_check; ++j) {
     if (row_kind_[j] != kInequality || row_active_[j] == 0) continue;
     const double inv = inv_norm_[neq + j];
     double value = 0.0, magnitude = 0.0;
@@ -885,10 +931,13 @@ Status QpSolver::solve_impl(const Eigen::Ref<const Eigen::MatrixXd>& H, const Ei
     }
     result.z_[j] = -side * m * inv_norm_[id];
   }
-  int num_active = 0;
-  for (int j = 0; j < nin; ++j) {
-    if (l[j] == u[j]) result.active_[j] = result.z_[j] >= 0.0 ? 1 : -1;  // both sides active
-    num_active += result.active_[j] != 0;
+  int num_active = warm;  // the active inequality rows; rows with l = u are reported active too
+  if (num_equal_bounds > 0) {
+    num_active = 0;
+    for (int j = 0; j < nin; ++j) {
+      if (l[j] == u[j]) result.active_[j] = result.z_[j] >= 0.0 ? 1 : -1;  // both sides active
+      num_active += result.active_[j] != 0;
+    }
   }
   result.num_active = num_active;
   double obj = 0.0;
