@@ -23,6 +23,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <cstring>
 #include <limits>
 #include <sstream>
 #include <stdexcept>
@@ -121,14 +122,17 @@ inline void add_squares_axpy(const double* __restrict c, double alpha, double* _
   }
 }
 
-// True when H is exactly the identity (then P^T sym(H) P = L L^T has P = L = I). A sum of absolute
+// True when H is exactly the identity (then P^T sym(H) P = L L^T has P = L = I). First, for contiguous
+// H, a byte comparison with the identity (`identity`, n × n column-major; memcmp is a few vector
+// compares at these sizes); when that fails, the exact test below, which also accepts -0 entries. A sum of absolute
 // values is 0 exactly when every term is (no cancellation; a subnormal stays nonzero, NaN and inf
 // are not 0), and unlike a chain of compares it vectorizes. With contiguous columns the entries
 // between two diagonal entries form one run of n.
-bool is_identity(const Eigen::Ref<const Eigen::MatrixXd>& H) noexcept {
+bool is_identity(const Eigen::Ref<const Eigen::MatrixXd>& H, const double* identity) noexcept {
   const int n = static_cast<int>(H.rows());
   const double* d = H.data();
   const std::ptrdiff_t stride = H.outerStride();
+  if (stride == n && std::memcmp(d, identity, sizeof(double) * static_cast<std::size_t>(n) * n) == 0) return true;
   for (int j = 0; j < n; ++j)
     if (!(d[j * (stride + 1)] == 1.0)) return false;  // NaN compares false
   double off = 0.0;
@@ -215,6 +219,9 @@ QpSolver::QpSolver(int max_variables, int max_equalities, int max_inequalities, 
   row_active_ = Eigen::VectorXi::Zero(max_in_);
   warm_row_ = Eigen::VectorXi::Zero(n);
   warm_side_ = Eigen::VectorXi::Zero(n);
+  identity_ = Eigen::VectorXd::Zero(static_cast<Eigen::Index>(n) * n);
+  for (int i = 0; i < n; ++i) identity_[i * (n + 1)] = 1.0;
+  identity_n_ = n;
 }
 
 QpResult QpSolver::make_result() const { return QpResult(max_n_, max_eq_, max_in_); }
@@ -407,7 +414,12 @@ Status QpSolver::solve_impl(const Eigen::Ref<const Eigen::MatrixXd>& H, const Ei
 
   // ---- values ------------------------------------------------------------------------------
   // H = I (checked exactly) takes the factorization-free path below; it is finite.
-  const bool identity_hessian = is_identity(H);
+  if (n != identity_n_) {  // a smaller problem than the last: the n × n identity, column-major
+    for (int i = 0; i < n * n; ++i) identity_[i] = 0.0;
+    for (int i = 0; i < n; ++i) identity_[i * (n + 1)] = 1.0;
+    identity_n_ = n;
+  }
+  const bool identity_hessian = is_identity(H, identity_.data());
   identity_hessian_ = identity_hessian;
   if ((!identity_hessian && !all_finite(H)) || !all_finite(g) || (neq > 0 && !all_finite(b_eq)))
     return Status::InvalidInput;

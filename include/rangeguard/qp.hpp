@@ -189,6 +189,8 @@ class QpSolver {
   Eigen::VectorXi row_kind_;     // max_in: 0 ignored, 1 equality (l = u), 2 inequality
   Eigen::VectorXi row_active_;   // max_in: side of C row j in the active set, 0 inactive, 2 skipped (qp.cpp)
   Eigen::VectorXi warm_row_, warm_side_;  // max_n: active inequality rows and sides of the last Solved solve
+  Eigen::VectorXd identity_;     // max_n²: the identity_n_ × identity_n_ identity, column-major (identity test)
+  int identity_n_ = 0;
   int active_count_ = 0;         // q: number of active entries (equalities first)
   int warm_count_ = 0, warm_n_ = -1, warm_eq_ = -1, warm_in_ = -1;
   double pivot_floor_ = 0.0;

@@ -1251,6 +1251,53 @@ TEST(QpIdentity, SameAnswerAsTheFactorizingPath) {
   EXPECT_GT(solved, count / 2);
 }
 
+// H = I is recognized exactly however it is stored: -0 off-diagonal entries (the byte comparison
+// with I fails, the exact test accepts them) and a block of a larger matrix (outer stride > n) give
+// the same bits as a plain contiguous I, on problems that take active-set steps. A subnormal
+// off-diagonal entry is not the identity: that H takes the factorizing path, and its answer still
+// agrees with H = I to rounding.
+TEST(QpIdentity, RecognizedWithNegativeZerosAndStrides) {
+  const int count = rangeguard_test::count(400);
+  QpSolver solver = big_solver();
+  QpResult r0 = solver.make_result(), r1 = solver.make_result(), r2 = solver.make_result(),
+           r3 = solver.make_result();
+  FailureLog log;
+  int stepped = 0;
+  auto same_bits = [](const QpResult& a, const QpResult& b) {
+    return a.status == b.status && a.iterations == b.iterations && a.x() == b.x() && a.z() == b.z() &&
+           a.y_eq() == b.y_eq() && a.active() == b.active();
+  };
+  for (int i = 0; i < count; ++i) {
+    const std::uint64_t seed = case_seed(37, i);
+    Rng rng(seed);
+    const int n = rng.integer(2, 10);
+    const QpProblem p = make_mixed(rng, n, rng.integer(0, std::min(3, n - 1)), rng.integer(1, 25));
+    const std::string tag = describe("H = I stored differently", i, seed, p);
+    MatrixXd I_signed = MatrixXd::Identity(n, n);
+    I_signed(n - 1, 0) = -0.0;
+    I_signed(0, n - 1) = -0.0;
+    MatrixXd big = MatrixXd::Identity(n + 3, n + 3);
+    const auto I_block = big.topLeftCorner(n, n);
+    MatrixXd I_subnormal = MatrixXd::Identity(n, n);
+    I_subnormal(1, 0) = I_subnormal(0, 1) = 4.9e-324;
+    const Status s0 = solver.solve(MatrixXd::Identity(n, n), p.g, p.A_eq, p.b_eq, p.C, p.l, p.u, r0);
+    solver.solve(I_signed, p.g, p.A_eq, p.b_eq, p.C, p.l, p.u, r1);
+    solver.solve(I_block, p.g, p.A_eq, p.b_eq, p.C, p.l, p.u, r2);
+    const Status s3 = solver.solve(I_subnormal, p.g, p.A_eq, p.b_eq, p.C, p.l, p.u, r3);
+    if (!same_bits(r0, r1)) log.fail(tag + ": -0 entries give other bits than I");
+    if (!same_bits(r0, r2)) log.fail(tag + ": a strided I gives other bits than I");
+    if (s0 != s3) {
+      log.fail(tag + ": subnormal off-diagonal: status " + rangeguard::to_string(s3) + " vs " + rangeguard::to_string(s0));
+    } else if (s0 == Status::Solved) {
+      stepped += r0.iterations > 0;
+      const double dx = (r0.x() - r3.x()).lpNorm<Eigen::Infinity>() / (1.0 + r0.x().lpNorm<Eigen::Infinity>());
+      if (!(dx <= 1e-9)) log.fail(tag + ": subnormal off-diagonal: |x - x_I| " + std::to_string(dx));
+    }
+  }
+  EXPECT_EQ(log.failures, 0);
+  EXPECT_GT(stepped, count / 4) << "the problems should take active-set steps";
+}
+
 // Warm start from an unrelated previous problem (a wrong active set, rows of the right count): the
 // answer must still be the brute-force optimum, for general H and for H = I.
 void warm_start_from_wrong_active_set(bool identity_h, std::uint64_t test_id) {
