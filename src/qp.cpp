@@ -29,6 +29,13 @@
 #include <stdexcept>
 #include <string>
 
+#if defined(__SSE2__) || defined(_M_X64)
+#include <emmintrin.h>
+#define RANGEGUARD_QP_SSE2 1
+#else
+#define RANGEGUARD_QP_SSE2 0
+#endif
+
 namespace rangeguard {
 namespace {
 
@@ -113,13 +120,66 @@ inline void axpy(double alpha, const double* __restrict x, double* __restrict y,
 inline void add_squares(const double* __restrict x, double* __restrict acc, int n) noexcept {
   for (int i = 0; i < n; ++i) acc[i] += x[i] * x[i];
 }
-// acc += c², y += alpha c (one column of C: its squared row norms and its share of C x).
-inline void add_squares_axpy(const double* __restrict c, double alpha, double* __restrict acc, double* __restrict y,
-                             int n) noexcept {
-  for (int i = 0; i < n; ++i) {
-    acc[i] += c[i] * c[i];
-    y[i] += alpha * c[i];
+// For rows j < rows of the column-major M (n >= 1 columns, outer stride `stride`):
+// acc[j] = Σ_k M(j,k)² and y[j] = Σ_k x[k] M(j,k), both summed in k order from the k = 0 product
+// (the same operations as acc = M(:,0)², y = x[0] M(:,0), then += column by column), with the row
+// pair in registers across the columns.
+void squares_and_products(const double* M, std::ptrdiff_t stride, const double* x, int n, int rows,
+                          double* __restrict acc, double* __restrict y) noexcept {
+  int j = 0;
+#if RANGEGUARD_QP_SSE2
+  for (; j + 1 < rows; j += 2) {
+    __m128d c = _mm_loadu_pd(M + j);
+    __m128d a = _mm_mul_pd(c, c);
+    __m128d v = _mm_mul_pd(_mm_set1_pd(x[0]), c);
+    for (int k = 1; k < n; ++k) {
+      c = _mm_loadu_pd(M + k * stride + j);
+      a = _mm_add_pd(a, _mm_mul_pd(c, c));
+      v = _mm_add_pd(v, _mm_mul_pd(_mm_set1_pd(x[k]), c));
+    }
+    _mm_storeu_pd(acc + j, a);
+    _mm_storeu_pd(y + j, v);
   }
+#endif
+  for (; j < rows; ++j) {
+    double c = M[j];
+    double a = c * c, v = x[0] * c;
+    for (int k = 1; k < n; ++k) {
+      c = M[k * stride + j];
+      a += c * c;
+      v += x[k] * c;
+    }
+    acc[j] = a;
+    y[j] = v;
+  }
+}
+
+// y[j] = (Σ_k x[k] M(j, perm[k])) * scale[j] for j < rows (n >= 1; the sum from the k = 0 product in
+// k order, as cx = x[0] M(:,perm[0]), then += column by column), the row pair in registers. Returns
+// whether every y[j] is finite (a sum of y * 0, as all_finite).
+bool scaled_products(const double* M, std::ptrdiff_t stride, const int* perm, const double* x, int n, int rows,
+                     const double* scale, double* __restrict y) noexcept {
+  int j = 0;
+  double bad = 0.0;
+#if RANGEGUARD_QP_SSE2
+  __m128d bad2 = _mm_setzero_pd();
+  for (; j + 1 < rows; j += 2) {
+    __m128d v = _mm_mul_pd(_mm_set1_pd(x[0]), _mm_loadu_pd(M + perm[0] * stride + j));
+    for (int k = 1; k < n; ++k) v = _mm_add_pd(v, _mm_mul_pd(_mm_set1_pd(x[k]), _mm_loadu_pd(M + perm[k] * stride + j)));
+    v = _mm_mul_pd(v, _mm_loadu_pd(scale + j));
+    _mm_storeu_pd(y + j, v);
+    bad2 = _mm_add_pd(bad2, _mm_mul_pd(v, _mm_setzero_pd()));
+  }
+  bad = _mm_cvtsd_f64(bad2) + _mm_cvtsd_f64(_mm_unpackhi_pd(bad2, bad2));
+#endif
+  for (; j < rows; ++j) {
+    double v = x[0] * M[perm[0] * stride + j];
+    for (int k = 1; k < n; ++k) v += x[k] * M[perm[k] * stride + j];
+    v *= scale[j];
+    y[j] = v;
+    bad += v * 0.0;
+  }
+  return bad == 0.0;
 }
 
 // True when H is exactly the identity (then P^T sym(H) P = L L^T has P = L = I). First, for contiguous
@@ -423,6 +483,12 @@ Status QpSolver::solve_impl(const Eigen::Ref<const Eigen::MatrixXd>& H, const Ei
   identity_hessian_ = identity_hessian;
   if ((!identity_hessian && !all_finite(H)) || !all_finite(g) || (neq > 0 && !all_finite(b_eq)))
     return Status::InvalidInput;
+  if (identity_hessian) {  // the unconstrained optimum x0 = -g, in the identity order (P = I)
+    for (int i = 0; i < n; ++i) {
+      perm_[i] = i;
+      x_[i] = -g[i];
+    }
+  }
   // A_eq and C are checked with their row norms below, l and u in the classification loop.
 
   const double tol = settings_.feasibility_tolerance;
@@ -450,14 +516,7 @@ Status QpSolver::solve_impl(const Eigen::Ref<const Eigen::MatrixXd>& H, const Ei
   };
   if (neq > 0) sum_squares(A_eq, norms, neq);
   if (cx_from_norms) {
-    double* acc = norms + neq;
-    const double x0 = -g[0];
-    const double* c0 = C.col(0).data();
-    for (int j = 0; j < nin; ++j) {
-      acc[j] = c0[j] * c0[j];
-      cx[j] = x0 * c0[j];
-    }
-    for (int k = 1; k < n; ++k) add_squares_axpy(C.col(k).data(), -g[k], acc, cx, nin);
+    squares_and_products(C.data(), C.outerStride(), x_.data(), n, nin, norms + neq, cx);
   } else if (nin > 0) {
     sum_squares(C, norms + neq, nin);
   }
@@ -495,6 +554,7 @@ Status QpSolver::solve_impl(const Eigen::Ref<const Eigen::MatrixXd>& H, const Ei
   }
   int num_equality_rows = 0;  // rows of C with l = u (nonzero rows: kEquality)
   int num_equal_bounds = 0;   // rows of C with l = u, zero rows included (reported active)
+  double cx_bad = 0.0;        // (with cx_from_norms) 0 exactly when every entry of C x0 is finite
   for (int j = 0; j < nin; ++j) {
     const double nrm = checked_norm(C, j, norms[neq + j]);
     if (nrm < 0.0) return Status::InvalidInput;
@@ -524,7 +584,10 @@ Status QpSolver::solve_impl(const Eigen::Ref<const Eigen::MatrixXd>& H, const Ei
       lo_scaled_[j] = lo * inv;
       hi_scaled_[j] = hi * inv;
     }
-    if (cx_from_norms) cx[j] *= inv;
+    if (cx_from_norms) {
+      cx[j] *= inv;
+      cx_bad += cx[j] * 0.0;
+    }
   }
   if (infeasible) return Status::Infeasible;
   if (n == 0) {
@@ -551,12 +614,7 @@ Status QpSolver::solve_impl(const Eigen::Ref<const Eigen::MatrixXd>& H, const Ei
   // P = I, L = I, J = I and x~0 = -g exactly (every pivot is 1, every off-diagonal product 0), so it is
   // skipped. J then stays orthogonal, and the active-set updates keep only J1 (compute_steps,
   // add_to_active): O(n q) per step instead of rotating all n columns of J.
-  if (identity_hessian) {
-    for (int i = 0; i < n; ++i) {
-      perm_[i] = i;
-      x_[i] = -g[i];
-    }
-  } else {
+  if (!identity_hessian) {  // (H = I: perm_ and x_ = -g were set with the value checks)
     double max_diag = 0.0;
     for (int i = 0; i < n; ++i) {
       perm_[i] = i;
@@ -728,16 +786,14 @@ Status QpSolver::solve_impl(const Eigen::Ref<const Eigen::MatrixXd>& H, const Ei
     // at setup) times a large x overflow in C x itself; a NaN or inf there would never look violated
     // (found by fuzz_qp: rows of 1.8e300, x ~ 4e8, Solved with violations of 5e7). Those rows are
     // evaluated again, already scaled; one whose value is still not finite is NumericalError.
+    bool cx_finite = true;
     if (cx_current) {
       cx_current = false;
+      cx_finite = cx_bad == 0.0;
     } else if (nin > 0) {  // (without rows, C may have any number of columns; nothing is then scanned)
-      const double x0 = x_[0];
-      const double* c0 = C.col(perm_[0]).data();
-      for (int j = 0; j < nin; ++j) cx[j] = x0 * c0[j];  // (n >= 1 here)
-      for (int k = 1; k < n; ++k) axpy(x_[k], C.col(perm_[k]).data(), cx, nin);
-      for (int j = 0; j < nin; ++j) cx[j] *= inv_norm_[neq + j];
+      cx_finite = scaled_products(C.data(), C.outerStride(), perm_.data(), x_.data(), n, nin, inv_norm_.data() + neq, cx);
     }
-    for (int j = 0; !all_finite(cx, nin) && j < nin; ++j) {
+    for (int j = 0; !cx_finite && j < nin; ++j) {
       if (std::isfinite(cx_[j])) continue;
       const double inv = inv_norm_[neq + j];
       double v = 0.0;
