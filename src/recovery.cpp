@@ -85,7 +85,7 @@ void SafetyFilter::assemble_relaxation() noexcept {
   const int nb = num_barrier_rows_, nc = num_config_rows_, ns = nb + nc;
   const int nl = static_cast<int>(settings_.joint_velocity_limit.size());
   const int nv = nvar_, nw = nvar_ + ns;
-  const auto H = H_.topLeftCorner(nv, nv);
+  const auto H = hessian();  // nv = nvar_
   const double hmax = nv > 0 ? H.diagonal().maxCoeff() : 1.0;
   const double eps = kTrackingWeight * relax_weight_.maxCoeff() / (hmax > 0.0 ? hmax : 1.0);
   auto Hx = Hx_.topLeftCorner(nw, nw);
@@ -166,7 +166,7 @@ Status SafetyFilter::solve_least_violation(int& iterations, double& solve_time_u
       velocity_scale_ = new_scale;
     }
   }
-  status = solver_.solve(H_.topLeftCorner(nv, nv), g_.head(nv), Aeq_.topLeftCorner(neq_, nv), beq_.head(neq_),
+  status = solver_.solve(hessian(), g_.head(nv), Aeq_.topLeftCorner(neq_, nv), beq_.head(neq_),
                          C_.topLeftCorner(nin_, nv), l_.head(nin_), uvec_.head(nin_), result_);
   iterations += result_.iterations;
   solve_time_us += result_.solve_time_us;

@@ -164,7 +164,9 @@ Status SafetyFilter::assemble(const Eigen::Ref<const Eigen::MatrixXd>& J, const 
                                           TJ_, effort_);
 
   // Objective. Variable u: H = W, g = −W u_nom. Variable z (u = U_r z): H = U_rᵀ W U_r, g = −U_rᵀ W u_nom.
-  auto H = H_.topLeftCorner(nvar_, nvar_);
+  // H is stored contiguously (nvar × nvar in H_'s first entries), so that the QP's identity test
+  // for H = I is one byte comparison.
+  Eigen::Map<Eigen::MatrixXd> H(H_.data(), nvar_, nvar_);
   auto g = g_.head(nvar_);
   if (range_space) {
     const auto Ur = task_map();
@@ -293,7 +295,7 @@ Status SafetyFilter::run(const Eigen::Ref<const Eigen::MatrixXd>& J, const Eigen
   }
 
   scale_problem(u_nom);
-  status = solver_.solve(H_.topLeftCorner(nvar_, nvar_), g_.head(nvar_), Aeq_.topLeftCorner(neq_, nvar_),
+  status = solver_.solve(hessian(), g_.head(nvar_), Aeq_.topLeftCorner(neq_, nvar_),
                          beq_.head(neq_), C_.topLeftCorner(nin_, nvar_), l_.head(nin_), uvec_.head(nin_), result_);
   out.iterations = result_.iterations;
   out.solve_time_us = result_.solve_time_us;
@@ -332,7 +334,7 @@ Status SafetyFilter::run(const Eigen::Ref<const Eigen::MatrixXd>& J, const Eigen
         changed = true;
       }
       if (!changed) break;
-      status = solver_.solve(H_.topLeftCorner(nvar_, nvar_), g_.head(nvar_), Aeq_.topLeftCorner(neq_, nvar_),
+      status = solver_.solve(hessian(), g_.head(nvar_), Aeq_.topLeftCorner(neq_, nvar_),
                              beq_.head(neq_), C_.topLeftCorner(nin_, nvar_), l_.head(nin_), uvec_.head(nin_),
                              result_);
       out.iterations += result_.iterations;
@@ -449,7 +451,7 @@ QpProblem SafetyFilter::build(const Eigen::Ref<const Eigen::MatrixXd>& J, const 
   InputError error = InputError::None;
   if (assemble(J, x, u_nom, c, error) != Status::Solved)
     throw std::invalid_argument(std::string(detail::kBuildProblemInputError) + ": " + describe(error));
-  return detail::copy_problem(H_.topLeftCorner(nvar_, nvar_), g_.head(nvar_), Aeq_.topLeftCorner(neq_, nvar_),
+  return detail::copy_problem(hessian(), g_.head(nvar_), Aeq_.topLeftCorner(neq_, nvar_),
                               beq_.head(neq_), C_.topLeftCorner(nin_, nvar_), l_.head(nin_), uvec_.head(nin_));
 }
 

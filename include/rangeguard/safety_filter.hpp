@@ -356,7 +356,8 @@ class SafetyFilter {
   Eigen::VectorXd hval_;   // barrier values
   Eigen::MatrixXd Gc_;     // configuration gradients ∂c/∂q (config rows x n)
   Eigen::VectorXd hc_;     // configuration values c(q)
-  Eigen::MatrixXd H_, C_, Aeq_, WU_;
+  Eigen::MatrixXd H_, C_, Aeq_, WU_;  // H_: storage of m × m; the QP's H is its first nvar² entries (hessian())
+  Eigen::Map<const Eigen::MatrixXd> hessian() const { return {H_.data(), nvar_, nvar_}; }
   Eigen::VectorXd g_, l_, uvec_, beq_, wun_;
   Eigen::MatrixXd TU_, TJ_;  // damped task and joint maps (m x m, n x m; first r columns used)
   Eigen::VectorXd effort_;   // λ²/(σ_i² + λ²), the damping's diagonal Hessian term in the QP variable
