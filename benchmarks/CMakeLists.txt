@@ -10,7 +10,8 @@ target_link_libraries(profile_qp PRIVATE rangeguard)
 if(RANGEGUARD_BUILD_TESTS)
   # As a user runs them: profile_filter writes its QPs, profile_qp solves them all.
   add_test(NAME profile_filter_writes_its_qps
-           COMMAND profile_filter smooth 200 --dump-qps ${CMAKE_CURRENT_BINARY_DIR}/profile_qps.bin)
+           COMMAND profile_filter smooth 200 --dump-qps ${CMAKE_CURRENT_BINARY_DIR}/profile_qps.bin
+                   --results ${CMAKE_CURRENT_BINARY_DIR}/profile_filter_results.bin)
   set_tests_properties(profile_filter_writes_its_qps PROPERTIES FIXTURES_SETUP profile_qps
                        PASS_REGULAR_EXPRESSION "200 calls: .* failures 0")
   add_test(NAME profile_qp_solves_the_dump COMMAND profile_qp ${CMAKE_CURRENT_BINARY_DIR}/profile_qps.bin 2)

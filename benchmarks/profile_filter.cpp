@@ -4,9 +4,11 @@
 //
 //   valgrind --tool=callgrind --toggle-collect='rangeguard::SafetyFilter::filter*' build/tests/benchmarks/profile_filter smooth 3000
 //
-// Usage: profile_filter smooth|random [CALLS=3000] [M=9 N=7] [--dump-qps FILE]
+// Usage: profile_filter smooth|random [CALLS=3000] [M=9 N=7] [--dump-qps FILE] [--results FILE]
 // --dump-qps also writes the QP of every call (build_problem, in the format of qp_dump.hpp) for
-// profile_qp. Prints the median times and the failure count; exits 1 on a failed call.
+// profile_qp; --results writes every call's status and u, qdot, u_exec as doubles, so that two
+// builds can be compared bit for bit (cmp). Prints the median times and the failure count; exits 1
+// on a failed call.
 #include <algorithm>
 #include <cstdio>
 #include <cstdlib>
@@ -32,12 +34,14 @@ bool parse_int(const char* text, long lo, long hi, int& out) {
 int main(int argc, char** argv) {
   std::vector<const char*> pos;
   const char* dump = nullptr;
+  const char* results_path = nullptr;
   for (int i = 1; i < argc; ++i) {
     if (std::strcmp(argv[i], "--dump-qps") == 0 && i + 1 < argc) dump = argv[++i];
+    else if (std::strcmp(argv[i], "--results") == 0 && i + 1 < argc) results_path = argv[++i];
     else pos.push_back(argv[i]);
   }
   if (pos.empty() || (std::strcmp(pos[0], "smooth") != 0 && std::strcmp(pos[0], "random") != 0)) {
-    std::fprintf(stderr, "usage: profile_filter smooth|random [CALLS=3000] [M=9 N=7] [--dump-qps FILE]\n");
+    std::fprintf(stderr, "usage: profile_filter smooth|random [CALLS=3000] [M=9 N=7] [--dump-qps FILE] [--results FILE]\n");
     return 2;
   }
   const bool smooth = std::strcmp(pos[0], "smooth") == 0;
@@ -50,15 +54,30 @@ int main(int argc, char** argv) {
   const bench::FilterCase c = bench::make_filter_case(m, n, smooth);
   SafetyFilter f = bench::make_benchmark_filter(m, n, FeasibilityMode::RangeSpace);
   FilterOutput out = f.make_output();
+  std::FILE* results = nullptr;
+  if (results_path != nullptr && (results = std::fopen(results_path, "wb")) == nullptr) {
+    std::fprintf(stderr, "profile_filter: cannot write %s\n", results_path);
+    return 2;
+  }
+  auto put = [results](const Eigen::VectorXd& v) { std::fwrite(v.data(), sizeof(double), static_cast<std::size_t>(v.size()), results); };
   std::vector<double> total(calls), solve(calls);
   long failures = 0, iterations = 0;
   for (int k = 0; k < calls; ++k) {
     const int i = k % bench::kSamples;
-    if (!is_success(f.filter(c.J[i], c.x[i], c.u_nom[i], out))) ++failures;
+    const Status status = f.filter(c.J[i], c.x[i], c.u_nom[i], out);
+    if (!is_success(status)) ++failures;
+    if (results != nullptr) {
+      const double st = static_cast<double>(static_cast<int>(status));
+      std::fwrite(&st, sizeof st, 1, results);
+      put(out.u);
+      put(out.qdot);
+      put(out.u_exec);
+    }
     total[k] = out.total_time_us;
     solve[k] = out.solve_time_us;
     iterations += out.iterations;
   }
+  if (results != nullptr) std::fclose(results);
   if (dump) {
     std::FILE* file = std::fopen(dump, "wb");
     if (!file) {
