@@ -393,3 +393,35 @@ def test_dump_qps_script_writes_the_sequence_in_the_profile_qp_format(tmp_path):
     bad = subprocess.run([sys.executable, str(script), "S3", "0", str(out)], capture_output=True, text=True,
                          timeout=120)
     assert bad.returncode == 2 and "steps must be >= 1" in bad.stderr
+
+
+def test_random_qps_script_writes_a_readable_dump(tmp_path):
+    # benchmarks/random_qps.py (input of profile_qp --results for bitwise before/after comparisons):
+    # the same seed gives the same file, and the file parses by the layout of qp_dump.hpp.
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parents[2] / "benchmarks" / "random_qps.py"
+    outs = [tmp_path / "a.bin", tmp_path / "b.bin"]
+    for out in outs:
+        run = subprocess.run([sys.executable, str(script), "7", "40", str(out)], capture_output=True, text=True,
+                             timeout=120)
+        assert run.returncode == 0, run.stderr
+        assert "40 QPs written" in run.stdout
+    raw = outs[0].read_bytes()
+    assert raw == outs[1].read_bytes()
+    assert int(np.frombuffer(raw[:8], np.int64)[0]) == 40
+    pos, kinds = 8, set()
+    for _ in range(40):
+        n, neq, nin = (int(v) for v in np.frombuffer(raw[pos:pos + 24], np.int64))
+        pos += 24
+        assert 1 <= n <= 9 and 0 <= neq <= 2 and 0 <= nin <= 11
+        H = np.frombuffer(raw[pos:pos + 8 * n * n], np.float64).reshape((n, n), order="F")
+        kinds.add(bool(np.array_equal(H, np.eye(n))))
+        pos += 8 * (n * n + n + neq * n + neq + nin * n + 2 * nin)
+    assert pos == len(raw)
+    assert kinds == {True, False}  # both H = I and other Hessians
+    bad = subprocess.run([sys.executable, str(script), "7", "0", str(outs[0])], capture_output=True, text=True,
+                         timeout=120)
+    assert bad.returncode == 2 and "count must be >= 1" in bad.stderr
