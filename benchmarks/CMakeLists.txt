@@ -7,6 +7,7 @@ add_executable(profile_filter profile_filter.cpp)
 target_link_libraries(profile_filter PRIVATE rangeguard_filter_cases)
 add_executable(profile_qp profile_qp.cpp)
 target_link_libraries(profile_qp PRIVATE rangeguard)
+add_executable(clock_probe clock_probe.cpp)  # the clock rate this process gets (docs/bench.md)
 if(RANGEGUARD_BUILD_TESTS)
   # As a user runs them: profile_filter writes its QPs, profile_qp solves them all.
   add_test(NAME profile_filter_writes_its_qps
@@ -17,6 +18,9 @@ if(RANGEGUARD_BUILD_TESTS)
   add_test(NAME profile_qp_solves_the_dump COMMAND profile_qp ${CMAKE_CURRENT_BINARY_DIR}/profile_qps.bin 2)
   set_tests_properties(profile_qp_solves_the_dump PROPERTIES FIXTURES_REQUIRED profile_qps
                        PASS_REGULAR_EXPRESSION "200 QPs x 2 passes, .* not solved 0")
+  add_test(NAME clock_probe_prints_its_numbers COMMAND clock_probe 1)
+  set_tests_properties(clock_probe_prints_its_numbers PROPERTIES
+                       PASS_REGULAR_EXPRESSION "steady_clock::now\\(\\): [0-9.]+ ns; dependent add: [0-9.]+ ns")
   add_test(NAME profile_qp_rejects_a_bad_file COMMAND profile_qp ${CMAKE_CURRENT_SOURCE_DIR}/CMakeLists.txt)
   set_tests_properties(profile_qp_rejects_a_bad_file PROPERTIES WILL_FAIL TRUE)
   # Bad arguments print the usage (and exit 2).
