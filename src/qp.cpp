@@ -192,7 +192,7 @@ bool is_identity(const Eigen::Ref<const Eigen::MatrixXd>& H, const double* ident
   const int n = static_cast<int>(H.rows());
   const double* d = H.data();
   const std::ptrdiff_t stride = H.outerStride();
-  if (stride == n && std::memcmp(d, identity, sizeof(double) * static_cast<std::size_t>(n) * n) == 0) return true;
+  if (n > 0 && stride == n && std::memcmp(d, identity, sizeof(double) * static_cast<std::size_t>(n) * n) == 0) return true;
   for (int j = 0; j < n; ++j)
     if (!(d[j * (stride + 1)] == 1.0)) return false;  // NaN compares false
   double off = 0.0;
