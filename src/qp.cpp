@@ -474,7 +474,7 @@ Status QpSolver::solve_impl(const Eigen::Ref<const Eigen::MatrixXd>& H, const Ei
 
   // ---- values ------------------------------------------------------------------------------
   // H = I (checked exactly) takes the factorization-free path below; it is finite.
-  if (n != identity_n_) {  // a smaller problem than the last: the n × n identity, column-major
+  if (n != identity_n_) {  // another size than the last solve: the n × n identity, column-major
     for (int i = 0; i < n * n; ++i) identity_[i] = 0.0;
     for (int i = 0; i < n; ++i) identity_[i * (n + 1)] = 1.0;
     identity_n_ = n;
