@@ -29,12 +29,7 @@
 #include <stdexcept>
 #include <string>
 
-#if defined(__SSE2__) || defined(_M_X64)
-#include <emmintrin.h>
-#define RANGEGUARD_QP_SSE2 1
-#else
-#define RANGEGUARD_QP_SSE2 0
-#endif
+#include "sse2.hpp"
 
 namespace rangeguard {
 namespace {
@@ -127,7 +122,7 @@ inline void add_squares(const double* __restrict x, double* __restrict acc, int 
 void squares_and_products(const double* M, std::ptrdiff_t stride, const double* x, int n, int rows,
                           double* __restrict acc, double* __restrict y) noexcept {
   int j = 0;
-#if RANGEGUARD_QP_SSE2
+#if RANGEGUARD_SSE2
   for (; j + 1 < rows; j += 2) {
     __m128d c = _mm_loadu_pd(M + j);
     __m128d a = _mm_mul_pd(c, c);
@@ -161,7 +156,7 @@ bool scaled_products(const double* M, std::ptrdiff_t stride, const int* perm, co
                      const double* scale, double* __restrict y) noexcept {
   int j = 0;
   double bad = 0.0;
-#if RANGEGUARD_QP_SSE2
+#if RANGEGUARD_SSE2
   __m128d bad2 = _mm_setzero_pd();
   for (; j + 1 < rows; j += 2) {
     __m128d v = _mm_mul_pd(_mm_set1_pd(x[0]), _mm_loadu_pd(M + perm[0] * stride + j));

@@ -2,15 +2,10 @@
 
 #include <cmath>
 #include <limits>
-
-#if defined(__SSE2__) || defined(_M_X64)
-#include <emmintrin.h>
-#define RANGEGUARD_SSE2 1
-#else
-#define RANGEGUARD_SSE2 0
-#endif
 #include <stdexcept>
 #include <string>
+
+#include "sse2.hpp"
 
 namespace rangeguard {
 
