@@ -30,6 +30,17 @@ if(RANGEGUARD_BUILD_TESTS)
   add_test(NAME profile_filter_rejects_bad_arguments COMMAND profile_filter smooth 12x)
   set_tests_properties(profile_filter_rejects_bad_arguments PROPERTIES
                        PASS_REGULAR_EXPRESSION "CALLS in 1..10000000, M in 3..100 and N in 1..100 are required")
+  add_test(NAME clock_probe_rejects_bad_rounds COMMAND clock_probe 5x)
+  set_tests_properties(clock_probe_rejects_bad_rounds PROPERTIES PASS_REGULAR_EXPRESSION "usage: clock_probe")
+  # An output file that cannot be written is reported (exit 2), not skipped.
+  add_test(NAME profile_qp_reports_an_unwritable_results_file
+           COMMAND profile_qp ${CMAKE_CURRENT_BINARY_DIR}/profile_qps.bin 1 --results ${CMAKE_CURRENT_BINARY_DIR}/no/such/dir/r.bin)
+  set_tests_properties(profile_qp_reports_an_unwritable_results_file PROPERTIES FIXTURES_REQUIRED profile_qps
+                       PASS_REGULAR_EXPRESSION "cannot write .*no/such/dir/r.bin")
+  add_test(NAME profile_filter_reports_an_unwritable_results_file
+           COMMAND profile_filter smooth 10 --results ${CMAKE_CURRENT_BINARY_DIR}/no/such/dir/r.bin)
+  set_tests_properties(profile_filter_reports_an_unwritable_results_file PROPERTIES
+                       PASS_REGULAR_EXPRESSION "cannot write .*no/such/dir/r.bin")
   # --results: the first pass's outputs, the same whatever the number of passes (bitwise comparisons).
   add_test(NAME profile_qp_writes_results
            COMMAND profile_qp ${CMAKE_CURRENT_BINARY_DIR}/profile_qps.bin 1 --results ${CMAKE_CURRENT_BINARY_DIR}/results1.bin)

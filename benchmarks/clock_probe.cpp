@@ -6,12 +6,13 @@
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
-#include <cstdlib>
 #include <vector>
 
+#include "cli_args.hpp"
+
 int main(int argc, char** argv) {
-  const int rounds = argc > 1 ? std::atoi(argv[1]) : 7;
-  if (rounds < 1 || rounds > 1000) {
+  long rounds = 7;
+  if (argc > 2 || (argc > 1 && !rangeguard::bench::parse_int(argv[1], 1, 1000, rounds))) {
     std::fprintf(stderr, "usage: clock_probe [ROUNDS=7, 1..1000]\n");
     return 2;
   }
@@ -40,6 +41,6 @@ int main(int argc, char** argv) {
   };
   const double add = median(add_ns);
   std::printf("steady_clock::now(): %.1f ns; dependent add: %.3f ns (%.2f GHz effective); medians of %d rounds\n",
-              median(now_ns), add, 1.0 / add, rounds);
+              median(now_ns), add, 1.0 / add, static_cast<int>(rounds));
   return 0;
 }

@@ -11,25 +11,15 @@
 // on a failed call.
 #include <algorithm>
 #include <cstdio>
-#include <cstdlib>
 #include <cstring>
 #include <vector>
 
+#include "cli_args.hpp"
 #include "filter_cases.hpp"
 #include "qp_dump.hpp"
 
 using namespace rangeguard;
-
-namespace {
-// A whole decimal integer in [lo, hi] (atoi would read "abc" as 0 and "12x" as 12).
-bool parse_int(const char* text, long lo, long hi, int& out) {
-  char* end = nullptr;
-  const long v = std::strtol(text, &end, 10);
-  if (end == text || *end != '\0' || v < lo || v > hi) return false;
-  out = static_cast<int>(v);
-  return true;
-}
-}  // namespace
+using bench::parse_int;
 
 int main(int argc, char** argv) {
   std::vector<const char*> pos;
@@ -45,12 +35,13 @@ int main(int argc, char** argv) {
     return 2;
   }
   const bool smooth = std::strcmp(pos[0], "smooth") == 0;
-  int calls = 3000, m = 9, n = 7;
-  if (pos.size() > 4 || (pos.size() > 1 && !parse_int(pos[1], 1, 10000000, calls)) ||
-      (pos.size() > 2 && !parse_int(pos[2], 3, 100, m)) || (pos.size() > 3 && !parse_int(pos[3], 1, 100, n))) {
+  long calls_arg = 3000, m_arg = 9, n_arg = 7;
+  if (pos.size() > 4 || (pos.size() > 1 && !parse_int(pos[1], 1, 10000000, calls_arg)) ||
+      (pos.size() > 2 && !parse_int(pos[2], 3, 100, m_arg)) || (pos.size() > 3 && !parse_int(pos[3], 1, 100, n_arg))) {
     std::fprintf(stderr, "profile_filter: CALLS in 1..10000000, M in 3..100 and N in 1..100 are required (integers)\n");
     return 2;
   }
+  const int calls = static_cast<int>(calls_arg), m = static_cast<int>(m_arg), n = static_cast<int>(n_arg);
   const bench::FilterCase c = bench::make_filter_case(m, n, smooth);
   SafetyFilter f = bench::make_benchmark_filter(m, n, FeasibilityMode::RangeSpace);
   FilterOutput out = f.make_output();

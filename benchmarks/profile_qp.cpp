@@ -5,16 +5,17 @@
 //   python benchmarks/dump_qps.py S3 300 build/qp_S3.bin
 //   valgrind --tool=callgrind --toggle-collect='rangeguard::QpSolver::solve(*' build/tests/benchmarks/profile_qp build/qp_S3.bin 1
 //
-// Prints the QP count, the median solve_time_us, the total iterations and the statuses; exits 1 if
+// Prints the QP count, the median solve_time_us, the total iterations and how many QPs were not
+// Solved; exits 1 if
 // a QP was not solved, 2 on bad arguments or a file that is not a dump. With --results OUT it also
 // writes every solve's output of the first pass (qp_dump.hpp, write_result), so that two builds can
 // be compared bit for bit (cmp OUT1 OUT2).
 #include <algorithm>
 #include <cstdio>
-#include <cstdlib>
 #include <cstring>
 #include <vector>
 
+#include "cli_args.hpp"
 #include "qp_dump.hpp"
 
 using namespace rangeguard;
@@ -28,9 +29,8 @@ int main(int argc, char** argv) {
     else
       args.push_back(argv[i]);
   }
-  char* end = nullptr;
-  const long passes = args.size() > 1 ? std::strtol(args[1], &end, 10) : 1;
-  if (args.empty() || args.size() > 2 || (args.size() > 1 && (*end != '\0' || passes < 1 || passes > 100000))) {
+  long passes = 1;
+  if (args.empty() || args.size() > 2 || (args.size() > 1 && !bench::parse_int(args[1], 1, 100000, passes))) {
     std::fprintf(stderr, "usage: profile_qp DUMP [PASSES=1, 1..100000] [--results OUT]\n");
     return 2;
   }
