@@ -123,6 +123,24 @@ void squares_and_products(const double* M, std::ptrdiff_t stride, const double* 
                           double* __restrict acc, double* __restrict y) noexcept {
   int j = 0;
 #if RANGEGUARD_SSE2
+  for (; j + 3 < rows; j += 4) {  // two row pairs share each broadcast of x[k]
+    __m128d c = _mm_loadu_pd(M + j), e = _mm_loadu_pd(M + j + 2), xk = _mm_set1_pd(x[0]);
+    __m128d a = _mm_mul_pd(c, c), b = _mm_mul_pd(e, e);
+    __m128d v = _mm_mul_pd(xk, c), w = _mm_mul_pd(xk, e);
+    for (int k = 1; k < n; ++k) {
+      c = _mm_loadu_pd(M + k * stride + j);
+      e = _mm_loadu_pd(M + k * stride + j + 2);
+      xk = _mm_set1_pd(x[k]);
+      a = _mm_add_pd(a, _mm_mul_pd(c, c));
+      b = _mm_add_pd(b, _mm_mul_pd(e, e));
+      v = _mm_add_pd(v, _mm_mul_pd(xk, c));
+      w = _mm_add_pd(w, _mm_mul_pd(xk, e));
+    }
+    _mm_storeu_pd(acc + j, a);
+    _mm_storeu_pd(acc + j + 2, b);
+    _mm_storeu_pd(y + j, v);
+    _mm_storeu_pd(y + j + 2, w);
+  }
   for (; j + 1 < rows; j += 2) {
     __m128d c = _mm_loadu_pd(M + j);
     __m128d a = _mm_mul_pd(c, c);
@@ -158,6 +176,22 @@ bool scaled_products(const double* M, std::ptrdiff_t stride, const int* perm, co
   double bad = 0.0;
 #if RANGEGUARD_SSE2
   __m128d bad2 = _mm_setzero_pd();
+  for (; j + 3 < rows; j += 4) {  // two row pairs share each broadcast of x[k]
+    const double* m0 = M + perm[0] * stride + j;
+    __m128d xk = _mm_set1_pd(x[0]);
+    __m128d v = _mm_mul_pd(xk, _mm_loadu_pd(m0)), w = _mm_mul_pd(xk, _mm_loadu_pd(m0 + 2));
+    for (int k = 1; k < n; ++k) {
+      const double* mk = M + perm[k] * stride + j;
+      xk = _mm_set1_pd(x[k]);
+      v = _mm_add_pd(v, _mm_mul_pd(xk, _mm_loadu_pd(mk)));
+      w = _mm_add_pd(w, _mm_mul_pd(xk, _mm_loadu_pd(mk + 2)));
+    }
+    v = _mm_mul_pd(v, _mm_loadu_pd(scale + j));
+    w = _mm_mul_pd(w, _mm_loadu_pd(scale + j + 2));
+    _mm_storeu_pd(y + j, v);
+    _mm_storeu_pd(y + j + 2, w);
+    bad2 = _mm_add_pd(bad2, _mm_add_pd(_mm_mul_pd(v, _mm_setzero_pd()), _mm_mul_pd(w, _mm_setzero_pd())));
+  }
   for (; j + 1 < rows; j += 2) {
     __m128d v = _mm_mul_pd(_mm_set1_pd(x[0]), _mm_loadu_pd(M + perm[0] * stride + j));
     for (int k = 1; k < n; ++k) v = _mm_add_pd(v, _mm_mul_pd(_mm_set1_pd(x[k]), _mm_loadu_pd(M + perm[k] * stride + j)));
@@ -476,14 +510,20 @@ Status QpSolver::solve_impl(const Eigen::Ref<const Eigen::MatrixXd>& H, const Ei
   }
   const bool identity_hessian = is_identity(H, identity_.data());
   identity_hessian_ = identity_hessian;
-  if ((!identity_hessian && !all_finite(H)) || !all_finite(g) || (neq > 0 && !all_finite(b_eq)))
-    return Status::InvalidInput;
   if (identity_hessian) {  // the unconstrained optimum x0 = -g, in the identity order (P = I)
+    int* __restrict perm = perm_.data();
+    double* __restrict x0 = x_.data();
+    double g_bad = 0.0;  // 0 exactly when every g_i is finite (as all_finite)
     for (int i = 0; i < n; ++i) {
-      perm_[i] = i;
-      x_[i] = -g[i];
+      perm[i] = i;
+      x0[i] = -g[i];
+      g_bad += g[i] * 0.0;
     }
+    if (g_bad != 0.0) return Status::InvalidInput;
+  } else if (!all_finite(H) || !all_finite(g)) {
+    return Status::InvalidInput;
   }
+  if (neq > 0 && !all_finite(b_eq)) return Status::InvalidInput;
   // A_eq and C are checked with their row norms below, l and u in the classification loop.
 
   const double tol = settings_.feasibility_tolerance;
@@ -550,38 +590,75 @@ Status QpSolver::solve_impl(const Eigen::Ref<const Eigen::MatrixXd>& H, const Ei
   int num_equality_rows = 0;  // rows of C with l = u (nonzero rows: kEquality)
   int num_equal_bounds = 0;   // rows of C with l = u, zero rows included (reported active)
   double cx_bad = 0.0;        // (with cx_from_norms) 0 exactly when every entry of C x0 is finite
+  // (With cx_from_norms) the first violation scan, done here: the most violated side at x0, in the
+  // scan's order (rows ascending, lower side first, strictly worse replaces).
+  double first_worst = -tol;
+  int first_p = -1, first_side = 0;
+  // Raw pointers: stores through double* could alias the vectors' own data pointers, which the
+  // compiler would otherwise reload from the object on every row.
+  double* __restrict z_out = result.z_.data();
+  int* __restrict active_out = result.active_.data();
+  double* __restrict slack_out = result.dependent_slack_.data();
+  int* __restrict row_active = row_active_.data();
+  int* __restrict row_kind = row_kind_.data();
+  double* __restrict lo_s = lo_scaled_.data();
+  double* __restrict hi_s = hi_scaled_.data();
+  double* __restrict inv_norms = inv_norm_.data() + neq;
+  double* __restrict c_norms = norms + neq;
   for (int j = 0; j < nin; ++j) {
-    const double nrm = checked_norm(C, j, norms[neq + j]);
-    if (nrm < 0.0) return Status::InvalidInput;
-    const double inv = nrm > 0.0 ? 1.0 / nrm : 0.0;
-    norms[neq + j] = nrm;
-    inv_norm_[neq + j] = inv;
-    result.z_[j] = 0.0;
-    result.active_[j] = 0;
-    result.dependent_slack_[j] = 0.0;
     const double lo = l[j], hi = u[j];
-    if (std::isnan(lo) || std::isnan(hi) || lo > hi || lo == kInf || hi == -kInf) return Status::InvalidInput;
-    num_equal_bounds += lo == hi;
-    row_active_[j] = 0;
-    // Scaled bounds used by the violation scan; rows never scanned get (-inf, +inf).
-    lo_scaled_[j] = -kInf;
-    hi_scaled_[j] = kInf;
-    if (lo == -kInf && hi == kInf) {
-      row_kind_[j] = kIgnored;
-    } else if (nrm == 0.0) {
-      if (lo > tol || hi < -tol) infeasible = true;  // l <= 0 <= u fails
-      row_kind_[j] = kIgnored;
-    } else if (lo == hi) {
-      row_kind_[j] = kEquality;
-      ++num_equality_rows;
+    z_out[j] = 0.0;
+    active_out[j] = 0;
+    slack_out[j] = 0.0;
+    row_active[j] = 0;
+    double nrm = std::sqrt(c_norms[j]), inv;
+    if (nrm >= kSafeNormLow && nrm <= kSafeNormHigh && lo < hi) {
+      // The common row: a norm from finite entries and l < u, which excludes NaN, l = +inf and
+      // u = -inf. (-inf, +inf) rows are ignored; their scaled bounds stay infinite (inv > 0).
+      inv = 1.0 / nrm;
+      row_kind[j] = (lo == -kInf) & (hi == kInf) ? kIgnored : kInequality;
+      lo_s[j] = lo * inv;
+      hi_s[j] = hi * inv;
     } else {
-      row_kind_[j] = kInequality;
-      lo_scaled_[j] = lo * inv;
-      hi_scaled_[j] = hi * inv;
+      nrm = checked_norm(C, j, c_norms[j]);
+      if (nrm < 0.0) return Status::InvalidInput;
+      inv = nrm > 0.0 ? 1.0 / nrm : 0.0;
+      if (std::isnan(lo) || std::isnan(hi) || lo > hi || lo == kInf || hi == -kInf) return Status::InvalidInput;
+      num_equal_bounds += lo == hi;
+      // Scaled bounds used by the violation scan; rows never scanned get (-inf, +inf).
+      lo_s[j] = -kInf;
+      hi_s[j] = kInf;
+      if (lo == -kInf && hi == kInf) {
+        row_kind[j] = kIgnored;
+      } else if (nrm == 0.0) {
+        if (lo > tol || hi < -tol) infeasible = true;  // l <= 0 <= u fails
+        row_kind[j] = kIgnored;
+      } else if (lo == hi) {
+        row_kind[j] = kEquality;
+        ++num_equality_rows;
+      } else {
+        row_kind[j] = kInequality;
+        lo_s[j] = lo * inv;
+        hi_s[j] = hi * inv;
+      }
     }
+    c_norms[j] = nrm;
+    inv_norms[j] = inv;
     if (cx_from_norms) {
-      cx[j] *= inv;
-      cx_bad += cx[j] * 0.0;
+      const double cxs = cx[j] * inv;
+      cx[j] = cxs;
+      cx_bad += cxs * 0.0;
+      const double v_lo = cxs - lo_s[j], v_hi = hi_s[j] - cxs;
+      if (v_lo < first_worst) {
+        first_worst = v_lo;
+        first_p = j;
+        first_side = +1;
+      }
+      if (v_hi < first_worst) {
+        first_worst = v_hi;
+        first_p = j;
+        first_side = -1;
+      }
     }
   }
   if (infeasible) return Status::Infeasible;
@@ -781,10 +858,11 @@ Status QpSolver::solve_impl(const Eigen::Ref<const Eigen::MatrixXd>& H, const Ei
     // at setup) times a large x overflow in C x itself; a NaN or inf there would never look violated
     // (found by fuzz_qp: rows of 1.8e300, x ~ 4e8, Solved with violations of 5e7). Those rows are
     // evaluated again, already scaled; one whose value is still not finite is NumericalError.
-    bool cx_finite = true;
+    bool cx_finite = true, first_scan = false;
     if (cx_current) {
       cx_current = false;
       cx_finite = cx_bad == 0.0;
+      first_scan = cx_finite;  // the row loop's scan holds (no row was evaluated again)
     } else if (nin > 0) {  // (without rows, C may have any number of columns; nothing is then scanned)
       cx_finite = scaled_products(C.data(), C.outerStride(), perm_.data(), x_.data(), n, nin, inv_norm_.data() + neq, cx);
     }
@@ -814,7 +892,10 @@ Status QpSolver::solve_impl(const Eigen::Ref<const Eigen::MatrixXd>& H, const Ei
         }
       }
     }
-    if (p < 0) {
+    if (p < 0 && first_scan) {
+      p = first_p;
+      p_side = first_side;
+    } else if (p < 0) {
       for (int j = 0; j < nin; ++j) {
         if (row_active_[j] != 0) continue;
         const double cxs = cx_[j];
@@ -973,7 +1054,20 @@ Status QpSolver::solve_impl(const Eigen::Ref<const Eigen::MatrixXd>& H, const Ei
     if (value < lo_scaled_[j] - slack || value > hi_scaled_[j] + slack) return Status::NumericalError;
     if (row_active_[j] == kSkipped) result.dependent_slack_[j] = slack;
   }
-  for (int k = 0; k < n; ++k) result.x_[perm_[k]] = x_[k];
+  // x = P x~ (P = I with H = I), and the objective ½xᵀHx + gᵀx summed in the order of x.
+  double* __restrict x_out = result.x_.data();
+  double obj = 0.0;
+  if (identity_hessian) {
+    for (int k = 0; k < n; ++k) {
+      const double xk = x_[k];
+      x_out[k] = xk;
+      obj += xk * (0.5 * xk + g[k]);
+    }
+  } else {
+    for (int k = 0; k < n; ++k) x_out[perm_[k]] = x_[k];
+    const auto xo = result.x_.head(n);
+    for (int j = 0; j < n; ++j) obj += xo[j] * (0.5 * H.col(j).dot(xo) + g[j]);
+  }
   const int q = active_count_;
   int warm = 0;
   for (int k = 0; k < q; ++k) {
@@ -1003,12 +1097,6 @@ Status QpSolver::solve_impl(const Eigen::Ref<const Eigen::MatrixXd>& H, const Ei
     }
   }
   result.num_active = num_active;
-  double obj = 0.0;
-  const auto xo = result.x_.head(n);
-  if (identity_hessian)
-    for (int j = 0; j < n; ++j) obj += xo[j] * (0.5 * xo[j] + g[j]);
-  else
-    for (int j = 0; j < n; ++j) obj += xo[j] * (0.5 * H.col(j).dot(xo) + g[j]);
   if (!std::isfinite(obj)) return Status::NumericalError;  // x representable, ½xᵀHx + gᵀx not
   result.objective = obj;
   warm_count_ = warm;
