@@ -98,6 +98,13 @@ bool all_finite(const Eigen::DenseBase<Derived>& m) noexcept {
   return ok;
 }
 
+// all_finite for the short vectors of the active-set phase (n, q <= 12): one sum, inlined.
+inline bool all_finite_small(const double* v, int n) noexcept {
+  double a = 0.0;
+  for (int i = 0; i < n; ++i) a += v[i] * 0.0;
+  return a == 0.0;
+}
+
 // Small dense kernels on raw pointers (n <= 12 here, see above). dot: two partial sums, even and odd.
 inline double dot(const double* __restrict a, const double* __restrict b, int n) noexcept {
   double s0 = 0.0, s1 = 0.0;
@@ -366,29 +373,32 @@ double QpSolver::compute_steps(int n, bool& dependent) noexcept {
     // H = I: J is orthogonal and only J1 (an orthonormal basis of the active normals) is kept.
     // d1 = J1ᵀ n+, z = n+ − J1 d1 (classical Gram–Schmidt, twice: the second pass restores the
     // orthogonality the first loses when n+ is nearly in the span), ‖d2‖ = ‖z‖ since J2 J2ᵀ = I − J1 J1ᵀ.
-    double* z = step_.data();
-    const double* nv = normal_.data();
+    double* __restrict z = step_.data();
+    const double* __restrict nv = normal_.data();
+    double* __restrict d1 = d_.data();
+    double* __restrict r = r_.data();
     for (int i = 0; i < n; ++i) z[i] = nv[i];
-    for (int k = 0; k < q; ++k) d_[k] = 0.0;
+    for (int k = 0; k < q; ++k) d1[k] = 0.0;
     if (q > 0) {
       for (int pass = 0; pass < 2; ++pass) {
         for (int k = 0; k < q; ++k) {
           const double c = dot(J_.col(k).data(), z, n);
-          d_[k] += c;
-          r_[k] = c;  // scratch: this pass's coefficients
+          d1[k] += c;
+          r[k] = c;  // scratch: this pass's coefficients
         }
-        for (int k = 0; k < q; ++k) axpy(-r_[k], J_.col(k).data(), z, n);
+        for (int k = 0; k < q; ++k) axpy(-r[k], J_.col(k).data(), z, n);
       }
     }
     // q = n active normals (independent, else they would not be active) span everything: n+ is
     // dependent. Exact here as in the factorized form (whose J2 then has no columns), rather than
     // left to the rounding of z, so that add_to_active never writes column n of J.
     const double d2 = q < n ? dot(z, z, n) : 0.0;
+    step_norm2_ = d2;  // ‖z‖², the new column's norm² for add_to_active
     const double dd = dot(nv, nv, n);
     for (int i = q - 1; i >= 0; --i) {  // r = R^-1 d1
-      double v = d_[i];
-      for (int k = i + 1; k < q; ++k) v -= R_(i, k) * r_[k];
-      r_[i] = v / R_(i, i);
+      double v = d1[i];
+      for (int k = i + 1; k < q; ++k) v -= R_(i, k) * r[k];
+      r[i] = v / R_(i, i);
     }
     dependent = !(d2 > kDependenceTol * kDependenceTol * dd);
     return d2;
@@ -421,9 +431,11 @@ void QpSolver::add_to_active(int n, int id, int side, double bound, double multi
   const int q = active_count_;
   if (identity_hessian_) {
     // H = I: the new column of J1 is z/‖z‖ (z = step_ from compute_steps), R's new column [d1; ‖z‖].
-    const double h = std::sqrt(dot(step_.data(), step_.data(), n)), inv = 1.0 / h;
-    double* jq = J_.col(q).data();
-    for (int i = 0; i < n; ++i) jq[i] = step_[i] * inv;
+    // (Called only after compute_steps found n+ independent, with z unchanged since: ‖z‖² is its d2.)
+    const double h = std::sqrt(step_norm2_), inv = 1.0 / h;
+    double* __restrict jq = J_.col(q).data();
+    const double* __restrict z = step_.data();
+    for (int i = 0; i < n; ++i) jq[i] = z[i] * inv;
     d_[q] = h;
   }
   // Rotate d2 = d[q..n-1] onto d[q], applying the same rotations to the columns of J.
@@ -614,9 +626,11 @@ Status QpSolver::solve_impl(const Eigen::Ref<const Eigen::MatrixXd>& H, const Ei
     double nrm = std::sqrt(c_norms[j]), inv;
     if (nrm >= kSafeNormLow && nrm <= kSafeNormHigh && lo < hi) {
       // The common row: a norm from finite entries and l < u, which excludes NaN, l = +inf and
-      // u = -inf. (-inf, +inf) rows are ignored; their scaled bounds stay infinite (inv > 0).
+      // u = -inf. A free row (-inf, +inf) is kept as an inequality here: its scaled bounds are
+      // infinite (inv > 0), so against a finite C x (checked before every scan) it is never
+      // violated, never active and never a warm-start candidate.
       inv = 1.0 / nrm;
-      row_kind[j] = (lo == -kInf) & (hi == kInf) ? kIgnored : kInequality;
+      row_kind[j] = kInequality;
       lo_s[j] = lo * inv;
       hi_s[j] = hi * inv;
     } else {
@@ -929,7 +943,13 @@ Status QpSolver::solve_impl(const Eigen::Ref<const Eigen::MatrixXd>& H, const Ei
     }
 
     const double inv = p_side * inv_norm_[neq + p];
-    for (int k = 0; k < n; ++k) normal_[k] = C(p, perm_[k]) * inv;
+    {
+      const double* __restrict cp = C.data() + p;
+      const std::ptrdiff_t cs = C.outerStride();
+      const int* __restrict perm = perm_.data();
+      double* __restrict nv = normal_.data();
+      for (int k = 0; k < n; ++k) nv[k] = cp[perm[k] * cs] * inv;
+    }
     const double bnd = p_side > 0 ? lo_scaled_[p] : -hi_scaled_[p];
     double u_plus = 0.0;
     for (;;) {
@@ -1022,7 +1042,8 @@ Status QpSolver::solve_impl(const Eigen::Ref<const Eigen::MatrixXd>& H, const Ei
   // ---- output --------------------------------------------------------------------------------
   result.iterations = iterations;
   // (Without a step x is x0, already checked; without an active constraint there is no multiplier.)
-  if ((iterations > 0 && !all_finite(x_.data(), n)) || (active_count_ > 0 && !all_finite(mult_.data(), active_count_)))
+  if ((iterations > 0 && !all_finite_small(x_.data(), n)) ||
+      (active_count_ > 0 && !all_finite_small(mult_.data(), active_count_)))
     return Status::NumericalError;
   // Equalities are added first and never rescanned: a later step can only keep them in exact
   // arithmetic, but the step that made one active can lose it to cancellation when the unconstrained

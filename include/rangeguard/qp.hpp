@@ -195,6 +195,7 @@ class QpSolver {
   int warm_count_ = 0, warm_n_ = -1, warm_eq_ = -1, warm_in_ = -1;
   double pivot_floor_ = 0.0;
   bool identity_hessian_ = false;  // this solve's H is exactly I: J holds only J1 (qp.cpp)
+  double step_norm2_ = 0.0;        // H = I: ‖z‖² of the last compute_steps, the new J1 column's norm² (qp.cpp)
 };
 
 }  // namespace rangeguard
