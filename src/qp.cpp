@@ -948,7 +948,11 @@ Status QpSolver::solve_impl(const Eigen::Ref<const Eigen::MatrixXd>& H, const Ei
       const std::ptrdiff_t cs = C.outerStride();
       const int* __restrict perm = perm_.data();
       double* __restrict nv = normal_.data();
-      for (int k = 0; k < n; ++k) nv[k] = cp[perm[k] * cs] * inv;
+      if (identity_hessian) {  // P = I
+        for (int k = 0; k < n; ++k, cp += cs) nv[k] = *cp * inv;
+      } else {
+        for (int k = 0; k < n; ++k) nv[k] = cp[perm[k] * cs] * inv;
+      }
     }
     const double bnd = p_side > 0 ? lo_scaled_[p] : -hi_scaled_[p];
     double u_plus = 0.0;
@@ -1057,9 +1061,8 @@ Status QpSolver::solve_impl(const Eigen::Ref<const Eigen::MatrixXd>& H, const Ei
   // either. An active side lost to the same cancellation (H = 1e-299, g = 2.1, row -3.8 x <= -4:
   // x = 0), or a skipped one whose "rounding" was in fact a violation (rows of norm 1e-304 against
   // 4, x = 1e304), is refused too. (Such sides are in the active set or counted in num_skipped.)
-  const int rows_to_check = active_count_ > 0 || num_skipped > 0 ? nin : 0;
-  for (int j = 0; j < rows_to_check; ++j) {
-    if (row_kind_[j] != kInequality || row_active_[j] == 0) continue;
+  // False when row j misses its side by more than the rounding of its evaluation.
+  auto side_holds = [&](int j) noexcept {
     const double inv = inv_norm_[neq + j];
     double value = 0.0, magnitude = 0.0;
     for (int k = 0; k < n; ++k) {
@@ -1072,8 +1075,18 @@ Status QpSolver::solve_impl(const Eigen::Ref<const Eigen::MatrixXd>& H, const Ei
                                   row_active_[j] == kSkipped
                                       ? std::min(2.0 * skip_slack_[j], kSkippedSideCap * (1.0 + magnitude))
                                       : 0.0);
-    if (value < lo_scaled_[j] - slack || value > hi_scaled_[j] + slack) return Status::NumericalError;
+    if (value < lo_scaled_[j] - slack || value > hi_scaled_[j] + slack) return false;
     if (row_active_[j] == kSkipped) result.dependent_slack_[j] = slack;
+    return true;
+  };
+  if (num_skipped > 0) {  // active and skipped sides, by row
+    for (int j = 0; j < nin; ++j)
+      if (row_kind_[j] == kInequality && row_active_[j] != 0 && !side_holds(j)) return Status::NumericalError;
+  } else {  // active sides only: the active set lists them
+    for (int k = 0; k < active_count_; ++k) {
+      const int j = active_id_[k] - neq;
+      if (j >= 0 && row_kind_[j] == kInequality && !side_holds(j)) return Status::NumericalError;
+    }
   }
   // x = P x~ (P = I with H = I), and the objective ½xᵀHx + gᵀx summed in the order of x.
   double* __restrict x_out = result.x_.data();
