@@ -656,8 +656,7 @@ Status QpSolver::solve_impl(const Eigen::Ref<const Eigen::MatrixXd>& H, const Ei
         hi_s[j] = hi * inv;
       }
     }
-    c_norms[j] = nrm;
-    inv_norms[j] = inv;
+    inv_norms[j] = inv;  // (the norms of C's rows are not needed after this loop)
     if (cx_from_norms) {
       const double cxs = cx[j] * inv;
       cx[j] = cxs;

@@ -177,7 +177,7 @@ class QpSolver {
   Eigen::VectorXd normal_;       // max_n: unit normal n+ (">=" form) of the constraint being added
   Eigen::VectorXd mult_;         // max_n: multipliers of the active entries (">=" form, >= 0 for inequalities)
   Eigen::VectorXd active_bound_; // max_n: scaled bound b_k of each active entry
-  Eigen::VectorXd row_norm_;     // max_eq + max_in: Euclidean norms of the rows of A_eq, then of C
+  Eigen::VectorXd row_norm_;     // max_eq + max_in: Euclidean norms of the rows of A_eq, then the squared norms of C's rows (scratch)
   Eigen::VectorXd inv_norm_;     // max_eq + max_in: 1 / row_norm_ (0 for all-zero rows)
   Eigen::VectorXd lo_scaled_;    // max_in: l / |c| for inequality rows, -inf for rows never scanned
   Eigen::VectorXd hi_scaled_;    // max_in: u / |c| for inequality rows, +inf for rows never scanned
