@@ -845,6 +845,15 @@ TEST(QpSolver, InvalidInput) {
   VectorXd ug = u;
   ug[0] = kInf;
   expect_invalid(H, g, A, b, C, lg, ug, "l = +inf");
+  VectorXd lm = l, um = u;
+  lm[1] = -kInf;
+  um[1] = -kInf;
+  expect_invalid(H, g, A, b, C, lm, um, "u = -inf");
+  VectorXd gn = g;
+  gn[1] = std::nan("");
+  expect_invalid(H, gn, A, b, C, l, u, "NaN in g (H = I)");
+  expect_invalid(2.0 * H, gn, A, b, C, l, u, "NaN in g (H = 2 I)");
+  expect_invalid(2.0 * H, gi, A, b, C, l, u, "inf in g (H = 2 I)");
   // The solver recovers after invalid input.
   EXPECT_EQ(solver.solve(H, g, A, b, C, l, u, r), Status::Solved);
 }
@@ -1328,6 +1337,45 @@ void warm_start_from_wrong_active_set(bool identity_h, std::uint64_t test_id) {
   g_identity_hessian = false;
   EXPECT_EQ(log.failures, 0);
   EXPECT_GT(warm_used, count / 4) << "the first problems should leave active sets to start from";
+}
+
+// A row active in one solve and free, (-inf, +inf), in the next: the warm start tries it first, and
+// it must be neither chosen nor reported active. Then bounded again, it is active again.
+TEST(QpWarmStart, RowFreedAfterItWasActive) {
+  for (const double h : {1.0, 2.0}) {  // H = I (J1 form) and the factorizing path
+    QpSettings ws;
+    ws.warm_start = true;
+    QpSolver solver(3, 0, 3, ws);
+    QpResult r = solver.make_result();
+    const MatrixXd H = h * MatrixXd::Identity(3, 3);
+    VectorXd g(3);
+    g << -2.0, 1.0, -0.5;  // unconstrained optimum -g / h
+    MatrixXd C(3, 3);
+    C << 1.0, 0.0, 0.0,  //
+        1.0, 1.0, 0.0,   //
+        0.0, 0.0, 1.0;
+    VectorXd l(3), u(3);
+    l << -kInf, -kInf, -kInf;
+    u << 0.5, 10.0, 10.0;  // x0 <= 0.5 is active at the optimum
+    const MatrixXd A0(0, 3);
+    const VectorXd b0(0);
+    ASSERT_EQ(solver.solve(H, g, A0, b0, C, l, u, r), Status::Solved);
+    EXPECT_EQ(r.active()[0], 1);
+    EXPECT_NEAR(r.x()[0], 0.5, 1e-14);
+    u[0] = kInf;  // row 0 free now
+    ASSERT_EQ(solver.solve(H, g, A0, b0, C, l, u, r), Status::Solved);
+    const VectorXd x_free = -g / h;
+    EXPECT_TRUE(r.x().isApprox(x_free, 1e-15)) << "h = " << h << ": x = " << r.x().transpose();
+    EXPECT_EQ(r.iterations, 0);
+    EXPECT_EQ(r.num_active, 0);
+    EXPECT_TRUE(r.active().isZero()) << "h = " << h;
+    EXPECT_TRUE(r.z().isZero(0.0)) << "h = " << h;
+    u[0] = 0.5;
+    ASSERT_EQ(solver.solve(H, g, A0, b0, C, l, u, r), Status::Solved);
+    EXPECT_EQ(r.active()[0], 1);
+    EXPECT_NEAR(r.x()[0], 0.5, 1e-14);
+    EXPECT_NEAR(r.z()[0], h * (2.0 / h - 0.5), 1e-13);  // stationarity: h x0 + g0 + z0 = 0
+  }
 }
 
 TEST(QpWarmStart, WrongPreviousActiveSetGeneralHessian) { warm_start_from_wrong_active_set(false, 33); }
