@@ -425,3 +425,32 @@ def test_random_qps_script_writes_a_readable_dump(tmp_path):
     bad = subprocess.run([sys.executable, str(script), "7", "0", str(outs[0])], capture_output=True, text=True,
                          timeout=120)
     assert bad.returncode == 2 and "count must be >= 1" in bad.stderr
+
+
+def test_qp_timing_order_script_reports_all_three_orders():
+    # benchmarks/qp_timing_order.py (docs/bench.md, sixth session): every round reports a positive
+    # DAQP / built-in ratio for each order, and the summary lists each order once; bad arguments exit 2.
+    import re
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parents[2] / "benchmarks" / "qp_timing_order.py"
+    run = subprocess.run([sys.executable, str(script), "--rounds", "2", "--steps", "5", "--sequences", "S1"],
+                         capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stderr
+    lines = run.stdout.splitlines()
+    for order in ("passes", "blocks", "interleaved"):
+        rounds = [ln for ln in lines if re.match(rf"round [12] {order} ", ln)]
+        assert len(rounds) == 2, run.stdout
+        for ln in rounds:
+            ratio, b, d = (float(v) for v in re.search(r"S1 ([\d.]+) \(([\d.]+) / ([\d.]+) us\)", ln).groups())
+            assert ratio > 0 and b > 0 and d > 0
+            # the ratio of the two medians, printed rounded to 0.01
+            assert (d - 0.005) / (b + 0.005) - 0.005 <= ratio <= (d + 0.005) / (b - 0.005) + 0.005
+        summary = [ln for ln in lines if ln.startswith(order + " ")]
+        assert len(summary) == 1 and re.search(r"S1 [\d.]+ \[[\d.]+, [\d.]+\]", summary[0]), run.stdout
+    for bad, msg in ((["--rounds", "0"], "--rounds must be >= 1"), (["--steps", "0"], "--steps must be >= 1"),
+                     (["--sequences", "S9"], "unknown S9")):
+        r = subprocess.run([sys.executable, str(script), *bad], capture_output=True, text=True, timeout=120)
+        assert r.returncode == 2 and msg in r.stderr, (bad, r.stderr)
