@@ -27,6 +27,13 @@ if(RANGEGUARD_BUILD_TESTS)
   add_test(NAME profile_qp_rejects_bad_passes COMMAND profile_qp ${CMAKE_CURRENT_BINARY_DIR}/profile_qps.bin 2x)
   set_tests_properties(profile_qp_rejects_bad_passes PROPERTIES FIXTURES_REQUIRED profile_qps
                        PASS_REGULAR_EXPRESSION "usage: profile_qp DUMP")
+  add_test(NAME profile_qp_rejects_a_bad_sweep COMMAND profile_qp ${CMAKE_CURRENT_BINARY_DIR}/profile_qps.bin 1 --sweep 64k)
+  set_tests_properties(profile_qp_rejects_a_bad_sweep PROPERTIES FIXTURES_REQUIRED profile_qps
+                       PASS_REGULAR_EXPRESSION "usage: profile_qp DUMP")
+  add_test(NAME profile_qp_sweeps_before_each_solve
+           COMMAND profile_qp ${CMAKE_CURRENT_BINARY_DIR}/profile_qps.bin 1 --sweep 65536)
+  set_tests_properties(profile_qp_sweeps_before_each_solve PROPERTIES FIXTURES_REQUIRED profile_qps
+                       PASS_REGULAR_EXPRESSION "not solved 0, 65536 bytes swept before each solve")
   add_test(NAME profile_filter_rejects_bad_arguments COMMAND profile_filter smooth 12x)
   set_tests_properties(profile_filter_rejects_bad_arguments PROPERTIES
                        PASS_REGULAR_EXPRESSION "CALLS in 1..10000000, M in 3..100 and N in 1..100 are required")
