@@ -1,14 +1,14 @@
 """The built-in QP against DAQP on the bench's sequences, timed in three orders.
 
-`rangeguard bench` times each solver in its own pass over a sequence (all built-in solves, then all
-DAQP solves) and compares the medians. On a machine whose speed drifts between passes, that ratio
-moves from run to run. This script repeats the comparison in three orders, ROUNDS times each, and
-prints every round's DAQP / built-in ratio of the median setup+solve times (each solver's own timer,
-as in the bench):
+A ratio of two medians taken at different times moves with the machine's speed. This script repeats
+the comparison in three orders, ROUNDS times each, and prints every round's DAQP / built-in ratio of
+the median setup+solve times (each solver's own timer, as in `rangeguard bench`):
 
-* ``passes``: as `rangeguard bench` (`bench.time_solvers`);
-* ``blocks``: blocks of 64 QPs, each solver in turn on a block, the order swapped every block. Each
-  solver still runs many QPs in a row, but both sample the same minutes;
+* ``passes``: one pass over the sequence per solver (all built-in solves, then all DAQP solves),
+  as `rangeguard bench` timed them before 17 Dec 2026;
+* ``blocks``: `rangeguard bench`'s order since then (`bench.time_solvers`): the solvers take turns
+  on blocks of 64 QPs, the order swapped every block. Each solver still runs many QPs in a row, but
+  both sample the same minutes;
 * ``interleaved``: every QP is solved by both solvers, one right after the other, the order swapped
   every QP. Both see the same machine state, and each runs right after the other one.
 
@@ -25,7 +25,6 @@ from typing import Callable, Dict, List, Sequence
 
 import numpy as np
 
-BLOCK = 64
 SOLVERS = ["builtin", "daqp"]
 
 
@@ -37,20 +36,15 @@ def _setup_solve_us(name: str, P) -> float:
 
 
 def passes(seq, solvers: Sequence[str]) -> Dict[str, float]:
+    t = {s: np.array([_setup_solve_us(s, P) for P in seq.problems]) for s in solvers}
+    return {s: float(np.median(v)) for s, v in t.items()}
+
+
+def blocks(seq, solvers: Sequence[str]) -> Dict[str, float]:
     from rangeguard.experiments import bench
 
     out = bench.time_solvers(seq, solvers)
     return {s: float(np.median(out[s]["setup_solve_us"])) for s in solvers}
-
-
-def blocks(seq, solvers: Sequence[str]) -> Dict[str, float]:
-    problems = seq.problems
-    t = {s: np.zeros(len(problems)) for s in solvers}
-    for b0 in range(0, len(problems), BLOCK):
-        for s in (solvers if (b0 // BLOCK) % 2 == 0 else solvers[::-1]):
-            for i in range(b0, min(len(problems), b0 + BLOCK)):
-                t[s][i] = _setup_solve_us(s, problems[i])
-    return {s: float(np.median(v)) for s, v in t.items()}
 
 
 def interleaved(seq, solvers: Sequence[str]) -> Dict[str, float]:

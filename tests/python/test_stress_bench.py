@@ -212,6 +212,35 @@ def test_agreement_counting(monkeypatch):
     assert np.all(tm["builtin"]["diff"] == 0.0)
 
 
+def test_time_solvers_takes_turns_on_blocks(monkeypatch):
+    # The solvers take turns on blocks of QPs, the order reversed every block; every solver solves
+    # every QP once per repeat, and the per-QP results land at the QP's index.
+    seq = bench.stress_sequence(stride=200)  # 12 QPs
+    N = len(seq.problems)
+    calls = []
+    real = bench._solve
+
+    def recording(name, P):
+        calls.append((name, next(i for i, Q in enumerate(seq.problems) if Q is P)))
+        return real(name, P)
+
+    monkeypatch.setattr(bench, "_solve", recording)
+    tm = bench.time_solvers(seq, ["builtin", "quadprog", "daqp"], repeat=2, block=5)
+    order = ["builtin", "quadprog", "daqp"]
+    expected = []
+    for rep in range(2):
+        for b0 in range(0, N, 5):
+            for s in (order if (b0 // 5) % 2 == 0 else order[::-1]):
+                expected += [(s, i) for i in range(b0, min(N, b0 + 5))]
+    assert calls == expected
+    for s in order:
+        assert tm[s]["solved"].all() and tm[s]["setup_solve_us"].shape == (N,)
+        assert np.all(np.isfinite(tm[s]["setup_solve_us"]))
+    assert np.all(tm["daqp"]["diff"] <= bench.AGREEMENT_TOL)
+    with pytest.raises(ValueError, match="block must be >= 1"):
+        bench.time_solvers(seq, order, block=0)
+
+
 def test_scenario_sequence_is_what_the_filter_builds():
     seq = bench.scenario_sequence("S3", steps=20, qdot_limit=0.5, trajectories=["T1"])
     assert len(seq.problems) == 20 and seq.m == 9 and seq.n == 7 and seq.num_barrier_rows == 1

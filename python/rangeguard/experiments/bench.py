@@ -29,6 +29,11 @@ Cholesky of H and the dual Hessian): every filter step is a *new* QP (J changes)
 controller pays setup+solve each step. The built-in solver's timer covers its whole solve,
 factorization included; quadprog's wall time includes its Python wrapper.
 
+Order: the solvers take turns on blocks of 64 QPs, in an order reversed every block, so that each
+solves many QPs in a row and all of them sample the same minutes of the machine. (One pass over the
+sequence per solver, the order before 17 Dec 2026, let the DAQP ratio swing 2.2–6.1× between runs as
+the machine's speed drifted; ``benchmarks/qp_timing_order.py`` compares the orders.)
+
 Agreement: a solver's solution agrees with the built-in one when max_i |x_i − x_builtin,i| ≤ 1e-6.
 
 End-to-end filter call
@@ -182,37 +187,48 @@ def _solve(name: str, P):
     return rs.SOLVERS[name](P)
 
 
-def time_solvers(seq: QpSequence, solvers: Sequence[str] = SOLVER_NAMES, repeat: int = 1) -> Dict[str, Dict[str, Any]]:
-    """Solve every QP of the sequence with every solver (repeat times; per-QP median time)."""
+TIMING_BLOCK = 64  # QPs per solver turn in time_solvers
+
+
+def time_solvers(seq: QpSequence, solvers: Sequence[str] = SOLVER_NAMES, repeat: int = 1,
+                 block: int = TIMING_BLOCK) -> Dict[str, Dict[str, Any]]:
+    """Solve every QP of the sequence with every solver (repeat times; per-QP median time).
+
+    The solvers take turns on blocks of ``block`` QPs, in an order reversed every block: each solver
+    still solves many QPs in a row (as one pass per solver did), and all of them sample the same
+    minutes of a machine whose speed drifts (benchmarks/qp_timing_order.py, docs/bench.md)."""
+    if block < 1:
+        raise ValueError(f"time_solvers: block must be >= 1 (got {block})")
     N = len(seq.problems)
+    width = max(p.num_variables for p in seq.problems)
+    t = {s: np.full((N, repeat), np.nan) for s in solvers}
+    ts = {s: np.full((N, repeat), np.nan) for s in solvers}
+    solved = {s: np.zeros(N, bool) for s in solvers}
+    it = {s: np.zeros(N) for s in solvers}
+    X = {s: np.full((N, width), np.nan) for s in solvers}
+    timer = {s: "" for s in solvers}
+    for rep in range(repeat):
+        for b0 in range(0, N, block):
+            for s in (solvers if (b0 // block) % 2 == 0 else solvers[::-1]):
+                for i in range(b0, min(N, b0 + block)):
+                    r = _solve(s, seq.problems[i])
+                    t[s][i, rep] = r.time_us
+                    ts[s][i, rep] = r.time_us + float(r.extra.get("setup_time_us", 0.0))
+                    timer[s] = r.timer
+                    if rep == 0:
+                        solved[s][i] = r.solved
+                        it[s][i] = r.iterations
+                        X[s][i, : len(r.x)] = r.x
     out: Dict[str, Dict[str, Any]] = {}
-    xs: Dict[str, np.ndarray] = {}
     for s in solvers:
-        t = np.full((N, repeat), np.nan)
-        ts = np.full((N, repeat), np.nan)
-        solved = np.zeros(N, bool)
-        it = np.zeros(N)
-        X = np.full((N, max(p.num_variables for p in seq.problems)), np.nan)
-        timer = ""
-        for rep in range(repeat):
-            for i, P in enumerate(seq.problems):
-                r = _solve(s, P)
-                t[i, rep] = r.time_us
-                ts[i, rep] = r.time_us + float(r.extra.get("setup_time_us", 0.0))
-                timer = r.timer
-                if rep == 0:
-                    solved[i] = r.solved
-                    it[i] = r.iterations
-                    X[i, : len(r.x)] = r.x
-        tm, tsm = np.median(t, axis=1), np.median(ts, axis=1)
-        xs[s] = X
-        out[s] = {"timer": timer, "solve_us": tm, "setup_solve_us": tsm, "solved": solved, "iterations": it}
-    base = xs.get("builtin")
+        out[s] = {"timer": timer[s], "solve_us": np.median(t[s], axis=1), "setup_solve_us": np.median(ts[s], axis=1),
+                  "solved": solved[s], "iterations": it[s]}
+    base = X.get("builtin")
     for s, d in out.items():
         if base is None:
             d["diff"] = np.full(N, np.nan)
             continue
-        d["diff"] = np.nanmax(np.abs(xs[s] - base), axis=1)
+        d["diff"] = np.nanmax(np.abs(X[s] - base), axis=1)
         d["diff"][~(out["builtin"]["solved"] & d["solved"])] = np.inf
     return out
 
@@ -485,7 +501,8 @@ def format_bench(res: Dict[str, Any], markdown: bool = True, command: str = "") 
             L.append(f"Reproduce: `{command}`\n")
         L.append(f"Machine: {res['machine']['platform']}, {res['machine']['cpus']} CPUs. "
                  f"{'Quick mode. ' if res['quick'] else ''}Per-QP times are medians over the sequence"
-                 + (f" (each QP timed {res['repeat']}× and its median taken)" if res["repeat"] > 1 else "") + ".\n")
+                 + (f" (each QP timed {res['repeat']}× and its median taken)" if res["repeat"] > 1 else "")
+                 + f"; the solvers take turns on blocks of {TIMING_BLOCK} QPs.\n")
     for name, sq in res["sequences"].items():
         rows = []
         for s, d in sq["solvers"].items():
