@@ -98,6 +98,21 @@ bool all_finite(const Eigen::DenseBase<Derived>& m) noexcept {
   return ok;
 }
 
+// One row of the violation scan: the lower side's violation v_lo, then the upper side's v_hi; a side
+// strictly worse than `worst` becomes the pick (p, side +1 lower / -1 upper).
+inline void pick_worse_side(int j, double v_lo, double v_hi, double& worst, int& p, int& side) noexcept {
+  if (v_lo < worst) {
+    worst = v_lo;
+    p = j;
+    side = +1;
+  }
+  if (v_hi < worst) {
+    worst = v_hi;
+    p = j;
+    side = -1;
+  }
+}
+
 // all_finite for the short vectors of the active-set phase (n, q <= 12): one sum, inlined.
 inline bool all_finite_small(const double* v, int n) noexcept {
   double a = 0.0;
@@ -393,7 +408,6 @@ double QpSolver::compute_steps(int n, bool& dependent) noexcept {
     // dependent. Exact here as in the factorized form (whose J2 then has no columns), rather than
     // left to the rounding of z, so that add_to_active never writes column n of J.
     const double d2 = q < n ? dot(z, z, n) : 0.0;
-    step_norm2_ = d2;  // ‖z‖², the new column's norm² for add_to_active
     const double dd = dot(nv, nv, n);
     for (int i = q - 1; i >= 0; --i) {  // r = R^-1 d1
       double v = d1[i];
@@ -427,12 +441,12 @@ double QpSolver::compute_steps(int n, bool& dependent) noexcept {
   return d2;
 }
 
-void QpSolver::add_to_active(int n, int id, int side, double bound, double multiplier) noexcept {
+void QpSolver::add_to_active(int n, int id, int side, double bound, double multiplier, double d2) noexcept {
   const int q = active_count_;
   if (identity_hessian_) {
     // H = I: the new column of J1 is z/‖z‖ (z = step_ from compute_steps), R's new column [d1; ‖z‖].
-    // (Called only after compute_steps found n+ independent, with z unchanged since: ‖z‖² is its d2.)
-    const double h = std::sqrt(step_norm2_), inv = 1.0 / h;
+    // d2 = ‖z‖² as compute_steps returned it (n+ independent, z unchanged since).
+    const double h = std::sqrt(d2), inv = 1.0 / h;
     double* __restrict jq = J_.col(q).data();
     const double* __restrict z = step_.data();
     for (int i = 0; i < n; ++i) jq[i] = z[i] * inv;
@@ -661,17 +675,7 @@ Status QpSolver::solve_impl(const Eigen::Ref<const Eigen::MatrixXd>& H, const Ei
       const double cxs = cx[j] * inv;
       cx[j] = cxs;
       cx_bad += cxs * 0.0;
-      const double v_lo = cxs - lo_s[j], v_hi = hi_s[j] - cxs;
-      if (v_lo < first_worst) {
-        first_worst = v_lo;
-        first_p = j;
-        first_side = +1;
-      }
-      if (v_hi < first_worst) {
-        first_worst = v_hi;
-        first_p = j;
-        first_side = -1;
-      }
+      pick_worse_side(j, cxs - lo_s[j], hi_s[j] - cxs, first_worst, first_p, first_side);
     }
   }
   if (infeasible) return Status::Infeasible;
@@ -794,7 +798,7 @@ Status QpSolver::solve_impl(const Eigen::Ref<const Eigen::MatrixXd>& H, const Ei
     const int q = active_count_;
     axpy(t, step_.data(), x_.data(), n);
     for (int k = 0; k < q; ++k) mult_[k] -= t * r_[k];
-    add_to_active(n, id, +1, bnd, t);
+    add_to_active(n, id, +1, bnd, t, d2);
     if (id >= neq) row_active_[id - neq] = +1;
     ++iterations;
   }
@@ -911,19 +915,8 @@ Status QpSolver::solve_impl(const Eigen::Ref<const Eigen::MatrixXd>& H, const Ei
     } else if (p < 0) {
       for (int j = 0; j < nin; ++j) {
         if (row_active_[j] != 0) continue;
-        const double cxs = cx_[j];
-        const double v_lo = cxs - lo_scaled_[j];  // +inf when l = -inf or the row is not scanned
-        const double v_hi = hi_scaled_[j] - cxs;  // +inf when u = +inf or the row is not scanned
-        if (v_lo < worst) {
-          worst = v_lo;
-          p = j;
-          p_side = +1;
-        }
-        if (v_hi < worst) {
-          worst = v_hi;
-          p = j;
-          p_side = -1;
-        }
+        // (+inf for l = -inf, u = +inf, or a row that is not scanned)
+        pick_worse_side(j, cx_[j] - lo_scaled_[j], hi_scaled_[j] - cx_[j], worst, p, p_side);
       }
     }
     if (p < 0) {  // primal feasible: optimal once the equality rows hold (else refined, scanned again)
@@ -1018,7 +1011,7 @@ Status QpSolver::solve_impl(const Eigen::Ref<const Eigen::MatrixXd>& H, const Ei
       if (t2 <= t1) {
         axpy(t2, step_.data(), x_.data(), n);
         for (int k = 0; k < q; ++k) mult_[k] -= t2 * r_[k];
-        add_to_active(n, neq + p, p_side, bnd, u_plus + t2);
+        add_to_active(n, neq + p, p_side, bnd, u_plus + t2, d2);
         row_active_[p] = p_side;
         ++iterations;
         break;

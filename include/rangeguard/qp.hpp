@@ -155,8 +155,8 @@ class QpSolver {
                     const Eigen::Ref<const Eigen::MatrixXd>& C, const Eigen::Ref<const Eigen::VectorXd>& l,
                     const Eigen::Ref<const Eigen::VectorXd>& u, QpResult& result) noexcept;
   // Adds the constraint whose normal is normal_ and whose d = J^T normal_ is in d_ (QR update; H = I:
-  // appends step_/|step_| to J1).
-  void add_to_active(int n, int id, int side, double bound, double multiplier) noexcept;
+  // appends step_/|step_| to J1, with d2 = |step_|^2 as compute_steps returned it).
+  void add_to_active(int n, int id, int side, double bound, double multiplier, double d2) noexcept;
   // Removes active entry k (0-based position), restoring R to triangular form.
   void drop_from_active(int n, int k) noexcept;
   // d_ = J^T normal_ (H = I: d1 only), step_ = J2 d2, r_ = R^-1 d1; returns ||d2||^2 and sets dependent.
@@ -195,7 +195,6 @@ class QpSolver {
   int warm_count_ = 0, warm_n_ = -1, warm_eq_ = -1, warm_in_ = -1;
   double pivot_floor_ = 0.0;
   bool identity_hessian_ = false;  // this solve's H is exactly I: J holds only J1 (qp.cpp)
-  double step_norm2_ = 0.0;        // H = I: ‖z‖² of the last compute_steps, the new J1 column's norm² (qp.cpp)
 };
 
 }  // namespace rangeguard
