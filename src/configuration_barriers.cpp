@@ -7,6 +7,8 @@
 #include <string>
 #include <utility>
 
+#include "sse2.hpp"
+
 namespace rangeguard {
 
 namespace {
@@ -301,22 +303,99 @@ bool ConfigurationBarrierSet::constraint_rows(const Eigen::Ref<const Eigen::Matr
   if (dh_dq.rows() != num_rows_ || dh_dq.cols() != n_active_ || h.size() != num_rows_ ||
       joint_map.rows() != n_active_ || A.rows() != num_rows_ || A.cols() != joint_map.cols() || b.size() != num_rows_)
     return false;
-  // Plain loops: Eigen's GEMM path for a dynamic product may use a blocking workspace.
-  for (Eigen::Index r = 0; r < A.rows(); ++r)
-    for (Eigen::Index c = 0; c < A.cols(); ++c) {
-      double s = 0.0;
-      for (Eigen::Index j = 0; j < n_active_; ++j) s += dh_dq(r, j) * joint_map(j, c);
-      A(r, c) = -s;
+  // A(r, c) = −Σ_j dh_dq(r, j) joint_map(j, c), each sum from 0 in the order j = 0, 1, … (the
+  // rounding of one dot product per entry). Plain loops: Eigen's GEMM path for a dynamic product may
+  // use a blocking workspace. With SSE2, four rows of two columns at a time, the sums in registers, so
+  // that each pair of dh_dq's entries is loaded once for both columns; `zeros` sums 0 · A(r, c) over
+  // the entries, which is 0 unless one of them is infinite or NaN.
+  const Eigen::Index R = A.rows(), cols = A.cols(), n = n_active_;
+  const Eigen::Index ds = dh_dq.outerStride(), js = joint_map.outerStride();
+  const double* D = dh_dq.data();
+  const double* W = joint_map.data();
+  bool finite = true;
+  Eigen::Index c = 0;
+#if RANGEGUARD_SSE2
+  const __m128d sign = _mm_set1_pd(-0.0), zero = _mm_setzero_pd();
+  __m128d zeros = zero;  // Σ 0 · A(r, c) over the entries of the blocks
+  const Eigen::Index R4 = R - R % 4;
+  for (; c + 2 <= cols; c += 2) {
+    double* a = A.col(c).data();
+    double* b = A.col(c + 1).data();
+    const double* w0 = W + c * js;
+    const double* w1 = w0 + js;
+    for (Eigen::Index r = 0; r < R4; r += 4) {
+      __m128d s0 = zero, s1 = zero, t0 = zero, t1 = zero;
+      for (Eigen::Index j = 0; j < n; ++j) {
+        const double* d = D + j * ds + r;
+        const __m128d d0 = _mm_loadu_pd(d), d1 = _mm_loadu_pd(d + 2);
+        const __m128d u = _mm_set1_pd(w0[j]), v = _mm_set1_pd(w1[j]);
+        s0 = _mm_add_pd(s0, _mm_mul_pd(d0, u));
+        s1 = _mm_add_pd(s1, _mm_mul_pd(d1, u));
+        t0 = _mm_add_pd(t0, _mm_mul_pd(d0, v));
+        t1 = _mm_add_pd(t1, _mm_mul_pd(d1, v));
+      }
+      zeros = _mm_add_pd(zeros, _mm_add_pd(_mm_add_pd(_mm_mul_pd(s0, zero), _mm_mul_pd(s1, zero)),
+                                           _mm_add_pd(_mm_mul_pd(t0, zero), _mm_mul_pd(t1, zero))));
+      _mm_storeu_pd(a + r, _mm_xor_pd(s0, sign));
+      _mm_storeu_pd(a + r + 2, _mm_xor_pd(s1, sign));
+      _mm_storeu_pd(b + r, _mm_xor_pd(t0, sign));
+      _mm_storeu_pd(b + r + 2, _mm_xor_pd(t1, sign));
     }
+    for (Eigen::Index r = R4; r < R; ++r) {
+      double s = 0.0, t = 0.0;
+      for (Eigen::Index j = 0; j < n; ++j) {
+        s += D[j * ds + r] * w0[j];
+        t += D[j * ds + r] * w1[j];
+      }
+      a[r] = -s;
+      b[r] = -t;
+      finite = finite && std::isfinite(s) && std::isfinite(t);
+    }
+  }
+  double z[2];
+  _mm_storeu_pd(z, zeros);
+  finite = finite && z[0] == 0.0 && z[1] == 0.0;
+#endif
+  for (; c < cols; ++c) {
+    double* a = A.col(c).data();
+    const double* w = W + c * js;
+    for (Eigen::Index r = 0; r < R; ++r) {
+      double s = 0.0;
+      for (Eigen::Index j = 0; j < n; ++j) s += D[j * ds + r] * w[j];
+      a[r] = -s;
+      finite = finite && std::isfinite(s);
+    }
+  }
   b = row_kappa_.cwiseProduct(h);
-  return A.allFinite() && b.allFinite();
+  return finite && b.allFinite();
 }
 
 bool ConfigurationBarrierSet::rate(const Eigen::Ref<const Eigen::MatrixXd>& dh_dq,
                                    const Eigen::Ref<const Eigen::VectorXd>& qdot,
                                    Eigen::Ref<Eigen::VectorXd> hdot) noexcept {
   if (dh_dq.cols() != qdot.size() || hdot.size() != dh_dq.rows()) return false;
-  for (Eigen::Index r = 0; r < dh_dq.rows(); ++r) hdot(r) = dh_dq.row(r).dot(qdot);
+  // hdot(r) = Σ_j dh_dq(r, j) q̇_j from the first term on, in the order j = 0, 1, … (the rounding of
+  // dh_dq.row(r).dot(qdot)), one column at a time so that the loop over the rows is contiguous.
+  const Eigen::Index R = dh_dq.rows();
+  if (dh_dq.cols() == 0) {
+    hdot.setZero();
+    return true;
+  }
+  double* a = hdot.data();
+  Eigen::Index r = 0;
+#if RANGEGUARD_SSE2
+  for (; r + 2 <= R; r += 2) {
+    __m128d s = _mm_mul_pd(_mm_loadu_pd(dh_dq.col(0).data() + r), _mm_set1_pd(qdot(0)));
+    for (Eigen::Index j = 1; j < dh_dq.cols(); ++j)
+      s = _mm_add_pd(s, _mm_mul_pd(_mm_loadu_pd(dh_dq.col(j).data() + r), _mm_set1_pd(qdot(j))));
+    _mm_storeu_pd(a + r, s);
+  }
+#endif
+  for (; r < R; ++r) {
+    double s = dh_dq(r, 0) * qdot(0);
+    for (Eigen::Index j = 1; j < dh_dq.cols(); ++j) s += dh_dq(r, j) * qdot(j);
+    a[r] = s;
+  }
   return hdot.allFinite();
 }
 

@@ -7,6 +7,8 @@
 #include <stdexcept>
 #include <string>
 
+#include "sse2.hpp"
+
 namespace rangeguard {
 
 const char* to_string(FeasibilityMode mode) noexcept {
@@ -300,6 +302,57 @@ bool verify_step(const FilterSettings& s, const std::vector<BarrierPtr>& barrier
   return true;
 }
 
+namespace {
+/// The sums verify_configuration needs for the B rows i0 … i0 + B − 1: Σ_j G(i, j) q̇_j,
+/// Σ_j |G(i, j) q̇_j|, Σ_j |rows(i, j)| and Σ_j rows(i, j)². Each is summed from 0 in the order
+/// j = 0, 1, … (the rounding of one loop per row); the B rows side by side make the loads run down
+/// the columns, contiguous, and let the compiler vectorize across rows.
+template <int B>
+struct ConfigurationRowSums {
+  static_assert(B == 1 || B == 2, "one row, or two side by side");
+  double gq[B], gq_abs[B], r_abs[B], r_sq[B];
+  ConfigurationRowSums(const Eigen::Ref<const Eigen::MatrixXd>& G, const Eigen::Ref<const Eigen::VectorXd>& qdot,
+                       const Eigen::Ref<const Eigen::MatrixXd>& rows, Eigen::Index i0) noexcept {
+#if RANGEGUARD_SSE2
+    if constexpr (B == 2) {
+      const __m128d abs_mask = _mm_castsi128_pd(_mm_set1_epi64x(0x7fffffffffffffffLL));
+      __m128d a = _mm_setzero_pd(), b = _mm_setzero_pd(), c = _mm_setzero_pd(), d = _mm_setzero_pd();
+      for (Eigen::Index j = 0; j < G.cols(); ++j) {
+        const __m128d p = _mm_mul_pd(_mm_loadu_pd(G.col(j).data() + i0), _mm_set1_pd(qdot(j)));
+        a = _mm_add_pd(a, p);
+        b = _mm_add_pd(b, _mm_and_pd(p, abs_mask));
+      }
+      for (Eigen::Index j = 0; j < rows.cols(); ++j) {
+        const __m128d r = _mm_loadu_pd(rows.col(j).data() + i0);
+        c = _mm_add_pd(c, _mm_and_pd(r, abs_mask));
+        d = _mm_add_pd(d, _mm_mul_pd(r, r));
+      }
+      _mm_storeu_pd(gq, a);
+      _mm_storeu_pd(gq_abs, b);
+      _mm_storeu_pd(r_abs, c);
+      _mm_storeu_pd(r_sq, d);
+      return;
+    }
+#endif
+    for (int t = 0; t < B; ++t) {
+      double a = 0.0, b = 0.0, c = 0.0, d = 0.0;
+      for (Eigen::Index j = 0; j < G.cols(); ++j) {
+        a += G(i0 + t, j) * qdot(j);
+        b += std::abs(G(i0 + t, j) * qdot(j));
+      }
+      for (Eigen::Index j = 0; j < rows.cols(); ++j) {
+        c += std::abs(rows(i0 + t, j));
+        d += rows(i0 + t, j) * rows(i0 + t, j);
+      }
+      gq[t] = a;
+      gq_abs[t] = b;
+      r_abs[t] = c;
+      r_sq[t] = d;
+    }
+  }
+};
+}  // namespace
+
 bool verify_configuration(const FilterSettings& s, const Eigen::Ref<const Eigen::VectorXd>& kappa,
                           const Eigen::Ref<const Eigen::VectorXd>& c, const Eigen::Ref<const Eigen::MatrixXd>& G,
                           const Eigen::Ref<const Eigen::MatrixXd>& rows, const Eigen::Ref<const Eigen::VectorXd>& qdot,
@@ -307,22 +360,23 @@ bool verify_configuration(const FilterSettings& s, const Eigen::Ref<const Eigen:
   const double tau = s.verification_tolerance;
   const double row_tol = std::max(tau, 10.0 * s.qp.feasibility_tolerance);
   const double request_rounding = std::min(tau, 64.0 * std::numeric_limits<double>::epsilon());
-  for (Eigen::Index i = 0; i < c.size(); ++i) {
+  auto holds = [&](Eigen::Index i, double gq, double gq_abs, double r_abs, double r_sq) {
     const double kh = kappa(i) * c(i) + (bound_offset ? (*bound_offset)(i) : 0.0);
-    double gq = 0.0, gq_abs = 0.0;
-    for (Eigen::Index j = 0; j < G.cols(); ++j) {
-      gq += G(i, j) * qdot(j);
-      gq_abs += std::abs(G(i, j) * qdot(j));
-    }
-    double r_abs = 0.0, r_sq = 0.0;
-    for (Eigen::Index j = 0; j < rows.cols(); ++j) {
-      r_abs += std::abs(rows(i, j));
-      r_sq += rows(i, j) * rows(i, j);
-    }
     const double row_norm = std::sqrt(r_sq);
     const double allowed = tau * (1.0 + std::abs(kh) + gq_abs) + request_rounding * r_abs * request +
                            row_tol * row_norm * row_scale(variable_scale, request, kh, row_norm);
-    if (!(-gq - kh <= allowed)) return false;
+    return -gq - kh <= allowed;
+  };
+  const Eigen::Index R = c.size();
+  Eigen::Index i = 0;
+  for (; i + 2 <= R; i += 2) {
+    const ConfigurationRowSums<2> sums(G, qdot, rows, i);
+    for (int t = 0; t < 2; ++t)
+      if (!holds(i + t, sums.gq[t], sums.gq_abs[t], sums.r_abs[t], sums.r_sq[t])) return false;
+  }
+  for (; i < R; ++i) {
+    const ConfigurationRowSums<1> sums(G, qdot, rows, i);
+    if (!holds(i, sums.gq[0], sums.gq_abs[0], sums.r_abs[0], sums.r_sq[0])) return false;
   }
   return true;
 }

@@ -119,9 +119,11 @@ InputError SafetyFilter::evaluate_configuration(const ConfigurationViews& c) noe
   if (!configuration_->evaluate(q, points, pj, hc_, Gc_)) return InputError::BarrierNotFinite;
   const auto& kappa = configuration_->row_kappa();
   for (int i = 0; i < num_config_rows_; ++i)
-    if (!(std::abs(hc_(i)) <= kMaxInputMagnitude) || !(std::abs(kappa(i) * hc_(i)) <= kMaxInputMagnitude) ||
-        !(Gc_.row(i).cwiseAbs().maxCoeff() <= kMaxInputMagnitude))
+    if (!(std::abs(hc_(i)) <= kMaxInputMagnitude) || !(std::abs(kappa(i) * hc_(i)) <= kMaxInputMagnitude))
       return InputError::BarrierMagnitude;
+  const double* gc = Gc_.data();  // every entry, column by column (the same error for any row)
+  for (Eigen::Index k = 0; k < Gc_.size(); ++k)
+    if (!(std::abs(gc[k]) <= kMaxInputMagnitude)) return InputError::BarrierMagnitude;
   return InputError::None;
 }
 

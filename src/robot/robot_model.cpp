@@ -30,6 +30,8 @@ struct RobotModel::Impl {
   std::vector<std::string> joint_names, movable_joint_names, locked_joint_names, frame_names;
   std::map<std::string, double> fixed_joint_positions;
   std::vector<int> idx_q, idx_v;  // per controlled joint, in Pinocchio's vectors
+  // supports[f][i]: controlled joint i moves frame f (it is on the frame's chain to the root).
+  std::vector<std::vector<char>> supports;
   Eigen::VectorXd lower, upper, velocity;
   Eigen::VectorXd q_full_fixed;  // full configuration with the non-controlled joints held
   JointSelection selection{0};
@@ -99,6 +101,16 @@ std::shared_ptr<RobotModel::Impl> configure(pinocchio::Model model, std::string 
     impl->idx_q.push_back(m.joints[jid].idx_q());
     impl->idx_v.push_back(m.joints[jid].idx_v());
   }
+  // The URDF parser is called without mimic joints (a <mimic> joint is an independent joint), so the
+  // velocity vector has no extended part; point_jacobian relies on it.
+  if (m.nvExtended != m.nv)
+    throw std::invalid_argument(where + " has mimic joints (nvExtended = " + std::to_string(m.nvExtended) +
+                                ", nv = " + std::to_string(m.nv) + "); allowed: a model without mimic joints");
+  impl->supports.assign(m.frames.size(), std::vector<char>(joints.size(), 0));
+  for (std::size_t f = 0; f < m.frames.size(); ++f)
+    for (const auto j : m.supports[m.frames[f].parentJoint])
+      for (std::size_t i = 0; i < joints.size(); ++i)
+        if (m.getJointId(joints[i]) == j) impl->supports[f][i] = 1;
   const int n = static_cast<int>(joints.size());
   impl->lower.resize(n);
   impl->upper.resize(n);
@@ -323,18 +335,28 @@ Status RobotModel::point_jacobian(RobotData& data, int frame, const Eigen::Vecto
   const auto& active = impl_->selection.active();
   const Eigen::Index cols = active_columns ? static_cast<Eigen::Index>(active.size()) : nq();
   if (J.rows() != 3 || J.cols() != cols || !offset.allFinite()) return Status::InvalidInput;
-  RobotData::Impl& d = data.impl();
-  if (!full_frame_jacobian(*impl_, d, frame, ReferenceFrame::LocalWorldAligned)) return Status::InvalidInput;
+  const RobotData::Impl& d = data.impl();
+  if (d.owner != impl_.get() || !d.updated || frame < 0 || frame >= impl_->model.nframes) return Status::InvalidInput;
   const auto& M = d.data.oMf[static_cast<std::size_t>(frame)];
   const Eigen::Vector3d r = M.rotation() * offset;  // frame origin -> point, world axes
   position = M.translation() + r;
-  // ṗ = v + ω × r = v − r^ ω.
+  // ṗ = v + ω × r = v − r^ ω, with (v, ω) the frame's LOCAL_WORLD_ALIGNED Jacobian column, formed from
+  // the world Jacobian of computeJointJacobians as Pinocchio's getFrameJacobian forms it (v = v_world −
+  // p_frame × ω: the same operations in the same order, so the same bits) for the joints that move the
+  // frame, and 0 for the others, without getFrameJacobian's full 6 × nv buffer.
+  const std::vector<char>& support = impl_->supports[static_cast<std::size_t>(frame)];
   for (Eigen::Index k = 0; k < cols; ++k) {
     const int i = active_columns ? active[static_cast<std::size_t>(k)] : static_cast<int>(k);
-    const auto col = d.J_full.col(impl_->idx_v[static_cast<std::size_t>(i)]);
-    const Eigen::Vector3d v = col.head<3>();
-    const Eigen::Vector3d w = col.tail<3>();
-    J.col(k) = v + w.cross(r);
+    Eigen::Map<Eigen::Vector3d> out(J.col(k).data());  // fixed size: no run-time size or alignment paths
+    if (support[static_cast<std::size_t>(i)]) {
+      const Eigen::Map<const Eigen::Matrix<double, 6, 1>> col(d.data.J.col(impl_->idx_v[static_cast<std::size_t>(i)]).data());
+      const Eigen::Vector3d w = col.tail<3>();
+      Eigen::Vector3d v = col.head<3>();
+      v.noalias() -= M.translation().cross(w);
+      out = v + w.cross(r);
+    } else {
+      out.setZero();
+    }
   }
   return Status::Solved;
 }

@@ -483,3 +483,35 @@ def test_qp_timing_order_script_reports_all_three_orders():
                      (["--sequences", "S9"], "unknown S9")):
         r = subprocess.run([sys.executable, str(script), *bad], capture_output=True, text=True, timeout=120)
         assert r.returncode == 2 and msg in r.stderr, (bad, r.stderr)
+
+
+def test_profile_controller_script_reports_the_replay_and_a_reproducible_digest():
+    # benchmarks/profile_controller.py (docs/bench.md, seventh session): the replay's timings are
+    # positive, the step-call count is the documented 2 STEPS (3 STEPS with --digest), the digest is the
+    # same in two runs (the controller is deterministic) and changes with the run's length; bad
+    # arguments exit 2.
+    import re
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parents[2] / "benchmarks" / "profile_controller.py"
+
+    def run(*args):
+        r = subprocess.run([sys.executable, str(script), *args], capture_output=True, text=True, timeout=300)
+        assert r.returncode == 0, r.stderr
+        return r.stdout
+
+    out = run("--steps", "20")
+    step, filt, kin, fails = re.search(r"replay of 20 steps: median step ([\d.]+) us, filter ([\d.]+) us, "
+                                       r"kinematics ([\d.]+) us, failures (\d+)", out).groups()
+    assert float(step) > 0 and float(filt) > 0 and float(kin) > 0 and int(fails) == 0
+    assert "step calls 40" in out and "digest" not in out
+    digests = []
+    for steps in ("20", "20", "21"):
+        out = run("--steps", steps, "--digest")
+        assert f"step calls {3 * int(steps)}" in out
+        digests.append(re.search(r"digest ([0-9a-f]{64})", out).group(1))
+    assert digests[0] == digests[1] != digests[2]
+    bad = subprocess.run([sys.executable, str(script), "--steps", "0"], capture_output=True, text=True, timeout=120)
+    assert bad.returncode == 2 and "--steps must be >= 1" in bad.stderr

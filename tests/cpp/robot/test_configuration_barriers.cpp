@@ -276,3 +276,64 @@ TEST(ConfigurationBarrierSet, StacksRowsFormsFilterRowsAndAllocatesNothing) {
   EXPECT_FALSE(set.evaluate(q.head(n - 1), pts, Jp, h, dh));
   EXPECT_FALSE(set.constraint_rows(dh, h, map.topRows(n - 1), A, b));
 }
+
+// constraint_rows and rate run blocked column loops (SSE2: four rows of two columns at a time). Every
+// entry must still be the plain per-entry sum, in order from j = 0, to the bit: A(r, c) = −(0 + Σ_j
+// dh(r, j) map(j, c)), hdot(r) = dh(r, 0) q̇_0 + Σ_{j ≥ 1} dh(r, j) q̇_j. Sizes cover the blocks' tails
+// (rows not a multiple of 4, an odd number of columns); an overflowing or NaN entry anywhere is reported.
+TEST(ConfigurationBarrierSet, ConstraintRowsAndRateAreThePerEntrySumsToTheBitAndReportOverflow) {
+  std::mt19937_64 rng(rangeguard_test::seed() + 7);
+  std::normal_distribution<double> normal;
+  for (const int n : {1, 2, 3, 7}) {
+    for (const int rows_wanted : {1, 3, 4, 5, 8, 14, 27}) {
+      const int limits = rows_wanted >= 2 * n ? 1 : 0;
+      const int spheres = rows_wanted - 2 * n * limits;
+      if (spheres < 0) continue;
+      std::vector<ConfigurationBarrierPtr> bs;
+      if (limits)
+        bs.push_back(std::make_shared<JointPositionLimits>(Eigen::VectorXd::Constant(n, -3), Eigen::VectorXd::Constant(n, 3), 0.0, 10));
+      for (int i = 0; i < spheres; ++i)
+        bs.push_back(std::make_shared<LinkSphereHalfSpace>(LinkSphere{0, 0.05}, Eigen::Vector3d(0, 0, 1), -2.0, 10));
+      ConfigurationBarrierSet set(bs, n, 1);
+      const int R = set.num_rows();
+      ASSERT_EQ(R, rows_wanted);
+      for (const int cols : {1, 2, 5, 7}) {
+        Eigen::MatrixXd dh(R, n), map(n, cols), A(R, cols);
+        Eigen::VectorXd h(R), b(R), qd(n), hdot(R);
+        for (auto* M : {&dh, &map})
+          for (Eigen::Index k = 0; k < M->size(); ++k) M->data()[k] = normal(rng);
+        for (Eigen::Index k = 0; k < R; ++k) h(k) = normal(rng);
+        for (Eigen::Index k = 0; k < n; ++k) qd(k) = normal(rng);
+        ASSERT_TRUE(set.constraint_rows(dh, h, map, A, b));
+        ASSERT_TRUE(ConfigurationBarrierSet::rate(dh, qd, hdot));
+        for (int r = 0; r < R; ++r) {
+          for (int c = 0; c < cols; ++c) {
+            double s = 0.0;
+            for (int j = 0; j < n; ++j) s += dh(r, j) * map(j, c);
+            ASSERT_EQ(A(r, c), -s) << "n " << n << ", rows " << R << ", cols " << cols << ", entry " << r << ", " << c;
+          }
+          double s = dh(r, 0) * qd(0);
+          for (int j = 1; j < n; ++j) s += dh(r, j) * qd(j);
+          ASSERT_EQ(hdot(r), s) << "n " << n << ", rows " << R << ", entry " << r;
+        }
+        // One entry of A overflows (or is NaN), in a block or in a tail, first or last column.
+        for (const int r : {0, R - 1}) {
+          for (const int c : {0, cols - 1}) {
+            for (const double big : {1e300, std::numeric_limits<double>::quiet_NaN()}) {
+              Eigen::MatrixXd dh_bad = dh, map_bad = map;
+              dh_bad.row(r).setConstant(big);
+              map_bad.col(c).setConstant(1e300);
+              // Only entry (r, c) has both factors large; with 1e300 · 1e300 it overflows.
+              EXPECT_FALSE(set.constraint_rows(dh_bad, h, map_bad, A, b)) << "entry " << r << ", " << c << ", " << big;
+            }
+          }
+          Eigen::MatrixXd dh_bad = dh;
+          dh_bad(r, 0) = 1e300;
+          Eigen::VectorXd qd_bad = qd;
+          qd_bad(0) = 1e300;
+          EXPECT_FALSE(ConfigurationBarrierSet::rate(dh_bad, qd_bad, hdot)) << "row " << r;
+        }
+      }
+    }
+  }
+}

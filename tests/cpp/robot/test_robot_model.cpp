@@ -85,6 +85,14 @@ void check_jacobians(const RobotModel& r, const std::vector<std::string>& frames
       Eigen::MatrixXd Jp(3, r.nq());
       ASSERT_EQ(r.point_jacobian(d, f, off, pp, Jp), Status::Solved);
       EXPECT_LE((pp - (p + R * off)).cwiseAbs().maxCoeff(), 1e-15);
+      // Bit for bit Pinocchio's LOCAL_WORLD_ALIGNED frame Jacobian moved to the point, v + ω × R off
+      // (point_jacobian forms it from the world Jacobian without getFrameJacobian), and exactly 0 in
+      // the columns of the joints that do not move the frame.
+      for (int c = 0; c < r.nq(); ++c) {
+        const Eigen::Vector3d v = J.col(c).head<3>(), w = J.col(c).tail<3>();
+        const Eigen::Vector3d expected = v + w.cross(Eigen::Vector3d(R * off));
+        for (int k = 0; k < 3; ++k) EXPECT_EQ(Jp(k, c), expected(k)) << name << " column " << c;
+      }
       const Eigen::MatrixXd Jp_fd = numeric_jacobian(
           [&](const Eigen::VectorXd& x) -> Eigen::VectorXd {
             Eigen::Vector3d px;
