@@ -305,8 +305,8 @@ bool verify_step(const FilterSettings& s, const std::vector<BarrierPtr>& barrier
 namespace {
 /// The sums verify_configuration needs for the B rows i0 … i0 + B − 1: Σ_j G(i, j) q̇_j,
 /// Σ_j |G(i, j) q̇_j|, Σ_j |rows(i, j)| and Σ_j rows(i, j)². Each is summed from 0 in the order
-/// j = 0, 1, … (the rounding of one loop per row); the B rows side by side make the loads run down
-/// the columns, contiguous, and let the compiler vectorize across rows.
+/// j = 0, 1, … (the rounding of one loop per row). B = 2 with SSE2: the two rows side by side in one
+/// register, loaded down the columns (contiguous) instead of along a row (strided).
 template <int B>
 struct ConfigurationRowSums {
   static_assert(B == 1 || B == 2, "one row, or two side by side");
