@@ -32,6 +32,23 @@ void require_vector(const Eigen::Vector3d& v, const std::string& what) {
 }
 
 double sign_of(double v) { return v < 0.0 ? -1.0 : 1.0; }
+
+/// row(k) = g · (column k of the rows 3 point … 3 point + 2 of the point Jacobians), summed
+/// (g₀ J₀ₖ + g₁ J₁ₖ) + g₂ J₂ₖ as the product gᵀ J did, with `sign` = −1 subtracting it from the row
+/// instead (the pair barrier's second sphere). Returns whether every entry of the row is finite.
+bool gradient_row(const Eigen::Vector3d& g, const Eigen::Ref<const Eigen::MatrixXd>& point_jacobians, int point,
+                  Eigen::Ref<Eigen::MatrixXd> row, bool subtract = false) noexcept {
+  const double* J = point_jacobians.data() + 3 * point;
+  const Eigen::Index stride = point_jacobians.outerStride(), out = row.outerStride();
+  double* r = row.data();
+  double finite = 0.0;  // Σ 0 · row(k): 0 unless an entry is infinite or NaN
+  for (Eigen::Index k = 0; k < row.cols(); ++k, J += stride, r += out) {
+    const double v = g(0) * J[0] + g(1) * J[1] + g(2) * J[2];
+    *r = subtract ? *r - v : v;
+    finite += *r * 0.0;
+  }
+  return finite == 0.0;
+}
 }  // namespace
 
 // ------------------------------------------------------------------------------------ base
@@ -118,10 +135,9 @@ bool LinkSphereObstacle::evaluate(const Eigen::Ref<const Eigen::VectorXd>& q,
   const double dist = diff.norm();
   h(0) = dist - sphere_.radius - radius_;
   if (dist > 0.0)
-    dh_dq.row(0).noalias() = (diff / dist).transpose() * point_jacobians.middleRows<3>(3 * sphere_.point);
-  else
-    dh_dq.row(0).setZero();
-  return std::isfinite(h(0)) && dh_dq.allFinite();
+    return gradient_row(diff / dist, point_jacobians, sphere_.point, dh_dq) && std::isfinite(h(0));
+  dh_dq.row(0).setZero();
+  return std::isfinite(h(0));
 }
 
 // ------------------------------------------------------------------------------------ half-space
@@ -148,8 +164,7 @@ bool LinkSphereHalfSpace::evaluate(const Eigen::Ref<const Eigen::VectorXd>& q,
                                    Eigen::Ref<Eigen::VectorXd> h, Eigen::Ref<Eigen::MatrixXd> dh_dq) const noexcept {
   if (!sizes_ok(q, points, point_jacobians, h, dh_dq)) return false;
   h(0) = normal_.dot(points.col(sphere_.point)) - d_ - sphere_.radius;
-  dh_dq.row(0).noalias() = normal_.transpose() * point_jacobians.middleRows<3>(3 * sphere_.point);
-  return std::isfinite(h(0)) && dh_dq.allFinite();
+  return gradient_row(normal_, point_jacobians, sphere_.point, dh_dq) && std::isfinite(h(0));
 }
 
 // ------------------------------------------------------------------------------------ box
@@ -209,8 +224,7 @@ bool LinkSphereBox::evaluate(const Eigen::Ref<const Eigen::VectorXd>& q,
   if (!sizes_ok(q, points, point_jacobians, h, dh_dq)) return false;
   Eigen::Vector3d g;
   h(0) = signed_distance(points.col(sphere_.point), g) - sphere_.radius;
-  dh_dq.row(0).noalias() = g.transpose() * point_jacobians.middleRows<3>(3 * sphere_.point);
-  return std::isfinite(h(0)) && dh_dq.allFinite();
+  return gradient_row(g, point_jacobians, sphere_.point, dh_dq) && std::isfinite(h(0));
 }
 
 // ------------------------------------------------------------------------------------ self-collision
@@ -234,12 +248,11 @@ bool LinkSpherePair::evaluate(const Eigen::Ref<const Eigen::VectorXd>& q,
   h(0) = dist - a_.radius - b_.radius;
   if (dist > 0.0) {
     const Eigen::Vector3d e = diff / dist;
-    dh_dq.row(0).noalias() = e.transpose() * point_jacobians.middleRows<3>(3 * a_.point);
-    dh_dq.row(0).noalias() -= e.transpose() * point_jacobians.middleRows<3>(3 * b_.point);
-  } else {
-    dh_dq.row(0).setZero();
+    gradient_row(e, point_jacobians, a_.point, dh_dq);
+    return gradient_row(e, point_jacobians, b_.point, dh_dq, true) && std::isfinite(h(0));
   }
-  return std::isfinite(h(0)) && dh_dq.allFinite();
+  dh_dq.row(0).setZero();
+  return std::isfinite(h(0));
 }
 
 // ------------------------------------------------------------------------------------ set
