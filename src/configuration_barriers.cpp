@@ -34,8 +34,8 @@ void require_vector(const Eigen::Vector3d& v, const std::string& what) {
 double sign_of(double v) { return v < 0.0 ? -1.0 : 1.0; }
 
 /// row(k) = g · (column k of the rows 3 point … 3 point + 2 of the point Jacobians), summed
-/// (g₀ J₀ₖ + g₁ J₁ₖ) + g₂ J₂ₖ as the product gᵀ J did, with `sign` = −1 subtracting it from the row
-/// instead (the pair barrier's second sphere). Returns whether every entry of the row is finite.
+/// (g₀ J₀ₖ + g₁ J₁ₖ) + g₂ J₂ₖ as the product gᵀ J did; with `subtract`, row(k) −= that instead (the
+/// pair barrier's second sphere). Returns whether every entry of the row is finite.
 bool gradient_row(const Eigen::Vector3d& g, const Eigen::Ref<const Eigen::MatrixXd>& point_jacobians, int point,
                   Eigen::Ref<Eigen::MatrixXd> row, bool subtract = false) noexcept {
   const double* J = point_jacobians.data() + 3 * point;
