@@ -5,6 +5,7 @@
 #include <vector>
 
 #include "rangeguard/safety_filter.hpp"
+#include "sse2.hpp"
 
 namespace rangeguard::detail {
 
@@ -101,6 +102,22 @@ template <int kRows>
 inline void matvec_columns(const double* A, Eigen::Index ld, Eigen::Index rows_rt, Eigen::Index cols, const double* x,
                            double* out) noexcept {
   if constexpr (kRows > 0) {
+#if RANGEGUARD_SSE2
+    // Rows in pairs, one register each (an odd last row on its own): each out[i] is still
+    // 0 + A(i,0) x_0 + A(i,1) x_1 + …, every product rounded, added in the order k = 0, 1, …
+    constexpr int kPairs = kRows / 2;
+    __m128d s[kPairs > 0 ? kPairs : 1];
+    for (int p = 0; p < kPairs; ++p) s[p] = _mm_setzero_pd();
+    double last = 0.0;
+    for (Eigen::Index k = 0; k < cols; ++k) {
+      const double* a = A + k * ld;
+      const __m128d w = _mm_set1_pd(x[k]);
+      for (int p = 0; p < kPairs; ++p) s[p] = _mm_add_pd(s[p], _mm_mul_pd(_mm_loadu_pd(a + 2 * p), w));
+      if constexpr (kRows % 2 == 1) last += a[kRows - 1] * x[k];
+    }
+    for (int p = 0; p < kPairs; ++p) _mm_storeu_pd(out + 2 * p, s[p]);
+    if constexpr (kRows % 2 == 1) out[kRows - 1] = last;
+#else
     double s[kRows] = {};
     for (Eigen::Index k = 0; k < cols; ++k) {
       const double* a = A + k * ld;
@@ -108,6 +125,7 @@ inline void matvec_columns(const double* A, Eigen::Index ld, Eigen::Index rows_r
       for (int i = 0; i < kRows; ++i) s[i] += a[i] * w;
     }
     for (int i = 0; i < kRows; ++i) out[i] = s[i];
+#endif
   } else {
     for (Eigen::Index i = 0; i < rows_rt; ++i) out[i] = 0.0;
     for (Eigen::Index k = 0; k < cols; ++k) {

@@ -5,6 +5,7 @@
 #include <stdexcept>
 #include <string>
 
+#include "filter_common.hpp"
 #include "sse2.hpp"
 
 namespace rangeguard {
@@ -194,22 +195,8 @@ void form_work_matrix(const double* J, std::ptrdiff_t ld, int rows_rt, int cols,
     double* a = W + static_cast<std::ptrdiff_t>(c) * tot;
     const double* acc = a + (tall ? rows : cols);
     if (tall) {
-      if constexpr (kRows > 0) {
-        double s[kRows] = {};
-        for (int t = 0; t < cols; ++t) {
-          const double w = acc[t];
-          const double* jt = J + t * ld;
-          for (int i = 0; i < kRows; ++i) s[i] += jt[i] * w;
-        }
-        for (int i = 0; i < kRows; ++i) a[i] = s[i];
-      } else {
-        for (int i = 0; i < rows; ++i) a[i] = 0.0;
-        for (int t = 0; t < cols; ++t) {
-          const double w = acc[t];
-          const double* jt = J + t * ld;
-          for (int i = 0; i < rows; ++i) a[i] += jt[i] * w;
-        }
-      }
+      // a = J acc (x may not alias: acc is the column's lower part, a its upper part)
+      detail::matvec_columns<kRows>(J, ld, rows, cols, acc, a);
     } else {
       for (int i = 0; i < cols; ++i) {
         const double* ji = J + i * ld;
@@ -282,18 +269,39 @@ void RangeBasis::complete_basis(int r, int r_prev) const noexcept {
 
 Status RangeBasis::compute(const Eigen::Ref<const Eigen::MatrixXd>& J) noexcept {
   // One pass over J for both input checks: finite entries (x * 0 is 0 exactly when x is finite) and
-  // the largest magnitude (plain loops: Eigen's two dynamic-size reductions cost more than this at 9 x 7).
+  // the largest magnitude (SSE2 pairs down each column: Eigen's two dynamic-size reductions cost more at 9 x 7).
   double amax = 0.0;
   bool finite = J.rows() == m_ && J.cols() == n_;
   if (finite) {
+    // Neither result depends on the order: the sum is 0 exactly when every entry is finite (NaN
+    // propagates, inf * 0 is NaN), and the maximum of the magnitudes is the same in any order.
     double nonfinite = 0.0;
+#if RANGEGUARD_SSE2
+    const __m128d abs_mask = _mm_castsi128_pd(_mm_set1_epi64x(0x7fffffffffffffffLL));
+    __m128d nf2 = _mm_setzero_pd(), max2 = _mm_setzero_pd();
+#endif
     for (Eigen::Index c = 0; c < J.cols(); ++c) {
       const double* jc = J.col(c).data();
-      for (Eigen::Index r = 0; r < J.rows(); ++r) {
+      Eigen::Index r = 0;
+#if RANGEGUARD_SSE2
+      for (; r + 1 < J.rows(); r += 2) {
+        const __m128d x = _mm_loadu_pd(jc + r);
+        nf2 = _mm_add_pd(nf2, _mm_mul_pd(x, _mm_setzero_pd()));
+        max2 = _mm_max_pd(max2, _mm_and_pd(x, abs_mask));
+      }
+#endif
+      for (; r < J.rows(); ++r) {
         nonfinite += jc[r] * 0.0;
         amax = std::max(amax, std::abs(jc[r]));
       }
     }
+#if RANGEGUARD_SSE2
+    double lanes[2];
+    _mm_storeu_pd(lanes, nf2);
+    nonfinite += lanes[0] + lanes[1];
+    _mm_storeu_pd(lanes, max2);
+    amax = std::max(amax, std::max(lanes[0], lanes[1]));
+#endif
     finite = nonfinite == 0.0;
   }
   if (!finite) {
