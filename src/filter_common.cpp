@@ -209,6 +209,23 @@ namespace {
 // 0 = finite and within kMaxInputMagnitude, 1 = not finite, 2 = too large.
 template <typename Derived>
 int magnitude_class(const Eigen::MatrixBase<Derived>& m) noexcept {
+#if RANGEGUARD_SSE2
+  // The common case first: every |v| <= kMaxInputMagnitude (false for NaN), tested in pairs down each
+  // column; only a failing matrix takes the loop below, which tells not finite from too large.
+  {
+    const __m128d abs_mask = _mm_castsi128_pd(_mm_set1_epi64x(0x7fffffffffffffffLL));
+    const __m128d limit = _mm_set1_pd(kMaxInputMagnitude);
+    __m128d ok = _mm_castsi128_pd(_mm_set1_epi64x(-1));
+    bool ok_tail = true;
+    for (Eigen::Index j = 0; j < m.cols(); ++j) {
+      const double* col = m.derived().data() + j * m.derived().outerStride();
+      Eigen::Index i = 0;
+      for (; i + 1 < m.rows(); i += 2) ok = _mm_and_pd(ok, _mm_cmple_pd(_mm_and_pd(_mm_loadu_pd(col + i), abs_mask), limit));
+      if (i < m.rows()) ok_tail = ok_tail && std::abs(col[i]) <= kMaxInputMagnitude;
+    }
+    if (ok_tail && _mm_movemask_pd(ok) == 3) return 0;
+  }
+#endif
   int result = 0;
   for (Eigen::Index j = 0; j < m.cols(); ++j)
     for (Eigen::Index i = 0; i < m.rows(); ++i) {
