@@ -83,11 +83,13 @@ def test_against_quadprog_exact(qp_count, seed):
 def test_against_iterative_solvers(reference, seed):
     rng = np.random.default_rng(seed + 1)
     unsolved = 0
+    ill_conditioned = 0
     for case in range(500):
         H, g, A_eq, b_eq, C, l, u, kind = random_qp(rng, max_n=10, max_rows=25)
         res = _builtin(H, g, A_eq, b_eq, C, l, u)
         assert res.status == rg.Status.Solved
         p = (H, g, A_eq, b_eq, C, l, u)
+        assert kkt_certificate(*p, res) < 1e-8, (case, kind)  # the exact optimality proof
         if reference == "osqp":
             ref = solve_osqp(p, eps_abs=1e-10, eps_rel=1e-10, max_iter=200000, polishing=True)
         else:
@@ -100,8 +102,16 @@ def test_against_iterative_solvers(reference, seed):
         obj_r = kkt_residuals(p, ref.x)["objective"]
         viol_r = kkt_residuals(p, ref.x)["primal_violation"]
         assert obj_b <= obj_r + 1e-6 * (1 + abs(obj_r)) + 1e3 * viol_r, (case, kind)
-        assert np.linalg.norm(res.x - ref.x) / (1 + np.linalg.norm(ref.x)) < 1e-4, (case, kind)
+        if np.linalg.cond(H) < 1e6:
+            assert np.linalg.norm(res.x - ref.x) / (1 + np.linalg.norm(ref.x)) < 1e-4, (case, kind)
+        else:
+            # An iterative solver's x is not determined to 1e-4 by its stopping test when H is this
+            # ill-conditioned: with the default seed, OSQP 1.1 stops 0.054 away in x (case 142,
+            # cond(H) = 1.7e7) at an objective 7.7e-7 worse, while ProxQP and DAQP agree with the
+            # built-in to every digit. There the objective (above) and the KKT certificate are the checks.
+            ill_conditioned += 1
     assert unsolved <= 25, unsolved  # the reference solved at least 95% of the cases
+    assert ill_conditioned <= 100, ill_conditioned  # most cases still compare x
 
 
 def test_infeasible_reported(seed):
