@@ -1,4 +1,7 @@
 // nanobind module rangeguard._core: the C++ API under its C++ names, numpy in and out.
+// Properties whose getter returns an Eigen value (a copy) pass nb::rv_policy::move: with
+// def_prop_ro's default, reference_internal, nanobind 2.4's Eigen caster returned a view of the
+// destroyed temporary (tests/python/test_robot_bindings.py, test_array_properties_own_their_values).
 #include <nanobind/eigen/dense.h>
 #include <nanobind/nanobind.h>
 #include <nanobind/stl/optional.h>
@@ -442,13 +445,13 @@ NB_MODULE(_core, m) {
       });
 
   nb::class_<rg::QpResult>(m, "QpResult")
-      .def_prop_ro("x", [](const rg::QpResult& r) { return VectorXd(r.x()); }, "primal solution (n)")
-      .def_prop_ro("y_eq", [](const rg::QpResult& r) { return VectorXd(r.y_eq()); }, "equality multipliers (n_eq)")
-      .def_prop_ro("z", [](const rg::QpResult& r) { return VectorXd(r.z()); },
+      .def_prop_ro("x", [](const rg::QpResult& r) { return VectorXd(r.x()); }, nb::rv_policy::move, "primal solution (n)")
+      .def_prop_ro("y_eq", [](const rg::QpResult& r) { return VectorXd(r.y_eq()); }, nb::rv_policy::move, "equality multipliers (n_eq)")
+      .def_prop_ro("z", [](const rg::QpResult& r) { return VectorXd(r.z()); }, nb::rv_policy::move,
                    "inequality multipliers (n_in): > 0 at upper side, < 0 at lower side")
-      .def_prop_ro("active", [](const rg::QpResult& r) { return Eigen::VectorXi(r.active()); },
+      .def_prop_ro("active", [](const rg::QpResult& r) { return Eigen::VectorXi(r.active()); }, nb::rv_policy::move,
                    "+1 upper active, -1 lower active, 0 inactive (n_in)")
-      .def_prop_ro("dependent_slack", [](const rg::QpResult& r) { return VectorXd(r.dependent_slack()); },
+      .def_prop_ro("dependent_slack", [](const rg::QpResult& r) { return VectorXd(r.dependent_slack()); }, nb::rv_policy::move,
                    "per inequality row (n_in): 0, or the distance a side skipped as dependent on nearly parallel "
                    "active rows is held to instead of feasibility_tolerance")
       .def_ro("status", &rg::QpResult::status)
@@ -499,10 +502,10 @@ NB_MODULE(_core, m) {
       .def(nb::init<int, int, rg::RankSettings>(), "task_dim"_a, "joint_dim"_a, "settings"_a = rg::RankSettings{})
       .def("compute", &rg::RangeBasis::compute, "J"_a)
       .def_prop_ro("rank", &rg::RangeBasis::rank)
-      .def_prop_ro("range", [](const rg::RangeBasis& b) { return MatrixXd(b.range()); }, "U_r (m x r)")
-      .def_prop_ro("nullspace", [](const rg::RangeBasis& b) { return MatrixXd(b.nullspace()); }, "N = U_0 (m x (m-r))")
-      .def_prop_ro("pinv", [](const rg::RangeBasis& b) { return MatrixXd(b.pinv()); }, "J^+ (n x m)")
-      .def_prop_ro("singular_values", [](const rg::RangeBasis& b) { return VectorXd(b.singular_values()); })
+      .def_prop_ro("range", [](const rg::RangeBasis& b) { return MatrixXd(b.range()); }, nb::rv_policy::move, "U_r (m x r)")
+      .def_prop_ro("nullspace", [](const rg::RangeBasis& b) { return MatrixXd(b.nullspace()); }, nb::rv_policy::move, "N = U_0 (m x (m-r))")
+      .def_prop_ro("pinv", [](const rg::RangeBasis& b) { return MatrixXd(b.pinv()); }, nb::rv_policy::move, "J^+ (n x m)")
+      .def_prop_ro("singular_values", [](const rg::RangeBasis& b) { return VectorXd(b.singular_values()); }, nb::rv_policy::move)
       .def_prop_ro("sigma_min", &rg::RangeBasis::sigma_min)
       .def_prop_ro("sigma_max", &rg::RangeBasis::sigma_max)
       .def_prop_ro("cond", &rg::RangeBasis::cond)

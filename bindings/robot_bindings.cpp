@@ -8,6 +8,9 @@
 // returns the Status as in C++. Construction errors (std::invalid_argument) are ValueError.
 // Python Pinocchio objects (boost.python) cannot cross into nanobind: robots come from URDF paths
 // or strings.
+// Properties whose getter returns an Eigen value (a copy) pass nb::rv_policy::move: with
+// def_prop_ro's default, reference_internal, nanobind 2.4's Eigen caster returned a view of the
+// destroyed temporary (tests/python/test_robot_bindings.py, test_array_properties_own_their_values).
 #include <nanobind/eigen/dense.h>
 #include <nanobind/nanobind.h>
 #include <nanobind/stl/map.h>
@@ -212,8 +215,8 @@ void bind_robot(nb::module_& m) {
       "(lower, upper: (n_active,), rad or m; margin >= 0 in the same unit; kappa 1/s).")
       .def(nb::init<VectorXd, VectorXd, double, double, std::string>(), "lower"_a, "upper"_a, "margin"_a = 0.0,
            "kappa"_a, "name"_a = "joint_position_limits")
-      .def_prop_ro("lower", [](const rg::JointPositionLimits& b) { return VectorXd(b.lower()); }, "(n_active,)")
-      .def_prop_ro("upper", [](const rg::JointPositionLimits& b) { return VectorXd(b.upper()); }, "(n_active,)")
+      .def_prop_ro("lower", [](const rg::JointPositionLimits& b) { return VectorXd(b.lower()); }, nb::rv_policy::move, "(n_active,)")
+      .def_prop_ro("upper", [](const rg::JointPositionLimits& b) { return VectorXd(b.upper()); }, nb::rv_policy::move, "(n_active,)")
       .def_prop_ro("margin", &rg::JointPositionLimits::margin);
 
   nb::class_<rg::LinkSphereObstacle, rg::ConfigurationBarrier>(
@@ -221,7 +224,7 @@ void bind_robot(nb::module_& m) {
       .def(nb::init<rg::LinkSphere, const Vector3d&, double, double, std::string>(), "sphere"_a, "center"_a, "radius"_a,
            "kappa"_a, "name"_a = "link_sphere_obstacle")
       .def_prop_ro("sphere", &rg::LinkSphereObstacle::sphere)
-      .def_prop_ro("center", [](const rg::LinkSphereObstacle& b) { return Vector3d(b.center()); }, "(3,), m")
+      .def_prop_ro("center", [](const rg::LinkSphereObstacle& b) { return Vector3d(b.center()); }, nb::rv_policy::move, "(3,), m")
       .def_prop_ro("radius", &rg::LinkSphereObstacle::radius);
 
   nb::class_<rg::LinkSphereHalfSpace, rg::ConfigurationBarrier>(
@@ -230,7 +233,7 @@ void bind_robot(nb::module_& m) {
       .def(nb::init<rg::LinkSphere, const Vector3d&, double, double, std::string>(), "sphere"_a, "normal"_a, "d"_a,
            "kappa"_a, "name"_a = "link_sphere_half_space")
       .def_prop_ro("sphere", &rg::LinkSphereHalfSpace::sphere)
-      .def_prop_ro("normal", [](const rg::LinkSphereHalfSpace& b) { return Vector3d(b.normal()); }, "unit normal (3,)")
+      .def_prop_ro("normal", [](const rg::LinkSphereHalfSpace& b) { return Vector3d(b.normal()); }, nb::rv_policy::move, "unit normal (3,)")
       .def_prop_ro("d", &rg::LinkSphereHalfSpace::d);
 
   nb::class_<rg::LinkSphereBox, rg::ConfigurationBarrier>(
@@ -246,9 +249,9 @@ void bind_robot(nb::module_& m) {
           },
           "sphere"_a, "center"_a, "half_extents"_a, "kappa"_a, "rotation"_a = nb::none(), "name"_a = "link_sphere_box")
       .def_prop_ro("sphere", &rg::LinkSphereBox::sphere)
-      .def_prop_ro("center", [](const rg::LinkSphereBox& b) { return Vector3d(b.center()); }, "(3,), m")
-      .def_prop_ro("rotation", [](const rg::LinkSphereBox& b) { return Matrix3d(b.rotation()); }, "(3, 3), box axes as columns")
-      .def_prop_ro("half_extents", [](const rg::LinkSphereBox& b) { return Vector3d(b.half_extents()); }, "(3,), m")
+      .def_prop_ro("center", [](const rg::LinkSphereBox& b) { return Vector3d(b.center()); }, nb::rv_policy::move, "(3,), m")
+      .def_prop_ro("rotation", [](const rg::LinkSphereBox& b) { return Matrix3d(b.rotation()); }, nb::rv_policy::move, "(3, 3), box axes as columns")
+      .def_prop_ro("half_extents", [](const rg::LinkSphereBox& b) { return Vector3d(b.half_extents()); }, nb::rv_policy::move, "(3,), m")
       .def(
           "signed_distance",
           [](const rg::LinkSphereBox& b, const Vector3d& p) {
@@ -285,7 +288,7 @@ void bind_robot(nb::module_& m) {
                      for (const auto& b : s.barriers()) out.push_back(std::const_pointer_cast<rg::ConfigurationBarrier>(b));
                      return out;
                    })
-      .def_prop_ro("row_kappa", [](const rg::ConfigurationBarrierSet& s) { return VectorXd(s.row_kappa()); }, "kappa of every row (num_rows,), 1/s")
+      .def_prop_ro("row_kappa", [](const rg::ConfigurationBarrierSet& s) { return VectorXd(s.row_kappa()); }, nb::rv_policy::move, "kappa of every row (num_rows,), 1/s")
       .def_prop_ro("row_barrier", &rg::ConfigurationBarrierSet::row_barrier, "index of each row's barrier")
       .def(
           "evaluate",
@@ -408,7 +411,7 @@ void bind_robot(nb::module_& m) {
 
   nb::class_<rb::RobotData>(r, "RobotData", "Work memory of a RobotModel (RobotModel.make_data()); one per control loop")
       .def_prop_ro("updated", &rb::RobotData::updated, "True once update() succeeded")
-      .def_prop_ro("q", [](const rb::RobotData& d) { return d.updated() ? VectorXd(d.q()) : VectorXd(0); },
+      .def_prop_ro("q", [](const rb::RobotData& d) { return d.updated() ? VectorXd(d.q()) : VectorXd(0); }, nb::rv_policy::move,
                    "controlled configuration (n,) of the last successful update (empty before)")
       .def("__repr__", [](const rb::RobotData& d) {
         return std::string("RobotData(updated=") + (d.updated() ? "True" : "False") + ")";
@@ -444,9 +447,9 @@ void bind_robot(nb::module_& m) {
                    "given positions of non-controlled joints (rad or m)")
       .def_prop_ro("locked_joint_names", &rb::RobotModel::locked_joint_names)
       .def_prop_ro("source", &rb::RobotModel::source, "the URDF path, or the string's source_name")
-      .def_prop_ro("lower_limits", [](const rb::RobotModel& r) { return VectorXd(r.lower_limits()); }, "URDF lower position limits (n,), rad or m")
-      .def_prop_ro("upper_limits", [](const rb::RobotModel& r) { return VectorXd(r.upper_limits()); }, "URDF upper position limits (n,), rad or m")
-      .def_prop_ro("velocity_limits", [](const rb::RobotModel& r) { return VectorXd(r.velocity_limits()); }, "URDF velocity limits (n,), rad/s or m/s")
+      .def_prop_ro("lower_limits", [](const rb::RobotModel& r) { return VectorXd(r.lower_limits()); }, nb::rv_policy::move, "URDF lower position limits (n,), rad or m")
+      .def_prop_ro("upper_limits", [](const rb::RobotModel& r) { return VectorXd(r.upper_limits()); }, nb::rv_policy::move, "URDF upper position limits (n,), rad or m")
+      .def_prop_ro("velocity_limits", [](const rb::RobotModel& r) { return VectorXd(r.velocity_limits()); }, nb::rv_policy::move, "URDF velocity limits (n,), rad/s or m/s")
       .def_prop_ro("joint_selection", &rb::RobotModel::joint_selection, "active/locked split of settings.locked_joints")
       .def("make_joint_selection", &rb::RobotModel::make_joint_selection, "locked_names"_a,
            "Another JointSelection with these controlled joints locked. ValueError on an unknown name.")
@@ -567,7 +570,7 @@ void bind_robot(nb::module_& m) {
                                   "The coordinate maps of a pose task x = [p; log(R_ref' R)] (no robot needed)")
       .def(nb::init<const Matrix3d&, const std::string&>(), "reference_rotation"_a = Matrix3d::Identity(),
            "owner"_a = "PoseCoordinates", "ValueError if reference_rotation (3, 3) is not a rotation")
-      .def_prop_ro("reference_rotation", [](const rb::PoseCoordinates& c) { return Matrix3d(c.reference_rotation()); }, "R_ref (3, 3)")
+      .def_prop_ro("reference_rotation", [](const rb::PoseCoordinates& c) { return Matrix3d(c.reference_rotation()); }, nb::rv_policy::move, "R_ref (3, 3)")
       .def("coordinates", &rb::PoseCoordinates::coordinates, "position"_a, "rotation"_a,
            "x (6,) = [p (m); log(R_ref' R) (rad)] of a world pose (position (3,), rotation (3, 3))")
       .def(
@@ -611,7 +614,7 @@ void bind_robot(nb::module_& m) {
            "ValueError on an unknown frame or a reference_rotation (3, 3) that is not a rotation")
       .def_prop_ro("frame", &rb::PoseTask::frame)
       .def_prop_ro("frame_id", &rb::PoseTask::frame_id)
-      .def_prop_ro("reference_rotation", [](const rb::PoseTask& t) { return Matrix3d(t.reference_rotation()); }, "R_ref (3, 3)")
+      .def_prop_ro("reference_rotation", [](const rb::PoseTask& t) { return Matrix3d(t.reference_rotation()); }, nb::rv_policy::move, "R_ref (3, 3)")
       .def_prop_ro("pose_coordinates", &rb::PoseTask::pose_coordinates)
       .def("coordinates", &rb::PoseTask::coordinates, "position"_a, "rotation"_a,
            "x (6,) = [p; log(R_ref' R)] of a world pose")

@@ -259,3 +259,36 @@ def test_pin_is_pinned_identically_for_build_and_runtime():
     build, run = pins(meta["build-system"]["requires"]), pins(meta["project"]["dependencies"])
     assert set(build) == {"pin", "libpinocchio"} and build == run
     assert metadata.version("libpinocchio") == run["libpinocchio"]
+
+
+def test_array_properties_own_their_values():
+    """Properties that return an Eigen value (a copy the getter makes) hand Python an array that owns
+    its data, read after the parent is gone and the allocator has reused its memory. Built with
+    nanobind 2.4, whose Eigen caster kept def_prop_ro's default reference_internal policy for a
+    temporary, these arrays pointed at freed memory (PoseCoordinates.reference_rotation read back
+    6.9e-310 entries) until the bindings asked for rv_policy::move."""
+    R = np.array([[0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+    J = np.arange(12.0).reshape(3, 4) + np.eye(3, 4)
+    basis = _core.RangeBasis(3, 4)
+    assert basis.compute(J) == rg.Status.Solved
+    ref_sv = np.linalg.svd(J, compute_uv=False)
+    got = {
+        "reference_rotation": cr.PoseCoordinates(R, "p").reference_rotation,
+        "rotation": _core.LinkSphereBox(_core.LinkSphere(0, 0.05), center=np.array([0.5, 0, 0.3]), rotation=R,
+                                        half_extents=np.array([0.1, 0.2, 0.3]), kappa=10.0).rotation,
+        "center": _core.LinkSphereObstacle(_core.LinkSphere(1, 0.05), center=np.array([0.4, 0.3, 0.5]), radius=0.1,
+                                           kappa=10.0).center,
+        "lower": _core.JointPositionLimits(np.array([-1.0, -2.0]), np.array([1.0, 2.0]), 0.0, 10.0).lower,
+        "x": rg.solve_qp(np.eye(2), np.array([-1.0, -2.0]), np.zeros((0, 2)), np.zeros(0), np.zeros((0, 2)),
+                         np.zeros(0), np.zeros(0)).x,
+        "singular_values": basis.singular_values,
+    }
+    del basis
+    junk = [np.full(n, 7.0) for n in range(1, 400)]  # reuse freed blocks of every small size
+    np.testing.assert_array_equal(got["reference_rotation"], R)
+    np.testing.assert_array_equal(got["rotation"], R)
+    np.testing.assert_array_equal(got["center"], [0.4, 0.3, 0.5])
+    np.testing.assert_array_equal(got["lower"], [-1.0, -2.0])
+    np.testing.assert_allclose(got["x"], [1.0, 2.0], atol=1e-15)
+    np.testing.assert_allclose(got["singular_values"], ref_sv, rtol=1e-12)
+    assert len(junk) == 399
