@@ -842,9 +842,9 @@ void bind_robot(nb::module_& m) {
               loop_us = std::chrono::duration<double, std::micro>(std::chrono::steady_clock::now() - t0).count();
             }
             nb::dict d;
-            d["call_us"] = call_us;
-            d["kinematics_us"] = kin_us;
-            d["filter_us"] = filter_us;
+            d["call_us"] = std::move(call_us);  // an rvalue: nanobind 2.4 casts an lvalue as a view
+            d["kinematics_us"] = std::move(kin_us);
+            d["filter_us"] = std::move(filter_us);
             d["loop_us_per_call"] = loop_us / static_cast<double>(N);
             d["failures"] = failures;
             return d;
