@@ -195,7 +195,7 @@ void form_work_matrix(const double* J, std::ptrdiff_t ld, int rows_rt, int cols,
     double* a = W + static_cast<std::ptrdiff_t>(c) * tot;
     const double* acc = a + (tall ? rows : cols);
     if (tall) {
-      // a = J acc (x may not alias: acc is the column's lower part, a its upper part)
+      // a = J acc (no overlap: acc is the lower part of the column, a its upper part)
       detail::matvec_columns<kRows>(J, ld, rows, cols, acc, a);
     } else {
       for (int i = 0; i < cols; ++i) {

@@ -291,4 +291,4 @@ def test_array_properties_own_their_values():
     np.testing.assert_array_equal(got["lower"], [-1.0, -2.0])
     np.testing.assert_allclose(got["x"], [1.0, 2.0], atol=1e-15)
     np.testing.assert_allclose(got["singular_values"], ref_sv, rtol=1e-12)
-    assert len(junk) == 399
+    del junk  # held until here, so that the freed blocks stay reused while the arrays are read
