@@ -363,8 +363,14 @@ Status RangeBasis::compute(const Eigen::Ref<const Eigen::MatrixXd>& J) noexcept 
       if (norms_(order_(b)) > norms_(order_(best))) best = b;
     std::swap(order_(a), order_(best));
   }
-  for (int c = 0; c < k; ++c) Wsorted_.col(c) = W_.col(order_(c));
-  W_.swap(Wsorted_);  // sorted (its Acc is the warm start of the next call); O(1), no allocation
+  // W_ sorted (its Acc is the warm start of the next call). A warm-started call usually keeps the
+  // previous order, and then W_ already is.
+  bool in_order = true;
+  for (int c = 0; c < k; ++c) in_order = in_order && order_(c) == c;
+  if (!in_order) {
+    for (int c = 0; c < k; ++c) Wsorted_.col(c) = W_.col(order_(c));
+    W_.swap(Wsorted_);  // O(1), no allocation
+  }
   const double unscale = 1.0 / input_scale_;  // exact (a power of two)
   for (int c = 0; c < p; ++c) sigma_(c) = norms_(order_(c)) * unscale;
   if (p > 0 && !std::isfinite(sigma_(0))) {  // σ_max beyond the double range (entries near DBL_MAX)
