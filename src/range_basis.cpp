@@ -393,10 +393,16 @@ Status RangeBasis::compute(const Eigen::Ref<const Eigen::MatrixXd>& J) noexcept 
       U_.swap(Uprev_);
       prev_rank_ = r_prev;
     }
+    // Plain loops over the columns (element-wise quotients, as Eigen's): at these sizes the setup of
+    // Eigen's dynamic-size block expressions costs more than the divisions.
+    const int tot = static_cast<int>(W_.rows());
     for (int c = 0; c < rank_; ++c) {
       const double s = sigma_(c), scaled = norms_(order_(c));  // scaled = σ · input_scale_
-      U_.col(c) = A.col(c) / scaled;
-      VSinv_.col(c) = AccSorted.col(c) / s;
+      const double* a = W_.data() + static_cast<std::ptrdiff_t>(c) * tot;
+      double* u = U_.data() + static_cast<std::ptrdiff_t>(c) * m_;
+      double* v = VSinv_.data() + static_cast<std::ptrdiff_t>(c) * n_;
+      for (int i = 0; i < len; ++i) u[i] = a[i] / scaled;
+      for (int i = 0; i < k; ++i) v[i] = a[len + i] / s;
     }
     complement_state_.set(false);
   } else {
