@@ -198,7 +198,18 @@ void form_work_matrix(const double* J, std::ptrdiff_t ld, int rows_rt, int cols,
       // a = J acc (no overlap: acc is the lower part of the column, a its upper part)
       detail::matvec_columns<kRows>(J, ld, rows, cols, acc, a);
     } else {
-      for (int i = 0; i < cols; ++i) {
+      int i = 0;
+#if RANGEGUARD_SSE2
+      // Columns i, i + 1 of J side by side in one register, each lane summed in the order t = 0, 1, …
+      for (; i + 1 < cols; i += 2) {
+        const double* ji = J + i * ld;
+        __m128d v = _mm_setzero_pd();
+        for (int t = 0; t < rows; ++t)
+          v = _mm_add_pd(v, _mm_mul_pd(_mm_loadh_pd(_mm_load_sd(ji + t), ji + ld + t), _mm_set1_pd(acc[t])));
+        _mm_storeu_pd(a + i, v);
+      }
+#endif
+      for (; i < cols; ++i) {
         const double* ji = J + i * ld;
         double v = 0.0;
         for (int t = 0; t < rows; ++t) v += ji[t] * acc[t];
