@@ -213,7 +213,7 @@ int magnitude_class(const Eigen::MatrixBase<Derived>& m) noexcept {
   // The common case first: every |v| <= kMaxInputMagnitude (false for NaN), tested in pairs down each
   // column; only a failing matrix takes the loop below, which tells not finite from too large.
   {
-    const __m128d abs_mask = _mm_castsi128_pd(_mm_set1_epi64x(0x7fffffffffffffffLL));
+    const __m128d abs_mask = detail::abs_mask_pd();
     const __m128d limit = _mm_set1_pd(kMaxInputMagnitude);
     __m128d ok = _mm_castsi128_pd(_mm_set1_epi64x(-1));
     bool ok_tail = true;
@@ -238,6 +238,8 @@ int magnitude_class(const Eigen::MatrixBase<Derived>& m) noexcept {
   return result;
 }
 }  // namespace
+
+bool within_input_magnitude(const Eigen::Ref<const Eigen::MatrixXd>& m) noexcept { return magnitude_class(m) == 0; }
 
 InputError check_inputs(const FilterSettings& s, const Eigen::Ref<const Eigen::MatrixXd>& J,
                         const Eigen::Ref<const Eigen::VectorXd>& x,
@@ -332,7 +334,7 @@ struct ConfigurationRowSums {
                        const Eigen::Ref<const Eigen::MatrixXd>& rows, Eigen::Index i0) noexcept {
 #if RANGEGUARD_SSE2
     if constexpr (B == 2) {
-      const __m128d abs_mask = _mm_castsi128_pd(_mm_set1_epi64x(0x7fffffffffffffffLL));
+      const __m128d abs_mask = detail::abs_mask_pd();
       __m128d a = _mm_setzero_pd(), b = _mm_setzero_pd(), c = _mm_setzero_pd(), d = _mm_setzero_pd();
       for (Eigen::Index j = 0; j < G.cols(); ++j) {
         const __m128d p = _mm_mul_pd(_mm_loadu_pd(G.col(j).data() + i0), _mm_set1_pd(qdot(j)));

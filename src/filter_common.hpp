@@ -59,6 +59,9 @@ inline constexpr const char* kBuildProblemInputError =
 
 /// The first failed check of the inputs (sizes, then finiteness, then magnitude, in the order J, x,
 /// u_nom), or None.
+/// Every entry finite and |v| <= kMaxInputMagnitude (the test check_inputs applies to J, x and u_nom).
+bool within_input_magnitude(const Eigen::Ref<const Eigen::MatrixXd>& m) noexcept;
+
 InputError check_inputs(const FilterSettings& s, const Eigen::Ref<const Eigen::MatrixXd>& J,
                         const Eigen::Ref<const Eigen::VectorXd>& x,
                         const Eigen::Ref<const Eigen::VectorXd>& u_nom) noexcept;

@@ -288,7 +288,7 @@ Status RangeBasis::compute(const Eigen::Ref<const Eigen::MatrixXd>& J) noexcept 
     // propagates, inf * 0 is NaN), and the maximum of the magnitudes is the same in any order.
     double nonfinite = 0.0;
 #if RANGEGUARD_SSE2
-    const __m128d abs_mask = _mm_castsi128_pd(_mm_set1_epi64x(0x7fffffffffffffffLL));
+    const __m128d abs_mask = detail::abs_mask_pd();
     __m128d nf2 = _mm_setzero_pd(), max2 = _mm_setzero_pd();
 #endif
     for (Eigen::Index c = 0; c < J.cols(); ++c) {

@@ -121,9 +121,7 @@ InputError SafetyFilter::evaluate_configuration(const ConfigurationViews& c) noe
   for (int i = 0; i < num_config_rows_; ++i)
     if (!(std::abs(hc_(i)) <= kMaxInputMagnitude) || !(std::abs(kappa(i) * hc_(i)) <= kMaxInputMagnitude))
       return InputError::BarrierMagnitude;
-  const double* gc = Gc_.data();  // every entry, column by column (the same error for any row)
-  for (Eigen::Index k = 0; k < Gc_.size(); ++k)
-    if (!(std::abs(gc[k]) <= kMaxInputMagnitude)) return InputError::BarrierMagnitude;
+  if (!detail::within_input_magnitude(Gc_)) return InputError::BarrierMagnitude;  // every entry of ∂c/∂q
   return InputError::None;
 }
 

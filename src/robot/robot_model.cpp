@@ -106,11 +106,12 @@ std::shared_ptr<RobotModel::Impl> configure(pinocchio::Model model, std::string 
   if (m.nvExtended != m.nv)
     throw std::invalid_argument(where + " has mimic joints (nvExtended = " + std::to_string(m.nvExtended) +
                                 ", nv = " + std::to_string(m.nv) + "); allowed: a model without mimic joints");
+  std::vector<int> controlled(static_cast<std::size_t>(m.njoints), -1);  // Pinocchio joint id -> controlled index
+  for (std::size_t i = 0; i < joints.size(); ++i) controlled[m.getJointId(joints[i])] = static_cast<int>(i);
   impl->supports.assign(m.frames.size(), std::vector<char>(joints.size(), 0));
   for (std::size_t f = 0; f < m.frames.size(); ++f)
     for (const auto j : m.supports[m.frames[f].parentJoint])
-      for (std::size_t i = 0; i < joints.size(); ++i)
-        if (m.getJointId(joints[i]) == j) impl->supports[f][i] = 1;
+      if (controlled[j] >= 0) impl->supports[f][static_cast<std::size_t>(controlled[j])] = 1;
   const int n = static_cast<int>(joints.size());
   impl->lower.resize(n);
   impl->upper.resize(n);
