@@ -49,8 +49,9 @@ FilterCase make_filter_case(int m, int n, bool smooth, unsigned seed) {
   return c;
 }
 
-SafetyFilter make_benchmark_filter(int m, int n, FeasibilityMode mode) {
+SafetyFilter make_benchmark_filter(int m, int n, FeasibilityMode mode, Decomposition decomposition) {
   SafetyFilterSettings s;
+  s.rank.decomposition = decomposition;
   s.task_dim = m;
   s.joint_dim = n;
   s.mode = mode;
@@ -62,10 +63,11 @@ SafetyFilter make_benchmark_filter(int m, int n, FeasibilityMode mode) {
   return SafetyFilter(s, barriers);
 }
 
-FilterTiming time_filter_calls(int m, int n, FeasibilityMode mode, bool smooth, int calls, unsigned seed) {
+FilterTiming time_filter_calls(int m, int n, FeasibilityMode mode, bool smooth, int calls, unsigned seed,
+                               Decomposition decomposition) {
   if (calls < 1) throw std::invalid_argument("time_filter_calls: calls must be >= 1, got " + std::to_string(calls));
   const FilterCase c = make_filter_case(m, n, smooth, seed);
-  SafetyFilter filter = make_benchmark_filter(m, n, mode);
+  SafetyFilter filter = make_benchmark_filter(m, n, mode, decomposition);
   FilterOutput out = filter.make_output();
   FilterTiming t;
   t.call_us.resize(static_cast<std::size_t>(calls));

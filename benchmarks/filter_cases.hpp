@@ -29,8 +29,9 @@ struct FilterCase {
 /// pushes towards the wall so that rows become active). Throws std::invalid_argument for m < 3 or n < 1.
 FilterCase make_filter_case(int m, int n, bool smooth, unsigned seed = 7u);
 
-/// The filter of the benchmark: mode, Δt = 5 ms, |q̇| ≤ 0.5, the wall and the sphere (κ = 20).
-SafetyFilter make_benchmark_filter(int m, int n, FeasibilityMode mode);
+/// The filter of the benchmark: mode, Δt = 5 ms, |q̇| ≤ 0.5, the wall and the sphere (κ = 20), and the
+/// range basis's decomposition (RankSettings::decomposition).
+SafetyFilter make_benchmark_filter(int m, int n, FeasibilityMode mode, Decomposition decomposition = Decomposition::Svd);
 
 /// Per-call times of `calls` consecutive filter calls over the case (cycling through it).
 struct FilterTiming {
@@ -40,6 +41,7 @@ struct FilterTiming {
 };
 
 /// Runs the timing loop (not real-time code: it allocates its result once, before the loop).
-FilterTiming time_filter_calls(int m, int n, FeasibilityMode mode, bool smooth, int calls, unsigned seed = 7u);
+FilterTiming time_filter_calls(int m, int n, FeasibilityMode mode, bool smooth, int calls, unsigned seed = 7u,
+                               Decomposition decomposition = Decomposition::Svd);
 
 }  // namespace rangeguard::bench

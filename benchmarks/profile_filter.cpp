@@ -4,10 +4,10 @@
 //
 //   valgrind --tool=callgrind --toggle-collect='rangeguard::SafetyFilter::filter*' build/tests/benchmarks/profile_filter smooth 3000
 //
-// Usage: profile_filter smooth|random [CALLS=3000] [M=9 N=7] [--dump-qps FILE] [--results FILE]
+// Usage: profile_filter smooth|random [CALLS=3000] [M=9 N=7] [--qr] [--dump-qps FILE] [--results FILE]
 // --dump-qps also writes the QP of every call (build_problem, in the format of qp_dump.hpp) for
 // profile_qp; --results writes every call's status and u, qdot, u_exec as doubles, so that two
-// builds can be compared bit for bit (cmp). Prints the median times and the failure count; exits 1
+// builds can be compared bit for bit (cmp); --qr sets RankSettings::decomposition = Qr. Prints the median times and the failure count; exits 1
 // on a failed call.
 #include <algorithm>
 #include <cstdio>
@@ -25,13 +25,15 @@ int main(int argc, char** argv) {
   std::vector<const char*> pos;
   const char* dump = nullptr;
   const char* results_path = nullptr;
+  Decomposition decomposition = Decomposition::Svd;
   for (int i = 1; i < argc; ++i) {
-    if (std::strcmp(argv[i], "--dump-qps") == 0 && i + 1 < argc) dump = argv[++i];
+    if (std::strcmp(argv[i], "--qr") == 0) decomposition = Decomposition::Qr;
+    else if (std::strcmp(argv[i], "--dump-qps") == 0 && i + 1 < argc) dump = argv[++i];
     else if (std::strcmp(argv[i], "--results") == 0 && i + 1 < argc) results_path = argv[++i];
     else pos.push_back(argv[i]);
   }
   if (pos.empty() || (std::strcmp(pos[0], "smooth") != 0 && std::strcmp(pos[0], "random") != 0)) {
-    std::fprintf(stderr, "usage: profile_filter smooth|random [CALLS=3000] [M=9 N=7] [--dump-qps FILE] [--results FILE]\n");
+    std::fprintf(stderr, "usage: profile_filter smooth|random [CALLS=3000] [M=9 N=7] [--qr] [--dump-qps FILE] [--results FILE]\n");
     return 2;
   }
   const bool smooth = std::strcmp(pos[0], "smooth") == 0;
@@ -43,7 +45,7 @@ int main(int argc, char** argv) {
   }
   const int calls = static_cast<int>(calls_arg), m = static_cast<int>(m_arg), n = static_cast<int>(n_arg);
   const bench::FilterCase c = bench::make_filter_case(m, n, smooth);
-  SafetyFilter f = bench::make_benchmark_filter(m, n, FeasibilityMode::RangeSpace);
+  SafetyFilter f = bench::make_benchmark_filter(m, n, FeasibilityMode::RangeSpace, decomposition);
   FilterOutput out = f.make_output();
   std::FILE* results = nullptr;
   if (results_path != nullptr && (results = std::fopen(results_path, "wb")) == nullptr) {
@@ -77,7 +79,7 @@ int main(int argc, char** argv) {
     }
     const std::int64_t count = calls;
     std::fwrite(&count, sizeof count, 1, file);
-    SafetyFilter g = bench::make_benchmark_filter(m, n, FeasibilityMode::RangeSpace);
+    SafetyFilter g = bench::make_benchmark_filter(m, n, FeasibilityMode::RangeSpace, decomposition);
     for (int k = 0; k < calls; ++k) {
       const int i = k % bench::kSamples;
       bench::write_qp(file, g.build_problem(c.J[i], c.x[i], c.u_nom[i]));

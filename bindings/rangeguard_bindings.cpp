@@ -487,18 +487,26 @@ NB_MODULE(_core, m) {
         "reported in the returned QpResult.status.");
 
   // ---- range basis ----
+  nb::enum_<rg::Decomposition>(m, "Decomposition", "How RangeBasis decomposes J (docs/range_basis.md)")
+      .value("Svd", rg::Decomposition::Svd, "one-sided Jacobi SVD at every call (default)")
+      .value("Qr", rg::Decomposition::Qr, "Householder QR when it certifies full rank, the SVD otherwise");
+  m.def("decomposition", &rg::decomposition_from_string, "name"_a, "Decomposition from 'svd' or 'qr'.");
+
   nb::class_<rg::RankSettings>(m, "RankSettings")
       .def(
           "__init__",
-          [](rg::RankSettings* s, double rel, double abs) {
-            new (s) rg::RankSettings{rel, abs};
+          [](rg::RankSettings* s, double rel, double abs, bool warm_start, rg::Decomposition decomposition) {
+            new (s) rg::RankSettings{rel, abs, warm_start, decomposition};
             s->validate();
           },
-          "relative_tolerance"_a = 1e-8, "absolute_tolerance"_a = 1e-12)
+          "relative_tolerance"_a = 1e-8, "absolute_tolerance"_a = 1e-12, "warm_start"_a = true,
+          "decomposition"_a = rg::Decomposition::Svd)
       .def_rw("relative_tolerance", &rg::RankSettings::relative_tolerance)
-      .def_rw("absolute_tolerance", &rg::RankSettings::absolute_tolerance);
+      .def_rw("absolute_tolerance", &rg::RankSettings::absolute_tolerance)
+      .def_rw("warm_start", &rg::RankSettings::warm_start)
+      .def_rw("decomposition", &rg::RankSettings::decomposition);
 
-  nb::class_<rg::RangeBasis>(m, "RangeBasis", "SVD-based rank, range basis U_r, left nullspace N, pseudoinverse")
+  nb::class_<rg::RangeBasis>(m, "RangeBasis", "Rank, range basis U_r, left nullspace N, pseudoinverse (SVD, or QR where certified)")
       .def(nb::init<int, int, rg::RankSettings>(), "task_dim"_a, "joint_dim"_a, "settings"_a = rg::RankSettings{})
       .def("compute", &rg::RangeBasis::compute, "J"_a)
       .def_prop_ro("rank", &rg::RangeBasis::rank)
@@ -510,6 +518,9 @@ NB_MODULE(_core, m) {
       .def_prop_ro("sigma_max", &rg::RangeBasis::sigma_max)
       .def_prop_ro("cond", &rg::RangeBasis::cond)
       .def_prop_ro("sweeps", &rg::RangeBasis::sweeps, "Jacobi sweeps of the last compute()")
+      .def_prop_ro("used_qr", &rg::RangeBasis::used_qr, "whether the last compute() took the QR path")
+      .def_prop_ro("sigma_min_lower_bound", &rg::RangeBasis::sigma_min_lower_bound)
+      .def_prop_ro("sigma_max_upper_bound", &rg::RangeBasis::sigma_max_upper_bound)
       .def("__repr__", [](const rg::RangeBasis& b) {
         std::ostringstream s;
         s << "RangeBasis(task_dim=" << b.task_dim() << ", joint_dim=" << b.joint_dim() << ", rank=" << b.rank()
@@ -716,6 +727,7 @@ NB_MODULE(_core, m) {
           "readable status, with the input error of an InvalidInput step, e.g. "
           "'invalid_input: jacobian_shape (J must be task_dim x joint_dim (is it transposed?))'")
       .def_ro("rank", &rg::FilterOutput::rank)
+      .def_ro("sigma_exact", &rg::FilterOutput::sigma_exact)
       .def_ro("iterations", &rg::FilterOutput::iterations)
       .def_ro("num_active", &rg::FilterOutput::num_active)
       .def_ro("qp_cost", &rg::FilterOutput::qp_cost, "1/2 |u* - u_nom|_W^2")

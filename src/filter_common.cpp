@@ -147,6 +147,7 @@ void set_scalar_failure(FilterOutput& out, Status status, InputError error) noex
   out.sigma_min = 0.0;
   out.sigma_max = 0.0;
   out.sigma_range_min = 0.0;
+  out.sigma_exact = true;
   out.max_abs_qdot = 0.0;
   out.warnings = 0u;
   out.decomposition_time_us = 0.0;

@@ -1,5 +1,6 @@
 #include "rangeguard/range_basis.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <limits>
 #include <stdexcept>
@@ -10,7 +11,24 @@
 
 namespace rangeguard {
 
+const char* to_string(Decomposition decomposition) noexcept {
+  switch (decomposition) {
+    case Decomposition::Svd: return "svd";
+    case Decomposition::Qr: return "qr";
+  }
+  return "unknown";
+}
+
+Decomposition decomposition_from_string(const std::string& name) {
+  if (name == "svd") return Decomposition::Svd;
+  if (name == "qr") return Decomposition::Qr;
+  throw std::invalid_argument("decomposition '" + name + "' is unknown; allowed: 'svd', 'qr'");
+}
+
 void RankSettings::validate() const {
+  if (decomposition != Decomposition::Svd && decomposition != Decomposition::Qr)
+    throw std::invalid_argument("RankSettings.decomposition = " + std::to_string(static_cast<int>(decomposition)) +
+                                " is invalid; allowed: Decomposition::Svd (0) or Decomposition::Qr (1)");
   if (!(relative_tolerance >= 0.0 && relative_tolerance < 1.0))
     throw std::invalid_argument("RankSettings.relative_tolerance = " + std::to_string(relative_tolerance) +
                                 " is invalid; allowed: 0 <= relative_tolerance < 1");
@@ -38,6 +56,11 @@ RangeBasis::RangeBasis(int task_dim, int joint_dim, RankSettings settings)
   VSinv_.setZero(n_, std::min(m_, n_));
   pinv_.setZero(n_, m_);
   sigma_.setZero(std::min(m_, n_));
+  QR_.setZero(std::max(m_, n_), std::min(m_, n_));
+  Vqr_.setZero(std::max(m_, n_), std::min(m_, n_));
+  tau_.setZero(std::min(m_, n_));
+  Rwork_.setZero(std::min(m_, n_), std::min(m_, n_));
+  sv_norms_.setZero(std::min(m_, n_));
   norms_.setZero(k);
   order_.setZero(k);
   c_.setZero(m_);
@@ -58,6 +81,9 @@ void RangeBasis::clear_decomposition() noexcept {
   VSinv_.setZero();
   pinv_.setZero();
   pinv_state_.set(true);
+  qr_ = false;
+  sigma_state_.set(true);
+  sigma_lower_ = sigma_upper_ = 0.0;
 }
 
 namespace {
@@ -278,6 +304,219 @@ void RangeBasis::complete_basis(int r, int r_prev) const noexcept {
   }
 }
 
+// ---- QR path (Decomposition::Qr) ----
+//
+// Householder QR of A = J (m ≥ n) or A = Jᵀ (m < n), both scaled by input_scale_: A = Q R with R
+// p x p upper triangular, p = min(m, n). R has J's singular values (times the scale), so
+// 1/‖R⁻¹‖_F ≤ σ_min ≤ √p/‖R⁻¹‖_F, and σ_max ≤ ‖J‖_F. When 1/‖R⁻¹‖_F > 2 max(absolute_tolerance,
+// relative_tolerance ‖J‖_F), every singular value is above the SVD's threshold, with a factor 2 to
+// spare for rounding, and the rank is p:
+//   m ≥ n: range(J) = range(Q₁), U_r = Q₁ and V_r Σ_r⁻¹ → R⁻¹ (J R⁻¹ = Q₁), J† = R⁻¹ Q₁ᵀ;
+//   m < n: range(J) = R^m, U_r = I and V_r Σ_r⁻¹ → J† = Q₁ R⁻ᵀ.
+// Otherwise qr_decompose() returns false and compute() runs the SVD.
+namespace {
+
+// Σ a_i b_i over len entries, even and odd rows in two sums (the two lanes of one SSE2 register).
+template <int kLen>
+inline double dot_pairs(const double* __restrict a, const double* __restrict b, int len_rt) noexcept {
+  const int len = kLen > 0 ? kLen : len_rt;
+  int i = 0;
+  double s;
+#if RANGEGUARD_SSE2
+  __m128d acc = _mm_setzero_pd();
+  for (; i + 1 < len; i += 2) acc = _mm_add_pd(acc, _mm_mul_pd(_mm_loadu_pd(a + i), _mm_loadu_pd(b + i)));
+  s = _mm_cvtsd_f64(acc) + _mm_cvtsd_f64(_mm_unpackhi_pd(acc, acc));
+#else
+  double s0 = 0.0, s1 = 0.0;
+  for (; i + 1 < len; i += 2) {
+    s0 += a[i] * b[i];
+    s1 += a[i + 1] * b[i + 1];
+  }
+  s = s0 + s1;
+#endif
+  if (i < len) s += a[i] * b[i];
+  return s;
+}
+
+// y ← y − w x over len entries.
+template <int kLen>
+inline void sub_scaled(double* __restrict y, double w, const double* __restrict x, int len_rt) noexcept {
+  const int len = kLen > 0 ? kLen : len_rt;
+  int i = 0;
+#if RANGEGUARD_SSE2
+  const __m128d ww = _mm_set1_pd(w);
+  for (; i + 1 < len; i += 2) _mm_storeu_pd(y + i, _mm_sub_pd(_mm_loadu_pd(y + i), _mm_mul_pd(ww, _mm_loadu_pd(x + i))));
+#endif
+  for (; i < len; ++i) y[i] -= w * x[i];
+}
+
+// Applies H_j ⋯ (j = from down to 0) to a column y of length rows: H_j y = y − τ_j (v_jᵀ y) v_j. The
+// Householder vectors V (rows x p, column-major) are stored at full length, zero above entry j.
+template <int kRows>
+inline void apply_reflectors_backward(const double* V, const double* tau, int from, int rows_rt, double* y) noexcept {
+  const int rows = kRows > 0 ? kRows : rows_rt;
+  for (int j = from; j >= 0; --j) {
+    const double* v = V + static_cast<std::ptrdiff_t>(j) * rows;
+    sub_scaled<kRows>(y, tau[j] * dot_pairs<kRows>(v, y, rows), v, rows);
+  }
+}
+
+// Householder QR of the scaled A (copied from J, transposed when wide) into R (the upper triangle
+// of A, zeros below), V and tau, then X = R⁻¹ (p x p, upper triangular). fro = ‖A‖_F², inv_fro =
+// ‖X‖_F². Returns false for a zero pivot (rank deficient).
+template <int kRows, int kP>
+bool householder_qr(const double* J, std::ptrdiff_t ld, bool wide, double scale, int rows_rt, int p_rt, double* A,
+                    double* V, double* tau, double* X, double& fro, double& inv_fro) noexcept {
+  const int rows = kRows > 0 ? kRows : rows_rt, p = kP > 0 ? kP : p_rt;
+  fro = 0.0;
+  for (int c = 0; c < p; ++c) {
+    double* a = A + static_cast<std::ptrdiff_t>(c) * rows;
+    if (wide)
+      for (int i = 0; i < rows; ++i) a[i] = scale * J[static_cast<std::ptrdiff_t>(i) * ld + c];
+    else
+      for (int i = 0; i < rows; ++i) a[i] = scale * J[static_cast<std::ptrdiff_t>(c) * ld + i];
+    fro += dot_pairs<kRows>(a, a, rows);
+  }
+  for (int j = 0; j < p; ++j) {
+    double* a = A + static_cast<std::ptrdiff_t>(j) * rows;
+    double* v = V + static_cast<std::ptrdiff_t>(j) * rows;
+    double below = 0.0;
+    for (int i = j + 1; i < rows; ++i) below += a[i] * a[i];
+    const double alpha = a[j];
+    const double norm = std::sqrt(alpha * alpha + below);
+    if (!(norm > 0.0)) return false;
+    // H_j = I − τ v vᵀ with v = [0; 1; a_{j+1:}/(α − β)] maps the column to β e_j. β has the sign
+    // opposite to α, so α − β adds magnitudes and never cancels.
+    const double beta = alpha >= 0.0 ? -norm : norm;
+    const double inv = 1.0 / (alpha - beta);
+    for (int i = 0; i < j; ++i) v[i] = 0.0;
+    v[j] = 1.0;
+    for (int i = j + 1; i < rows; ++i) {
+      v[i] = a[i] * inv;
+      a[i] = 0.0;
+    }
+    tau[j] = (beta - alpha) / beta;
+    a[j] = beta;
+    for (int c = j + 1; c < p; ++c) {
+      double* b = A + static_cast<std::ptrdiff_t>(c) * rows;
+      sub_scaled<kRows>(b, tau[j] * dot_pairs<kRows>(v, b, rows), v, rows);
+    }
+  }
+  // X = R⁻¹ column by column: R x = e_c by column-oriented back substitution (x_k = x_k / R_kk, then
+  // x_{0:k} −= x_k R_{0:k,k}); the entries below the diagonal stay zero.
+  inv_fro = 0.0;
+  for (int c = 0; c < p; ++c) {
+    double* x = X + static_cast<std::ptrdiff_t>(c) * p;
+    for (int i = 0; i < p; ++i) x[i] = 0.0;
+    x[c] = 1.0;
+    for (int k = c; k >= 0; --k) {
+      const double* rk = A + static_cast<std::ptrdiff_t>(k) * rows;
+      x[k] /= rk[k];
+      sub_scaled<0>(x, x[k], rk, k);
+    }
+    inv_fro += dot_pairs<kP>(x, x, p);
+  }
+  return true;
+}
+
+}  // namespace
+
+bool RangeBasis::qr_decompose(const Eigen::Ref<const Eigen::MatrixXd>& J) noexcept {
+  const double scale = input_scale_;
+  if (!std::isfinite(scale)) return false;  // J subnormal: the SVD path handles that scale
+  const bool wide = m_ < n_;
+  const int rows = wide ? n_ : m_, p = wide ? m_ : n_;
+  // X = R⁻¹ of the scaled A: straight into VSinv_ (p x p) when m ≥ n, else into Rwork_.
+  double *A = QR_.data(), *V = Vqr_.data(), *tau = tau_.data(), *X = wide ? Rwork_.data() : VSinv_.data();
+  const double* Jd = J.data();
+  const std::ptrdiff_t ld = J.outerStride();
+  double fro = 0.0, inv_fro = 0.0;
+  bool ok;
+  // The paper's shapes at compile-time sizes (9 x 7; 6 x 5; 6 x 7 and 6 x 6 as 7 x 6 and 6 x 6; 7 x 7).
+  if (rows == 9 && p == 7) ok = householder_qr<9, 7>(Jd, ld, wide, scale, rows, p, A, V, tau, X, fro, inv_fro);
+  else if (rows == 6 && p == 5) ok = householder_qr<6, 5>(Jd, ld, wide, scale, rows, p, A, V, tau, X, fro, inv_fro);
+  else if (rows == 7 && p == 6) ok = householder_qr<7, 6>(Jd, ld, wide, scale, rows, p, A, V, tau, X, fro, inv_fro);
+  else if (rows == 6 && p == 6) ok = householder_qr<6, 6>(Jd, ld, wide, scale, rows, p, A, V, tau, X, fro, inv_fro);
+  else if (rows == 7 && p == 7) ok = householder_qr<7, 7>(Jd, ld, wide, scale, rows, p, A, V, tau, X, fro, inv_fro);
+  else ok = householder_qr<0, 0>(Jd, ld, wide, scale, rows, p, A, V, tau, X, fro, inv_fro);
+  if (!ok) return false;
+  const double unscale = 1.0 / scale;  // exact (a power of two)
+  const double upper = std::sqrt(fro) * unscale, lower = unscale / std::sqrt(inv_fro);
+  const double threshold = std::max(settings_.absolute_tolerance, settings_.relative_tolerance * upper);
+  if (!(lower > 2.0 * threshold) || !std::isfinite(upper)) return false;  // NaN-safe: not certified
+
+  // Certified: rank p. Keep the last completed U for the SVD path's next completion (as compute() does).
+  if (complement_state_.valid() && !wide) {
+    U_.swap(Uprev_);
+    prev_rank_ = rank_;
+  }
+  rank_ = p;
+  // Q₁ = H_0 ⋯ H_{p−1} [I; 0], column c into out (m ≥ n: U_'s first n columns; m < n: VSinv_).
+  double* out = wide ? VSinv_.data() : U_.data();
+  for (int c = 0; c < p; ++c) {
+    double* q = out + static_cast<std::ptrdiff_t>(c) * rows;
+    std::fill(q, q + rows, 0.0);
+    q[c] = 1.0;
+    // H_j with j > c leaves e_c alone (v_j is zero above entry j).
+    if (rows == 9) apply_reflectors_backward<9>(V, tau, c, rows, q);
+    else if (rows == 6) apply_reflectors_backward<6>(V, tau, c, rows, q);
+    else if (rows == 7) apply_reflectors_backward<7>(V, tau, c, rows, q);
+    else apply_reflectors_backward<0>(V, tau, c, rows, q);
+  }
+  if (!wide) {
+    // V_r Σ_r⁻¹ → R⁻¹ of the unscaled J: scale · X (X is VSinv_ already).
+    if (scale != 1.0) VSinv_ *= scale;
+    complement_state_.set(m_ == n_);
+  } else {
+    U_.setIdentity();
+    // In place VSinv_ = scale · Q₁ Xᵀ: column c is Σ_{k ≥ c} X(c, k) q_k, which reads only the
+    // columns k ≥ c, not yet overwritten.
+    for (int c = 0; c < p; ++c) {
+      double* oc = out + static_cast<std::ptrdiff_t>(c) * rows;
+      const double xc = scale * X[static_cast<std::ptrdiff_t>(c) * p + c];
+      for (int i = 0; i < rows; ++i) oc[i] *= xc;
+      for (int k = c + 1; k < p; ++k)
+        sub_scaled<0>(oc, -scale * X[static_cast<std::ptrdiff_t>(k) * p + c], out + static_cast<std::ptrdiff_t>(k) * rows, rows);
+    }
+    complement_state_.set(true);
+  }
+  qr_ = true;
+  sweeps_ = 0;
+  sigma_lower_ = lower;
+  sigma_upper_ = upper;
+  sigma_state_.set(false);
+  pinv_state_.set(false);
+  return true;
+}
+
+// U_ columns n..m−1 after a tall QR-path compute(): Q₂ = H_0 ⋯ H_{p−1} [0; I].
+void RangeBasis::qr_complement() const noexcept {
+  double* U = U_.data();
+  for (int c = n_; c < m_; ++c) {
+    double* u = U + static_cast<std::ptrdiff_t>(c) * m_;
+    std::fill(u, u + m_, 0.0);
+    u[c] = 1.0;
+    apply_reflectors_backward<0>(Vqr_.data(), tau_.data(), n_ - 1, m_, u);
+  }
+}
+
+// The singular values after a QR-path compute(): one-sided Jacobi on a copy of R (cold, nothing
+// accumulated), descending, unscaled.
+void RangeBasis::qr_singular_values() const noexcept {
+  const int p = static_cast<int>(sigma_.size());
+  Rwork_ = QR_.topRows(p);  // R, zeros below its diagonal (no allocation: the sizes match)
+  jacobi_kernel<0, 0>(Rwork_.data(), p, p, p, sv_norms_.data());
+  for (int c = 0; c < p; ++c) sv_norms_(c) = Rwork_.col(c).norm();
+  for (int a = 0; a < p; ++a) {
+    int best = a;
+    for (int b = a + 1; b < p; ++b)
+      if (sv_norms_(b) > sv_norms_(best)) best = b;
+    std::swap(sv_norms_(a), sv_norms_(best));
+  }
+  const double unscale = 1.0 / input_scale_;
+  for (int c = 0; c < p; ++c) sigma_(c) = sv_norms_(c) * unscale;
+}
+
 Status RangeBasis::compute(const Eigen::Ref<const Eigen::MatrixXd>& J) noexcept {
   // One pass over J for both input checks: finite entries (x * 0 is 0 exactly when x is finite) and
   // the largest magnitude (SSE2 pairs down each column: Eigen's two dynamic-size reductions cost more at 9 x 7).
@@ -330,6 +569,9 @@ Status RangeBasis::compute(const Eigen::Ref<const Eigen::MatrixXd>& J) noexcept 
       input_scale_ = std::ldexp(1.0, -e);  // amax * scale in [0.5, 1)
     }
   }
+  if (settings_.decomposition == Decomposition::Qr && qr_decompose(J)) return Status::Solved;
+  qr_ = false;
+  sigma_state_.set(true);
   const bool tall = m_ > n_;
   const int k = static_cast<int>(W_.cols()), p = std::min(m_, n_);
   const int len = static_cast<int>(W_.rows()) - k;  // rows of A
@@ -424,13 +666,20 @@ Status RangeBasis::compute(const Eigen::Ref<const Eigen::MatrixXd>& J) noexcept 
       VSinv_.col(c) = (A.col(c) / scaled) / s;
     }
   }
+  sigma_lower_ = p > 0 ? sigma_(p - 1) : 0.0;
+  sigma_upper_ = smax;
   // formed on first use: the range_space filter never needs it
   pinv_state_.set(false);
   return Status::Solved;
 }
 
 const Eigen::MatrixXd& RangeBasis::U() const noexcept {
-  complement_state_.form_once([this] { complete_basis(rank_, std::min(prev_rank_, rank_)); });
+  complement_state_.form_once([this] {
+    if (qr_)
+      qr_complement();
+    else
+      complete_basis(rank_, std::min(prev_rank_, rank_));
+  });
   return U_;
 }
 
@@ -439,8 +688,19 @@ const Eigen::MatrixXd& RangeBasis::pinv() const noexcept {
   return pinv_;
 }
 
-double RangeBasis::sigma_min() const { return sigma_.size() > 0 ? sigma_(sigma_.size() - 1) : 0.0; }
-double RangeBasis::sigma_max() const { return sigma_.size() > 0 ? sigma_(0) : 0.0; }
+const Eigen::VectorXd& RangeBasis::singular_values() const noexcept {
+  sigma_state_.form_once([this] { qr_singular_values(); });
+  return sigma_;
+}
+
+double RangeBasis::sigma_min() const {
+  const Eigen::VectorXd& s = singular_values();
+  return s.size() > 0 ? s(s.size() - 1) : 0.0;
+}
+double RangeBasis::sigma_max() const {
+  const Eigen::VectorXd& s = singular_values();
+  return s.size() > 0 ? s(0) : 0.0;
+}
 double RangeBasis::cond() const {
   const double smin = sigma_min();
   return smin > 0.0 ? sigma_max() / smin : std::numeric_limits<double>::infinity();

@@ -281,9 +281,14 @@ Status SafetyFilter::run(const Eigen::Ref<const Eigen::MatrixXd>& J, const Eigen
   out.decomposition_time_us = detail::elapsed_us(t0);
   // rank = -1, sigma_min = 0 where J was not decomposed (basis_ then still holds an older J).
   out.rank = decomposed_ ? basis_.rank() : -1;
-  out.sigma_min = decomposed_ ? basis_.sigma_min() : 0.0;
-  out.sigma_max = decomposed_ ? basis_.sigma_max() : 0.0;
-  out.sigma_range_min = decomposed_ ? detail::sigma_range_min(basis_) : 0.0;
+  // After the QR path the certified bounds, unless σ_r < warning_sigma cannot be ruled out by them:
+  // then the exact values (formed on demand), so that the warning is decided as with the SVD.
+  const bool bounds = decomposed_ && basis_.used_qr() &&
+                      !(basis_.sigma_min_lower_bound() < settings_.singularity.warning_sigma);
+  out.sigma_exact = !bounds;
+  out.sigma_min = !decomposed_ ? 0.0 : bounds ? basis_.sigma_min_lower_bound() : basis_.sigma_min();
+  out.sigma_max = !decomposed_ ? 0.0 : bounds ? basis_.sigma_max_upper_bound() : basis_.sigma_max();
+  out.sigma_range_min = !decomposed_ ? 0.0 : bounds ? basis_.sigma_min_lower_bound() : detail::sigma_range_min(basis_);
   out.max_abs_qdot = 0.0;
   out.warnings = detail::singularity_warnings(settings_, decomposed_, out.sigma_range_min, nullptr);
   out.h = hval_;

@@ -4,10 +4,25 @@
 
 #include <Eigen/Core>
 #include <atomic>
+#include <string>
 
 #include "rangeguard/status.hpp"
 
 namespace rangeguard {
+
+/// How RangeBasis::compute() decomposes J (docs/range_basis.md).
+enum class Decomposition : int {
+  /// One-sided Jacobi SVD at every call (default): exact singular values, and U_r, V_r are singular
+  /// vectors.
+  Svd = 0,
+  /// Householder QR of J (of Jᵀ when m < n) whenever it certifies full rank, the SVD otherwise.
+  /// On the QR path U_r is an orthonormal basis of range(J) but not singular vectors, the singular
+  /// values are formed on first use, and certified bounds on σ_min and σ_max come for free.
+  Qr = 1,
+};
+const char* to_string(Decomposition decomposition) noexcept;
+/// Parses "svd" or "qr"; throws std::invalid_argument otherwise.
+Decomposition decomposition_from_string(const std::string& name);
 
 /// Rank threshold: singular value σ_i counts as nonzero iff
 ///     σ_i > max(absolute_tolerance, relative_tolerance * σ_max).
@@ -18,6 +33,9 @@ struct RankSettings {
   /// little between samples, so the Jacobi iteration then needs one or two sweeps instead of
   /// about seven). The result satisfies the same convergence test either way.
   bool warm_start = true;
+  /// Svd (default) or Qr: see Decomposition. Both give the same rank, the same range(J) and the
+  /// same J†, to rounding.
+  Decomposition decomposition = Decomposition::Svd;
   void validate() const;
 };
 
@@ -63,8 +81,17 @@ class RangeBasis {
   /// Pseudoinverse J† = V_r Σ_r⁻¹ U_rᵀ (n x m).
   /// (Formed on first use after each compute(), without allocating; safe for concurrent readers.)
   const Eigen::MatrixXd& pinv() const noexcept;
-  /// All min(m, n) singular values, descending.
-  const Eigen::VectorXd& singular_values() const { return sigma_; }
+  /// All min(m, n) singular values, descending. After a QR-path compute() they are formed on
+  /// first use (a cold Jacobi SVD of the p x p factor R, without allocating; safe for concurrent
+  /// readers).
+  const Eigen::VectorXd& singular_values() const noexcept;
+  /// Whether the last compute() took the QR path (Decomposition::Qr and full rank certified).
+  bool used_qr() const { return qr_; }
+  /// Certified bounds, free after every compute(), with p = min(m, n): after the QR path,
+  /// 1/‖R⁻¹‖_F ≤ σ_min ≤ √p / ‖R⁻¹‖_F and ‖J‖_F ≥ σ_max ≥ ‖J‖_F / √p (to rounding); after the SVD,
+  /// σ_min and σ_max themselves.
+  double sigma_min_lower_bound() const { return sigma_lower_; }
+  double sigma_max_upper_bound() const { return sigma_upper_; }
   /// Smallest of the min(m, n) singular values (0 if m or n is 0).
   double sigma_min() const;
   /// Largest singular value.
@@ -79,6 +106,9 @@ class RangeBasis {
 
  private:
   int jacobi_sweeps() noexcept;
+  bool qr_decompose(const Eigen::Ref<const Eigen::MatrixXd>& J) noexcept;
+  void qr_complement() const noexcept;
+  void qr_singular_values() const noexcept;
   void complete_basis(int r, int r_prev) const noexcept;
   void clear_decomposition() noexcept;
   static constexpr int kReorthonormalizeEvery = 16;
@@ -86,6 +116,8 @@ class RangeBasis {
   int m_, n_, rank_ = 0, sweeps_ = 0;
   int calls_since_reorthonormalization_ = 0;
   bool warm_ = false;
+  bool qr_ = false;  // the last compute() took the QR path
+  double sigma_lower_ = 0.0, sigma_upper_ = 0.0;
   // State of a cache formed on first use after compute(): 0 stale, 1 being formed by one reader,
   // 2 valid. Copies of a basis copy a valid cache and otherwise start stale.
   struct CacheState {
@@ -113,6 +145,7 @@ class RangeBasis {
     }
   };
   CacheState pinv_state_;  // pinv_
+  CacheState sigma_state_;  // sigma_ (stale only after a QR-path compute())
   // State of U_'s complement columns r..m−1 (m > n only; always valid otherwise).
   // Uprev_ holds the last completed U, of rank prev_rank_: the candidates for the next completion.
   CacheState complement_state_;
@@ -123,8 +156,14 @@ class RangeBasis {
   // Acc, the k x k accumulated rotations (U or V), so one rotation updates a contiguous column.
   // Wsorted: the columns of W in decreasing-σ order (swapped with W after each decomposition).
   Eigen::MatrixXd W_, Wsorted_, AccWork_, AccWork2_, VSinv_;
-  mutable Eigen::MatrixXd U_, Uprev_, pinv_;
-  Eigen::VectorXd sigma_, norms_;
+  // QR path: QR_ (max(m, n) x p) holds R (zeros below its diagonal), Vqr_ the Householder vectors
+  // at full length (v_j zero above entry j, 1 at it), tau_ their factors; Rwork_ (p x p) holds R⁻¹
+  // during compute() and the copy of R that singular_values() orthogonalizes.
+  Eigen::MatrixXd QR_, Vqr_;
+  Eigen::VectorXd tau_;
+  mutable Eigen::MatrixXd U_, Uprev_, pinv_, Rwork_;
+  mutable Eigen::VectorXd sigma_, sv_norms_;
+  Eigen::VectorXd norms_;
   mutable Eigen::VectorXd c_;
   Eigen::VectorXi order_;
 };

@@ -10,6 +10,7 @@ Task models, simulators and experiments live in submodules (``rangeguard.robot``
 
 from ._core import (
     Barrier,
+    Decomposition,
     FeasibilityMode,
     FilterOutput,
     FilterSettings,
@@ -35,6 +36,7 @@ from ._core import (
     __version__,
     all_input_errors,
     all_statuses,
+    decomposition,
     describe_input_error,
     feasibility_mode,
     feasibility_mode_name,
@@ -49,6 +51,7 @@ from ._core import (
 
 __all__ = [
     "Barrier",
+    "Decomposition",
     "FeasibilityMode",
     "FilterOutput",
     "FilterSettings",
@@ -74,6 +77,7 @@ __all__ = [
     "__version__",
     "all_input_errors",
     "all_statuses",
+    "decomposition",
     "describe_input_error",
     "feasibility_mode",
     "feasibility_mode_name",

@@ -19,6 +19,7 @@
 
 using Eigen::MatrixXd;
 using Eigen::VectorXd;
+using rangeguard::Decomposition;
 using rangeguard::RangeBasis;
 using rangeguard::RankSettings;
 using rangeguard::Status;
@@ -329,10 +330,15 @@ TEST(RangeBasis, LongSmoothSequenceMatchesFreshDecomposition) {
   // A control loop calls compute() thousands of times on slowly varying Jacobians, passing
   // through rank changes (a column that becomes a copy of another, then separates again).
   // Results must not depend on the call history: compare with a fresh object at every step.
+  // Both decompositions: with Decomposition::Qr the calls alternate between the QR path (full rank)
+  // and the SVD (the rank-deficient phase), whose warm start is then an older factor.
   std::mt19937_64 rng(rangeguard_test::seed() + 7);
   const int m = 9, n = 7;
   const MatrixXd J0 = random_matrix(rng, m, n), J1 = random_matrix(rng, m, n);
-  RangeBasis rb(m, n);
+  for (Decomposition d : {Decomposition::Svd, Decomposition::Qr}) {
+  RankSettings settings;
+  settings.decomposition = d;
+  RangeBasis rb(m, n, settings);
   const int steps = rangeguard_test::count(600);
   for (int k = 0; k < steps; ++k) {
     const double t = 0.01 * k;
@@ -354,7 +360,9 @@ TEST(RangeBasis, LongSmoothSequenceMatchesFreshDecomposition) {
     const MatrixXd P = rb.range() * rb.range().transpose();
     const MatrixXd Pf = fresh.range() * fresh.range().transpose();
     EXPECT_LE((P - Pf).norm(), 1e-9);
-    if (::testing::Test::HasFailure()) break;
+    if (d == Decomposition::Qr) EXPECT_EQ(rb.used_qr(), expected == n);
+    if (::testing::Test::HasFailure()) return;
+  }
   }
 }
 
@@ -445,6 +453,18 @@ TEST(RangeBasis, ConstructorAndSettingsErrors) {
     EXPECT_NE(std::string(e.what()).find("relative_tolerance"), std::string::npos) << e.what();
   }
   EXPECT_NO_THROW(RankSettings{}.validate());
+  bad = RankSettings{};
+  bad.decomposition = static_cast<Decomposition>(7);
+  EXPECT_THROW(RangeBasis(3, 2, bad), std::invalid_argument);
+  EXPECT_EQ(rangeguard::decomposition_from_string("svd"), Decomposition::Svd);
+  EXPECT_EQ(rangeguard::decomposition_from_string("qr"), Decomposition::Qr);
+  EXPECT_STREQ(rangeguard::to_string(Decomposition::Qr), "qr");
+  try {
+    (void)rangeguard::decomposition_from_string("QR");
+    FAIL() << "expected std::invalid_argument";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("'svd', 'qr'"), std::string::npos) << e.what();
+  }
 }
 
 TEST(RangeBasis, LazyComplementIsRightWheneverItIsRead) {
@@ -480,9 +500,12 @@ TEST(RangeBasis, LazyComplementIsRightWheneverItIsRead) {
 
 TEST(RangeBasis, ComputeDoesNotAllocate) {
   std::mt19937_64 rng(rangeguard_test::seed() + 6);
+  for (Decomposition d : {Decomposition::Svd, Decomposition::Qr})
   for (auto [m, n] : {std::pair{6, 5}, std::pair{9, 7}, std::pair{6, 7}, std::pair{6, 6}, std::pair{2, 1},
                       std::pair{1, 3}, std::pair{20, 12}}) {
-    RangeBasis rb(m, n);
+    RankSettings settings;
+    settings.decomposition = d;
+    RangeBasis rb(m, n, settings);
     std::vector<MatrixXd> Js;
     Js.push_back(random_matrix(rng, m, n));
     MatrixXd D = random_matrix(rng, m, n);
@@ -497,12 +520,126 @@ TEST(RangeBasis, ComputeDoesNotAllocate) {
     long allocations = 0;
     {
       rangeguard_test::AllocationCounter counter;
-      for (const MatrixXd& J : Js) rb.compute(J);
+      for (const MatrixXd& J : Js) {
+        rb.compute(J);
+        (void)rb.singular_values();  // formed on first use after the QR path
+      }
       rb.compute(big.block(1, 1, m, n));
       (void)rb.nullspace();  // forms U's complement (m > n) on first use: no allocation either
+      (void)rb.pinv();
+      (void)rb.sigma_min();  // the singular values after the QR path
       allocations = counter.count();
     }
-    EXPECT_EQ(allocations, 0) << m << " x " << n;
+    EXPECT_EQ(allocations, 0) << m << " x " << n << " " << rangeguard::to_string(d);
     EXPECT_EQ(rb.rank(), std::min(m, n));
+    EXPECT_EQ(rb.used_qr(), d == Decomposition::Qr);
   }
+}
+
+// Decomposition::Qr on every fixed-size shape of the QR kernel (9 x 7, 6 x 5, 6 x 7, 6 x 6, 7 x 7) and
+// run-time-sized ones, cold and along a smooth path: the QR path is taken for well-conditioned J, every
+// property of check_basis holds, J† and range(J) equal the SVD's, the bounds bracket the known
+// singular values, and singular_values() (formed on demand) equals them.
+TEST(RangeBasis, QrPathMatchesSvdAndBoundsBracketKnownSingularValues) {
+  std::mt19937_64 rng(rangeguard_test::seed() + 41);
+  std::uniform_real_distribution<double> sv(0.05, 3.0);
+  const std::vector<std::pair<int, int>> shapes = {{9, 7}, {6, 5}, {6, 7}, {6, 6}, {7, 7}, {12, 7},
+                                                   {5, 3}, {3, 5}, {1, 1}, {1, 4}, {4, 1}, {2, 2}};
+  // absolute_tolerance = 0: the tiny cases keep their full rank.
+  RankSettings qs, ss;
+  qs.decomposition = Decomposition::Qr;
+  qs.absolute_tolerance = ss.absolute_tolerance = 0.0;
+  const int cases = rangeguard_test::count(30);
+  for (const auto& [m, n] : shapes) {
+    for (int c = 0; c < cases; ++c) {
+      const int p = std::min(m, n);
+      VectorXd s(p);
+      for (int i = 0; i < p; ++i) s(i) = sv(rng);
+      // Every fifth case far from 1 in magnitude: the power-of-two input scaling of compute().
+      const double mag = c % 5 == 1 ? 1e70 : c % 5 == 3 ? 1e-65 : 1.0;
+      const MatrixXd J0 = mag * with_singular_values(rng, m, n, s), J1 = mag * with_singular_values(rng, m, n, s);
+      RangeBasis qr(m, n, qs), svd(m, n, ss);
+      for (int k = 0; k < 6; ++k) {
+        const double th = 0.01 * k;
+        const MatrixXd J = std::cos(th) * J0 + std::sin(th) * J1;
+        SCOPED_TRACE(std::to_string(m) + " x " + std::to_string(n) + " case " + std::to_string(c) + " step " +
+                     std::to_string(k));
+        ASSERT_EQ(qr.compute(J), Status::Solved);
+        ASSERT_EQ(svd.compute(J), Status::Solved);
+        // Lower bound first: reading singular_values() must not change it.
+        const double lower = qr.sigma_min_lower_bound(), upper = qr.sigma_max_upper_bound();
+        const double smin = svd.sigma_min(), smax = svd.sigma_max();
+        const double e = 1e-12;
+        EXPECT_TRUE(qr.used_qr());
+        EXPECT_EQ(qr.sweeps(), 0);
+        EXPECT_LE(lower, smin * (1 + e));
+        EXPECT_LE(smin, std::sqrt(double(p)) * lower * (1 + e));
+        EXPECT_LE(smax, upper * (1 + e));
+        EXPECT_LE(upper, std::sqrt(double(p)) * smax * (1 + e));
+        EXPECT_FALSE(svd.used_qr());
+        EXPECT_EQ(svd.sigma_min_lower_bound(), smin);
+        EXPECT_EQ(svd.sigma_max_upper_bound(), smax);
+        check_basis(qr, J, p, 1e-10);
+        if (::testing::Test::HasFailure()) return;
+        ASSERT_EQ(qr.singular_values().size(), p);
+        EXPECT_LE((qr.singular_values() - svd.singular_values()).norm(), 1e-12 * smax);
+        EXPECT_NEAR(qr.cond(), svd.cond(), 1e-10 * svd.cond());
+        EXPECT_LE((qr.pinv() - svd.pinv()).norm(), 1e-10 * svd.pinv().norm());
+        const MatrixXd P = qr.range() * qr.range().transpose(), Ps = svd.range() * svd.range().transpose();
+        EXPECT_LE((P - Ps).norm(), 1e-10);
+        EXPECT_LE((qr.range_to_joint() * qr.range().transpose() - svd.pinv()).norm(), 1e-10 * svd.pinv().norm());
+      }
+    }
+  }
+}
+
+// Where the QR cannot certify full rank, Decomposition::Qr runs the SVD: rank-deficient J, σ_min
+// below the threshold, and σ_min above it but too close for the bound (1/‖R⁻¹‖_F ≥ σ_min/√p) to
+// show it. Rank, singular values and J† are then the SVD's, as with Decomposition::Svd.
+TEST(RangeBasis, QrFallsBackToTheSvdWhereFullRankIsNotCertified) {
+  std::mt19937_64 rng(rangeguard_test::seed() + 42);
+  RankSettings qs;
+  qs.decomposition = Decomposition::Qr;
+  struct Case {
+    int m, n;
+    double smallest;  // σ_min / σ_max (σ_max = 2)
+    bool qr;          // the QR path is expected
+    int rank_drop;
+  };
+  const std::vector<Case> cases = {
+      {9, 7, 0.0, false, 1},     // exactly rank-deficient
+      {6, 7, 5e-9, false, 1},    // below relative_tolerance = 1e-8
+      {6, 5, 1.5e-8, false, 0},  // above it, but 1/‖R⁻¹‖_F ≤ σ_min < 2 × threshold (≥ 1e-8 ‖J‖_F)
+      {7, 7, 2e-8, false, 0},    // the same at 7 x 7: σ_min = 4e-8 < 2 × 1e-8 ‖J‖_F = 6e-8
+      {9, 7, 1e-4, true, 0},     // well above: certified
+  };
+  for (const Case& cs : cases) {
+    const int p = std::min(cs.m, cs.n);
+    VectorXd s = VectorXd::Constant(p, 1.0);
+    s(0) = 2.0;
+    s(p - 1) = 2.0 * cs.smallest;
+    const MatrixXd J = with_singular_values(rng, cs.m, cs.n, s);
+    RangeBasis qr(cs.m, cs.n, qs), svd(cs.m, cs.n);
+    SCOPED_TRACE(std::to_string(cs.m) + " x " + std::to_string(cs.n) + " sigma_min/sigma_max " +
+                 std::to_string(cs.smallest));
+    ASSERT_EQ(qr.compute(J), Status::Solved);
+    ASSERT_EQ(svd.compute(J), Status::Solved);
+    EXPECT_EQ(qr.used_qr(), cs.qr);
+    EXPECT_EQ(qr.rank(), p - cs.rank_drop);
+    EXPECT_EQ(qr.rank(), svd.rank());
+    if (!cs.qr) {
+      EXPECT_GT(qr.sweeps(), 0);
+      EXPECT_EQ(qr.singular_values(), svd.singular_values());  // the same SVD, cold in both
+      EXPECT_EQ(qr.pinv(), svd.pinv());
+    }
+    // (check_basis measures the dropped σ = 1e-8 of the second case as a residual: not there.)
+    if (cs.smallest == 0.0 || cs.qr) check_basis(qr, J, p - cs.rank_drop, 1e-9);
+  }
+  // A zero column fails the QR at its pivot.
+  MatrixXd Z = random_matrix(rng, 9, 7);
+  Z.col(3).setZero();
+  RangeBasis qr(9, 7, qs);
+  ASSERT_EQ(qr.compute(Z), Status::Solved);
+  EXPECT_FALSE(qr.used_qr());
+  EXPECT_EQ(qr.rank(), 6);
 }
