@@ -18,6 +18,8 @@ Instructions per step (valgrind's callgrind; divide by the printed number of ste
     valgrind --tool=callgrind --toggle-collect='*SafeVelocityController::step*' \\
         python benchmarks/profile_controller.py --steps 300
     python benchmarks/profile_controller.py --digest
+
+``--decomposition qr`` runs the same case with RankSettings.decomposition = Qr (docs/range_basis.md).
 """
 
 from __future__ import annotations
@@ -34,6 +36,8 @@ def main(argv: Optional[List[str]] = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--steps", type=int, default=300, help="closed-loop steps (default 300)")
     ap.add_argument("--digest", action="store_true", help="also print a SHA-256 of the run's outputs")
+    ap.add_argument("--decomposition", choices=("svd", "qr"), default="svd",
+                    help="the filter's range basis (RankSettings.decomposition; default svd)")
     args = ap.parse_args(argv)
     if args.steps < 1:
         ap.error(f"--steps must be >= 1 (got {args.steps})")
@@ -43,7 +47,7 @@ def main(argv: Optional[List[str]] = None) -> int:
     from rangeguard.experiments.panda import make_robot, run_trajectory
     from rangeguard.scenarios import Scenario
 
-    sc = Scenario.from_dict(bench.controller_scenario(args.steps))
+    sc = Scenario.from_dict(bench.controller_scenario(args.steps, args.decomposition))
     robot = make_robot(sc)
     tr = sc.trajectories[0]
     q0 = np.asarray(tr.q0, float)

@@ -331,7 +331,6 @@ void bind_robot(nb::module_& m);   // bindings/robot_bindings.cpp
 NB_MODULE(_core, m) {
   m.doc() = "rangeguard C++ core: QP solver, range basis, barriers, safety filters, SE(3)";
   m.attr("__version__") = rg::kVersion;
-  bind_timing(m);
   bind_robot(m);
 
   auto status_enum =
@@ -495,16 +494,20 @@ NB_MODULE(_core, m) {
   nb::class_<rg::RankSettings>(m, "RankSettings")
       .def(
           "__init__",
-          [](rg::RankSettings* s, double rel, double abs, bool warm_start, rg::Decomposition decomposition) {
-            new (s) rg::RankSettings{rel, abs, warm_start, decomposition};
+          [](rg::RankSettings* s, double rel, double abs, bool warm_start, rg::Decomposition decomposition,
+             double qr_sigma_floor) {
+            new (s) rg::RankSettings{rel, abs, warm_start, decomposition, qr_sigma_floor};
             s->validate();
           },
           "relative_tolerance"_a = 1e-8, "absolute_tolerance"_a = 1e-12, "warm_start"_a = true,
-          "decomposition"_a = rg::Decomposition::Svd)
+          "decomposition"_a = rg::Decomposition::Svd, "qr_sigma_floor"_a = 0.0)
       .def_rw("relative_tolerance", &rg::RankSettings::relative_tolerance)
       .def_rw("absolute_tolerance", &rg::RankSettings::absolute_tolerance)
       .def_rw("warm_start", &rg::RankSettings::warm_start)
-      .def_rw("decomposition", &rg::RankSettings::decomposition);
+      .def_rw("decomposition", &rg::RankSettings::decomposition)
+      .def_rw("qr_sigma_floor", &rg::RankSettings::qr_sigma_floor,
+              "Qr only: the QR path also needs sigma_min >= this certified (SafetyFilter raises it to its "
+              "warning_sigma and damping_region)");
 
   nb::class_<rg::RangeBasis>(m, "RangeBasis", "Rank, range basis U_r, left nullspace N, pseudoinverse (SVD, or QR where certified)")
       .def(nb::init<int, int, rg::RankSettings>(), "task_dim"_a, "joint_dim"_a, "settings"_a = rg::RankSettings{})
@@ -905,4 +908,6 @@ NB_MODULE(_core, m) {
   se3.def("log_rate_from_body_twist", &s3::log_rate_from_body_twist, "x"_a,
           "Matrix M(x) with d/dt log(T) = M(x) V_body for x = log(T) (paper eq. 42: dexp^-1_{-x})");
   se3.def("adjoint", &s3::adjoint, "T"_a);
+
+  bind_timing(m);  // last: its default arguments (FeasibilityMode, Decomposition) must be bound types
 }

@@ -20,11 +20,16 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
   const int m = in.integer(1, 12), n = in.integer(1, 9);
   RankSettings rs;
   rs.warm_start = in.flag();
-  RangeBasis basis(m, n, rs);
+  RankSettings rq = rs;
+  rq.decomposition = Decomposition::Qr;  // both decompositions on the same calls (no input byte chooses)
+  RangeBasis svd_basis(m, n, rs), qr_basis(m, n, rq);
   const int calls = in.integer(1, 4);
   for (int k = 0; k < calls; ++k) {
     const Eigen::MatrixXd J = in.matrix(m, n, in.flag());
-    const Status st = basis.compute(J);
+    Status status[2];
+    for (RangeBasis* b : {&svd_basis, &qr_basis}) {
+    RangeBasis& basis = *b;
+    const Status st = status[b == &qr_basis] = basis.compute(J);
     if (!J.allFinite()) {
       RG_FUZZ_CHECK(st == Status::InvalidInput, "non-finite J accepted");
       continue;
@@ -58,6 +63,23 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
       const double cond_r = smax / s(r - 1);
       RG_FUZZ_CHECK((Ur - Eigen::MatrixXd(basis.range())).norm() <= 1e-9 * cond_r * std::sqrt(double(m * n)) + 1e-12,
                     "J V_r S_r^-1 differs from U_r");
+    }
+    if (basis.used_qr()) {  // the certified bounds bracket the singular values (formed on demand)
+      const double p = static_cast<double>(s.size()), slack = 1e-9 * smax;
+      RG_FUZZ_CHECK(basis.sigma_min_lower_bound() <= s(s.size() - 1) + slack, "QR lower bound above sigma_min");
+      RG_FUZZ_CHECK(s(s.size() - 1) <= std::sqrt(p) * basis.sigma_min_lower_bound() + slack, "QR lower bound too low");
+      RG_FUZZ_CHECK(smax <= basis.sigma_max_upper_bound() + slack, "QR upper bound below sigma_max");
+      RG_FUZZ_CHECK(r == static_cast<int>(s.size()), "QR path without full rank");
+    }
+    }
+    if (J.allFinite() && status[0] == Status::Solved && status[1] == Status::Solved &&
+        svd_basis.rank() != qr_basis.rank()) {
+      // Only a singular value within rounding of the threshold may be decided differently.
+      const Eigen::VectorXd& s = svd_basis.singular_values();
+      const double threshold = std::max(rs.absolute_tolerance, rs.relative_tolerance * (s.size() ? s(0) : 0.0));
+      const int r = std::min(svd_basis.rank(), qr_basis.rank());
+      RG_FUZZ_CHECK(r < s.size() && std::abs(s(r) - threshold) <= 1e-6 * threshold + 1e-300,
+                    "the decompositions disagree on the rank");
     }
   }
   return 0;

@@ -40,17 +40,24 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
   ctx.certificate_absolute_floor = s.verification_tolerance;
   try {
     ctx.barriers = rangeguard_fuzz::decode_barriers(in, m);
-    SafetyFilter filter(s, ctx.barriers);
-    FilterOutput out = filter.make_output();
+    // The same calls with both decompositions of the range basis (no input byte chooses it, so the
+    // corpus keeps its meaning): each output must pass the contract.
+    SafetyFilterSettings sq = s;
+    sq.rank.decomposition = Decomposition::Qr;
+    SafetyFilter filter(s, ctx.barriers), filter_qr(sq, ctx.barriers);
+    FilterOutput out = filter.make_output(), out_qr = filter_qr.make_output();
     const int steps = in.integer(1, 3);
     for (int k = 0; k < steps; ++k) {
       const Eigen::MatrixXd J = in.matrix(m, n, in.flag());
       const Eigen::VectorXd x = in.vector(m, in.flag());
       const Eigen::VectorXd u_nom = in.vector(m, in.flag());
-      const Status st = filter.filter(J, x, u_nom, out);
-      const char* why = rangeguard_checks::check_filter_output(ctx, J, x, u_nom, st, out);
-      if (why) rangeguard_fuzz::dump_case(s, J, x, u_nom, out, ctx.barriers);
-      RG_FUZZ_CHECK(why == nullptr, why);
+      for (SafetyFilter* f : {&filter, &filter_qr}) {
+        FilterOutput& o = f == &filter ? out : out_qr;
+        const Status st = f->filter(J, x, u_nom, o);
+        const char* why = rangeguard_checks::check_filter_output(ctx, J, x, u_nom, st, o);
+        if (why) rangeguard_fuzz::dump_case(f->settings(), J, x, u_nom, o, ctx.barriers);
+        RG_FUZZ_CHECK(why == nullptr, why);
+      }
     }
   } catch (const std::invalid_argument&) {
     return 0;  // a configuration error, reported as documented

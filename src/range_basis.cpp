@@ -26,6 +26,9 @@ Decomposition decomposition_from_string(const std::string& name) {
 }
 
 void RankSettings::validate() const {
+  if (!(qr_sigma_floor >= 0.0))
+    throw std::invalid_argument("RankSettings.qr_sigma_floor = " + std::to_string(qr_sigma_floor) +
+                                " is invalid; allowed: a value >= 0 (+inf: always the SVD)");
   if (decomposition != Decomposition::Svd && decomposition != Decomposition::Qr)
     throw std::invalid_argument("RankSettings.decomposition = " + std::to_string(static_cast<int>(decomposition)) +
                                 " is invalid; allowed: Decomposition::Svd (0) or Decomposition::Qr (1)");
@@ -443,7 +446,8 @@ bool RangeBasis::qr_decompose(const Eigen::Ref<const Eigen::MatrixXd>& J) noexce
   const double unscale = 1.0 / scale;  // exact (a power of two)
   const double upper = std::sqrt(fro) * unscale, lower = unscale / std::sqrt(inv_fro);
   const double threshold = std::max(settings_.absolute_tolerance, settings_.relative_tolerance * upper);
-  if (!(lower > 2.0 * threshold) || !std::isfinite(upper)) return false;  // NaN-safe: not certified
+  if (!(lower > 2.0 * threshold) || !(lower >= settings_.qr_sigma_floor) || !std::isfinite(upper))
+    return false;  // NaN-safe: not certified
 
   // Certified: rank p. Keep the last completed U for the SVD path's next completion (as compute() does).
   if (complement_state_.valid() && !wide) {

@@ -53,6 +53,17 @@ int validate_configuration(const SafetyFilterSettings& s, const ConfigurationBar
   }
   return set->num_rows();
 }
+// The range basis's settings: the user's, with the QR path's σ floor raised to where the singularity
+// settings act (RankSettings::qr_sigma_floor), so that a QR-path call never needs singular values.
+RankSettings basis_settings(const SafetyFilterSettings& s) {
+  RankSettings r = s.rank;
+  const SingularitySettings& g = s.singularity;
+  double floor = std::max(r.qr_sigma_floor, g.warning_sigma);
+  if (s.mode == FeasibilityMode::RangeSpace && g.damping > 0.0)
+    floor = std::max(floor, g.damping_region > 0.0 ? g.damping_region : std::numeric_limits<double>::infinity());
+  r.qr_sigma_floor = floor;
+  return r;
+}
 }  // namespace
 
 SafetyFilter::SafetyFilter(SafetyFilterSettings settings, std::vector<BarrierPtr> barriers,
@@ -62,7 +73,7 @@ SafetyFilter::SafetyFilter(SafetyFilterSettings settings, std::vector<BarrierPtr
       num_barrier_rows_(detail::validate_barriers(settings_, barriers_)),
       configuration_(std::move(configuration)),
       num_config_rows_(validate_configuration(settings_, configuration_.get())),
-      basis_(settings_.task_dim, settings_.joint_dim, settings_.rank),
+      basis_(settings_.task_dim, settings_.joint_dim, basis_settings(settings_)),
       solver_(settings_.task_dim, settings_.mode == FeasibilityMode::Equality ? settings_.task_dim : 0,
               max_inequalities(settings_, num_barrier_rows_, num_config_rows_), settings_.qp),
       result_(solver_.make_result()),
@@ -159,7 +170,8 @@ Status SafetyFilter::assemble(const Eigen::Ref<const Eigen::MatrixXd>& J, const 
   // U_r and V_r Σ_r⁻¹ below become U_r diag(a) and V_r diag(a) Σ_r⁻¹, a_i = σ_i/√(σ_i² + λ²), and the
   // Hessian gains diag(λ²/(σ_i² + λ²)), i.e. the QP minimizes ½‖u_exec − u_nom‖²_W + ½λ²‖q̇‖² (per
   // direction λ_i with a damping region).
-  damped_ = range_space && settings_.singularity.damping > 0.0;
+  // After the QR path (σ_min ≥ damping_region certified) no direction is damped: the plain maps.
+  damped_ = range_space && settings_.singularity.damping > 0.0 && !basis_.used_qr();
   if (damped_) detail::damped_range_maps(basis_, settings_.singularity.damping, settings_.singularity.damping_region, TU_,
                                           TJ_, effort_);
 
@@ -281,10 +293,9 @@ Status SafetyFilter::run(const Eigen::Ref<const Eigen::MatrixXd>& J, const Eigen
   out.decomposition_time_us = detail::elapsed_us(t0);
   // rank = -1, sigma_min = 0 where J was not decomposed (basis_ then still holds an older J).
   out.rank = decomposed_ ? basis_.rank() : -1;
-  // After the QR path the certified bounds, unless σ_r < warning_sigma cannot be ruled out by them:
-  // then the exact values (formed on demand), so that the warning is decided as with the SVD.
-  const bool bounds = decomposed_ && basis_.used_qr() &&
-                      !(basis_.sigma_min_lower_bound() < settings_.singularity.warning_sigma);
+  // After the QR path the certified bounds (it is taken only where they show σ_r ≥ warning_sigma, so
+  // the warning is decided as with the SVD), else the singular values.
+  const bool bounds = decomposed_ && basis_.used_qr();  // certified σ_min ≥ warning_sigma then
   out.sigma_exact = !bounds;
   out.sigma_min = !decomposed_ ? 0.0 : bounds ? basis_.sigma_min_lower_bound() : basis_.sigma_min();
   out.sigma_max = !decomposed_ ? 0.0 : bounds ? basis_.sigma_max_upper_bound() : basis_.sigma_max();

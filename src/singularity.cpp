@@ -30,10 +30,6 @@ void validate_singularity(const SafetyFilterSettings& s) {
   if (g.damping > 0.0 && s.mode != FeasibilityMode::RangeSpace)
     throw std::invalid_argument(std::string("singularity.damping > 0 needs mode = range_space (mode is ") +
                                 to_string(s.mode) + "); allowed: damping = 0 with any mode");
-  if (g.damping > 0.0 && s.rank.decomposition != Decomposition::Svd)
-    throw std::invalid_argument(std::string("singularity.damping > 0 needs rank.decomposition = svd (it is ") +
-                                to_string(s.rank.decomposition) +
-                                "): damping acts per singular direction; allowed: damping = 0 with any decomposition");
   if (!(g.damping_region >= 0.0) || !std::isfinite(g.damping_region))
     throw std::invalid_argument("singularity.damping_region = " + std::to_string(g.damping_region) +
                                 " is invalid; allowed: 0 (damping in every direction) or a finite value > 0 "

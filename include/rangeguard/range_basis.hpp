@@ -36,14 +36,21 @@ struct RankSettings {
   /// Svd (default) or Qr: see Decomposition. Both give the same rank, the same range(J) and the
   /// same J†, to rounding.
   Decomposition decomposition = Decomposition::Svd;
+  /// Decomposition::Qr only: the QR path also needs σ_min ≥ qr_sigma_floor certified (1/‖R⁻¹‖_F ≥ it),
+  /// else the SVD runs. SafetyFilter raises it to its singularity settings' warning_sigma and, with
+  /// damping, to damping_region (+∞ when damping acts in every direction), so that its warnings and
+  /// damping see exact singular values whenever they could act. ≥ 0; +∞ = always the SVD.
+  double qr_sigma_floor = 0.0;
   void validate() const;
 };
 
 /// SVD J = U Σ Vᵀ of an m x n Jacobian (one-sided Jacobi on Jᵀ for m ≤ n, on J for m > n; see
 /// range_basis.cpp) and what the filters need from it:
 /// rank r, U_r (range basis, m x r), N = U_0 (left-nullspace basis, m x (m - r)),
-/// J† = V_r Σ_r⁻¹ U_rᵀ (n x m), σ_min, cond. Work memory is sized in the constructor;
-/// compute() does not allocate.
+/// J† = V_r Σ_r⁻¹ U_rᵀ (n x m), σ_min, cond. With RankSettings::decomposition = Qr a certified
+/// Householder QR replaces the SVD where it shows full rank (docs/range_basis.md): U_r is then an
+/// orthonormal basis of range(J) but not singular vectors, and V_r Σ_r⁻¹ is R⁻¹ (m ≥ n) or J†
+/// (m < n). Work memory is sized in the constructor; compute() does not allocate.
 ///
 /// Magnitudes: J is scaled by a power of two (exact) before the Jacobi iteration when its largest entry
 /// is outside [1e-60, 1e60], so any finite J decomposes correctly (e.g. 1e80·[[1,1],[1,1]] has rank 1).
@@ -67,8 +74,9 @@ class RangeBasis {
   int joint_dim() const { return n_; }
   int rank() const { return rank_; }
   /// Full orthogonal U (m x m) of the last decomposition: columns 0..r−1 are the left singular
-  /// vectors of the nonzero singular values; columns r..m−1 are an orthonormal basis of
-  /// null(Jᵀ) (for m > n not necessarily singular vectors of singular values below the threshold).
+  /// vectors of the nonzero singular values (after the QR path: Q₁, or I for m < n); columns
+  /// r..m−1 are an orthonormal basis of null(Jᵀ) (for m > n not necessarily singular vectors of
+  /// singular values below the threshold).
   /// For m > n the columns r..m−1 are formed on first use after each compute() (the range_space
   /// filter never needs them), starting from those of the last basis that was completed.
   const Eigen::MatrixXd& U() const noexcept;
@@ -76,7 +84,8 @@ class RangeBasis {
   Eigen::Block<const Eigen::MatrixXd, Eigen::Dynamic, Eigen::Dynamic, true> range() const { return static_cast<const Eigen::MatrixXd&>(U_).leftCols(rank_); }
   /// Left-nullspace basis N = U_0 (m x (m - r)); Nᵀu = 0 iff u ∈ range(J).
   Eigen::Block<const Eigen::MatrixXd, Eigen::Dynamic, Eigen::Dynamic, true> nullspace() const { return U().rightCols(m_ - rank_); }
-  /// V_r Σ_r⁻¹ (n x r): maps range coordinates z (u = U_r z) to joint velocity, J† U_r z.
+  /// V_r Σ_r⁻¹ (n x r): maps range coordinates z (u = U_r z) to joint velocity, J† U_r z (after the
+  /// QR path R⁻¹ for m ≥ n, J† for m < n: the same map from the basis range() to joint velocity).
   Eigen::Block<const Eigen::MatrixXd, Eigen::Dynamic, Eigen::Dynamic, true> range_to_joint() const { return VSinv_.leftCols(rank_); }
   /// Pseudoinverse J† = V_r Σ_r⁻¹ U_rᵀ (n x m).
   /// (Formed on first use after each compute(), without allocating; safe for concurrent readers.)

@@ -177,11 +177,11 @@ struct FilterOutput {
   /// Singularity diagnostics (SafetyFilter; 0 in JointSpaceFilter and where J was not decomposed):
   double sigma_max = 0.0;        ///< largest singular value of J
   double sigma_range_min = 0.0;  ///< σ_r, smallest singular value counted in the rank: ‖J†‖ = 1/σ_r
-  /// true: sigma_min, sigma_max and sigma_range_min are J's singular values. false (rank.decomposition
-  /// = Qr, on the QR path, when σ_r ≥ warning_sigma is certified): they are the certified bounds
-  /// sigma_min ≤ σ_min ≤ √p·sigma_min, sigma_max ≥ σ_max ≥ sigma_max/√p, p = min(m, n), and
-  /// sigma_range_min = sigma_min (docs/range_basis.md). range_basis().singular_values() forms the
-  /// exact values on demand.
+  /// true: sigma_min, sigma_max and sigma_range_min are J's singular values. false (a QR-path call
+  /// of rank.decomposition = Qr, taken only where σ_min ≥ warning_sigma and, with damping, ≥
+  /// damping_region are certified): the certified bounds sigma_min ≤ σ_min ≤ √p·sigma_min and
+  /// sigma_max ≥ σ_max ≥ sigma_max/√p, p = min(m, n), with sigma_range_min = sigma_min
+  /// (docs/range_basis.md); range_basis().singular_values() forms the exact values on demand.
   bool sigma_exact = true;
   double max_abs_qdot = 0.0;     ///< max_i |q̇_i| of the command (0 on failure: the fallback is 0)
   unsigned warnings = 0u;        ///< FilterWarning bits (see SingularitySettings), beside the status

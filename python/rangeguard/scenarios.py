@@ -452,6 +452,8 @@ class Scenario:
     #: singularity damping (λ, ε) of the controller's filter for the range-space methods; None = the
     #: controller's default (DEFAULT_SINGULARITY_DAMPING, DEFAULT_SINGULARITY_DAMPING_REGION), (0, 0) = "off"
     singularity: Optional[Tuple[float, float]] = None
+    #: the range basis's decomposition of the controller's filter: "svd" (default) or "qr" (RankSettings)
+    decomposition: str = "svd"
     path: Optional[str] = None
     raw: Dict[str, Any] = field(default_factory=dict)
 
@@ -537,7 +539,7 @@ class Scenario:
         _require(d, ("name", "robot", "tasks", "dt", "duration", "gains", "trajectories"), pre)
         _no_extra(d, ("name", "description", "robot", "tasks", "dt", "duration", "gains", "saturation",
                       "trajectories", "locked_joints", "barriers", "weight", "joint_velocity_limit",
-                      "link_spheres", "configuration_barriers", "singularity"), pre)
+                      "link_spheres", "configuration_barriers", "singularity", "decomposition"), pre)
         check_name(name, f"{pre}: name")
         dt = _number(d["dt"], f"{pre}: dt (s)", minimum=0.0, strict=True)
         duration = _number(d["duration"], f"{pre}: duration (s)", minimum=0.0, strict=True)
@@ -597,6 +599,10 @@ class Scenario:
         velocity_limits, qlim = _velocity_limit(d.get("joint_velocity_limit"), f"{pre}: joint_velocity_limit",
                                                 None if joints is None else len(joints) - len(locked))
         singularity = _singularity(d.get("singularity"), f"{pre}: singularity")
+        decomposition = d.get("decomposition", "svd")
+        if decomposition not in ("svd", "qr"):
+            raise ScenarioError(f"{pre}: decomposition {decomposition!r} is not allowed; use \"svd\" (the default: an "
+                                "SVD at every step) or \"qr\" (a QR of J where it certifies full rank; docs/range_basis.md)")
 
         link_spheres = [LinkSphereSpec.from_dict(sp, f"{pre}: link_spheres[{i}]")
                         for i, sp in enumerate(_list(d.get("link_spheres") or [], f"{pre}: link_spheres"))]
@@ -655,6 +661,7 @@ class Scenario:
             link_spheres=link_spheres,
             configuration_barriers=config,
             singularity=singularity,
+            decomposition=decomposition,
             path=path,
             raw=d,
         )

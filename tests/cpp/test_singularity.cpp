@@ -317,6 +317,75 @@ TEST(Singularity, SettingsAreValidated) {
   EXPECT_NO_THROW(SafetyFilter{st});
 }
 
+// RankSettings::decomposition = Qr against Svd, on the same calls: every mode, weighted or not, with
+// joint-rate limits and barriers, damping off, in a region or everywhere, and three warning levels.
+// The step (status, rank, u, q̇, u_exec, warnings) is the same to rounding. A QR-path call reports the
+// certified bounds (sigma_exact = false), which bracket the SVD's values; any other call the exact values.
+TEST(Singularity, QrDecompositionGivesTheSvdStep) {
+  std::mt19937_64 rng(rangeguard_test::seed() + 1205);
+  int qr_calls = 0, svd_calls = 0;
+  for (int c = 0; c < rangeguard_test::count(240); ++c) {
+    Scenario s = damped_scenario(rng, c % 2 == 1, c % 3 == 0);
+    if (c % 4 == 0) {  // well-conditioned J as well, where the QR path is the rule
+      VectorXd sv = VectorXd::Zero(std::min(s.m, s.n));
+      for (int i = 0; i < sv.size(); ++i) sv(i) = 0.3 + 0.5 * i;
+      MatrixXd S = MatrixXd::Zero(s.m, s.n);
+      for (int i = 0; i < sv.size(); ++i) S(i, i) = sv(i);
+      s.J = random_orthogonal(rng, s.m) * S * random_orthogonal(rng, s.n).transpose();
+    }
+    const double damping = c % 3 == 0 ? 0.0 : 0.05;
+    SafetyFilterSettings st = damped_settings(s, damping);
+    st.mode = static_cast<FeasibilityMode>(c % 4);
+    if (st.mode != FeasibilityMode::RangeSpace) st.singularity.damping = 0.0;
+    st.singularity.damping_region = c % 5 == 0 ? 0.0 : 0.1;
+    st.singularity.warning_sigma = c % 7 == 0 ? 0.0 : (c % 7 == 1 ? 0.5 : 1e-3);
+    SafetyFilterSettings sq = st;
+    sq.rank.decomposition = Decomposition::Qr;
+    SafetyFilter fs(st, s.barriers), fq(sq, s.barriers);
+    FilterOutput a = fs.make_output(), b = fq.make_output();
+    const MatrixXd dJ = 0.01 * random_matrix(rng, s.m, s.n);
+    for (int k = 0; k < 3; ++k) {  // a short path: the QR path and the SVD's warm start in turn
+      const MatrixXd J = s.J + k * dJ;
+      SCOPED_TRACE("case " + std::to_string(c) + " step " + std::to_string(k) + " " + std::to_string(s.m) + " x " +
+                   std::to_string(s.n) + " mode " + to_string(st.mode));
+      const Status ss = fs.filter(J, s.x, s.u_nom, a), sb = fq.filter(J, s.x, s.u_nom, b);
+      ASSERT_EQ(ss, sb);
+      ASSERT_EQ(a.rank, b.rank);
+      const double scale = 1.0 + a.qdot.cwiseAbs().maxCoeff() + a.u.cwiseAbs().maxCoeff();
+      EXPECT_LE((a.u - b.u).cwiseAbs().maxCoeff(), 1e-9 * scale);
+      EXPECT_LE((a.qdot - b.qdot).cwiseAbs().maxCoeff(), 1e-9 * scale);
+      EXPECT_LE((a.u_exec - b.u_exec).cwiseAbs().maxCoeff(), 1e-9 * scale);
+      EXPECT_EQ(a.warnings, b.warnings);
+      EXPECT_TRUE(a.sigma_exact);
+      const bool qr = fq.range_basis().used_qr();
+      EXPECT_EQ(b.sigma_exact, !qr);
+      (qr ? qr_calls : svd_calls) += 1;
+      const double p = std::min(s.m, s.n), e = 1e-12 * (1.0 + a.sigma_max);
+      if (qr) {
+        EXPECT_LE(b.sigma_min, a.sigma_min + e);
+        EXPECT_LE(a.sigma_min, std::sqrt(p) * b.sigma_min + e);
+        EXPECT_LE(a.sigma_max, b.sigma_max + e);
+        EXPECT_LE(b.sigma_max, std::sqrt(p) * a.sigma_max + e);
+        EXPECT_EQ(b.sigma_range_min, b.sigma_min);
+        // Taken only where the singularity settings cannot act.
+        EXPECT_GE(b.sigma_min, st.singularity.warning_sigma);
+        if (damping > 0.0 && st.mode == FeasibilityMode::RangeSpace) {
+          EXPECT_GT(st.singularity.damping_region, 0.0);
+          EXPECT_GE(b.sigma_min, st.singularity.damping_region);
+        }
+        EXPECT_NEAR(fq.range_basis().sigma_min(), a.sigma_min, e);  // exact on demand
+      } else if (is_success(ss) || ss == Status::InvalidInput) {
+        EXPECT_NEAR(b.sigma_min, a.sigma_min, e);
+        EXPECT_NEAR(b.sigma_max, a.sigma_max, e);
+        EXPECT_NEAR(b.sigma_range_min, a.sigma_range_min, e);
+      }
+    }
+    if (::testing::Test::HasFailure()) return;
+  }
+  EXPECT_GT(qr_calls, 0);
+  EXPECT_GT(svd_calls, 0);
+}
+
 TEST(Singularity, DampedFilterDoesNotAllocate) {
   std::mt19937_64 rng(rangeguard_test::seed() + 1203);
   const int m = 6, n = 7;
@@ -330,10 +399,12 @@ TEST(Singularity, DampedFilterDoesNotAllocate) {
       std::make_shared<HalfSpace>(Eigen::Vector3d(1.0, 0.0, 0.0), x(0) - 0.01, 5.0, 0),
       std::make_shared<SphereObstacle>(Eigen::Vector3d(x.head(3) + Eigen::Vector3d(0.0, 0.2, 0.0)), 0.15, 2.0)};
   const MatrixXd A = random_matrix(rng, m, m);
+  for (Decomposition d : {Decomposition::Svd, Decomposition::Qr})
   for (bool weighted : {false, true}) {
     SafetyFilterSettings st;
     st.task_dim = m;
     st.joint_dim = n;
+    st.rank.decomposition = d;
     st.singularity.damping = 0.05;
     st.joint_velocity_limit = VectorXd::Constant(n, 2.0);
     if (weighted) st.weight = A * A.transpose() + MatrixXd::Identity(m, m);
@@ -347,7 +418,7 @@ TEST(Singularity, DampedFilterDoesNotAllocate) {
         for (const MatrixXd& J : Js) solved += f.filter(J, x, u_nom, out) == Status::Solved;
       allocations = counter.count();
     }
-    EXPECT_EQ(allocations, 0) << (weighted ? "weighted" : "identity");
+    EXPECT_EQ(allocations, 0) << (weighted ? "weighted" : "identity") << " " << to_string(d);
     EXPECT_EQ(solved, 2 * static_cast<int>(Js.size()));
   }
 }

@@ -261,17 +261,19 @@ def test_cpp_filter_timings_from_the_extension():
     # The installed package times SafetyFilter::filter in C++ itself (no separately built binary).
     r = bench.cpp_filter_timings(quick=True, calls=300)
     assert r["calls"] == 300
-    got = {(c["m"], c["n"], c["mode"], c["sequence"]) for c in r["cases"]}
-    assert got == {(m, n, "range_space", seq) for m, n in bench.CPP_SIZES for seq in ("smooth", "random")}
+    got = {(c["m"], c["n"], c["mode"], c["decomposition"], c["sequence"]) for c in r["cases"]}
+    assert got == {(m, n, "range_space", dec, seq) for m, n in bench.CPP_SIZES for seq in ("smooth", "random")
+                   for dec in ("svd", "qr")}
     for c in r["cases"]:
         assert c["failures"] == 0
         assert 0 < c["median_call_us"] <= c["p99_call_us"] <= c["max_call_us"]
         assert c["loop_us_per_call"] > 0
     goals = bench.evaluate_goals({"sequences": {}, "cpp_bench": r})
-    assert set(goals) == {"median_filter_us_random_9x7", "zero_heap_allocations"}
-    s3 = [c for c in r["cases"] if (c["m"], c["n"], c["sequence"]) == (9, 7, "random")][0]
-    assert goals["median_filter_us_random_9x7"]["value"] == s3["median_call_us"]
-    assert goals["median_filter_us_random_9x7"]["goal"] == 3.0
+    assert set(goals) == {"median_filter_us_random_9x7", "median_filter_us_random_9x7_qr", "zero_heap_allocations"}
+    for dec, suffix in (("svd", ""), ("qr", "_qr")):
+        s3 = [c for c in r["cases"] if (c["m"], c["n"], c["sequence"], c["decomposition"]) == (9, 7, "random", dec)][0]
+        assert goals["median_filter_us_random_9x7" + suffix]["value"] == s3["median_call_us"]
+        assert goals["median_filter_us_random_9x7" + suffix]["goal"] == 3.0
 
 
 def test_cpp_timing_loop_rejects_bad_sizes():
@@ -297,7 +299,10 @@ def test_run_bench_json(tmp_path, capsys):
     assert b["ratio_to_builtin"] == pytest.approx(1.0) and b["disagreements"] == 0 and b["solved"] == 40
     assert s3["solvers"]["quadprog"]["timer"] == "wall" and s3["solvers"]["osqp"]["timer"] == "internal"
     assert s3["filter_total_us"]["median"] > 0
+    assert s3["filter_total_us_qr"]["median"] > 0  # the same replay with the QR decomposition
+    assert "filter_total_us_qr" not in out["sequences"]["stress"]  # offered for the scenario sequences only
     assert "fallback" in out["end_to_end_source"]
+    assert {"median_filter_us_S3_replay", "median_filter_us_S3_replay_qr"} <= set(out["goals"])
     assert (tmp_path / "bench.md").is_file()
     assert json.loads((tmp_path / "bench.json").read_text())["sequences"]["stress"]["qps"] == 600
 
@@ -306,6 +311,7 @@ def test_controller_step_timings():
     """The whole controller step at the S3 size with joint limits and 10 link spheres, timed in C++ and
     from Python; the C++ loop's steps are the same steps as step() (same q̇ on the same states)."""
     r = bench.controller_step_timings(steps=60)
+    assert r["decomposition"] == "svd"
     assert r["steps"] == 60 and r["task_dim"] == 9 and r["n_active"] == 7
     assert r["configuration_rows"] == 2 * 7 + 10 and r["task_barrier_rows"] == 1
     assert r["failures"] == 0 and r["closed_loop_failures"] == 0
@@ -319,6 +325,11 @@ def test_controller_step_timings():
                                "cpp_bench": {}, "controller": r, "goals": goals, "end_to_end_source": "x",
                                "wall_time_s": 1.0})
     assert "Whole controller step" in text and "filter alone" in text
+    # The same case with RankSettings.decomposition = Qr: the same steps, reported as its own goal.
+    rq = bench.controller_step_timings(steps=60, decomposition="qr")
+    assert rq["decomposition"] == "qr" and rq["failures"] == 0 and rq["closed_loop_failures"] == 0
+    goals = bench.evaluate_goals({"sequences": {}, "controller": r, "controller_qr": rq})
+    assert goals["controller_step_median_us_cpp_qr"]["value"] == rq["cpp_step_us"]["median"]
 
 
 def test_time_steps_equals_step():

@@ -102,7 +102,8 @@ class QpSequence:
     num_barrier_rows: int
     joint_velocity_limit: Optional[float]
     replay: list = field(default_factory=list)  # [(J, x, u_nom)] for the end-to-end filter timing
-    make_filter: Any = None  # () -> SafetyFilter with the sequence's settings
+    make_filter: Any = None  # (i) -> SafetyFilter with the sequence's settings
+    make_filter_qr: Any = None  # (i) -> the same with RankSettings.decomposition = Qr (None: not offered)
 
     @property
     def size(self) -> str:
@@ -138,10 +139,11 @@ def scenario_sequence(name: str, steps: Optional[int] = None, qdot_limit: float 
         q0 = np.asarray(tr.q0, float)
         task = build_task(sc, robot, q0)
         barriers = make_barriers(sc.barriers_for(tr), task)
-        settings = rg.SafetyFilterSettings(
-            task_dim=task.dim, joint_dim=sel.n_active, mode=rg.FeasibilityMode.RangeSpace,
-            weight=None if sc.weight is None else np.diag(np.asarray(sc.weight, float)),
-            joint_velocity_limit=qlim, dt=sc.dt)
+        common = dict(task_dim=task.dim, joint_dim=sel.n_active, mode=rg.FeasibilityMode.RangeSpace,
+                      weight=None if sc.weight is None else np.diag(np.asarray(sc.weight, float)),
+                      joint_velocity_limit=qlim, dt=sc.dt)
+        settings = rg.SafetyFilterSettings(**common)
+        settings_qr = rg.SafetyFilterSettings(**common, rank=rg.RankSettings(decomposition=rg.Decomposition.Qr))
         filt = rg.SafetyFilter(settings, barriers)
         nb = filt.num_barrier_rows
         m = task.dim
@@ -150,12 +152,13 @@ def scenario_sequence(name: str, steps: Optional[int] = None, qdot_limit: float 
             x, u_nom = log.x[k], log.u_nom[k]
             problems.append(filt.build_problem(J, x, u_nom))
             replay.append((len(makers), J, x, u_nom))
-        makers.append((settings, barriers))
+        makers.append((settings, barriers, settings_qr))
     lim = None if qlim is None else float(qlim[0])
     desc = (f"{sc.name}: {len(makers)} trajectories x {len(problems) // max(1, len(makers))} steps, closed loop "
             f"(kinematic sim, proposed filter)" + (f", |qdot| <= {qdot_limit:g} rad/s added" if added_limit else ""))
     seq = QpSequence(sc.name, desc, problems, m, sel.n_active, nb, lim, replay)
     seq.make_filter = lambda i: rg.SafetyFilter(makers[i][0], makers[i][1])
+    seq.make_filter_qr = lambda i: rg.SafetyFilter(makers[i][2], makers[i][1])
     return seq
 
 
@@ -233,16 +236,18 @@ def time_solvers(seq: QpSequence, solvers: Sequence[str] = SOLVER_NAMES, repeat:
     return out
 
 
-def replay_filter_times(seq: QpSequence, repeat: int = 1) -> np.ndarray:
+def replay_filter_times(seq: QpSequence, repeat: int = 1, qr: bool = False) -> np.ndarray:
     """(3, N): the filter's own total_time_us, decomposition_time_us (SVD + assembly) and solve_time_us
-    (QP), all timed inside the C++ call, per replayed call (median over repeats)."""
+    (QP), all timed inside the C++ call, per replayed call (median over repeats). qr: the filters of
+    ``seq.make_filter_qr`` (RankSettings.decomposition = Qr)."""
+    make = seq.make_filter_qr if qr else seq.make_filter
     filters: Dict[int, Any] = {}
     T = np.full((3, len(seq.replay), repeat), np.nan)
     for rep in range(repeat):
         for i, (fi, J, x, u_nom) in enumerate(seq.replay):
             f = filters.get(fi)
             if f is None:
-                f = filters[fi] = seq.make_filter(fi)
+                f = filters[fi] = make(fi)
             o = f.filter(J, x, u_nom)
             T[:, i, rep] = (o.total_time_us, o.decomposition_time_us, o.solve_time_us)
     return np.median(T, axis=2)
@@ -271,12 +276,15 @@ def cpp_filter_timings(quick: bool = False, calls: Optional[int] = None) -> Dict
     calls = calls or (CPP_QUICK_CALLS if quick else CPP_CALLS)
     modes = CPP_MODES[:1] if quick else CPP_MODES
     cases = []
+    runs = [(mode, "svd") for mode in modes] + [("range_space", "qr")]
     for smooth in (True, False):
-        for mode in modes:
+        for mode, dec in runs:
             for m, n in CPP_SIZES:
-                t = _core.time_filter_calls(m, n, _core.feasibility_mode(mode), smooth, calls)
+                t = _core.time_filter_calls(m, n, _core.feasibility_mode(mode), smooth, calls,
+                                            decomposition=_core.decomposition(dec))
                 st = _stats(np.asarray(t["call_us"]))
-                cases.append({"m": m, "n": n, "mode": mode, "sequence": "smooth" if smooth else "random",
+                cases.append({"m": m, "n": n, "mode": mode, "decomposition": dec,
+                              "sequence": "smooth" if smooth else "random",
                               "median_call_us": st["median"], "p99_call_us": st["p99"], "max_call_us": st["max"],
                               "loop_us_per_call": float(t["loop_us_per_call"]), "failures": int(t["failures"])})
     return {"calls": calls, "cases": cases}
@@ -292,7 +300,7 @@ CONTROLLER_SPHERES = [("panda_link2", 0.0, 0.08), ("panda_link3", 0.0, 0.08), ("
                       ("panda_hand", 0.05, 0.05)]
 
 
-def controller_scenario(steps: int = CONTROLLER_STEPS) -> Dict[str, Any]:
+def controller_scenario(steps: int = CONTROLLER_STEPS, decomposition: str = "svd") -> Dict[str, Any]:
     """The controller benchmark case as a scenario dictionary: S3 (6-D pose + link-4 position, m = 9,
     7 joints) with the URDF joint velocity limits, the URDF joint position limits (margin 0.05 rad) and
     10 link spheres against a table z >= 0 (24 configuration rows)."""
@@ -301,6 +309,7 @@ def controller_scenario(steps: int = CONTROLLER_STEPS) -> Dict[str, Any]:
     with open(list_scenarios()["S3"], encoding="utf-8") as fh:
         d = json.load(fh)
     d["name"] = "S3-controller-bench"
+    d["decomposition"] = decomposition
     d["joint_velocity_limit"] = "urdf"
     d["duration"] = steps * d["dt"]
     d["link_spheres"] = [{"name": f"s{i}", "frame": f, "offset": [0.0, 0.0, dz], "radius": r}
@@ -311,12 +320,13 @@ def controller_scenario(steps: int = CONTROLLER_STEPS) -> Dict[str, Any]:
     return d
 
 
-def controller_step_timings(quick: bool = False, steps: Optional[int] = None) -> Dict[str, Any]:
+def controller_step_timings(quick: bool = False, steps: Optional[int] = None,
+                            decomposition: str = "svd") -> Dict[str, Any]:
     """The whole control step (SafeVelocityController.step: kinematics, tasks, barriers, filter) at the S3
     size with joint limits and 10 link spheres, on the states of a closed-loop run of S3 T1 (kinematic
     simulator): timed in C++ (SafeVelocityController.time_steps: each step's total_time_us, the filter
     call inside it, one preallocated output) and as the Python call ``controller.step(q, x_d, xdot_d)``
-    (perf_counter around it, output included)."""
+    (perf_counter around it, output included). decomposition: the filter's range basis ("svd" or "qr")."""
     import warnings
 
     from rangeguard.experiments.panda import build_task, desired_state, make_barriers, make_controller, make_robot
@@ -324,7 +334,7 @@ def controller_step_timings(quick: bool = False, steps: Optional[int] = None) ->
     from rangeguard.scenarios import Scenario
 
     N = steps or (CONTROLLER_QUICK_STEPS if quick else CONTROLLER_STEPS)
-    sc = Scenario.from_dict(controller_scenario(N))
+    sc = Scenario.from_dict(controller_scenario(N, decomposition))
     robot = make_robot(sc)
     tr = sc.trajectories[0]
     log = run_trajectory(sc, tr.name, "proposed", "kinematic", robot=robot)
@@ -352,6 +362,7 @@ def controller_step_timings(quick: bool = False, steps: Optional[int] = None) ->
     return {
         "case": "S3 T1 (pose + link-4 position, m = 9, 7 joints), URDF velocity limits, URDF joint limits "
                 f"(margin 0.05 rad) and {len(CONTROLLER_SPHERES)} link spheres against a table z >= 0",
+        "decomposition": decomposition,
         "steps": N, "task_dim": ctrl.task_dim, "n_active": ctrl.n_active,
         "configuration_rows": ctrl.num_configuration_rows, "task_barrier_rows": ctrl.num_barrier_rows,
         "failures": int(cpp["failures"]), "closed_loop_failures": int(np.sum(log.failed_steps())),
@@ -418,12 +429,18 @@ def compute_bench(quick: bool = False, sequences: Sequence[str] = SEQUENCE_NAMES
         fstats = _stats(filt_us[0])
         fstats["decomposition_median"] = _stats(filt_us[1])["median"]
         fstats["solve_median"] = _stats(filt_us[2])["median"]
+        qr_stats = None
+        if seq.make_filter_qr is not None:
+            qr_us = replay_filter_times(seq, repeat=max(1, repeat), qr=True)
+            qr_stats = {"source": "the same replay with RankSettings.decomposition = Qr", **_stats(qr_us[0]),
+                        "decomposition_median": _stats(qr_us[1])["median"], "solve_median": _stats(qr_us[2])["median"]}
         res["sequences"][name] = {
             "description": seq.description, "size": seq.size, "m": seq.m, "n": seq.n,
             "qps": len(seq.problems), "num_barrier_rows": seq.num_barrier_rows,
             "joint_velocity_limit": seq.joint_velocity_limit,
             "solvers": srows,
             "filter_total_us": {"source": "SafetyFilter total_time_us (timed inside the C++ call), replayed", **fstats},
+            **({"filter_total_us_qr": qr_stats} if qr_stats else {}),
             "wall_time_s": time.perf_counter() - ts,
         }
         if progress:
@@ -433,6 +450,8 @@ def compute_bench(quick: bool = False, sequences: Sequence[str] = SEQUENCE_NAMES
     # The whole controller step (robot layer + filter), C++ and Python
     ts = time.perf_counter()
     res["controller"] = controller_step_timings(quick=quick) if run_cpp else {"error": "not run (--no-cpp)"}
+    if run_cpp:
+        res["controller_qr"] = controller_step_timings(quick=quick, decomposition="qr")
     if progress and run_cpp:
         print(f"[bench] controller step: done in {time.perf_counter() - ts:.1f} s", flush=True)
     res["end_to_end_source"] = ("C++ timing loop in the extension (rangeguard._core.time_filter_calls: smooth and random "
@@ -447,14 +466,18 @@ def compute_bench(quick: bool = False, sequences: Sequence[str] = SEQUENCE_NAMES
 def evaluate_goals(res: Dict[str, Any]) -> Dict[str, Any]:
     """Issue 13's goals, each with the measured value (medians of this run) and met / not met."""
     g: Dict[str, Any] = {}
-    v = (res["sequences"].get("S3") or {}).get("filter_total_us", {}).get("median")
-    if v is not None:
-        g["median_filter_us_S3_replay"] = {"value": v, "goal": GOALS["median_filter_us_S3_replay"], "op": "<=",
-                                           "met": v <= GOALS["median_filter_us_S3_replay"]}
+    # Each filter goal twice: the default decomposition (svd) and RankSettings.decomposition = Qr (suffix _qr).
+    for field_name, suffix in (("filter_total_us", ""), ("filter_total_us_qr", "_qr")):
+        v = (res["sequences"].get("S3") or {}).get(field_name, {}).get("median")
+        if v is not None:
+            g["median_filter_us_S3_replay" + suffix] = {"value": v, "goal": GOALS["median_filter_us_S3_replay"],
+                                                        "op": "<=", "met": v <= GOALS["median_filter_us_S3_replay"]}
     for c in (res.get("cpp_bench") or {}).get("cases", []):
         if (c["m"], c["n"], c["mode"], c["sequence"]) == (9, 7, "range_space", "random"):
-            g["median_filter_us_random_9x7"] = {"value": c["median_call_us"], "goal": GOALS["median_filter_us_random_9x7"],
-                                                "op": "<=", "met": c["median_call_us"] <= GOALS["median_filter_us_random_9x7"]}
+            suffix = "_qr" if c.get("decomposition") == "qr" else ""
+            g["median_filter_us_random_9x7" + suffix] = {
+                "value": c["median_call_us"], "goal": GOALS["median_filter_us_random_9x7"], "op": "<=",
+                "met": c["median_call_us"] <= GOALS["median_filter_us_random_9x7"]}
     for name in GOAL_SEQUENCES:
         sq = res["sequences"].get(name)
         if sq is None:
@@ -471,12 +494,13 @@ def evaluate_goals(res: Dict[str, Any]) -> Dict[str, Any]:
                 g[f"qp_max_diff_vs_{solver}_{name}"] = {
                     "value": worst, "goal": GOALS["qp_agreement"], "op": "<=", "met": worst <= GOALS["qp_agreement"],
                     **({"note": f"{d['not_compared']} QPs not solved by both"} if d["not_compared"] else {})}
-    ctl = res.get("controller") or {}
-    for key, fld, goal in (("controller_step_median_us_cpp", "cpp_step_us", "controller_step_us_cpp"),
-                           ("controller_step_median_us_python", "python_step_us", "controller_step_us_python")):
-        if fld in ctl:
-            v = ctl[fld]["median"]
-            g[key] = {"value": v, "goal": GOALS[goal], "op": "<=", "met": v <= GOALS[goal]}
+    for ctl_key, suffix in (("controller", ""), ("controller_qr", "_qr")):
+        ctl = res.get(ctl_key) or {}
+        for key, fld, goal in (("controller_step_median_us_cpp", "cpp_step_us", "controller_step_us_cpp"),
+                               ("controller_step_median_us_python", "python_step_us", "controller_step_us_python")):
+            if fld in ctl:
+                v = ctl[fld]["median"]
+                g[key + suffix] = {"value": v, "goal": GOALS[goal], "op": "<=", "met": v <= GOALS[goal]}
     if res["sequences"] or res.get("cpp_bench", {}).get("cases"):
         g["zero_heap_allocations"] = {"value": None, "met": None,
                                       "note": "not measurable from Python; see the C++ no-allocation tests (tests/cpp; "
@@ -515,6 +539,10 @@ def format_bench(res: Dict[str, Any], markdown: bool = True, command: str = "") 
         foot = (f"End-to-end SafetyFilter call (SVD + assembly + QP, timed inside C++, replayed over the sequence): "
                 f"median {_f(ft['median'])} µs, p99 {_f(ft['p99'])} µs, max {_f(ft['max'])} µs; of which "
                 f"SVD + assembly median {_f(ft['decomposition_median'])} µs, QP median {_f(ft['solve_median'])} µs")
+        fq = sq.get("filter_total_us_qr")
+        if fq:
+            foot += (f". With RankSettings.decomposition = Qr: median {_f(fq['median'])} µs, p99 {_f(fq['p99'])} µs, "
+                     f"max {_f(fq['max'])} µs; decomposition + assembly median {_f(fq['decomposition_median'])} µs")
         if markdown:
             L.append(f"## {title}\n")
             L.append("| " + " | ".join(_md(h) for h in hdr) + " |")
@@ -534,9 +562,11 @@ def format_bench(res: Dict[str, Any], markdown: bool = True, command: str = "") 
         head = (f"C++ timing loop in the extension (rangeguard._core.time_filter_calls, {cpp['calls']} calls per case): "
                 "one SafetyFilter::filter call, smooth and random J sequences, wall + sphere + |qdot| <= 0.5; "
                 "the Google Benchmark binary bench_filter runs the same cases")
-        rows = [[str(c["m"]), str(c["n"]), str(c["mode"]), c["sequence"], _f(c["median_call_us"]), _f(c["p99_call_us"]),
-                 _f(c["max_call_us"]), _f(c["loop_us_per_call"], ".3f"), str(c["failures"])] for c in cpp["cases"]]
-        h2 = ["m", "n", "mode", "J sequence", "median_call_us", "p99_call_us", "max_call_us", "loop µs/call", "failures"]
+        rows = [[str(c["m"]), str(c["n"]), str(c["mode"]), c.get("decomposition", "svd"), c["sequence"],
+                 _f(c["median_call_us"]), _f(c["p99_call_us"]), _f(c["max_call_us"]), _f(c["loop_us_per_call"], ".3f"),
+                 str(c["failures"])] for c in cpp["cases"]]
+        h2 = ["m", "n", "mode", "decomposition", "J sequence", "median_call_us", "p99_call_us", "max_call_us",
+              "loop µs/call", "failures"]
         if markdown:
             L.append("## End-to-end filter call (C++ timing loop)\n")
             L.append(head + "\n")
@@ -551,28 +581,8 @@ def format_bench(res: Dict[str, Any], markdown: bool = True, command: str = "") 
     else:
         L.append(f"C++ timing loop: {cpp.get('error', 'not run')}; end-to-end numbers above are the fallback "
                  "(the filter's own total_time_us).\n")
-    ctl = res.get("controller") or {}
-    if "cpp_step_us" in ctl:
-        head = (f"Whole control step (SafeVelocityController.step: kinematics, tasks, link spheres, barriers, filter), "
-                f"{ctl['case']}; m = {ctl['task_dim']}, {ctl['n_active']} joints, {ctl['configuration_rows']} "
-                f"configuration rows; {ctl['steps']} states of the closed loop, {ctl['failures']} failed steps")
-        rows = [["C++ step (time_steps, total_time_us)", ctl["cpp_step_us"]],
-                ["  of which the filter alone (its total_time_us)", ctl["cpp_filter_us"]],
-                ["  of which kinematics + tasks + link points + nominal", ctl["cpp_kinematics_us"]],
-                ["Python controller.step(q, x_d, xdot_d) (perf_counter)", ctl["python_step_us"]]]
-        rows = [[r[0], _f(r[1]["median"]), _f(r[1]["p99"]), _f(r[1]["max"])] for r in rows]
-        h3 = ["call", "median µs", "p99 µs", "max µs"]
-        if markdown:
-            L.append("## Whole controller step (robot layer + filter)\n")
-            L.append(head + "\n")
-            L.append("| " + " | ".join(h3) + " |")
-            L.append("|" + "---|" * len(h3))
-            L += ["| " + " | ".join(_md(c) for c in r) + " |" for r in rows]
-            L.append("")
-        else:
-            L.append(head)
-            L += ["  " + "  ".join(r) for r in rows]
-            L.append("")
+    for ctl_key in ("controller", "controller_qr"):
+        L += _format_controller(res.get(ctl_key) or {}, markdown)
     L.append("## Goals (issue 13)\n" if markdown else "Goals (issue 13): goal, measured, met")
     grows = []
     for k, v in res["goals"].items():
@@ -592,6 +602,36 @@ def format_bench(res: Dict[str, Any], markdown: bool = True, command: str = "") 
     L.append("")
     L.append(f"End-to-end source: {res['end_to_end_source']}. Total bench time {res['wall_time_s']:.1f} s.")
     return "\n".join(L) + "\n"
+
+
+def _format_controller(ctl: Dict[str, Any], markdown: bool) -> List[str]:
+    """The controller-step table of format_bench (nothing when the step was not timed)."""
+    L: List[str] = []
+    if "cpp_step_us" not in ctl:
+        return L
+    dec = ctl.get("decomposition", "svd")
+    head = (f"Whole control step (SafeVelocityController.step: kinematics, tasks, link spheres, barriers, filter), "
+            f"{ctl['case']}; m = {ctl['task_dim']}, {ctl['n_active']} joints, {ctl['configuration_rows']} "
+            f"configuration rows; {ctl['steps']} states of the closed loop, {ctl['failures']} failed steps; "
+            f"range basis: {dec}")
+    rows = [["C++ step (time_steps, total_time_us)", ctl["cpp_step_us"]],
+            ["  of which the filter alone (its total_time_us)", ctl["cpp_filter_us"]],
+            ["  of which kinematics + tasks + link points + nominal", ctl["cpp_kinematics_us"]],
+            ["Python controller.step(q, x_d, xdot_d) (perf_counter)", ctl["python_step_us"]]]
+    rows = [[r[0], _f(r[1]["median"]), _f(r[1]["p99"]), _f(r[1]["max"])] for r in rows]
+    h3 = ["call", "median µs", "p99 µs", "max µs"]
+    if markdown:
+        L.append(f"## Whole controller step (robot layer + filter), decomposition {dec}\n")
+        L.append(head + "\n")
+        L.append("| " + " | ".join(h3) + " |")
+        L.append("|" + "---|" * len(h3))
+        L += ["| " + " | ".join(_md(c) for c in r) + " |" for r in rows]
+        L.append("")
+    else:
+        L.append(head)
+        L += ["  " + "  ".join(r) for r in rows]
+        L.append("")
+    return L
 
 
 def _md(text: str) -> str:

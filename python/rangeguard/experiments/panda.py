@@ -158,8 +158,9 @@ def make_controller(scenario: Scenario, robot: RobotModel, task: StackedTask, ba
     """The C++ ``SafeVelocityController`` of a scenario: ``robot`` (with the scenario's locked joints),
     ``task`` (:func:`build_task`), task ``barriers`` (:func:`make_barriers`), the method's feasibility
     mode, W, Δt, the gains and saturation per block, the scenario's joint-rate limits and its link
-    spheres and configuration barriers, and the scenario's ``singularity`` damping (absent: the
-    controller's default; range-space methods only, the others run undamped). A scenario that chose
+    spheres and configuration barriers, the scenario's ``singularity`` damping (absent: the
+    controller's default; range-space methods only, the others run undamped) and its range-basis
+    ``decomposition``. A scenario that chose
     ``"joint_velocity_limit": "unlimited"`` gets one UserWarning naming it."""
     if method not in METHODS:
         raise ValueError(f"unknown method {method!r}; choose from {sorted(METHODS)}")
@@ -182,6 +183,7 @@ def make_controller(scenario: Scenario, robot: RobotModel, task: StackedTask, ba
         weight=None if scenario.weight is None else np.diag(np.asarray(scenario.weight, float)),
         dt=scenario.dt,
         singularity=rg.SingularitySettings(damping=damping, damping_region=region),
+        rank=rg.RankSettings(decomposition=rg.decomposition(scenario.decomposition)),
     )
     s.velocity_limits = _cr.velocity_limit_source(scenario.velocity_limits)
     if scenario.velocity_limits == "custom":
