@@ -556,6 +556,41 @@ TEST(BadInputRangeBasis, ConcurrentConstReadersOfTheLazyComplementAgree) {
   }
 }
 
+TEST(BadInputRangeBasis, ConcurrentConstReadersAfterTheQrPathAgree) {
+  // Decomposition::Qr on a tall J: the singular values and U's complement are formed on first use. Two
+  // threads read both right after compute(): both must see the SVD's singular values and one basis of
+  // null(Jᵀ).
+  MatrixXd J(5, 3);
+  J << 1, 2, 0, 0, 1, 3, 2, 0, 1, 1, 0, 0, 0, 1, 1;
+  RankSettings qs;
+  qs.decomposition = rangeguard::Decomposition::Qr;
+  RangeBasis b(5, 3, qs), ref(5, 3);
+  for (int round = 0; round < 200; ++round) {
+    J(0, 0) = 1.0 + 1e-3 * round;
+    ASSERT_EQ(b.compute(J), Status::Solved);
+    ASSERT_EQ(ref.compute(J), Status::Solved);
+    ASSERT_TRUE(b.used_qr());
+    std::atomic<int> go{0};
+    Eigen::VectorXd s1, s2;
+    MatrixXd n1, n2;
+    auto reader = [&](Eigen::VectorXd& s, MatrixXd& N, bool sigma_first) {
+      go.fetch_add(1);
+      while (go.load() < 2) {
+      }
+      if (sigma_first) s = b.singular_values();
+      N = b.nullspace();
+      if (!sigma_first) s = b.singular_values();
+    };
+    std::thread t1(reader, std::ref(s1), std::ref(n1), true), t2(reader, std::ref(s2), std::ref(n2), false);
+    t1.join();
+    t2.join();
+    ASSERT_EQ((s1 - s2).cwiseAbs().maxCoeff(), 0.0);
+    ASSERT_LT((s1 - ref.singular_values()).cwiseAbs().maxCoeff(), 1e-13);
+    ASSERT_EQ((n1 - n2).cwiseAbs().maxCoeff(), 0.0);
+    ASSERT_LT((J.transpose() * n1).cwiseAbs().maxCoeff(), 1e-12);
+  }
+}
+
 // ---- joint-space regularization -----------------------------------------------------------------
 
 TEST(BadInputJointSpace, TinyPositiveRegularizationIsSolved) {
