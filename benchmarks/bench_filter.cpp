@@ -22,7 +22,8 @@ void BM_SafetyFilter(benchmark::State& state) {
   const int m = static_cast<int>(state.range(0)), n = static_cast<int>(state.range(1));
   const auto mode = static_cast<FeasibilityMode>(state.range(2));
   const bool smooth = state.range(3) != 0;
-  SafetyFilter filter = bench::make_benchmark_filter(m, n, mode);
+  const auto decomposition = static_cast<Decomposition>(state.range(4));
+  SafetyFilter filter = bench::make_benchmark_filter(m, n, mode, decomposition);
   FilterOutput out = filter.make_output();
   const bench::FilterCase c = bench::make_filter_case(m, n, smooth);
   std::vector<double> per_call;
@@ -43,15 +44,16 @@ void BM_SafetyFilter(benchmark::State& state) {
     state.counters["max_call_us"] = per_call.back();
   }
   state.counters["failures"] = static_cast<double>(failures);
-  state.SetLabel(std::string(to_string(mode)) + (smooth ? " smooth" : " random"));
+  state.SetLabel(std::string(to_string(mode)) + " " + to_string(decomposition) + (smooth ? " smooth" : " random"));
 }
 
 void sizes(benchmark::internal::Benchmark* b) {
+  // Every mode with the SVD (decomposition 0), and range_space with the certified QR (1) as well.
   for (int smooth : {1, 0})
-    for (int mode : {3, 2, 1, 0})
+    for (auto [mode, dec] : {std::pair{3, 0}, std::pair{2, 0}, std::pair{1, 0}, std::pair{0, 0}, std::pair{3, 1}})
       for (auto mn : {std::pair{6, 5}, std::pair{6, 7}, std::pair{9, 7}})
-        b->Args({mn.first, mn.second, mode, smooth});
-  b->ArgNames({"m", "n", "mode", "smooth"});
+        b->Args({mn.first, mn.second, mode, smooth, dec});
+  b->ArgNames({"m", "n", "mode", "smooth", "decomposition"});
 }
 
 }  // namespace
