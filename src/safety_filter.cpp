@@ -205,11 +205,22 @@ Status SafetyFilter::assemble(const Eigen::Ref<const Eigen::MatrixXd>& J, const 
   // Inequality rows: barriers, then joint-rate limits, then (nullspace_pair) ±Nᵀ.
   int row = 0;
   if (nb > 0) {
-    if (range_space)
-      C_.block(0, 0, nb, nvar_).noalias() = G_ * task_map();
-    else
-      C_.block(0, 0, nb, nvar_) = G_;
-    C_.block(0, 0, nb, nvar_) *= -1.0;  // −∂h/∂x u ≤ κ h
+    if (range_space) {
+      // −(G T)_{ij} = −Σ_k G_ik T_kj, summed in the order k = 0, 1, … as Eigen's coefficient-based
+      // product of these sizes does (the same bits), without its dynamic-size setup.
+      const auto T = task_map();
+      const Eigen::Index ldg = G_.outerStride(), ldt = T.outerStride(), ldc = C_.outerStride();
+      const double *g = G_.data(), *t = T.data();
+      double* c = C_.data();
+      for (int j = 0; j < nvar_; ++j)
+        for (int i = 0; i < nb; ++i) {
+          double s = g[i] * t[j * ldt];
+          for (int k = 1; k < m; ++k) s += g[i + k * ldg] * t[k + j * ldt];
+          c[i + j * ldc] = -s;  // −∂h/∂x u ≤ κ h
+        }
+    } else {
+      C_.block(0, 0, nb, nvar_) = -G_;  // −∂h/∂x u ≤ κ h
+    }
     detail::set_barrier_bounds(barriers_, hval_, l_.head(nb), uvec_.head(nb));
     if (has_margin_) uvec_.head(nb) -= margin_;  // −∂h/∂x u ≤ κh − μ (docs/sampled_data.md)
     row = nb;
