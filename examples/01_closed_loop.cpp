@@ -12,7 +12,10 @@
 //     cmake --build build/examples
 // or inside the rangeguard source tree (-DRANGEGUARD_BUILD_EXAMPLES=ON, on by default with the tests).
 // Run:
-//     build/examples/01_closed_loop $(python -c "import pybullet_data; print(pybullet_data.getDataPath())")/franka_panda/panda.urdf [steps]
+//     build/examples/01_closed_loop $(python -c "import pybullet_data; print(pybullet_data.getDataPath())")/franka_panda/panda.urdf [steps] [svd|qr]
+//
+// The last argument chooses how the filter decomposes J: "svd" (the default, an SVD every step) or
+// "qr" (a certified Householder QR where it shows full rank, the SVD elsewhere; docs/range_basis.md).
 //
 // Output: one CSV line per step (k, t, h of the wall, position error, max |qdot|, q) and a summary.
 // tests/examples/check_examples.py compares every number with the Python run of the same case
@@ -27,15 +30,23 @@
 #include <cstdio>
 #include <cstdlib>
 #include <memory>
+#include <stdexcept>
 #include <string>
 
 int main(int argc, char** argv) {
   using namespace rangeguard;
   if (argc < 2) {
-    std::fprintf(stderr, "usage: %s <franka_panda/panda.urdf> [steps (default 2400 = 12 s)]\n", argv[0]);
+    std::fprintf(stderr, "usage: %s <franka_panda/panda.urdf> [steps (default 2400 = 12 s)] [svd|qr]\n", argv[0]);
     return 2;
   }
   const int steps = argc > 2 ? std::atoi(argv[2]) : 2400;
+  Decomposition decomposition = Decomposition::Svd;
+  try {
+    if (argc > 3) decomposition = decomposition_from_string(argv[3]);
+  } catch (const std::invalid_argument& e) {
+    std::fprintf(stderr, "%s\n", e.what());
+    return 2;
+  }
   const double dt = 0.005;  // s
 
   // Robot: the 7 arm joints are controlled, the fingers held at 2 cm, joints 3 and 5 locked.
@@ -61,6 +72,7 @@ int main(int argc, char** argv) {
 
   robot::ControllerSettings cs;
   cs.filter.dt = dt;  // enables the kappa <= 1/dt check
+  cs.filter.rank.decomposition = decomposition;
   cs.gains = {{"position", 2.0}, {"orientation", 2.0}};        // K, 1/s
   cs.saturation = {{"position", 0.2}, {"orientation", 0.6}};   // max |K e|: m/s, rad/s
   // cs.velocity_limits = robot::VelocityLimitSource::Urdf;     // the default: the URDF's joint velocity limits

@@ -4,7 +4,9 @@
     check_examples.py 01 <01_closed_loop binary> <panda.urdf>
         every per-step number (h of the wall, position error, max |qdot|, q) equals the Python run of the
         same case to 1e-9: rangeguard.experiments.panda.run_trajectory on scenarios/S2.json, trajectory T1,
-        method proposed, kinematic simulator, with the URDF joint velocity limits (the controller default).
+        method proposed, kinematic simulator, with the URDF joint velocity limits (the controller default);
+        then the same with the argument qr (RankSettings.decomposition = Qr) against the Python run with
+        "decomposition": "qr", and the two C++ runs against each other.
     check_examples.py 02 <02_configuration_barriers binary> <panda.urdf>
         the program's per-step CSV has no barrier row below -1e-4, every barrier kind is active on some
         step, and its own summary line agrees.
@@ -36,23 +38,31 @@ def check_01(binary: str, urdf: str) -> int:
     from rangeguard.scenarios import load_scenario
 
     steps = 2400
-    rc, header, rows, _ = run(binary, urdf, str(steps))
-    assert rc == 0, f"01_closed_loop exited with {rc}"
-    assert rows.shape == (steps, 12), rows.shape
-    sc = load_scenario("S2")
-    # the C++ example keeps the controller defaults: URDF limits and singularity damping
-    sc.velocity_limits, sc.joint_velocity_limit, sc.singularity = "urdf", None, None
-    log = run_trajectory(sc, "T1", "proposed", "kinematic", steps=steps)
-    col = {h: i for i, h in enumerate(header)}
-    want = {"h_wall": log.h[:, 0], "err_pos": log.err_pos, "max_abs_qdot": np.max(np.abs(log.qdot), axis=1)}
-    want.update({f"q{i + 1}": log.q[:, i] for i in range(7)})
-    worst = 0.0
-    for name, ref in want.items():
-        diff = float(np.max(np.abs(rows[:, col[name]] - ref)))
-        worst = max(worst, diff)
-        assert diff <= TOLERANCE, f"{name}: C++ and Python differ by {diff:.3g}"
-    assert np.min(log.h) > -1e-4 and np.min(log.h) < 0.01  # the wall is reached and holds
-    print(f"01_closed_loop equals the Python run of S2 T1 over {steps} steps: largest difference {worst:.3g}")
+    runs = {}
+    for decomposition in ("svd", "qr"):
+        rc, header, rows, _ = run(binary, urdf, str(steps), decomposition)
+        assert rc == 0, f"01_closed_loop {decomposition} exited with {rc}"
+        assert rows.shape == (steps, 12), rows.shape
+        sc = load_scenario("S2")
+        # the C++ example keeps the controller defaults: URDF limits and singularity damping
+        sc.velocity_limits, sc.joint_velocity_limit, sc.singularity = "urdf", None, None
+        sc.decomposition = decomposition
+        log = run_trajectory(sc, "T1", "proposed", "kinematic", steps=steps)
+        col = {h: i for i, h in enumerate(header)}
+        want = {"h_wall": log.h[:, 0], "err_pos": log.err_pos, "max_abs_qdot": np.max(np.abs(log.qdot), axis=1)}
+        want.update({f"q{i + 1}": log.q[:, i] for i in range(7)})
+        worst = 0.0
+        for name, ref in want.items():
+            diff = float(np.max(np.abs(rows[:, col[name]] - ref)))
+            worst = max(worst, diff)
+            assert diff <= TOLERANCE, f"{decomposition} {name}: C++ and Python differ by {diff:.3g}"
+        assert np.min(log.h) > -1e-4 and np.min(log.h) < 0.01  # the wall is reached and holds
+        print(f"01_closed_loop {decomposition} equals the Python run of S2 T1 over {steps} steps: largest "
+              f"difference {worst:.3g}")
+        runs[decomposition] = rows
+    between = float(np.max(np.abs(runs["qr"][:, 2:] - runs["svd"][:, 2:])))
+    assert between <= TOLERANCE, f"the qr and svd runs differ by {between:.3g}"
+    print(f"01_closed_loop qr against svd: largest difference {between:.3g}")
     return 0
 
 
