@@ -573,7 +573,9 @@ Status RangeBasis::compute(const Eigen::Ref<const Eigen::MatrixXd>& J) noexcept 
       input_scale_ = std::ldexp(1.0, -e);  // amax * scale in [0.5, 1)
     }
   }
-  if (settings_.decomposition == Decomposition::Qr && qr_decompose(J)) return Status::Solved;
+  // (A floor of +∞ can never be certified: then not even the QR is tried.)
+  if (settings_.decomposition == Decomposition::Qr && std::isfinite(settings_.qr_sigma_floor) && qr_decompose(J))
+    return Status::Solved;
   qr_ = false;
   sigma_state_.set(true);
   const bool tall = m_ > n_;

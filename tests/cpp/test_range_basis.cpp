@@ -336,33 +336,33 @@ TEST(RangeBasis, LongSmoothSequenceMatchesFreshDecomposition) {
   const int m = 9, n = 7;
   const MatrixXd J0 = random_matrix(rng, m, n), J1 = random_matrix(rng, m, n);
   for (Decomposition d : {Decomposition::Svd, Decomposition::Qr}) {
-  RankSettings settings;
-  settings.decomposition = d;
-  RangeBasis rb(m, n, settings);
-  const int steps = rangeguard_test::count(600);
-  for (int k = 0; k < steps; ++k) {
-    const double t = 0.01 * k;
-    MatrixXd J = std::cos(t) * J0 + std::sin(t) * J1;
-    const int phase = (k / 100) % 3;
-    int expected = n;
-    if (phase == 1) {
-      J.col(6) = J.col(2);  // rank drops to 6 for 100 steps
-      expected = n - 1;
+    RankSettings settings;
+    settings.decomposition = d;
+    RangeBasis rb(m, n, settings);
+    const int steps = rangeguard_test::count(600);
+    for (int k = 0; k < steps; ++k) {
+      const double t = 0.01 * k;
+      MatrixXd J = std::cos(t) * J0 + std::sin(t) * J1;
+      const int phase = (k / 100) % 3;
+      int expected = n;
+      if (phase == 1) {
+        J.col(6) = J.col(2);  // rank drops to 6 for 100 steps
+        expected = n - 1;
+      }
+      ASSERT_EQ(rb.compute(J), Status::Solved);
+      RangeBasis fresh(m, n);
+      ASSERT_EQ(fresh.compute(J), Status::Solved);
+      SCOPED_TRACE("step " + std::to_string(k));
+      check_basis(rb, J, expected, 1e-10);
+      ASSERT_EQ(rb.rank(), fresh.rank());
+      EXPECT_LE((rb.pinv() - fresh.pinv()).norm(), 1e-9 * std::max(1.0, fresh.pinv().norm()));
+      EXPECT_LE((rb.singular_values() - fresh.singular_values()).norm(), 1e-12 * fresh.sigma_max());
+      const MatrixXd P = rb.range() * rb.range().transpose();
+      const MatrixXd Pf = fresh.range() * fresh.range().transpose();
+      EXPECT_LE((P - Pf).norm(), 1e-9);
+      if (d == Decomposition::Qr) EXPECT_EQ(rb.used_qr(), expected == n);
+      if (::testing::Test::HasFailure()) return;
     }
-    ASSERT_EQ(rb.compute(J), Status::Solved);
-    RangeBasis fresh(m, n);
-    ASSERT_EQ(fresh.compute(J), Status::Solved);
-    SCOPED_TRACE("step " + std::to_string(k));
-    check_basis(rb, J, expected, 1e-10);
-    ASSERT_EQ(rb.rank(), fresh.rank());
-    EXPECT_LE((rb.pinv() - fresh.pinv()).norm(), 1e-9 * std::max(1.0, fresh.pinv().norm()));
-    EXPECT_LE((rb.singular_values() - fresh.singular_values()).norm(), 1e-12 * fresh.sigma_max());
-    const MatrixXd P = rb.range() * rb.range().transpose();
-    const MatrixXd Pf = fresh.range() * fresh.range().transpose();
-    EXPECT_LE((P - Pf).norm(), 1e-9);
-    if (d == Decomposition::Qr) EXPECT_EQ(rb.used_qr(), expected == n);
-    if (::testing::Test::HasFailure()) return;
-  }
   }
 }
 
@@ -456,6 +456,20 @@ TEST(RangeBasis, ConstructorAndSettingsErrors) {
   bad = RankSettings{};
   bad.decomposition = static_cast<Decomposition>(7);
   EXPECT_THROW(RangeBasis(3, 2, bad), std::invalid_argument);
+  for (double floor : {-1.0, std::numeric_limits<double>::quiet_NaN(), -std::numeric_limits<double>::infinity()}) {
+    bad = RankSettings{};
+    bad.qr_sigma_floor = floor;
+    EXPECT_THROW(RangeBasis(3, 2, bad), std::invalid_argument) << floor;
+  }
+  // qr_sigma_floor = +∞ is allowed and means the SVD at every call.
+  RankSettings never;
+  never.decomposition = Decomposition::Qr;
+  never.qr_sigma_floor = std::numeric_limits<double>::infinity();
+  RangeBasis b(3, 2, never);
+  ASSERT_EQ(b.compute((MatrixXd(3, 2) << 1, 0, 0, 1, 1, 1).finished()), Status::Solved);
+  EXPECT_FALSE(b.used_qr());
+  EXPECT_GT(b.sweeps(), 0);
+  EXPECT_EQ(b.rank(), 2);
   EXPECT_EQ(rangeguard::decomposition_from_string("svd"), Decomposition::Svd);
   EXPECT_EQ(rangeguard::decomposition_from_string("qr"), Decomposition::Qr);
   EXPECT_STREQ(rangeguard::to_string(Decomposition::Qr), "qr");

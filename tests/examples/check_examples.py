@@ -60,6 +60,9 @@ def check_01(binary: str, urdf: str) -> int:
         print(f"01_closed_loop {decomposition} equals the Python run of S2 T1 over {steps} steps: largest "
               f"difference {worst:.3g}")
         runs[decomposition] = rows
+    # An unknown decomposition is refused before the loop, with the allowed names.
+    res = subprocess.run([binary, urdf, "10", "lu"], capture_output=True, text=True, timeout=60)
+    assert res.returncode == 2 and "allowed: 'svd', 'qr'" in res.stderr, (res.returncode, res.stderr)
     between = float(np.max(np.abs(runs["qr"][:, 2:] - runs["svd"][:, 2:])))
     assert between <= TOLERANCE, f"the qr and svd runs differ by {between:.3g}"
     print(f"01_closed_loop qr against svd: largest difference {between:.3g}")
