@@ -2,6 +2,7 @@
 
 #include <Eigen/LU>  // determinant
 
+#include <algorithm>
 #include <cmath>
 #include <stdexcept>
 #include <string>
@@ -312,7 +313,8 @@ bool ConfigurationBarrierSet::evaluate(const Eigen::Ref<const Eigen::VectorXd>& 
 bool ConfigurationBarrierSet::constraint_rows(const Eigen::Ref<const Eigen::MatrixXd>& dh_dq,
                                               const Eigen::Ref<const Eigen::VectorXd>& h,
                                               const Eigen::Ref<const Eigen::MatrixXd>& joint_map,
-                                              Eigen::Ref<Eigen::MatrixXd> A, Eigen::Ref<Eigen::VectorXd> b) const noexcept {
+                                              Eigen::Ref<Eigen::MatrixXd> A, Eigen::Ref<Eigen::VectorXd> b,
+                                              bool joint_map_upper_triangular) const noexcept {
   if (dh_dq.rows() != num_rows_ || dh_dq.cols() != n_active_ || h.size() != num_rows_ ||
       joint_map.rows() != n_active_ || A.rows() != num_rows_ || A.cols() != joint_map.cols() || b.size() != num_rows_)
     return false;
@@ -320,8 +322,10 @@ bool ConfigurationBarrierSet::constraint_rows(const Eigen::Ref<const Eigen::Matr
   // rounding of one dot product per entry). Plain loops: Eigen's GEMM path for a dynamic product may
   // use a blocking workspace. With SSE2, four rows of two columns at a time, the sums in registers, so
   // that each pair of dh_dq's entries is loaded once for both columns; `zeros` sums 0 · A(r, c) over
-  // the entries, which is 0 unless one of them is infinite or NaN.
+  // the entries, which is 0 unless one of them is infinite or NaN. With an upper triangular joint
+  // map, column c sums only j ≤ c (the terms it skips are products with exact zeros).
   const Eigen::Index R = A.rows(), cols = A.cols(), n = n_active_;
+  const bool tri = joint_map_upper_triangular;
   const Eigen::Index ds = dh_dq.outerStride(), js = joint_map.outerStride();
   const double* D = dh_dq.data();
   const double* W = joint_map.data();
@@ -336,9 +340,10 @@ bool ConfigurationBarrierSet::constraint_rows(const Eigen::Ref<const Eigen::Matr
     double* b = A.col(c + 1).data();
     const double* w0 = W + c * js;
     const double* w1 = w0 + js;
+    const Eigen::Index jend = tri ? std::min(n, c + 2) : n;  // (column c's term j = c + 1 is a zero)
     for (Eigen::Index r = 0; r < R4; r += 4) {
       __m128d s0 = zero, s1 = zero, t0 = zero, t1 = zero;
-      for (Eigen::Index j = 0; j < n; ++j) {
+      for (Eigen::Index j = 0; j < jend; ++j) {
         const double* d = D + j * ds + r;
         const __m128d d0 = _mm_loadu_pd(d), d1 = _mm_loadu_pd(d + 2);
         const __m128d u = _mm_set1_pd(w0[j]), v = _mm_set1_pd(w1[j]);
@@ -356,7 +361,7 @@ bool ConfigurationBarrierSet::constraint_rows(const Eigen::Ref<const Eigen::Matr
     }
     for (Eigen::Index r = R4; r < R; ++r) {
       double s = 0.0, t = 0.0;
-      for (Eigen::Index j = 0; j < n; ++j) {
+      for (Eigen::Index j = 0; j < jend; ++j) {
         s += D[j * ds + r] * w0[j];
         t += D[j * ds + r] * w1[j];
       }
@@ -372,9 +377,10 @@ bool ConfigurationBarrierSet::constraint_rows(const Eigen::Ref<const Eigen::Matr
   for (; c < cols; ++c) {
     double* a = A.col(c).data();
     const double* w = W + c * js;
+    const Eigen::Index jend = tri ? std::min(n, c + 1) : n;
     for (Eigen::Index r = 0; r < R; ++r) {
       double s = 0.0;
-      for (Eigen::Index j = 0; j < n; ++j) s += D[j * ds + r] * w[j];
+      for (Eigen::Index j = 0; j < jend; ++j) s += D[j * ds + r] * w[j];
       a[r] = -s;
       finite = finite && std::isfinite(s);
     }

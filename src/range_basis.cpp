@@ -319,6 +319,10 @@ void RangeBasis::complete_basis(int r, int r_prev) const noexcept {
 // Otherwise qr_decompose() returns false and compute() runs the SVD.
 namespace {
 
+// Above this bound on κ(J), Q₁ comes from the reflectors (orthonormal to rounding) rather than as
+// J R⁻¹ (orthonormal to about κ(J) ε, i.e. 1e-13 here).
+constexpr double kQrProductCondition = 1e3;
+
 // Σ a_i b_i over len entries, even and odd rows in two sums (the two lanes of one SSE2 register).
 template <int kLen>
 inline double dot_pairs(const double* __restrict a, const double* __restrict b, int len_rt) noexcept {
@@ -455,23 +459,42 @@ bool RangeBasis::qr_decompose(const Eigen::Ref<const Eigen::MatrixXd>& J) noexce
     prev_rank_ = rank_;
   }
   rank_ = p;
-  // Q₁ = H_0 ⋯ H_{p−1} [I; 0], column c into out (m ≥ n: U_'s first n columns; m < n: VSinv_).
   double* out = wide ? VSinv_.data() : U_.data();
-  for (int c = 0; c < p; ++c) {
-    double* q = out + static_cast<std::ptrdiff_t>(c) * rows;
-    std::fill(q, q + rows, 0.0);
-    q[c] = 1.0;
-    // H_j with j > c leaves e_c alone (v_j is zero above entry j).
-    if (rows == 9) apply_reflectors_backward<9>(V, tau, c, rows, q);
-    else if (rows == 6) apply_reflectors_backward<6>(V, tau, c, rows, q);
-    else if (rows == 7) apply_reflectors_backward<7>(V, tau, c, rows, q);
-    else apply_reflectors_backward<0>(V, tau, c, rows, q);
-  }
+  // Q₁ = H_0 ⋯ H_{p−1} [I; 0], column c into out (m ≥ n: U_'s first n columns; m < n: VSinv_).
+  const auto reflected_q1 = [&] {
+    for (int c = 0; c < p; ++c) {
+      double* q = out + static_cast<std::ptrdiff_t>(c) * rows;
+      std::fill(q, q + rows, 0.0);
+      q[c] = 1.0;
+      // H_j with j > c leaves e_c alone (v_j is zero above entry j).
+      if (rows == 9) apply_reflectors_backward<9>(V, tau, c, rows, q);
+      else if (rows == 6) apply_reflectors_backward<6>(V, tau, c, rows, q);
+      else if (rows == 7) apply_reflectors_backward<7>(V, tau, c, rows, q);
+      else apply_reflectors_backward<0>(V, tau, c, rows, q);
+    }
+  };
   if (!wide) {
     // V_r Σ_r⁻¹ → R⁻¹ of the unscaled J: scale · X (X is VSinv_ already).
     if (scale != 1.0) VSinv_ *= scale;
+    if (upper <= kQrProductCondition * lower) {
+      // Well conditioned (κ(J) ≤ ‖J‖_F ‖R⁻¹‖_F ≤ kQrProductCondition): Q₁ = J R⁻¹, column c the sum
+      // over k ≤ c of J's column k times R⁻¹(k, c), a quarter of the reflectors' arithmetic. Its
+      // columns are orthonormal to about κ(J) ε (docs/range_basis.md).
+      const double* W = VSinv_.data();
+      for (int c = 0; c < p; ++c) {
+        const double* w = W + static_cast<std::ptrdiff_t>(c) * p;
+        double* q = out + static_cast<std::ptrdiff_t>(c) * rows;
+        if (rows == 9) detail::matvec_columns<9>(Jd, ld, rows, c + 1, w, q);
+        else if (rows == 6) detail::matvec_columns<6>(Jd, ld, rows, c + 1, w, q);
+        else if (rows == 7) detail::matvec_columns<7>(Jd, ld, rows, c + 1, w, q);
+        else detail::matvec_columns<0>(Jd, ld, rows, c + 1, w, q);
+      }
+    } else {
+      reflected_q1();
+    }
     complement_state_.set(m_ == n_);
   } else {
+    reflected_q1();
     U_.setIdentity();
     // In place VSinv_ = scale · Q₁ Xᵀ: column c is Σ_{k ≥ c} X(c, k) q_k, which reads only the
     // columns k ≥ c, not yet overwritten.

@@ -238,8 +238,8 @@ Status SafetyFilter::assemble(const Eigen::Ref<const Eigen::MatrixXd>& J, const 
     // −∂c/∂q · (joint map) w ≤ κ c, with q̇ = V_r Σ_r⁻¹ z (range_space) or J† u.
     const int nc = num_config_rows_;
     if (range_space)
-      configuration_->constraint_rows(Gc_, hc_, joint_map(), C_.block(row, 0, nc, nvar_),
-                                      uvec_.segment(row, nc));
+      configuration_->constraint_rows(Gc_, hc_, joint_map(), C_.block(row, 0, nc, nvar_), uvec_.segment(row, nc),
+                                      !damped_ && basis_.range_to_joint_upper_triangular());
     else
       configuration_->constraint_rows(Gc_, hc_, basis_.pinv(), C_.block(row, 0, nc, nvar_), uvec_.segment(row, nc));
     l_.segment(row, nc).setConstant(-kInf);

@@ -228,10 +228,12 @@ class ConfigurationBarrierSet {
   /// The filter rows A w ≤ b of the barriers for a QP variable w whose joint velocity is
   /// q̇ = joint_map · w: A = −∂h/∂q · joint_map (num_rows × k), b = κ ∘ h. joint_map is J†
   /// (n_active × m, w = u) or V_r Σ_r⁻¹ (n_active × r, w = z in range_space). False on a size
-  /// mismatch. Allocation-free for the sizes of an arm (Eigen's small-product path).
+  /// mismatch. Allocation-free. With joint_map_upper_triangular (the caller's promise that
+  /// joint_map(j, c) = 0 for j > c, as RangeBasis::range_to_joint() after its QR path), those entries
+  /// are not read: column c sums j = 0..c only.
   bool constraint_rows(const Eigen::Ref<const Eigen::MatrixXd>& dh_dq, const Eigen::Ref<const Eigen::VectorXd>& h,
                        const Eigen::Ref<const Eigen::MatrixXd>& joint_map, Eigen::Ref<Eigen::MatrixXd> A,
-                       Eigen::Ref<Eigen::VectorXd> b) const noexcept;
+                       Eigen::Ref<Eigen::VectorXd> b, bool joint_map_upper_triangular = false) const noexcept;
 
   /// ḣ = ∂h/∂q · q̇ for an executed joint velocity q̇ (n_active). False on a size mismatch.
   static bool rate(const Eigen::Ref<const Eigen::MatrixXd>& dh_dq, const Eigen::Ref<const Eigen::VectorXd>& qdot,

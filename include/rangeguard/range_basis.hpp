@@ -96,6 +96,9 @@ class RangeBasis {
   const Eigen::VectorXd& singular_values() const noexcept;
   /// Whether the last compute() took the QR path (Decomposition::Qr and full rank certified).
   bool used_qr() const { return qr_; }
+  /// Whether range_to_joint() is upper triangular (zeros below its diagonal): after the QR path with
+  /// m ≥ n, where it is R⁻¹. Products with it may skip those zeros.
+  bool range_to_joint_upper_triangular() const { return qr_ && m_ >= n_; }
   /// Certified bounds, free after every compute(), with p = min(m, n): after the QR path,
   /// 1/‖R⁻¹‖_F ≤ σ_min ≤ √p / ‖R⁻¹‖_F and ‖J‖_F ≥ σ_max ≥ ‖J‖_F / √p (to rounding); after the SVD,
   /// σ_min and σ_max themselves.

@@ -139,7 +139,7 @@ TEST(ConfigurationFilter, LinkHalfSpaceEqualsTheTaskHalfSpaceOfTheSamePoint) {
 TEST(ConfigurationFilter, MatchesABruteForceReferenceWithLimitsSpheresAndPairs) {
   std::mt19937_64 rng(rangeguard_test::seed() + 1);
   const int cases = rangeguard_test::count(60);
-  int active_seen = 0;
+  int active_seen = 0, triangular_seen = 0;
   for (int c = 0; c < cases; ++c) {
     const int n = 3 + c % 3, m = c % 2 ? 3 : 5;
     Eigen::MatrixXd J = random_matrix(rng, m, n);
@@ -182,9 +182,12 @@ TEST(ConfigurationFilter, MatchesABruteForceReferenceWithLimitsSpheresAndPairs) 
     p.l.tail(n) = -qlim;
     p.u.tail(n) = qlim;
     const auto ref = rangeguard_test::reference_qp(p);
+    // Both range bases; with Qr and m >= n the range_space rows use the triangular R⁻¹.
+    for (const Decomposition d : {Decomposition::Svd, Decomposition::Qr})
     for (FeasibilityMode mode : kFeasibleModes) {
       SafetyFilterSettings s = settings_for(m, n, mode);
       s.joint_velocity_limit = qlim;
+      s.rank.decomposition = d;
       SafetyFilter f(s, {}, set);
       FilterOutput out = f.make_output();
       const Status st = f.filter(J, Eigen::VectorXd::Zero(m), u_nom, q, points, pj, out);
@@ -193,6 +196,8 @@ TEST(ConfigurationFilter, MatchesABruteForceReferenceWithLimitsSpheresAndPairs) 
         continue;
       }
       ASSERT_EQ(st, Status::Solved) << "case " << c << " " << to_string(mode);
+      if (d == Decomposition::Qr && mode == FeasibilityMode::RangeSpace && m >= n)
+        triangular_seen += f.range_basis().range_to_joint_upper_triangular();
       EXPECT_LE((out.u - *ref).lpNorm<Eigen::Infinity>(), 1e-7) << "case " << c << " " << to_string(mode);
       EXPECT_LE((out.configuration_h - hc).lpNorm<Eigen::Infinity>(), 0.0);
       EXPECT_LE((out.configuration_hdot - Gc * out.qdot).lpNorm<Eigen::Infinity>(), 1e-12);
@@ -208,6 +213,7 @@ TEST(ConfigurationFilter, MatchesABruteForceReferenceWithLimitsSpheresAndPairs) 
     }
   }
   EXPECT_GT(active_seen, 0);  // the cases exercise active configuration rows
+  EXPECT_GT(triangular_seen, 0);  // and the QR path's triangular joint map
 }
 
 TEST(ConfigurationFilter, BuildProblemHoldsTheConfigurationRowsAfterTheJointRateRows) {

@@ -607,6 +607,38 @@ TEST(RangeBasis, QrPathMatchesSvdAndBoundsBracketKnownSingularValues) {
   }
 }
 
+// On the QR path U_r = Q₁ is J R⁻¹ when ‖J‖_F ‖R⁻¹‖_F ≤ 1e3 (orthonormal to about κ(J) ε) and the
+// reflectors' Q₁ above that (orthonormal to rounding, whatever κ): both orthonormal to 1e-13 and the
+// SVD's range, also at κ(J) = 1e6, where J R⁻¹ would be off by about 1e-10.
+TEST(RangeBasis, QrPathBasisIsOrthonormalAtEveryCertifiedCondition) {
+  std::mt19937_64 rng(rangeguard_test::seed() + 43);
+  RankSettings qs;
+  qs.decomposition = Decomposition::Qr;
+  for (const auto& [m, n] : std::vector<std::pair<int, int>>{{9, 7}, {6, 5}, {7, 7}, {12, 7}}) {
+    for (const double kappa : {1.0, 30.0, 1e3, 1e4, 1e6}) {
+      VectorXd s(n);
+      for (int i = 0; i < n; ++i) s(i) = std::pow(kappa, -double(i) / std::max(1, n - 1));
+      const MatrixXd J = with_singular_values(rng, m, n, s);
+      RangeBasis qr(m, n, qs), svd(m, n);
+      ASSERT_EQ(qr.compute(J), Status::Solved);
+      ASSERT_EQ(svd.compute(J), Status::Solved);
+      SCOPED_TRACE(std::to_string(m) + " x " + std::to_string(n) + ", kappa " + std::to_string(kappa));
+      ASSERT_TRUE(qr.used_qr());
+      const MatrixXd Ur = qr.range();
+      EXPECT_LE((Ur.transpose() * Ur - MatrixXd::Identity(n, n)).norm(), 1e-13);
+      EXPECT_LE((qr.U().transpose() * qr.U() - MatrixXd::Identity(m, m)).norm(), 1e-13);
+      EXPECT_LE((Ur * Ur.transpose() - svd.range() * svd.range().transpose()).norm(), 1e-13 * std::max(1.0, kappa / 1e3));
+      EXPECT_LE((J * qr.range_to_joint() - Ur).norm(), 1e-15 * kappa * std::sqrt(double(m * n)));
+      EXPECT_TRUE(qr.range_to_joint_upper_triangular());
+      EXPECT_FALSE(svd.range_to_joint_upper_triangular());
+    }
+  }
+  RangeBasis wide(5, 7, qs);
+  ASSERT_EQ(wide.compute(with_singular_values(rng, 5, 7, VectorXd::LinSpaced(5, 1.0, 0.5))), Status::Solved);
+  EXPECT_TRUE(wide.used_qr());
+  EXPECT_FALSE(wide.range_to_joint_upper_triangular());  // J†, not R⁻¹
+}
+
 // Where the QR cannot certify full rank, Decomposition::Qr runs the SVD: rank-deficient J, σ_min
 // below the threshold, and σ_min above it but too close for the bound (1/‖R⁻¹‖_F ≥ σ_min/√p) to
 // show it. Rank, singular values and J† are then the SVD's, as with Decomposition::Svd.

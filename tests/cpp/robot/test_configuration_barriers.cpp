@@ -5,6 +5,7 @@
 // Eigen only: built with the core tests (tests/cpp/CMakeLists.txt), robot layer or not.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <limits>
 #include <memory>
@@ -316,6 +317,29 @@ TEST(ConfigurationBarrierSet, ConstraintRowsAndRateAreThePerEntrySumsToTheBitAnd
           for (int j = 1; j < n; ++j) s += dh(r, j) * qd(j);
           ASSERT_EQ(hdot(r), s) << "n " << n << ", rows " << R << ", entry " << r;
         }
+        // An upper triangular map (RangeBasis::range_to_joint() after the QR path): with the flag,
+        // column c sums j = 0..c only, to the bit, and equals the full product (the skipped terms
+        // are products with zeros); an overflow in the part it reads is still reported.
+        const Eigen::MatrixXd tri = map.triangularView<Eigen::Upper>();
+        Eigen::MatrixXd At(R, cols), Af(R, cols);
+        Eigen::VectorXd bt(R), bf(R);
+        ASSERT_TRUE(set.constraint_rows(dh, h, tri, At, bt, true));
+        ASSERT_TRUE(set.constraint_rows(dh, h, tri, Af, bf, false));
+        EXPECT_EQ(bt, bf);
+        for (int r = 0; r < R; ++r)
+          for (int c = 0; c < cols; ++c) {
+            double s = 0.0;
+            for (int j = 0; j <= std::min(c, n - 1); ++j) s += dh(r, j) * tri(j, c);
+            ASSERT_EQ(At(r, c), -s) << "triangular, n " << n << ", rows " << R << ", cols " << cols << ", entry " << r << ", " << c;
+            ASSERT_EQ(At(r, c), Af(r, c)) << "triangular against full, entry " << r << ", " << c;
+          }
+        for (const int r : {0, R - 1})
+          for (const int c : {0, cols - 1}) {
+            Eigen::MatrixXd dh_bad = dh, tri_bad = tri;
+            dh_bad.row(r).setConstant(1e300);
+            tri_bad.col(c).head(std::min(c + 1, n)).setConstant(1e300);
+            EXPECT_FALSE(set.constraint_rows(dh_bad, h, tri_bad, At, bt, true)) << "triangular, entry " << r << ", " << c;
+          }
         // One entry of A overflows (or is NaN), in a block or in a tail, first or last column.
         for (const int r : {0, R - 1}) {
           for (const int c : {0, cols - 1}) {
