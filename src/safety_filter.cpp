@@ -212,12 +212,24 @@ Status SafetyFilter::assemble(const Eigen::Ref<const Eigen::MatrixXd>& J, const 
       const Eigen::Index ldg = G_.outerStride(), ldt = T.outerStride(), ldc = C_.outerStride();
       const double *g = G_.data(), *t = T.data();
       double* c = C_.data();
-      for (int j = 0; j < nvar_; ++j)
-        for (int i = 0; i < nb; ++i) {
-          double s = g[i] * t[j * ldt];
-          for (int k = 1; k < m; ++k) s += g[i + k * ldg] * t[k + j * ldt];
+      // With SSE2 two rows at a time: the same products and sums in each lane.
+      for (int j = 0; j < nvar_; ++j) {
+        const double* tj = t + j * ldt;
+        int i = 0;
+#if RANGEGUARD_SSE2
+        const __m128d sign = _mm_set1_pd(-0.0);
+        for (; i + 1 < nb; i += 2) {
+          __m128d s = _mm_mul_pd(_mm_loadu_pd(g + i), _mm_set1_pd(tj[0]));
+          for (int k = 1; k < m; ++k) s = _mm_add_pd(s, _mm_mul_pd(_mm_loadu_pd(g + i + k * ldg), _mm_set1_pd(tj[k])));
+          _mm_storeu_pd(c + i + j * ldc, _mm_xor_pd(s, sign));
+        }
+#endif
+        for (; i < nb; ++i) {
+          double s = g[i] * tj[0];
+          for (int k = 1; k < m; ++k) s += g[i + k * ldg] * tj[k];
           c[i + j * ldc] = -s;  // −∂h/∂x u ≤ κ h
         }
+      }
     } else {
       C_.block(0, 0, nb, nvar_) = -G_;  // −∂h/∂x u ≤ κ h
     }
