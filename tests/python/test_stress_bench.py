@@ -526,3 +526,36 @@ def test_profile_controller_script_reports_the_replay_and_a_reproducible_digest(
     assert digests[0] == digests[1] != digests[2]
     bad = subprocess.run([sys.executable, str(script), "--steps", "0"], capture_output=True, text=True, timeout=120)
     assert bad.returncode == 2 and "--steps must be >= 1" in bad.stderr
+
+
+def test_compare_results_script_reports_the_largest_difference_and_status_mismatches(tmp_path):
+    # benchmarks/compare_results.py (docs/bench.md, tenth session) on two synthetic profile_filter
+    # --results files (status, u, qdot, u_exec per call; M = 2, N = 1): the largest difference over
+    # the calls with finite outputs, exit 1 when a status differs, 2 on a malformed file.
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parents[2] / "benchmarks" / "compare_results.py"
+    a = np.array([[0, 1.0, 2.0, 3.0, 1.0, 2.0], [0, 0.5, 0.5, 0.5, 0.5, 0.5], [5, np.nan, np.nan, np.nan, np.nan, np.nan]])
+    b = a.copy()
+    b[0, 3] += 3e-13
+    b[1, 1] -= 1e-14
+    b[2, 1:] = 7.0  # a failed call in the first file: not compared
+    fa, fb = tmp_path / "a.bin", tmp_path / "b.bin"
+    a.tofile(fa)
+    b.tofile(fb)
+
+    def run(*args):
+        return subprocess.run([sys.executable, str(script), *map(str, args)], capture_output=True, text=True, timeout=60)
+
+    r = run(fa, fb, 2, 1)
+    assert r.returncode == 0, r.stderr
+    assert "3 calls, statuses equal" in r.stdout
+    assert float(r.stdout.rsplit(":", 1)[1]) == pytest.approx(3e-13, rel=1e-2)
+    b[1, 0] = 2
+    b.tofile(fb)
+    r = run(fa, fb, 2, 1)
+    assert r.returncode == 1 and "statuses DIFFER" in r.stdout
+    r = run(fa, fb, 3, 1)
+    assert r.returncode == 2 and "not a whole number of 8-double records" in r.stderr
