@@ -5,6 +5,8 @@
 #include <limits>
 #include <stdexcept>
 #include <string>
+#include <type_traits>
+#include <utility>
 
 #include "filter_common.hpp"
 #include "sse2.hpp"
@@ -368,6 +370,70 @@ inline void apply_reflectors_backward(const double* V, const double* tau, int fr
   }
 }
 
+// Column j of the Householder QR: the reflector H_j = I − τ v vᵀ, v = [0; 1; a_{j+1:}/(α − β)],
+// maps the column to β e_j (β has the sign opposite to α, so α − β adds magnitudes and never
+// cancels), then H_j is applied to the columns after j. JT is int, or std::integral_constant for a
+// compile-time j. False for a zero column (rank deficient).
+template <int kRows, int kP, class JT>
+inline bool householder_column(JT jt, int rows_rt, int p_rt, double* A, double* V, double* tau) noexcept {
+  const int rows = kRows > 0 ? kRows : rows_rt, p = kP > 0 ? kP : p_rt;
+  const int j = jt;
+  double* a = A + static_cast<std::ptrdiff_t>(j) * rows;
+  double* v = V + static_cast<std::ptrdiff_t>(j) * rows;
+  double below = 0.0;
+  for (int i = j + 1; i < rows; ++i) below += a[i] * a[i];
+  const double alpha = a[j];
+  const double norm = std::sqrt(alpha * alpha + below);
+  if (!(norm > 0.0)) return false;
+  const double beta = alpha >= 0.0 ? -norm : norm;
+  const double inv = 1.0 / (alpha - beta);
+  for (int i = 0; i < j; ++i) v[i] = 0.0;
+  v[j] = 1.0;
+  for (int i = j + 1; i < rows; ++i) {
+    v[i] = a[i] * inv;
+    a[i] = 0.0;
+  }
+  tau[j] = (beta - alpha) / beta;
+  a[j] = beta;
+  for (int c = j + 1; c < p; ++c) {
+    double* b = A + static_cast<std::ptrdiff_t>(c) * rows;
+    sub_scaled<kRows>(b, tau[j] * dot_pairs<kRows>(v, b, rows), v, rows);
+  }
+  return true;
+}
+
+template <int kRows, int kP, int... Js>
+inline bool householder_columns(std::integer_sequence<int, Js...>, int rows, int p, double* A, double* V,
+                                double* tau) noexcept {
+  return (householder_column<kRows, kP>(std::integral_constant<int, Js>{}, rows, p, A, V, tau) && ...);
+}
+
+// Column c of X = R⁻¹ (R in the upper triangle of A, rows x p): R x = e_c by column-oriented back
+// substitution (x_k = x_k / R_kk, then x_{0:k} −= x_k R_{0:k,k}); the entries below the diagonal
+// stay zero. Returns ‖x‖². CT is int, or std::integral_constant for a compile-time c.
+template <int kRows, int kP, class CT>
+inline double inverse_column(CT ct, int rows_rt, int p_rt, const double* A, double* X) noexcept {
+  const int rows = kRows > 0 ? kRows : rows_rt, p = kP > 0 ? kP : p_rt;
+  const int c = ct;
+  double* x = X + static_cast<std::ptrdiff_t>(c) * p;
+  for (int i = 0; i < p; ++i) x[i] = 0.0;
+  x[c] = 1.0;
+  for (int k = c; k >= 0; --k) {
+    const double* rk = A + static_cast<std::ptrdiff_t>(k) * rows;
+    x[k] /= rk[k];
+    sub_scaled<0>(x, x[k], rk, k);
+  }
+  return dot_pairs<kP>(x, x, p);
+}
+
+// ‖R⁻¹‖_F², the columns' squared norms added in the order c = 0, 1, …
+template <int kRows, int kP, int... Cs>
+inline double inverse_columns(std::integer_sequence<int, Cs...>, int rows, int p, const double* A, double* X) noexcept {
+  double sum = 0.0;
+  ((sum += inverse_column<kRows, kP>(std::integral_constant<int, Cs>{}, rows, p, A, X)), ...);
+  return sum;
+}
+
 // Householder QR of the scaled A (copied from J, transposed when wide) into R (the upper triangle
 // of A, zeros below), V and tau, then X = R⁻¹ (p x p, upper triangular). fro = ‖A‖_F², inv_fro =
 // ‖X‖_F². Returns false for a zero pivot (rank deficient).
@@ -378,52 +444,43 @@ bool householder_qr(const double* J, std::ptrdiff_t ld, bool wide, double scale,
   fro = 0.0;
   for (int c = 0; c < p; ++c) {
     double* a = A + static_cast<std::ptrdiff_t>(c) * rows;
-    if (wide)
+    if (wide) {
       for (int i = 0; i < rows; ++i) a[i] = scale * J[static_cast<std::ptrdiff_t>(i) * ld + c];
-    else
-      for (int i = 0; i < rows; ++i) a[i] = scale * J[static_cast<std::ptrdiff_t>(c) * ld + i];
+    } else {
+      const double* jc = J + static_cast<std::ptrdiff_t>(c) * ld;
+      int i = 0;
+#if RANGEGUARD_SSE2
+      const __m128d s2 = _mm_set1_pd(scale);
+      for (; i + 1 < rows; i += 2) _mm_storeu_pd(a + i, _mm_mul_pd(s2, _mm_loadu_pd(jc + i)));
+#endif
+      for (; i < rows; ++i) a[i] = scale * jc[i];
+    }
     fro += dot_pairs<kRows>(a, a, rows);
   }
-  for (int j = 0; j < p; ++j) {
-    double* a = A + static_cast<std::ptrdiff_t>(j) * rows;
-    double* v = V + static_cast<std::ptrdiff_t>(j) * rows;
-    double below = 0.0;
-    for (int i = j + 1; i < rows; ++i) below += a[i] * a[i];
-    const double alpha = a[j];
-    const double norm = std::sqrt(alpha * alpha + below);
-    if (!(norm > 0.0)) return false;
-    // H_j = I − τ v vᵀ with v = [0; 1; a_{j+1:}/(α − β)] maps the column to β e_j. β has the sign
-    // opposite to α, so α − β adds magnitudes and never cancels.
-    const double beta = alpha >= 0.0 ? -norm : norm;
-    const double inv = 1.0 / (alpha - beta);
-    for (int i = 0; i < j; ++i) v[i] = 0.0;
-    v[j] = 1.0;
-    for (int i = j + 1; i < rows; ++i) {
-      v[i] = a[i] * inv;
-      a[i] = 0.0;
-    }
-    tau[j] = (beta - alpha) / beta;
-    a[j] = beta;
-    for (int c = j + 1; c < p; ++c) {
-      double* b = A + static_cast<std::ptrdiff_t>(c) * rows;
-      sub_scaled<kRows>(b, tau[j] * dot_pairs<kRows>(v, b, rows), v, rows);
-    }
+  if constexpr (kRows > 0 && kP > 0) {
+    // Every column's step at compile-time j: its loops have constant bounds.
+    if (!householder_columns<kRows, kP>(std::make_integer_sequence<int, kP>{}, rows, p, A, V, tau)) return false;
+  } else {
+    for (int j = 0; j < p; ++j)
+      if (!householder_column<kRows, kP>(j, rows, p, A, V, tau)) return false;
   }
-  // X = R⁻¹ column by column: R x = e_c by column-oriented back substitution (x_k = x_k / R_kk, then
-  // x_{0:k} −= x_k R_{0:k,k}); the entries below the diagonal stay zero.
-  inv_fro = 0.0;
-  for (int c = 0; c < p; ++c) {
-    double* x = X + static_cast<std::ptrdiff_t>(c) * p;
-    for (int i = 0; i < p; ++i) x[i] = 0.0;
-    x[c] = 1.0;
-    for (int k = c; k >= 0; --k) {
-      const double* rk = A + static_cast<std::ptrdiff_t>(k) * rows;
-      x[k] /= rk[k];
-      sub_scaled<0>(x, x[k], rk, k);
-    }
-    inv_fro += dot_pairs<kP>(x, x, p);
+  // X = R⁻¹ (p x p, upper triangular), each column at compile-time c where the sizes are.
+  if constexpr (kRows > 0 && kP > 0) {
+    inv_fro = inverse_columns<kRows, kP>(std::make_integer_sequence<int, kP>{}, rows, p, A, X);
+  } else {
+    inv_fro = 0.0;
+    for (int c = 0; c < p; ++c) inv_fro += inverse_column<kRows, kP>(c, rows, p, A, X);
   }
   return true;
+}
+
+// Q₁ = J R⁻¹ for a tall J at compile-time sizes: column c is Σ_{k ≤ c} J(:, k) R⁻¹(k, c).
+template <int kRows, int kP, int... Cs>
+inline void q1_product(std::integer_sequence<int, Cs...>, const double* J, std::ptrdiff_t ld, const double* W,
+                       double* out) noexcept {
+  (detail::matvec_columns<kRows>(J, ld, kRows, Cs + 1, W + static_cast<std::ptrdiff_t>(Cs) * kP,
+                                 out + static_cast<std::ptrdiff_t>(Cs) * kRows),
+   ...);
 }
 
 }  // namespace
@@ -481,14 +538,14 @@ bool RangeBasis::qr_decompose(const Eigen::Ref<const Eigen::MatrixXd>& J) noexce
       // over k ≤ c of J's column k times R⁻¹(k, c), a quarter of the reflectors' arithmetic. Its
       // columns are orthonormal to about κ(J) ε (docs/range_basis.md).
       const double* W = VSinv_.data();
-      for (int c = 0; c < p; ++c) {
-        const double* w = W + static_cast<std::ptrdiff_t>(c) * p;
-        double* q = out + static_cast<std::ptrdiff_t>(c) * rows;
-        if (rows == 9) detail::matvec_columns<9>(Jd, ld, rows, c + 1, w, q);
-        else if (rows == 6) detail::matvec_columns<6>(Jd, ld, rows, c + 1, w, q);
-        else if (rows == 7) detail::matvec_columns<7>(Jd, ld, rows, c + 1, w, q);
-        else detail::matvec_columns<0>(Jd, ld, rows, c + 1, w, q);
-      }
+      if (rows == 9 && p == 7) q1_product<9, 7>(std::make_integer_sequence<int, 7>{}, Jd, ld, W, out);
+      else if (rows == 6 && p == 5) q1_product<6, 5>(std::make_integer_sequence<int, 5>{}, Jd, ld, W, out);
+      else if (rows == 6 && p == 6) q1_product<6, 6>(std::make_integer_sequence<int, 6>{}, Jd, ld, W, out);
+      else if (rows == 7 && p == 7) q1_product<7, 7>(std::make_integer_sequence<int, 7>{}, Jd, ld, W, out);
+      else
+        for (int c = 0; c < p; ++c)
+          detail::matvec_columns<0>(Jd, ld, rows, c + 1, W + static_cast<std::ptrdiff_t>(c) * p,
+                                    out + static_cast<std::ptrdiff_t>(c) * rows);
     } else {
       reflected_q1();
     }
