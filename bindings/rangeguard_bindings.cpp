@@ -522,6 +522,8 @@ NB_MODULE(_core, m) {
       .def_prop_ro("cond", &rg::RangeBasis::cond)
       .def_prop_ro("sweeps", &rg::RangeBasis::sweeps, "Jacobi sweeps of the last compute()")
       .def_prop_ro("used_qr", &rg::RangeBasis::used_qr, "whether the last compute() took the QR path")
+      .def_prop_ro("range_to_joint_upper_triangular", &rg::RangeBasis::range_to_joint_upper_triangular,
+                   "whether range_to_joint is upper triangular (R^-1, after the QR path with m >= n)")
       .def_prop_ro("sigma_min_lower_bound", &rg::RangeBasis::sigma_min_lower_bound)
       .def_prop_ro("sigma_max_upper_bound", &rg::RangeBasis::sigma_max_upper_bound)
       .def("__repr__", [](const rg::RangeBasis& b) {

@@ -39,6 +39,7 @@ def test_qr_basis_against_numpy(m, n):
         J = with_singular_values(rng, m, n, s)
         assert b.compute(J) == rg.Status.Solved
         assert b.used_qr and b.rank == min(m, n) and b.sweeps == 0
+        assert b.range_to_joint_upper_triangular == (m >= n)  # R^-1, or J^+ when wide
         ref = np.sort(s)[::-1]
         p = min(m, n)
         assert b.sigma_min_lower_bound <= ref[-1] * (1 + 1e-12)
@@ -63,6 +64,7 @@ def test_qr_falls_back_to_the_svd():
     b = rg.RangeBasis(9, 7, rg.RankSettings(decomposition=rg.Decomposition.Qr))
     assert b.compute(J) == rg.Status.Solved
     assert not b.used_qr and b.rank == np.linalg.matrix_rank(J) == 6 and b.sweeps > 0
+    assert not b.range_to_joint_upper_triangular
     # A floor above σ_min: the SVD as well, with its exact values as the "bounds".
     J = with_singular_values(rng, 9, 7, np.linspace(1.0, 0.1, 7))
     b = rg.RangeBasis(9, 7, rg.RankSettings(decomposition=rg.Decomposition.Qr, qr_sigma_floor=0.5))
