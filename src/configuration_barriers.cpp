@@ -37,18 +37,23 @@ double sign_of(double v) { return v < 0.0 ? -1.0 : 1.0; }
 /// row(k) = g · (column k of the rows 3 point … 3 point + 2 of the point Jacobians), summed
 /// (g₀ J₀ₖ + g₁ J₁ₖ) + g₂ J₂ₖ as the product gᵀ J did; with `subtract`, row(k) −= that instead (the
 /// pair barrier's second sphere). Returns whether every entry of the row is finite.
+/// (The row as its first entry r and the stride out between its cols entries.)
 bool gradient_row(const Eigen::Vector3d& g, const Eigen::Ref<const Eigen::MatrixXd>& point_jacobians, int point,
-                  Eigen::Ref<Eigen::MatrixXd> row, bool subtract = false) noexcept {
+                  double* r, Eigen::Index out, Eigen::Index cols, bool subtract = false) noexcept {
   const double* J = point_jacobians.data() + 3 * point;
-  const Eigen::Index stride = point_jacobians.outerStride(), out = row.outerStride();
-  double* r = row.data();
+  const Eigen::Index stride = point_jacobians.outerStride();
   double finite = 0.0;  // Σ 0 · row(k): 0 unless an entry is infinite or NaN
-  for (Eigen::Index k = 0; k < row.cols(); ++k, J += stride, r += out) {
+  for (Eigen::Index k = 0; k < cols; ++k, J += stride, r += out) {
     const double v = g(0) * J[0] + g(1) * J[1] + g(2) * J[2];
     *r = subtract ? *r - v : v;
     finite += *r * 0.0;
   }
   return finite == 0.0;
+}
+
+bool gradient_row(const Eigen::Vector3d& g, const Eigen::Ref<const Eigen::MatrixXd>& point_jacobians, int point,
+                  Eigen::Ref<Eigen::MatrixXd> row, bool subtract = false) noexcept {
+  return gradient_row(g, point_jacobians, point, row.data(), row.outerStride(), row.cols(), subtract);
 }
 }  // namespace
 
@@ -105,14 +110,23 @@ bool JointPositionLimits::evaluate(const Eigen::Ref<const Eigen::VectorXd>& q,
                                    const Eigen::Ref<const Eigen::MatrixXd>& point_jacobians,
                                    Eigen::Ref<Eigen::VectorXd> h, Eigen::Ref<Eigen::MatrixXd> dh_dq) const noexcept {
   if (!sizes_ok(q, points, point_jacobians, h, dh_dq)) return false;
-  dh_dq.setZero();
-  for (Eigen::Index i = 0; i < lower_.size(); ++i) {
-    h(2 * i) = q(i) - (lower_(i) + margin_);
-    h(2 * i + 1) = (upper_(i) - margin_) - q(i);
-    dh_dq(2 * i, i) = 1.0;
-    dh_dq(2 * i + 1, i) = -1.0;
+  return evaluate_rows(q, h.data(), dh_dq.data(), dh_dq.outerStride());
+}
+
+bool JointPositionLimits::evaluate_rows(const Eigen::Ref<const Eigen::VectorXd>& q, double* h, double* dh,
+                                        Eigen::Index ld) const noexcept {
+  const Eigen::Index n = lower_.size();
+  for (Eigen::Index j = 0; j < n; ++j)
+    for (Eigen::Index r = 0; r < 2 * n; ++r) dh[j * ld + r] = 0.0;
+  double bad = 0.0;  // Σ 0 · h: 0 unless an entry is infinite or NaN
+  for (Eigen::Index i = 0; i < n; ++i) {
+    h[2 * i] = q(i) - (lower_(i) + margin_);
+    h[2 * i + 1] = (upper_(i) - margin_) - q(i);
+    dh[i * ld + 2 * i] = 1.0;
+    dh[i * ld + 2 * i + 1] = -1.0;
+    bad += h[2 * i] * 0.0 + h[2 * i + 1] * 0.0;
   }
-  return h.allFinite();
+  return bad == 0.0;
 }
 
 // ------------------------------------------------------------------------------------ sphere vs sphere
@@ -164,8 +178,14 @@ bool LinkSphereHalfSpace::evaluate(const Eigen::Ref<const Eigen::VectorXd>& q,
                                    const Eigen::Ref<const Eigen::MatrixXd>& point_jacobians,
                                    Eigen::Ref<Eigen::VectorXd> h, Eigen::Ref<Eigen::MatrixXd> dh_dq) const noexcept {
   if (!sizes_ok(q, points, point_jacobians, h, dh_dq)) return false;
-  h(0) = normal_.dot(points.col(sphere_.point)) - d_ - sphere_.radius;
-  return gradient_row(normal_, point_jacobians, sphere_.point, dh_dq) && std::isfinite(h(0));
+  return evaluate_row(points, point_jacobians, h.data(), dh_dq.data(), dh_dq.outerStride());
+}
+
+bool LinkSphereHalfSpace::evaluate_row(const Eigen::Ref<const Eigen::Matrix3Xd>& points,
+                                       const Eigen::Ref<const Eigen::MatrixXd>& point_jacobians, double* h, double* dh,
+                                       Eigen::Index ld) const noexcept {
+  *h = normal_.dot(points.col(sphere_.point)) - d_ - sphere_.radius;
+  return gradient_row(normal_, point_jacobians, sphere_.point, dh, ld, point_jacobians.cols()) && std::isfinite(*h);
 }
 
 // ------------------------------------------------------------------------------------ box
@@ -285,6 +305,8 @@ ConfigurationBarrierSet::ConfigurationBarrierSet(std::vector<ConfigurationBarrie
       throw std::invalid_argument(what + ": kappa = " + std::to_string(b->kappa()) + " exceeds 1/dt = " +
                                   std::to_string(1.0 / dt) + "; allowed: kappa <= 1/dt (sample-and-hold, eq. 35)");
     row_offset_.push_back(rows);
+    half_spaces_.push_back(dynamic_cast<const LinkSphereHalfSpace*>(b.get()));
+    joint_limits_.push_back(dynamic_cast<const JointPositionLimits*>(b.get()));
     for (int r = 0; r < b->num_rows(); ++r) row_barrier_.push_back(static_cast<int>(i));
     rows += b->num_rows();
   }
@@ -301,9 +323,20 @@ bool ConfigurationBarrierSet::evaluate(const Eigen::Ref<const Eigen::VectorXd>& 
       (num_points_ > 0 && point_jacobians.cols() != n_active_) || h.size() != num_rows_ ||
       dh_dq.rows() != num_rows_ || dh_dq.cols() != n_active_)
     return false;
+  // Half-spaces and joint limits (final classes: no override can differ) without the virtual call,
+  // the per-barrier size checks made above, and the views; the same arithmetic as their evaluate().
   bool ok = true;
+  const Eigen::Index ld = dh_dq.outerStride();
   for (std::size_t i = 0; i < barriers_.size(); ++i) {
     const int off = row_offset_[i];
+    if (const LinkSphereHalfSpace* hs = half_spaces_[i]) {
+      ok = hs->evaluate_row(points, point_jacobians, h.data() + off, dh_dq.data() + off, ld) && ok;
+      continue;
+    }
+    if (const JointPositionLimits* jl = joint_limits_[i]) {
+      ok = jl->evaluate_rows(q, h.data() + off, dh_dq.data() + off, ld) && ok;
+      continue;
+    }
     const int k = barriers_[i]->num_rows();
     ok = barriers_[i]->evaluate(q, points, point_jacobians, h.segment(off, k), dh_dq.middleRows(off, k)) && ok;
   }

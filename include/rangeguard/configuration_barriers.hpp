@@ -93,6 +93,11 @@ class JointPositionLimits final : public ConfigurationBarrier {
   double margin() const { return margin_; }
 
  private:
+  friend class ConfigurationBarrierSet;
+  /// evaluate() without its size checks (the set has made them): h at h[0 … 2n), ∂h/∂q in the 2n
+  /// rows from dh (n columns, stride ld).
+  bool evaluate_rows(const Eigen::Ref<const Eigen::VectorXd>& q, double* h, double* dh, Eigen::Index ld) const noexcept;
+
   Eigen::VectorXd lower_, upper_;
   double margin_;
 };
@@ -137,6 +142,12 @@ class LinkSphereHalfSpace final : public ConfigurationBarrier {
   double d() const { return d_; }
 
  private:
+  friend class ConfigurationBarrierSet;
+  /// evaluate() without its size checks (the set has made them): h at *h, ∂h/∂q in the row at dh
+  /// with stride ld between its point_jacobians.cols() entries.
+  bool evaluate_row(const Eigen::Ref<const Eigen::Matrix3Xd>& points, const Eigen::Ref<const Eigen::MatrixXd>& point_jacobians,
+                    double* h, double* dh, Eigen::Index ld) const noexcept;
+
   LinkSphere sphere_;
   Eigen::Vector3d normal_;
   double d_;
@@ -241,6 +252,8 @@ class ConfigurationBarrierSet {
 
  private:
   std::vector<ConfigurationBarrierPtr> barriers_;
+  std::vector<const LinkSphereHalfSpace*> half_spaces_;  // per barrier: itself if a half-space, else null
+  std::vector<const JointPositionLimits*> joint_limits_;  // per barrier: itself if joint limits, else null
   std::vector<int> row_offset_;
   std::vector<int> row_barrier_;
   Eigen::VectorXd row_kappa_;

@@ -276,6 +276,19 @@ TEST(ConfigurationBarrierSet, StacksRowsFormsFilterRowsAndAllocatesNothing) {
   EXPECT_LE((b - set.row_kappa().cwiseProduct(h)).cwiseAbs().maxCoeff(), 0.0);
   EXPECT_FALSE(set.evaluate(q.head(n - 1), pts, Jp, h, dh));
   EXPECT_FALSE(set.constraint_rows(dh, h, map.topRows(n - 1), A, b));
+  // A non-finite value read only by the joint limits (q) or only by one half-space (point 5 and
+  // its Jacobian rows), which the set evaluates without their virtual evaluate(), is reported.
+  const double nan = std::numeric_limits<double>::quiet_NaN(), inf = std::numeric_limits<double>::infinity();
+  Eigen::VectorXd q_bad = q;
+  q_bad(2) = nan;
+  EXPECT_FALSE(set.evaluate(q_bad, pts, Jp, h, dh));
+  Eigen::Matrix3Xd pts_bad = pts;
+  pts_bad(2, 5) = inf;
+  EXPECT_FALSE(set.evaluate(q, pts_bad, Jp, h, dh));
+  Eigen::MatrixXd Jp_bad = Jp;
+  Jp_bad(3 * 5 + 2, 4) = nan;
+  EXPECT_FALSE(set.evaluate(q, pts, Jp_bad, h, dh));
+  EXPECT_TRUE(set.evaluate(q, pts, Jp, h, dh));
 }
 
 // constraint_rows and rate run blocked column loops (SSE2: four rows of two columns at a time). Every
