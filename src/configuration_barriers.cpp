@@ -403,6 +403,25 @@ bool ConfigurationBarrierSet::constraint_rows(const Eigen::Ref<const Eigen::Matr
       finite = finite && std::isfinite(s) && std::isfinite(t);
     }
   }
+  if (c < cols) {  // the last of an odd number of columns: two rows at a time
+    double* a = A.col(c).data();
+    const double* w = W + c * js;
+    const Eigen::Index jend = tri ? std::min(n, c + 1) : n;
+    Eigen::Index r = 0;
+    for (; r + 2 <= R; r += 2) {
+      __m128d s0 = zero;
+      for (Eigen::Index j = 0; j < jend; ++j) s0 = _mm_add_pd(s0, _mm_mul_pd(_mm_loadu_pd(D + j * ds + r), _mm_set1_pd(w[j])));
+      zeros = _mm_add_pd(zeros, _mm_mul_pd(s0, zero));
+      _mm_storeu_pd(a + r, _mm_xor_pd(s0, sign));
+    }
+    for (; r < R; ++r) {
+      double s = 0.0;
+      for (Eigen::Index j = 0; j < jend; ++j) s += D[j * ds + r] * w[j];
+      a[r] = -s;
+      finite = finite && std::isfinite(s);
+    }
+    ++c;
+  }
   double z[2];
   _mm_storeu_pd(z, zeros);
   finite = finite && z[0] == 0.0 && z[1] == 0.0;
