@@ -362,6 +362,10 @@ bool ConfigurationBarrierSet::constraint_rows(const Eigen::Ref<const Eigen::Matr
   const Eigen::Index ds = dh_dq.outerStride(), js = joint_map.outerStride();
   const double* D = dh_dq.data();
   const double* W = joint_map.data();
+  if (tri)  // the promise is checked: an entry below the diagonal that is not 0 (or NaN) is refused
+    for (Eigen::Index c = 0; c < cols; ++c)
+      for (Eigen::Index j = c + 1; j < n; ++j)
+        if (W[c * js + j] != 0.0) return false;
   bool finite = true;
   Eigen::Index c = 0;
 #if RANGEGUARD_SSE2

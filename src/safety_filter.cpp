@@ -213,11 +213,13 @@ Status SafetyFilter::assemble(const Eigen::Ref<const Eigen::MatrixXd>& J, const 
       const double *g = G_.data(), *t = T.data();
       double* c = C_.data();
       // With SSE2 two rows at a time: the same products and sums in each lane.
+#if RANGEGUARD_SSE2
+      const __m128d sign = _mm_set1_pd(-0.0);
+#endif
       for (int j = 0; j < nvar_; ++j) {
         const double* tj = t + j * ldt;
         int i = 0;
 #if RANGEGUARD_SSE2
-        const __m128d sign = _mm_set1_pd(-0.0);
         for (; i + 1 < nb; i += 2) {
           __m128d s = _mm_mul_pd(_mm_loadu_pd(g + i), _mm_set1_pd(tj[0]));
           for (int k = 1; k < m; ++k) s = _mm_add_pd(s, _mm_mul_pd(_mm_loadu_pd(g + i + k * ldg), _mm_set1_pd(tj[k])));

@@ -239,9 +239,9 @@ class ConfigurationBarrierSet {
   /// The filter rows A w ≤ b of the barriers for a QP variable w whose joint velocity is
   /// q̇ = joint_map · w: A = −∂h/∂q · joint_map (num_rows × k), b = κ ∘ h. joint_map is J†
   /// (n_active × m, w = u) or V_r Σ_r⁻¹ (n_active × r, w = z in range_space). False on a size
-  /// mismatch. Allocation-free. With joint_map_upper_triangular (the caller's promise that
-  /// joint_map(j, c) = 0 for j > c, as RangeBasis::range_to_joint() after its QR path), those entries
-  /// are not read: column c sums j = 0..c only.
+  /// mismatch or a non-finite entry. Allocation-free. With joint_map_upper_triangular
+  /// (joint_map(j, c) = 0 for j > c, as RangeBasis::range_to_joint() after its QR path), column c
+  /// sums j = 0..c only; a map with a nonzero (or NaN) entry below its diagonal is then refused (false).
   bool constraint_rows(const Eigen::Ref<const Eigen::MatrixXd>& dh_dq, const Eigen::Ref<const Eigen::VectorXd>& h,
                        const Eigen::Ref<const Eigen::MatrixXd>& joint_map, Eigen::Ref<Eigen::MatrixXd> A,
                        Eigen::Ref<Eigen::VectorXd> b, bool joint_map_upper_triangular = false) const noexcept;

@@ -346,6 +346,14 @@ TEST(ConfigurationBarrierSet, ConstraintRowsAndRateAreThePerEntrySumsToTheBitAnd
             ASSERT_EQ(At(r, c), -s) << "triangular, n " << n << ", rows " << R << ", cols " << cols << ", entry " << r << ", " << c;
             ASSERT_EQ(At(r, c), Af(r, c)) << "triangular against full, entry " << r << ", " << c;
           }
+        // The flag with a map that is not upper triangular (random entries below the diagonal, or one
+        // NaN there) is refused, not summed as if they were zeros.
+        if (n > 1) {
+          EXPECT_FALSE(set.constraint_rows(dh, h, map, At, bt, true)) << "n " << n << ", cols " << cols;
+          Eigen::MatrixXd tri_nan = tri;
+          tri_nan(n - 1, 0) = std::numeric_limits<double>::quiet_NaN();
+          EXPECT_FALSE(set.constraint_rows(dh, h, tri_nan, At, bt, true)) << "n " << n << ", cols " << cols;
+        }
         for (const int r : {0, R - 1})
           for (const int c : {0, cols - 1}) {
             Eigen::MatrixXd dh_bad = dh, tri_bad = tri;
