@@ -559,3 +559,32 @@ def test_compare_results_script_reports_the_largest_difference_and_status_mismat
     assert r.returncode == 1 and "statuses DIFFER" in r.stdout
     r = run(fa, fb, 3, 1)
     assert r.returncode == 2 and "not a whole number of 8-double records" in r.stderr
+
+
+def test_profile_replay_script_replays_the_bench_sequence(tmp_path):
+    # benchmarks/profile_replay.py (docs/bench.md, eleventh session): the bench's replay of a
+    # sequence's filter calls, --repeat passes of it (0: only the sequence is built), with either
+    # decomposition; bad arguments exit 2.
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from rangeguard.experiments import bench
+
+    script = Path(__file__).resolve().parents[2] / "benchmarks" / "profile_replay.py"
+    per_pass = len(bench.scenario_sequence("S1", steps=3).replay)
+    assert per_pass > 0
+
+    def run(*args):
+        return subprocess.run([sys.executable, str(script), *map(str, args)], capture_output=True, text=True, timeout=120)
+
+    for repeat, dec in ((2, "qr"), (1, "svd"), (0, "qr")):
+        r = run("S1", 3, "--repeat", repeat, "--decomposition", dec)
+        assert r.returncode == 0, r.stderr
+        assert f"S1: {repeat * per_pass} replayed calls ({per_pass} per pass, {dec}), 0 not ok" in r.stdout
+    r = run("S1", 0)
+    assert r.returncode == 2 and "steps must be >= 1" in r.stderr
+    r = run("S1", 3, "--repeat", -1)
+    assert r.returncode == 2 and "--repeat must be >= 0" in r.stderr
+    r = run("stress", 3)
+    assert r.returncode == 2 and "invalid choice" in r.stderr
