@@ -19,7 +19,8 @@ Instructions per step (valgrind's callgrind; divide by the printed number of ste
         python benchmarks/profile_controller.py --steps 300
     python benchmarks/profile_controller.py --digest
 
-``--decomposition qr`` runs the same case with RankSettings.decomposition = Qr (docs/range_basis.md).
+``--decomposition svd`` runs the same case with RankSettings.decomposition = Svd instead of the default Qr
+(docs/range_basis.md).
 """
 
 from __future__ import annotations
@@ -36,8 +37,8 @@ def main(argv: Optional[List[str]] = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--steps", type=int, default=300, help="closed-loop steps (default 300)")
     ap.add_argument("--digest", action="store_true", help="also print a SHA-256 of the run's outputs")
-    ap.add_argument("--decomposition", choices=("svd", "qr"), default="svd",
-                    help="the filter's range basis (RankSettings.decomposition; default svd)")
+    ap.add_argument("--decomposition", choices=("qr", "svd"), default="qr",
+                    help="the filter's range basis (RankSettings.decomposition; default qr)")
     args = ap.parse_args(argv)
     if args.steps < 1:
         ap.error(f"--steps must be >= 1 (got {args.steps})")

@@ -25,15 +25,15 @@ def main(argv=None) -> int:
     ap.add_argument("sequence", choices=[s for s in bench.SEQUENCE_NAMES if s != "stress"])
     ap.add_argument("steps", type=int, help="steps per trajectory (>= 1)")
     ap.add_argument("--repeat", type=int, default=1, help="passes over the replay (>= 0; 0 = build the sequence only)")
-    ap.add_argument("--decomposition", choices=("svd", "qr"), default="svd",
-                    help="RankSettings.decomposition of the replaying filters (default: svd, the bench's first replay)")
+    ap.add_argument("--decomposition", choices=("qr", "svd"), default="qr",
+                    help="RankSettings.decomposition of the replaying filters (default: qr, the library's default)")
     args = ap.parse_args(argv)
     if args.steps < 1:
         ap.error(f"steps must be >= 1 (got {args.steps})")
     if args.repeat < 0:
         ap.error(f"--repeat must be >= 0 (got {args.repeat})")
     seq = bench.scenario_sequence(args.sequence, steps=args.steps)
-    make = seq.make_filter_qr if args.decomposition == "qr" else seq.make_filter
+    make = seq.make_filter_svd if args.decomposition == "svd" else seq.make_filter
     if make is None:
         ap.error(f"{args.sequence} offers no {args.decomposition} filter")
     filters = {fi: make(fi) for fi in sorted({r[0] for r in seq.replay})}

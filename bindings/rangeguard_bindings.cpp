@@ -487,8 +487,8 @@ NB_MODULE(_core, m) {
 
   // ---- range basis ----
   nb::enum_<rg::Decomposition>(m, "Decomposition", "How RangeBasis decomposes J (docs/range_basis.md)")
-      .value("Svd", rg::Decomposition::Svd, "one-sided Jacobi SVD at every call (default)")
-      .value("Qr", rg::Decomposition::Qr, "Householder QR when it certifies full rank, the SVD otherwise");
+      .value("Svd", rg::Decomposition::Svd, "one-sided Jacobi SVD at every call")
+      .value("Qr", rg::Decomposition::Qr, "Householder QR when it certifies full rank, the SVD otherwise (default)");
   m.def("decomposition", &rg::decomposition_from_string, "name"_a, "Decomposition from 'svd' or 'qr'.");
 
   nb::class_<rg::RankSettings>(m, "RankSettings")
@@ -500,7 +500,7 @@ NB_MODULE(_core, m) {
             s->validate();
           },
           "relative_tolerance"_a = 1e-8, "absolute_tolerance"_a = 1e-12, "warm_start"_a = true,
-          "decomposition"_a = rg::Decomposition::Svd, "qr_sigma_floor"_a = 0.0)
+          "decomposition"_a = rg::Decomposition::Qr, "qr_sigma_floor"_a = 0.0)
       .def_rw("relative_tolerance", &rg::RankSettings::relative_tolerance)
       .def_rw("absolute_tolerance", &rg::RankSettings::absolute_tolerance)
       .def_rw("warm_start", &rg::RankSettings::warm_start)
@@ -736,10 +736,14 @@ NB_MODULE(_core, m) {
       .def_ro("iterations", &rg::FilterOutput::iterations)
       .def_ro("num_active", &rg::FilterOutput::num_active)
       .def_ro("qp_cost", &rg::FilterOutput::qp_cost, "1/2 |u* - u_nom|_W^2")
-      .def_ro("sigma_min", &rg::FilterOutput::sigma_min)
-      .def_ro("sigma_max", &rg::FilterOutput::sigma_max, "largest singular value of J (SafetyFilter)")
+      .def_ro("sigma_min", &rg::FilterOutput::sigma_min,
+              "smallest singular value of J; where sigma_exact is false (a QR step of the default Decomposition.Qr) "
+              "the certified lower bound 1/|R^-1|_F, within sqrt(min(m, n)) of it")
+      .def_ro("sigma_max", &rg::FilterOutput::sigma_max,
+              "largest singular value of J (SafetyFilter); where sigma_exact is false the upper bound |J|_F")
       .def_ro("sigma_range_min", &rg::FilterOutput::sigma_range_min,
-              "smallest singular value counted in the rank: |J^+| = 1/sigma_range_min (SafetyFilter)")
+              "smallest singular value counted in the rank: |J^+| = 1/sigma_range_min (SafetyFilter); where "
+              "sigma_exact is false, = sigma_min")
       .def_ro("max_abs_qdot", &rg::FilterOutput::max_abs_qdot, "max_i |qdot_i| of the command (SafetyFilter)")
       .def_ro("warnings", &rg::FilterOutput::warnings,
               "FilterWarning bits, e.g. out.warnings & FilterWarning.NearSingular (SafetyFilter)")

@@ -28,10 +28,10 @@ void bind_timing(nb::module_& m) {
         return d;
       },
       "task_dim"_a, "joint_dim"_a, "mode"_a, "smooth"_a, "calls"_a, "seed"_a = 7u,
-      "decomposition"_a = rangeguard::Decomposition::Svd,
+      "decomposition"_a = rangeguard::Decomposition::Qr,
       "Times `calls` consecutive SafetyFilter.filter calls in C++ on the benchmark case of bench_filter\n"
       "(m x n, wall z >= 0 and sphere |p| >= 0.3 on x[0:3], |qdot| <= 0.5, dt = 5 ms; J from the\n"
-      "smooth or the random seeded sequence; decomposition: the RangeBasis's, Svd or Qr). Returns {'call_us': each call's own total_time_us\n"
+      "smooth or the random seeded sequence; decomposition: the RangeBasis's, Qr (default) or Svd). Returns {'call_us': each call's own total_time_us\n"
       "(numpy, µs), 'loop_us_per_call': loop wall time / calls (µs), 'failures': calls not solved}.\n"
       "Raises ValueError for m < 3, n < 1 or calls < 1.");
 }

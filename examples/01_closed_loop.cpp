@@ -12,10 +12,10 @@
 //     cmake --build build/examples
 // or inside the rangeguard source tree (-DRANGEGUARD_BUILD_EXAMPLES=ON, on by default with the tests).
 // Run:
-//     build/examples/01_closed_loop $(python -c "import pybullet_data; print(pybullet_data.getDataPath())")/franka_panda/panda.urdf [steps] [svd|qr]
+//     build/examples/01_closed_loop $(python -c "import pybullet_data; print(pybullet_data.getDataPath())")/franka_panda/panda.urdf [steps] [qr|svd]
 //
-// The last argument chooses how the filter decomposes J: "svd" (the default, an SVD every step) or
-// "qr" (a certified Householder QR where it shows full rank, the SVD elsewhere; docs/range_basis.md).
+// The last argument chooses how the filter decomposes J: "qr" (the default: a certified Householder QR
+// where it shows full rank, the SVD elsewhere) or "svd" (an SVD every step; docs/range_basis.md).
 //
 // Output: one CSV line per step (k, t, h of the wall, position error, max |qdot|, q) and a summary.
 // tests/examples/check_examples.py compares every number with the Python run of the same case
@@ -36,11 +36,11 @@
 int main(int argc, char** argv) {
   using namespace rangeguard;
   if (argc < 2) {
-    std::fprintf(stderr, "usage: %s <franka_panda/panda.urdf> [steps (default 2400 = 12 s)] [svd|qr]\n", argv[0]);
+    std::fprintf(stderr, "usage: %s <franka_panda/panda.urdf> [steps (default 2400 = 12 s)] [qr|svd]\n", argv[0]);
     return 2;
   }
   const int steps = argc > 2 ? std::atoi(argv[2]) : 2400;
-  Decomposition decomposition = Decomposition::Svd;
+  Decomposition decomposition = Decomposition::Qr;  // RankSettings' default
   try {
     if (argc > 3) decomposition = decomposition_from_string(argv[3]);
   } catch (const std::invalid_argument& e) {

@@ -19,6 +19,7 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
   FuzzInput in(data, size);
   const int m = in.integer(1, 12), n = in.integer(1, 9);
   RankSettings rs;
+  rs.decomposition = Decomposition::Svd;
   rs.warm_start = in.flag();
   RankSettings rq = rs;
   rq.decomposition = Decomposition::Qr;  // both decompositions on the same calls (no input byte chooses)

@@ -42,6 +42,7 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
     ctx.barriers = rangeguard_fuzz::decode_barriers(in, m);
     // The same calls with both decompositions of the range basis (no input byte chooses it, so the
     // corpus keeps its meaning): each output must pass the contract.
+    s.rank.decomposition = Decomposition::Svd;
     SafetyFilterSettings sq = s;
     sq.rank.decomposition = Decomposition::Qr;
     SafetyFilter filter(s, ctx.barriers), filter_qr(sq, ctx.barriers);

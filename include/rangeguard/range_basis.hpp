@@ -12,12 +12,12 @@ namespace rangeguard {
 
 /// How RangeBasis::compute() decomposes J (docs/range_basis.md).
 enum class Decomposition : int {
-  /// One-sided Jacobi SVD at every call (default): exact singular values, and U_r, V_r are singular
-  /// vectors.
+  /// One-sided Jacobi SVD at every call: exact singular values, and U_r, V_r are singular vectors.
   Svd = 0,
-  /// Householder QR of J (of Jᵀ when m < n) whenever it certifies full rank, the SVD otherwise.
-  /// On the QR path U_r is an orthonormal basis of range(J) but not singular vectors, the singular
-  /// values are formed on first use, and certified bounds on σ_min and σ_max come for free.
+  /// Householder QR of J (of Jᵀ when m < n) whenever it certifies full rank, the SVD otherwise
+  /// (default). On the QR path U_r is an orthonormal basis of range(J) but not singular vectors,
+  /// the singular values are formed on first use, and certified bounds on σ_min and σ_max come
+  /// for free.
   Qr = 1,
 };
 const char* to_string(Decomposition decomposition) noexcept;
@@ -33,9 +33,9 @@ struct RankSettings {
   /// little between samples, so the Jacobi iteration then needs one or two sweeps instead of
   /// about seven). The result satisfies the same convergence test either way.
   bool warm_start = true;
-  /// Svd (default) or Qr: see Decomposition. Both give the same rank, the same range(J) and the
-  /// same J†, to rounding.
-  Decomposition decomposition = Decomposition::Svd;
+  /// Qr (default) or Svd: see Decomposition. Both give the same rank, the same range(J) and the
+  /// same J†, to rounding; Qr costs 30–60% fewer instructions per filter call (docs/range_basis.md).
+  Decomposition decomposition = Decomposition::Qr;
   /// Decomposition::Qr only: the QR path also needs σ_min ≥ qr_sigma_floor certified (1/‖R⁻¹‖_F ≥ it),
   /// else the SVD runs. SafetyFilter raises it to its singularity settings' warning_sigma and, with
   /// damping, to damping_region (+∞ when damping acts in every direction), so that its warnings and

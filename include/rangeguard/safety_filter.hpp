@@ -173,19 +173,19 @@ struct FilterOutput {
   int iterations = 0;       ///< QP solver iterations of this call (0 if the QP was not solved)
   int num_active = 0;       ///< active inequality rows of the QP
   double qp_cost = 0.0;     ///< ½ ‖u* − u_nom‖²_W (with damping: the tracking part, without ½λ²‖q̇‖²)
-  double sigma_min = 0.0;   ///< smallest singular value of J (0 where not computed)
+  double sigma_min = 0.0;   ///< smallest singular value of J, or its certified bound (sigma_exact; 0 where not computed)
   /// Singularity diagnostics (SafetyFilter; 0 in JointSpaceFilter and where J was not decomposed):
   double sigma_max = 0.0;        ///< largest singular value of J
   double sigma_range_min = 0.0;  ///< σ_r, smallest singular value counted in the rank: ‖J†‖ = 1/σ_r
   /// true: sigma_min, sigma_max and sigma_range_min are J's singular values. false (a QR-path call
-  /// of rank.decomposition = Qr, taken only where σ_min ≥ warning_sigma and, with damping, ≥
+  /// of rank.decomposition = Qr, the default, taken only where σ_min ≥ warning_sigma and, with damping, ≥
   /// damping_region are certified): the certified bounds sigma_min ≤ σ_min ≤ √p·sigma_min and
   /// sigma_max ≥ σ_max ≥ sigma_max/√p, p = min(m, n), with sigma_range_min = sigma_min
   /// (docs/range_basis.md); range_basis().singular_values() forms the exact values on demand.
   bool sigma_exact = true;
   double max_abs_qdot = 0.0;     ///< max_i |q̇_i| of the command (0 on failure: the fallback is 0)
   unsigned warnings = 0u;        ///< FilterWarning bits (see SingularitySettings), beside the status
-  double decomposition_time_us = 0.0;  ///< SVD (task space) or Hessian assembly (joint space)
+  double decomposition_time_us = 0.0;  ///< decomposition of J + assembly (task space) or Hessian assembly (joint space)
   double solve_time_us = 0.0;          ///< QP solve of this call (0 if the QP was not solved)
   double total_time_us = 0.0;          ///< whole filter() call
 };

@@ -452,8 +452,8 @@ class Scenario:
     #: singularity damping (λ, ε) of the controller's filter for the range-space methods; None = the
     #: controller's default (DEFAULT_SINGULARITY_DAMPING, DEFAULT_SINGULARITY_DAMPING_REGION), (0, 0) = "off"
     singularity: Optional[Tuple[float, float]] = None
-    #: the range basis's decomposition of the controller's filter: "svd" (default) or "qr" (RankSettings)
-    decomposition: str = "svd"
+    #: the range basis's decomposition of the controller's filter: "qr" (default) or "svd" (RankSettings)
+    decomposition: str = "qr"
     path: Optional[str] = None
     raw: Dict[str, Any] = field(default_factory=dict)
 
@@ -599,10 +599,11 @@ class Scenario:
         velocity_limits, qlim = _velocity_limit(d.get("joint_velocity_limit"), f"{pre}: joint_velocity_limit",
                                                 None if joints is None else len(joints) - len(locked))
         singularity = _singularity(d.get("singularity"), f"{pre}: singularity")
-        decomposition = d.get("decomposition", "svd")
+        decomposition = d.get("decomposition", "qr")
         if decomposition not in ("svd", "qr"):
-            raise ScenarioError(f"{pre}: decomposition {decomposition!r} is not allowed; use \"svd\" (the default: an "
-                                "SVD at every step) or \"qr\" (a QR of J where it certifies full rank; docs/range_basis.md)")
+            raise ScenarioError(f"{pre}: decomposition {decomposition!r} is not allowed; use \"qr\" (the default: a QR "
+                                "of J where it certifies full rank, the SVD elsewhere; docs/range_basis.md) or \"svd\" "
+                                "(an SVD at every step)")
 
         link_spheres = [LinkSphereSpec.from_dict(sp, f"{pre}: link_spheres[{i}]")
                         for i, sp in enumerate(_list(d.get("link_spheres") or [], f"{pre}: link_spheres"))]

@@ -470,6 +470,7 @@ TEST(BadInputRangeBasis, HugeAndTinyJacobiansHaveTheRightRank) {
   for (double scale : {1e80, 1e150, 1e250, 1e-80, 1e-150}) {
     const MatrixXd J = scale * MatrixXd::Ones(2, 2);
     RankSettings rs;
+    rs.decomposition = Decomposition::Svd;  // the SVD's scaling (a rank-1 J never takes the QR path anyway)
     rs.absolute_tolerance = 0.0;
     RangeBasis b(2, 2, rs);
     ASSERT_EQ(b.compute(J), Status::Solved);
@@ -507,7 +508,7 @@ TEST(BadInputRangeBasis, ConcurrentConstReadersOfPinvAgree) {
   MatrixXd J(3, 5);
   J << 1, 2, 0, 0, 1, 0, 1, 3, 0, 0, 2, 0, 1, 1, 0;
   const MatrixXd ref = J.completeOrthogonalDecomposition().pseudoInverse();
-  RangeBasis b(3, 5);
+  RangeBasis b(3, 5, RankSettings{1e-8, 1e-12, true, Decomposition::Svd});  // the SVD's lazy J†
   for (int round = 0; round < 200; ++round) {
     ASSERT_EQ(b.compute(J), Status::Solved);
     std::atomic<int> go{0};
@@ -534,7 +535,7 @@ TEST(BadInputRangeBasis, ConcurrentConstReadersOfTheLazyComplementAgree) {
   // after compute(): both must see one orthonormal basis of null(Jᵀ), the same one.
   MatrixXd J(5, 3);
   J << 1, 2, 0, 0, 1, 3, 2, 0, 1, 1, 0, 0, 0, 1, 1;
-  RangeBasis b(5, 3);
+  RangeBasis b(5, 3, RankSettings{1e-8, 1e-12, true, Decomposition::Svd});  // the SVD's lazy complement (Qr: below)
   for (int round = 0; round < 200; ++round) {
     J(0, 0) = 1.0 + 1e-3 * round;
     ASSERT_EQ(b.compute(J), Status::Solved);
@@ -564,7 +565,7 @@ TEST(BadInputRangeBasis, ConcurrentConstReadersAfterTheQrPathAgree) {
   J << 1, 2, 0, 0, 1, 3, 2, 0, 1, 1, 0, 0, 0, 1, 1;
   RankSettings qs;
   qs.decomposition = rangeguard::Decomposition::Qr;
-  RangeBasis b(5, 3, qs), ref(5, 3);
+  RangeBasis b(5, 3, qs), ref(5, 3, RankSettings{1e-8, 1e-12, true, Decomposition::Svd});
   for (int round = 0; round < 200; ++round) {
     J(0, 0) = 1.0 + 1e-3 * round;
     ASSERT_EQ(b.compute(J), Status::Solved);

@@ -27,6 +27,11 @@ using rangeguard_test::random_matrix;
 
 namespace {
 
+/// Most tests here are of the SVD (Decomposition::Svd), which is not the default: s with the SVD.
+RankSettings svd_settings(RankSettings s = {}) {
+  s.decomposition = Decomposition::Svd;
+  return s;
+}
 
 /// Pseudoinverse from a column-pivoting QR (no SVD): J = B R with B an orthonormal basis of
 /// range(J) and R = Bᵀ J of full row rank, so J† = Rᵀ (R Rᵀ)⁻¹ Bᵀ.
@@ -104,7 +109,7 @@ TEST(RangeBasis, RandomFullRankMatchesIndependentPinvAndSingularValues) {
   for (int c = 0; c < cases; ++c) {
     const int m = dim(rng), n = dim(rng);
     const MatrixXd J = random_matrix(rng, m, n);
-    RangeBasis rb(m, n);
+    RangeBasis rb(m, n, svd_settings());
     ASSERT_EQ(rb.compute(J), Status::Solved);
     SCOPED_TRACE("case " + std::to_string(c) + " m=" + std::to_string(m) + " n=" + std::to_string(n));
     check_basis(rb, J, std::min(m, n), 1e-10);
@@ -143,7 +148,7 @@ TEST(RangeBasis, FixedSizeKernelsAndFallbackKnownSingularValues) {
       VectorXd s = VectorXd::Zero(p);
       for (int i = 0; i < rank; ++i) s(i) = sv(rng);
       const MatrixXd J0 = with_singular_values(rng, m, n, s), J1 = with_singular_values(rng, m, n, s);
-      RangeBasis warm(m, n), cold(m, n, RankSettings{1e-8, 1e-12, false});
+      RangeBasis warm(m, n, svd_settings()), cold(m, n, svd_settings(RankSettings{1e-8, 1e-12, false}));
       std::vector<double> sorted(s.data(), s.data() + p);
       std::sort(sorted.rbegin(), sorted.rend());
       for (int k = 0; k < 8; ++k) {  // J(θ) = cos θ J0 + sin θ J1: a smooth path, warm starts
@@ -175,7 +180,7 @@ TEST(RangeBasis, UnderactuatedKnownSingularValues) {
     VectorXd s(n);
     for (int i = 0; i < n; ++i) s(i) = sv(rng);
     const MatrixXd J = with_singular_values(rng, m, n, s);
-    RangeBasis rb(m, n);
+    RangeBasis rb(m, n, svd_settings());
     ASSERT_EQ(rb.compute(J), Status::Solved);
     SCOPED_TRACE("case " + std::to_string(c));
     check_basis(rb, J, n, 1e-10);
@@ -197,7 +202,7 @@ TEST(RangeBasis, PaperExample1) {
   // J = (−1, 1)ᵀ: J+ = ½ (−1, 1), N ∝ (1, 1)/√2 (paper eq. 15).
   MatrixXd J(2, 1);
   J << -1.0, 1.0;
-  RangeBasis rb(2, 1);
+  RangeBasis rb(2, 1, svd_settings());
   ASSERT_EQ(rb.compute(J), Status::Solved);
   check_basis(rb, J, 1, 1e-14);
   EXPECT_NEAR(rb.pinv()(0, 0), -0.5, 1e-15);
@@ -227,7 +232,7 @@ TEST(RangeBasis, RankDeficientRepeatedColumns) {
     std::shuffle(perm.begin(), perm.end(), rng);
     MatrixXd Js(m, n);
     for (int j = 0; j < n; ++j) Js.col(j) = J.col(perm[j]);
-    RangeBasis rb(m, n);
+    RangeBasis rb(m, n, svd_settings());
     ASSERT_EQ(rb.compute(Js), Status::Solved);
     SCOPED_TRACE("case " + std::to_string(c) + " m=" + std::to_string(m) + " n=" + std::to_string(n) +
                  " k=" + std::to_string(k));
@@ -246,7 +251,7 @@ TEST(RangeBasis, RankDeficientRepeatedColumns) {
 
 TEST(RangeBasis, ZeroJacobian) {
   for (auto [m, n] : {std::pair{3, 2}, std::pair{2, 3}, std::pair{4, 4}, std::pair{1, 1}}) {
-    RangeBasis rb(m, n);
+    RangeBasis rb(m, n, svd_settings());
     const MatrixXd J = MatrixXd::Zero(m, n);
     ASSERT_EQ(rb.compute(J), Status::Solved);
     check_basis(rb, J, 0, 1e-14);
@@ -262,7 +267,7 @@ TEST(RangeBasis, RankThresholdRelativeAndAbsolute) {
   // σ_i counts iff σ_i > max(absolute_tolerance, relative_tolerance * σ_max).
   std::mt19937_64 rng(rangeguard_test::seed() + 3);
   const int m = 5, n = 3;
-  RankSettings rs;
+  RankSettings rs = svd_settings();
   rs.relative_tolerance = 1e-6;
   rs.absolute_tolerance = 1e-9;
   RangeBasis rb(m, n, rs);
@@ -294,7 +299,8 @@ TEST(RangeBasis, RankThresholdRelativeAndAbsolute) {
   RankSettings def;
   EXPECT_EQ(def.relative_tolerance, 1e-8);
   EXPECT_EQ(def.absolute_tolerance, 1e-12);
-  RangeBasis rd(m, n);
+  EXPECT_EQ(def.decomposition, Decomposition::Qr);
+  RangeBasis rd(m, n);  // both rank-deficient: the default's QR does not certify them, so the SVD decides
   VectorXd s(3);
   s << 2.0, 2.0 * 1.5e-8, 2.0 * 0.5e-8;
   ASSERT_EQ(rd.compute(with_singular_values(rng, m, n, s)), Status::Solved);
@@ -308,7 +314,7 @@ TEST(RangeBasis, ReuseAcrossRankChanges) {
   // One object, alternating full-rank and rank-deficient J: nothing stale from the previous call.
   std::mt19937_64 rng(rangeguard_test::seed() + 4);
   const int m = 6, n = 4;
-  RangeBasis rb(m, n);
+  RangeBasis rb(m, n, svd_settings());
   for (int c = 0; c < rangeguard_test::count(50); ++c) {
     MatrixXd J = random_matrix(rng, m, n);
     const int kind = c % 3;
@@ -350,7 +356,7 @@ TEST(RangeBasis, LongSmoothSequenceMatchesFreshDecomposition) {
         expected = n - 1;
       }
       ASSERT_EQ(rb.compute(J), Status::Solved);
-      RangeBasis fresh(m, n);
+      RangeBasis fresh(m, n, svd_settings());
       ASSERT_EQ(fresh.compute(J), Status::Solved);
       SCOPED_TRACE("step " + std::to_string(k));
       check_basis(rb, J, expected, 1e-10);
@@ -369,7 +375,7 @@ TEST(RangeBasis, LongSmoothSequenceMatchesFreshDecomposition) {
 TEST(RangeBasis, InvalidInput) {
   const int m = 4, n = 3;
   std::mt19937_64 rng(rangeguard_test::seed() + 5);
-  RangeBasis rb(m, n);
+  RangeBasis rb(m, n, svd_settings());
   const MatrixXd good = random_matrix(rng, m, n);
   ASSERT_EQ(rb.compute(good), Status::Solved);
   ASSERT_EQ(rb.rank(), 3);
@@ -407,7 +413,7 @@ TEST(RangeBasis, NumericalErrorLeavesNoStaleBasis) {
   // cached from it before; for m > n the complement is formed lazily from the last completed U).
   for (auto [m, n] : {std::pair{4, 3}, std::pair{3, 4}}) {
     std::mt19937_64 rng(rangeguard_test::seed() + 11);
-    RangeBasis rb(m, n);
+    RangeBasis rb(m, n, svd_settings());
     const MatrixXd good = random_matrix(rng, m, n);
     ASSERT_EQ(rb.compute(good), Status::Solved);
     ASSERT_GT(rb.pinv().norm(), 0.0);  // J† formed (and cached) for the good J
@@ -490,7 +496,7 @@ TEST(RangeBasis, LazyComplementIsRightWheneverItIsRead) {
   const int m = 9, n = 7;
   const MatrixXd J0 = random_matrix(rng, m, n), J1 = random_matrix(rng, m, n);
   for (int every : {1, 3, 7}) {
-    RangeBasis lazy(m, n), eager(m, n);
+    RangeBasis lazy(m, n, svd_settings()), eager(m, n, svd_settings());
     for (int k = 0; k < rangeguard_test::count(300); ++k) {
       MatrixXd J = std::cos(0.01 * k) * J0 + std::sin(0.01 * k) * J1;
       if ((k / 50) % 2 == 1) J.col(6) = J.col(2);  // rank 6 for 50 calls
@@ -560,7 +566,7 @@ TEST(RangeBasis, QrPathMatchesSvdAndBoundsBracketKnownSingularValues) {
   const std::vector<std::pair<int, int>> shapes = {{9, 7}, {6, 5}, {6, 7}, {6, 6}, {7, 7}, {12, 7},
                                                    {5, 3}, {3, 5}, {1, 1}, {1, 4}, {4, 1}, {2, 2}};
   // absolute_tolerance = 0: the tiny cases keep their full rank.
-  RankSettings qs, ss;
+  RankSettings qs, ss = svd_settings();
   qs.decomposition = Decomposition::Qr;
   qs.absolute_tolerance = ss.absolute_tolerance = 0.0;
   const int cases = rangeguard_test::count(30);
@@ -619,7 +625,7 @@ TEST(RangeBasis, QrPathBasisIsOrthonormalAtEveryCertifiedCondition) {
       VectorXd s(n);
       for (int i = 0; i < n; ++i) s(i) = std::pow(kappa, -double(i) / std::max(1, n - 1));
       const MatrixXd J = with_singular_values(rng, m, n, s);
-      RangeBasis qr(m, n, qs), svd(m, n);
+      RangeBasis qr(m, n, qs), svd(m, n, svd_settings());
       ASSERT_EQ(qr.compute(J), Status::Solved);
       ASSERT_EQ(svd.compute(J), Status::Solved);
       SCOPED_TRACE(std::to_string(m) + " x " + std::to_string(n) + ", kappa " + std::to_string(kappa));
@@ -665,7 +671,7 @@ TEST(RangeBasis, QrFallsBackToTheSvdWhereFullRankIsNotCertified) {
     s(0) = 2.0;
     s(p - 1) = 2.0 * cs.smallest;
     const MatrixXd J = with_singular_values(rng, cs.m, cs.n, s);
-    RangeBasis qr(cs.m, cs.n, qs), svd(cs.m, cs.n);
+    RangeBasis qr(cs.m, cs.n, qs), svd(cs.m, cs.n, svd_settings());
     SCOPED_TRACE(std::to_string(cs.m) + " x " + std::to_string(cs.n) + " sigma_min/sigma_max " +
                  std::to_string(cs.smallest));
     ASSERT_EQ(qr.compute(J), Status::Solved);

@@ -227,25 +227,47 @@ TEST(Singularity, DiagnosticsMatchReferenceSvd) {
     const Scenario s = damped_scenario(rng, false, c % 2 == 0);
     SafetyFilterSettings st = damped_settings(s, c % 3 == 0 ? 0.0 : 0.05);
     st.singularity.warning_sigma = 0.0;  // warnings tested below
-    SafetyFilter f(st, s.barriers);
-    FilterOutput out = f.make_output();
+    st.rank.decomposition = Decomposition::Svd;  // exact diagnostics at every step
+    SafetyFilterSettings sq = st;
+    sq.rank.decomposition = Decomposition::Qr;  // the default: certified bounds on its QR steps
+    SafetyFilter f(st, s.barriers), fq(sq, s.barriers);
+    FilterOutput out = f.make_output(), oq = fq.make_output();
     ASSERT_EQ(f.filter(s.J, s.x, s.u_nom, out), Status::Solved);
+    ASSERT_EQ(fq.filter(s.J, s.x, s.u_nom, oq), Status::Solved);
     Eigen::JacobiSVD<MatrixXd> svd(s.J);
     const VectorXd& sv = svd.singularValues();
     const int r = static_cast<int>(reference_row_basis(s.J).cols());
     EXPECT_EQ(out.rank, r);
+    EXPECT_TRUE(out.sigma_exact);
     EXPECT_NEAR(out.sigma_max, sv(0), 1e-12 * sv(0));
     EXPECT_NEAR(out.sigma_range_min, sv(r - 1), 1e-9 * sv(0));
     EXPECT_EQ(out.max_abs_qdot, out.qdot.cwiseAbs().maxCoeff());
     EXPECT_EQ(out.warnings, 0u);
+    EXPECT_EQ(oq.rank, r);
+    EXPECT_EQ(oq.sigma_exact, !fq.range_basis().used_qr());
+    if (oq.sigma_exact) {
+      EXPECT_NEAR(oq.sigma_max, sv(0), 1e-12 * sv(0));
+      EXPECT_NEAR(oq.sigma_range_min, sv(r - 1), 1e-9 * sv(0));
+    } else {  // 1/‖R⁻¹‖_F ≤ σ_min ≤ √p/‖R⁻¹‖_F, σ_max ≤ ‖J‖_F ≤ √p σ_max
+      const double rp = std::sqrt(double(std::min(s.m, s.n))), e = 1e-12;
+      EXPECT_LE(oq.sigma_range_min, sv(r - 1) * (1 + e));
+      EXPECT_LE(sv(r - 1), rp * oq.sigma_range_min * (1 + e));
+      EXPECT_LE(sv(0), oq.sigma_max * (1 + e));
+      EXPECT_LE(oq.sigma_max, rp * sv(0) * (1 + e));
+    }
   }
 }
 
 TEST(Singularity, WarningsFireAtTheirLevels) {
   // J = diag(1, σ2) on two joints: σ_r = σ2, q̇ = J† u_nom = (u1, u2/σ2) undamped.
+  // With the SVD, σ_r is exact. With the default Qr (below), steps with σ_min ≥ warning_sigma
+  // certified take the QR path and report the bound 1/‖R⁻¹‖_F = (1 + 1/σ2²)^(-1/2) instead.
+  for (Decomposition d : {Decomposition::Svd, Decomposition::Qr}) {
+  SCOPED_TRACE(to_string(d));
   SafetyFilterSettings st;
   st.task_dim = 2;
   st.joint_dim = 2;
+  st.rank.decomposition = d;
   st.singularity.warning_sigma = 1e-3;
   st.singularity.warning_joint_rate = VectorXd::Constant(2, 10.0);
   SafetyFilter f(st);
@@ -261,7 +283,10 @@ TEST(Singularity, WarningsFireAtTheirLevels) {
     J(1, 1) = c.sigma2;
     const VectorXd u_nom = (VectorXd(2) << 0.5, c.u2).finished();
     ASSERT_EQ(f.filter(J, x, u_nom, out), Status::Solved);
-    EXPECT_NEAR(out.sigma_range_min, c.sigma2, 1e-15);
+    const double bound = 1.0 / std::sqrt(1.0 + 1.0 / (c.sigma2 * c.sigma2));
+    EXPECT_EQ(out.sigma_exact, !f.range_basis().used_qr());
+    EXPECT_EQ(f.range_basis().used_qr(), d == Decomposition::Qr && bound >= 1e-3) << c.sigma2;  // the floor: warning_sigma
+    EXPECT_NEAR(out.sigma_range_min, out.sigma_exact ? c.sigma2 : bound, 1e-15);
     EXPECT_NEAR(out.max_abs_qdot, std::max(0.5, c.u2 / c.sigma2), 1e-9 * (c.u2 / c.sigma2));
     EXPECT_EQ(has_warning(out.warnings, FilterWarning::NearSingular), c.near_singular) << c.sigma2;
     EXPECT_EQ(has_warning(out.warnings, FilterWarning::JointRateExtreme), c.extreme) << c.sigma2 << " " << c.u2;
@@ -283,6 +308,7 @@ TEST(Singularity, WarningsFireAtTheirLevels) {
   ASSERT_EQ(g.filter(J, x, (VectorXd(2) << std::nan(""), 1.0).finished(), go), Status::InvalidInput);
   EXPECT_EQ(go.max_abs_qdot, 0.0);
   EXPECT_EQ(go.warnings, 0u);  // inputs rejected before J was decomposed
+  }
 }
 
 TEST(Singularity, SettingsAreValidated) {
@@ -335,6 +361,7 @@ TEST(Singularity, QrDecompositionGivesTheSvdStep) {
     }
     const double damping = c % 3 == 0 ? 0.0 : 0.05;
     SafetyFilterSettings st = damped_settings(s, damping);
+    st.rank.decomposition = Decomposition::Svd;
     st.mode = static_cast<FeasibilityMode>(c % 4);
     if (st.mode != FeasibilityMode::RangeSpace) st.singularity.damping = 0.0;
     st.singularity.damping_region = c % 5 == 0 ? 0.0 : 0.1;

@@ -20,10 +20,11 @@ def with_singular_values(rng, m, n, s):
 
 def test_settings_round_trip_and_validation():
     s = rg.RankSettings()
-    assert s.decomposition == rg.Decomposition.Svd and s.qr_sigma_floor == 0.0 and s.warm_start
-    s = rg.RankSettings(decomposition=rg.decomposition("qr"), qr_sigma_floor=0.2, warm_start=False)
-    assert s.decomposition == rg.Decomposition.Qr and s.qr_sigma_floor == 0.2 and not s.warm_start
-    assert rg.decomposition("svd") == rg.Decomposition.Svd
+    assert s.decomposition == rg.Decomposition.Qr and s.qr_sigma_floor == 0.0 and s.warm_start  # the default
+    assert rg.SafetyFilterSettings(task_dim=2, joint_dim=2).rank.decomposition == rg.Decomposition.Qr
+    s = rg.RankSettings(decomposition=rg.decomposition("svd"), qr_sigma_floor=0.2, warm_start=False)
+    assert s.decomposition == rg.Decomposition.Svd and s.qr_sigma_floor == 0.2 and not s.warm_start
+    assert rg.decomposition("svd") == rg.Decomposition.Svd and rg.decomposition("qr") == rg.Decomposition.Qr
     with pytest.raises(ValueError, match="allowed: 'svd', 'qr'"):
         rg.decomposition("cholesky")
     with pytest.raises(ValueError, match="qr_sigma_floor"):
@@ -77,9 +78,9 @@ def test_filter_step_with_qr_equals_svd():
     m, n = 9, 7
     wall = rg.HalfSpace(normal=np.array([0.0, 0.0, 1.0]), d=0.0, kappa=20.0, offset=0, name="wall")
     common = dict(task_dim=m, joint_dim=n, joint_velocity_limit=np.full(n, 0.5), dt=0.005)
-    fs = rg.SafetyFilter(rg.SafetyFilterSettings(**common), [wall])
-    fq = rg.SafetyFilter(rg.SafetyFilterSettings(**common, rank=rg.RankSettings(decomposition=rg.Decomposition.Qr)),
+    fs = rg.SafetyFilter(rg.SafetyFilterSettings(**common, rank=rg.RankSettings(decomposition=rg.Decomposition.Svd)),
                          [wall])
+    fq = rg.SafetyFilter(rg.SafetyFilterSettings(**common), [wall])  # the default: Qr
     J0 = with_singular_values(rng, m, n, rng.uniform(0.3, 1.5, n))
     dJ = 0.02 * rng.standard_normal((m, n))
     active = 0
@@ -109,9 +110,12 @@ def test_scenario_decomposition_entry():
     from rangeguard.experiments.panda import build_task, make_barriers, make_controller, make_robot
     from rangeguard.scenarios import Scenario, ScenarioError
 
-    d = bench.controller_scenario(20, "qr")
+    d = bench.controller_scenario(20, "svd")
     sc = Scenario.from_dict(d)
-    assert sc.decomposition == "qr" and Scenario.from_dict(bench.controller_scenario(20)).decomposition == "svd"
+    assert sc.decomposition == "svd" and Scenario.from_dict(bench.controller_scenario(20)).decomposition == "qr"
+    no_entry = dict(d)
+    del no_entry["decomposition"]
+    assert Scenario.from_dict(no_entry).decomposition == "qr"  # the default of a scenario file
     robot = make_robot(sc)
     tr = sc.trajectories[0]
     q0 = np.asarray(tr.q0, float)
@@ -119,7 +123,7 @@ def test_scenario_decomposition_entry():
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         ctrl = make_controller(sc, robot, task, make_barriers(sc.barriers_for(tr), task), "proposed")
-    assert ctrl.settings.filter.rank.decomposition == rg.Decomposition.Qr
+    assert ctrl.settings.filter.rank.decomposition == rg.Decomposition.Svd
     bad = dict(d, decomposition="lu")
     with pytest.raises(ScenarioError, match="decomposition 'lu' is not allowed"):
         Scenario.from_dict(bad)

@@ -65,22 +65,33 @@ def test_diagnostics_and_warnings_against_numpy():
         J = near_singular(rng, m, n, small)
         level = 10.0 ** rng.uniform(-5, -1)
         rate = np.full(n, 10.0 ** rng.uniform(-1, 2))
-        f = rg.SafetyFilter(rg.SafetyFilterSettings(
-            task_dim=m, joint_dim=n, singularity=rg.SingularitySettings(warning_sigma=level, warning_joint_rate=rate)), [])
         u_nom = rng.standard_normal(m)
-        out = f.filter(J, np.zeros(m), u_nom)
-        assert out.ok
         sv = np.linalg.svd(J, compute_uv=False)
-        assert out.sigma_max == pytest.approx(sv[0], rel=1e-12)
-        assert out.sigma_range_min == pytest.approx(sv[min(m, n) - 1], rel=1e-8, abs=1e-14)
+        p = min(m, n)
         qdot = np.linalg.pinv(J, rcond=1e-9) @ u_nom  # no rows: q̇ = J† u_nom
-        assert out.max_abs_qdot == pytest.approx(np.max(np.abs(qdot)), rel=1e-6)
-        near = sv[min(m, n) - 1] < level
+        near = sv[p - 1] < level
         extreme = bool(np.any(np.abs(qdot) > rate))
-        assert bool(out.warnings & rg.FilterWarning.NearSingular) == near, case
-        assert bool(out.warnings & rg.FilterWarning.JointRateExtreme) == extreme, case
         names = (["near_singular"] if near else []) + (["joint_rate_extreme"] if extreme else [])
-        assert out.warning_names == names
+        # The SVD reports exact singular values; the default Qr reports certified bounds on its QR steps
+        # (σ_min ≥ warning_sigma certified), and the same warnings.
+        for dec in (rg.Decomposition.Svd, rg.Decomposition.Qr):
+            f = rg.SafetyFilter(rg.SafetyFilterSettings(
+                task_dim=m, joint_dim=n, rank=rg.RankSettings(decomposition=dec),
+                singularity=rg.SingularitySettings(warning_sigma=level, warning_joint_rate=rate)), [])
+            out = f.filter(J, np.zeros(m), u_nom)
+            assert out.ok
+            assert out.sigma_exact == (not f.range_basis.used_qr) and (out.sigma_exact or dec == rg.Decomposition.Qr)
+            if out.sigma_exact:
+                assert out.sigma_max == pytest.approx(sv[0], rel=1e-12)
+                assert out.sigma_range_min == pytest.approx(sv[p - 1], rel=1e-8, abs=1e-14)
+            else:
+                assert out.sigma_range_min <= sv[p - 1] * (1 + 1e-12) <= np.sqrt(p) * out.sigma_range_min * (1 + 1e-11)
+                assert sv[0] <= out.sigma_max * (1 + 1e-12) <= np.sqrt(p) * sv[0] * (1 + 1e-11)
+                assert out.sigma_range_min >= level  # the QR path is taken only above the warning level
+            assert out.max_abs_qdot == pytest.approx(np.max(np.abs(qdot)), rel=1e-6)
+            assert bool(out.warnings & rg.FilterWarning.NearSingular) == near, case
+            assert bool(out.warnings & rg.FilterWarning.JointRateExtreme) == extreme, case
+            assert out.warning_names == names
 
 
 def _reference_damped(J, u_nom, lam, G, kh, qlim):
@@ -183,7 +194,8 @@ def test_singularity_command_compares_the_options(tmp_path):
     stress = res["stress"]["rows"]
     assert all(r["solved"] == r["samples"] == 40 for r in stress.values())
     assert all(r["max_abs_qdot"] <= 0.5 * (1 + 1e-9) for r in stress.values())
-    # the region leaves the benign samples exactly as the paper's QP
-    assert stress["damped:0.05:0.05"]["benign_rms"] == stress["off"]["benign_rms"]
+    # the region leaves the benign samples as the paper's QP: bit for bit on the same decomposition path, to
+    # rounding where the default Qr certifies a benign sample for "off" but not above the region's floor
+    assert stress["damped:0.05:0.05"]["benign_rms"] == pytest.approx(stress["off"]["benign_rms"], rel=1e-12)
     with pytest.raises(SystemExit):
         main(["singularity", "--options", "damped:-1"])

@@ -78,13 +78,27 @@ def test_singularity_level_reached(samples):
 
 def test_sigma_min_equals_svd_and_filter(spec, samples):
     f = stress.make_filters(spec)["task_range"]
+    fq = rg.SafetyFilter(rg.SafetyFilterSettings(task_dim=6, joint_dim=spec.n, weight=spec.weight,
+                                                 joint_velocity_limit=spec.joint_velocity_limit, dt=spec.dt))
+    exact = 0
     for i in range(0, len(samples.t), 17):
         J = samples.J[i]
         s = np.linalg.svd(J, compute_uv=False)
         assert samples.sigma_min[i] == pytest.approx(s[-1], rel=1e-12, abs=1e-18)
         assert samples.cond_JtJ[i] == pytest.approx((s[0] / s[-1]) ** 2, rel=1e-10)
         out = f.filter(J, samples.x[i], samples.u_nom[i])
+        assert out.sigma_exact  # Table II's filters use the SVD, as the paper does (stress.make_filters)
         assert out.sigma_min == pytest.approx(s[-1], rel=1e-8, abs=1e-14)
+        # The default decomposition (Qr): exact values on its SVD steps (near the singularity, where the
+        # QR does not certify full rank), else the certified bound 1/‖R⁻¹‖_F ≤ σ_min ≤ √6/‖R⁻¹‖_F.
+        o = fq.filter(J, samples.x[i], samples.u_nom[i])
+        np.testing.assert_allclose(o.u, out.u, rtol=0, atol=1e-9 * (1 + np.max(np.abs(out.u))))
+        if o.sigma_exact:
+            assert o.sigma_min == pytest.approx(s[-1], rel=1e-8, abs=1e-14)
+        else:
+            assert o.sigma_min <= s[-1] * (1 + 1e-12) and s[-1] <= np.sqrt(6) * o.sigma_min * (1 + 1e-12)
+        exact += o.sigma_exact
+    assert 0 < exact < len(range(0, len(samples.t), 17))  # both kinds of step on this path
     k = int(np.argmin(samples.sigma_min))
     assert samples.t[k] == pytest.approx(4.0)
 
@@ -269,8 +283,8 @@ def test_cpp_filter_timings_from_the_extension():
         assert 0 < c["median_call_us"] <= c["p99_call_us"] <= c["max_call_us"]
         assert c["loop_us_per_call"] > 0
     goals = bench.evaluate_goals({"sequences": {}, "cpp_bench": r})
-    assert set(goals) == {"median_filter_us_random_9x7", "median_filter_us_random_9x7_qr", "zero_heap_allocations"}
-    for dec, suffix in (("svd", ""), ("qr", "_qr")):
+    assert set(goals) == {"median_filter_us_random_9x7", "median_filter_us_random_9x7_svd", "zero_heap_allocations"}
+    for dec, suffix in (("qr", ""), ("svd", "_svd")):  # the default (Qr) and the SVD
         s3 = [c for c in r["cases"] if (c["m"], c["n"], c["sequence"], c["decomposition"]) == (9, 7, "random", dec)][0]
         assert goals["median_filter_us_random_9x7" + suffix]["value"] == s3["median_call_us"]
         assert goals["median_filter_us_random_9x7" + suffix]["goal"] == 3.0
@@ -299,10 +313,10 @@ def test_run_bench_json(tmp_path, capsys):
     assert b["ratio_to_builtin"] == pytest.approx(1.0) and b["disagreements"] == 0 and b["solved"] == 40
     assert s3["solvers"]["quadprog"]["timer"] == "wall" and s3["solvers"]["osqp"]["timer"] == "internal"
     assert s3["filter_total_us"]["median"] > 0
-    assert s3["filter_total_us_qr"]["median"] > 0  # the same replay with the QR decomposition
-    assert "filter_total_us_qr" not in out["sequences"]["stress"]  # offered for the scenario sequences only
+    assert s3["filter_total_us_svd"]["median"] > 0  # the same replay with the SVD instead of the default Qr
+    assert "filter_total_us_svd" not in out["sequences"]["stress"]  # offered for the scenario sequences only
     assert "fallback" in out["end_to_end_source"]
-    assert {"median_filter_us_S3_replay", "median_filter_us_S3_replay_qr"} <= set(out["goals"])
+    assert {"median_filter_us_S3_replay", "median_filter_us_S3_replay_svd"} <= set(out["goals"])
     assert (tmp_path / "bench.md").is_file()
     assert json.loads((tmp_path / "bench.json").read_text())["sequences"]["stress"]["qps"] == 600
 
@@ -311,7 +325,7 @@ def test_controller_step_timings():
     """The whole controller step at the S3 size with joint limits and 10 link spheres, timed in C++ and
     from Python; the C++ loop's steps are the same steps as step() (same q̇ on the same states)."""
     r = bench.controller_step_timings(steps=60)
-    assert r["decomposition"] == "svd"
+    assert r["decomposition"] == "qr"
     assert r["steps"] == 60 and r["task_dim"] == 9 and r["n_active"] == 7
     assert r["configuration_rows"] == 2 * 7 + 10 and r["task_barrier_rows"] == 1
     assert r["failures"] == 0 and r["closed_loop_failures"] == 0
@@ -325,11 +339,11 @@ def test_controller_step_timings():
                                "cpp_bench": {}, "controller": r, "goals": goals, "end_to_end_source": "x",
                                "wall_time_s": 1.0})
     assert "Whole controller step" in text and "filter alone" in text
-    # The same case with RankSettings.decomposition = Qr: the same steps, reported as its own goal.
-    rq = bench.controller_step_timings(steps=60, decomposition="qr")
-    assert rq["decomposition"] == "qr" and rq["failures"] == 0 and rq["closed_loop_failures"] == 0
-    goals = bench.evaluate_goals({"sequences": {}, "controller": r, "controller_qr": rq})
-    assert goals["controller_step_median_us_cpp_qr"]["value"] == rq["cpp_step_us"]["median"]
+    # The same case with RankSettings.decomposition = Svd: the same steps, reported as its own goal.
+    rs = bench.controller_step_timings(steps=60, decomposition="svd")
+    assert rs["decomposition"] == "svd" and rs["failures"] == 0 and rs["closed_loop_failures"] == 0
+    goals = bench.evaluate_goals({"sequences": {}, "controller": r, "controller_svd": rs})
+    assert goals["controller_step_median_us_cpp_svd"]["value"] == rs["cpp_step_us"]["median"]
 
 
 def test_time_steps_equals_step():

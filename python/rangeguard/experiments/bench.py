@@ -38,7 +38,7 @@ Agreement: a solver's solution agrees with the built-in one when max_i |x_i − 
 
 End-to-end filter call
 ----------------------
-``SafetyFilter::filter`` (SVD + assembly + QP) per call, measured two ways, both inside C++:
+``SafetyFilter::filter`` (decomposition + assembly + QP) per call, measured two ways, both inside C++:
 
 * the extension's timing loop ``rangeguard._core.time_filter_calls`` on the cases of
   ``benchmarks/filter_cases.hpp`` (the same cases as the Google Benchmark binary ``bench_filter``:
@@ -103,7 +103,7 @@ class QpSequence:
     joint_velocity_limit: Optional[float]
     replay: list = field(default_factory=list)  # [(J, x, u_nom)] for the end-to-end filter timing
     make_filter: Any = None  # (i) -> SafetyFilter with the sequence's settings
-    make_filter_qr: Any = None  # (i) -> the same with RankSettings.decomposition = Qr (None: not offered)
+    make_filter_svd: Any = None  # (i) -> the same with RankSettings.decomposition = Svd (None: not offered)
 
     @property
     def size(self) -> str:
@@ -142,8 +142,8 @@ def scenario_sequence(name: str, steps: Optional[int] = None, qdot_limit: float 
         common = dict(task_dim=task.dim, joint_dim=sel.n_active, mode=rg.FeasibilityMode.RangeSpace,
                       weight=None if sc.weight is None else np.diag(np.asarray(sc.weight, float)),
                       joint_velocity_limit=qlim, dt=sc.dt)
-        settings = rg.SafetyFilterSettings(**common)
-        settings_qr = rg.SafetyFilterSettings(**common, rank=rg.RankSettings(decomposition=rg.Decomposition.Qr))
+        settings = rg.SafetyFilterSettings(**common)  # the default range basis, Qr
+        settings_svd = rg.SafetyFilterSettings(**common, rank=rg.RankSettings(decomposition=rg.Decomposition.Svd))
         filt = rg.SafetyFilter(settings, barriers)
         nb = filt.num_barrier_rows
         m = task.dim
@@ -152,13 +152,13 @@ def scenario_sequence(name: str, steps: Optional[int] = None, qdot_limit: float 
             x, u_nom = log.x[k], log.u_nom[k]
             problems.append(filt.build_problem(J, x, u_nom))
             replay.append((len(makers), J, x, u_nom))
-        makers.append((settings, barriers, settings_qr))
+        makers.append((settings, barriers, settings_svd))
     lim = None if qlim is None else float(qlim[0])
     desc = (f"{sc.name}: {len(makers)} trajectories x {len(problems) // max(1, len(makers))} steps, closed loop "
             f"(kinematic sim, proposed filter)" + (f", |qdot| <= {qdot_limit:g} rad/s added" if added_limit else ""))
     seq = QpSequence(sc.name, desc, problems, m, sel.n_active, nb, lim, replay)
     seq.make_filter = lambda i: rg.SafetyFilter(makers[i][0], makers[i][1])
-    seq.make_filter_qr = lambda i: rg.SafetyFilter(makers[i][2], makers[i][1])
+    seq.make_filter_svd = lambda i: rg.SafetyFilter(makers[i][2], makers[i][1])
     return seq
 
 
@@ -236,11 +236,11 @@ def time_solvers(seq: QpSequence, solvers: Sequence[str] = SOLVER_NAMES, repeat:
     return out
 
 
-def replay_filter_times(seq: QpSequence, repeat: int = 1, qr: bool = False) -> np.ndarray:
-    """(3, N): the filter's own total_time_us, decomposition_time_us (SVD + assembly) and solve_time_us
-    (QP), all timed inside the C++ call, per replayed call (median over repeats). qr: the filters of
-    ``seq.make_filter_qr`` (RankSettings.decomposition = Qr)."""
-    make = seq.make_filter_qr if qr else seq.make_filter
+def replay_filter_times(seq: QpSequence, repeat: int = 1, svd: bool = False) -> np.ndarray:
+    """(3, N): the filter's own total_time_us, decomposition_time_us (decomposition + assembly) and
+    solve_time_us (QP), all timed inside the C++ call, per replayed call (median over repeats). svd: the
+    filters of ``seq.make_filter_svd`` (RankSettings.decomposition = Svd) instead of the default."""
+    make = seq.make_filter_svd if svd else seq.make_filter
     filters: Dict[int, Any] = {}
     T = np.full((3, len(seq.replay), repeat), np.nan)
     for rep in range(repeat):
@@ -276,7 +276,7 @@ def cpp_filter_timings(quick: bool = False, calls: Optional[int] = None) -> Dict
     calls = calls or (CPP_QUICK_CALLS if quick else CPP_CALLS)
     modes = CPP_MODES[:1] if quick else CPP_MODES
     cases = []
-    runs = [(mode, "svd") for mode in modes] + [("range_space", "qr")]
+    runs = [(mode, "qr") for mode in modes] + [("range_space", "svd")]
     for smooth in (True, False):
         for mode, dec in runs:
             for m, n in CPP_SIZES:
@@ -300,7 +300,7 @@ CONTROLLER_SPHERES = [("panda_link2", 0.0, 0.08), ("panda_link3", 0.0, 0.08), ("
                       ("panda_hand", 0.05, 0.05)]
 
 
-def controller_scenario(steps: int = CONTROLLER_STEPS, decomposition: str = "svd") -> Dict[str, Any]:
+def controller_scenario(steps: int = CONTROLLER_STEPS, decomposition: str = "qr") -> Dict[str, Any]:
     """The controller benchmark case as a scenario dictionary: S3 (6-D pose + link-4 position, m = 9,
     7 joints) with the URDF joint velocity limits, the URDF joint position limits (margin 0.05 rad) and
     10 link spheres against a table z >= 0 (24 configuration rows)."""
@@ -321,12 +321,12 @@ def controller_scenario(steps: int = CONTROLLER_STEPS, decomposition: str = "svd
 
 
 def controller_step_timings(quick: bool = False, steps: Optional[int] = None,
-                            decomposition: str = "svd") -> Dict[str, Any]:
+                            decomposition: str = "qr") -> Dict[str, Any]:
     """The whole control step (SafeVelocityController.step: kinematics, tasks, barriers, filter) at the S3
     size with joint limits and 10 link spheres, on the states of a closed-loop run of S3 T1 (kinematic
     simulator): timed in C++ (SafeVelocityController.time_steps: each step's total_time_us, the filter
     call inside it, one preallocated output) and as the Python call ``controller.step(q, x_d, xdot_d)``
-    (perf_counter around it, output included). decomposition: the filter's range basis ("svd" or "qr")."""
+    (perf_counter around it, output included). decomposition: the filter's range basis ("qr", the default, or "svd")."""
     import warnings
 
     from rangeguard.experiments.panda import build_task, desired_state, make_barriers, make_controller, make_robot
@@ -429,18 +429,18 @@ def compute_bench(quick: bool = False, sequences: Sequence[str] = SEQUENCE_NAMES
         fstats = _stats(filt_us[0])
         fstats["decomposition_median"] = _stats(filt_us[1])["median"]
         fstats["solve_median"] = _stats(filt_us[2])["median"]
-        qr_stats = None
-        if seq.make_filter_qr is not None:
-            qr_us = replay_filter_times(seq, repeat=max(1, repeat), qr=True)
-            qr_stats = {"source": "the same replay with RankSettings.decomposition = Qr", **_stats(qr_us[0]),
-                        "decomposition_median": _stats(qr_us[1])["median"], "solve_median": _stats(qr_us[2])["median"]}
+        svd_stats = None
+        if seq.make_filter_svd is not None:
+            svd_us = replay_filter_times(seq, repeat=max(1, repeat), svd=True)
+            svd_stats = {"source": "the same replay with RankSettings.decomposition = Svd", **_stats(svd_us[0]),
+                         "decomposition_median": _stats(svd_us[1])["median"], "solve_median": _stats(svd_us[2])["median"]}
         res["sequences"][name] = {
             "description": seq.description, "size": seq.size, "m": seq.m, "n": seq.n,
             "qps": len(seq.problems), "num_barrier_rows": seq.num_barrier_rows,
             "joint_velocity_limit": seq.joint_velocity_limit,
             "solvers": srows,
             "filter_total_us": {"source": "SafetyFilter total_time_us (timed inside the C++ call), replayed", **fstats},
-            **({"filter_total_us_qr": qr_stats} if qr_stats else {}),
+            **({"filter_total_us_svd": svd_stats} if svd_stats else {}),
             "wall_time_s": time.perf_counter() - ts,
         }
         if progress:
@@ -451,7 +451,7 @@ def compute_bench(quick: bool = False, sequences: Sequence[str] = SEQUENCE_NAMES
     ts = time.perf_counter()
     res["controller"] = controller_step_timings(quick=quick) if run_cpp else {"error": "not run (--no-cpp)"}
     if run_cpp:
-        res["controller_qr"] = controller_step_timings(quick=quick, decomposition="qr")
+        res["controller_svd"] = controller_step_timings(quick=quick, decomposition="svd")
     if progress and run_cpp:
         print(f"[bench] controller step: done in {time.perf_counter() - ts:.1f} s", flush=True)
     res["end_to_end_source"] = ("C++ timing loop in the extension (rangeguard._core.time_filter_calls: smooth and random "
@@ -466,15 +466,15 @@ def compute_bench(quick: bool = False, sequences: Sequence[str] = SEQUENCE_NAMES
 def evaluate_goals(res: Dict[str, Any]) -> Dict[str, Any]:
     """Issue 13's goals, each with the measured value (medians of this run) and met / not met."""
     g: Dict[str, Any] = {}
-    # Each filter goal twice: the default decomposition (svd) and RankSettings.decomposition = Qr (suffix _qr).
-    for field_name, suffix in (("filter_total_us", ""), ("filter_total_us_qr", "_qr")):
+    # Each filter goal twice: the default decomposition (Qr) and RankSettings.decomposition = Svd (suffix _svd).
+    for field_name, suffix in (("filter_total_us", ""), ("filter_total_us_svd", "_svd")):
         v = (res["sequences"].get("S3") or {}).get(field_name, {}).get("median")
         if v is not None:
             g["median_filter_us_S3_replay" + suffix] = {"value": v, "goal": GOALS["median_filter_us_S3_replay"],
                                                         "op": "<=", "met": v <= GOALS["median_filter_us_S3_replay"]}
     for c in (res.get("cpp_bench") or {}).get("cases", []):
         if (c["m"], c["n"], c["mode"], c["sequence"]) == (9, 7, "range_space", "random"):
-            suffix = "_qr" if c.get("decomposition") == "qr" else ""
+            suffix = "_svd" if c.get("decomposition") == "svd" else ""
             g["median_filter_us_random_9x7" + suffix] = {
                 "value": c["median_call_us"], "goal": GOALS["median_filter_us_random_9x7"], "op": "<=",
                 "met": c["median_call_us"] <= GOALS["median_filter_us_random_9x7"]}
@@ -494,7 +494,7 @@ def evaluate_goals(res: Dict[str, Any]) -> Dict[str, Any]:
                 g[f"qp_max_diff_vs_{solver}_{name}"] = {
                     "value": worst, "goal": GOALS["qp_agreement"], "op": "<=", "met": worst <= GOALS["qp_agreement"],
                     **({"note": f"{d['not_compared']} QPs not solved by both"} if d["not_compared"] else {})}
-    for ctl_key, suffix in (("controller", ""), ("controller_qr", "_qr")):
+    for ctl_key, suffix in (("controller", ""), ("controller_svd", "_svd")):
         ctl = res.get(ctl_key) or {}
         for key, fld, goal in (("controller_step_median_us_cpp", "cpp_step_us", "controller_step_us_cpp"),
                                ("controller_step_median_us_python", "python_step_us", "controller_step_us_python")):
@@ -536,13 +536,13 @@ def format_bench(res: Dict[str, Any], markdown: bool = True, command: str = "") 
                          _f(d["max_diff"], ".1e")])
         ft = sq["filter_total_us"]
         title = f"{name} — {sq['description']}; {sq['size']}"
-        foot = (f"End-to-end SafetyFilter call (SVD + assembly + QP, timed inside C++, replayed over the sequence): "
-                f"median {_f(ft['median'])} µs, p99 {_f(ft['p99'])} µs, max {_f(ft['max'])} µs; of which "
-                f"SVD + assembly median {_f(ft['decomposition_median'])} µs, QP median {_f(ft['solve_median'])} µs")
-        fq = sq.get("filter_total_us_qr")
-        if fq:
-            foot += (f". With RankSettings.decomposition = Qr: median {_f(fq['median'])} µs, p99 {_f(fq['p99'])} µs, "
-                     f"max {_f(fq['max'])} µs; decomposition + assembly median {_f(fq['decomposition_median'])} µs")
+        foot = (f"End-to-end SafetyFilter call (decomposition + assembly + QP, timed inside C++, replayed over the "
+                f"sequence): median {_f(ft['median'])} µs, p99 {_f(ft['p99'])} µs, max {_f(ft['max'])} µs; of which "
+                f"decomposition + assembly median {_f(ft['decomposition_median'])} µs, QP median {_f(ft['solve_median'])} µs")
+        fs = sq.get("filter_total_us_svd")
+        if fs:
+            foot += (f". With RankSettings.decomposition = Svd: median {_f(fs['median'])} µs, p99 {_f(fs['p99'])} µs, "
+                     f"max {_f(fs['max'])} µs; SVD + assembly median {_f(fs['decomposition_median'])} µs")
         if markdown:
             L.append(f"## {title}\n")
             L.append("| " + " | ".join(_md(h) for h in hdr) + " |")
@@ -562,7 +562,7 @@ def format_bench(res: Dict[str, Any], markdown: bool = True, command: str = "") 
         head = (f"C++ timing loop in the extension (rangeguard._core.time_filter_calls, {cpp['calls']} calls per case): "
                 "one SafetyFilter::filter call, smooth and random J sequences, wall + sphere + |qdot| <= 0.5; "
                 "the Google Benchmark binary bench_filter runs the same cases")
-        rows = [[str(c["m"]), str(c["n"]), str(c["mode"]), c.get("decomposition", "svd"), c["sequence"],
+        rows = [[str(c["m"]), str(c["n"]), str(c["mode"]), c.get("decomposition", "qr"), c["sequence"],
                  _f(c["median_call_us"]), _f(c["p99_call_us"]), _f(c["max_call_us"]), _f(c["loop_us_per_call"], ".3f"),
                  str(c["failures"])] for c in cpp["cases"]]
         h2 = ["m", "n", "mode", "decomposition", "J sequence", "median_call_us", "p99_call_us", "max_call_us",
@@ -581,7 +581,7 @@ def format_bench(res: Dict[str, Any], markdown: bool = True, command: str = "") 
     else:
         L.append(f"C++ timing loop: {cpp.get('error', 'not run')}; end-to-end numbers above are the fallback "
                  "(the filter's own total_time_us).\n")
-    for ctl_key in ("controller", "controller_qr"):
+    for ctl_key in ("controller", "controller_svd"):
         L += _format_controller(res.get(ctl_key) or {}, markdown)
     L.append("## Goals (issue 13)\n" if markdown else "Goals (issue 13): goal, measured, met")
     grows = []
@@ -609,7 +609,7 @@ def _format_controller(ctl: Dict[str, Any], markdown: bool) -> List[str]:
     L: List[str] = []
     if "cpp_step_us" not in ctl:
         return L
-    dec = ctl.get("decomposition", "svd")
+    dec = ctl.get("decomposition", "qr")
     head = (f"Whole control step (SafeVelocityController.step: kinematics, tasks, link spheres, barriers, filter), "
             f"{ctl['case']}; m = {ctl['task_dim']}, {ctl['n_active']} joints, {ctl['configuration_rows']} "
             f"configuration rows; {ctl['steps']} states of the closed loop, {ctl['failures']} failed steps; "

@@ -293,14 +293,18 @@ FORMULATIONS = {
 
 
 def make_filters(spec: StressSpec):
-    """{formulation: filter} with W, q̇ limits and Δt of the spec and no barriers."""
+    """{formulation: filter} with W, q̇ limits and Δt of the spec and no barriers. The task-space filters
+    build U_r from the SVD, as the paper does (eqs. 19-22), not from the default QR: Table II's
+    rounding-level columns (violations, gaps, OSQP's errors) depend on the basis the QP is written in."""
     import rangeguard as rg
 
     common = dict(task_dim=6, joint_dim=spec.n, weight=spec.weight, joint_velocity_limit=spec.joint_velocity_limit,
                   dt=spec.dt)
+    svd = rg.RankSettings(decomposition=rg.Decomposition.Svd)
     return {
-        "task_range": rg.SafetyFilter(rg.SafetyFilterSettings(mode=rg.FeasibilityMode.RangeSpace, **common)),
-        "task_literal": rg.SafetyFilter(rg.SafetyFilterSettings(mode=rg.FeasibilityMode.NullspacePair, **common)),
+        "task_range": rg.SafetyFilter(rg.SafetyFilterSettings(mode=rg.FeasibilityMode.RangeSpace, rank=svd, **common)),
+        "task_literal": rg.SafetyFilter(rg.SafetyFilterSettings(mode=rg.FeasibilityMode.NullspacePair, rank=svd,
+                                                                **common)),
         "joint": rg.JointSpaceFilter(rg.JointSpaceFilterSettings(regularization=0.0, **common)),
     }
 
