@@ -21,6 +21,7 @@
 #include "rangeguard/robot/pinocchio_access.hpp"
 #include "rangeguard/robot/robot_model.hpp"
 #include "rangeguard/se3.hpp"
+#include "../sse2.hpp"
 
 namespace rangeguard::robot {
 
@@ -309,12 +310,39 @@ bool full_frame_jacobian(const RobotModel::Impl& m, RobotData::Impl& d, int fram
                               d.J_full);
   return true;
 }
+
+// LOCAL_WORLD_ALIGNED frame Jacobian columns (v, ω) straight from the world Jacobian of
+// computeJointJacobians, as Pinocchio's getFrameJacobian forms them (v = v_world − p_frame × ω, the
+// same operations in the same order, so the same bits), and 0 for the joints that do not move the
+// frame: without getFrameJacobian's full 6 × nv buffer. Column k is joint joint(k).
+template <class JointOf>
+void local_world_aligned_columns(const RobotModel::Impl& m, const RobotData::Impl& d, int frame, JointOf joint,
+                                 Eigen::Ref<Eigen::MatrixXd> J) noexcept {
+  const Eigen::Vector3d& p = d.data.oMf[static_cast<std::size_t>(frame)].translation();
+  const std::vector<char>& support = m.supports[static_cast<std::size_t>(frame)];
+  for (Eigen::Index k = 0; k < J.cols(); ++k) {
+    const int i = joint(k);
+    Eigen::Map<Eigen::Matrix<double, 6, 1>> out(J.col(k).data());
+    if (support[static_cast<std::size_t>(i)]) {
+      const Eigen::Map<const Eigen::Matrix<double, 6, 1>> col(d.data.J.col(m.idx_v[static_cast<std::size_t>(i)]).data());
+      out = col;
+      out.head<3>().noalias() -= p.cross(Eigen::Vector3d(col.tail<3>()));
+    } else {
+      out.setZero();
+    }
+  }
+}
 }  // namespace
 
 Status RobotModel::frame_jacobian(RobotData& data, int frame, ReferenceFrame reference,
                                   Eigen::Ref<Eigen::MatrixXd> J) const noexcept {
   if (J.rows() != 6 || J.cols() != nq()) return Status::InvalidInput;
   RobotData::Impl& d = data.impl();
+  if (reference == ReferenceFrame::LocalWorldAligned) {
+    if (d.owner != impl_.get() || !d.updated || frame < 0 || frame >= impl_->model.nframes) return Status::InvalidInput;
+    local_world_aligned_columns(*impl_, d, frame, [](Eigen::Index k) { return static_cast<int>(k); }, J);
+    return Status::Solved;
+  }
   if (!full_frame_jacobian(*impl_, d, frame, reference)) return Status::InvalidInput;
   for (int i = 0; i < nq(); ++i) J.col(i) = d.J_full.col(impl_->idx_v[i]);
   return Status::Solved;
@@ -325,6 +353,11 @@ Status RobotModel::frame_jacobian_active(RobotData& data, int frame, ReferenceFr
   const auto& active = impl_->selection.active();
   if (J.rows() != 6 || J.cols() != static_cast<Eigen::Index>(active.size())) return Status::InvalidInput;
   RobotData::Impl& d = data.impl();
+  if (reference == ReferenceFrame::LocalWorldAligned) {
+    if (d.owner != impl_.get() || !d.updated || frame < 0 || frame >= impl_->model.nframes) return Status::InvalidInput;
+    local_world_aligned_columns(*impl_, d, frame, [&](Eigen::Index k) { return active[static_cast<std::size_t>(k)]; }, J);
+    return Status::Solved;
+  }
   if (!full_frame_jacobian(*impl_, d, frame, reference)) return Status::InvalidInput;
   for (std::size_t k = 0; k < active.size(); ++k)
     J.col(static_cast<Eigen::Index>(k)) = d.J_full.col(impl_->idx_v[static_cast<std::size_t>(active[k])]);
@@ -346,11 +379,44 @@ Status RobotModel::point_jacobian(RobotData& data, int frame, const Eigen::Vecto
   // p_frame × ω: the same operations in the same order, so the same bits) for the joints that move the
   // frame, and 0 for the others, without getFrameJacobian's full 6 × nv buffer.
   const std::vector<char>& support = impl_->supports[static_cast<std::size_t>(frame)];
-  for (Eigen::Index k = 0; k < cols; ++k) {
-    const int i = active_columns ? active[static_cast<std::size_t>(k)] : static_cast<int>(k);
+  auto joint = [&](Eigen::Index k) {
+    return active_columns ? active[static_cast<std::size_t>(k)] : static_cast<int>(k);
+  };
+  auto world_column = [&](int i) { return d.data.J.col(impl_->idx_v[static_cast<std::size_t>(i)]).data(); };
+  Eigen::Index k = 0;
+#if RANGEGUARD_SSE2
+  // Two columns of joints that move the frame at a time, one in each SSE2 lane: per entry the same
+  // products, differences and sums as the column loop below (Eigen's cross products of 3-vectors are
+  // these scalar formulas), so the same bits.
+  const Eigen::Vector3d& pf = M.translation();
+  const __m128d p0 = _mm_set1_pd(pf(0)), p1 = _mm_set1_pd(pf(1)), p2 = _mm_set1_pd(pf(2));
+  const __m128d r0 = _mm_set1_pd(r(0)), r1 = _mm_set1_pd(r(1)), r2 = _mm_set1_pd(r(2));
+  for (; k + 1 < cols; k += 2) {
+    const int ia = joint(k), ib = joint(k + 1);
+    if (!support[static_cast<std::size_t>(ia)] || !support[static_cast<std::size_t>(ib)]) break;
+    const double *a = world_column(ia), *b = world_column(ib);
+    const __m128d w0 = _mm_set_pd(b[3], a[3]), w1 = _mm_set_pd(b[4], a[4]), w2 = _mm_set_pd(b[5], a[5]);
+    // v = v_world − p × w, then v + w × r
+    const __m128d v0 = _mm_sub_pd(_mm_set_pd(b[0], a[0]), _mm_sub_pd(_mm_mul_pd(p1, w2), _mm_mul_pd(p2, w1)));
+    const __m128d v1 = _mm_sub_pd(_mm_set_pd(b[1], a[1]), _mm_sub_pd(_mm_mul_pd(p2, w0), _mm_mul_pd(p0, w2)));
+    const __m128d v2 = _mm_sub_pd(_mm_set_pd(b[2], a[2]), _mm_sub_pd(_mm_mul_pd(p0, w1), _mm_mul_pd(p1, w0)));
+    const __m128d o0 = _mm_add_pd(v0, _mm_sub_pd(_mm_mul_pd(w1, r2), _mm_mul_pd(w2, r1)));
+    const __m128d o1 = _mm_add_pd(v1, _mm_sub_pd(_mm_mul_pd(w2, r0), _mm_mul_pd(w0, r2)));
+    const __m128d o2 = _mm_add_pd(v2, _mm_sub_pd(_mm_mul_pd(w0, r1), _mm_mul_pd(w1, r0)));
+    double *oa = J.col(k).data(), *ob = J.col(k + 1).data();
+    _mm_storel_pd(oa, o0);
+    _mm_storel_pd(oa + 1, o1);
+    _mm_storel_pd(oa + 2, o2);
+    _mm_storeh_pd(ob, o0);
+    _mm_storeh_pd(ob + 1, o1);
+    _mm_storeh_pd(ob + 2, o2);
+  }
+#endif
+  for (; k < cols; ++k) {
+    const int i = joint(k);
     Eigen::Map<Eigen::Vector3d> out(J.col(k).data());  // fixed size: no run-time size or alignment paths
     if (support[static_cast<std::size_t>(i)]) {
-      const Eigen::Map<const Eigen::Matrix<double, 6, 1>> col(d.data.J.col(impl_->idx_v[static_cast<std::size_t>(i)]).data());
+      const Eigen::Map<const Eigen::Matrix<double, 6, 1>> col(world_column(i));
       const Eigen::Vector3d w = col.tail<3>();
       Eigen::Vector3d v = col.head<3>();
       v.noalias() -= M.translation().cross(w);

@@ -27,7 +27,7 @@ using rangeguard_test::random_matrix;
 
 namespace {
 
-/// Most tests here are of the SVD (Decomposition::Svd), which is not the default: s with the SVD.
+/// Most tests here are of the SVD, which is not the default decomposition: s with decomposition = Svd.
 RankSettings svd_settings(RankSettings s = {}) {
   s.decomposition = Decomposition::Svd;
   return s;

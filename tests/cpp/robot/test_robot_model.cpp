@@ -13,6 +13,9 @@
 
 #include <Eigen/Geometry>  // cross
 
+#include <pinocchio/algorithm/frames.hpp>
+
+#include "rangeguard/robot/pinocchio_access.hpp"
 #include "rangeguard/robot/robot_model.hpp"
 #include "robot_test_support.hpp"
 
@@ -189,6 +192,44 @@ TEST(RobotModel, PybulletArmsLoadWithUrdfLimitsAndJacobiansMatchFiniteDifference
     const Eigen::VectorXd q0 = r->neutral();
     EXPECT_TRUE((q0.array() >= r->lower_limits().array()).all() && (q0.array() <= r->upper_limits().array()).all());
   }
+}
+
+// frame_jacobian and frame_jacobian_active: the controlled (or active) columns of Pinocchio's own
+// getFrameJacobian, bit for bit, for every frame of the Panda (fingers fixed, joint 3 locked), the iiwa
+// and the toy arm, in every reference frame (LOCAL_WORLD_ALIGNED is formed without getFrameJacobian).
+TEST(RobotModel, FrameJacobiansAreBitForBitPinocchios) {
+  RobotModelSettings locked = rangeguard_test::panda_settings();
+  locked.locked_joints = {"panda_joint3"};
+  const RobotModel models[] = {rangeguard_test::load_panda(locked), rangeguard_test::load_iiwa(),
+                               RobotModel::from_urdf_string(kToyUrdf, {})};
+  std::mt19937_64 rng(rangeguard_test::seed() + 77);
+  int compared = 0;
+  for (const RobotModel& r : models) {
+    RobotData d = r.make_data();
+    const pinocchio::Model& pm = pinocchio_model(r);
+    const auto active = r.joint_selection().active();
+    for (int trial = 0; trial < 3; ++trial) {
+      ASSERT_EQ(r.update(d, rangeguard_test::random_q(r, rng)), Status::Solved);
+      for (int f = 0; f < r.num_frames(); ++f) {
+        for (const auto [ours, theirs] : {std::pair{ReferenceFrame::LocalWorldAligned, pinocchio::LOCAL_WORLD_ALIGNED},
+                                         std::pair{ReferenceFrame::World, pinocchio::WORLD},
+                                         std::pair{ReferenceFrame::Local, pinocchio::LOCAL}}) {
+          Eigen::MatrixXd full = Eigen::MatrixXd::Zero(6, pm.nv), J(6, r.nq()), Ja(6, active.size());
+          pinocchio::getFrameJacobian(pm, pinocchio_data(d), static_cast<pinocchio::FrameIndex>(f), theirs, full);
+          ASSERT_EQ(r.frame_jacobian(d, f, ours, J), Status::Solved);
+          ASSERT_EQ(r.frame_jacobian_active(d, f, ours, Ja), Status::Solved);
+          for (int c = 0; c < r.nq(); ++c) {
+            const int v = pm.idx_vs[pm.getJointId(r.joint_names()[static_cast<std::size_t>(c)])];
+            for (int k = 0; k < 6; ++k) EXPECT_EQ(J(k, c), full(k, v)) << pm.frames[f].name << " column " << c;
+          }
+          for (std::size_t c = 0; c < active.size(); ++c)
+            EXPECT_EQ(Ja.col(static_cast<Eigen::Index>(c)), J.col(active[c])) << pm.frames[f].name;
+          ++compared;
+        }
+      }
+    }
+  }
+  EXPECT_GT(compared, 3 * 3 * 20);
 }
 
 TEST(RobotModel, EveryConstructorArgumentIsValidated) {
