@@ -290,10 +290,17 @@ Status RobotModel::update(RobotData& data, const Eigen::Ref<const Eigen::VectorX
   return Status::Solved;
 }
 
+namespace {
+// d holds an update() by the model m, and frame is one of m's frames.
+bool frame_ready(const RobotModel::Impl& m, const RobotData::Impl& d, int frame) noexcept {
+  return d.owner == &m && d.updated && frame >= 0 && frame < m.model.nframes;
+}
+}  // namespace
+
 Status RobotModel::frame_pose(const RobotData& data, int frame, Eigen::Matrix3d& rotation,
                               Eigen::Vector3d& translation) const noexcept {
   const RobotData::Impl& d = data.impl();
-  if (d.owner != impl_.get() || !d.updated || frame < 0 || frame >= impl_->model.nframes) return Status::InvalidInput;
+  if (!frame_ready(*impl_, d, frame)) return Status::InvalidInput;
   const auto& M = d.data.oMf[static_cast<std::size_t>(frame)];
   rotation = M.rotation();
   translation = M.translation();
@@ -301,10 +308,10 @@ Status RobotModel::frame_pose(const RobotData& data, int frame, Eigen::Matrix3d&
 }
 
 namespace {
-// Full-size (6 × nv) frame Jacobian into the data's buffer. Pinocchio writes only the columns of
-// the joints supporting the frame, so the buffer is zeroed first.
+// Full-size (6 × nv) frame Jacobian into the data's buffer (frame_ready holds). Pinocchio writes only
+// the columns of the joints supporting the frame, so the buffer is zeroed first.
 bool full_frame_jacobian(const RobotModel::Impl& m, RobotData::Impl& d, int frame, ReferenceFrame reference) {
-  if (d.owner != &m || !d.updated || frame < 0 || frame >= m.model.nframes || !valid_reference(reference)) return false;
+  if (!valid_reference(reference)) return false;
   d.J_full.setZero();
   pinocchio::getFrameJacobian(m.model, d.data, static_cast<pinocchio::FrameIndex>(frame), to_pinocchio(reference),
                               d.J_full);
@@ -338,8 +345,8 @@ Status RobotModel::frame_jacobian(RobotData& data, int frame, ReferenceFrame ref
                                   Eigen::Ref<Eigen::MatrixXd> J) const noexcept {
   if (J.rows() != 6 || J.cols() != nq()) return Status::InvalidInput;
   RobotData::Impl& d = data.impl();
+  if (!frame_ready(*impl_, d, frame)) return Status::InvalidInput;
   if (reference == ReferenceFrame::LocalWorldAligned) {
-    if (d.owner != impl_.get() || !d.updated || frame < 0 || frame >= impl_->model.nframes) return Status::InvalidInput;
     local_world_aligned_columns(*impl_, d, frame, [](Eigen::Index k) { return static_cast<int>(k); }, J);
     return Status::Solved;
   }
@@ -353,8 +360,8 @@ Status RobotModel::frame_jacobian_active(RobotData& data, int frame, ReferenceFr
   const auto& active = impl_->selection.active();
   if (J.rows() != 6 || J.cols() != static_cast<Eigen::Index>(active.size())) return Status::InvalidInput;
   RobotData::Impl& d = data.impl();
+  if (!frame_ready(*impl_, d, frame)) return Status::InvalidInput;
   if (reference == ReferenceFrame::LocalWorldAligned) {
-    if (d.owner != impl_.get() || !d.updated || frame < 0 || frame >= impl_->model.nframes) return Status::InvalidInput;
     local_world_aligned_columns(*impl_, d, frame, [&](Eigen::Index k) { return active[static_cast<std::size_t>(k)]; }, J);
     return Status::Solved;
   }
@@ -370,7 +377,7 @@ Status RobotModel::point_jacobian(RobotData& data, int frame, const Eigen::Vecto
   const Eigen::Index cols = active_columns ? static_cast<Eigen::Index>(active.size()) : nq();
   if (J.rows() != 3 || J.cols() != cols || !offset.allFinite()) return Status::InvalidInput;
   const RobotData::Impl& d = data.impl();
-  if (d.owner != impl_.get() || !d.updated || frame < 0 || frame >= impl_->model.nframes) return Status::InvalidInput;
+  if (!frame_ready(*impl_, d, frame)) return Status::InvalidInput;
   const auto& M = d.data.oMf[static_cast<std::size_t>(frame)];
   const Eigen::Vector3d r = M.rotation() * offset;  // frame origin -> point, world axes
   position = M.translation() + r;
