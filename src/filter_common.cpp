@@ -2,6 +2,8 @@
 
 #include <Eigen/Cholesky>
 #include <cmath>
+#include <cstdint>
+#include <cstring>
 #include <limits>
 #include <sstream>
 #include <stdexcept>
@@ -243,16 +245,14 @@ int magnitude_class(const Eigen::MatrixBase<Derived>& m) noexcept {
 bool within_input_magnitude(const Eigen::Ref<const Eigen::MatrixXd>& m) noexcept { return magnitude_class(m) == 0; }
 
 InputError check_inputs(const FilterSettings& s, const Eigen::Ref<const Eigen::MatrixXd>& J,
-                        const Eigen::Ref<const Eigen::VectorXd>& x,
-                        const Eigen::Ref<const Eigen::VectorXd>& u_nom) noexcept {
+                        const Eigen::Ref<const Eigen::VectorXd>& x, const Eigen::Ref<const Eigen::VectorXd>& u_nom,
+                        double* jacobian_max_abs) noexcept {
   if (J.rows() != s.task_dim || J.cols() != s.joint_dim) return InputError::JacobianShape;
   if (x.size() != s.task_dim) return InputError::StateSize;
   if (u_nom.size() != s.task_dim) return InputError::NominalSize;
-  switch (magnitude_class(J)) {
-    case 1: return InputError::JacobianNotFinite;
-    case 2: return InputError::JacobianMagnitude;
-    default: break;
-  }
+  double jmax = 0.0;
+  if (!scan_entries(J.data(), J.rows(), J.cols(), J.outerStride(), jmax)) return InputError::JacobianNotFinite;
+  if (!(jmax <= kMaxInputMagnitude)) return InputError::JacobianMagnitude;
   switch (magnitude_class(x)) {
     case 1: return InputError::StateNotFinite;
     case 2: return InputError::StateMagnitude;
@@ -263,6 +263,7 @@ InputError check_inputs(const FilterSettings& s, const Eigen::Ref<const Eigen::M
     case 2: return InputError::NominalMagnitude;
     default: break;
   }
+  if (jacobian_max_abs) *jacobian_max_abs = jmax;
   return InputError::None;
 }
 
@@ -291,9 +292,12 @@ bool verify_step(const FilterSettings& s, const std::vector<BarrierPtr>& barrier
                  const Eigen::Ref<const Eigen::VectorXd>& u_barrier, double request, double variable_scale,
                  const FilterOutput& out, const Eigen::VectorXd* bound_offset) noexcept {
   const double tau = s.verification_tolerance;
-  if (magnitude_class(out.u) == 1 || magnitude_class(out.qdot) == 1 || magnitude_class(out.u_exec) == 1 ||
-      magnitude_class(out.hdot) == 1)
-    return false;
+  double unused;
+  if (!scan_entries(out.u.data(), out.u.size(), 1, out.u.size(), unused) ||
+      !scan_entries(out.qdot.data(), out.qdot.size(), 1, out.qdot.size(), unused) ||
+      !scan_entries(out.u_exec.data(), out.u_exec.size(), 1, out.u_exec.size(), unused) ||
+      !scan_entries(out.hdot.data(), out.hdot.size(), 1, out.hdot.size(), unused))
+    return false;  // a non-finite velocity or rate
   const auto& lim = s.joint_velocity_limit;
   for (Eigen::Index i = 0; i < lim.size(); ++i)
     if (std::isfinite(lim(i)) && !(std::abs(out.qdot(i)) <= lim(i) + tau * std::max(1.0, lim(i)))) return false;
@@ -403,6 +407,15 @@ bool verify_configuration(const FilterSettings& s, const Eigen::Ref<const Eigen:
 
 double power_of_two_scale(double magnitude) noexcept {
   if (!(magnitude > 0.0) || !std::isfinite(magnitude)) return 1.0;
+  if (magnitude >= std::numeric_limits<double>::min()) {
+    // Normal: 2^⌊log2 magnitude⌋ is magnitude with its mantissa bits cleared (what frexp/ldexp give).
+    std::uint64_t bits;
+    std::memcpy(&bits, &magnitude, sizeof bits);
+    bits &= 0xfff0000000000000ULL;
+    double power;
+    std::memcpy(&power, &bits, sizeof power);
+    return power;
+  }
   int exponent = 0;
   std::frexp(magnitude, &exponent);
   return std::ldexp(1.0, exponent - 1);

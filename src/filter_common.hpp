@@ -1,6 +1,8 @@
 #pragma once
 // Internal helpers shared by SafetyFilter and JointSpaceFilter (not installed).
 #include <Eigen/Core>
+#include <algorithm>
+#include <cmath>
 #include <chrono>
 #include <vector>
 
@@ -57,14 +59,52 @@ inline constexpr const char* kBuildProblemInputError =
     "build_problem: invalid input (J must be task_dim x joint_dim, x and u_nom of size task_dim, all finite, "
     "and every barrier value finite)";
 
-/// The first failed check of the inputs (sizes, then finiteness, then magnitude, in the order J, x,
-/// u_nom), or None.
+/// One pass over a column-major matrix (rows x cols, column stride ld): true when every entry is
+/// finite, and then max_abs = the largest magnitude. Neither result depends on the order: the sum of
+/// x · 0 is 0 exactly when every x is finite (NaN propagates, inf · 0 is NaN), and the maximum of the
+/// magnitudes is the same in any order. SSE2 pairs down each column.
+inline bool scan_entries(const double* data, Eigen::Index rows, Eigen::Index cols, Eigen::Index ld,
+                         double& max_abs) noexcept {
+  double nonfinite = 0.0, amax = 0.0;
+#if RANGEGUARD_SSE2
+  const __m128d abs_mask = abs_mask_pd();
+  __m128d nf2 = _mm_setzero_pd(), max2 = _mm_setzero_pd();
+#endif
+  for (Eigen::Index c = 0; c < cols; ++c) {
+    const double* col = data + c * ld;
+    Eigen::Index r = 0;
+#if RANGEGUARD_SSE2
+    for (; r + 1 < rows; r += 2) {
+      const __m128d x = _mm_loadu_pd(col + r);
+      nf2 = _mm_add_pd(nf2, _mm_mul_pd(x, _mm_setzero_pd()));
+      max2 = _mm_max_pd(max2, _mm_and_pd(x, abs_mask));
+    }
+#endif
+    for (; r < rows; ++r) {
+      nonfinite += col[r] * 0.0;
+      amax = std::max(amax, std::abs(col[r]));
+    }
+  }
+#if RANGEGUARD_SSE2
+  double lanes[2];
+  _mm_storeu_pd(lanes, nf2);
+  nonfinite += lanes[0] + lanes[1];
+  _mm_storeu_pd(lanes, max2);
+  amax = std::max(amax, std::max(lanes[0], lanes[1]));
+#endif
+  max_abs = amax;
+  return nonfinite == 0.0;
+}
+
 /// Every entry finite and |v| <= kMaxInputMagnitude (the test check_inputs applies to J, x and u_nom).
 bool within_input_magnitude(const Eigen::Ref<const Eigen::MatrixXd>& m) noexcept;
 
+/// The first failed check of the inputs (sizes, then finiteness, then magnitude, in the order J, x,
+/// u_nom), or None. jacobian_max_abs (optional): set to max |J_ij| when J passed its checks (for
+/// RangeBasis, which then need not scan J again).
 InputError check_inputs(const FilterSettings& s, const Eigen::Ref<const Eigen::MatrixXd>& J,
-                        const Eigen::Ref<const Eigen::VectorXd>& x,
-                        const Eigen::Ref<const Eigen::VectorXd>& u_nom) noexcept;
+                        const Eigen::Ref<const Eigen::VectorXd>& x, const Eigen::Ref<const Eigen::VectorXd>& u_nom,
+                        double* jacobian_max_abs = nullptr) noexcept;
 
 /// Checks a new joint-velocity limit against the settings (the filter's current limits).
 InputError check_joint_limit(const FilterSettings& s, const Eigen::Ref<const Eigen::VectorXd>& limit) noexcept;

@@ -352,7 +352,14 @@ Status QpSolver::solve(const Eigen::Ref<const Eigen::MatrixXd>& H, const Eigen::
                        const Eigen::Ref<const Eigen::MatrixXd>& A_eq, const Eigen::Ref<const Eigen::VectorXd>& b_eq,
                        const Eigen::Ref<const Eigen::MatrixXd>& C, const Eigen::Ref<const Eigen::VectorXd>& l,
                        const Eigen::Ref<const Eigen::VectorXd>& u, QpResult& result) noexcept {
-  const auto t0 = std::chrono::steady_clock::now();
+  return solve_started(std::chrono::steady_clock::now(), H, g, A_eq, b_eq, C, l, u, result);
+}
+
+Status QpSolver::solve_started(std::chrono::steady_clock::time_point t0, const Eigen::Ref<const Eigen::MatrixXd>& H,
+                               const Eigen::Ref<const Eigen::VectorXd>& g, const Eigen::Ref<const Eigen::MatrixXd>& A_eq,
+                               const Eigen::Ref<const Eigen::VectorXd>& b_eq, const Eigen::Ref<const Eigen::MatrixXd>& C,
+                               const Eigen::Ref<const Eigen::VectorXd>& l, const Eigen::Ref<const Eigen::VectorXd>& u,
+                               QpResult& result) noexcept {
   const Status status = solve_impl(H, g, A_eq, b_eq, C, l, u, result);
   result.status = status;
   if (status != Status::Solved) {

@@ -410,17 +410,21 @@ inline bool householder_columns(std::integer_sequence<int, Js...>, int rows, int
 
 // Column c of X = R⁻¹ (R in the upper triangle of A, rows x p): R x = e_c by column-oriented back
 // substitution (x_k = x_k / R_kk, then x_{0:k} −= x_k R_{0:k,k}); the entries below the diagonal
-// stay zero. Returns ‖x‖². CT is int, or std::integral_constant for a compile-time c.
+// stay zero. The columns are formed in the order c = 0, 1, …, so the reciprocals 1/R_kk (k < c) are
+// X's diagonal entries already written: one division per column instead of c + 1 (a division's
+// latency is that of about four multiplications). Returns ‖x‖². CT is int, or
+// std::integral_constant for a compile-time c.
 template <int kRows, int kP, class CT>
 inline double inverse_column(CT ct, int rows_rt, int p_rt, const double* A, double* X) noexcept {
   const int rows = kRows > 0 ? kRows : rows_rt, p = kP > 0 ? kP : p_rt;
   const int c = ct;
   double* x = X + static_cast<std::ptrdiff_t>(c) * p;
   for (int i = 0; i < p; ++i) x[i] = 0.0;
-  x[c] = 1.0;
-  for (int k = c; k >= 0; --k) {
+  x[c] = 1.0 / A[static_cast<std::ptrdiff_t>(c) * rows + c];
+  sub_scaled<0>(x, x[c], A + static_cast<std::ptrdiff_t>(c) * rows, c);
+  for (int k = c - 1; k >= 0; --k) {
     const double* rk = A + static_cast<std::ptrdiff_t>(k) * rows;
-    x[k] /= rk[k];
+    x[k] *= X[static_cast<std::ptrdiff_t>(k) * p + k];
     sub_scaled<0>(x, x[k], rk, k);
   }
   return dot_pairs<kP>(x, x, p);
@@ -602,47 +606,17 @@ void RangeBasis::qr_singular_values() const noexcept {
 }
 
 Status RangeBasis::compute(const Eigen::Ref<const Eigen::MatrixXd>& J) noexcept {
-  // One pass over J for both input checks: finite entries (x * 0 is 0 exactly when x is finite) and
-  // the largest magnitude (SSE2 pairs down each column: Eigen's two dynamic-size reductions cost more at 9 x 7).
+  // One pass over J for both input checks: finite entries and the largest magnitude.
   double amax = 0.0;
-  bool finite = J.rows() == m_ && J.cols() == n_;
-  if (finite) {
-    // Neither result depends on the order: the sum is 0 exactly when every entry is finite (NaN
-    // propagates, inf * 0 is NaN), and the maximum of the magnitudes is the same in any order.
-    double nonfinite = 0.0;
-#if RANGEGUARD_SSE2
-    const __m128d abs_mask = detail::abs_mask_pd();
-    __m128d nf2 = _mm_setzero_pd(), max2 = _mm_setzero_pd();
-#endif
-    for (Eigen::Index c = 0; c < J.cols(); ++c) {
-      const double* jc = J.col(c).data();
-      Eigen::Index r = 0;
-#if RANGEGUARD_SSE2
-      for (; r + 1 < J.rows(); r += 2) {
-        const __m128d x = _mm_loadu_pd(jc + r);
-        nf2 = _mm_add_pd(nf2, _mm_mul_pd(x, _mm_setzero_pd()));
-        max2 = _mm_max_pd(max2, _mm_and_pd(x, abs_mask));
-      }
-#endif
-      for (; r < J.rows(); ++r) {
-        nonfinite += jc[r] * 0.0;
-        amax = std::max(amax, std::abs(jc[r]));
-      }
-    }
-#if RANGEGUARD_SSE2
-    double lanes[2];
-    _mm_storeu_pd(lanes, nf2);
-    nonfinite += lanes[0] + lanes[1];
-    _mm_storeu_pd(lanes, max2);
-    amax = std::max(amax, std::max(lanes[0], lanes[1]));
-#endif
-    finite = nonfinite == 0.0;
-  }
-  if (!finite) {
+  if (J.rows() != m_ || J.cols() != n_ || !detail::scan_entries(J.data(), J.rows(), J.cols(), J.outerStride(), amax)) {
     clear_decomposition();
     sigma_.setZero();
     return Status::InvalidInput;
   }
+  return decompose(J, amax);
+}
+
+Status RangeBasis::decompose(const Eigen::Ref<const Eigen::MatrixXd>& J, double amax) noexcept {
   // Scale by a power of two (exact) when the entries are far from 1: the Jacobi tests square products
   // of squared column norms, which overflow above column norms of ~1e77 and underflow below ~1e-77.
   {

@@ -142,13 +142,14 @@ Status SafetyFilter::assemble(const Eigen::Ref<const Eigen::MatrixXd>& J, const 
   constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
   nvar_ = neq_ = nin_ = 0;
   decomposed_ = false;
-  error = detail::check_inputs(settings_, J, x, u_nom);
+  double jmax = 0.0;
+  error = detail::check_inputs(settings_, J, x, u_nom, &jmax);
   if (error != InputError::None) {
     hval_.setConstant(kNaN);  // nothing was evaluated this step
     hc_.setConstant(kNaN);
     return Status::InvalidInput;
   }
-  if (basis_.compute(J) != Status::Solved) {
+  if (basis_.decompose(J, jmax) != Status::Solved) {  // J was scanned by check_inputs
     hval_.setConstant(kNaN);
     hc_.setConstant(kNaN);
     error = InputError::JacobianNotFinite;
@@ -212,21 +213,36 @@ Status SafetyFilter::assemble(const Eigen::Ref<const Eigen::MatrixXd>& J, const 
       const Eigen::Index ldg = G_.outerStride(), ldt = T.outerStride(), ldc = C_.outerStride();
       const double *g = G_.data(), *t = T.data();
       double* c = C_.data();
-      // With SSE2 two rows at a time: the same products and sums in each lane.
+      // With SSE2 two rows at a time, and an odd last row two columns at a time: the same products
+      // and sums in each lane.
+      int pairs_end = 0;
 #if RANGEGUARD_SSE2
       const __m128d sign = _mm_set1_pd(-0.0);
-#endif
+      pairs_end = nb - nb % 2;
       for (int j = 0; j < nvar_; ++j) {
         const double* tj = t + j * ldt;
-        int i = 0;
-#if RANGEGUARD_SSE2
-        for (; i + 1 < nb; i += 2) {
+        for (int i = 0; i < pairs_end; i += 2) {
           __m128d s = _mm_mul_pd(_mm_loadu_pd(g + i), _mm_set1_pd(tj[0]));
           for (int k = 1; k < m; ++k) s = _mm_add_pd(s, _mm_mul_pd(_mm_loadu_pd(g + i + k * ldg), _mm_set1_pd(tj[k])));
           _mm_storeu_pd(c + i + j * ldc, _mm_xor_pd(s, sign));
         }
+      }
 #endif
-        for (; i < nb; ++i) {
+      for (int i = pairs_end; i < nb; ++i) {
+        int j = 0;
+#if RANGEGUARD_SSE2
+        for (; j + 1 < nvar_; j += 2) {
+          const double *t0 = t + j * ldt, *t1 = t0 + ldt;
+          __m128d s = _mm_mul_pd(_mm_set1_pd(g[i]), _mm_loadh_pd(_mm_load_sd(t0), t1));
+          for (int k = 1; k < m; ++k)
+            s = _mm_add_pd(s, _mm_mul_pd(_mm_set1_pd(g[i + k * ldg]), _mm_loadh_pd(_mm_load_sd(t0 + k), t1 + k)));
+          s = _mm_xor_pd(s, sign);
+          _mm_storel_pd(c + i + j * ldc, s);
+          _mm_storeh_pd(c + i + (j + 1) * ldc, s);
+        }
+#endif
+        for (; j < nvar_; ++j) {
+          const double* tj = t + j * ldt;
           double s = g[i] * tj[0];
           for (int k = 1; k < m; ++k) s += g[i + k * ldg] * tj[k];
           c[i + j * ldc] = -s;  // −∂h/∂x u ≤ κ h
@@ -315,7 +331,9 @@ Status SafetyFilter::run(const Eigen::Ref<const Eigen::MatrixXd>& J, const Eigen
   out.solve_time_us = 0.0;
   InputError error = InputError::None;
   Status status = assemble(J, x, u_nom, c, error);
-  out.decomposition_time_us = detail::elapsed_us(t0);
+  // One clock read ends the assembly (and the scaling below) and starts the QP's solve time.
+  const auto t1 = detail::Clock::now();
+  out.decomposition_time_us = std::chrono::duration<double, std::micro>(t1 - t0).count();
   // rank = -1, sigma_min = 0 where J was not decomposed (basis_ then still holds an older J).
   out.rank = decomposed_ ? basis_.rank() : -1;
   // After the QR path the certified bounds (it is taken only where they show σ_r ≥ warning_sigma, so
@@ -336,8 +354,8 @@ Status SafetyFilter::run(const Eigen::Ref<const Eigen::MatrixXd>& J, const Eigen
   }
 
   scale_problem(u_nom);
-  status = solver_.solve(hessian(), g_.head(nvar_), Aeq_.topLeftCorner(neq_, nvar_),
-                         beq_.head(neq_), C_.topLeftCorner(nin_, nvar_), l_.head(nin_), uvec_.head(nin_), result_);
+  status = solver_.solve_started(t1, hessian(), g_.head(nvar_), Aeq_.topLeftCorner(neq_, nvar_), beq_.head(neq_),
+                                 C_.topLeftCorner(nin_, nvar_), l_.head(nin_), uvec_.head(nin_), result_);
   out.iterations = result_.iterations;
   out.solve_time_us = result_.solve_time_us;
   bool relaxed = false;
@@ -393,7 +411,7 @@ Status SafetyFilter::run(const Eigen::Ref<const Eigen::MatrixXd>& J, const Eigen
   // Mode None executes J J† û, which may break the barriers by design: its barrier rows are checked
   // with the optimizer's û; every other mode with what the robot executes.
   const bool none = settings_.mode == FeasibilityMode::None;
-  const double request = u_nom.size() ? u_nom.cwiseAbs().maxCoeff() : 0.0;
+  const double request = request_;  // ‖u_nom‖∞ (scale_problem)
   // Rows with a margin or a slack are checked against their own bound κh − μ + s.
   const bool shifted = relaxed || has_margin_;
   if (shifted) set_bound_offsets(relaxed);

@@ -34,6 +34,7 @@
 /// - On every status other than Solved, x, y_eq, z and active are zero and objective is 0.
 
 #include <Eigen/Core>
+#include <chrono>
 
 #include "rangeguard/status.hpp"
 
@@ -149,6 +150,13 @@ class QpSolver {
   int max_inequalities() const { return max_in_; }
 
  private:
+  friend class SafetyFilter;  // times assembly and QP with one clock read between them
+  // solve(), with solve_time_us measured from `start` (a clock read the caller already made).
+  Status solve_started(std::chrono::steady_clock::time_point start, const Eigen::Ref<const Eigen::MatrixXd>& H,
+                       const Eigen::Ref<const Eigen::VectorXd>& g, const Eigen::Ref<const Eigen::MatrixXd>& A_eq,
+                       const Eigen::Ref<const Eigen::VectorXd>& b_eq, const Eigen::Ref<const Eigen::MatrixXd>& C,
+                       const Eigen::Ref<const Eigen::VectorXd>& l, const Eigen::Ref<const Eigen::VectorXd>& u,
+                       QpResult& result) noexcept;
   // One solve on validated sizes; fills `result` except solve_time_us.
   Status solve_impl(const Eigen::Ref<const Eigen::MatrixXd>& H, const Eigen::Ref<const Eigen::VectorXd>& g,
                     const Eigen::Ref<const Eigen::MatrixXd>& A_eq, const Eigen::Ref<const Eigen::VectorXd>& b_eq,

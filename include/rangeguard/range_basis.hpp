@@ -117,6 +117,9 @@ class RangeBasis {
   void reset_warm_start() noexcept;
 
  private:
+  friend class SafetyFilter;  // calls decompose() with the J its input checks have scanned
+  /// compute() for a J of the right size whose entries are known to be finite, with max |J_ij| = amax.
+  Status decompose(const Eigen::Ref<const Eigen::MatrixXd>& J, double amax) noexcept;
   int jacobi_sweeps() noexcept;
   bool qr_decompose(const Eigen::Ref<const Eigen::MatrixXd>& J) noexcept;
   void qr_complement() const noexcept;

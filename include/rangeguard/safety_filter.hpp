@@ -186,7 +186,7 @@ struct FilterOutput {
   double max_abs_qdot = 0.0;     ///< max_i |q̇_i| of the command (0 on failure: the fallback is 0)
   unsigned warnings = 0u;        ///< FilterWarning bits (see SingularitySettings), beside the status
   double decomposition_time_us = 0.0;  ///< decomposition of J + assembly (task space) or Hessian assembly (joint space)
-  double solve_time_us = 0.0;          ///< QP solve of this call (0 if the QP was not solved)
+  double solve_time_us = 0.0;          ///< QP solve of this call, its scaling included (0 if the QP was not solved)
   double total_time_us = 0.0;          ///< whole filter() call
 };
 
