@@ -246,24 +246,19 @@ bool within_input_magnitude(const Eigen::Ref<const Eigen::MatrixXd>& m) noexcept
 
 InputError check_inputs(const FilterSettings& s, const Eigen::Ref<const Eigen::MatrixXd>& J,
                         const Eigen::Ref<const Eigen::VectorXd>& x, const Eigen::Ref<const Eigen::VectorXd>& u_nom,
-                        double* jacobian_max_abs) noexcept {
+                        InputMaxima* maxima) noexcept {
   if (J.rows() != s.task_dim || J.cols() != s.joint_dim) return InputError::JacobianShape;
   if (x.size() != s.task_dim) return InputError::StateSize;
   if (u_nom.size() != s.task_dim) return InputError::NominalSize;
-  double jmax = 0.0;
-  if (!scan_entries(J.data(), J.rows(), J.cols(), J.outerStride(), jmax)) return InputError::JacobianNotFinite;
-  if (!(jmax <= kMaxInputMagnitude)) return InputError::JacobianMagnitude;
-  switch (magnitude_class(x)) {
-    case 1: return InputError::StateNotFinite;
-    case 2: return InputError::StateMagnitude;
-    default: break;
-  }
-  switch (magnitude_class(u_nom)) {
-    case 1: return InputError::NominalNotFinite;
-    case 2: return InputError::NominalMagnitude;
-    default: break;
-  }
-  if (jacobian_max_abs) *jacobian_max_abs = jmax;
+  InputMaxima m;
+  if (!scan_entries(J.data(), J.rows(), J.cols(), J.outerStride(), m.jacobian)) return InputError::JacobianNotFinite;
+  if (!(m.jacobian <= kMaxInputMagnitude)) return InputError::JacobianMagnitude;
+  double xmax = 0.0;
+  if (!scan_entries(x.data(), x.size(), 1, x.size(), xmax)) return InputError::StateNotFinite;
+  if (!(xmax <= kMaxInputMagnitude)) return InputError::StateMagnitude;
+  if (!scan_entries(u_nom.data(), u_nom.size(), 1, u_nom.size(), m.nominal)) return InputError::NominalNotFinite;
+  if (!(m.nominal <= kMaxInputMagnitude)) return InputError::NominalMagnitude;
+  if (maxima) *maxima = m;
   return InputError::None;
 }
 
@@ -434,8 +429,15 @@ double demanded_velocity(const Eigen::Ref<const Eigen::MatrixXd>& C, const Eigen
 
 double weighted_cost(const Eigen::MatrixXd& weight, const Eigen::Ref<const Eigen::VectorXd>& u,
                      const Eigen::Ref<const Eigen::VectorXd>& u_nom, Eigen::Ref<Eigen::VectorXd> work) noexcept {
+  if (weight.size() == 0) {
+    double cost = 0.0;  // one loop: Eigen's difference and reduction cost more at these sizes
+    for (Eigen::Index j = 0; j < u.size(); ++j) {
+      const double d = u(j) - u_nom(j);
+      cost += d * d;
+    }
+    return 0.5 * cost;
+  }
   work = u - u_nom;
-  if (weight.size() == 0) return 0.5 * work.squaredNorm();
   double cost = 0.0;  // explicit loops: a product expression here would allocate a temporary
   for (Eigen::Index j = 0; j < work.size(); ++j) cost += work(j) * weight.col(j).dot(work);
   return 0.5 * cost;

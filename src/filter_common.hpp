@@ -99,12 +99,17 @@ inline bool scan_entries(const double* data, Eigen::Index rows, Eigen::Index col
 /// Every entry finite and |v| <= kMaxInputMagnitude (the test check_inputs applies to J, x and u_nom).
 bool within_input_magnitude(const Eigen::Ref<const Eigen::MatrixXd>& m) noexcept;
 
+/// The largest magnitudes check_inputs found: max |J_ij| (for RangeBasis, which then need not scan J
+/// again) and ‖u_nom‖∞ (the request the QP is scaled by).
+struct InputMaxima {
+  double jacobian = 0.0, nominal = 0.0;
+};
+
 /// The first failed check of the inputs (sizes, then finiteness, then magnitude, in the order J, x,
-/// u_nom), or None. jacobian_max_abs (optional): set to max |J_ij| when J passed its checks (for
-/// RangeBasis, which then need not scan J again).
+/// u_nom), or None. maxima (optional): written when every check passed.
 InputError check_inputs(const FilterSettings& s, const Eigen::Ref<const Eigen::MatrixXd>& J,
                         const Eigen::Ref<const Eigen::VectorXd>& x, const Eigen::Ref<const Eigen::VectorXd>& u_nom,
-                        double* jacobian_max_abs = nullptr) noexcept;
+                        InputMaxima* maxima = nullptr) noexcept;
 
 /// Checks a new joint-velocity limit against the settings (the filter's current limits).
 InputError check_joint_limit(const FilterSettings& s, const Eigen::Ref<const Eigen::VectorXd>& limit) noexcept;
@@ -136,6 +141,28 @@ double demanded_velocity(const Eigen::Ref<const Eigen::MatrixXd>& C, const Eigen
                          int rows) noexcept;
 
 
+
+/// Σ a_i b_i over len entries (kLen > 0: at compile time), even and odd rows in two sums (the two lanes of one SSE2 register).
+template <int kLen>
+inline double dot_pairs(const double* __restrict a, const double* __restrict b, int len_rt) noexcept {
+  const int len = kLen > 0 ? kLen : len_rt;
+  int i = 0;
+  double s;
+#if RANGEGUARD_SSE2
+  __m128d acc = _mm_setzero_pd();
+  for (; i + 1 < len; i += 2) acc = _mm_add_pd(acc, _mm_mul_pd(_mm_loadu_pd(a + i), _mm_loadu_pd(b + i)));
+  s = _mm_cvtsd_f64(acc) + _mm_cvtsd_f64(_mm_unpackhi_pd(acc, acc));
+#else
+  double s0 = 0.0, s1 = 0.0;
+  for (; i + 1 < len; i += 2) {
+    s0 += a[i] * b[i];
+    s1 += a[i + 1] * b[i + 1];
+  }
+  s = s0 + s1;
+#endif
+  if (i < len) s += a[i] * b[i];
+  return s;
+}
 
 /// y = A x by columns (y may not alias x). At the filters' sizes (m, n <= 12) this plain loop is
 /// cheaper than Eigen's dynamic-size matrix-vector kernel, whose setup dominates such small products.

@@ -325,27 +325,7 @@ namespace {
 // J R⁻¹ (orthonormal to about κ(J) ε, i.e. 1e-13 here).
 constexpr double kQrProductCondition = 1e3;
 
-// Σ a_i b_i over len entries, even and odd rows in two sums (the two lanes of one SSE2 register).
-template <int kLen>
-inline double dot_pairs(const double* __restrict a, const double* __restrict b, int len_rt) noexcept {
-  const int len = kLen > 0 ? kLen : len_rt;
-  int i = 0;
-  double s;
-#if RANGEGUARD_SSE2
-  __m128d acc = _mm_setzero_pd();
-  for (; i + 1 < len; i += 2) acc = _mm_add_pd(acc, _mm_mul_pd(_mm_loadu_pd(a + i), _mm_loadu_pd(b + i)));
-  s = _mm_cvtsd_f64(acc) + _mm_cvtsd_f64(_mm_unpackhi_pd(acc, acc));
-#else
-  double s0 = 0.0, s1 = 0.0;
-  for (; i + 1 < len; i += 2) {
-    s0 += a[i] * b[i];
-    s1 += a[i + 1] * b[i + 1];
-  }
-  s = s0 + s1;
-#endif
-  if (i < len) s += a[i] * b[i];
-  return s;
-}
+using detail::dot_pairs;
 
 // y ← y − w x over len entries.
 template <int kLen>
@@ -368,6 +348,13 @@ inline void apply_reflectors_backward(const double* V, const double* tau, int fr
     const double* v = V + static_cast<std::ptrdiff_t>(j) * rows;
     sub_scaled<kRows>(y, tau[j] * dot_pairs<kRows>(v, y, rows), v, rows);
   }
+}
+
+// The value of a std::integral_constant, or -1 for a run-time int.
+template <class T>
+constexpr int compile_time_value() noexcept {
+  if constexpr (std::is_same_v<T, int>) return -1;
+  else return T::value;
 }
 
 // Column j of the Householder QR: the reflector H_j = I − τ v vᵀ, v = [0; 1; a_{j+1:}/(α − β)],
@@ -395,9 +382,15 @@ inline bool householder_column(JT jt, int rows_rt, int p_rt, double* A, double* 
   }
   tau[j] = (beta - alpha) / beta;
   a[j] = beta;
+  // v is zero above entry j: H_j is applied to rows j0.. only, j0 = j rounded down to even, so that
+  // the SSE2 lanes of the dot product still hold the even and the odd rows (the sums of the full
+  // length, less the exact zero products).
+  const int j0 = j & ~1;
+  constexpr int kJ = compile_time_value<JT>();
+  constexpr int kTail = kRows > 0 && kJ >= 0 ? kRows - (kJ & ~1) : 0;
   for (int c = j + 1; c < p; ++c) {
-    double* b = A + static_cast<std::ptrdiff_t>(c) * rows;
-    sub_scaled<kRows>(b, tau[j] * dot_pairs<kRows>(v, b, rows), v, rows);
+    double* b = A + static_cast<std::ptrdiff_t>(c) * rows + j0;
+    sub_scaled<kTail>(b, tau[j] * dot_pairs<kTail>(v + j0, b, rows - j0), v + j0, rows - j0);
   }
   return true;
 }

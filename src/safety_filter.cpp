@@ -98,6 +98,7 @@ SafetyFilter::SafetyFilter(SafetyFilterSettings settings, std::vector<BarrierPtr
   beq_.setZero(m);
   WU_.setZero(m, m);
   wun_.setZero(m);
+  zs_.setZero(m);
   if (settings_.singularity.damping > 0.0) {
     TU_.setZero(m, m);
     TJ_.setZero(settings_.joint_dim, m);
@@ -142,14 +143,15 @@ Status SafetyFilter::assemble(const Eigen::Ref<const Eigen::MatrixXd>& J, const 
   constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
   nvar_ = neq_ = nin_ = 0;
   decomposed_ = false;
-  double jmax = 0.0;
-  error = detail::check_inputs(settings_, J, x, u_nom, &jmax);
+  detail::InputMaxima maxima;
+  error = detail::check_inputs(settings_, J, x, u_nom, &maxima);
   if (error != InputError::None) {
     hval_.setConstant(kNaN);  // nothing was evaluated this step
     hc_.setConstant(kNaN);
     return Status::InvalidInput;
   }
-  if (basis_.decompose(J, jmax) != Status::Solved) {  // J was scanned by check_inputs
+  request_ = maxima.nominal;  // ‖u_nom‖∞
+  if (basis_.decompose(J, maxima.jacobian) != Status::Solved) {  // J was scanned by check_inputs
     hval_.setConstant(kNaN);
     hc_.setConstant(kNaN);
     error = InputError::JacobianNotFinite;
@@ -184,9 +186,12 @@ Status SafetyFilter::assemble(const Eigen::Ref<const Eigen::MatrixXd>& J, const 
   if (range_space) {
     const auto Ur = task_map();
     if (weight_is_identity_) {
-      H.setIdentity();  // damped: diag(a_i² + λ²/(σ_i² + λ²)) = I
-      for (int k = 0; k < r; ++k) g[k] = -Ur.col(k).dot(u_nom);  // g = −U_rᵀ u_nom
+      set_identity_hessian();  // damped: diag(a_i² + λ²/(σ_i² + λ²)) = I
+      const double* ur = Ur.data();
+      for (int k = 0; k < r; ++k)  // g = −U_rᵀ u_nom
+        g[k] = -detail::dot_pairs<0>(ur + static_cast<std::ptrdiff_t>(k) * Ur.outerStride(), u_nom.data(), m);
     } else {
+      identity_n_ = -1;
       auto WU = WU_.leftCols(r);
       WU.noalias() = settings_.weight * Ur;
       H.noalias() = Ur.transpose() * WU;
@@ -195,9 +200,10 @@ Status SafetyFilter::assemble(const Eigen::Ref<const Eigen::MatrixXd>& J, const 
       g *= -1.0;
     }
   } else if (weight_is_identity_) {
-    H.setIdentity();
+    set_identity_hessian();
     g = -u_nom;
   } else {
+    identity_n_ = -1;
     H = settings_.weight;
     g.noalias() = settings_.weight * u_nom;
     g *= -1.0;
@@ -353,7 +359,7 @@ Status SafetyFilter::run(const Eigen::Ref<const Eigen::MatrixXd>& J, const Eigen
     return status;
   }
 
-  scale_problem(u_nom);
+  scale_problem();
   status = solver_.solve_started(t1, hessian(), g_.head(nvar_), Aeq_.topLeftCorner(neq_, nvar_), beq_.head(neq_),
                                  C_.topLeftCorner(nin_, nvar_), l_.head(nin_), uvec_.head(nin_), result_);
   out.iterations = result_.iterations;
@@ -411,7 +417,7 @@ Status SafetyFilter::run(const Eigen::Ref<const Eigen::MatrixXd>& J, const Eigen
   // Mode None executes J J† û, which may break the barriers by design: its barrier rows are checked
   // with the optimizer's û; every other mode with what the robot executes.
   const bool none = settings_.mode == FeasibilityMode::None;
-  const double request = request_;  // ‖u_nom‖∞ (scale_problem)
+  const double request = request_;  // ‖u_nom‖∞ (assemble)
   // Rows with a margin or a slack are checked against their own bound κh − μ + s.
   const bool shifted = relaxed || has_margin_;
   if (shifted) set_bound_offsets(relaxed);
@@ -430,22 +436,32 @@ Status SafetyFilter::run(const Eigen::Ref<const Eigen::MatrixXd>& J, const Eigen
   report_rows(out, relaxed);
   if (relaxed) status = Status::Relaxed;
   out.max_abs_qdot = n > 0 ? out.qdot.cwiseAbs().maxCoeff() : 0.0;
-  {
+  if (settings_.singularity.warning_joint_rate.size() > 0) {
     const Eigen::Ref<const Eigen::VectorXd> qdot(out.qdot);
     out.warnings = detail::singularity_warnings(settings_, true, out.sigma_range_min, &qdot);
   }
+  // Else the warning level is joint_velocity_limit, which verify_step has just held q̇ to with the
+  // same slack: JointRateExtreme cannot be set, and NearSingular was decided above.
   out.status = status;
   out.input_error = InputError::None;
   out.total_time_us = detail::elapsed_us(t0);
   return status;
 }
 
-void SafetyFilter::compute_velocities(const Eigen::Ref<const Eigen::MatrixXd>& J, FilterOutput& out) const noexcept {
+void SafetyFilter::set_identity_hessian() noexcept {
+  if (identity_n_ == nvar_) return;  // H_ holds this identity from an earlier call
+  Eigen::Map<Eigen::MatrixXd>(H_.data(), nvar_, nvar_).setIdentity();
+  identity_n_ = nvar_;
+}
+
+void SafetyFilter::compute_velocities(const Eigen::Ref<const Eigen::MatrixXd>& J, FilterOutput& out) noexcept {
   if (settings_.mode == FeasibilityMode::RangeSpace) {
-    detail::small_matvec(task_map(), result_.x(), out.u);
-    detail::small_matvec(joint_map(), result_.x(), out.qdot);
-    out.u *= velocity_scale_;
-    out.qdot *= velocity_scale_;
+    // z s first (s a power of two: exact), then u = U_r (z s) and q̇ = V_r Σ_r⁻¹ (z s).
+    const double* z = result_.x().data();
+    for (int k = 0; k < nvar_; ++k) zs_[k] = z[k] * velocity_scale_;
+    const auto zs = zs_.head(nvar_);
+    detail::small_matvec(task_map(), zs, out.u);
+    detail::small_matvec(joint_map(), zs, out.qdot);
   } else {
     out.u = result_.x() * velocity_scale_;
     detail::small_matvec(basis_.pinv(), out.u, out.qdot);
@@ -459,9 +475,8 @@ void SafetyFilter::compute_velocities(const Eigen::Ref<const Eigen::MatrixXd>& J
 // the equalities Nᵀ v = 0 are homogeneous), with s the power of two nearest the larger of ‖u_nom‖∞
 // and the task velocity the violated barrier rows demand (|κh| / ‖row‖ where κh < 0). A power of two
 // makes the scaling exact in floating point; s = 1 when both are 0.
-void SafetyFilter::scale_problem(const Eigen::Ref<const Eigen::VectorXd>& u_nom) noexcept {
-  const double request = u_nom.size() ? u_nom.cwiseAbs().maxCoeff() : 0.0;
-  request_ = request;
+void SafetyFilter::scale_problem() noexcept {
+  const double request = request_;  // ‖u_nom‖∞ (assemble)
   // Task-barrier rows (first) and configuration rows (after the joint-rate rows): their κh does not
   // depend on the task, so a violated configuration row demands |κc| / ‖row‖ like a task row.
   const int first_config = num_barrier_rows_ + static_cast<int>(settings_.joint_velocity_limit.size());

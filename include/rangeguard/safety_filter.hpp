@@ -328,10 +328,12 @@ class SafetyFilter {
   Eigen::Block<const Eigen::MatrixXd, Eigen::Dynamic, Eigen::Dynamic, true> task_map() const;
   Eigen::Block<const Eigen::MatrixXd, Eigen::Dynamic, Eigen::Dynamic, true> joint_map() const;
   // u, q̇ = J† u and u_exec = J q̇ from the last QP solution (times velocity_scale_).
-  void compute_velocities(const Eigen::Ref<const Eigen::MatrixXd>& J, FilterOutput& out) const noexcept;
+  void compute_velocities(const Eigen::Ref<const Eigen::MatrixXd>& J, FilterOutput& out) noexcept;
+  // H = I (nvar_ × nvar_) in H_, written only when H_ does not hold it already (identity_n_).
+  void set_identity_hessian() noexcept;
   // Divides g and the bounds of the assembled QP by a power of two near the step's velocity scale,
   // so that the solver's absolute tolerances are relative to the request (see filter()).
-  void scale_problem(const Eigen::Ref<const Eigen::VectorXd>& u_nom) noexcept;
+  void scale_problem() noexcept;
   // Recovery (src/recovery.cpp). Assembles the least-violation QP of the assembled, scaled step in
   // Hx_ .. ux_ (sizes nvar_ + ns, neq_, nin_ + ns, ns = barrier + configuration rows).
   void assemble_relaxation() noexcept;
@@ -365,13 +367,15 @@ class SafetyFilter {
   Eigen::MatrixXd H_, C_, Aeq_, WU_;  // H_: storage of m × m; the QP's H is its first nvar² entries (hessian())
   Eigen::Map<const Eigen::MatrixXd> hessian() const { return {H_.data(), nvar_, nvar_}; }
   Eigen::VectorXd g_, l_, uvec_, beq_, wun_;
+  Eigen::VectorXd zs_;  // m: the QP's solution times velocity_scale_ (compute_velocities)
+  int identity_n_ = -1;  // H_'s first entries hold the identity_n_ × identity_n_ identity (-1: not known)
   Eigen::MatrixXd TU_, TJ_;  // damped task and joint maps (m x m, n x m; first r columns used)
   Eigen::VectorXd effort_;   // λ²/(σ_i² + λ²), the damping's diagonal Hessian term in the QP variable
   bool damped_ = false;      // this step's maps are the damped ones
   int nvar_ = 0, neq_ = 0, nin_ = 0;
   bool decomposed_ = false;
   double velocity_scale_ = 1.0;  // the QP of filter() is solved in u / velocity_scale_
-  double request_ = 0.0;         // ‖u_nom‖∞ of the step (scale_problem; recovery rescales with it)
+  double request_ = 0.0;         // ‖u_nom‖∞ of the step (assemble; scale_problem and recovery scale with it)
   // Sampled-data margins μ (task rows, configuration rows), real units; zero by default.
   Eigen::VectorXd margin_, config_margin_;
   bool has_margin_ = false;
