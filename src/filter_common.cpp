@@ -208,10 +208,11 @@ void report_configuration_active(const QpResult& result, int first, FilterOutput
     out.configuration_active(i) = active(first + i) != 0 ? 1 : 0;
 }
 
+
 namespace {
-// 0 = finite and within kMaxInputMagnitude, 1 = not finite, 2 = too large.
-template <typename Derived>
-int magnitude_class(const Eigen::MatrixBase<Derived>& m) noexcept {
+// 0 = finite and within kMaxInputMagnitude, 1 = not finite, 2 = too large, for a column-major matrix
+// (rows x cols, column stride ld).
+int magnitude_class(const double* data, Eigen::Index rows, Eigen::Index cols, Eigen::Index ld) noexcept {
 #if RANGEGUARD_SSE2
   // The common case first: every |v| <= kMaxInputMagnitude (false for NaN), tested in pairs down each
   // column; only a failing matrix takes the loop below, which tells not finite from too large.
@@ -220,19 +221,19 @@ int magnitude_class(const Eigen::MatrixBase<Derived>& m) noexcept {
     const __m128d limit = _mm_set1_pd(kMaxInputMagnitude);
     __m128d ok = _mm_castsi128_pd(_mm_set1_epi64x(-1));
     bool ok_tail = true;
-    for (Eigen::Index j = 0; j < m.cols(); ++j) {
-      const double* col = m.derived().data() + j * m.derived().outerStride();
+    for (Eigen::Index j = 0; j < cols; ++j) {
+      const double* col = data + j * ld;
       Eigen::Index i = 0;
-      for (; i + 1 < m.rows(); i += 2) ok = _mm_and_pd(ok, _mm_cmple_pd(_mm_and_pd(_mm_loadu_pd(col + i), abs_mask), limit));
-      if (i < m.rows()) ok_tail = ok_tail && std::abs(col[i]) <= kMaxInputMagnitude;
+      for (; i + 1 < rows; i += 2) ok = _mm_and_pd(ok, _mm_cmple_pd(_mm_and_pd(_mm_loadu_pd(col + i), abs_mask), limit));
+      if (i < rows) ok_tail = ok_tail && std::abs(col[i]) <= kMaxInputMagnitude;
     }
     if (ok_tail && _mm_movemask_pd(ok) == 3) return 0;
   }
 #endif
   int result = 0;
-  for (Eigen::Index j = 0; j < m.cols(); ++j)
-    for (Eigen::Index i = 0; i < m.rows(); ++i) {
-      const double v = std::abs(m(i, j));
+  for (Eigen::Index j = 0; j < cols; ++j)
+    for (Eigen::Index i = 0; i < rows; ++i) {
+      const double v = std::abs(data[j * ld + i]);
       if (!(v <= kMaxInputMagnitude)) {
         if (!(v < std::numeric_limits<double>::infinity())) return 1;  // +inf or NaN
         result = 2;
@@ -242,7 +243,9 @@ int magnitude_class(const Eigen::MatrixBase<Derived>& m) noexcept {
 }
 }  // namespace
 
-bool within_input_magnitude(const Eigen::Ref<const Eigen::MatrixXd>& m) noexcept { return magnitude_class(m) == 0; }
+bool within_input_magnitude(const Eigen::Ref<const Eigen::MatrixXd>& m) noexcept {
+  return magnitude_class(m.data(), m.rows(), m.cols(), m.outerStride()) == 0;
+}
 
 InputError check_inputs(const FilterSettings& s, const Eigen::Ref<const Eigen::MatrixXd>& J,
                         const Eigen::Ref<const Eigen::VectorXd>& x, const Eigen::Ref<const Eigen::VectorXd>& u_nom,
@@ -253,9 +256,11 @@ InputError check_inputs(const FilterSettings& s, const Eigen::Ref<const Eigen::M
   InputMaxima m;
   if (!scan_entries(J.data(), J.rows(), J.cols(), J.outerStride(), m.jacobian)) return InputError::JacobianNotFinite;
   if (!(m.jacobian <= kMaxInputMagnitude)) return InputError::JacobianMagnitude;
-  double xmax = 0.0;
-  if (!scan_entries(x.data(), x.size(), 1, x.size(), xmax)) return InputError::StateNotFinite;
-  if (!(xmax <= kMaxInputMagnitude)) return InputError::StateMagnitude;
+  switch (magnitude_class(x.data(), x.size(), 1, x.size())) {
+    case 1: return InputError::StateNotFinite;
+    case 2: return InputError::StateMagnitude;
+    default: break;
+  }
   if (!scan_entries(u_nom.data(), u_nom.size(), 1, u_nom.size(), m.nominal)) return InputError::NominalNotFinite;
   if (!(m.nominal <= kMaxInputMagnitude)) return InputError::NominalMagnitude;
   if (maxima) *maxima = m;
@@ -336,13 +341,15 @@ struct ConfigurationRowSums {
     if constexpr (B == 2) {
       const __m128d abs_mask = detail::abs_mask_pd();
       __m128d a = _mm_setzero_pd(), b = _mm_setzero_pd(), c = _mm_setzero_pd(), d = _mm_setzero_pd();
-      for (Eigen::Index j = 0; j < G.cols(); ++j) {
-        const __m128d p = _mm_mul_pd(_mm_loadu_pd(G.col(j).data() + i0), _mm_set1_pd(qdot(j)));
+      const double *g = G.data() + i0, *q = qdot.data(), *rw = rows.data() + i0;
+      const Eigen::Index ldg = G.outerStride(), ldr = rows.outerStride(), ng = G.cols(), nr = rows.cols();
+      for (Eigen::Index j = 0; j < ng; ++j) {
+        const __m128d p = _mm_mul_pd(_mm_loadu_pd(g + j * ldg), _mm_set1_pd(q[j]));
         a = _mm_add_pd(a, p);
         b = _mm_add_pd(b, _mm_and_pd(p, abs_mask));
       }
-      for (Eigen::Index j = 0; j < rows.cols(); ++j) {
-        const __m128d r = _mm_loadu_pd(rows.col(j).data() + i0);
+      for (Eigen::Index j = 0; j < nr; ++j) {
+        const __m128d r = _mm_loadu_pd(rw + j * ldr);
         c = _mm_add_pd(c, _mm_and_pd(r, abs_mask));
         d = _mm_add_pd(d, _mm_mul_pd(r, r));
       }

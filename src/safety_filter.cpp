@@ -262,12 +262,20 @@ Status SafetyFilter::assemble(const Eigen::Ref<const Eigen::MatrixXd>& J, const 
     row = nb;
   }
   if (nl > 0) {
-    if (range_space)
-      C_.block(row, 0, n, nvar_) = joint_map();
-    else
-      C_.block(row, 0, n, nvar_) = basis_.pinv();
-    l_.segment(row, n) = -settings_.joint_velocity_limit;
-    uvec_.segment(row, n) = settings_.joint_velocity_limit;
+    // Plain loops: at these sizes the setup of Eigen's dynamic block assignments costs more than the copies.
+    const Eigen::Ref<const Eigen::MatrixXd> T = range_space ? Eigen::Ref<const Eigen::MatrixXd>(joint_map())
+                                                            : Eigen::Ref<const Eigen::MatrixXd>(basis_.pinv());
+    const double* t = T.data();
+    double* c = C_.data() + row;
+    const Eigen::Index ldt = T.outerStride(), ldc = C_.outerStride();
+    for (int j = 0; j < nvar_; ++j)
+      for (int i = 0; i < n; ++i) c[i + j * ldc] = t[i + j * ldt];
+    const double* lim = settings_.joint_velocity_limit.data();
+    double *lo = l_.data() + row, *hi = uvec_.data() + row;
+    for (int i = 0; i < n; ++i) {
+      lo[i] = -lim[i];
+      hi[i] = lim[i];
+    }
     row += n;
   }
   if (num_config_rows_ > 0) {
@@ -486,10 +494,14 @@ void SafetyFilter::scale_problem() noexcept {
       detail::demanded_velocity(C_.block(first_config, 0, num_config_rows_, nvar_),
                                 uvec_.segment(first_config, num_config_rows_), num_config_rows_));
   velocity_scale_ = detail::power_of_two_scale(std::max(request, demand));
-  const double inv = 1.0 / velocity_scale_;
-  g_.head(nvar_) *= inv;
-  l_.head(nin_) *= inv;
-  uvec_.head(nin_) *= inv;
+  if (velocity_scale_ == 1.0) return;
+  const double inv = 1.0 / velocity_scale_;  // exact (a power of two)
+  double *g = g_.data(), *lo = l_.data(), *hi = uvec_.data();
+  for (int i = 0; i < nvar_; ++i) g[i] *= inv;
+  for (int i = 0; i < nin_; ++i) {
+    lo[i] *= inv;
+    hi[i] *= inv;
+  }
 }
 
 Status SafetyFilter::set_joint_velocity_limit(const Eigen::Ref<const Eigen::VectorXd>& limit,
