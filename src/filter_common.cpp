@@ -208,7 +208,6 @@ void report_configuration_active(const QpResult& result, int first, FilterOutput
     out.configuration_active(i) = active(first + i) != 0 ? 1 : 0;
 }
 
-
 namespace {
 // 0 = finite and within kMaxInputMagnitude, 1 = not finite, 2 = too large, for a column-major matrix
 // (rows x cols, column stride ld).
