@@ -83,6 +83,7 @@ void RangeBasis::clear_decomposition() noexcept {
   reset_warm_start();
   U_.setIdentity();
   complement_state_.set(true);
+  range_state_.set(true);
   VSinv_.setZero();
   pinv_.setZero();
   pinv_state_.set(true);
@@ -321,8 +322,9 @@ void RangeBasis::complete_basis(int r, int r_prev) const noexcept {
 // Otherwise qr_decompose() returns false and compute() runs the SVD.
 namespace {
 
-// Above this bound on κ(J), Q₁ comes from the reflectors (orthonormal to rounding) rather than as
-// J R⁻¹ (orthonormal to about κ(J) ε, i.e. 1e-13 here).
+// Up to this bound on κ(J), U_r = Q₁ is left implicit as J R⁻¹ (its products accurate to about
+// κ(J) ε, i.e. 1e-13 here) and formed from the reflectors only on first use; above it, it is
+// formed from the reflectors (orthonormal to rounding) by compute().
 constexpr double kQrProductCondition = 1e3;
 
 using detail::dot_pairs;
@@ -471,15 +473,6 @@ bool householder_qr(const double* J, std::ptrdiff_t ld, bool wide, double scale,
   return true;
 }
 
-// Q₁ = J R⁻¹ for a tall J at compile-time sizes: column c is Σ_{k ≤ c} J(:, k) R⁻¹(k, c).
-template <int kRows, int kP, int... Cs>
-inline void q1_product(std::integer_sequence<int, Cs...>, const double* J, std::ptrdiff_t ld, const double* W,
-                       double* out) noexcept {
-  (detail::matvec_columns<kRows>(J, ld, kRows, Cs + 1, W + static_cast<std::ptrdiff_t>(Cs) * kP,
-                                 out + static_cast<std::ptrdiff_t>(Cs) * kRows),
-   ...);
-}
-
 }  // namespace
 
 bool RangeBasis::qr_decompose(const Eigen::Ref<const Eigen::MatrixXd>& J) noexcept {
@@ -514,41 +507,17 @@ bool RangeBasis::qr_decompose(const Eigen::Ref<const Eigen::MatrixXd>& J) noexce
   }
   rank_ = p;
   double* out = wide ? VSinv_.data() : U_.data();
-  // Q₁ = H_0 ⋯ H_{p−1} [I; 0], column c into out (m ≥ n: U_'s first n columns; m < n: VSinv_).
-  const auto reflected_q1 = [&] {
-    for (int c = 0; c < p; ++c) {
-      double* q = out + static_cast<std::ptrdiff_t>(c) * rows;
-      std::fill(q, q + rows, 0.0);
-      q[c] = 1.0;
-      // H_j with j > c leaves e_c alone (v_j is zero above entry j).
-      if (rows == 9) apply_reflectors_backward<9>(V, tau, c, rows, q);
-      else if (rows == 6) apply_reflectors_backward<6>(V, tau, c, rows, q);
-      else if (rows == 7) apply_reflectors_backward<7>(V, tau, c, rows, q);
-      else apply_reflectors_backward<0>(V, tau, c, rows, q);
-    }
-  };
   if (!wide) {
     // V_r Σ_r⁻¹ → R⁻¹ of the unscaled J: scale · X (X is VSinv_ already).
     if (scale != 1.0) VSinv_ *= scale;
-    if (upper <= kQrProductCondition * lower) {
-      // Well conditioned (κ(J) ≤ ‖J‖_F ‖R⁻¹‖_F ≤ kQrProductCondition): Q₁ = J R⁻¹, column c the sum
-      // over k ≤ c of J's column k times R⁻¹(k, c), a quarter of the reflectors' arithmetic. Its
-      // columns are orthonormal to about κ(J) ε (docs/range_basis.md).
-      const double* W = VSinv_.data();
-      if (rows == 9 && p == 7) q1_product<9, 7>(std::make_integer_sequence<int, 7>{}, Jd, ld, W, out);
-      else if (rows == 6 && p == 5) q1_product<6, 5>(std::make_integer_sequence<int, 5>{}, Jd, ld, W, out);
-      else if (rows == 6 && p == 6) q1_product<6, 6>(std::make_integer_sequence<int, 6>{}, Jd, ld, W, out);
-      else if (rows == 7 && p == 7) q1_product<7, 7>(std::make_integer_sequence<int, 7>{}, Jd, ld, W, out);
-      else
-        for (int c = 0; c < p; ++c)
-          detail::matvec_columns<0>(Jd, ld, rows, c + 1, W + static_cast<std::ptrdiff_t>(c) * p,
-                                    out + static_cast<std::ptrdiff_t>(c) * rows);
-    } else {
-      reflected_q1();
-    }
+    // U_r = Q₁ is formed on first use (range(), U(), pinv()): a caller that needs only products with
+    // it has them as J R⁻¹ (range_is_implicit()), accurate to about κ(J) ε where κ(J) ≤ ‖J‖_F ‖R⁻¹‖_F
+    // ≤ kQrProductCondition. Above that bound it is formed now.
+    range_state_.set(false);
+    if (!(upper <= kQrProductCondition * lower)) form_range();
     complement_state_.set(m_ == n_);
   } else {
-    reflected_q1();
+    reflected_q1(out);
     U_.setIdentity();
     // In place VSinv_ = scale · Q₁ Xᵀ: column c is Σ_{k ≥ c} X(c, k) q_k, which reads only the
     // columns k ≥ c, not yet overwritten.
@@ -568,6 +537,27 @@ bool RangeBasis::qr_decompose(const Eigen::Ref<const Eigen::MatrixXd>& J) noexce
   sigma_state_.set(false);
   pinv_state_.set(false);
   return true;
+}
+
+// Q₁ = H_0 ⋯ H_{p−1} [I; 0] after a QR-path compute(), column c into out (m ≥ n: U_'s first n
+// columns; m < n: VSinv_), rows = max(m, n), p = min(m, n).
+void RangeBasis::reflected_q1(double* out) const noexcept {
+  const int rows = std::max(m_, n_), p = std::min(m_, n_);
+  const double *V = Vqr_.data(), *tau = tau_.data();
+  for (int c = 0; c < p; ++c) {
+    double* q = out + static_cast<std::ptrdiff_t>(c) * rows;
+    std::fill(q, q + rows, 0.0);
+    q[c] = 1.0;
+    // H_j with j > c leaves e_c alone (v_j is zero above entry j).
+    if (rows == 9) apply_reflectors_backward<9>(V, tau, c, rows, q);
+    else if (rows == 6) apply_reflectors_backward<6>(V, tau, c, rows, q);
+    else if (rows == 7) apply_reflectors_backward<7>(V, tau, c, rows, q);
+    else apply_reflectors_backward<0>(V, tau, c, rows, q);
+  }
+}
+
+void RangeBasis::form_range() const noexcept {
+  range_state_.form_once([this] { reflected_q1(U_.data()); });
 }
 
 // U_ columns n..m−1 after a tall QR-path compute(): Q₂ = H_0 ⋯ H_{p−1} [0; I].
@@ -610,6 +600,7 @@ Status RangeBasis::compute(const Eigen::Ref<const Eigen::MatrixXd>& J) noexcept 
 }
 
 Status RangeBasis::decompose(const Eigen::Ref<const Eigen::MatrixXd>& J, double amax) noexcept {
+  range_state_.set(true);  // U_r is formed by this call, except on the QR path (qr_decompose)
   // Scale by a power of two (exact) when the entries are far from 1: the Jacobi tests square products
   // of squared column norms, which overflow above column norms of ~1e77 and underflow below ~1e-77.
   {
@@ -727,6 +718,7 @@ Status RangeBasis::decompose(const Eigen::Ref<const Eigen::MatrixXd>& J, double 
 }
 
 const Eigen::MatrixXd& RangeBasis::U() const noexcept {
+  form_range();
   complement_state_.form_once([this] {
     if (qr_)
       qr_complement();
@@ -737,6 +729,7 @@ const Eigen::MatrixXd& RangeBasis::U() const noexcept {
 }
 
 const Eigen::MatrixXd& RangeBasis::pinv() const noexcept {
+  form_range();
   pinv_state_.form_once([this] { pinv_.noalias() = VSinv_.leftCols(rank_) * U_.leftCols(rank_).transpose(); });
   return pinv_;
 }

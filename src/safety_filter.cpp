@@ -99,6 +99,7 @@ SafetyFilter::SafetyFilter(SafetyFilterSettings settings, std::vector<BarrierPtr
   WU_.setZero(m, m);
   wun_.setZero(m);
   zs_.setZero(m);
+  wn_.setZero(settings_.joint_dim);
   if (settings_.singularity.damping > 0.0) {
     TU_.setZero(m, m);
     TJ_.setZero(settings_.joint_dim, m);
@@ -177,13 +178,28 @@ Status SafetyFilter::assemble(const Eigen::Ref<const Eigen::MatrixXd>& J, const 
   damped_ = range_space && settings_.singularity.damping > 0.0 && !basis_.used_qr();
   if (damped_) detail::damped_range_maps(basis_, settings_.singularity.damping, settings_.singularity.damping_region, TU_,
                                           TJ_, effort_);
+  // After the QR path (m ≥ n, well conditioned) U_r = J X with X = R⁻¹ = range_to_joint(), upper
+  // triangular, and RangeBasis leaves U_r unformed (range_is_implicit()): with W = I every product
+  // with U_r is taken through J and X here (g, the barrier rows, u = J q̇), and U_r is never formed.
+  implicit_range_ = range_space && !damped_ && weight_is_identity_ && basis_.range_is_implicit();
 
   // Objective. Variable u: H = W, g = −W u_nom. Variable z (u = U_r z): H = U_rᵀ W U_r, g = −U_rᵀ W u_nom.
   // H is stored contiguously (nvar × nvar in H_'s first entries), so that the QP's identity test
   // for H = I is one byte comparison.
   Eigen::Map<Eigen::MatrixXd> H(H_.data(), nvar_, nvar_);
   auto g = g_.head(nvar_);
-  if (range_space) {
+  if (implicit_range_) {
+    set_identity_hessian();
+    // g = −U_rᵀ u_nom = −Xᵀ (Jᵀ u_nom); column k of X has its entries 0..k.
+    double* w = wn_.data();
+    for (int j = 0; j < n; ++j) {
+      const double* jj = J.data() + static_cast<std::ptrdiff_t>(j) * J.outerStride();
+      w[j] = m == 9 ? detail::dot_pairs<9>(jj, u_nom.data(), m) : detail::dot_pairs<0>(jj, u_nom.data(), m);
+    }
+    const auto X = basis_.range_to_joint();
+    for (int k = 0; k < r; ++k)
+      g[k] = -detail::dot_pairs<0>(X.data() + static_cast<std::ptrdiff_t>(k) * X.outerStride(), w, k + 1);
+  } else if (range_space) {
     const auto Ur = task_map();
     if (weight_is_identity_) {
       set_identity_hessian();  // damped: diag(a_i² + λ²/(σ_i² + λ²)) = I
@@ -214,10 +230,17 @@ Status SafetyFilter::assemble(const Eigen::Ref<const Eigen::MatrixXd>& J, const 
   if (nb > 0) {
     if (range_space) {
       // −(G T)_{ij} = −Σ_k G_ik T_kj, summed in the order k = 0, 1, … as Eigen's coefficient-based
-      // product of these sizes does (the same bits), without its dynamic-size setup.
-      const auto T = task_map();
-      const Eigen::Index ldg = G_.outerStride(), ldt = T.outerStride(), ldc = C_.outerStride();
-      const double *g = G_.data(), *t = T.data();
+      // product of these sizes does (the same bits), without its dynamic-size setup. T = U_r, or
+      // with an implicit U_r first T = J, then the rows are multiplied by X below.
+      const double* t = J.data();
+      Eigen::Index ldt = J.outerStride();
+      if (!implicit_range_) {
+        const auto T = task_map();
+        t = T.data();
+        ldt = T.outerStride();
+      }
+      const Eigen::Index ldg = G_.outerStride(), ldc = C_.outerStride();
+      const double* g = G_.data();
       double* c = C_.data();
       // With SSE2 two rows at a time, and an odd last row two columns at a time: the same products
       // and sums in each lane.
@@ -254,6 +277,28 @@ Status SafetyFilter::assemble(const Eigen::Ref<const Eigen::MatrixXd>& J, const 
           c[i + j * ldc] = -s;  // −∂h/∂x u ≤ κ h
         }
       }
+      if (implicit_range_) {
+        // −G J → −G J X: column j of the product sums columns k ≤ j (X upper triangular), so the
+        // columns are replaced from the last, each reading only columns not yet replaced.
+        const auto X = basis_.range_to_joint();
+        const Eigen::Index ldx = X.outerStride();
+        for (int j = nvar_ - 1; j >= 0; --j) {
+          const double* xj = X.data() + j * ldx;
+          int i = 0;
+#if RANGEGUARD_SSE2
+          for (; i + 1 < nb; i += 2) {  // two rows side by side, each summed in the order k = 0, 1, …
+            __m128d s = _mm_mul_pd(_mm_loadu_pd(c + i), _mm_set1_pd(xj[0]));
+            for (int k = 1; k <= j; ++k) s = _mm_add_pd(s, _mm_mul_pd(_mm_loadu_pd(c + i + k * ldc), _mm_set1_pd(xj[k])));
+            _mm_storeu_pd(c + i + j * ldc, s);
+          }
+#endif
+          for (; i < nb; ++i) {
+            double s = c[i] * xj[0];
+            for (int k = 1; k <= j; ++k) s += c[i + k * ldc] * xj[k];
+            c[i + j * ldc] = s;
+          }
+        }
+      }
     } else {
       C_.block(0, 0, nb, nvar_) = -G_;  // −∂h/∂x u ≤ κ h
     }
@@ -268,8 +313,15 @@ Status SafetyFilter::assemble(const Eigen::Ref<const Eigen::MatrixXd>& J, const 
     const double* t = T.data();
     double* c = C_.data() + row;
     const Eigen::Index ldt = T.outerStride(), ldc = C_.outerStride();
-    for (int j = 0; j < nvar_; ++j)
-      for (int i = 0; i < n; ++i) c[i + j * ldc] = t[i + j * ldt];
+    for (int j = 0; j < nvar_; ++j) {
+      const double* tj = t + j * ldt;
+      double* cj = c + j * ldc;
+      int i = 0;
+#if RANGEGUARD_SSE2
+      for (; i + 1 < n; i += 2) _mm_storeu_pd(cj + i, _mm_loadu_pd(tj + i));
+#endif
+      for (; i < n; ++i) cj[i] = tj[i];
+    }
     const double* lim = settings_.joint_velocity_limit.data();
     double *lo = l_.data() + row, *hi = uvec_.data() + row;
     for (int i = 0; i < n; ++i) {
@@ -468,8 +520,13 @@ void SafetyFilter::compute_velocities(const Eigen::Ref<const Eigen::MatrixXd>& J
     const double* z = result_.x().data();
     for (int k = 0; k < nvar_; ++k) zs_[k] = z[k] * velocity_scale_;
     const auto zs = zs_.head(nvar_);
-    detail::small_matvec(task_map(), zs, out.u);
     detail::small_matvec(joint_map(), zs, out.qdot);
+    if (implicit_range_) {  // u = U_r z = J X z = J q̇ = u_exec
+      detail::small_matvec(J, out.qdot, out.u_exec);
+      out.u = out.u_exec;
+      return;
+    }
+    detail::small_matvec(task_map(), zs, out.u);
   } else {
     out.u = result_.x() * velocity_scale_;
     detail::small_matvec(basis_.pinv(), out.u, out.qdot);

@@ -81,7 +81,11 @@ class RangeBasis {
   /// filter never needs them), starting from those of the last basis that was completed.
   const Eigen::MatrixXd& U() const noexcept;
   /// Range basis U_r (m x r).
-  Eigen::Block<const Eigen::MatrixXd, Eigen::Dynamic, Eigen::Dynamic, true> range() const { return static_cast<const Eigen::MatrixXd&>(U_).leftCols(rank_); }
+  /// (After the QR path with m ≥ n formed on first use, without allocating; safe for concurrent readers.)
+  Eigen::Block<const Eigen::MatrixXd, Eigen::Dynamic, Eigen::Dynamic, true> range() const {
+    form_range();
+    return static_cast<const Eigen::MatrixXd&>(U_).leftCols(rank_);
+  }
   /// Left-nullspace basis N = U_0 (m x (m - r)); Nᵀu = 0 iff u ∈ range(J).
   Eigen::Block<const Eigen::MatrixXd, Eigen::Dynamic, Eigen::Dynamic, true> nullspace() const { return U().rightCols(m_ - rank_); }
   /// V_r Σ_r⁻¹ (n x r): maps range coordinates z (u = U_r z) to joint velocity, J† U_r z (after the
@@ -117,9 +121,14 @@ class RangeBasis {
   void reset_warm_start() noexcept;
 
  private:
-  friend class SafetyFilter;  // calls decompose() with the J its input checks have scanned
+  friend class SafetyFilter;  // decompose() with the J its input checks have scanned; range_is_implicit()
   /// compute() for a J of the right size whose entries are known to be finite, with max |J_ij| = amax.
   Status decompose(const Eigen::Ref<const Eigen::MatrixXd>& J, double amax) noexcept;
+  /// After a QR-path compute() with m ≥ n and κ(J) ≤ ‖J‖_F ‖R⁻¹‖_F ≤ 1e3, range() is not formed yet:
+  /// U_r = J R⁻¹ = J range_to_joint(), so products with U_r can be taken through J instead.
+  bool range_is_implicit() const noexcept { return !range_state_.valid(); }
+  void form_range() const noexcept;
+  void reflected_q1(double* out) const noexcept;
   int jacobi_sweeps() noexcept;
   bool qr_decompose(const Eigen::Ref<const Eigen::MatrixXd>& J) noexcept;
   void qr_complement() const noexcept;
@@ -160,6 +169,7 @@ class RangeBasis {
     }
   };
   CacheState pinv_state_;  // pinv_
+  CacheState range_state_;  // U_'s first rank_ columns (stale only after a QR-path compute() with m ≥ n)
   CacheState sigma_state_;  // sigma_ (stale only after a QR-path compute())
   // State of U_'s complement columns r..m−1 (m > n only; always valid otherwise).
   // Uprev_ holds the last completed U, of rank prev_rank_: the candidates for the next completion.

@@ -368,6 +368,8 @@ class SafetyFilter {
   Eigen::Map<const Eigen::MatrixXd> hessian() const { return {H_.data(), nvar_, nvar_}; }
   Eigen::VectorXd g_, l_, uvec_, beq_, wun_;
   Eigen::VectorXd zs_;  // m: the QP's solution times velocity_scale_ (compute_velocities)
+  Eigen::VectorXd wn_;  // n: Jᵀ u_nom (assemble, implicit U_r)
+  bool implicit_range_ = false;  // this step takes products with U_r through J R⁻¹ (assemble)
   int identity_n_ = -1;  // H_'s first entries hold the identity_n_ × identity_n_ identity (-1: not known)
   Eigen::MatrixXd TU_, TJ_;  // damped task and joint maps (m x m, n x m; first r columns used)
   Eigen::VectorXd effort_;   // λ²/(σ_i² + λ²), the damping's diagonal Hessian term in the QP variable
