@@ -228,17 +228,30 @@ Status SafetyFilter::assemble(const Eigen::Ref<const Eigen::MatrixXd>& J, const 
   // Inequality rows: barriers, then joint-rate limits, then (nullspace_pair) ±Nᵀ.
   int row = 0;
   if (nb > 0) {
-    if (range_space) {
-      // −(G T)_{ij} = −Σ_k G_ik T_kj, summed in the order k = 0, 1, … as Eigen's coefficient-based
-      // product of these sizes does (the same bits), without its dynamic-size setup. T = U_r, or
-      // with an implicit U_r first T = J, then the rows are multiplied by X below.
-      const double* t = J.data();
-      Eigen::Index ldt = J.outerStride();
-      if (!implicit_range_) {
-        const auto T = task_map();
-        t = T.data();
-        ldt = T.outerStride();
+    if (implicit_range_) {
+      // Row i of −G U_r = −(Xᵀ (Jᵀ G_iᵀ))ᵀ, as g above: t = Jᵀ G_iᵀ, then entry j = −X(0..j, j) · t(0..j).
+      const Eigen::Index ldg = G_.outerStride(), ldc = C_.outerStride();
+      const auto X = basis_.range_to_joint();
+      double *t = wn_.data(), *grow = zs_.data();  // (zs_ is free until compute_velocities)
+      for (int i = 0; i < nb; ++i) {
+        const double* gi = G_.data() + i;
+        if (ldg != 1) {
+          for (int k = 0; k < m; ++k) grow[k] = gi[k * ldg];
+          gi = grow;
+        }
+        for (int j = 0; j < n; ++j) {
+          const double* jj = J.data() + static_cast<std::ptrdiff_t>(j) * J.outerStride();
+          t[j] = m == 9 ? detail::dot_pairs<9>(jj, gi, m) : detail::dot_pairs<0>(jj, gi, m);
+        }
+        for (int j = 0; j < r; ++j)
+          C_.data()[i + j * ldc] = -detail::dot_pairs<0>(X.data() + static_cast<std::ptrdiff_t>(j) * X.outerStride(), t, j + 1);
       }
+    } else if (range_space) {
+      // −(G T)_{ij} = −Σ_k G_ik T_kj, summed in the order k = 0, 1, … as Eigen's coefficient-based
+      // product of these sizes does (the same bits), without its dynamic-size setup.
+      const auto T = task_map();
+      const double* t = T.data();
+      const Eigen::Index ldt = T.outerStride();
       const Eigen::Index ldg = G_.outerStride(), ldc = C_.outerStride();
       const double* g = G_.data();
       double* c = C_.data();
@@ -275,28 +288,6 @@ Status SafetyFilter::assemble(const Eigen::Ref<const Eigen::MatrixXd>& J, const 
           double s = g[i] * tj[0];
           for (int k = 1; k < m; ++k) s += g[i + k * ldg] * tj[k];
           c[i + j * ldc] = -s;  // −∂h/∂x u ≤ κ h
-        }
-      }
-      if (implicit_range_) {
-        // −G J → −G J X: column j of the product sums columns k ≤ j (X upper triangular), so the
-        // columns are replaced from the last, each reading only columns not yet replaced.
-        const auto X = basis_.range_to_joint();
-        const Eigen::Index ldx = X.outerStride();
-        for (int j = nvar_ - 1; j >= 0; --j) {
-          const double* xj = X.data() + j * ldx;
-          int i = 0;
-#if RANGEGUARD_SSE2
-          for (; i + 1 < nb; i += 2) {  // two rows side by side, each summed in the order k = 0, 1, …
-            __m128d s = _mm_mul_pd(_mm_loadu_pd(c + i), _mm_set1_pd(xj[0]));
-            for (int k = 1; k <= j; ++k) s = _mm_add_pd(s, _mm_mul_pd(_mm_loadu_pd(c + i + k * ldc), _mm_set1_pd(xj[k])));
-            _mm_storeu_pd(c + i + j * ldc, s);
-          }
-#endif
-          for (; i < nb; ++i) {
-            double s = c[i] * xj[0];
-            for (int k = 1; k <= j; ++k) s += c[i + k * ldc] * xj[k];
-            c[i + j * ldc] = s;
-          }
         }
       }
     } else {
@@ -515,12 +506,18 @@ void SafetyFilter::set_identity_hessian() noexcept {
 }
 
 void SafetyFilter::compute_velocities(const Eigen::Ref<const Eigen::MatrixXd>& J, FilterOutput& out) noexcept {
+  const int n = settings_.joint_dim;
   if (settings_.mode == FeasibilityMode::RangeSpace) {
     // z s first (s a power of two: exact), then u = U_r (z s) and q̇ = V_r Σ_r⁻¹ (z s).
     const double* z = result_.x().data();
     for (int k = 0; k < nvar_; ++k) zs_[k] = z[k] * velocity_scale_;
     const auto zs = zs_.head(nvar_);
-    detail::small_matvec(joint_map(), zs, out.qdot);
+    if (!damped_ && basis_.range_to_joint_upper_triangular() && n == 7) {  // R⁻¹ of the 9 x 7 and 7 x 7 QR path
+      const auto X = basis_.range_to_joint();
+      detail::matvec_upper<7>(X.data(), X.outerStride(), nvar_, zs_.data(), out.qdot.data());
+    } else {
+      detail::small_matvec(joint_map(), zs, out.qdot);
+    }
     if (implicit_range_) {  // u = U_r z = J X z = J q̇ = u_exec
       detail::small_matvec(J, out.qdot, out.u_exec);
       out.u = out.u_exec;
