@@ -592,6 +592,45 @@ TEST(BadInputRangeBasis, ConcurrentConstReadersAfterTheQrPathAgree) {
   }
 }
 
+TEST(BadInputRangeBasis, ConcurrentConstReadersOfTheLazyRangeAgree) {
+  // Decomposition::Qr on a well-conditioned tall J leaves U_r = Q₁ unformed until first use (range(),
+  // U(), pinv()). Two threads read it right after compute(), one through range() and one through
+  // pinv(): both must see one orthonormal Q₁ = J R⁻¹ (to rounding), and J† = R⁻¹ Q₁ᵀ.
+  MatrixXd J(5, 3);
+  J << 2, 1, 0, 0, 2, 1, 1, 0, 2, 0, 1, 0, 1, 0, 1;
+  RankSettings qs;
+  qs.decomposition = rangeguard::Decomposition::Qr;
+  RangeBasis b(5, 3, qs), ref(5, 3, RankSettings{1e-8, 1e-12, true, Decomposition::Svd});
+  for (int round = 0; round < 200; ++round) {
+    J(0, 0) = 2.0 + 1e-3 * round;
+    ASSERT_EQ(b.compute(J), Status::Solved);
+    ASSERT_EQ(ref.compute(J), Status::Solved);
+    ASSERT_TRUE(b.used_qr());
+    std::atomic<int> go{0};
+    MatrixXd r1, r2, p2;
+    auto start = [&] {
+      go.fetch_add(1);
+      while (go.load() < 2) {
+      }
+    };
+    std::thread t1([&] {
+      start();
+      r1 = b.range();
+    });
+    std::thread t2([&] {
+      start();
+      p2 = b.pinv();
+      r2 = b.range();
+    });
+    t1.join();
+    t2.join();
+    ASSERT_EQ((r1 - r2).cwiseAbs().maxCoeff(), 0.0);
+    ASSERT_LT((r1.transpose() * r1 - MatrixXd::Identity(3, 3)).cwiseAbs().maxCoeff(), 1e-14);
+    ASSERT_LT((J * b.range_to_joint() - r1).cwiseAbs().maxCoeff(), 1e-13);
+    ASSERT_LT((p2 - ref.pinv()).cwiseAbs().maxCoeff(), 1e-13);
+  }
+}
+
 // ---- joint-space regularization -----------------------------------------------------------------
 
 TEST(BadInputJointSpace, TinyPositiveRegularizationIsSolved) {

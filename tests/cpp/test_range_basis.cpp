@@ -613,9 +613,10 @@ TEST(RangeBasis, QrPathMatchesSvdAndBoundsBracketKnownSingularValues) {
   }
 }
 
-// On the QR path U_r = Q₁ is J R⁻¹ when ‖J‖_F ‖R⁻¹‖_F ≤ 1e3 (orthonormal to about κ(J) ε) and the
-// reflectors' Q₁ above that (orthonormal to rounding, whatever κ): both orthonormal to 1e-13 and the
-// SVD's range, also at κ(J) = 1e6, where J R⁻¹ would be off by about 1e-10.
+// On the QR path range() is the reflectors' Q₁ (orthonormal to rounding, whatever κ), formed on first
+// use where ‖J‖_F ‖R⁻¹‖_F ≤ 1e3 (the filter then works with J R⁻¹, to about κ(J) ε) and by compute()
+// above that: orthonormal to 1e-13 and the SVD's range, also at κ(J) = 1e6, where J R⁻¹ would be off
+// by about 1e-10.
 TEST(RangeBasis, QrPathBasisIsOrthonormalAtEveryCertifiedCondition) {
   std::mt19937_64 rng(rangeguard_test::seed() + 43);
   RankSettings qs;
