@@ -164,6 +164,16 @@ inline double dot_pairs(const double* __restrict a, const double* __restrict b, 
   return s;
 }
 
+/// dot_pairs over a task-space vector of m entries, at compile-time length for the paper's m = 9, 7, 6.
+inline double dot_task(const double* __restrict a, const double* __restrict b, int m) noexcept {
+  switch (m) {
+    case 9: return dot_pairs<9>(a, b, m);
+    case 7: return dot_pairs<7>(a, b, m);
+    case 6: return dot_pairs<6>(a, b, m);
+    default: return dot_pairs<0>(a, b, m);
+  }
+}
+
 /// y = A x by columns (y may not alias x). At the filters' sizes (m, n <= 12) this plain loop is
 /// cheaper than Eigen's dynamic-size matrix-vector kernel, whose setup dominates such small products.
 /// kRows > 0 fixes the row count (the sums stay in registers); every variant adds the same products in

@@ -192,10 +192,8 @@ Status SafetyFilter::assemble(const Eigen::Ref<const Eigen::MatrixXd>& J, const 
     set_identity_hessian();
     // g = −U_rᵀ u_nom = −Xᵀ (Jᵀ u_nom); column k of X has its entries 0..k.
     double* w = wn_.data();
-    for (int j = 0; j < n; ++j) {
-      const double* jj = J.data() + static_cast<std::ptrdiff_t>(j) * J.outerStride();
-      w[j] = m == 9 ? detail::dot_pairs<9>(jj, u_nom.data(), m) : detail::dot_pairs<0>(jj, u_nom.data(), m);
-    }
+    for (int j = 0; j < n; ++j)
+      w[j] = detail::dot_task(J.data() + static_cast<std::ptrdiff_t>(j) * J.outerStride(), u_nom.data(), m);
     const auto X = basis_.range_to_joint();
     for (int k = 0; k < r; ++k)
       g[k] = -detail::dot_pairs<0>(X.data() + static_cast<std::ptrdiff_t>(k) * X.outerStride(), w, k + 1);
@@ -239,10 +237,8 @@ Status SafetyFilter::assemble(const Eigen::Ref<const Eigen::MatrixXd>& J, const 
           for (int k = 0; k < m; ++k) grow[k] = gi[k * ldg];
           gi = grow;
         }
-        for (int j = 0; j < n; ++j) {
-          const double* jj = J.data() + static_cast<std::ptrdiff_t>(j) * J.outerStride();
-          t[j] = m == 9 ? detail::dot_pairs<9>(jj, gi, m) : detail::dot_pairs<0>(jj, gi, m);
-        }
+        for (int j = 0; j < n; ++j)
+          t[j] = detail::dot_task(J.data() + static_cast<std::ptrdiff_t>(j) * J.outerStride(), gi, m);
         for (int j = 0; j < r; ++j)
           C_.data()[i + j * ldc] = -detail::dot_pairs<0>(X.data() + static_cast<std::ptrdiff_t>(j) * X.outerStride(), t, j + 1);
       }
