@@ -39,7 +39,13 @@ struct CheckContext {
 /// The certificate's tolerance is relative to the size of the step's own terms and of the request:
 /// 1e-9 · (Σ_j |∂h/∂x_j| · max(|v_j|, ‖u_nom‖∞, (|J| |q̇|)_j) + |κh|), since rounding in u is
 /// relative to u_nom, and v = u_exec = J q̇ cannot be evaluated in double more accurately than
-/// ε (|J| |q̇|)_j (a tiny J with a huge q̇ near a singularity: terms of 4e9 cancelling to 92).
+/// ε (|J| |q̇|)_j (a tiny J with a huge q̇ near a singularity: terms of 4e9 cancelling to 92);
+/// plus 1e-9 · max(‖∂h/∂x‖ ‖u_nom‖∞, |κh|), a bound of the documented rule's QP-row term
+/// max(τ, 10 tol_qp) ‖c_i‖ s_i (docs/robustness.md; ‖c_i‖ ≤ ‖∂h/∂x‖, s_i ≤ max(‖u_nom‖∞, |κh|/‖c_i‖)):
+/// the QP holds its rows, and the equality rows that keep u in range(J), to its tolerance at the
+/// row's velocity scale, and the execution through J J† drops u's part outside range(J) (found by
+/// fuzz_safety_filter: equality mode, ‖u‖∞ = 5.6e9 m/s, a gradient entry of 4.7e3 outside
+/// range(J), 1.5e-3 lost on κh = −6.7e5, which the filter's own verification accepts).
 inline const char* check_filter_output(const CheckContext& c, const Eigen::Ref<const Eigen::MatrixXd>& J,
                                        const Eigen::Ref<const Eigen::VectorXd>& x,
                                        const Eigen::Ref<const Eigen::VectorXd>& u_nom, rangeguard::Status status,
@@ -82,7 +88,9 @@ inline const char* check_filter_output(const CheckContext& c, const Eigen::Ref<c
       // the terms of the bound are κh and the slack, each to its own precision (a slack of 4525 on
       // κh = −4525 leaves a bound of −3e-8 that no solver output holds to better than ~1e-9 · 4525)
       const double scale = (G.row(i).cwiseAbs() * terms).sum() + std::abs(b->kappa() * h(i)) + slack;
-      if (lhs > rhs + kRelTol * scale + c.certificate_absolute_floor + 1e-300) return "barrier certificate broken";
+      const double row_term = kRelTol * std::max(G.row(i).norm() * request, std::abs(b->kappa() * h(i)));
+      if (lhs > rhs + kRelTol * scale + row_term + c.certificate_absolute_floor + 1e-300)
+        return "barrier certificate broken";
       if (std::abs(out.h(row) - h(i)) > kRelTol * std::abs(h(i)) + 1e-300) return "reported h differs from the barrier";
     }
   }
