@@ -177,10 +177,14 @@ inline double dot_task(const double* __restrict a, const double* __restrict b, i
 /// y = A x by columns (y may not alias x). At the filters' sizes (m, n <= 12) this plain loop is
 /// cheaper than Eigen's dynamic-size matrix-vector kernel, whose setup dominates such small products.
 /// kRows > 0 fixes the row count (the sums stay in registers); every variant adds the same products in
-/// the same order, so the results are identical.
-template <int kRows>
+/// the same order, so the results are identical. kUpper (with kRows > 0): A is upper triangular (zeros
+/// below the diagonal) and column k adds to rows 0..k only (with SSE2 the row pairs up to the one
+/// holding row k): each y_i is the full sum less the exact zero products A(i, k) x_k, k < i, the same
+/// up to the sign of a zero.
+template <int kRows, bool kUpper = false>
 inline void matvec_columns(const double* A, Eigen::Index ld, Eigen::Index rows_rt, Eigen::Index cols, const double* x,
                            double* out) noexcept {
+  static_assert(!kUpper || kRows > 0, "the triangular product has compile-time rows");
   if constexpr (kRows > 0) {
 #if RANGEGUARD_SSE2
     // Rows in pairs, one register each (an odd last row on its own): each out[i] is still
@@ -192,8 +196,10 @@ inline void matvec_columns(const double* A, Eigen::Index ld, Eigen::Index rows_r
     for (Eigen::Index k = 0; k < cols; ++k) {
       const double* a = A + k * ld;
       const __m128d w = _mm_set1_pd(x[k]);
-      for (int p = 0; p < kPairs; ++p) s[p] = _mm_add_pd(s[p], _mm_mul_pd(_mm_loadu_pd(a + 2 * p), w));
-      if constexpr (kRows % 2 == 1) last += a[kRows - 1] * x[k];
+      const int pairs = kUpper && k / 2 + 1 < kPairs ? static_cast<int>(k / 2 + 1) : kPairs;
+      for (int p = 0; p < pairs; ++p) s[p] = _mm_add_pd(s[p], _mm_mul_pd(_mm_loadu_pd(a + 2 * p), w));
+      if constexpr (kRows % 2 == 1)
+        if (!kUpper || k >= kRows - 1) last += a[kRows - 1] * x[k];
     }
     for (int p = 0; p < kPairs; ++p) _mm_storeu_pd(out + 2 * p, s[p]);
     if constexpr (kRows % 2 == 1) out[kRows - 1] = last;
@@ -202,7 +208,8 @@ inline void matvec_columns(const double* A, Eigen::Index ld, Eigen::Index rows_r
     for (Eigen::Index k = 0; k < cols; ++k) {
       const double* a = A + k * ld;
       const double w = x[k];
-      for (int i = 0; i < kRows; ++i) s[i] += a[i] * w;
+      const int rows = kUpper && k + 1 < kRows ? static_cast<int>(k + 1) : kRows;
+      for (int i = 0; i < rows; ++i) s[i] += a[i] * w;
     }
     for (int i = 0; i < kRows; ++i) out[i] = s[i];
 #endif
@@ -228,36 +235,6 @@ inline void small_matvec(const Eigen::Ref<const Eigen::MatrixXd>& A, const Eigen
   }
 }
 
-/// y = A x for an upper triangular A (rows x cols, zeros below the diagonal): column k adds to rows
-/// 0..k only (with SSE2 the row pairs up to the one holding row k). Each y_i is the sum of
-/// small_matvec less the exact zero products A(i, k) x_k, k < i, so the results are the same up to
-/// the sign of a zero.
-template <int kRows>
-inline void matvec_upper(const double* A, Eigen::Index ld, Eigen::Index cols, const double* x, double* out) noexcept {
-  static_assert(kRows > 0, "compile-time rows");
-#if RANGEGUARD_SSE2
-  constexpr int kPairs = kRows / 2;
-  __m128d s[kPairs > 0 ? kPairs : 1];
-  for (int p = 0; p < kPairs; ++p) s[p] = _mm_setzero_pd();
-  double last = 0.0;
-  for (Eigen::Index k = 0; k < cols; ++k) {
-    const double* a = A + k * ld;
-    const __m128d w = _mm_set1_pd(x[k]);
-    const int pairs = k / 2 + 1 < kPairs ? static_cast<int>(k / 2 + 1) : kPairs;
-    for (int p = 0; p < pairs; ++p) s[p] = _mm_add_pd(s[p], _mm_mul_pd(_mm_loadu_pd(a + 2 * p), w));
-    if constexpr (kRows % 2 == 1)
-      if (k >= kRows - 1) last += a[kRows - 1] * x[k];
-  }
-  for (int p = 0; p < kPairs; ++p) _mm_storeu_pd(out + 2 * p, s[p]);
-  if constexpr (kRows % 2 == 1) out[kRows - 1] = last;
-#else
-  for (int i = 0; i < kRows; ++i) out[i] = 0.0;
-  for (Eigen::Index k = 0; k < cols; ++k) {
-    const double* a = A + k * ld;
-    for (Eigen::Index i = 0; i <= k && i < kRows; ++i) out[i] += a[i] * x[k];
-  }
-#endif
-}
 
 /// ½ (u − u_nom)ᵀ W (u − u_nom), W = identity when weight is empty. work has size m.
 double weighted_cost(const Eigen::MatrixXd& weight, const Eigen::Ref<const Eigen::VectorXd>& u,

@@ -502,18 +502,18 @@ void SafetyFilter::set_identity_hessian() noexcept {
 }
 
 void SafetyFilter::compute_velocities(const Eigen::Ref<const Eigen::MatrixXd>& J, FilterOutput& out) noexcept {
-  const int n = settings_.joint_dim;
   if (settings_.mode == FeasibilityMode::RangeSpace) {
     // z s first (s a power of two: exact), then u = U_r (z s) and q̇ = V_r Σ_r⁻¹ (z s).
     const double* z = result_.x().data();
     for (int k = 0; k < nvar_; ++k) zs_[k] = z[k] * velocity_scale_;
     const auto zs = zs_.head(nvar_);
-    if (!damped_ && basis_.range_to_joint_upper_triangular() && n == 7) {  // R⁻¹ of the 9 x 7 and 7 x 7 QR path
-      const auto X = basis_.range_to_joint();
-      detail::matvec_upper<7>(X.data(), X.outerStride(), nvar_, zs_.data(), out.qdot.data());
-    } else {
-      detail::small_matvec(joint_map(), zs, out.qdot);
-    }
+    // After the QR path (m ≥ n) the joint map is R⁻¹: at n = 7 (9 x 7, 7 x 7) its zeros below the
+    // diagonal are skipped.
+    const auto T = joint_map();
+    if (!damped_ && basis_.range_to_joint_upper_triangular() && T.rows() == 7)
+      detail::matvec_columns<7, true>(T.data(), T.outerStride(), 7, nvar_, zs_.data(), out.qdot.data());
+    else
+      detail::small_matvec(T, zs, out.qdot);
     if (implicit_range_) {  // u = U_r z = J X z = J q̇ = u_exec
       detail::small_matvec(J, out.qdot, out.u_exec);
       out.u = out.u_exec;
