@@ -69,7 +69,7 @@ def cmd_example2(args: argparse.Namespace) -> int:
 
     res = example2_runs(kappas=args.kappa, dt=args.dt, radius=args.radius, delta=args.delta, steps=args.steps)
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    out.mkdir(parents=True, exist_ok=True)  # (checked and recorded by _run: DIRECT_OUTPUTS)
     png = out / "example2.png"
     save_example2_figure(res, png)
     (out / "example2.json").write_text(json.dumps(res, indent=1))
@@ -98,6 +98,66 @@ def _example2_exit(res: dict) -> int:
         print(f"rangeguard example2: error: {failed} filter steps failed; those runs are not safe", file=sys.stderr)
         return EXIT_FAILED
     return EXIT_OK
+
+
+#: The files the commands that write straight into --out write (reproduce and campaign stage theirs:
+#: cliutil.StagedOutput). Checked before the command runs and recorded in the folder's manifest after.
+DIRECT_OUTPUTS = {
+    "example2": lambda a: ["example2.png", "example2.json"],
+    "table2": lambda a: ["table2.md", "table2.csv", "table2.json", "table2_config.json"]
+                        + ([] if getattr(a, "no_plot", False) else ["table2.png"]),
+    "bench": lambda a: ["bench.md", "bench.json"],
+    "singularity": lambda a: ["singularity.json"],
+}
+
+
+def _max_workers() -> int:
+    return max(1, min(1024, 4 * (os.cpu_count() or 1)))
+
+
+#: Upper bounds of the count options, per command (dest: (maximum, why)); docs/scenario_format.md,
+#: "Limits of the command-line options". Each is added to the option's --help text.
+LIMITS = {
+    "example2": {"steps": (10**5, "every sample of every gain is kept and written to example2.json")},
+    "reproduce": {"steps": (10**6, None)},
+    "bench": {"steps": (10**6, None), "repeat": (1000, None)},
+    "table2": {"samples": (10**7, None), "stride": (10**7, None)},
+    "singularity": {"steps": (10**6, None), "runs": (10**5, None), "stride": (10**7, None)},
+    "campaign": {"runs": (10**6, None), "duration": (5000.0, "10^6 steps of 5 ms"),
+                 "workers": (_max_workers(), "4 per CPU core of this machine, at most 1024")},
+}
+
+
+def _bounded(type_, maximum, option: str):
+    """argparse type: ``type_`` and then at most ``maximum``."""
+
+    def parse(text: str):
+        v = type_(text) if type_ is not None else text
+        try:
+            too_big = v > maximum
+        except TypeError:
+            return v
+        if too_big:
+            m = f"{maximum:g}" if isinstance(maximum, float) else str(maximum)
+            raise argparse.ArgumentTypeError(f"expected at most {m}, got {text!r}")
+        return v
+
+    parse.__name__ = getattr(type_, "__name__", "value")
+    return parse
+
+
+def _apply_limits(sub) -> None:
+    for cmd, limits in LIMITS.items():
+        parser = sub.choices.get(cmd)
+        if parser is None:
+            continue
+        for action in parser._actions:
+            if action.dest in limits:
+                maximum, why = limits[action.dest]
+                option = action.option_strings[-1]
+                action.type = _bounded(action.type, maximum, option)
+                m = f"{maximum:g}" if isinstance(maximum, float) else str(maximum)
+                action.help = (action.help or "") + f"; at most {m}" + (f" ({why})" if why else "")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -165,6 +225,7 @@ def build_parser() -> argparse.ArgumentParser:
     p6 = sub.add_parser("view", help="3-D replay of saved runs (baseline beside proposed) as one offline HTML file")
     view.add_view_arguments(p6)
     p6.set_defaults(func=view.run_view)
+    _apply_limits(sub)
     return parser
 
 
@@ -208,23 +269,62 @@ def _run(args: argparse.Namespace, created: list) -> int:
     warnings.showwarning = _one_line_warnings(name)
     try:
         if getattr(args, "out", None) is not None:
-            from rangeguard.experiments.cliutil import prepare_output_dir
+            from rangeguard.experiments.cliutil import check_output_folder, direct_output, prepare_output_dir
 
-            prepare_output_dir(args.out, created)  # before any work: an unwritable folder is reported at once
+            # before any work: an unwritable folder, or one that holds files rangeguard did not write
+            # (docs/scenario_format.md, "Results folders"), is reported at once
+            prepare_output_dir(args.out, created)
+            check_output_folder(args.out, name)
+            names = DIRECT_OUTPUTS.get(args.command)
+            if names is not None:
+                with direct_output(args.out, name, names(args)):
+                    return int(args.func(args) or 0)
         return int(args.func(args) or 0)
     except KeyboardInterrupt as exc:
         detail = str(exc).strip()
         print(f"{name}: {detail or 'interrupted'}", file=sys.stderr)
         return EXIT_INTERRUPTED
+    except RecursionError:  # e.g. a scenario file nested thousands of levels deep
+        _maybe_traceback()
+        inputs = [str(v) for k in ("scenarios", "runs", "scenario") for v in _as_list(getattr(args, k, None))]
+        where = f" (one of {', '.join(inputs)})" if len(inputs) > 1 else (f" ({inputs[0]})" if inputs else "")
+        print(f"{name}: error: an input file is nested too deeply to read{where}: JSON with thousands of nested "
+              "arrays or objects is not a scenario or run", file=sys.stderr)
+        return EXIT_BAD_INPUT
     except (ValueError, OSError) as exc:  # bad input: arguments, scenario files, paths, output folders
         _maybe_traceback()
         print(f"{name}: error: {_one_line(exc)}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    except MemoryError:
+        _maybe_traceback()
+        print(f"{name}: error: out of memory (a smaller --runs, --steps or --duration?)", file=sys.stderr)
+        return EXIT_FAILED
     except Exception as exc:  # noqa: BLE001 - a bug: still one line, the traceback on request
         _maybe_traceback()
+        if _interrupted(exc):  # raised while a Ctrl-C was being handled: that is what happened
+            print(f"{name}: interrupted", file=sys.stderr)
+            return EXIT_INTERRUPTED
         print(f"{name}: internal error: {type(exc).__name__}: {_one_line(exc)} "
               "(set RANGEGUARD_TRACEBACK=1 for the traceback)", file=sys.stderr)
         return EXIT_FAILED
+
+
+def _as_list(v) -> list:
+    if isinstance(v, (list, tuple)):
+        return list(v)
+    return [v] if isinstance(v, str) else []
+
+
+def _interrupted(exc: BaseException) -> bool:
+    """A KeyboardInterrupt in the exception's context chain."""
+    seen = set()
+    e: BaseException | None = exc
+    while e is not None and id(e) not in seen:
+        if isinstance(e, KeyboardInterrupt):
+            return True
+        seen.add(id(e))
+        e = e.__context__ or e.__cause__
+    return False
 
 
 def _one_line(exc: BaseException) -> str:

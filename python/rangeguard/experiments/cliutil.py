@@ -9,6 +9,7 @@ exit code 2); :func:`prepare_output_dir` raises :class:`OutputError` (an ``OSErr
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import math
 import os
@@ -29,6 +30,9 @@ __all__ = [
     "prepare_output_dir",
     "remove_if_empty",
     "StagedOutput",
+    "OutputFolder",
+    "check_output_folder",
+    "direct_output",
     "INCOMPLETE_MARKER",
     "STAGING_DIR",
     "MANIFEST",
@@ -115,8 +119,10 @@ def remove_if_empty(folders: List[Path]) -> None:
 INCOMPLETE_MARKER = "INCOMPLETE"
 #: Staging folder of a run in progress, inside the output folder.
 STAGING_DIR = "incomplete-run"
-#: What the last complete run put into the output folder (top-level names), written last.
+#: Every file rangeguard wrote into the output folder, with its SHA-256 (see :class:`OutputFolder`).
 MANIFEST = ".rangeguard-manifest.json"
+MANIFEST_FORMAT = 2
+_OUT_MARKER_TEXT = "moving a run into place"
 
 
 def _pid_alive(pid: int) -> bool:
@@ -140,6 +146,28 @@ def _remove(path: Path) -> None:
         path.unlink()
 
 
+def _sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def _files_under(folder: Path) -> List[str]:
+    """Relative paths (with /) of the files and symlinks under ``folder``, sorted."""
+    out = []
+    for root, dirs, files in os.walk(folder):
+        r = Path(root)
+        for d in list(dirs):
+            if (r / d).is_symlink():
+                files.append(d)
+                dirs.remove(d)
+        for f in files:
+            out.append((r / f).relative_to(folder).as_posix())
+    return sorted(out)
+
+
 @contextmanager
 def _sigint_deferred() -> Iterator[None]:
     """Hold SIGINT (Ctrl-C) back while the block runs; it is delivered right after."""
@@ -153,14 +181,174 @@ def _sigint_deferred() -> Iterator[None]:
             signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
 
+def command_name(command: str) -> str:
+    """'rangeguard reproduce' of a command line 'rangeguard reproduce --out x ...'."""
+    return " ".join(command.split()[:2]) or command
+
+
+class OutputFolder:
+    """The files rangeguard wrote into one output folder: ``<out>/.rangeguard-manifest.json`` lists
+    every one of them (path relative to ``<out>``, SHA-256, the command that wrote it).
+
+    The rules (docs/scenario_format.md, "Results folders"): a command writes only into a folder
+    that is missing, empty, or has this manifest (rangeguard's own earlier output; several commands
+    may share one, ``results/`` is the default of most). It overwrites or deletes only a file the
+    manifest lists with the file's current hash; any other file (yours, or one you changed since) is
+    never touched, and a run that would have to replace one is refused with :class:`OutputError`
+    naming it. A subfolder with a manifest of its own (``results/campaign``) is another results
+    folder and left alone."""
+
+    def __init__(self, out) -> None:
+        self.out = Path(out)
+        self.man = self.out / MANIFEST
+        self.entries: Dict[str, Dict] = {}
+        self.has_manifest = self.man.is_file() and not self.man.is_symlink()
+        if self.has_manifest:
+            try:
+                d = json.loads(self.man.read_text())
+                if not (isinstance(d, dict) and d.get("format") == MANIFEST_FORMAT and isinstance(d.get("files"), dict)):
+                    raise ValueError("not a file list")
+                self.entries = {str(k): dict(v) for k, v in d["files"].items() if isinstance(v, dict)}
+            except (OSError, ValueError, TypeError, AttributeError):
+                raise OutputError(
+                    f"{self.man} is not a file list this rangeguard can read (an older version wrote it, or it was "
+                    f"edited), so nothing in {self.out} is known to be rangeguard's: move the folder away or choose "
+                    "another --out") from None
+
+    # ---- what is ours
+    def is_ours(self, rel: str) -> bool:
+        """The file ``rel`` is absent, or rangeguard wrote it and it is unchanged since."""
+        p = self.out / rel
+        if not (p.exists() or p.is_symlink()):
+            return True
+        e = self.entries.get(rel)
+        if e is None or p.is_symlink() or not p.is_file():
+            return False
+        try:
+            return _sha256(p) in {e.get("sha256"), *e.get("also", [])}
+        except OSError:
+            return False
+
+    def _reason(self, rel: str) -> str:
+        p = self.out / rel
+        if rel in self.entries and p.is_file() and not p.is_symlink():
+            return f"{p} was changed after {self.entries[rel].get('command', 'rangeguard')} wrote it"
+        return f"{p} was not written by rangeguard"
+
+    @staticmethod
+    def _staging_is_ours(d: Path) -> bool:
+        return d.is_dir() and not d.is_symlink() and (d / INCOMPLETE_MARKER).is_file()
+
+    def _ignorable(self, p: Path) -> bool:
+        """Entries of ``<out>`` that do not make it someone else's folder."""
+        if p.name == MANIFEST or p.name.startswith(".rangeguard-write-test-") or p.name == MANIFEST + ".tmp":
+            return True
+        if p.name == STAGING_DIR:
+            return self._staging_is_ours(p)
+        if p.name == INCOMPLETE_MARKER and p.is_file():
+            try:
+                return p.read_text(errors="replace").startswith(_OUT_MARKER_TEXT)
+            except OSError:
+                return False
+        # another results folder inside this one (results/campaign inside results)
+        return p.is_dir() and not p.is_symlink() and (p / MANIFEST).is_file()
+
+    def check_folder(self, command: str) -> None:
+        """Refuse (OutputError) a folder that is neither missing, empty nor rangeguard's results folder."""
+        if not self.out.exists() or self.has_manifest:
+            return
+        others = sorted(p.name for p in self.out.iterdir() if not self._ignorable(p))
+        if others:
+            more = f" and {len(others) - 1} more" if len(others) > 1 else ""
+            raise OutputError(
+                f"{self.out} is not empty ({self.out / others[0]}{more}) and is not a rangeguard results folder; "
+                f"{command} writes only into an empty or new folder or into its own earlier results: "
+                "choose another --out")
+
+    def check_targets(self, rels: Iterable[str], command: str, during: str = "") -> None:
+        """Refuse (OutputError) to replace any of ``rels`` that is not ours (see :meth:`is_ours`)."""
+        for rel in rels:
+            if not self.is_ours(rel):
+                raise OutputError(f"{self._reason(rel)}; {command} never overwrites or deletes such a file{during}: "
+                                  f"move it away (or delete it) and run again, or choose another --out")
+            parts = rel.split("/")
+            for i in range(1, len(parts)):  # a file or link where the run needs a folder
+                q = self.out.joinpath(*parts[:i])
+                if q.is_symlink() or (q.exists() and not q.is_dir()):
+                    raise OutputError(f"{q} is in the way of {self.out / rel} ({command} needs a folder there){during}: "
+                                      "move it away and run again, or choose another --out")
+
+    # ---- manifest
+    def save(self) -> None:
+        tmp = self.man.with_name(MANIFEST + ".tmp")
+        tmp.write_text(json.dumps({
+            "format": MANIFEST_FORMAT,
+            "note": "files rangeguard wrote here, with their SHA-256; rangeguard replaces or deletes only these, "
+                    "and only while unchanged",
+            "time": time.strftime("%Y-%m-%d %H:%M:%S"),
+            "files": dict(sorted(self.entries.items()))}, indent=1) + "\n")
+        os.replace(tmp, self.man)
+
+    def record(self, rels: Iterable[str], command: str, before: Optional[Dict[str, Optional[str]]] = None) -> None:
+        """Add the files ``rels`` (those that exist) as written by ``command``; with ``before`` ({rel:
+        hash or None} taken before the command ran), only those it changed or created."""
+        for rel in rels:
+            p = self.out / rel
+            if p.is_symlink() or not p.is_file():
+                continue
+            h = _sha256(p)
+            if before is not None and before.get(rel) == h and rel in self.entries:
+                continue
+            self.entries[rel] = {"sha256": h, "size": p.stat().st_size, "command": command}
+
+    def hashes(self, rels: Iterable[str]) -> Dict[str, Optional[str]]:
+        out: Dict[str, Optional[str]] = {}
+        for rel in rels:
+            p = self.out / rel
+            out[rel] = _sha256(p) if p.is_file() and not p.is_symlink() else None
+        return out
+
+
+def check_output_folder(out, command: str) -> OutputFolder:
+    """:class:`OutputFolder` of ``out`` after its folder-level check (before any work)."""
+    f = OutputFolder(out)
+    f.check_folder(command)
+    return f
+
+
+@contextmanager
+def direct_output(out, command: str, names: Iterable[str]) -> Iterator[OutputFolder]:
+    """For a command that writes a few known files straight into ``out``: refuse before the work
+    if the folder is not rangeguard's or one of ``names`` is not ours, and record what the command
+    wrote in the manifest afterwards (also when it stopped with an error)."""
+    names = list(names)
+    folder = check_output_folder(out, command)
+    folder.check_targets(names, command)
+    before = folder.hashes(names)
+    try:
+        yield folder
+    finally:
+        if folder.out.is_dir():
+            folder.record(names, command, before)
+            if folder.entries or folder.has_manifest:
+                try:
+                    folder.save()
+                except OSError:
+                    pass
+
+
 class StagedOutput:
     """A results folder written all at once.
 
     A run writes into ``<out>/incomplete-run/``, which holds a marker file ``INCOMPLETE`` and a
     ``report.md`` that says INCOMPLETE from the start. :meth:`commit` moves the run's files into
-    ``<out>`` (SIGINT held back meanwhile), removes what the previous complete run there had
-    written and this one did not (listed in ``<out>/.rangeguard-manifest.json``; files changed
-    since are kept), writes the new manifest and removes the staging folder. Until then ``<out>``
+    ``<out>`` (SIGINT held back meanwhile), removes what the previous run of this command there had
+    written and this one did not, and records every file with its SHA-256 in
+    ``<out>/.rangeguard-manifest.json`` (:class:`OutputFolder`). A file rangeguard did not write,
+    or one changed since, is never replaced or deleted: the run is refused up front (the folder is
+    neither empty nor rangeguard's, or a top-level file among ``legacy_names``, the names this
+    command writes, is not ours) or, for a clash found only at the end, :meth:`commit` raises
+    :class:`OutputError` and leaves the complete run in the staging folder. Until then ``<out>``
     keeps the previous complete results untouched. :meth:`abandon` (on Ctrl-C or an error) leaves
     the staging folder with its marker saying why.
     """
@@ -168,10 +356,18 @@ class StagedOutput:
     def __init__(self, out, command: str, legacy_names: Iterable[str] = ()) -> None:
         self.out = prepare_output_dir(out)
         self.command = command
+        self.name = command_name(command)
         self.legacy_names = list(legacy_names)
         self.staging = self.out / STAGING_DIR
         self.marker = self.staging / INCOMPLETE_MARKER
-        if self.staging.exists():
+        folder = check_output_folder(self.out, self.name)
+        if folder.has_manifest:  # a file among the names this command writes that is not ours: refused now
+            tops = [n for n in self.legacy_names if (self.out / n).is_symlink() or (self.out / n).is_file()]
+            folder.check_targets(tops, self.name)
+        if self.staging.exists() or self.staging.is_symlink():
+            if not OutputFolder._staging_is_ours(self.staging):
+                raise OutputError(f"{self.staging} exists but is not a rangeguard staging folder (no {INCOMPLETE_MARKER} "
+                                  "marker in it); move it away or choose another --out")
             pid = self._marker_pid()
             if pid is not None and _pid_alive(pid):
                 raise OutputError(f"another run (pid {pid}) is writing into {self.staging}; wait for it, choose "
@@ -216,49 +412,58 @@ class StagedOutput:
         except OSError:
             pass
 
-    def _previous(self) -> Dict[str, Dict]:
-        man = self.out / MANIFEST
-        if man.is_file():
-            try:
-                return dict(json.loads(man.read_text()).get("entries", {}))
-            except (OSError, ValueError, AttributeError):
-                return {}
-        # folders written before manifests existed: the names a run of this command writes
-        return {n: {} for n in self.legacy_names if (self.out / n).exists()}
-
-    @staticmethod
-    def _stamp(p: Path) -> Dict:
-        st = p.stat()
-        return {"dir": p.is_dir(), "size": None if p.is_dir() else st.st_size, "mtime_ns": st.st_mtime_ns}
-
     def commit(self) -> List[str]:
-        """Move the staged run into the output folder; returns the names moved."""
-        names = sorted(p.name for p in self.staging.iterdir() if p.name != INCOMPLETE_MARKER)
+        """Move the staged run into the output folder; returns the top-level names moved. Raises
+        :class:`OutputError` (the run stays complete in the staging folder) if that would replace
+        or delete a file rangeguard did not write or that was changed since."""
+        new = [r for r in _files_under(self.staging) if r != INCOMPLETE_MARKER]
+        folder = OutputFolder(self.out)
+        folder.check_folder(self.name)
+        try:
+            folder.check_targets(new, self.name, during=f" (this run is complete in {self.staging}, not moved)")
+        except OutputError as exc:
+            self._write_marker("complete, not moved", str(exc))
+            raise
+        new_hash = {r: _sha256(self.staging / r) for r in new}
+        stale = [r for r, e in folder.entries.items() if e.get("command") == self.name and r not in new_hash]
         with _sigint_deferred():
             out_marker = self.out / INCOMPLETE_MARKER
-            out_marker.write_text(f"moving a run into place (pid {os.getpid()}); if this file stays, the folder is "
-                                  "a mix of two runs: run the command again\n")
-            man = self.out / MANIFEST
-            if man.exists():
-                man.unlink()
-            for name, stamp in self._previous().items():
-                if name in names or name in (INCOMPLETE_MARKER, STAGING_DIR, MANIFEST) or "/" in name:
-                    continue
-                p = self.out / name
-                if not p.exists():
-                    continue
-                if stamp and not stamp.get("dir") and self._stamp(p) != stamp:
-                    continue  # changed since the last run wrote it: not ours any more
-                _remove(p)
-            entries = {}
-            for name in names:
-                dst = self.out / name
-                if dst.exists() or dst.is_symlink():
-                    _remove(dst)
-                os.replace(self.staging / name, dst)
-                entries[name] = self._stamp(dst)
-            man.write_text(json.dumps({"command": self.command, "time": time.strftime("%Y-%m-%d %H:%M:%S"),
-                                       "entries": entries}, indent=1) + "\n")
+            out_marker.write_text(f"{_OUT_MARKER_TEXT} (pid {os.getpid()}); if this file stays, the folder is a mix of "
+                                  "two runs: run the command again\n")
+            # the manifest first lists both versions of every file, so a process killed midway leaves
+            # a folder whose every file is still known to be rangeguard's
+            for r, h in new_hash.items():
+                old = folder.entries.get(r, {})
+                also = [x for x in [old.get("sha256"), *old.get("also", [])] if x and x != h]
+                folder.entries[r] = {"sha256": h, "size": (self.staging / r).stat().st_size, "command": self.name,
+                                     **({"also": also} if also else {})}
+            folder.save()
+            for r in new:
+                dst = self.out / r
+                dst.parent.mkdir(parents=True, exist_ok=True)
+                os.replace(self.staging / r, dst)
+            for r in stale:  # what the previous run of this command wrote and this one did not
+                p = self.out / r
+                if folder.is_ours(r):
+                    if p.exists() or p.is_symlink():
+                        p.unlink()
+                        self._prune(p.parent)
+                    del folder.entries[r]
+                else:  # changed since it was written: yours now, kept
+                    del folder.entries[r]
+            for r in new_hash:
+                folder.entries[r].pop("also", None)
+            folder.save()
             _remove(self.staging)
             out_marker.unlink()
-        return names
+        return sorted({r.split("/")[0] for r in new})
+
+    def _prune(self, d: Path) -> None:
+        """Remove folders emptied by the stale-file removal, up to (not including) ``<out>``."""
+        out = self.out.resolve()
+        while d.resolve() != out and out in d.resolve().parents:
+            try:
+                d.rmdir()
+            except OSError:
+                return
+            d = d.parent
