@@ -15,6 +15,7 @@ import functools
 import html
 import json
 import math
+import re
 from pathlib import Path
 from typing import Dict, List, Optional, Sequence
 
@@ -247,6 +248,34 @@ def replay_data(runs: Sequence[RunData], *, fps: float = DEFAULT_FPS, mesh_cell:
     }
 
 
+_PLACEHOLDER = re.compile(r"__(TITLE|VERSION|LEGEND|NOTE|DATA|THREE|VIEWER|SCRIPT_SRC)__")
+
+
+def embedded_json(data) -> str:
+    """``data`` as JSON that cannot end or change the <script> element it sits in: every ``<``, ``>``
+    and ``&`` is written as a \\u escape (only strings can hold them), so no ``</script>`` or
+    ``<!--`` can come out of a name in the data."""
+    blob = json.dumps(data, separators=(",", ":"), allow_nan=False, ensure_ascii=False)
+    return (blob.replace("<", "\\u003c").replace(">", "\\u003e").replace("&", "\\u0026")
+            .replace("\u2028", "\\u2028").replace("\u2029", "\\u2029"))
+
+
+def _script_text(code: str) -> str:
+    """A script's text as it goes into the page; refused if it could end its element early."""
+    low = code.lower()
+    if "</script" in low or "<!--" in code or "<script" in low:
+        raise ValueError("a script of the replay page contains '</script', '<script' or '<!--'")
+    return code
+
+
+def script_hash(code: str) -> str:
+    """CSP source expression 'sha256-...' of an inline script's exact text."""
+    import base64
+    import hashlib
+
+    return "sha256-" + base64.b64encode(hashlib.sha256(code.encode("utf-8")).digest()).decode("ascii")
+
+
 def _legend(data: Dict) -> str:
     parts = []
     for i, r in enumerate(data["runs"]):
@@ -254,11 +283,12 @@ def _legend(data: Dict) -> str:
         bits = [f"tracking RMS {m['tracking_rms']:.4f}"] if "tracking_rms" in m else []
         if "min_h" in m:
             bits.append(f"min h {m['min_h']:+.2e} m")
-            bits.append(f"h&lt;0 on {100 * m['violation_rate']:.1f}% of steps")
+            bits.append(f"h<0 on {100 * m['violation_rate']:.1f}% of steps")
         look = "translucent" if r["opacity"] < 1 else "solid"
-        parts.append(f'<label><input type="checkbox" data-run="{i}" checked><span class="swatch" style="background:{r["color"]}"></span>'
+        parts.append(f'<label><input type="checkbox" data-run="{i}" checked><span class="swatch" '
+                     f'style="background:{html.escape(r["color"])}"></span>'
                      f'<b>{html.escape(r["method"])}</b> ({look}; {html.escape(r["simulator"])}, {html.escape(r["log"])}): '
-                     f'{", ".join(bits)}</label>')
+                     f'{html.escape(", ".join(bits))}</label>')
     return " ".join(parts)
 
 
@@ -283,18 +313,14 @@ def write_replay(runs: Sequence[RunData], path, *, title: Optional[str] = None, 
             "Lines: end-effector and task-point trails. Drag to orbit, scroll to zoom, space = play/pause, "
             "←/→ = step, click a plot to jump; #t=SECONDS in the address opens at that time.")
     text = (_HERE / "template.html").read_text(encoding="utf-8")
-    three = (_HERE / "vendor" / "three-subset.min.js").read_text(encoding="utf-8")
-    viewer = (_HERE / "viewer.js").read_text(encoding="utf-8")
-    blob = json.dumps(data, separators=(",", ":"), allow_nan=False).replace("</", "<\\/")
-    for k, v in (("__TITLE__", html.escape(title)), ("__VERSION__", html.escape(rangeguard.__version__)),
-                 ("__LEGEND__", _legend(data)), ("__NOTE__", note)):
-        text = text.replace(k, v)
-    # the big parts last, so nothing inside them is taken for a placeholder
-    head, rest = text.split("__DATA__")
-    rest_a, rest_b = rest.split("__THREE__")
-    rest_b1, rest_b2 = rest_b.split("__VIEWER__")
+    three = _script_text((_HERE / "vendor" / "three-subset.min.js").read_text(encoding="utf-8"))
+    viewer = _script_text((_HERE / "viewer.js").read_text(encoding="utf-8"))
+    values = {"TITLE": html.escape(title), "VERSION": html.escape(rangeguard.__version__), "LEGEND": _legend(data),
+              "NOTE": note, "DATA": embedded_json(data), "THREE": three, "VIEWER": viewer,
+              "SCRIPT_SRC": " ".join(f"'{script_hash(t)}'" for t in (three, viewer))}
+    # one pass over the template: a value (a run's name, the data) is never searched for placeholders
+    page = _PLACEHOLDER.sub(lambda m: values[m.group(1)], text)
     out = Path(path)
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(head + blob + rest_a + three.replace("</script", "<\\/script") + rest_b1
-                   + viewer.replace("</script", "<\\/script") + rest_b2, encoding="utf-8")
+    out.write_text(page, encoding="utf-8")
     return out

@@ -335,11 +335,21 @@
     if (String(slider.value) !== String(i)) slider.value = String(i);
     label.textContent = t.toFixed(2) + " s / " + D.frame_times[F - 1].toFixed(2) + " s";
     plots.forEach(function (p) { p.cursor(t); });
-    readout.innerHTML = plots.map(function (p) {
-      return p.valuesAt(t).map(function (v) {
-        return '<span style="color:' + v.color + '">' + v.label + ": " + (isFinite(v.v) ? v.v.toExponential(3) : "–") + "</span>";
-      }).join("<br>");
-    }).join("<br>");
+    // names and values come from the run logs: they reach the page as text, never as markup
+    var lines = [];
+    plots.forEach(function (p) {
+      p.valuesAt(t).forEach(function (v) {
+        var span = document.createElement("span");
+        span.style.color = v.color;
+        span.textContent = v.label + ": " + (isFinite(v.v) ? v.v.toExponential(3) : "–");
+        lines.push(span);
+      });
+    });
+    while (readout.firstChild) readout.removeChild(readout.firstChild);
+    lines.forEach(function (span, k) {
+      if (k) readout.appendChild(document.createElement("br"));
+      readout.appendChild(span);
+    });
     status.frame = i;
     status.time = t;
     renderer.render(scene, camera);
