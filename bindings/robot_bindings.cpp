@@ -722,6 +722,25 @@ void bind_robot(nb::module_& m) {
               "gamma >= 1: speed box min(limit, max(floor, gamma |previous qdot|)) per joint")
       .def_rw("speed_floor", &rb::SampledDataSettings::speed_floor, "smallest speed box (rad/s), > 0");
 
+  nb::class_<rb::StrictSettings>(r, "StrictSettings",
+                                 "Strict step of the controller (docs/strict.md): every command meets "
+                                 "h(q + dt qdot) >= (1 - kappa dt) h(q) at every task and configuration row; on by default")
+      .def(nb::init<>())
+      .def_rw("enabled", &rb::StrictSettings::enabled, "on by default; False = the paper's first-order rows")
+      .def_rw("max_iterations", &rb::StrictSettings::max_iterations,
+              "re-solves per step on the same decomposition of J, 0..STRICT_MAX_ITERATIONS")
+      .def_rw("tracking_error", &rb::StrictSettings::tracking_error,
+              "bound on the actuator's joint-velocity tracking error (rad/s), >= 0; 0 = exact execution")
+      .def_rw("tolerance", &rb::StrictSettings::tolerance,
+              "extra rise of h required per step (h's units), >= 0; standoff tolerance / (kappa dt)")
+      .def("__repr__", [](const rb::StrictSettings& s) {
+        std::ostringstream o;
+        o << "StrictSettings(enabled=" << (s.enabled ? "True" : "False") << ", max_iterations=" << s.max_iterations
+          << ", tracking_error=" << s.tracking_error << ", tolerance=" << s.tolerance << ")";
+        return o.str();
+      });
+  r.attr("STRICT_MAX_ITERATIONS") = rb::kStrictMaxIterations;
+
   r.attr("DEFAULT_SINGULARITY_DAMPING") = rb::kDefaultSingularityDamping;
   r.attr("DEFAULT_SINGULARITY_DAMPING_REGION") = rb::kDefaultSingularityDampingRegion;
   nb::class_<rb::ControllerSettings>(r, "ControllerSettings",
@@ -737,7 +756,9 @@ void bind_robot(nb::module_& m) {
       .def_rw("gains", &rb::ControllerSettings::gains, "K >= 0 (1/s) per task block name (every block needs one)")
       .def_rw("saturation", &rb::ControllerSettings::saturation, "bound > 0 on |K e| per block (others: none)")
       .def_rw("sampled_data", &rb::ControllerSettings::sampled_data,
-              "SampledDataSettings (off by default: the paper's rows exactly)");
+              "SampledDataSettings (off by default; excludes strict.enabled)")
+      .def_rw("strict", &rb::ControllerSettings::strict,
+              "StrictSettings (on by default; strict.enabled = False: the paper's first-order filter)");
 
   nb::class_<rb::ControllerOutput>(r, "ControllerOutput", "Output of one controller step")
       .def_ro("qdot", &rb::ControllerOutput::qdot, "(nq,) joint velocity command, rad/s; 0 at locked joints and on failure")
@@ -760,6 +781,19 @@ void bind_robot(nb::module_& m) {
               "sampled-data margin per task-barrier row (h/s); empty when off")
       .def_ro("configuration_margin", &rb::ControllerOutput::configuration_margin,
               "sampled-data margin per configuration row; empty when off")
+      .def_ro("h_next", &rb::ControllerOutput::h_next,
+              "strict step: h of every task-barrier row at the predicted q + dt qdot; empty when off")
+      .def_ro("configuration_h_next", &rb::ControllerOutput::configuration_h_next,
+              "strict step: h of every configuration row at the predicted q + dt qdot; empty when off")
+      .def_ro("strict_margin", &rb::ControllerOutput::strict_margin,
+              "strict step: margin per task-barrier row added by the re-solves (h/s); empty when off")
+      .def_ro("strict_configuration_margin", &rb::ControllerOutput::strict_configuration_margin,
+              "strict step: margin per configuration row added by the re-solves (h/s); empty when off")
+      .def_ro("strict_iterations", &rb::ControllerOutput::strict_iterations, "strict step: re-solves of this step")
+      .def_ro("strict_predictions", &rb::ControllerOutput::strict_predictions,
+              "strict step: forward-kinematics evaluations at a predicted configuration (0: the bound sufficed)")
+      .def_ro("strict_scale", &rb::ControllerOutput::strict_scale,
+              "strict step: 1 = the QP's command; < 1 scaled back to meet the rows; 0 = stopped")
       .def_ro("max_abs_qdot", &rb::ControllerOutput::max_abs_qdot)
       .def_ro("warnings", &rb::ControllerOutput::warnings, "the filter's FilterWarning bits (filter.warnings)")
       .def_ro("kinematics_time_us", &rb::ControllerOutput::kinematics_time_us)

@@ -35,7 +35,8 @@ add_library(rangeguard_robot STATIC
   src/robot/tasks.cpp
   src/robot/link_points.cpp
   src/robot/controller.cpp
-  src/robot/sampled_data.cpp)
+  src/robot/sampled_data.cpp
+  src/robot/strict.cpp)
 add_library(rangeguard::robot ALIAS rangeguard_robot)
 target_link_libraries(rangeguard_robot PUBLIC rangeguard pinocchio::pinocchio_default pinocchio::pinocchio_parsers)
 set_target_properties(rangeguard_robot PROPERTIES POSITION_INDEPENDENT_CODE ON)

@@ -140,10 +140,12 @@ InputError SafetyFilter::evaluate_configuration(const ConfigurationViews& c) noe
 
 Status SafetyFilter::assemble(const Eigen::Ref<const Eigen::MatrixXd>& J, const Eigen::Ref<const Eigen::VectorXd>& x,
                               const Eigen::Ref<const Eigen::VectorXd>& u_nom, const ConfigurationViews& c,
-                              InputError& error) noexcept {
+                              InputError& error, bool reuse_decomposition) noexcept {
   constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
   nvar_ = neq_ = nin_ = 0;
   decomposed_ = false;
+  const bool reuse = reuse_decomposition && basis_current_;
+  basis_current_ = false;
   detail::InputMaxima maxima;
   error = detail::check_inputs(settings_, J, x, u_nom, &maxima);
   if (error != InputError::None) {
@@ -152,13 +154,13 @@ Status SafetyFilter::assemble(const Eigen::Ref<const Eigen::MatrixXd>& J, const 
     return Status::InvalidInput;
   }
   request_ = maxima.nominal;  // ‖u_nom‖∞
-  if (basis_.decompose(J, maxima.jacobian) != Status::Solved) {  // J was scanned by check_inputs
+  if (!reuse && basis_.decompose(J, maxima.jacobian) != Status::Solved) {  // J was scanned by check_inputs
     hval_.setConstant(kNaN);
     hc_.setConstant(kNaN);
     error = InputError::JacobianNotFinite;
     return Status::InvalidInput;
   }
-  decomposed_ = true;
+  decomposed_ = basis_current_ = true;
   error = detail::evaluate_barriers(barriers_, x, hval_, G_);
   const InputError config_error = evaluate_configuration(c);
   if (config_error != InputError::None) hc_.setConstant(kNaN);
@@ -358,9 +360,21 @@ Status SafetyFilter::filter(const Eigen::Ref<const Eigen::MatrixXd>& J, const Ei
   return run(J, x, u_nom, ConfigurationViews{&q, &points, &point_jacobians}, out);
 }
 
+Status SafetyFilter::refilter(const Eigen::Ref<const Eigen::MatrixXd>& J, const Eigen::Ref<const Eigen::VectorXd>& x,
+                              const Eigen::Ref<const Eigen::VectorXd>& u_nom, FilterOutput& out) noexcept {
+  return run(J, x, u_nom, ConfigurationViews{}, out, true);
+}
+
+Status SafetyFilter::refilter(const Eigen::Ref<const Eigen::MatrixXd>& J, const Eigen::Ref<const Eigen::VectorXd>& x,
+                              const Eigen::Ref<const Eigen::VectorXd>& u_nom, const Eigen::Ref<const Eigen::VectorXd>& q,
+                              const Eigen::Ref<const Eigen::Matrix3Xd>& points,
+                              const Eigen::Ref<const Eigen::MatrixXd>& point_jacobians, FilterOutput& out) noexcept {
+  return run(J, x, u_nom, ConfigurationViews{&q, &points, &point_jacobians}, out, true);
+}
+
 Status SafetyFilter::run(const Eigen::Ref<const Eigen::MatrixXd>& J, const Eigen::Ref<const Eigen::VectorXd>& x,
                          const Eigen::Ref<const Eigen::VectorXd>& u_nom, const ConfigurationViews& c,
-                         FilterOutput& out) noexcept {
+                         FilterOutput& out, bool reuse_decomposition) noexcept {
   const auto t0 = detail::Clock::now();
   const int m = settings_.task_dim, n = settings_.joint_dim, nb = num_barrier_rows_;
   const int nl = static_cast<int>(settings_.joint_velocity_limit.size());
@@ -383,7 +397,7 @@ Status SafetyFilter::run(const Eigen::Ref<const Eigen::MatrixXd>& J, const Eigen
   out.iterations = 0;
   out.solve_time_us = 0.0;
   InputError error = InputError::None;
-  Status status = assemble(J, x, u_nom, c, error);
+  Status status = assemble(J, x, u_nom, c, error, reuse_decomposition);
   // One clock read ends the assembly (and the scaling below) and starts the QP's solve time.
   const auto t1 = detail::Clock::now();
   out.decomposition_time_us = std::chrono::duration<double, std::micro>(t1 - t0).count();

@@ -252,6 +252,18 @@ class SafetyFilter {
                 const Eigen::Ref<const Eigen::Matrix3Xd>& points,
                 const Eigen::Ref<const Eigen::MatrixXd>& point_jacobians, FilterOutput& out) noexcept;
 
+  /// The previous step solved again after set_barrier_margin(), with the decomposition of J from that
+  /// call reused (no second factorization): the strict step of the robot layer (docs/strict.md) re-solves
+  /// this way. J must be the J of the previous filter() / refilter() call, unchanged; x, u_nom and the
+  /// configuration inputs are evaluated anew. Where the previous call did not decompose J (an input
+  /// error, Busy) J is decomposed as in filter(). Never throws, allocates or prints.
+  Status refilter(const Eigen::Ref<const Eigen::MatrixXd>& J, const Eigen::Ref<const Eigen::VectorXd>& x,
+                  const Eigen::Ref<const Eigen::VectorXd>& u_nom, const Eigen::Ref<const Eigen::VectorXd>& q,
+                  const Eigen::Ref<const Eigen::Matrix3Xd>& points,
+                  const Eigen::Ref<const Eigen::MatrixXd>& point_jacobians, FilterOutput& out) noexcept;
+  Status refilter(const Eigen::Ref<const Eigen::MatrixXd>& J, const Eigen::Ref<const Eigen::VectorXd>& x,
+                  const Eigen::Ref<const Eigen::VectorXd>& u_nom, FilterOutput& out) noexcept;
+
   /// Online change of the joint-velocity limits q̇_lim (n entries, each > 0, +inf = unlimited),
   /// effective from the next filter() call. Never allocates or throws. Returns Solved, or
   /// InvalidInput with *error (if given) set to JointLimitSize, JointLimitInvalid, or
@@ -315,10 +327,11 @@ class SafetyFilter {
     const Eigen::Ref<const Eigen::MatrixXd>* point_jacobians = nullptr;
   };
   Status run(const Eigen::Ref<const Eigen::MatrixXd>& J, const Eigen::Ref<const Eigen::VectorXd>& x,
-             const Eigen::Ref<const Eigen::VectorXd>& u_nom, const ConfigurationViews& c, FilterOutput& out) noexcept;
+             const Eigen::Ref<const Eigen::VectorXd>& u_nom, const ConfigurationViews& c, FilterOutput& out,
+             bool reuse_decomposition = false) noexcept;
   Status assemble(const Eigen::Ref<const Eigen::MatrixXd>& J, const Eigen::Ref<const Eigen::VectorXd>& x,
                   const Eigen::Ref<const Eigen::VectorXd>& u_nom, const ConfigurationViews& c,
-                  InputError& error) noexcept;
+                  InputError& error, bool reuse_decomposition = false) noexcept;
   // Evaluates the configuration barriers into hc_ / Gc_ (None, or the input error).
   InputError evaluate_configuration(const ConfigurationViews& c) noexcept;
   QpProblem build(const Eigen::Ref<const Eigen::MatrixXd>& J, const Eigen::Ref<const Eigen::VectorXd>& x,
@@ -376,6 +389,7 @@ class SafetyFilter {
   bool damped_ = false;      // this step's maps are the damped ones
   int nvar_ = 0, neq_ = 0, nin_ = 0;
   bool decomposed_ = false;
+  bool basis_current_ = false;  // basis_ holds the decomposition of the J of the last call (refilter)
   double velocity_scale_ = 1.0;  // the QP of filter() is solved in u / velocity_scale_
   double request_ = 0.0;         // ‖u_nom‖∞ of the step (assemble; scale_problem and recovery scale with it)
   // Sampled-data margins μ (task rows, configuration rows), real units; zero by default.

@@ -123,7 +123,8 @@ SafeVelocityController::SafeVelocityController(const RobotModel& robot, TaskPtr 
       points_(link_points.empty() ? nullptr : std::make_unique<LinkPoints>(robot_, std::move(link_points))),
       filter_(settings_.filter, std::move(task_barriers),
               make_set(std::move(configuration_barriers), robot_.n_active(), points_ ? points_->size() : 0,
-                       settings_.filter.dt)) {
+                       settings_.filter.dt)),
+      data_next_(robot.make_data()) {
   const int m = task_->dim(), n = robot_.n_active(), P = points_ ? points_->size() : 0;
   // Nominal law: one gain (and optional saturation) per task block, by name.
   const std::vector<TaskBlock> blocks = task_->blocks();
@@ -161,6 +162,7 @@ SafeVelocityController::SafeVelocityController(const RobotModel& robot, TaskPtr 
   point_jacobians_.setZero(3 * P, n);
   last_qdot_.setZero(n);
   prepare_sampled_data(filter_.barriers());
+  prepare_strict();
 }
 
 ControllerOutput SafeVelocityController::make_output() const {
@@ -176,6 +178,12 @@ ControllerOutput SafeVelocityController::make_output() const {
     out.speed_box.setZero(robot_.n_active());
     out.barrier_margin.setZero(filter_.num_barrier_rows());
     out.configuration_margin.setZero(filter_.num_configuration_rows());
+  }
+  if (strict_) {
+    out.h_next.setZero(filter_.num_barrier_rows());
+    out.configuration_h_next.setZero(filter_.num_configuration_rows());
+    out.strict_margin.setZero(filter_.num_barrier_rows());
+    out.strict_configuration_margin.setZero(filter_.num_configuration_rows());
   }
   return out;
 }
@@ -204,6 +212,14 @@ Status SafeVelocityController::run(const Eigen::Ref<const Eigen::VectorXd>& q,
     if (out.qdot.size() == nq) out.qdot.setZero();
     out.max_abs_qdot = 0.0;
     out.warnings = 0u;
+    out.strict_iterations = 0;
+    out.strict_predictions = 0;
+    out.strict_scale = 1.0;
+    if (strict_ && out.h_next.size() == filter_.num_barrier_rows() &&
+        out.configuration_h_next.size() == filter_.num_configuration_rows()) {
+      out.h_next.setConstant(std::numeric_limits<double>::quiet_NaN());
+      out.configuration_h_next.setConstant(std::numeric_limits<double>::quiet_NaN());
+    }
     out.kinematics_time_us = elapsed_us(t0);
     out.total_time_us = out.kinematics_time_us;
     return Status::InvalidInput;
@@ -211,7 +227,11 @@ Status SafeVelocityController::run(const Eigen::Ref<const Eigen::VectorXd>& q,
   if (out.qdot.size() != nq || out.x.size() != m || out.error.size() != m || out.u_nom.size() != m ||
       out.J.rows() != m || out.J.cols() != n ||
       (sampled_ && (out.speed_box.size() != n || out.barrier_margin.size() != filter_.num_barrier_rows() ||
-                    out.configuration_margin.size() != filter_.num_configuration_rows())))
+                    out.configuration_margin.size() != filter_.num_configuration_rows())) ||
+      (strict_ && (out.h_next.size() != filter_.num_barrier_rows() ||
+                   out.configuration_h_next.size() != filter_.num_configuration_rows() ||
+                   out.strict_margin.size() != filter_.num_barrier_rows() ||
+                   out.strict_configuration_margin.size() != filter_.num_configuration_rows())))
     return fail("the output was not made by this controller's make_output()");
   if (q.size() != nq) return fail("q must have nq entries (the controlled joints, locked ones included)");
   if (!q.allFinite()) return fail("q has NaN or infinite entries");
@@ -269,6 +289,7 @@ Status SafeVelocityController::run(const Eigen::Ref<const Eigen::VectorXd>& q,
       status = filter_.filter(out.J, out.x, out.u_nom, q_active_, positions_, point_jacobians_, out.filter);
     }
   }
+  if (strict_) status = enforce_strict(q, out, status);
   out.status = status;
   out.reason = "";
   out.warnings = out.filter.warnings;  // NearSingular / JointRateExtreme, also beside a failure

@@ -55,6 +55,20 @@ Status LinkPoints::evaluate(const RobotModel& robot, RobotData& data, Eigen::Ref
   return Status::Solved;
 }
 
+Status LinkPoints::positions(const RobotModel& robot, const RobotData& data,
+                             Eigen::Ref<Eigen::Matrix3Xd> positions) const noexcept {
+  const Eigen::Index P = size();
+  if (!robot.same_model(*robot_) || positions.cols() != P) return Status::InvalidInput;
+  for (Eigen::Index i = 0; i < P; ++i) {
+    Eigen::Matrix3d R;
+    Eigen::Vector3d t;
+    const Status st = robot.frame_pose(data, frame_ids_[static_cast<std::size_t>(i)], R, t);
+    if (st != Status::Solved) return st;
+    positions.col(i) = t + R * points_[static_cast<std::size_t>(i)].offset;
+  }
+  return Status::Solved;
+}
+
 std::shared_ptr<JointPositionLimits> make_joint_position_limits(const RobotModel& robot, double margin, double kappa,
                                                                 std::string name) {
   const JointSelection& sel = robot.joint_selection();

@@ -45,6 +45,7 @@ struct RobotData::Impl {
   Eigen::VectorXd q;
   pinocchio::Data::Matrix6x J_full;
   bool updated = false;
+  bool jacobians = false;  // the last update computed the joint Jacobians (update(), not update_positions())
 };
 
 namespace {
@@ -286,7 +287,19 @@ Status RobotModel::update(RobotData& data, const Eigen::Ref<const Eigen::VectorX
   pinocchio::computeJointJacobians(impl_->model, d.data, d.q_full);  // also the forward kinematics
   pinocchio::updateFramePlacements(impl_->model, d.data);
   d.q = q;
+  d.updated = d.jacobians = true;
+  return Status::Solved;
+}
+
+Status RobotModel::update_positions(RobotData& data, const Eigen::Ref<const Eigen::VectorXd>& q) const noexcept {
+  RobotData::Impl& d = data.impl();
+  if (d.owner != impl_.get() || q.size() != nq() || !q.allFinite()) return Status::InvalidInput;
+  for (int i = 0; i < nq(); ++i) d.q_full(impl_->idx_q[i]) = q(i);
+  pinocchio::forwardKinematics(impl_->model, d.data, d.q_full);
+  pinocchio::updateFramePlacements(impl_->model, d.data);
+  d.q = q;
   d.updated = true;
+  d.jacobians = false;
   return Status::Solved;
 }
 
@@ -294,6 +307,10 @@ namespace {
 // d holds an update() by the model m, and frame is one of m's frames.
 bool frame_ready(const RobotModel::Impl& m, const RobotData::Impl& d, int frame) noexcept {
   return d.owner == &m && d.updated && frame >= 0 && frame < m.model.nframes;
+}
+// frame_ready, and the last update computed the joint Jacobians.
+bool jacobian_ready(const RobotModel::Impl& m, const RobotData::Impl& d, int frame) noexcept {
+  return frame_ready(m, d, frame) && d.jacobians;
 }
 }  // namespace
 
@@ -345,7 +362,7 @@ Status RobotModel::frame_jacobian(RobotData& data, int frame, ReferenceFrame ref
                                   Eigen::Ref<Eigen::MatrixXd> J) const noexcept {
   if (J.rows() != 6 || J.cols() != nq()) return Status::InvalidInput;
   RobotData::Impl& d = data.impl();
-  if (!frame_ready(*impl_, d, frame)) return Status::InvalidInput;
+  if (!jacobian_ready(*impl_, d, frame)) return Status::InvalidInput;
   if (reference == ReferenceFrame::LocalWorldAligned) {
     local_world_aligned_columns(*impl_, d, frame, [](Eigen::Index k) { return static_cast<int>(k); }, J);
     return Status::Solved;
@@ -360,7 +377,7 @@ Status RobotModel::frame_jacobian_active(RobotData& data, int frame, ReferenceFr
   const auto& active = impl_->selection.active();
   if (J.rows() != 6 || J.cols() != static_cast<Eigen::Index>(active.size())) return Status::InvalidInput;
   RobotData::Impl& d = data.impl();
-  if (!frame_ready(*impl_, d, frame)) return Status::InvalidInput;
+  if (!jacobian_ready(*impl_, d, frame)) return Status::InvalidInput;
   if (reference == ReferenceFrame::LocalWorldAligned) {
     local_world_aligned_columns(*impl_, d, frame, [&](Eigen::Index k) { return active[static_cast<std::size_t>(k)]; }, J);
     return Status::Solved;
@@ -377,7 +394,7 @@ Status RobotModel::point_jacobian(RobotData& data, int frame, const Eigen::Vecto
   const Eigen::Index cols = active_columns ? static_cast<Eigen::Index>(active.size()) : nq();
   if (J.rows() != 3 || J.cols() != cols || !offset.allFinite()) return Status::InvalidInput;
   const RobotData::Impl& d = data.impl();
-  if (!frame_ready(*impl_, d, frame)) return Status::InvalidInput;
+  if (!jacobian_ready(*impl_, d, frame)) return Status::InvalidInput;
   const auto& M = d.data.oMf[static_cast<std::size_t>(frame)];
   const Eigen::Vector3d r = M.rotation() * offset;  // frame origin -> point, world axes
   position = M.translation() + r;

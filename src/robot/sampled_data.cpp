@@ -25,19 +25,13 @@ bool is_position_block(const std::vector<TaskBlock>& blocks, int offset) {
 }
 }  // namespace
 
-void SafeVelocityController::prepare_sampled_data(const std::vector<BarrierPtr>& task_barriers) {
-  const SampledDataSettings& sd = settings_.sampled_data;
-  sampled_ = sd.enabled;
-  if (!sampled_) return;
-  if (!(settings_.filter.dt > 0.0))
-    throw std::invalid_argument("ControllerSettings.sampled_data.enabled needs filter.dt > 0 (the sample time); "
-                                "allowed: dt > 0");
-  if (!(sd.speed_growth >= 1.0) || !std::isfinite(sd.speed_growth))
-    throw std::invalid_argument("ControllerSettings.sampled_data.speed_growth = " + std::to_string(sd.speed_growth) +
-                                "; allowed: finite, >= 1");
-  if (!(sd.speed_floor > 0.0) || !std::isfinite(sd.speed_floor))
-    throw std::invalid_argument("ControllerSettings.sampled_data.speed_floor = " + std::to_string(sd.speed_floor) +
-                                "; allowed: finite, > 0 (rad/s or m/s)");
+// Classifies every task and configuration row by the form of h as a function of q (MarginRow::kind):
+// linear in q, a convex function of one link point (Lipschitz L) or of two, or unknown (kind −1). With
+// `require`, an unknown row throws (the sampled-data margin needs the form); the strict step evaluates
+// those rows by forward kinematics instead.
+void SafeVelocityController::classify_rows(const std::vector<BarrierPtr>& task_barriers, bool require) {
+  task_margin_rows_.clear();
+  config_margin_rows_.clear();
   const std::vector<TaskBlock> blocks = task_->blocks();
   for (const BarrierPtr& b : task_barriers) {
     MarginRow row;
@@ -51,10 +45,12 @@ void SafeVelocityController::prepare_sampled_data(const std::vector<BarrierPtr>&
       row.kind = 2;
       row.source = sp->offset();
       row.center = sp->center();
-    } else {
+    } else if (require) {
       throw std::invalid_argument("ControllerSettings.sampled_data: task barrier '" + b->name() + "' (" + b->kind() +
                                   ") is not supported; allowed: half_space and sphere barriers on a 3-D position "
                                   "block of the task (docs/sampled_data.md)");
+    } else {
+      row.kind = -1;
     }
     for (int k = 0; k < b->num_rows(); ++k) task_margin_rows_.push_back(row);
   }
@@ -76,17 +72,35 @@ void SafeVelocityController::prepare_sampled_data(const std::vector<BarrierPtr>&
         row.kind = 3;
         row.source = p->a().point;
         row.point_b = p->b().point;
-      } else {
+      } else if (require) {
         throw std::invalid_argument("ControllerSettings.sampled_data: configuration barrier '" + b->name() + "' (" +
                                     b->kind() + ") is not supported (docs/sampled_data.md)");
+      } else {
+        row.kind = -1;
       }
       for (int k = 0; k < b->num_rows(); ++k) config_margin_rows_.push_back(row);
     }
   }
   const int n = robot_.n_active();
-  full_limit_ = filter_.settings().joint_velocity_limit;
   vbar_.setZero(n);
   colnorm_.setZero(n);
+}
+
+void SafeVelocityController::prepare_sampled_data(const std::vector<BarrierPtr>& task_barriers) {
+  const SampledDataSettings& sd = settings_.sampled_data;
+  sampled_ = sd.enabled;
+  if (!sampled_) return;
+  if (!(settings_.filter.dt > 0.0))
+    throw std::invalid_argument("ControllerSettings.sampled_data.enabled needs filter.dt > 0 (the sample time); "
+                                "allowed: dt > 0");
+  if (!(sd.speed_growth >= 1.0) || !std::isfinite(sd.speed_growth))
+    throw std::invalid_argument("ControllerSettings.sampled_data.speed_growth = " + std::to_string(sd.speed_growth) +
+                                "; allowed: finite, >= 1");
+  if (!(sd.speed_floor > 0.0) || !std::isfinite(sd.speed_floor))
+    throw std::invalid_argument("ControllerSettings.sampled_data.speed_floor = " + std::to_string(sd.speed_floor) +
+                                "; allowed: finite, > 0 (rad/s or m/s)");
+  classify_rows(task_barriers, true);
+  full_limit_ = filter_.settings().joint_velocity_limit;
   margin_task_.setZero(static_cast<Eigen::Index>(task_margin_rows_.size()));
   margin_config_.setZero(static_cast<Eigen::Index>(config_margin_rows_.size()));
 }

@@ -37,6 +37,10 @@ bool Task::can_evaluate(const RobotModel& robot, const RobotData& data, const Ei
   return built_for(robot) && data.updated() && x.size() == dim_ && J.rows() == dim_ && J.cols() == nq_;
 }
 
+Status Task::value(const RobotModel&, const RobotData&, Eigen::Ref<Eigen::VectorXd>) const noexcept {
+  return Status::InvalidInput;
+}
+
 Status Task::error(const Eigen::Ref<const Eigen::VectorXd>& x_desired, const Eigen::Ref<const Eigen::VectorXd>& x,
                    Eigen::Ref<Eigen::VectorXd> e) const noexcept {
   if (x_desired.size() != dim_ || x.size() != dim_ || e.size() != dim_) return Status::InvalidInput;
@@ -61,6 +65,15 @@ Status PositionTask::evaluate(const RobotModel& robot, RobotData& data, Eigen::R
   // Linear rows of the LocalWorldAligned frame Jacobian: the origin velocity of the point at
   // offset 0, computed without a 6-row temporary.
   return robot.point_jacobian(data, frame_id_, Eigen::Vector3d::Zero(), p, J, false);
+}
+
+Status PositionTask::value(const RobotModel& robot, const RobotData& data, Eigen::Ref<Eigen::VectorXd> x) const noexcept {
+  if (!built_for(robot) || !data.updated() || x.size() != dim()) return Status::InvalidInput;
+  Eigen::Matrix3d R;
+  Eigen::Vector3d p;
+  const Status st = robot.frame_pose(data, frame_id_, R, p);
+  if (st == Status::Solved) x = p;
+  return st;
 }
 
 // ------------------------------------------------------------------------------------ pose
@@ -149,6 +162,16 @@ Status PoseTask::evaluate(const RobotModel& robot, RobotData& data, Eigen::Ref<E
   return x.allFinite() && J.allFinite() ? Status::Solved : Status::InvalidInput;
 }
 
+Status PoseTask::value(const RobotModel& robot, const RobotData& data, Eigen::Ref<Eigen::VectorXd> x) const noexcept {
+  if (!built_for(robot) || !data.updated() || x.size() != dim()) return Status::InvalidInput;
+  Eigen::Matrix3d R;
+  Eigen::Vector3d p;
+  const Status st = robot.frame_pose(data, frame_id_, R, p);
+  if (st != Status::Solved) return st;
+  x = coordinates(p, R);
+  return x.allFinite() ? Status::Solved : Status::InvalidInput;
+}
+
 // ------------------------------------------------------------------------------------ stack
 namespace {
 int total_dim(const std::vector<TaskPtr>& tasks) {
@@ -191,6 +214,16 @@ Status StackedTask::evaluate(const RobotModel& robot, RobotData& data, Eigen::Re
   for (std::size_t i = 0; i < tasks_.size(); ++i) {
     const int k = tasks_[i]->dim();
     const Status st = tasks_[i]->evaluate(robot, data, x.segment(offsets_[i], k), J.middleRows(offsets_[i], k));
+    if (st != Status::Solved) return st;
+  }
+  return Status::Solved;
+}
+
+Status StackedTask::value(const RobotModel& robot, const RobotData& data, Eigen::Ref<Eigen::VectorXd> x) const noexcept {
+  if (!built_for(robot) || !data.updated() || x.size() != dim()) return Status::InvalidInput;
+  for (std::size_t i = 0; i < tasks_.size(); ++i) {
+    const int k = tasks_[i]->dim();
+    const Status st = tasks_[i]->value(robot, data, x.segment(offsets_[i], k));
     if (st != Status::Solved) return st;
   }
   return Status::Solved;

@@ -64,6 +64,32 @@ struct SampledDataSettings {
   double speed_floor = 0.2;
 };
 
+/// Strict step (docs/strict.md), the robot layer's default: every step's command is checked against
+/// the discrete-time barrier condition at the configuration it leads to,
+///
+///     h_i(q + Δt q̇) ≥ (1 − κ_i Δt) h_i(q) + Δt ē ‖∂h_i/∂q‖₁        (every task and configuration row)
+///
+/// evaluated exactly by forward kinematics at q + Δt q̇. A row that falls short is tightened by a margin
+/// (the shortfall, as a rate) and the QP is solved again on the same decomposition of J
+/// (SafetyFilter::refilter), up to max_iterations times; a command that still falls short is scaled back
+/// along its own direction until every row holds h(q + Δt q̇) ≥ min(h(q), (1 − κΔt) h(q)), down to 0
+/// (always safe for the kinematic model). Rows whose slack is > 0 on a Relaxed step (recovery) are
+/// checked for h(q + Δt q̇) ≥ h(q) only. Off: the paper's first-order rows, exactly.
+struct StrictSettings {
+  bool enabled = true;
+  /// Re-solves per step (each one QP on the same decomposition), 0 ≤ max_iterations ≤ 20.
+  int max_iterations = 4;
+  /// Bound ē (rad/s or m/s, finite, ≥ 0) on the actuator's joint-velocity tracking error
+  /// |q̇_real,i − q̇_i|; each row's target is raised by Δt ē ‖∂h_i/∂q‖₁ (first order in ē). 0 = the
+  /// arm executes the command exactly (kinematic model).
+  double tracking_error = 0.0;
+  /// Extra required rise of h over a step (h's units, finite, ≥ 0), so that rounding in the simulator's
+  /// own forward kinematics cannot take h below 0: the standoff this costs is tolerance / (κΔt).
+  double tolerance = 1e-12;
+};
+/// Upper bound of StrictSettings::max_iterations.
+inline constexpr int kStrictMaxIterations = 20;
+
 /// Singularity robustness of the robot layer by default (issue 12; docs/singularity.md,
 /// "Recommendation"): damped execution with λ = 0.05 in the region ε = 0.05 (J's units: m/rad for
 /// position rows, rad/rad for orientation rows). Steps whose σ_r ≥ ε are the paper's QP bit for bit.
@@ -99,7 +125,11 @@ struct ControllerSettings {
   std::map<std::string, double> saturation;
   /// Off by default. Needs filter.dt > 0; the supported barriers are listed in docs/sampled_data.md
   /// (others: std::invalid_argument). With velocity_limits = Unlimited the speed box is the only limit.
+  /// Excludes strict.enabled (choose one).
   SampledDataSettings sampled_data;
+  /// The strict step (on by default; needs filter.dt > 0). strict.enabled = false gives the paper's
+  /// first-order filter.
+  StrictSettings strict;
 };
 
 /// Output of one step; the caller owns it (SafeVelocityController::make_output()).
@@ -116,6 +146,16 @@ struct ControllerOutput {
   /// Sampled-data guarantee only (empty when off): the step's speed box v̄ (n_active) and the margins μ
   /// of the task-barrier rows and configuration rows (h/s) the filter ran with.
   Eigen::VectorXd speed_box, barrier_margin, configuration_margin;
+  /// Strict step only (empty when off): h of every task-barrier row and configuration row at the
+  /// predicted next configuration q + Δt q̇ of the command sent (forward kinematics), and the margins μ
+  /// the strict re-solves added (h/s; 0 where none was needed).
+  Eigen::VectorXd h_next, configuration_h_next, strict_margin, strict_configuration_margin;
+  int strict_iterations = 0;  ///< re-solves of this step (0: the first solve met every row)
+  /// Forward-kinematics evaluations at a predicted configuration in this step (0: the second-order bound
+  /// showed every row safe without them).
+  int strict_predictions = 0;
+  /// 1 = the QP's command; < 1: the command was scaled back to this fraction to meet the rows; 0: stopped.
+  double strict_scale = 1.0;
   double max_abs_qdot = 0.0;        ///< max_i |q̇_i|, rad/s
   /// The filter's FilterWarning bits (filter.warnings; 0 when the step failed before the filter ran).
   /// SafeVelocityController checks JointRateExtreme against the URDF limits unless
@@ -168,17 +208,33 @@ class SafeVelocityController {
              const Eigen::Ref<const Eigen::VectorXd>& velocity, ControllerOutput& out) noexcept;
   // Sampled-data guarantee (src/robot/sampled_data.cpp).
   struct MarginRow {
-    int kind = 0;    // 0: no second-order term; 1: linear in a point; 2: squared sphere; 3: pair of points
+    int kind = 0;    // 0: no second-order term; 1: convex in a point; 2: squared sphere; 3: pair of points; -1: unknown
     int source = 0;  // task rows: offset of the position block in x; configuration rows: point index a
     int point_b = 0;
     double lipschitz = 1.0;  // |∇f| of the convex function of the point(s) (kind 1, 3)
     Eigen::Vector3d center = Eigen::Vector3d::Zero();
   };
+  void classify_rows(const std::vector<BarrierPtr>& task_barriers, bool require);
   void prepare_sampled_data(const std::vector<BarrierPtr>& task_barriers);
   // Second-order bound S = Σ_jl v̄_j v̄_l max(c̄_j, c̄_l) of a point with linear Jacobian Jp (3 × n_active).
   double point_curvature(const Eigen::Ref<const Eigen::MatrixXd>& Jp) noexcept;
   // Sets the speed box (the growth rule times `shrink`, 0 < shrink ≤ 1) and the margins it implies.
   Status apply_sampled_data(ControllerOutput& out, double shrink) noexcept;
+  // Strict step (src/robot/strict.cpp).
+  void prepare_strict();
+  // h of every row at q + Δt·scale·q̇ (the filter's q̇ in out) into out.h_next / configuration_h_next, and
+  // the lag term Δt ē ‖∂h/∂q‖₁ per row; false if the kinematics fail there.
+  bool predict(const Eigen::Ref<const Eigen::VectorXd>& q, ControllerOutput& out, double scale) noexcept;
+  // Lower bounds of h at q + Δt·scale·q̇ from the second-order bound of each row's form (no kinematics)
+  // into out.h_next / configuration_h_next; false where a row's form is unknown.
+  bool bound_next(ControllerOutput& out, double scale) noexcept;
+  // Largest second-order change ‖q̇ᵀ∇²p q̇‖ over the step of a point with linear Jacobian Jp under |q̇| ≤ vbar_
+  // by the cheap bound C e^{VΔt} V², C = max column norm, V = Σ vbar_ (≥ point_curvature's value).
+  double point_curvature_bound(const Eigen::Ref<const Eigen::MatrixXd>& Jp) const noexcept;
+  // Δt ē ‖∂h/∂q‖₁ per row at q (StrictSettings::tracking_error) into lag_task_ / lag_config_.
+  bool tracking_allowance(ControllerOutput& out) noexcept;
+  // Re-solves and scales the step's command until every row meets its discrete-time condition.
+  Status enforce_strict(const Eigen::Ref<const Eigen::VectorXd>& q, ControllerOutput& out, Status status) noexcept;
 
   RobotModel robot_;
   RobotData data_;
@@ -197,6 +253,15 @@ class SafeVelocityController {
   bool sampled_ = false;
   std::vector<MarginRow> task_margin_rows_, config_margin_rows_;
   Eigen::VectorXd full_limit_, vbar_, last_qdot_, colnorm_, margin_task_, margin_config_;
+  // Strict step work memory (sized at construction when enabled).
+  bool strict_ = false;
+  RobotData data_next_;
+  Eigen::VectorXd kappa_task_, q_next_, qdot_full_, q_next_active_, x_next_, lag_task_, lag_config_, zero_task_,
+      zero_config_;
+  Eigen::MatrixXd J_next_full_, G_next_, Gc_next_, Gq_next_;
+  Eigen::Matrix3Xd positions_next_;
+  Eigen::MatrixXd point_jacobians_next_;
+  FilterOutput strict_best_;
 };
 
 }  // namespace rangeguard::robot

@@ -39,6 +39,8 @@ class LinkPoints {
   /// at the last robot.update(data, q).
   Status evaluate(const RobotModel& robot, RobotData& data, Eigen::Ref<Eigen::Matrix3Xd> positions,
                   Eigen::Ref<Eigen::MatrixXd> jacobians) const noexcept;
+  /// positions alone (3 × P, world, m) at the last robot.update() or update_positions().
+  Status positions(const RobotModel& robot, const RobotData& data, Eigen::Ref<Eigen::Matrix3Xd> positions) const noexcept;
 
  private:
   std::shared_ptr<const RobotModel> robot_;

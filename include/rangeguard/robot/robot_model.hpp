@@ -124,6 +124,9 @@ class RobotModel {
   // ------------------------------------------------------------------ per step
   /// Forward kinematics, joint Jacobians and frame placements at q (n).
   Status update(RobotData& data, const Eigen::Ref<const Eigen::VectorXd>& q) const noexcept;
+  /// Forward kinematics and frame placements only (no Jacobians) at q (n): frame_pose() and the tasks'
+  /// value() work after it; the Jacobian functions return InvalidInput until the next update().
+  Status update_positions(RobotData& data, const Eigen::Ref<const Eigen::VectorXd>& q) const noexcept;
   /// World placement of a frame at the last update (rotation 3 × 3, translation m).
   Status frame_pose(const RobotData& data, int frame, Eigen::Matrix3d& rotation,
                     Eigen::Vector3d& translation) const noexcept;

@@ -54,6 +54,9 @@ class Task {
   /// x (m) and J (m × n) at the configuration of the last robot.update(data, q).
   virtual Status evaluate(const RobotModel& robot, RobotData& data, Eigen::Ref<Eigen::VectorXd> x,
                           Eigen::Ref<Eigen::MatrixXd> J) const noexcept = 0;
+  /// x (m) alone at the configuration of the last robot.update() or update_positions(). The default
+  /// returns InvalidInput (a task without it is evaluated with evaluate() after a full update()).
+  virtual Status value(const RobotModel& robot, const RobotData& data, Eigen::Ref<Eigen::VectorXd> x) const noexcept;
   /// Coordinate error toward x_desired (m); x_d − x for Euclidean tasks.
   virtual Status error(const Eigen::Ref<const Eigen::VectorXd>& x_desired, const Eigen::Ref<const Eigen::VectorXd>& x,
                        Eigen::Ref<Eigen::VectorXd> e) const noexcept;
@@ -93,6 +96,7 @@ class PositionTask final : public Task {
   PositionTask(const RobotModel& robot, const std::string& frame, std::string name = "");
   Status evaluate(const RobotModel& robot, RobotData& data, Eigen::Ref<Eigen::VectorXd> x,
                   Eigen::Ref<Eigen::MatrixXd> J) const noexcept override;
+  Status value(const RobotModel& robot, const RobotData& data, Eigen::Ref<Eigen::VectorXd> x) const noexcept override;
   std::vector<TaskBlock> blocks() const override { return {{"position", 0, 3}}; }
   const char* kind() const noexcept override { return "position"; }
   const std::string& frame() const noexcept { return frame_; }
@@ -141,6 +145,7 @@ class PoseTask final : public Task {
            const Eigen::Matrix3d& reference_rotation = Eigen::Matrix3d::Identity(), std::string name = "");
   Status evaluate(const RobotModel& robot, RobotData& data, Eigen::Ref<Eigen::VectorXd> x,
                   Eigen::Ref<Eigen::MatrixXd> J) const noexcept override;
+  Status value(const RobotModel& robot, const RobotData& data, Eigen::Ref<Eigen::VectorXd> x) const noexcept override;
   /// [x_d,p − x_p; J_r⁻¹(φ) log(Rᵀ R_d)].
   Status error(const Eigen::Ref<const Eigen::VectorXd>& x_desired, const Eigen::Ref<const Eigen::VectorXd>& x,
                Eigen::Ref<Eigen::VectorXd> e) const noexcept override {
@@ -185,6 +190,7 @@ class StackedTask final : public Task {
   explicit StackedTask(std::vector<TaskPtr> tasks, std::string name = "stack");
   Status evaluate(const RobotModel& robot, RobotData& data, Eigen::Ref<Eigen::VectorXd> x,
                   Eigen::Ref<Eigen::MatrixXd> J) const noexcept override;
+  Status value(const RobotModel& robot, const RobotData& data, Eigen::Ref<Eigen::VectorXd> x) const noexcept override;
   Status error(const Eigen::Ref<const Eigen::VectorXd>& x_desired, const Eigen::Ref<const Eigen::VectorXd>& x,
                Eigen::Ref<Eigen::VectorXd> e) const noexcept override;
   /// Blocks named "<task>.<block>", e.g. "ee.position".

@@ -86,7 +86,9 @@ QUICK_STRESS_STRIDE = 4
 #: joint-rate limits; QP: setup+solve against DAQP and OSQP on each of S1-S3, agreement with quadprog and DAQP.
 GOALS = {"median_filter_us_S3_replay": 1.5, "median_filter_us_random_9x7": 3.0, "qp_speedup_vs_daqp": 5.0,
          "qp_speedup_vs_osqp": 40.0, "qp_agreement": 1e-9, "controller_step_us_cpp": 5.0,
-         "controller_step_us_python": 40.0}
+         "controller_step_us_python": 40.0,
+         # the strict step (controller default) over the first-order step, medians of one run (docs/strict.md)
+         "controller_step_strict_ratio": 1.5}
 GOAL_SEQUENCES = ["S1", "S2", "S3"]
 
 
@@ -321,12 +323,14 @@ def controller_scenario(steps: int = CONTROLLER_STEPS, decomposition: str = "qr"
 
 
 def controller_step_timings(quick: bool = False, steps: Optional[int] = None,
-                            decomposition: str = "qr") -> Dict[str, Any]:
+                            decomposition: str = "qr", method: str = "proposed") -> Dict[str, Any]:
     """The whole control step (SafeVelocityController.step: kinematics, tasks, barriers, filter) at the S3
     size with joint limits and 10 link spheres, on the states of a closed-loop run of S3 T1 (kinematic
     simulator): timed in C++ (SafeVelocityController.time_steps: each step's total_time_us, the filter
     call inside it, one preallocated output) and as the Python call ``controller.step(q, x_d, xdot_d)``
-    (perf_counter around it, output included). decomposition: the filter's range basis ("qr", the default, or "svd")."""
+    (perf_counter around it, output included). decomposition: the filter's range basis ("qr", the default, or "svd").
+    method: "proposed" (the paper's first-order rows) or "strict" (the controller's default strict step,
+    docs/strict.md), timed on the same states."""
     import warnings
 
     from rangeguard.experiments.panda import build_task, desired_state, make_barriers, make_controller, make_robot
@@ -344,7 +348,7 @@ def controller_step_timings(quick: bool = False, steps: Optional[int] = None,
         task = build_task(sc, robot, q0)
         with warnings.catch_warnings():
             warnings.simplefilter("error")  # the benchmark case has limits: no warning expected
-            return make_controller(sc, robot, task, make_barriers(sc.barriers_for(tr), task), "proposed"), task
+            return make_controller(sc, robot, task, make_barriers(sc.barriers_for(tr), task), method), task
 
     ctrl, task = fresh()
     desired = desired_state(task, tr, robot, q0)
@@ -362,7 +366,7 @@ def controller_step_timings(quick: bool = False, steps: Optional[int] = None,
     return {
         "case": "S3 T1 (pose + link-4 position, m = 9, 7 joints), URDF velocity limits, URDF joint limits "
                 f"(margin 0.05 rad) and {len(CONTROLLER_SPHERES)} link spheres against a table z >= 0",
-        "decomposition": decomposition,
+        "decomposition": decomposition, "method": method,
         "steps": N, "task_dim": ctrl.task_dim, "n_active": ctrl.n_active,
         "configuration_rows": ctrl.num_configuration_rows, "task_barrier_rows": ctrl.num_barrier_rows,
         "failures": int(cpp["failures"]), "closed_loop_failures": int(np.sum(log.failed_steps())),
@@ -452,6 +456,7 @@ def compute_bench(quick: bool = False, sequences: Sequence[str] = SEQUENCE_NAMES
     res["controller"] = controller_step_timings(quick=quick) if run_cpp else {"error": "not run (--no-cpp)"}
     if run_cpp:
         res["controller_svd"] = controller_step_timings(quick=quick, decomposition="svd")
+        res["controller_strict"] = controller_step_timings(quick=quick, method="strict")
     if progress and run_cpp:
         print(f"[bench] controller step: done in {time.perf_counter() - ts:.1f} s", flush=True)
     res["end_to_end_source"] = ("C++ timing loop in the extension (rangeguard._core.time_filter_calls: smooth and random "
@@ -501,6 +506,12 @@ def evaluate_goals(res: Dict[str, Any]) -> Dict[str, Any]:
             if fld in ctl:
                 v = ctl[fld]["median"]
                 g[key + suffix] = {"value": v, "goal": GOALS[goal], "op": "<=", "met": v <= GOALS[goal]}
+    # The strict step (the controller's default) against the first-order step, same states, same run.
+    first, strict = (res.get("controller") or {}).get("cpp_step_us"), (res.get("controller_strict") or {}).get("cpp_step_us")
+    if first and strict and first["median"] > 0:
+        r = strict["median"] / first["median"]
+        g["controller_step_strict_over_first_order"] = {"value": r, "goal": GOALS["controller_step_strict_ratio"],
+                                                        "op": "<=", "met": r <= GOALS["controller_step_strict_ratio"]}
     if res["sequences"] or res.get("cpp_bench", {}).get("cases"):
         g["zero_heap_allocations"] = {"value": None, "met": None,
                                       "note": "not measurable from Python; see the C++ no-allocation tests (tests/cpp; "
@@ -581,7 +592,7 @@ def format_bench(res: Dict[str, Any], markdown: bool = True, command: str = "") 
     else:
         L.append(f"C++ timing loop: {cpp.get('error', 'not run')}; end-to-end numbers above are the fallback "
                  "(the filter's own total_time_us).\n")
-    for ctl_key in ("controller", "controller_svd"):
+    for ctl_key in ("controller", "controller_svd", "controller_strict"):
         L += _format_controller(res.get(ctl_key) or {}, markdown)
     L.append("## Goals (issue 13)\n" if markdown else "Goals (issue 13): goal, measured, met")
     grows = []
@@ -613,7 +624,7 @@ def _format_controller(ctl: Dict[str, Any], markdown: bool) -> List[str]:
     head = (f"Whole control step (SafeVelocityController.step: kinematics, tasks, link spheres, barriers, filter), "
             f"{ctl['case']}; m = {ctl['task_dim']}, {ctl['n_active']} joints, {ctl['configuration_rows']} "
             f"configuration rows; {ctl['steps']} states of the closed loop, {ctl['failures']} failed steps; "
-            f"range basis: {dec}")
+            f"range basis: {dec}; method: {ctl.get('method', 'proposed')}")
     rows = [["C++ step (time_steps, total_time_us)", ctl["cpp_step_us"]],
             ["  of which the filter alone (its total_time_us)", ctl["cpp_filter_us"]],
             ["  of which kinematics + tasks + link points + nominal", ctl["cpp_kinematics_us"]],

@@ -75,9 +75,13 @@ METHODS: Dict[str, str] = {
     "nullspace_pair": "nullspace_pair",
     "equality": "equality",
     "sampled_data": "range_space",
+    "strict": "range_space",
 }
 #: methods that run the controller's sampled-data guarantee (ControllerSettings.sampled_data)
 SAMPLED_DATA_METHODS = frozenset({"sampled_data"})
+#: methods that run the controller's strict step (ControllerSettings.strict, the controller's default);
+#: every other method runs the paper's first-order rows (strict.enabled = False)
+STRICT_METHODS = frozenset({"strict"})
 
 
 def make_robot(scenario: Scenario) -> RobotModel:
@@ -154,7 +158,7 @@ def make_barriers(specs: Sequence[BarrierSpec], task: StackedTask) -> List:
 
 
 def make_controller(scenario: Scenario, robot: RobotModel, task: StackedTask, barriers: Sequence = (),
-                    method: str = "proposed"):
+                    method: str = "proposed", tracking_error: float = 0.0):
     """The C++ ``SafeVelocityController`` of a scenario: ``robot`` (with the scenario's locked joints),
     ``task`` (:func:`build_task`), task ``barriers`` (:func:`make_barriers`), the method's feasibility
     mode, W, Δt, the gains and saturation per block, the scenario's joint-rate limits and its link
@@ -199,6 +203,11 @@ def make_controller(scenario: Scenario, robot: RobotModel, task: StackedTask, ba
             if sat is not None:
                 sats[key] = float(sat)
     s.gains, s.saturation = gains, sats
+    strict = s.strict  # a copy: modified, then assigned back
+    strict.enabled = method in STRICT_METHODS
+    if strict.enabled and tracking_error:
+        strict.tracking_error = float(tracking_error)
+    s.strict = strict
     if method in SAMPLED_DATA_METHODS:
         sd = s.sampled_data  # a copy: modified, then assigned back
         sd.enabled = True
@@ -326,6 +335,8 @@ def run_trajectory(
                     h_log[k, :nt], hd_log[k, :nt] = f.h, f.hdot
                     cert_log[k, :nt], slack_log[k, :nt] = f.hdot_certified, f.slack
                     tm, cm = np.asarray(out.barrier_margin), np.asarray(out.configuration_margin)
+                    if not tm.size and not cm.size:  # the strict step's margins (empty unless strict)
+                        tm, cm = np.asarray(out.strict_margin), np.asarray(out.strict_configuration_margin)
                     margin_log[k, :nt] = tm if tm.size else 0.0
                     ch, chd = np.asarray(f.configuration_h), np.asarray(f.configuration_hdot)
                     cc, cs = np.asarray(f.configuration_hdot_certified), np.asarray(f.configuration_slack)
