@@ -6,7 +6,8 @@ link placements. It opens from disk with no server and fetches nothing.
 
 Frames: the logs have one row per control step (200 Hz in S1–S3); the page shows them subsampled
 to ``fps`` frames per second of run time (default 30, nearest logged step), at most ``max_frames``
-frames. The plots keep every logged step (thinned to at most 4000 points per curve).
+frames. The plots keep every logged step (thinned to at most 4000 points per curve). Logs read with
+:func:`load_runs` (``rangeguard view``) keep only the steps the page draws, so any length of log fits.
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ import numpy as np
 from rangeguard.replay.meshes import decimate, encode_mesh, load_mesh, urdf_visuals
 from rangeguard.replay.runs import Kinematics, RunData
 
-__all__ = ["replay_data", "write_replay", "METHOD_STYLE", "DEFAULT_FPS", "DEFAULT_MESH_CELL"]
+__all__ = ["replay_data", "write_replay", "load_runs", "METHOD_STYLE", "DEFAULT_FPS", "DEFAULT_MESH_CELL"]
 
 DEFAULT_FPS = 30.0
 DEFAULT_MESH_CELL = 0.003  # m, vertex-clustering cell of the mesh decimation
@@ -107,7 +108,35 @@ def _primitives(run: RunData, first_positions: Dict[str, np.ndarray]) -> List[Di
     return out
 
 
+def _frame_times(t_end: float, fps: float, max_frames: int):
+    """(frame times, step): every 1/fps s of run time, at most max_frames, and always t_end."""
+    step = max(1.0 / fps, t_end / max(max_frames - 1, 1))
+    frame_times = np.arange(0.0, t_end + 1e-9, step) if t_end > 0 else np.zeros(1)
+    if frame_times[-1] < t_end - 1e-9:  # the last logged step is always shown
+        frame_times = np.append(frame_times, t_end)
+    return frame_times, step
+
+
+def load_runs(paths: Sequence, scenario=None, *, fps: float = DEFAULT_FPS,
+              max_frames: int = DEFAULT_MAX_FRAMES) -> List[RunData]:
+    """The runs of the logs at ``paths`` with only the steps their page draws (see
+    :func:`rangeguard.replay.runs.read_log`): memory follows the page, not the length of the logs.
+    :func:`replay_data` of these runs gives the same frames as of the whole logs."""
+    from rangeguard.replay.runs import load_run, scan_log
+
+    if not (fps > 0 and math.isfinite(fps)):
+        raise ValueError(f"fps must be a finite number > 0, got {fps}")
+    scans = [scan_log(p) if Path(p).is_file() else None for p in paths]
+    ends = [s[2] for s in scans if s is not None]
+    frame_times, _ = _frame_times(max(ends) if ends else 0.0, fps, max_frames)
+    return [load_run(p, scenario=scenario, frame_times=frame_times, plot_points=MAX_PLOT_POINTS,
+                     rows=s[1] if s is not None else None) for p, s in zip(paths, scans)]
+
+
 def _metrics(run: RunData) -> Dict[str, float]:
+    if run.stats is not None:  # only some steps were kept: the statistics of every logged step
+        return {k: float(run.stats[k]) for k in ("tracking_rms", "min_h", "violation_rate") if k in run.stats
+                and math.isfinite(run.stats[k])}
     names = run.barrier_names
     out = {"tracking_rms": float(np.sqrt(np.mean(run.columns["err_ee"] ** 2))) if "err_ee" in run.columns else math.nan}
     if names:
@@ -136,10 +165,7 @@ def replay_data(runs: Sequence[RunData], *, fps: float = DEFAULT_FPS, mesh_cell:
     if not (fps > 0 and math.isfinite(fps)):
         raise ValueError(f"fps must be a finite number > 0, got {fps}")
     t_end = max(float(r.t[-1]) for r in runs)
-    step = max(1.0 / fps, t_end / max(max_frames - 1, 1))
-    frame_times = np.arange(0.0, t_end + 1e-9, step) if t_end > 0 else np.zeros(1)
-    if frame_times[-1] < t_end - 1e-9:  # the last logged step is always shown
-        frame_times = np.append(frame_times, t_end)
+    frame_times, step = _frame_times(t_end, fps, max_frames)
     meshes: List[Dict] = []
     mesh_ids: Dict[str, int] = {}
     robots: List[Dict] = []
@@ -223,14 +249,14 @@ def replay_data(runs: Sequence[RunData], *, fps: float = DEFAULT_FPS, mesh_cell:
     hs = []
     for r, st in zip(runs, styles):
         for j, nm in enumerate(r.barrier_names):
-            t, y = _thin(r.t, r.h(nm))
+            t, y = (r.t, r.h(nm)) if r.stats is not None else _thin(r.t, r.h(nm))
             hs.append({"label": f"{r.method}: h {nm}", "color": st["color"], "dash": j % 2 == 1, "t": _b64f(t), "y": _b64f(y)})
     if hs:
         plots.append({"title": "barrier h(t) (m); h < 0 is a violation", "zero": True, "series": hs})
     es = []
     for r, st in zip(runs, styles):
         if "err_ee" in r.columns:
-            t, y = _thin(r.t, r.columns["err_ee"])
+            t, y = (r.t, r.columns["err_ee"]) if r.stats is not None else _thin(r.t, r.columns["err_ee"])
             es.append({"label": f"{r.method}: ‖e_ee‖", "color": st["color"], "dash": False, "t": _b64f(t), "y": _b64f(y)})
     if es:
         plots.append({"title": "end-effector tracking error ‖e_ee‖ (m and rad combined)", "zero": False, "series": es})

@@ -66,13 +66,22 @@ def default_output(runs) -> Path:
 
 
 def run_view(args: argparse.Namespace) -> int:
-    from rangeguard.replay import load_run, write_replay
+    from rangeguard.replay import write_replay
+    from rangeguard.replay.page import load_runs
 
     t0 = time.perf_counter()
     paths = [Path(p) for p in args.runs]
     if len(set(p.resolve() for p in paths)) != len(paths):
         raise ValueError("the same run log is given twice")
-    runs = [load_run(p, scenario=args.scenario) for p in paths]
+    if args.rrd:  # checked before any work, as reproduce --rrd does
+        try:
+            import rerun  # noqa: F401
+        except ImportError:
+            raise ValueError("--rrd needs the optional rerun-sdk: pip install 'rangeguard[rerun]'") from None
+        if Path(args.rrd).suffix.lower() != ".rrd":
+            raise ValueError(f"--rrd {args.rrd}: a Rerun recording is an .rrd file; give a name ending in .rrd")
+    # only the steps the page draws are kept (frames, and the plots' points): a log of any length
+    runs = load_runs(paths, scenario=args.scenario, fps=args.fps)
     out = Path(args.output) if args.output else default_output(runs)
     if out.suffix.lower() not in (".html", ".htm"):
         raise ValueError(f"--output {out}: the replay is an HTML file; give a name ending in .html")
