@@ -67,7 +67,7 @@ from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
-from rangeguard.experiments.cliutil import StagedOutput, finite_float, name_list, positive_int
+from rangeguard.experiments.cliutil import StagedOutput, finite_float, name_list, positive_int, stop_pool
 
 __all__ = ["ROBOTS", "random_scenario", "run_one", "add_campaign_arguments", "run_campaign", "main"]
 
@@ -539,9 +539,7 @@ def _run_local(tasks, workers: int, bar) -> List[Dict]:
                 rows.extend(f.result())
                 bar.update(len(t[1]))
     except BaseException:
-        ex.shutdown(wait=False, cancel_futures=True)
-        for p in list(getattr(ex, "_processes", {}).values()):  # our own workers, by handle
-            p.terminate()
+        stop_pool(ex)  # cancels the queue and terminates our own workers, by handle
         raise
     ex.shutdown()
     return rows

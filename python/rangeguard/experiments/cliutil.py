@@ -30,6 +30,7 @@ __all__ = [
     "prepare_output_dir",
     "remove_if_empty",
     "StagedOutput",
+    "stop_pool",
     "OutputFolder",
     "check_output_folder",
     "direct_output",
@@ -77,6 +78,28 @@ def name_list(text: str) -> List[str]:
     if dup:
         raise argparse.ArgumentTypeError(f"duplicate entries {dup} in {text!r}")
     return values
+
+
+# ---------------------------------------------------------------------- worker pools
+def stop_pool(ex) -> None:
+    """Stop a ``concurrent.futures.ProcessPoolExecutor`` now (Ctrl-C, an error): cancel the work not
+    started and terminate its own worker processes, by handle. (``shutdown()`` drops the executor's
+    list of processes, so it is read first.)"""
+    procs = list((getattr(ex, "_processes", None) or {}).values())
+    try:
+        ex.shutdown(wait=False, cancel_futures=True)
+    except Exception:  # noqa: BLE001 - stopping anyway
+        pass
+    for p in procs:
+        try:
+            p.terminate()
+        except Exception:  # noqa: BLE001 - already gone
+            pass
+    for p in procs:
+        try:
+            p.join(timeout=5)
+        except Exception:  # noqa: BLE001
+            pass
 
 
 # ---------------------------------------------------------------------- output folders
