@@ -454,6 +454,12 @@ class Scenario:
     singularity: Optional[Tuple[float, float]] = None
     #: the range basis's decomposition of the controller's filter: "qr" (default) or "svd" (RankSettings)
     decomposition: str = "qr"
+    #: the controller's response to an infeasible step: "least_violation" (default: recovery,
+    #: docs/recovery.md) or "stop" (the paper's zero command)
+    infeasible: str = "least_violation"
+    #: the strict method's actuator tracking-error bound per simulator (rad/s), e.g. {"pybullet": 0.002};
+    #: a simulator not listed takes rangeguard.sim.TRACKING_ERROR's value (docs/strict.md)
+    tracking_error: Dict[str, float] = field(default_factory=dict)
     path: Optional[str] = None
     raw: Dict[str, Any] = field(default_factory=dict)
 
@@ -539,7 +545,8 @@ class Scenario:
         _require(d, ("name", "robot", "tasks", "dt", "duration", "gains", "trajectories"), pre)
         _no_extra(d, ("name", "description", "robot", "tasks", "dt", "duration", "gains", "saturation",
                       "trajectories", "locked_joints", "barriers", "weight", "joint_velocity_limit",
-                      "link_spheres", "configuration_barriers", "singularity", "decomposition"), pre)
+                      "link_spheres", "configuration_barriers", "singularity", "decomposition", "infeasible",
+                      "tracking_error"), pre)
         check_name(name, f"{pre}: name")
         dt = _number(d["dt"], f"{pre}: dt (s)", minimum=0.0, strict=True)
         duration = _number(d["duration"], f"{pre}: duration (s)", minimum=0.0, strict=True)
@@ -605,6 +612,18 @@ class Scenario:
                                 "of J where it certifies full rank, the SVD elsewhere; docs/range_basis.md) or \"svd\" "
                                 "(an SVD at every step)")
 
+        infeasible = d.get("infeasible", "least_violation")
+        if infeasible not in ("least_violation", "stop"):
+            raise ScenarioError(f"{pre}: infeasible {infeasible!r} is not allowed; use \"least_violation\" (the default: "
+                                "relax the barrier rows by the least violation, docs/recovery.md) or \"stop\" (a zero "
+                                "command on an infeasible step)")
+        tracking = _mapping(d.get("tracking_error") or {}, f"{pre}: tracking_error")
+        for sim_name, v in tracking.items():
+            if sim_name not in ("pybullet", "kinematic"):
+                raise ScenarioError(f"{pre}: tracking_error has unknown simulator {sim_name!r}; allowed: pybullet, "
+                                    "kinematic")
+            tracking[sim_name] = _number(v, f"{pre}: tracking_error.{sim_name} (rad/s)", minimum=0.0)
+
         link_spheres = [LinkSphereSpec.from_dict(sp, f"{pre}: link_spheres[{i}]")
                         for i, sp in enumerate(_list(d.get("link_spheres") or [], f"{pre}: link_spheres"))]
         _unique([sp.name for sp in link_spheres], f"{pre}: link_spheres")
@@ -663,6 +682,8 @@ class Scenario:
             configuration_barriers=config,
             singularity=singularity,
             decomposition=decomposition,
+            infeasible=infeasible,
+            tracking_error=tracking,
             path=path,
             raw=d,
         )

@@ -25,7 +25,7 @@ import numpy as np
 
 from .robot import RobotModel
 
-__all__ = ["Simulator", "KinematicSim", "PyBulletSim", "make_simulator", "SIMULATORS"]
+__all__ = ["Simulator", "KinematicSim", "PyBulletSim", "make_simulator", "SIMULATORS", "TRACKING_ERROR"]
 
 
 class Simulator:
@@ -219,6 +219,13 @@ class PyBulletSim(Simulator):
 
 
 SIMULATORS = {"pybullet": PyBulletSim, "kinematic": KinematicSim}
+
+#: Bound on each simulator's joint-velocity tracking error |q̇_real − q̇| (rad/s) that the strict method
+#: (ControllerSettings.strict.tracking_error) takes by default: 0 for the kinematic model (exact); for
+#: PyBullet's velocity control the largest error measured over S2 and S3 with the Panda and over the
+#: strict-method test runs with the KUKA iiwa, rounded up (docs/strict.md, "Actuators that lag";
+#: `python benchmarks/tracking_error.py` measures it).
+TRACKING_ERROR = {"kinematic": 0.0, "pybullet": 0.002}
 
 
 def make_simulator(name: str, robot: RobotModel, dt: float, q0: Optional[np.ndarray] = None) -> Simulator:

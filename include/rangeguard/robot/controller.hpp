@@ -98,9 +98,12 @@ inline constexpr double kDefaultSingularityDampingRegion = 0.05;
 
 /// The filter settings of a default ControllerSettings: SafetyFilterSettings{} (the paper's filter,
 /// mode RangeSpace) with singularity.damping = kDefaultSingularityDamping and damping_region =
-/// kDefaultSingularityDampingRegion. The core SafetyFilter's own default stays undamped.
+/// kDefaultSingularityDampingRegion, and infeasible = LeastViolation (an arm started inside a barrier
+/// gets out at the least violation its limits allow instead of stopping there). The core SafetyFilter's
+/// own defaults stay undamped and Stop.
 inline SafetyFilterSettings default_controller_filter_settings() {
   SafetyFilterSettings s;
+  s.infeasible = InfeasibleResponse::LeastViolation;  // recovery by default (docs/recovery.md)
   s.singularity.damping = kDefaultSingularityDamping;
   s.singularity.damping_region = kDefaultSingularityDampingRegion;
   return s;

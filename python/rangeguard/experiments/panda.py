@@ -51,7 +51,7 @@ import rangeguard as rg
 from rangeguard._core import robot as _cr
 from rangeguard.robot import RobotModel, link_points
 from rangeguard.scenarios import BarrierSpec, Scenario, TrajectorySpec, position_target
-from rangeguard.sim import make_simulator
+from rangeguard.sim import TRACKING_ERROR, make_simulator
 from rangeguard.tasks import PoseTask, PositionTask, StackedTask
 
 __all__ = [
@@ -188,6 +188,7 @@ def make_controller(scenario: Scenario, robot: RobotModel, task: StackedTask, ba
         dt=scenario.dt,
         singularity=rg.SingularitySettings(damping=damping, damping_region=region),
         rank=rg.RankSettings(decomposition=rg.decomposition(scenario.decomposition)),
+        infeasible=rg.infeasible_response(scenario.infeasible),
     )
     s.velocity_limits = _cr.velocity_limit_source(scenario.velocity_limits)
     if scenario.velocity_limits == "custom":
@@ -273,8 +274,11 @@ def run_trajectory(
     steps: Optional[int] = None,
     robot: Optional[RobotModel] = None,
     on_step: Optional[Callable[[int], None]] = None,
+    tracking_error: Optional[float] = None,
 ) -> RunLog:
-    """Run one trajectory (name or index) of a scenario with a method on a simulator."""
+    """Run one trajectory (name or index) of a scenario with a method on a simulator. tracking_error: the
+    strict method's bound on the actuators' joint-velocity tracking error (rad/s); None = the
+    simulator's (:data:`rangeguard.sim.TRACKING_ERROR`)."""
     if method not in METHODS:
         raise ValueError(f"unknown method {method!r}; choose from {sorted(METHODS)}")
     traj = scenario.trajectory(trajectory)
@@ -288,7 +292,9 @@ def run_trajectory(
     task = build_task(scenario, robot, q0)
     desired = desired_state(task, traj, robot, q0)
     barriers = make_barriers(scenario.barriers_for(traj), task)
-    ctrl = make_controller(scenario, robot, task, barriers, method)
+    if tracking_error is None:
+        tracking_error = scenario.tracking_error.get(simulator, TRACKING_ERROR.get(simulator, 0.0))
+    ctrl = make_controller(scenario, robot, task, barriers, method, tracking_error=tracking_error)
     ee = next((t for t in task.tasks if isinstance(t, PoseTask)), task.tasks[0])
     ee_sl = task.slice(ee.name)
 
