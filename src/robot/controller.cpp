@@ -279,14 +279,14 @@ Status SafeVelocityController::run(const Eigen::Ref<const Eigen::VectorXd>& q,
     for (int k = 0; k < kSampledDataRetries && !solved; ++k) {
       shrink *= 0.5;
       if (apply_sampled_data(out, shrink) != Status::Solved) return fail("sampled-data margin is not finite");
-      solved = filter_.filter(out.J, out.x, out.u_nom, q_active_, positions_, point_jacobians_, out.filter) ==
-               Status::Solved;
+      solved = filter_.refilter(out.J, out.x, out.u_nom, q_active_, positions_, point_jacobians_, out.filter) ==
+               Status::Solved;  // the same J: its decomposition is reused
     }
     if (solved) {
       status = Status::Solved;
     } else {
       if (apply_sampled_data(out, 1.0) != Status::Solved) return fail("sampled-data margin is not finite");
-      status = filter_.filter(out.J, out.x, out.u_nom, q_active_, positions_, point_jacobians_, out.filter);
+      status = filter_.refilter(out.J, out.x, out.u_nom, q_active_, positions_, point_jacobians_, out.filter);
     }
   }
   if (strict_) status = enforce_strict(q, out, status);

@@ -40,6 +40,27 @@ void SafeVelocityController::prepare_strict() {
   const int m = task_->dim(), n = robot_.n_active(), nq = robot_.nq(), P = points_ ? points_->size() : 0;
   const int nb = filter_.num_barrier_rows(), nc = filter_.num_configuration_rows();
   classify_rows(filter_.barriers(), false);
+  // An actuator that lags behind its command misses most where the command changes most: at κΔt near 1
+  // a row asks to close the whole distance to its boundary in one step (docs/strict.md, "Actuators that lag").
+  if (st.tracking_error > 0.0) {
+    double worst = 0.0;
+    std::string name;
+    auto consider = [&](double kappa, const std::string& barrier) {
+      if (kappa * settings_.filter.dt > worst) {
+        worst = kappa * settings_.filter.dt;
+        name = barrier;
+      }
+    };
+    for (const BarrierPtr& b : filter_.barriers()) consider(b->kappa(), b->name());
+    if (const auto& set = filter_.configuration())
+      for (const ConfigurationBarrierPtr& b : set->barriers()) consider(b->kappa(), b->name());
+    if (worst > kStrictLagKappaDt)
+      warnings_.push_back("strict.tracking_error > 0 with kappa*dt = " + std::to_string(worst) + " at barrier '" +
+                          name + "': a row may ask to close its whole distance within one step, where an actuator "
+                          "that lags misses its command most (PyBullet: 0.48 rad/s at kappa = 1/dt); the tracking-"
+                          "error bound then does not hold; use kappa*dt <= " + std::to_string(kStrictLagKappaDt) +
+                          " (docs/strict.md)");
+  }
   kappa_task_.setZero(nb);
   int row = 0;
   for (const BarrierPtr& b : filter_.barriers())
@@ -50,7 +71,6 @@ void SafeVelocityController::prepare_strict() {
   x_next_.setZero(m);
   J_next_full_.setZero(m, nq);
   G_next_.setZero(nb, m);
-  Gq_next_.setZero(nb, n);
   Gc_next_.setZero(nc, n);
   lag_task_.setZero(nb);
   lag_config_.setZero(nc);
@@ -138,8 +158,16 @@ bool SafeVelocityController::tracking_allowance(ControllerOutput& out) noexcept 
     if (!b->evaluate(out.x, out.h_next.segment(row, k), G_next_.middleRows(row, k))) return false;
     row += k;
   }
-  Gq_next_.noalias() = G_next_ * out.J;
-  for (Eigen::Index i = 0; i < lag_task_.size(); ++i) lag_task_(i) = dt * e * Gq_next_.row(i).cwiseAbs().sum();
+  // ‖∂h/∂x J‖₁ per row by plain loops (no product temporaries).
+  for (Eigen::Index i = 0; i < lag_task_.size(); ++i) {
+    double sum = 0.0;
+    for (Eigen::Index j = 0; j < out.J.cols(); ++j) {
+      double gj = 0.0;
+      for (Eigen::Index k = 0; k < out.J.rows(); ++k) gj += G_next_(i, k) * out.J(k, j);
+      sum += std::abs(gj);
+    }
+    lag_task_(i) = dt * e * sum;
+  }
   if (const auto& set = filter_.configuration()) {
     if (!set->evaluate(q_active_, positions_, point_jacobians_, out.configuration_h_next, Gc_next_)) return false;
     for (Eigen::Index i = 0; i < lag_config_.size(); ++i) lag_config_(i) = dt * e * Gc_next_.row(i).cwiseAbs().sum();

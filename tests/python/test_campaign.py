@@ -127,19 +127,19 @@ def test_campaign_both_simulators(tmp_path):
     for f in ("campaign.md", "campaign.json", "runs.csv", "campaign.png"):
         assert (out / f).is_file(), f
     rows = _read_runs(out / "runs.csv")
-    assert len(rows) == 3 * 2 * 2
+    assert len(rows) == 3 * 2 * 3
     assert {(r["simulator"], r["method"]) for r in rows} == {(s, m) for s in ("kinematic", "pybullet")
-                                                            for m in ("baseline", "proposed")}
+                                                            for m in ("baseline", "proposed", "strict")}
     assert all(int(r["steps"]) == 60 for r in rows)
     data = json.loads((out / "campaign.json").read_text())
-    assert len(data["summary"]) == 4
+    assert len(data["summary"]) == 6
     for s in data["summary"]:
         assert s["runs"] == 3
         assert set(s) >= {"neg_steps", "persistent_steps", "failed_steps", "worst_h", "tracking_rms_mean"}
     prop = [s for s in data["summary"] if s["method"] == "proposed"]
     assert all(s["persistent_steps"] == 0 and s["failed_steps"] == 0 for s in prop)
     assert rc == 0
-    assert data["timing"]["closed_loop_runs"] == 12 and data["timing"]["runs_per_s_per_core"] > 0
+    assert data["timing"]["closed_loop_runs"] == 18 and data["timing"]["runs_per_s_per_core"] > 0
     worst = sorted((out / "worst").glob("*.json"))
     assert 1 <= len(worst) <= 3
     text = (out / "campaign.md").read_text()
@@ -152,7 +152,7 @@ def test_deterministic_across_worker_counts(tmp_path):
     assert _campaign(a, *args, "--workers", 1) in (0, 1)
     assert _campaign(b, *args, "--workers", 2) in (0, 1)
     ra, rb = _read_runs(a / "runs.csv"), _read_runs(b / "runs.csv")
-    assert len(ra) == 10 and _without_time(ra) == _without_time(rb)
+    assert len(ra) == 15 and _without_time(ra) == _without_time(rb)
     assert sorted(p.name for p in (a / "worst").iterdir()) == sorted(p.name for p in (b / "worst").iterdir())
     for p in (a / "worst").iterdir():
         assert p.read_text() == (b / "worst" / p.name).read_text()
@@ -259,3 +259,34 @@ def test_ray_local_instance(tmp_path):
     assert _without_time(a) == _without_time(b)
     data = json.loads((tmp_path / "ray" / "campaign.json").read_text())
     assert data["timing"]["backend"].startswith("Ray") and data["timing"]["cores"] == 2
+
+
+def test_families_look_where_the_first_order_filter_is_weakest(tmp_path):
+    """The families slide, parallel and inside: the first-order filter dips below walls in the first two,
+    the strict method (the controller's default) never goes below 0 after a safe step, fails no step,
+    gets out of every start inside a wall and tracks within 1.05x of the first-order filter."""
+    out = tmp_path / "f"
+    rc = _campaign(out, "--runs", 12, "--families", "slide,parallel,inside", "--simulator", "kinematic",
+                   "--method", "proposed,strict", "--workers", 1, "--duration", 1.0)
+    assert rc in (0, 1)
+    rows = _read_runs(out / "runs.csv")
+    assert {r["family"] for r in rows} == {"slide", "parallel", "inside"}
+    first = [r for r in rows if r["method"] == "proposed" and r["family"] != "inside"]
+    strict = [r for r in rows if r["method"] == "strict"]
+    assert sum(int(r["neg_steps"]) for r in first) > 0, "the families no longer make the first-order filter dip"
+    assert all(int(r["neg_steps_from_safe"]) == 0 and int(r["failed_steps"]) == 0 for r in strict)
+    inside = [r for r in strict if r["family"] == "inside"]
+    assert inside and all(r["safe_start"] == "False" and int(r["recovered_step"]) > 0 for r in inside)
+    by = {(r["index"], r["method"]): float(r["tracking_rms"]) for r in rows}
+    mean = lambda m: np.mean([v for (i, mm), v in by.items() if mm == m])  # noqa: E731
+    assert mean("strict") <= 1.05 * mean("proposed")
+    text = (out / "campaign.md").read_text()
+    assert "family slide" in text and "Singularity damping" in text
+    data = json.loads((out / "campaign.json").read_text())
+    assert {s["family"] for s in data["summary"]} == {"all", "slide", "parallel", "inside"}
+
+
+def test_unknown_family_is_refused(tmp_path):
+    res = subprocess.run([sys.executable, "-m", "rangeguard.cli", "campaign", "--families", "random,bogus",
+                          "--out", str(tmp_path / "x")], capture_output=True, text=True)
+    assert res.returncode == 2 and "bogus" in res.stderr and len(res.stderr.strip().splitlines()) == 1

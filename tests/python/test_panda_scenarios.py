@@ -159,10 +159,10 @@ def test_reduced_reproduce(tmp_path):
         assert (tmp_path / f).is_file(), f
     with open(tmp_path / "table3.csv") as fh:
         rows = list(csv.DictReader(fh))
-    assert len(rows) == 3 * 2  # one per scenario x method (PyBullet)
+    assert len(rows) == 3 * 3  # one per scenario x method (PyBullet)
     assert {r["simulator"] for r in rows} == {"pybullet"}
     assert {(r["scenario"], r["method"]) for r in rows} == {(s, m) for s in ("S1", "S2", "S3")
-                                                           for m in ("baseline", "proposed")}
+                                                           for m in ("baseline", "proposed", "strict")}
     assert {"scenario", "method", "violation_rate", "min_h", "tracking_rms", "qp_cost"} <= set(rows[0])
     with open(tmp_path / "table3_all_simulators.csv") as fh:
         assert len(list(csv.DictReader(fh))) == 3 * 2 * 2

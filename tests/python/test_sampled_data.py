@@ -34,6 +34,9 @@ def _controller(robot, x0, wall_normal, wall_d, sampled: bool, kappa: float):
     s.filter = fs
     s.gains = {"position": 3.0}
     s.saturation = {"position": 0.4}
+    st = s.strict  # the first-order rows, with and without the sampled-data margin
+    st.enabled = False
+    s.strict = st
     sd = s.sampled_data
     sd.enabled = sampled
     s.sampled_data = sd
@@ -105,6 +108,9 @@ def test_sampled_data_settings_are_validated():
     task = cr.PositionTask(robot.cpp, "panda_grasptarget", "ee")
     s = cr.ControllerSettings()
     s.gains = {"position": 1.0}
+    st = s.strict
+    st.enabled = False
+    s.strict = st
     sd = s.sampled_data
     sd.enabled = True
     s.sampled_data = sd

@@ -89,6 +89,10 @@ struct StrictSettings {
 };
 /// Upper bound of StrictSettings::max_iterations.
 inline constexpr int kStrictMaxIterations = 20;
+/// With StrictSettings::tracking_error > 0, a barrier with κΔt above this is warned about (warnings()):
+/// its row may ask to close the whole distance to the boundary within one step, where a lagging
+/// actuator misses its command most.
+inline constexpr double kStrictLagKappaDt = 0.5;
 
 /// Singularity robustness of the robot layer by default (issue 12; docs/singularity.md,
 /// "Recommendation"): damped execution with λ = 0.05 in the region ε = 0.05 (J's units: m/rad for
@@ -261,7 +265,7 @@ class SafeVelocityController {
   RobotData data_next_;
   Eigen::VectorXd kappa_task_, q_next_, qdot_full_, q_next_active_, x_next_, lag_task_, lag_config_, zero_task_,
       zero_config_;
-  Eigen::MatrixXd J_next_full_, G_next_, Gc_next_, Gq_next_;
+  Eigen::MatrixXd J_next_full_, G_next_, Gc_next_;
   Eigen::Matrix3Xd positions_next_;
   Eigen::MatrixXd point_jacobians_next_;
   FilterOutput strict_best_;

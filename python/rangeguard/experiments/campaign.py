@@ -75,7 +75,7 @@ __all__ = ["ROBOTS", "random_scenario", "run_one", "add_campaign_arguments", "ru
 PERSISTENT_TOL = 1e-4
 DT = 0.005  # s
 SIMULATOR_CHOICES = ["kinematic", "pybullet"]
-DEFAULT_METHODS = ["baseline", "proposed"]
+DEFAULT_METHODS = ["baseline", "proposed", "strict"]
 OUTPUT_NAMES = ["campaign.md", "campaign.json", "runs.csv", "campaign.png", "worst"]
 
 #: The arms: URDF, controlled joints, fixed joints, end-effector and elbow frames, home q and spread (rad)
@@ -326,6 +326,89 @@ def random_scenario(seed: int, index: int, robots: Sequence[str] = ("panda", "ii
     return d
 
 
+#: Scenario families (``--families``): ``random`` above, and three that look where the first-order
+#: filter is weakest (docs/strict.md): fast tangential slides along a wall on the base side of the hand,
+#: motion parallel to a wall at h ≈ 0, and starts inside a wall.
+FAMILIES = ["random", "slide", "parallel", "inside"]
+
+
+def family_of(families: Sequence[str], index: int) -> str:
+    """The family of campaign run ``index``: the families take turns."""
+    return str(families[int(index) % len(families)])
+
+
+def family_scenario(family: str, seed: int, index: int, robots: Sequence[str] = ("panda", "iiwa"),
+                    duration: float = 2.0) -> Dict:
+    """A scenario of one of the families ``slide``, ``parallel`` and ``inside`` (a function of
+    ``(family, seed, index)``, the robot list and the duration). Every one: the end-effector position
+    task, the URDF's joint-rate limits, no locked joints, one wall on the end effector with κ
+    log-uniform in [1, 1/Δt] 1/s.
+
+    * ``slide``: the wall between the hand and the base (normal pointing away from the base axis,
+      0-3 cm behind p0), the target 5-20 cm beyond it, sweeping along it (an ellipse of 0.1-0.3 m
+      along the wall) at 0.1-0.5 m/s; saturation 0.5 m/s, so that the hand slides along the wall fast.
+    * ``parallel``: a horizontal wall (floor) 10⁻⁹-10⁻⁴ m below p0, the target an ellipse in the
+      horizontal plane through p0 (the motion is parallel to the wall at h ≈ 0).
+    * ``inside``: p0 2-20 mm inside a wall (random normal), the target 5-15 cm out on the safe side: the
+      arm must get out (the default infeasible response, least violation).
+    """
+    if family not in FAMILIES[1:]:
+        raise ValueError(f"unknown family {family!r}; allowed: {', '.join(FAMILIES)}")
+    rng = np.random.default_rng(np.random.SeedSequence([int(seed), int(index), FAMILIES.index(family)]))
+    arm = str(robots[int(rng.integers(len(robots)))])
+    spec = ROBOTS[arm]
+    robot = _robot(arm)
+    lo, hi = np.asarray(robot.lower_limits) + 0.25, np.asarray(robot.upper_limits) - 0.25
+    q0 = np.clip(np.asarray(spec["q_home"]) + rng.uniform(-1, 1, 7) * np.asarray(spec["q_spread"]), lo, hi)
+    q0 = np.asarray(_r(q0, 4))
+    p0 = np.asarray(robot.frame_position(q0, spec["ee"]), dtype=float)
+    kappa = _r(math.exp(rng.uniform(0.0, math.log(1.0 / DT))), 3)
+    saturation = 0.2
+    if family == "slide":
+        radial = np.array([p0[0], p0[1], 0.0])
+        n = _unit(radial if np.linalg.norm(radial) > 1e-3 else np.array([1.0, 0.0, 0.0]))
+        tangent = np.cross([0.0, 0.0, 1.0], n)
+        d = float(n @ p0) - rng.uniform(0.0, 0.03)
+        amp = rng.uniform(0.1, 0.3)
+        speed = rng.uniform(0.1, 0.5)
+        centre = p0 - (float(n @ p0) - d + rng.uniform(0.05, 0.2)) * n
+        target = {"type": "ellipse", "center": _r(centre, 4), "u": _r(amp * tangent, 4),
+                  "v": _r(rng.uniform(0.0, 0.05) * np.array([0.0, 0.0, 1.0]), 4),
+                  "period": _r(2 * math.pi * amp / speed, 3), "phase": _r(rng.uniform(0, 2 * math.pi), 3)}
+        saturation = 0.5
+    elif family == "parallel":
+        n = np.array([0.0, 0.0, 1.0])
+        d = float(p0[2]) - 10.0 ** rng.uniform(-9.0, -4.0)
+        a, b = _unit(np.r_[rng.standard_normal(2), 0.0]), _unit(np.r_[rng.standard_normal(2), 0.0])
+        target = {"type": "ellipse", "center": _r(p0, 6), "u": _r(rng.uniform(0.05, 0.15) * a, 4),
+                  "v": _r(rng.uniform(0.0, 0.1) * b, 4), "period": _r(rng.uniform(2.0, 6.0), 3), "phase": 0.0}
+    else:  # inside
+        n = _unit(rng.standard_normal(3))
+        d = float(n @ p0) + rng.uniform(0.002, 0.02)
+        target = {"type": "constant", "point": _r(p0 + rng.uniform(0.05, 0.15) * n, 4)}
+    wall = {"type": "halfspace", "task": "ee", "block": "position", "normal": _r(n, 6), "d": float(d),
+            "kappa": kappa, "name": "wall"}
+    K = _r(rng.uniform(1.0, 3.0), 3)
+    robot_d = {"urdf": spec["urdf"], "joints": list(spec["joints"])}
+    if spec["fixed_joint_positions"]:
+        robot_d["fixed_joint_positions"] = dict(spec["fixed_joint_positions"])
+    return {
+        "name": f"{scenario_name(seed, index)}_{family}",
+        "description": f"rangeguard campaign seed {seed} run {index}: {arm}, family {family}, wall kappa {kappa}",
+        "robot": robot_d,
+        "tasks": [{"type": "position", "frame": spec["ee"], "name": "ee"}],
+        "dt": DT,
+        "duration": float(duration),
+        "weight": None,
+        "joint_velocity_limit": "urdf",
+        "gains": {"ee": {"position": K}},
+        "saturation": {"ee": {"position": saturation}},
+        "barriers": [],
+        "trajectories": [{"name": "T1", "q0": q0.tolist(), "targets": {"ee": {"position": target}},
+                          "barriers": [wall]}],
+    }
+
+
 def _satisfied_at_q0(d: Dict) -> List[Dict]:
     """The configuration barriers of scenario dictionary ``d`` whose h at q0 is > 1e-4, evaluated with
     the C++ barriers the controller runs (built by the scenario loader); placement makes all of them
@@ -343,30 +426,33 @@ def _satisfied_at_q0(d: Dict) -> List[Dict]:
 
 def run_one(seed: int, index: int, robots: Sequence[str], duration: float, methods: Sequence[str],
             simulators: Sequence[str], unlimited: float = 0.0, urdf_limits: float = URDF_LIMITS,
-            configuration: bool = True) -> List[Dict]:
+            configuration: bool = True, families: Sequence[str] = ("random",)) -> List[Dict]:
     """Build campaign scenario ``index`` and run it with every method on every simulator through
     :func:`rangeguard.experiments.panda.run_trajectory` (the loop of ``rangeguard reproduce``).
     Returns one metrics row per (simulator, method)."""
     from rangeguard.experiments.panda import run_metrics, run_trajectory, step_unsafe
     from rangeguard.scenarios import Scenario
 
-    d = json.loads(json.dumps(random_scenario(seed, index, robots, duration, unlimited, urdf_limits,
-                                              configuration)))  # exactly what the file holds
+    family = family_of(families, index)
+    raw = (random_scenario(seed, index, robots, duration, unlimited, urdf_limits, configuration) if family == "random"
+           else family_scenario(family, seed, index, robots, duration))
+    d = json.loads(json.dumps(raw))  # exactly what the file holds
     sc = Scenario.from_dict(d)
     arm = next(k for k, v in ROBOTS.items() if v["urdf"] == d["robot"]["urdf"])
     robot = _robot(arm, sc.locked_joints)
     info = {
         "index": int(index),
+        "family": family,
         "name": sc.name,
         "robot": arm,
         "task": "pose+elbow" if len(sc.tasks) > 1 else "pose",
         "locked": len(sc.locked_joints),
         "barriers": ",".join(b["name"] for b in d["trajectories"][0]["barriers"]),
         "joint_rate_limits": {"custom": "random", "urdf": "URDF", "unlimited": "none"}[sc.velocity_limits],
-        "configuration": ",".join(b["name"] for b in d["configuration_barriers"]),
+        "configuration": ",".join(b["name"] for b in d.get("configuration_barriers", [])),
     }
     n_task = len(d["trajectories"][0]["barriers"])
-    kinds = [configuration_kind(b) for b in d["configuration_barriers"]]
+    kinds = [configuration_kind(b) for b in d.get("configuration_barriers", [])]
     rows = []
     for sim in simulators:
         for m in methods:
@@ -380,12 +466,18 @@ def run_one(seed: int, index: int, robots: Sequence[str], duration: float, metho
                 v = np.concatenate([log.h[:, cols].ravel(), np.asarray(log.h_final)[cols]]) if cols else np.array([])
                 v = v[np.isfinite(v)]
                 per_kind[f"min_h_{k}"] = float(v.min()) if v.size else (float("nan"))
+            unsafe = step_unsafe(log.h, none, 0.0)
+            # From the first step at which every row is >= 0 on (the whole run from a safe start).
+            safe_from = int(np.argmax(~unsafe)) if (~unsafe).any() else int(unsafe.size)
             rows.append({
                 **info,
                 "simulator": sim,
                 "method": m,
                 "steps": int(log.t.size),
-                "neg_steps": int(np.sum(step_unsafe(log.h, none, 0.0))),
+                "neg_steps": int(np.sum(unsafe)),
+                "safe_start": bool(unsafe.size and not unsafe[0]),
+                "recovered_step": safe_from if safe_from < unsafe.size else -1,
+                "neg_steps_from_safe": int(np.sum(unsafe[safe_from:])),
                 "persistent_steps": int(np.sum(step_unsafe(log.h, none, PERSISTENT_TOL))),
                 "failed_steps": int(np.sum(failed)),
                 "min_h": met["min_h"],
@@ -398,10 +490,11 @@ def run_one(seed: int, index: int, robots: Sequence[str], duration: float, metho
 
 
 def _run_chunk(task: Tuple) -> List[Dict]:
-    seed, indices, robots, duration, methods, simulators, unlimited, urdf_limits, configuration = task
+    seed, indices, robots, duration, methods, simulators, unlimited, urdf_limits, configuration, families = task
     out: List[Dict] = []
     for i in indices:
-        out.extend(run_one(seed, i, robots, duration, methods, simulators, unlimited, urdf_limits, configuration))
+        out.extend(run_one(seed, i, robots, duration, methods, simulators, unlimited, urdf_limits, configuration,
+                           families))
     return out
 
 
@@ -444,7 +537,13 @@ def add_campaign_arguments(parser: argparse.ArgumentParser) -> argparse.Argument
     parser.add_argument("--simulator", choices=SIMULATOR_CHOICES + ["all"], default="all",
                         help="kinematic (q += dt*qdot), pybullet (physics, velocity control) or all (default)")
     parser.add_argument("--method", type=name_list, default=list(DEFAULT_METHODS),
-                        help="comma-separated methods: baseline, proposed, nullspace_pair, equality (default baseline,proposed)")
+                        help="comma-separated methods: baseline, proposed, strict, nullspace_pair, equality, "
+                             "sampled_data (default baseline,proposed,strict)")
+    parser.add_argument("--families", type=name_list, default=["random"],
+                        help=f"comma-separated scenario families, taking turns by run index: {', '.join(FAMILIES)} "
+                             "(random: the rules above; slide: fast slides along a wall on the base side of the hand; "
+                             "parallel: motion parallel to a floor at h = 1e-9..1e-4 m; inside: starts 2-20 mm inside "
+                             "a wall; the last three with kappa up to 1/dt; default random)")
     parser.add_argument("--robots", type=name_list, default=list(ROBOTS),
                         help=f"comma-separated arms to draw from: {', '.join(ROBOTS)} (default both)")
     parser.add_argument("--duration", type=finite_float(0.0, strict=True), default=2.0,
@@ -478,6 +577,9 @@ def _check_args(args: argparse.Namespace) -> List[str]:
     for m in args.method:
         if m not in METHODS:
             raise ValueError(f"--method: unknown method {m!r}; choose from {sorted(METHODS)}")
+    for f in args.families:
+        if f not in FAMILIES:
+            raise ValueError(f"--families: unknown family {f!r}; choose from {', '.join(FAMILIES)}")
     for r in args.robots:
         if r not in ROBOTS:
             raise ValueError(f"--robots: unknown arm {r!r}; choose from {sorted(ROBOTS)}")
@@ -515,7 +617,7 @@ def _chunks(args, sims) -> List[Tuple]:
     size = max(1, min(20, args.runs // (8 * n_par)))
     idx = list(range(args.runs))
     return [(args.seed, idx[i:i + size], list(args.robots), float(args.duration), list(args.method), list(sims),
-             float(args.unlimited), float(args.urdf_limits), not args.no_configuration_barriers)
+             float(args.unlimited), float(args.urdf_limits), not args.no_configuration_barriers, list(args.families))
             for i in range(0, len(idx), size)]
 
 
@@ -607,31 +709,38 @@ def _run_ray(ray, tasks, bar) -> List[Dict]:
 
 # ---------------------------------------------------------------------- statistics and report
 def summarize(rows: List[Dict], methods, sims) -> List[Dict]:
+    """One row per simulator × method (family "all"), and per family too where the campaign has several."""
+    fams = sorted({r.get("family", "random") for r in rows})
     out = []
     for sim in sims:
-        for m in methods:
-            rs = [r for r in rows if r["simulator"] == sim and r["method"] == m]
-            if not rs:
-                continue
-            steps = sum(r["steps"] for r in rs)
-            mh = np.array([r["min_h"] for r in rs], dtype=float)
-            worst = min(rs, key=lambda r: (r["min_h"] if math.isfinite(r["min_h"]) else -math.inf))
-            out.append({
-                "simulator": sim, "method": m, "runs": len(rs), "steps": steps,
-                "neg_steps": sum(r["neg_steps"] for r in rs),
-                "neg_runs": sum(1 for r in rs if r["neg_steps"]),
-                "persistent_steps": sum(r["persistent_steps"] for r in rs),
-                "persistent_runs": sum(1 for r in rs if r["persistent_steps"]),
-                "failed_steps": sum(r["failed_steps"] for r in rs),
-                "failed_runs": sum(1 for r in rs if r["failed_steps"]),
-                "worst_h": float(np.nanmin(mh)) if np.isfinite(mh).any() else float("nan"),
-                "worst_run": worst["name"],
-                "median_min_h": float(np.nanmedian(mh)),
-                "tracking_rms_mean": float(np.mean([r["tracking_rms"] for r in rs])),
-                "tracking_rms_median": float(np.median([r["tracking_rms"] for r in rs])),
-                "max_u_mismatch": float(np.max([r["max_u_mismatch"] for r in rs])),
-                "mean_run_time_s": float(np.mean([r["wall_time_s"] for r in rs])),
-            })
+        for fam in (["all"] + fams if len(fams) > 1 else fams):
+            for m in methods:
+                rs = [r for r in rows if r["simulator"] == sim and r["method"] == m
+                      and (fam == "all" or r.get("family", "random") == fam)]
+                if not rs:
+                    continue
+                steps = sum(r["steps"] for r in rs)
+                mh = np.array([r["min_h"] for r in rs], dtype=float)
+                worst = min(rs, key=lambda r: (r["min_h"] if math.isfinite(r["min_h"]) else -math.inf))
+                out.append({
+                    "simulator": sim, "family": fam, "method": m, "runs": len(rs), "steps": steps,
+                    "neg_steps": sum(r["neg_steps"] for r in rs),
+                    "neg_steps_from_safe": sum(r.get("neg_steps_from_safe", r["neg_steps"]) for r in rs),
+                    "unsafe_starts": sum(1 for r in rs if not r.get("safe_start", True)),
+                    "unrecovered_runs": sum(1 for r in rs if r.get("recovered_step", 0) < 0),
+                    "neg_runs": sum(1 for r in rs if r["neg_steps"]),
+                    "persistent_steps": sum(r["persistent_steps"] for r in rs),
+                    "persistent_runs": sum(1 for r in rs if r["persistent_steps"]),
+                    "failed_steps": sum(r["failed_steps"] for r in rs),
+                    "failed_runs": sum(1 for r in rs if r["failed_steps"]),
+                    "worst_h": float(np.nanmin(mh)) if np.isfinite(mh).any() else float("nan"),
+                    "worst_run": worst["name"],
+                    "median_min_h": float(np.nanmedian(mh)),
+                    "tracking_rms_mean": float(np.mean([r["tracking_rms"] for r in rs])),
+                    "tracking_rms_median": float(np.median([r["tracking_rms"] for r in rs])),
+                    "max_u_mismatch": float(np.max([r["max_u_mismatch"] for r in rs])),
+                    "mean_run_time_s": float(np.mean([r["wall_time_s"] for r in rs])),
+                })
     return out
 
 
@@ -682,8 +791,9 @@ def worst_runs(rows: List[Dict], k: int) -> List[Dict]:
     return picked
 
 
-RUN_COLUMNS = ["index", "name", "robot", "task", "locked", "barriers", "configuration", "joint_rate_limits", "simulator",
-               "method", "steps", "neg_steps", "persistent_steps", "failed_steps", "min_h"] + \
+RUN_COLUMNS = ["index", "family", "name", "robot", "task", "locked", "barriers", "configuration", "joint_rate_limits",
+               "simulator", "method", "steps", "neg_steps", "safe_start", "recovered_step", "neg_steps_from_safe",
+               "persistent_steps", "failed_steps", "min_h"] + \
     [f"min_h_{k}" for k in CONFIGURATION_KINDS] + ["tracking_rms", "max_u_mismatch", "wall_time_s"]
 
 
@@ -692,12 +802,14 @@ def _g(v, fmt):
 
 
 def summary_markdown(summary: List[Dict]) -> str:
-    lines = ["| simulator | method | runs | steps with h<0 | runs with h<0 | steps h<−1e-4 (persistent) | runs persistent "
-             "| failed steps | worst h | median min h | tracking RMS mean / median |",
-             "|---|---|---|---|---|---|---|---|---|---|---|"]
+    lines = ["| simulator | family | method | runs | steps with h<0 | h<0 after a safe step | runs with h<0 "
+             "| steps h<−1e-4 (persistent) | runs persistent | failed steps | worst h | median min h "
+             "| tracking RMS mean / median |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for s in summary:
         lines.append(
-            f"| {s['simulator']} | {s['method']} | {s['runs']} | {s['neg_steps']} ({100 * s['neg_steps'] / s['steps']:.2f}%) "
+            f"| {s['simulator']} | {s.get('family', 'random')} | {s['method']} | {s['runs']} "
+            f"| {s['neg_steps']} ({100 * s['neg_steps'] / s['steps']:.2f}%) | {s.get('neg_steps_from_safe', s['neg_steps'])} "
             f"| {s['neg_runs']} | {s['persistent_steps']} ({100 * s['persistent_steps'] / s['steps']:.2f}%) "
             f"| {s['persistent_runs']} | {s['failed_steps']} ({s['failed_runs']} runs) | {_g(s['worst_h'], '+.3e')} "
             f"| {_g(s['median_min_h'], '+.3e')} | {s['tracking_rms_mean']:.4f} / {s['tracking_rms_median']:.4f} |")
@@ -753,10 +865,13 @@ def write_report(out: Path, args, summary, config_summary, worst, timing: Dict, 
                      "'reaching' = the run's min h of that kind below 5e-3, i.e. the barrier was active):")
         lines.append("")
         lines.append(configuration_markdown(config_summary))
-    prop = [s for s in summary if s["method"] == "proposed"]
+    lines.append(_damping_note(args.method))
+    lines.append("")
+    lines += _strict_goals(summary)
+    prop = [s for s in _per_family(summary) if s["method"] == "proposed" and s["family"] != "inside"]
     for s in prop:
         ok = s["persistent_steps"] == 0 and s["failed_steps"] == 0
-        lines.append(f"- proposed, {s['simulator']}: {s['persistent_steps']} persistent violations and "
+        lines.append(f"- proposed, {s['simulator']}, family {s['family']}: {s['persistent_steps']} persistent violations and "
                      f"{s['failed_steps']} failed steps in {s['runs']} runs "
                      f"({'goal met' if ok else '**goal not met**'}; worst h {_g(s['worst_h'], '+.2e')} in {s['worst_run']}).")
     lines.append("")
@@ -779,6 +894,45 @@ def write_report(out: Path, args, summary, config_summary, worst, timing: Dict, 
         lines.append("")
     lines.append("Scenario rules: `rangeguard.experiments.campaign` (module docstring) and docs/campaign.md.")
     (out / "campaign.md").write_text("\n".join(lines) + "\n")
+
+
+def _per_family(summary: List[Dict]) -> List[Dict]:
+    """The summary rows of single families (without the "all" rows of a campaign with several)."""
+    return [s for s in summary if s.get("family", "random") != "all"]
+
+
+def _damping_note(methods: Sequence[str]) -> str:
+    """Which methods run with the singularity damping (range-space methods only: damping needs that QP)."""
+    from rangeguard.experiments.panda import METHODS
+
+    damped = [m for m in methods if METHODS.get(m) == "range_space"]
+    plain = [m for m in methods if m not in damped]
+    note = (f"Singularity damping (the controller's default, docs/singularity.md): on for {', '.join(damped) or 'none'}")
+    if plain:
+        note += (f"; off for {', '.join(plain)} (damped execution is defined on the range-space QP only), so a "
+                 "difference between these and the damped methods may be the damping's, not the feasibility mode's")
+    return note + "."
+
+
+def _strict_goals(summary: List[Dict]) -> List[str]:
+    """The strict method's goals per simulator and family: no step with h < 0 after a safe step, no failed
+    step, mean tracking within 1.05x of the first-order filter (proposed)."""
+    lines = []
+    key = {(s["simulator"], s.get("family", "random"), s["method"]): s for s in summary}
+    for (sim, fam, m), s in sorted(key.items()):
+        if m != "strict":
+            continue
+        first = key.get((sim, fam, "proposed"))
+        ratio = s["tracking_rms_mean"] / first["tracking_rms_mean"] if first and first["tracking_rms_mean"] > 0 else None
+        ok = s["neg_steps_from_safe"] == 0 and s["failed_steps"] == 0 and (ratio is None or ratio <= 1.05)
+        lines.append(f"- strict, {sim}, family {fam}: {s['neg_steps_from_safe']} steps with h < 0 after a safe step, "
+                     f"{s['failed_steps']} failed steps, {s['unrecovered_runs']} of {s['unsafe_starts']} unsafe starts "
+                     f"never reached h >= 0, mean tracking "
+                     + (f"{ratio:.3f}x the first-order filter's" if ratio is not None else "(no proposed run to compare)")
+                     + f" ({'goal met' if ok else '**goal not met**'}: 0, 0, <= 1.05x).")
+    if lines:
+        lines.append("")
+    return lines
 
 
 def run_campaign(args: argparse.Namespace) -> int:
@@ -853,8 +1007,10 @@ def run_campaign(args: argparse.Namespace) -> int:
             ray.shutdown()
     stage.commit()
     total = time.perf_counter() - t0
-    failed = sum(s["failed_steps"] for s in summary)
-    persistent = sum(s["persistent_steps"] for s in summary if s["method"] == "proposed")
+    per_family = _per_family(summary)
+    failed = sum(s["failed_steps"] for s in per_family)
+    # starts inside a wall are violations by construction: their persistent steps are not counted here
+    persistent = sum(s["persistent_steps"] for s in per_family if s["method"] == "proposed" and s["family"] != "inside")
     if not args.quiet:
         print(summary_markdown(summary))
         if config_summary:

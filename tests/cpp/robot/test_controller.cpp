@@ -1,11 +1,15 @@
 // SafeVelocityController on the Panda: equal to the pipeline composed by hand, URDF velocity limits
 // by default, the explicit unlimited choice and its warning, locked joints, a closed loop against
-// joint limits / link spheres, configuration and per-step errors, 0 allocations, step time (printed).
+// joint limits / link spheres, configuration and per-step errors, 0 allocations, step time (printed);
+// the strict step (default) and recovery on a constant-Jacobian gantry against the wall analysis.
 #include <gtest/gtest.h>
 
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <limits>
+#include <stdexcept>
+#include <string>
 #include <memory>
 #include <vector>
 
@@ -43,6 +47,7 @@ TEST(SafeVelocityController, EqualsThePipelineComposedByHand) {
   auto task = std::make_shared<PositionTask>(robot, "panda_grasptarget");
   auto wall = std::make_shared<HalfSpace>(Eigen::Vector3d(-1, 0, 0), -0.62, 20.0, 0, "wall");
   ControllerSettings cs = position_settings();
+  cs.strict.enabled = false;  // the paper's pipeline (the strict step: SampledDataGuaranteeKeepsEveryRowNonNegative)
   SafeVelocityController c(robot, task, cs, {wall});
   EXPECT_TRUE(c.warnings().empty());
   ASSERT_EQ(c.velocity_limit().size(), 5);
@@ -57,6 +62,7 @@ TEST(SafeVelocityController, EqualsThePipelineComposedByHand) {
   fs.joint_velocity_limit = c.velocity_limit();
   fs.singularity.damping = kDefaultSingularityDamping;  // the controller's default damping
   fs.singularity.damping_region = kDefaultSingularityDampingRegion;
+  fs.infeasible = InfeasibleResponse::LeastViolation;  // the controller's default recovery
   SafetyFilter f(fs, {wall});
   FilterOutput fo = f.make_output();
   RobotData data = robot.make_data();
@@ -252,9 +258,10 @@ TEST(SafeVelocityController, StepAllocatesNothingAndPrintsItsTime) {
               t[t.size() / 2], t[t.size() * 99 / 100], c.filter().num_configuration_rows());
 }
 
-// Sampled-data guarantee (docs/sampled_data.md): the closed loop above against a wall on the
-// end-effector, link spheres on tables and a self-collision pair, on the kinematic model: every row
-// stays >= 0 at every sample with the guarantee on; the step still allocates nothing.
+// Sampled-data guarantee (docs/sampled_data.md) and the strict step (docs/strict.md, the default): the
+// closed loop above against a wall on the end-effector, link spheres on tables and a self-collision pair,
+// on the kinematic model: every row stays >= 0 at every sample with either on (the paper's first-order
+// rows alone dip); the step still allocates nothing.
 TEST(SafeVelocityController, SampledDataGuaranteeKeepsEveryRowNonNegative) {
   const RobotModel robot = load_panda();
   auto task = std::make_shared<PositionTask>(robot, "panda_grasptarget");
@@ -267,9 +274,12 @@ TEST(SafeVelocityController, SampledDataGuaranteeKeepsEveryRowNonNegative) {
       std::make_shared<LinkSphereHalfSpace>(LinkSphere{1, 0.08}, Eigen::Vector3d(0, 0, 1), 0.15, 10.0, "wrist_table"),
       std::make_shared<LinkSpherePair>(LinkSphere{1, 0.08}, LinkSphere{2, 0.12}, 10.0, "wrist_base")};
   const Eigen::Vector3d target(0.1, 0.2, 0.05);
-  double min_h[2] = {1e9, 1e9};
-  for (const bool sampled : {false, true}) {
+  // mode 0: the paper's first-order rows; 1: the sampled-data margin; 2: the strict step (the default).
+  double min_h[3] = {1e9, 1e9, 1e9};
+  for (const int mode : {0, 1, 2}) {
+    const bool sampled = mode == 1;
     ControllerSettings cs = position_settings(3.0, 0.5);
+    cs.strict.enabled = mode == 2;
     cs.sampled_data.enabled = sampled;
     const double dt = cs.filter.dt;
     // a wall in front of the start, hit at an angle (the arm slides along it toward the target)
@@ -279,7 +289,10 @@ TEST(SafeVelocityController, SampledDataGuaranteeKeepsEveryRowNonNegative) {
     Eigen::VectorXd q = panda_q0();
     for (int k = 0; k < 400; ++k) {
       ASSERT_TRUE(is_success(c.step(q, target, Eigen::Vector3d::Zero(), out))) << k;
-      min_h[sampled] = std::min({min_h[sampled], out.filter.configuration_h.minCoeff(), out.filter.h.minCoeff()});
+      min_h[mode] = std::min({min_h[mode], out.filter.configuration_h.minCoeff(), out.filter.h.minCoeff()});
+      if (mode == 2) {  // the reported next-sample values are the forward kinematics' lower bounds, and >= 0
+        ASSERT_GE(std::min(out.h_next.minCoeff(), out.configuration_h_next.minCoeff()), 0.0) << k;
+      }
       if (sampled) {
         ASSERT_EQ(out.barrier_margin.size(), 1);
         EXPECT_GE(out.barrier_margin.minCoeff(), 0.0);
@@ -287,15 +300,17 @@ TEST(SafeVelocityController, SampledDataGuaranteeKeepsEveryRowNonNegative) {
       }
       q += dt * out.qdot;
     }
-    if (sampled) {
+    if (mode > 0) {
       const Eigen::VectorXd x_d = target, zero = Eigen::VectorXd::Zero(3);  // no temporaries in the loop
       rangeguard_test::AllocationCounter counter;
       for (int k = 0; k < 20; ++k) c.step(q, x_d, zero, out);
       EXPECT_EQ(counter.count(), 0);
     }
   }
-  std::printf("[sampled data] min h without the guarantee %.3e, with it %.3e\n", min_h[0], min_h[1]);
+  std::printf("[sampled data] min h first-order %.3e, sampled-data margin %.3e, strict step %.3e\n", min_h[0],
+              min_h[1], min_h[2]);
   EXPECT_GE(min_h[1], 0.0);
+  EXPECT_GE(min_h[2], 0.0);
 }
 
 // Sampled-data guarantee at a row whose margin for the growth rule's box leaves no command: the end
@@ -326,6 +341,7 @@ TEST(SafeVelocityController, SampledDataHalvesTheBoxWhenTheMarginLeavesNoCommand
       ControllerSettings cs = position_settings();
       cs.filter.dt = 0.02;
       cs.filter.infeasible = response;
+      cs.strict.enabled = false;
       cs.sampled_data.enabled = true;
       cs.velocity_limits = VelocityLimitSource::Custom;
       cs.custom_velocity_limit = Eigen::VectorXd::Constant(7, 10.0);
@@ -366,4 +382,105 @@ TEST(SafeVelocityController, SampledDataHalvesTheBoxWhenTheMarginLeavesNoCommand
       }
     }
   }
+}
+
+// Strict step and recovery by default on an arm whose task Jacobian is constant (two prismatic joints,
+// x and y, under a 3-D position task: underactuated, rank 2), where docs/recovery.md's wall analysis is
+// exact: with the nominal leaving the wall at ḣ_nom, each step executes ḣ_k = min(ḣ_max, max(−κh_k, ḣ_nom))
+// (least violation at the rate limits while −κh > ḣ_max, the barrier row while −κh > ḣ_nom, then the
+// nominal). The default controller (strict, least violation) follows that recurrence step by step and
+// leaves the wall at the step it predicts, with no failed step; infeasible = Stop stays inside.
+TEST(SafeVelocityController, StrictRecoveryLeavesAWallWhenTheAnalysisSays) {
+  const char* gantry = R"(<?xml version="1.0"?>
+<robot name="gantry">
+  <link name="base"/> <link name="carriage"/> <link name="tool"/>
+  <joint name="px" type="prismatic"><parent link="base"/><child link="carriage"/>
+    <origin xyz="0 0 0.5"/><axis xyz="1 0 0"/><limit lower="-1" upper="1" velocity="0.05" effort="10"/></joint>
+  <joint name="py" type="prismatic"><parent link="carriage"/><child link="tool"/>
+    <origin xyz="0 0 0"/><axis xyz="0 1 0"/><limit lower="-1" upper="1" velocity="0.05" effort="10"/></joint>
+</robot>
+)";
+  const RobotModel robot = RobotModel::from_urdf_string(gantry);
+  auto task = std::make_shared<PositionTask>(robot, "tool");
+  const double dt = 0.01, kappa = 20.0, h0 = -0.01, hdot_nom = 0.01, hdot_max = 0.05;
+  auto wall = std::make_shared<HalfSpace>(Eigen::Vector3d(1, 0, 0), -h0, kappa, 0, "wall");  // x >= 0.01
+  // The analysis: the first step with h >= 0 under the recurrence.
+  int predicted = -1;
+  {
+    double h = h0;
+    for (int k = 0; k < 1000 && predicted < 0; ++k) {
+      if (h >= 0.0) predicted = k;
+      h += dt * std::min(hdot_max, std::max(-kappa * h, hdot_nom));
+    }
+  }
+  ASSERT_GT(predicted, 20);
+  for (const InfeasibleResponse response : {InfeasibleResponse::LeastViolation, InfeasibleResponse::Stop}) {
+    ControllerSettings cs = position_settings();
+    cs.filter.dt = dt;
+    cs.filter.infeasible = response;
+    ASSERT_TRUE(cs.strict.enabled);
+    SafeVelocityController c(robot, task, cs, {wall});
+    ControllerOutput out = c.make_output();
+    Eigen::VectorXd q = Eigen::VectorXd::Zero(2);
+    const Eigen::Vector3d u_nom(hdot_nom, 0.0, 0.0);
+    int left = -1, failed = 0;
+    double h_model = h0;
+    for (int k = 0; k < predicted + 10; ++k) {
+      const Status st = c.step_nominal(q, u_nom, out);
+      if (!is_success(st)) ++failed;
+      const double h = out.filter.h(0);
+      if (left < 0 && h >= 0.0) left = k;
+      if (response == InfeasibleResponse::LeastViolation) {
+        ASSERT_NEAR(h, h_model, 1e-12) << k;
+        if (std::abs(-kappa * h - hdot_max) > 1e-9)  // away from the phase boundary, where rounding decides
+          EXPECT_EQ(st, -kappa * h > hdot_max ? Status::Relaxed : Status::Solved) << k;
+        EXPECT_GE(out.h_next(0), h) << k;  // h never falls
+        h_model += dt * std::min(hdot_max, std::max(-kappa * h_model, hdot_nom));
+      }
+      q += dt * out.qdot;
+    }
+    if (response == InfeasibleResponse::LeastViolation) {
+      EXPECT_EQ(failed, 0);
+      EXPECT_EQ(left, predicted);
+    } else {
+      EXPECT_GT(failed, 0);  // Stop: Infeasible and q̇ = 0 while the wall asks more than the limits give
+      EXPECT_EQ(left, -1);
+    }
+  }
+}
+
+// The strict step's settings are validated, and it excludes the sampled-data margin.
+TEST(SafeVelocityController, StrictSettingsAreValidated) {
+  const RobotModel robot = load_panda();
+  auto task = std::make_shared<PositionTask>(robot, "panda_grasptarget");
+  auto expect_refused = [&](ControllerSettings cs, const char* field) {
+    try {
+      SafeVelocityController c(robot, task, cs);
+      ADD_FAILURE() << "accepted " << field;
+    } catch (const std::invalid_argument& e) {
+      EXPECT_NE(std::string(e.what()).find(field), std::string::npos) << e.what();
+    }
+  };
+  ControllerSettings cs = position_settings();
+  cs.strict.max_iterations = kStrictMaxIterations + 1;
+  expect_refused(cs, "max_iterations");
+  cs = position_settings();
+  cs.strict.tracking_error = -1.0;
+  expect_refused(cs, "tracking_error");
+  cs = position_settings();
+  cs.strict.tolerance = std::numeric_limits<double>::infinity();
+  expect_refused(cs, "tolerance");
+  cs = position_settings();
+  cs.sampled_data.enabled = true;
+  expect_refused(cs, "exclude each other");
+  cs = position_settings();
+  cs.filter.dt = 0.0;
+  expect_refused(cs, "dt > 0");
+  // A tracking-error bound beside κΔt > 0.5 is warned about.
+  cs = position_settings();
+  cs.strict.tracking_error = 0.01;
+  auto wall = std::make_shared<HalfSpace>(Eigen::Vector3d(-1, 0, 0), -0.62, 80.0, 0, "fast_wall");
+  SafeVelocityController c(robot, task, cs, {wall});
+  ASSERT_EQ(c.warnings().size(), 1u);
+  EXPECT_NE(c.warnings()[0].find("fast_wall"), std::string::npos);
 }

@@ -91,6 +91,7 @@ RunResult run(const RobotModel& robot, const std::string& frame, const Eigen::Ve
   cs.filter.singularity.warning_sigma = kWarningSigma;
   cs.velocity_limits = limits;
   cs.gains = {{"position", 1.0}, {"orientation", 1.0}};
+  cs.strict.enabled = false;  // the first-order rows, with and without the sampled-data margin
   cs.sampled_data.enabled = sampled_data;
   SafeVelocityController c(robot, task, cs, {wall});
   const auto& active = robot.joint_selection().active();
