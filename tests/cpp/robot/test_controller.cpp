@@ -431,11 +431,12 @@ TEST(SafeVelocityController, StrictRecoveryLeavesAWallWhenTheAnalysisSays) {
       const double h = out.filter.h(0);
       if (left < 0 && h >= 0.0) left = k;
       if (response == InfeasibleResponse::LeastViolation) {
-        ASSERT_NEAR(h, h_model, 1e-12) << k;
+        // One step of the recurrence from the previous h (the QP holds rates to its tolerance, 1e-9 relative).
+        ASSERT_NEAR(h, h_model, 1e-10) << k;
         if (std::abs(-kappa * h - hdot_max) > 1e-9)  // away from the phase boundary, where rounding decides
           EXPECT_EQ(st, -kappa * h > hdot_max ? Status::Relaxed : Status::Solved) << k;
         EXPECT_GE(out.h_next(0), h) << k;  // h never falls
-        h_model += dt * std::min(hdot_max, std::max(-kappa * h_model, hdot_nom));
+        h_model = h + dt * std::min(hdot_max, std::max(-kappa * h, hdot_nom));
       }
       q += dt * out.qdot;
     }
