@@ -57,8 +57,8 @@ void SafeVelocityController::prepare_strict() {
     if (worst > kStrictLagKappaDt)
       warnings_.push_back("strict.tracking_error > 0 with kappa*dt = " + std::to_string(worst) + " at barrier '" +
                           name + "': a row may ask to close its whole distance within one step, where an actuator "
-                          "that lags misses its command most (PyBullet: 0.48 rad/s at kappa = 1/dt); the tracking-"
-                          "error bound then does not hold; use kappa*dt <= " + std::to_string(kStrictLagKappaDt) +
+                          "that lags misses its command most, so the tracking-error bound may not hold there; use "
+                          "kappa*dt <= " + std::to_string(kStrictLagKappaDt) +
                           " (docs/strict.md)");
   }
   kappa_task_.setZero(nb);

@@ -53,6 +53,8 @@ def test_slide_along_a_wall_between_the_hand_and_the_base(kappa):
     sc = iiwa(kappa, X0[0] - 0.1, (X0[0] - 0.3, 0.0, X0[2]), speed=0.5)
     first = run_trajectory(sc, "T1", "proposed", "kinematic")
     strict = run_trajectory(sc, "T1", "strict", "kinematic")
+    print(f"\n[slide, kappa {kappa:g}] min h first-order {np.min(first.h):+.3e} strict {np.min(strict.h):+.3e}; "
+          f"tracking RMS {rms(first):.4f} / {rms(strict):.4f}")
     assert np.min(first.h) < -1e-5, "the case no longer makes the first-order filter dip"
     assert np.min(strict.h) >= 0.0 and strict.h_final.min() >= 0.0
     assert not strict.failed_steps().any()
@@ -227,3 +229,14 @@ def test_scenario_fields():
     d["tracking_error"] = {"pybullet": 0.01}
     sc2 = Scenario.from_dict(d)
     assert sc2.infeasible == "stop" and sc2.tracking_error == {"pybullet": 0.01}
+
+
+def test_strict_on_pybullet_at_kappa_one_over_dt():
+    """The fast slide of the KUKA iiwa in PyBullet at kappa = 1/dt (each row may ask to reach its wall
+    within one step): the first-order filter dips, the strict method with PyBullet's bound does not."""
+    sc = iiwa(100.0, X0[0] - 0.1, (X0[0] - 0.3, 0.0, X0[2]), speed=0.5, duration=4.0)
+    first = run_trajectory(sc, "T1", "proposed", "pybullet")
+    strict = run_trajectory(sc, "T1", "strict", "pybullet")
+    assert np.nanmin(first.h) < 0.0
+    assert np.nanmin(strict.h) >= 0.0 and not strict.failed_steps().any()
+    assert rms(strict) <= 1.02 * rms(first)
