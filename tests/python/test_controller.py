@@ -122,6 +122,10 @@ def test_errors():
     robot = panda()
     task = cr.PoseTask(robot.cpp, "panda_grasptarget", np.eye(3), "ee")
     s = cr.ControllerSettings()
+    with pytest.raises(ValueError, match="strict.enabled needs filter.dt > 0"):  # the default strict step
+        s.gains = {"position": 1.0, "orientation": 1.0}
+        cr.SafeVelocityController(robot.cpp, task, s)
+    s = settings()
     s.gains = {"position": 1.0}
     with pytest.raises(ValueError, match="no gain for block 'orientation'"):
         cr.SafeVelocityController(robot.cpp, task, s)

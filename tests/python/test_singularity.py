@@ -153,6 +153,7 @@ def test_controller_forwards_warnings_and_checks_the_urdf_limits():
         s = cr.ControllerSettings()
         fs = s.filter
         fs.singularity = rg.SingularitySettings(warning_sigma=1e-2)
+        fs.dt = 0.01  # the control period (the controller's default strict step needs it)
         s.filter = fs
         s.velocity_limits = source
         s.gains = {"position": 1.0, "orientation": 1.0}
