@@ -460,6 +460,9 @@ class Scenario:
     #: the strict method's actuator tracking-error bound per simulator (rad/s), e.g. {"pybullet": 0.002};
     #: a simulator not listed takes rangeguard.sim.TRACKING_ERROR's value (docs/strict.md)
     tracking_error: Dict[str, float] = field(default_factory=dict)
+    #: the methods ``rangeguard reproduce`` runs this scenario with when ``--method`` is not given
+    #: (names of rangeguard.experiments.panda.METHODS, checked by reproduce); None = its defaults
+    methods: Optional[List[str]] = None
     path: Optional[str] = None
     raw: Dict[str, Any] = field(default_factory=dict)
 
@@ -546,7 +549,7 @@ class Scenario:
         _no_extra(d, ("name", "description", "robot", "tasks", "dt", "duration", "gains", "saturation",
                       "trajectories", "locked_joints", "barriers", "weight", "joint_velocity_limit",
                       "link_spheres", "configuration_barriers", "singularity", "decomposition", "infeasible",
-                      "tracking_error"), pre)
+                      "tracking_error", "methods"), pre)
         check_name(name, f"{pre}: name")
         dt = _number(d["dt"], f"{pre}: dt (s)", minimum=0.0, strict=True)
         duration = _number(d["duration"], f"{pre}: duration (s)", minimum=0.0, strict=True)
@@ -624,6 +627,12 @@ class Scenario:
                                     "kinematic")
             tracking[sim_name] = _number(v, f"{pre}: tracking_error.{sim_name} (rad/s)", minimum=0.0)
 
+        methods = d.get("methods")
+        if methods is not None:
+            methods = [check_name(m, f"{pre}: methods[{i}]") for i, m in
+                       enumerate(_list(methods, f"{pre}: methods", nonempty=True))]
+            _unique(methods, f"{pre}: methods")
+
         link_spheres = [LinkSphereSpec.from_dict(sp, f"{pre}: link_spheres[{i}]")
                         for i, sp in enumerate(_list(d.get("link_spheres") or [], f"{pre}: link_spheres"))]
         _unique([sp.name for sp in link_spheres], f"{pre}: link_spheres")
@@ -684,6 +693,7 @@ class Scenario:
             decomposition=decomposition,
             infeasible=infeasible,
             tracking_error=tracking,
+            methods=methods,
             path=path,
             raw=d,
         )

@@ -240,3 +240,31 @@ def test_strict_on_pybullet_at_kappa_one_over_dt():
     assert np.nanmin(first.h) < 0.0
     assert np.nanmin(strict.h) >= 0.0 and not strict.failed_steps().any()
     assert rms(strict) <= 1.02 * rms(first)
+
+
+def test_scenario_methods_and_infeasible_reach_reproduce(tmp_path):
+    """A scenario file chooses its methods and its infeasible response; `reproduce` runs them (and
+    refuses an unknown method in one line, exit 2)."""
+    import csv
+    import json
+    import subprocess
+    import sys
+
+    d = dict(iiwa(20.0, X0[0] + 0.01, (X0[0] + 0.1, 0.0, X0[2]), u=(0.0, 0.05, 0.0)).raw)
+    d["methods"] = ["proposed", "strict"]
+    d["infeasible"] = "least_violation"
+    f = tmp_path / "inside.json"
+    f.write_text(json.dumps(d))
+    cmd = [sys.executable, "-m", "rangeguard.cli", "reproduce", "--scenarios", str(f), "--simulator", "kinematic",
+           "--skip-examples", "--skip-table2", "--skip-bench", "--no-replays", "--no-figures", "--steps", "60",
+           "--quiet"]
+    res = subprocess.run(cmd + ["--out", str(tmp_path / "out")], capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
+    with open(tmp_path / "out" / "table3.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    assert {r["method"] for r in rows} == {"proposed", "strict"}
+    assert all(int(r["failures"]) == 0 for r in rows)
+    d["methods"] = ["strict", "fastest"]
+    f.write_text(json.dumps(d))
+    res = subprocess.run(cmd + ["--out", str(tmp_path / "out2")], capture_output=True, text=True)
+    assert res.returncode == 2 and "fastest" in res.stderr and len(res.stderr.strip().splitlines()) == 1

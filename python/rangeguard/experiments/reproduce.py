@@ -86,11 +86,11 @@ def add_reproduce_arguments(parser: argparse.ArgumentParser) -> argparse.Argumen
     parser.add_argument("--simulator", choices=SIMULATOR_CHOICES + ["all"], default="all",
                         help="pybullet (physics, velocity control), kinematic (q += dt*qdot) or all (default: all; "
                              "Table III's headline rows are PyBullet's, as in the paper)")
-    parser.add_argument("--method", type=_csv_list, default=list(DEFAULT_METHODS),
+    parser.add_argument("--method", type=_csv_list, default=None,
                         help="comma-separated methods: baseline, proposed (the paper's first-order rows), strict "
                              "(the robot layer's default: h(q + dt qdot) >= (1 - kappa dt) h(q) at every sample, "
-                             "docs/strict.md), nullspace_pair, equality, sampled_data (docs/sampled_data.md) (default "
-                             "baseline,proposed,strict)")
+                             "docs/strict.md), nullspace_pair, equality, sampled_data (docs/sampled_data.md) (default: "
+                             "a scenario's \"methods\" where it has them, else baseline,proposed,strict)")
     parser.add_argument("--trajectories", type=_csv_list, default=None,
                         help="comma-separated trajectory names to run (default: all four of each scenario)")
     parser.add_argument("--steps", type=_positive_int, default=None,
@@ -637,10 +637,18 @@ def _select_jobs(scenarios, args, sims) -> List[tuple]:
             raise ValueError(f"--trajectories {','.join(wanted)}: selects no trajectory of scenario {sc.name} "
                              f"(it has {[t.name for t in sc.trajectories]}); drop it from --scenarios or add one of them")
         for sim in sims:
-            for m in args.method:
+            for m in methods_for(sc, args):
                 for tr in trajs:
                     jobs.append((sc, tr, m, sim))
     return jobs
+
+
+def methods_for(scenario, args: argparse.Namespace) -> List[str]:
+    """The methods a scenario runs with: --method where given, else the scenario's "methods", else
+    DEFAULT_METHODS."""
+    if args.method is not None:
+        return list(args.method)
+    return list(scenario.methods or DEFAULT_METHODS)
 
 
 def run_reproduce(args: argparse.Namespace) -> int:
@@ -659,9 +667,9 @@ def run_reproduce(args: argparse.Namespace) -> int:
 
     t_start = time.perf_counter()
     # ---- everything the run needs is checked before anything is written or computed
-    if not args.method or not args.scenarios:
+    if (args.method is not None and not args.method) or not args.scenarios:
         raise ValueError("--method and --scenarios need at least one name each")
-    for m in args.method:
+    for m in args.method or []:
         if m not in METHODS:
             raise ValueError(f"--method: unknown method {m!r}; choose from {sorted(METHODS)}")
     if args.steps is not None and args.steps < 1:
@@ -675,6 +683,10 @@ def run_reproduce(args: argparse.Namespace) -> int:
             raise ValueError("--rrd needs the optional rerun-sdk: pip install 'rangeguard[rerun]'") from None
     sims = SIMULATOR_CHOICES if args.simulator == "all" else [args.simulator]
     scenarios = [load_scenario(s) for s in args.scenarios]
+    for sc in scenarios:
+        for m in sc.methods or []:
+            if m not in METHODS:
+                raise ValueError(f"scenario {sc.name!r}: methods has unknown method {m!r}; choose from {sorted(METHODS)}")
     jobs = _select_jobs(scenarios, args, sims)
     robots = {sc.name: make_robot(sc) for sc in scenarios}  # a URDF or joint problem shows up now
 
