@@ -457,7 +457,7 @@ class Scenario:
     #: the controller's response to an infeasible step: "least_violation" (default: recovery,
     #: docs/recovery.md) or "stop" (the paper's zero command)
     infeasible: str = "least_violation"
-    #: the strict method's actuator tracking-error bound per simulator (rad/s), e.g. {"pybullet": 0.002};
+    #: the strict method's actuator tracking-error bound per simulator (rad/s), e.g. {"pybullet": 0.005};
     #: a simulator not listed takes rangeguard.sim.TRACKING_ERROR's value (docs/strict.md)
     tracking_error: Dict[str, float] = field(default_factory=dict)
     #: the methods ``rangeguard reproduce`` runs this scenario with when ``--method`` is not given

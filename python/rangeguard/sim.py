@@ -222,10 +222,10 @@ SIMULATORS = {"pybullet": PyBulletSim, "kinematic": KinematicSim}
 
 #: Bound on each simulator's joint-velocity tracking error |q̇_real − q̇| (rad/s) that the strict method
 #: (ControllerSettings.strict.tracking_error) takes by default: 0 for the kinematic model (exact); for
-#: PyBullet's velocity control the largest error measured over S2 and S3 with the Panda and over the
-#: strict-method test runs with the KUKA iiwa, rounded up (docs/strict.md, "Actuators that lag";
-#: `python benchmarks/tracking_error.py` measures it).
-TRACKING_ERROR = {"kinematic": 0.0, "pybullet": 0.002}
+#: PyBullet's velocity control the 99.9th percentile of the error measured on S2 and S3 with the Panda
+#: (2.4e-3 rad/s), rounded up; the few larger errors are transients at a run's first steps
+#: (docs/strict.md, "Actuators that lag"; `python benchmarks/tracking_error.py` measures it).
+TRACKING_ERROR = {"kinematic": 0.0, "pybullet": 0.0025}
 
 
 def make_simulator(name: str, robot: RobotModel, dt: float, q0: Optional[np.ndarray] = None) -> Simulator:

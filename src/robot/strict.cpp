@@ -181,7 +181,7 @@ namespace {
 struct RowCheck {
   double h, kappa, dt, slack;
   double target(double lag, double tolerance) const noexcept {
-    if (slack > 0.0) return h;                                 // relaxed (recovery): never worse
+    if (slack > 0.0) return safe_target();  // relaxed: it already moves at the least violation the box allows
     return (1.0 - kappa * dt) * h + lag + (h >= 0.0 ? tolerance : 0.0);
   }
   double safe_target() const noexcept { return h >= 0.0 ? (1.0 - kappa * dt) * h : h; }

@@ -74,7 +74,7 @@ struct SampledDataSettings {
 /// (SafetyFilter::refilter), up to max_iterations times; a command that still falls short is scaled back
 /// along its own direction until every row holds h(q + Δt q̇) ≥ min(h(q), (1 − κΔt) h(q)), down to 0
 /// (always safe for the kinematic model). Rows whose slack is > 0 on a Relaxed step (recovery) are
-/// checked for h(q + Δt q̇) ≥ h(q) only. Off: the paper's first-order rows, exactly.
+/// checked for that last condition only. Off: the paper's first-order rows, exactly.
 struct StrictSettings {
   bool enabled = true;
   /// Re-solves per step (each one QP on the same decomposition), 0 ≤ max_iterations ≤ 20.
