@@ -3,7 +3,7 @@ page as a person sees it in headless Chromium (software WebGL).
 
 The browser test needs Debian's ``chromium`` (scripts/run-tests installs it); without it that test
 is skipped and says so. Its screenshots go to ``$RANGEGUARD_TEST_RESULTS/test_replay/`` (default
-``results/test_replay/`` in the repository).
+``build/test-results/test_replay/`` in the repository, outside any results folder).
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ from rangeguard.replay.meshes import Mesh, decimate, encode_mesh, load_mesh, urd
 from rangeguard.scenarios import load_scenario
 
 REPO = Path(__file__).resolve().parents[2]
-RESULTS = Path(os.environ.get("RANGEGUARD_TEST_RESULTS", REPO / "results")) / "test_replay"
+RESULTS = Path(os.environ.get("RANGEGUARD_TEST_RESULTS", REPO / "build" / "test-results")) / "test_replay"
 STEPS = 400  # 2 s of S3/T1 at 200 Hz: the elbow reaches the wall at about 0.5 s
 
 

@@ -26,7 +26,7 @@ from rangeguard.scenarios import load_scenario
 from test_replay import _browser, _chromium, _view_pixels  # noqa: E402  (same folder)
 
 REPO = Path(__file__).resolve().parents[2]
-RESULTS = Path(os.environ.get("RANGEGUARD_TEST_RESULTS", REPO / "results")) / "test_replay_injection"
+RESULTS = Path(os.environ.get("RANGEGUARD_TEST_RESULTS", REPO / "build" / "test-results")) / "test_replay_injection"
 STEPS = 120
 # each payload, if it ever runs, leaves a mark the test looks for: document.title "2", <body data-x="2">
 IMG = "<img src=x onerror=document.title=1+1>"
