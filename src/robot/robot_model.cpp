@@ -39,7 +39,9 @@ struct RobotModel::Impl {
 };
 
 struct RobotData::Impl {
-  const RobotModel::Impl* owner = nullptr;
+  // The model this data was made for, kept alive by the data: the owner checks compare this pointer
+  // with the calling model's, and no other model can be made at the address of one a data still holds.
+  std::shared_ptr<const RobotModel::Impl> owner;
   pinocchio::Data data;
   Eigen::VectorXd q_full;
   Eigen::VectorXd q;
@@ -201,7 +203,7 @@ RobotModel RobotModel::from_urdf_string(const std::string& xml, const RobotModel
 
 RobotData RobotModel::make_data() const {
   auto d = std::make_unique<RobotData::Impl>();
-  d->owner = impl_.get();
+  d->owner = impl_;
   d->data = pinocchio::Data(impl_->model);
   d->q_full = impl_->q_full_fixed;
   d->q = Eigen::VectorXd::Zero(nq());
@@ -282,7 +284,7 @@ Status RobotModel::arm_configuration(const Eigen::Ref<const Eigen::VectorXd>& q_
 // ------------------------------------------------------------------------------------ per step
 Status RobotModel::update(RobotData& data, const Eigen::Ref<const Eigen::VectorXd>& q) const noexcept {
   RobotData::Impl& d = data.impl();
-  if (d.owner != impl_.get() || q.size() != nq() || !q.allFinite()) return Status::InvalidInput;
+  if (d.owner != impl_ || q.size() != nq() || !q.allFinite()) return Status::InvalidInput;
   for (int i = 0; i < nq(); ++i) d.q_full(impl_->idx_q[i]) = q(i);
   pinocchio::computeJointJacobians(impl_->model, d.data, d.q_full);  // also the forward kinematics
   pinocchio::updateFramePlacements(impl_->model, d.data);
@@ -293,7 +295,7 @@ Status RobotModel::update(RobotData& data, const Eigen::Ref<const Eigen::VectorX
 
 Status RobotModel::update_positions(RobotData& data, const Eigen::Ref<const Eigen::VectorXd>& q) const noexcept {
   RobotData::Impl& d = data.impl();
-  if (d.owner != impl_.get() || q.size() != nq() || !q.allFinite()) return Status::InvalidInput;
+  if (d.owner != impl_ || q.size() != nq() || !q.allFinite()) return Status::InvalidInput;
   for (int i = 0; i < nq(); ++i) d.q_full(impl_->idx_q[i]) = q(i);
   pinocchio::forwardKinematics(impl_->model, d.data, d.q_full);
   pinocchio::updateFramePlacements(impl_->model, d.data);
@@ -306,7 +308,7 @@ Status RobotModel::update_positions(RobotData& data, const Eigen::Ref<const Eige
 namespace {
 // d holds an update() by the model m, and frame is one of m's frames.
 bool frame_ready(const RobotModel::Impl& m, const RobotData::Impl& d, int frame) noexcept {
-  return d.owner == &m && d.updated && frame >= 0 && frame < m.model.nframes;
+  return d.owner.get() == &m && d.updated && frame >= 0 && frame < m.model.nframes;
 }
 // frame_ready, and the last update computed the joint Jacobians.
 bool jacobian_ready(const RobotModel::Impl& m, const RobotData::Impl& d, int frame) noexcept {

@@ -152,7 +152,9 @@ class RobotModel {
 };
 
 /// Work memory of a RobotModel: Pinocchio's Data, the full configuration and a full-size frame
-/// Jacobian buffer. Made by RobotModel::make_data(); movable, not copyable.
+/// Jacobian buffer. Made by RobotModel::make_data(); movable, not copyable. A data keeps its model's
+/// implementation alive (shared ownership), so data used after its RobotModel object was destroyed is
+/// still recognised as that model's, and data of any other model is refused (InvalidInput).
 class RobotData {
  public:
   RobotData(RobotData&&) noexcept;
