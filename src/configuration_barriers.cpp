@@ -8,6 +8,7 @@
 #include <string>
 #include <utility>
 
+#include "sample_bound.hpp"
 #include "sse2.hpp"
 
 namespace rangeguard {
@@ -278,7 +279,7 @@ bool LinkSpherePair::evaluate(const Eigen::Ref<const Eigen::VectorXd>& q,
 
 // ------------------------------------------------------------------------------------ set
 ConfigurationBarrierSet::ConfigurationBarrierSet(std::vector<ConfigurationBarrierPtr> barriers, int n_active,
-                                                 int num_points, double dt)
+                                                 int num_points, double dt, bool allow_kappa_above_sample_bound)
     : barriers_(std::move(barriers)), n_active_(n_active), num_points_(num_points) {
   if (n_active < 1)
     throw std::invalid_argument("configuration barriers: n_active = " + std::to_string(n_active) +
@@ -301,9 +302,7 @@ ConfigurationBarrierSet::ConfigurationBarrierSet(std::vector<ConfigurationBarrie
       throw std::invalid_argument(what + " reads link point " + std::to_string(b->min_points() - 1) + ", there are " +
                                   std::to_string(num_points) + " link points; allowed: indices 0.." +
                                   std::to_string(num_points - 1));
-    if (dt > 0.0 && b->kappa() * dt > 1.0)
-      throw std::invalid_argument(what + ": kappa = " + std::to_string(b->kappa()) + " exceeds 1/dt = " +
-                                  std::to_string(1.0 / dt) + "; allowed: kappa <= 1/dt (sample-and-hold, eq. 35)");
+    detail::check_sample_bound(b->kappa(), dt, allow_kappa_above_sample_bound, what);
     row_offset_.push_back(rows);
     half_spaces_.push_back(dynamic_cast<const LinkSphereHalfSpace*>(b.get()));
     joint_limits_.push_back(dynamic_cast<const JointPositionLimits*>(b.get()));

@@ -1,4 +1,5 @@
 #include "filter_common.hpp"
+#include "sample_bound.hpp"
 
 #include <Eigen/Cholesky>
 #include <cmath>
@@ -84,16 +85,7 @@ int validate_barriers(const FilterSettings& settings, const std::vector<BarrierP
     if (b->min_task_dim() > settings.task_dim || b->min_task_dim() < 1)
       throw std::invalid_argument(what + " needs a task of dimension >= " + std::to_string(b->min_task_dim()) +
                                   " but task_dim = " + std::to_string(settings.task_dim));
-    if (settings.dt > 0.0 && !settings.allow_kappa_above_sample_bound) {
-      const double bound = 1.0 / settings.dt;
-      if (b->kappa() > bound * (1.0 + 1e-12)) {
-        std::ostringstream msg;
-        msg << what << ": kappa = " << b->kappa() << " exceeds the sample-and-hold bound 1/dt = " << bound
-            << " (dt = " << settings.dt << " s, paper eq. 35); use kappa <= " << bound
-            << " or set allow_kappa_above_sample_bound = true";
-        throw std::invalid_argument(msg.str());
-      }
-    }
+    check_sample_bound(b->kappa(), settings.dt, settings.allow_kappa_above_sample_bound, what);
     rows += b->num_rows();
   }
   return rows;

@@ -8,6 +8,7 @@
 #include <utility>
 
 #include "filter_common.hpp"
+#include "sample_bound.hpp"
 #include "singularity.hpp"
 
 namespace rangeguard {
@@ -42,15 +43,9 @@ int validate_configuration(const SafetyFilterSettings& s, const ConfigurationBar
     throw std::invalid_argument("configuration barrier set was made for n_active = " + std::to_string(set->n_active()) +
                                 " joints but the filter has joint_dim = " + std::to_string(s.joint_dim) +
                                 "; allowed: n_active = joint_dim (the active, non-locked joints)");
-  if (s.dt > 0.0 && !s.allow_kappa_above_sample_bound) {
-    const double bound = 1.0 / s.dt;
-    for (const auto& b : set->barriers())
-      if (b->kappa() > bound * (1.0 + 1e-12))
-        throw std::invalid_argument("configuration barrier '" + b->name() + "' (" + b->kind() + "): kappa = " +
-                                    std::to_string(b->kappa()) + " exceeds the sample-and-hold bound 1/dt = " +
-                                    std::to_string(bound) + " (paper eq. 35); use kappa <= " + std::to_string(bound) +
-                                    " or set allow_kappa_above_sample_bound = true");
-  }
+  for (const auto& b : set->barriers())
+    detail::check_sample_bound(b->kappa(), s.dt, s.allow_kappa_above_sample_bound,
+                               "configuration barrier '" + b->name() + "' (" + b->kind() + ")");
   return set->num_rows();
 }
 // The range basis's settings: the user's, with the QR path's σ floor raised to where the singularity

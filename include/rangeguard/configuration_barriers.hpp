@@ -217,9 +217,11 @@ class ConfigurationBarrierSet {
  public:
   /// Throws std::invalid_argument if a barrier is null, a joint-limit barrier does not have
   /// n_active joints, a barrier reads a point index ≥ num_points, or (dt > 0) some κ > 1/dt
-  /// (the sample-and-hold bound, paper eq. 35). dt = 0: the period is not known, no κ check.
+  /// (the sample-and-hold bound, paper eq. 35) without allow_kappa_above_sample_bound: the same rule,
+  /// and the same tolerance, as FilterSettings applies to task barriers. dt = 0: the period is not
+  /// known, no κ check.
   ConfigurationBarrierSet(std::vector<ConfigurationBarrierPtr> barriers, int n_active, int num_points,
-                          double dt = 0.0);
+                          double dt = 0.0, bool allow_kappa_above_sample_bound = false);
 
   int num_rows() const noexcept { return num_rows_; }
   int n_active() const noexcept { return n_active_; }
