@@ -1,5 +1,6 @@
 #include "rangeguard/robot/controller.hpp"
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <limits>
@@ -90,10 +91,86 @@ ControllerSettings prepared(ControllerSettings s, const RobotModel& robot, const
   return s;
 }
 
+// ‖e‖ without forming e_i², which overflows for large entries: the largest |e_i| is factored out first
+// (the nominal law's ‖K e‖ is K‖e‖; K = 1e160 with ‖e‖ = 0.1 gave (K e_i)² = inf and u_nom = 0).
+double stable_norm(const Eigen::Ref<const Eigen::VectorXd>& e) noexcept {
+  double big = 0.0;
+  for (Eigen::Index i = 0; i < e.size(); ++i) big = std::max(big, std::abs(e(i)));
+  if (!(big > 0.0)) return 0.0;
+  double sum = 0.0;
+  for (Eigen::Index i = 0; i < e.size(); ++i) sum += (e(i) / big) * (e(i) / big);
+  return big * std::sqrt(sum);
+}
+
+// The filter's output of a step without a command: q̇ = 0 and every rate and activity 0, the step's status.
+void filter_fallback(FilterOutput& f, Status status, InputError error) noexcept {
+  f.u.setZero();
+  f.qdot.setZero();
+  f.u_exec.setZero();
+  f.hdot.setZero();
+  f.barrier_active.setZero();
+  f.joint_limit_active.setZero();
+  f.configuration_hdot.setZero();
+  f.configuration_active.setZero();
+  f.slack.setZero();
+  f.configuration_slack.setZero();
+  f.hdot_certified.setZero();
+  f.configuration_hdot_certified.setZero();
+  f.status = status;
+  f.input_error = status == Status::InvalidInput ? error : InputError::None;
+  f.num_active = 0;
+  f.qp_cost = 0.0;
+  f.max_abs_qdot = 0.0;
+  f.warnings = 0u;
+}
+
+// Every field of a step that produced no result at this q: q̇ = 0, everything computed from q NaN
+// (x, e, u_nom, J, h, h_next, ...), counts and margins 0, the filter's output marked with the status.
+void invalidate(ControllerOutput& out, Status status, const char* reason, InputError error) noexcept {
+  constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
+  out.status = status;
+  out.reason = reason;
+  out.qdot.setZero();
+  out.x.setConstant(kNaN);
+  out.error.setConstant(kNaN);
+  out.u_nom.setConstant(kNaN);
+  out.J.setConstant(kNaN);
+  FilterOutput& f = out.filter;
+  filter_fallback(f, status, error);
+  f.h.setConstant(kNaN);
+  f.configuration_h.setConstant(kNaN);
+  f.rank = -1;
+  f.iterations = 0;
+  f.sigma_min = 0.0;
+  f.sigma_max = 0.0;
+  f.sigma_range_min = 0.0;
+  f.sigma_exact = true;
+  f.decomposition_time_us = 0.0;
+  f.solve_time_us = 0.0;
+  f.total_time_us = 0.0;
+  out.speed_box.setZero();
+  out.barrier_margin.setConstant(kNaN);
+  out.configuration_margin.setConstant(kNaN);
+  out.h_next.setConstant(kNaN);
+  out.configuration_h_next.setConstant(kNaN);
+  out.strict_margin.setZero();
+  out.strict_configuration_margin.setZero();
+  out.strict_iterations = 0;
+  out.strict_predictions = 0;
+  out.strict_scale = 0.0;
+  out.max_abs_qdot = 0.0;
+  out.warnings = 0u;
+  out.kinematics_time_us = 0.0;
+  out.total_time_us = 0.0;
+}
+
+// The configuration barriers under the filter's kappa rule (kappa <= 1/dt unless
+// allow_kappa_above_sample_bound), the one the filter applies to the task barriers.
 std::shared_ptr<const ConfigurationBarrierSet> make_set(std::vector<ConfigurationBarrierPtr> barriers, int n_active,
-                                                        int num_points, double dt) {
+                                                        int num_points, const SafetyFilterSettings& filter) {
   if (barriers.empty()) return nullptr;  // the filter without configuration rows (the paper's QP)
-  return std::make_shared<ConfigurationBarrierSet>(std::move(barriers), n_active, num_points, dt);
+  return std::make_shared<ConfigurationBarrierSet>(std::move(barriers), n_active, num_points, filter.dt,
+                                                   filter.allow_kappa_above_sample_bound);
 }
 }  // namespace
 
@@ -123,7 +200,7 @@ SafeVelocityController::SafeVelocityController(const RobotModel& robot, TaskPtr 
       points_(link_points.empty() ? nullptr : std::make_unique<LinkPoints>(robot_, std::move(link_points))),
       filter_(settings_.filter, std::move(task_barriers),
               make_set(std::move(configuration_barriers), robot_.n_active(), points_ ? points_->size() : 0,
-                       settings_.filter.dt)),
+                       settings_.filter)),
       data_next_(robot.make_data()) {
   const int m = task_->dim(), n = robot_.n_active(), P = points_ ? points_->size() : 0;
   // Nominal law: one gain (and optional saturation) per task block, by name.
@@ -206,24 +283,22 @@ Status SafeVelocityController::run(const Eigen::Ref<const Eigen::VectorXd>& q,
                                    const Eigen::Ref<const Eigen::VectorXd>& velocity, ControllerOutput& out) noexcept {
   const auto t0 = Clock::now();
   const int m = task_->dim(), n = robot_.n_active(), nq = robot_.nq();
-  auto fail = [&](const char* reason) {
-    out.status = Status::InvalidInput;
-    out.reason = reason;
-    if (out.qdot.size() == nq) out.qdot.setZero();
-    out.max_abs_qdot = 0.0;
-    out.warnings = 0u;
-    out.strict_iterations = 0;
-    out.strict_predictions = 0;
-    out.strict_scale = 1.0;
-    if (strict_ && out.h_next.size() == filter_.num_barrier_rows() &&
-        out.configuration_h_next.size() == filter_.num_configuration_rows()) {
-      out.h_next.setConstant(std::numeric_limits<double>::quiet_NaN());
-      out.configuration_h_next.setConstant(std::numeric_limits<double>::quiet_NaN());
-    }
+  // A step that fails before the filter's result at this q (or that finds the controller busy): every
+  // field of out is invalidated, whatever its size (no resizing, no allocation).
+  auto fail = [&](const char* reason, Status status = Status::InvalidInput, InputError error = InputError::None) {
+    invalidate(out, status, reason, error);
     out.kinematics_time_us = elapsed_us(t0);
     out.total_time_us = out.kinematics_time_us;
-    return Status::InvalidInput;
+    return status;
   };
+  // One step at a time: the kinematics buffers, the strict step's work memory, the previous command and
+  // the filter's margins are this controller's, so a concurrent or re-entrant call (a barrier callback
+  // that steps the controller) returns Busy and writes only its own output.
+  detail::BusyGuard guard(busy_);
+  if (!guard.owned())
+    return fail("the controller is busy: step() or reset() is running in another thread (or re-entrantly, from a "
+                "barrier callback); one call at a time per controller",
+                Status::Busy);
   if (out.qdot.size() != nq || out.x.size() != m || out.error.size() != m || out.u_nom.size() != m ||
       out.J.rows() != m || out.J.cols() != n ||
       (sampled_ && (out.speed_box.size() != n || out.barrier_margin.size() != filter_.num_barrier_rows() ||
@@ -232,8 +307,11 @@ Status SafeVelocityController::run(const Eigen::Ref<const Eigen::VectorXd>& q,
                    out.configuration_h_next.size() != filter_.num_configuration_rows() ||
                    out.strict_margin.size() != filter_.num_barrier_rows() ||
                    out.strict_configuration_margin.size() != filter_.num_configuration_rows())))
-    return fail("the output was not made by this controller's make_output()");
-  if (q.size() != nq) return fail("q must have nq entries (the controlled joints, locked ones included)");
+    return fail("the output was not made by this controller's make_output()", Status::InvalidInput,
+                InputError::OutputSize);
+  if (q.size() != nq)
+    return fail("q must have nq entries (the controlled joints, locked ones included)", Status::InvalidInput,
+                InputError::ConfigurationSize);
   if (!q.allFinite()) return fail("q has NaN or infinite entries");
   if (velocity.size() != m || (x_desired && x_desired->size() != m))
     return fail(x_desired ? "x_desired and xdot_desired must have task_dim entries"
@@ -254,13 +332,12 @@ Status SafeVelocityController::run(const Eigen::Ref<const Eigen::VectorXd>& q,
       auto seg = out.u_nom.segment(b.offset, b.size);
       const auto e = out.error.segment(b.offset, b.size);
       // u += sat(K e): K e scaled back to max_norm where its norm exceeds it.
-      double norm2 = 0.0;
-      for (int i = 0; i < b.size; ++i) norm2 += (b.gain * e(i)) * (b.gain * e(i));
-      const double norm = std::sqrt(norm2);
-      if (norm <= b.max_norm)
+      // ‖K e‖ = K ‖e‖ (K ≥ 0) may be +inf; the saturated direction K e / ‖K e‖ = e / ‖e‖ is formed without K.
+      const double e_norm = stable_norm(e);
+      if (b.gain * e_norm <= b.max_norm)
         for (int i = 0; i < b.size; ++i) seg(i) += b.gain * e(i);
       else
-        for (int i = 0; i < b.size; ++i) seg(i) += b.gain * e(i) * (b.max_norm / norm);
+        for (int i = 0; i < b.size; ++i) seg(i) += b.max_norm * (e(i) / e_norm);
     }
   } else {
     out.error.setZero();
@@ -301,9 +378,18 @@ Status SafeVelocityController::run(const Eigen::Ref<const Eigen::VectorXd>& q,
     out.qdot.setZero();
     out.max_abs_qdot = 0.0;
     last_qdot_.setZero();
+    // A failure decided after the filter (the strict step's): its output says so too, with q̇ = 0.
+    if (out.filter.status != status) filter_fallback(out.filter, status, InputError::None);
   }
   out.total_time_us = elapsed_us(t0);
   return status;
+}
+
+Status SafeVelocityController::reset() noexcept {
+  detail::BusyGuard guard(busy_);
+  if (!guard.owned()) return Status::Busy;
+  last_qdot_.setZero();
+  return Status::Solved;
 }
 
 }  // namespace rangeguard::robot

@@ -12,7 +12,11 @@
 ///   u_nom → SafetyFilter (rows −∂h/∂x u ≤ κh on x, −∂c/∂q J†u ≤ κc on q, joint-rate limits) →
 ///   q̇ (all controlled joints, 0 at locked joints).
 /// The step is noexcept, allocates nothing, prints nothing; its status is the filter's, or
-/// InvalidInput (with out.reason) for a wrong q / x_d / ẋ_d; every failure leaves q̇ = 0.
+/// InvalidInput (with out.reason) for a wrong q / x_d / ẋ_d; every failure leaves q̇ = 0, and a failure
+/// before the filter's result at this q invalidates every field of the output (x, e, u_nom, J, h, h_next
+/// NaN; out.filter.status = the step's status). One call at a time per controller: a concurrent or
+/// re-entrant step() or reset() returns Status::Busy (q̇ = 0, out.reason says why) and touches nothing
+/// but its own output, as SafetyFilter::filter() does.
 ///
 /// Joint velocity limits (issue 12): by default the URDF's velocity limits of the active joints are
 /// joint-rate rows of the filter. Running without any limit is the explicit choice
@@ -192,7 +196,8 @@ class SafeVelocityController {
 
   ControllerOutput make_output() const;
   /// Forgets the previous command (the speed box of the sampled-data guarantee restarts at its floor).
-  void reset() noexcept { last_qdot_.setZero(); }
+  /// Busy (and nothing forgotten) while a step() runs in another thread; Solved otherwise.
+  Status reset() noexcept;
   /// Configuration warnings (e.g. running without velocity limits); empty when none.
   const std::vector<std::string>& warnings() const noexcept { return warnings_; }
   const RobotModel& robot() const noexcept { return robot_; }
@@ -269,6 +274,7 @@ class SafeVelocityController {
   Eigen::Matrix3Xd positions_next_;
   Eigen::MatrixXd point_jacobians_next_;
   FilterOutput strict_best_;
+  detail::BusyFlag busy_;  // held by step() / step_nominal() / reset()
 };
 
 }  // namespace rangeguard::robot
