@@ -28,11 +28,19 @@
 #include "rangeguard/status.hpp"
 #include "rangeguard/version.hpp"
 
+#include "callback_errors.hpp"
+#include "properties.hpp"
+
 namespace nb = nanobind;
 using namespace nb::literals;
 using Eigen::MatrixXd;
 using Eigen::VectorXd;
 namespace rg = rangeguard;
+using rangeguard_bindings::copy_of;
+using rangeguard_bindings::run_with_callbacks;
+using rangeguard_bindings::keep_error;
+using rangeguard_bindings::t_slot;
+using rangeguard_bindings::CallbackFailed;
 
 namespace {
 
@@ -64,44 +72,6 @@ rg::QpResult solve_qp(const MatrixXd& H, const VectorXd& g, const OptMat& A_eq, 
 
 std::vector<rg::BarrierPtr> to_const(const std::vector<std::shared_ptr<rg::Barrier>>& barriers) {
   return {barriers.begin(), barriers.end()};
-}
-
-// ---- Python exceptions raised inside constraint callbacks -------------------------------------
-// A callback runs inside a noexcept C++ filter step, which cannot propagate exceptions. The
-// callback stores the Python exception in the ErrorSlot of the binding call that runs the step
-// (one slot per call, on its stack; t_slot points at the innermost one of this thread), throws a
-// C++ exception that the barrier turns into InputError::BarrierCallbackFailed, and the binding
-// re-raises the stored exception once the step has returned. Every BaseException is kept,
-// KeyboardInterrupt and SystemExit included; only the first one of a step is kept.
-struct ErrorSlot {
-  std::optional<nb::python_error> error;
-};
-thread_local ErrorSlot* t_slot = nullptr;
-
-class SlotScope {
- public:
-  explicit SlotScope(ErrorSlot& slot) noexcept : previous_(t_slot) { t_slot = &slot; }
-  ~SlotScope() { t_slot = previous_; }
-  SlotScope(const SlotScope&) = delete;
-  SlotScope& operator=(const SlotScope&) = delete;
-
- private:
-  ErrorSlot* previous_;
-};
-
-struct CallbackFailed : std::exception {
-  const char* what() const noexcept override { return "constraint callback failed"; }
-};
-
-// Stores the Python error currently set (the GIL is held) in the active slot.
-void keep_current_python_error() {
-  nb::python_error error;  // fetches and clears the error indicator
-  if (t_slot && !t_slot->error) t_slot->error.emplace(std::move(error));
-}
-
-void keep_error(PyObject* type, const std::string& message) {
-  PyErr_SetString(type, message.c_str());
-  keep_current_python_error();
 }
 
 // The functor held by the std::function of a callback barrier. fn is visited by the barrier's
@@ -205,38 +175,6 @@ template <class F>
 PyType_Slot* filter_slots() {
   static PyType_Slot slots[] = {{Py_tp_traverse, (void*)filter_traverse<F>}, {0, nullptr}};
   return slots;
-}
-
-// Runs f (a C++ call that may run callbacks) and re-raises the first Python exception a callback
-// raised. With release_gil, the GIL is released around f (callbacks take it back).
-template <class Fn>
-auto run_with_callbacks(bool release_gil, Fn&& f) {
-  ErrorSlot slot;
-  SlotScope scope(slot);
-  auto call = [&] {
-    if (release_gil) {
-      nb::gil_scoped_release release;
-      return f();
-    }
-    return f();
-  };
-  try {
-    if constexpr (std::is_void_v<decltype(f())>) {
-      call();
-      if (slot.error) throw std::move(*slot.error);
-    } else {
-      auto result = call();
-      if (slot.error) throw std::move(*slot.error);
-      return result;
-    }
-  } catch (nb::python_error&) {
-    throw;
-  } catch (...) {
-    // A C++ error caused by a failed callback (e.g. build_problem's invalid_argument): the callback's
-    // Python exception is the one to raise.
-    if (slot.error) throw std::move(*slot.error);
-    throw;
-  }
 }
 
 template <class S>
@@ -477,7 +415,8 @@ NB_MODULE(_core, m) {
           },
           "problem"_a)
       .def("reset_warm_start", &rg::QpSolver::reset_warm_start)
-      .def_prop_ro("settings", &rg::QpSolver::settings);
+      .def_prop_ro("settings", &rg::QpSolver::settings, nb::rv_policy::copy,
+                   "a copy of the QpSettings the solver was built with (changing it does not change the solver)");
 
   m.def("solve_qp", &solve_qp, "H"_a, "g"_a, "A_eq"_a = nb::none(), "b_eq"_a = nb::none(), "C"_a = nb::none(),
         "l"_a = nb::none(), "u"_a = nb::none(), "settings"_a = nb::none(),
@@ -564,13 +503,14 @@ NB_MODULE(_core, m) {
   nb::class_<rg::SphereObstacle, rg::Barrier>(m, "SphereObstacle", "h = |p - c|^2 - radius^2 on p = x[offset:offset+dim]")
       .def(nb::init<VectorXd, double, double, int, std::string>(), "center"_a, "radius"_a, "kappa"_a, "offset"_a = 0,
            "name"_a = "sphere")
-      .def_prop_ro("center", &rg::SphereObstacle::center)
+      .def_prop_ro("center", [](const rg::SphereObstacle& b) { return VectorXd(b.center()); }, nb::rv_policy::move)
       .def_prop_ro("radius", &rg::SphereObstacle::radius)
       .def_prop_ro("offset", &rg::SphereObstacle::offset);
   nb::class_<rg::HalfSpace, rg::Barrier>(m, "HalfSpace", "Virtual wall n'p >= d on p = x[offset:offset+dim] (n normalized)")
       .def(nb::init<VectorXd, double, double, int, std::string>(), "normal"_a, "d"_a, "kappa"_a, "offset"_a = 0,
            "name"_a = "half_space")
-      .def_prop_ro("normal", &rg::HalfSpace::normal)
+      .def_prop_ro("normal", [](const rg::HalfSpace& b) { return VectorXd(b.normal()); }, nb::rv_policy::move,
+                   "unit normal (a copy)")
       .def_prop_ro("d", &rg::HalfSpace::d)
       .def_prop_ro("offset", &rg::HalfSpace::offset);
   nb::class_<rg::GeneralInequality, rg::Barrier>(m, "GeneralInequality",
@@ -698,23 +638,23 @@ NB_MODULE(_core, m) {
       });
 
   nb::class_<rg::FilterOutput>(m, "FilterOutput")
-      .def_ro("u", &rg::FilterOutput::u, "u* (m); the optimizer's u_hat in mode None_")
-      .def_ro("qdot", &rg::FilterOutput::qdot, "J^+ u* (n); zero on failure")
-      .def_ro("u_exec", &rg::FilterOutput::u_exec, "J qdot (m): executed task velocity")
-      .def_ro("h", &rg::FilterOutput::h, "barrier values per barrier row")
-      .def_ro("hdot", &rg::FilterOutput::hdot, "dh/dx u_exec per barrier row")
-      .def_ro("barrier_active", &rg::FilterOutput::barrier_active)
-      .def_ro("joint_limit_active", &rg::FilterOutput::joint_limit_active)
-      .def_ro("configuration_h", &rg::FilterOutput::configuration_h,
+      .def_prop_ro("u", copy_of(&rg::FilterOutput::u), nb::rv_policy::move, "u* (m); the optimizer's u_hat in mode None_")
+      .def_prop_ro("qdot", copy_of(&rg::FilterOutput::qdot), nb::rv_policy::move, "J^+ u* (n); zero on failure")
+      .def_prop_ro("u_exec", copy_of(&rg::FilterOutput::u_exec), nb::rv_policy::move, "J qdot (m): executed task velocity")
+      .def_prop_ro("h", copy_of(&rg::FilterOutput::h), nb::rv_policy::move, "barrier values per barrier row")
+      .def_prop_ro("hdot", copy_of(&rg::FilterOutput::hdot), nb::rv_policy::move, "dh/dx u_exec per barrier row")
+      .def_prop_ro("barrier_active", copy_of(&rg::FilterOutput::barrier_active), nb::rv_policy::move)
+      .def_prop_ro("joint_limit_active", copy_of(&rg::FilterOutput::joint_limit_active), nb::rv_policy::move)
+      .def_prop_ro("configuration_h", copy_of(&rg::FilterOutput::configuration_h), nb::rv_policy::move,
               "configuration-barrier values c(q) per row (0 rows without configuration barriers)")
-      .def_ro("configuration_hdot", &rg::FilterOutput::configuration_hdot, "dc/dq qdot per configuration row")
-      .def_ro("configuration_active", &rg::FilterOutput::configuration_active)
-      .def_ro("slack", &rg::FilterOutput::slack,
+      .def_prop_ro("configuration_hdot", copy_of(&rg::FilterOutput::configuration_hdot), nb::rv_policy::move, "dc/dq qdot per configuration row")
+      .def_prop_ro("configuration_active", copy_of(&rg::FilterOutput::configuration_active), nb::rv_policy::move)
+      .def_prop_ro("slack", copy_of(&rg::FilterOutput::slack), nb::rv_policy::move,
               "slack s >= 0 per task-barrier row (nonzero only on Status.Relaxed; the row is relaxed where s > 0)")
-      .def_ro("configuration_slack", &rg::FilterOutput::configuration_slack, "slack per configuration row")
-      .def_ro("hdot_certified", &rg::FilterOutput::hdot_certified,
+      .def_prop_ro("configuration_slack", copy_of(&rg::FilterOutput::configuration_slack), nb::rv_policy::move, "slack per configuration row")
+      .def_prop_ro("hdot_certified", copy_of(&rg::FilterOutput::hdot_certified), nb::rv_policy::move,
               "the rate certified per task-barrier row: hdot >= -(kappa h - margin + slack)")
-      .def_ro("configuration_hdot_certified", &rg::FilterOutput::configuration_hdot_certified,
+      .def_prop_ro("configuration_hdot_certified", copy_of(&rg::FilterOutput::configuration_hdot_certified), nb::rv_policy::move,
               "the rate certified per configuration row")
       .def_ro("status", &rg::FilterOutput::status)
       .def_ro("input_error", &rg::FilterOutput::input_error,
@@ -843,10 +783,12 @@ NB_MODULE(_core, m) {
           },
           "task_margin"_a, "configuration_margin"_a = nb::none(),
           "Per-row margins mu >= 0 (h/s): rows become -dh/dx u <= kappa h - mu (docs/sampled_data.md)")
-      .def_prop_ro("barrier_margin", &rg::SafetyFilter::barrier_margin)
+      .def_prop_ro("barrier_margin", [](const rg::SafetyFilter& f) { return VectorXd(f.barrier_margin()); },
+                   nb::rv_policy::move, "the task-row margins in use (a copy; change them with set_barrier_margin)")
       .def_prop_ro("settings", [](const rg::SafetyFilter& f) { return settings_copy(f.settings()); }, kSettingsDoc)
       .def_prop_ro("num_barrier_rows", &rg::SafetyFilter::num_barrier_rows)
-      .def_prop_ro("range_basis", &rg::SafetyFilter::range_basis, nb::rv_policy::reference_internal)
+      .def_prop_ro("range_basis", &rg::SafetyFilter::range_basis, nb::rv_policy::copy,
+                   "a copy of the RangeBasis of the last step (computing with it does not change the filter)")
       .def("__repr__", [](const rg::SafetyFilter& f) {
         return "SafetyFilter(mode=" + std::string(rg::to_string(f.settings().mode)) + ", task_dim=" +
                std::to_string(f.settings().task_dim) + ", joint_dim=" + std::to_string(f.settings().joint_dim) +

@@ -39,6 +39,9 @@
 #include "rangeguard/robot/tasks.hpp"
 #include "rangeguard/status.hpp"
 
+#include "callback_errors.hpp"
+#include "properties.hpp"
+
 namespace nb = nanobind;
 using namespace nb::literals;
 using Eigen::Matrix3d;
@@ -48,6 +51,7 @@ using Eigen::Vector3d;
 using Eigen::VectorXd;
 namespace rg = rangeguard;
 namespace rb = rangeguard::robot;
+namespace rgb = rangeguard_bindings;
 
 namespace {
 
@@ -165,6 +169,24 @@ std::tuple<VectorXd, MatrixXd> barrier_evaluate(const B& b, int rows, const CRef
   return {std::move(h), std::move(dh)};
 }
 
+// The controller owns one Python reference per barrier and one to its task (the shared_ptr deleters of
+// the objects it was built from): traversing them lets the garbage collector see reference cycles that run
+// through a controller (a callback barrier whose function refers to the controller). The callback
+// barriers' tp_clear breaks such a cycle.
+int controller_traverse(PyObject* self, visitproc visit, void* arg) {
+  Py_VISIT(Py_TYPE(self));
+  if (!nb::inst_ready(self)) return 0;
+  const auto* c = nb::inst_ptr<rb::SafeVelocityController>(self);
+  for (const rg::BarrierPtr& b : c->filter().barriers())
+    if (int r = rgb::visit_instance(b.get(), visit, arg)) return r;
+  if (const auto& set = c->filter().configuration())
+    for (const rg::ConfigurationBarrierPtr& b : set->barriers())
+      if (int r = rgb::visit_instance(b.get(), visit, arg)) return r;
+  return rgb::visit_instance(c->task().get(), visit, arg);
+}
+
+PyType_Slot controller_slots[] = {{Py_tp_traverse, (void*)controller_traverse}, {0, nullptr}};
+
 }  // namespace
 
 void bind_robot(nb::module_& m) {
@@ -223,7 +245,7 @@ void bind_robot(nb::module_& m) {
       m, "LinkSphereObstacle", "Link sphere (p, rho) against a world sphere (center (3,), radius): h = |p - c| - rho - R, m")
       .def(nb::init<rg::LinkSphere, const Vector3d&, double, double, std::string>(), "sphere"_a, "center"_a, "radius"_a,
            "kappa"_a, "name"_a = "link_sphere_obstacle")
-      .def_prop_ro("sphere", &rg::LinkSphereObstacle::sphere)
+      .def_prop_ro("sphere", &rg::LinkSphereObstacle::sphere, nb::rv_policy::copy, "a copy of the link sphere")
       .def_prop_ro("center", [](const rg::LinkSphereObstacle& b) { return Vector3d(b.center()); }, nb::rv_policy::move, "(3,), m")
       .def_prop_ro("radius", &rg::LinkSphereObstacle::radius);
 
@@ -232,7 +254,7 @@ void bind_robot(nb::module_& m) {
       "Link sphere (p, rho) against the half-space n'x >= d (a wall, a table): h = n'p - d - rho, m (n normalized)")
       .def(nb::init<rg::LinkSphere, const Vector3d&, double, double, std::string>(), "sphere"_a, "normal"_a, "d"_a,
            "kappa"_a, "name"_a = "link_sphere_half_space")
-      .def_prop_ro("sphere", &rg::LinkSphereHalfSpace::sphere)
+      .def_prop_ro("sphere", &rg::LinkSphereHalfSpace::sphere, nb::rv_policy::copy, "a copy of the link sphere")
       .def_prop_ro("normal", [](const rg::LinkSphereHalfSpace& b) { return Vector3d(b.normal()); }, nb::rv_policy::move, "unit normal (3,)")
       .def_prop_ro("d", &rg::LinkSphereHalfSpace::d);
 
@@ -248,7 +270,7 @@ void bind_robot(nb::module_& m) {
                                       std::move(name));
           },
           "sphere"_a, "center"_a, "half_extents"_a, "kappa"_a, "rotation"_a = nb::none(), "name"_a = "link_sphere_box")
-      .def_prop_ro("sphere", &rg::LinkSphereBox::sphere)
+      .def_prop_ro("sphere", &rg::LinkSphereBox::sphere, nb::rv_policy::copy, "a copy of the link sphere")
       .def_prop_ro("center", [](const rg::LinkSphereBox& b) { return Vector3d(b.center()); }, nb::rv_policy::move, "(3,), m")
       .def_prop_ro("rotation", [](const rg::LinkSphereBox& b) { return Matrix3d(b.rotation()); }, nb::rv_policy::move, "(3, 3), box axes as columns")
       .def_prop_ro("half_extents", [](const rg::LinkSphereBox& b) { return Vector3d(b.half_extents()); }, nb::rv_policy::move, "(3,), m")
@@ -265,8 +287,8 @@ void bind_robot(nb::module_& m) {
       m, "LinkSpherePair", "Self-collision of link spheres a and b: h = |p_a - p_b| - rho_a - rho_b, m")
       .def(nb::init<rg::LinkSphere, rg::LinkSphere, double, std::string>(), "a"_a, "b"_a, "kappa"_a,
            "name"_a = "link_sphere_pair")
-      .def_prop_ro("a", &rg::LinkSpherePair::a)
-      .def_prop_ro("b", &rg::LinkSpherePair::b);
+      .def_prop_ro("a", &rg::LinkSpherePair::a, nb::rv_policy::copy, "a copy of link sphere a")
+      .def_prop_ro("b", &rg::LinkSpherePair::b, nb::rv_policy::copy, "a copy of link sphere b");
 
   nb::class_<rg::ConfigurationBarrierSet>(
       m, "ConfigurationBarrierSet",
@@ -275,10 +297,11 @@ void bind_robot(nb::module_& m) {
       .def(
           "__init__",
           [](rg::ConfigurationBarrierSet* s, const std::vector<std::shared_ptr<rg::ConfigurationBarrier>>& barriers,
-             int n_active, int num_points, double dt) {
-            new (s) rg::ConfigurationBarrierSet(to_const(barriers), n_active, num_points, dt);
+             int n_active, int num_points, double dt, bool allow) {
+            new (s) rg::ConfigurationBarrierSet(to_const(barriers), n_active, num_points, dt, allow);
           },
-          "barriers"_a, "n_active"_a, "num_points"_a, "dt"_a = 0.0)
+          "barriers"_a, "n_active"_a, "num_points"_a, "dt"_a = 0.0, "allow_kappa_above_sample_bound"_a = false,
+          "kappa <= 1/dt for every barrier when dt > 0, unless allow_kappa_above_sample_bound (the filter's rule)")
       .def_prop_ro("num_rows", &rg::ConfigurationBarrierSet::num_rows)
       .def_prop_ro("n_active", &rg::ConfigurationBarrierSet::n_active)
       .def_prop_ro("num_points", &rg::ConfigurationBarrierSet::num_points)
@@ -450,7 +473,8 @@ void bind_robot(nb::module_& m) {
       .def_prop_ro("lower_limits", [](const rb::RobotModel& r) { return VectorXd(r.lower_limits()); }, nb::rv_policy::move, "URDF lower position limits (n,), rad or m")
       .def_prop_ro("upper_limits", [](const rb::RobotModel& r) { return VectorXd(r.upper_limits()); }, nb::rv_policy::move, "URDF upper position limits (n,), rad or m")
       .def_prop_ro("velocity_limits", [](const rb::RobotModel& r) { return VectorXd(r.velocity_limits()); }, nb::rv_policy::move, "URDF velocity limits (n,), rad/s or m/s")
-      .def_prop_ro("joint_selection", &rb::RobotModel::joint_selection, "active/locked split of settings.locked_joints")
+      .def_prop_ro("joint_selection", &rb::RobotModel::joint_selection, nb::rv_policy::copy,
+                   "active/locked split of settings.locked_joints (a copy)")
       .def("make_joint_selection", &rb::RobotModel::make_joint_selection, "locked_names"_a,
            "Another JointSelection with these controlled joints locked. ValueError on an unknown name.")
       .def("joint_index", &rb::RobotModel::joint_index, "name"_a,
@@ -615,7 +639,7 @@ void bind_robot(nb::module_& m) {
       .def_prop_ro("frame", &rb::PoseTask::frame)
       .def_prop_ro("frame_id", &rb::PoseTask::frame_id)
       .def_prop_ro("reference_rotation", [](const rb::PoseTask& t) { return Matrix3d(t.reference_rotation()); }, nb::rv_policy::move, "R_ref (3, 3)")
-      .def_prop_ro("pose_coordinates", &rb::PoseTask::pose_coordinates)
+      .def_prop_ro("pose_coordinates", &rb::PoseTask::pose_coordinates, nb::rv_policy::copy)
       .def("coordinates", &rb::PoseTask::coordinates, "position"_a, "rotation"_a,
            "x (6,) = [p; log(R_ref' R)] of a world pose")
       .def(
@@ -684,7 +708,7 @@ void bind_robot(nb::module_& m) {
       .def(nb::init<const rb::RobotModel&, std::vector<rb::LinkPoint>>(), "robot"_a, "points"_a,
            "ValueError on an unknown frame, a non-finite offset or repeated names")
       .def_prop_ro("size", &rb::LinkPoints::size, "number of points P")
-      .def_prop_ro("points", &rb::LinkPoints::points)
+      .def_prop_ro("points", &rb::LinkPoints::points, nb::rv_policy::copy, "copies of the LinkPoint list")
       .def("index", &rb::LinkPoints::index, "name"_a, "Index of a point by name (what LinkSphere.point refers to)")
       .def(
           "evaluate",
@@ -761,11 +785,11 @@ void bind_robot(nb::module_& m) {
               "StrictSettings (on by default; strict.enabled = False: the paper's first-order filter)");
 
   nb::class_<rb::ControllerOutput>(r, "ControllerOutput", "Output of one controller step")
-      .def_ro("qdot", &rb::ControllerOutput::qdot, "(nq,) joint velocity command, rad/s; 0 at locked joints and on failure")
-      .def_ro("x", &rb::ControllerOutput::x, "(m,) task state")
-      .def_ro("error", &rb::ControllerOutput::error, "(m,) task error e(x_d, x)")
-      .def_ro("u_nom", &rb::ControllerOutput::u_nom, "(m,) nominal task velocity")
-      .def_ro("J", &rb::ControllerOutput::J, "(m, n_active) task Jacobian of the active joints")
+      .def_prop_ro("qdot", rgb::copy_of(&rb::ControllerOutput::qdot), nb::rv_policy::move, "(nq,) joint velocity command, rad/s; 0 at locked joints and on failure")
+      .def_prop_ro("x", rgb::copy_of(&rb::ControllerOutput::x), nb::rv_policy::move, "(m,) task state")
+      .def_prop_ro("error", rgb::copy_of(&rb::ControllerOutput::error), nb::rv_policy::move, "(m,) task error e(x_d, x)")
+      .def_prop_ro("u_nom", rgb::copy_of(&rb::ControllerOutput::u_nom), nb::rv_policy::move, "(m,) nominal task velocity")
+      .def_prop_ro("J", rgb::copy_of(&rb::ControllerOutput::J), nb::rv_policy::move, "(m, n_active) task Jacobian of the active joints")
       .def_ro("filter", &rb::ControllerOutput::filter, "the filter's FilterOutput")
       .def_ro("status", &rb::ControllerOutput::status)
       .def_prop_ro("ok", [](const rb::ControllerOutput& o) { return rg::is_success(o.status); })
@@ -776,18 +800,18 @@ void bind_robot(nb::module_& m) {
                        return std::string(rg::to_string(o.filter.input_error)) + ": " + rg::describe(o.filter.input_error);
                      return rg::is_success(o.status) ? std::string() : std::string(rg::to_string(o.status));
                    })
-      .def_ro("speed_box", &rb::ControllerOutput::speed_box, "sampled-data speed box (n_active,); empty when off")
-      .def_ro("barrier_margin", &rb::ControllerOutput::barrier_margin,
+      .def_prop_ro("speed_box", rgb::copy_of(&rb::ControllerOutput::speed_box), nb::rv_policy::move, "sampled-data speed box (n_active,); empty when off")
+      .def_prop_ro("barrier_margin", rgb::copy_of(&rb::ControllerOutput::barrier_margin), nb::rv_policy::move,
               "sampled-data margin per task-barrier row (h/s); empty when off")
-      .def_ro("configuration_margin", &rb::ControllerOutput::configuration_margin,
+      .def_prop_ro("configuration_margin", rgb::copy_of(&rb::ControllerOutput::configuration_margin), nb::rv_policy::move,
               "sampled-data margin per configuration row; empty when off")
-      .def_ro("h_next", &rb::ControllerOutput::h_next,
+      .def_prop_ro("h_next", rgb::copy_of(&rb::ControllerOutput::h_next), nb::rv_policy::move,
               "strict step: h of every task-barrier row at the predicted q + dt qdot; empty when off")
-      .def_ro("configuration_h_next", &rb::ControllerOutput::configuration_h_next,
+      .def_prop_ro("configuration_h_next", rgb::copy_of(&rb::ControllerOutput::configuration_h_next), nb::rv_policy::move,
               "strict step: h of every configuration row at the predicted q + dt qdot; empty when off")
-      .def_ro("strict_margin", &rb::ControllerOutput::strict_margin,
+      .def_prop_ro("strict_margin", rgb::copy_of(&rb::ControllerOutput::strict_margin), nb::rv_policy::move,
               "strict step: margin per task-barrier row added by the re-solves (h/s); empty when off")
-      .def_ro("strict_configuration_margin", &rb::ControllerOutput::strict_configuration_margin,
+      .def_prop_ro("strict_configuration_margin", rgb::copy_of(&rb::ControllerOutput::strict_configuration_margin), nb::rv_policy::move,
               "strict step: margin per configuration row added by the re-solves (h/s); empty when off")
       .def_ro("strict_iterations", &rb::ControllerOutput::strict_iterations, "strict step: re-solves of this step")
       .def_ro("strict_predictions", &rb::ControllerOutput::strict_predictions,
@@ -808,7 +832,9 @@ void bind_robot(nb::module_& m) {
   nb::class_<rb::SafeVelocityController>(
       r, "SafeVelocityController",
       "Robot, task, safety filter and nominal law u_nom = xdot_d + sat(K e) in one object; step() per control step.\n"
-      "URDF velocity limits apply by default; VelocityLimitSource.Unlimited warns (UserWarning).")
+      "URDF velocity limits apply by default; VelocityLimitSource.Unlimited warns (UserWarning).\n"
+      "One call at a time per controller: a concurrent or re-entrant step() returns Status.Busy.",
+      nb::type_slots(controller_slots))
       .def(
           "__init__",
           [](rb::SafeVelocityController* c, const rb::RobotModel& robot, const std::shared_ptr<rb::Task>& task,
@@ -832,21 +858,31 @@ void bind_robot(nb::module_& m) {
           "step",
           [](rb::SafeVelocityController& c, const CRefV& q, const CRefV& x_desired, const CRefV& xdot_desired) {
             rb::ControllerOutput out = c.make_output();
-            c.step(q, x_desired, xdot_desired, out);
+            rgb::run_with_callbacks(true, [&] { c.step(q, x_desired, xdot_desired, out); });
             return out;
           },
           "q"_a, "x_desired"_a, "xdot_desired"_a,
-          "One control step: q (nq,), x_desired (m,), xdot_desired (m,) -> ControllerOutput (check .ok)")
+          "One control step: q (nq,), x_desired (m,), xdot_desired (m,) -> ControllerOutput (check .ok).\n"
+          "Releases the GIL; a concurrent or re-entrant step of the same controller returns Status.Busy. An\n"
+          "exception raised by a barrier callback fails the step and is re-raised here.")
       .def(
           "step_nominal",
           [](rb::SafeVelocityController& c, const CRefV& q, const CRefV& u_nom) {
             rb::ControllerOutput out = c.make_output();
-            c.step_nominal(q, u_nom, out);
+            rgb::run_with_callbacks(true, [&] { c.step_nominal(q, u_nom, out); });
             return out;
           },
-          "q"_a, "u_nom"_a, "One control step with a given nominal task velocity u_nom (m,)")
-      .def("reset", &rb::SafeVelocityController::reset,
-           "Forget the previous command (the sampled-data speed box restarts at its floor)")
+          "q"_a, "u_nom"_a,
+          "One control step with a given nominal task velocity u_nom (m,); GIL and callbacks as step()")
+      .def(
+          "reset",
+          [](rb::SafeVelocityController& c) {
+            if (c.reset() == rg::Status::Busy)
+              throw std::runtime_error(
+                  "SafeVelocityController.reset: the controller is busy with a step() in another thread");
+          },
+          "Forget the previous command (the sampled-data speed box restarts at its floor). RuntimeError while\n"
+          "a step() runs in another thread.")
       .def(
           "time_steps",
           [](rb::SafeVelocityController& c, const CRefM& q, const CRefM& x_desired, const CRefM& xdot_desired) {
@@ -864,37 +900,42 @@ void bind_robot(nb::module_& m) {
             rb::ControllerOutput out = c.make_output();
             int failures = 0;
             double loop_us = 0.0;
-            {
-              nb::gil_scoped_release release;
+            int busy = 0;
+            rgb::run_with_callbacks(true, [&] {
               const auto t0 = std::chrono::steady_clock::now();
               for (Eigen::Index k = 0; k < N; ++k) {
-                failures += !rg::is_success(c.step(Q.col(k), Xd.col(k), Xdd.col(k), out));
+                const rg::Status st = c.step(Q.col(k), Xd.col(k), Xdd.col(k), out);
+                failures += !rg::is_success(st);
+                busy += st == rg::Status::Busy;
                 call_us(k) = out.total_time_us;
                 kin_us(k) = out.kinematics_time_us;
                 filter_us(k) = out.filter.total_time_us;
               }
               loop_us = std::chrono::duration<double, std::micro>(std::chrono::steady_clock::now() - t0).count();
-            }
+            });
             nb::dict d;
             d["call_us"] = std::move(call_us);  // an rvalue: nanobind 2.4 casts an lvalue as a view
             d["kinematics_us"] = std::move(kin_us);
             d["filter_us"] = std::move(filter_us);
             d["loop_us_per_call"] = loop_us / static_cast<double>(N);
             d["failures"] = failures;
+            d["busy"] = busy;
             return d;
           },
           "q"_a, "x_desired"_a, "xdot_desired"_a,
           "Times N consecutive step() calls in C++ (one output, the GIL released) on the rows of q (N, nq),\n"
           "x_desired and xdot_desired (N, m). Returns {'call_us': each step's total_time_us, 'kinematics_us',\n"
           "'filter_us' (the SafetyFilter call inside the step),"
-          "'loop_us_per_call': loop wall time / N, 'failures': steps not solved} (µs). For benchmarks\n"
-          "(`rangeguard bench`); the controller's state is what those steps leave.")
+          "'loop_us_per_call': loop wall time / N, 'failures': steps not solved, 'busy': steps that found the\n"
+          "controller busy with a step() in another thread} (µs). For benchmarks (`rangeguard bench`); the\n"
+          "controller's state is what those steps leave. A barrier callback's exception is re-raised.")
       .def_prop_ro("warnings", &rb::SafeVelocityController::warnings)
       .def_prop_ro(
           "settings", [](const rb::SafeVelocityController& c) { return c.settings(); },
           "a copy of the ControllerSettings in use (sizes and joint-rate limits filled in)")
-      .def_prop_ro("velocity_limit", &rb::SafeVelocityController::velocity_limit,
-                   "joint-rate limits in use (n_active,), empty when unlimited")
+      .def_prop_ro("velocity_limit",
+                   [](const rb::SafeVelocityController& c) { return VectorXd(c.velocity_limit()); },
+                   nb::rv_policy::move, "joint-rate limits in use (n_active,), empty when unlimited (a copy)")
       .def_prop_ro("nq", &rb::SafeVelocityController::nq)
       .def_prop_ro("n_active", &rb::SafeVelocityController::n_active)
       .def_prop_ro("task_dim", &rb::SafeVelocityController::task_dim)
