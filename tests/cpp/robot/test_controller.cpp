@@ -1,11 +1,17 @@
 // SafeVelocityController on the Panda: equal to the pipeline composed by hand, URDF velocity limits
 // by default, the explicit unlimited choice and its warning, locked joints, a closed loop against
 // joint limits / link spheres, configuration and per-step errors, 0 allocations, step time (printed);
-// the strict step (default) and recovery on a constant-Jacobian gantry against the wall analysis.
+// the strict step (default) and recovery on a constant-Jacobian gantry against the wall analysis; the
+// filter's contract kept by the controller (Busy for concurrent and re-entrant calls, every output field
+// invalidated on a failure, an overflow-free nominal law, one kappa rule for every barrier kind).
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <atomic>
 #include <chrono>
+#include <cstdio>
+#include <functional>
+#include <thread>
 #include <cmath>
 #include <limits>
 #include <stdexcept>
@@ -484,4 +490,196 @@ TEST(SafeVelocityController, StrictSettingsAreValidated) {
   SafeVelocityController c(robot, task, cs, {wall});
   ASSERT_EQ(c.warnings().size(), 1u);
   EXPECT_NE(c.warnings()[0].find("fast_wall"), std::string::npos);
+}
+
+// ---- the filter's contract, kept by the controller ------------------------------------------------
+
+namespace {
+// A task barrier that always holds (h = z + 1 on the position task) and runs `hook` inside the step.
+BarrierPtr hook_barrier(std::function<void()> hook) {
+  return std::make_shared<GeneralInequality>(
+      [hook](const Eigen::Ref<const Eigen::VectorXd>& x, GradientRef g) {
+        if (hook) hook();
+        g.setZero();
+        g(2) = 1.0;
+        return x(2) + 1.0;
+      },
+      3, 5.0, "hook");
+}
+
+void expect_invalidated(const ControllerOutput& out, Status status) {
+  EXPECT_EQ(out.status, status);
+  EXPECT_NE(std::string(out.reason), "");
+  EXPECT_EQ(out.qdot.norm(), 0.0);
+  EXPECT_TRUE(out.x.array().isNaN().all());
+  EXPECT_TRUE(out.error.array().isNaN().all());
+  EXPECT_TRUE(out.u_nom.array().isNaN().all());
+  EXPECT_TRUE(out.J.array().isNaN().all());
+  EXPECT_TRUE(out.h_next.array().isNaN().all());
+  EXPECT_TRUE(out.configuration_h_next.array().isNaN().all());
+  EXPECT_EQ(out.strict_margin.norm() + out.strict_configuration_margin.norm(), 0.0);
+  EXPECT_EQ(out.strict_iterations + out.strict_predictions, 0);
+  EXPECT_EQ(out.strict_scale, 0.0);
+  EXPECT_EQ(out.max_abs_qdot, 0.0);
+  EXPECT_EQ(out.warnings, 0u);
+  const FilterOutput& f = out.filter;
+  EXPECT_EQ(f.status, status);
+  EXPECT_TRUE(f.h.array().isNaN().all());
+  EXPECT_TRUE(f.configuration_h.array().isNaN().all());
+  EXPECT_EQ(f.qdot.norm() + f.u.norm() + f.u_exec.norm() + f.hdot.norm() + f.configuration_hdot.norm(), 0.0);
+  EXPECT_EQ(f.hdot_certified.norm() + f.configuration_hdot_certified.norm() + f.slack.norm(), 0.0);
+  EXPECT_EQ(f.barrier_active.cwiseAbs().sum() + f.joint_limit_active.cwiseAbs().sum() +
+                f.configuration_active.cwiseAbs().sum(),
+            0);
+  EXPECT_EQ(f.num_active, 0);
+  EXPECT_EQ(f.iterations, 0);
+  EXPECT_EQ(f.max_abs_qdot, 0.0);
+  EXPECT_EQ(f.rank, -1);
+}
+
+std::vector<ConfigurationBarrierPtr> elbow_table(double kappa = 20.0) {
+  return {std::make_shared<LinkSphereHalfSpace>(LinkSphere{0, 0.08}, Eigen::Vector3d::UnitZ(), 0.0, kappa, "table")};
+}
+std::vector<LinkPoint> elbow() { return {{"panda_link4", Eigen::Vector3d::Zero(), "elbow"}}; }
+}  // namespace
+
+// A barrier callback that steps (or resets) its own controller gets Busy, with an invalidated output and
+// q̇ = 0, and the outer step is exactly the step without the re-entrant calls.
+TEST(SafeVelocityController, ReentrantStepIsBusyAndTouchesOnlyItsOwnOutput) {
+  const RobotModel robot = load_panda();
+  auto task = std::make_shared<PositionTask>(robot, "panda_grasptarget");
+  SafeVelocityController* self = nullptr;
+  ControllerOutput inner;
+  std::vector<Status> inner_status, reset_status;
+  auto reenter = [&] {
+    if (!self) return;
+    inner_status.push_back(self->step(panda_q0(), Eigen::Vector3d(0.1, 0.2, 0.3), Eigen::Vector3d::Zero(), inner));
+    reset_status.push_back(self->reset());
+  };
+  SafeVelocityController c(robot, task, position_settings(), {hook_barrier(reenter)}, elbow(), elbow_table());
+  SafeVelocityController ref(robot, task, position_settings(), {hook_barrier({})}, elbow(), elbow_table());
+  self = &c;
+  inner = c.make_output();
+  ControllerOutput out = c.make_output(), out_ref = ref.make_output();
+  const Eigen::Vector3d xd(0.5, 0.1, 0.45), v(0.0, 0.02, 0.0);
+  ASSERT_EQ(c.step(panda_q0(), xd, v, out), Status::Solved);
+  ASSERT_EQ(ref.step(panda_q0(), xd, v, out_ref), Status::Solved);
+  ASSERT_FALSE(inner_status.empty());
+  for (Status s : inner_status) EXPECT_EQ(s, Status::Busy);
+  for (Status s : reset_status) EXPECT_EQ(s, Status::Busy);
+  expect_invalidated(inner, Status::Busy);
+  EXPECT_NE(std::string(inner.reason).find("busy"), std::string::npos);
+  EXPECT_EQ(out.qdot, out_ref.qdot);
+  EXPECT_EQ(out.filter.h, out_ref.filter.h);
+  EXPECT_EQ(c.reset(), Status::Solved);  // free again
+}
+
+// Two threads stepping one controller: every step is Busy (q̇ = 0) or exactly the step of a controller
+// of its own.
+TEST(SafeVelocityController, ConcurrentStepsAreBusyOrExact) {
+  const RobotModel robot = load_panda();
+  auto task = std::make_shared<PositionTask>(robot, "panda_grasptarget");
+  auto wall = std::make_shared<HalfSpace>(Eigen::Vector3d(-1, 0, 0), -0.62, 20.0, 0, "wall");
+  SafeVelocityController shared(robot, task, position_settings(), {wall}, elbow(), elbow_table());
+  constexpr int kSteps = 600;
+  std::atomic<int> busy{0}, exact{0}, wrong{0}, ready{0};
+  auto worker = [&](int t) {
+    SafeVelocityController mine(robot, task, position_settings(), {wall}, elbow(), elbow_table());
+    ControllerOutput a = shared.make_output(), b = mine.make_output();
+    std::mt19937_64 rng(11 + t);
+    ++ready;
+    while (ready.load() < 2) std::this_thread::yield();  // both threads step at once
+    for (int k = 0; k < kSteps; ++k) {
+      const Eigen::VectorXd q = panda_q0() + 0.2 * rangeguard_test::random_vector(rng, 7);
+      const Eigen::Vector3d xd(0.5, 0.1 * t, 0.45), v = Eigen::Vector3d::Zero();
+      const Status sa = shared.step(q, xd, v, a);
+      mine.step(q, xd, v, b);
+      if (sa == Status::Busy) {
+        ++busy;
+        if (a.qdot.norm() != 0.0 || a.filter.status != Status::Busy) ++wrong;
+      } else if (sa == b.status && (a.qdot - b.qdot).norm() <= 1e-10 * (1.0 + b.qdot.norm()) &&
+                 (a.filter.h - b.filter.h).norm() <= 1e-12) {
+        ++exact;
+      } else {
+        ++wrong;
+      }
+    }
+  };
+  std::thread t1(worker, 0), t2(worker, 1);
+  t1.join();
+  t2.join();
+  EXPECT_EQ(wrong.load(), 0);
+  EXPECT_EQ(busy + exact, 2 * kSteps);
+  EXPECT_GT(exact.load(), 0);
+  // How often the steps overlapped depends on the machine; the re-entrant test above is the deterministic one.
+  std::printf("[ concurrent ] %d of %d steps Busy\n", busy.load(), 2 * kSteps);
+}
+
+// A step that fails before the filter's result (NaN q, wrong sizes, NaN x_d) after a Solved step into the
+// same output leaves nothing of the earlier step: every field is invalidated.
+TEST(SafeVelocityController, FailedStepInvalidatesEveryOutputField) {
+  const RobotModel robot = load_panda();
+  auto task = std::make_shared<PositionTask>(robot, "panda_grasptarget");
+  auto wall = std::make_shared<HalfSpace>(Eigen::Vector3d(-1, 0, 0), -0.62, 20.0, 0, "wall");
+  SafeVelocityController c(robot, task, position_settings(), {wall}, elbow(), elbow_table());
+  ControllerOutput out = c.make_output();
+  const Eigen::Vector3d xd(0.5, 0.1, 0.45), v = Eigen::Vector3d::Zero();
+  Eigen::VectorXd qn = panda_q0();
+  qn(2) = std::nan("");
+  for (int which = 0; which < 4; ++which) {
+    ASSERT_EQ(c.step(panda_q0(), xd, v, out), Status::Solved);
+    ASSERT_EQ(out.filter.status, Status::Solved);
+    ASSERT_GT(out.qdot.norm(), 0.0);
+    Status s = Status::Solved;
+    if (which == 0) s = c.step(qn, xd, v, out);
+    if (which == 1) s = c.step(panda_q0().head(6), xd, v, out);
+    if (which == 2) s = c.step(panda_q0(), Eigen::Vector3d(0, std::nan(""), 0), v, out);
+    if (which == 3) s = c.step_nominal(qn, v, out);
+    EXPECT_EQ(s, Status::InvalidInput);
+    expect_invalidated(out, Status::InvalidInput);
+  }
+  c.step(panda_q0().head(6), xd, v, out);
+  EXPECT_EQ(out.filter.input_error, InputError::ConfigurationSize);
+}
+
+// ‖K e‖ formed without squaring K e: K = 1e160 with saturation 0.5 gives ‖u_nom‖ = 0.5 along e (it was
+// (K e_i)² = inf, so u_nom = 0).
+TEST(SafeVelocityController, HugeGainIsSaturatedAlongTheError) {
+  const RobotModel robot = load_panda();
+  auto task = std::make_shared<PositionTask>(robot, "panda_grasptarget");
+  for (double gain : {1e160, 1e300, 1.0}) {
+    SafeVelocityController c(robot, task, position_settings(gain, 0.5));
+    ControllerOutput out = c.make_output();
+    ASSERT_TRUE(is_success(c.step(panda_q0(), Eigen::Vector3d(0.5, 0.1, 0.45), Eigen::Vector3d::Zero(), out)));
+    ASSERT_TRUE(out.u_nom.allFinite());
+    const double e = out.error.norm();
+    if (gain * e > 0.5) {
+      EXPECT_NEAR(out.u_nom.norm(), 0.5, 1e-14);
+      EXPECT_LE((out.u_nom / 0.5 - out.error / e).norm(), 1e-14);
+    } else {
+      EXPECT_LE((out.u_nom - gain * out.error).norm(), 1e-15);
+    }
+  }
+}
+
+// allow_kappa_above_sample_bound is honoured for configuration barriers as for task barriers, and both
+// are refused without it with the same message.
+TEST(SafeVelocityController, OneKappaRuleForTaskAndConfigurationBarriers) {
+  const RobotModel robot = load_panda();
+  auto task = std::make_shared<PositionTask>(robot, "panda_grasptarget");
+  auto fast_wall = std::make_shared<HalfSpace>(Eigen::Vector3d(-1, 0, 0), -0.62, 150.0, 0, "fast_wall");
+  ControllerSettings cs = position_settings();  // dt = 0.01: 1/dt = 100
+  EXPECT_INVALID(SafeVelocityController(robot, task, cs, {fast_wall}), "allow_kappa_above_sample_bound");
+  EXPECT_INVALID(SafeVelocityController(robot, task, cs, {}, elbow(), elbow_table(150.0)),
+                 "allow_kappa_above_sample_bound");
+  EXPECT_NO_THROW(SafeVelocityController(robot, task, cs, {}, elbow(), elbow_table(100.0)));
+  cs.filter.allow_kappa_above_sample_bound = true;
+  SafeVelocityController a(robot, task, cs, {fast_wall});
+  SafeVelocityController b(robot, task, cs, {}, elbow(), elbow_table(150.0));
+  ControllerOutput oa = a.make_output(), ob = b.make_output();
+  const Eigen::Vector3d xd(0.5, 0.1, 0.45), v = Eigen::Vector3d::Zero();
+  EXPECT_TRUE(is_success(a.step(panda_q0(), xd, v, oa)));
+  EXPECT_TRUE(is_success(b.step(panda_q0(), xd, v, ob)));
+  EXPECT_INVALID(ConfigurationBarrierSet(elbow_table(150.0), 7, 1, 0.01), "allow_kappa_above_sample_bound");
+  EXPECT_NO_THROW(ConfigurationBarrierSet(elbow_table(150.0), 7, 1, 0.01, true));
 }

@@ -8,6 +8,7 @@
 #include <cmath>
 #include <iostream>
 #include <limits>
+#include <optional>
 #include <random>
 #include <vector>
 
@@ -315,6 +316,33 @@ TEST(RobotModel, PerStepCallsRejectBadInputWithAStatus) {
   EXPECT_EQ(r.frame_jacobian(d, f, static_cast<ReferenceFrame>(7), J), Status::InvalidInput);
   EXPECT_EQ(r.point_jacobian(d, f, Eigen::Vector3d(std::nan(""), 0, 0), p, J3), Status::InvalidInput);
   EXPECT_EQ(r.frame_jacobian(d, f, ReferenceFrame::LocalWorldAligned, J), Status::Solved);
+}
+
+// A data keeps its model alive: used after its RobotModel object is gone, it is still refused by every
+// other model, also one made at the same address (the owner check compared raw pointers), and still
+// accepted by a copy of its own model.
+TEST(RobotModel, DataOutlivingItsModelIsRefusedByEveryOtherModel) {
+  std::optional<RobotData> data;
+  std::optional<RobotModel> keep;
+  {
+    const RobotModel r = RobotModel::from_urdf_string(kToyUrdf);
+    data.emplace(r.make_data());
+    ASSERT_EQ(r.update(*data, Eigen::VectorXd::Zero(r.nq())), Status::Solved);
+  }
+  Eigen::Matrix3d R;
+  Eigen::Vector3d p;
+  for (int k = 0; k < 50; ++k) {
+    const RobotModel other = RobotModel::from_urdf_string(kToyUrdf);
+    EXPECT_EQ(other.update(*data, Eigen::VectorXd::Zero(other.nq())), Status::InvalidInput);
+    EXPECT_EQ(other.frame_pose(*data, other.frame_id("tool"), R, p), Status::InvalidInput);
+  }
+  EXPECT_TRUE(data->updated());
+  // Its own model, kept alive by a copy, still takes it.
+  const RobotModel own = RobotModel::from_urdf_string(kToyUrdf);
+  RobotData d2 = own.make_data();
+  keep.emplace(own);
+  data.reset();
+  EXPECT_EQ(keep->update(d2, Eigen::VectorXd::Zero(keep->nq())), Status::Solved);
 }
 
 TEST(RobotModel, StepIsAllocationFreeAndFast) {
