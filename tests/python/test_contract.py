@@ -490,6 +490,20 @@ def test_reported_bypasses_are_closed():
         solver.settings = core.QpSettings()
 
 
+def test_arrays_given_to_constructors_are_copied():
+    n, c, lo = np.array([0.0, 0.0, 1.0]), np.array([0.5, 0.0, 0.2]), -np.ones(7)
+    wall, ball = core.HalfSpace(n, -0.3, 5.0), core.SphereObstacle(c, 0.1, 5.0)
+    limits = core.JointPositionLimits(lo, np.ones(7), 0.0, 5.0)
+    qlim = np.full(4, 1.5)
+    f = core.SafetyFilter(core.SafetyFilterSettings(task_dim=3, joint_dim=4, joint_velocity_limit=qlim), [wall])
+    before = (wall.evaluate(X3), ball.evaluate(X3), f.filter(J34, X3, 10 * U3).qdot)
+    for a in (n, c, lo, qlim):
+        a[:] = np.nan
+    after = (wall.evaluate(X3), ball.evaluate(X3), f.filter(J34, X3, 10 * U3).qdot)
+    assert same(snapshot(before), snapshot(after))
+    np.testing.assert_array_equal(limits.lower, -np.ones(7))
+
+
 # ---- RobotData keeps its model alive ---------------------------------------------------------------------
 
 
