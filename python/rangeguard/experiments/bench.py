@@ -322,15 +322,64 @@ def controller_scenario(steps: int = CONTROLLER_STEPS, decomposition: str = "qr"
     return d
 
 
+def strict_step_timings(quick: bool = False, steps: Optional[int] = None, block: int = 200,
+                        rounds: int = 3) -> Dict[str, Any]:
+    """The strict step (the controller's default, docs/strict.md) against the first-order step on the
+    states of controller_step_timings's closed loop, timed in C++ (time_steps) in alternating blocks
+    of ``block`` states (first order, strict, first order, ...; ``rounds`` passes over the states), so
+    that both see the same machine: a drifting clock or a neighbour's load cancels in the ratio."""
+    import warnings
+
+    from rangeguard.experiments.panda import build_task, desired_state, make_barriers, make_controller, make_robot
+    from rangeguard.experiments.panda import run_trajectory
+    from rangeguard.scenarios import Scenario
+
+    N = steps or (CONTROLLER_QUICK_STEPS if quick else CONTROLLER_STEPS)
+    sc = Scenario.from_dict(controller_scenario(N, "qr"))
+    robot = make_robot(sc)
+    tr = sc.trajectories[0]
+    log = run_trajectory(sc, tr.name, "proposed", "kinematic", robot=robot)
+    q0 = np.asarray(tr.q0, float)
+    task = build_task(sc, robot, q0)
+    desired = desired_state(task, tr, robot, q0)
+    Xdd = np.array([desired(t)[1] for t in log.t])
+    Q, Xd = np.ascontiguousarray(log.q), np.ascontiguousarray(log.x_d)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # the benchmark case has limits: no warning expected
+        ctrls = {m: make_controller(sc, robot, build_task(sc, robot, q0),
+                                    make_barriers(sc.barriers_for(tr), task), m) for m in ("proposed", "strict")}
+    for c in ctrls.values():
+        c.time_steps(Q[: min(N, block)], Xd[: min(N, block)], Xdd[: min(N, block)])  # warm-up
+    times: Dict[str, List[np.ndarray]] = {m: [] for m in ctrls}
+    its, preds = [], []
+    for _ in range(rounds):
+        for m, c in ctrls.items():
+            c.reset()
+        for a in range(0, N, block):
+            sl = slice(a, min(N, a + block))
+            for m, c in ctrls.items():
+                times[m].append(np.asarray(c.time_steps(Q[sl], Xd[sl], Xdd[sl])["call_us"]))
+    for k in range(N):  # how often the strict step needed kinematics and re-solves on these states
+        out = ctrls["strict"].step(Q[k], Xd[k], Xdd[k])
+        its.append(out.strict_iterations)
+        preds.append(out.strict_predictions)
+    first, strict = _stats(np.concatenate(times["proposed"])), _stats(np.concatenate(times["strict"]))
+    return {"case": "the controller-step case (S3 T1, joint limits, 10 link spheres), method proposed and strict",
+            "steps": N, "block": block, "rounds": rounds,
+            "first_order_step_us": first, "strict_step_us": strict,
+            "ratio": strict["median"] / first["median"] if first["median"] > 0 else math.nan,
+            "strict_no_kinematics_share": float(np.mean(np.asarray(preds) == 0)),
+            "strict_resolve_share": float(np.mean(np.asarray(its) > 0))}
+
+
 def controller_step_timings(quick: bool = False, steps: Optional[int] = None,
-                            decomposition: str = "qr", method: str = "proposed") -> Dict[str, Any]:
+                            decomposition: str = "qr") -> Dict[str, Any]:
     """The whole control step (SafeVelocityController.step: kinematics, tasks, barriers, filter) at the S3
     size with joint limits and 10 link spheres, on the states of a closed-loop run of S3 T1 (kinematic
     simulator): timed in C++ (SafeVelocityController.time_steps: each step's total_time_us, the filter
     call inside it, one preallocated output) and as the Python call ``controller.step(q, x_d, xdot_d)``
-    (perf_counter around it, output included). decomposition: the filter's range basis ("qr", the default, or "svd").
-    method: "proposed" (the paper's first-order rows) or "strict" (the controller's default strict step,
-    docs/strict.md), timed on the same states."""
+    (perf_counter around it, output included), with the paper's first-order rows (method proposed; the
+    strict step: strict_step_timings). decomposition: the filter's range basis ("qr", the default, or "svd")."""
     import warnings
 
     from rangeguard.experiments.panda import build_task, desired_state, make_barriers, make_controller, make_robot
@@ -348,7 +397,7 @@ def controller_step_timings(quick: bool = False, steps: Optional[int] = None,
         task = build_task(sc, robot, q0)
         with warnings.catch_warnings():
             warnings.simplefilter("error")  # the benchmark case has limits: no warning expected
-            return make_controller(sc, robot, task, make_barriers(sc.barriers_for(tr), task), method), task
+            return make_controller(sc, robot, task, make_barriers(sc.barriers_for(tr), task), "proposed"), task
 
     ctrl, task = fresh()
     desired = desired_state(task, tr, robot, q0)
@@ -366,7 +415,7 @@ def controller_step_timings(quick: bool = False, steps: Optional[int] = None,
     return {
         "case": "S3 T1 (pose + link-4 position, m = 9, 7 joints), URDF velocity limits, URDF joint limits "
                 f"(margin 0.05 rad) and {len(CONTROLLER_SPHERES)} link spheres against a table z >= 0",
-        "decomposition": decomposition, "method": method,
+        "decomposition": decomposition,
         "steps": N, "task_dim": ctrl.task_dim, "n_active": ctrl.n_active,
         "configuration_rows": ctrl.num_configuration_rows, "task_barrier_rows": ctrl.num_barrier_rows,
         "failures": int(cpp["failures"]), "closed_loop_failures": int(np.sum(log.failed_steps())),
@@ -456,7 +505,7 @@ def compute_bench(quick: bool = False, sequences: Sequence[str] = SEQUENCE_NAMES
     res["controller"] = controller_step_timings(quick=quick) if run_cpp else {"error": "not run (--no-cpp)"}
     if run_cpp:
         res["controller_svd"] = controller_step_timings(quick=quick, decomposition="svd")
-        res["controller_strict"] = controller_step_timings(quick=quick, method="strict")
+        res["controller_strict"] = strict_step_timings(quick=quick)
     if progress and run_cpp:
         print(f"[bench] controller step: done in {time.perf_counter() - ts:.1f} s", flush=True)
     res["end_to_end_source"] = ("C++ timing loop in the extension (rangeguard._core.time_filter_calls: smooth and random "
@@ -507,9 +556,8 @@ def evaluate_goals(res: Dict[str, Any]) -> Dict[str, Any]:
                 v = ctl[fld]["median"]
                 g[key + suffix] = {"value": v, "goal": GOALS[goal], "op": "<=", "met": v <= GOALS[goal]}
     # The strict step (the controller's default) against the first-order step, same states, same run.
-    first, strict = (res.get("controller") or {}).get("cpp_step_us"), (res.get("controller_strict") or {}).get("cpp_step_us")
-    if first and strict and first["median"] > 0:
-        r = strict["median"] / first["median"]
+    r = (res.get("controller_strict") or {}).get("ratio")
+    if r is not None and math.isfinite(r):
         g["controller_step_strict_over_first_order"] = {"value": r, "goal": GOALS["controller_step_strict_ratio"],
                                                         "op": "<=", "met": r <= GOALS["controller_step_strict_ratio"]}
     if res["sequences"] or res.get("cpp_bench", {}).get("cases"):
@@ -592,8 +640,9 @@ def format_bench(res: Dict[str, Any], markdown: bool = True, command: str = "") 
     else:
         L.append(f"C++ timing loop: {cpp.get('error', 'not run')}; end-to-end numbers above are the fallback "
                  "(the filter's own total_time_us).\n")
-    for ctl_key in ("controller", "controller_svd", "controller_strict"):
+    for ctl_key in ("controller", "controller_svd"):
         L += _format_controller(res.get(ctl_key) or {}, markdown)
+    L += _format_strict(res.get("controller_strict") or {}, markdown)
     L.append("## Goals (issue 13)\n" if markdown else "Goals (issue 13): goal, measured, met")
     grows = []
     for k, v in res["goals"].items():
@@ -615,6 +664,26 @@ def format_bench(res: Dict[str, Any], markdown: bool = True, command: str = "") 
     return "\n".join(L) + "\n"
 
 
+def _format_strict(st: Dict[str, Any], markdown: bool) -> List[str]:
+    """The strict-step comparison of format_bench (nothing when it was not timed)."""
+    if "strict_step_us" not in st:
+        return []
+    head = (f"Strict step against the first-order step ({st['case']}; {st['steps']} states, C++ time_steps in "
+            f"alternating blocks of {st['block']}, {st['rounds']} rounds): ratio of medians {st['ratio']:.2f}; "
+            f"{100 * st['strict_no_kinematics_share']:.0f}% of the strict steps needed no kinematics, "
+            f"{100 * st['strict_resolve_share']:.0f}% a re-solve")
+    rows = [["first-order step (strict.enabled = false)", st["first_order_step_us"]],
+            ["strict step (the default)", st["strict_step_us"]]]
+    L = ["## Strict step (docs/strict.md)", "", head, ""] if markdown else [head]
+    if markdown:
+        L += ["| step | median µs | p99 µs | max µs |", "|---|---|---|---|"]
+        L += [f"| {n} | {_f(v['median'])} | {_f(v['p99'])} | {_f(v['max'])} |" for n, v in rows]
+    else:
+        L += [f"  {n}: median {_f(v['median'])} µs, p99 {_f(v['p99'])}, max {_f(v['max'])}" for n, v in rows]
+    L.append("")
+    return L
+
+
 def _format_controller(ctl: Dict[str, Any], markdown: bool) -> List[str]:
     """The controller-step table of format_bench (nothing when the step was not timed)."""
     L: List[str] = []
@@ -624,7 +693,7 @@ def _format_controller(ctl: Dict[str, Any], markdown: bool) -> List[str]:
     head = (f"Whole control step (SafeVelocityController.step: kinematics, tasks, link spheres, barriers, filter), "
             f"{ctl['case']}; m = {ctl['task_dim']}, {ctl['n_active']} joints, {ctl['configuration_rows']} "
             f"configuration rows; {ctl['steps']} states of the closed loop, {ctl['failures']} failed steps; "
-            f"range basis: {dec}; method: {ctl.get('method', 'proposed')}")
+            f"range basis: {dec}; method: proposed")
     rows = [["C++ step (time_steps, total_time_us)", ctl["cpp_step_us"]],
             ["  of which the filter alone (its total_time_us)", ctl["cpp_filter_us"]],
             ["  of which kinematics + tasks + link points + nominal", ctl["cpp_kinematics_us"]],
