@@ -54,6 +54,15 @@ namespace rb = rangeguard::robot;
 namespace rgb = rangeguard_bindings;
 
 namespace {
+// A read-only mapping (types.MappingProxyType) over a copy of a map: item assignment raises TypeError.
+nb::object read_only_mapping(const std::map<std::string, double>& m) {
+  nb::dict d;
+  for (const auto& [k, v] : m) d[nb::str(k.c_str())] = v;
+  return nb::module_::import_("types").attr("MappingProxyType")(d);
+}
+}  // namespace
+
+namespace {
 
 using CRefV = Eigen::Ref<const VectorXd>;
 using CRefM = Eigen::Ref<const MatrixXd>;
@@ -777,8 +786,16 @@ void bind_robot(nb::module_& m) {
               "DEFAULT_SINGULARITY_DAMPING, damping_region = DEFAULT_SINGULARITY_DAMPING_REGION); damping = 0 = off")
       .def_rw("velocity_limits", &rb::ControllerSettings::velocity_limits)
       .def_rw("custom_velocity_limit", &rb::ControllerSettings::custom_velocity_limit)
-      .def_rw("gains", &rb::ControllerSettings::gains, "K >= 0 (1/s) per task block name (every block needs one)")
-      .def_rw("saturation", &rb::ControllerSettings::saturation, "bound > 0 on |K e| per block (others: none)")
+      // The maps come back as read-only views of a copy (types.MappingProxyType): `s.gains["x"] = 2` raises
+      // instead of changing a copy that is thrown away; assign a whole dict (`s.gains = {...}`).
+      .def_prop_rw(
+          "gains", [](const rb::ControllerSettings& s) { return read_only_mapping(s.gains); },
+          [](rb::ControllerSettings& s, const std::map<std::string, double>& g) { s.gains = g; },
+          "K >= 0 (1/s) per task block name (every block needs one); a read-only mapping: assign a whole dict")
+      .def_prop_rw(
+          "saturation", [](const rb::ControllerSettings& s) { return read_only_mapping(s.saturation); },
+          [](rb::ControllerSettings& s, const std::map<std::string, double>& m) { s.saturation = m; },
+          "bound > 0 on |K e| per block (others: none); a read-only mapping: assign a whole dict")
       .def_rw("sampled_data", &rb::ControllerSettings::sampled_data,
               "SampledDataSettings (off by default; excludes strict.enabled)")
       .def_rw("strict", &rb::ControllerSettings::strict,

@@ -124,6 +124,21 @@ std::shared_ptr<RobotModel::Impl> configure(pinocchio::Model model, std::string 
     impl->lower(i) = m.lowerPositionLimit(impl->idx_q[i]);
     impl->upper(i) = m.upperPositionLimit(impl->idx_q[i]);
     impl->velocity(i) = m.upperVelocityLimit(impl->idx_v[i]);
+    if (impl->lower(i) > impl->upper(i))
+      throw std::invalid_argument(where + ": joint '" + joints[static_cast<std::size_t>(i)] + "' has lower limit " +
+                                  std::to_string(impl->lower(i)) + " above its upper limit " +
+                                  std::to_string(impl->upper(i)) + "; allowed: lower <= upper");
+  }
+  // Every controlled joint must move its child: a zero <axis> gives a zero (or NaN) motion subspace.
+  {
+    pinocchio::Data d(m);
+    pinocchio::computeJointJacobians(m, d, pinocchio::neutral(m));
+    for (int i = 0; i < n; ++i) {
+      const double norm = d.J.col(impl->idx_v[static_cast<std::size_t>(i)]).norm();
+      if (!(norm > 0.0) || !std::isfinite(norm))
+        throw std::invalid_argument(where + ": joint '" + joints[static_cast<std::size_t>(i)] +
+                                    "' has a zero or invalid <axis>; allowed: a nonzero axis");
+    }
   }
 
   // Full configuration: neutral, clipped into the finite limits, then the fixed joints.
@@ -146,6 +161,11 @@ std::shared_ptr<RobotModel::Impl> configure(pinocchio::Model model, std::string 
     if (!std::isfinite(value))
       throw std::invalid_argument(where + ": fixed joint '" + name + "' position " + std::to_string(value) +
                                   " is not finite");
+    const double lo = m.lowerPositionLimit(m.joints[jid].idx_q()), hi = m.upperPositionLimit(m.joints[jid].idx_q());
+    if (value < lo || value > hi)
+      throw std::invalid_argument(where + ": fixed joint '" + name + "' position " + std::to_string(value) +
+                                  " is outside its URDF limits [" + std::to_string(lo) + ", " + std::to_string(hi) +
+                                  "]; allowed: a position within them");
     q_full(m.joints[jid].idx_q()) = value;
   }
   impl->fixed_joint_positions = s.fixed_joint_positions;

@@ -139,3 +139,16 @@ def test_errors():
     assert not out.ok and "nq entries" in out.reason and np.all(np.asarray(out.qdot) == 0)
     out = ctrl.step(Q0, np.zeros(6), np.zeros(6))
     assert out.ok
+
+
+def test_gain_tables_are_read_only_mappings():
+    """`s.gains["position"] = 2` would change a copy that is thrown away: the tables are read-only
+    mappings, and a whole dict is assigned."""
+    s = settings()
+    with pytest.raises(TypeError):
+        s.gains["position"] = 5.0
+    with pytest.raises(TypeError):
+        s.saturation["position"] = 1.0
+    s.gains = {"position": 5.0}
+    s.saturation = {"position": 1.0}
+    assert dict(s.gains) == {"position": 5.0} and dict(s.saturation) == {"position": 1.0}

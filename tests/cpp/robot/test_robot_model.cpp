@@ -384,3 +384,37 @@ TEST(RobotModel, StepIsAllocationFreeAndFast) {
   RecordProperty("update_2_jacobians_median_us", std::to_string(median));
   EXPECT_LT(median, 50.0);  // generous: shared 2-core machine
 }
+
+// A URDF whose limits or axes cannot describe a joint, or a fixed joint held outside its limits, is refused
+// with a message naming the joint.
+TEST(RobotModel, ImpossibleLimitsAxesAndFixedPositionsAreRefused) {
+  auto urdf = [](const std::string& joint) {
+    return std::string(R"(<?xml version="1.0"?><robot name="r"><link name="a"/><link name="b"/><link name="c"/>)") +
+           joint +
+           R"(<joint name="f" type="prismatic"><parent link="b"/><child link="c"/><axis xyz="1 0 0"/>)"
+           R"(<limit lower="0" upper="0.04" velocity="1" effort="1"/></joint></robot>)";
+  };
+  const std::string good = R"(<joint name="j" type="revolute"><parent link="a"/><child link="b"/><axis xyz="0 0 1"/>)"
+                           R"(<limit lower="-1" upper="1" velocity="1" effort="1"/></joint>)";
+  RobotModelSettings s;
+  s.joints = {"j"};
+  s.fixed_joint_positions = {{"f", 0.02}};
+  EXPECT_NO_THROW(RobotModel::from_urdf_string(urdf(good), s));
+  auto refused = [&](const std::string& joint, const RobotModelSettings& settings, const char* text) {
+    try {
+      RobotModel::from_urdf_string(urdf(joint), settings);
+      ADD_FAILURE() << "accepted: " << text;
+    } catch (const std::invalid_argument& e) {
+      EXPECT_NE(std::string(e.what()).find(text), std::string::npos) << e.what();
+    }
+  };
+  refused(R"(<joint name="j" type="revolute"><parent link="a"/><child link="b"/><axis xyz="0 0 1"/>)"
+          R"(<limit lower="1" upper="-1" velocity="1" effort="1"/></joint>)",
+          s, "above its upper limit");
+  refused(R"(<joint name="j" type="prismatic"><parent link="a"/><child link="b"/><axis xyz="0 0 0"/>)"
+          R"(<limit lower="-1" upper="1" velocity="1" effort="1"/></joint>)",
+          s, "zero or invalid <axis>");
+  RobotModelSettings far = s;
+  far.fixed_joint_positions = {{"f", 5.0}};
+  refused(good, far, "outside its URDF limits");
+}
