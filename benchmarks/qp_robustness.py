@@ -15,10 +15,11 @@ Problems (seeded; every one strictly convex and feasible by construction):
            (HS21, HS35, HS35MOD, HS76, HS118) and QPTEST as qpsolvers ships it.
 
 The reference per problem is the exact solution of a verified active set: the active sets read off
-each solver's x (and, if none verifies, an enumeration of all active sets when there are at most 7
-rows) are solved as KKT systems in np.longdouble (Gaussian elimination with partial pivoting) and
-accepted when, in np.longdouble, every row holds to 1e-12 (relative to its scale) and every
-inequality multiplier has the right sign. A solver "agrees" when its status is success and
+each solver's x (at several thresholds) start a primal active-set iteration in np.longdouble (KKT
+systems by Gaussian elimination with partial pivoting; drop the most negative multiplier, else add
+the most violated side), which also runs from the equalities alone if no candidate leads anywhere.
+Its answer is accepted when, in np.longdouble, stationarity holds to 1e-12 and every row and every
+inequality multiplier's sign to 1e-12 relative to their scale. A solver "agrees" when its status is success and
 ‖x − x_ref‖∞ ≤ 1e-7 · max(1, ‖x_ref‖∞). "wrong" counts successes that do not agree.
 
 Solver settings: built-in defaults; quadprog (success = no exception); ProxQP dense with
@@ -30,16 +31,12 @@ up to two minutes and was not solved either); DAQP defaults (exitflag 1).
 from __future__ import annotations
 
 import argparse
-import itertools
 import json
-import os
-import sys
 import time
 
 import numpy as np
 
-sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "python"))
-from rangeguard.reference_solvers import solve_builtin, solve_daqp, solve_proxqp, solve_quadprog  # noqa: E402
+from rangeguard.reference_solvers import solve_builtin, solve_daqp, solve_proxqp, solve_quadprog
 
 SOLVERS = {"builtin": solve_builtin, "quadprog": solve_quadprog,
            "proxqp": lambda p: solve_proxqp(p, max_iter=500, max_iter_in=100), "daqp": solve_daqp}
@@ -110,9 +107,9 @@ def hs_problems():
     C35 = np.vstack([[1.0, 1, 2], np.eye(3)])
     out.append(("HS35", (H35, g35, np.zeros((0, 3)), np.zeros(0), C35, np.array([-inf, 0, 0, 0]),
                          np.array([3.0, inf, inf, inf])), 1 / 9 - 9))
-    # HS35MOD: HS35 with x2 fixed at 0 (bounds 0 ≤ x2 ≤ 0). f* = 1/4 at (1/2, 0, 1/2).
-    out.append(("HS35MOD", (H35, g35, np.zeros((0, 3)), np.zeros(0), C35, np.array([-inf, 0, 0, 0]),
-                            np.array([3.0, inf, 0, inf])), 0.25 - 9))
+    # HS35MOD: HS35 with x2 fixed at 1/2 (bounds 1/2 ≤ x2 ≤ 1/2). f* = 1/4 at (3/2, 1/2, 1/2).
+    out.append(("HS35MOD", (H35, g35, np.zeros((0, 3)), np.zeros(0), C35, np.array([-inf, 0, 0.5, 0]),
+                            np.array([3.0, inf, 0.5, inf])), 0.25 - 9))
     # HS76: min x1² + ½x2² + x3² + ½x4² − x1x3 + x3x4 − x1 − 3x2 + x3 − x4,
     # x1 + 2x2 + x3 + x4 ≤ 5, 3x1 + x2 + 2x3 − x4 ≤ 4, x2 + 4x3 ≥ 1.5, x ≥ 0. f* = −4.6818181818.
     H76 = np.array([[2.0, 0, -1, 0], [0, 1, 0, 0], [-1, 0, 2, 1], [0, 0, 1, 1]])
@@ -185,9 +182,9 @@ def ld_solve(K, rhs):
     return x
 
 
-def kkt_for(problem, sides):
-    """x and multipliers (≥-form, ≥ 0 for inequalities) of the active set `sides` (row → ±1, lower = +1),
-    equalities always active; verified in np.longdouble, else None."""
+def kkt_solve(problem, sides):
+    """x and multipliers μ (≥-form: Hx + g = Σ μ_k n_k, μ ≥ 0 on inequalities) of the active set `sides`
+    ((row, +1 lower / -1 upper), equalities always active), in np.longdouble; None if singular."""
     H, g, A_eq, b_eq, C, l, u = problem
     n, neq = len(g), len(b_eq)
     rows = [A_eq[i] for i in range(neq)] + [C[j] * s for j, s in sides]
@@ -196,38 +193,74 @@ def kkt_for(problem, sides):
     q = len(N)
     if q > n:
         return None
+    # Stationarity rows divided by s = max(1, |g|∞), unknowns (x, μ/s): with |g| = 1e9 and |x| ~ 1 the
+    # unscaled system's backward error (relative to |μ| ~ 1e9) would leave 1e-10 in the active rows.
+    s = LD(max(1.0, float(np.max(np.abs(g))) if n else 1.0))
     K = np.zeros((n + q, n + q), dtype=LD)
-    K[:n, :n] = np.array(H, dtype=LD)
+    K[:n, :n] = np.array(H, dtype=LD) / s
     K[:n, n:] = -N.T
     K[n:, :n] = N
-    sol = ld_solve(K, np.concatenate([-np.array(g, dtype=LD), np.array(bnds, dtype=LD)]))
+    sol = ld_solve(K, np.concatenate([-np.array(g, dtype=LD) / s, np.array(bnds, dtype=LD)]))
     if sol is None or not np.all(np.isfinite(sol)):
         return None
-    x, mu = sol[:n], sol[n:]
-    # verify: stationarity residual, every row, dual signs
+    return sol[:n], sol[n:] * s, N
+
+
+def kkt_check(problem, sides, solved):
+    """(worst violated inactive side or None, most negative inequality multiplier index or None),
+    both judged in np.longdouble to 1e-12 relative to their scale; (None, None) = verified optimum."""
+    H, g, A_eq, b_eq, C, l, u = problem
+    x, mu, N = solved
+    neq = len(b_eq)
     Hl, gl = np.array(H, dtype=LD), np.array(g, dtype=LD)
     stat = Hl @ x + gl - N.T @ mu
     scale = 1 + np.max(np.abs(gl)) + np.max(np.abs(Hl)) * (1 + np.max(np.abs(x)))
     if np.max(np.abs(stat)) > 1e-12 * scale:
-        return None
+        return "stationarity", None
     Cl = np.array(C, dtype=LD)
     cx = Cl @ x
-    rs = np.sqrt(np.sum(Cl * Cl, axis=1)) * (1 + np.max(np.abs(x))) if len(C) else np.zeros(0)
+    active = {j for j, _ in sides}
+    worst, pick = LD(0), None
     for j in range(len(C)):
-        tol = 1e-12 * (rs[j] + min(abs(l[j]) if np.isfinite(l[j]) else 0, 1e300) +
-                       (abs(u[j]) if np.isfinite(u[j]) else 0))
-        if cx[j] < LD(l[j]) - tol or cx[j] > LD(u[j]) + tol:
+        if j in active:
+            continue
+        ex = np.sum(np.abs(Cl[j] * x))  # rounding scale of c_j x
+        tol = 1e-12 * (ex + (abs(l[j]) if np.isfinite(l[j]) else 0) + (abs(u[j]) if np.isfinite(u[j]) else 0)) + 1e-300
+        for side, v in ((+1, LD(l[j]) - cx[j]), (-1, cx[j] - LD(u[j]))):
+            if v > tol and v / tol > worst:
+                worst, pick = v / tol, (j, side)
+    mscale = 1 + (np.max(np.abs(mu)) if len(mu) else 0)
+    neg, drop = LD(0), None
+    for k, (j, _) in enumerate(sides):
+        if l[j] != u[j] and mu[neq + k] < -1e-12 * mscale and mu[neq + k] < neg:
+            neg, drop = mu[neq + k], k
+    return pick, drop
+
+
+def polish(problem, sides, max_changes=40):
+    """A primal active-set iteration in np.longdouble from `sides`: drop the most negative multiplier,
+    else add the most violated side, until the KKT conditions hold (returns x) or it gives up (None)."""
+    sides = list(sides)
+    for _ in range(max_changes):
+        solved = kkt_solve(problem, sides)
+        if solved is None:
             return None
-    mscale = 1 + (np.max(np.abs(mu)) if q else 0)
-    if any(mu[neq + k] < -1e-12 * mscale for k, (j, _) in enumerate(sides) if l[j] != u[j]):
-        return None
-    return x
+        add, drop = kkt_check(problem, sides, solved)
+        if add == "stationarity":
+            return None
+        if drop is not None:
+            del sides[drop]
+        elif add is not None:
+            sides.append(add)
+        else:
+            return solved[0]
+    return None
 
 
 def active_guess(problem, x, rel):
     H, g, A_eq, b_eq, C, l, u = problem
     cx = C @ x
-    scale = (np.linalg.norm(C, axis=1) * (1 + np.max(np.abs(x))) + 1) if len(C) else np.zeros(0)
+    scale = np.abs(C) @ np.abs(x) + 1 if len(C) else np.zeros(0)
     sides = []
     for j in range(len(C)):
         if l[j] == u[j]:
@@ -240,37 +273,23 @@ def active_guess(problem, x, rel):
 
 
 def reference(problem, candidates):
+    """The verified optimum (x, how): from the active sets read off the candidates' x (several
+    thresholds), polished in np.longdouble; else from every active set's polish when the rows are few."""
     tried = set()
     for x in candidates:
         if x is None or not np.all(np.isfinite(x)):
             continue
-        for rel in (1e-9, 1e-7, 1e-5, 1e-3):
+        for rel in (1e-14, 1e-11, 1e-8, 1e-5):
             s = active_guess(problem, x, rel)
             if s in tried:
                 continue
             tried.add(s)
-            xr = kkt_for(problem, s)
+            xr = polish(problem, s)
             if xr is not None:
                 return xr.astype(float), "candidate"
-    C, l, u = problem[4], problem[5], problem[6]
-    if len(C) <= 7:
-        choices = []
-        for j in range(len(C)):
-            c = [0]
-            if np.isfinite(l[j]):
-                c.append(+1)
-            if np.isfinite(u[j]) and l[j] != u[j]:
-                c.append(-1)
-            if l[j] == u[j]:
-                c = [+1]
-            choices.append(c)
-        for combo in itertools.product(*choices):
-            s = tuple((j, v) for j, v in enumerate(combo) if v != 0)
-            if s in tried:
-                continue
-            xr = kkt_for(problem, s)
-            if xr is not None:
-                return xr.astype(float), "enumerated"
+    xr = polish(problem, tuple((j, +1) for j in range(len(problem[4])) if problem[5][j] == problem[6][j]))
+    if xr is not None:
+        return xr.astype(float), "from the equalities"
     return None, "none"
 
 
