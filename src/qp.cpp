@@ -869,7 +869,31 @@ Status QpSolver::solve_impl(const Eigen::Ref<const Eigen::MatrixXd>& H, const Ei
       num_skipped = 0;
     }
   };
-  constexpr int kMaxRefinements = 2;
+  // True when an active inequality side is off its bound (either way) by more than tol plus the
+  // rounding of its evaluation. cx_ holds C x of this scan for every row, active ones included; only a
+  // side off by more than tol there is evaluated again with its rounding bound. A step from a far
+  // iterate (|x| = 1e7 onto x <= 0.3, or H⁻¹ ill-conditioned) leaves rounding of eps |x_before| ·
+  // cond in the rows it makes or keeps active: outward that is a violation the final check refuses,
+  // inward an x off the optimum by as much (complementarity lost). Refinement removes both.
+  auto active_sides_off = [&]() noexcept {
+    constexpr double eps = std::numeric_limits<double>::epsilon();
+    for (int k = 0; k < active_count_; ++k) {
+      const int j = active_id_[k] - neq;
+      if (j < 0 || row_kind_[j] != kInequality) continue;
+      const double bound = active_side_[k] > 0 ? lo_scaled_[j] : hi_scaled_[j];
+      if (std::abs(cx_[j] - bound) <= tol) continue;
+      const double inv = inv_norm_[neq + j];
+      double value = 0.0, magnitude = 0.0;
+      for (int c = 0; c < n; ++c) {
+        const double e = C(j, perm_[c]) * inv * x_[c];
+        value += e;
+        magnitude += std::abs(e);
+      }
+      if (std::abs(value - bound) > tol + 1e3 * n * eps * magnitude) return true;
+    }
+    return false;
+  };
+  constexpr int kMaxRefinements = 4;
   int refinements = 0;
   bool equalities_checked = false;
 
@@ -928,7 +952,7 @@ Status QpSolver::solve_impl(const Eigen::Ref<const Eigen::MatrixXd>& H, const Ei
     }
     if (p < 0) {  // primal feasible: optimal once the equality rows hold (else refined, scanned again)
       const int state = neq > 0 || num_equality_rows > 0 ? check_equalities() : 0;
-      if (state == 1 && refinements < kMaxRefinements) {
+      if ((state == 1 || (state == 0 && active_sides_off())) && refinements < kMaxRefinements) {
         refine_active();
         ++refinements;
         continue;
