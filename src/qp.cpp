@@ -869,27 +869,27 @@ Status QpSolver::solve_impl(const Eigen::Ref<const Eigen::MatrixXd>& H, const Ei
       num_skipped = 0;
     }
   };
-  // True when an active inequality side is off its bound (either way) by more than tol plus the
-  // rounding of its evaluation. cx_ holds C x of this scan for every row, active ones included; only a
-  // side off by more than tol there is evaluated again with its rounding bound. A step from a far
-  // iterate (|x| = 1e7 onto x <= 0.3, or H⁻¹ ill-conditioned) leaves rounding of eps |x_before| ·
-  // cond in the rows it makes or keeps active: outward that is a violation the final check refuses,
-  // inward an x off the optimum by as much (complementarity lost). Refinement removes both.
-  auto active_sides_off = [&]() noexcept {
+  // True when an active constraint (equality, or inequality side) is off its bound, either way, by more
+  // than the rounding of its evaluation (1e3 n eps Σ|terms|, the allowance of the final checks without
+  // their tol). A step from a far iterate (|x| = 1e7 onto x <= 0.3) or with H⁻¹ ill-conditioned leaves
+  // rounding of eps |x_before| cond in the rows it makes or keeps active: outward on an inequality that
+  // is a violation the final check refuses, inward an x off the optimum by as much (complementarity
+  // lost), on an equality an error the equality check accepts up to 100 tol. Measured against rounding
+  // rather than tol, because tol is absolute: bounds of 1e-8 (a filter whose request is 1e8 times its
+  // rate limits, scaled by the request) would otherwise be held only to 1 %. This only asks for a
+  // refinement (at most kMaxRefinements); what is refused after the last one is decided as before.
+  auto active_rows_off = [&]() noexcept {
     constexpr double eps = std::numeric_limits<double>::epsilon();
     for (int k = 0; k < active_count_; ++k) {
-      const int j = active_id_[k] - neq;
-      if (j < 0 || row_kind_[j] != kInequality) continue;
-      const double bound = active_side_[k] > 0 ? lo_scaled_[j] : hi_scaled_[j];
-      if (std::abs(cx_[j] - bound) <= tol) continue;
-      const double inv = inv_norm_[neq + j];
+      const int id = active_id_[k];
+      const double inv = active_side_[k] * inv_norm_[id];
       double value = 0.0, magnitude = 0.0;
       for (int c = 0; c < n; ++c) {
-        const double e = C(j, perm_[c]) * inv * x_[c];
+        const double e = (id < neq ? A_eq(id, perm_[c]) : C(id - neq, perm_[c])) * inv * x_[c];
         value += e;
         magnitude += std::abs(e);
       }
-      if (std::abs(value - bound) > tol + 1e3 * n * eps * magnitude) return true;
+      if (std::abs(value - active_bound_[k]) > 1e3 * n * eps * magnitude) return true;
     }
     return false;
   };
@@ -952,7 +952,7 @@ Status QpSolver::solve_impl(const Eigen::Ref<const Eigen::MatrixXd>& H, const Ei
     }
     if (p < 0) {  // primal feasible: optimal once the equality rows hold (else refined, scanned again)
       const int state = neq > 0 || num_equality_rows > 0 ? check_equalities() : 0;
-      if ((state == 1 || (state == 0 && active_sides_off())) && refinements < kMaxRefinements) {
+      if ((state == 1 || (state == 0 && active_rows_off())) && refinements < kMaxRefinements) {
         refine_active();
         ++refinements;
         continue;
