@@ -64,6 +64,26 @@ RankSettings basis_settings(const SafetyFilterSettings& s) {
   r.qr_sigma_floor = floor;
   return r;
 }
+
+// q̇ = M v with joint-rate limits: a q̇_i beyond its limit by no more than the rounding of its own
+// evaluation, 64 k ε Σ_k |M_ik v_k| (k terms), is set to the limit (its sign kept). Near a singularity
+// the rows of M (J†, ‖·‖ ≈ 1/σ_r) times a solution of size |v| carry ε |v| / σ_r of rounding, which a
+// QP answer exact to rounding (an active row) cannot get below: at σ_r = 1e-7 and |v| = 10 that is
+// 2e-8 rad/s, beyond the 1e-9 rad/s verification. The executed velocity is computed from the held q̇
+// afterwards (u_exec = J q̇), so what is verified is what is executed.
+void hold_rates_at_limits(const Eigen::Ref<const Eigen::MatrixXd>& M, const double* v, const Eigen::VectorXd& limit,
+                          Eigen::VectorXd& qdot) noexcept {
+  const Eigen::Index rows = limit.size(), k = M.cols();
+  for (Eigen::Index i = 0; i < rows; ++i) {
+    const double lim = limit[i], q = qdot[i];
+    if (!(std::abs(q) > lim)) continue;  // within the limit, an infinite limit, or NaN (verified later)
+    double a = 0.0;
+    for (Eigen::Index j = 0; j < k; ++j) a += std::abs(M(i, j) * v[j]);
+    if (std::abs(q) - lim <= 64.0 * static_cast<double>(k) * std::numeric_limits<double>::epsilon() * a)
+      qdot[i] = std::copysign(lim, q);
+  }
+}
+
 }  // namespace
 
 SafetyFilter::SafetyFilter(SafetyFilterSettings settings, std::vector<BarrierPtr> barriers,
@@ -528,6 +548,7 @@ void SafetyFilter::compute_velocities(const Eigen::Ref<const Eigen::MatrixXd>& J
       detail::matvec_columns<7, true>(T.data(), T.outerStride(), 7, nvar_, zs_.data(), out.qdot.data());
     else
       detail::small_matvec(T, zs, out.qdot);
+    if (settings_.joint_velocity_limit.size() > 0) hold_rates_at_limits(T, zs_.data(), settings_.joint_velocity_limit, out.qdot);
     if (implicit_range_) {  // u = U_r z = J X z = J q̇ = u_exec
       detail::small_matvec(J, out.qdot, out.u_exec);
       out.u = out.u_exec;
@@ -537,6 +558,8 @@ void SafetyFilter::compute_velocities(const Eigen::Ref<const Eigen::MatrixXd>& J
   } else {
     out.u = result_.x() * velocity_scale_;
     detail::small_matvec(basis_.pinv(), out.u, out.qdot);
+    if (settings_.joint_velocity_limit.size() > 0)
+      hold_rates_at_limits(basis_.pinv(), out.u.data(), settings_.joint_velocity_limit, out.qdot);
   }
   detail::small_matvec(J, out.qdot, out.u_exec);
 }
