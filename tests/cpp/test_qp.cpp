@@ -1382,3 +1382,227 @@ TEST(QpWarmStart, WrongPreviousActiveSetGeneralHessian) { warm_start_from_wrong_
 TEST(QpWarmStart, WrongPreviousActiveSetIdentityHessian) { warm_start_from_wrong_active_set(true, 34); }
 
 }  // namespace
+
+// ------------------------------------------------------------------------------------------------
+// Far unconstrained minima and ill-conditioned H: the active rows are refined to rounding
+
+namespace {
+
+/// The solver's answer checked against the exact optimum of its own active set: the KKT system of
+/// the reported active rows (and every equality) solved in long double (stationarity rows divided by
+/// max(1, |g|), so that multipliers of 1e9 leave no 1e-10 in the rows), verified in long double (every
+/// row to 1e-12 of its scale plus the solver's feasibility tolerance, every inequality multiplier's sign
+/// to 1e-12 of the largest). Returns
+/// |x − x_ld|∞ / max(1, |x_ld|∞), or +inf when that active set is not optimal or the status not Solved.
+double error_against_own_active_set(const QpProblem& p, const QpResult& r, std::string* why = nullptr) {
+  using LMat = Eigen::Matrix<long double, Eigen::Dynamic, Eigen::Dynamic>;
+  using LVec = Eigen::Matrix<long double, Eigen::Dynamic, 1>;
+  if (r.status != Status::Solved) return kInf;
+  const int n = p.num_variables(), neq = p.num_equalities(), nin = p.num_inequalities();
+  std::vector<int> rows, sides;  // C rows and sides (+1 lower, -1 upper) in the active set
+  for (int j = 0; j < nin; ++j)
+    if (r.active()[j] != 0) {
+      rows.push_back(j);
+      sides.push_back(p.l[j] == p.u[j] ? 1 : -r.active()[j]);
+    }
+  const int q = neq + static_cast<int>(rows.size());
+  if (q > n) return kInf;
+  const long double s = std::max<long double>(1.0L, p.g.cwiseAbs().maxCoeff());
+  LMat K = LMat::Zero(n + q, n + q), N(q, n);
+  LVec rhs(n + q), b(q);
+  for (int i = 0; i < neq; ++i) {
+    N.row(i) = p.A_eq.row(i).cast<long double>();
+    b[i] = p.b_eq[i];
+  }
+  for (std::size_t k = 0; k < rows.size(); ++k) {
+    const int j = rows[k];
+    N.row(neq + k) = sides[k] * p.C.row(j).cast<long double>();
+    b[neq + k] = sides[k] > 0 ? static_cast<long double>(p.l[j]) : -static_cast<long double>(p.u[j]);
+  }
+  const LMat H = p.H.cast<long double>();
+  const LVec g = p.g.cast<long double>();
+  K.topLeftCorner(n, n) = H / s;
+  K.topRightCorner(n, q) = -N.transpose();
+  K.bottomLeftCorner(q, n) = N;
+  rhs.head(n) = -g / s;
+  rhs.tail(q) = b;
+  const LVec sol = K.fullPivLu().solve(rhs);
+  const LVec x = sol.head(n), mu = sol.tail(q) * s;
+  const LVec stat = H * x + g - N.transpose() * mu;
+  const long double scale = 1 + g.cwiseAbs().maxCoeff() + H.cwiseAbs().maxCoeff() * (1 + x.cwiseAbs().maxCoeff());
+  if (!(stat.cwiseAbs().maxCoeff() <= 1e-12L * scale)) {
+    if (why) *why = "stationarity " + std::to_string(static_cast<double>(stat.cwiseAbs().maxCoeff() / scale));
+    return kInf;
+  }
+  for (int j = 0; j < nin; ++j) {
+    const long double cx = p.C.row(j).cast<long double>().dot(x);
+    const long double mag = p.C.row(j).cast<long double>().cwiseAbs().dot(x.cwiseAbs()) +
+                            (std::isfinite(p.l[j]) ? std::abs(p.l[j]) : 0.0) +
+                            (std::isfinite(p.u[j]) ? std::abs(p.u[j]) : 0.0);
+    // inactive rows hold to the solver's feasibility_tolerance (per unit row): a row missed by less is
+    // not added, and the exact optimum of the active set may then cross it by as much
+    const long double allow = 1e-12L * mag + 1e-10L * p.C.row(j).norm();
+    if (cx < static_cast<long double>(p.l[j]) - allow || cx > static_cast<long double>(p.u[j]) + allow) {
+      if (why) *why = "row " + std::to_string(j) + " violated";
+      return kInf;
+    }
+  }
+  const long double mscale = 1 + (q > 0 ? mu.cwiseAbs().maxCoeff() : 0.0L);
+  for (std::size_t k = 0; k < rows.size(); ++k)
+    if (p.l[rows[k]] != p.u[rows[k]] && mu[neq + k] < -1e-12L * mscale) {
+      if (why) *why = "multiplier " + std::to_string(static_cast<double>(mu[neq + k] / mscale));
+      return kInf;
+    }
+  const VectorXd xd = x.cast<double>();
+  return (r.x() - xd).lpNorm<Eigen::Infinity>() / std::max(1.0, xd.lpNorm<Eigen::Infinity>());
+}
+
+/// cond(H) = cond (eigenvalues log-spaced, random orientation, scale 10^U(-3,3)), the unconstrained
+/// minimum at distance `ratio` in a random direction, up to 3 equalities and 1..5 general rows plus
+/// up to 4 box rows, one- or two-sided, all satisfied by a point ~ N(0, I) (benchmarks/qp_robustness.py).
+QpProblem ill_conditioned_qp(Rng& rng, double cond, double ratio) {
+  const int n = rng.integer(2, 12);
+  const Eigen::HouseholderQR<MatrixXd> qr(rng.mat(n, n));
+  const MatrixXd Q = qr.householderQ();
+  VectorXd eig(n);
+  for (int i = 0; i < n; ++i) eig[i] = std::pow(cond, -static_cast<double>(i) / (n - 1));
+  QpProblem p;
+  p.H = Q * eig.asDiagonal() * Q.transpose() * std::pow(10.0, rng.uniform(-3.0, 3.0));
+  p.H = 0.5 * (p.H + p.H.transpose()).eval();
+  VectorXd d = rng.vec(n);
+  p.g = -p.H * (ratio * d / d.norm());
+  const VectorXd xf = rng.vec(n);
+  const int neq = rng.chance(0.5) ? rng.integer(0, std::min(3, n - 1)) : 0;
+  p.A_eq = rng.mat(neq, n);
+  p.b_eq = p.A_eq * xf;
+  const int m = rng.integer(1, 5), nbox = rng.integer(0, std::min(4, n));
+  p.C = MatrixXd::Zero(m + nbox, n);
+  for (int j = 0; j < m; ++j) p.C.row(j) = rng.vec(n).transpose() * std::pow(10.0, rng.uniform(-1.0, 1.0));
+  std::vector<int> cols(n);
+  for (int i = 0; i < n; ++i) cols[i] = i;
+  std::shuffle(cols.begin(), cols.end(), rng.gen);
+  for (int k = 0; k < nbox; ++k) p.C(m + k, cols[k]) = 1.0;
+  const VectorXd cx = p.C * xf;
+  p.l.resize(m + nbox);
+  p.u.resize(m + nbox);
+  for (int j = 0; j < m + nbox; ++j) {
+    p.l[j] = cx[j] - rng.uniform(0.05, 2.0);
+    p.u[j] = cx[j] + rng.uniform(0.05, 2.0);
+    const double side = rng.uniform(0.0, 1.0);
+    if (side < 0.35) p.l[j] = -kInf;
+    else if (side < 0.7) p.u[j] = kInf;
+  }
+  return p;
+}
+
+}  // namespace
+
+TEST(QpSolver, FarUnconstrainedMinimumOntoAnInequality) {
+  // min ½·1e-7·x² − x s.t. x ≤ 0.3: x0 = 1e7, and the step onto the row leaves 1e7·eps ≈ 2e-9 of
+  // rounding in it, 20 tolerances outside. Refined on the active set: x = 0.3, z = 1 − 3e-8. Before
+  // the refinement covered active inequality sides this was NumericalError (as an equality: Solved).
+  QpSolver solver(1, 1, 1);
+  QpResult r = solver.make_result();
+  QpProblem p;
+  p.H = MatrixXd::Constant(1, 1, 1e-7);
+  p.g = VectorXd::Constant(1, -1.0);
+  p.A_eq.resize(0, 1);
+  p.b_eq.resize(0);
+  p.C = MatrixXd::Ones(1, 1);
+  p.l = VectorXd::Constant(1, -kInf);
+  p.u = VectorXd::Constant(1, 0.3);
+  ASSERT_EQ(solver.solve(p, r), Status::Solved);
+  EXPECT_NEAR(r.x()[0], 0.3, 1e-15);
+  EXPECT_NEAR(r.z()[0], 1.0 - 3e-8, 1e-15);
+  EXPECT_LE(kkt(p, r).worst(), 1e-14) << kkt(p, r).str();
+  QpProblem e = p;  // the same row as an equality (A_eq), and the mirrored lower side
+  e.A_eq = MatrixXd::Ones(1, 1);
+  e.b_eq = VectorXd::Constant(1, 0.3);
+  e.C.resize(0, 1);
+  e.l.resize(0);
+  e.u.resize(0);
+  ASSERT_EQ(solver.solve(e, r), Status::Solved);
+  EXPECT_NEAR(r.x()[0], 0.3, 1e-15);
+  QpProblem m = p;
+  m.g[0] = 1.0;
+  m.l[0] = -0.3;
+  m.u[0] = kInf;
+  ASSERT_EQ(solver.solve(m, r), Status::Solved);
+  EXPECT_NEAR(r.x()[0], -0.3, 1e-15);
+  EXPECT_NEAR(r.z()[0], -(1.0 - 3e-8), 1e-15);
+}
+
+TEST(QpRandom, LargeRatioScalarQpsAreSolvedExactly) {
+  // min ½hx² + gx s.t. l ≤ cx ≤ u, feasible by construction, |g/h| = 1e6 … 1e9, h = 10^U(-9, 1): the
+  // answer is −g/h clamped to the row's interval, to 1e-12 relative (an active row is refined to 1e3 eps of its terms).
+  const int count = rangeguard_test::count(4000);
+  QpSolver solver(1, 0, 1);
+  QpResult r = solver.make_result();
+  int refused = 0, wrong = 0;
+  FailureLog log;
+  for (int i = 0; i < count; ++i) {
+    Rng rng(case_seed(40, i));
+    const double ratio = std::pow(10.0, rng.integer(6, 9));
+    QpProblem p;
+    const double h = std::pow(10.0, rng.uniform(-9.0, 1.0));
+    p.H = MatrixXd::Constant(1, 1, h);
+    p.g = VectorXd::Constant(1, (rng.chance(0.5) ? 1.0 : -1.0) * ratio * h);
+    p.A_eq.resize(0, 1);
+    p.b_eq.resize(0);
+    const double c = (rng.chance(0.5) ? 1.0 : -1.0) * std::pow(10.0, rng.uniform(-2.0, 2.0));
+    p.C = MatrixXd::Constant(1, 1, c);
+    const double cx = c * rng.uniform(-1.0, 1.0), side = rng.uniform(0.0, 1.0);
+    p.l = VectorXd::Constant(1, side < 0.35 ? -kInf : cx - rng.uniform(0.0, 2.0));
+    p.u = VectorXd::Constant(1, side >= 0.35 && side < 0.7 ? kInf : cx + rng.uniform(0.0, 2.0));
+    const double lo = c > 0 ? p.l[0] / c : p.u[0] / c, hi = c > 0 ? p.u[0] / c : p.l[0] / c;
+    const double x_star = std::min(std::max(-p.g[0] / h, lo), hi);
+    if (solver.solve(p, r) != Status::Solved) {
+      ++refused;
+      continue;
+    }
+    if (!(std::abs(r.x()[0] - x_star) <= 1e-12 * std::max(1.0, std::abs(x_star)))) {
+      ++wrong;
+      std::ostringstream os;
+      os << describe("large ratio scalar", i, case_seed(40, i), p) << ": x " << r.x()[0] << " x* " << x_star
+         << " h " << h << " g " << p.g[0] << " c " << c << " l " << p.l[0] << " u " << p.u[0];
+      log.fail(os.str());
+    }
+  }
+  EXPECT_EQ(wrong, 0);
+  EXPECT_LE(refused, count / 1000) << refused << " of " << count << " refused";  // measured (default seed): 0
+}
+
+TEST(QpRandom, ConditionAndDistanceSweepAgainstLongDouble) {
+  // cond(H) = 1 … 1e8, unconstrained minimum at |x0| = 1 … 1e9: every answer is checked against the
+  // long-double solution of its own active set (verified optimal there) to 1e-7.
+  const int count = rangeguard_test::count(100);
+  QpSolver solver(12, 3, 9);
+  QpResult r = solver.make_result();
+  int cases = 0, refused = 0, off = 0;
+  FailureLog log;
+  for (double cond : {1.0, 1e2, 1e4, 1e6, 1e7, 1e8})
+    for (double ratio : {1.0, 1e3, 1e6, 1e9})
+      for (int i = 0; i < count; ++i, ++cases) {
+        const std::uint64_t seed = case_seed(41, cases);
+        Rng rng(seed);
+        const QpProblem p = ill_conditioned_qp(rng, cond, ratio);
+        if (solver.solve(p, r) != Status::Solved) {
+          ++refused;
+          continue;
+        }
+        std::string why;
+        const double err = error_against_own_active_set(p, r, &why);
+        if (!(err <= 1e-7)) {
+          ++off;
+          std::ostringstream os;
+          os << describe("condition sweep", cases, seed, p) << " cond " << cond << " |x0| " << ratio << ": error "
+             << err << " " << why;
+          log.fail(os.str());
+        }
+      }
+  // Measured (default seed): none refused; 1 of 2 400 (cond 1e8, |x0| 1e9) whose own active set's
+  // long-double optimum crosses an inactive row by more than the tolerance (that optimum is then not
+  // the problem's; the solver's x holds the row to 1e-10).
+  EXPECT_LE(off, cases / 1000) << off << " of " << cases;
+  EXPECT_LE(refused, cases / 200) << refused << " of " << cases << " refused";
+}

@@ -870,3 +870,92 @@ TEST(SafetyFilter, OutputReportsDiagnostics) {
   EXPECT_NEAR(out.sigma_min, svd.singularValues().minCoeff(), 1e-12);
   EXPECT_EQ(out.num_active, out.barrier_active.sum() + out.joint_limit_active.cwiseAbs().sum());
 }
+
+// ---------------------------------------------------------------------------------------------
+// Near-singular J (within its rank), damping off, requests far beyond the joint-rate limits
+// ---------------------------------------------------------------------------------------------
+
+namespace {
+
+struct RateLimitedCase {
+  MatrixXd J;
+  VectorXd x, u_nom, limit;
+};
+
+// J = U diag(σ) Vᵀ, 6 x 7 of rank 6 with σ log-spaced from 1 to 1/cond, cond = 10^U(log_cond); u_nom in
+// a random direction, scaled so that J† u_nom exceeds the limits by a factor 10^U(log_factor).
+RateLimitedCase rate_limited_case(std::mt19937_64& rng, double log_cond_lo, double log_cond_hi, double log_factor_lo,
+                                  double log_factor_hi) {
+  std::uniform_real_distribution<double> unit(0.0, 1.0);
+  const int m = 6, n = 7;
+  const MatrixXd U = Eigen::HouseholderQR<MatrixXd>(random_matrix(rng, m, m)).householderQ();
+  const MatrixXd V = Eigen::HouseholderQR<MatrixXd>(random_matrix(rng, n, n)).householderQ();
+  const double cond = std::pow(10.0, log_cond_lo + (log_cond_hi - log_cond_lo) * unit(rng));
+  VectorXd sigma(m);
+  for (int i = 0; i < m; ++i) sigma[i] = std::pow(cond, -static_cast<double>(i) / (m - 1));
+  RateLimitedCase c;
+  c.J = U * sigma.asDiagonal() * V.leftCols(m).transpose();
+  c.x = 0.1 * random_vector(rng, m);
+  c.limit = VectorXd::Constant(n, 1.0);
+  for (int i = 0; i < n; ++i)
+    if (unit(rng) < 0.5) c.limit[i] = 0.2 + 2.0 * unit(rng);
+  const VectorXd d = random_vector(rng, m);
+  const VectorXd qd = c.J.completeOrthogonalDecomposition().pseudoInverse() * d;
+  const double over = (qd.array().abs() / c.limit.array()).maxCoeff();
+  const double factor = std::pow(10.0, log_factor_lo + (log_factor_hi - log_factor_lo) * unit(rng));
+  c.u_nom = d * factor / over;
+  return c;
+}
+
+// Runs `count` cases; every step must be Solved, hold the limits to the verification tolerance,
+// execute u_exec = J q̇ (to rounding), and track u_nom at least as well as the scaled-down nominal
+// J† u_nom · min_i(lim_i / |(J† u_nom)_i|), which is feasible. Returns the number not Solved.
+int run_rate_limited(std::uint64_t seed, int count, double lc0, double lc1, double lf0, double lf1, bool barrier) {
+  std::mt19937_64 rng(rangeguard_test::seed() + seed);
+  int refused = 0;
+  for (int i = 0; i < count; ++i) {
+    const RateLimitedCase c = rate_limited_case(rng, lc0, lc1, lf0, lf1);
+    SafetyFilterSettings st;
+    st.task_dim = 6;
+    st.joint_dim = 7;
+    st.joint_velocity_limit = c.limit;
+    std::vector<BarrierPtr> barriers;  // a wall the step stays far from (its row inactive)
+    if (barrier) barriers.push_back(std::make_shared<HalfSpace>(Eigen::Vector3d(0.0, 0.0, 1.0), -10.0, 1.0, 0));
+    SafetyFilter f(st, barriers);
+    FilterOutput out = f.make_output();
+    const Status status = f.filter(c.J, c.x, c.u_nom, out);
+    if (status != Status::Solved) {
+      ++refused;
+      EXPECT_NE(status, Status::Infeasible) << "case " << i;  // u = 0 is feasible
+      continue;
+    }
+    for (int j = 0; j < 7; ++j) EXPECT_LE(std::abs(out.qdot[j]), c.limit[j] + 1e-9 * std::max(1.0, c.limit[j])) << i;
+    const VectorXd u_exec = c.J * out.qdot;
+    EXPECT_LE((u_exec - out.u_exec).lpNorm<Eigen::Infinity>(), 1e-12 * (1.0 + u_exec.lpNorm<Eigen::Infinity>())) << i;
+    const VectorXd qn = c.J.completeOrthogonalDecomposition().pseudoInverse() * c.u_nom;
+    const VectorXd q_scaled = qn * (c.limit.array() / qn.array().abs()).minCoeff();
+    const double e_filter = (out.u_exec - c.u_nom).norm(), e_scaled = (c.J * q_scaled - c.u_nom).norm();
+    EXPECT_LE(e_filter, e_scaled * (1.0 + 1e-9)) << "case " << i;
+  }
+  return refused;
+}
+
+}  // namespace
+
+TEST(SafetyFilterRandom, NearSingularJacobianRequestsBeyondRateLimits) {
+  // cond(J) = 1e5 … 1e8 within the rank, damping off, requests 10 … 1e4 times beyond the limits.
+  // The joint-rate rows are rows of J† (norm up to 1e8): an answer exact to rounding carries
+  // ε |z| / σ_r ≈ 1e-8 rad/s in q̇, beyond the 1e-9 verification; the filter holds such a q̇_i at
+  // its limit (the rounding of its own evaluation only) before u_exec = J q̇ is computed and verified.
+  const int count = rangeguard_test::count(1500);
+  EXPECT_EQ(run_rate_limited(200, count, 5.0, 8.0, 1.0, 4.0, false), 0);
+  EXPECT_EQ(run_rate_limited(201, count / 3, 5.0, 8.0, 1.0, 4.0, true), 0);
+}
+
+TEST(SafetyFilterRandom, HugeRequestsWithRateLimitsSaturate) {
+  // |u_nom| 1e7 … 1e9 times beyond the rate limits: the saturated answer, not NumericalError.
+  // A margin of 1 %: measured (default seed) 0 or 1 of 600 refused per block while this was written.
+  const int count = rangeguard_test::count(600);
+  EXPECT_LE(run_rate_limited(202, count, 0.0, 3.0, 7.0, 9.0, false), count / 100);
+  EXPECT_LE(run_rate_limited(203, count, 5.0, 7.0, 7.0, 8.0, false), count / 100);
+}

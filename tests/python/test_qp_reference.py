@@ -9,6 +9,7 @@ import pytest
 
 import rangeguard as rg
 from rangeguard.reference_solvers import kkt_residuals, solve_daqp, solve_osqp, solve_proxqp, solve_quadprog
+from rangeguard.reference_solvers import solve_builtin as solve_builtin_report
 from random_qp import random_infeasible_qp, random_qp
 
 
@@ -194,3 +195,78 @@ def test_filter_qps_against_quadprog_and_daqp(scenario):
             ref = solve(p)
             assert ref.solved, (i, ref)
             assert np.abs(res.x - ref.x).max() <= 1e-9 * (1.0 + np.abs(ref.x).max()), (i, ref.solver)
+
+
+# ---- far unconstrained minima and ill-conditioned H (benchmarks/qp_robustness.py) -----------------
+
+def _robustness():
+    import importlib
+    import sys
+    from pathlib import Path
+
+    path = str(Path(__file__).resolve().parents[2] / "benchmarks")
+    if path not in sys.path:
+        sys.path.insert(0, path)
+    return importlib.import_module("qp_robustness")
+
+
+def test_far_unconstrained_minimum_onto_an_inequality():
+    # min ½·1e-7·x² − x s.t. x ≤ 0.3: x0 = 1e7, the step onto the row leaves ~2e-9 of rounding in it;
+    # the active set is refined: x = 0.3, z = 1 − 3e-8 (as an equality it was always Solved).
+    H, g = np.array([[1e-7]]), np.array([-1.0])
+    res = rg.solve_qp(H, g, C=np.array([[1.0]]), l=np.array([-np.inf]), u=np.array([0.3]))
+    assert res.status == rg.Status.Solved
+    assert abs(res.x[0] - 0.3) <= 1e-15 and abs(res.z[0] - (1 - 3e-8)) <= 1e-15
+    eq = rg.solve_qp(H, g, A_eq=np.array([[1.0]]), b_eq=np.array([0.3]))
+    assert eq.status == rg.Status.Solved and abs(eq.x[0] - 0.3) <= 1e-15
+
+
+def test_large_ratio_scalar_qps_against_quadprog_and_daqp(seed):
+    # |g/h| = 1e6 … 1e9, one row, feasible by construction: the exact answer is −g/h clamped to the
+    # row's interval. The built-in solves every one to 1e-12 and at least as many as quadprog and DAQP
+    # agree with to 1e-7 (measured, default seed: 600/600; quadprog 87 % and DAQP 96 % at 1e9).
+    qr = _robustness()
+    rng = np.random.default_rng(seed + 40)
+    total, agree = 0, {"builtin": 0, "quadprog": 0, "daqp": 0}
+    for ratio in (1e6, 1e7, 1e8, 1e9):
+        for _ in range(150):
+            p = qr.scalar_qp(rng, ratio)
+            h, g, c, l, u = p[0][0, 0], p[1][0], p[4][0, 0], p[5][0], p[6][0]
+            lo, hi = (l / c, u / c) if c > 0 else (u / c, l / c)
+            x_star = min(max(-g / h, lo), hi)
+            total += 1
+            for name, solve in (("builtin", solve_builtin_report), ("quadprog", solve_quadprog),
+                                ("daqp", solve_daqp)):
+                r = solve(p)
+                tol = 1e-12 if name == "builtin" else 1e-7
+                ok = r.solved and abs(r.x[0] - x_star) <= tol * max(1.0, abs(x_star))
+                agree[name] += ok
+                if name == "builtin":
+                    assert ok, (p, r.status, r.x, x_star)
+    assert agree["builtin"] >= max(agree["quadprog"], agree["daqp"]), agree
+
+
+def test_condition_sweep_against_quadprog_and_daqp(seed):
+    # cond(H) = 1 … 1e8, unconstrained minimum at |x0| = 1 … 1e9, dense n ≤ 12 with equality, general
+    # and box rows. Reference: the long-double verified optimum (benchmarks/qp_robustness.py). The
+    # built-in agrees to 1e-7 at least as often as quadprog and DAQP, and is never Solved off it by
+    # more than 1e-7 in more than one case (measured, default seed: 288/288, quadprog 95 %, DAQP 99 %).
+    qr = _robustness()
+    rng = np.random.default_rng(seed + 41)
+    total, agree, off = 0, {"builtin": 0, "quadprog": 0, "daqp": 0}, 0
+    for cond in (1.0, 1e2, 1e4, 1e6, 1e7, 1e8):
+        for ratio in (1.0, 1e3, 1e6, 1e9):
+            for _ in range(12):
+                p = qr.random_qp(rng, cond, ratio)
+                reports = {"builtin": solve_builtin_report(p), "quadprog": solve_quadprog(p), "daqp": solve_daqp(p)}
+                x_ref, _ = qr.reference(p, [r.x if r.solved else None for r in reports.values()])
+                assert x_ref is not None
+                total += 1
+                for name, r in reports.items():
+                    err = np.max(np.abs(r.x - x_ref)) / max(1.0, np.max(np.abs(x_ref))) if r.solved else np.inf
+                    agree[name] += err <= 1e-7
+                    if name == "builtin" and r.solved and not err <= 1e-7:
+                        off += 1
+    assert agree["builtin"] >= 0.99 * total, agree
+    assert agree["builtin"] >= max(agree["quadprog"], agree["daqp"]), agree
+    assert off <= 1, off
