@@ -871,7 +871,7 @@ Status QpSolver::solve_impl(const Eigen::Ref<const Eigen::MatrixXd>& H, const Ei
   };
   // True when an active constraint (equality, or inequality side) is off its bound, either way, by more
   // than the rounding of its evaluation (1e3 n eps Σ|terms|, the allowance of the final checks without
-  // their tol). A step from a far iterate (|x| = 1e7 onto x <= 0.3) or with H⁻¹ ill-conditioned leaves
+  // their tol). cx_ holds C x of this scan for every row of C, active ones included. A step from a far iterate (|x| = 1e7 onto x <= 0.3) or with H⁻¹ ill-conditioned leaves
   // rounding of eps |x_before| cond in the rows it makes or keeps active: outward on an inequality that
   // is a violation the final check refuses, inward an x off the optimum by as much (complementarity
   // lost), on an equality an error the equality check accepts up to 100 tol. Measured against rounding
@@ -882,6 +882,11 @@ Status QpSolver::solve_impl(const Eigen::Ref<const Eigen::MatrixXd>& H, const Ei
     constexpr double eps = std::numeric_limits<double>::epsilon();
     for (int k = 0; k < active_count_; ++k) {
       const int id = active_id_[k];
+      // A row of C at its bound to rounding in this scan's C x (cx_, all rows) needs no second
+      // evaluation: Σ|terms| ≥ |value| ≈ |bound|.
+      if (id >= neq && std::abs(active_side_[k] * cx_[id - neq] - active_bound_[k]) <=
+                           1e3 * n * eps * std::abs(active_bound_[k]))
+        continue;
       const double inv = active_side_[k] * inv_norm_[id];
       double value = 0.0, magnitude = 0.0;
       for (int c = 0; c < n; ++c) {

@@ -1579,7 +1579,7 @@ TEST(QpRandom, ConditionAndDistanceSweepAgainstLongDouble) {
   QpSolver solver(12, 3, 9);
   QpResult r = solver.make_result();
   int cases = 0, refused = 0, off = 0;
-  FailureLog log;
+  std::string misses;  // the first few, reported with the count (a few are allowed)
   for (double cond : {1.0, 1e2, 1e4, 1e6, 1e7, 1e8})
     for (double ratio : {1.0, 1e3, 1e6, 1e9})
       for (int i = 0; i < count; ++i, ++cases) {
@@ -1596,13 +1596,13 @@ TEST(QpRandom, ConditionAndDistanceSweepAgainstLongDouble) {
           ++off;
           std::ostringstream os;
           os << describe("condition sweep", cases, seed, p) << " cond " << cond << " |x0| " << ratio << ": error "
-             << err << " " << why;
-          log.fail(os.str());
+             << err << " " << why << "\n";
+          if (off <= 5) misses += os.str();
         }
       }
   // Measured (default seed): none refused; 1 of 2 400 (cond 1e8, |x0| 1e9) whose own active set's
   // long-double optimum crosses an inactive row by more than the tolerance (that optimum is then not
   // the problem's; the solver's x holds the row to 1e-10).
-  EXPECT_LE(off, cases / 1000) << off << " of " << cases;
+  EXPECT_LE(off, cases / 1000) << off << " of " << cases << ":\n" << misses;
   EXPECT_LE(refused, cases / 200) << refused << " of " << cases << " refused";
 }
