@@ -6,3 +6,8 @@ target_include_directories(million_calls PRIVATE ${CMAKE_CURRENT_SOURCE_DIR} ${P
 target_link_libraries(million_calls PRIVATE rangeguard)
 add_test(NAME million_calls COMMAND million_calls)
 set_tests_properties(million_calls PROPERTIES LABELS long TIMEOUT 1800)
+# The same contract with nominals up to 1e4 times what the joint-rate limits allow (the saturated answer,
+# never a refusal). Near-singular J within the rank (--max-cond=1e5 and more) does not pass yet: see
+# fuzz/README.md, "The million-call run".
+add_test(NAME million_calls_requests COMMAND million_calls --calls=200000 --max-request=1e4)
+set_tests_properties(million_calls_requests PROPERTIES LABELS long TIMEOUT 1800)

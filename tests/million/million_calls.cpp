@@ -1,12 +1,14 @@
 // A million random SafetyFilter calls, checked against an independent reference (issue 10):
 //
-//   million_calls [--calls=N] [--seed=S] [--report=PATH]
+//   million_calls [--calls=N] [--seed=S] [--max-cond=C] [--max-request=R] [--verbose=K]
 //
 // Random sizes m ≤ 12, n ≤ 9, ranks 1 … min(m, n), Jacobian scales 1e-6 … 1e6, the feasible
 // modes (range_space, equality, nullspace_pair) and the baseline mode none, identity or random
 // SPD weights, 0–4 barriers of every kind (satisfied at x, so u = 0 is feasible), joint-rate
 // limits on 60 % of the episodes. An episode builds one filter and calls it 4 times with new J
-// and u_nom (warm starts of the SVD and the QP are exercised).
+// and u_nom (warm starts of the SVD and the QP are exercised). The singular values within the rank
+// span a factor of up to C (default 100), and the nominal is up to R times the size the joint-rate
+// limits allow (default 1; ctest's million_calls_requests: 1e4).
 //
 // Pass means, over all calls: no crash; no broken joint-rate limit; on every successful call the
 // executed certificate −∂h/∂x · u_exec ≤ κh to 1e-9 relative (tests/checks/filter_checks.hpp);
@@ -136,15 +138,23 @@ int main(int argc, char** argv) {
   long calls = 1000000;
   unsigned long long seed = 20261216ull;
   int verbose = 0;  // print the first N failures in full
+  double max_cond = 100.0, max_request = 1.0;
   for (int i = 1; i < argc; ++i) {
     if (std::strncmp(argv[i], "--calls=", 8) == 0) calls = std::atol(argv[i] + 8);
+    else if (std::strncmp(argv[i], "--max-cond=", 11) == 0) max_cond = std::atof(argv[i] + 11);
+    else if (std::strncmp(argv[i], "--max-request=", 14) == 0) max_request = std::atof(argv[i] + 14);
     else if (std::strncmp(argv[i], "--seed=", 7) == 0) seed = std::strtoull(argv[i] + 7, nullptr, 10);
     else if (std::strncmp(argv[i], "--verbose=", 10) == 0) verbose = std::atoi(argv[i] + 10);
     else {
-      std::fprintf(stderr, "usage: million_calls [--calls=N] [--seed=S] [--verbose=K]\n");
+      std::fprintf(stderr, "usage: million_calls [--calls=N] [--seed=S] [--max-cond=C] [--max-request=R] [--verbose=K]\n");
       return 2;
     }
   }
+  if (!(max_cond >= 1.0) || !(max_request >= 1.0)) {
+    std::fprintf(stderr, "million_calls: --max-cond and --max-request must be >= 1\n");
+    return 2;
+  }
+  const double cond_exponent = std::log10(max_cond), request_exponent = std::log10(max_request);
   std::mt19937_64 rng(seed);
   std::normal_distribution<double> N(0.0, 1.0);
   std::uniform_real_distribution<double> U(0.0, 1.0);
@@ -213,13 +223,14 @@ int main(int argc, char** argv) {
     }
     const MatrixXd Ufull = random_orthogonal(rng, m), Vfull = random_orthogonal(rng, n);
     for (int step = 0; step < 4 && done < calls; ++step, ++done) {
-      // J = U_r Σ V_rᵀ with σ in scale · [1e-2, 1]; consecutive steps rotate the bases a little.
+      // J = U_r Σ V_rᵀ with σ in scale · [1/C, 1]; consecutive steps rotate the bases a little.
       const MatrixXd Ur = Ufull.leftCols(r), Vr = Vfull.leftCols(r);
       VectorXd sigma(r);
-      for (int i = 0; i < r; ++i) sigma(i) = scale * log_uniform(rng, -2, 0);
+      for (int i = 0; i < r; ++i) sigma(i) = scale * log_uniform(rng, -cond_exponent, 0);
       const MatrixXd J = Ur * sigma.asDiagonal() * Vr.transpose();
       VectorXd u_nom(m);
       for (int i = 0; i < m; ++i) u_nom(i) = N(rng) * uscale * 1.5;
+      if (request_exponent > 0.0) u_nom *= log_uniform(rng, 0.0, request_exponent);  // beyond the limits
       const Status st = filter.filter(J, x, u_nom, out);
       if (is_success(st)) ++successes;
       char where[160];
@@ -342,7 +353,8 @@ int main(int argc, char** argv) {
     }
   }
   const double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-  std::printf("million_calls: %ld calls (seed %llu) in %.1f s; %ld successes\n", done, seed, secs, successes);
+  std::printf("million_calls: %ld calls (seed %llu, max cond %.0e, max request %.0e) in %.1f s; %ld successes\n", done,
+              seed, max_cond, max_request, secs, successes);
   std::printf("  broken joint-rate limits: %ld\n  other contract failures (fallback, finiteness, u_exec, certificate): %ld\n",
               broken_limits, broken_contract);
   std::printf("  feasible-mode calls refused: %ld; rank different from the construction: %ld\n", refused, rank_mismatch);
