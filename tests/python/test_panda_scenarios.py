@@ -165,7 +165,7 @@ def test_reduced_reproduce(tmp_path):
                                                            for m in ("baseline", "proposed", "strict")}
     assert {"scenario", "method", "violation_rate", "min_h", "tracking_rms", "qp_cost"} <= set(rows[0])
     with open(tmp_path / "table3_all_simulators.csv") as fh:
-        assert len(list(csv.DictReader(fh))) == 3 * 2 * 2
+        assert len(list(csv.DictReader(fh))) == 3 * 3 * 2  # scenarios x methods x simulators
     assert "Table II and solver benchmark" in (tmp_path / "report.md").read_text()
     assert (tmp_path / "runs" / "pybullet" / "S2_T1_baseline.csv").is_file()
     assert "Table III" in (tmp_path / "report.md").read_text()

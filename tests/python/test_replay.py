@@ -261,7 +261,7 @@ def test_reproduce_writes_and_links_replays(tmp_path):
     assert page.is_file()
     assert "[S2_T1](replays/kinematic/S2_T1.html)" in (tmp_path / "a" / "report.md").read_text()
     blob = re.search(r'id="rg-data">(.*?)</script>', page.read_text(), re.S).group(1)
-    assert [r["method"] for r in json.loads(blob)["runs"]] == ["baseline", "proposed"]
+    assert [r["method"] for r in json.loads(blob)["runs"]] == ["baseline", "proposed", "strict"]
     assert run_reproduce(parser.parse_args(common + ["--out", str(tmp_path / "b"), "--no-replays"])) == 0
     assert not (tmp_path / "b" / "replays").exists()
     assert "3-D replays" not in (tmp_path / "b" / "report.md").read_text()
