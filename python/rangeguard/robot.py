@@ -46,6 +46,8 @@ __all__ = [
     "make_joint_position_limits",
     "SafeVelocityController",
     "ControllerSettings",
+    "StrictSettings",
+    "SampledDataSettings",
     "ControllerOutput",
     "VelocityLimitSource",
     "velocity_limit_source",
@@ -63,6 +65,9 @@ _LWA = _cpp.ReferenceFrame.LocalWorldAligned
 #: limits and issues a UserWarning when the controller is built. Give it ``robot.cpp``.
 SafeVelocityController = _cpp.SafeVelocityController
 ControllerSettings = _cpp.ControllerSettings
+#: ControllerSettings.strict (docs/strict.md) and ControllerSettings.sampled_data (docs/sampled_data.md)
+StrictSettings = _cpp.StrictSettings
+SampledDataSettings = _cpp.SampledDataSettings
 ControllerOutput = _cpp.ControllerOutput
 VelocityLimitSource = _cpp.VelocityLimitSource
 velocity_limit_source = _cpp.velocity_limit_source

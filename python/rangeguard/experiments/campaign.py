@@ -207,18 +207,24 @@ def configuration_kind(b: Dict) -> str:
 CONFIGURATION_KINDS = ["joint_limits", "table", "box", "world_sphere", "pair"]
 
 
+def _draw_arm(rng: np.random.Generator, robots: Sequence[str]):
+    """The arm of a run and its start: (name, ROBOTS entry, robot model, q0 around the home
+    configuration, 0.25 rad inside the URDF limits, rounded to 4 digits)."""
+    arm = str(robots[int(rng.integers(len(robots)))])
+    spec = ROBOTS[arm]
+    robot = _robot(arm)
+    lo, hi = np.asarray(robot.lower_limits) + 0.25, np.asarray(robot.upper_limits) - 0.25
+    q0 = np.clip(np.asarray(spec["q_home"]) + rng.uniform(-1, 1, 7) * np.asarray(spec["q_spread"]), lo, hi)
+    return arm, spec, robot, np.asarray(_r(q0, 4))
+
+
 def random_scenario(seed: int, index: int, robots: Sequence[str] = ("panda", "iiwa"), duration: float = 2.0,
                     unlimited: float = 0.0, urdf_limits: float = URDF_LIMITS, configuration: bool = True) -> Dict:
     """The scenario dictionary of campaign run ``index`` (a function of ``(seed, index)``, the robot
     list, the duration, the fractions ``unlimited`` (no joint-rate limits) and ``urdf_limits`` (the
     URDF's limits) and ``configuration`` (draw configuration barriers) only). Rules: the module docstring."""
     rng = np.random.default_rng(np.random.SeedSequence([int(seed), int(index)]))
-    arm = str(robots[int(rng.integers(len(robots)))])
-    spec = ROBOTS[arm]
-    robot = _robot(arm)
-    lo, hi = np.asarray(robot.lower_limits) + 0.25, np.asarray(robot.upper_limits) - 0.25
-    q0 = np.clip(np.asarray(spec["q_home"]) + rng.uniform(-1, 1, 7) * np.asarray(spec["q_spread"]), lo, hi)
-    q0 = np.asarray(_r(q0, 4))
+    arm, spec, robot, q0 = _draw_arm(rng, robots)
     with_elbow = bool(rng.random() < 0.35)
     n_locked = int(rng.choice([0, 1], p=[0.5, 0.5])) if with_elbow else int(rng.choice([0, 1, 2], p=[0.2, 0.4, 0.4]))
     locked = sorted(int(j) for j in rng.choice(np.arange(1, 7), size=n_locked, replace=False))  # never the base joint
@@ -355,12 +361,7 @@ def family_scenario(family: str, seed: int, index: int, robots: Sequence[str] = 
     if family not in FAMILIES[1:]:
         raise ValueError(f"unknown family {family!r}; allowed: {', '.join(FAMILIES)}")
     rng = np.random.default_rng(np.random.SeedSequence([int(seed), int(index), FAMILIES.index(family)]))
-    arm = str(robots[int(rng.integers(len(robots)))])
-    spec = ROBOTS[arm]
-    robot = _robot(arm)
-    lo, hi = np.asarray(robot.lower_limits) + 0.25, np.asarray(robot.upper_limits) - 0.25
-    q0 = np.clip(np.asarray(spec["q_home"]) + rng.uniform(-1, 1, 7) * np.asarray(spec["q_spread"]), lo, hi)
-    q0 = np.asarray(_r(q0, 4))
+    arm, spec, robot, q0 = _draw_arm(rng, robots)
     p0 = np.asarray(robot.frame_position(q0, spec["ee"]), dtype=float)
     kappa = _r(math.exp(rng.uniform(0.0, math.log(1.0 / DT))), 3)
     saturation = 0.2
