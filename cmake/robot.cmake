@@ -36,9 +36,20 @@ add_library(rangeguard_robot STATIC
   src/robot/link_points.cpp
   src/robot/controller.cpp
   src/robot/sampled_data.cpp
-  src/robot/strict.cpp)
+  src/robot/strict.cpp
+  src/robot/urdf_log.cpp)
 add_library(rangeguard::robot ALIAS rangeguard_robot)
 target_link_libraries(rangeguard_robot PUBLIC rangeguard pinocchio::pinocchio_default pinocchio::pinocchio_parsers)
+# console_bridge (urdfdom's logger, in the same prefix as Pinocchio): URDF parse errors go into the
+# exception's message instead of stderr (src/robot/urdf_log.hpp). Without it they are printed.
+find_package(console_bridge CONFIG QUIET)
+if(TARGET console_bridge::console_bridge)
+  target_link_libraries(rangeguard_robot PRIVATE console_bridge::console_bridge)
+  target_compile_definitions(rangeguard_robot PRIVATE RANGEGUARD_HAVE_CONSOLE_BRIDGE=1)
+  set(RANGEGUARD_ROBOT_CONSOLE_BRIDGE ON)
+else()
+  set(RANGEGUARD_ROBOT_CONSOLE_BRIDGE OFF)
+endif()
 set_target_properties(rangeguard_robot PROPERTIES POSITION_INDEPENDENT_CODE ON)
 target_compile_options(rangeguard_robot PRIVATE $<$<CXX_COMPILER_ID:GNU,Clang>:-Wall -Wextra -Wpedantic>)
 

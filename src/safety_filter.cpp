@@ -461,32 +461,44 @@ Status SafetyFilter::run(const Eigen::Ref<const Eigen::MatrixXd>& J, const Eigen
   // has norm ≈ 1/σ_r, so an inactive row may exceed its limit by up to 1e-10/σ_r rad/s. A row that
   // exceeds it by more than the verification tolerance is exceeded by the optimum of the problem
   // without that row, so the optimum of the full problem has the row active: it is re-solved with
-  // those rows as equalities q̇_i = ±q̇_lim,i (at most a few passes; the QP's equalities hold exactly).
+  // those rows as equalities q̇_i = ±q̇_lim,i. Each pass fixes at least one new row, so at most n
+  // passes. Fixing several rows at once can be wrong (one row's excess may come from another's):
+  // if a re-solve fails, the rows are released and the first answer is kept. A rate still beyond
+  // its limit by no more than the QP's tolerance on its row is then held at the limit
+  // (hold_rates_within_tolerance), and every barrier row is verified with the executed velocity.
   if (nl > 0) {
     const int first = nb;  // joint-rate rows follow the barrier rows
-    for (int pass = 0; pass < 3; ++pass) {
+    bool fixed_any = false;
+    for (int pass = 0; pass < n; ++pass) {
       bool changed = false;
       for (int i = 0; i < n; ++i) {
         const double lim = settings_.joint_velocity_limit(i);
         if (!std::isfinite(lim) || std::abs(out.qdot(i)) <= lim + 0.5 * settings_.verification_tolerance * std::max(1.0, lim))
           continue;
         const double side = (out.qdot(i) > 0.0 ? lim : -lim) / velocity_scale_;
+        if (l_(first + i) == side && uvec_(first + i) == side) continue;  // fixed already
         l_(first + i) = uvec_(first + i) = side;
-        changed = true;
+        changed = fixed_any = true;
       }
       if (!changed) break;
-      status = solver_.solve(hessian(), g_.head(nvar_), Aeq_.topLeftCorner(neq_, nvar_),
-                             beq_.head(neq_), C_.topLeftCorner(nin_, nvar_), l_.head(nin_), uvec_.head(nin_),
-                             result_);
-      out.iterations += result_.iterations;
-      out.solve_time_us += result_.solve_time_us;
+      status = solve_qp_again(out);
       if (!is_success(status)) {
-        detail::set_fallback(out, status);
-        out.total_time_us = detail::elapsed_us(t0);
-        return status;
+        for (int i = 0; i < n; ++i) {  // release every fixed row: the problem as first solved
+          l_(first + i) = -settings_.joint_velocity_limit(i) / velocity_scale_;
+          uvec_(first + i) = settings_.joint_velocity_limit(i) / velocity_scale_;
+        }
+        status = solve_qp_again(out);
+        if (!is_success(status)) {
+          detail::set_fallback(out, status);
+          out.total_time_us = detail::elapsed_us(t0);
+          return status;
+        }
+        compute_velocities(J, out);
+        break;
       }
       compute_velocities(J, out);
     }
+    if (fixed_any && hold_rates_within_tolerance(first, out.qdot)) detail::small_matvec(J, out.qdot, out.u_exec);
   }
   detail::small_matvec(G_, out.u_exec, out.hdot);
   if (nc > 0) ConfigurationBarrierSet::rate(Gc_, out.qdot, out.configuration_hdot);
@@ -557,6 +569,44 @@ void SafetyFilter::compute_velocities(const Eigen::Ref<const Eigen::MatrixXd>& J
       hold_rates_at_limits(basis_.pinv(), out.u.data(), settings_.joint_velocity_limit, out.qdot);
   }
   detail::small_matvec(J, out.qdot, out.u_exec);
+}
+
+// The QP holds each joint-rate side (a row fixed as the equality q̇_i = ±q̇_lim,i too) to
+// feasibility_tolerance per unit-normalised row: s · tol · ‖C_i‖ rad/s in the joint's units (C_i the
+// row in the scaled variables, s the velocity scale), plus the rounding of the row's product.
+// Near-singular J (‖C_i‖ ≈ 1/σ_r) with a large request (s ≫ q̇_lim) makes that more than the
+// verification's 1e-9 rad/s. A rate beyond its limit by no more than that is set to the limit,
+// which the QP has met to its tolerance; the caller recomputes the executed velocity from it and
+// every barrier row is then verified with it. A larger excess is left for the verification to
+// refuse. Returns whether a rate changed.
+bool SafetyFilter::hold_rates_within_tolerance(int first, Eigen::VectorXd& qdot) noexcept {
+  const double tol = settings_.qp.feasibility_tolerance, eps = std::numeric_limits<double>::epsilon();
+  const double* v = result_.x().data();
+  bool held = false;
+  for (int i = 0; i < settings_.joint_dim; ++i) {
+    const double lim = settings_.joint_velocity_limit(i), q = qdot(i);
+    if (!(std::abs(q) > lim)) continue;  // within the limit, an infinite limit, or NaN (verified later)
+    const int row = first + i;
+    double norm_sq = 0.0, terms = 0.0;
+    for (int j = 0; j < nvar_; ++j) {
+      norm_sq += C_(row, j) * C_(row, j);
+      terms += std::abs(C_(row, j) * v[j]);
+    }
+    const double allowed = velocity_scale_ * (tol * std::sqrt(norm_sq) + 1e3 * eps * terms);
+    if (std::abs(q) - lim <= allowed) {
+      qdot(i) = std::copysign(lim, q);
+      held = true;
+    }
+  }
+  return held;
+}
+
+Status SafetyFilter::solve_qp_again(FilterOutput& out) noexcept {
+  const Status status = solver_.solve(hessian(), g_.head(nvar_), Aeq_.topLeftCorner(neq_, nvar_), beq_.head(neq_),
+                                      C_.topLeftCorner(nin_, nvar_), l_.head(nin_), uvec_.head(nin_), result_);
+  out.iterations += result_.iterations;
+  out.solve_time_us += result_.solve_time_us;
+  return status;
 }
 
 // The QP's tolerances are absolute (1e-10 per unit-normalised row), so a step whose velocities are

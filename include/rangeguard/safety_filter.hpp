@@ -342,6 +342,8 @@ class SafetyFilter {
   Eigen::Block<const Eigen::MatrixXd, Eigen::Dynamic, Eigen::Dynamic, true> joint_map() const;
   // u, q̇ = J† u and u_exec = J q̇ from the last QP solution (times velocity_scale_).
   void compute_velocities(const Eigen::Ref<const Eigen::MatrixXd>& J, FilterOutput& out) noexcept;
+  bool hold_rates_within_tolerance(int first, Eigen::VectorXd& qdot) noexcept;
+  Status solve_qp_again(FilterOutput& out) noexcept;
   // H = I (nvar_ × nvar_) in H_, written only when H_ does not hold it already (identity_n_).
   void set_identity_hessian() noexcept;
   // Divides g and the bounds of the assembled QP by a power of two near the step's velocity scale,

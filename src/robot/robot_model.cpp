@@ -22,6 +22,7 @@
 #include "rangeguard/robot/robot_model.hpp"
 #include "rangeguard/se3.hpp"
 #include "../sse2.hpp"
+#include "urdf_log.hpp"
 
 namespace rangeguard::robot {
 
@@ -193,6 +194,14 @@ std::shared_ptr<RobotModel::Impl> configure(pinocchio::Model model, std::string 
 }  // namespace
 
 // ------------------------------------------------------------------------------------ construction
+namespace {
+// The parser's exception text, then what urdfdom logged about the URDF (the actual reason).
+std::string with_log(const char* what, const detail::UrdfLogCapture& log) {
+  const std::string said = log.messages();
+  return said.empty() ? std::string(what) : std::string(what) + " (urdfdom: " + said + ")";
+}
+}  // namespace
+
 RobotModel RobotModel::from_urdf_file(const std::string& path, const RobotModelSettings& settings) {
   {
     std::ifstream f(path);
@@ -200,10 +209,14 @@ RobotModel RobotModel::from_urdf_file(const std::string& path, const RobotModelS
       throw std::invalid_argument("URDF file '" + path + "' cannot be opened; allowed: the path of a readable URDF file");
   }
   pinocchio::Model model;
-  try {
-    pinocchio::urdf::buildModel(path, model);
-  } catch (const std::exception& e) {
-    throw std::invalid_argument("URDF file '" + path + "' could not be parsed: " + e.what());
+  {
+    detail::UrdfLogCapture log;
+    try {
+      pinocchio::urdf::buildModel(path, model);
+    } catch (const std::exception& e) {
+      throw std::invalid_argument("URDF file '" + path + "' could not be parsed: " + with_log(e.what(), log));
+    }
+    log.forward();
   }
   return RobotModel(configure(std::move(model), path, settings));
 }
@@ -213,10 +226,14 @@ RobotModel RobotModel::from_urdf_string(const std::string& xml, const RobotModel
   if (xml.find("<robot") == std::string::npos)
     throw std::invalid_argument("URDF " + source_name + " has no <robot> element; allowed: the XML text of a URDF");
   pinocchio::Model model;
-  try {
-    pinocchio::urdf::buildModelFromXML(xml, model);
-  } catch (const std::exception& e) {
-    throw std::invalid_argument("URDF " + source_name + " could not be parsed: " + e.what());
+  {
+    detail::UrdfLogCapture log;
+    try {
+      pinocchio::urdf::buildModelFromXML(xml, model);
+    } catch (const std::exception& e) {
+      throw std::invalid_argument("URDF " + source_name + " could not be parsed: " + with_log(e.what(), log));
+    }
+    log.forward();
   }
   return RobotModel(configure(std::move(model), source_name, settings));
 }

@@ -1,4 +1,4 @@
-# The million-call run (issue 10): random filter calls against an independent reference.
+# The million-call run: random filter calls against an independent reference.
 # ctest runs it with the default 10^6 calls (test name million_calls; label "long").
 add_executable(million_calls million_calls.cpp ${PROJECT_SOURCE_DIR}/tests/cpp/test_reference.cpp)
 target_include_directories(million_calls PRIVATE ${CMAKE_CURRENT_SOURCE_DIR} ${PROJECT_SOURCE_DIR}/tests/checks
@@ -7,7 +7,9 @@ target_link_libraries(million_calls PRIVATE rangeguard)
 add_test(NAME million_calls COMMAND million_calls)
 set_tests_properties(million_calls PROPERTIES LABELS long TIMEOUT 1800)
 # The same contract with nominals up to 1e4 times what the joint-rate limits allow (the saturated answer,
-# never a refusal). Near-singular J within the rank (--max-cond=1e5 and more) does not pass yet: see
-# fuzz/README.md, "The million-call run".
+# never a refusal), and with near-singular J within the rank as well (singular values spread over up to
+# 1e5). Beyond 1e5 see fuzz/README.md, "The million-call run".
 add_test(NAME million_calls_requests COMMAND million_calls --calls=200000 --max-request=1e4)
 set_tests_properties(million_calls_requests PROPERTIES LABELS long TIMEOUT 1800)
+add_test(NAME million_calls_near_singular COMMAND million_calls --calls=200000 --max-cond=1e5 --max-request=1e4)
+set_tests_properties(million_calls_near_singular PROPERTIES LABELS long TIMEOUT 1800)

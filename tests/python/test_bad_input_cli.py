@@ -112,6 +112,18 @@ def test_urdf_path_that_does_not_exist(scenario_file, tmp_path):
     assert_rejected_at_load(reproduce_file(p, tmp_path), tmp_path, "robot.urdf", "not found")
 
 
+def test_malformed_urdf_is_one_line_error_with_urdfdoms_reason(scenario_file, tmp_path):
+    # A joint whose child link does not exist: urdfdom logs why before the parser throws. The reason
+    # is in the one error line; nothing else reaches stderr.
+    urdf = tmp_path / "broken.urdf"
+    urdf.write_text('<robot name="broken"><link name="base"/>'
+                    '<joint name="j1" type="revolute"><parent link="base"/><child link="missing"/>'
+                    '<axis xyz="0 0 1"/><limit lower="-1" upper="1" effort="1" velocity="1"/></joint></robot>')
+    p = scenario_file(lambda d: d["robot"].update(urdf=str(urdf)))
+    line = assert_rejected_at_load(reproduce_file(p, tmp_path), tmp_path, "broken.urdf", "could not be parsed")
+    assert "urdfdom:" in line and "missing" in line, line
+
+
 def test_kappa_given_as_a_string(scenario_file, tmp_path):
     p = scenario_file(lambda d: d["trajectories"][0]["barriers"][0].update(kappa="20"))
     assert_rejected_at_load(reproduce_file(p, tmp_path), tmp_path, "kappa", "must be a number", "'20'")
