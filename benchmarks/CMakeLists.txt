@@ -2,7 +2,7 @@ find_package(benchmark REQUIRED)
 add_executable(bench_filter bench_filter.cpp)
 target_link_libraries(bench_filter PRIVATE rangeguard_filter_cases benchmark::benchmark)
 
-# Profiling drivers for instruction counts (valgrind callgrind; docs/bench.md, "Issue 13").
+# Profiling drivers for instruction counts (valgrind callgrind; docs/bench.md, "Profiling").
 add_executable(profile_filter profile_filter.cpp)
 target_link_libraries(profile_filter PRIVATE rangeguard_filter_cases)
 add_executable(profile_qp profile_qp.cpp)

@@ -45,7 +45,7 @@ ControllerSettings prepared(ControllerSettings s, const RobotModel& robot, const
   s.filter.task_dim = m;
   s.filter.joint_dim = n;
   const auto& active = robot.joint_selection().active();
-  // FilterWarning::JointRateExtreme against the URDF's limits unless given (issue 12): it fires when
+  // FilterWarning::JointRateExtreme against the URDF's limits unless given: it fires when
   // a command exceeds what the robot can execute, whichever limits the filter enforces.
   if (s.filter.singularity.warning_joint_rate.size() == 0) {
     Eigen::VectorXd level(n);

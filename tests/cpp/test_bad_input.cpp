@@ -1,4 +1,4 @@
-// Bad-input suite for the C++ core (issue 14): every input a user can get wrong ends in a clear
+// Bad-input suite for the C++ core (docs/robustness.md): every input a user can get wrong ends in a clear
 // configuration error, or in a documented safe outcome with a readable reason. Numbers are checked
 // against closed forms (the problems are chosen so that the right answer is known by hand).
 #include <gtest/gtest.h>
@@ -154,7 +154,7 @@ TEST(BadInputFilter, JointSpaceFilterReasonsNaNHAndNoStaleIterations) {
     EXPECT_EQ(out.input_error, c.expected) << c.what;
     expect_zero_fallback(out, Status::InvalidInput);
     expect_all_nan(out.h);
-    EXPECT_EQ(out.iterations, 0) << c.what;  // was the previous step's count before issue 14
+    EXPECT_EQ(out.iterations, 0) << c.what;  // not the previous step's count
     EXPECT_EQ(out.solve_time_us, 0.0) << c.what;
   }
 }

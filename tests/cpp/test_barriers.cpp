@@ -316,7 +316,7 @@ TEST(Barriers, ConstructorErrorsThrowWithUsefulMessages) {
   EXPECT_NO_THROW(SphereObstacle(c, 0.0, 1.0));  // radius 0 (a point) is allowed
   // Half-space: zero normal, non-finite normal or d, negative offset.
   EXPECT_INVALID(HalfSpace(Eigen::Vector3d::Zero(), 0.0, 1.0), "normal");
-  // A tiny but nonzero normal has a direction: it is normalized without underflow (issue 14).
+  // A tiny but nonzero normal has a direction: it is normalized without underflow (docs/robustness.md).
   EXPECT_NEAR(HalfSpace(Eigen::Vector3d(1e-300, 0.0, 0.0), 0.0, 1.0).normal()(0), 1.0, 1e-15);
   EXPECT_INVALID(HalfSpace(Eigen::Vector3d(5e-324, 0.0, 0.0), 1.0, 1.0), "overflows");
   EXPECT_INVALID(HalfSpace(Eigen::Vector3d(kInf, 0.0, 0.0), 0.0, 1.0), "finite");

@@ -1179,7 +1179,7 @@ TEST(QpSolver, SolveDoesNotAllocate) {
   EXPECT_EQ(v.size(), 100);
 }
 
-// Solve times are measured by benchmarks/bench_filter.cpp, not asserted in unit tests (issue 14).
+// Solve times are measured by benchmarks/bench_filter.cpp, not asserted in unit tests.
 
 }  // namespace
 

@@ -1,4 +1,4 @@
-// A million random SafetyFilter calls, checked against an independent reference (issue 10):
+// A million random SafetyFilter calls, checked against an independent reference:
 //
 //   million_calls [--calls=N] [--seed=S] [--max-cond=C] [--max-request=R] [--verbose=K]
 //

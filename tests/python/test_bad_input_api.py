@@ -1,4 +1,4 @@
-"""Bad input on the Python API (issue 14): memory safety, callbacks, values that lie.
+"""Bad input on the Python API (docs/robustness.md): memory safety, callbacks, values that lie.
 
 Every case ends in a clear Python exception or a documented safe outcome with a readable reason.
 """

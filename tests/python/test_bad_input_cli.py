@@ -1,5 +1,5 @@
-"""Bad input on the command line and in scenario files (issue 14, "CLI and scenario files" and the
-CLI side of "Values that lie").
+"""Bad input on the command line and in scenario files (docs/scenario_format.md), including values
+that lie (finite-looking input that is not what it claims to be).
 
 Every case runs the real CLI in a subprocess (``python -m rangeguard.cli``, what the ``rangeguard``
 script calls) the way a person would, and checks the exit code and that stderr is one line
@@ -146,7 +146,7 @@ def test_negative_saturation(scenario_file, tmp_path):
 
 @pytest.mark.parametrize("gain", ["NaN", float("nan")])
 def test_nan_gain_is_rejected(scenario_file, tmp_path, gain):
-    # the issue's "NaN" gain made every step InvalidInput while Table III said 0.00 %
+    # a NaN gain must not make every step InvalidInput while Table III says 0.00 %
     p = scenario_file(lambda d: d["gains"]["ee"].update(position=gain))
     assert_rejected_at_load(reproduce_file(p, tmp_path), tmp_path, "gains.ee.position")
 
@@ -296,8 +296,8 @@ sys.exit(cli.main(sys.argv[1:]))
 
 def test_failed_steps_are_violations_in_table3_and_report(tmp_path):
     # The loader refuses a NaN target (and the controller a NaN gain) now; this patches one in after
-    # loading to check that the statistics themselves never call a failed step safe (the issue's
-    # 0.00 % / min h +0.000).
+    # loading to check that the statistics themselves never call a failed step safe (a
+    # run of failed steps must not read 0.00 % / min h +0.000).
     out = tmp_path / "results"
     res = subprocess.run([sys.executable, "-c", _PATCH_NAN_TARGET, "reproduce", "--scenarios", "S2", *QUICK,
                           "--method", "proposed", "--out", str(out)], capture_output=True, text=True, cwd=tmp_path,

@@ -1,4 +1,4 @@
-"""``rangeguard campaign`` (issue 10, item 4): random closed-loop scenarios on both simulators, worker-count
+"""``rangeguard campaign`` (docs/campaign.md): random closed-loop scenarios on both simulators, worker-count
 independence, worst cases that ``rangeguard reproduce --scenarios`` re-runs, bad options, and the Ray path
 against a local Ray instance. Runs are short (0.1-0.3 s of simulated time at Δt = 5 ms)."""
 

@@ -1,4 +1,4 @@
-"""Bounds and messages of the command line (issue "Nothing lost, nothing bypassed"): every case ends
+"""Bounds and messages of the command line (docs/scenario_format.md): every case ends
 in one line on stderr and the documented exit code (2 bad input, 130 interrupted), and the limits
 are in --help (docs/scenario_format.md, "Limits of the command-line options")."""
 

@@ -107,7 +107,7 @@ def test_general_inequality_callback():
         raise RuntimeError("sensor lost")
 
     f2 = rg.SafetyFilter(rg.SafetyFilterSettings(task_dim=2, joint_dim=2), [rg.GeneralInequality(broken, 2, 1.0)])
-    # The step fails (InvalidInput, BarrierCallbackFailed) and the exception is re-raised (issue 14).
+    # The step fails (InvalidInput, BarrierCallbackFailed) and the exception is re-raised (docs/robustness.md).
     with pytest.raises(RuntimeError, match="sensor lost"):
         f2.filter(np.eye(2), np.zeros(2), np.ones(2))
 

@@ -1,5 +1,5 @@
-"""Output folders never lose a file rangeguard did not write (issue "Nothing lost, nothing bypassed",
-docs/scenario_format.md "Results folders").
+"""Output folders never lose a file rangeguard did not write (docs/scenario_format.md,
+"Results folders").
 
 A command writes only into a folder that is missing, empty, or rangeguard's own earlier output
 (``.rangeguard-manifest.json``: every file it wrote, with its SHA-256). It replaces or deletes only

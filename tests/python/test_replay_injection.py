@@ -1,4 +1,4 @@
-"""No script from data (issue "Nothing lost, nothing bypassed"): names in run logs (the log's file
+"""No script from data (docs/replay.md): names in run logs (the log's file
 name, the h_ columns) reach the replay page as text, the embedded JSON cannot end its <script>
 element, and the page's Content-Security-Policy runs only its own two scripts (by SHA-256, no
 'unsafe-inline'). The browser part opens crafted pages in headless Chromium (see test_replay.py)

@@ -1,4 +1,4 @@
-"""The `sampled_data` method of `rangeguard reproduce` (issue 9; docs/sampled_data.md): on the
+"""The `sampled_data` method of `rangeguard reproduce` (docs/sampled_data.md): on the
 kinematic simulator S2 and S3 have no step with h < 0 (all four trajectories, full length), and the
 per-step diagnostics hold: executed ḣ ≥ certified ḣ on every barrier column, margins ≥ 0, no slack
 (Stop is the default: no step is relaxed)."""

@@ -42,7 +42,7 @@ def test_python_robot_model_is_the_cpp_one(panda):
     assert isinstance(panda.cpp, cr.RobotModel) and isinstance(panda.cpp_data, cr.RobotData)
     assert panda.joint_names == ARM == list(panda.cpp.joint_names)
     assert panda.cpp.full_nq == 9 and panda.cpp.nq == 7
-    # URDF limits, velocity limits included (issue 12 uses them by default)
+    # URDF limits, velocity limits included (the controller uses them by default)
     np.testing.assert_allclose(panda.velocity_limits, [2.175] * 4 + [2.61] * 3)
     np.testing.assert_allclose(panda.upper_limits[3], 0.0, atol=1e-4)
     assert "RobotModel(urdf='panda.urdf'" in repr(panda.cpp)
@@ -224,7 +224,7 @@ def test_configuration_barriers_through_the_panda(panda):
 
 
 def test_python_step_time(panda):
-    """What one Python control step's robot layer costs (printed; the budget is issue 8's)."""
+    """What one Python control step's robot layer costs (printed; the budget is the bench's, docs/bench.md)."""
     import time
 
     task = StackedTask([PoseTask("panda_grasptarget", name="ee"), PositionTask("panda_link4", name="link4")])

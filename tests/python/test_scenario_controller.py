@@ -1,4 +1,4 @@
-"""Scenario files -> the C++ SafeVelocityController (issue 8 item 3, issue 12 item 1).
+"""Scenario files -> the C++ SafeVelocityController, with the URDF velocity limits by default (docs/scenario_format.md).
 
 * ``joint_velocity_limit``: absent / null / "urdf" = the URDF's limits of the active joints, "unlimited" =
   none (one UserWarning naming the scenario per controller), a number or a list; bad values are refused

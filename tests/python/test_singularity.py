@@ -172,7 +172,7 @@ def test_controller_forwards_warnings_and_checks_the_urdf_limits():
     assert lim_out.warnings & rg.FilterWarning.NearSingular
     assert not lim_out.warnings & rg.FilterWarning.JointRateExtreme
     assert np.all(np.abs(lim_out.filter.qdot) <= urdf * (1 + 1e-9))
-    assert np.any(np.abs(unl_out.filter.qdot) > urdf)  # the case: beyond what the arm can do ...
+    assert np.any(np.abs(unl_out.filter.qdot) > urdf)  # unlimited: beyond what the arm can do ...
     assert unl_out.warnings & rg.FilterWarning.JointRateExtreme  # ... and flagged
 
 

@@ -482,7 +482,7 @@ def test_random_qps_script_writes_a_readable_dump(tmp_path):
 
 
 def test_qp_timing_order_script_reports_all_three_orders():
-    # benchmarks/qp_timing_order.py (docs/bench.md, sixth session): every round reports a positive
+    # benchmarks/qp_timing_order.py (docs/bench.md, "Timing order"): every round reports a positive
     # DAQP / built-in ratio for each order, and the summary lists each order once; bad arguments exit 2.
     import re
     import subprocess
@@ -511,7 +511,7 @@ def test_qp_timing_order_script_reports_all_three_orders():
 
 
 def test_profile_controller_script_reports_the_replay_and_a_reproducible_digest():
-    # benchmarks/profile_controller.py (docs/bench.md, seventh session): the replay's timings are
+    # benchmarks/profile_controller.py (docs/bench.md, "Profiling"): the replay's timings are
     # positive, the step-call count is the documented 2 STEPS (3 STEPS with --digest), the digest is the
     # same in two runs (the controller is deterministic) and changes with the run's length; bad
     # arguments exit 2.
@@ -543,7 +543,7 @@ def test_profile_controller_script_reports_the_replay_and_a_reproducible_digest(
 
 
 def test_compare_results_script_reports_the_largest_difference_and_status_mismatches(tmp_path):
-    # benchmarks/compare_results.py (docs/bench.md, tenth session) on two synthetic profile_filter
+    # benchmarks/compare_results.py (docs/bench.md, "Profiling") on two synthetic profile_filter
     # --results files (status, u, qdot, u_exec per call; M = 2, N = 1): the largest difference over
     # the calls with finite outputs, exit 1 when a status differs, 2 on a malformed file.
     import subprocess
@@ -576,7 +576,7 @@ def test_compare_results_script_reports_the_largest_difference_and_status_mismat
 
 
 def test_profile_replay_script_replays_the_bench_sequence(tmp_path):
-    # benchmarks/profile_replay.py (docs/bench.md, eleventh session): the bench's replay of a
+    # benchmarks/profile_replay.py (docs/bench.md, "Profiling"): the bench's replay of a
     # sequence's filter calls, --repeat passes of it (0: only the sequence is built), with either
     # decomposition; bad arguments exit 2.
     import subprocess

@@ -1,6 +1,6 @@
 #pragma once
 /// \file controller.hpp
-/// SafeVelocityController: one safe velocity-control step of an arm (issue 8, deliverable 3).
+/// SafeVelocityController: one safe velocity-control step of an arm (docs/robot_layer.md).
 ///
 /// Owns the robot model and its work data, the task, the link points of the collision spheres, the
 /// safety filter (task barriers and configuration barriers) and the nominal law
@@ -18,7 +18,7 @@
 /// re-entrant step() or reset() returns Status::Busy (q̇ = 0, out.reason says why) and touches nothing
 /// but its own output, as SafetyFilter::filter() does.
 ///
-/// Joint velocity limits (issue 12): by default the URDF's velocity limits of the active joints are
+/// Joint velocity limits: by default the URDF's velocity limits of the active joints are
 /// joint-rate rows of the filter. Running without any limit is the explicit choice
 /// VelocityLimitSource::Unlimited, and it is recorded in warnings() at construction (the Python
 /// binding also issues a UserWarning).
@@ -98,7 +98,7 @@ inline constexpr int kStrictMaxIterations = 20;
 /// actuator misses its command most.
 inline constexpr double kStrictLagKappaDt = 0.5;
 
-/// Singularity robustness of the robot layer by default (issue 12; docs/singularity.md,
+/// Singularity robustness of the robot layer by default (docs/singularity.md,
 /// "Recommendation"): damped execution with λ = 0.05 in the region ε = 0.05 (J's units: m/rad for
 /// position rows, rad/rad for orientation rows). Steps whose σ_r ≥ ε are the paper's QP bit for bit.
 inline constexpr double kDefaultSingularityDamping = 0.05;

@@ -16,7 +16,7 @@
 ///     their columns for the filter.
 /// Limits: lower_limits(), upper_limits() (rad or m) and velocity_limits() (rad/s or m/s) are the
 /// URDF's, for the controlled joints. The velocity limits apply by default in the layers above
-/// (issue 12): running without them is an explicit choice there.
+/// (docs/robot_layer.md): running without them is an explicit choice there.
 ///
 /// Conventions (the same as Python's rangeguard.robot):
 ///   * frame poses are world placements (rotation R, translation p);

@@ -23,7 +23,7 @@ quadprog   Goldfarb–Idnani (two-sided rows as two one-sided)                  
 daqp       defaults                                                                     internal (solve_time; setup separately)
 =========  ==========================================================================  ==========
 
-"solve" is each solver's own solve timer (what the issue asks for). "setup+solve" adds the
+"solve" is each solver's own solve timer. "setup+solve" adds the
 solver's own setup timer (OSQP: KKT factorization; ProxQP: data copy/preconditioning; DAQP:
 Cholesky of H and the dual Hessian): every filter step is a *new* QP (J changes), so a real
 controller pays setup+solve each step. The built-in solver's timer covers its whole solve,
@@ -82,7 +82,7 @@ SEQUENCE_NAMES = ["S1", "S2", "S3", "stress"]
 AGREEMENT_TOL = 1e-6
 QUICK_STEPS = 300  # steps per trajectory in quick mode (of 2400)
 QUICK_STRESS_STRIDE = 4
-#: Issue 13's goals (medians in one run, next to the reference solvers). Filter: the S3 size, 9 x 7, wall +
+#: The speed goals (medians in one run, next to the reference solvers; docs/bench.md). Filter: the S3 size, 9 x 7, wall +
 #: joint-rate limits; QP: setup+solve against DAQP and OSQP on each of S1-S3, agreement with quadprog and DAQP.
 GOALS = {"median_filter_us_S3_replay": 1.5, "median_filter_us_random_9x7": 3.0, "qp_speedup_vs_daqp": 5.0,
          "qp_speedup_vs_osqp": 40.0, "qp_agreement": 1e-9, "controller_step_us_cpp": 5.0,
@@ -518,7 +518,7 @@ def compute_bench(quick: bool = False, sequences: Sequence[str] = SEQUENCE_NAMES
 
 
 def evaluate_goals(res: Dict[str, Any]) -> Dict[str, Any]:
-    """Issue 13's goals, each with the measured value (medians of this run) and met / not met."""
+    """The speed goals, each with the measured value (medians of this run) and met / not met."""
     g: Dict[str, Any] = {}
     # Each filter goal twice: the default decomposition (Qr) and RankSettings.decomposition = Svd (suffix _svd).
     for field_name, suffix in (("filter_total_us", ""), ("filter_total_us_svd", "_svd")):
@@ -643,7 +643,7 @@ def format_bench(res: Dict[str, Any], markdown: bool = True, command: str = "") 
     for ctl_key in ("controller", "controller_svd"):
         L += _format_controller(res.get(ctl_key) or {}, markdown)
     L += _format_strict(res.get("controller_strict") or {}, markdown)
-    L.append("## Goals (issue 13)\n" if markdown else "Goals (issue 13): goal, measured, met")
+    L.append("## Goals\n" if markdown else "Goals: goal, measured, met")
     grows = []
     for k, v in res["goals"].items():
         met = {True: "yes", False: "NO", None: "not measured here"}[v["met"]]

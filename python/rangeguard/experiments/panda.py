@@ -485,7 +485,7 @@ def save_run_csv(log: RunLog, path: Path) -> None:
     header += ["qp_cost", "rank", "status", "u_mismatch", "filter_us"]
     header += [f"q{i + 1}" for i in range(n)] + [f"qdot{i + 1}" for i in range(n)]
     diag = log.hdot_certified is not None
-    if diag:  # per barrier: certified rate, slack, margin, relaxed flag (issue 9)
+    if diag:  # per barrier: certified rate, slack, margin, relaxed flag (docs/recovery.md)
         for key in ("hdotcert", "slack", "margin", "relaxed"):
             header += [f"{key}_{nm}" for nm in log.barrier_names]
     mism = np.linalg.norm(log.u - log.u_exec, axis=1)

@@ -209,7 +209,7 @@ RUN_COLUMNS = ["scenario", "trajectory", "method", "simulator", "steps", "violat
 
 # ---------------------------------------------------------------------- claims
 def check_claims(table: List[Dict], rows: List[Dict], simulator: str) -> List[Dict]:
-    """The issue's four claims, evaluated on one simulator's rows. Each: claim, held (bool/None), measured."""
+    """The paper's four claims, evaluated on one simulator's rows. Each: claim, held (bool/None), measured."""
     T = {(r["scenario"], r["method"]): r for r in table if r["simulator"] == simulator}
     R = [r for r in rows if r["simulator"] == simulator]
     claims = []
@@ -348,7 +348,7 @@ def draw_barrier_zoom(scenario: str, logs: Dict[str, List[Path]], path: Path, ti
 
 
 def draw_row_diagnostics(logs: Dict[str, List[Path]], path: Path, title: str) -> bool:
-    """Per-step diagnostics of the barrier column that comes closest to 0 (issue 9): h, and the executed
+    """Per-step diagnostics of the barrier column that comes closest to 0: h, and the executed
     ḣ beside the certified ḣ ≥ −(κh − μ + s) and the margin μ, for the first trajectory of each method
     whose logs carry them. False (nothing drawn) when no log has them."""
     import matplotlib
@@ -407,7 +407,7 @@ def _measurements_md(measurements: Dict) -> List[str]:
     bench = measurements.get("bench")
     if bench:
         lines.append("Solver benchmark on the QP sequences the filter builds: [bench.md](bench.md) "
-                     f"({bench['end_to_end_source']}). Goals (issue 13):")
+                     f"({bench['end_to_end_source']}). Goals:")
         lines.append("")
         for name, g in bench["goals"].items():
             met = {True: "met", False: "**not met**", None: "see note"}[g.get("met")]

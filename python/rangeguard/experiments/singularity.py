@@ -1,4 +1,4 @@
-"""Singularity robustness: the filter's options compared (issue 12, docs/singularity.md).
+"""Singularity robustness: the filter's options compared (docs/singularity.md).
 
 Options (all with the C++ SafetyFilter, mode range_space):
 
@@ -24,7 +24,7 @@ Two benchmarks:
    the CBF row), max |q̇_i| / URDF limit, RMS ‖u_exec − u_nom‖ (the wall stops the translation in
    every option alike) and of its rotation rows ‖ω_exec − ω‖, and the steps with each warning.
    The option ``off`` runs twice: with the URDF limits (the default) and ``unlimited`` (the
-   issue's configuration).
+   configuration without joint-rate limits).
 
 ``rangeguard singularity`` prints both tables as Markdown and writes singularity.json to --out.
 """

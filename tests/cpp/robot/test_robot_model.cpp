@@ -366,7 +366,7 @@ TEST(RobotModel, StepIsAllocationFreeAndFast) {
     }
     EXPECT_EQ(counter.count(), 0);
   }
-  // Time of update + two frame Jacobians (the measure), median over repetitions.
+  // Time of update + two frame Jacobians (the robot layer's budget), median over repetitions.
   std::vector<double> us;
   for (int rep = 0; rep < 2000; ++rep) {
     const auto& q = qs[static_cast<std::size_t>(rep % 64)];

@@ -1,4 +1,4 @@
-// Issue 12: random near-singular closed loops on the pybullet_data Panda and KUKA iiwa through
+// Singularity robustness (docs/singularity.md): random near-singular closed loops on the pybullet_data Panda and KUKA iiwa through
 // SafeVelocityController, in the kinematic simulator q ← q + q̇ Δt.
 //
 // Each run locks one random joint (the 6-D pose Jacobian of the 6 active joints is square), starts
@@ -184,7 +184,7 @@ TEST(SingularityClosedLoop, RandomNearSingularRunsOnBothArms) {
         // Undamped, the URDF limits still allow 10 rad/s (iiwa) along near-singular directions, and
         // the wall row, linear in q̇, misses the second-order motion of one 5 ms step: h reaches
         // about −2e-3 m in some runs (printed below; docs/singularity.md). Damping keeps q̇ small
-        // there: the issue's bound h ≥ −1e-4 is asserted for the default and the damped runs.
+        // there: the bound h ≥ −1e-4 is asserted for the default and the damped runs.
         if (damped) EXPECT_GE(res.min_h, -1e-4) << what << label;
         double& worst = !damping ? worst_h_default : (damped ? worst_h_damped : worst_h_undamped);
         worst = std::min(worst, res.min_h);
@@ -202,7 +202,7 @@ TEST(SingularityClosedLoop, RandomNearSingularRunsOnBothArms) {
         EXPECT_GE(res.min_h, -1e-9) << what << " sampled_data";
         worst_h_sampled = std::min(worst_h_sampled, res.min_h);
       }
-      // The issue's configuration: no limits. The warning must report the commands beyond the URDF
+      // No joint-rate limits (VelocityLimitSource::Unlimited). The warning must report the commands beyond the URDF
       // limits (checked step by step inside run()).
       const RunResult unl = run(robot, arm.frame, best, direction, omega, VelocityLimitSource::Unlimited, Damping{{0.0, 0.0}},
                                 what + " unlimited");
