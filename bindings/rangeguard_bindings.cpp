@@ -297,9 +297,9 @@ NB_MODULE(_core, m) {
   m.def("all_statuses", [] { return std::vector<rg::Status>(rg::kAllStatuses.begin(), rg::kAllStatuses.end()); },
         "Every Status value in C++ declaration order (for consistency checks).");
 
-  nb::enum_<rg::InputError>(m, "InputError", "Why a step was InvalidInput: which input and which check (None_ = no error)",
+  nb::enum_<rg::InputError>(m, "InputError", "Why a step was InvalidInput: which input and which check (``None_`` = no error)",
                             nb::is_arithmetic())
-      .value("None_", rg::InputError::None, "no input error (Python name None_)")
+      .value("None_", rg::InputError::None, "no input error (Python name ``None_``)")
       .value("OutputSize", rg::InputError::OutputSize)
       .value("JacobianShape", rg::InputError::JacobianShape)
       .value("JacobianNotFinite", rg::InputError::JacobianNotFinite)
@@ -500,7 +500,7 @@ NB_MODULE(_core, m) {
         return s.str();
       });
 
-  nb::class_<rg::SphereObstacle, rg::Barrier>(m, "SphereObstacle", "h = |p - c|^2 - radius^2 on p = x[offset:offset+dim]")
+  nb::class_<rg::SphereObstacle, rg::Barrier>(m, "SphereObstacle", "``h = |p - c|^2 - radius^2`` on ``p = x[offset:offset+dim]``")
       .def(nb::init<VectorXd, double, double, int, std::string>(), "center"_a, "radius"_a, "kappa"_a, "offset"_a = 0,
            "name"_a = "sphere")
       .def_prop_ro("center", [](const rg::SphereObstacle& b) { return VectorXd(b.center()); }, nb::rv_policy::move)
@@ -527,7 +527,7 @@ NB_MODULE(_core, m) {
           "function"_a, "task_dim"_a, "kappa"_a, "name"_a = "inequality")
       .def_prop_ro("task_dim", &rg::GeneralInequality::task_dim);
   nb::class_<rg::RelaxedEquality, rg::Barrier>(m, "RelaxedEquality",
-                                               "|c(x)| <= epsilon from a callable c(x) -> (value, gradient (m,)); 2 rows.\n"
+                                               "``|c(x)| <= epsilon`` from a callable c(x) -> (value, gradient (m,)); 2 rows.\n"
                                                "Same task_dim and exception rules as GeneralInequality.",
                                                nb::type_slots(callback_slots<rg::RelaxedEquality>()))
       .def(
@@ -558,7 +558,7 @@ NB_MODULE(_core, m) {
           "damping"_a = 0.0, "damping_region"_a = 0.0, "warning_sigma"_a = rg::SingularitySettings{}.warning_sigma,
           "warning_joint_rate"_a = nb::none())
       .def_rw("damping", &rg::SingularitySettings::damping,
-              "lambda >= 0 (J's units): damped execution, min 1/2|u_exec - u_nom|_W^2 + 1/2 lambda^2 |qdot|^2 with "
+              "lambda >= 0 (J's units): damped execution, min ``1/2 |u_exec - u_nom|_W^2 + 1/2 lambda^2 |qdot|^2`` with "
               "u_exec certified; 0 = off (the paper's QP); > 0 needs mode range_space")
       .def_rw("damping_region", &rg::SingularitySettings::damping_region,
               "epsilon >= 0: 0 = damping in every direction; > 0 = lambda_i^2 = lambda^2 (1 - (sigma_i/epsilon)^2) "
@@ -566,7 +566,7 @@ NB_MODULE(_core, m) {
       .def_rw("warning_sigma", &rg::SingularitySettings::warning_sigma,
               "FilterWarning.NearSingular when sigma_range_min < this (0 = never)")
       .def_rw("warning_joint_rate", &rg::SingularitySettings::warning_joint_rate,
-              "FilterWarning.JointRateExtreme when some |qdot_i| exceeds this (n, > 0, inf = none); empty = the "
+              "FilterWarning.JointRateExtreme when some ``|qdot_i|`` exceeds this (n, > 0, inf = none); empty = the "
               "joint velocity limits")
       .def("__repr__", [](const rg::SingularitySettings& g) {
         std::ostringstream o;
@@ -581,7 +581,7 @@ NB_MODULE(_core, m) {
                                nb::is_arithmetic())
       .value("NearSingular", rg::FilterWarning::NearSingular, "sigma_range_min < singularity.warning_sigma")
       .value("JointRateExtreme", rg::FilterWarning::JointRateExtreme,
-             "some |qdot_i| > singularity.warning_joint_rate_i");
+             "some ``|qdot_i| > singularity.warning_joint_rate_i``");
 
   nb::class_<rg::SafetyFilterSettings, rg::FilterSettings> sfs(m, "SafetyFilterSettings");
   sfs.def(
@@ -638,7 +638,7 @@ NB_MODULE(_core, m) {
       });
 
   nb::class_<rg::FilterOutput>(m, "FilterOutput")
-      .def_prop_ro("u", copy_of(&rg::FilterOutput::u), nb::rv_policy::move, "u* (m); the optimizer's u_hat in mode None_")
+      .def_prop_ro("u", copy_of(&rg::FilterOutput::u), nb::rv_policy::move, "u* (m); the optimizer's u_hat in mode ``None_``")
       .def_prop_ro("qdot", copy_of(&rg::FilterOutput::qdot), nb::rv_policy::move, "J^+ u* (n); zero on failure")
       .def_prop_ro("u_exec", copy_of(&rg::FilterOutput::u_exec), nb::rv_policy::move, "J qdot (m): executed task velocity")
       .def_prop_ro("h", copy_of(&rg::FilterOutput::h), nb::rv_policy::move, "barrier values per barrier row")
@@ -658,7 +658,7 @@ NB_MODULE(_core, m) {
               "the rate certified per configuration row")
       .def_ro("status", &rg::FilterOutput::status)
       .def_ro("input_error", &rg::FilterOutput::input_error,
-              "why the step was InvalidInput (which input, which check); InputError.None_ otherwise")
+              "why the step was InvalidInput (which input, which check); ``InputError.None_`` otherwise")
       .def_prop_ro("ok", [](const rg::FilterOutput& o) { return rg::is_success(o.status); },
                    "True for Solved and every usable (positive) status: is_success(status)")
       .def_prop_ro(
@@ -675,16 +675,16 @@ NB_MODULE(_core, m) {
       .def_ro("sigma_exact", &rg::FilterOutput::sigma_exact)
       .def_ro("iterations", &rg::FilterOutput::iterations)
       .def_ro("num_active", &rg::FilterOutput::num_active)
-      .def_ro("qp_cost", &rg::FilterOutput::qp_cost, "1/2 |u* - u_nom|_W^2")
+      .def_ro("qp_cost", &rg::FilterOutput::qp_cost, "``1/2 |u* - u_nom|_W^2``")
       .def_ro("sigma_min", &rg::FilterOutput::sigma_min,
               "smallest singular value of J; where sigma_exact is false (a QR step of the default Decomposition.Qr) "
-              "the certified lower bound 1/|R^-1|_F, within sqrt(min(m, n)) of it")
+              "the certified lower bound ``1/|R^-1|_F``, within ``sqrt(min(m, n))`` of it")
       .def_ro("sigma_max", &rg::FilterOutput::sigma_max,
-              "largest singular value of J (SafetyFilter); where sigma_exact is false the upper bound |J|_F")
+              "largest singular value of J (SafetyFilter); where sigma_exact is false the upper bound ``|J|_F``")
       .def_ro("sigma_range_min", &rg::FilterOutput::sigma_range_min,
-              "smallest singular value counted in the rank: |J^+| = 1/sigma_range_min (SafetyFilter); where "
+              "smallest singular value counted in the rank: ``|J^+| = 1/sigma_range_min`` (SafetyFilter); where "
               "sigma_exact is false, = sigma_min")
-      .def_ro("max_abs_qdot", &rg::FilterOutput::max_abs_qdot, "max_i |qdot_i| of the command (SafetyFilter)")
+      .def_ro("max_abs_qdot", &rg::FilterOutput::max_abs_qdot, "``max_i |qdot_i|`` of the command (SafetyFilter)")
       .def_ro("warnings", &rg::FilterOutput::warnings,
               "FilterWarning bits, e.g. out.warnings & FilterWarning.NearSingular (SafetyFilter)")
       .def_prop_ro(
@@ -823,7 +823,7 @@ NB_MODULE(_core, m) {
   se3.def("vee", &s3::vee, "W"_a);
   se3.def("exp_so3", &s3::exp_so3, "phi"_a);
   se3.def("is_rotation", &s3::is_rotation, "R"_a, "tolerance"_a = s3::kRotationTolerance,
-          "True if R is finite, |R'R - I| <= tolerance entrywise and |det R - 1| <= tolerance.");
+          "True if R is finite, ``|R'R - I| <= tolerance`` entrywise and ``|det R - 1| <= tolerance``.");
   se3.def("is_rigid_transform", &s3::is_rigid_transform, "T"_a, "tolerance"_a = s3::kRotationTolerance);
   se3.def(
       "log_so3",
@@ -833,7 +833,7 @@ NB_MODULE(_core, m) {
               "log_so3: R is not a rotation matrix (need R'R = I and det R = 1 within 1e-6, finite entries)");
         return s3::log_so3(R);
       },
-      "R"_a, "Rotation vector phi with exp_so3(phi) = R, |phi| in [0, pi]. ValueError if R is not a rotation.");
+      "R"_a, "Rotation vector phi with exp_so3(phi) = R, ``|phi|`` in [0, pi]. ValueError if R is not a rotation.");
   se3.def("left_jacobian_so3", &s3::left_jacobian_so3, "phi"_a);
   se3.def("left_jacobian_inverse_so3", &s3::left_jacobian_inverse_so3, "phi"_a);
   se3.def("right_jacobian_so3", &s3::right_jacobian_so3, "phi"_a);

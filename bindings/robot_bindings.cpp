@@ -251,7 +251,7 @@ void bind_robot(nb::module_& m) {
       .def_prop_ro("margin", &rg::JointPositionLimits::margin);
 
   nb::class_<rg::LinkSphereObstacle, rg::ConfigurationBarrier>(
-      m, "LinkSphereObstacle", "Link sphere (p, rho) against a world sphere (center (3,), radius): h = |p - c| - rho - R, m")
+      m, "LinkSphereObstacle", "Link sphere (p, rho) against a world sphere (center (3,), radius): ``h = |p - c| - rho - R``, m")
       .def(nb::init<rg::LinkSphere, const Vector3d&, double, double, std::string>(), "sphere"_a, "center"_a, "radius"_a,
            "kappa"_a, "name"_a = "link_sphere_obstacle")
       .def_prop_ro("sphere", &rg::LinkSphereObstacle::sphere, nb::rv_policy::copy, "a copy of the link sphere")
@@ -293,7 +293,7 @@ void bind_robot(nb::module_& m) {
           "p"_a, "(s, ds/dp (3,)): signed distance (m) of a world point to the box and its gradient");
 
   nb::class_<rg::LinkSpherePair, rg::ConfigurationBarrier>(
-      m, "LinkSpherePair", "Self-collision of link spheres a and b: h = |p_a - p_b| - rho_a - rho_b, m")
+      m, "LinkSpherePair", "Self-collision of link spheres a and b: ``h = |p_a - p_b| - rho_a - rho_b``, m")
       .def(nb::init<rg::LinkSphere, rg::LinkSphere, double, std::string>(), "a"_a, "b"_a, "kappa"_a,
            "name"_a = "link_sphere_pair")
       .def_prop_ro("a", &rg::LinkSpherePair::a, nb::rv_policy::copy, "a copy of link sphere a")
@@ -752,7 +752,7 @@ void bind_robot(nb::module_& m) {
       .def(nb::init<>())
       .def_rw("enabled", &rb::SampledDataSettings::enabled)
       .def_rw("speed_growth", &rb::SampledDataSettings::speed_growth,
-              "gamma >= 1: speed box min(limit, max(floor, gamma |previous qdot|)) per joint")
+              "gamma >= 1: speed box ``min(limit, max(floor, gamma |previous qdot|))`` per joint")
       .def_rw("speed_floor", &rb::SampledDataSettings::speed_floor, "smallest speed box (rad/s), > 0");
 
   nb::class_<rb::StrictSettings>(r, "StrictSettings",
@@ -795,7 +795,7 @@ void bind_robot(nb::module_& m) {
       .def_prop_rw(
           "saturation", [](const rb::ControllerSettings& s) { return read_only_mapping(s.saturation); },
           [](rb::ControllerSettings& s, const std::map<std::string, double>& m) { s.saturation = m; },
-          "bound > 0 on |K e| per block (others: none); a read-only mapping: assign a whole dict")
+          "bound > 0 on ``|K e|`` per block (others: none); a read-only mapping: assign a whole dict")
       .def_rw("sampled_data", &rb::ControllerSettings::sampled_data,
               "SampledDataSettings (off by default; excludes strict.enabled)")
       .def_rw("strict", &rb::ControllerSettings::strict,

@@ -5,7 +5,28 @@ environment where ``pip install .`` put rangeguard. scripts/build-api-docs runs 
 errors and adds the Doxygen C++ reference under ``cpp/`` of the same output folder.
 """
 
+import re
+import sys
+
 import rangeguard
+
+# rangeguard.se3 is a submodule of the extension (its __name__ is rangeguard._core.se3): make it
+# importable under its public name for autodoc.
+sys.modules.setdefault("rangeguard.se3", rangeguard.se3)
+
+# nanobind's functions (type nb_func) are callables that the inspect module does not count as routines,
+# so autodoc would skip every module-level function of the extension (solve_qp, is_success, the se3
+# functions, ...). Count them as routines; their signatures come from the first docstring lines.
+from sphinx.util import inspect as _sphinx_inspect  # noqa: E402
+
+_isroutine = _sphinx_inspect.isroutine
+
+
+def _isroutine_or_nanobind(obj):
+    return _isroutine(obj) or type(obj).__name__ in ("nb_func", "nb_method")
+
+
+_sphinx_inspect.isroutine = _isroutine_or_nanobind
 
 project = "rangeguard"
 author = "rangeguard developers"
@@ -15,7 +36,6 @@ version = release
 
 extensions = [
     "sphinx.ext.autodoc",
-    "sphinx.ext.napoleon",
 ]
 
 root_doc = "index"
@@ -34,8 +54,6 @@ autodoc_default_options = {
 autodoc_typehints = "description"
 autodoc_docstring_signature = True
 autoclass_content = "both"
-napoleon_google_docstring = True
-napoleon_numpy_docstring = True
 
 html_theme = "alabaster"  # ships with Sphinx
 html_theme_options = {
@@ -46,3 +64,21 @@ html_title = f"rangeguard {release}"
 html_static_path = []
 html_show_sourcelink = False
 html_copy_source = False
+
+
+# nanobind gives a bound property no docstring of its own but its getter's signature,
+# "(self) -> numpy.ndarray[dtype=float64, shape=(*, *), order='F']"; show it as the property's type
+# (a literal) instead of parsing it as reStructuredText.
+_GETTER_SIGNATURE = re.compile(r"^\(self\)\s*->\s*(.+)$")
+
+
+def _property_type(app, what, name, obj, options, lines):
+    text = [ln for ln in lines if ln.strip()]
+    if what in ("property", "attribute") and len(text) == 1:
+        m = _GETTER_SIGNATURE.match(text[0].strip())
+        if m:
+            lines[:] = [f"Type: ``{m.group(1)}``"]
+
+
+def setup(app):
+    app.connect("autodoc-process-docstring", _property_type)

@@ -157,7 +157,7 @@ SOLVERS: dict[str, Callable[..., SolveReport]] = {
 
 
 def kkt_residuals(problem, x: np.ndarray) -> dict:
-    """Primal violation max(|A_eq x − b_eq|, (l − Cx)₊, (Cx − u)₊) and objective at x."""
+    """Primal violation ``max(|A_eq x − b_eq|, (l − Cx)₊, (Cx − u)₊)`` and objective at x."""
     H, g, A_eq, b_eq, C, l, u = problem_arrays(problem)
     cx = C @ x
     viol = 0.0

@@ -220,7 +220,7 @@ class PyBulletSim(Simulator):
 
 SIMULATORS = {"pybullet": PyBulletSim, "kinematic": KinematicSim}
 
-#: Bound on each simulator's joint-velocity tracking error |q̇_real − q̇| (rad/s) that the strict method
+#: Bound on each simulator's joint-velocity tracking error ``|q̇_real − q̇|`` (rad/s) that the strict method
 #: (ControllerSettings.strict.tracking_error) takes by default: 0 for the kinematic model (exact); for
 #: PyBullet's velocity control the 99.9th percentile of the error measured on S2 and S3 with the Panda
 #: (2.4e-3 rad/s), rounded up; the few larger errors are transients at a run's first steps
