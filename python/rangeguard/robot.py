@@ -71,9 +71,11 @@ SampledDataSettings = _cpp.SampledDataSettings
 ControllerOutput = _cpp.ControllerOutput
 VelocityLimitSource = _cpp.VelocityLimitSource
 velocity_limit_source = _cpp.velocity_limit_source
-#: ``ControllerSettings().filter.singularity``: damped execution λ = 0.05 in the region ε = 0.05 by
-#: default (docs/singularity.md); ``damping = 0`` turns it off (the paper's undamped QP).
+#: ``ControllerSettings().filter.singularity.damping``: damped execution with λ = 0.05 by default
+#: (docs/singularity.md); ``damping = 0`` turns it off (the paper's undamped QP).
 DEFAULT_SINGULARITY_DAMPING = _cpp.DEFAULT_SINGULARITY_DAMPING
+#: ``ControllerSettings().filter.singularity.damping_region``: the damping acts where σ < ε = 0.05
+#: (J's units) by default; steps with σ_r ≥ ε are the undamped QP bit for bit.
 DEFAULT_SINGULARITY_DAMPING_REGION = _cpp.DEFAULT_SINGULARITY_DAMPING_REGION
 
 

@@ -111,8 +111,8 @@ def test_pages_exist(api_html):
                 "python/scenarios.html", "python/sim.html", "python/reference_solvers.html", "python/replay.html",
                 "cpp/index.html", "cpp/annotated.html", "cpp/files.html",
                 "cpp/classrangeguard_1_1SafetyFilter.html", "cpp/classrangeguard_1_1QpSolver.html",
-                "cpp/classrangeguard_1_1RangeBasis.html", "cpp/classrangeguard_1_1SafeVelocityController.html",
-                "cpp/classrangeguard_1_1RobotModel.html"):
+                "cpp/classrangeguard_1_1RangeBasis.html", "cpp/classrangeguard_1_1robot_1_1SafeVelocityController.html",
+                "cpp/classrangeguard_1_1robot_1_1RobotModel.html"):
         assert (api_html / rel).is_file(), rel
 
 
@@ -120,7 +120,9 @@ def test_pages_exist(api_html):
 def test_every_public_name_has_an_entry(api_html, module, page):
     anchors = _parse(api_html / page).anchors
     public = [n for n in module.__all__ if not n.startswith("_")]
-    missing = [n for n in public if f"{module.__name__}.{n}" not in anchors]
+    # a submodule's entry is its module section (rangeguard.se3: id "module-rangeguard.se3")
+    missing = [n for n in public
+               if f"{module.__name__}.{n}" not in anchors and f"module-{module.__name__}.{n}" not in anchors]
     assert not missing, f"{page} has no entry for {missing}"
 
 
@@ -128,7 +130,7 @@ def test_cpp_classes_document_their_members(api_html):
     text = " ".join(_parse(api_html / "cpp/classrangeguard_1_1SafetyFilter.html").text)
     for word in ("filter", "refilter", "build_problem", "make_output"):
         assert word in text, word
-    text = " ".join(_parse(api_html / "cpp/classrangeguard_1_1SafeVelocityController.html").text)
+    text = " ".join(_parse(api_html / "cpp/classrangeguard_1_1robot_1_1SafeVelocityController.html").text)
     assert "step" in text and "reset" in text
 
 
