@@ -44,9 +44,8 @@ def main(argv: Optional[List[str]] = None) -> int:
         ap.error(f"--steps must be >= 1 (got {args.steps})")
 
     from rangeguard.experiments import bench
-    from rangeguard.experiments.panda import build_task, desired_state, make_barriers, make_controller
-    from rangeguard.experiments.panda import make_robot, run_trajectory
-    from rangeguard.scenarios import Scenario
+    from rangeguard.experiments.panda import desired_state, run_trajectory
+    from rangeguard.scenarios import Scenario, make_controller, make_robot
 
     sc = Scenario.from_dict(bench.controller_scenario(args.steps, args.decomposition))
     robot = make_robot(sc)
@@ -54,8 +53,8 @@ def main(argv: Optional[List[str]] = None) -> int:
     q0 = np.asarray(tr.q0, float)
 
     def fresh():
-        task = build_task(sc, robot, q0)
-        return make_controller(sc, robot, task, make_barriers(sc.barriers_for(tr), task), "proposed"), task
+        ctrl = make_controller(sc, robot, tr, "proposed")
+        return ctrl, ctrl.task
 
     log = run_trajectory(sc, tr.name, "proposed", "kinematic", robot=robot)
     ctrl, task = fresh()

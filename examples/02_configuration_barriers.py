@@ -14,7 +14,7 @@ in front, next to its own base, then high behind. On the way it must respect
 Kinematic simulation, q <- q + dt qdot, 15 s at dt = 5 ms. Prints one CSV line per step (the
 smallest h row of each barrier, m or rad) and a summary; exits 1 if any row goes below -1e-4.
 
-Run: python examples/02_configuration_barriers.py   (pip install rangeguard, with pybullet for the URDF)
+Run: python examples/02_configuration_barriers.py   (the rangeguard package; its pybullet gives the URDF)
 """
 
 from __future__ import annotations
@@ -23,9 +23,8 @@ import sys
 
 import numpy as np
 
-import rangeguard as rg
-from rangeguard.robot import ControllerSettings, LinkPoint, RobotModel, SafeVelocityController, make_joint_position_limits
-from rangeguard._core import robot as cr
+from rangeguard.robot import (ControllerSettings, HalfSpace, JointPositionLimits, LinkSphere, LinkSphereHalfSpace,
+                              LinkSpherePair, PositionTask, RobotModel, SafeVelocityController)
 
 DT = 0.005  # s
 STEPS = 3000
@@ -36,29 +35,27 @@ TARGETS = [(800, (0.85, 0.0, 0.1)), (1600, (0.0, -0.12, 0.35)), (STEPS, (-0.2, -
 def main() -> int:
     robot = RobotModel("pybullet_data:franka_panda/panda.urdf", joints=[f"panda_joint{i}" for i in range(1, 8)],
                        fixed_joint_positions={"panda_finger_joint1": 0.02, "panda_finger_joint2": 0.02})
-    task = cr.PositionTask(robot.cpp, "panda_grasptarget", "ee")
+    task = PositionTask("panda_grasptarget", name="ee")
 
-    # Collision-sphere centres on links (index = position in this list) and the configuration barriers.
-    points = [LinkPoint("panda_link4", np.zeros(3), "elbow"), LinkPoint("panda_hand", np.zeros(3), "hand"),
-              LinkPoint("panda_link1", np.zeros(3), "base")]
-    elbow, hand, base = rg.LinkSphere(0, 0.08), rg.LinkSphere(1, 0.07), rg.LinkSphere(2, 0.10)
-    configuration = [
-        make_joint_position_limits(robot.cpp, margin=0.1, kappa=10.0, name="joint_limits"),
-        rg.LinkSphereHalfSpace(elbow, np.array([0.0, 0.0, 1.0]), 0.5, 10.0, "elbow_table"),
-        rg.LinkSpherePair(hand, base, 10.0, "hand_base"),
+    # Collision spheres on links, named by frame, and the barriers on the task and on the configuration.
+    elbow = LinkSphere("panda_link4", radius=0.08, name="elbow")
+    hand = LinkSphere("panda_hand", radius=0.07, name="hand")
+    base = LinkSphere("panda_link1", radius=0.10, name="base")
+    barriers = [
+        HalfSpace(normal=np.array([0.0, 1.0, 0.0]), d=-0.1, kappa=10.0, offset=0, name="wall"),
+        JointPositionLimits(margin=0.1, kappa=10.0, name="joint_limits"),
+        LinkSphereHalfSpace(elbow, normal=[0.0, 0.0, 1.0], d=0.5, kappa=10.0, name="elbow_table"),
+        LinkSpherePair(hand, base, kappa=10.0, name="hand_base"),
     ]
-    wall = rg.HalfSpace(normal=np.array([0.0, 1.0, 0.0]), d=-0.1, kappa=10.0, offset=0, name="wall")
 
     settings = ControllerSettings()  # velocity_limits: the URDF's, by default
-    settings.filter = rg.SafetyFilterSettings(task_dim=3, joint_dim=7, dt=DT)
+    settings.filter.dt = DT  # s: enables the kappa <= 1/dt check
     settings.gains = {"position": 2.0}  # 1/s
     settings.saturation = {"position": 0.25}  # m/s
-    ctrl = SafeVelocityController(robot.cpp, task, settings, barriers=[wall], link_points=points,
-                                  configuration_barriers=configuration)
-    rows = np.cumsum([0] + [b.num_rows for b in configuration])  # each barrier's rows in configuration_h
+    ctrl = SafeVelocityController(robot, task, settings, barriers)
 
     q = np.array([0.0, -0.4, 0.0, -2.2, 0.0, 1.9, 0.8])  # rad
-    names = ["wall"] + [b.name for b in configuration]
+    names = ctrl.barrier_names  # wall, joint_limits, elbow_table, hand_base
     print("k,t," + ",".join(f"h_{n}" for n in names))
     H = np.zeros((STEPS, len(names)))
     failed = 0
@@ -66,10 +63,9 @@ def main() -> int:
         target = next(np.array(p) for end, p in TARGETS if k < end)
         out = ctrl.step(q, target, np.zeros(3))
         failed += not out.ok
-        ch = np.asarray(out.filter.configuration_h)
-        H[k] = [out.filter.h[0]] + [ch[rows[i]:rows[i + 1]].min() for i in range(len(configuration))]
+        H[k] = list(ctrl.min_h(out).values())  # the smallest row of each barrier, by name
         print(f"{k},{k * DT:.3f}," + ",".join(f"{v:.9g}" for v in H[k]))
-        q = q + DT * np.asarray(out.qdot)  # kinematic simulation
+        q = q + DT * out.qdot  # kinematic simulation
     below = int(np.sum(np.any(H < -1e-4, axis=1)))
     print(f"# steps {STEPS}, failed {failed}, steps with a row below -1e-4: {below}, min h per barrier: "
           + ", ".join(f"{n} {v:.3g}" for n, v in zip(names, H.min(axis=0))))

@@ -1,4 +1,22 @@
-"""Kinematics of any fixed-base URDF arm: a thin wrapper over the C++ robot layer.
+"""The robot layer: robot model, tasks, barriers and the safe velocity controller, in the style of
+pink and mink (tasks and barriers named by frame, one class per concept)::
+
+    from rangeguard.robot import (RobotModel, PositionTask, SafeVelocityController, ControllerSettings,
+                                  HalfSpace, JointPositionLimits, LinkSphere, LinkSphereHalfSpace)
+
+    robot = RobotModel("pybullet_data:franka_panda/panda.urdf", joints=[f"panda_joint{i}" for i in range(1, 8)])
+    elbow = LinkSphere("panda_link4", radius=0.08)
+    ctrl = SafeVelocityController(robot, PositionTask("panda_grasptarget"), ControllerSettings(), [
+        HalfSpace(normal=np.array([0.0, 1.0, 0.0]), d=-0.1, kappa=10.0, name="wall"),  # on the task vector x
+        JointPositionLimits(margin=0.1, kappa=10.0),                           # on q, from the URDF
+        LinkSphereHalfSpace(elbow, normal=[0, 0, 1], d=0.5, kappa=10.0, name="panda_link4/table"),
+    ])
+    out = ctrl.step(q, x_desired, xdot_desired)        # send out.qdot
+    ctrl.h(out)["panda_link4/table"]                   # that barrier's h rows (m); ctrl.min_h(out)
+
+Everything here is the C++ robot layer (rangeguard/robot/*.hpp) underneath; the extension module
+``rangeguard._core`` is not needed by a user. A scenario file's controller:
+:func:`rangeguard.scenarios.make_controller`.
 
 A :class:`RobotModel` is loaded from a URDF file and a list of *controlled* joints
 (the arm). Every other movable joint of the URDF (grippers, fingers, ...) is held at
@@ -33,17 +51,32 @@ from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
-from ._core import Status
+from . import _core
+from ._core import GeneralInequality, HalfSpace, RelaxedEquality, SphereObstacle, Status
 from ._core import robot as _cpp
 
 __all__ = [
+    # the robot and its tasks (rangeguard.tasks holds their implementation)
     "RobotModel",
     "resolve_urdf_path",
     "ReferenceFrame",
-    "LinkPoint",
-    "LinkPoints",
-    "link_points",
-    "make_joint_position_limits",
+    "Task",
+    "PositionTask",
+    "PoseTask",
+    "StackedTask",
+    "JointSelection",
+    # barriers: on the task vector x (the core's), and on the configuration q, named by frame
+    "HalfSpace",
+    "SphereObstacle",
+    "GeneralInequality",
+    "RelaxedEquality",
+    "LinkSphere",
+    "JointPositionLimits",
+    "LinkSphereObstacle",
+    "LinkSphereHalfSpace",
+    "LinkSphereBox",
+    "LinkSpherePair",
+    # the controller and its settings and output
     "SafeVelocityController",
     "ControllerSettings",
     "StrictSettings",
@@ -53,17 +86,21 @@ __all__ = [
     "velocity_limit_source",
     "DEFAULT_SINGULARITY_DAMPING",
     "DEFAULT_SINGULARITY_DAMPING_REGION",
+    # lower level: link points evaluated by hand
+    "LinkPoint",
+    "LinkPoints",
+    "link_points",
+    "make_joint_position_limits",
 ]
 
 ReferenceFrame = _cpp.ReferenceFrame
 LinkPoint = _cpp.LinkPoint
 LinkPoints = _cpp.LinkPoints
 _LWA = _cpp.ReferenceFrame.LocalWorldAligned
-#: The C++ controller (rangeguard/robot/controller.hpp): robot, task, filter and nominal law in one
-#: step. ``ControllerSettings().velocity_limits`` is ``VelocityLimitSource.Urdf`` (the URDF's joint
-#: velocity limits) by default; ``VelocityLimitSource.Unlimited`` is the explicit choice without
-#: limits and issues a UserWarning when the controller is built. Give it ``robot.cpp``.
-SafeVelocityController = _cpp.SafeVelocityController
+#: Settings of :class:`SafeVelocityController`: ``filter`` (a SafetyFilterSettings; the controller fills
+#: in its sizes), ``gains`` and ``saturation`` per task block, ``velocity_limits``
+#: (``VelocityLimitSource.Urdf``, the URDF's joint velocity limits, by default; ``Unlimited`` is the
+#: explicit choice without limits and warns when the controller is built), ``strict`` and ``sampled_data``.
 ControllerSettings = _cpp.ControllerSettings
 #: ControllerSettings.strict (docs/strict.md) and ControllerSettings.sampled_data (docs/sampled_data.md)
 StrictSettings = _cpp.StrictSettings
@@ -300,3 +337,255 @@ def make_joint_position_limits(robot, margin: float, kappa: float, name: str = "
     and κ (1/s)."""
     return _cpp.make_joint_position_limits(_cpp_robot(robot), float(margin), float(kappa), name)
 
+
+
+# ---------------------------------------------------------------------- tasks
+# One class per task: rangeguard.tasks implements them (made without a robot, evaluated in C++ on the
+# robot they are first used with); the C++ classes under rangeguard._core.robot are what they wrap.
+from .tasks import JointSelection, PoseTask, PositionTask, StackedTask, Task  # noqa: E402
+
+
+# ---------------------------------------------------------------------- configuration barriers by frame
+def _vector(v, n: int, what: str) -> np.ndarray:
+    a = np.asarray(v, dtype=float).reshape(-1)
+    if a.shape[0] != n or not np.all(np.isfinite(a)):
+        raise ValueError(f"{what} must be {n} finite numbers, got {v!r}")
+    return a
+
+
+class LinkSphere:
+    """A collision sphere on the robot: centre at ``offset`` (3,) m, in the axes of ``frame``, and
+    ``radius`` (m, >= 0). ``name`` (default: the frame name) names it in the controller's link points.
+
+    The same LinkSphere object given to several barriers is one sphere (one link point). The frame is
+    checked when the controller is built (ValueError listing the robot's frames).
+    """
+
+    def __init__(self, frame: str, radius: float, offset: Sequence[float] = (0.0, 0.0, 0.0),
+                 name: Optional[str] = None) -> None:
+        if not isinstance(frame, str) or not frame:
+            raise ValueError(f"LinkSphere: frame must be a frame name (str), got {frame!r}")
+        radius = float(radius)
+        if not (radius >= 0.0 and np.isfinite(radius)):
+            raise ValueError(f"LinkSphere '{frame}': radius must be finite and >= 0 (m), got {radius}")
+        self.frame = frame
+        self.radius = radius
+        self.offset = _vector(offset, 3, f"LinkSphere '{frame}': offset (m)")
+        self.name = name or frame
+
+    def __repr__(self) -> str:
+        return (f"LinkSphere(frame='{self.frame}', radius={self.radius:g}, offset={self.offset.tolist()}, "
+                f"name='{self.name}')")
+
+
+class _ConfigurationBarrierSpec:
+    """A configuration barrier named by frame: built into the C++ barrier (rangeguard.ConfigurationBarrier,
+    spheres as indices of the controller's link points) when a :class:`SafeVelocityController` is made."""
+
+    spheres: Tuple[LinkSphere, ...] = ()
+    name: str = ""
+
+    def build(self, robot: "RobotModel", sphere_index: Dict[int, "_core.LinkSphere"]):
+        raise NotImplementedError
+
+
+class JointPositionLimits(_ConfigurationBarrierSpec):
+    """The robot's URDF joint position limits (active joints) with a ``margin`` (rad or m) and class-K gain
+    ``kappa`` (1/s): rows q_i − (lower_i + margin) ≥ 0 and (upper_i − margin) − q_i ≥ 0 (2 per active joint)."""
+
+    def __init__(self, margin: float = 0.0, kappa: float = 10.0, name: str = "joint_position_limits") -> None:
+        self.margin, self.kappa, self.name = float(margin), float(kappa), name
+
+    def build(self, robot, sphere_index):
+        return _cpp.make_joint_position_limits(robot.cpp, self.margin, self.kappa, self.name)
+
+    def __repr__(self) -> str:
+        return f"JointPositionLimits(margin={self.margin:g}, kappa={self.kappa:g}, name='{self.name}')"
+
+
+class LinkSphereObstacle(_ConfigurationBarrierSpec):
+    """A link sphere against a world sphere (``center`` (3,), ``radius``, m): h = ‖p − c‖ − ρ − R (m).
+    Default name ``"<sphere>/sphere"``."""
+
+    def __init__(self, sphere: LinkSphere, center, radius: float, kappa: float, name: Optional[str] = None) -> None:
+        self.spheres = (_sphere(sphere, "LinkSphereObstacle"),)
+        self.center, self.radius, self.kappa = _vector(center, 3, "LinkSphereObstacle: center (m)"), float(radius), float(kappa)
+        self.name = name or f"{sphere.name}/sphere"
+
+    def build(self, robot, sphere_index):
+        return _core.LinkSphereObstacle(sphere_index[id(self.spheres[0])], self.center, self.radius, self.kappa, self.name)
+
+    def __repr__(self) -> str:
+        return f"LinkSphereObstacle({self.spheres[0].name!r}, center={self.center.tolist()}, radius={self.radius:g}, name='{self.name}')"
+
+
+class LinkSphereHalfSpace(_ConfigurationBarrierSpec):
+    """A link sphere on the side nᵀp ≥ d + ρ of a plane (``normal`` (3,), unit; ``d``, m): h = nᵀp − d − ρ (m).
+    Default name ``"<sphere>/halfspace"``."""
+
+    def __init__(self, sphere: LinkSphere, normal, d: float, kappa: float, name: Optional[str] = None) -> None:
+        self.spheres = (_sphere(sphere, "LinkSphereHalfSpace"),)
+        self.normal, self.d, self.kappa = _vector(normal, 3, "LinkSphereHalfSpace: normal"), float(d), float(kappa)
+        self.name = name or f"{sphere.name}/halfspace"
+
+    def build(self, robot, sphere_index):
+        return _core.LinkSphereHalfSpace(sphere_index[id(self.spheres[0])], self.normal, self.d, self.kappa, self.name)
+
+    def __repr__(self) -> str:
+        return f"LinkSphereHalfSpace({self.spheres[0].name!r}, normal={self.normal.tolist()}, d={self.d:g}, name='{self.name}')"
+
+
+class LinkSphereBox(_ConfigurationBarrierSpec):
+    """A link sphere outside a solid box (``center`` (3,), ``half_extents`` (3,) m, ``rotation`` (3, 3) with
+    the box axes as columns, default axis-aligned): h = signed distance − ρ (m). Default name ``"<sphere>/box"``."""
+
+    def __init__(self, sphere: LinkSphere, center, half_extents, kappa: float, rotation=None,
+                 name: Optional[str] = None) -> None:
+        self.spheres = (_sphere(sphere, "LinkSphereBox"),)
+        self.center = _vector(center, 3, "LinkSphereBox: center (m)")
+        self.half_extents = _vector(half_extents, 3, "LinkSphereBox: half_extents (m)")
+        self.rotation = None if rotation is None else np.asarray(rotation, dtype=float)
+        self.kappa = float(kappa)
+        self.name = name or f"{sphere.name}/box"
+
+    def build(self, robot, sphere_index):
+        return _core.LinkSphereBox(sphere_index[id(self.spheres[0])], self.center, self.half_extents, self.kappa,
+                                   self.rotation, self.name)
+
+    def __repr__(self) -> str:
+        return (f"LinkSphereBox({self.spheres[0].name!r}, center={self.center.tolist()}, "
+                f"half_extents={self.half_extents.tolist()}, name='{self.name}')")
+
+
+class LinkSpherePair(_ConfigurationBarrierSpec):
+    """Self-collision of two link spheres: h = ‖p_a − p_b‖ − ρ_a − ρ_b (m). Default name ``"<a>/<b>"``."""
+
+    def __init__(self, a: LinkSphere, b: LinkSphere, kappa: float, name: Optional[str] = None) -> None:
+        self.spheres = (_sphere(a, "LinkSpherePair"), _sphere(b, "LinkSpherePair"))
+        self.kappa = float(kappa)
+        self.name = name or f"{a.name}/{b.name}"
+
+    def build(self, robot, sphere_index):
+        return _core.LinkSpherePair(sphere_index[id(self.spheres[0])], sphere_index[id(self.spheres[1])], self.kappa,
+                                    self.name)
+
+    def __repr__(self) -> str:
+        return f"LinkSpherePair({self.spheres[0].name!r}, {self.spheres[1].name!r}, name='{self.name}')"
+
+
+def _sphere(s, what: str) -> LinkSphere:
+    if not isinstance(s, LinkSphere):
+        raise TypeError(f"{what}: a sphere must be a rangeguard.robot.LinkSphere(frame, radius), got {s!r}")
+    return s
+
+
+# ---------------------------------------------------------------------- the controller
+class SafeVelocityController(_cpp.SafeVelocityController):
+    """Robot, task, safety filter and nominal law u_nom = ẋ_d + sat(K e) in one object (the C++
+    ``rangeguard::robot::SafeVelocityController``); :meth:`step` once per control period.
+
+    Parameters
+    ----------
+    robot:
+        A :class:`RobotModel`.
+    task:
+        A :class:`PositionTask`, :class:`PoseTask` or :class:`StackedTask` (built on ``robot`` here).
+    settings:
+        :class:`ControllerSettings` (default: ``ControllerSettings()``: URDF joint-rate limits, strict
+        rows on).
+    barriers:
+        Barriers on the task vector x (``HalfSpace``, ``SphereObstacle``, ...; ``offset`` is where their
+        block starts in x, :meth:`StackedTask.offset`) and on the configuration q
+        (:class:`JointPositionLimits`, :class:`LinkSphereHalfSpace`, :class:`LinkSphereObstacle`,
+        :class:`LinkSphereBox`, :class:`LinkSpherePair` on :class:`LinkSphere` s named by frame), in any order.
+    warn:
+        False: do not issue the UserWarnings of :attr:`warnings` here (a caller that issues them itself).
+
+    Raises ``ValueError`` naming what is wrong (an unknown frame lists the robot's frames).
+
+    Per-barrier outputs by name: ``ctrl.h(out)["panda_link4/table"]`` (each barrier's rows of h),
+    ``ctrl.min_h(out)``; the arrays stay in ``out.filter.h`` / ``out.filter.configuration_h`` (rows of
+    :attr:`barrier_rows`).
+
+    ``link_points`` / ``configuration_barriers``: the low-level form (rangeguard.LinkSphere indices into
+    a LinkPoint list, core ConfigurationBarrier objects), appended before the ones made from ``barriers``.
+    """
+
+    def __init__(self, robot: RobotModel, task, settings: Optional["ControllerSettings"] = None, barriers: Sequence = (),
+                 *, link_points: Sequence["LinkPoint"] = (), configuration_barriers: Sequence = (),
+                 warn: bool = True) -> None:
+        if not isinstance(robot, RobotModel):
+            raise TypeError(f"SafeVelocityController: robot must be a rangeguard.robot.RobotModel, got {type(robot).__name__}")
+        cpp_task = task.cpp_task(robot) if isinstance(task, Task) else task
+        task_barriers, specs = [], []
+        config = list(configuration_barriers)
+        for b in barriers:
+            if isinstance(b, _core.Barrier):
+                task_barriers.append(b)
+            elif isinstance(b, _ConfigurationBarrierSpec):
+                specs.append(b)
+            elif isinstance(b, _core.ConfigurationBarrier):
+                config.append(b)
+            else:
+                raise TypeError(f"SafeVelocityController: {b!r} is not a barrier; allowed: task barriers (HalfSpace, "
+                                "SphereObstacle, GeneralInequality, RelaxedEquality) and configuration barriers "
+                                "(JointPositionLimits, LinkSphereObstacle, LinkSphereHalfSpace, LinkSphereBox, LinkSpherePair)")
+        points = list(link_points)
+        sphere_index: Dict[int, _core.LinkSphere] = {}
+        for spec in specs:
+            for s in spec.spheres:
+                if id(s) in sphere_index:
+                    continue
+                if not robot.has_frame(s.frame):
+                    raise ValueError(f"LinkSphere '{s.name}': frame '{s.frame}' is not a frame of "
+                                     f"{os.path.basename(robot.urdf_path)}; its frames: {robot.frame_names}")
+                sphere_index[id(s)] = _core.LinkSphere(len(points), s.radius)
+                points.append(LinkPoint(s.frame, s.offset, s.name))
+        config += [spec.build(robot, sphere_index) for spec in specs]
+        super().__init__(robot.cpp, cpp_task, ControllerSettings() if settings is None else settings,
+                         barriers=task_barriers, link_points=points, configuration_barriers=config, warn=warn)
+        self.robot = robot
+        self.task = task
+        self.barriers: List = task_barriers
+        self.configuration_barriers: List = config
+        self.link_points: List = points
+        rows: Dict[str, Tuple[str, slice]] = {}
+        for where, group in (("h", task_barriers), ("configuration_h", config)):
+            start = 0
+            for b in group:
+                rows.setdefault(b.name, []).append((where, slice(start, start + b.num_rows)))
+                start += b.num_rows
+        self._rows = rows
+
+    @property
+    def barrier_names(self) -> List[str]:
+        """Names of the task barriers, then of the configuration barriers (the keys of :meth:`h`)."""
+        return list(self._rows)
+
+    @property
+    def barrier_rows(self) -> Dict[str, Tuple[str, slice]]:
+        """{name: (field, rows)}: a barrier's rows are ``out.filter.<field>[rows]`` (field ``"h"`` for task
+        barriers, ``"configuration_h"`` for configuration barriers; the same rows in the ``hdot`` and
+        ``active`` arrays)."""
+        self._unique()
+        return {n: r[0] for n, r in self._rows.items()}
+
+    def _unique(self) -> None:
+        repeated = [n for n, r in self._rows.items() if len(r) > 1]
+        if repeated:
+            raise ValueError(f"barrier names {repeated} are used by more than one barrier: give each a name to "
+                             "read its values by name")
+
+    def h(self, out: "ControllerOutput") -> Dict[str, np.ndarray]:
+        """{barrier name: its rows of h at this step (m or rad)} of a step's output (``out.filter.h`` and
+        ``out.filter.configuration_h`` split per barrier; joint limits have 2 rows per active joint)."""
+        self._unique()
+        arrays = {"h": np.asarray(out.filter.h), "configuration_h": np.asarray(out.filter.configuration_h)}
+        return {n: arrays[r[0][0]][r[0][1]] for n, r in self._rows.items()}
+
+    def min_h(self, out: "ControllerOutput") -> Dict[str, float]:
+        """{barrier name: its smallest row of h} of a step's output."""
+        return {n: float(np.min(v)) if v.size else float("nan") for n, v in self.h(out).items()}
+
+    def __repr__(self) -> str:
+        return super().__repr__()[:-1] + f", barriers={self.barrier_names})"

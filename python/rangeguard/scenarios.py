@@ -82,6 +82,11 @@ __all__ = [
     "list_scenarios",
     "scenario_search_path",
     "position_target",
+    "METHODS",
+    "make_robot",
+    "make_task",
+    "make_barriers",
+    "make_controller",
 ]
 
 
@@ -485,7 +490,7 @@ class Scenario:
     def make_configuration_barriers(self, robot) -> Tuple[list, list]:
         """(link points, configuration barriers) of the scenario on ``robot`` (a
         :class:`rangeguard.robot.RobotModel` with the scenario's locked joints), in file order: the
-        ``rangeguard._core.robot.LinkPoint`` list (one per link sphere) and the C++ barriers
+        ``rangeguard.robot.LinkPoint`` list (one per link sphere) and the C++ barriers
         (``JointPositionLimits`` from the URDF, ``LinkSphereObstacle``, ``LinkSphereHalfSpace``,
         ``LinkSphereBox``, ``LinkSpherePair``) for ``SafeVelocityController``."""
         import rangeguard as rg
@@ -780,3 +785,152 @@ def position_target(spec: Dict[str, Any], t: float) -> Tuple[np.ndarray, np.ndar
             return c + a * math.cos(th) + b * math.sin(th), w * (-a * math.sin(th) + b * math.cos(th))
         return c + a * math.sin(th) + b * math.sin(th) * math.cos(th), w * (a * math.cos(th) + b * math.cos(2 * th))
     raise ValueError(f"unknown position target type {kind!r}; use constant, ellipse or figure8")
+
+
+# ---------------------------------------------------------------------- scenario -> robot and controller
+#: Methods a scenario's controller runs (``make_controller(method=...)``) -> the filter's FeasibilityMode:
+#: ``proposed`` = feasibility enforced (range_space, the default), ``baseline`` = the paper's QP without
+#: feasibility (none), ``nullspace_pair`` / ``equality`` = the other feasible modes, ``sampled_data`` =
+#: proposed with the sampled-data guarantee (docs/sampled_data.md), ``strict`` = proposed with the strict
+#: step (docs/strict.md); every method but ``strict`` runs the paper's first-order rows.
+METHODS: Dict[str, str] = {
+    "baseline": "none",
+    "proposed": "range_space",
+    "nullspace_pair": "nullspace_pair",
+    "equality": "equality",
+    "sampled_data": "range_space",
+    "strict": "range_space",
+}
+#: methods that run the controller's sampled-data guarantee (ControllerSettings.sampled_data)
+SAMPLED_DATA_METHODS = frozenset({"sampled_data"})
+#: methods that run the controller's strict step (ControllerSettings.strict, the controller's default)
+STRICT_METHODS = frozenset({"strict"})
+
+
+def make_robot(scenario: Scenario):
+    """The scenario's :class:`rangeguard.robot.RobotModel`, with its locked joints (``locked_joints``)."""
+    from rangeguard.robot import RobotModel
+
+    r = scenario.robot
+    return RobotModel(r["urdf"], joints=r.get("joints"), fixed_joint_positions=r.get("fixed_joint_positions"),
+                      locked_joints=list(scenario.locked_joints) or None)
+
+
+def make_task(scenario: Scenario, robot, q0: np.ndarray):
+    """The scenario's (stacked) task, a :class:`rangeguard.robot.StackedTask`. Pose tasks use R_ref = their
+    orientation at q0 (rad, (n,)), so the exponential coordinates start at 0 and stay far from the log
+    singularity at π."""
+    from rangeguard.robot import PoseTask, PositionTask, StackedTask
+
+    tasks = []
+    for spec in scenario.tasks:
+        kind, frame = spec["type"], spec["frame"]
+        name = spec.get("name", frame)
+        if kind == "pose":
+            tasks.append(PoseTask(frame, reference_rotation=robot.frame_pose(q0, frame).rotation, name=name))
+        elif kind == "position":
+            tasks.append(PositionTask(frame, name=name))
+        else:
+            raise ValueError(f"unknown task type {kind!r}; use 'pose' or 'position'")
+    return StackedTask(tasks, name=scenario.name)
+
+
+def make_barriers(specs, task) -> list:
+    """The task barriers (``rangeguard.HalfSpace`` / ``SphereObstacle``) of barrier entries
+    (``scenario.barriers_for(trajectory)``) on a task (their offsets from the entries' task and block)."""
+    import rangeguard as rg
+
+    out = []
+    for b in specs:
+        off = task.offset(b.task, b.block)
+        if b.type == "halfspace":
+            out.append(rg.HalfSpace(normal=np.asarray(b.normal, float), d=float(b.d), kappa=float(b.kappa), offset=off, name=b.name or "wall"))
+        else:
+            out.append(rg.SphereObstacle(center=np.asarray(b.center, float), radius=float(b.radius), kappa=float(b.kappa), offset=off, name=b.name or "sphere"))
+    return out
+
+
+def make_controller(scenario: Scenario, robot=None, trajectory=None, method: str = "proposed", *,
+                    q0: Optional[np.ndarray] = None, task=None, barriers=None, tracking_error: float = 0.0):
+    """The :class:`rangeguard.robot.SafeVelocityController` of a scenario, ready to step.
+
+    ``robot``: :func:`make_robot` of the scenario (made here if None). ``trajectory`` (name, index or
+    :class:`TrajectorySpec`; default the first) gives the start q0 (the pose tasks' reference rotations)
+    and its own barriers beside the scenario's; ``q0`` overrides its start. ``task`` / ``barriers``:
+    given instead of :func:`make_task` / :func:`make_barriers`. ``method`` is one of :data:`METHODS`
+    (the feasibility mode, strict or sampled-data step); ``tracking_error`` the strict step's bound on the
+    actuators' joint-velocity tracking error (rad/s).
+
+    The controller gets the method's feasibility mode, W, Δt, the gains and saturation per block, the
+    scenario's joint-rate limits, its link spheres and configuration barriers, its ``singularity``
+    damping (absent: the controller's default; range-space methods only, the others run undamped), its
+    range-basis ``decomposition`` and infeasible response. ``ctrl.task`` and ``ctrl.barriers`` are the
+    task and task barriers used. A scenario that chose ``"joint_velocity_limit": "unlimited"`` gets one
+    UserWarning naming it."""
+    import warnings
+
+    import rangeguard as rg
+    from rangeguard.robot import (DEFAULT_SINGULARITY_DAMPING, DEFAULT_SINGULARITY_DAMPING_REGION,
+                                  ControllerSettings, SafeVelocityController, velocity_limit_source)
+
+    if method not in METHODS:
+        raise ValueError(f"unknown method {method!r}; choose from {sorted(METHODS)}")
+    robot = make_robot(scenario) if robot is None else robot
+    if sorted(robot.locked_joints) != sorted(scenario.locked_joints):
+        raise ValueError(f"scenario {scenario.name}: the robot's locked joints {robot.locked_joints} are not the "
+                         f"scenario's {scenario.locked_joints}; build it with make_robot(scenario)")
+    traj = None
+    if task is None or barriers is None:
+        traj = trajectory if isinstance(trajectory, TrajectorySpec) else scenario.trajectory(trajectory or 0)
+    if task is None:
+        task = make_task(scenario, robot, np.asarray(traj.q0 if q0 is None else q0, dtype=float))
+    if barriers is None:
+        barriers = make_barriers(scenario.barriers_for(traj), task)
+    # Singularity damping (docs/singularity.md): the scenario's "singularity" entry, else the
+    # controller's default. Damped execution is defined on the range-space QP: the other modes
+    # (the paper's baseline and ablations) always run undamped.
+    if METHODS[method] == "range_space":
+        damping, region = scenario.singularity if scenario.singularity is not None else (
+            DEFAULT_SINGULARITY_DAMPING, DEFAULT_SINGULARITY_DAMPING_REGION)
+    else:
+        damping, region = 0.0, 0.0
+    s = ControllerSettings()
+    s.filter = rg.SafetyFilterSettings(
+        task_dim=task.dim,
+        joint_dim=robot.cpp.n_active,
+        mode=rg.feasibility_mode(METHODS[method]),
+        weight=None if scenario.weight is None else np.diag(np.asarray(scenario.weight, float)),
+        dt=scenario.dt,
+        singularity=rg.SingularitySettings(damping=damping, damping_region=region),
+        rank=rg.RankSettings(decomposition=rg.decomposition(scenario.decomposition)),
+        infeasible=rg.infeasible_response(scenario.infeasible),
+    )
+    s.velocity_limits = velocity_limit_source(scenario.velocity_limits)
+    if scenario.velocity_limits == "custom":
+        s.custom_velocity_limit = scenario.velocity_limit(robot)
+    gains, sats = {}, {}
+    for t in task.tasks:
+        for block in t.blocks():
+            key = f"{t.name}.{block}"
+            if block not in scenario.gains.get(t.name, {}):
+                raise ValueError(f"scenario {scenario.name}: no gain for {key}")
+            gains[key] = float(scenario.gains[t.name][block])
+            sat = scenario.saturation.get(t.name, {}).get(block)
+            if sat is not None:
+                sats[key] = float(sat)
+    s.gains, s.saturation = gains, sats
+    strict = s.strict  # a copy: modified, then assigned back
+    strict.enabled = method in STRICT_METHODS
+    if strict.enabled and tracking_error:
+        strict.tracking_error = float(tracking_error)
+    s.strict = strict
+    if method in SAMPLED_DATA_METHODS:
+        sd = s.sampled_data  # a copy: modified, then assigned back
+        sd.enabled = True
+        s.sampled_data = sd
+    points, configuration = scenario.make_configuration_barriers(robot)
+    ctrl = SafeVelocityController(robot, task, s, list(barriers), link_points=points,
+                                  configuration_barriers=configuration, warn=False)
+    for text in ctrl.warnings:  # naming the scenario; Python's filters show it once per scenario by default
+        warnings.warn(f"scenario {scenario.name!r}: {text}", UserWarning, stacklevel=2)
+    return ctrl

@@ -36,7 +36,8 @@ dynamical system is then u_nom = ẋ_d + K · error(x_d, x).
 
 Implementation
 --------------
-Every task here is a thin wrapper over the C++ task of the robot layer
+``rangeguard.robot`` exports these classes (the one place to import them from; this module holds their
+code). Every task here is a thin wrapper over the C++ task of the robot layer
 (``rangeguard._core.robot.PositionTask`` / ``PoseTask`` / ``StackedTask`` / ``JointSelection``,
 include/rangeguard/robot/tasks.hpp), which is the one implementation of x, J and the errors.
 A Python task is made without a robot, as before; the first ``evaluate(robot, q)`` builds the
@@ -52,12 +53,14 @@ back with zeros at the locked joints.
 
 from __future__ import annotations
 
-from typing import Dict, Iterable, List, Optional, Sequence, Tuple
+from typing import TYPE_CHECKING, Dict, Iterable, List, Optional, Sequence, Tuple
 
 import numpy as np
 
 from ._core import robot as _cpp
-from .robot import RobotModel
+
+if TYPE_CHECKING:  # rangeguard.robot re-exports these classes: no import of it at run time
+    from .robot import RobotModel
 
 __all__ = [
     "Task",

@@ -1,5 +1,6 @@
 #!/usr/bin/env python3
-"""Runs a C++ example of examples/ and checks its output (CTest: example_01_closed_loop, example_02_...).
+"""Runs an example of examples/ and checks its output (CTest: example_01_closed_loop, example_02_...; the
+Python examples: tests/python/test_examples.py, with the same checks).
 
     check_examples.py 01 <01_closed_loop binary> <panda.urdf>
         every per-step number (h of the wall, position error, max |qdot|, q) equals the Python run of the
@@ -9,21 +10,25 @@
         "decomposition": "qr", and the two C++ runs against each other.
     check_examples.py 02 <02_configuration_barriers binary> <panda.urdf>
         the program's per-step CSV has no barrier row below -1e-4, every barrier kind is active on some
-        step, and its own summary line agrees.
+        step, and its own summary line agrees; then every number equals the Python example's
+        (examples/02_configuration_barriers.py, the same case through rangeguard.robot) to 1e-9.
 """
 
 from __future__ import annotations
 
 import subprocess
 import sys
+from pathlib import Path
+from typing import Sequence
 
 import numpy as np
 
 TOLERANCE = 1e-9
 
 
-def run(binary: str, urdf: str, *args: str):
-    res = subprocess.run([binary, urdf, *args], capture_output=True, text=True, timeout=240)
+def run(command: Sequence[str], *args: str):
+    """Runs ``command`` (the C++ binary and the URDF, or Python and the .py file) with ``args``."""
+    res = subprocess.run([*command, *args], capture_output=True, text=True, timeout=300)
     sys.stderr.write(res.stderr)
     lines = res.stdout.splitlines()
     header = lines[0].split(",")
@@ -33,14 +38,14 @@ def run(binary: str, urdf: str, *args: str):
     return res.returncode, header, rows, summary
 
 
-def check_01(binary: str, urdf: str) -> int:
+def check_01(command: Sequence[str]) -> int:
     from rangeguard.experiments.panda import run_trajectory
     from rangeguard.scenarios import load_scenario
 
     steps = 2400
     runs = {}
     for decomposition in ("svd", "qr"):
-        rc, header, rows, _ = run(binary, urdf, str(steps), decomposition)
+        rc, header, rows, _ = run(command, str(steps), decomposition)
         assert rc == 0, f"01_closed_loop {decomposition} exited with {rc}"
         assert rows.shape == (steps, 12), rows.shape
         sc = load_scenario("S2")
@@ -61,7 +66,7 @@ def check_01(binary: str, urdf: str) -> int:
               f"difference {worst:.3g}")
         runs[decomposition] = rows
     # An unknown decomposition is refused before the loop, with the allowed names.
-    res = subprocess.run([binary, urdf, "10", "lu"], capture_output=True, text=True, timeout=60)
+    res = subprocess.run([*command, "10", "lu"], capture_output=True, text=True, timeout=60)
     assert res.returncode == 2 and "allowed: 'svd', 'qr'" in res.stderr, (res.returncode, res.stderr)
     between = float(np.max(np.abs(runs["qr"][:, 2:] - runs["svd"][:, 2:])))
     assert between <= TOLERANCE, f"the qr and svd runs differ by {between:.3g}"
@@ -69,8 +74,8 @@ def check_01(binary: str, urdf: str) -> int:
     return 0
 
 
-def check_02(binary: str, urdf: str) -> int:
-    rc, header, rows, summary = run(binary, urdf)
+def check_02(command: Sequence[str]) -> int:
+    rc, header, rows, summary = run(command)
     h_cols = [i for i, h in enumerate(header) if h.startswith("h_")]
     assert len(h_cols) >= 4, header
     H = rows[:, h_cols]
@@ -85,6 +90,22 @@ def check_02(binary: str, urdf: str) -> int:
     return 0
 
 
+def compare(command: Sequence[str], reference: Sequence[str]) -> int:
+    """The two programs print the same CSV header and the same numbers (to TOLERANCE)."""
+    _, header, rows, _ = run(command)
+    _, ref_header, ref_rows, _ = run(reference)
+    assert header == ref_header, (header, ref_header)
+    assert rows.shape == ref_rows.shape, (rows.shape, ref_rows.shape)
+    diff = float(np.max(np.abs(rows - ref_rows)))
+    assert diff <= TOLERANCE, f"{command[0]} and {reference[-1]} differ by {diff:.3g}"
+    print(f"{Path(command[0]).name} equals {Path(reference[-1]).name}: largest difference {diff:.3g}")
+    return 0
+
+
 if __name__ == "__main__":
     which, binary, urdf = sys.argv[1:4]
-    sys.exit({"01": check_01, "02": check_02}[which](binary, urdf))
+    rc = {"01": check_01, "02": check_02}[which]([binary, urdf])
+    if which == "02" and rc == 0:
+        examples = Path(__file__).resolve().parents[2] / "examples"
+        rc = compare([binary, urdf], [sys.executable, str(examples / "02_configuration_barriers.py")])
+    sys.exit(rc)

@@ -150,7 +150,7 @@ def test_cli_example2_json(tmp_path):
 def test_type_stubs_cover_public_api():
     from pathlib import Path
 
-    stub = Path(rg.__file__).parent / "_core" / "__init__.pyi"
+    stub = Path(rg._core.__file__).parent / "_core" / "__init__.pyi"  # beside the extension
     text = stub.read_text()
     assert (Path(rg.__file__).parent / "py.typed").is_file()
     assert "from . import se3" in text

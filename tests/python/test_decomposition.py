@@ -107,8 +107,7 @@ def test_scenario_decomposition_entry():
     import warnings
 
     from rangeguard.experiments import bench
-    from rangeguard.experiments.panda import build_task, make_barriers, make_controller, make_robot
-    from rangeguard.scenarios import Scenario, ScenarioError
+    from rangeguard.scenarios import Scenario, ScenarioError, make_controller, make_robot
 
     d = bench.controller_scenario(20, "svd")
     sc = Scenario.from_dict(d)
@@ -118,11 +117,9 @@ def test_scenario_decomposition_entry():
     assert Scenario.from_dict(no_entry).decomposition == "qr"  # the default of a scenario file
     robot = make_robot(sc)
     tr = sc.trajectories[0]
-    q0 = np.asarray(tr.q0, float)
-    task = build_task(sc, robot, q0)
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        ctrl = make_controller(sc, robot, task, make_barriers(sc.barriers_for(tr), task), "proposed")
+        ctrl = make_controller(sc, robot, tr, "proposed")
     assert ctrl.settings.filter.rank.decomposition == rg.Decomposition.Svd
     bad = dict(d, decomposition="lu")
     with pytest.raises(ScenarioError, match="decomposition 'lu' is not allowed"):

@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 import rangeguard as rg
-from rangeguard.experiments.panda import build_task, make_robot, run_metrics, run_trajectory
+from rangeguard.experiments.panda import run_metrics, run_trajectory
+from rangeguard.scenarios import make_robot, make_task
 from rangeguard.experiments.reproduce import add_reproduce_arguments, run_reproduce
 from rangeguard.robot import RobotModel
 from rangeguard.scenarios import load_scenario, position_target
@@ -36,7 +37,7 @@ def test_scenario_files_follow_the_paper(scenarios):
     assert s3.locked_joints == []
     assert all(not s1.barriers_for(t) for t in s1.trajectories)
     robot = make_robot(s3)
-    task = build_task(s3, robot, np.asarray(s3.trajectories[0].q0))
+    task = make_task(s3, robot, np.asarray(s3.trajectories[0].q0))
     assert task.dim == 9 and task.offset("link4", "position") == 6
 
 

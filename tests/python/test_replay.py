@@ -119,7 +119,7 @@ def test_logs_identify_scenario_and_poses_match_the_robot_model(s3_logs):
     links = data["robots"][0]["links"]
     P = np.frombuffer(base64.b64decode(data["runs"][1]["poses"]), dtype="<f4").reshape(F, len(links), 7)
     # frame 10 is the logged step nearest to t = 0.5 s: link 4's placement is Pinocchio's at that q
-    from rangeguard.experiments.panda import make_robot
+    from rangeguard.scenarios import make_robot
 
     robot = make_robot(runs[1].scenario)
     k = int(np.argmin(np.abs(runs[1].t - data["frame_times"][10])))

@@ -6,7 +6,8 @@ per-step diagnostics hold: executed ḣ ≥ certified ḣ on every barrier colum
 import numpy as np
 import pytest
 
-from rangeguard.experiments.panda import make_robot, run_metrics, run_trajectory
+from rangeguard.experiments.panda import run_metrics, run_trajectory
+from rangeguard.scenarios import make_robot
 from rangeguard.scenarios import load_scenario
 
 pytest.importorskip("pybullet_data")

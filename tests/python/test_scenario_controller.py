@@ -19,8 +19,8 @@ import pytest
 
 import rangeguard as rg
 from rangeguard._core import robot as cr
-from rangeguard.experiments.panda import build_task, make_controller, make_robot, run_metrics, run_trajectory
-from rangeguard.scenarios import Scenario, ScenarioError, list_scenarios
+from rangeguard.experiments.panda import run_metrics, run_trajectory
+from rangeguard.scenarios import Scenario, ScenarioError, list_scenarios, make_controller, make_robot
 
 pytest.importorskip("pybullet_data")
 
@@ -36,8 +36,7 @@ def _scenario(d: dict) -> Scenario:
 
 def _controller(sc: Scenario):
     robot = make_robot(sc)
-    task = build_task(sc, robot, np.asarray(sc.trajectories[0].q0, float))
-    return robot, make_controller(sc, robot, task, [])
+    return robot, make_controller(sc, robot, barriers=[])
 
 
 # ---------------------------------------------------------------------- velocity limits
@@ -133,10 +132,9 @@ def test_singularity_reaches_the_controller(value, want):
     sc = _scenario(d)
     for method, expected in (("proposed", want), ("sampled_data", want), ("baseline", (0.0, 0.0))):
         robot = make_robot(sc)
-        task = build_task(sc, robot, np.asarray(sc.trajectories[0].q0, float))
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # S2 is unlimited (warned)
-            g = make_controller(sc, robot, task, [], method).settings.filter.singularity
+            g = make_controller(sc, robot, method=method, barriers=[]).settings.filter.singularity
         assert (g.damping, g.damping_region) == expected, method
     assert cr.ControllerSettings().filter.singularity.damping == cr.DEFAULT_SINGULARITY_DAMPING == 0.05
     assert cr.ControllerSettings().filter.singularity.damping_region == cr.DEFAULT_SINGULARITY_DAMPING_REGION == 0.05

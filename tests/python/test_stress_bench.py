@@ -349,8 +349,7 @@ def test_controller_step_timings():
 def test_time_steps_equals_step():
     import warnings
 
-    from rangeguard.experiments.panda import build_task, make_barriers, make_controller, make_robot
-    from rangeguard.scenarios import Scenario
+    from rangeguard.scenarios import Scenario, make_controller, make_robot
 
     sc = Scenario.from_dict(bench.controller_scenario(20))
     robot = make_robot(sc)
@@ -363,8 +362,7 @@ def test_time_steps_equals_step():
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         for _ in range(2):
-            task = build_task(sc, robot, q0)
-            outs.append(make_controller(sc, robot, task, make_barriers(sc.barriers_for(tr), task)))
+            outs.append(make_controller(sc, robot, tr))
     a, b = outs
     for k in range(5):
         Xd[k] = np.asarray(a.step(Q[k], np.zeros(9), np.zeros(9)).x) + 0.01

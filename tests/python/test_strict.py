@@ -12,7 +12,8 @@ import pytest
 
 import rangeguard as rg
 from rangeguard._core import robot as _cr
-from rangeguard.experiments.panda import build_task, make_barriers, make_controller, make_robot, run_trajectory
+from rangeguard.experiments.panda import run_trajectory
+from rangeguard.scenarios import make_barriers, make_controller, make_robot, make_task
 from rangeguard.scenarios import Scenario, load_scenario
 
 IIWA_Q0 = [0.0, 0.6, 0.0, -1.2, 0.0, 0.8, 0.0]
@@ -42,7 +43,7 @@ def rms(log):
 def test_start_position():
     sc = iiwa(5.0, 0.0, X0)
     robot = make_robot(sc)
-    task = build_task(sc, robot, np.array(IIWA_Q0))
+    task = make_task(sc, robot, np.array(IIWA_Q0))
     np.testing.assert_allclose(task.value(robot, np.array(IIWA_Q0)), X0, atol=1e-8)
 
 
@@ -109,9 +110,10 @@ def _controller(kappa, wall_d, sphere=None, tracking_error=0.0):
                                                           center=list(sphere[0]), radius=sphere[1], kappa=kappa,
                                                           name="ball"))
     robot = make_robot(sc)
-    task = build_task(sc, robot, np.array(IIWA_Q0))
+    task = make_task(sc, robot, np.array(IIWA_Q0))
     barriers = make_barriers(sc.barriers_for(sc.trajectories[0]), task)
-    return make_controller(sc, robot, task, barriers, "strict", tracking_error=tracking_error), robot, task, barriers
+    ctrl = make_controller(sc, robot, method="strict", task=task, barriers=barriers, tracking_error=tracking_error)
+    return ctrl, robot, task, barriers
 
 
 def test_next_step_values_against_brute_force_forward_kinematics():
@@ -175,7 +177,7 @@ def test_strict_on_pybullet_with_the_measured_tracking_error():
 def test_settings_are_validated():
     sc = iiwa(5.0, 0.0, X0)
     robot = make_robot(sc)
-    task = build_task(sc, robot, np.array(IIWA_Q0))
+    task = make_task(sc, robot, np.array(IIWA_Q0))
 
     def build(**strict):
         s = _cr.ControllerSettings()

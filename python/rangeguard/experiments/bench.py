@@ -119,9 +119,9 @@ def scenario_sequence(name: str, steps: Optional[int] = None, qdot_limit: float 
                       trajectories: Optional[Sequence[str]] = None) -> QpSequence:
     """Closed-loop runs of a scenario's trajectories (kinematic sim, proposed filter) → their QPs."""
     import rangeguard as rg
-    from rangeguard.experiments.panda import build_task, make_barriers, make_robot, run_trajectory
-    from rangeguard.scenarios import load_scenario
-    from rangeguard.tasks import JointSelection
+    from rangeguard.experiments.panda import run_trajectory
+    from rangeguard.robot import JointSelection
+    from rangeguard.scenarios import load_scenario, make_barriers, make_robot, make_task
 
     sc = load_scenario(name)
     robot = make_robot(sc)
@@ -139,7 +139,7 @@ def scenario_sequence(name: str, steps: Optional[int] = None, qdot_limit: float 
             continue
         log = run_trajectory(sc, tr.name, method="proposed", simulator="kinematic", steps=steps, robot=robot)
         q0 = np.asarray(tr.q0, float)
-        task = build_task(sc, robot, q0)
+        task = make_task(sc, robot, q0)
         barriers = make_barriers(sc.barriers_for(tr), task)
         common = dict(task_dim=task.dim, joint_dim=sel.n_active, mode=rg.FeasibilityMode.RangeSpace,
                       weight=None if sc.weight is None else np.diag(np.asarray(sc.weight, float)),
@@ -330,9 +330,8 @@ def strict_step_timings(quick: bool = False, steps: Optional[int] = None, block:
     that both see the same machine: a drifting clock or a neighbour's load cancels in the ratio."""
     import warnings
 
-    from rangeguard.experiments.panda import build_task, desired_state, make_barriers, make_controller, make_robot
-    from rangeguard.experiments.panda import run_trajectory
-    from rangeguard.scenarios import Scenario
+    from rangeguard.experiments.panda import desired_state, run_trajectory
+    from rangeguard.scenarios import Scenario, make_controller, make_robot
 
     N = steps or (CONTROLLER_QUICK_STEPS if quick else CONTROLLER_STEPS)
     sc = Scenario.from_dict(controller_scenario(N, "qr"))
@@ -340,14 +339,12 @@ def strict_step_timings(quick: bool = False, steps: Optional[int] = None, block:
     tr = sc.trajectories[0]
     log = run_trajectory(sc, tr.name, "proposed", "kinematic", robot=robot)
     q0 = np.asarray(tr.q0, float)
-    task = build_task(sc, robot, q0)
-    desired = desired_state(task, tr, robot, q0)
-    Xdd = np.array([desired(t)[1] for t in log.t])
-    Q, Xd = np.ascontiguousarray(log.q), np.ascontiguousarray(log.x_d)
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # the benchmark case has limits: no warning expected
-        ctrls = {m: make_controller(sc, robot, build_task(sc, robot, q0),
-                                    make_barriers(sc.barriers_for(tr), task), m) for m in ("proposed", "strict")}
+        ctrls = {m: make_controller(sc, robot, tr, m) for m in ("proposed", "strict")}
+    desired = desired_state(ctrls["proposed"].task, tr, robot, q0)
+    Xdd = np.array([desired(t)[1] for t in log.t])
+    Q, Xd = np.ascontiguousarray(log.q), np.ascontiguousarray(log.x_d)
     for c in ctrls.values():
         c.time_steps(Q[: min(N, block)], Xd[: min(N, block)], Xdd[: min(N, block)])  # warm-up
     times: Dict[str, List[np.ndarray]] = {m: [] for m in ctrls}
@@ -382,9 +379,8 @@ def controller_step_timings(quick: bool = False, steps: Optional[int] = None,
     strict step: strict_step_timings). decomposition: the filter's range basis ("qr", the default, or "svd")."""
     import warnings
 
-    from rangeguard.experiments.panda import build_task, desired_state, make_barriers, make_controller, make_robot
-    from rangeguard.experiments.panda import run_trajectory
-    from rangeguard.scenarios import Scenario
+    from rangeguard.experiments.panda import desired_state, run_trajectory
+    from rangeguard.scenarios import Scenario, make_controller, make_robot
 
     N = steps or (CONTROLLER_QUICK_STEPS if quick else CONTROLLER_STEPS)
     sc = Scenario.from_dict(controller_scenario(N, decomposition))
@@ -394,10 +390,10 @@ def controller_step_timings(quick: bool = False, steps: Optional[int] = None,
     q0 = np.asarray(tr.q0, float)
 
     def fresh():
-        task = build_task(sc, robot, q0)
         with warnings.catch_warnings():
             warnings.simplefilter("error")  # the benchmark case has limits: no warning expected
-            return make_controller(sc, robot, task, make_barriers(sc.barriers_for(tr), task), "proposed"), task
+            ctrl = make_controller(sc, robot, tr, "proposed")
+        return ctrl, ctrl.task
 
     ctrl, task = fresh()
     desired = desired_state(task, tr, robot, q0)

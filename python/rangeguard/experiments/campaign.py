@@ -67,7 +67,7 @@ from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
-from rangeguard.experiments.cliutil import StagedOutput, finite_float, name_list, positive_int, stop_pool
+from rangeguard.experiments.cliutil import StagedOutput, command_line, finite_float, name_list, positive_int, stop_pool
 
 __all__ = ["ROBOTS", "random_scenario", "run_one", "add_campaign_arguments", "run_campaign", "main"]
 
@@ -573,7 +573,7 @@ def add_campaign_arguments(parser: argparse.ArgumentParser) -> argparse.Argument
 
 
 def _check_args(args: argparse.Namespace) -> List[str]:
-    from rangeguard.experiments.panda import METHODS
+    from rangeguard.scenarios import METHODS
 
     for m in args.method:
         if m not in METHODS:
@@ -597,19 +597,8 @@ def _check_args(args: argparse.Namespace) -> List[str]:
 
 
 def _command_line(args: argparse.Namespace) -> str:
-    defaults = vars(add_campaign_arguments(argparse.ArgumentParser()).parse_args([]))
-    parts = ["rangeguard campaign"]
-    for k, v in vars(args).items():
-        if k not in defaults or v == defaults[k]:
-            continue
-        opt = "--" + k.replace("_", "-")
-        if isinstance(v, bool):
-            parts.append(opt)
-        elif isinstance(v, list):
-            parts.append(f"{opt} {','.join(map(str, v))}")
-        else:
-            parts.append(f"{opt} {v}")
-    return " ".join(parts)
+    """`rangeguard campaign` with the options that differ from the defaults."""
+    return command_line("rangeguard campaign", args, add_campaign_arguments)
 
 
 # ---------------------------------------------------------------------- execution
@@ -904,7 +893,7 @@ def _per_family(summary: List[Dict]) -> List[Dict]:
 
 def _damping_note(methods: Sequence[str]) -> str:
     """Which methods run with the singularity damping (range-space methods only: damping needs that QP)."""
-    from rangeguard.experiments.panda import METHODS
+    from rangeguard.scenarios import METHODS
 
     damped = [m for m in methods if METHODS.get(m) == "range_space"]
     plain = [m for m in methods if m not in damped]

@@ -26,6 +26,7 @@ __all__ = [
     "positive_int",
     "finite_float",
     "name_list",
+    "command_line",
     "OutputError",
     "prepare_output_dir",
     "remove_if_empty",
@@ -81,6 +82,25 @@ def name_list(text: str) -> List[str]:
 
 
 # ---------------------------------------------------------------------- worker pools
+def command_line(command: str, args: argparse.Namespace,
+                 add_arguments: Callable[[argparse.ArgumentParser], argparse.ArgumentParser]) -> str:
+    """``command`` (e.g. "rangeguard reproduce") with the options of ``args`` that differ from the defaults
+    of the parser ``add_arguments`` builds: flags bare, lists comma-joined, anything else as its str."""
+    defaults = vars(add_arguments(argparse.ArgumentParser()).parse_args([]))
+    parts = [command]
+    for k, v in vars(args).items():
+        if k not in defaults or v == defaults[k]:
+            continue
+        opt = "--" + k.replace("_", "-")
+        if isinstance(v, bool):
+            parts.append(opt)
+        elif isinstance(v, list):
+            parts.append(f"{opt} {','.join(map(str, v))}")
+        else:
+            parts.append(f"{opt} {v}")
+    return " ".join(parts)
+
+
 def stop_pool(ex) -> None:
     """Stop a ``concurrent.futures.ProcessPoolExecutor`` now (Ctrl-C, an error): cancel the work not
     started and terminate its own worker processes, by handle. (``shutdown()`` drops the executor's

@@ -34,7 +34,8 @@ from typing import Dict, List, Optional, Sequence
 
 import numpy as np
 
-from rangeguard.experiments.panda import build_task, run_trajectory
+from rangeguard.experiments.panda import run_trajectory
+from rangeguard.scenarios import make_task
 from rangeguard.robot import RobotModel
 from rangeguard.scenarios import Scenario
 
@@ -207,7 +208,7 @@ def link4_max_x_displacement(robot: RobotModel, name: str) -> float:
     pre = _s3_frame("S3_no_wall_prerun", "", [trajectory_spec(robot, name, link4=True)])
     scenario = Scenario.from_dict(pre)
     log = run_trajectory(scenario, 0, "proposed", "kinematic")
-    off = build_task(scenario, robot, np.array(Q0[name], dtype=float)).offset("link4", "position")
+    off = make_task(scenario, robot, np.array(Q0[name], dtype=float)).offset("link4", "position")
     return float(np.max(log.x[:, off] - log.x[0, off]))
 
 

@@ -3,8 +3,8 @@
 One control step at time t_k = k Δt:
 
 1. q_k from the simulator; x_d(t_k), ẋ_d(t_k) from the trajectory's targets.
-2. One call of the C++ controller ``rangeguard._core.robot.SafeVelocityController`` (the one a C++
-   or Python user runs, :func:`make_controller`): x_k, J_k = task(q_k) with the locked joints'
+2. One call of the controller ``rangeguard.robot.SafeVelocityController`` (the one a C++ or Python
+   user runs, built by :func:`rangeguard.scenarios.make_controller`): x_k, J_k = task(q_k) with the locked joints'
    columns removed, u_nom = ẋ_d + sat(K e(x_d, x_k)), the safety filter (u*, û for the baseline),
    q̇ = J† u*, u_exec = J q̇, h(x_k).
 3. The simulator applies q̇ (zeros at locked joints) for Δt.
@@ -40,71 +40,25 @@ from __future__ import annotations
 import csv
 import math
 import time
-import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable, Dict, List, Optional, Sequence
+from typing import Callable, Dict, List, Optional
 
 import numpy as np
 
 import rangeguard as rg
-from rangeguard._core import robot as _cr
-from rangeguard.robot import RobotModel, link_points
-from rangeguard.scenarios import BarrierSpec, Scenario, TrajectorySpec, position_target
+from rangeguard.robot import PoseTask, RobotModel, StackedTask, link_points
+from rangeguard.scenarios import METHODS, Scenario, TrajectorySpec, make_controller, make_robot, position_target
 from rangeguard.sim import TRACKING_ERROR, make_simulator
-from rangeguard.tasks import PoseTask, PositionTask, StackedTask
 
 __all__ = [
-    "METHODS",
     "RunLog",
-    "make_robot",
-    "build_task",
     "desired_state",
-    "make_barriers",
-    "make_controller",
     "run_trajectory",
     "run_metrics",
     "step_unsafe",
     "save_run_csv",
 ]
-
-#: method name -> FeasibilityMode name
-METHODS: Dict[str, str] = {
-    "baseline": "none",
-    "proposed": "range_space",
-    "nullspace_pair": "nullspace_pair",
-    "equality": "equality",
-    "sampled_data": "range_space",
-    "strict": "range_space",
-}
-#: methods that run the controller's sampled-data guarantee (ControllerSettings.sampled_data)
-SAMPLED_DATA_METHODS = frozenset({"sampled_data"})
-#: methods that run the controller's strict step (ControllerSettings.strict, the controller's default);
-#: every other method runs the paper's first-order rows (strict.enabled = False)
-STRICT_METHODS = frozenset({"strict"})
-
-
-def make_robot(scenario: Scenario) -> RobotModel:
-    """The scenario's robot, with its locked joints (``locked_joints``)."""
-    r = scenario.robot
-    return RobotModel(r["urdf"], joints=r.get("joints"), fixed_joint_positions=r.get("fixed_joint_positions"),
-                      locked_joints=list(scenario.locked_joints) or None)
-
-
-def build_task(scenario: Scenario, robot: RobotModel, q0: np.ndarray) -> StackedTask:
-    """The scenario's (stacked) task. Pose tasks use R_ref = their orientation at q0, so the
-    exponential coordinates start at 0 and stay far from the log singularity at π."""
-    tasks = []
-    for spec in scenario.tasks:
-        kind, frame = spec["type"], spec["frame"]
-        name = spec.get("name", frame)
-        if kind == "pose":
-            tasks.append(PoseTask(frame, reference_rotation=robot.frame_pose(q0, frame).rotation, name=name))
-        elif kind == "position":
-            tasks.append(PositionTask(frame, name=name))
-        else:
-            raise ValueError(f"unknown task type {kind!r}; use 'pose' or 'position'")
-    return StackedTask(tasks, name=scenario.name)
 
 
 def _orientation_target(spec: Dict, task: PoseTask, robot: RobotModel, q0: np.ndarray) -> np.ndarray:
@@ -144,81 +98,6 @@ class _Desired:
 def desired_state(task: StackedTask, traj: TrajectorySpec, robot: RobotModel, q0: np.ndarray) -> Callable:
     """A function t ↦ (x_d, ẋ_d) for the trajectory."""
     return _Desired(task, traj, robot, q0)
-
-
-def make_barriers(specs: Sequence[BarrierSpec], task: StackedTask) -> List:
-    out = []
-    for b in specs:
-        off = task.offset(b.task, b.block)
-        if b.type == "halfspace":
-            out.append(rg.HalfSpace(normal=np.asarray(b.normal, float), d=float(b.d), kappa=float(b.kappa), offset=off, name=b.name or "wall"))
-        else:
-            out.append(rg.SphereObstacle(center=np.asarray(b.center, float), radius=float(b.radius), kappa=float(b.kappa), offset=off, name=b.name or "sphere"))
-    return out
-
-
-def make_controller(scenario: Scenario, robot: RobotModel, task: StackedTask, barriers: Sequence = (),
-                    method: str = "proposed", tracking_error: float = 0.0):
-    """The C++ ``SafeVelocityController`` of a scenario: ``robot`` (with the scenario's locked joints),
-    ``task`` (:func:`build_task`), task ``barriers`` (:func:`make_barriers`), the method's feasibility
-    mode, W, Δt, the gains and saturation per block, the scenario's joint-rate limits and its link
-    spheres and configuration barriers, the scenario's ``singularity`` damping (absent: the
-    controller's default; range-space methods only, the others run undamped) and its range-basis
-    ``decomposition``. A scenario that chose
-    ``"joint_velocity_limit": "unlimited"`` gets one UserWarning naming it."""
-    if method not in METHODS:
-        raise ValueError(f"unknown method {method!r}; choose from {sorted(METHODS)}")
-    if sorted(robot.locked_joints) != sorted(scenario.locked_joints):
-        raise ValueError(f"scenario {scenario.name}: the robot's locked joints {robot.locked_joints} are not the "
-                         f"scenario's {scenario.locked_joints}; build it with make_robot(scenario)")
-    # Singularity damping (docs/singularity.md): the scenario's "singularity" entry, else the
-    # controller's default. Damped execution is defined on the range-space QP: the other modes
-    # (the paper's baseline and ablations) always run undamped.
-    if METHODS[method] == "range_space":
-        damping, region = scenario.singularity if scenario.singularity is not None else (
-            _cr.DEFAULT_SINGULARITY_DAMPING, _cr.DEFAULT_SINGULARITY_DAMPING_REGION)
-    else:
-        damping, region = 0.0, 0.0
-    s = _cr.ControllerSettings()
-    s.filter = rg.SafetyFilterSettings(
-        task_dim=task.dim,
-        joint_dim=robot.cpp.n_active,
-        mode=rg.feasibility_mode(METHODS[method]),
-        weight=None if scenario.weight is None else np.diag(np.asarray(scenario.weight, float)),
-        dt=scenario.dt,
-        singularity=rg.SingularitySettings(damping=damping, damping_region=region),
-        rank=rg.RankSettings(decomposition=rg.decomposition(scenario.decomposition)),
-        infeasible=rg.infeasible_response(scenario.infeasible),
-    )
-    s.velocity_limits = _cr.velocity_limit_source(scenario.velocity_limits)
-    if scenario.velocity_limits == "custom":
-        s.custom_velocity_limit = scenario.velocity_limit(robot)
-    gains, sats = {}, {}
-    for t in task.tasks:
-        for block in t.blocks():
-            key = f"{t.name}.{block}"
-            if block not in scenario.gains.get(t.name, {}):
-                raise ValueError(f"scenario {scenario.name}: no gain for {key}")
-            gains[key] = float(scenario.gains[t.name][block])
-            sat = scenario.saturation.get(t.name, {}).get(block)
-            if sat is not None:
-                sats[key] = float(sat)
-    s.gains, s.saturation = gains, sats
-    strict = s.strict  # a copy: modified, then assigned back
-    strict.enabled = method in STRICT_METHODS
-    if strict.enabled and tracking_error:
-        strict.tracking_error = float(tracking_error)
-    s.strict = strict
-    if method in SAMPLED_DATA_METHODS:
-        sd = s.sampled_data  # a copy: modified, then assigned back
-        sd.enabled = True
-        s.sampled_data = sd
-    points, configuration = scenario.make_configuration_barriers(robot)
-    ctrl = _cr.SafeVelocityController(robot.cpp, task.cpp_task(robot), s, barriers=list(barriers),
-                                      link_points=points, configuration_barriers=configuration, warn=False)
-    for text in ctrl.warnings:  # naming the scenario; Python's filters show it once per scenario by default
-        warnings.warn(f"scenario {scenario.name!r}: {text}", UserWarning, stacklevel=2)
-    return ctrl
 
 
 @dataclass
@@ -289,17 +168,16 @@ def run_trajectory(
     if sorted(robot.locked_joints) != sorted(scenario.locked_joints):
         raise ValueError(f"scenario {scenario.name}: robot= has locked joints {robot.locked_joints}, the scenario "
                          f"{scenario.locked_joints}; pass make_robot(scenario)")
-    task = build_task(scenario, robot, q0)
-    desired = desired_state(task, traj, robot, q0)
-    barriers = make_barriers(scenario.barriers_for(traj), task)
     if tracking_error is None:
         tracking_error = scenario.tracking_error.get(simulator, TRACKING_ERROR.get(simulator, 0.0))
-    ctrl = make_controller(scenario, robot, task, barriers, method, tracking_error=tracking_error)
+    ctrl = make_controller(scenario, robot, traj, method, q0=q0, tracking_error=tracking_error)
+    task, barriers = ctrl.task, ctrl.barriers
+    desired = desired_state(task, traj, robot, q0)
     ee = next((t for t in task.tasks if isinstance(t, PoseTask)), task.tasks[0])
     ee_sl = task.slice(ee.name)
 
     # Configuration barriers: one log column per barrier (its smallest row; ḣ of that row), after the task barriers.
-    cfg_points, cfg = scenario.make_configuration_barriers(robot)
+    cfg_points, cfg = ctrl.link_points, ctrl.configuration_barriers
     cfg_rows = np.cumsum([0] + [b.num_rows for b in cfg])
     nt = len(barriers)
     N = scenario.steps if steps is None else int(steps)

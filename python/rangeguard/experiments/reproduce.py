@@ -36,7 +36,7 @@ from typing import Dict, List, Optional, Sequence
 
 import numpy as np
 
-from rangeguard.experiments.cliutil import StagedOutput, name_list
+from rangeguard.experiments.cliutil import StagedOutput, command_line, name_list
 from rangeguard.experiments.cliutil import positive_int as _positive_int
 
 __all__ = ["add_reproduce_arguments", "run_reproduce", "PAPER_TABLE3", "main"]
@@ -537,19 +537,7 @@ def write_report(out: Path, table: List[Dict], rows: List[Dict], claims: Dict[st
 
 def _command_line(args: argparse.Namespace) -> str:
     """`rangeguard reproduce` with the options that differ from the defaults."""
-    defaults = vars(add_reproduce_arguments(argparse.ArgumentParser()).parse_args([]))
-    parts = ["rangeguard reproduce"]
-    for k, v in vars(args).items():
-        if k not in defaults or v == defaults[k]:
-            continue
-        opt = "--" + k.replace("_", "-")
-        if isinstance(v, bool):
-            parts.append(opt)
-        elif isinstance(v, list):
-            parts.append(f"{opt} {','.join(map(str, v))}")
-        else:
-            parts.append(f"{opt} {v}")
-    return " ".join(parts)
+    return command_line("rangeguard reproduce", args, add_reproduce_arguments)
 
 
 def _reading(table: List[Dict], rows: List[Dict], claims: Dict[str, List[Dict]]) -> List[str]:
@@ -662,7 +650,8 @@ def run_reproduce(args: argparse.Namespace) -> int:
     """
     from tqdm import tqdm
 
-    from rangeguard.experiments.panda import METHODS, make_robot, run_metrics, run_trajectory, save_run_csv, step_unsafe
+    from rangeguard.experiments.panda import run_metrics, run_trajectory, save_run_csv, step_unsafe
+    from rangeguard.scenarios import METHODS, make_robot
     from rangeguard.scenarios import load_scenario
 
     t_start = time.perf_counter()

@@ -148,19 +148,19 @@ def _robot(arm: str, locked: Optional[List[str]] = None):
 
 
 def _controller(robot, frame: str, opt: Option, wall, dt: float, unlimited: bool = False):
-    from rangeguard._core import robot as cr
+    from rangeguard.robot import ControllerSettings, PoseTask, SafeVelocityController, VelocityLimitSource
 
-    s = cr.ControllerSettings()
+    s = ControllerSettings()
     fs = s.filter
     fs.dt = dt
     opt.apply(fs)
     s.filter = fs
     s.gains = {"position": 1.0, "orientation": 1.0}
     if unlimited:
-        s.velocity_limits = cr.VelocityLimitSource.Unlimited
-    task = cr.PoseTask(robot.cpp, frame, np.eye(3), "ee")
+        s.velocity_limits = VelocityLimitSource.Unlimited
+    task = PoseTask(frame, reference_rotation=np.eye(3), name="ee")
     # warn=False: the unlimited choice is the point of that variant (the table names it)
-    return cr.SafeVelocityController(robot.cpp, task, s, barriers=[wall] if wall is not None else [], warn=False)
+    return SafeVelocityController(robot, task, s, [wall] if wall is not None else [], warn=False)
 
 
 def _cases(runs: int, seed: int, dt: float) -> List[Dict[str, Any]]:

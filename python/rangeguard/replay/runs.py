@@ -249,7 +249,7 @@ class Kinematics:
     def __init__(self, scenario, link_names: Sequence[str]) -> None:
         import pinocchio as pin
 
-        from rangeguard.experiments.panda import make_robot
+        from rangeguard.scenarios import make_robot
 
         self.pin = pin
         self.robot = make_robot(scenario)
