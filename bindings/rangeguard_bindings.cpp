@@ -505,14 +505,14 @@ NB_MODULE(_core, m) {
            "name"_a = "sphere")
       .def_prop_ro("center", [](const rg::SphereObstacle& b) { return VectorXd(b.center()); }, nb::rv_policy::move)
       .def_prop_ro("radius", &rg::SphereObstacle::radius)
-      .def_prop_ro("offset", &rg::SphereObstacle::offset);
+      .def_prop_ro("offset", [](const rg::SphereObstacle& b) { return b.offset(); });
   nb::class_<rg::HalfSpace, rg::Barrier>(m, "HalfSpace", "Virtual wall n'p >= d on p = x[offset:offset+dim] (n normalized)")
       .def(nb::init<VectorXd, double, double, int, std::string>(), "normal"_a, "d"_a, "kappa"_a, "offset"_a = 0,
            "name"_a = "half_space")
       .def_prop_ro("normal", [](const rg::HalfSpace& b) { return VectorXd(b.normal()); }, nb::rv_policy::move,
                    "unit normal (a copy)")
       .def_prop_ro("d", &rg::HalfSpace::d)
-      .def_prop_ro("offset", &rg::HalfSpace::offset);
+      .def_prop_ro("offset", [](const rg::HalfSpace& b) { return b.offset(); });
   nb::class_<rg::GeneralInequality, rg::Barrier>(m, "GeneralInequality",
                                                  "c(x) >= 0 from a callable c(x) -> (value, gradient (m,)).\n"
                                                  "task_dim must equal the filter's task_dim. An exception raised by the\n"

@@ -719,6 +719,8 @@ void bind_robot(nb::module_& m) {
       .def_prop_ro("size", &rb::LinkPoints::size, "number of points P")
       .def_prop_ro("points", &rb::LinkPoints::points, nb::rv_policy::copy, "copies of the LinkPoint list")
       .def("index", &rb::LinkPoints::index, "name"_a, "Index of a point by name (what LinkSphere.point refers to)")
+      .def("sphere", &rb::LinkPoints::sphere, "name"_a, "radius"_a,
+           "The LinkSphere (index of the point named `name`, radius m) for the configuration barriers")
       .def(
           "evaluate",
           [](const rb::LinkPoints& lp, const rb::RobotModel& robot, rb::RobotData& data) {

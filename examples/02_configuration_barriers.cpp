@@ -47,11 +47,13 @@ int main(int argc, char** argv) {
   const robot::RobotModel panda = robot::RobotModel::from_urdf_file(argv[1], rs);
   auto task = std::make_shared<robot::PositionTask>(panda, "panda_grasptarget", "ee");
 
-  // Collision-sphere centres on links (index = position in this list) and the configuration barriers.
+  // Collision-sphere centres on links, named, and the spheres by those names (radius, m).
   const std::vector<robot::LinkPoint> points = {{"panda_link4", Eigen::Vector3d::Zero(), "elbow"},
                                                 {"panda_hand", Eigen::Vector3d::Zero(), "hand"},
                                                 {"panda_link1", Eigen::Vector3d::Zero(), "base"}};
-  const LinkSphere elbow{0, 0.08}, hand{1, 0.07}, base{2, 0.10};  // point index, radius (m)
+  const robot::LinkPoints link_points(panda, points);  // checks the frames, listing the robot's
+  const LinkSphere elbow = link_points.sphere("elbow", 0.08), hand = link_points.sphere("hand", 0.07),
+                   base = link_points.sphere("base", 0.10);
   const std::vector<ConfigurationBarrierPtr> configuration = {
       robot::make_joint_position_limits(panda, /*margin=*/0.1, /*kappa=*/10.0, "joint_limits"),
       std::make_shared<LinkSphereHalfSpace>(elbow, Eigen::Vector3d(0.0, 0.0, 1.0), 0.5, 10.0, "elbow_table"),

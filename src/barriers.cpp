@@ -30,10 +30,15 @@ Barrier::Barrier(double kappa, std::string name) : kappa_(kappa), name_(std::mov
                                 " is invalid; allowed: a finite kappa > 0 (alpha(h) = kappa * h)");
 }
 
+BlockBarrier::BlockBarrier(double kappa, std::string name, const Eigen::VectorXd& block, int offset, const char* kind,
+                           const char* block_name)
+    : Barrier(kappa, std::move(name)), offset_(offset), block_size_(static_cast<int>(block.size())) {
+  require_block(block, offset, describe(this->name(), kind) + " " + block_name);
+}
+
 SphereObstacle::SphereObstacle(Eigen::VectorXd center, double radius, double kappa, int offset, std::string name)
-    : Barrier(kappa, std::move(name)), center_(std::move(center)), radius_(radius), offset_(offset) {
+    : BlockBarrier(kappa, std::move(name), center, offset, "sphere", "center"), center_(std::move(center)), radius_(radius) {
   const std::string what = describe(this->name(), kind());
-  require_block(center_, offset_, what + " center");
   if (!(radius >= 0.0) || !std::isfinite(radius) || radius > kMaxSphereCoordinate)
     throw std::invalid_argument(what + ": radius = " + std::to_string(radius) +
                                 " is invalid; allowed: 0 <= radius <= 1e150 (radius^2 must not overflow)");
@@ -44,17 +49,16 @@ SphereObstacle::SphereObstacle(Eigen::VectorXd center, double radius, double kap
 bool SphereObstacle::evaluate(const Eigen::Ref<const Eigen::VectorXd>& x, Eigen::Ref<Eigen::VectorXd> h,
                               Eigen::Ref<Eigen::MatrixXd> dh_dx) const noexcept {
   const int k = static_cast<int>(center_.size());
-  const auto p = x.segment(offset_, k);
+  const auto p = x.segment(offset(), k);
   h(0) = (p - center_).squaredNorm() - radius_ * radius_;
   dh_dx.row(0).setZero();
-  dh_dx.row(0).segment(offset_, k) = 2.0 * (p - center_).transpose();
+  dh_dx.row(0).segment(offset(), k) = 2.0 * (p - center_).transpose();
   return std::isfinite(h(0));
 }
 
 HalfSpace::HalfSpace(Eigen::VectorXd normal, double d, double kappa, int offset, std::string name)
-    : Barrier(kappa, std::move(name)), normal_(std::move(normal)), d_(d), offset_(offset) {
+    : BlockBarrier(kappa, std::move(name), normal, offset, "half_space", "normal"), normal_(std::move(normal)), d_(d) {
   const std::string what = describe(this->name(), kind());
-  require_block(normal_, offset_, what + " normal");
   // stableNorm: a plain norm() overflows for entries above ~1e154 (normal (1e200, 0) would become a
   // zero row) and underflows below ~1e-162.
   const double norm = normal_.stableNorm();
@@ -70,9 +74,9 @@ HalfSpace::HalfSpace(Eigen::VectorXd normal, double d, double kappa, int offset,
 bool HalfSpace::evaluate(const Eigen::Ref<const Eigen::VectorXd>& x, Eigen::Ref<Eigen::VectorXd> h,
                          Eigen::Ref<Eigen::MatrixXd> dh_dx) const noexcept {
   const int k = static_cast<int>(normal_.size());
-  h(0) = normal_.dot(x.segment(offset_, k)) - d_;
+  h(0) = normal_.dot(x.segment(offset(), k)) - d_;
   dh_dx.row(0).setZero();
-  dh_dx.row(0).segment(offset_, k) = normal_.transpose();
+  dh_dx.row(0).segment(offset(), k) = normal_.transpose();
   return std::isfinite(h(0));
 }
 

@@ -53,52 +53,64 @@ class Barrier {
   std::string name_;
 };
 
+/// A one-row barrier on the block p = x[offset : offset + size] of the task vector (SphereObstacle,
+/// HalfSpace). Offsets < 0 or with offset + size > INT_MAX are refused.
+class BlockBarrier : public Barrier {
+ public:
+  int num_rows() const noexcept final { return 1; }
+  int min_task_dim() const noexcept final { return offset_ + block_size_; }
+  /// Where the block starts in x.
+  int offset() const { return offset_; }
+
+ protected:
+  /// block: the vector that sets the block's size (the centre, the normal), checked here (size >= 1,
+  /// finite entries, the offset); kind (kind() cannot be called yet) and block_name for the messages.
+  BlockBarrier(double kappa, std::string name, const Eigen::VectorXd& block, int offset, const char* kind,
+               const char* block_name);
+
+ private:
+  int offset_;
+  int block_size_;
+};
+
 /// Sphere obstacle on the position block p = x[offset : offset + dim]:
 ///     h = ‖p − c‖² − ρ²,   ∂h/∂p = 2 (p − c)ᵀ.
 /// The constructor refuses radius or |center| entries above kMaxSphereCoordinate (ρ² would overflow
-/// and every step would be InvalidInput) and offsets < 0 or with offset + dim > INT_MAX.
-class SphereObstacle final : public Barrier {
+/// and every step would be InvalidInput).
+class SphereObstacle final : public BlockBarrier {
  public:
   /// Largest accepted radius and |center| entry.
   static constexpr double kMaxSphereCoordinate = 1e150;
   SphereObstacle(Eigen::VectorXd center, double radius, double kappa, int offset = 0,
                  std::string name = "sphere");
-  int num_rows() const noexcept override { return 1; }
-  int min_task_dim() const noexcept override { return offset_ + static_cast<int>(center_.size()); }
   bool evaluate(const Eigen::Ref<const Eigen::VectorXd>& x, Eigen::Ref<Eigen::VectorXd> h,
                 Eigen::Ref<Eigen::MatrixXd> dh_dx) const noexcept override;
   const char* kind() const noexcept override { return "sphere"; }
   const Eigen::VectorXd& center() const { return center_; }
   double radius() const { return radius_; }
-  int offset() const { return offset_; }
 
  private:
   Eigen::VectorXd center_;
   double radius_;
-  int offset_;
 };
 
 /// Half-space ("virtual wall") nᵀp ≥ d on p = x[offset : offset + dim]:
 ///     h = nᵀp − d with n normalized at construction (d is scaled with it),  ∂h/∂p = nᵀ.
 /// The normal is normalized without overflow or underflow (any finite nonzero normal, e.g. (1e200, 0),
-/// gives a unit normal); offsets < 0 or with offset + dim > INT_MAX are refused.
-class HalfSpace final : public Barrier {
+/// gives a unit normal).
+class HalfSpace final : public BlockBarrier {
  public:
   HalfSpace(Eigen::VectorXd normal, double d, double kappa, int offset = 0,
             std::string name = "half_space");
-  int num_rows() const noexcept override { return 1; }
-  int min_task_dim() const noexcept override { return offset_ + static_cast<int>(normal_.size()); }
   bool evaluate(const Eigen::Ref<const Eigen::VectorXd>& x, Eigen::Ref<Eigen::VectorXd> h,
                 Eigen::Ref<Eigen::MatrixXd> dh_dx) const noexcept override;
   const char* kind() const noexcept override { return "half_space"; }
   const Eigen::VectorXd& normal() const { return normal_; }
   double d() const { return d_; }
-  int offset() const { return offset_; }
 
  private:
   Eigen::VectorXd normal_;
   double d_;
-  int offset_;
 };
 
 /// User constraint function: returns c(x) and writes ∂c/∂x (1 x m, as a vector of size m).

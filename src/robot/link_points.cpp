@@ -4,15 +4,11 @@
 #include <stdexcept>
 #include <utility>
 
+#include "names.hpp"
+
 namespace rangeguard::robot {
 
-namespace {
-std::string join(const std::vector<std::string>& names) {
-  std::string s = "[";
-  for (std::size_t i = 0; i < names.size(); ++i) s += (i ? ", '" : "'") + names[i] + "'";
-  return s + "]";
-}
-}  // namespace
+using detail::join_names;
 
 LinkPoints::LinkPoints(const RobotModel& robot, std::vector<LinkPoint> points)
     : robot_(std::make_shared<const RobotModel>(robot)), points_(std::move(points)) {
@@ -35,7 +31,7 @@ int LinkPoints::index(const std::string& name) const {
     if (points_[i].name == name) return static_cast<int>(i);
     names.push_back(points_[i].name);
   }
-  throw std::invalid_argument("no link point '" + name + "'; link points: " + join(names));
+  throw std::invalid_argument("no link point '" + name + "'; link points: " + join_names(names));
 }
 
 Status LinkPoints::evaluate(const RobotModel& robot, RobotData& data, Eigen::Ref<Eigen::Matrix3Xd> positions,

@@ -22,6 +22,7 @@
 #include "rangeguard/robot/robot_model.hpp"
 #include "rangeguard/se3.hpp"
 #include "../sse2.hpp"
+#include "names.hpp"
 
 namespace rangeguard::robot {
 
@@ -50,13 +51,10 @@ struct RobotData::Impl {
   bool jacobians = false;  // the last update computed the joint Jacobians (update(), not update_positions())
 };
 
+using detail::join_names;
+
 namespace {
 
-std::string join(const std::vector<std::string>& names) {
-  std::string s = "[";
-  for (std::size_t i = 0; i < names.size(); ++i) s += (i ? ", '" : "'") + names[i] + "'";
-  return s + "]";
-}
 
 pinocchio::ReferenceFrame to_pinocchio(ReferenceFrame r) {
   switch (r) {
@@ -91,16 +89,16 @@ std::shared_ptr<RobotModel::Impl> configure(pinocchio::Model model, std::string 
   std::set<std::string> seen;
   for (const auto& name : joints) {
     if (!seen.insert(name).second)
-      throw std::invalid_argument(where + ": joint '" + name + "' is listed twice in joints " + join(joints) +
+      throw std::invalid_argument(where + ": joint '" + name + "' is listed twice in joints " + join_names(joints) +
                                   "; allowed: each controlled joint once");
     if (!m.existJointName(name))
       throw std::invalid_argument(where + ": joint '" + name + "' is not in the model; movable joints: " +
-                                  join(impl->movable_joint_names));
+                                  join_names(impl->movable_joint_names));
     const auto jid = m.getJointId(name);
     if (!is_one_dof(m, jid))
       throw std::invalid_argument(where + ": joint '" + name + "' has nq = " + std::to_string(m.joints[jid].nq()) +
                                   ", nv = " + std::to_string(m.joints[jid].nv()) +
-                                  "; only 1-DoF joints can be controlled: " + join(impl->movable_joint_names));
+                                  "; only 1-DoF joints can be controlled: " + join_names(impl->movable_joint_names));
     impl->joint_names.push_back(name);
     impl->idx_q.push_back(m.joints[jid].idx_q());
     impl->idx_v.push_back(m.joints[jid].idx_v());
@@ -150,10 +148,10 @@ std::shared_ptr<RobotModel::Impl> configure(pinocchio::Model model, std::string 
   for (const auto& [name, value] : s.fixed_joint_positions) {
     if (!m.existJointName(name))
       throw std::invalid_argument(where + ": fixed joint '" + name + "' is not in the model; movable joints: " +
-                                  join(impl->movable_joint_names));
+                                  join_names(impl->movable_joint_names));
     if (seen.count(name))
       throw std::invalid_argument(where + ": joint '" + name +
-                                  "' is controlled and cannot also be fixed; allowed: a joint not in joints " + join(joints));
+                                  "' is controlled and cannot also be fixed; allowed: a joint not in joints " + join_names(joints));
     const auto jid = m.getJointId(name);
     if (m.joints[jid].nq() != 1)
       throw std::invalid_argument(where + ": fixed joint '" + name + "' has nq = " + std::to_string(m.joints[jid].nq()) +
@@ -180,7 +178,7 @@ std::shared_ptr<RobotModel::Impl> configure(pinocchio::Model model, std::string 
     const auto it = std::find(impl->joint_names.begin(), impl->joint_names.end(), name);
     if (it == impl->joint_names.end())
       throw std::invalid_argument(where + ": locked joint '" + name + "' is not a controlled joint; controlled: " +
-                                  join(impl->joint_names));
+                                  join_names(impl->joint_names));
     locked.push_back(static_cast<int>(it - impl->joint_names.begin()));
   }
   if (static_cast<int>(locked.size()) == n)
@@ -267,7 +265,7 @@ int RobotModel::joint_index(const std::string& name) const {
   const auto it = std::find(impl_->joint_names.begin(), impl_->joint_names.end(), name);
   if (it == impl_->joint_names.end())
     throw std::invalid_argument("'" + name + "' is not a controlled joint of robot '" + impl_->source +
-                                "'; controlled: " + join(impl_->joint_names));
+                                "'; controlled: " + join_names(impl_->joint_names));
   return static_cast<int>(it - impl_->joint_names.begin());
 }
 
@@ -276,7 +274,7 @@ bool RobotModel::has_frame(const std::string& name) const { return impl_->model.
 int RobotModel::frame_id(const std::string& name) const {
   if (!impl_->model.existFrame(name))
     throw std::invalid_argument("frame '" + name + "' is not in robot '" + impl_->source +
-                                "'; frames: " + join(impl_->frame_names));
+                                "'; frames: " + join_names(impl_->frame_names));
   return static_cast<int>(impl_->model.getFrameId(name));
 }
 

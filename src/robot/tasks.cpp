@@ -9,15 +9,11 @@
 
 #include "rangeguard/se3.hpp"
 
+#include "names.hpp"
+
 namespace rangeguard::robot {
 
-namespace {
-std::string join(const std::vector<std::string>& names) {
-  std::string s = "[";
-  for (std::size_t i = 0; i < names.size(); ++i) s += (i ? ", '" : "'") + names[i] + "'";
-  return s + "]";
-}
-}  // namespace
+using detail::join_names;
 
 // ------------------------------------------------------------------------------------ base
 Task::Task(std::string name, int dim) : name_(std::move(name)), dim_(dim) {}
@@ -35,6 +31,15 @@ void Task::adopt_robot(const Task& other) {
 bool Task::can_evaluate(const RobotModel& robot, const RobotData& data, const Eigen::Ref<Eigen::VectorXd>& x,
                         const Eigen::Ref<Eigen::MatrixXd>& J) const noexcept {
   return built_for(robot) && data.updated() && x.size() == dim_ && J.rows() == dim_ && J.cols() == nq_;
+}
+
+bool Task::can_read(const RobotModel& robot, const RobotData& data, const Eigen::Ref<Eigen::VectorXd>& x) const noexcept {
+  return built_for(robot) && data.updated() && x.size() == dim_;
+}
+
+Status Task::frame_pose(bool checks_passed, const RobotModel& robot, const RobotData& data, int frame_id,
+                        FramePose& pose) noexcept {
+  return checks_passed ? robot.frame_pose(data, frame_id, pose.R, pose.p) : Status::InvalidInput;
 }
 
 Status Task::value(const RobotModel&, const RobotData&, Eigen::Ref<Eigen::VectorXd>) const noexcept {
@@ -56,23 +61,19 @@ PositionTask::PositionTask(const RobotModel& robot, const std::string& frame, st
 
 Status PositionTask::evaluate(const RobotModel& robot, RobotData& data, Eigen::Ref<Eigen::VectorXd> x,
                               Eigen::Ref<Eigen::MatrixXd> J) const noexcept {
-  if (!can_evaluate(robot, data, x, J)) return Status::InvalidInput;
-  Eigen::Matrix3d R;
-  Eigen::Vector3d p;
-  Status st = robot.frame_pose(data, frame_id_, R, p);
-  if (st != Status::Solved) return st;
-  x = p;
+  FramePose pose;
+  if (const Status st = frame_pose(can_evaluate(robot, data, x, J), robot, data, frame_id_, pose); st != Status::Solved)
+    return st;
+  x = pose.p;
   // Linear rows of the LocalWorldAligned frame Jacobian: the origin velocity of the point at
   // offset 0, computed without a 6-row temporary.
-  return robot.point_jacobian(data, frame_id_, Eigen::Vector3d::Zero(), p, J, false);
+  return robot.point_jacobian(data, frame_id_, Eigen::Vector3d::Zero(), pose.p, J, false);
 }
 
 Status PositionTask::value(const RobotModel& robot, const RobotData& data, Eigen::Ref<Eigen::VectorXd> x) const noexcept {
-  if (!built_for(robot) || !data.updated() || x.size() != dim()) return Status::InvalidInput;
-  Eigen::Matrix3d R;
-  Eigen::Vector3d p;
-  const Status st = robot.frame_pose(data, frame_id_, R, p);
-  if (st == Status::Solved) x = p;
+  FramePose pose;
+  const Status st = frame_pose(can_read(robot, data, x), robot, data, frame_id_, pose);
+  if (st == Status::Solved) x = pose.p;
   return st;
 }
 
@@ -144,12 +145,11 @@ PoseTask::PoseTask(const RobotModel& robot, const std::string& frame, const Eige
 
 Status PoseTask::evaluate(const RobotModel& robot, RobotData& data, Eigen::Ref<Eigen::VectorXd> x,
                           Eigen::Ref<Eigen::MatrixXd> J) const noexcept {
-  if (!can_evaluate(robot, data, x, J)) return Status::InvalidInput;
-  Eigen::Matrix3d R;
-  Eigen::Vector3d p;
-  Status st = robot.frame_pose(data, frame_id_, R, p);
+  FramePose pose;
+  Status st = frame_pose(can_evaluate(robot, data, x, J), robot, data, frame_id_, pose);
   if (st != Status::Solved) return st;
-  const Eigen::Matrix<double, 6, 1> xc = coordinates(p, R);
+  const Eigen::Matrix3d& R = pose.R;
+  const Eigen::Matrix<double, 6, 1> xc = coordinates(pose.p, R);
   x = xc;
   st = robot.frame_jacobian(data, frame_id_, ReferenceFrame::LocalWorldAligned, J);
   if (st != Status::Solved) return st;
@@ -163,12 +163,10 @@ Status PoseTask::evaluate(const RobotModel& robot, RobotData& data, Eigen::Ref<E
 }
 
 Status PoseTask::value(const RobotModel& robot, const RobotData& data, Eigen::Ref<Eigen::VectorXd> x) const noexcept {
-  if (!built_for(robot) || !data.updated() || x.size() != dim()) return Status::InvalidInput;
-  Eigen::Matrix3d R;
-  Eigen::Vector3d p;
-  const Status st = robot.frame_pose(data, frame_id_, R, p);
-  if (st != Status::Solved) return st;
-  x = coordinates(p, R);
+  FramePose pose;
+  if (const Status st = frame_pose(can_read(robot, data, x), robot, data, frame_id_, pose); st != Status::Solved)
+    return st;
+  x = coordinates(pose.p, pose.R);
   return x.allFinite() ? Status::Solved : Status::InvalidInput;
 }
 
@@ -193,7 +191,7 @@ StackedTask::StackedTask(std::vector<TaskPtr> tasks, std::string name)
   }
   for (const auto& n : names)
     if (!seen.insert(n).second)
-      throw std::invalid_argument("StackedTask '" + this->name() + "': task names must be unique, got " + join(names));
+      throw std::invalid_argument("StackedTask '" + this->name() + "': task names must be unique, got " + join_names(names));
   const Task& first = *tasks_.front();
   int off = 0;
   for (const auto& t : tasks_) {
@@ -252,7 +250,7 @@ const TaskPtr& StackedTask::task(const std::string& task_name) const {
     if (t->name() == task_name) return t;
   std::vector<std::string> names;
   for (const auto& t : tasks_) names.push_back(t->name());
-  throw std::invalid_argument("no task '" + task_name + "' in stack '" + name() + "'; tasks: " + join(names));
+  throw std::invalid_argument("no task '" + task_name + "' in stack '" + name() + "'; tasks: " + join_names(names));
 }
 
 int StackedTask::offset(const std::string& task_name, const std::string& block) const {
@@ -266,7 +264,7 @@ int StackedTask::offset(const std::string& task_name, const std::string& block) 
     if (b.name == block) return off + b.offset;
     names.push_back(b.name);
   }
-  throw std::invalid_argument("task '" + task_name + "' has no block '" + block + "'; blocks: " + join(names));
+  throw std::invalid_argument("task '" + task_name + "' has no block '" + block + "'; blocks: " + join_names(names));
 }
 
 }  // namespace rangeguard::robot

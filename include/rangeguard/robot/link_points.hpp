@@ -34,6 +34,9 @@ class LinkPoints {
   const std::vector<LinkPoint>& points() const noexcept { return points_; }
   /// Index of a point by name (what LinkSphere::point refers to). Throws, listing the names.
   int index(const std::string& name) const;
+  /// The collision sphere of radius (m, >= 0) centred at the point named `name`: LinkSphere{index(name),
+  /// radius}, for the configuration barriers. Throws, listing the names.
+  LinkSphere sphere(const std::string& name, double radius) const { return LinkSphere{index(name), radius}; }
 
   /// positions (3 × P, world, m) and jacobians (3P × n_active, rows 3i..3i+2 = ∂p_i/∂q_active)
   /// at the last robot.update(data, q).

@@ -79,6 +79,18 @@ class Task {
   /// Size and model checks shared by evaluate() implementations.
   bool can_evaluate(const RobotModel& robot, const RobotData& data, const Eigen::Ref<Eigen::VectorXd>& x,
                     const Eigen::Ref<Eigen::MatrixXd>& J) const noexcept;
+  /// The same for value() (no Jacobian; an update_positions() is enough).
+  bool can_read(const RobotModel& robot, const RobotData& data, const Eigen::Ref<Eigen::VectorXd>& x) const noexcept;
+
+  /// World rotation R and position p (m) of a frame: what the frame tasks start from.
+  struct FramePose {
+    Eigen::Matrix3d R;
+    Eigen::Vector3d p;
+  };
+  /// The pose of frame frame_id at the last update: InvalidInput unless `checks_passed` (the caller's
+  /// can_evaluate() or can_read()), else RobotModel::frame_pose's status.
+  static Status frame_pose(bool checks_passed, const RobotModel& robot, const RobotData& data, int frame_id,
+                           FramePose& pose) noexcept;
 
  private:
   std::string name_;
