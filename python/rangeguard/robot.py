@@ -549,7 +549,7 @@ class SafeVelocityController(_cpp.SafeVelocityController):
         self.barriers: List = task_barriers
         self.configuration_barriers: List = config
         self.link_points: List = points
-        rows: Dict[str, Tuple[str, slice]] = {}
+        rows: Dict[str, List[Tuple[str, slice]]] = {}
         for where, group in (("h", task_barriers), ("configuration_h", config)):
             start = 0
             for b in group:
