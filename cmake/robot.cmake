@@ -39,6 +39,8 @@ add_library(rangeguard_robot STATIC
   src/robot/strict.cpp)
 add_library(rangeguard::robot ALIAS rangeguard_robot)
 target_link_libraries(rangeguard_robot PUBLIC rangeguard pinocchio::pinocchio_default pinocchio::pinocchio_parsers)
+# The core's private headers (not installed): the SIMD kernels of src/simd/.
+target_include_directories(rangeguard_robot PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/src)
 set_target_properties(rangeguard_robot PROPERTIES POSITION_INDEPENDENT_CODE ON)
 target_compile_options(rangeguard_robot PRIVATE $<$<CXX_COMPILER_ID:GNU,Clang>:-Wall -Wextra -Wpedantic>)
 

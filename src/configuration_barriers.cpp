@@ -9,7 +9,7 @@
 #include <utility>
 
 #include "sample_bound.hpp"
-#include "sse2.hpp"
+#include "simd/kernels.hpp"
 
 namespace rangeguard {
 
@@ -351,95 +351,19 @@ bool ConfigurationBarrierSet::constraint_rows(const Eigen::Ref<const Eigen::Matr
       joint_map.rows() != n_active_ || A.rows() != num_rows_ || A.cols() != joint_map.cols() || b.size() != num_rows_)
     return false;
   // A(r, c) = −Σ_j dh_dq(r, j) joint_map(j, c), each sum from 0 in the order j = 0, 1, … (the
-  // rounding of one dot product per entry). Plain loops: Eigen's GEMM path for a dynamic product may
-  // use a blocking workspace. With SSE2, four rows of two columns at a time, the sums in registers, so
-  // that each pair of dh_dq's entries is loaded once for both columns; `zeros` sums 0 · A(r, c) over
-  // the entries, which is 0 unless one of them is infinite or NaN. With an upper triangular joint
-  // map, column c sums only j ≤ c (the terms it skips are products with exact zeros).
-  const Eigen::Index R = A.rows(), cols = A.cols(), n = n_active_;
+  // rounding of one dot product per entry): simd::negated_product_checked. Plain loops: Eigen's GEMM
+  // path for a dynamic product may use a blocking workspace. With an upper triangular joint map,
+  // column c sums only j ≤ c (the terms it skips are products with exact zeros).
+  const Eigen::Index cols = A.cols(), n = n_active_;
   const bool tri = joint_map_upper_triangular;
-  const Eigen::Index ds = dh_dq.outerStride(), js = joint_map.outerStride();
-  const double* D = dh_dq.data();
+  const Eigen::Index js = joint_map.outerStride();
   const double* W = joint_map.data();
   if (tri)  // the promise is checked: an entry below the diagonal that is not 0 (or NaN) is refused
     for (Eigen::Index c = 0; c < cols; ++c)
       for (Eigen::Index j = c + 1; j < n; ++j)
         if (W[c * js + j] != 0.0) return false;
-  bool finite = true;
-  Eigen::Index c = 0;
-#if RANGEGUARD_SSE2
-  const __m128d sign = _mm_set1_pd(-0.0), zero = _mm_setzero_pd();
-  __m128d zeros = zero;  // Σ 0 · A(r, c) over the entries of the blocks
-  const Eigen::Index R4 = R - R % 4;
-  for (; c + 2 <= cols; c += 2) {
-    double* a = A.col(c).data();
-    double* b = A.col(c + 1).data();
-    const double* w0 = W + c * js;
-    const double* w1 = w0 + js;
-    const Eigen::Index jend = tri ? std::min(n, c + 2) : n;  // (column c's term j = c + 1 is a zero)
-    for (Eigen::Index r = 0; r < R4; r += 4) {
-      __m128d s0 = zero, s1 = zero, t0 = zero, t1 = zero;
-      for (Eigen::Index j = 0; j < jend; ++j) {
-        const double* d = D + j * ds + r;
-        const __m128d d0 = _mm_loadu_pd(d), d1 = _mm_loadu_pd(d + 2);
-        const __m128d u = _mm_set1_pd(w0[j]), v = _mm_set1_pd(w1[j]);
-        s0 = _mm_add_pd(s0, _mm_mul_pd(d0, u));
-        s1 = _mm_add_pd(s1, _mm_mul_pd(d1, u));
-        t0 = _mm_add_pd(t0, _mm_mul_pd(d0, v));
-        t1 = _mm_add_pd(t1, _mm_mul_pd(d1, v));
-      }
-      zeros = _mm_add_pd(zeros, _mm_add_pd(_mm_add_pd(_mm_mul_pd(s0, zero), _mm_mul_pd(s1, zero)),
-                                           _mm_add_pd(_mm_mul_pd(t0, zero), _mm_mul_pd(t1, zero))));
-      _mm_storeu_pd(a + r, _mm_xor_pd(s0, sign));
-      _mm_storeu_pd(a + r + 2, _mm_xor_pd(s1, sign));
-      _mm_storeu_pd(b + r, _mm_xor_pd(t0, sign));
-      _mm_storeu_pd(b + r + 2, _mm_xor_pd(t1, sign));
-    }
-    for (Eigen::Index r = R4; r < R; ++r) {
-      double s = 0.0, t = 0.0;
-      for (Eigen::Index j = 0; j < jend; ++j) {
-        s += D[j * ds + r] * w0[j];
-        t += D[j * ds + r] * w1[j];
-      }
-      a[r] = -s;
-      b[r] = -t;
-      finite = finite && std::isfinite(s) && std::isfinite(t);
-    }
-  }
-  if (c < cols) {  // the last of an odd number of columns: two rows at a time
-    double* a = A.col(c).data();
-    const double* w = W + c * js;
-    const Eigen::Index jend = tri ? std::min(n, c + 1) : n;
-    Eigen::Index r = 0;
-    for (; r + 2 <= R; r += 2) {
-      __m128d s0 = zero;
-      for (Eigen::Index j = 0; j < jend; ++j) s0 = _mm_add_pd(s0, _mm_mul_pd(_mm_loadu_pd(D + j * ds + r), _mm_set1_pd(w[j])));
-      zeros = _mm_add_pd(zeros, _mm_mul_pd(s0, zero));
-      _mm_storeu_pd(a + r, _mm_xor_pd(s0, sign));
-    }
-    for (; r < R; ++r) {
-      double s = 0.0;
-      for (Eigen::Index j = 0; j < jend; ++j) s += D[j * ds + r] * w[j];
-      a[r] = -s;
-      finite = finite && std::isfinite(s);
-    }
-    ++c;
-  }
-  double z[2];
-  _mm_storeu_pd(z, zeros);
-  finite = finite && z[0] == 0.0 && z[1] == 0.0;
-#endif
-  for (; c < cols; ++c) {
-    double* a = A.col(c).data();
-    const double* w = W + c * js;
-    const Eigen::Index jend = tri ? std::min(n, c + 1) : n;
-    for (Eigen::Index r = 0; r < R; ++r) {
-      double s = 0.0;
-      for (Eigen::Index j = 0; j < jend; ++j) s += D[j * ds + r] * w[j];
-      a[r] = -s;
-      finite = finite && std::isfinite(s);
-    }
-  }
+  const bool finite = simd::negated_product_checked(dh_dq.data(), dh_dq.outerStride(), A.rows(), n, W, js, cols, tri,
+                                                    A.data(), A.outerStride());
   b = row_kappa_.cwiseProduct(h);
   return finite && b.allFinite();
 }
@@ -455,21 +379,7 @@ bool ConfigurationBarrierSet::rate(const Eigen::Ref<const Eigen::MatrixXd>& dh_d
     hdot.setZero();
     return true;
   }
-  double* a = hdot.data();
-  Eigen::Index r = 0;
-#if RANGEGUARD_SSE2
-  for (; r + 2 <= R; r += 2) {
-    __m128d s = _mm_mul_pd(_mm_loadu_pd(dh_dq.col(0).data() + r), _mm_set1_pd(qdot(0)));
-    for (Eigen::Index j = 1; j < dh_dq.cols(); ++j)
-      s = _mm_add_pd(s, _mm_mul_pd(_mm_loadu_pd(dh_dq.col(j).data() + r), _mm_set1_pd(qdot(j))));
-    _mm_storeu_pd(a + r, s);
-  }
-#endif
-  for (; r < R; ++r) {
-    double s = dh_dq(r, 0) * qdot(0);
-    for (Eigen::Index j = 1; j < dh_dq.cols(); ++j) s += dh_dq(r, j) * qdot(j);
-    a[r] = s;
-  }
+  simd::matvec_rows(dh_dq.data(), dh_dq.outerStride(), R, dh_dq.cols(), qdot.data(), hdot.data());
   return hdot.allFinite();
 }
 

@@ -10,7 +10,6 @@
 #include <stdexcept>
 #include <string>
 
-#include "sse2.hpp"
 
 namespace rangeguard {
 
@@ -204,23 +203,9 @@ namespace {
 // 0 = finite and within kMaxInputMagnitude, 1 = not finite, 2 = too large, for a column-major matrix
 // (rows x cols, column stride ld).
 int magnitude_class(const double* data, Eigen::Index rows, Eigen::Index cols, Eigen::Index ld) noexcept {
-#if RANGEGUARD_SSE2
-  // The common case first: every |v| <= kMaxInputMagnitude (false for NaN), tested in pairs down each
-  // column; only a failing matrix takes the loop below, which tells not finite from too large.
-  {
-    const __m128d abs_mask = detail::abs_mask_pd();
-    const __m128d limit = _mm_set1_pd(kMaxInputMagnitude);
-    __m128d ok = _mm_castsi128_pd(_mm_set1_epi64x(-1));
-    bool ok_tail = true;
-    for (Eigen::Index j = 0; j < cols; ++j) {
-      const double* col = data + j * ld;
-      Eigen::Index i = 0;
-      for (; i + 1 < rows; i += 2) ok = _mm_and_pd(ok, _mm_cmple_pd(_mm_and_pd(_mm_loadu_pd(col + i), abs_mask), limit));
-      if (i < rows) ok_tail = ok_tail && std::abs(col[i]) <= kMaxInputMagnitude;
-    }
-    if (ok_tail && _mm_movemask_pd(ok) == 3) return 0;
-  }
-#endif
+  // The common case first: every |v| <= kMaxInputMagnitude (false for NaN); only a failing matrix
+  // takes the loop below, which tells not finite from too large.
+  if (simd::all_within(data, rows, cols, ld, kMaxInputMagnitude)) return 0;
   int result = 0;
   for (Eigen::Index j = 0; j < cols; ++j)
     for (Eigen::Index i = 0; i < rows; ++i) {
@@ -234,6 +219,18 @@ int magnitude_class(const double* data, Eigen::Index rows, Eigen::Index cols, Ei
 }
 }  // namespace
 
+Status refuse_step(FilterOutput& out, bool sized, std::chrono::steady_clock::time_point t0) noexcept {
+  const Status status = sized ? Status::Busy : Status::InvalidInput;
+  set_scalar_failure(out, status, sized ? InputError::None : InputError::OutputSize);
+  if (sized) {
+    set_fallback(out, status);
+    out.h.setConstant(std::numeric_limits<double>::quiet_NaN());
+    out.configuration_h.setConstant(std::numeric_limits<double>::quiet_NaN());
+  }
+  out.total_time_us = elapsed_us(t0);
+  return status;
+}
+
 bool within_input_magnitude(const Eigen::Ref<const Eigen::MatrixXd>& m) noexcept {
   return magnitude_class(m.data(), m.rows(), m.cols(), m.outerStride()) == 0;
 }
@@ -245,14 +242,14 @@ InputError check_inputs(const FilterSettings& s, const Eigen::Ref<const Eigen::M
   if (x.size() != s.task_dim) return InputError::StateSize;
   if (u_nom.size() != s.task_dim) return InputError::NominalSize;
   InputMaxima m;
-  if (!scan_entries(J.data(), J.rows(), J.cols(), J.outerStride(), m.jacobian)) return InputError::JacobianNotFinite;
+  if (!simd::scan_entries(J.data(), J.rows(), J.cols(), J.outerStride(), m.jacobian)) return InputError::JacobianNotFinite;
   if (!(m.jacobian <= kMaxInputMagnitude)) return InputError::JacobianMagnitude;
   switch (magnitude_class(x.data(), x.size(), 1, x.size())) {
     case 1: return InputError::StateNotFinite;
     case 2: return InputError::StateMagnitude;
     default: break;
   }
-  if (!scan_entries(u_nom.data(), u_nom.size(), 1, u_nom.size(), m.nominal)) return InputError::NominalNotFinite;
+  if (!simd::scan_entries(u_nom.data(), u_nom.size(), 1, u_nom.size(), m.nominal)) return InputError::NominalNotFinite;
   if (!(m.nominal <= kMaxInputMagnitude)) return InputError::NominalMagnitude;
   if (maxima) *maxima = m;
   return InputError::None;
@@ -284,10 +281,10 @@ bool verify_step(const FilterSettings& s, const std::vector<BarrierPtr>& barrier
                  const FilterOutput& out, const Eigen::VectorXd* bound_offset) noexcept {
   const double tau = s.verification_tolerance;
   double unused;
-  if (!scan_entries(out.u.data(), out.u.size(), 1, out.u.size(), unused) ||
-      !scan_entries(out.qdot.data(), out.qdot.size(), 1, out.qdot.size(), unused) ||
-      !scan_entries(out.u_exec.data(), out.u_exec.size(), 1, out.u_exec.size(), unused) ||
-      !scan_entries(out.hdot.data(), out.hdot.size(), 1, out.hdot.size(), unused))
+  if (!simd::scan_entries(out.u.data(), out.u.size(), 1, out.u.size(), unused) ||
+      !simd::scan_entries(out.qdot.data(), out.qdot.size(), 1, out.qdot.size(), unused) ||
+      !simd::scan_entries(out.u_exec.data(), out.u_exec.size(), 1, out.u_exec.size(), unused) ||
+      !simd::scan_entries(out.hdot.data(), out.hdot.size(), 1, out.hdot.size(), unused))
     return false;  // a non-finite velocity or rate
   const auto& lim = s.joint_velocity_limit;
   for (Eigen::Index i = 0; i < lim.size(); ++i)
@@ -328,44 +325,12 @@ struct ConfigurationRowSums {
   double gq[B], gq_abs[B], r_abs[B], r_sq[B];
   ConfigurationRowSums(const Eigen::Ref<const Eigen::MatrixXd>& G, const Eigen::Ref<const Eigen::VectorXd>& qdot,
                        const Eigen::Ref<const Eigen::MatrixXd>& rows, Eigen::Index i0) noexcept {
-#if RANGEGUARD_SSE2
-    if constexpr (B == 2) {
-      const __m128d abs_mask = detail::abs_mask_pd();
-      __m128d a = _mm_setzero_pd(), b = _mm_setzero_pd(), c = _mm_setzero_pd(), d = _mm_setzero_pd();
-      const double *g = G.data() + i0, *q = qdot.data(), *rw = rows.data() + i0;
-      const Eigen::Index ldg = G.outerStride(), ldr = rows.outerStride(), ng = G.cols(), nr = rows.cols();
-      for (Eigen::Index j = 0; j < ng; ++j) {
-        const __m128d p = _mm_mul_pd(_mm_loadu_pd(g + j * ldg), _mm_set1_pd(q[j]));
-        a = _mm_add_pd(a, p);
-        b = _mm_add_pd(b, _mm_and_pd(p, abs_mask));
-      }
-      for (Eigen::Index j = 0; j < nr; ++j) {
-        const __m128d r = _mm_loadu_pd(rw + j * ldr);
-        c = _mm_add_pd(c, _mm_and_pd(r, abs_mask));
-        d = _mm_add_pd(d, _mm_mul_pd(r, r));
-      }
-      _mm_storeu_pd(gq, a);
-      _mm_storeu_pd(gq_abs, b);
-      _mm_storeu_pd(r_abs, c);
-      _mm_storeu_pd(r_sq, d);
-      return;
-    }
-#endif
-    for (int t = 0; t < B; ++t) {
-      double a = 0.0, b = 0.0, c = 0.0, d = 0.0;
-      for (Eigen::Index j = 0; j < G.cols(); ++j) {
-        a += G(i0 + t, j) * qdot(j);
-        b += std::abs(G(i0 + t, j) * qdot(j));
-      }
-      for (Eigen::Index j = 0; j < rows.cols(); ++j) {
-        c += std::abs(rows(i0 + t, j));
-        d += rows(i0 + t, j) * rows(i0 + t, j);
-      }
-      gq[t] = a;
-      gq_abs[t] = b;
-      r_abs[t] = c;
-      r_sq[t] = d;
-    }
+    const double *g = G.data() + i0, *q = qdot.data(), *rw = rows.data() + i0;
+    const Eigen::Index ldg = G.outerStride(), ldr = rows.outerStride(), ng = G.cols(), nr = rows.cols();
+    if constexpr (B == 2)
+      simd::row_pair_sums(g, ldg, ng, q, rw, ldr, nr, gq, gq_abs, r_abs, r_sq);
+    else
+      simd::row_sums_scalar<B>(g, ldg, ng, q, rw, ldr, nr, gq, gq_abs, r_abs, r_sq);
   }
 };
 }  // namespace

@@ -95,16 +95,7 @@ Status JointSpaceFilter::filter(const Eigen::Ref<const Eigen::MatrixXd>& J,
   const int nl = static_cast<int>(settings_.joint_velocity_limit.size());
   const bool sized = detail::output_matches(out, m, n, nb, nl);
   detail::BusyGuard guard(busy_);
-  if (!sized || !guard.owned()) {
-    const Status status = sized ? Status::Busy : Status::InvalidInput;
-    detail::set_scalar_failure(out, status, sized ? InputError::None : InputError::OutputSize);
-    if (sized) {
-      detail::set_fallback(out, status);
-      out.h.setConstant(std::numeric_limits<double>::quiet_NaN());
-    }
-    out.total_time_us = detail::elapsed_us(t0);
-    return status;
-  }
+  if (const Status entry = detail::check_step_entry(out, sized, guard, t0); entry != Status::Solved) return entry;
   out.iterations = 0;
   out.solve_time_us = 0.0;
   out.rank = -1;

@@ -8,8 +8,9 @@
 #include <type_traits>
 #include <utility>
 
-#include "filter_common.hpp"
-#include "sse2.hpp"
+#include "range_basis_workspace.hpp"
+#include "simd/fixed_shapes.hpp"
+#include "simd/kernels.hpp"
 
 namespace rangeguard {
 
@@ -43,7 +44,7 @@ void RankSettings::validate() const {
 }
 
 RangeBasis::RangeBasis(int task_dim, int joint_dim, RankSettings settings)
-    : m_(task_dim), n_(joint_dim), settings_(settings) {
+    : m_(task_dim), n_(joint_dim), settings_(settings), ws_(std::make_unique<Workspace>()) {
   if (task_dim < 1 || joint_dim < 1)
     throw std::invalid_argument("RangeBasis: task_dim and joint_dim must be >= 1 (got " + std::to_string(task_dim) +
                                 " x " + std::to_string(joint_dim) + ")");
@@ -51,44 +52,73 @@ RangeBasis::RangeBasis(int task_dim, int joint_dim, RankSettings settings)
   const bool tall = m_ > n_;
   const int k = tall ? n_ : m_;  // columns of the matrix being orthogonalized
   // W = [A; Acc] per column: A is m x n (tall) or n x m, Acc the k x k accumulated rotations.
-  W_.setZero((tall ? m_ : n_) + k, k);
-  W_.bottomRows(k).setIdentity();
-  Wsorted_.setZero(W_.rows(), k);
-  AccWork_.setZero(k, k);
-  AccWork2_.setZero(k, k);
-  U_.setIdentity(m_, m_);
-  Uprev_.setZero(m_, m_);  // U_ = I counts as completed (rank 0): the first completion starts from I
-  VSinv_.setZero(n_, std::min(m_, n_));
-  pinv_.setZero(n_, m_);
-  sigma_.setZero(std::min(m_, n_));
-  QR_.setZero(std::max(m_, n_), std::min(m_, n_));
-  Vqr_.setZero(std::max(m_, n_), std::min(m_, n_));
-  tau_.setZero(std::min(m_, n_));
-  Rwork_.setZero(std::min(m_, n_), std::min(m_, n_));
-  sv_norms_.setZero(std::min(m_, n_));
-  norms_.setZero(k);
-  order_.setZero(k);
-  c_.setZero(m_);
+  ws_->W.setZero((tall ? m_ : n_) + k, k);
+  ws_->W.bottomRows(k).setIdentity();
+  ws_->Wsorted.setZero(ws_->W.rows(), k);
+  ws_->AccWork.setZero(k, k);
+  ws_->AccWork2.setZero(k, k);
+  ws_->U.setIdentity(m_, m_);
+  ws_->Uprev.setZero(m_, m_);  // U = I counts as completed (rank 0): the first completion starts from I
+  ws_->VSinv.setZero(n_, std::min(m_, n_));
+  ws_->pinv.setZero(n_, m_);
+  ws_->sigma.setZero(std::min(m_, n_));
+  ws_->QR.setZero(std::max(m_, n_), std::min(m_, n_));
+  ws_->Vqr.setZero(std::max(m_, n_), std::min(m_, n_));
+  ws_->tau.setZero(std::min(m_, n_));
+  ws_->Rwork.setZero(std::min(m_, n_), std::min(m_, n_));
+  ws_->sv_norms.setZero(std::min(m_, n_));
+  ws_->norms.setZero(k);
+  ws_->order.setZero(k);
+  ws_->c.setZero(m_);
 }
 
+RangeBasis::RangeBasis(const RangeBasis& other)
+    : m_(other.m_),
+      n_(other.n_),
+      rank_(other.rank_),
+      sweeps_(other.sweeps_),
+      qr_(other.qr_),
+      sigma_lower_(other.sigma_lower_),
+      sigma_upper_(other.sigma_upper_),
+      settings_(other.settings_),
+      ws_(std::make_unique<Workspace>(*other.ws_)) {}
+RangeBasis::RangeBasis(RangeBasis&& other) noexcept = default;
+RangeBasis& RangeBasis::operator=(const RangeBasis& other) {
+  if (this != &other) *this = RangeBasis(other);
+  return *this;
+}
+RangeBasis& RangeBasis::operator=(RangeBasis&& other) noexcept = default;
+RangeBasis::~RangeBasis() = default;
+
+Eigen::Block<const Eigen::MatrixXd, Eigen::Dynamic, Eigen::Dynamic, true> RangeBasis::range() const noexcept {
+  form_range();
+  return static_cast<const Eigen::MatrixXd&>(ws_->U).leftCols(rank_);
+}
+
+Eigen::Block<const Eigen::MatrixXd, Eigen::Dynamic, Eigen::Dynamic, true> RangeBasis::range_to_joint() const noexcept {
+  return static_cast<const Eigen::MatrixXd&>(ws_->VSinv).leftCols(rank_);
+}
+
+bool RangeBasis::range_is_implicit() const noexcept { return !ws_->range_state.valid(); }
+
 void RangeBasis::reset_warm_start() noexcept {
-  W_.bottomRows(W_.cols()).setIdentity();
-  calls_since_reorthonormalization_ = 0;
-  warm_ = false;
+  ws_->W.bottomRows(ws_->W.cols()).setIdentity();
+  ws_->calls_since_reorthonormalization = 0;
+  ws_->warm = false;
 }
 
 // Rank 0, U = I (complete), J† = 0, no warm start: the state after a failed compute().
 void RangeBasis::clear_decomposition() noexcept {
   rank_ = 0;
   reset_warm_start();
-  U_.setIdentity();
-  complement_state_.set(true);
-  range_state_.set(true);
-  VSinv_.setZero();
-  pinv_.setZero();
-  pinv_state_.set(true);
+  ws_->U.setIdentity();
+  ws_->complement_state.set(true);
+  ws_->range_state.set(true);
+  ws_->VSinv.setZero();
+  ws_->pinv.setZero();
+  ws_->pinv_state.set(true);
   qr_ = false;
-  sigma_state_.set(true);
+  ws_->sigma_state.set(true);
   sigma_lower_ = sigma_upper_ = 0.0;
 }
 
@@ -139,25 +169,8 @@ int jacobi_kernel(double* W, int k, int len_rt, int tot_rt, double* norms) noexc
           b = norms[j] = col_sq(j);
           if (a <= negligible || b <= negligible) continue;
         }
-        // Two partial sums (even and odd rows) shorten the dependency chain of the dot product; with
-        // SSE2 they are the two lanes of one register (the same sums in the same order).
-        double g0 = 0.0, g1 = 0.0;
-        int r = 0;
-#if RANGEGUARD_SSE2
-        {
-          __m128d acc = _mm_setzero_pd();
-          for (; r + 1 < len; r += 2) acc = _mm_add_pd(acc, _mm_mul_pd(_mm_loadu_pd(ai + r), _mm_loadu_pd(aj + r)));
-          g0 = _mm_cvtsd_f64(acc);
-          g1 = _mm_cvtsd_f64(_mm_unpackhi_pd(acc, acc));
-        }
-#else
-        for (; r + 1 < len; r += 2) {
-          g0 += ai[r] * aj[r];
-          g1 += ai[r + 1] * aj[r + 1];
-        }
-#endif
-        if (r < len) g0 += ai[r] * aj[r];
-        const double g = g0 + g1;
+        // Two partial sums (even and odd rows) shorten the dependency chain of the dot product.
+        const double g = simd::dot_even_odd<kLen>(ai, aj, len);
         if (g * g <= kTol * kTol * (a * b)) continue;
         rotated = true;
         // Rotation angle: t = tan θ solves t² + 2ζt − 1 = 0 with ζ = (b − a)/(2g). Near convergence
@@ -174,38 +187,7 @@ int jacobi_kernel(double* W, int k, int len_rt, int tot_rt, double* norms) noexc
         }
         const double s = c * t;
         // The column of A and the column of Acc below it (element by element: vectorizing changes nothing).
-        // c = 1 (every rotation near convergence, most of a warm-started call's) skips the products
-        // by c, which are exact then: the same results with a third fewer operations.
-        r = 0;
-        if (c == 1.0) {
-#if RANGEGUARD_SSE2
-          const __m128d ss = _mm_set1_pd(s);
-          for (; r + 1 < tot; r += 2) {
-            const __m128d x = _mm_loadu_pd(ai + r), y = _mm_loadu_pd(aj + r);
-            _mm_storeu_pd(ai + r, _mm_sub_pd(x, _mm_mul_pd(ss, y)));
-            _mm_storeu_pd(aj + r, _mm_add_pd(_mm_mul_pd(ss, x), y));
-          }
-#endif
-          for (; r < tot; ++r) {
-            const double x = ai[r], y = aj[r];
-            ai[r] = x - s * y;
-            aj[r] = s * x + y;
-          }
-        } else {
-#if RANGEGUARD_SSE2
-          const __m128d cc = _mm_set1_pd(c), ss = _mm_set1_pd(s);
-          for (; r + 1 < tot; r += 2) {
-            const __m128d x = _mm_loadu_pd(ai + r), y = _mm_loadu_pd(aj + r);
-            _mm_storeu_pd(ai + r, _mm_sub_pd(_mm_mul_pd(cc, x), _mm_mul_pd(ss, y)));
-            _mm_storeu_pd(aj + r, _mm_add_pd(_mm_mul_pd(ss, x), _mm_mul_pd(cc, y)));
-          }
-#endif
-          for (; r < tot; ++r) {
-            const double x = ai[r], y = aj[r];
-            ai[r] = c * x - s * y;
-            aj[r] = s * x + c * y;
-          }
-        }
+        simd::rotate<kTot>(ai, aj, c, s, tot);
         norms[i] = a - t * g;
         norms[j] = b + t * g;
       }
@@ -228,25 +210,10 @@ void form_work_matrix(const double* J, std::ptrdiff_t ld, int rows_rt, int cols,
     const double* acc = a + (tall ? rows : cols);
     if (tall) {
       // a = J acc (no overlap: acc is the lower part of the column, a its upper part)
-      detail::matvec_columns<kRows>(J, ld, rows, cols, acc, a);
+      simd::matvec_columns<kRows>(J, ld, rows, cols, acc, a);
     } else {
-      int i = 0;
-#if RANGEGUARD_SSE2
-      // Columns i, i + 1 of J side by side in one register, each lane summed in the order t = 0, 1, …
-      for (; i + 1 < cols; i += 2) {
-        const double* ji = J + i * ld;
-        __m128d v = _mm_setzero_pd();
-        for (int t = 0; t < rows; ++t)
-          v = _mm_add_pd(v, _mm_mul_pd(_mm_loadh_pd(_mm_load_sd(ji + t), ji + ld + t), _mm_set1_pd(acc[t])));
-        _mm_storeu_pd(a + i, v);
-      }
-#endif
-      for (; i < cols; ++i) {
-        const double* ji = J + i * ld;
-        double v = 0.0;
-        for (int t = 0; t < rows; ++t) v += ji[t] * acc[t];
-        a[i] = v;
-      }
+      // a_i = J(:, i)ᵀ acc, columns i, i + 1 of J side by side, each summed in the order t = 0, 1, …
+      simd::matvec_transposed(J, ld, rows, cols, acc, a);
     }
   }
 }
@@ -254,29 +221,27 @@ void form_work_matrix(const double* J, std::ptrdiff_t ld, int rows_rt, int cols,
 }  // namespace
 
 int RangeBasis::jacobi_sweeps() noexcept {
-  const int k = static_cast<int>(W_.cols()), tot = static_cast<int>(W_.rows()), len = tot - k;
-  double *W = W_.data(), *nrm = norms_.data();
-  // Fixed-size kernels for the shapes of the paper's arms (tall 9 x 7 and 6 x 5: A = J V is m x n;
-  // wide 6 x 7 and square 6 x 6, 7 x 7: A = Jᵀ U is n x m), the run-time-sized one otherwise.
-  if (len == 9 && k == 7) return jacobi_kernel<9, 16>(W, k, len, tot, nrm);
-  if (len == 6 && k == 5) return jacobi_kernel<6, 11>(W, k, len, tot, nrm);
-  if (len == 7 && k == 6) return jacobi_kernel<7, 13>(W, k, len, tot, nrm);
-  if (len == 6 && k == 6) return jacobi_kernel<6, 12>(W, k, len, tot, nrm);
-  if (len == 7 && k == 7) return jacobi_kernel<7, 14>(W, k, len, tot, nrm);
-  return jacobi_kernel<0, 0>(W, k, len, tot, nrm);
+  const int k = static_cast<int>(ws_->W.cols()), tot = static_cast<int>(ws_->W.rows()), len = tot - k;
+  double *W = ws_->W.data(), *nrm = ws_->norms.data();
+  // Fixed-size kernels for the shapes of simd::DecompositionShapes (A is len x k = max x min of J's
+  // sizes), the run-time-sized one otherwise.
+  return simd::dispatch(simd::DecompositionShapes{}, len, k, [&](auto kl, auto kk) {
+    constexpr int kLen = decltype(kl)::value, kK = decltype(kk)::value;
+    return jacobi_kernel<kLen, kLen + kK>(W, k, len, tot, nrm);
+  });
 }
 
-// Orthonormal basis of range(U_r)^⊥ into U_ columns r..m−1 (tall J, where the Jacobi iteration
+// Orthonormal basis of range(U_r)^⊥ into U columns r..m−1 (tall J, where the Jacobi iteration
 // gives only U_r). Candidates: first the previous call's complement columns (nearly right when
 // warm starting), then the unit vector with the largest component outside the columns found so
 // far (that component is at least √((m − filled)/m) ≥ 1/√m). Each candidate is orthogonalized
-// twice (modified Gram–Schmidt, two passes) against the columns already in U_.
+// twice (modified Gram–Schmidt, two passes) against the columns already in U.
 void RangeBasis::complete_basis(int r, int r_prev) const noexcept {
   const int m = m_;
   int filled = r;
   // Small fixed loops: at these sizes Eigen's general matrix-vector kernels cost more than the work.
-  const double* U = U_.data();
-  double* c = c_.data();
+  const double* U = ws_->U.data();
+  double* c = ws_->c.data();
   auto accept = [&](double min_norm) {
     for (int pass = 0; pass < 2; ++pass) {
       for (int j = 0; j < filled; ++j) {
@@ -286,33 +251,33 @@ void RangeBasis::complete_basis(int r, int r_prev) const noexcept {
         for (int i = 0; i < m; ++i) c[i] -= p * uj[i];
       }
     }
-    const double norm = c_.norm();
+    const double norm = ws_->c.norm();
     if (norm <= min_norm) return;
-    U_.col(filled++) = c_ / norm;
+    ws_->U.col(filled++) = ws_->c / norm;
   };
   for (int cand = r_prev; cand < m && filled < m; ++cand) {
-    c_ = Uprev_.col(cand);
+    ws_->c = ws_->Uprev.col(cand);
     accept(0.5);
   }
   while (filled < m) {
     int best = 0;
     double best_outside = -1.0;
     for (int i = 0; i < m; ++i) {
-      const double outside = 1.0 - U_.row(i).head(filled).squaredNorm();
+      const double outside = 1.0 - ws_->U.row(i).head(filled).squaredNorm();
       if (outside > best_outside) {
         best_outside = outside;
         best = i;
       }
     }
-    c_.setZero();
-    c_(best) = 1.0;
+    ws_->c.setZero();
+    ws_->c(best) = 1.0;
     accept(0.0);
   }
 }
 
 // ---- QR path (Decomposition::Qr) ----
 //
-// Householder QR of A = J (m ≥ n) or A = Jᵀ (m < n), both scaled by input_scale_: A = Q R with R
+// Householder QR of A = J (m ≥ n) or A = Jᵀ (m < n), both scaled by input_scale: A = Q R with R
 // p x p upper triangular, p = min(m, n). R has J's singular values (times the scale), so
 // 1/‖R⁻¹‖_F ≤ σ_min ≤ √p/‖R⁻¹‖_F, and σ_max ≤ ‖J‖_F. When 1/‖R⁻¹‖_F > 2 max(absolute_tolerance,
 // relative_tolerance ‖J‖_F), every singular value is above the SVD's threshold, with a factor 2 to
@@ -327,19 +292,8 @@ namespace {
 // formed from the reflectors (orthonormal to rounding) by compute().
 constexpr double kQrProductCondition = 1e3;
 
-using detail::dot_pairs;
-
-// y ← y − w x over len entries.
-template <int kLen>
-inline void sub_scaled(double* __restrict y, double w, const double* __restrict x, int len_rt) noexcept {
-  const int len = kLen > 0 ? kLen : len_rt;
-  int i = 0;
-#if RANGEGUARD_SSE2
-  const __m128d ww = _mm_set1_pd(w);
-  for (; i + 1 < len; i += 2) _mm_storeu_pd(y + i, _mm_sub_pd(_mm_loadu_pd(y + i), _mm_mul_pd(ww, _mm_loadu_pd(x + i))));
-#endif
-  for (; i < len; ++i) y[i] -= w * x[i];
-}
+using simd::dot_pairs;
+using simd::sub_scaled;
 
 // Applies H_j ⋯ (j = from down to 0) to a column y of length rows: H_j y = y − τ_j (v_jᵀ y) v_j. The
 // Householder vectors V (rows x p, column-major) are stored at full length, zero above entry j.
@@ -446,13 +400,7 @@ bool householder_qr(const double* J, std::ptrdiff_t ld, bool wide, double scale,
     if (wide) {
       for (int i = 0; i < rows; ++i) a[i] = scale * J[static_cast<std::ptrdiff_t>(i) * ld + c];
     } else {
-      const double* jc = J + static_cast<std::ptrdiff_t>(c) * ld;
-      int i = 0;
-#if RANGEGUARD_SSE2
-      const __m128d s2 = _mm_set1_pd(scale);
-      for (; i + 1 < rows; i += 2) _mm_storeu_pd(a + i, _mm_mul_pd(s2, _mm_loadu_pd(jc + i)));
-#endif
-      for (; i < rows; ++i) a[i] = scale * jc[i];
+      simd::scale_into(a, scale, J + static_cast<std::ptrdiff_t>(c) * ld, rows);
     }
     fro += dot_pairs<kRows>(a, a, rows);
   }
@@ -476,23 +424,20 @@ bool householder_qr(const double* J, std::ptrdiff_t ld, bool wide, double scale,
 }  // namespace
 
 bool RangeBasis::qr_decompose(const Eigen::Ref<const Eigen::MatrixXd>& J) noexcept {
-  const double scale = input_scale_;
+  const double scale = ws_->input_scale;
   if (!std::isfinite(scale)) return false;  // J subnormal: the SVD path handles that scale
   const bool wide = m_ < n_;
   const int rows = wide ? n_ : m_, p = wide ? m_ : n_;
-  // X = R⁻¹ of the scaled A: straight into VSinv_ (p x p) when m ≥ n, else into Rwork_.
-  double *A = QR_.data(), *V = Vqr_.data(), *tau = tau_.data(), *X = wide ? Rwork_.data() : VSinv_.data();
+  // X = R⁻¹ of the scaled A: straight into VSinv (p x p) when m ≥ n, else into Rwork.
+  double *A = ws_->QR.data(), *V = ws_->Vqr.data(), *tau = ws_->tau.data(), *X = wide ? ws_->Rwork.data() : ws_->VSinv.data();
   const double* Jd = J.data();
   const std::ptrdiff_t ld = J.outerStride();
   double fro = 0.0, inv_fro = 0.0;
-  bool ok;
-  // The paper's shapes at compile-time sizes (9 x 7; 6 x 5; 6 x 7 and 6 x 6 as 7 x 6 and 6 x 6; 7 x 7).
-  if (rows == 9 && p == 7) ok = householder_qr<9, 7>(Jd, ld, wide, scale, rows, p, A, V, tau, X, fro, inv_fro);
-  else if (rows == 6 && p == 5) ok = householder_qr<6, 5>(Jd, ld, wide, scale, rows, p, A, V, tau, X, fro, inv_fro);
-  else if (rows == 7 && p == 6) ok = householder_qr<7, 6>(Jd, ld, wide, scale, rows, p, A, V, tau, X, fro, inv_fro);
-  else if (rows == 6 && p == 6) ok = householder_qr<6, 6>(Jd, ld, wide, scale, rows, p, A, V, tau, X, fro, inv_fro);
-  else if (rows == 7 && p == 7) ok = householder_qr<7, 7>(Jd, ld, wide, scale, rows, p, A, V, tau, X, fro, inv_fro);
-  else ok = householder_qr<0, 0>(Jd, ld, wide, scale, rows, p, A, V, tau, X, fro, inv_fro);
+  // The shapes of simd::DecompositionShapes at compile-time sizes (rows x p = max x min of J's sizes).
+  const bool ok = simd::dispatch(simd::DecompositionShapes{}, rows, p, [&](auto kr, auto kp) {
+    return householder_qr<decltype(kr)::value, decltype(kp)::value>(Jd, ld, wide, scale, rows, p, A, V, tau, X, fro,
+                                                                      inv_fro);
+  });
   if (!ok) return false;
   const double unscale = 1.0 / scale;  // exact (a power of two)
   const double upper = std::sqrt(fro) * unscale, lower = unscale / std::sqrt(inv_fro);
@@ -501,25 +446,25 @@ bool RangeBasis::qr_decompose(const Eigen::Ref<const Eigen::MatrixXd>& J) noexce
     return false;  // NaN-safe: not certified
 
   // Certified: rank p. Keep the last completed U for the SVD path's next completion (as compute() does).
-  if (complement_state_.valid() && !wide) {
-    U_.swap(Uprev_);
-    prev_rank_ = rank_;
+  if (ws_->complement_state.valid() && !wide) {
+    ws_->U.swap(ws_->Uprev);
+    ws_->prev_rank = rank_;
   }
   rank_ = p;
-  double* out = wide ? VSinv_.data() : U_.data();
+  double* out = wide ? ws_->VSinv.data() : ws_->U.data();
   if (!wide) {
-    // V_r Σ_r⁻¹ → R⁻¹ of the unscaled J: scale · X (X is VSinv_ already).
-    if (scale != 1.0) VSinv_ *= scale;
+    // V_r Σ_r⁻¹ → R⁻¹ of the unscaled J: scale · X (X is VSinv already).
+    if (scale != 1.0) ws_->VSinv *= scale;
     // U_r = Q₁ is formed on first use (range(), U(), pinv()): a caller that needs only products with
     // it has them as J R⁻¹ (range_is_implicit()), accurate to about κ(J) ε where κ(J) ≤ ‖J‖_F ‖R⁻¹‖_F
     // ≤ kQrProductCondition. Above that bound it is formed now.
-    range_state_.set(false);
+    ws_->range_state.set(false);
     if (!(upper <= kQrProductCondition * lower)) form_range();
-    complement_state_.set(m_ == n_);
+    ws_->complement_state.set(m_ == n_);
   } else {
     reflected_q1(out);
-    U_.setIdentity();
-    // In place VSinv_ = scale · Q₁ Xᵀ: column c is Σ_{k ≥ c} X(c, k) q_k, which reads only the
+    ws_->U.setIdentity();
+    // In place VSinv = scale · Q₁ Xᵀ: column c is Σ_{k ≥ c} X(c, k) q_k, which reads only the
     // columns k ≥ c, not yet overwritten.
     for (int c = 0; c < p; ++c) {
       double* oc = out + static_cast<std::ptrdiff_t>(c) * rows;
@@ -528,215 +473,221 @@ bool RangeBasis::qr_decompose(const Eigen::Ref<const Eigen::MatrixXd>& J) noexce
       for (int k = c + 1; k < p; ++k)
         sub_scaled<0>(oc, -scale * X[static_cast<std::ptrdiff_t>(k) * p + c], out + static_cast<std::ptrdiff_t>(k) * rows, rows);
     }
-    complement_state_.set(true);
+    ws_->complement_state.set(true);
   }
   qr_ = true;
   sweeps_ = 0;
   sigma_lower_ = lower;
   sigma_upper_ = upper;
-  sigma_state_.set(false);
-  pinv_state_.set(false);
+  ws_->sigma_state.set(false);
+  ws_->pinv_state.set(false);
   return true;
 }
 
-// Q₁ = H_0 ⋯ H_{p−1} [I; 0] after a QR-path compute(), column c into out (m ≥ n: U_'s first n
-// columns; m < n: VSinv_), rows = max(m, n), p = min(m, n).
+// Q₁ = H_0 ⋯ H{p−1} [I; 0] after a QR-path compute(), column c into out (m ≥ n: U's first n
+// columns; m < n: VSinv), rows = max(m, n), p = min(m, n).
 void RangeBasis::reflected_q1(double* out) const noexcept {
   const int rows = std::max(m_, n_), p = std::min(m_, n_);
-  const double *V = Vqr_.data(), *tau = tau_.data();
+  const double *V = ws_->Vqr.data(), *tau = ws_->tau.data();
   for (int c = 0; c < p; ++c) {
     double* q = out + static_cast<std::ptrdiff_t>(c) * rows;
     std::fill(q, q + rows, 0.0);
     q[c] = 1.0;
     // H_j with j > c leaves e_c alone (v_j is zero above entry j).
-    if (rows == 9) apply_reflectors_backward<9>(V, tau, c, rows, q);
-    else if (rows == 6) apply_reflectors_backward<6>(V, tau, c, rows, q);
-    else if (rows == 7) apply_reflectors_backward<7>(V, tau, c, rows, q);
-    else apply_reflectors_backward<0>(V, tau, c, rows, q);
+    simd::dispatch(simd::ReflectorLengths{}, rows,
+                   [&](auto kr) { apply_reflectors_backward<decltype(kr)::value>(V, tau, c, rows, q); });
   }
 }
 
 void RangeBasis::form_range() const noexcept {
-  range_state_.form_once([this] { reflected_q1(U_.data()); });
+  ws_->range_state.form_once([this] { reflected_q1(ws_->U.data()); });
 }
 
-// U_ columns n..m−1 after a tall QR-path compute(): Q₂ = H_0 ⋯ H_{p−1} [0; I].
+// U columns n..m−1 after a tall QR-path compute(): Q₂ = H_0 ⋯ H{p−1} [0; I].
 void RangeBasis::qr_complement() const noexcept {
-  double* U = U_.data();
+  double* U = ws_->U.data();
   for (int c = n_; c < m_; ++c) {
     double* u = U + static_cast<std::ptrdiff_t>(c) * m_;
     std::fill(u, u + m_, 0.0);
     u[c] = 1.0;
-    apply_reflectors_backward<0>(Vqr_.data(), tau_.data(), n_ - 1, m_, u);
+    apply_reflectors_backward<0>(ws_->Vqr.data(), ws_->tau.data(), n_ - 1, m_, u);
   }
 }
 
 // The singular values after a QR-path compute(): one-sided Jacobi on a copy of R (cold, nothing
 // accumulated), descending, unscaled.
 void RangeBasis::qr_singular_values() const noexcept {
-  const int p = static_cast<int>(sigma_.size());
-  Rwork_ = QR_.topRows(p);  // R, zeros below its diagonal (no allocation: the sizes match)
-  jacobi_kernel<0, 0>(Rwork_.data(), p, p, p, sv_norms_.data());
-  for (int c = 0; c < p; ++c) sv_norms_(c) = Rwork_.col(c).norm();
+  const int p = static_cast<int>(ws_->sigma.size());
+  ws_->Rwork = ws_->QR.topRows(p);  // R, zeros below its diagonal (no allocation: the sizes match)
+  jacobi_kernel<0, 0>(ws_->Rwork.data(), p, p, p, ws_->sv_norms.data());
+  for (int c = 0; c < p; ++c) ws_->sv_norms(c) = ws_->Rwork.col(c).norm();
   for (int a = 0; a < p; ++a) {
     int best = a;
     for (int b = a + 1; b < p; ++b)
-      if (sv_norms_(b) > sv_norms_(best)) best = b;
-    std::swap(sv_norms_(a), sv_norms_(best));
+      if (ws_->sv_norms(b) > ws_->sv_norms(best)) best = b;
+    std::swap(ws_->sv_norms(a), ws_->sv_norms(best));
   }
-  const double unscale = 1.0 / input_scale_;
-  for (int c = 0; c < p; ++c) sigma_(c) = sv_norms_(c) * unscale;
+  const double unscale = 1.0 / ws_->input_scale;
+  for (int c = 0; c < p; ++c) ws_->sigma(c) = ws_->sv_norms(c) * unscale;
 }
 
 Status RangeBasis::compute(const Eigen::Ref<const Eigen::MatrixXd>& J) noexcept {
   // One pass over J for both input checks: finite entries and the largest magnitude.
   double amax = 0.0;
-  if (J.rows() != m_ || J.cols() != n_ || !detail::scan_entries(J.data(), J.rows(), J.cols(), J.outerStride(), amax)) {
+  if (J.rows() != m_ || J.cols() != n_ || !simd::scan_entries(J.data(), J.rows(), J.cols(), J.outerStride(), amax)) {
     clear_decomposition();
-    sigma_.setZero();
+    ws_->sigma.setZero();
     return Status::InvalidInput;
   }
   return decompose(J, amax);
 }
 
+Status RangeBasis::compute_prescanned(const Eigen::Ref<const Eigen::MatrixXd>& J, double max_abs_entry) noexcept {
+  if (J.rows() != m_ || J.cols() != n_) {
+    clear_decomposition();
+    ws_->sigma.setZero();
+    return Status::InvalidInput;
+  }
+  return decompose(J, max_abs_entry);
+}
+
 Status RangeBasis::decompose(const Eigen::Ref<const Eigen::MatrixXd>& J, double amax) noexcept {
-  range_state_.set(true);  // U_r is formed by this call, except on the QR path (qr_decompose)
+  ws_->range_state.set(true);  // U_r is formed by this call, except on the QR path (qr_decompose)
   // Scale by a power of two (exact) when the entries are far from 1: the Jacobi tests square products
   // of squared column norms, which overflow above column norms of ~1e77 and underflow below ~1e-77.
   {
-    input_scale_ = 1.0;
+    ws_->input_scale = 1.0;
     if (amax > 1e60 || (amax < 1e-60 && amax > 0.0)) {
       int e = 0;
       std::frexp(amax, &e);
-      input_scale_ = std::ldexp(1.0, -e);  // amax * scale in [0.5, 1)
+      ws_->input_scale = std::ldexp(1.0, -e);  // amax * scale in [0.5, 1)
     }
   }
   // (A floor of +∞ can never be certified: then not even the QR is tried.)
   if (settings_.decomposition == Decomposition::Qr && std::isfinite(settings_.qr_sigma_floor) && qr_decompose(J))
     return Status::Solved;
   qr_ = false;
-  sigma_state_.set(true);
+  ws_->sigma_state.set(true);
   const bool tall = m_ > n_;
-  const int k = static_cast<int>(W_.cols()), p = std::min(m_, n_);
-  const int len = static_cast<int>(W_.rows()) - k;  // rows of A
-  auto Acc = W_.bottomRows(k);
-  if (!settings_.warm_start || !warm_) Acc.setIdentity();
-  if (warm_ && ++calls_since_reorthonormalization_ >= kReorthonormalizeEvery) {
+  const int k = static_cast<int>(ws_->W.cols()), p = std::min(m_, n_);
+  const int len = static_cast<int>(ws_->W.rows()) - k;  // rows of A
+  auto Acc = ws_->W.bottomRows(k);
+  if (!settings_.warm_start || !ws_->warm) Acc.setIdentity();
+  if (ws_->warm && ++ws_->calls_since_reorthonormalization >= kReorthonormalizeEvery) {
     // Rotations keep Acc orthogonal only to rounding; one Newton–Schulz step Acc ← Acc (3I − AccᵀAcc)/2
     // removes the drift accumulated over many warm-started calls. (Coefficient-wise products: at
     // k ≤ 12 Eigen's blocked GEMM costs more than the arithmetic.)
-    AccWork_.noalias() = Acc.transpose().lazyProduct(Acc);
-    AccWork_ *= -0.5;
-    AccWork_.diagonal().array() += 1.5;
-    AccWork2_.noalias() = Acc.lazyProduct(AccWork_);
-    Acc = AccWork2_;
-    calls_since_reorthonormalization_ = 0;
+    ws_->AccWork.noalias() = Acc.transpose().lazyProduct(Acc);
+    ws_->AccWork *= -0.5;
+    ws_->AccWork.diagonal().array() += 1.5;
+    ws_->AccWork2.noalias() = Acc.lazyProduct(ws_->AccWork);
+    Acc = ws_->AccWork2;
+    ws_->calls_since_reorthonormalization = 0;
   }
   // Wide or square J: A = Jᵀ U (n x m), J = U Σ Vᵀ with U = Acc. Tall J: A = J V (m x n), J V = U_r Σ.
   // The power-of-two input scale is applied to A after the product, as before this code used plain
   // loops: applying it to Acc first would turn an infinite scale (J subnormal: 2^1051) into NaN in A,
   // and from there into the rotations and the warm start (found by fuzz_range_basis).
   {
-    const int rows = static_cast<int>(J.rows()), cols = static_cast<int>(J.cols()), tot = static_cast<int>(W_.rows());
+    const int rows = static_cast<int>(J.rows()), cols = static_cast<int>(J.cols()), tot = static_cast<int>(ws_->W.rows());
     const double* Jd = J.data();
     const std::ptrdiff_t ld = J.outerStride();
-    double* W = W_.data();
-    if (rows == 9) form_work_matrix<9>(Jd, ld, rows, cols, tall, W, k, tot);  // the paper's 9 x 7
-    else if (rows == 6) form_work_matrix<6>(Jd, ld, rows, cols, tall, W, k, tot);  // 6 x 5, 6 x 6, 6 x 7
-    else form_work_matrix<0>(Jd, ld, rows, cols, tall, W, k, tot);
-    if (input_scale_ != 1.0) W_.topRows(len) *= input_scale_;
+    double* W = ws_->W.data();
+    simd::dispatch(simd::WorkMatrixRows{}, rows,
+                   [&](auto kr) { form_work_matrix<decltype(kr)::value>(Jd, ld, rows, cols, tall, W, k, tot); });
+    if (ws_->input_scale != 1.0) ws_->W.topRows(len) *= ws_->input_scale;
   }
   sweeps_ = jacobi_sweeps();
-  warm_ = settings_.warm_start;
+  ws_->warm = settings_.warm_start;
 
   // Exact column norms, then order the columns by decreasing σ (selection sort, k is small).
   for (int c = 0; c < k; ++c) {
-    norms_(c) = W_.col(c).head(len).norm();
-    order_(c) = c;
+    ws_->norms(c) = ws_->W.col(c).head(len).norm();
+    ws_->order(c) = c;
   }
   for (int a = 0; a < k; ++a) {
     int best = a;
     for (int b = a + 1; b < k; ++b)
-      if (norms_(order_(b)) > norms_(order_(best))) best = b;
-    std::swap(order_(a), order_(best));
+      if (ws_->norms(ws_->order(b)) > ws_->norms(ws_->order(best))) best = b;
+    std::swap(ws_->order(a), ws_->order(best));
   }
-  // W_ sorted (its Acc is the warm start of the next call). A warm-started call usually keeps the
-  // previous order, and then W_ already is.
+  // W sorted (its Acc is the warm start of the next call). A warm-started call usually keeps the
+  // previous order, and then W already is.
   bool in_order = true;
-  for (int c = 0; c < k; ++c) in_order = in_order && order_(c) == c;
+  for (int c = 0; c < k; ++c) in_order = in_order && ws_->order(c) == c;
   if (!in_order) {
-    for (int c = 0; c < k; ++c) Wsorted_.col(c) = W_.col(order_(c));
-    W_.swap(Wsorted_);  // O(1), no allocation
+    for (int c = 0; c < k; ++c) ws_->Wsorted.col(c) = ws_->W.col(ws_->order(c));
+    ws_->W.swap(ws_->Wsorted);  // O(1), no allocation
   }
-  const double unscale = 1.0 / input_scale_;  // exact (a power of two)
-  for (int c = 0; c < p; ++c) sigma_(c) = norms_(order_(c)) * unscale;
-  if (p > 0 && !std::isfinite(sigma_(0))) {  // σ_max beyond the double range (entries near DBL_MAX)
+  const double unscale = 1.0 / ws_->input_scale;  // exact (a power of two)
+  for (int c = 0; c < p; ++c) ws_->sigma(c) = ws_->norms(ws_->order(c)) * unscale;
+  if (p > 0 && !std::isfinite(ws_->sigma(0))) {  // σ_max beyond the double range (entries near DBL_MAX)
     clear_decomposition();  // the rotations may have met inf or NaN: never start the next call from them
     return Status::NumericalError;
   }
 
-  const double smax = p > 0 ? sigma_(0) : 0.0;
+  const double smax = p > 0 ? ws_->sigma(0) : 0.0;
   const double threshold = std::max(settings_.absolute_tolerance, settings_.relative_tolerance * smax);
   const int r_prev = rank_;
   rank_ = 0;
-  while (rank_ < p && sigma_(rank_) > threshold) ++rank_;
-  VSinv_.setZero();
-  const auto A = W_.topRows(len);
-  const auto AccSorted = W_.bottomRows(k);
+  while (rank_ < p && ws_->sigma(rank_) > threshold) ++rank_;
+  ws_->VSinv.setZero();
+  const auto A = ws_->W.topRows(len);
+  const auto AccSorted = ws_->W.bottomRows(k);
   if (tall) {
     // v_k = Acc_k, u_k = a_k / σ_k; the rest of U completes the basis, on first use (U(), nullspace()).
-    // The completion starts from the complement of the last completed U: keep that one in Uprev_.
-    if (complement_state_.valid()) {
-      U_.swap(Uprev_);
-      prev_rank_ = r_prev;
+    // The completion starts from the complement of the last completed U: keep that one in Uprev.
+    if (ws_->complement_state.valid()) {
+      ws_->U.swap(ws_->Uprev);
+      ws_->prev_rank = r_prev;
     }
     // Plain loops over the columns (element-wise quotients, as Eigen's): at these sizes the setup of
     // Eigen's dynamic-size block expressions costs more than the divisions.
-    const int tot = static_cast<int>(W_.rows());
+    const int tot = static_cast<int>(ws_->W.rows());
     for (int c = 0; c < rank_; ++c) {
-      const double s = sigma_(c), scaled = norms_(order_(c));  // scaled = σ · input_scale_
-      const double* a = W_.data() + static_cast<std::ptrdiff_t>(c) * tot;
-      double* u = U_.data() + static_cast<std::ptrdiff_t>(c) * m_;
-      double* v = VSinv_.data() + static_cast<std::ptrdiff_t>(c) * n_;
+      const double s = ws_->sigma(c), scaled = ws_->norms(ws_->order(c));  // scaled = σ · input_scale
+      const double* a = ws_->W.data() + static_cast<std::ptrdiff_t>(c) * tot;
+      double* u = ws_->U.data() + static_cast<std::ptrdiff_t>(c) * m_;
+      double* v = ws_->VSinv.data() + static_cast<std::ptrdiff_t>(c) * n_;
       for (int i = 0; i < len; ++i) u[i] = a[i] / scaled;
       for (int i = 0; i < k; ++i) v[i] = a[len + i] / s;
     }
-    complement_state_.set(false);
+    ws_->complement_state.set(false);
   } else {
     // U = Acc; v_k = a_k / σ_k, so V_r Σ_r⁻¹ has columns a_k / σ_k².
-    U_ = AccSorted;
+    ws_->U = AccSorted;
     for (int c = 0; c < rank_; ++c) {
-      const double s = sigma_(c), scaled = norms_(order_(c));  // v_k = a_k / scaled, V Σ⁻¹ col = v_k / σ_k
-      VSinv_.col(c) = (A.col(c) / scaled) / s;
+      const double s = ws_->sigma(c), scaled = ws_->norms(ws_->order(c));  // v_k = a_k / scaled, V Σ⁻¹ col = v_k / σ_k
+      ws_->VSinv.col(c) = (A.col(c) / scaled) / s;
     }
   }
-  sigma_lower_ = p > 0 ? sigma_(p - 1) : 0.0;
+  sigma_lower_ = p > 0 ? ws_->sigma(p - 1) : 0.0;
   sigma_upper_ = smax;
   // formed on first use: the range_space filter never needs it
-  pinv_state_.set(false);
+  ws_->pinv_state.set(false);
   return Status::Solved;
 }
 
 const Eigen::MatrixXd& RangeBasis::U() const noexcept {
   form_range();
-  complement_state_.form_once([this] {
+  ws_->complement_state.form_once([this] {
     if (qr_)
       qr_complement();
     else
-      complete_basis(rank_, std::min(prev_rank_, rank_));
+      complete_basis(rank_, std::min(ws_->prev_rank, rank_));
   });
-  return U_;
+  return ws_->U;
 }
 
 const Eigen::MatrixXd& RangeBasis::pinv() const noexcept {
   form_range();
-  pinv_state_.form_once([this] { pinv_.noalias() = VSinv_.leftCols(rank_) * U_.leftCols(rank_).transpose(); });
-  return pinv_;
+  ws_->pinv_state.form_once([this] { ws_->pinv.noalias() = ws_->VSinv.leftCols(rank_) * ws_->U.leftCols(rank_).transpose(); });
+  return ws_->pinv;
 }
 
 const Eigen::VectorXd& RangeBasis::singular_values() const noexcept {
-  sigma_state_.form_once([this] { qr_singular_values(); });
-  return sigma_;
+  ws_->sigma_state.form_once([this] { qr_singular_values(); });
+  return ws_->sigma;
 }
 
 double RangeBasis::sigma_min() const {

@@ -1,5 +1,6 @@
-// SafetyFilter: least-violation recovery of infeasible steps and per-row barrier margins
-// (docs/recovery.md, docs/sampled_data.md). The rest of the filter is in safety_filter.cpp.
+// SafetyFilter's members, by concern: the least-violation recovery of infeasible steps, the per-row
+// barrier margins and build_relaxation_problem() (docs/recovery.md, docs/sampled_data.md). The filter
+// step itself is in safety_filter.cpp.
 #include <algorithm>
 #include <cmath>
 #include <limits>
@@ -8,6 +9,7 @@
 
 #include "filter_common.hpp"
 #include "rangeguard/safety_filter.hpp"
+#include "safety_filter_workspace.hpp"
 
 namespace rangeguard {
 
@@ -57,24 +59,24 @@ void SafetyFilter::allocate_recovery() {
         throw std::invalid_argument("relaxation_weight[" + std::to_string(i) + "] = " + std::to_string(w(i)) +
                                     " is invalid; allowed: finite and > 0");
   }
-  margin_.setZero(nb);
-  config_margin_.setZero(nc);
-  offset_.setZero(nb);
-  config_offset_.setZero(nc);
-  slack_.setZero(ns);
+  ws_->margin.setZero(nb);
+  ws_->config_margin.setZero(nc);
+  ws_->offset.setZero(nb);
+  ws_->config_offset.setZero(nc);
+  ws_->slack.setZero(ns);
   if (response != InfeasibleResponse::LeastViolation) return;
   if (w.size())
-    relax_weight_ = w;
+    ws_->relax_weight = w;
   else
-    relax_weight_.setOnes(ns);
-  const int nvar = relax_solver_.max_variables(), rows = relax_solver_.max_inequalities();
-  Hx_.setZero(nvar, nvar);
-  gx_.setZero(nvar);
-  Cx_.setZero(rows, nvar);
-  lx_.setZero(rows);
-  ux_.setZero(rows);
-  Aeqx_.setZero(relax_solver_.max_equalities(), nvar);
-  beqx_.setZero(relax_solver_.max_equalities());
+    ws_->relax_weight.setOnes(ns);
+  const int nvar = ws_->relax_solver.max_variables(), rows = ws_->relax_solver.max_inequalities();
+  ws_->Hx.setZero(nvar, nvar);
+  ws_->gx.setZero(nvar);
+  ws_->Cx.setZero(rows, nvar);
+  ws_->lx.setZero(rows);
+  ws_->ux.setZero(rows);
+  ws_->Aeqx.setZero(ws_->relax_solver.max_equalities(), nvar);
+  ws_->beqx.setZero(ws_->relax_solver.max_equalities());
 }
 
 // Least-violation stage in w = (v, σ):
@@ -84,66 +86,66 @@ void SafetyFilter::allocate_recovery() {
 void SafetyFilter::assemble_relaxation() noexcept {
   const int nb = num_barrier_rows_, nc = num_config_rows_, ns = nb + nc;
   const int nl = static_cast<int>(settings_.joint_velocity_limit.size());
-  const int nv = nvar_, nw = nvar_ + ns;
-  const auto H = hessian();  // nv = nvar_
+  const int nv = ws_->nvar, nw = ws_->nvar + ns;
+  const auto H = ws_->hessian();  // nv = nvar
   const double hmax = nv > 0 ? H.diagonal().maxCoeff() : 1.0;
-  const double eps = kTrackingWeight * relax_weight_.maxCoeff() / (hmax > 0.0 ? hmax : 1.0);
-  auto Hx = Hx_.topLeftCorner(nw, nw);
+  const double eps = kTrackingWeight * ws_->relax_weight.maxCoeff() / (hmax > 0.0 ? hmax : 1.0);
+  auto Hx = ws_->Hx.topLeftCorner(nw, nw);
   Hx.setZero();
   Hx.topLeftCorner(nv, nv) = H;
   Hx.topLeftCorner(nv, nv) *= eps;
-  for (int k = 0; k < ns; ++k) Hx(nv + k, nv + k) = relax_weight_(k);
-  gx_.head(nv) = g_.head(nv);
-  gx_.head(nv) *= eps;
-  gx_.segment(nv, ns).setZero();
+  for (int k = 0; k < ns; ++k) Hx(nv + k, nv + k) = ws_->relax_weight(k);
+  ws_->gx.head(nv) = ws_->g.head(nv);
+  ws_->gx.head(nv) *= eps;
+  ws_->gx.segment(nv, ns).setZero();
 
-  auto Cx = Cx_.topLeftCorner(nin_ + ns, nw);
+  auto Cx = ws_->Cx.topLeftCorner(ws_->nin + ns, nw);
   Cx.setZero();
-  Cx.topLeftCorner(nin_, nv) = C_.topLeftCorner(nin_, nv);
-  lx_.head(nin_) = l_.head(nin_);
-  ux_.head(nin_) = uvec_.head(nin_);
+  Cx.topLeftCorner(ws_->nin, nv) = ws_->C.topLeftCorner(ws_->nin, nv);
+  ws_->lx.head(ws_->nin) = ws_->l.head(ws_->nin);
+  ws_->ux.head(ws_->nin) = ws_->uvec.head(ws_->nin);
   for (int k = 0; k < ns; ++k) {
     const int row = k < nb ? k : nl + k;  // QP row of soft row k
     Cx(row, nv + k) = -1.0;               // C_k v − σ_k ≤ u_k
-    Cx(nin_ + k, nv + k) = 1.0;           // σ_k ≥ 0
-    lx_(nin_ + k) = 0.0;
-    ux_(nin_ + k) = kInf;
+    Cx(ws_->nin + k, nv + k) = 1.0;           // σ_k ≥ 0
+    ws_->lx(ws_->nin + k) = 0.0;
+    ws_->ux(ws_->nin + k) = kInf;
   }
-  if (neq_ > 0) {
-    auto A = Aeqx_.topLeftCorner(neq_, nw);
+  if (ws_->neq > 0) {
+    auto A = ws_->Aeqx.topLeftCorner(ws_->neq, nw);
     A.setZero();
-    A.leftCols(nv) = Aeq_.topLeftCorner(neq_, nv);
-    beqx_.head(neq_).setZero();
+    A.leftCols(nv) = ws_->Aeq.topLeftCorner(ws_->neq, nv);
+    ws_->beqx.head(ws_->neq).setZero();
   }
 }
 
 Status SafetyFilter::solve_least_violation(int& iterations, double& solve_time_us) noexcept {
   const int nb = num_barrier_rows_, nc = num_config_rows_, ns = nb + nc;
   const int nl = static_cast<int>(settings_.joint_velocity_limit.size());
-  const int nv = nvar_, nw = nvar_ + ns;
+  const int nv = ws_->nvar, nw = ws_->nvar + ns;
   iterations = 0;
   solve_time_us = 0.0;
   if (ns == 0) return Status::Infeasible;  // nothing to relax: hard rows alone conflict
   assemble_relaxation();
-  Status status = relax_solver_.solve(Hx_.topLeftCorner(nw, nw), gx_.head(nw), Aeqx_.topLeftCorner(neq_, nw),
-                                      beqx_.head(neq_), Cx_.topLeftCorner(nin_ + ns, nw), lx_.head(nin_ + ns),
-                                      ux_.head(nin_ + ns), relax_result_);
-  iterations += relax_result_.iterations;
-  solve_time_us += relax_result_.solve_time_us;
+  Status status = ws_->relax_solver.solve(ws_->Hx.topLeftCorner(nw, nw), ws_->gx.head(nw), ws_->Aeqx.topLeftCorner(ws_->neq, nw),
+                                      ws_->beqx.head(ws_->neq), ws_->Cx.topLeftCorner(ws_->nin + ns, nw), ws_->lx.head(ws_->nin + ns),
+                                      ws_->ux.head(ws_->nin + ns), ws_->relax_result);
+  iterations += ws_->relax_result.iterations;
+  solve_time_us += ws_->relax_result.solve_time_us;
   if (!is_success(status)) return status;
   // The slack of each soft row is the violation its stage-1 point v₁ needs: v₁ is then feasible for
   // the relaxed QP (up to rounding), which is solved for the closest velocity with that slack fixed.
-  const auto w = relax_result_.x();
+  const auto w = ws_->relax_result.x();
   for (int k = 0; k < ns; ++k) {
     const int row = k < nb ? k : nl + k;
     double cv = 0.0;
-    for (int j = 0; j < nv; ++j) cv += C_(row, j) * w(j);
-    const double s = cv - uvec_(row);
+    for (int j = 0; j < nv; ++j) cv += ws_->C(row, j) * w(j);
+    const double s = cv - ws_->uvec(row);
     // plus the rounding of cv − u and of u + s (4 ε of the terms), so that v₁ stays feasible for the
     // relaxed row after the sum is rounded, even when stage 2 runs at a much smaller scale (below)
-    const double rounding = 4.0 * std::numeric_limits<double>::epsilon() * (std::abs(cv) + std::abs(uvec_(row)));
-    slack_(k) = s > 0.0 && std::isfinite(s) ? s + rounding : 0.0;
-    uvec_(row) += slack_(k);
+    const double rounding = 4.0 * std::numeric_limits<double>::epsilon() * (std::abs(cv) + std::abs(ws_->uvec(row)));
+    ws_->slack(k) = s > 0.0 && std::isfinite(s) ? s + rounding : 0.0;
+    ws_->uvec(row) += ws_->slack(k);
   }
   // The velocity scale was chosen for the demand of the violated rows; relaxed, they may demand far
   // less (a row asking for 2.7e12 relaxed to 1e-5), and the other rows' bounds would then sit below
@@ -151,33 +153,33 @@ Status SafetyFilter::solve_least_violation(int& iterations, double& solve_time_u
   // at scale 2.2e12). Stage 2 is solved at the scale of the relaxed problem (powers of two: exact).
   {
     const int first_config = nb + nl;
-    const double old_scale = velocity_scale_;
+    const double old_scale = ws_->velocity_scale;
     const double demand =
-        old_scale * std::max(detail::demanded_velocity(C_.topLeftCorner(nb, nv), uvec_.head(nb), nb),
-                             detail::demanded_velocity(C_.block(first_config, 0, nc, nv),
-                                                       uvec_.segment(first_config, nc), nc));
-    const double new_scale = detail::power_of_two_scale(std::max(request_, demand));
+        old_scale * std::max(detail::demanded_velocity(ws_->C.topLeftCorner(nb, nv), ws_->uvec.head(nb), nb),
+                             detail::demanded_velocity(ws_->C.block(first_config, 0, nc, nv),
+                                                       ws_->uvec.segment(first_config, nc), nc));
+    const double new_scale = detail::power_of_two_scale(std::max(ws_->request, demand));
     const double factor = old_scale / new_scale;
     if (factor != 1.0) {
-      g_.head(nv) *= factor;
-      l_.head(nin_) *= factor;
-      uvec_.head(nin_) *= factor;
-      slack_.head(ns) *= factor;
-      velocity_scale_ = new_scale;
+      ws_->g.head(nv) *= factor;
+      ws_->l.head(ws_->nin) *= factor;
+      ws_->uvec.head(ws_->nin) *= factor;
+      ws_->slack.head(ns) *= factor;
+      ws_->velocity_scale = new_scale;
     }
   }
-  status = solver_.solve(hessian(), g_.head(nv), Aeq_.topLeftCorner(neq_, nv), beq_.head(neq_),
-                         C_.topLeftCorner(nin_, nv), l_.head(nin_), uvec_.head(nin_), result_);
-  iterations += result_.iterations;
-  solve_time_us += result_.solve_time_us;
+  status = ws_->solver.solve(ws_->hessian(), ws_->g.head(nv), ws_->Aeq.topLeftCorner(ws_->neq, nv), ws_->beq.head(ws_->neq),
+                         ws_->C.topLeftCorner(ws_->nin, nv), ws_->l.head(ws_->nin), ws_->uvec.head(ws_->nin), ws_->result);
+  iterations += ws_->result.iterations;
+  solve_time_us += ws_->result.solve_time_us;
   return status;
 }
 
 void SafetyFilter::set_bound_offsets(bool relaxed) noexcept {
   const int nb = num_barrier_rows_, nc = num_config_rows_;
-  for (int i = 0; i < nb; ++i) offset_(i) = (relaxed ? slack_(i) * velocity_scale_ : 0.0) - margin_(i);
+  for (int i = 0; i < nb; ++i) ws_->offset(i) = (relaxed ? ws_->slack(i) * ws_->velocity_scale : 0.0) - ws_->margin(i);
   for (int i = 0; i < nc; ++i)
-    config_offset_(i) = (relaxed ? slack_(nb + i) * velocity_scale_ : 0.0) - config_margin_(i);
+    ws_->config_offset(i) = (relaxed ? ws_->slack(nb + i) * ws_->velocity_scale : 0.0) - ws_->config_margin(i);
 }
 
 void SafetyFilter::report_rows(FilterOutput& out, bool relaxed) const noexcept {
@@ -185,14 +187,14 @@ void SafetyFilter::report_rows(FilterOutput& out, bool relaxed) const noexcept {
   int i = 0;
   for (const BarrierPtr& b : barriers_)
     for (int k = 0; k < b->num_rows(); ++k, ++i) {
-      out.slack(i) = relaxed ? slack_(i) * velocity_scale_ : 0.0;
-      out.hdot_certified(i) = -(b->kappa() * hval_(i) - margin_(i) + out.slack(i));
+      out.slack(i) = relaxed ? ws_->slack(i) * ws_->velocity_scale : 0.0;
+      out.hdot_certified(i) = -(b->kappa() * ws_->hval(i) - ws_->margin(i) + out.slack(i));
     }
   if (nc == 0) return;
   const auto& kappa = configuration_->row_kappa();
   for (int j = 0; j < nc; ++j) {
-    out.configuration_slack(j) = relaxed ? slack_(nb + j) * velocity_scale_ : 0.0;
-    out.configuration_hdot_certified(j) = -(kappa(j) * hc_(j) - config_margin_(j) + out.configuration_slack(j));
+    out.configuration_slack(j) = relaxed ? ws_->slack(nb + j) * ws_->velocity_scale : 0.0;
+    out.configuration_hdot_certified(j) = -(kappa(j) * ws_->hc(j) - ws_->config_margin(j) + out.configuration_slack(j));
   }
 }
 
@@ -213,17 +215,17 @@ Status SafetyFilter::set_barrier_margin(const Eigen::Ref<const Eigen::VectorXd>&
   }
   if (error) *error = e;
   if (e != InputError::None) return Status::InvalidInput;
-  margin_ = task_margin;  // same sizes: no allocation
-  config_margin_ = configuration_margin;
-  has_margin_ = (margin_.size() > 0 && margin_.maxCoeff() > 0.0) ||
-                (config_margin_.size() > 0 && config_margin_.maxCoeff() > 0.0);
+  ws_->margin = task_margin;  // same sizes: no allocation
+  ws_->config_margin = configuration_margin;
+  ws_->has_margin = (ws_->margin.size() > 0 && ws_->margin.maxCoeff() > 0.0) ||
+                (ws_->config_margin.size() > 0 && ws_->config_margin.maxCoeff() > 0.0);
   return Status::Solved;
 }
 
 QpProblem SafetyFilter::build_relaxation_problem(const Eigen::Ref<const Eigen::MatrixXd>& J,
                                                  const Eigen::Ref<const Eigen::VectorXd>& x,
                                                  const Eigen::Ref<const Eigen::VectorXd>& u_nom) {
-  return build_relaxation(J, x, u_nom, ConfigurationViews{});
+  return build(J, x, u_nom, ConfigurationViews{}, true);
 }
 
 QpProblem SafetyFilter::build_relaxation_problem(const Eigen::Ref<const Eigen::MatrixXd>& J,
@@ -232,25 +234,7 @@ QpProblem SafetyFilter::build_relaxation_problem(const Eigen::Ref<const Eigen::M
                                                  const Eigen::Ref<const Eigen::VectorXd>& q,
                                                  const Eigen::Ref<const Eigen::Matrix3Xd>& points,
                                                  const Eigen::Ref<const Eigen::MatrixXd>& point_jacobians) {
-  return build_relaxation(J, x, u_nom, ConfigurationViews{&q, &points, &point_jacobians});
-}
-
-QpProblem SafetyFilter::build_relaxation(const Eigen::Ref<const Eigen::MatrixXd>& J,
-                                         const Eigen::Ref<const Eigen::VectorXd>& x,
-                                         const Eigen::Ref<const Eigen::VectorXd>& u_nom, const ConfigurationViews& c) {
-  if (settings_.infeasible != InfeasibleResponse::LeastViolation)
-    throw std::invalid_argument("build_relaxation_problem: the filter's infeasible response is stop; allowed: "
-                                "a filter built with infeasible = least_violation");
-  detail::BusyGuard guard(busy_);
-  if (!guard.owned()) throw std::runtime_error("build_relaxation_problem: the filter is busy with another call");
-  InputError error = InputError::None;
-  if (assemble(J, x, u_nom, c, error) != Status::Solved)
-    throw std::invalid_argument(std::string(detail::kBuildProblemInputError) + ": " + describe(error));
-  assemble_relaxation();
-  const int ns = num_barrier_rows_ + num_config_rows_, nw = nvar_ + ns;
-  return detail::copy_problem(Hx_.topLeftCorner(nw, nw), gx_.head(nw), Aeqx_.topLeftCorner(neq_, nw),
-                              beqx_.head(neq_), Cx_.topLeftCorner(nin_ + ns, nw), lx_.head(nin_ + ns),
-                              ux_.head(nin_ + ns));
+  return build(J, x, u_nom, ConfigurationViews{&q, &points, &point_jacobians}, true);
 }
 
 }  // namespace rangeguard

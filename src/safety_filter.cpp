@@ -1,3 +1,9 @@
+// SafetyFilter's members, split by concern over two files. This one: construction, the filter step
+// (input checks, decomposition of J, QP assembly and scaling, solve, executed velocities,
+// verification, the output) and build_problem(). recovery.cpp: the least-violation recovery of
+// infeasible steps, the per-row barrier margins and build_relaxation_problem(). The work memory is
+// SafetyFilter::Workspace (safety_filter_workspace.hpp); the helpers both filters share are in
+// filter_common.hpp, the singularity maps and warnings in singularity.hpp.
 #include "rangeguard/safety_filter.hpp"
 
 #include <algorithm>
@@ -9,6 +15,7 @@
 
 #include "filter_common.hpp"
 #include "sample_bound.hpp"
+#include "safety_filter_workspace.hpp"
 #include "singularity.hpp"
 
 namespace rangeguard {
@@ -81,6 +88,15 @@ void hold_rates_at_limits(const Eigen::Ref<const Eigen::MatrixXd>& M, const doub
 
 }  // namespace
 
+SafetyFilter::Workspace::Workspace(const SafetyFilterSettings& s, int barrier_rows, int configuration_rows)
+    : basis(s.task_dim, s.joint_dim, basis_settings(s)),
+      solver(s.task_dim, s.mode == FeasibilityMode::Equality ? s.task_dim : 0,
+             max_inequalities(s, barrier_rows, configuration_rows), s.qp),
+      result(solver.make_result()),
+      relax_solver(detail::relaxation_variables(s, barrier_rows + configuration_rows), relaxation_equalities(s),
+                   relaxation_inequalities(s, barrier_rows, configuration_rows), s.qp),
+      relax_result(relax_solver.make_result()) {}
+
 SafetyFilter::SafetyFilter(SafetyFilterSettings settings, std::vector<BarrierPtr> barriers,
                            std::shared_ptr<const ConfigurationBarrierSet> configuration)
     : settings_(validated(settings)),
@@ -88,46 +104,61 @@ SafetyFilter::SafetyFilter(SafetyFilterSettings settings, std::vector<BarrierPtr
       num_barrier_rows_(detail::validate_barriers(settings_, barriers_)),
       configuration_(std::move(configuration)),
       num_config_rows_(validate_configuration(settings_, configuration_.get())),
-      basis_(settings_.task_dim, settings_.joint_dim, basis_settings(settings_)),
-      solver_(settings_.task_dim, settings_.mode == FeasibilityMode::Equality ? settings_.task_dim : 0,
-              max_inequalities(settings_, num_barrier_rows_, num_config_rows_), settings_.qp),
-      result_(solver_.make_result()),
-      relax_solver_(detail::relaxation_variables(settings_, num_barrier_rows_ + num_config_rows_),
-                    relaxation_equalities(settings_),
-                    relaxation_inequalities(settings_, num_barrier_rows_, num_config_rows_), settings_.qp),
-      relax_result_(relax_solver_.make_result()) {
+      ws_(std::make_unique<Workspace>(settings_, num_barrier_rows_, num_config_rows_)) {
   const int m = settings_.task_dim;
   allocate_recovery();
   weight_is_identity_ = settings_.weight.size() == 0 || settings_.weight.isIdentity(0.0);
   const int rows = max_inequalities(settings_, num_barrier_rows_, num_config_rows_);
-  G_.setZero(num_barrier_rows_, m);
-  hval_.setZero(num_barrier_rows_);
-  Gc_.setZero(num_config_rows_, settings_.joint_dim);
-  hc_.setZero(num_config_rows_);
-  H_.setZero(m, m);
-  g_.setZero(m);
-  C_.setZero(rows, m);
-  l_.setZero(rows);
-  uvec_.setZero(rows);
-  Aeq_.setZero(m, m);
-  beq_.setZero(m);
-  WU_.setZero(m, m);
-  wun_.setZero(m);
-  zs_.setZero(m);
-  wn_.setZero(settings_.joint_dim);
+  ws_->G.setZero(num_barrier_rows_, m);
+  ws_->hval.setZero(num_barrier_rows_);
+  ws_->Gc.setZero(num_config_rows_, settings_.joint_dim);
+  ws_->hc.setZero(num_config_rows_);
+  ws_->H.setZero(m, m);
+  ws_->g.setZero(m);
+  ws_->C.setZero(rows, m);
+  ws_->l.setZero(rows);
+  ws_->uvec.setZero(rows);
+  ws_->Aeq.setZero(m, m);
+  ws_->beq.setZero(m);
+  ws_->WU.setZero(m, m);
+  ws_->wun.setZero(m);
+  ws_->zs.setZero(m);
+  ws_->wn.setZero(settings_.joint_dim);
   if (settings_.singularity.damping > 0.0) {
-    TU_.setZero(m, m);
-    TJ_.setZero(settings_.joint_dim, m);
-    effort_.setZero(m);
+    ws_->TU.setZero(m, m);
+    ws_->TJ.setZero(settings_.joint_dim, m);
+    ws_->effort.setZero(m);
   }
 }
 
+SafetyFilter::SafetyFilter(const SafetyFilter& other)
+    : settings_(other.settings_),
+      barriers_(other.barriers_),
+      num_barrier_rows_(other.num_barrier_rows_),
+      configuration_(other.configuration_),
+      num_config_rows_(other.num_config_rows_),
+      weight_is_identity_(other.weight_is_identity_),
+      ws_(std::make_unique<Workspace>(*other.ws_)) {}
+SafetyFilter::SafetyFilter(SafetyFilter&& other) noexcept = default;
+SafetyFilter& SafetyFilter::operator=(const SafetyFilter& other) {
+  if (this != &other) *this = SafetyFilter(other);
+  return *this;
+}
+SafetyFilter& SafetyFilter::operator=(SafetyFilter&& other) noexcept = default;
+SafetyFilter::~SafetyFilter() = default;
+
+const RangeBasis& SafetyFilter::range_basis() const noexcept { return ws_->basis; }
+const Eigen::VectorXd& SafetyFilter::barrier_margin() const noexcept { return ws_->margin; }
+const Eigen::VectorXd& SafetyFilter::configuration_margin() const noexcept { return ws_->config_margin; }
+
 Eigen::Block<const Eigen::MatrixXd, Eigen::Dynamic, Eigen::Dynamic, true> SafetyFilter::task_map() const {
-  return damped_ ? TU_.leftCols(basis_.rank()) : basis_.range();
+  const Workspace& w = *ws_;
+  return w.damped ? w.TU.leftCols(w.basis.rank()) : w.basis.range();
 }
 
 Eigen::Block<const Eigen::MatrixXd, Eigen::Dynamic, Eigen::Dynamic, true> SafetyFilter::joint_map() const {
-  return damped_ ? TJ_.leftCols(basis_.rank()) : basis_.range_to_joint();
+  const Workspace& w = *ws_;
+  return w.damped ? w.TJ.leftCols(w.basis.rank()) : w.basis.range_to_joint();
 }
 
 FilterOutput SafetyFilter::make_output() const {
@@ -144,12 +175,12 @@ InputError SafetyFilter::evaluate_configuration(const ConfigurationViews& c) noe
   const int n = settings_.joint_dim, P = configuration_->num_points();
   if (q.size() != n || points.cols() != P || pj.rows() != 3 * P || pj.cols() != n)
     return InputError::ConfigurationSize;
-  if (!configuration_->evaluate(q, points, pj, hc_, Gc_)) return InputError::BarrierNotFinite;
+  if (!configuration_->evaluate(q, points, pj, ws_->hc, ws_->Gc)) return InputError::BarrierNotFinite;
   const auto& kappa = configuration_->row_kappa();
   for (int i = 0; i < num_config_rows_; ++i)
-    if (!(std::abs(hc_(i)) <= kMaxInputMagnitude) || !(std::abs(kappa(i) * hc_(i)) <= kMaxInputMagnitude))
+    if (!(std::abs(ws_->hc(i)) <= kMaxInputMagnitude) || !(std::abs(kappa(i) * ws_->hc(i)) <= kMaxInputMagnitude))
       return InputError::BarrierMagnitude;
-  if (!detail::within_input_magnitude(Gc_)) return InputError::BarrierMagnitude;  // every entry of ∂c/∂q
+  if (!detail::within_input_magnitude(ws_->Gc)) return InputError::BarrierMagnitude;  // every entry of ∂c/∂q
   return InputError::None;
 }
 
@@ -157,76 +188,76 @@ Status SafetyFilter::assemble(const Eigen::Ref<const Eigen::MatrixXd>& J, const 
                               const Eigen::Ref<const Eigen::VectorXd>& u_nom, const ConfigurationViews& c,
                               InputError& error, bool reuse_decomposition) noexcept {
   constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
-  nvar_ = neq_ = nin_ = 0;
-  decomposed_ = false;
-  const bool reuse = reuse_decomposition && basis_current_;
-  basis_current_ = false;
+  ws_->nvar = ws_->neq = ws_->nin = 0;
+  ws_->decomposed = false;
+  const bool reuse = reuse_decomposition && ws_->basis_current;
+  ws_->basis_current = false;
   detail::InputMaxima maxima;
   error = detail::check_inputs(settings_, J, x, u_nom, &maxima);
   if (error != InputError::None) {
-    hval_.setConstant(kNaN);  // nothing was evaluated this step
-    hc_.setConstant(kNaN);
+    ws_->hval.setConstant(kNaN);  // nothing was evaluated this step
+    ws_->hc.setConstant(kNaN);
     return Status::InvalidInput;
   }
-  request_ = maxima.nominal;  // ‖u_nom‖∞
-  if (!reuse && basis_.decompose(J, maxima.jacobian) != Status::Solved) {  // J was scanned by check_inputs
-    hval_.setConstant(kNaN);
-    hc_.setConstant(kNaN);
+  ws_->request = maxima.nominal;  // ‖u_nom‖∞
+  if (!reuse && ws_->basis.compute_prescanned(J, maxima.jacobian) != Status::Solved) {  // J was scanned by check_inputs
+    ws_->hval.setConstant(kNaN);
+    ws_->hc.setConstant(kNaN);
     error = InputError::JacobianNotFinite;
     return Status::InvalidInput;
   }
-  decomposed_ = basis_current_ = true;
-  error = detail::evaluate_barriers(barriers_, x, hval_, G_);
+  ws_->decomposed = ws_->basis_current = true;
+  error = detail::evaluate_barriers(barriers_, x, ws_->hval, ws_->G);
   const InputError config_error = evaluate_configuration(c);
-  if (config_error != InputError::None) hc_.setConstant(kNaN);
+  if (config_error != InputError::None) ws_->hc.setConstant(kNaN);
   if (error == InputError::None) error = config_error;
   if (error != InputError::None) return Status::InvalidInput;
 
-  const int m = settings_.task_dim, n = settings_.joint_dim, r = basis_.rank();
+  const int m = settings_.task_dim, n = settings_.joint_dim, r = ws_->basis.rank();
   const int nb = num_barrier_rows_;
   const int nl = static_cast<int>(settings_.joint_velocity_limit.size());
   const bool range_space = settings_.mode == FeasibilityMode::RangeSpace;
-  nvar_ = range_space ? r : m;
+  ws_->nvar = range_space ? r : m;
   // Damped execution (singularity.damping = λ > 0, RangeSpace only; docs/singularity.md): the maps
   // U_r and V_r Σ_r⁻¹ below become U_r diag(a) and V_r diag(a) Σ_r⁻¹, a_i = σ_i/√(σ_i² + λ²), and the
   // Hessian gains diag(λ²/(σ_i² + λ²)), i.e. the QP minimizes ½‖u_exec − u_nom‖²_W + ½λ²‖q̇‖² (per
   // direction λ_i with a damping region).
   // After the QR path (σ_min ≥ damping_region certified) no direction is damped: the plain maps.
-  damped_ = range_space && settings_.singularity.damping > 0.0 && !basis_.used_qr();
-  if (damped_) detail::damped_range_maps(basis_, settings_.singularity.damping, settings_.singularity.damping_region, TU_,
-                                          TJ_, effort_);
+  ws_->damped = range_space && settings_.singularity.damping > 0.0 && !ws_->basis.used_qr();
+  if (ws_->damped) detail::damped_range_maps(ws_->basis, settings_.singularity.damping, settings_.singularity.damping_region, ws_->TU,
+                                          ws_->TJ, ws_->effort);
   // After the QR path (m ≥ n, well conditioned) U_r = J X with X = R⁻¹ = range_to_joint(), upper
   // triangular, and RangeBasis leaves U_r unformed (range_is_implicit()): with W = I every product
   // with U_r is taken through J and X here (g, the barrier rows, u = J q̇), and U_r is never formed.
-  implicit_range_ = range_space && !damped_ && weight_is_identity_ && basis_.range_is_implicit();
+  ws_->implicit_range = range_space && !ws_->damped && weight_is_identity_ && ws_->basis.range_is_implicit();
 
   // Objective. Variable u: H = W, g = −W u_nom. Variable z (u = U_r z): H = U_rᵀ W U_r, g = −U_rᵀ W u_nom.
-  // H is stored contiguously (nvar × nvar in H_'s first entries), so that the QP's identity test
+  // H is stored contiguously (nvar × nvar in H's first entries), so that the QP's identity test
   // for H = I is one byte comparison.
-  Eigen::Map<Eigen::MatrixXd> H(H_.data(), nvar_, nvar_);
-  auto g = g_.head(nvar_);
-  if (implicit_range_) {
+  Eigen::Map<Eigen::MatrixXd> H(ws_->H.data(), ws_->nvar, ws_->nvar);
+  auto g = ws_->g.head(ws_->nvar);
+  if (ws_->implicit_range) {
     set_identity_hessian();
     // g = −U_rᵀ u_nom = −Xᵀ (Jᵀ u_nom); column k of X has its entries 0..k.
-    double* w = wn_.data();
+    double* w = ws_->wn.data();
     for (int j = 0; j < n; ++j)
       w[j] = detail::dot_task(J.data() + static_cast<std::ptrdiff_t>(j) * J.outerStride(), u_nom.data(), m);
-    const auto X = basis_.range_to_joint();
+    const auto X = ws_->basis.range_to_joint();
     for (int k = 0; k < r; ++k)
-      g[k] = -detail::dot_pairs<0>(X.data() + static_cast<std::ptrdiff_t>(k) * X.outerStride(), w, k + 1);
+      g[k] = -simd::dot_pairs<0>(X.data() + static_cast<std::ptrdiff_t>(k) * X.outerStride(), w, k + 1);
   } else if (range_space) {
     const auto Ur = task_map();
     if (weight_is_identity_) {
       set_identity_hessian();  // damped: diag(a_i² + λ²/(σ_i² + λ²)) = I
       const double* ur = Ur.data();
       for (int k = 0; k < r; ++k)  // g = −U_rᵀ u_nom
-        g[k] = -detail::dot_pairs<0>(ur + static_cast<std::ptrdiff_t>(k) * Ur.outerStride(), u_nom.data(), m);
+        g[k] = -simd::dot_pairs<0>(ur + static_cast<std::ptrdiff_t>(k) * Ur.outerStride(), u_nom.data(), m);
     } else {
-      identity_n_ = -1;
-      auto WU = WU_.leftCols(r);
+      ws_->identity_n = -1;
+      auto WU = ws_->WU.leftCols(r);
       WU.noalias() = settings_.weight * Ur;
       H.noalias() = Ur.transpose() * WU;
-      if (damped_) H.diagonal() += effort_.head(r);
+      if (ws_->damped) H.diagonal() += ws_->effort.head(r);
       g.noalias() = WU.transpose() * u_nom;
       g *= -1.0;
     }
@@ -234,7 +265,7 @@ Status SafetyFilter::assemble(const Eigen::Ref<const Eigen::MatrixXd>& J, const 
     set_identity_hessian();
     g = -u_nom;
   } else {
-    identity_n_ = -1;
+    ws_->identity_n = -1;
     H = settings_.weight;
     g.noalias() = settings_.weight * u_nom;
     g *= -1.0;
@@ -243,13 +274,13 @@ Status SafetyFilter::assemble(const Eigen::Ref<const Eigen::MatrixXd>& J, const 
   // Inequality rows: barriers, then joint-rate limits, then (nullspace_pair) ±Nᵀ.
   int row = 0;
   if (nb > 0) {
-    if (implicit_range_) {
+    if (ws_->implicit_range) {
       // Row i of −G U_r = −(Xᵀ (Jᵀ G_iᵀ))ᵀ, as g above: t = Jᵀ G_iᵀ, then entry j = −X(0..j, j) · t(0..j).
-      const Eigen::Index ldg = G_.outerStride(), ldc = C_.outerStride();
-      const auto X = basis_.range_to_joint();
-      double *t = wn_.data(), *grow = zs_.data();  // (zs_ is free until compute_velocities)
+      const Eigen::Index ldg = ws_->G.outerStride(), ldc = ws_->C.outerStride();
+      const auto X = ws_->basis.range_to_joint();
+      double *t = ws_->wn.data(), *grow = ws_->zs.data();  // (zs is free until compute_velocities)
       for (int i = 0; i < nb; ++i) {
-        const double* gi = G_.data() + i;
+        const double* gi = ws_->G.data() + i;
         if (ldg != 1) {
           for (int k = 0; k < m; ++k) grow[k] = gi[k * ldg];
           gi = grow;
@@ -257,77 +288,31 @@ Status SafetyFilter::assemble(const Eigen::Ref<const Eigen::MatrixXd>& J, const 
         for (int j = 0; j < n; ++j)
           t[j] = detail::dot_task(J.data() + static_cast<std::ptrdiff_t>(j) * J.outerStride(), gi, m);
         for (int j = 0; j < r; ++j)
-          C_.data()[i + j * ldc] = -detail::dot_pairs<0>(X.data() + static_cast<std::ptrdiff_t>(j) * X.outerStride(), t, j + 1);
+          ws_->C.data()[i + j * ldc] = -simd::dot_pairs<0>(X.data() + static_cast<std::ptrdiff_t>(j) * X.outerStride(), t, j + 1);
       }
     } else if (range_space) {
       // −(G T)_{ij} = −Σ_k G_ik T_kj, summed in the order k = 0, 1, … as Eigen's coefficient-based
       // product of these sizes does (the same bits), without its dynamic-size setup.
       const auto T = task_map();
-      const double* t = T.data();
-      const Eigen::Index ldt = T.outerStride();
-      const Eigen::Index ldg = G_.outerStride(), ldc = C_.outerStride();
-      const double* g = G_.data();
-      double* c = C_.data();
-      // With SSE2 two rows at a time, and an odd last row two columns at a time: the same products
-      // and sums in each lane.
-      int pairs_end = 0;
-#if RANGEGUARD_SSE2
-      const __m128d sign = _mm_set1_pd(-0.0);
-      pairs_end = nb - nb % 2;
-      for (int j = 0; j < nvar_; ++j) {
-        const double* tj = t + j * ldt;
-        for (int i = 0; i < pairs_end; i += 2) {
-          __m128d s = _mm_mul_pd(_mm_loadu_pd(g + i), _mm_set1_pd(tj[0]));
-          for (int k = 1; k < m; ++k) s = _mm_add_pd(s, _mm_mul_pd(_mm_loadu_pd(g + i + k * ldg), _mm_set1_pd(tj[k])));
-          _mm_storeu_pd(c + i + j * ldc, _mm_xor_pd(s, sign));
-        }
-      }
-#endif
-      for (int i = pairs_end; i < nb; ++i) {
-        int j = 0;
-#if RANGEGUARD_SSE2
-        for (; j + 1 < nvar_; j += 2) {
-          const double *t0 = t + j * ldt, *t1 = t0 + ldt;
-          __m128d s = _mm_mul_pd(_mm_set1_pd(g[i]), _mm_loadh_pd(_mm_load_sd(t0), t1));
-          for (int k = 1; k < m; ++k)
-            s = _mm_add_pd(s, _mm_mul_pd(_mm_set1_pd(g[i + k * ldg]), _mm_loadh_pd(_mm_load_sd(t0 + k), t1 + k)));
-          s = _mm_xor_pd(s, sign);
-          _mm_storel_pd(c + i + j * ldc, s);
-          _mm_storeh_pd(c + i + (j + 1) * ldc, s);
-        }
-#endif
-        for (; j < nvar_; ++j) {
-          const double* tj = t + j * ldt;
-          double s = g[i] * tj[0];
-          for (int k = 1; k < m; ++k) s += g[i + k * ldg] * tj[k];
-          c[i + j * ldc] = -s;  // −∂h/∂x u ≤ κ h
-        }
-      }
+      simd::negated_product(ws_->G.data(), ws_->G.outerStride(), nb, T.data(), T.outerStride(), ws_->nvar, m,
+                            ws_->C.data(), ws_->C.outerStride());
     } else {
-      C_.block(0, 0, nb, nvar_) = -G_;  // −∂h/∂x u ≤ κ h
+      ws_->C.block(0, 0, nb, ws_->nvar) = -ws_->G;  // −∂h/∂x u ≤ κ h
     }
-    detail::set_barrier_bounds(barriers_, hval_, l_.head(nb), uvec_.head(nb));
-    if (has_margin_) uvec_.head(nb) -= margin_;  // −∂h/∂x u ≤ κh − μ (docs/sampled_data.md)
+    detail::set_barrier_bounds(barriers_, ws_->hval, ws_->l.head(nb), ws_->uvec.head(nb));
+    if (ws_->has_margin) ws_->uvec.head(nb) -= ws_->margin;  // −∂h/∂x u ≤ κh − μ (docs/sampled_data.md)
     row = nb;
   }
   if (nl > 0) {
     // Plain loops: at these sizes the setup of Eigen's dynamic block assignments costs more than the copies.
     const Eigen::Ref<const Eigen::MatrixXd> T = range_space ? Eigen::Ref<const Eigen::MatrixXd>(joint_map())
-                                                            : Eigen::Ref<const Eigen::MatrixXd>(basis_.pinv());
+                                                            : Eigen::Ref<const Eigen::MatrixXd>(ws_->basis.pinv());
     const double* t = T.data();
-    double* c = C_.data() + row;
-    const Eigen::Index ldt = T.outerStride(), ldc = C_.outerStride();
-    for (int j = 0; j < nvar_; ++j) {
-      const double* tj = t + j * ldt;
-      double* cj = c + j * ldc;
-      int i = 0;
-#if RANGEGUARD_SSE2
-      for (; i + 1 < n; i += 2) _mm_storeu_pd(cj + i, _mm_loadu_pd(tj + i));
-#endif
-      for (; i < n; ++i) cj[i] = tj[i];
-    }
+    double* c = ws_->C.data() + row;
+    const Eigen::Index ldt = T.outerStride(), ldc = ws_->C.outerStride();
+    for (int j = 0; j < ws_->nvar; ++j) simd::copy(c + j * ldc, t + j * ldt, n);
     const double* lim = settings_.joint_velocity_limit.data();
-    double *lo = l_.data() + row, *hi = uvec_.data() + row;
+    double *lo = ws_->l.data() + row, *hi = ws_->uvec.data() + row;
     for (int i = 0; i < n; ++i) {
       lo[i] = -lim[i];
       hi[i] = lim[i];
@@ -338,27 +323,27 @@ Status SafetyFilter::assemble(const Eigen::Ref<const Eigen::MatrixXd>& J, const 
     // −∂c/∂q · (joint map) w ≤ κ c, with q̇ = V_r Σ_r⁻¹ z (range_space) or J† u.
     const int nc = num_config_rows_;
     if (range_space)
-      configuration_->constraint_rows(Gc_, hc_, joint_map(), C_.block(row, 0, nc, nvar_), uvec_.segment(row, nc),
-                                      !damped_ && basis_.range_to_joint_upper_triangular());
+      configuration_->constraint_rows(ws_->Gc, ws_->hc, joint_map(), ws_->C.block(row, 0, nc, ws_->nvar), ws_->uvec.segment(row, nc),
+                                      !ws_->damped && ws_->basis.range_to_joint_upper_triangular());
     else
-      configuration_->constraint_rows(Gc_, hc_, basis_.pinv(), C_.block(row, 0, nc, nvar_), uvec_.segment(row, nc));
-    l_.segment(row, nc).setConstant(-kInf);
-    if (has_margin_) uvec_.segment(row, nc) -= config_margin_;
+      configuration_->constraint_rows(ws_->Gc, ws_->hc, ws_->basis.pinv(), ws_->C.block(row, 0, nc, ws_->nvar), ws_->uvec.segment(row, nc));
+    ws_->l.segment(row, nc).setConstant(-kInf);
+    if (ws_->has_margin) ws_->uvec.segment(row, nc) -= ws_->config_margin;
     row += nc;
   }
   if (settings_.mode == FeasibilityMode::NullspacePair && r < m) {
     const int k = m - r;
-    const auto N = basis_.nullspace();
-    C_.block(row, 0, k, m) = N.transpose();
-    C_.block(row + k, 0, k, m) = -N.transpose();
-    l_.segment(row, 2 * k).setConstant(-kInf);
-    uvec_.segment(row, 2 * k).setZero();
+    const auto N = ws_->basis.nullspace();
+    ws_->C.block(row, 0, k, m) = N.transpose();
+    ws_->C.block(row + k, 0, k, m) = -N.transpose();
+    ws_->l.segment(row, 2 * k).setConstant(-kInf);
+    ws_->uvec.segment(row, 2 * k).setZero();
     row += 2 * k;
   }
-  nin_ = row;
+  ws_->nin = row;
   if (settings_.mode == FeasibilityMode::Equality) {
-    neq_ = m - r;
-    Aeq_.topRows(neq_) = basis_.nullspace().transpose();  // b_eq stays the zero set in the constructor
+    ws_->neq = m - r;
+    ws_->Aeq.topRows(ws_->neq) = ws_->basis.nullspace().transpose();  // b_eq stays the zero set in the constructor
   }
   return Status::Solved;
 }
@@ -396,19 +381,7 @@ Status SafetyFilter::run(const Eigen::Ref<const Eigen::MatrixXd>& J, const Eigen
   const int nc = num_config_rows_;
   const bool sized = detail::output_matches(out, m, n, nb, nl, nc);
   detail::BusyGuard guard(busy_);
-  if (!sized || !guard.owned()) {
-    // Mis-sized output: nothing can be written safely beyond the scalars. Busy: the running call owns
-    // the work memory; this one writes only its own output.
-    const Status status = sized ? Status::Busy : Status::InvalidInput;
-    detail::set_scalar_failure(out, status, sized ? InputError::None : InputError::OutputSize);
-    if (sized) {
-      detail::set_fallback(out, status);
-      out.h.setConstant(std::numeric_limits<double>::quiet_NaN());
-      out.configuration_h.setConstant(std::numeric_limits<double>::quiet_NaN());
-    }
-    out.total_time_us = detail::elapsed_us(t0);
-    return status;
-  }
+  if (const Status entry = detail::check_step_entry(out, sized, guard, t0); entry != Status::Solved) return entry;
   out.iterations = 0;
   out.solve_time_us = 0.0;
   InputError error = InputError::None;
@@ -416,19 +389,19 @@ Status SafetyFilter::run(const Eigen::Ref<const Eigen::MatrixXd>& J, const Eigen
   // One clock read ends the assembly (and the scaling below) and starts the QP's solve time.
   const auto t1 = detail::Clock::now();
   out.decomposition_time_us = std::chrono::duration<double, std::micro>(t1 - t0).count();
-  // rank = -1, sigma_min = 0 where J was not decomposed (basis_ then still holds an older J).
-  out.rank = decomposed_ ? basis_.rank() : -1;
+  // rank = -1, sigma_min = 0 where J was not decomposed (basis then still holds an older J).
+  out.rank = ws_->decomposed ? ws_->basis.rank() : -1;
   // After the QR path the certified bounds (it is taken only where they show σ_r ≥ warning_sigma, so
   // the warning is decided as with the SVD), else the singular values.
-  const bool bounds = decomposed_ && basis_.used_qr();  // certified σ_min ≥ warning_sigma then
+  const bool bounds = ws_->decomposed && ws_->basis.used_qr();  // certified σ_min ≥ warning_sigma then
   out.sigma_exact = !bounds;
-  out.sigma_min = !decomposed_ ? 0.0 : bounds ? basis_.sigma_min_lower_bound() : basis_.sigma_min();
-  out.sigma_max = !decomposed_ ? 0.0 : bounds ? basis_.sigma_max_upper_bound() : basis_.sigma_max();
-  out.sigma_range_min = !decomposed_ ? 0.0 : bounds ? basis_.sigma_min_lower_bound() : detail::sigma_range_min(basis_);
+  out.sigma_min = !ws_->decomposed ? 0.0 : bounds ? ws_->basis.sigma_min_lower_bound() : ws_->basis.sigma_min();
+  out.sigma_max = !ws_->decomposed ? 0.0 : bounds ? ws_->basis.sigma_max_upper_bound() : ws_->basis.sigma_max();
+  out.sigma_range_min = !ws_->decomposed ? 0.0 : bounds ? ws_->basis.sigma_min_lower_bound() : detail::sigma_range_min(ws_->basis);
   out.max_abs_qdot = 0.0;
-  out.warnings = detail::singularity_warnings(settings_, decomposed_, out.sigma_range_min, nullptr);
-  out.h = hval_;
-  out.configuration_h = hc_;
+  out.warnings = detail::singularity_warnings(settings_, ws_->decomposed, out.sigma_range_min, nullptr);
+  out.h = ws_->hval;
+  out.configuration_h = ws_->hc;
   if (status != Status::Solved) {
     detail::set_fallback(out, status, error);
     out.total_time_us = detail::elapsed_us(t0);
@@ -436,10 +409,10 @@ Status SafetyFilter::run(const Eigen::Ref<const Eigen::MatrixXd>& J, const Eigen
   }
 
   scale_problem();
-  status = solver_.solve_started(t1, hessian(), g_.head(nvar_), Aeq_.topLeftCorner(neq_, nvar_), beq_.head(neq_),
-                                 C_.topLeftCorner(nin_, nvar_), l_.head(nin_), uvec_.head(nin_), result_);
-  out.iterations = result_.iterations;
-  out.solve_time_us = result_.solve_time_us;
+  status = ws_->solver.solve_started(t1, ws_->hessian(), ws_->g.head(ws_->nvar), ws_->Aeq.topLeftCorner(ws_->neq, ws_->nvar), ws_->beq.head(ws_->neq),
+                                 ws_->C.topLeftCorner(ws_->nin, ws_->nvar), ws_->l.head(ws_->nin), ws_->uvec.head(ws_->nin), ws_->result);
+  out.iterations = ws_->result.iterations;
+  out.solve_time_us = ws_->result.solve_time_us;
   bool relaxed = false;
   if (status == Status::Infeasible && settings_.infeasible == InfeasibleResponse::LeastViolation) {
     // Recovery (src/recovery.cpp): least violation of the barrier rows, then tracking with it fixed.
@@ -470,16 +443,16 @@ Status SafetyFilter::run(const Eigen::Ref<const Eigen::MatrixXd>& J, const Eigen
         const double lim = settings_.joint_velocity_limit(i);
         if (!std::isfinite(lim) || std::abs(out.qdot(i)) <= lim + 0.5 * settings_.verification_tolerance * std::max(1.0, lim))
           continue;
-        const double side = (out.qdot(i) > 0.0 ? lim : -lim) / velocity_scale_;
-        l_(first + i) = uvec_(first + i) = side;
+        const double side = (out.qdot(i) > 0.0 ? lim : -lim) / ws_->velocity_scale;
+        ws_->l(first + i) = ws_->uvec(first + i) = side;
         changed = true;
       }
       if (!changed) break;
-      status = solver_.solve(hessian(), g_.head(nvar_), Aeq_.topLeftCorner(neq_, nvar_),
-                             beq_.head(neq_), C_.topLeftCorner(nin_, nvar_), l_.head(nin_), uvec_.head(nin_),
-                             result_);
-      out.iterations += result_.iterations;
-      out.solve_time_us += result_.solve_time_us;
+      status = ws_->solver.solve(ws_->hessian(), ws_->g.head(ws_->nvar), ws_->Aeq.topLeftCorner(ws_->neq, ws_->nvar),
+                             ws_->beq.head(ws_->neq), ws_->C.topLeftCorner(ws_->nin, ws_->nvar), ws_->l.head(ws_->nin), ws_->uvec.head(ws_->nin),
+                             ws_->result);
+      out.iterations += ws_->result.iterations;
+      out.solve_time_us += ws_->result.solve_time_us;
       if (!is_success(status)) {
         detail::set_fallback(out, status);
         out.total_time_us = detail::elapsed_us(t0);
@@ -488,27 +461,27 @@ Status SafetyFilter::run(const Eigen::Ref<const Eigen::MatrixXd>& J, const Eigen
       compute_velocities(J, out);
     }
   }
-  detail::small_matvec(G_, out.u_exec, out.hdot);
-  if (nc > 0) ConfigurationBarrierSet::rate(Gc_, out.qdot, out.configuration_hdot);
+  detail::small_matvec(ws_->G, out.u_exec, out.hdot);
+  if (nc > 0) ConfigurationBarrierSet::rate(ws_->Gc, out.qdot, out.configuration_hdot);
   // Mode None executes J J† û, which may break the barriers by design: its barrier rows are checked
   // with the optimizer's û; every other mode with what the robot executes.
   const bool none = settings_.mode == FeasibilityMode::None;
-  const double request = request_;  // ‖u_nom‖∞ (assemble)
+  const double request = ws_->request;  // ‖u_nom‖∞ (assemble)
   // Rows with a margin or a slack are checked against their own bound κh − μ + s.
-  const bool shifted = relaxed || has_margin_;
+  const bool shifted = relaxed || ws_->has_margin;
   if (shifted) set_bound_offsets(relaxed);
-  if (!detail::verify_step(settings_, barriers_, hval_, G_, C_.topLeftCorner(nb, nvar_), none ? out.u : out.u_exec,
-                           request, velocity_scale_, out, shifted ? &offset_ : nullptr) ||
-      (nc > 0 && !detail::verify_configuration(settings_, configuration_->row_kappa(), hc_, Gc_,
-                                               C_.block(nb + nl, 0, nc, nvar_), out.qdot, request,
-                                               velocity_scale_, shifted ? &config_offset_ : nullptr))) {
+  if (!detail::verify_step(settings_, barriers_, ws_->hval, ws_->G, ws_->C.topLeftCorner(nb, ws_->nvar), none ? out.u : out.u_exec,
+                           request, ws_->velocity_scale, out, shifted ? &ws_->offset : nullptr) ||
+      (nc > 0 && !detail::verify_configuration(settings_, configuration_->row_kappa(), ws_->hc, ws_->Gc,
+                                               ws_->C.block(nb + nl, 0, nc, ws_->nvar), out.qdot, request,
+                                               ws_->velocity_scale, shifted ? &ws_->config_offset : nullptr))) {
     detail::set_fallback(out, Status::NumericalError);
     out.total_time_us = detail::elapsed_us(t0);
     return Status::NumericalError;
   }
-  detail::report_active(result_, nb, nl, out);
-  if (nc > 0) detail::report_configuration_active(result_, nb + nl, out);
-  out.qp_cost = detail::weighted_cost(settings_.weight, out.u, u_nom, wun_);
+  detail::report_active(ws_->result, nb, nl, out);
+  if (nc > 0) detail::report_configuration_active(ws_->result, nb + nl, out);
+  out.qp_cost = detail::weighted_cost(settings_.weight, out.u, u_nom, ws_->wun);
   report_rows(out, relaxed);
   if (relaxed) status = Status::Relaxed;
   out.max_abs_qdot = n > 0 ? out.qdot.cwiseAbs().maxCoeff() : 0.0;
@@ -525,36 +498,42 @@ Status SafetyFilter::run(const Eigen::Ref<const Eigen::MatrixXd>& J, const Eigen
 }
 
 void SafetyFilter::set_identity_hessian() noexcept {
-  if (identity_n_ == nvar_) return;  // H_ holds this identity from an earlier call
-  Eigen::Map<Eigen::MatrixXd>(H_.data(), nvar_, nvar_).setIdentity();
-  identity_n_ = nvar_;
+  if (ws_->identity_n == ws_->nvar) return;  // H holds this identity from an earlier call
+  Eigen::Map<Eigen::MatrixXd>(ws_->H.data(), ws_->nvar, ws_->nvar).setIdentity();
+  ws_->identity_n = ws_->nvar;
 }
 
 void SafetyFilter::compute_velocities(const Eigen::Ref<const Eigen::MatrixXd>& J, FilterOutput& out) noexcept {
   if (settings_.mode == FeasibilityMode::RangeSpace) {
     // z s first (s a power of two: exact), then u = U_r (z s) and q̇ = V_r Σ_r⁻¹ (z s).
-    const double* z = result_.x().data();
-    for (int k = 0; k < nvar_; ++k) zs_[k] = z[k] * velocity_scale_;
-    const auto zs = zs_.head(nvar_);
+    const double* z = ws_->result.x().data();
+    for (int k = 0; k < ws_->nvar; ++k) ws_->zs[k] = z[k] * ws_->velocity_scale;
+    const auto zs = ws_->zs.head(ws_->nvar);
     // After the QR path (m ≥ n) the joint map is R⁻¹: at n = 7 (9 x 7, 7 x 7) its zeros below the
     // diagonal are skipped.
     const auto T = joint_map();
-    if (!damped_ && basis_.range_to_joint_upper_triangular() && T.rows() == 7)
-      detail::matvec_columns<7, true>(T.data(), T.outerStride(), 7, nvar_, zs_.data(), out.qdot.data());
-    else
+    // The triangular product at the sizes of simd::TriangularJointMaps; false: none of them.
+    auto triangular = [&](auto kn) {
+      constexpr int kN = decltype(kn)::value;
+      if constexpr (kN > 0)
+        simd::matvec_columns<kN, true>(T.data(), T.outerStride(), kN, ws_->nvar, ws_->zs.data(), out.qdot.data());
+      return kN > 0;
+    };
+    if (ws_->damped || !ws_->basis.range_to_joint_upper_triangular() ||
+        !simd::dispatch(simd::TriangularJointMaps{}, static_cast<int>(T.rows()), triangular))
       detail::small_matvec(T, zs, out.qdot);
-    if (settings_.joint_velocity_limit.size() > 0) hold_rates_at_limits(T, zs_.data(), settings_.joint_velocity_limit, out.qdot);
-    if (implicit_range_) {  // u = U_r z = J X z = J q̇ = u_exec
+    if (settings_.joint_velocity_limit.size() > 0) hold_rates_at_limits(T, ws_->zs.data(), settings_.joint_velocity_limit, out.qdot);
+    if (ws_->implicit_range) {  // u = U_r z = J X z = J q̇ = u_exec
       detail::small_matvec(J, out.qdot, out.u_exec);
       out.u = out.u_exec;
       return;
     }
     detail::small_matvec(task_map(), zs, out.u);
   } else {
-    out.u = result_.x() * velocity_scale_;
-    detail::small_matvec(basis_.pinv(), out.u, out.qdot);
+    out.u = ws_->result.x() * ws_->velocity_scale;
+    detail::small_matvec(ws_->basis.pinv(), out.u, out.qdot);
     if (settings_.joint_velocity_limit.size() > 0)
-      hold_rates_at_limits(basis_.pinv(), out.u.data(), settings_.joint_velocity_limit, out.qdot);
+      hold_rates_at_limits(ws_->basis.pinv(), out.u.data(), settings_.joint_velocity_limit, out.qdot);
   }
   detail::small_matvec(J, out.qdot, out.u_exec);
 }
@@ -566,21 +545,21 @@ void SafetyFilter::compute_velocities(const Eigen::Ref<const Eigen::MatrixXd>& J
 // and the task velocity the violated barrier rows demand (|κh| / ‖row‖ where κh < 0). A power of two
 // makes the scaling exact in floating point; s = 1 when both are 0.
 void SafetyFilter::scale_problem() noexcept {
-  const double request = request_;  // ‖u_nom‖∞ (assemble)
+  const double request = ws_->request;  // ‖u_nom‖∞ (assemble)
   // Task-barrier rows (first) and configuration rows (after the joint-rate rows): their κh does not
   // depend on the task, so a violated configuration row demands |κc| / ‖row‖ like a task row.
   const int first_config = num_barrier_rows_ + static_cast<int>(settings_.joint_velocity_limit.size());
   const double demand = std::max(
-      detail::demanded_velocity(C_.topLeftCorner(num_barrier_rows_, nvar_), uvec_.head(num_barrier_rows_),
+      detail::demanded_velocity(ws_->C.topLeftCorner(num_barrier_rows_, ws_->nvar), ws_->uvec.head(num_barrier_rows_),
                                 num_barrier_rows_),
-      detail::demanded_velocity(C_.block(first_config, 0, num_config_rows_, nvar_),
-                                uvec_.segment(first_config, num_config_rows_), num_config_rows_));
-  velocity_scale_ = detail::power_of_two_scale(std::max(request, demand));
-  if (velocity_scale_ == 1.0) return;
-  const double inv = 1.0 / velocity_scale_;  // exact (a power of two)
-  double *g = g_.data(), *lo = l_.data(), *hi = uvec_.data();
-  for (int i = 0; i < nvar_; ++i) g[i] *= inv;
-  for (int i = 0; i < nin_; ++i) {
+      detail::demanded_velocity(ws_->C.block(first_config, 0, num_config_rows_, ws_->nvar),
+                                ws_->uvec.segment(first_config, num_config_rows_), num_config_rows_));
+  ws_->velocity_scale = detail::power_of_two_scale(std::max(request, demand));
+  if (ws_->velocity_scale == 1.0) return;
+  const double inv = 1.0 / ws_->velocity_scale;  // exact (a power of two)
+  double *g = ws_->g.data(), *lo = ws_->l.data(), *hi = ws_->uvec.data();
+  for (int i = 0; i < ws_->nvar; ++i) g[i] *= inv;
+  for (int i = 0; i < ws_->nin; ++i) {
     lo[i] *= inv;
     hi[i] *= inv;
   }
@@ -600,7 +579,7 @@ Status SafetyFilter::set_joint_velocity_limit(const Eigen::Ref<const Eigen::Vect
 QpProblem SafetyFilter::build_problem(const Eigen::Ref<const Eigen::MatrixXd>& J,
                                       const Eigen::Ref<const Eigen::VectorXd>& x,
                                       const Eigen::Ref<const Eigen::VectorXd>& u_nom) {
-  return build(J, x, u_nom, ConfigurationViews{});
+  return build(J, x, u_nom, ConfigurationViews{}, false);
 }
 
 QpProblem SafetyFilter::build_problem(const Eigen::Ref<const Eigen::MatrixXd>& J,
@@ -609,18 +588,30 @@ QpProblem SafetyFilter::build_problem(const Eigen::Ref<const Eigen::MatrixXd>& J
                                       const Eigen::Ref<const Eigen::VectorXd>& q,
                                       const Eigen::Ref<const Eigen::Matrix3Xd>& points,
                                       const Eigen::Ref<const Eigen::MatrixXd>& point_jacobians) {
-  return build(J, x, u_nom, ConfigurationViews{&q, &points, &point_jacobians});
+  return build(J, x, u_nom, ConfigurationViews{&q, &points, &point_jacobians}, false);
 }
 
 QpProblem SafetyFilter::build(const Eigen::Ref<const Eigen::MatrixXd>& J, const Eigen::Ref<const Eigen::VectorXd>& x,
-                              const Eigen::Ref<const Eigen::VectorXd>& u_nom, const ConfigurationViews& c) {
+                              const Eigen::Ref<const Eigen::VectorXd>& u_nom, const ConfigurationViews& c,
+                              bool relaxation) {
+  const char* what = relaxation ? "build_relaxation_problem" : "build_problem";
+  if (relaxation && settings_.infeasible != InfeasibleResponse::LeastViolation)
+    throw std::invalid_argument(std::string(what) + ": the filter's infeasible response is stop; allowed: "
+                                "a filter built with infeasible = least_violation");
   detail::BusyGuard guard(busy_);
-  if (!guard.owned()) throw std::runtime_error("build_problem: the filter is busy with another call");
+  if (!guard.owned()) throw std::runtime_error(std::string(what) + ": the filter is busy with another call");
   InputError error = InputError::None;
   if (assemble(J, x, u_nom, c, error) != Status::Solved)
     throw std::invalid_argument(std::string(detail::kBuildProblemInputError) + ": " + describe(error));
-  return detail::copy_problem(hessian(), g_.head(nvar_), Aeq_.topLeftCorner(neq_, nvar_),
-                              beq_.head(neq_), C_.topLeftCorner(nin_, nvar_), l_.head(nin_), uvec_.head(nin_));
+  Workspace& w = *ws_;
+  if (!relaxation)
+    return detail::copy_problem(w.hessian(), w.g.head(w.nvar), w.Aeq.topLeftCorner(w.neq, w.nvar), w.beq.head(w.neq),
+                                w.C.topLeftCorner(w.nin, w.nvar), w.l.head(w.nin), w.uvec.head(w.nin));
+  assemble_relaxation();
+  const int ns = num_barrier_rows_ + num_config_rows_, nw = w.nvar + ns;
+  return detail::copy_problem(w.Hx.topLeftCorner(nw, nw), w.gx.head(nw), w.Aeqx.topLeftCorner(w.neq, nw),
+                              w.beqx.head(w.neq), w.Cx.topLeftCorner(w.nin + ns, nw), w.lx.head(w.nin + ns),
+                              w.ux.head(w.nin + ns));
 }
 
 }  // namespace rangeguard

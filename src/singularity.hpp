@@ -4,7 +4,7 @@
 #include <Eigen/Core>
 
 #include "rangeguard/range_basis.hpp"
-#include "rangeguard/safety_filter.hpp"
+#include "rangeguard/filter_settings.hpp"
 
 namespace rangeguard::detail {
 

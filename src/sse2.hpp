@@ -1,13 +1,3 @@
 #pragma once
-// SSE2 intrinsics where the target has them (every x86-64; the library's kernels for the small
-// fixed shapes use them), RANGEGUARD_SSE2 = 0 and the plain loops elsewhere.
-#if defined(__SSE2__) || defined(_M_X64)
-#include <emmintrin.h>
-#define RANGEGUARD_SSE2 1
-namespace rangeguard::detail {
-/// All bits but the sign: _mm_and_pd(x, abs_mask_pd()) is |x| in both lanes.
-inline __m128d abs_mask_pd() noexcept { return _mm_castsi128_pd(_mm_set1_epi64x(0x7fffffffffffffffLL)); }
-}  // namespace rangeguard::detail
-#else
-#define RANGEGUARD_SSE2 0
-#endif
+// Kept for the QP solver's translation unit; the SIMD support lives in src/simd/.
+#include "simd/sse2.hpp"

@@ -1,6 +1,6 @@
 #pragma once
 /// \file configuration_barriers.hpp
-/// Barriers on the configuration q (DESIGN.md §1 "Beyond the paper"): constraints h(q) ≥ 0 that
+/// Barriers on the configuration q (docs/design.md, "Beyond the paper"): constraints h(q) ≥ 0 that
 /// are not part of the task vector x (joint position limits, collision spheres on links against
 /// the world, pairs of link spheres). Each barrier writes h (num_rows) and ∂h/∂q
 /// (num_rows × n_active) from kinematic data the robot layer provides every step:
@@ -91,13 +91,12 @@ class JointPositionLimits final : public ConfigurationBarrier {
   const Eigen::VectorXd& lower() const { return lower_; }
   const Eigen::VectorXd& upper() const { return upper_; }
   double margin() const { return margin_; }
-
- private:
-  friend class ConfigurationBarrierSet;
-  /// evaluate() without its size checks (the set has made them): h at h[0 … 2n), ∂h/∂q in the 2n
-  /// rows from dh (n columns, stride ld).
+  /// evaluate() without its size checks, for a caller that has made them (ConfigurationBarrierSet::
+  /// evaluate): q of size required_joints() = n, h at h[0 … 2n), ∂h/∂q in the 2n rows from dh
+  /// (n columns, column stride ld). Never allocates.
   bool evaluate_rows(const Eigen::Ref<const Eigen::VectorXd>& q, double* h, double* dh, Eigen::Index ld) const noexcept;
 
+ private:
   Eigen::VectorXd lower_, upper_;
   double margin_;
 };
@@ -140,13 +139,13 @@ class LinkSphereHalfSpace final : public ConfigurationBarrier {
   const LinkSphere& sphere() const { return sphere_; }
   const Eigen::Vector3d& normal() const { return normal_; }
   double d() const { return d_; }
-
- private:
-  friend class ConfigurationBarrierSet;
-  /// evaluate() without its size checks (the set has made them): h at *h, ∂h/∂q in the row at dh
-  /// with stride ld between its point_jacobians.cols() entries.
+  /// evaluate() without its size checks, for a caller that has made them (ConfigurationBarrierSet::
+  /// evaluate): points with at least min_points() columns, point_jacobians with 3 · points.cols() rows; h at
+  /// *h, ∂h/∂q in the row at dh with stride ld between its point_jacobians.cols() entries.
   bool evaluate_row(const Eigen::Ref<const Eigen::Matrix3Xd>& points, const Eigen::Ref<const Eigen::MatrixXd>& point_jacobians,
                     double* h, double* dh, Eigen::Index ld) const noexcept;
+
+ private:
 
   LinkSphere sphere_;
   Eigen::Vector3d normal_;
@@ -161,7 +160,7 @@ class LinkSphereHalfSpace final : public ConfigurationBarrier {
 ///     h = s − ρ,   ∂h/∂p = (R g)ᵀ with g = (r − r̄)/s outside, sign(r_k) e_k inside (k the argmax).
 /// Smoothness: s is C¹ outside the box and its Hessian there is bounded by 1/s (0 in front of a
 /// face, 1/s around an edge or corner), so on {h ≥ 0} with ρ > 0 it is bounded by 1/ρ: the
-/// constant M of the between-samples bound (DESIGN.md §1) stays finite without rounding the box.
+/// constant M of the between-samples bound (docs/design.md) stays finite without rounding the box.
 /// Inside the box (h < −ρ, already a collision) s is continuous with a kink where two faces are
 /// equally near.
 class LinkSphereBox final : public ConfigurationBarrier {

@@ -19,7 +19,9 @@
 #include <Eigen/Core>
 #include <vector>
 
-#include "rangeguard/safety_filter.hpp"
+#include "rangeguard/barriers.hpp"
+#include "rangeguard/filter_settings.hpp"
+#include "rangeguard/qp.hpp"
 
 namespace rangeguard {
 

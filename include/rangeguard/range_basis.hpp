@@ -3,7 +3,7 @@
 /// Range and left-nullspace bases of a Jacobian from its SVD (paper IV-A, eqs. 19-22).
 
 #include <Eigen/Core>
-#include <atomic>
+#include <memory>
 #include <string>
 
 #include "rangeguard/status.hpp"
@@ -64,11 +64,24 @@ class RangeBasis {
  public:
   RangeBasis(int task_dim, int joint_dim, RankSettings settings = {});
 
+  /// A copy holds the same decomposition (and warm start); its caches formed on first use start stale
+  /// unless they were formed.
+  RangeBasis(const RangeBasis& other);
+  RangeBasis(RangeBasis&& other) noexcept;
+  RangeBasis& operator=(const RangeBasis& other);
+  RangeBasis& operator=(RangeBasis&& other) noexcept;
+  ~RangeBasis();
+
   /// Decomposes J (task_dim x joint_dim). InvalidInput on wrong size or non-finite entries, and
   /// NumericalError when σ_max is beyond the double range (entries near DBL_MAX); then rank() = 0,
   /// range() and range_to_joint() are empty, U() = I (nullspace() is all of R^m), J† = 0, and the next
   /// call starts cold.
   Status compute(const Eigen::Ref<const Eigen::MatrixXd>& J) noexcept;
+  /// compute() for a J whose entries the caller has already scanned (a filter's input checks): J must
+  /// be finite with max_abs_entry = max |J_ij|, and the second pass over J is skipped. A J of the wrong
+  /// size is InvalidInput as in compute(); a J that breaks the rest of the precondition gives
+  /// unspecified values (a non-finite J typically NumericalError), never undefined behaviour.
+  Status compute_prescanned(const Eigen::Ref<const Eigen::MatrixXd>& J, double max_abs_entry) noexcept;
 
   int task_dim() const { return m_; }
   int joint_dim() const { return n_; }
@@ -82,15 +95,12 @@ class RangeBasis {
   const Eigen::MatrixXd& U() const noexcept;
   /// Range basis U_r (m x r).
   /// (After the QR path with m ≥ n formed on first use, without allocating; safe for concurrent readers.)
-  Eigen::Block<const Eigen::MatrixXd, Eigen::Dynamic, Eigen::Dynamic, true> range() const {
-    form_range();
-    return static_cast<const Eigen::MatrixXd&>(U_).leftCols(rank_);
-  }
+  Eigen::Block<const Eigen::MatrixXd, Eigen::Dynamic, Eigen::Dynamic, true> range() const noexcept;
   /// Left-nullspace basis N = U_0 (m x (m - r)); Nᵀu = 0 iff u ∈ range(J).
   Eigen::Block<const Eigen::MatrixXd, Eigen::Dynamic, Eigen::Dynamic, true> nullspace() const { return U().rightCols(m_ - rank_); }
   /// V_r Σ_r⁻¹ (n x r): maps range coordinates z (u = U_r z) to joint velocity, J† U_r z (after the
   /// QR path R⁻¹ for m ≥ n, J† for m < n: the same map from the basis range() to joint velocity).
-  Eigen::Block<const Eigen::MatrixXd, Eigen::Dynamic, Eigen::Dynamic, true> range_to_joint() const { return VSinv_.leftCols(rank_); }
+  Eigen::Block<const Eigen::MatrixXd, Eigen::Dynamic, Eigen::Dynamic, true> range_to_joint() const noexcept;
   /// Pseudoinverse J† = V_r Σ_r⁻¹ U_rᵀ (n x m).
   /// (Formed on first use after each compute(), without allocating; safe for concurrent readers.)
   const Eigen::MatrixXd& pinv() const noexcept;
@@ -103,6 +113,11 @@ class RangeBasis {
   /// Whether range_to_joint() is upper triangular (zeros below its diagonal): after the QR path with
   /// m ≥ n, where it is R⁻¹. Products with it may skip those zeros.
   bool range_to_joint_upper_triangular() const { return qr_ && m_ >= n_; }
+  /// After a QR-path compute() with m ≥ n and κ(J) ≤ ‖J‖_F ‖R⁻¹‖_F ≤ 1e3, U_r = J R⁻¹ =
+  /// J range_to_joint() is not formed until range(), U() or pinv() asks for it: a caller that needs
+  /// only products with U_r can take them through J instead (accurate to about κ(J) ε) and save
+  /// forming it. False after every other compute() and once U_r has been formed.
+  bool range_is_implicit() const noexcept;
   /// Certified bounds, free after every compute(), with p = min(m, n): after the QR path,
   /// 1/‖R⁻¹‖_F ≤ σ_min ≤ √p / ‖R⁻¹‖_F and ‖J‖_F ≥ σ_max ≥ ‖J‖_F / √p (to rounding); after the SVD,
   /// σ_min and σ_max themselves.
@@ -121,12 +136,7 @@ class RangeBasis {
   void reset_warm_start() noexcept;
 
  private:
-  friend class SafetyFilter;  // decompose() with the J its input checks have scanned; range_is_implicit()
-  /// compute() for a J of the right size whose entries are known to be finite, with max |J_ij| = amax.
   Status decompose(const Eigen::Ref<const Eigen::MatrixXd>& J, double amax) noexcept;
-  /// After a QR-path compute() with m ≥ n and κ(J) ≤ ‖J‖_F ‖R⁻¹‖_F ≤ 1e3, range() is not formed yet:
-  /// U_r = J R⁻¹ = J range_to_joint(), so products with U_r can be taken through J instead.
-  bool range_is_implicit() const noexcept { return !range_state_.valid(); }
   void form_range() const noexcept;
   void reflected_q1(double* out) const noexcept;
   int jacobi_sweeps() noexcept;
@@ -138,59 +148,13 @@ class RangeBasis {
   static constexpr int kReorthonormalizeEvery = 16;
 
   int m_, n_, rank_ = 0, sweeps_ = 0;
-  int calls_since_reorthonormalization_ = 0;
-  bool warm_ = false;
   bool qr_ = false;  // the last compute() took the QR path
   double sigma_lower_ = 0.0, sigma_upper_ = 0.0;
-  // State of a cache formed on first use after compute(): 0 stale, 1 being formed by one reader,
-  // 2 valid. Copies of a basis copy a valid cache and otherwise start stale.
-  struct CacheState {
-    mutable std::atomic<int> value{2};
-    CacheState() = default;
-    CacheState(const CacheState& o) noexcept : value(o.value.load() == 2 ? 2 : 0) {}
-    CacheState& operator=(const CacheState& o) noexcept {
-      value.store(o.value.load() == 2 ? 2 : 0);
-      return *this;
-    }
-    bool valid() const noexcept { return value.load(std::memory_order_acquire) == 2; }
-    void set(bool is_valid) noexcept { value.store(is_valid ? 2 : 0, std::memory_order_release); }
-    /// Runs form() once if stale; concurrent callers wait until the one that runs it is done.
-    template <typename Form>
-    void form_once(Form&& form) const noexcept {
-      if (valid()) return;
-      int expected = 0;
-      if (value.compare_exchange_strong(expected, 1, std::memory_order_acq_rel)) {
-        form();
-        value.store(2, std::memory_order_release);
-        return;
-      }
-      while (!valid()) {
-      }  // another reader is forming it (a few hundred flops)
-    }
-  };
-  CacheState pinv_state_;  // pinv_
-  CacheState range_state_;  // U_'s first rank_ columns (stale only after a QR-path compute() with m ≥ n)
-  CacheState sigma_state_;  // sigma_ (stale only after a QR-path compute())
-  // State of U_'s complement columns r..m−1 (m > n only; always valid otherwise).
-  // Uprev_ holds the last completed U, of rank prev_rank_: the candidates for the next completion.
-  CacheState complement_state_;
-  int prev_rank_ = 0;
-  double input_scale_ = 1.0;  // power of two applied to J before the iteration
   RankSettings settings_;
-  // W = [A; Acc], column by column: A = Jᵀ U (n x m) for m <= n, J V (m x n) for m > n, stacked on
-  // Acc, the k x k accumulated rotations (U or V), so one rotation updates a contiguous column.
-  // Wsorted: the columns of W in decreasing-σ order (swapped with W after each decomposition).
-  Eigen::MatrixXd W_, Wsorted_, AccWork_, AccWork2_, VSinv_;
-  // QR path: QR_ (max(m, n) x p) holds R (zeros below its diagonal), Vqr_ the Householder vectors
-  // at full length (v_j zero above entry j, 1 at it), tau_ their factors; Rwork_ (p x p) holds R⁻¹
-  // during compute() and the copy of R that singular_values() orthogonalizes.
-  Eigen::MatrixXd QR_, Vqr_;
-  Eigen::VectorXd tau_;
-  mutable Eigen::MatrixXd U_, Uprev_, pinv_, Rwork_;
-  mutable Eigen::VectorXd sigma_, sv_norms_;
-  Eigen::VectorXd norms_;
-  mutable Eigen::VectorXd c_;
-  Eigen::VectorXi order_;
+  // The factors, the caches formed on first use (with their concurrent-reader guards) and the work
+  // memory of the iteration (src/range_basis_workspace.hpp), sized in the constructor.
+  struct Workspace;
+  std::unique_ptr<Workspace> ws_;
 };
 
 }  // namespace rangeguard

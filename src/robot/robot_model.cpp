@@ -21,7 +21,7 @@
 #include "rangeguard/robot/pinocchio_access.hpp"
 #include "rangeguard/robot/robot_model.hpp"
 #include "rangeguard/se3.hpp"
-#include "../sse2.hpp"
+#include "simd/kernels.hpp"
 
 namespace rangeguard::robot {
 
@@ -430,34 +430,16 @@ Status RobotModel::point_jacobian(RobotData& data, int frame, const Eigen::Vecto
   };
   auto world_column = [&](int i) { return d.data.J.col(impl_->idx_v[static_cast<std::size_t>(i)]).data(); };
   Eigen::Index k = 0;
-#if RANGEGUARD_SSE2
-  // Two columns of joints that move the frame at a time, one in each SSE2 lane: per entry the same
-  // products, differences and sums as the column loop below (Eigen's cross products of 3-vectors are
-  // these scalar formulas), so the same bits.
+  // Two columns of joints that move the frame at a time, one in each SSE2 lane
+  // (simd::point_jacobian_pair): per entry the same products, differences and sums as the column loop
+  // below (Eigen's cross products of 3-vectors are these scalar formulas), so the same bits.
   const Eigen::Vector3d& pf = M.translation();
-  const __m128d p0 = _mm_set1_pd(pf(0)), p1 = _mm_set1_pd(pf(1)), p2 = _mm_set1_pd(pf(2));
-  const __m128d r0 = _mm_set1_pd(r(0)), r1 = _mm_set1_pd(r(1)), r2 = _mm_set1_pd(r(2));
   for (; k + 1 < cols; k += 2) {
     const int ia = joint(k), ib = joint(k + 1);
     if (!support[static_cast<std::size_t>(ia)] || !support[static_cast<std::size_t>(ib)]) break;
-    const double *a = world_column(ia), *b = world_column(ib);
-    const __m128d w0 = _mm_set_pd(b[3], a[3]), w1 = _mm_set_pd(b[4], a[4]), w2 = _mm_set_pd(b[5], a[5]);
-    // v = v_world − p × w, then v + w × r
-    const __m128d v0 = _mm_sub_pd(_mm_set_pd(b[0], a[0]), _mm_sub_pd(_mm_mul_pd(p1, w2), _mm_mul_pd(p2, w1)));
-    const __m128d v1 = _mm_sub_pd(_mm_set_pd(b[1], a[1]), _mm_sub_pd(_mm_mul_pd(p2, w0), _mm_mul_pd(p0, w2)));
-    const __m128d v2 = _mm_sub_pd(_mm_set_pd(b[2], a[2]), _mm_sub_pd(_mm_mul_pd(p0, w1), _mm_mul_pd(p1, w0)));
-    const __m128d o0 = _mm_add_pd(v0, _mm_sub_pd(_mm_mul_pd(w1, r2), _mm_mul_pd(w2, r1)));
-    const __m128d o1 = _mm_add_pd(v1, _mm_sub_pd(_mm_mul_pd(w2, r0), _mm_mul_pd(w0, r2)));
-    const __m128d o2 = _mm_add_pd(v2, _mm_sub_pd(_mm_mul_pd(w0, r1), _mm_mul_pd(w1, r0)));
-    double *oa = J.col(k).data(), *ob = J.col(k + 1).data();
-    _mm_storel_pd(oa, o0);
-    _mm_storel_pd(oa + 1, o1);
-    _mm_storel_pd(oa + 2, o2);
-    _mm_storeh_pd(ob, o0);
-    _mm_storeh_pd(ob + 1, o1);
-    _mm_storeh_pd(ob + 2, o2);
+    simd::point_jacobian_pair(pf.data(), r.data(), world_column(ia), world_column(ib), J.col(k).data(),
+                              J.col(k + 1).data());
   }
-#endif
   for (; k < cols; ++k) {
     const int i = joint(k);
     Eigen::Map<Eigen::Vector3d> out(J.col(k).data());  // fixed size: no run-time size or alignment paths

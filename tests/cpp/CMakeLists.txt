@@ -24,6 +24,12 @@ gtest_discover_tests(test_configuration_barriers DISCOVERY_TIMEOUT 60 EXTRA_ARGS
 find_package(Threads REQUIRED)
 target_link_libraries(test_bad_input PRIVATE Threads::Threads)
 
+# The SIMD kernels of src/simd/ against their scalar references (private headers of the core).
+add_executable(test_simd_kernels test_simd_kernels.cpp)
+target_link_libraries(test_simd_kernels PRIVATE rangeguard_test_main)
+target_include_directories(test_simd_kernels PRIVATE ${PROJECT_SOURCE_DIR}/src)
+gtest_discover_tests(test_simd_kernels DISCOVERY_TIMEOUT 60 EXTRA_ARGS ${RANGEGUARD_TEST_ARGS})
+
 # The README's C++ quick start.
 add_executable(test_quickstart test_quickstart.cpp)
 target_link_libraries(test_quickstart PRIVATE rangeguard_test_main)
