@@ -52,7 +52,7 @@ target_link_libraries(rangeguard PUBLIC Eigen3::Eigen)
 set_target_properties(rangeguard PROPERTIES POSITION_INDEPENDENT_CODE ON)
 target_compile_options(rangeguard PRIVATE $<$<CXX_COMPILER_ID:GNU,Clang>:-Wall -Wextra -Wpedantic>)
 
-# The end-to-end filter benchmark cases: used by bench_filter and by the extension's timing loop.
+# The end-to-end filter benchmark cases: used by bench_filter and by the timing module rangeguard._timing.
 if(RANGEGUARD_BUILD_BENCHMARKS OR RANGEGUARD_BUILD_PYTHON)
   add_library(rangeguard_filter_cases STATIC benchmarks/filter_cases.cpp)
   target_include_directories(rangeguard_filter_cases PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/benchmarks)
@@ -108,8 +108,16 @@ if(RANGEGUARD_BUILD_PYTHON)
   if(NOT TARGET rangeguard_robot)
     include(cmake/robot.cmake)
   endif()
-  nanobind_add_module(_core NB_STATIC bindings/rangeguard_bindings.cpp bindings/timing.cpp bindings/robot_bindings.cpp)
-  target_link_libraries(_core PRIVATE rangeguard rangeguard_robot rangeguard_filter_cases)
+  nanobind_add_module(_core NB_STATIC bindings/rangeguard_bindings.cpp bindings/robot_bindings.cpp)
+  target_link_libraries(_core PRIVATE rangeguard rangeguard_robot)
+  # The C++ end-to-end filter timing loop (`rangeguard bench`'s "C++ timing loop") on the benchmark
+  # cases of benchmarks/filter_cases.cpp: its own small module, so that _core holds no benchmark code.
+  nanobind_add_module(_timing NB_STATIC bindings/timing.cpp)
+  target_link_libraries(_timing PRIVATE rangeguard rangeguard_filter_cases)
+  install(TARGETS _timing LIBRARY DESTINATION rangeguard)
+  nanobind_add_stub(_timing_stub MODULE _timing OUTPUT stubs/_timing.pyi PYTHON_PATH $<TARGET_FILE_DIR:_timing>
+                    DEPENDS _timing)
+  install(FILES "${CMAKE_CURRENT_BINARY_DIR}/stubs/_timing.pyi" DESTINATION rangeguard)
   # scikit-build-core drops the build RPATH: find libpinocchio_*.so (and the cmeel libraries they
   # need) in the installed pin's site-packages/cmeel.prefix/lib, next to site-packages/rangeguard/,
   # so that `import rangeguard` works without `import pinocchio` first.

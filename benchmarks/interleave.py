@@ -3,7 +3,7 @@
 On a noisy machine one run of a benchmark says little; alternating the builds in the same minutes and
 taking medians over the rounds does. Each round runs, in every given Python interpreter (each with its
 own rangeguard installed, e.g. two virtual environments), the 9 x 7 range_space filter call on smooth
-and random J (rangeguard._core.time_filter_calls, 20 000 calls, wall + sphere + |qdot| <= 0.5) and the
+and random J (rangeguard._timing.time_filter_calls, 20 000 calls, wall + sphere + |qdot| <= 0.5) and the
 quick controller-step benchmark, and prints the medians in microseconds.
 
     python benchmarks/interleave.py --rounds 4 /path/to/venv-a/bin/python /path/to/venv-b/bin/python
@@ -18,11 +18,11 @@ import sys
 
 PROBE = r"""
 import numpy as np
-from rangeguard import _core
+from rangeguard import _timing
 from rangeguard.experiments.bench import controller_step_timings
 out = []
 for smooth in (True, False):
-    t = _core.time_filter_calls(9, 7, _core.feasibility_mode("range_space"), smooth, 20000)
+    t = _timing.time_filter_calls(9, 7, "range_space", smooth, 20000)
     out.append(float(np.median(np.asarray(t["call_us"]))))
 out.append(controller_step_timings(quick=True)["cpp_step_us"]["median"])
 print(" ".join(repr(v) for v in out))

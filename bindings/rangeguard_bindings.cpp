@@ -263,7 +263,6 @@ const char* kSettingsDoc =
 
 }  // namespace
 
-void bind_timing(nb::module_& m);  // bindings/timing.cpp
 void bind_robot(nb::module_& m);   // bindings/robot_bindings.cpp
 
 NB_MODULE(_core, m) {
@@ -857,5 +856,4 @@ NB_MODULE(_core, m) {
           "Matrix M(x) with d/dt log(T) = M(x) V_body for x = log(T) (paper eq. 42: dexp^-1_{-x})");
   se3.def("adjoint", &s3::adjoint, "T"_a);
 
-  bind_timing(m);  // last: its default arguments (FeasibilityMode, Decomposition) must be bound types
 }

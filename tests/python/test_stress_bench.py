@@ -291,12 +291,19 @@ def test_cpp_filter_timings_from_the_extension():
 
 
 def test_cpp_timing_loop_rejects_bad_sizes():
-    from rangeguard import _core
+    from rangeguard import _timing
 
-    mode = _core.FeasibilityMode.RangeSpace
     for m, n, calls in ((2, 5, 10), (6, 0, 10), (6, 5, 0)):
         with pytest.raises(ValueError):
-            _core.time_filter_calls(m, n, mode, True, calls)
+            _timing.time_filter_calls(m, n, "range_space", True, calls)
+    with pytest.raises(ValueError):
+        _timing.time_filter_calls(6, 5, "no_such_mode", True, 10)
+
+
+def test_core_has_no_benchmark_code():
+    from rangeguard import _core
+
+    assert not hasattr(_core, "time_filter_calls")
 
 
 def test_run_bench_json(tmp_path, capsys):

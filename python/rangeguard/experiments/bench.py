@@ -40,7 +40,7 @@ End-to-end filter call
 ----------------------
 ``SafetyFilter::filter`` (decomposition + assembly + QP) per call, measured two ways, both inside C++:
 
-* the extension's timing loop ``rangeguard._core.time_filter_calls`` on the cases of
+* the extension's timing loop ``rangeguard._timing.time_filter_calls`` on the cases of
   ``benchmarks/filter_cases.hpp`` (the same cases as the Google Benchmark binary ``bench_filter``:
   6 × 5, 6 × 7, 9 × 7, wall + sphere + |q̇| ≤ 0.5, smooth and random J sequences), so the
   installed package reports it without a separately built binary;
@@ -271,9 +271,9 @@ CPP_QUICK_CALLS = 4000
 
 
 def cpp_filter_timings(quick: bool = False, calls: Optional[int] = None) -> Dict[str, Any]:
-    """Per-call SafetyFilter::filter times from the extension's C++ loop (rangeguard._core.time_filter_calls)
+    """Per-call SafetyFilter::filter times from the extension's C++ loop (rangeguard._timing.time_filter_calls)
     for every size x mode x J sequence; {'calls', 'cases': [{m, n, mode, sequence, median_call_us, ...}]}."""
-    from rangeguard import _core
+    from rangeguard import _timing
 
     calls = calls or (CPP_QUICK_CALLS if quick else CPP_CALLS)
     modes = CPP_MODES[:1] if quick else CPP_MODES
@@ -282,8 +282,7 @@ def cpp_filter_timings(quick: bool = False, calls: Optional[int] = None) -> Dict
     for smooth in (True, False):
         for mode, dec in runs:
             for m, n in CPP_SIZES:
-                t = _core.time_filter_calls(m, n, _core.feasibility_mode(mode), smooth, calls,
-                                            decomposition=_core.decomposition(dec))
+                t = _timing.time_filter_calls(m, n, mode, smooth, calls, decomposition=dec)
                 st = _stats(np.asarray(t["call_us"]))
                 cases.append({"m": m, "n": n, "mode": mode, "decomposition": dec,
                               "sequence": "smooth" if smooth else "random",
@@ -508,7 +507,7 @@ def compute_bench(quick: bool = False, sequences: Sequence[str] = SEQUENCE_NAMES
         res["controller_strict"] = strict_step_timings(quick=quick)
     if progress and run_cpp:
         print(f"[bench] controller step: done in {time.perf_counter() - ts:.1f} s", flush=True)
-    res["end_to_end_source"] = ("C++ timing loop in the extension (rangeguard._core.time_filter_calls: smooth and random "
+    res["end_to_end_source"] = ("C++ timing loop in the extension (rangeguard._timing.time_filter_calls: smooth and random "
                                 "J sequences, wall + sphere + joint limits) and the replayed sequences"
                                 if run_cpp else
                                 "fallback: SafetyFilter total_time_us measured in C++ over the replayed sequences")
@@ -618,7 +617,7 @@ def format_bench(res: Dict[str, Any], markdown: bool = True, command: str = "") 
             L.append("")
     cpp = res.get("cpp_bench") or {}
     if cpp.get("cases"):
-        head = (f"C++ timing loop in the extension (rangeguard._core.time_filter_calls, {cpp['calls']} calls per case): "
+        head = (f"C++ timing loop in the extension (rangeguard._timing.time_filter_calls, {cpp['calls']} calls per case): "
                 "one SafetyFilter::filter call, smooth and random J sequences, wall + sphere + |qdot| <= 0.5; "
                 "the Google Benchmark binary bench_filter runs the same cases")
         rows = [[str(c["m"]), str(c["n"]), str(c["mode"]), c.get("decomposition", "qr"), c["sequence"],
