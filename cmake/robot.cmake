@@ -50,6 +50,8 @@ if(TARGET console_bridge::console_bridge)
 else()
   set(RANGEGUARD_ROBOT_CONSOLE_BRIDGE OFF)
 endif()
+# The core's private headers (not installed): the SIMD kernels of src/simd/.
+target_include_directories(rangeguard_robot PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/src)
 set_target_properties(rangeguard_robot PROPERTIES POSITION_INDEPENDENT_CODE ON)
 target_compile_options(rangeguard_robot PRIVATE $<$<CXX_COMPILER_ID:GNU,Clang>:-Wall -Wextra -Wpedantic>)
 
