@@ -201,8 +201,8 @@ Status SafetyFilter::assemble(const Eigen::Ref<const Eigen::MatrixXd>& J, const 
   implicit_range_ = range_space && !damped_ && weight_is_identity_ && basis_.range_is_implicit();
 
   // Objective. Variable u: H = W, g = −W u_nom. Variable z (u = U_r z): H = U_rᵀ W U_r, g = −U_rᵀ W u_nom.
-  // H is stored contiguously (nvar × nvar in H_'s first entries), so that the QP's identity test
-  // for H = I is one byte comparison.
+  // H is stored contiguously (nvar × nvar in H_'s first entries); the QP is told when it is I
+  // (QpSolveOptions::hessian_is_identity, from identity_n_).
   Eigen::Map<Eigen::MatrixXd> H(H_.data(), nvar_, nvar_);
   auto g = g_.head(nvar_);
   if (implicit_range_) {
@@ -436,8 +436,11 @@ Status SafetyFilter::run(const Eigen::Ref<const Eigen::MatrixXd>& J, const Eigen
   }
 
   scale_problem();
-  status = solver_.solve_started(t1, hessian(), g_.head(nvar_), Aeq_.topLeftCorner(neq_, nvar_), beq_.head(neq_),
-                                 C_.topLeftCorner(nin_, nvar_), l_.head(nin_), uvec_.head(nin_), result_);
+  QpSolveOptions qp_options;  // H = I when H_ holds it (set_identity_hessian); QP timed from t1
+  qp_options.hessian_is_identity = identity_n_ == nvar_;
+  qp_options.start_time = t1;
+  status = solver_.solve(hessian(), g_.head(nvar_), Aeq_.topLeftCorner(neq_, nvar_), beq_.head(neq_),
+                         C_.topLeftCorner(nin_, nvar_), l_.head(nin_), uvec_.head(nin_), result_, qp_options);
   out.iterations = result_.iterations;
   out.solve_time_us = result_.solve_time_us;
   bool relaxed = false;

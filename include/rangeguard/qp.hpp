@@ -35,6 +35,7 @@
 
 #include <Eigen/Core>
 #include <chrono>
+#include <optional>
 
 #include "rangeguard/status.hpp"
 
@@ -72,7 +73,20 @@ struct QpProblem {
   int num_inequalities() const { return static_cast<int>(l.size()); }
 };
 
-class QpSolver;
+/// Per-call options of QpSolver::solve. Plain values; the defaults give the plain solve.
+struct QpSolveOptions {
+  /// The caller states that H is exactly the n × n identity. H's entries are then not read (H must
+  /// still be n × n) and the solver takes its factorization-free path: P = L = J = I, x0 = −g, and
+  /// active-set updates that keep only J1 (docs/qp_solver.md). Unset, the solver tests H itself:
+  /// n compares of the diagonal, and when every diagonal entry is 1 one sum of |off-diagonal entries|
+  /// (exact: −0 entries count as 0, a subnormal does not); an H that passes takes the same path, bit
+  /// for bit the same result as with the flag.
+  bool hessian_is_identity = false;
+  /// A steady_clock reading the caller already made, from which QpResult::solve_time_us is measured
+  /// (e.g. one read before assembling the QP, so that assembly and solve are timed with one clock
+  /// read between them). Empty: solve() reads the clock on entry.
+  std::optional<std::chrono::steady_clock::time_point> start_time;
+};
 
 /// Output of QpSolver::solve. Storage is sized once (by QpSolver::make_result or the
 /// sized constructor); accessors return views of the current problem's size.
@@ -82,19 +96,21 @@ class QpResult {
   QpResult(int max_variables, int max_equalities, int max_inequalities);
 
   /// Primal solution (n). Zero on failure.
-  Eigen::VectorBlock<const Eigen::VectorXd> x() const { return x_.head(num_variables); }
+  Eigen::VectorBlock<const Eigen::VectorXd> x() const { return storage.x.head(num_variables); }
   /// Multipliers of A_eq x = b_eq (n_eq), sign convention: H x + g + A_eqᵀ y + Cᵀ z = 0.
-  Eigen::VectorBlock<const Eigen::VectorXd> y_eq() const { return y_eq_.head(num_equalities); }
+  Eigen::VectorBlock<const Eigen::VectorXd> y_eq() const { return storage.y_eq.head(num_equalities); }
   /// Multipliers of l ≤ Cx ≤ u (n_in): z_i > 0 at the upper side, z_i < 0 at the lower side.
-  Eigen::VectorBlock<const Eigen::VectorXd> z() const { return z_.head(num_inequalities); }
+  Eigen::VectorBlock<const Eigen::VectorXd> z() const { return storage.z.head(num_inequalities); }
   /// Active side per inequality row (n_in): +1 upper, -1 lower, 0 inactive. A row with
   /// l_i = u_i is always active: +1 if z_i >= 0, else -1.
-  Eigen::VectorBlock<const Eigen::VectorXi> active() const { return active_.head(num_inequalities); }
+  Eigen::VectorBlock<const Eigen::VectorXi> active() const { return storage.active.head(num_inequalities); }
   /// Per inequality row (n_in): 0, or, for a side the solver skipped as dependent on the active rows
   /// within rounding (nearly parallel rows; docs/qp_solver.md), the distance (unit-normalised row) it
   /// is held to instead of feasibility_tolerance: at most max(tol + rounding, min(2 · the skip-time
   /// rounding bound, 1e-6 (1 + Σ|c_j x_j|/‖c‖))). Zero on failure.
-  Eigen::VectorBlock<const Eigen::VectorXd> dependent_slack() const { return dependent_slack_.head(num_inequalities); }
+  Eigen::VectorBlock<const Eigen::VectorXd> dependent_slack() const {
+    return storage.dependent_slack.head(num_inequalities);
+  }
 
   Status status = Status::InvalidInput;
   int iterations = 0;          ///< constraints added plus dropped
@@ -105,10 +121,14 @@ class QpResult {
   int num_equalities = 0;
   int num_inequalities = 0;
 
- private:
-  friend class QpSolver;
-  Eigen::VectorXd x_, y_eq_, z_, dependent_slack_;
-  Eigen::VectorXi active_;
+  /// The storage behind the views above, sized to the solver's maxima (max_variables,
+  /// max_equalities, max_inequalities entries). QpSolver::solve writes the first num_* entries of
+  /// each and never resizes them (a smaller storage gives InvalidInput). Read the solution through
+  /// the views; resizing these vectors is the caller's own business.
+  struct Storage {
+    Eigen::VectorXd x, y_eq, z, dependent_slack;
+    Eigen::VectorXi active;
+  } storage;
 };
 
 /// Built-in dense QP solver. All work memory is allocated in the constructor;
@@ -123,14 +143,16 @@ class QpSolver {
   /// Non-finite H, g, A_eq, b_eq, C, NaN in l/u, or l_i > u_i give InvalidInput.
   /// A result whose storage is smaller than this solver's maxima (e.g. default-constructed)
   /// gives InvalidInput: solve() never allocates; use make_result(). With warm_start, the active set of the last Solved call is
-  /// remembered (failures leave it unchanged).
+  /// remembered (failures leave it unchanged). `options`: H = I stated by the caller, and the start
+  /// of the solve_time_us measurement (QpSolveOptions).
   Status solve(const Eigen::Ref<const Eigen::MatrixXd>& H, const Eigen::Ref<const Eigen::VectorXd>& g,
                const Eigen::Ref<const Eigen::MatrixXd>& A_eq, const Eigen::Ref<const Eigen::VectorXd>& b_eq,
                const Eigen::Ref<const Eigen::MatrixXd>& C, const Eigen::Ref<const Eigen::VectorXd>& l,
-               const Eigen::Ref<const Eigen::VectorXd>& u, QpResult& result) noexcept;
+               const Eigen::Ref<const Eigen::VectorXd>& u, QpResult& result,
+               const QpSolveOptions& options = {}) noexcept;
 
   /// Same as above for a QpProblem.
-  Status solve(const QpProblem& problem, QpResult& result) noexcept;
+  Status solve(const QpProblem& problem, QpResult& result, const QpSolveOptions& options = {}) noexcept;
 
   /// A result sized for this solver's maxima.
   QpResult make_result() const;
@@ -150,18 +172,32 @@ class QpSolver {
   int max_inequalities() const { return max_in_; }
 
  private:
-  friend class SafetyFilter;  // times assembly and QP with one clock read between them
-  // solve(), with solve_time_us measured from `start` (a clock read the caller already made).
-  Status solve_started(std::chrono::steady_clock::time_point start, const Eigen::Ref<const Eigen::MatrixXd>& H,
-                       const Eigen::Ref<const Eigen::VectorXd>& g, const Eigen::Ref<const Eigen::MatrixXd>& A_eq,
-                       const Eigen::Ref<const Eigen::VectorXd>& b_eq, const Eigen::Ref<const Eigen::MatrixXd>& C,
-                       const Eigen::Ref<const Eigen::VectorXd>& l, const Eigen::Ref<const Eigen::VectorXd>& u,
-                       QpResult& result) noexcept;
-  // One solve on validated sizes; fills `result` except solve_time_us.
-  Status solve_impl(const Eigen::Ref<const Eigen::MatrixXd>& H, const Eigen::Ref<const Eigen::VectorXd>& g,
-                    const Eigen::Ref<const Eigen::MatrixXd>& A_eq, const Eigen::Ref<const Eigen::VectorXd>& b_eq,
-                    const Eigen::Ref<const Eigen::MatrixXd>& C, const Eigen::Ref<const Eigen::VectorXd>& l,
-                    const Eigen::Ref<const Eigen::VectorXd>& u, QpResult& result) noexcept;
+  // The steps of one solve, in the order solve_impl runs them (each documented in qp.cpp). Each
+  // returning a Status returns Solved to go on, or the status the solve ends with.
+  struct Call;  // one call's arguments, sizes and shared counters (qp.cpp)
+  Status solve_impl(Call& c, bool hessian_is_identity) noexcept;
+  Status check_sizes(Call& c) noexcept;
+  Status check_values(Call& c, bool hessian_is_identity) noexcept;
+  Status scale_rows(Call& c) noexcept;
+  Status solve_without_variables(Call& c) noexcept;
+  Status factorize(Call& c) noexcept;
+  Status pivoted_cholesky(const Call& c) noexcept;
+  void invert_factor(int n) noexcept;
+  void unconstrained_minimum(const Call& c) noexcept;
+  Status add_equalities(Call& c) noexcept;
+  Status add_violated_sides(Call& c) noexcept;
+  Status evaluate_rows(const Call& c, bool cx_current, bool& first_scan) noexcept;
+  int pick_violated_side(const Call& c, bool use_warm, bool first_scan, int& side) const noexcept;
+  Status add_side(Call& c, int p, int side) noexcept;
+  void set_normal(const Call& c, int p, int side) noexcept;
+  double blocking_step(const Call& c, int& k_drop) const noexcept;
+  int check_equalities(const Call& c) const noexcept;
+  bool active_rows_off(const Call& c) const noexcept;
+  void refine_active(Call& c) noexcept;
+  void unskip_sides(Call& c) noexcept;
+  Status certify(Call& c) noexcept;
+  bool side_holds(Call& c, int j) const noexcept;
+  Status write_solution(Call& c) noexcept;
   // Adds the constraint whose normal is normal_ and whose d = J^T normal_ is in d_ (QR update; H = I:
   // appends step_/|step_| to J1, with d2 = |step_|^2 as compute_steps returned it).
   void add_to_active(int n, int id, int side, double bound, double multiplier, double d2) noexcept;
@@ -197,12 +233,10 @@ class QpSolver {
   Eigen::VectorXi row_kind_;     // max_in: 0 ignored, 1 equality (l = u), 2 inequality
   Eigen::VectorXi row_active_;   // max_in: side of C row j in the active set, 0 inactive, 2 skipped (qp.cpp)
   Eigen::VectorXi warm_row_, warm_side_;  // max_n: active inequality rows and sides of the last Solved solve
-  Eigen::VectorXd identity_;     // max_n²: the identity_n_ × identity_n_ identity, column-major (identity test)
-  int identity_n_ = 0;
   int active_count_ = 0;         // q: number of active entries (equalities first)
   int warm_count_ = 0, warm_n_ = -1, warm_eq_ = -1, warm_in_ = -1;
   double pivot_floor_ = 0.0;
-  bool identity_hessian_ = false;  // this solve's H is exactly I: J holds only J1 (qp.cpp)
+  bool identity_hessian_ = false;  // this solve's H is I (stated or detected): J holds only J1 (qp.cpp)
 };
 
 }  // namespace rangeguard

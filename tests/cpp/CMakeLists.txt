@@ -16,6 +16,11 @@ foreach(name status qp range_basis barriers safety_filter joint_space_filter se3
   target_link_libraries(test_${name} PRIVATE rangeguard_test_main)
   gtest_discover_tests(test_${name} DISCOVERY_TIMEOUT 60 EXTRA_ARGS ${RANGEGUARD_TEST_ARGS})
 endforeach()
+# The QP solver's SIMD kernels (a private header, src/simd/qp_kernels.hpp) against their scalar references.
+add_executable(test_simd_qp_kernels test_simd_qp_kernels.cpp)
+target_link_libraries(test_simd_qp_kernels PRIVATE rangeguard_test_main)
+target_include_directories(test_simd_qp_kernels PRIVATE ${PROJECT_SOURCE_DIR}/src)
+gtest_discover_tests(test_simd_qp_kernels DISCOVERY_TIMEOUT 60 EXTRA_ARGS ${RANGEGUARD_TEST_ARGS})
 # Configuration barriers are core (Eigen only); their test sits with the robot layer's tests.
 add_executable(test_configuration_barriers robot/test_configuration_barriers.cpp)
 target_link_libraries(test_configuration_barriers PRIVATE rangeguard_test_main)
