@@ -304,7 +304,17 @@ Status QpSolver::solve(const Eigen::Ref<const Eigen::MatrixXd>& H, const Eigen::
 // ------------------------------------------------------------------------------------------------
 // The driver
 
-Status QpSolver::solve_impl(Call& c, bool hessian_is_identity) noexcept {
+// The steps are separate functions for the reader; `flatten` has the compiler inline all of them (and
+// what they call) into this one body, as the single function they were written as before, so that
+// calls and reloads of the shared state cost nothing per solve. Inlining changes no floating-point
+// operation or its order (the build enables no reassociation, and the x86-64 baseline target has no
+// FMA to contract into), so the results are bitwise those of the out-of-line steps.
+#if defined(__GNUC__)
+#define RANGEGUARD_QP_FLATTEN __attribute__((flatten))
+#else
+#define RANGEGUARD_QP_FLATTEN
+#endif
+RANGEGUARD_QP_FLATTEN Status QpSolver::solve_impl(Call& c, bool hessian_is_identity) noexcept {
   if (const Status s = check_sizes(c); s != Status::Solved) return s;
   if (const Status s = check_values(c, hessian_is_identity); s != Status::Solved) return s;
   if (const Status s = scale_rows(c); s != Status::Solved) return s;

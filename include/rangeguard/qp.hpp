@@ -173,31 +173,33 @@ class QpSolver {
 
  private:
   // The steps of one solve, in the order solve_impl runs them (each documented in qp.cpp). Each
-  // returning a Status returns Solved to go on, or the status the solve ends with.
+  // returning a Status returns Solved to go on, or the status the solve ends with. `inline`: they are
+  // defined in qp.cpp, the only place that calls them, and the compiler may inline them into
+  // solve_impl (in a shared library a non-inline member could be interposed, and is never inlined).
   struct Call;  // one call's arguments, sizes and shared counters (qp.cpp)
-  Status solve_impl(Call& c, bool hessian_is_identity) noexcept;
-  Status check_sizes(Call& c) noexcept;
-  Status check_values(Call& c, bool hessian_is_identity) noexcept;
-  Status scale_rows(Call& c) noexcept;
-  Status solve_without_variables(Call& c) noexcept;
-  Status factorize(Call& c) noexcept;
-  Status pivoted_cholesky(const Call& c) noexcept;
-  void invert_factor(int n) noexcept;
-  void unconstrained_minimum(const Call& c) noexcept;
-  Status add_equalities(Call& c) noexcept;
-  Status add_violated_sides(Call& c) noexcept;
-  Status evaluate_rows(const Call& c, bool cx_current, bool& first_scan) noexcept;
-  int pick_violated_side(const Call& c, bool use_warm, bool first_scan, int& side) const noexcept;
-  Status add_side(Call& c, int p, int side) noexcept;
-  void set_normal(const Call& c, int p, int side) noexcept;
-  double blocking_step(const Call& c, int& k_drop) const noexcept;
-  int check_equalities(const Call& c) const noexcept;
-  bool active_rows_off(const Call& c) const noexcept;
-  void refine_active(Call& c) noexcept;
-  void unskip_sides(Call& c) noexcept;
-  Status certify(Call& c) noexcept;
-  bool side_holds(Call& c, int j) const noexcept;
-  Status write_solution(Call& c) noexcept;
+  inline Status solve_impl(Call& c, bool hessian_is_identity) noexcept;
+  inline Status check_sizes(Call& c) noexcept;
+  inline Status check_values(Call& c, bool hessian_is_identity) noexcept;
+  inline Status scale_rows(Call& c) noexcept;
+  inline Status solve_without_variables(Call& c) noexcept;
+  inline Status factorize(Call& c) noexcept;
+  inline Status pivoted_cholesky(const Call& c) noexcept;
+  inline void invert_factor(int n) noexcept;
+  inline void unconstrained_minimum(const Call& c) noexcept;
+  inline Status add_equalities(Call& c) noexcept;
+  inline Status add_violated_sides(Call& c) noexcept;
+  inline Status evaluate_rows(const Call& c, bool cx_current, bool& first_scan) noexcept;
+  inline int pick_violated_side(const Call& c, bool use_warm, bool first_scan, int& side) const noexcept;
+  inline Status add_side(Call& c, int p, int side) noexcept;
+  inline void set_normal(const Call& c, int p, int side) noexcept;
+  inline double blocking_step(const Call& c, int& k_drop) const noexcept;
+  inline int check_equalities(const Call& c) const noexcept;
+  inline bool active_rows_off(const Call& c) const noexcept;
+  inline void refine_active(Call& c) noexcept;
+  inline void unskip_sides(Call& c) noexcept;
+  inline Status certify(Call& c) noexcept;
+  inline bool side_holds(Call& c, int j) const noexcept;
+  inline Status write_solution(Call& c) noexcept;
   // Adds the constraint whose normal is normal_ and whose d = J^T normal_ is in d_ (QR update; H = I:
   // appends step_/|step_| to J1, with d2 = |step_|^2 as compute_steps returned it).
   void add_to_active(int n, int id, int side, double bound, double multiplier, double d2) noexcept;
