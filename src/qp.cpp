@@ -305,8 +305,8 @@ Status QpSolver::solve(const Eigen::Ref<const Eigen::MatrixXd>& H, const Eigen::
 // The driver
 
 // The steps are separate functions for the reader; `flatten` has the compiler inline all of them (and
-// what they call) into this one body, as the single function they were written as before, so that
-// calls and reloads of the shared state cost nothing per solve. Inlining changes no floating-point
+// what they call, where it can) into this one body, so that calls and reloads of the shared state
+// cost nothing per solve. Inlining changes no floating-point
 // operation or its order (the build enables no reassociation, and the x86-64 baseline target has no
 // FMA to contract into), so the results are bitwise those of the out-of-line steps.
 #if defined(__GNUC__)

@@ -11,6 +11,7 @@
 #include <chrono>
 #include <cmath>
 #include <cstdint>
+#include <cstring>
 #include <limits>
 #include <random>
 #include <sstream>
@@ -1605,4 +1606,56 @@ TEST(QpRandom, ConditionAndDistanceSweepAgainstLongDouble) {
   // the problem's; the solver's x holds the row to 1e-10).
   EXPECT_LE(off, cases / 1000) << off << " of " << cases << ":\n" << misses;
   EXPECT_LE(refused, cases / 200) << refused << " of " << cases << " refused";
+}
+
+// QpSolveOptions::hessian_is_identity: the stated H = I gives bitwise the result of the detected one
+// (H's entries are then not read: a NaN there changes nothing), and start_time moves the start of
+// solve_time_us to the caller's clock read.
+TEST(QpSolveOptions, StatedIdentityMatchesDetectedAndStartTimeIsUsed) {
+  const int cases = rangeguard_test::count(500);
+  int solved = 0;
+  for (int i = 0; i < cases; ++i) {
+    Rng rng(case_seed(41, i));
+    const int n = rng.integer(1, 9), nin = rng.integer(0, 14);
+    const MatrixXd I = MatrixXd::Identity(n, n);
+    const VectorXd g = rng.vec(n);
+    const MatrixXd C = rng.mat(nin, n);
+    VectorXd l(nin), u(nin);
+    for (int j = 0; j < nin; ++j) {
+      l[j] = rng.chance(0.5) ? -kInf : rng.uniform(-2.0, 0.0);
+      u[j] = rng.chance(0.2) ? kInf : rng.uniform(0.0, 2.0);
+    }
+    const MatrixXd Aeq(0, n);
+    const VectorXd beq(0);
+    QpSolver a(n, 0, nin), b(n, 0, nin);
+    QpResult ra = a.make_result(), rb = b.make_result();
+    const Status sa = a.solve(I, g, Aeq, beq, C, l, u, ra);
+    MatrixXd H_nan = MatrixXd::Constant(n, n, std::numeric_limits<double>::quiet_NaN());
+    rangeguard::QpSolveOptions options;
+    options.hessian_is_identity = true;
+    const Status sb = b.solve(H_nan, g, Aeq, beq, C, l, u, rb, options);
+    ASSERT_EQ(sa, sb) << "case " << i;
+    solved += sa == Status::Solved;
+    EXPECT_EQ(ra.iterations, rb.iterations);
+    EXPECT_EQ(0, std::memcmp(ra.x().data(), rb.x().data(), sizeof(double) * n)) << "case " << i;
+    if (nin > 0) {
+      EXPECT_EQ(0, std::memcmp(ra.z().data(), rb.z().data(), sizeof(double) * nin)) << "case " << i;
+      EXPECT_TRUE(ra.active() == rb.active());
+    }
+    EXPECT_EQ(ra.objective, rb.objective);
+  }
+  EXPECT_GT(solved, cases / 2);
+
+  QpSolver s(2, 0, 0);
+  QpResult r = s.make_result();
+  rangeguard::QpSolveOptions options;
+  options.start_time = std::chrono::steady_clock::now() - std::chrono::milliseconds(50);
+  ASSERT_EQ(s.solve(MatrixXd::Identity(2, 2), VectorXd::Ones(2), MatrixXd(0, 2), VectorXd(0), MatrixXd(0, 2),
+                    VectorXd(0), VectorXd(0), r, options),
+            Status::Solved);
+  EXPECT_GE(r.solve_time_us, 50000.0);
+  ASSERT_EQ(s.solve(MatrixXd::Identity(2, 2), VectorXd::Ones(2), MatrixXd(0, 2), VectorXd(0), MatrixXd(0, 2),
+                    VectorXd(0), VectorXd(0), r),
+            Status::Solved);
+  EXPECT_LT(r.solve_time_us, 50000.0);
 }
