@@ -232,8 +232,8 @@ Status SafetyFilter::assemble(const Eigen::Ref<const Eigen::MatrixXd>& J, const 
   ws_->implicit_range = range_space && !ws_->damped && weight_is_identity_ && ws_->basis.range_is_implicit();
 
   // Objective. Variable u: H = W, g = −W u_nom. Variable z (u = U_r z): H = U_rᵀ W U_r, g = −U_rᵀ W u_nom.
-  // H is stored contiguously (nvar × nvar in H's first entries), so that the QP's identity test
-  // for H = I is one byte comparison.
+  // H is stored contiguously (nvar × nvar in H's first entries); the QP is told when it is I
+  // (QpSolveOptions::hessian_is_identity, from the workspace's identity_n).
   Eigen::Map<Eigen::MatrixXd> H(ws_->H.data(), ws_->nvar, ws_->nvar);
   auto g = ws_->g.head(ws_->nvar);
   if (ws_->implicit_range) {
@@ -409,8 +409,12 @@ Status SafetyFilter::run(const Eigen::Ref<const Eigen::MatrixXd>& J, const Eigen
   }
 
   scale_problem();
-  status = ws_->solver.solve_started(t1, ws_->hessian(), ws_->g.head(ws_->nvar), ws_->Aeq.topLeftCorner(ws_->neq, ws_->nvar), ws_->beq.head(ws_->neq),
-                                 ws_->C.topLeftCorner(ws_->nin, ws_->nvar), ws_->l.head(ws_->nin), ws_->uvec.head(ws_->nin), ws_->result);
+  QpSolveOptions qp_options;  // H = I when H holds it (set_identity_hessian); QP timed from t1
+  qp_options.hessian_is_identity = ws_->identity_n == ws_->nvar;
+  qp_options.start_time = t1;
+  status = ws_->solver.solve(ws_->hessian(), ws_->g.head(ws_->nvar), ws_->Aeq.topLeftCorner(ws_->neq, ws_->nvar),
+                             ws_->beq.head(ws_->neq), ws_->C.topLeftCorner(ws_->nin, ws_->nvar), ws_->l.head(ws_->nin),
+                             ws_->uvec.head(ws_->nin), ws_->result, qp_options);
   out.iterations = ws_->result.iterations;
   out.solve_time_us = ws_->result.solve_time_us;
   bool relaxed = false;
