@@ -1,6 +1,6 @@
 #pragma once
 /// \file configuration_barriers.hpp
-/// Barriers on the configuration q (docs/design.md, "Beyond the paper"): constraints h(q) ≥ 0 that
+/// Barriers on the configuration q (docs/design.md §3): constraints h(q) ≥ 0 that
 /// are not part of the task vector x (joint position limits, collision spheres on links against
 /// the world, pairs of link spheres). Each barrier writes h (num_rows) and ∂h/∂q
 /// (num_rows × n_active) from kinematic data the robot layer provides every step:
@@ -160,7 +160,7 @@ class LinkSphereHalfSpace final : public ConfigurationBarrier {
 ///     h = s − ρ,   ∂h/∂p = (R g)ᵀ with g = (r − r̄)/s outside, sign(r_k) e_k inside (k the argmax).
 /// Smoothness: s is C¹ outside the box and its Hessian there is bounded by 1/s (0 in front of a
 /// face, 1/s around an edge or corner), so on {h ≥ 0} with ρ > 0 it is bounded by 1/ρ: the
-/// constant M of the between-samples bound (docs/design.md) stays finite without rounding the box.
+/// constant M of the between-samples bound (docs/design.md §4) stays finite without rounding the box.
 /// Inside the box (h < −ρ, already a collision) s is continuous with a kink where two faces are
 /// equally near.
 class LinkSphereBox final : public ConfigurationBarrier {

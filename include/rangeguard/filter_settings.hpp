@@ -13,7 +13,7 @@
 
 namespace rangeguard {
 
-/// How motion feasibility u ∈ range(J) enters the QP (docs/design.md).
+/// How motion feasibility u ∈ range(J) enters the QP (docs/design.md §1).
 enum class FeasibilityMode : int {
   None = 0,           ///< ablated baseline: no feasibility rows; executed through J† (may break barriers)
   NullspacePair = 1,  ///< the paper's literal form: Nᵀu ≤ 0 and −Nᵀu ≤ 0 (2(m − r) rows)

@@ -14,7 +14,7 @@
 #include <cmath>
 #include <cstddef>
 
-#include "../sse2.hpp"
+#include "sse2.hpp"
 
 namespace rangeguard::simd::qp {
 

@@ -98,9 +98,14 @@ def _debian_installed(*packages: str) -> bool:
     return res.returncode == 0 and all(ln.endswith("installed") for ln in res.stdout.splitlines())
 
 
-@pytest.mark.skipif(not _debian_installed("libeigen3-dev", "liburdfdom-headers-dev"),
-                    reason="needs the Debian packages libeigen3-dev and liburdfdom-headers-dev (the block's apt-get)")
 def test_readme_system_setup_as_written(tmp_path):
+    # scripts/run-tests installs the two packages and sets RANGEGUARD_REQUIRE_SYSTEM_CPP=1: there a
+    # missing package is a failure, elsewhere a skip that says what is missing.
+    if not _debian_installed("libeigen3-dev", "liburdfdom-headers-dev"):
+        why = "needs the Debian packages libeigen3-dev and liburdfdom-headers-dev (the block's apt-get)"
+        if os.environ.get("RANGEGUARD_REQUIRE_SYSTEM_CPP") == "1":
+            pytest.fail(why)
+        pytest.skip(why)
     lines = _block("cpp-setup-system")
     assert lines[0].startswith("apt-get install -y ") and lines[1].startswith("python3 -m venv ")
     assert lines[2] == "pip install ."
