@@ -42,7 +42,9 @@ add_library(rangeguard::robot ALIAS rangeguard_robot)
 target_link_libraries(rangeguard_robot PUBLIC rangeguard pinocchio::pinocchio_default pinocchio::pinocchio_parsers)
 # console_bridge (urdfdom's logger, in the same prefix as Pinocchio): URDF parse errors go into the
 # exception's message instead of stderr (src/robot/urdf_log.hpp). Without it they are printed.
-find_package(console_bridge CONFIG QUIET)
+# Its config sits beside Pinocchio's in the same prefix (cmeel: lib/console_bridge/cmake).
+get_filename_component(_rg_pinocchio_prefix "${pinocchio_DIR}/../../.." ABSOLUTE)
+find_package(console_bridge CONFIG QUIET HINTS "${_rg_pinocchio_prefix}" "${_rg_pinocchio_prefix}/lib/console_bridge/cmake")
 if(TARGET console_bridge::console_bridge)
   target_link_libraries(rangeguard_robot PRIVATE console_bridge::console_bridge)
   target_compile_definitions(rangeguard_robot PRIVATE RANGEGUARD_HAVE_CONSOLE_BRIDGE=1)
