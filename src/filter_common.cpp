@@ -263,6 +263,17 @@ InputError check_joint_limit(const FilterSettings& s, const Eigen::Ref<const Eig
   return InputError::None;
 }
 
+Status set_joint_limit(BusyFlag& busy, FilterSettings& s, const Eigen::Ref<const Eigen::VectorXd>& limit,
+                       InputError* error) noexcept {
+  BusyGuard guard(busy);
+  if (!guard.owned()) return Status::Busy;
+  const InputError e = check_joint_limit(s, limit);
+  if (error) *error = e;
+  if (e != InputError::None) return Status::InvalidInput;
+  s.joint_velocity_limit = limit;  // same size: no allocation
+  return Status::Solved;
+}
+
 // The velocity scale at which row i's QP tolerance is meaningful: the QP holds every row to
 // tol · variable_scale (one scale for the whole step, the largest demand), but a row whose own
 // demand |κh| / ‖row‖ and the request are far smaller needs its tolerance at its own scale. A row

@@ -93,6 +93,12 @@ InputError check_inputs(const FilterSettings& s, const Eigen::Ref<const Eigen::M
 /// Checks a new joint-velocity limit against the settings (the filter's current limits).
 InputError check_joint_limit(const FilterSettings& s, const Eigen::Ref<const Eigen::VectorXd>& limit) noexcept;
 
+/// set_joint_velocity_limit of both filters: Busy unless the busy flag is free; else the limit is
+/// checked (check_joint_limit, written to *error when error is not null) and, if valid, copied into
+/// s.joint_velocity_limit (same size: no allocation).
+Status set_joint_limit(BusyFlag& busy, FilterSettings& s, const Eigen::Ref<const Eigen::VectorXd>& limit,
+                       InputError* error) noexcept;
+
 /// Post-solve verification of FilterSettings::verification_tolerance. bound_offset (optional, one entry
 /// per row): added to κ_i h_i, i.e. the row's bound is κh − μ + s (margin μ, slack s). barrier_rows: the QP rows of
 /// the barriers in the QP's variable (for their norms); u_barrier: the task velocity the barrier rows

@@ -146,13 +146,7 @@ Status JointSpaceFilter::filter(const Eigen::Ref<const Eigen::MatrixXd>& J,
 
 Status JointSpaceFilter::set_joint_velocity_limit(const Eigen::Ref<const Eigen::VectorXd>& limit,
                                                   InputError* error) noexcept {
-  detail::BusyGuard guard(busy_);
-  if (!guard.owned()) return Status::Busy;
-  const InputError e = detail::check_joint_limit(settings_, limit);
-  if (error) *error = e;
-  if (e != InputError::None) return Status::InvalidInput;
-  settings_.joint_velocity_limit = limit;  // same size: no allocation; assemble() copies it into the bounds
-  return Status::Solved;
+  return detail::set_joint_limit(busy_, settings_, limit, error);  // assemble() copies it into the bounds
 }
 
 QpProblem JointSpaceFilter::build_problem(const Eigen::Ref<const Eigen::MatrixXd>& J,

@@ -623,13 +623,7 @@ void SafetyFilter::scale_problem() noexcept {
 
 Status SafetyFilter::set_joint_velocity_limit(const Eigen::Ref<const Eigen::VectorXd>& limit,
                                               InputError* error) noexcept {
-  detail::BusyGuard guard(busy_);
-  if (!guard.owned()) return Status::Busy;
-  const InputError e = detail::check_joint_limit(settings_, limit);
-  if (error) *error = e;
-  if (e != InputError::None) return Status::InvalidInput;
-  settings_.joint_velocity_limit = limit;  // same size: no allocation
-  return Status::Solved;
+  return detail::set_joint_limit(busy_, settings_, limit, error);
 }
 
 QpProblem SafetyFilter::build_problem(const Eigen::Ref<const Eigen::MatrixXd>& J,
