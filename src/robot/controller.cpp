@@ -8,6 +8,8 @@
 #include <stdexcept>
 #include <utility>
 
+#include "filter_common.hpp"  // detail::set_fallback
+
 namespace rangeguard::robot {
 
 namespace {
@@ -104,23 +106,7 @@ double stable_norm(const Eigen::Ref<const Eigen::VectorXd>& e) noexcept {
 
 // The filter's output of a step without a command: q̇ = 0 and every rate and activity 0, the step's status.
 void filter_fallback(FilterOutput& f, Status status, InputError error) noexcept {
-  f.u.setZero();
-  f.qdot.setZero();
-  f.u_exec.setZero();
-  f.hdot.setZero();
-  f.barrier_active.setZero();
-  f.joint_limit_active.setZero();
-  f.configuration_hdot.setZero();
-  f.configuration_active.setZero();
-  f.slack.setZero();
-  f.configuration_slack.setZero();
-  f.hdot_certified.setZero();
-  f.configuration_hdot_certified.setZero();
-  f.status = status;
-  f.input_error = status == Status::InvalidInput ? error : InputError::None;
-  f.num_active = 0;
-  f.qp_cost = 0.0;
-  f.max_abs_qdot = 0.0;
+  rangeguard::detail::set_fallback(f, status, error);
   f.warnings = 0u;
 }
 
