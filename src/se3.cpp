@@ -191,26 +191,27 @@ Vector6d log_se3(const Eigen::Matrix4d& T) noexcept {
   return xi;
 }
 
+namespace {
+// [[D, U], [0, D]]: the block shape of the SE(3) left Jacobian and of its inverse.
+Matrix6d block_upper_triangular(const Matrix3d& D, const Matrix3d& U) noexcept {
+  Matrix6d J;
+  J.topLeftCorner<3, 3>() = D;
+  J.topRightCorner<3, 3>() = U;
+  J.bottomLeftCorner<3, 3>().setZero();
+  J.bottomRightCorner<3, 3>() = D;
+  return J;
+}
+}  // namespace
+
 Matrix6d left_jacobian_se3(const Vector6d& xi) noexcept {
   const Vector3d rho = xi.head<3>(), phi = xi.tail<3>();
-  const Matrix3d Jl = left_jacobian_so3(phi);
-  Matrix6d J;
-  J.topLeftCorner<3, 3>() = Jl;
-  J.topRightCorner<3, 3>() = q_block(rho, phi);
-  J.bottomLeftCorner<3, 3>().setZero();
-  J.bottomRightCorner<3, 3>() = Jl;
-  return J;
+  return block_upper_triangular(left_jacobian_so3(phi), q_block(rho, phi));
 }
 
 Matrix6d left_jacobian_inverse_se3(const Vector6d& xi) noexcept {
   const Vector3d rho = xi.head<3>(), phi = xi.tail<3>();
   const Matrix3d Jinv = left_jacobian_inverse_so3(phi);
-  Matrix6d J;
-  J.topLeftCorner<3, 3>() = Jinv;
-  J.topRightCorner<3, 3>() = -Jinv * q_block(rho, phi) * Jinv;
-  J.bottomLeftCorner<3, 3>().setZero();
-  J.bottomRightCorner<3, 3>() = Jinv;
-  return J;
+  return block_upper_triangular(Jinv, -Jinv * q_block(rho, phi) * Jinv);
 }
 
 Matrix6d right_jacobian_se3(const Vector6d& xi) noexcept { return left_jacobian_se3(-xi); }
