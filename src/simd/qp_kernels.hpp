@@ -15,6 +15,7 @@
 #include <cstddef>
 
 #include "../sse2.hpp"
+#include "kernels.hpp"  // RANGEGUARD_KERNEL
 
 namespace rangeguard::simd::qp {
 
@@ -153,8 +154,8 @@ inline void squares_and_products(const double* M, std::ptrdiff_t stride, const d
 /// (n >= 1; the sum from the k = 0 product in k order, as y = x[0] M(:,perm[0]), then += column by
 /// column). Returns whether every y[j] is finite (a sum of y * 0, as all_finite: each term is 0 or
 /// NaN, so the answer does not depend on the order of that sum).
-inline bool scaled_products_scalar(const double* M, std::ptrdiff_t stride, const int* perm, const double* x, int n,
-                                   int rows, const double* scale, double* __restrict y) noexcept {
+RANGEGUARD_KERNEL bool scaled_products_scalar(const double* M, std::ptrdiff_t stride, const int* perm, const double* x,
+                                              int n, int rows, const double* scale, double* __restrict y) noexcept {
   double bad = 0.0;
   for (int j = 0; j < rows; ++j) {
     double v = x[0] * M[perm[0] * stride + j];
@@ -200,14 +201,10 @@ inline bool scaled_products(const double* M, std::ptrdiff_t stride, const int* p
   }
   bad = _mm_cvtsd_f64(bad2) + _mm_cvtsd_f64(_mm_unpackhi_pd(bad2, bad2));
 #endif
-  for (; j < rows; ++j) {
-    double v = x[0] * M[perm[0] * stride + j];
-    for (int k = 1; k < n; ++k) v += x[k] * M[perm[k] * stride + j];
-    v *= scale[j];
-    y[j] = v;
-    bad += v * 0.0;
-  }
-  return bad == 0.0;
+  // the rows left (all of them without SSE2) by the scalar reference; its finiteness answer joins
+  // this one's (each a sum of 0s and NaNs: the order does not matter)
+  const bool rest_finite = scaled_products_scalar(M + j, stride, perm, x, n, rows - j, scale + j, y + j);
+  return rest_finite && bad == 0.0;
 }
 
 }  // namespace rangeguard::simd::qp
