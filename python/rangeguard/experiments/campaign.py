@@ -67,7 +67,8 @@ from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
-from rangeguard.experiments.cliutil import StagedOutput, command_line, finite_float, name_list, positive_int, stop_pool
+from rangeguard.experiments.cliutil import (StagedOutput, command_line, finite_float, name_list, positive_int, report_failure,
+                                            run_command, stop_pool)
 
 __all__ = ["ROBOTS", "random_scenario", "run_one", "add_campaign_arguments", "run_campaign", "main"]
 
@@ -1008,15 +1009,13 @@ def run_campaign(args: argparse.Namespace) -> int:
         print(f"{n_loops} closed-loop runs in {elapsed:.1f} s on {cores} cores: {timing['runs_per_s_per_core']:.2f} "
               f"runs/s per core; wrote {final / 'campaign.md'} ({total:.1f} s)")
     if failed or persistent:
-        print(f"rangeguard campaign: {failed} failed filter steps, {persistent} persistent violations (h < "
-              f"-{PERSISTENT_TOL:g}) of the proposed filter; see {final / 'campaign.md'}", file=sys.stderr)
-        return 1
+        return report_failure("rangeguard campaign", f"{failed} failed filter steps, {persistent} persistent violations "
+                              f"(h < -{PERSISTENT_TOL:g}) of the proposed filter", final / "campaign.md")
     return 0
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
-    parser = add_campaign_arguments(argparse.ArgumentParser(prog="rangeguard campaign"))
-    return run_campaign(parser.parse_args(argv))
+    return run_command("rangeguard campaign", add_campaign_arguments, run_campaign, argv)
 
 
 if __name__ == "__main__":

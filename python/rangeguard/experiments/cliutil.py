@@ -20,13 +20,15 @@ import tempfile
 import time
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Callable, Dict, Iterable, Iterator, List, Optional
+from typing import Callable, Dict, Iterable, Iterator, List, Optional, Sequence
 
 __all__ = [
     "positive_int",
     "finite_float",
     "name_list",
     "command_line",
+    "run_command",
+    "report_failure",
     "OutputError",
     "prepare_output_dir",
     "remove_if_empty",
@@ -99,6 +101,20 @@ def command_line(command: str, args: argparse.Namespace,
         else:
             parts.append(f"{opt} {v}")
     return " ".join(parts)
+
+
+def run_command(prog: str, add_arguments: Callable[[argparse.ArgumentParser], argparse.ArgumentParser],
+                run: Callable[[argparse.Namespace], int], argv: Optional[Sequence[str]] = None) -> int:
+    """The ``main()`` of an experiment command: parse ``argv`` (None: ``sys.argv[1:]``) with the options
+    ``add_arguments`` adds to a parser named ``prog``, then return ``run(args)``, the exit code."""
+    return run(add_arguments(argparse.ArgumentParser(prog=prog)).parse_args(argv))
+
+
+def report_failure(command: str, message: str, report) -> int:
+    """Print ``<command>: <message>; see <report>`` to stderr (a run that finished with failures);
+    returns 1, that run's exit code."""
+    print(f"{command}: {message}; see {report}", file=sys.stderr)
+    return 1
 
 
 def stop_pool(ex) -> None:

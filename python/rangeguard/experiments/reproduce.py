@@ -36,7 +36,7 @@ from typing import Dict, List, Optional, Sequence
 
 import numpy as np
 
-from rangeguard.experiments.cliutil import StagedOutput, command_line, name_list
+from rangeguard.experiments.cliutil import StagedOutput, command_line, name_list, report_failure, run_command
 from rangeguard.experiments.cliutil import positive_int as _positive_int
 
 __all__ = ["add_reproduce_arguments", "run_reproduce", "PAPER_TABLE3", "main"]
@@ -805,15 +805,13 @@ def _run_into(out: Path, final: Path, args, scenarios, jobs, robots, sims, t_sta
                 print(f"[{sim}] {'HELD' if c['held'] else 'NOT HELD'}: {c['claim']} — {c['measured']}")
     if failed:
         bad = sorted({f"{r['scenario']}/{r['trajectory']}/{r['method']}/{r['simulator']}" for r in rows if r["failures"]})
-        print(f"rangeguard reproduce: {failed} filter steps failed (counted as violations) in {len(bad)} runs: "
-              f"{', '.join(bad[:6])}{' ...' if len(bad) > 6 else ''}; see {final / 'report.md'}", file=sys.stderr)
-        return 1
+        return report_failure("rangeguard reproduce", f"{failed} filter steps failed (counted as violations) in "
+                              f"{len(bad)} runs: {', '.join(bad[:6])}{' ...' if len(bad) > 6 else ''}", final / "report.md")
     return 0
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
-    parser = add_reproduce_arguments(argparse.ArgumentParser(prog="rangeguard reproduce"))
-    return run_reproduce(parser.parse_args(argv))
+    return run_command("rangeguard reproduce", add_reproduce_arguments, run_reproduce, argv)
 
 
 if __name__ == "__main__":
