@@ -14,7 +14,7 @@ pink and mink (tasks and barriers named by frame, one class per concept)::
     out = ctrl.step(q, x_desired, xdot_desired)        # send out.qdot
     ctrl.h(out)["panda_link4/table"]                   # that barrier's h rows (m); ctrl.min_h(out)
 
-Everything here is the C++ robot layer (rangeguard/robot/*.hpp) underneath; the extension module
+Everything here is the C++ robot layer (``rangeguard/robot/*.hpp``) underneath; the extension module
 ``rangeguard._core`` is not needed by a user. A scenario file's controller:
 :func:`rangeguard.scenarios.make_controller`.
 
