@@ -10,8 +10,8 @@ import sys
 
 import rangeguard
 
-# rangeguard.se3 is a submodule of the extension (its __name__ is rangeguard._core.se3): make it
-# importable under its public name for autodoc.
+# rangeguard.se3 is a submodule of the compiled extension, whose __name__ is the extension's, not
+# rangeguard.se3: make it importable under its public name for autodoc.
 sys.modules.setdefault("rangeguard.se3", rangeguard.se3)
 
 # nanobind's functions (type nb_func) are callables that the inspect module does not count as routines,

@@ -298,6 +298,8 @@ def test_cpp_timing_loop_rejects_bad_sizes():
             _timing.time_filter_calls(m, n, "range_space", True, calls)
     with pytest.raises(ValueError):
         _timing.time_filter_calls(6, 5, "no_such_mode", True, 10)
+    with pytest.raises(ValueError):
+        _timing.time_filter_calls(6, 5, "range_space", True, 10, decomposition="lu")
 
 
 def test_core_has_no_benchmark_code():
