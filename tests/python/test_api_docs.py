@@ -24,6 +24,8 @@ import pytest
 import rangeguard
 import rangeguard.robot
 
+from headless_chromium import chromium_path, run_chromium  # (same folder)
+
 ROOT = Path(__file__).resolve().parents[2]
 REQUIRED = os.environ.get("RANGEGUARD_REQUIRE_API_DOCS") == "1"
 RESULTS = Path(os.environ.get("RANGEGUARD_TEST_RESULTS", ROOT / "build" / "test-results")) / "test_api_docs"
@@ -36,14 +38,6 @@ def _missing_tools():
     if shutil.which("doxygen") is None:
         missing.append("doxygen (apt-get install doxygen)")
     return missing
-
-
-def _chromium():
-    for name in ("chromium", "chromium-browser", "google-chrome"):
-        path = shutil.which(name)
-        if path:
-            return path
-    return None
 
 
 def _need(what, missing):
@@ -159,9 +153,8 @@ def test_internal_links_resolve(api_html):
 
 
 def _browser(url: str, *extra: str):
-    cmd = [_chromium(), "--headless", "--no-sandbox", "--disable-gpu", "--window-size=1280,900",
-           "--hide-scrollbars", "--virtual-time-budget=3000", *extra, url]
-    return subprocess.run(cmd, capture_output=True, text=True, timeout=180)
+    return run_chromium(url, "--disable-gpu", "--window-size=1280,900", "--hide-scrollbars",
+                        "--virtual-time-budget=3000", *extra)
 
 
 @pytest.mark.parametrize("rel, expected", [
@@ -172,7 +165,7 @@ def _browser(url: str, *extra: str):
     ("cpp/classrangeguard_1_1SafetyFilter.html", ["SafetyFilter", "filter"]),
 ])
 def test_pages_render_in_headless_chromium(api_html, rel, expected):
-    _need("the browser test", [] if _chromium() else ["chromium (apt-get install chromium)"])
+    _need("the browser test", [] if chromium_path() else ["chromium (apt-get install chromium)"])
     url = (api_html / rel).resolve().as_uri()
     res = _browser(url, "--dump-dom")
     dom = res.stdout

@@ -12,8 +12,6 @@ import base64
 import json
 import os
 import re
-import shutil
-import subprocess
 from pathlib import Path
 
 import numpy as np
@@ -23,6 +21,8 @@ from rangeguard.experiments.panda import run_trajectory, save_run_csv
 from rangeguard.replay import load_run, replay_data, write_replay
 from rangeguard.replay.meshes import Mesh, decimate, encode_mesh, load_mesh, urdf_visuals
 from rangeguard.scenarios import load_scenario
+
+from headless_chromium import chromium_path, run_chromium  # (same folder)
 
 REPO = Path(__file__).resolve().parents[2]
 RESULTS = Path(os.environ.get("RANGEGUARD_TEST_RESULTS", REPO / "build" / "test-results")) / "test_replay"
@@ -167,20 +167,11 @@ def test_view_command(s3_logs, tmp_path, capsys):
 
 
 # ---------------------------------------------------------------------- in a browser
-def _chromium():
-    for name in ("chromium", "chromium-browser", "google-chrome"):
-        path = shutil.which(name)
-        if path:
-            return path
-    return None
-
-
 def _browser(url: str, *extra: str):
-    """Headless Chromium with software WebGL (SwiftShader); returns (stdout, console lines)."""
-    cmd = [_chromium(), "--headless", "--no-sandbox", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
-           "--enable-logging=stderr", "--v=0", "--window-size=1280,720", "--hide-scrollbars",
-           "--virtual-time-budget=5000", *extra, url]
-    res = subprocess.run(cmd, capture_output=True, text=True, timeout=180)
+    """Headless Chromium with software WebGL (SwiftShader); returns (stdout, console lines, the finished
+    process)."""
+    res = run_chromium(url, "--use-angle=swiftshader", "--enable-unsafe-swiftshader", "--enable-logging=stderr",
+                       "--v=0", "--window-size=1280,720", "--hide-scrollbars", "--virtual-time-budget=5000", *extra)
     console = [ln for ln in res.stderr.splitlines() if ":CONSOLE" in ln]
     return res.stdout, console, res
 
@@ -194,7 +185,7 @@ def _view_pixels(png: Path) -> np.ndarray:
     return img[110:h - 45, 5:int(0.60 * w)]
 
 
-@pytest.mark.skipif(_chromium() is None, reason="needs Debian's chromium (scripts/run-tests installs it)")
+@pytest.mark.skipif(chromium_path() is None, reason="needs Debian's chromium (scripts/run-tests installs it)")
 def test_replay_in_headless_chromium(replay_file):
     RESULTS.mkdir(parents=True, exist_ok=True)
     url = replay_file.resolve().as_uri()

@@ -23,7 +23,8 @@ import pytest
 from rangeguard.experiments.panda import run_trajectory, save_run_csv
 from rangeguard.scenarios import load_scenario
 
-from test_replay import _browser, _chromium, _view_pixels  # noqa: E402  (same folder)
+from headless_chromium import chromium_path  # (same folder)
+from test_replay import _browser, _view_pixels  # noqa: E402  (same folder)
 
 REPO = Path(__file__).resolve().parents[2]
 RESULTS = Path(os.environ.get("RANGEGUARD_TEST_RESULTS", REPO / "build" / "test-results")) / "test_replay_injection"
@@ -101,7 +102,7 @@ def _status(dom: str, res) -> dict:
     return json.loads(html.unescape(m.group(1)))
 
 
-@pytest.mark.skipif(_chromium() is None, reason="needs Debian's chromium (scripts/run-tests installs it)")
+@pytest.mark.skipif(chromium_path() is None, reason="needs Debian's chromium (scripts/run-tests installs it)")
 def test_payloads_do_not_run_and_the_replay_works(crafted):
     RESULTS.mkdir(parents=True, exist_ok=True)
     url = crafted.resolve().as_uri()
@@ -123,7 +124,7 @@ def test_payloads_do_not_run_and_the_replay_works(crafted):
     assert px.std() > 15, f"the 3-D view is nearly uniform (std {px.std():.1f})"
 
 
-@pytest.mark.skipif(_chromium() is None, reason="needs Debian's chromium (scripts/run-tests installs it)")
+@pytest.mark.skipif(chromium_path() is None, reason="needs Debian's chromium (scripts/run-tests installs it)")
 def test_csp_blocks_a_script_that_got_into_the_page(crafted, tmp_path):
     """Defence in depth: were markup ever to slip into the page, the CSP does not run it (inline
     script and event handler), while the page's own scripts (listed by hash) still run."""
