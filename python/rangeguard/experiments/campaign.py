@@ -67,8 +67,8 @@ from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
-from rangeguard.experiments.cliutil import (StagedOutput, command_line, finite_float, name_list, positive_int, report_failure,
-                                            run_command, stop_pool)
+from rangeguard.experiments.cliutil import (StagedOutput, command_line, finite_float, name_list, nonnegative_int,
+                                            positive_int, report_failure, run_command, stop_pool)
 
 __all__ = ["ROBOTS", "random_scenario", "run_one", "add_campaign_arguments", "run_campaign", "main"]
 
@@ -501,16 +501,6 @@ def _run_chunk(task: Tuple) -> List[Dict]:
 
 
 # ---------------------------------------------------------------------- arguments
-def _nonneg_int(text: str) -> int:
-    try:
-        v = int(text)
-    except (TypeError, ValueError):
-        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}") from None
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}")
-    return v
-
-
 def _fraction(text: str) -> float:
     v = finite_float(0.0)(text)
     if v > 1.0:
@@ -535,7 +525,7 @@ def add_campaign_arguments(parser: argparse.ArgumentParser) -> argparse.Argument
         "`rangeguard reproduce --scenarios`. Results depend only on --seed, --runs, --robots, --duration, "
         "--unlimited, --urdf-limits and --no-configuration-barriers, never on --workers or --ray.")
     parser.add_argument("--runs", type=positive_int, default=100, help="number of random scenarios (default 100)")
-    parser.add_argument("--seed", type=_nonneg_int, default=0, help="campaign seed, an integer >= 0 (default 0)")
+    parser.add_argument("--seed", type=nonnegative_int, default=0, help="campaign seed, an integer >= 0 (default 0)")
     parser.add_argument("--simulator", choices=SIMULATOR_CHOICES + ["all"], default="all",
                         help="kinematic (q += dt*qdot), pybullet (physics, velocity control) or all (default)")
     parser.add_argument("--method", type=name_list, default=list(DEFAULT_METHODS),
@@ -565,7 +555,7 @@ def add_campaign_arguments(parser: argparse.ArgumentParser) -> argparse.Argument
                         help="run on a Ray cluster at ADDRESS (host:port or ray://host:port); 'local' starts a local "
                              "instance, 'auto' connects to a running one (or the one this process started) and starts a "
                              "local one if there is none (needs pip install 'rangeguard[ray]')")
-    parser.add_argument("--worst", type=_nonneg_int, default=5,
+    parser.add_argument("--worst", type=nonnegative_int, default=5,
                         help="save the K worst runs per method and simulator as scenario files in worst/ (default 5)")
     parser.add_argument("--out", default="results/campaign", help="output folder (default results/campaign)")
     parser.add_argument("--no-figures", action="store_true", help="do not draw campaign.png")
@@ -951,48 +941,43 @@ def run_campaign(args: argparse.Namespace) -> int:
         raise
     final, out = Path(args.out), stage.path
     try:
-        tasks = _chunks(args, sims)
-        bar = tqdm(total=args.runs, unit="scenario", desc="campaign", disable=args.quiet, dynamic_ncols=True, mininterval=0.5)
-        t_run = time.perf_counter()
-        try:
-            rows = _run_ray(ray, tasks, bar) if ray is not None else _run_local(tasks, cores, bar)
-        finally:
-            bar.close()
-        elapsed = time.perf_counter() - t_run
-        rows.sort(key=lambda r: (r["index"], sims.index(r["simulator"]), args.method.index(r["method"])))
-        n_loops = len(rows)
-        timing = {"command": command, "elapsed_s": elapsed, "cores": cores, "backend": backend, "simulators": sims,
-                  "closed_loop_runs": n_loops, "runs_per_s": n_loops / elapsed,
-                  "runs_per_s_per_core": n_loops / elapsed / cores}
-        summary = summarize(rows, args.method, sims)
-        config_summary = summarize_configuration(rows, args.method, sims)
-        worst = worst_runs(rows, args.worst)
-        if worst:
-            (out / "worst").mkdir()
-            for idx in sorted({w["index"] for w in worst}):
-                d = random_scenario(args.seed, idx, args.robots, args.duration, args.unlimited, args.urdf_limits,
-                                    not args.no_configuration_barriers)
-                (out / "worst" / f"{d['name']}.json").write_text(json.dumps(d, indent=1) + "\n")
-        with open(out / "runs.csv", "w", newline="") as fh:
-            w = csv.DictWriter(fh, fieldnames=RUN_COLUMNS, extrasaction="ignore")
-            w.writeheader()
-            w.writerows(rows)
-        figure = not args.no_figures
-        if figure:
-            draw_figure(rows, args.method, sims, out / "campaign.png")
-        cfg = {k: v for k, v in vars(args).items() if k != "func"}
-        (out / "campaign.json").write_text(json.dumps({
-            "config": cfg, "dt": DT, "persistent_tol": PERSISTENT_TOL, "timing": timing, "summary": summary,
-            "configuration_summary": config_summary, "worst": worst}, indent=1, default=str) + "\n")
-        write_report(out, args, summary, config_summary, worst, timing, figure)
-        (out / "report.md").unlink(missing_ok=True)  # the staging placeholder; the report is campaign.md
-    except KeyboardInterrupt:
-        stage.abandon("interrupted (Ctrl-C)")
-        raise KeyboardInterrupt(f"interrupted; {final} is unchanged, the partial run is in {out} "
-                                f"(marked {out / 'INCOMPLETE'})") from None
-    except BaseException as exc:
-        stage.abandon(f"stopped by an error: {type(exc).__name__}: {exc}")
-        raise
+        with stage.running():
+            tasks = _chunks(args, sims)
+            bar = tqdm(total=args.runs, unit="scenario", desc="campaign", disable=args.quiet, dynamic_ncols=True,
+                       mininterval=0.5)
+            t_run = time.perf_counter()
+            try:
+                rows = _run_ray(ray, tasks, bar) if ray is not None else _run_local(tasks, cores, bar)
+            finally:
+                bar.close()
+            elapsed = time.perf_counter() - t_run
+            rows.sort(key=lambda r: (r["index"], sims.index(r["simulator"]), args.method.index(r["method"])))
+            n_loops = len(rows)
+            timing = {"command": command, "elapsed_s": elapsed, "cores": cores, "backend": backend, "simulators": sims,
+                      "closed_loop_runs": n_loops, "runs_per_s": n_loops / elapsed,
+                      "runs_per_s_per_core": n_loops / elapsed / cores}
+            summary = summarize(rows, args.method, sims)
+            config_summary = summarize_configuration(rows, args.method, sims)
+            worst = worst_runs(rows, args.worst)
+            if worst:
+                (out / "worst").mkdir()
+                for idx in sorted({w["index"] for w in worst}):
+                    d = random_scenario(args.seed, idx, args.robots, args.duration, args.unlimited, args.urdf_limits,
+                                        not args.no_configuration_barriers)
+                    (out / "worst" / f"{d['name']}.json").write_text(json.dumps(d, indent=1) + "\n")
+            with open(out / "runs.csv", "w", newline="") as fh:
+                w = csv.DictWriter(fh, fieldnames=RUN_COLUMNS, extrasaction="ignore")
+                w.writeheader()
+                w.writerows(rows)
+            figure = not args.no_figures
+            if figure:
+                draw_figure(rows, args.method, sims, out / "campaign.png")
+            cfg = {k: v for k, v in vars(args).items() if k != "func"}
+            (out / "campaign.json").write_text(json.dumps({
+                "config": cfg, "dt": DT, "persistent_tol": PERSISTENT_TOL, "timing": timing, "summary": summary,
+                "configuration_summary": config_summary, "worst": worst}, indent=1, default=str) + "\n")
+            write_report(out, args, summary, config_summary, worst, timing, figure)
+            (out / "report.md").unlink(missing_ok=True)  # the staging placeholder; the report is campaign.md
     finally:
         if ray_started:
             ray.shutdown()

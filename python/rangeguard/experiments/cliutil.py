@@ -24,6 +24,7 @@ from typing import Callable, Dict, Iterable, Iterator, List, Optional, Sequence
 
 __all__ = [
     "positive_int",
+    "nonnegative_int",
     "finite_float",
     "name_list",
     "command_line",
@@ -44,15 +45,24 @@ __all__ = [
 
 
 # ---------------------------------------------------------------------- argument types
-def positive_int(text: str) -> int:
-    """argparse type: an integer >= 1."""
+def _integer(text: str, minimum: int) -> int:
     try:
         v = int(text)
     except (TypeError, ValueError):
-        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}")
+        raise argparse.ArgumentTypeError(f"expected an integer >= {minimum}, got {text!r}") from None
+    if v < minimum:
+        raise argparse.ArgumentTypeError(f"expected an integer >= {minimum}, got {text!r}")
     return v
+
+
+def positive_int(text: str) -> int:
+    """argparse type: an integer >= 1."""
+    return _integer(text, 1)
+
+
+def nonnegative_int(text: str) -> int:
+    """argparse type: an integer >= 0."""
+    return _integer(text, 0)
 
 
 def finite_float(minimum: Optional[float] = None, strict: bool = False) -> Callable[[str], float]:
@@ -408,8 +418,8 @@ class StagedOutput:
     neither empty nor rangeguard's, or a top-level file among ``legacy_names``, the names this
     command writes, is not ours) or, for a clash found only at the end, :meth:`commit` raises
     :class:`OutputError` and leaves the complete run in the staging folder. Until then ``<out>``
-    keeps the previous complete results untouched. :meth:`abandon` (on Ctrl-C or an error) leaves
-    the staging folder with its marker saying why.
+    keeps the previous complete results untouched. :meth:`abandon` (on Ctrl-C or an error; the block
+    :meth:`running` does it) leaves the staging folder with its marker saying why.
     """
 
     def __init__(self, out, command: str, legacy_names: Iterable[str] = ()) -> None:
@@ -456,6 +466,21 @@ class StagedOutput:
     def path(self) -> Path:
         """Where the run writes its files."""
         return self.staging
+
+    @contextmanager
+    def running(self) -> Iterator[Path]:
+        """The block that writes the run into :attr:`path` (yielded): on an error it :meth:`abandon` s the
+        run and raises the error again; on Ctrl-C it raises a KeyboardInterrupt whose message says that
+        ``<out>`` is unchanged and where the partial run is."""
+        try:
+            yield self.staging
+        except KeyboardInterrupt:
+            self.abandon("interrupted (Ctrl-C)")
+            raise KeyboardInterrupt(f"interrupted; {self.out} is unchanged, the partial run is in {self.staging} "
+                                    f"(marked {self.marker})") from None
+        except BaseException as exc:
+            self.abandon(f"stopped by an error: {type(exc).__name__}: {exc}")
+            raise
 
     def abandon(self, reason: str) -> None:
         """Mark the staging folder as an abandoned incomplete run (its report.md says INCOMPLETE)."""

@@ -682,16 +682,9 @@ def run_reproduce(args: argparse.Namespace) -> int:
     stage = StagedOutput(args.out, _command_line(args), legacy_names=OUTPUT_NAMES)
     final = Path(args.out)
     out = stage.path
-    try:
+    with stage.running():
         rc = _run_into(out, final, args, scenarios, jobs, robots, sims, t_start, tqdm,
                        run_trajectory, run_metrics, save_run_csv, step_unsafe)
-    except KeyboardInterrupt:
-        stage.abandon("interrupted (Ctrl-C)")
-        raise KeyboardInterrupt(f"interrupted; {final} is unchanged, the partial run is in {out} "
-                                f"(marked {out / 'INCOMPLETE'})") from None
-    except BaseException as exc:
-        stage.abandon(f"stopped by an error: {type(exc).__name__}: {exc}")
-        raise
     stage.commit()
     if not args.quiet:
         print(f"wrote {final / 'report.md'} ({time.perf_counter() - t_start:.1f} s)")
