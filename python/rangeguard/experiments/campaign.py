@@ -68,7 +68,7 @@ from typing import Dict, List, Optional, Sequence, Tuple
 import numpy as np
 
 from rangeguard.experiments.cliutil import (StagedOutput, command_line, finite_float, name_list, nonnegative_int,
-                                            positive_int, report_failure, run_command, stop_pool)
+                                            positive_int, report_failure, run_command, set_description, stop_pool)
 
 __all__ = ["ROBOTS", "random_scenario", "run_one", "add_campaign_arguments", "run_campaign", "main"]
 
@@ -516,14 +516,13 @@ def _address(text: str) -> str:
 
 def add_campaign_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
     """Options of ``rangeguard campaign`` (documented in --help)."""
-    parser.description = (
-        "Run N random closed-loop scenarios (Panda or KUKA iiwa, locked joints, walls and spheres between the "
-        "start and the target, random targets and joint-rate limits, configuration barriers: joint position limits, "
-        "link spheres against a table, a box, a world sphere and each other) with the baseline and the proposed filter "
-        "in the kinematic and PyBullet simulators; report violation statistics (campaign.md, campaign.json, "
-        "runs.csv, campaign.png) and save the worst runs as scenario files (worst/*.json) for "
-        "`rangeguard reproduce --scenarios`. Results depend only on --seed, --runs, --robots, --duration, "
-        "--unlimited, --urdf-limits and --no-configuration-barriers, never on --workers or --ray.")
+    set_description(parser, """Run N random closed-loop scenarios (Panda or KUKA iiwa, locked joints, walls and
+        spheres between the start and the target, random targets and joint-rate limits, configuration barriers:
+        joint position limits, link spheres against a table, a box, a world sphere and each other) with the
+        baseline and the proposed filter in the kinematic and PyBullet simulators; report violation statistics
+        (campaign.md, campaign.json, runs.csv, campaign.png) and save the worst runs as scenario files
+        (worst/*.json) for `rangeguard reproduce --scenarios`. Results depend only on --seed, --runs, --robots,
+        --duration, --unlimited, --urdf-limits and --no-configuration-barriers, never on --workers or --ray.""")
     parser.add_argument("--runs", type=positive_int, default=100, help="number of random scenarios (default 100)")
     parser.add_argument("--seed", type=nonnegative_int, default=0, help="campaign seed, an integer >= 0 (default 0)")
     parser.add_argument("--simulator", choices=SIMULATOR_CHOICES + ["all"], default="all",

@@ -27,6 +27,7 @@ __all__ = [
     "nonnegative_int",
     "finite_float",
     "name_list",
+    "set_description",
     "command_line",
     "run_command",
     "report_failure",
@@ -93,7 +94,14 @@ def name_list(text: str) -> List[str]:
     return values
 
 
-# ---------------------------------------------------------------------- worker pools
+# ---------------------------------------------------------------------- commands
+def set_description(parser: argparse.ArgumentParser, text: str) -> argparse.ArgumentParser:
+    """Give ``parser`` the description ``text`` with its white space folded to single spaces (``--help``
+    wraps it again), so that a command's description can be written as one indented block."""
+    parser.description = " ".join(text.split())
+    return parser
+
+
 def command_line(command: str, args: argparse.Namespace,
                  add_arguments: Callable[[argparse.ArgumentParser], argparse.ArgumentParser]) -> str:
     """``command`` (e.g. "rangeguard reproduce") with the options of ``args`` that differ from the defaults
@@ -127,6 +135,7 @@ def report_failure(command: str, message: str, report) -> int:
     return 1
 
 
+# ---------------------------------------------------------------------- worker pools
 def stop_pool(ex) -> None:
     """Stop a ``concurrent.futures.ProcessPoolExecutor`` now (Ctrl-C, an error): cancel the work not
     started and terminate its own worker processes, by handle. (``shutdown()`` drops the executor's

@@ -36,7 +36,8 @@ from typing import Dict, List, Optional, Sequence
 
 import numpy as np
 
-from rangeguard.experiments.cliutil import StagedOutput, command_line, name_list, report_failure, run_command
+from rangeguard.experiments.cliutil import (StagedOutput, command_line, name_list, report_failure, run_command,
+                                            set_description)
 from rangeguard.experiments.cliutil import positive_int as _positive_int
 
 __all__ = ["add_reproduce_arguments", "run_reproduce", "PAPER_TABLE3", "main"]
@@ -73,13 +74,11 @@ def _csv_list(text: str) -> List[str]:
 
 def add_reproduce_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
     """Options of ``rangeguard reproduce`` (documented in --help)."""
-    parser.description = (
-        "Reproduce the paper end to end: Example 1, Example 2 (Fig. 3), Table II (near-singularity "
-        "stress test, as `rangeguard table2`), the solver benchmark (as `rangeguard bench`) and the Panda "
-        "scenarios S1-S3 (Table III, Figs. 5-7) with the baseline (feasibility mode none, executed through "
-        "qdot = J^+ u_hat) and the proposed filter (feasibility enforced, mode range_space). Writes tables, "
-        "figures, per-run CSV logs and report.md to --out."
-    )
+    set_description(parser, """Reproduce the paper end to end: Example 1, Example 2 (Fig. 3), Table II
+        (near-singularity stress test, as `rangeguard table2`), the solver benchmark (as `rangeguard bench`) and
+        the Panda scenarios S1-S3 (Table III, Figs. 5-7) with the baseline (feasibility mode none, executed
+        through qdot = J^+ u_hat) and the proposed filter (feasibility enforced, mode range_space). Writes
+        tables, figures, per-run CSV logs and report.md to --out.""")
     parser.add_argument("--scenarios", type=_csv_list, default=list(DEFAULT_SCENARIOS),
                         help="comma-separated scenario names or JSON paths (default S1,S2,S3; names are looked up "
                              "in $RANGEGUARD_SCENARIOS, ./scenarios and the package's scenarios)")

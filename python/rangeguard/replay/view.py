@@ -7,6 +7,7 @@ import argparse
 import time
 from pathlib import Path
 
+from rangeguard.experiments.cliutil import set_description
 from rangeguard.replay.page import DEFAULT_FPS, DEFAULT_MESH_CELL
 
 __all__ = ["add_view_arguments", "run_view", "default_output"]
@@ -33,12 +34,11 @@ def _nonnegative(text: str) -> float:
 
 
 def add_view_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
-    parser.description = (
-        "Write a 3-D replay of saved runs: one self-contained HTML file (opens offline from disk, no server) "
-        "with the arm of every run drawn together (baseline translucent red, proposed solid blue), the barrier "
-        "geometry, targets and trails, a time slider with play/pause, and h(t) and tracking-error plots whose "
-        "cursor follows the slider. RUN is a per-step log written by `rangeguard reproduce` "
-        "(<out>/runs/<simulator>/<scenario>_<trajectory>_<method>.csv); give two to compare them.")
+    set_description(parser, """Write a 3-D replay of saved runs: one self-contained HTML file (opens offline
+        from disk, no server) with the arm of every run drawn together (baseline translucent red, proposed solid
+        blue), the barrier geometry, targets and trails, a time slider with play/pause, and h(t) and
+        tracking-error plots whose cursor follows the slider. RUN is a per-step log written by `rangeguard
+        reproduce` (<out>/runs/<simulator>/<scenario>_<trajectory>_<method>.csv); give two to compare them.""")
     parser.add_argument("runs", nargs="+", metavar="RUN", help="per-step CSV log(s) of rangeguard reproduce")
     parser.add_argument("-o", "--output", default=None,
                         help="HTML file to write (default: next to the first log, <scenario>_<trajectory>[_<method>].html)")
