@@ -405,36 +405,54 @@ class JointPositionLimits(_ConfigurationBarrierSpec):
         return f"JointPositionLimits(margin={self.margin:g}, kappa={self.kappa:g}, name='{self.name}')"
 
 
-class LinkSphereObstacle(_ConfigurationBarrierSpec):
+class _SphereAgainstPrimitive(_ConfigurationBarrierSpec):
+    """A link sphere against a world primitive given by a 3-vector and a number (a sphere: center and
+    radius; a plane: normal and offset), built into the core barrier of the same name,
+    ``rangeguard.<name>(sphere index, vector, number, kappa, name)``. A subclass names its two fields
+    (``_vector_field``: the attribute and how an error names it; ``_number_field``) and the suffix of
+    its default name ``"<sphere>/<suffix>"``."""
+
+    _kind = ""
+    _vector_field: Tuple[str, str] = ("", "")
+    _number_field = ""
+    _suffix = ""
+
+    def _set(self, sphere: LinkSphere, vector, number: float, kappa: float, name: Optional[str]) -> None:
+        self.spheres = (_sphere(sphere, self._kind),)
+        field, what = self._vector_field
+        setattr(self, field, _vector(vector, 3, f"{self._kind}: {what}"))
+        setattr(self, self._number_field, float(number))
+        self.kappa = float(kappa)
+        self.name = name or f"{sphere.name}/{self._suffix}"
+
+    def build(self, robot, sphere_index):
+        vector, number = getattr(self, self._vector_field[0]), getattr(self, self._number_field)
+        return getattr(_core, self._kind)(sphere_index[id(self.spheres[0])], vector, number, self.kappa, self.name)
+
+    def __repr__(self) -> str:
+        v, n = self._vector_field[0], self._number_field
+        return (f"{self._kind}({self.spheres[0].name!r}, {v}={getattr(self, v).tolist()}, {n}={getattr(self, n):g}, "
+                f"name='{self.name}')")
+
+
+class LinkSphereObstacle(_SphereAgainstPrimitive):
     """A link sphere against a world sphere (``center`` (3,), ``radius``, m): h = ‖p − c‖ − ρ − R (m).
     Default name ``"<sphere>/sphere"``."""
 
+    _kind, _vector_field, _number_field, _suffix = "LinkSphereObstacle", ("center", "center (m)"), "radius", "sphere"
+
     def __init__(self, sphere: LinkSphere, center, radius: float, kappa: float, name: Optional[str] = None) -> None:
-        self.spheres = (_sphere(sphere, "LinkSphereObstacle"),)
-        self.center, self.radius, self.kappa = _vector(center, 3, "LinkSphereObstacle: center (m)"), float(radius), float(kappa)
-        self.name = name or f"{sphere.name}/sphere"
-
-    def build(self, robot, sphere_index):
-        return _core.LinkSphereObstacle(sphere_index[id(self.spheres[0])], self.center, self.radius, self.kappa, self.name)
-
-    def __repr__(self) -> str:
-        return f"LinkSphereObstacle({self.spheres[0].name!r}, center={self.center.tolist()}, radius={self.radius:g}, name='{self.name}')"
+        self._set(sphere, center, radius, kappa, name)
 
 
-class LinkSphereHalfSpace(_ConfigurationBarrierSpec):
+class LinkSphereHalfSpace(_SphereAgainstPrimitive):
     """A link sphere on the side nᵀp ≥ d + ρ of a plane (``normal`` (3,), unit; ``d``, m): h = nᵀp − d − ρ (m).
     Default name ``"<sphere>/halfspace"``."""
 
+    _kind, _vector_field, _number_field, _suffix = "LinkSphereHalfSpace", ("normal", "normal"), "d", "halfspace"
+
     def __init__(self, sphere: LinkSphere, normal, d: float, kappa: float, name: Optional[str] = None) -> None:
-        self.spheres = (_sphere(sphere, "LinkSphereHalfSpace"),)
-        self.normal, self.d, self.kappa = _vector(normal, 3, "LinkSphereHalfSpace: normal"), float(d), float(kappa)
-        self.name = name or f"{sphere.name}/halfspace"
-
-    def build(self, robot, sphere_index):
-        return _core.LinkSphereHalfSpace(sphere_index[id(self.spheres[0])], self.normal, self.d, self.kappa, self.name)
-
-    def __repr__(self) -> str:
-        return f"LinkSphereHalfSpace({self.spheres[0].name!r}, normal={self.normal.tolist()}, d={self.d:g}, name='{self.name}')"
+        self._set(sphere, normal, d, kappa, name)
 
 
 class LinkSphereBox(_ConfigurationBarrierSpec):
