@@ -67,8 +67,8 @@ from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
-from rangeguard.experiments.cliutil import (StagedOutput, command_line, finite_float, name_list, nonnegative_int,
-                                            positive_int, report_failure, run_command, set_description, stop_pool)
+from rangeguard.experiments.cliutil import (StagedOutput, command_line, exit_code, finite_float, name_list,
+                                            nonnegative_int, positive_int, run_command, set_description, stop_pool)
 
 __all__ = ["ROBOTS", "random_scenario", "run_one", "add_campaign_arguments", "run_campaign", "main"]
 
@@ -992,10 +992,9 @@ def run_campaign(args: argparse.Namespace) -> int:
             print(configuration_markdown(config_summary))
         print(f"{n_loops} closed-loop runs in {elapsed:.1f} s on {cores} cores: {timing['runs_per_s_per_core']:.2f} "
               f"runs/s per core; wrote {final / 'campaign.md'} ({total:.1f} s)")
-    if failed or persistent:
-        return report_failure("rangeguard campaign", f"{failed} failed filter steps, {persistent} persistent violations "
-                              f"(h < -{PERSISTENT_TOL:g}) of the proposed filter", final / "campaign.md")
-    return 0
+    problem = (f"{failed} failed filter steps, {persistent} persistent violations (h < -{PERSISTENT_TOL:g}) of the "
+               "proposed filter" if failed or persistent else "")
+    return exit_code("rangeguard campaign", problem, final / "campaign.md")
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:

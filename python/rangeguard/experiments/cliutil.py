@@ -31,6 +31,7 @@ __all__ = [
     "command_line",
     "run_command",
     "report_failure",
+    "exit_code",
     "OutputError",
     "prepare_output_dir",
     "remove_if_empty",
@@ -133,6 +134,12 @@ def report_failure(command: str, message: str, report) -> int:
     returns 1, that run's exit code."""
     print(f"{command}: {message}; see {report}", file=sys.stderr)
     return 1
+
+
+def exit_code(command: str, problem: str, report) -> int:
+    """The exit code of a run that finished and wrote ``report``: 0 when ``problem`` is empty, else 1
+    after :func:`report_failure` printed the problem."""
+    return report_failure(command, problem, report) if problem else 0
 
 
 # ---------------------------------------------------------------------- worker pools

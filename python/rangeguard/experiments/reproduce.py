@@ -36,7 +36,7 @@ from typing import Dict, List, Optional, Sequence
 
 import numpy as np
 
-from rangeguard.experiments.cliutil import (StagedOutput, command_line, name_list, report_failure, run_command,
+from rangeguard.experiments.cliutil import (StagedOutput, command_line, exit_code, name_list, run_command,
                                             set_description)
 from rangeguard.experiments.cliutil import positive_int as _positive_int
 
@@ -795,11 +795,10 @@ def _run_into(out: Path, final: Path, args, scenarios, jobs, robots, sims, t_sta
         for sim, cl in claims.items():
             for c in cl:
                 print(f"[{sim}] {'HELD' if c['held'] else 'NOT HELD'}: {c['claim']} — {c['measured']}")
-    if failed:
-        bad = sorted({f"{r['scenario']}/{r['trajectory']}/{r['method']}/{r['simulator']}" for r in rows if r["failures"]})
-        return report_failure("rangeguard reproduce", f"{failed} filter steps failed (counted as violations) in "
-                              f"{len(bad)} runs: {', '.join(bad[:6])}{' ...' if len(bad) > 6 else ''}", final / "report.md")
-    return 0
+    bad = sorted({f"{r['scenario']}/{r['trajectory']}/{r['method']}/{r['simulator']}" for r in rows if r["failures"]})
+    problem = (f"{failed} filter steps failed (counted as violations) in {len(bad)} runs: "
+               f"{', '.join(bad[:6])}{' ...' if len(bad) > 6 else ''}" if failed else "")
+    return exit_code("rangeguard reproduce", problem, final / "report.md")
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
