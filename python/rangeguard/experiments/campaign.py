@@ -67,8 +67,9 @@ from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
-from rangeguard.experiments.cliutil import (StagedOutput, command_line, exit_code, finite_float, name_list,
-                                            nonnegative_int, positive_int, run_command, set_description, stop_pool)
+from rangeguard.experiments.cliutil import (StagedOutput, add_quiet_option, command_line, exit_code, finite_float,
+                                            name_list, nonnegative_int, positive_int, run_command, set_description,
+                                            stop_pool)
 
 __all__ = ["ROBOTS", "random_scenario", "run_one", "add_campaign_arguments", "run_campaign", "main"]
 
@@ -558,7 +559,7 @@ def add_campaign_arguments(parser: argparse.ArgumentParser) -> argparse.Argument
                         help="save the K worst runs per method and simulator as scenario files in worst/ (default 5)")
     parser.add_argument("--out", default="results/campaign", help="output folder (default results/campaign)")
     parser.add_argument("--no-figures", action="store_true", help="do not draw campaign.png")
-    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_quiet_option(parser)
     return parser
 
 

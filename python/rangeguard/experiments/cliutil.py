@@ -28,6 +28,8 @@ __all__ = [
     "finite_float",
     "name_list",
     "set_description",
+    "add_out_option",
+    "add_quiet_option",
     "command_line",
     "run_command",
     "report_failure",
@@ -101,6 +103,16 @@ def set_description(parser: argparse.ArgumentParser, text: str) -> argparse.Argu
     wraps it again), so that a command's description can be written as one indented block."""
     parser.description = " ".join(text.split())
     return parser
+
+
+def add_out_option(parser: argparse.ArgumentParser) -> None:
+    """``--out``: the output folder, default ``results/`` (of the commands that share that default)."""
+    parser.add_argument("--out", default="results", help="output folder (default results/)")
+
+
+def add_quiet_option(parser: argparse.ArgumentParser) -> None:
+    """``--quiet``: no progress bar."""
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
 def command_line(command: str, args: argparse.Namespace,

@@ -36,8 +36,8 @@ from typing import Dict, List, Optional, Sequence
 
 import numpy as np
 
-from rangeguard.experiments.cliutil import (StagedOutput, command_line, exit_code, name_list, run_command,
-                                            set_description)
+from rangeguard.experiments.cliutil import (StagedOutput, add_out_option, add_quiet_option, command_line, exit_code,
+                                            name_list, run_command, set_description)
 from rangeguard.experiments.cliutil import positive_int as _positive_int
 
 __all__ = ["add_reproduce_arguments", "run_reproduce", "PAPER_TABLE3", "main"]
@@ -94,7 +94,7 @@ def add_reproduce_arguments(parser: argparse.ArgumentParser) -> argparse.Argumen
                         help="comma-separated trajectory names to run (default: all four of each scenario)")
     parser.add_argument("--steps", type=_positive_int, default=None,
                         help="override the number of control steps per run (default: duration/dt of each scenario)")
-    parser.add_argument("--out", default="results", help="output folder (default results/)")
+    add_out_option(parser)
     parser.add_argument("--skip-examples", action="store_true", help="do not run Examples 1 and 2")
     parser.add_argument("--skip-table2", action="store_true", help="do not run Table II (rangeguard table2)")
     parser.add_argument("--skip-bench", action="store_true", help="do not run the solver benchmark (rangeguard bench)")
@@ -107,7 +107,7 @@ def add_reproduce_arguments(parser: argparse.ArgumentParser) -> argparse.Argumen
     parser.add_argument("--rrd", action="store_true",
                         help="also write a Rerun recording beside each replay (replays/<simulator>/<scenario>_"
                              "<trajectory>.rrd; needs pip install 'rangeguard[rerun]')")
-    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_quiet_option(parser)
     return parser
 
 

@@ -730,11 +730,11 @@ def table2_summary(out_dir, quick: bool, scenario: Optional[str] = None) -> Dict
 
 
 def add_table2_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--scenario", default=None, help="stress trajectory JSON (default: scenarios/stress.json)")
-    parser.add_argument("--out", default="results", help="output folder (default results/)")
-    parser.add_argument("--quick", action="store_true", help=f"every {QUICK_STRIDE}th sample only (600 of 2400)")
-    from rangeguard.experiments.cliutil import positive_int
+    from rangeguard.experiments.cliutil import add_out_option, positive_int
 
+    parser.add_argument("--scenario", default=None, help="stress trajectory JSON (default: scenarios/stress.json)")
+    add_out_option(parser)
+    parser.add_argument("--quick", action="store_true", help=f"every {QUICK_STRIDE}th sample only (600 of 2400)")
     parser.add_argument("--stride", type=positive_int, default=None,
                         help="use every k-th sample, k >= 1 (overrides --quick)")
     parser.add_argument("--samples", type=positive_int, default=None,
