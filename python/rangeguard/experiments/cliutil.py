@@ -106,7 +106,7 @@ def set_description(parser: argparse.ArgumentParser, text: str) -> argparse.Argu
 
 
 def add_out_option(parser: argparse.ArgumentParser) -> None:
-    """``--out``: the output folder, default ``results/`` (of the commands that share that default)."""
+    """``--out``: the output folder, default ``results/``."""
     parser.add_argument("--out", default="results", help="output folder (default results/)")
 
 
@@ -497,9 +497,9 @@ class StagedOutput:
 
     @contextmanager
     def running(self) -> Iterator[Path]:
-        """The block that writes the run into :attr:`path` (yielded): on an error it :meth:`abandon` s the
-        run and raises the error again; on Ctrl-C it raises a KeyboardInterrupt whose message says that
-        ``<out>`` is unchanged and where the partial run is."""
+        """The block that writes the run into :attr:`path` (yielded): on an error it marks the run
+        abandoned (:meth:`abandon`) and raises the error again; on Ctrl-C it raises a KeyboardInterrupt
+        whose message says that ``<out>`` is unchanged and where the partial run is."""
         try:
             yield self.staging
         except KeyboardInterrupt:
