@@ -24,15 +24,17 @@ void require_block(const Eigen::VectorXd& v, int offset, const std::string& what
 }
 }  // namespace
 
-Barrier::Barrier(double kappa, std::string name) : kappa_(kappa), name_(std::move(name)) {
+namespace detail {
+BarrierBase::BarrierBase(double kappa, std::string name) : kappa_(kappa), name_(std::move(name)) {
   if (!(kappa > 0.0) || !std::isfinite(kappa))
     throw std::invalid_argument("barrier '" + name_ + "': kappa = " + std::to_string(kappa) +
                                 " is invalid; allowed: a finite kappa > 0 (alpha(h) = kappa * h)");
 }
+}  // namespace detail
 
 BlockBarrier::BlockBarrier(double kappa, std::string name, const Eigen::VectorXd& block, int offset, const char* kind,
                            const char* block_name)
-    : Barrier(kappa, std::move(name)), offset_(offset), block_size_(static_cast<int>(block.size())) {
+    : Barrier(kappa, std::move(name)), offset_(offset), block_size_(static_cast<int>(block.size())), kind_(kind) {
   require_block(block, offset, describe(this->name(), kind) + " " + block_name);
 }
 
@@ -80,56 +82,24 @@ bool HalfSpace::evaluate(const Eigen::Ref<const Eigen::VectorXd>& x, Eigen::Ref<
   return std::isfinite(h(0));
 }
 
-GeneralInequality::GeneralInequality(ConstraintFunction c, int task_dim, double kappa, std::string name)
-    : Barrier(kappa, std::move(name)), c_(std::move(c)), task_dim_(task_dim) {
-  if (!c_) throw std::invalid_argument(describe(this->name(), kind()) + ": the constraint function is empty");
-  if (task_dim < 1) throw std::invalid_argument(describe(this->name(), kind()) + ": task_dim must be >= 1");
+FunctionBarrier::FunctionBarrier(ConstraintFunction c, int task_dim, double kappa, std::string name, const char* kind)
+    : Barrier(kappa, std::move(name)), c_(std::move(c)), task_dim_(task_dim), kind_(kind) {
+  if (!c_) throw std::invalid_argument(describe(this->name(), kind) + ": the constraint function is empty");
+  if (task_dim < 1) throw std::invalid_argument(describe(this->name(), kind) + ": task_dim must be >= 1");
 }
 
-bool GeneralInequality::evaluate(const Eigen::Ref<const Eigen::VectorXd>& x, Eigen::Ref<Eigen::VectorXd> h,
-                                 Eigen::Ref<Eigen::MatrixXd> dh_dx) const noexcept {
-  return evaluate_checked(x, h, dh_dx) == InputError::None;
-}
-
-InputError GeneralInequality::evaluate_checked(const Eigen::Ref<const Eigen::VectorXd>& x,
-                                               Eigen::Ref<Eigen::VectorXd> h,
-                                               Eigen::Ref<Eigen::MatrixXd> dh_dx) const noexcept {
-  dh_dx.row(0).setZero();
-  if (x.size() != task_dim_ || dh_dx.cols() != task_dim_) {  // the function writes a gradient of task_dim_
-    h(0) = std::nan("");
-    return InputError::StateSize;
-  }
-  GradientRef grad(dh_dx.row(0).transpose());
-  try {
-    h(0) = c_(x, grad);
-  } catch (...) {
-    h(0) = std::nan("");
-    dh_dx.row(0).setZero();
-    return InputError::BarrierCallbackFailed;
-  }
-  return std::isfinite(h(0)) && dh_dx.row(0).allFinite() ? InputError::None : InputError::BarrierNotFinite;
-}
-
-RelaxedEquality::RelaxedEquality(ConstraintFunction c, int task_dim, double epsilon, double kappa, std::string name)
-    : Barrier(kappa, std::move(name)), c_(std::move(c)), task_dim_(task_dim), epsilon_(epsilon) {
-  const std::string what = describe(this->name(), kind());
-  if (!c_) throw std::invalid_argument(what + ": the constraint function is empty");
-  if (task_dim < 1) throw std::invalid_argument(what + ": task_dim must be >= 1");
-  if (!(epsilon >= 0.0) || !std::isfinite(epsilon))
-    throw std::invalid_argument(what + ": epsilon = " + std::to_string(epsilon) + " is invalid; allowed: finite epsilon >= 0");
-}
-
-bool RelaxedEquality::evaluate(const Eigen::Ref<const Eigen::VectorXd>& x, Eigen::Ref<Eigen::VectorXd> h,
+bool FunctionBarrier::evaluate(const Eigen::Ref<const Eigen::VectorXd>& x, Eigen::Ref<Eigen::VectorXd> h,
                                Eigen::Ref<Eigen::MatrixXd> dh_dx) const noexcept {
   return evaluate_checked(x, h, dh_dx) == InputError::None;
 }
 
-InputError RelaxedEquality::evaluate_checked(const Eigen::Ref<const Eigen::VectorXd>& x,
+InputError FunctionBarrier::evaluate_checked(const Eigen::Ref<const Eigen::VectorXd>& x,
                                              Eigen::Ref<Eigen::VectorXd> h,
                                              Eigen::Ref<Eigen::MatrixXd> dh_dx) const noexcept {
-  dh_dx.topRows(2).setZero();
-  if (x.size() != task_dim_ || dh_dx.cols() != task_dim_) {
-    h.head(2).setConstant(std::nan(""));
+  const int rows = num_rows();
+  dh_dx.topRows(rows).setZero();
+  if (x.size() != task_dim_ || dh_dx.cols() != task_dim_) {  // the function writes a gradient of task_dim_
+    h.head(rows).setConstant(std::nan(""));
     return InputError::StateSize;
   }
   GradientRef grad(dh_dx.row(0).transpose());
@@ -137,16 +107,37 @@ InputError RelaxedEquality::evaluate_checked(const Eigen::Ref<const Eigen::Vecto
   try {
     c = c_(x, grad);
   } catch (...) {
-    h.head(2).setConstant(std::nan(""));
-    dh_dx.topRows(2).setZero();
+    h.head(rows).setConstant(std::nan(""));
+    dh_dx.topRows(rows).setZero();
     return InputError::BarrierCallbackFailed;
   }
+  return write_rows(c, h, dh_dx) ? InputError::None : InputError::BarrierNotFinite;
+}
+
+GeneralInequality::GeneralInequality(ConstraintFunction c, int task_dim, double kappa, std::string name)
+    : FunctionBarrier(std::move(c), task_dim, kappa, std::move(name), "inequality") {}
+
+bool GeneralInequality::write_rows(double c, Eigen::Ref<Eigen::VectorXd> h,
+                                   Eigen::Ref<Eigen::MatrixXd> dh_dx) const noexcept {
+  h(0) = c;
+  return std::isfinite(h(0)) && dh_dx.row(0).allFinite();
+}
+
+RelaxedEquality::RelaxedEquality(ConstraintFunction c, int task_dim, double epsilon, double kappa, std::string name)
+    : FunctionBarrier(std::move(c), task_dim, kappa, std::move(name), "relaxed_equality"), epsilon_(epsilon) {
+  if (!(epsilon >= 0.0) || !std::isfinite(epsilon))
+    throw std::invalid_argument(describe(this->name(), kind()) + ": epsilon = " + std::to_string(epsilon) +
+                                " is invalid; allowed: finite epsilon >= 0");
+}
+
+bool RelaxedEquality::write_rows(double c, Eigen::Ref<Eigen::VectorXd> h,
+                                 Eigen::Ref<Eigen::MatrixXd> dh_dx) const noexcept {
   // h+ = eps - c  (gradient -dc/dx),  h- = eps + c  (gradient +dc/dx)
   dh_dx.row(1) = dh_dx.row(0);
   dh_dx.row(0) = -dh_dx.row(1);
   h(0) = epsilon_ - c;
   h(1) = epsilon_ + c;
-  return std::isfinite(c) && dh_dx.topRows(2).allFinite() ? InputError::None : InputError::BarrierNotFinite;
+  return std::isfinite(c) && dh_dx.topRows(2).allFinite();
 }
 
 }  // namespace rangeguard

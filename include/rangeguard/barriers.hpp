@@ -11,15 +11,18 @@
 #include <functional>
 #include <memory>
 #include <string>
+#include <utility>
 
+#include "rangeguard/barrier_base.hpp"
 #include "rangeguard/status.hpp"
 
 namespace rangeguard {
 
-/// Base class of all barriers on the task state x ∈ R^m.
-class Barrier {
+/// Base class of all barriers on the task state x ∈ R^m; kappa() and name() come from
+/// detail::BarrierBase (the constructor refuses a κ that is not finite and > 0).
+class Barrier : public detail::BarrierBase {
  public:
-  Barrier(double kappa, std::string name);
+  Barrier(double kappa, std::string name) : BarrierBase(kappa, std::move(name)) {}
   virtual ~Barrier() = default;
 
   /// Rows this barrier adds (1, or 2 for a relaxed equality).
@@ -43,14 +46,6 @@ class Barrier {
   }
   /// Short kind name for messages and reports ("sphere", "half_space", ...).
   virtual const char* kind() const noexcept = 0;
-
-  /// Class-K gain κ > 0 of α(h) = κ h.
-  double kappa() const { return kappa_; }
-  const std::string& name() const { return name_; }
-
- private:
-  double kappa_;
-  std::string name_;
 };
 
 /// A one-row barrier on the block p = x[offset : offset + size] of the task vector (SphereObstacle,
@@ -59,18 +54,21 @@ class BlockBarrier : public Barrier {
  public:
   int num_rows() const noexcept final { return 1; }
   int min_task_dim() const noexcept final { return offset_ + block_size_; }
+  const char* kind() const noexcept final { return kind_; }
   /// Where the block starts in x.
   int offset() const { return offset_; }
 
  protected:
   /// block: the vector that sets the block's size (the centre, the normal), checked here (size >= 1,
-  /// finite entries, the offset); kind (kind() cannot be called yet) and block_name for the messages.
+  /// finite entries, the offset); kind (a string literal, returned by kind()) and block_name for the
+  /// messages.
   BlockBarrier(double kappa, std::string name, const Eigen::VectorXd& block, int offset, const char* kind,
                const char* block_name);
 
  private:
   int offset_;
   int block_size_;
+  const char* kind_;
 };
 
 /// Sphere obstacle on the position block p = x[offset : offset + dim]:
@@ -85,7 +83,6 @@ class SphereObstacle final : public BlockBarrier {
                  std::string name = "sphere");
   bool evaluate(const Eigen::Ref<const Eigen::VectorXd>& x, Eigen::Ref<Eigen::VectorXd> h,
                 Eigen::Ref<Eigen::MatrixXd> dh_dx) const noexcept override;
-  const char* kind() const noexcept override { return "sphere"; }
   const Eigen::VectorXd& center() const { return center_; }
   double radius() const { return radius_; }
 
@@ -104,8 +101,9 @@ class HalfSpace final : public BlockBarrier {
             std::string name = "half_space");
   bool evaluate(const Eigen::Ref<const Eigen::VectorXd>& x, Eigen::Ref<Eigen::VectorXd> h,
                 Eigen::Ref<Eigen::MatrixXd> dh_dx) const noexcept override;
-  const char* kind() const noexcept override { return "half_space"; }
+  /// The unit normal n.
   const Eigen::VectorXd& normal() const { return normal_; }
+  /// d / |n| of the constructor's (n, d).
   double d() const { return d_; }
 
  private:
@@ -119,50 +117,62 @@ class HalfSpace final : public BlockBarrier {
 using GradientRef = Eigen::Ref<Eigen::VectorXd, 0, Eigen::InnerStride<>>;
 using ConstraintFunction = std::function<double(const Eigen::Ref<const Eigen::VectorXd>& x, GradientRef gradient)>;
 
+/// A barrier from a user constraint function on the whole task vector (GeneralInequality,
+/// RelaxedEquality): task_dim is exact (the function's gradient is a full row of ∂h/∂x).
+/// evaluate_checked() zeroes the rows, calls the function with row 0 as its gradient and leaves the
+/// rest to write_rows(); on a size mismatch (StateSize) or an exception of the function
+/// (BarrierCallbackFailed) h is NaN and the rows are zero. evaluate() is evaluate_checked() == None.
+class FunctionBarrier : public Barrier {
+ public:
+  int min_task_dim() const noexcept final { return task_dim_; }
+  int required_task_dim() const noexcept final { return task_dim_; }
+  const char* kind() const noexcept final { return kind_; }
+  int task_dim() const noexcept { return task_dim_; }
+  const ConstraintFunction& function() const noexcept { return c_; }
+  bool evaluate(const Eigen::Ref<const Eigen::VectorXd>& x, Eigen::Ref<Eigen::VectorXd> h,
+                Eigen::Ref<Eigen::MatrixXd> dh_dx) const noexcept final;
+  InputError evaluate_checked(const Eigen::Ref<const Eigen::VectorXd>& x, Eigen::Ref<Eigen::VectorXd> h,
+                              Eigen::Ref<Eigen::MatrixXd> dh_dx) const noexcept final;
+
+ protected:
+  /// Checks c (not empty) and task_dim (>= 1); kind is a string literal, returned by kind().
+  FunctionBarrier(ConstraintFunction c, int task_dim, double kappa, std::string name, const char* kind);
+  /// Writes h (num_rows) and the rows of ∂h/∂x from the function's value c and the gradient it wrote
+  /// to row 0 of dh_dx. Returns whether they are finite.
+  virtual bool write_rows(double c, Eigen::Ref<Eigen::VectorXd> h, Eigen::Ref<Eigen::MatrixXd> dh_dx) const noexcept = 0;
+
+ private:
+  ConstraintFunction c_;
+  int task_dim_;
+  const char* kind_;
+};
+
 /// General inequality c(x) ≥ 0 (paper eq. 26-27): h = c(x).
 /// task_dim must equal the task_dim of every filter the barrier is used in (checked when the filter
 /// is built): the gradient the function writes is a full row of ∂h/∂x. An exception thrown by the
 /// function is caught; the step then fails with InputError::BarrierCallbackFailed.
-class GeneralInequality final : public Barrier {
+class GeneralInequality final : public FunctionBarrier {
  public:
   GeneralInequality(ConstraintFunction c, int task_dim, double kappa, std::string name = "inequality");
   int num_rows() const noexcept override { return 1; }
-  int min_task_dim() const noexcept override { return task_dim_; }
-  int required_task_dim() const noexcept override { return task_dim_; }
-  int task_dim() const noexcept { return task_dim_; }
-  bool evaluate(const Eigen::Ref<const Eigen::VectorXd>& x, Eigen::Ref<Eigen::VectorXd> h,
-                Eigen::Ref<Eigen::MatrixXd> dh_dx) const noexcept override;
-  InputError evaluate_checked(const Eigen::Ref<const Eigen::VectorXd>& x, Eigen::Ref<Eigen::VectorXd> h,
-                              Eigen::Ref<Eigen::MatrixXd> dh_dx) const noexcept override;
-  const char* kind() const noexcept override { return "inequality"; }
-  const ConstraintFunction& function() const noexcept { return c_; }
 
- private:
-  ConstraintFunction c_;
-  int task_dim_;
+ protected:
+  bool write_rows(double c, Eigen::Ref<Eigen::VectorXd> h, Eigen::Ref<Eigen::MatrixXd> dh_dx) const noexcept override;
 };
 
 /// Relaxed equality |c(x)| ≤ ε (paper eq. 28-29): two rows h₊ = ε − c, h₋ = ε + c.
 /// Same task_dim and exception rules as GeneralInequality.
-class RelaxedEquality final : public Barrier {
+class RelaxedEquality final : public FunctionBarrier {
  public:
   RelaxedEquality(ConstraintFunction c, int task_dim, double epsilon, double kappa,
                   std::string name = "equality");
   int num_rows() const noexcept override { return 2; }
-  int min_task_dim() const noexcept override { return task_dim_; }
-  int required_task_dim() const noexcept override { return task_dim_; }
-  int task_dim() const noexcept { return task_dim_; }
-  bool evaluate(const Eigen::Ref<const Eigen::VectorXd>& x, Eigen::Ref<Eigen::VectorXd> h,
-                Eigen::Ref<Eigen::MatrixXd> dh_dx) const noexcept override;
-  InputError evaluate_checked(const Eigen::Ref<const Eigen::VectorXd>& x, Eigen::Ref<Eigen::VectorXd> h,
-                              Eigen::Ref<Eigen::MatrixXd> dh_dx) const noexcept override;
-  const char* kind() const noexcept override { return "relaxed_equality"; }
-  const ConstraintFunction& function() const noexcept { return c_; }
   double epsilon() const { return epsilon_; }
 
+ protected:
+  bool write_rows(double c, Eigen::Ref<Eigen::VectorXd> h, Eigen::Ref<Eigen::MatrixXd> dh_dx) const noexcept override;
+
  private:
-  ConstraintFunction c_;
-  int task_dim_;
   double epsilon_;
 };
 
