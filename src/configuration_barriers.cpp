@@ -59,12 +59,6 @@ bool gradient_row(const Eigen::Vector3d& g, const Eigen::Ref<const Eigen::Matrix
 }  // namespace
 
 // ------------------------------------------------------------------------------------ base
-ConfigurationBarrier::ConfigurationBarrier(double kappa, std::string name) : kappa_(kappa), name_(std::move(name)) {
-  if (!(kappa > 0.0) || !std::isfinite(kappa))
-    throw std::invalid_argument("barrier '" + name_ + "': kappa = " + std::to_string(kappa) +
-                                " is invalid; allowed: a finite kappa > 0 (alpha(h) = kappa * h)");
-}
-
 bool ConfigurationBarrier::sizes_ok(const Eigen::Ref<const Eigen::VectorXd>& q,
                                     const Eigen::Ref<const Eigen::Matrix3Xd>& points,
                                     const Eigen::Ref<const Eigen::MatrixXd>& point_jacobians,
@@ -78,6 +72,11 @@ bool ConfigurationBarrier::sizes_ok(const Eigen::Ref<const Eigen::VectorXd>& q,
   if (min_points() > 0 && (point_jacobians.rows() != 3 * points.cols() || point_jacobians.cols() != dh_dq.cols()))
     return false;
   return true;
+}
+
+LinkSphereBarrier::LinkSphereBarrier(LinkSphere sphere, double kappa, std::string name, const char* kind)
+    : ConfigurationBarrier(kappa, std::move(name)), sphere_(sphere), kind_(kind) {
+  require_sphere(sphere_, describe(this->name(), kind));
 }
 
 // ------------------------------------------------------------------------------------ joint limits
@@ -133,9 +132,8 @@ bool JointPositionLimits::evaluate_rows(const Eigen::Ref<const Eigen::VectorXd>&
 // ------------------------------------------------------------------------------------ sphere vs sphere
 LinkSphereObstacle::LinkSphereObstacle(LinkSphere sphere, const Eigen::Vector3d& center, double radius,
                                        double kappa, std::string name)
-    : ConfigurationBarrier(kappa, std::move(name)), sphere_(sphere), center_(center), radius_(radius) {
+    : LinkSphereBarrier(sphere, kappa, std::move(name), "link_sphere_obstacle"), center_(center), radius_(radius) {
   const std::string what = describe(this->name(), kind());
-  require_sphere(sphere_, what);
   require_vector(center_, what + ": center");
   if (!(radius >= 0.0) || !std::isfinite(radius) || radius > kMaxCoordinate)
     throw std::invalid_argument(what + ": obstacle radius = " + std::to_string(radius) +
@@ -147,11 +145,11 @@ bool LinkSphereObstacle::evaluate(const Eigen::Ref<const Eigen::VectorXd>& q,
                                   const Eigen::Ref<const Eigen::MatrixXd>& point_jacobians,
                                   Eigen::Ref<Eigen::VectorXd> h, Eigen::Ref<Eigen::MatrixXd> dh_dq) const noexcept {
   if (!sizes_ok(q, points, point_jacobians, h, dh_dq)) return false;
-  const Eigen::Vector3d diff = points.col(sphere_.point) - center_;
+  const Eigen::Vector3d diff = points.col(sphere().point) - center_;
   const double dist = diff.norm();
-  h(0) = dist - sphere_.radius - radius_;
+  h(0) = dist - sphere().radius - radius_;
   if (dist > 0.0)
-    return gradient_row(diff / dist, point_jacobians, sphere_.point, dh_dq) && std::isfinite(h(0));
+    return gradient_row(diff / dist, point_jacobians, sphere().point, dh_dq) && std::isfinite(h(0));
   dh_dq.row(0).setZero();
   return std::isfinite(h(0));
 }
@@ -159,9 +157,8 @@ bool LinkSphereObstacle::evaluate(const Eigen::Ref<const Eigen::VectorXd>& q,
 // ------------------------------------------------------------------------------------ half-space
 LinkSphereHalfSpace::LinkSphereHalfSpace(LinkSphere sphere, const Eigen::Vector3d& normal, double d, double kappa,
                                          std::string name)
-    : ConfigurationBarrier(kappa, std::move(name)), sphere_(sphere), normal_(normal), d_(d) {
+    : LinkSphereBarrier(sphere, kappa, std::move(name), "link_sphere_half_space"), normal_(normal), d_(d) {
   const std::string what = describe(this->name(), kind());
-  require_sphere(sphere_, what);
   if (!normal_.allFinite()) throw std::invalid_argument(what + ": normal must be finite");
   const double norm = normal_.stableNorm();
   if (!(norm > 0.0) || !std::isfinite(norm))
@@ -185,20 +182,18 @@ bool LinkSphereHalfSpace::evaluate(const Eigen::Ref<const Eigen::VectorXd>& q,
 bool LinkSphereHalfSpace::evaluate_row(const Eigen::Ref<const Eigen::Matrix3Xd>& points,
                                        const Eigen::Ref<const Eigen::MatrixXd>& point_jacobians, double* h, double* dh,
                                        Eigen::Index ld) const noexcept {
-  *h = normal_.dot(points.col(sphere_.point)) - d_ - sphere_.radius;
-  return gradient_row(normal_, point_jacobians, sphere_.point, dh, ld, point_jacobians.cols()) && std::isfinite(*h);
+  *h = normal_.dot(points.col(sphere().point)) - d_ - sphere().radius;
+  return gradient_row(normal_, point_jacobians, sphere().point, dh, ld, point_jacobians.cols()) && std::isfinite(*h);
 }
 
 // ------------------------------------------------------------------------------------ box
 LinkSphereBox::LinkSphereBox(LinkSphere sphere, const Eigen::Vector3d& center, const Eigen::Matrix3d& rotation,
                              const Eigen::Vector3d& half_extents, double kappa, std::string name)
-    : ConfigurationBarrier(kappa, std::move(name)),
-      sphere_(sphere),
+    : LinkSphereBarrier(sphere, kappa, std::move(name), "link_sphere_box"),
       center_(center),
       rotation_(rotation),
       half_extents_(half_extents) {
   const std::string what = describe(this->name(), kind());
-  require_sphere(sphere_, what);
   require_vector(center_, what + ": center");
   require_vector(half_extents_, what + ": half_extents");
   if (!(half_extents_.minCoeff() > 0.0))
@@ -245,8 +240,8 @@ bool LinkSphereBox::evaluate(const Eigen::Ref<const Eigen::VectorXd>& q,
                              Eigen::Ref<Eigen::MatrixXd> dh_dq) const noexcept {
   if (!sizes_ok(q, points, point_jacobians, h, dh_dq)) return false;
   Eigen::Vector3d g;
-  h(0) = signed_distance(points.col(sphere_.point), g) - sphere_.radius;
-  return gradient_row(g, point_jacobians, sphere_.point, dh_dq) && std::isfinite(h(0));
+  h(0) = signed_distance(points.col(sphere().point), g) - sphere().radius;
+  return gradient_row(g, point_jacobians, sphere().point, dh_dq) && std::isfinite(h(0));
 }
 
 // ------------------------------------------------------------------------------------ self-collision

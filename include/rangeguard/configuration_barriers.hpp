@@ -23,14 +23,18 @@
 #include <Eigen/Core>
 #include <memory>
 #include <string>
+#include <utility>
 #include <vector>
+
+#include "rangeguard/barrier_base.hpp"
 
 namespace rangeguard {
 
-/// Base class of all barriers on the configuration.
-class ConfigurationBarrier {
+/// Base class of all barriers on the configuration; kappa() (1/s) and name() come from
+/// detail::BarrierBase (the constructor refuses a κ that is not finite and > 0).
+class ConfigurationBarrier : public detail::BarrierBase {
  public:
-  ConfigurationBarrier(double kappa, std::string name);
+  ConfigurationBarrier(double kappa, std::string name) : BarrierBase(kappa, std::move(name)) {}
   virtual ~ConfigurationBarrier() = default;
 
   /// Rows this barrier adds.
@@ -49,19 +53,11 @@ class ConfigurationBarrier {
   /// Short kind name ("joint_position_limits", "link_sphere_obstacle", ...).
   virtual const char* kind() const noexcept = 0;
 
-  /// Class-K gain κ > 0 of α(h) = κ h, 1/s.
-  double kappa() const { return kappa_; }
-  const std::string& name() const { return name_; }
-
  protected:
   /// Common size checks of evaluate() (everything except the barrier-specific point count).
   bool sizes_ok(const Eigen::Ref<const Eigen::VectorXd>& q, const Eigen::Ref<const Eigen::Matrix3Xd>& points,
                 const Eigen::Ref<const Eigen::MatrixXd>& point_jacobians, const Eigen::Ref<Eigen::VectorXd>& h,
                 const Eigen::Ref<Eigen::MatrixXd>& dh_dq) const noexcept;
-
- private:
-  double kappa_;
-  std::string name_;
 };
 
 using ConfigurationBarrierPtr = std::shared_ptr<const ConfigurationBarrier>;
@@ -71,6 +67,26 @@ using ConfigurationBarrierPtr = std::shared_ptr<const ConfigurationBarrier>;
 struct LinkSphere {
   int point = 0;
   double radius = 0.0;
+};
+
+/// A one-row barrier on one link sphere (LinkSphereObstacle, LinkSphereHalfSpace, LinkSphereBox): it
+/// reads the sphere's point, so it needs sphere().point + 1 link points, and h is 1-Lipschitz in that
+/// point's world position (the sampled-data margin, docs/sampled_data.md, relies on it).
+class LinkSphereBarrier : public ConfigurationBarrier {
+ public:
+  int num_rows() const noexcept final { return 1; }
+  int min_points() const noexcept final { return sphere_.point + 1; }
+  const char* kind() const noexcept final { return kind_; }
+  const LinkSphere& sphere() const { return sphere_; }
+
+ protected:
+  /// Checks the sphere (point index >= 0, 0 <= radius <= 1e150); kind is a string literal, returned
+  /// by kind().
+  LinkSphereBarrier(LinkSphere sphere, double kappa, std::string name, const char* kind);
+
+ private:
+  LinkSphere sphere_;
+  const char* kind_;
 };
 
 /// Joint position limits with a margin δ ≥ 0, two rows per active joint i (rows 2i, 2i+1):
@@ -104,39 +120,30 @@ class JointPositionLimits final : public ConfigurationBarrier {
 /// Link sphere (p, ρ) against a world sphere (c, R), as a distance in metres:
 ///     h = ‖p − c‖ − ρ − R,   ∂h/∂q = eᵀ J_p,  e = (p − c)/‖p − c‖.
 /// At p = c exactly the gradient is undefined and is written as 0 (h < 0 there anyway).
-class LinkSphereObstacle final : public ConfigurationBarrier {
+class LinkSphereObstacle final : public LinkSphereBarrier {
  public:
   LinkSphereObstacle(LinkSphere sphere, const Eigen::Vector3d& center, double radius, double kappa,
                      std::string name = "link_sphere_obstacle");
-  int num_rows() const noexcept override { return 1; }
-  int min_points() const noexcept override { return sphere_.point + 1; }
   bool evaluate(const Eigen::Ref<const Eigen::VectorXd>& q, const Eigen::Ref<const Eigen::Matrix3Xd>& points,
                 const Eigen::Ref<const Eigen::MatrixXd>& point_jacobians, Eigen::Ref<Eigen::VectorXd> h,
                 Eigen::Ref<Eigen::MatrixXd> dh_dq) const noexcept override;
-  const char* kind() const noexcept override { return "link_sphere_obstacle"; }
-  const LinkSphere& sphere() const { return sphere_; }
   const Eigen::Vector3d& center() const { return center_; }
   double radius() const { return radius_; }
 
  private:
-  LinkSphere sphere_;
   Eigen::Vector3d center_;
   double radius_;
 };
 
 /// Link sphere (p, ρ) against the half-space nᵀx ≥ d (a wall, a table top):
 ///     h = nᵀp − d − ρ  (n normalized at construction, d scaled with it),  ∂h/∂q = nᵀ J_p.
-class LinkSphereHalfSpace final : public ConfigurationBarrier {
+class LinkSphereHalfSpace final : public LinkSphereBarrier {
  public:
   LinkSphereHalfSpace(LinkSphere sphere, const Eigen::Vector3d& normal, double d, double kappa,
                       std::string name = "link_sphere_half_space");
-  int num_rows() const noexcept override { return 1; }
-  int min_points() const noexcept override { return sphere_.point + 1; }
   bool evaluate(const Eigen::Ref<const Eigen::VectorXd>& q, const Eigen::Ref<const Eigen::Matrix3Xd>& points,
                 const Eigen::Ref<const Eigen::MatrixXd>& point_jacobians, Eigen::Ref<Eigen::VectorXd> h,
                 Eigen::Ref<Eigen::MatrixXd> dh_dq) const noexcept override;
-  const char* kind() const noexcept override { return "link_sphere_half_space"; }
-  const LinkSphere& sphere() const { return sphere_; }
   const Eigen::Vector3d& normal() const { return normal_; }
   double d() const { return d_; }
   /// evaluate() without its size checks, for a caller that has made them (ConfigurationBarrierSet::
@@ -146,8 +153,6 @@ class LinkSphereHalfSpace final : public ConfigurationBarrier {
                     double* h, double* dh, Eigen::Index ld) const noexcept;
 
  private:
-
-  LinkSphere sphere_;
   Eigen::Vector3d normal_;
   double d_;
 };
@@ -163,7 +168,7 @@ class LinkSphereHalfSpace final : public ConfigurationBarrier {
 /// constant M of the between-samples bound (docs/design.md §4) stays finite without rounding the box.
 /// Inside the box (h < −ρ, already a collision) s is continuous with a kink where two faces are
 /// equally near.
-class LinkSphereBox final : public ConfigurationBarrier {
+class LinkSphereBox final : public LinkSphereBarrier {
  public:
   /// Oriented box.
   LinkSphereBox(LinkSphere sphere, const Eigen::Vector3d& center, const Eigen::Matrix3d& rotation,
@@ -171,13 +176,9 @@ class LinkSphereBox final : public ConfigurationBarrier {
   /// Axis-aligned box.
   LinkSphereBox(LinkSphere sphere, const Eigen::Vector3d& center, const Eigen::Vector3d& half_extents,
                 double kappa, std::string name = "link_sphere_box");
-  int num_rows() const noexcept override { return 1; }
-  int min_points() const noexcept override { return sphere_.point + 1; }
   bool evaluate(const Eigen::Ref<const Eigen::VectorXd>& q, const Eigen::Ref<const Eigen::Matrix3Xd>& points,
                 const Eigen::Ref<const Eigen::MatrixXd>& point_jacobians, Eigen::Ref<Eigen::VectorXd> h,
                 Eigen::Ref<Eigen::MatrixXd> dh_dq) const noexcept override;
-  const char* kind() const noexcept override { return "link_sphere_box"; }
-  const LinkSphere& sphere() const { return sphere_; }
   const Eigen::Vector3d& center() const { return center_; }
   const Eigen::Matrix3d& rotation() const { return rotation_; }
   const Eigen::Vector3d& half_extents() const { return half_extents_; }
@@ -185,7 +186,6 @@ class LinkSphereBox final : public ConfigurationBarrier {
   double signed_distance(const Eigen::Vector3d& p, Eigen::Vector3d& gradient) const noexcept;
 
  private:
-  LinkSphere sphere_;
   Eigen::Vector3d center_;
   Eigen::Matrix3d rotation_;
   Eigen::Vector3d half_extents_;

@@ -59,15 +59,9 @@ void SafeVelocityController::classify_rows(const std::vector<BarrierPtr>& task_b
       MarginRow row;
       if (std::dynamic_pointer_cast<const JointPositionLimits>(b)) {
         row.kind = 0;  // linear in q: no second-order term
-      } else if (auto o = std::dynamic_pointer_cast<const LinkSphereObstacle>(b)) {
+      } else if (auto s = std::dynamic_pointer_cast<const LinkSphereBarrier>(b)) {  // obstacle, half-space, box
         row.kind = 1;
-        row.source = o->sphere().point;
-      } else if (auto h = std::dynamic_pointer_cast<const LinkSphereHalfSpace>(b)) {
-        row.kind = 1;
-        row.source = h->sphere().point;
-      } else if (auto x = std::dynamic_pointer_cast<const LinkSphereBox>(b)) {
-        row.kind = 1;
-        row.source = x->sphere().point;
+        row.source = s->sphere().point;
       } else if (auto p = std::dynamic_pointer_cast<const LinkSpherePair>(b)) {
         row.kind = 3;
         row.source = p->a().point;
