@@ -198,6 +198,22 @@ std::string with_log(const char* what, const detail::UrdfLogCapture& log) {
   const std::string said = log.messages();
   return said.empty() ? std::string(what) : std::string(what) + " (urdfdom: " + said + ")";
 }
+
+// The Pinocchio model build(model) makes from a URDF: an exception of the parser becomes
+// std::invalid_argument "URDF <what> could not be parsed: ..." with what urdfdom logged; on success
+// the log is forwarded.
+template <class Build>
+pinocchio::Model parse_urdf(const std::string& what, Build&& build) {
+  pinocchio::Model model;
+  detail::UrdfLogCapture log;
+  try {
+    build(model);
+  } catch (const std::exception& e) {
+    throw std::invalid_argument("URDF " + what + " could not be parsed: " + with_log(e.what(), log));
+  }
+  log.forward();
+  return model;
+}
 }  // namespace
 
 RobotModel RobotModel::from_urdf_file(const std::string& path, const RobotModelSettings& settings) {
@@ -206,16 +222,8 @@ RobotModel RobotModel::from_urdf_file(const std::string& path, const RobotModelS
     if (!f.good())
       throw std::invalid_argument("URDF file '" + path + "' cannot be opened; allowed: the path of a readable URDF file");
   }
-  pinocchio::Model model;
-  {
-    detail::UrdfLogCapture log;
-    try {
-      pinocchio::urdf::buildModel(path, model);
-    } catch (const std::exception& e) {
-      throw std::invalid_argument("URDF file '" + path + "' could not be parsed: " + with_log(e.what(), log));
-    }
-    log.forward();
-  }
+  pinocchio::Model model =
+      parse_urdf("file '" + path + "'", [&](pinocchio::Model& m) { pinocchio::urdf::buildModel(path, m); });
   return RobotModel(configure(std::move(model), path, settings));
 }
 
@@ -223,16 +231,8 @@ RobotModel RobotModel::from_urdf_string(const std::string& xml, const RobotModel
                                         const std::string& source_name) {
   if (xml.find("<robot") == std::string::npos)
     throw std::invalid_argument("URDF " + source_name + " has no <robot> element; allowed: the XML text of a URDF");
-  pinocchio::Model model;
-  {
-    detail::UrdfLogCapture log;
-    try {
-      pinocchio::urdf::buildModelFromXML(xml, model);
-    } catch (const std::exception& e) {
-      throw std::invalid_argument("URDF " + source_name + " could not be parsed: " + with_log(e.what(), log));
-    }
-    log.forward();
-  }
+  pinocchio::Model model =
+      parse_urdf(source_name, [&](pinocchio::Model& m) { pinocchio::urdf::buildModelFromXML(xml, m); });
   return RobotModel(configure(std::move(model), source_name, settings));
 }
 
@@ -246,7 +246,9 @@ RobotData RobotModel::make_data() const {
   return RobotData(std::move(d));
 }
 
-RobotData::RobotData(std::unique_ptr<Impl> impl) : impl_(std::move(impl)) {}
+RobotData::RobotData(std::unique_ptr<Impl> impl) : impl_(std::move(impl)) {
+  if (!impl_) throw std::invalid_argument("RobotData needs the work memory of a model; use RobotModel::make_data()");
+}
 RobotData::RobotData(RobotData&&) noexcept = default;
 RobotData& RobotData::operator=(RobotData&&) noexcept = default;
 RobotData::~RobotData() = default;

@@ -157,6 +157,11 @@ class RobotModel {
 /// still recognised as that model's, and data of any other model is refused (InvalidInput).
 class RobotData {
  public:
+  struct Impl;
+  /// Takes the work memory RobotModel::make_data() prepared. Impl is defined only inside the robot
+  /// library, so no other code can make one (use make_data()); throws std::invalid_argument if impl
+  /// is empty.
+  explicit RobotData(std::unique_ptr<Impl> impl);
   RobotData(RobotData&&) noexcept;
   RobotData& operator=(RobotData&&) noexcept;
   ~RobotData();
@@ -168,13 +173,10 @@ class RobotData {
   /// Controlled configuration q (n) of the last successful update.
   const Eigen::VectorXd& q() const noexcept;
 
-  struct Impl;
   Impl& impl() noexcept { return *impl_; }
   const Impl& impl() const noexcept { return *impl_; }
 
  private:
-  friend class RobotModel;
-  explicit RobotData(std::unique_ptr<Impl> impl);
   std::unique_ptr<Impl> impl_;
 };
 
