@@ -25,6 +25,14 @@ std::string join_blocks(const std::vector<TaskBlock>& blocks) {
   return s;
 }
 
+// Throws unless name, a key of the map ControllerSettings.<field>, is one of the task's blocks.
+void require_known_block(const std::vector<TaskBlock>& blocks, const char* field, const std::string& name) {
+  for (const auto& b : blocks)
+    if (b.name == name) return;
+  throw std::invalid_argument(std::string("ControllerSettings.") + field + " has unknown block '" + name +
+                              "'; allowed: " + join_blocks(blocks));
+}
+
 // The filter settings the controller runs with: sizes filled in, joint-rate limits from the source.
 ControllerSettings prepared(ControllerSettings s, const RobotModel& robot, const TaskPtr& task,
                             std::vector<std::string>& warnings) {
@@ -192,21 +200,13 @@ SafeVelocityController::SafeVelocityController(const RobotModel& robot, TaskPtr 
   // Nominal law: one gain (and optional saturation) per task block, by name.
   const std::vector<TaskBlock> blocks = task_->blocks();
   for (const auto& [name, gain] : settings_.gains) {
-    bool known = false;
-    for (const auto& b : blocks) known = known || b.name == name;
-    if (!known)
-      throw std::invalid_argument("ControllerSettings.gains has unknown block '" + name + "'; allowed: " +
-                                  join_blocks(blocks));
+    require_known_block(blocks, "gains", name);
     if (!(gain >= 0.0) || !std::isfinite(gain))
       throw std::invalid_argument("ControllerSettings.gains['" + name + "'] = " + std::to_string(gain) +
                                   "; allowed: finite, >= 0 (1/s)");
   }
   for (const auto& [name, bound] : settings_.saturation) {
-    bool known = false;
-    for (const auto& b : blocks) known = known || b.name == name;
-    if (!known)
-      throw std::invalid_argument("ControllerSettings.saturation has unknown block '" + name + "'; allowed: " +
-                                  join_blocks(blocks));
+    require_known_block(blocks, "saturation", name);
     if (!(bound > 0.0))
       throw std::invalid_argument("ControllerSettings.saturation['" + name + "'] = " + std::to_string(bound) +
                                   "; allowed: > 0 (+inf = none)");
