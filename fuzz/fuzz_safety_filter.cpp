@@ -4,13 +4,11 @@
 // rangeguard_checks::check_filter_output. See fuzz/README.md.
 #include <cmath>
 #include <cstdint>
-#include <cstdio>
-#include <cstdlib>
 #include <stdexcept>
 
 #include "fuzz_barriers.hpp"
+#include "fuzz_filter.hpp"
 #include "fuzz_input.hpp"
-#include "filter_checks.hpp"
 #include "rangeguard/safety_filter.hpp"
 
 using namespace rangeguard;
@@ -18,10 +16,7 @@ using rangeguard_fuzz::FuzzInput;
 
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
   FuzzInput in(data, size);
-  SafetyFilterSettings s;
-  s.task_dim = in.integer(1, 12);
-  s.joint_dim = in.integer(1, 9);
-  const int m = s.task_dim, n = s.joint_dim;
+  SafetyFilterSettings s = rangeguard_fuzz::decode_sizes<SafetyFilterSettings>(in);
   // The mode byte's low two bits give the mode (as in.integer(0, 3) would); its upper bits, in
   // range_space mode, the singularity damping λ = 10^(k − 4) (k = 0..3) and its region (0, or 10 λ)
   // when (bits & 3) == 3, so the corpus's bytes keep their positions. Bit 7 selects the
@@ -34,12 +29,10 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
     s.singularity.damping_region = (mode_byte >> 6) & 1u ? 10.0 * s.singularity.damping : 0.0;
   }
   rangeguard_fuzz::decode_common_settings(in, s);
-  rangeguard_checks::CheckContext ctx;
+  rangeguard_checks::CheckContext ctx = rangeguard_fuzz::check_context(s);
   ctx.certifies_execution = s.mode != FeasibilityMode::None;
-  ctx.joint_velocity_limit = s.joint_velocity_limit;
-  ctx.certificate_absolute_floor = s.verification_tolerance;
   try {
-    ctx.barriers = rangeguard_fuzz::decode_barriers(in, m);
+    ctx.barriers = rangeguard_fuzz::decode_barriers(in, s.task_dim);
     // The same calls with both decompositions of the range basis (no input byte chooses it, so the
     // corpus keeps its meaning): each output must pass the contract.
     s.rank.decomposition = Decomposition::Svd;
@@ -49,16 +42,9 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
     FilterOutput out = filter.make_output(), out_qr = filter_qr.make_output();
     const int steps = in.integer(1, 3);
     for (int k = 0; k < steps; ++k) {
-      const Eigen::MatrixXd J = in.matrix(m, n, in.flag());
-      const Eigen::VectorXd x = in.vector(m, in.flag());
-      const Eigen::VectorXd u_nom = in.vector(m, in.flag());
-      for (SafetyFilter* f : {&filter, &filter_qr}) {
-        FilterOutput& o = f == &filter ? out : out_qr;
-        const Status st = f->filter(J, x, u_nom, o);
-        const char* why = rangeguard_checks::check_filter_output(ctx, J, x, u_nom, st, o);
-        if (why) rangeguard_fuzz::dump_case(f->settings(), J, x, u_nom, o, ctx.barriers);
-        RG_FUZZ_CHECK(why == nullptr, why);
-      }
+      const rangeguard_fuzz::StepInput step = rangeguard_fuzz::decode_step(in, s);
+      rangeguard_fuzz::check_step(filter, ctx, step, out);
+      rangeguard_fuzz::check_step(filter_qr, ctx, step, out_qr);
     }
   } catch (const std::invalid_argument&) {
     return 0;  // a configuration error, reported as documented
