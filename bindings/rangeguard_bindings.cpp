@@ -261,6 +261,16 @@ const char* kSettingsDoc =
     "A copy of the settings the filter was built with (current joint_velocity_limit included). "
     "Changing the copy does not change the filter: use set_joint_velocity_limit() online, or build a new filter.";
 
+// log(X) (se3.log_so3, se3.log_se3) for an X that valid(X, kRotationTolerance) accepts (a rotation, a
+// rigid transform: what the C++ function assumes), else ValueError(message).
+template <class Matrix, class Valid, class Log>
+auto checked_log(Valid valid, Log log, const char* message) {
+  return [valid, log, message](const Matrix& X) {
+    if (!valid(X, rg::se3::kRotationTolerance)) throw nb::value_error(message);
+    return log(X);
+  };
+}
+
 }  // namespace
 
 void bind_robot(nb::module_& m);   // bindings/robot_bindings.cpp
@@ -824,29 +834,21 @@ NB_MODULE(_core, m) {
   se3.def("is_rotation", &s3::is_rotation, "R"_a, "tolerance"_a = s3::kRotationTolerance,
           "True if R is finite, ``|R'R - I| <= tolerance`` entrywise and ``|det R - 1| <= tolerance``.");
   se3.def("is_rigid_transform", &s3::is_rigid_transform, "T"_a, "tolerance"_a = s3::kRotationTolerance);
-  se3.def(
-      "log_so3",
-      [](const Eigen::Matrix3d& R) {
-        if (!s3::is_rotation(R))
-          throw nb::value_error(
-              "log_so3: R is not a rotation matrix (need R'R = I and det R = 1 within 1e-6, finite entries)");
-        return s3::log_so3(R);
-      },
-      "R"_a, "Rotation vector phi with exp_so3(phi) = R, ``|phi|`` in [0, pi]. ValueError if R is not a rotation.");
+  se3.def("log_so3",
+          checked_log<Eigen::Matrix3d>(&s3::is_rotation, &s3::log_so3,
+                                       "log_so3: R is not a rotation matrix (need R'R = I and det R = 1 within 1e-6, "
+                                       "finite entries)"),
+          "R"_a, "Rotation vector phi with exp_so3(phi) = R, ``|phi|`` in [0, pi]. ValueError if R is not a rotation.");
   se3.def("left_jacobian_so3", &s3::left_jacobian_so3, "phi"_a);
   se3.def("left_jacobian_inverse_so3", &s3::left_jacobian_inverse_so3, "phi"_a);
   se3.def("right_jacobian_so3", &s3::right_jacobian_so3, "phi"_a);
   se3.def("right_jacobian_inverse_so3", &s3::right_jacobian_inverse_so3, "phi"_a);
   se3.def("exp_se3", &s3::exp_se3, "xi"_a);
-  se3.def(
-      "log_se3",
-      [](const Eigen::Matrix4d& T) {
-        if (!s3::is_rigid_transform(T))
-          throw nb::value_error(
-              "log_se3: T is not a rigid transform (need a rotation block, finite translation, bottom row [0, 0, 0, 1])");
-        return s3::log_se3(T);
-      },
-      "T"_a, "xi = (rho, phi) with exp_se3(xi) = T. ValueError if T is not a rigid transform.");
+  se3.def("log_se3",
+          checked_log<Eigen::Matrix4d>(&s3::is_rigid_transform, &s3::log_se3,
+                                       "log_se3: T is not a rigid transform (need a rotation block, finite "
+                                       "translation, bottom row [0, 0, 0, 1])"),
+          "T"_a, "xi = (rho, phi) with exp_se3(xi) = T. ValueError if T is not a rigid transform.");
   se3.def("left_jacobian_se3", &s3::left_jacobian_se3, "xi"_a);
   se3.def("left_jacobian_inverse_se3", &s3::left_jacobian_inverse_se3, "xi"_a);
   se3.def("right_jacobian_se3", &s3::right_jacobian_se3, "xi"_a);

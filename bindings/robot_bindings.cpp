@@ -151,6 +151,49 @@ VectorXd task_error(const rb::Task& t, const CRefV& x_desired, const CRefV& x) {
 
 void need_pose_x(const char* fn, const char* arg, const CRefV& x) { need_size(fn, arg, x.size(), 6); }
 
+// A method v -> out of the C++ call (obj.*call)(v, out) -> Status, which writes a new vector: ValueError
+// unless v has (obj.*in_size)() entries, out has (obj.*out_size)() entries, and check() turns a failed
+// call into an error naming fn.
+template <class C, class... Args>
+auto vector_map(const char* fn, const char* arg, rg::Status (C::*call)(Args...) const noexcept,
+                int (C::*in_size)() const noexcept, int (C::*out_size)() const noexcept) {
+  return [=](const C& c, const CRefV& v) {
+    need_size(fn, arg, v.size(), (c.*in_size)());
+    VectorXd out((c.*out_size)());
+    check((c.*call)(v, out), fn);
+    return out;
+  };
+}
+
+// rotation, twist_to_rate and rotation_error, the maps PoseCoordinates and PoseTask share, each
+// refusing x arguments that are not 6-vectors; owner names the class in the messages.
+template <class C, class... Bases>
+void def_pose_maps(nb::class_<C, Bases...>& cls, const std::string& owner, const char* rotation_doc,
+                   const char* rate_doc) {
+  cls.def(
+         "rotation",
+         [fn = owner + ".rotation"](const C& c, const CRefV& x) {
+           need_pose_x(fn.c_str(), "x", x);
+           return c.rotation(x);
+         },
+         "x"_a, rotation_doc)
+      .def(
+          "twist_to_rate",
+          [fn = owner + ".twist_to_rate"](const C& c, const CRefV& x, const Vector3d& v, const Vector3d& omega) {
+            need_pose_x(fn.c_str(), "x", x);
+            return c.twist_to_rate(x, v, omega);
+          },
+          "x"_a, "v"_a, "omega"_a, rate_doc)
+      .def(
+          "rotation_error",
+          [fn = owner + ".rotation_error"](const C& c, const CRefV& x_desired, const CRefV& x) {
+            need_pose_x(fn.c_str(), "x_desired", x_desired);
+            need_pose_x(fn.c_str(), "x", x);
+            return c.rotation_error(x_desired, x);
+          },
+          "x_desired"_a, "x"_a, "Geodesic rotation error log(R' R_d) (3,), rad");
+}
+
 rb::RobotModelSettings make_settings(std::optional<std::vector<std::string>> joints,
                                      std::optional<std::map<std::string, double>> fixed,
                                      std::optional<std::vector<std::string>> locked) {
@@ -419,24 +462,11 @@ void bind_robot(nb::module_& m) {
             return out;
           },
           "J"_a, "J[:, active] (m, n_active) of J (m, n)")
-      .def(
-          "select",
-          [](const rb::JointSelection& s, const CRefV& v) {
-            need_size("JointSelection.select", "v", v.size(), s.n());
-            VectorXd out(s.n_active());
-            check(s.select(v, out), "JointSelection.select");
-            return out;
-          },
-          "v"_a, "v[active] (n_active,) of v (n,), e.g. q or the joint limits")
-      .def(
-          "expand",
-          [](const rb::JointSelection& s, const CRefV& qdot_active) {
-            need_size("JointSelection.expand", "qdot_active", qdot_active.size(), s.n_active());
-            VectorXd out(s.n());
-            check(s.expand(qdot_active, out), "JointSelection.expand");
-            return out;
-          },
-          "qdot_active"_a, "qdot (n,) with qdot[active] = qdot_active and 0 at the locked joints")
+      .def("select", vector_map("JointSelection.select", "v", &rb::JointSelection::select, &rb::JointSelection::n,
+                                &rb::JointSelection::n_active), "v"_a, "v[active] (n_active,) of v (n,), e.g. q or the joint limits")
+      .def("expand", vector_map("JointSelection.expand", "qdot_active", &rb::JointSelection::expand,
+                                &rb::JointSelection::n_active, &rb::JointSelection::n),
+           "qdot_active"_a, "qdot (n,) with qdot[active] = qdot_active and 0 at the locked joints")
       .def("__repr__", [](const rb::JointSelection& s) {
         return "JointSelection(n=" + std::to_string(s.n()) + ", locked=" + list_text(s.locked()) + ")";
       });
@@ -494,24 +524,12 @@ void bind_robot(nb::module_& m) {
       .def_prop_ro("frame_names", &rb::RobotModel::frame_names)
       .def_prop_ro("num_frames", &rb::RobotModel::num_frames)
       .def("neutral", &rb::RobotModel::neutral, "Neutral arm configuration (n,): Pinocchio's neutral clipped into the limits")
-      .def(
-          "full_configuration",
-          [](const rb::RobotModel& robot, const CRefV& q) {
-            need_size("RobotModel.full_configuration", "q", q.size(), robot.nq());
-            VectorXd q_full(robot.full_nq());
-            check(robot.full_configuration(q, q_full), "RobotModel.full_configuration");
-            return q_full;
-          },
-          "q"_a, "Pinocchio configuration (full_nq,) for the arm configuration q (n,), other joints at their fixed values")
-      .def(
-          "arm_configuration",
-          [](const rb::RobotModel& robot, const CRefV& q_full) {
-            need_size("RobotModel.arm_configuration", "q_full", q_full.size(), robot.full_nq());
-            VectorXd q(robot.nq());
-            check(robot.arm_configuration(q_full, q), "RobotModel.arm_configuration");
-            return q;
-          },
-          "q_full"_a, "Arm configuration (n,) from a full Pinocchio configuration (full_nq,)")
+      .def("full_configuration", vector_map("RobotModel.full_configuration", "q", &rb::RobotModel::full_configuration,
+                                            &rb::RobotModel::nq, &rb::RobotModel::full_nq),
+           "q"_a, "Pinocchio configuration (full_nq,) for the arm configuration q (n,), other joints at their fixed values")
+      .def("arm_configuration", vector_map("RobotModel.arm_configuration", "q_full", &rb::RobotModel::arm_configuration,
+                                           &rb::RobotModel::full_nq, &rb::RobotModel::nq),
+           "q_full"_a, "Arm configuration (n,) from a full Pinocchio configuration (full_nq,)")
       .def(
           "update",
           [](const rb::RobotModel& robot, rb::RobotData& data, const CRefV& q) { return robot.update(data, q); },
@@ -599,49 +617,31 @@ void bind_robot(nb::module_& m) {
       .def_prop_ro("frame", &rb::PositionTask::frame)
       .def_prop_ro("frame_id", &rb::PositionTask::frame_id);
 
-  nb::class_<rb::PoseCoordinates>(r, "PoseCoordinates",
-                                  "The coordinate maps of a pose task x = [p; log(R_ref' R)] (no robot needed)")
+  nb::class_<rb::PoseCoordinates> pose_coordinates(
+      r, "PoseCoordinates", "The coordinate maps of a pose task x = [p; log(R_ref' R)] (no robot needed)");
+  pose_coordinates
       .def(nb::init<const Matrix3d&, const std::string&>(), "reference_rotation"_a = Matrix3d::Identity(),
            "owner"_a = "PoseCoordinates", "ValueError if reference_rotation (3, 3) is not a rotation")
       .def_prop_ro("reference_rotation", [](const rb::PoseCoordinates& c) { return Matrix3d(c.reference_rotation()); }, nb::rv_policy::move, "R_ref (3, 3)")
       .def("coordinates", &rb::PoseCoordinates::coordinates, "position"_a, "rotation"_a,
-           "x (6,) = [p (m); log(R_ref' R) (rad)] of a world pose (position (3,), rotation (3, 3))")
-      .def(
-          "rotation",
-          [](const rb::PoseCoordinates& c, const CRefV& x) {
-            need_pose_x("PoseCoordinates.rotation", "x", x);
-            return c.rotation(x);
-          },
-          "x"_a, "World rotation R = R_ref exp(phi) (3, 3) of task coordinates x (6,)")
-      .def(
-          "twist_to_rate",
-          [](const rb::PoseCoordinates& c, const CRefV& x, const Vector3d& v, const Vector3d& omega) {
-            need_pose_x("PoseCoordinates.twist_to_rate", "x", x);
-            return c.twist_to_rate(x, v, omega);
-          },
-          "x"_a, "v"_a, "omega"_a, "xdot (6,) for origin velocity v (m/s) and angular velocity omega (rad/s), world axes")
-      .def(
-          "rotation_error",
-          [](const rb::PoseCoordinates& c, const CRefV& x_desired, const CRefV& x) {
-            need_pose_x("PoseCoordinates.rotation_error", "x_desired", x_desired);
-            need_pose_x("PoseCoordinates.rotation_error", "x", x);
-            return c.rotation_error(x_desired, x);
-          },
-          "x_desired"_a, "x"_a, "Geodesic rotation error log(R' R_d) (3,), rad")
-      .def(
-          "error",
-          [](const rb::PoseCoordinates& c, const CRefV& x_desired, const CRefV& x) {
-            need_pose_x("PoseCoordinates.error", "x_desired", x_desired);
-            need_pose_x("PoseCoordinates.error", "x", x);
-            VectorXd e(6);
-            check(c.error(x_desired, x, e), "PoseCoordinates.error (a non-finite value)");
-            return e;
-          },
-          "x_desired"_a, "x"_a, "[x_d,p - x_p; J_r^-1(phi) log(R' R_d)] (6,)");
+           "x (6,) = [p (m); log(R_ref' R) (rad)] of a world pose (position (3,), rotation (3, 3))");
+  def_pose_maps(pose_coordinates, "PoseCoordinates", "World rotation R = R_ref exp(phi) (3, 3) of task coordinates x (6,)",
+                "xdot (6,) for origin velocity v (m/s) and angular velocity omega (rad/s), world axes");
+  pose_coordinates.def(
+      "error",
+      [](const rb::PoseCoordinates& c, const CRefV& x_desired, const CRefV& x) {
+        need_pose_x("PoseCoordinates.error", "x_desired", x_desired);
+        need_pose_x("PoseCoordinates.error", "x", x);
+        VectorXd e(6);
+        check(c.error(x_desired, x, e), "PoseCoordinates.error (a non-finite value)");
+        return e;
+      },
+      "x_desired"_a, "x"_a, "[x_d,p - x_p; J_r^-1(phi) log(R' R_d)] (6,)");
 
-  nb::class_<rb::PoseTask, rb::Task>(
+  nb::class_<rb::PoseTask, rb::Task> pose_task(
       r, "PoseTask",
-      "6-D pose [world position (m); exponential coordinates phi = log(R_ref' R) (rad)], J = [J_v; J_r^-1(phi) R' J_w]")
+      "6-D pose [world position (m); exponential coordinates phi = log(R_ref' R) (rad)], J = [J_v; J_r^-1(phi) R' J_w]");
+  pose_task
       .def(nb::init<const rb::RobotModel&, const std::string&, const Matrix3d&, std::string>(), "robot"_a, "frame"_a,
            "reference_rotation"_a = Matrix3d::Identity(), "name"_a = "",
            "ValueError on an unknown frame or a reference_rotation (3, 3) that is not a rotation")
@@ -650,29 +650,9 @@ void bind_robot(nb::module_& m) {
       .def_prop_ro("reference_rotation", [](const rb::PoseTask& t) { return Matrix3d(t.reference_rotation()); }, nb::rv_policy::move, "R_ref (3, 3)")
       .def_prop_ro("pose_coordinates", &rb::PoseTask::pose_coordinates, nb::rv_policy::copy)
       .def("coordinates", &rb::PoseTask::coordinates, "position"_a, "rotation"_a,
-           "x (6,) = [p; log(R_ref' R)] of a world pose")
-      .def(
-          "rotation",
-          [](const rb::PoseTask& t, const CRefV& x) {
-            need_pose_x("PoseTask.rotation", "x", x);
-            return t.rotation(x);
-          },
-          "x"_a, "World rotation R_ref exp(phi) (3, 3)")
-      .def(
-          "twist_to_rate",
-          [](const rb::PoseTask& t, const CRefV& x, const Vector3d& v, const Vector3d& omega) {
-            need_pose_x("PoseTask.twist_to_rate", "x", x);
-            return t.twist_to_rate(x, v, omega);
-          },
-          "x"_a, "v"_a, "omega"_a, "xdot (6,) for a world-axes twist (v m/s, omega rad/s)")
-      .def(
-          "rotation_error",
-          [](const rb::PoseTask& t, const CRefV& x_desired, const CRefV& x) {
-            need_pose_x("PoseTask.rotation_error", "x_desired", x_desired);
-            need_pose_x("PoseTask.rotation_error", "x", x);
-            return t.rotation_error(x_desired, x);
-          },
-          "x_desired"_a, "x"_a, "Geodesic rotation error log(R' R_d) (3,), rad");
+           "x (6,) = [p; log(R_ref' R)] of a world pose");
+  def_pose_maps(pose_task, "PoseTask", "World rotation R_ref exp(phi) (3, 3)",
+                "xdot (6,) for a world-axes twist (v m/s, omega rad/s)");
 
   nb::class_<rb::StackedTask, rb::Task>(r, "StackedTask", "Augmented task: the tasks' x and J stacked in order")
       .def(
