@@ -118,22 +118,6 @@ RANGEGUARD_KERNEL double dot_pairs_scalar(const double* __restrict a, const doub
   if (i < len) s += a[i] * b[i];
   return s;
 }
-/// dot_pairs_scalar, the two sums in the two lanes of one SSE2 register.
-template <int kLen>
-RANGEGUARD_KERNEL double dot_pairs(const double* __restrict a, const double* __restrict b, int len_rt) noexcept {
-#if RANGEGUARD_SSE2
-  const int len = kLen > 0 ? kLen : len_rt;
-  int i = 0;
-  __m128d acc = _mm_setzero_pd();
-  for (; i + 1 < len; i += 2) acc = _mm_add_pd(acc, _mm_mul_pd(_mm_loadu_pd(a + i), _mm_loadu_pd(b + i)));
-  double s = _mm_cvtsd_f64(acc) + _mm_cvtsd_f64(_mm_unpackhi_pd(acc, acc));
-  if (i < len) s += a[i] * b[i];
-  return s;
-#else
-  return dot_pairs_scalar<kLen>(a, b, len_rt);
-#endif
-}
-
 /// Σ a_i b_i over len entries as the Jacobi iteration sums it: the even entries (and the last entry
 /// of an odd length) in one sum, the odd ones in another, then the two added.
 template <int kLen>
@@ -148,21 +132,47 @@ RANGEGUARD_KERNEL double dot_even_odd_scalar(const double* __restrict a, const d
   if (r < len) g0 += a[r] * b[r];
   return g0 + g1;
 }
-/// dot_even_odd_scalar, the two sums in the two lanes of one SSE2 register.
-template <int kLen>
-RANGEGUARD_KERNEL double dot_even_odd(const double* __restrict a, const double* __restrict b, int len_rt) noexcept {
+
+/// Where a sum of even and odd entries takes the last entry of an odd length: after the two sums
+/// are added (dot_pairs_scalar), or into the even sum before (dot_even_odd_scalar).
+enum class OddLast { AfterSum, IntoEvenSum };
+
+/// dot_pairs_scalar (kOdd = AfterSum) or dot_even_odd_scalar (IntoEvenSum), the even and the odd
+/// sums in the two lanes of one SSE2 register, the last entry added in the reference's order.
+template <int kLen, OddLast kOdd>
+RANGEGUARD_KERNEL double dot_two_lanes(const double* __restrict a, const double* __restrict b, int len_rt) noexcept {
 #if RANGEGUARD_SSE2
   const int len = kLen > 0 ? kLen : len_rt;
-  int r = 0;
+  int i = 0;
   __m128d acc = _mm_setzero_pd();
-  for (; r + 1 < len; r += 2) acc = _mm_add_pd(acc, _mm_mul_pd(_mm_loadu_pd(a + r), _mm_loadu_pd(b + r)));
-  double g0 = _mm_cvtsd_f64(acc);
-  const double g1 = _mm_cvtsd_f64(_mm_unpackhi_pd(acc, acc));
-  if (r < len) g0 += a[r] * b[r];
-  return g0 + g1;
+  for (; i + 1 < len; i += 2) acc = _mm_add_pd(acc, _mm_mul_pd(_mm_loadu_pd(a + i), _mm_loadu_pd(b + i)));
+  double even = _mm_cvtsd_f64(acc);
+  const double odd = _mm_cvtsd_f64(_mm_unpackhi_pd(acc, acc));
+  if constexpr (kOdd == OddLast::AfterSum) {
+    double s = even + odd;
+    if (i < len) s += a[i] * b[i];
+    return s;
+  } else {
+    if (i < len) even += a[i] * b[i];
+    return even + odd;
+  }
 #else
-  return dot_even_odd_scalar<kLen>(a, b, len_rt);
+  if constexpr (kOdd == OddLast::AfterSum)
+    return dot_pairs_scalar<kLen>(a, b, len_rt);
+  else
+    return dot_even_odd_scalar<kLen>(a, b, len_rt);
 #endif
+}
+
+/// dot_pairs_scalar, the two sums in the two lanes of one SSE2 register.
+template <int kLen>
+RANGEGUARD_KERNEL double dot_pairs(const double* __restrict a, const double* __restrict b, int len) noexcept {
+  return dot_two_lanes<kLen, OddLast::AfterSum>(a, b, len);
+}
+/// dot_even_odd_scalar, the two sums in the two lanes of one SSE2 register.
+template <int kLen>
+RANGEGUARD_KERNEL double dot_even_odd(const double* __restrict a, const double* __restrict b, int len) noexcept {
+  return dot_two_lanes<kLen, OddLast::IntoEvenSum>(a, b, len);
 }
 
 /// y ← y − w x over len entries.

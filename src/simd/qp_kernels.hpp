@@ -14,7 +14,7 @@
 #include <cmath>
 #include <cstddef>
 
-#include "kernels.hpp"  // RANGEGUARD_KERNEL
+#include "kernels.hpp"  // RANGEGUARD_KERNEL, dot_even_odd_scalar
 #include "sse2.hpp"
 
 namespace rangeguard::simd::qp {
@@ -68,16 +68,10 @@ inline bool all_finite_small(const double* v, int n) noexcept {
   return a == 0.0;
 }
 
-/// Σ a_i b_i as two partial sums (even and odd i), added at the end.
+/// Σ a_i b_i as two partial sums (even and odd i, the last entry of an odd n in the even one), added
+/// at the end: simd::dot_even_odd_scalar at run-time length.
 inline double dot(const double* __restrict a, const double* __restrict b, int n) noexcept {
-  double s0 = 0.0, s1 = 0.0;
-  int i = 0;
-  for (; i + 1 < n; i += 2) {
-    s0 += a[i] * b[i];
-    s1 += a[i + 1] * b[i + 1];
-  }
-  if (i < n) s0 += a[i] * b[i];
-  return s0 + s1;
+  return dot_even_odd_scalar<0>(a, b, n);
 }
 
 /// y += alpha x.
