@@ -111,22 +111,28 @@ InputError evaluate_barriers(const std::vector<BarrierPtr>& barriers, const Eige
   return first;
 }
 
+namespace {
+// Sizes each vector to `size` entries, all zero (allocates).
+template <typename... Vectors>
+void zero_vectors(Eigen::Index size, Vectors&... vectors) {
+  (vectors.setZero(size), ...);
+}
+
+// Zeroes each vector at its size, in the order given (no allocation).
+template <typename... Vectors>
+void zero_entries(Vectors&... vectors) noexcept {
+  (vectors.setZero(), ...);
+}
+}  // namespace
+
 FilterOutput make_output(int m, int n, int barrier_rows, bool has_joint_limits, int configuration_rows) {
   FilterOutput out;
-  out.u.setZero(m);
-  out.qdot.setZero(n);
-  out.u_exec.setZero(m);
-  out.h.setZero(barrier_rows);
-  out.hdot.setZero(barrier_rows);
-  out.barrier_active.setZero(barrier_rows);
-  out.joint_limit_active.setZero(has_joint_limits ? n : 0);
-  out.configuration_h.setZero(configuration_rows);
-  out.configuration_hdot.setZero(configuration_rows);
-  out.configuration_active.setZero(configuration_rows);
-  out.slack.setZero(barrier_rows);
-  out.configuration_slack.setZero(configuration_rows);
-  out.hdot_certified.setZero(barrier_rows);
-  out.configuration_hdot_certified.setZero(configuration_rows);
+  zero_vectors(m, out.u, out.u_exec);
+  zero_vectors(n, out.qdot);
+  zero_vectors(barrier_rows, out.h, out.hdot, out.barrier_active, out.slack, out.hdot_certified);
+  zero_vectors(has_joint_limits ? n : 0, out.joint_limit_active);
+  zero_vectors(configuration_rows, out.configuration_h, out.configuration_hdot, out.configuration_active,
+               out.configuration_slack, out.configuration_hdot_certified);
   return out;
 }
 
@@ -148,18 +154,9 @@ void set_scalar_failure(FilterOutput& out, Status status, InputError error) noex
 }
 
 void set_fallback(FilterOutput& out, Status status, InputError error) noexcept {
-  out.u.setZero();
-  out.qdot.setZero();
-  out.u_exec.setZero();
-  out.hdot.setZero();
-  out.barrier_active.setZero();
-  out.joint_limit_active.setZero();
-  out.configuration_hdot.setZero();
-  out.configuration_active.setZero();
-  out.slack.setZero();
-  out.configuration_slack.setZero();
-  out.hdot_certified.setZero();
-  out.configuration_hdot_certified.setZero();
+  zero_entries(out.u, out.qdot, out.u_exec, out.hdot, out.barrier_active, out.joint_limit_active,
+               out.configuration_hdot, out.configuration_active, out.slack, out.configuration_slack,
+               out.hdot_certified, out.configuration_hdot_certified);
   out.num_active = 0;
   out.qp_cost = 0.0;
   out.max_abs_qdot = 0.0;
@@ -421,15 +418,7 @@ QpProblem copy_problem(const Eigen::Ref<const Eigen::MatrixXd>& H, const Eigen::
                        const Eigen::Ref<const Eigen::MatrixXd>& A_eq, const Eigen::Ref<const Eigen::VectorXd>& b_eq,
                        const Eigen::Ref<const Eigen::MatrixXd>& C, const Eigen::Ref<const Eigen::VectorXd>& l,
                        const Eigen::Ref<const Eigen::VectorXd>& u) {
-  QpProblem p;
-  p.H = H;
-  p.g = g;
-  p.A_eq = A_eq;
-  p.b_eq = b_eq;
-  p.C = C;
-  p.l = l;
-  p.u = u;
-  return p;
+  return QpProblem{H, g, A_eq, b_eq, C, l, u};
 }
 
 }  // namespace detail
