@@ -239,29 +239,13 @@ QpSolver::QpSolver(int max_variables, int max_equalities, int max_inequalities, 
                                 ")");
   settings_.validate();
   const int n = max_n_;
-  L_ = Eigen::MatrixXd::Zero(n, n);
-  J_ = Eigen::MatrixXd::Zero(n, n);
-  R_ = Eigen::MatrixXd::Zero(n, n);
-  x_ = Eigen::VectorXd::Zero(n);
-  d_ = Eigen::VectorXd::Zero(n);
-  step_ = Eigen::VectorXd::Zero(n);
-  r_ = Eigen::VectorXd::Zero(n);
-  normal_ = Eigen::VectorXd::Zero(n);
-  mult_ = Eigen::VectorXd::Zero(n);
-  active_bound_ = Eigen::VectorXd::Zero(n);
-  row_norm_ = Eigen::VectorXd::Zero(max_eq_ + max_in_);
-  inv_norm_ = Eigen::VectorXd::Zero(max_eq_ + max_in_);
-  lo_scaled_ = Eigen::VectorXd::Zero(max_in_);
-  hi_scaled_ = Eigen::VectorXd::Zero(max_in_);
-  skip_slack_ = Eigen::VectorXd::Zero(max_in_);
-  cx_ = Eigen::VectorXd::Zero(max_in_);
-  active_id_ = Eigen::VectorXi::Zero(n);
-  perm_ = Eigen::VectorXi::Zero(n);
-  active_side_ = Eigen::VectorXi::Zero(n);
-  row_kind_ = Eigen::VectorXi::Zero(max_in_);
-  row_active_ = Eigen::VectorXi::Zero(max_in_);
-  warm_row_ = Eigen::VectorXi::Zero(n);
-  warm_side_ = Eigen::VectorXi::Zero(n);
+  // Each buffer is its own allocation: a chained assignment copies the zeros into each.
+  L_ = J_ = R_ = Eigen::MatrixXd::Zero(n, n);
+  x_ = d_ = step_ = r_ = normal_ = mult_ = active_bound_ = Eigen::VectorXd::Zero(n);
+  row_norm_ = inv_norm_ = Eigen::VectorXd::Zero(max_eq_ + max_in_);
+  lo_scaled_ = hi_scaled_ = skip_slack_ = cx_ = Eigen::VectorXd::Zero(max_in_);
+  active_id_ = perm_ = active_side_ = warm_row_ = warm_side_ = Eigen::VectorXi::Zero(n);
+  row_kind_ = row_active_ = Eigen::VectorXi::Zero(max_in_);
 }
 
 QpResult QpSolver::make_result() const { return QpResult(max_n_, max_eq_, max_in_); }
@@ -354,12 +338,9 @@ Status QpSolver::check_sizes(Call& c) noexcept {
                         (c.C.cols() == n_ || nin_ == 0) && c.u.size() == nin_;
   if (!sizes_ok) return Status::InvalidInput;  // sizes stay 0: x() is empty
   const int n = static_cast<int>(n_), neq = static_cast<int>(neq_), nin = static_cast<int>(nin_);
-  c.n = n;
-  c.neq = neq;
-  c.nin = nin;
-  result.num_variables = n;
-  result.num_equalities = neq;
-  result.num_inequalities = nin;
+  result.num_variables = c.n = n;
+  result.num_equalities = c.neq = neq;
+  result.num_inequalities = c.nin = nin;
   // Entries the output step does not write stay zero (x is written in full at Solved, and solve()
   // zeroes everything on failure); z, active and dependent_slack are zeroed in scale_rows.
   // Plain loops: Eigen's setZero on a dynamic head calls memset.
