@@ -54,6 +54,7 @@ struct QpSolver::Call {
   const Eigen::Ref<const Eigen::VectorXd>& l;
   const Eigen::Ref<const Eigen::VectorXd>& u;
   QpResult& result;
+  const double* row_tolerance_factor;  // QpSolveOptions::row_tolerance_factor (nullptr: all 1)
   int n = 0, neq = 0, nin = 0;  // sizes, checked by check_sizes
   double tol = 0.0;             // settings_.feasibility_tolerance
   int max_it = 0;               // iteration limit of this problem
@@ -267,7 +268,7 @@ Status QpSolver::solve(const Eigen::Ref<const Eigen::MatrixXd>& H, const Eigen::
                        const Eigen::Ref<const Eigen::VectorXd>& u, QpResult& result,
                        const QpSolveOptions& options) noexcept {
   const auto t0 = options.start_time ? *options.start_time : std::chrono::steady_clock::now();
-  Call call{H, g, A_eq, b_eq, C, l, u, result};
+  Call call{H, g, A_eq, b_eq, C, l, u, result, options.row_tolerance_factor};
   const Status status = solve_impl(call, options.hessian_is_identity);
   result.status = status;
   if (status != Status::Solved) {
@@ -467,6 +468,15 @@ Status QpSolver::scale_rows(Call& c) noexcept {
         hi_s[j] = hi * inv;
       }
     }
+    if (c.row_tolerance_factor) {
+      // Row j held to t_j tol: the row scaled by 1 / (t_j ‖c_j‖), so that its violations (and C x,
+      // its bounds, its multiplier's scaling) are in units of t_j times the unit-normalised row's.
+      const double t = c.row_tolerance_factor[j];
+      if (!(t > 0.0 && t <= 1.0)) return Status::InvalidInput;
+      inv /= t;
+      lo_s[j] /= t;
+      hi_s[j] /= t;
+    }
     inv_norms[j] = inv;  // (the norms of C's rows are not needed after this loop)
     if (cx_from_norms) {
       const double cxs = cx[j] * inv;
@@ -600,13 +610,17 @@ void QpSolver::unconstrained_minimum(const Call& c) noexcept {
 
 // Largest residual of a dependent side (with bound `bound`, dual step in r_) explained by tolerance and
 // rounding. n+ = sum_k r_k n_k. Evaluating n_k^T x - b_k in floating point errs by about
-// eps (|b_k| + |x|) per row (unit normals), so the residual of n+ can reach
-// eps sum_k |r_k| (|b_k| + |x|) from rounding alone; x itself carries the rounding of earlier
-// steps, hence a margin factor of 1e3.
-double QpSolver::dependent_residual_bound(int n, double bound) const noexcept {
-  const double xn = x_.head(n).norm();
-  double acc = std::abs(bound) + xn;
-  for (int k = 0; k < active_count_; ++k) acc += std::abs(r_[k]) * (std::abs(active_bound_[k]) + xn);
+// eps (|b_k| + ‖n_k‖ |x|) per row (‖n_k‖ = 1, or 1 / t_k for a row held to t_k tol by
+// QpSolveOptions::row_tolerance_factor), so the residual of n+ can reach
+// eps sum_k |r_k| (|b_k| + ‖n_k‖ |x|) from rounding alone; x itself carries the rounding of earlier
+// steps, hence a margin factor of 1e3. `p`: the side's row of C (-1: an equality row).
+double QpSolver::dependent_residual_bound(const Call& c, int p, double bound) const noexcept {
+  const double xn = x_.head(c.n).norm();
+  const double* t = c.row_tolerance_factor;
+  const auto normal_norm = [&](int j) { return t && j >= 0 ? 1.0 / t[j] : 1.0; };  // j: row of C
+  double acc = std::abs(bound) + normal_norm(p) * xn;
+  for (int k = 0; k < active_count_; ++k)
+    acc += std::abs(r_[k]) * (std::abs(active_bound_[k]) + normal_norm(active_id_[k] - c.neq) * xn);
   return settings_.feasibility_tolerance + 1e3 * kEps * acc;
 }
 
@@ -765,7 +779,7 @@ Status QpSolver::add_equalities(Call& c) noexcept {
       // n+ = N r lies in the span of the active equality normals: consistent (skip) or
       // contradictory. Nearly parallel rows give large r and residuals at the rounding level of
       // that combination, which must not count as a contradiction.
-      if (std::abs(s) > dependent_residual_bound(n, bnd)) return Status::Infeasible;
+      if (std::abs(s) > dependent_residual_bound(c, id - neq, bnd)) return Status::Infeasible;
       continue;
     }
     if (c.iterations >= c.max_it) return Status::MaxIterations;
@@ -995,7 +1009,7 @@ Status QpSolver::add_side(Call& c, int p, int side) noexcept {
       // side is skipped until the active set next loses a constraint (while the rows spanning n+
       // stay active, steps keep n+^T x constant). A skip is possible only before any dual step
       // for n+ (u_plus = 0); afterwards the multipliers already carry n+.
-      const double skip_bound = dependent_residual_bound(n, bnd);
+      const double skip_bound = dependent_residual_bound(c, p, bnd);
       // A violation beyond half the cap that a skipped side is held to at the end is first checked
       // against a refined x: drift of the active rows along n+ (rounding of steps taken with nearly
       // parallel rows active) shows up here as violation.
@@ -1133,7 +1147,9 @@ bool QpSolver::side_holds(Call& c, int j) const noexcept {
       std::max(c.tol + 1e3 * n * kEps * magnitude,
                row_active_[j] == kSkipped ? std::min(2.0 * skip_slack_[j], kSkippedSideCap * (1.0 + magnitude)) : 0.0);
   if (value < lo_scaled_[j] - slack || value > hi_scaled_[j] + slack) return false;
-  if (row_active_[j] == kSkipped) c.result.storage.dependent_slack[j] = slack;
+  // (reported for the unit-normalised row: a row held to t_j tol is scaled by 1 / t_j here)
+  if (row_active_[j] == kSkipped)
+    c.result.storage.dependent_slack[j] = c.row_tolerance_factor ? slack * c.row_tolerance_factor[j] : slack;
   return true;
 }
 

@@ -86,6 +86,15 @@ struct QpSolveOptions {
   /// (e.g. one read before assembling the QP, so that assembly and solve are timed with one clock
   /// read between them). Empty: solve() reads the clock on entry.
   std::optional<std::chrono::steady_clock::time_point> start_time;
+  /// Per inequality row j of C, a factor t_j in (0, 1] on feasibility_tolerance: row j is held to
+  /// t_j · tol per unit-normalised row instead of tol (n_in entries, read during the call; nullptr:
+  /// t_j = 1 for every row). A caller whose rows are in units of their own (a joint rate through a
+  /// near-singular map: a unit-normalised row of norm 1e11 held to 1e-10 is a rate held to 10 rad/s
+  /// per unit of the variables) states here how much tighter a row must hold. A factor outside
+  /// (0, 1], or NaN, is InvalidInput. t_j · tol is meaningful down to the rounding of the row's
+  /// evaluation (about n ε Σ|c_jk x_k| / ‖c_j‖); a factor far below it can end in Infeasible or
+  /// NumericalError (tests/cpp/test_qp.cpp draws factors in [1e-4, 1] for rows of norm about 1).
+  const double* row_tolerance_factor = nullptr;
 };
 
 /// Output of QpSolver::solve. Storage is sized once (by QpSolver::make_result or the
@@ -208,7 +217,7 @@ class QpSolver {
   // d_ = J^T normal_ (H = I: d1 only), step_ = J2 d2, r_ = R^-1 d1; returns ||d2||^2 and sets dependent.
   double compute_steps(int n, bool& dependent) noexcept;
   // Largest residual of a dependent side (with bound `bound`, dual step in r_) explained by tolerance and rounding.
-  double dependent_residual_bound(int n, double bound) const noexcept;
+  double dependent_residual_bound(const Call& c, int p, double bound) const noexcept;
 
   QpSettings settings_;
   int max_n_ = 0, max_eq_ = 0, max_in_ = 0;

@@ -1659,3 +1659,91 @@ TEST(QpSolveOptions, StatedIdentityMatchesDetectedAndStartTimeIsUsed) {
             Status::Solved);
   EXPECT_LT(r.solve_time_us, 50000.0);
 }
+
+// QpSolveOptions::row_tolerance_factor: a row held to t · tol. Closed form: min ½‖x − (1e-11, 0.5)‖²
+// s.t. x0 ≤ 0 violates the row by 1e-11 at the unconstrained minimum, within tol = 1e-10, so the
+// default answer is that minimum; with t = 1e-3 the row is added and x = (0, 0.5) with z0 = 1e-11.
+// Factors of 1 give bitwise the default's result; a factor outside (0, 1] is InvalidInput.
+TEST(QpSolveOptions, RowToleranceFactorHoldsARowTighter) {
+  QpSolver s(2, 0, 1);
+  QpResult r = s.make_result();
+  const MatrixXd I = MatrixXd::Identity(2, 2), C = (MatrixXd(1, 2) << 1.0, 0.0).finished();
+  const VectorXd g = (VectorXd(2) << -1e-11, -0.5).finished(), l = VectorXd::Constant(1, -kInf), u = VectorXd::Zero(1);
+  const MatrixXd Aeq(0, 2);
+  const VectorXd beq(0);
+  ASSERT_EQ(s.solve(I, g, Aeq, beq, C, l, u, r), Status::Solved);
+  EXPECT_EQ(r.x()[0], 1e-11);
+  EXPECT_EQ(r.num_active, 0);
+  const double tight = 1e-3;
+  rangeguard::QpSolveOptions options;
+  options.row_tolerance_factor = &tight;
+  ASSERT_EQ(s.solve(I, g, Aeq, beq, C, l, u, r, options), Status::Solved);
+  EXPECT_LE(std::abs(r.x()[0]), 1e-25);
+  EXPECT_EQ(r.x()[1], 0.5);
+  EXPECT_EQ(r.num_active, 1);
+  EXPECT_NEAR(r.z()[0], 1e-11, 1e-20);  // H x + g + Cᵀ z = 0: z0 = −(x0 + g0)
+  for (const double bad : {0.0, -1.0, 2.0, std::numeric_limits<double>::quiet_NaN()}) {
+    options.row_tolerance_factor = &bad;
+    EXPECT_EQ(s.solve(I, g, Aeq, beq, C, l, u, r, options), Status::InvalidInput) << bad;
+  }
+
+  const int cases = rangeguard_test::count(500);
+  for (int i = 0; i < cases; ++i) {
+    Rng rng(case_seed(43, i));
+    const int n = rng.integer(1, 9), nin = rng.integer(1, 14);
+    const Constructed c = make_known_optimum(rng, n, 0, nin);
+    const int rows = c.p.num_inequalities();
+    const std::vector<double> ones(rows, 1.0);
+    QpSolver a(n, 0, std::max(rows, 1)), b(n, 0, std::max(rows, 1));
+    QpResult ra = a.make_result(), rb = b.make_result();
+    const Status sa = a.solve(c.p, ra);
+    options.row_tolerance_factor = ones.data();
+    ASSERT_EQ(sa, b.solve(c.p, rb, options)) << "case " << i;
+    EXPECT_EQ(ra.iterations, rb.iterations);
+    EXPECT_EQ(0, std::memcmp(ra.x().data(), rb.x().data(), sizeof(double) * n)) << "case " << i;
+    if (rows > 0) EXPECT_EQ(0, std::memcmp(ra.z().data(), rb.z().data(), sizeof(double) * rows)) << "case " << i;
+  }
+}
+
+// Random factors down to 1e-8 on problems with known optima (degenerate rows, more active rows than
+// variables, l = u rows): every answer is Solved, at the optimum and with the KKT conditions met,
+// and each row holds to its t · tol per unit-normalised row plus rounding.
+TEST(QpSolveOptions, RowToleranceFactorsKeepKnownOptima) {
+  const int count = rangeguard_test::count(3000);
+  QpSolver solver = big_solver();
+  QpResult r = solver.make_result();
+  FailureLog log;
+  for (int i = 0; i < count; ++i) {
+    const std::uint64_t seed = case_seed(44, i);
+    Rng rng(seed);
+    const int n = rng.integer(1, 12), neq = rng.integer(0, std::min(4, n));
+    const Constructed c = make_known_optimum(rng, n, neq, rng.integer(1, 40));
+    const int rows = c.p.num_inequalities();
+    std::vector<double> factors(rows);
+    for (double& t : factors) t = rng.chance(0.3) ? 1.0 : std::pow(10.0, rng.uniform(-4.0, 0.0));
+    rangeguard::QpSolveOptions options;
+    options.row_tolerance_factor = factors.data();
+    solver.solve(c.p, r, options);
+    Reference ref;
+    ref.feasible = true;
+    ref.x = c.x_star;
+    ref.objective = objective(c.p, c.x_star);
+    check_against_reference(c.p, ref, r, describe("known optimum, row tolerance factors", i, seed, c.p), log);
+    if (r.status != Status::Solved) continue;
+    for (int j = 0; j < rows; ++j) {
+      const double norm = c.p.C.row(j).norm();
+      if (norm == 0.0) continue;
+      const double v = c.p.C.row(j).dot(r.x()), terms = (c.p.C.row(j).cwiseAbs() * r.x().cwiseAbs()).sum();
+      // (a side skipped as dependent on the active rows holds to its reported dependent_slack instead)
+      const double allowed = std::max(factors[j] * 1e-10 * norm + 1e4 * n * 2.2e-16 * terms,
+                                      r.dependent_slack()(j) * norm * (1.0 + 1e-12));
+      if (!(v >= c.p.l[j] - allowed && v <= c.p.u[j] + allowed)) {
+        std::ostringstream os;
+        os << std::setprecision(17) << "case " << i << " row " << j << ": " << v << " outside [" << c.p.l[j] << ", " << c.p.u[j] << "] by more than "
+           << allowed << " (factor " << factors[j] << ")";
+        log.fail(os.str());
+      }
+    }
+  }
+  EXPECT_EQ(log.failures, 0);
+}
