@@ -78,21 +78,9 @@ RangeBasis::RangeBasis(int task_dim, int joint_dim, RankSettings settings)
   ws_->c.setZero(m_);
 }
 
-RangeBasis::RangeBasis(const RangeBasis& other)
-    : m_(other.m_),
-      n_(other.n_),
-      rank_(other.rank_),
-      sweeps_(other.sweeps_),
-      qr_(other.qr_),
-      sigma_lower_(other.sigma_lower_),
-      sigma_upper_(other.sigma_upper_),
-      settings_(other.settings_),
-      ws_(std::make_unique<Workspace>(*other.ws_)) {}
+RangeBasis::RangeBasis(const RangeBasis& other) = default;
 RangeBasis::RangeBasis(RangeBasis&& other) noexcept = default;
-RangeBasis& RangeBasis::operator=(const RangeBasis& other) {
-  if (this != &other) *this = RangeBasis(other);
-  return *this;
-}
+RangeBasis& RangeBasis::operator=(const RangeBasis& other) { return detail::assign_copy(*this, other); }
 RangeBasis& RangeBasis::operator=(RangeBasis&& other) noexcept = default;
 RangeBasis::~RangeBasis() = default;
 

@@ -7,6 +7,7 @@
 #include <string>
 
 #include "rangeguard/status.hpp"
+#include "rangeguard/workspace_ptr.hpp"
 
 namespace rangeguard {
 
@@ -154,7 +155,7 @@ class RangeBasis {
   // The factors, the caches formed on first use (with their concurrent-reader guards) and the work
   // memory of the iteration (src/range_basis_workspace.hpp), sized in the constructor.
   struct Workspace;
-  std::unique_ptr<Workspace> ws_;
+  detail::WorkspacePtr<Workspace> ws_;
 };
 
 }  // namespace rangeguard
