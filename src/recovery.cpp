@@ -1,5 +1,5 @@
 // SafetyFilter's members, by concern: the least-violation recovery of infeasible steps, the per-row
-// barrier margins and build_relaxation_problem() (docs/recovery.md, docs/sampled_data.md). The filter
+// barrier margins and the relaxed QP of build_relaxation_problem() (docs/recovery.md, docs/sampled_data.md). The filter
 // step itself is in safety_filter.cpp.
 #include <algorithm>
 #include <cmath>
@@ -220,21 +220,6 @@ Status SafetyFilter::set_barrier_margin(const Eigen::Ref<const Eigen::VectorXd>&
   ws_->has_margin = (ws_->margin.size() > 0 && ws_->margin.maxCoeff() > 0.0) ||
                 (ws_->config_margin.size() > 0 && ws_->config_margin.maxCoeff() > 0.0);
   return Status::Solved;
-}
-
-QpProblem SafetyFilter::build_relaxation_problem(const Eigen::Ref<const Eigen::MatrixXd>& J,
-                                                 const Eigen::Ref<const Eigen::VectorXd>& x,
-                                                 const Eigen::Ref<const Eigen::VectorXd>& u_nom) {
-  return build(J, x, u_nom, ConfigurationViews{}, true);
-}
-
-QpProblem SafetyFilter::build_relaxation_problem(const Eigen::Ref<const Eigen::MatrixXd>& J,
-                                                 const Eigen::Ref<const Eigen::VectorXd>& x,
-                                                 const Eigen::Ref<const Eigen::VectorXd>& u_nom,
-                                                 const Eigen::Ref<const Eigen::VectorXd>& q,
-                                                 const Eigen::Ref<const Eigen::Matrix3Xd>& points,
-                                                 const Eigen::Ref<const Eigen::MatrixXd>& point_jacobians) {
-  return build(J, x, u_nom, ConfigurationViews{&q, &points, &point_jacobians}, true);
 }
 
 }  // namespace rangeguard

@@ -1,7 +1,8 @@
 // SafetyFilter's members, split by concern over two files. This one: construction, the filter step
 // (input checks, decomposition of J, QP assembly and scaling, solve, executed velocities,
-// verification, the output) and build_problem(). recovery.cpp: the least-violation recovery of
-// infeasible steps, the per-row barrier margins and build_relaxation_problem(). The work memory is
+// verification, the output) and the QP copies of build_problem() / build_relaxation_problem() (build()).
+// recovery.cpp: the least-violation recovery of infeasible steps, the per-row barrier margins and the
+// relaxed QP. The work memory is
 // SafetyFilter::Workspace (safety_filter_workspace.hpp); the helpers both filters share are in
 // filter_common.hpp, the singularity maps and warnings in singularity.hpp.
 #include "rangeguard/safety_filter.hpp"
@@ -118,6 +119,7 @@ SafetyFilter::SafetyFilter(SafetyFilterSettings settings, std::vector<BarrierPtr
   ws_->C.setZero(rows, m);
   ws_->l.setZero(rows);
   ws_->uvec.setZero(rows);
+  ws_->row_tol.setOnes(rows);
   ws_->Aeq.setZero(m, m);
   ws_->beq.setZero(m);
   ws_->WU.setZero(m, m);
@@ -131,19 +133,9 @@ SafetyFilter::SafetyFilter(SafetyFilterSettings settings, std::vector<BarrierPtr
   }
 }
 
-SafetyFilter::SafetyFilter(const SafetyFilter& other)
-    : settings_(other.settings_),
-      barriers_(other.barriers_),
-      num_barrier_rows_(other.num_barrier_rows_),
-      configuration_(other.configuration_),
-      num_config_rows_(other.num_config_rows_),
-      weight_is_identity_(other.weight_is_identity_),
-      ws_(std::make_unique<Workspace>(*other.ws_)) {}
+SafetyFilter::SafetyFilter(const SafetyFilter& other) = default;
 SafetyFilter::SafetyFilter(SafetyFilter&& other) noexcept = default;
-SafetyFilter& SafetyFilter::operator=(const SafetyFilter& other) {
-  if (this != &other) *this = SafetyFilter(other);
-  return *this;
-}
+SafetyFilter& SafetyFilter::operator=(const SafetyFilter& other) { return detail::assign_copy(*this, other); }
 SafetyFilter& SafetyFilter::operator=(SafetyFilter&& other) noexcept = default;
 SafetyFilter::~SafetyFilter() = default;
 
@@ -434,48 +426,13 @@ Status SafetyFilter::run(const Eigen::Ref<const Eigen::MatrixXd>& J, const Eigen
   }
 
   compute_velocities(J, out);
-  // Joint-rate rows in rad/s. The QP holds a row to feasibility_tolerance · ‖row‖, and a row of J†
-  // has norm ≈ 1/σ_r, so an inactive row may exceed its limit by up to 1e-10/σ_r rad/s. A row that
-  // exceeds it by more than the verification tolerance is exceeded by the optimum of the problem
-  // without that row, so the optimum of the full problem has the row active: it is re-solved with
-  // those rows as equalities q̇_i = ±q̇_lim,i. Each pass fixes at least one new row, so at most n
-  // passes. Fixing several rows at once can be wrong (one row's excess may come from another's):
-  // if a re-solve fails, the rows are released and the first answer is kept. A rate still beyond
-  // its limit by no more than the QP's tolerance on its row is then held at the limit
-  // (hold_rates_within_tolerance), and every barrier row is verified with the executed velocity.
   if (nl > 0) {
-    const int first = nb;  // joint-rate rows follow the barrier rows
-    bool fixed_any = false;
-    for (int pass = 0; pass < n; ++pass) {
-      bool changed = false;
-      for (int i = 0; i < n; ++i) {
-        const double lim = settings_.joint_velocity_limit(i);
-        if (!std::isfinite(lim) || std::abs(out.qdot(i)) <= lim + 0.5 * settings_.verification_tolerance * std::max(1.0, lim))
-          continue;
-        const double side = (out.qdot(i) > 0.0 ? lim : -lim) / ws_->velocity_scale;
-        if (ws_->l(first + i) == side && ws_->uvec(first + i) == side) continue;  // fixed already
-        ws_->l(first + i) = ws_->uvec(first + i) = side;
-        changed = fixed_any = true;
-      }
-      if (!changed) break;
-      status = solve_qp_again(out);
-      if (!is_success(status)) {
-        for (int i = 0; i < n; ++i) {  // release every fixed row: the problem as first solved
-          ws_->l(first + i) = -settings_.joint_velocity_limit(i) / ws_->velocity_scale;
-          ws_->uvec(first + i) = settings_.joint_velocity_limit(i) / ws_->velocity_scale;
-        }
-        status = solve_qp_again(out);
-        if (!is_success(status)) {
-          detail::set_fallback(out, status);
-          out.total_time_us = detail::elapsed_us(t0);
-          return status;
-        }
-        compute_velocities(J, out);
-        break;
-      }
-      compute_velocities(J, out);
+    status = hold_joint_rates(J, nb, status, out);  // joint-rate rows follow the barrier rows
+    if (!is_success(status)) {
+      detail::set_fallback(out, status);
+      out.total_time_us = detail::elapsed_us(t0);
+      return status;
     }
-    if (fixed_any && hold_rates_within_tolerance(first, out.qdot)) detail::small_matvec(J, out.qdot, out.u_exec);
   }
   detail::small_matvec(ws_->G, out.u_exec, out.hdot);
   if (nc > 0) ConfigurationBarrierSet::rate(ws_->Gc, out.qdot, out.configuration_hdot);
@@ -584,11 +541,96 @@ bool SafetyFilter::hold_rates_within_tolerance(int first, Eigen::VectorXd& qdot)
   return held;
 }
 
-Status SafetyFilter::solve_qp_again(FilterOutput& out) noexcept {
+// Joint-rate rows in rad/s. The QP holds a row to feasibility_tolerance · ‖row‖, and a row of J†
+// has norm ≈ 1/σ_r, so an inactive row may exceed its limit by up to 1e-10/σ_r rad/s. A row that
+// exceeds it by more than the verification tolerance is exceeded by the optimum of the problem
+// without that row, so the optimum of the full problem has the row active: it is re-solved with
+// those rows as equalities q̇_i = ±q̇_lim,i. Each pass fixes at least one new row, so at most n
+// passes. Fixing several rows at once can be wrong (one row's excess may come from another's):
+// if a re-solve fails, the rows are released and the first answer is kept. A rate still beyond
+// its limit by no more than the QP's tolerance on its row is then held at the limit
+// (hold_rates_within_tolerance), and every barrier row is verified with the executed velocity.
+// First, if a rate is exceeded, the same problem with the joint-rate rows held to the verification's
+// tolerance in rad/s (hold_rates_tighter; if that fails, the first answer again). Returns `status`
+// (the first solve's) or the status of the last re-solve; a failure leaves the output to the caller.
+Status SafetyFilter::hold_joint_rates(const Eigen::Ref<const Eigen::MatrixXd>& J, int first, Status status,
+                                      FilterOutput& out) noexcept {
+  const int n = settings_.joint_dim;
+  if (rates_exceeded(out.qdot)) {
+    status = hold_rates_tighter(first) ? solve_qp_again(out, ws_->row_tol.data()) : Status::NumericalError;
+    if (!is_success(status)) status = solve_qp_again(out);
+    if (!is_success(status)) return status;
+    compute_velocities(J, out);
+  }
+  bool fixed_any = false;
+  for (int pass = 0; pass < n; ++pass) {
+    bool changed = false;
+    for (int i = 0; i < n; ++i) {
+      if (!rate_exceeded(i, out.qdot(i))) continue;
+      const double lim = settings_.joint_velocity_limit(i);
+      const double side = (out.qdot(i) > 0.0 ? lim : -lim) / ws_->velocity_scale;
+      if (ws_->l(first + i) == side && ws_->uvec(first + i) == side) continue;  // fixed already
+      ws_->l(first + i) = ws_->uvec(first + i) = side;
+      changed = fixed_any = true;
+    }
+    if (!changed) break;
+    status = solve_qp_again(out);
+    if (!is_success(status)) {
+      for (int i = 0; i < n; ++i) {  // release every fixed row: the problem as first solved
+        ws_->l(first + i) = -settings_.joint_velocity_limit(i) / ws_->velocity_scale;
+        ws_->uvec(first + i) = settings_.joint_velocity_limit(i) / ws_->velocity_scale;
+      }
+      status = solve_qp_again(out);
+      if (!is_success(status)) return status;
+      compute_velocities(J, out);
+      break;
+    }
+    compute_velocities(J, out);
+  }
+  if (fixed_any && hold_rates_within_tolerance(first, out.qdot)) detail::small_matvec(J, out.qdot, out.u_exec);
+  return status;
+}
+
+bool SafetyFilter::rate_exceeded(int i, double qdot) const noexcept {
+  const double lim = settings_.joint_velocity_limit(i);
+  return std::isfinite(lim) && std::abs(qdot) > lim + 0.5 * settings_.verification_tolerance * std::max(1.0, lim);
+}
+
+bool SafetyFilter::rates_exceeded(const Eigen::VectorXd& qdot) const noexcept {
+  for (int i = 0; i < settings_.joint_dim; ++i)
+    if (rate_exceeded(i, qdot(i))) return true;
+  return false;
+}
+
+// The QP holds row i to tol per unit-normalised row: s · tol · ‖C_i‖ rad/s for a joint-rate row (C_i in
+// the scaled variables, s the velocity scale), which near-singular J (‖C_i‖ ≈ 1/σ_r) with a large
+// request makes up to rad/s. Factors t_i = 0.1 τ max(1, q̇_lim,i) / (s tol ‖C_i‖) (at most 1) on
+// the joint-rate rows hold each to a tenth of the verification's tolerance τ in rad/s instead.
+// Returns false when no factor is below 1 (the same problem again).
+bool SafetyFilter::hold_rates_tighter(int first) noexcept {
+  const double tol = settings_.qp.feasibility_tolerance, tau = settings_.verification_tolerance;
+  bool tighter = false;
+  for (int i = 0; i < settings_.joint_dim; ++i) {
+    const int row = first + i;
+    double norm_sq = 0.0;
+    for (int j = 0; j < ws_->nvar; ++j) norm_sq += ws_->C(row, j) * ws_->C(row, j);
+    const double lim = settings_.joint_velocity_limit(i);
+    double t = 0.1 * tau * std::max(1.0, std::isfinite(lim) ? lim : 1.0) / (ws_->velocity_scale * tol * std::sqrt(norm_sq));
+    if (!(t < 1.0)) t = 1.0;  // (a zero row, or one held tightly enough already)
+    t = std::max(t, 1e-250);
+    ws_->row_tol(row) = t;
+    tighter = tighter || t < 1.0;
+  }
+  return tighter;
+}
+
+Status SafetyFilter::solve_qp_again(FilterOutput& out, const double* row_tolerance_factor) noexcept {
   Workspace& w = *ws_;
+  QpSolveOptions options;
+  options.row_tolerance_factor = row_tolerance_factor;
   const Status status = w.solver.solve(w.hessian(), w.g.head(w.nvar), w.Aeq.topLeftCorner(w.neq, w.nvar),
                                        w.beq.head(w.neq), w.C.topLeftCorner(w.nin, w.nvar), w.l.head(w.nin),
-                                       w.uvec.head(w.nin), w.result);
+                                       w.uvec.head(w.nin), w.result, options);
   out.iterations += w.result.iterations;
   out.solve_time_us += w.result.solve_time_us;
   return status;
@@ -624,21 +666,6 @@ void SafetyFilter::scale_problem() noexcept {
 Status SafetyFilter::set_joint_velocity_limit(const Eigen::Ref<const Eigen::VectorXd>& limit,
                                               InputError* error) noexcept {
   return detail::set_joint_limit(busy_, settings_, limit, error);
-}
-
-QpProblem SafetyFilter::build_problem(const Eigen::Ref<const Eigen::MatrixXd>& J,
-                                      const Eigen::Ref<const Eigen::VectorXd>& x,
-                                      const Eigen::Ref<const Eigen::VectorXd>& u_nom) {
-  return build(J, x, u_nom, ConfigurationViews{}, false);
-}
-
-QpProblem SafetyFilter::build_problem(const Eigen::Ref<const Eigen::MatrixXd>& J,
-                                      const Eigen::Ref<const Eigen::VectorXd>& x,
-                                      const Eigen::Ref<const Eigen::VectorXd>& u_nom,
-                                      const Eigen::Ref<const Eigen::VectorXd>& q,
-                                      const Eigen::Ref<const Eigen::Matrix3Xd>& points,
-                                      const Eigen::Ref<const Eigen::MatrixXd>& point_jacobians) {
-  return build(J, x, u_nom, ConfigurationViews{&q, &points, &point_jacobians}, false);
 }
 
 QpProblem SafetyFilter::build(const Eigen::Ref<const Eigen::MatrixXd>& J, const Eigen::Ref<const Eigen::VectorXd>& x,

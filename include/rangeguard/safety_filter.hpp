@@ -41,6 +41,7 @@
 #include "rangeguard/qp.hpp"
 #include "rangeguard/range_basis.hpp"
 #include "rangeguard/status.hpp"
+#include "rangeguard/workspace_ptr.hpp"
 
 namespace rangeguard {
 
@@ -119,23 +120,31 @@ class SafetyFilter {
   /// std::invalid_argument on bad input or on a filter whose infeasible setting is Stop (not real-time).
   QpProblem build_relaxation_problem(const Eigen::Ref<const Eigen::MatrixXd>& J,
                                      const Eigen::Ref<const Eigen::VectorXd>& x,
-                                     const Eigen::Ref<const Eigen::VectorXd>& u_nom);
+                                     const Eigen::Ref<const Eigen::VectorXd>& u_nom) {
+    return build(J, x, u_nom, ConfigurationViews{}, true);
+  }
   QpProblem build_relaxation_problem(const Eigen::Ref<const Eigen::MatrixXd>& J,
                                      const Eigen::Ref<const Eigen::VectorXd>& x,
                                      const Eigen::Ref<const Eigen::VectorXd>& u_nom,
                                      const Eigen::Ref<const Eigen::VectorXd>& q,
                                      const Eigen::Ref<const Eigen::Matrix3Xd>& points,
-                                     const Eigen::Ref<const Eigen::MatrixXd>& point_jacobians);
+                                     const Eigen::Ref<const Eigen::MatrixXd>& point_jacobians) {
+    return build(J, x, u_nom, ConfigurationViews{&q, &points, &point_jacobians}, true);
+  }
 
   /// The QP this step would solve, in the mode's own variable (u, or z for RangeSpace),
   /// without solving it. Throws std::invalid_argument on bad input (not real-time).
   QpProblem build_problem(const Eigen::Ref<const Eigen::MatrixXd>& J, const Eigen::Ref<const Eigen::VectorXd>& x,
-                          const Eigen::Ref<const Eigen::VectorXd>& u_nom);
+                          const Eigen::Ref<const Eigen::VectorXd>& u_nom) {
+    return build(J, x, u_nom, ConfigurationViews{}, false);
+  }
   /// The same with the configuration barriers' rows (inputs as in the configuration filter()).
   QpProblem build_problem(const Eigen::Ref<const Eigen::MatrixXd>& J, const Eigen::Ref<const Eigen::VectorXd>& x,
                           const Eigen::Ref<const Eigen::VectorXd>& u_nom, const Eigen::Ref<const Eigen::VectorXd>& q,
                           const Eigen::Ref<const Eigen::Matrix3Xd>& points,
-                          const Eigen::Ref<const Eigen::MatrixXd>& point_jacobians);
+                          const Eigen::Ref<const Eigen::MatrixXd>& point_jacobians) {
+    return build(J, x, u_nom, ConfigurationViews{&q, &points, &point_jacobians}, false);
+  }
 
   FilterOutput make_output() const;
   const SafetyFilterSettings& settings() const { return settings_; }
@@ -173,8 +182,17 @@ class SafetyFilter {
   void compute_velocities(const Eigen::Ref<const Eigen::MatrixXd>& J, FilterOutput& out) noexcept;
   // Holds a joint rate beyond its limit by no more than the QP's tolerance on its row at the limit.
   bool hold_rates_within_tolerance(int first, Eigen::VectorXd& qdot) noexcept;
-  // The assembled QP solved again (after its joint-rate bounds changed), counted into out.
-  Status solve_qp_again(FilterOutput& out) noexcept;
+  // The joint-rate rows of a solved step held to their limits in rad/s (re-solves; safety_filter.cpp).
+  Status hold_joint_rates(const Eigen::Ref<const Eigen::MatrixXd>& J, int first, Status status,
+                          FilterOutput& out) noexcept;
+  // Whether joint i's finite rate limit (any joint's) is exceeded by more than half the verification tolerance.
+  bool rate_exceeded(int i, double qdot) const noexcept;
+  bool rates_exceeded(const Eigen::VectorXd& qdot) const noexcept;
+  // Tolerance factors that hold the joint-rate rows to the verification tolerance in rad/s.
+  bool hold_rates_tighter(int first) noexcept;
+  // The assembled QP solved again (after its joint-rate bounds changed, or with per-row tolerance
+  // factors), counted into out.
+  Status solve_qp_again(FilterOutput& out, const double* row_tolerance_factor = nullptr) noexcept;
   // H = I (nvar × nvar) in the workspace's H, written only when H does not hold it already.
   void set_identity_hessian() noexcept;
   // Divides g and the bounds of the assembled QP by a power of two near the step's velocity scale,
@@ -203,7 +221,7 @@ class SafetyFilter {
   // The range basis, the QP solvers and every work buffer (src/safety_filter_workspace.hpp), sized at
   // construction: filter() allocates nothing.
   struct Workspace;
-  std::unique_ptr<Workspace> ws_;
+  detail::WorkspacePtr<Workspace> ws_;
 };
 
 }  // namespace rangeguard
