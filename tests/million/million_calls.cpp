@@ -180,6 +180,11 @@ int main(int argc, char** argv) {
     s.joint_dim = n;
     s.mode = mode;
     s.dt = 0.005;
+    // Rank tolerances below the construction's smallest singular value (scale / max_cond ≥ 1e-6 /
+    // max_cond), so that the filter's rank is the construction's r (the defaults, 1e-8 relative and
+    // 1e-12 absolute, hold up to max_cond = 1e5).
+    s.rank.relative_tolerance = std::min(1e-8, 1e-3 / max_cond);
+    s.rank.absolute_tolerance = std::min(1e-12, 1e-9 / max_cond);
     if (U(rng) < 0.3) {
       MatrixXd Q = random_orthogonal(rng, m);
       VectorXd d(m);
@@ -273,31 +278,35 @@ int main(int argc, char** argv) {
         continue;
       }
       if (out.rank != r) ++rank_mismatch;
-      // Reference in q̇ = V_r w, from Eigen's SVD of J (not the library's RangeBasis).
+      // Reference in the task coordinates of range(J), u = U_r a, from Eigen's SVD of J (not the
+      // library's RangeBasis): the objective's Hessian is U_rᵀ W U_r (conditioned as W), and
+      // q̇ = V_r Σ_r⁻¹ a. Normalized so that every quantity is O(1) whatever the scales: a = uscale · y,
+      // the objective divided by uscale², every row by its norm. (In q̇ coordinates the Hessian
+      // carries cond(J)², beyond long double at cond(J) = 1e8.)
       Eigen::JacobiSVD<MatrixXd> svd(J, Eigen::ComputeFullU | Eigen::ComputeFullV);
       const MatrixXd Us = svd.matrixU().leftCols(r), Vs = svd.matrixV().leftCols(r);
       const VectorXd ss = svd.singularValues().head(r);
       const MatL Wl = (s.weight.size() ? s.weight : MatrixXd(MatrixXd::Identity(m, m))).cast<long double>();
-      const MatL US = (Us * ss.asDiagonal()).cast<long double>();
-      // Normalized so that every quantity is O(1) whatever the scales: w = qscale · y, objective
-      // divided by (scale · qscale)², barrier rows by their norms, joint rows by qscale.
-      const long double ql = qscale, sl = scale;
-      const MatL Hl = US.transpose() * Wl * US / (sl * sl);
-      const VecL gl = -(US.transpose() * Wl * u_nom.cast<long double>()) / (sl * sl * ql);
+      const MatL Ul = Us.cast<long double>();
+      const long double ul = uscale;
+      const MatL Hl = Ul.transpose() * Wl * Ul;
+      const VecL gl = -(Ul.transpose() * Wl * u_nom.cast<long double>()) / ul;
+      // q̇ = Q y with Q = V_r Σ_r⁻¹ uscale
+      const MatL Ql = Vs.cast<long double>() * (ss.cast<long double>().cwiseInverse() * ul).asDiagonal();
       const int nl = static_cast<int>(s.joint_velocity_limit.size());
       MatL Al(rows + 2 * nl, r);
       VecL bl(rows + 2 * nl);
-      for (int i = 0; i < rows; ++i) {
-        const VecL a = -(US.transpose() * G.row(i).transpose().cast<long double>()) * ql;
+      auto set_row = [&](int i, const VecL& a, long double bound) {
         const long double norm = a.norm();
         Al.row(i) = (norm > 0 ? VecL(a / norm) : a).transpose();
-        bl(i) = norm > 0 ? static_cast<long double>(kh(i)) / norm : static_cast<long double>(kh(i));
-      }
-      if (nl) {
-        Al.middleRows(rows, nl) = Vs.cast<long double>();
-        Al.bottomRows(nl) = -Vs.cast<long double>();
-        bl.segment(rows, nl) = s.joint_velocity_limit.cast<long double>() / ql;
-        bl.tail(nl) = s.joint_velocity_limit.cast<long double>() / ql;
+        bl(i) = norm > 0 ? bound / norm : bound;
+      };
+      for (int i = 0; i < rows; ++i)
+        set_row(i, -(Ul.transpose() * G.row(i).transpose().cast<long double>()) * ul, static_cast<long double>(kh(i)));
+      for (int i = 0; i < nl; ++i) {
+        const long double lim = s.joint_velocity_limit(i);
+        set_row(rows + i, Ql.row(i).transpose(), lim);
+        set_row(rows + nl + i, -Ql.row(i).transpose(), lim);
       }
       const auto ref = rangeguard_million::primal_active_set(Hl, gl, Al, bl, 5000);
       if (!ref) {
@@ -305,7 +314,7 @@ int main(int argc, char** argv) {
         continue;
       }
       ++referenced;
-      const VectorXd qref = (Vs.cast<long double>() * ref->w * ql).cast<double>();
+      const VectorXd qref = (Ql * ref->w).cast<double>();
       const VectorXd qfree = Vs * ss.cwiseInverse().asDiagonal() * Us.transpose() * u_nom;
       const double denom = std::max({qref.cwiseAbs().maxCoeff(), qfree.cwiseAbs().maxCoeff(), 1e-300});
       const double dis = (out.qdot - qref).cwiseAbs().maxCoeff() / denom;
@@ -334,7 +343,7 @@ int main(int argc, char** argv) {
         if (!brute) {
           ++brute_disagreements;
         } else {
-          const VectorXd qb = Vs * *brute * qscale;
+          const VectorXd qb = (Ql * brute->cast<long double>()).cast<double>();
           const double bd = (qb - qref).cwiseAbs().maxCoeff() / denom;
           worst_brute.update(bd, where);
           if (bd > 1e-7) {

@@ -28,6 +28,7 @@ inline std::optional<PrimalResult> primal_active_set(const MatL& H, const VecL& 
   VecL w = VecL::Zero(n);
   std::vector<int> work;  // working set (linearly independent by construction)
   const long double scale = 1.0L + H.cwiseAbs().maxCoeff() + g.cwiseAbs().maxCoeff();
+  const long double g_size = g.cwiseAbs().maxCoeff();  // |g|: rounding of the steps is relative to it
   for (int it = 0; it < max_iterations; ++it) {
     const int q = static_cast<int>(work.size());
     MatL K = MatL::Zero(n + q, n + q);
@@ -41,7 +42,7 @@ inline std::optional<PrimalResult> primal_active_set(const MatL& H, const VecL& 
     const VecL sol = K.fullPivLu().solve(rhs);
     const VecL p = sol.head(n);
     const VecL lambda = sol.tail(q);
-    if (p.cwiseAbs().maxCoeff() <= 1e-15L * (1.0L + w.cwiseAbs().maxCoeff())) {
+    if (p.cwiseAbs().maxCoeff() <= 1e-15L * (1.0L + w.cwiseAbs().maxCoeff() + g_size)) {
       // Stationary on the working set: optimal if every multiplier is ≥ 0, else drop the most negative.
       int worst = -1;
       long double most_negative = -1e-15L * scale;
