@@ -364,6 +364,17 @@ Status SafetyFilter::refilter(const Eigen::Ref<const Eigen::MatrixXd>& J, const 
   return run(J, x, u_nom, ConfigurationViews{&q, &points, &point_jacobians}, out, true);
 }
 
+inline bool SafetyFilter::rate_exceeded(int i, double qdot) const noexcept {
+  const double lim = settings_.joint_velocity_limit(i);
+  return std::isfinite(lim) && std::abs(qdot) > lim + 0.5 * settings_.verification_tolerance * std::max(1.0, lim);
+}
+
+inline bool SafetyFilter::rates_exceeded(const Eigen::VectorXd& qdot) const noexcept {
+  for (int i = 0; i < settings_.joint_dim; ++i)
+    if (rate_exceeded(i, qdot(i))) return true;
+  return false;
+}
+
 Status SafetyFilter::run(const Eigen::Ref<const Eigen::MatrixXd>& J, const Eigen::Ref<const Eigen::VectorXd>& x,
                          const Eigen::Ref<const Eigen::VectorXd>& u_nom, const ConfigurationViews& c,
                          FilterOutput& out, bool reuse_decomposition) noexcept {
@@ -426,7 +437,7 @@ Status SafetyFilter::run(const Eigen::Ref<const Eigen::MatrixXd>& J, const Eigen
   }
 
   compute_velocities(J, out);
-  if (nl > 0) {
+  if (nl > 0 && rates_exceeded(out.qdot)) {
     status = hold_joint_rates(J, nb, status, out);  // joint-rate rows follow the barrier rows
     if (!is_success(status)) {
       detail::set_fallback(out, status);
@@ -550,18 +561,16 @@ bool SafetyFilter::hold_rates_within_tolerance(int first, Eigen::VectorXd& qdot)
 // if a re-solve fails, the rows are released and the first answer is kept. A rate still beyond
 // its limit by no more than the QP's tolerance on its row is then held at the limit
 // (hold_rates_within_tolerance), and every barrier row is verified with the executed velocity.
-// First, if a rate is exceeded, the same problem with the joint-rate rows held to the verification's
-// tolerance in rad/s (hold_rates_tighter; if that fails, the first answer again). Returns `status`
+// Called when a rate is exceeded (rates_exceeded). First the same problem with the joint-rate rows held
+// to the verification's tolerance in rad/s (hold_rates_tighter; if that fails, the first answer again). Returns `status`
 // (the first solve's) or the status of the last re-solve; a failure leaves the output to the caller.
 Status SafetyFilter::hold_joint_rates(const Eigen::Ref<const Eigen::MatrixXd>& J, int first, Status status,
                                       FilterOutput& out) noexcept {
   const int n = settings_.joint_dim;
-  if (rates_exceeded(out.qdot)) {
-    status = hold_rates_tighter(first) ? solve_qp_again(out, ws_->row_tol.data()) : Status::NumericalError;
-    if (!is_success(status)) status = solve_qp_again(out);
-    if (!is_success(status)) return status;
-    compute_velocities(J, out);
-  }
+  status = hold_rates_tighter(first) ? solve_qp_again(out, ws_->row_tol.data()) : Status::NumericalError;
+  if (!is_success(status)) status = solve_qp_again(out);
+  if (!is_success(status)) return status;
+  compute_velocities(J, out);
   bool fixed_any = false;
   for (int pass = 0; pass < n; ++pass) {
     bool changed = false;
@@ -589,17 +598,6 @@ Status SafetyFilter::hold_joint_rates(const Eigen::Ref<const Eigen::MatrixXd>& J
   }
   if (fixed_any && hold_rates_within_tolerance(first, out.qdot)) detail::small_matvec(J, out.qdot, out.u_exec);
   return status;
-}
-
-bool SafetyFilter::rate_exceeded(int i, double qdot) const noexcept {
-  const double lim = settings_.joint_velocity_limit(i);
-  return std::isfinite(lim) && std::abs(qdot) > lim + 0.5 * settings_.verification_tolerance * std::max(1.0, lim);
-}
-
-bool SafetyFilter::rates_exceeded(const Eigen::VectorXd& qdot) const noexcept {
-  for (int i = 0; i < settings_.joint_dim; ++i)
-    if (rate_exceeded(i, qdot(i))) return true;
-  return false;
 }
 
 // The QP holds row i to tol per unit-normalised row: s · tol · ‖C_i‖ rad/s for a joint-rate row (C_i in
