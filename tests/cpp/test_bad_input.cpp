@@ -9,6 +9,7 @@
 #include <cmath>
 #include <limits>
 #include <memory>
+#include <random>
 #include <set>
 #include <string>
 #include <thread>
@@ -382,9 +383,46 @@ TEST(BadInputNumerics, HugeNominalIsSolvedWithConstraintsHeldOrRefused) {
   SUCCEED() << refused << " refused";
 }
 
+TEST(BadInputNumerics, VerificationAllowsTheRoundingOfTheExecutedVelocity) {
+  // J with σ = 1e6 and 1e-2 (2 × 2, random rotations) and a request of 1e7 along the small direction:
+  // q̇ ≈ 1e9, so u_exec = J q̇ carries rounding of about ε σ_max ‖q̇‖ ≈ 0.1, far beyond τ = 1e-9. No
+  // double q̇ can do better, and such steps were refused (NumericalError). They are Solved, and the
+  // executed velocity (J q̇ in long double, from the returned q̇) keeps the wall to that rounding.
+  std::mt19937_64 rng(11);
+  std::normal_distribution<double> N(0.0, 1.0);
+  const auto rotation = [&] {
+    const double a = 6.283185307179586 * std::uniform_real_distribution<double>(0.0, 1.0)(rng);
+    Eigen::Matrix2d R;
+    R << std::cos(a), -std::sin(a), std::sin(a), std::cos(a);
+    return R;
+  };
+  int solved = 0;
+  for (int k = 0; k < 50; ++k) {
+    const Eigen::Matrix2d U = rotation(), V = rotation();
+    const Eigen::Matrix2d J = U * Eigen::Vector2d(1e6, 1e-2).asDiagonal() * V.transpose();
+    const Eigen::Vector2d normal = Eigen::Vector2d(N(rng), N(rng)).normalized(), x(N(rng), N(rng));
+    const double d = normal.dot(x) - 0.5;  // h = 0.5 > 0
+    SafetyFilter f(filter_settings(2, 2), {std::make_shared<HalfSpace>(normal, d, 1.0)});
+    FilterOutput out = f.make_output();
+    const Eigen::Vector2d u_nom = -1e7 * (U.col(1) * (normal.dot(U.col(1)) >= 0 ? 1.0 : -1.0));  // into the wall
+    const Status st = f.filter(J, x, u_nom, out);
+    if (st != Status::Solved) continue;
+    ++solved;
+    const Eigen::Matrix<long double, 2, 1> n_l = normal.cast<long double>();
+    const Eigen::Matrix<long double, 2, 1> u_true = J.cast<long double>() * out.qdot.cast<long double>();
+    const long double violation = -n_l.dot(u_true) - 0.5L;  // ḣ + κh ≥ 0 with κ = 1
+    const double rounding = 4.0 * 2.3e-16 * 1e6 * out.qdot.norm();
+    EXPECT_LE(static_cast<double>(violation), 1e-9 * (1.0 + 1e7) + rounding) << k;
+  }
+  EXPECT_EQ(solved, 50);
+}
+
 TEST(BadInputNumerics, VerificationTurnsAnUnverifiedAnswerIntoNumericalError) {
-  // A tolerance so tight that rounding alone fails it: the step must be refused, not Solved.
+  // A tolerance so tight that rounding alone fails it: the step must be refused, not Solved. Mode
+  // None checks its rows with the optimizer's u; the other modes check u_exec = J q̇ and allow the
+  // rounding of that product (VerificationAllowsTheRoundingOfTheExecutedVelocity).
   SafetyFilterSettings s = filter_settings(3, 3);
+  s.mode = FeasibilityMode::None;
   s.verification_tolerance = 1e-300;
   s.qp.feasibility_tolerance = 1e-300;
   SafetyFilter f(s, {std::make_shared<HalfSpace>(Eigen::Vector3d(1, 1, 1), 0.1, 1.0)});

@@ -338,6 +338,11 @@ int main(int argc, char** argv) {
         p.C = Al.cast<double>();
         p.l = VectorXd::Constant(Al.rows(), -std::numeric_limits<double>::infinity());
         p.u = bl.cast<double>();
+        // The objective divided by max(1, |g|∞) (same minimizer), so that the enumeration's absolute
+        // stationarity tolerance is relative to the gradient of a large request.
+        const double gscale = std::max(1.0, p.g.cwiseAbs().maxCoeff());
+        p.H /= gscale;
+        p.g /= gscale;
         const auto brute = rangeguard_test::reference_qp(p, 1e-9);
         ++brute_checked;
         if (!brute) {
