@@ -300,15 +300,10 @@ bool verify_step(const FilterSettings& s, const std::vector<BarrierPtr>& barrier
   const double row_tol = std::max(tau, 10.0 * s.qp.feasibility_tolerance);
   // Checked with u_exec = J q̇: its entry j carries the rounding of Σ_k J_jk q̇_k, at most
   // n ε Σ_k |J_jk q̇_k| ≤ n ε ‖J_j‖ ‖q̇‖ ≤ n ε σ_max ‖q̇‖ (σ_max or its certified upper bound). On
-  // near-singular J a large q̇ makes this larger than τ (σ 1e-3 beside 7e5, q̇ ≈ 1e9: about 0.4 per
-  // entry), so row i allows it times Σ_j |∂h_i/∂x_j| (a factor 2 of margin).
-  double exec_rounding = 0.0;
-  if (u_barrier.data() == out.u_exec.data()) {
-    double qq = 0.0;
-    for (Eigen::Index k = 0; k < out.qdot.size(); ++k) qq += out.qdot(k) * out.qdot(k);
-    exec_rounding = 2.0 * static_cast<double>(out.qdot.size()) * std::numeric_limits<double>::epsilon() *
-                    out.sigma_max * std::sqrt(qq);
-  }
+  // near-singular J a large q̇ makes this larger than τ (σ 1e-2 beside 1e6, q̇ ≈ 1e9: about 0.4 per
+  // entry), so row i allows it times Σ_j |∂h_i/∂x_j| (a factor 2 of margin). Formed only for a row
+  // that fails without it (-1: not yet).
+  double exec_rounding = u_barrier.data() == out.u_exec.data() ? -1.0 : 0.0;
   int i = 0;
   for (const BarrierPtr& b : barriers)
     for (int k = 0; k < b->num_rows(); ++k, ++i) {
@@ -326,9 +321,16 @@ bool verify_step(const FilterSettings& s, const std::vector<BarrierPtr>& barrier
       // smaller), never below the absolute floor τ and the QP's own row tolerance.
       const double request_rounding = std::min(tau, 64.0 * std::numeric_limits<double>::epsilon());
       const double row_norm = barrier_rows.row(i).norm();
-      const double allowed = tau * (1.0 + std::abs(kh) + gu_abs) + request_rounding * g_abs * request + exec_rounding * g_abs +
+      const double allowed = tau * (1.0 + std::abs(kh) + gu_abs) + request_rounding * g_abs * request +
                              row_tol * row_norm * row_scale(variable_scale, request, kh, row_norm);
-      if (!(violation <= allowed)) return false;
+      if (violation <= allowed) continue;
+      if (exec_rounding < 0.0) {
+        double qq = 0.0;
+        for (Eigen::Index k = 0; k < out.qdot.size(); ++k) qq += out.qdot(k) * out.qdot(k);
+        exec_rounding = 2.0 * static_cast<double>(out.qdot.size()) * std::numeric_limits<double>::epsilon() *
+                        out.sigma_max * std::sqrt(qq);
+      }
+      if (!(violation <= allowed + exec_rounding * g_abs)) return false;
     }
   return true;
 }
