@@ -11,5 +11,5 @@ set_tests_properties(million_calls PROPERTIES LABELS long TIMEOUT 1800)
 # 1e5). Beyond 1e5 see fuzz/README.md, "The million-call run".
 add_test(NAME million_calls_requests COMMAND million_calls --calls=200000 --max-request=1e4)
 set_tests_properties(million_calls_requests PROPERTIES LABELS long TIMEOUT 1800)
-add_test(NAME million_calls_near_singular COMMAND million_calls --calls=200000 --max-cond=1e5 --max-request=1e4)
+add_test(NAME million_calls_near_singular COMMAND million_calls --calls=100000 --max-cond=1e6 --max-request=1e4)
 set_tests_properties(million_calls_near_singular PROPERTIES LABELS long TIMEOUT 1800)
