@@ -562,13 +562,20 @@ bool SafetyFilter::hold_rates_within_tolerance(int first, Eigen::VectorXd& qdot)
 // its limit by no more than the QP's tolerance on its row is then held at the limit
 // (hold_rates_within_tolerance), and every barrier row is verified with the executed velocity.
 // Called when a rate is exceeded (rates_exceeded). First the same problem with the joint-rate rows held
-// to the verification's tolerance in rad/s (hold_rates_tighter; if that fails, the first answer again). Returns `status`
+// to the verification's tolerance in rad/s (hold_rates_tighter; if that fails, the first problem
+// again); the passes that fix rows, and their release, solve with the same factors. Returns `status`
 // (the first solve's) or the status of the last re-solve; a failure leaves the output to the caller.
 Status SafetyFilter::hold_joint_rates(const Eigen::Ref<const Eigen::MatrixXd>& J, int first, Status status,
                                       FilterOutput& out) noexcept {
   const int n = settings_.joint_dim;
-  status = hold_rates_tighter(first) ? solve_qp_again(out, ws_->row_tol.data()) : Status::NumericalError;
-  if (!is_success(status)) status = solve_qp_again(out);
+  // The joint-rate rows' tolerance factors of every re-solve below: those of hold_rates_tighter when
+  // that solve succeeded, else none.
+  const double* factors = hold_rates_tighter(first) ? ws_->row_tol.data() : nullptr;
+  status = factors ? solve_qp_again(out, factors) : Status::NumericalError;
+  if (!is_success(status)) {
+    factors = nullptr;
+    status = solve_qp_again(out);
+  }
   if (!is_success(status)) return status;
   compute_velocities(J, out);
   bool fixed_any = false;
@@ -583,13 +590,13 @@ Status SafetyFilter::hold_joint_rates(const Eigen::Ref<const Eigen::MatrixXd>& J
       changed = fixed_any = true;
     }
     if (!changed) break;
-    status = solve_qp_again(out);
+    status = solve_qp_again(out, factors);
     if (!is_success(status)) {
-      for (int i = 0; i < n; ++i) {  // release every fixed row: the problem as first solved
+      for (int i = 0; i < n; ++i) {  // release every fixed row: the problem as solved before the passes
         ws_->l(first + i) = -settings_.joint_velocity_limit(i) / ws_->velocity_scale;
         ws_->uvec(first + i) = settings_.joint_velocity_limit(i) / ws_->velocity_scale;
       }
-      status = solve_qp_again(out);
+      status = solve_qp_again(out, factors);
       if (!is_success(status)) return status;
       compute_velocities(J, out);
       break;

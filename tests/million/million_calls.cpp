@@ -1,6 +1,6 @@
 // A million random SafetyFilter calls, checked against an independent reference:
 //
-//   million_calls [--calls=N] [--seed=S] [--max-cond=C] [--max-request=R] [--verbose=K]
+//   million_calls [--calls=N] [--seed=S] [--max-cond=C] [--max-request=R] [--verbose=K] [--only=I]
 //
 // Random sizes m ≤ 12, n ≤ 9, ranks 1 … min(m, n), Jacobian scales 1e-6 … 1e6, the feasible
 // modes (range_space, equality, nullspace_pair) and the baseline mode none, identity or random
@@ -138,6 +138,7 @@ int main(int argc, char** argv) {
   long calls = 1000000;
   unsigned long long seed = 20261216ull;
   int verbose = 0;  // print the first N failures in full
+  long only = -1;   // >= 0: filter and check only the episode of call I (the draws of the others are made, unused)
   double max_cond = 100.0, max_request = 1.0;
   for (int i = 1; i < argc; ++i) {
     if (std::strncmp(argv[i], "--calls=", 8) == 0) calls = std::atol(argv[i] + 8);
@@ -145,8 +146,10 @@ int main(int argc, char** argv) {
     else if (std::strncmp(argv[i], "--max-request=", 14) == 0) max_request = std::atof(argv[i] + 14);
     else if (std::strncmp(argv[i], "--seed=", 7) == 0) seed = std::strtoull(argv[i] + 7, nullptr, 10);
     else if (std::strncmp(argv[i], "--verbose=", 10) == 0) verbose = std::atoi(argv[i] + 10);
+    else if (std::strncmp(argv[i], "--only=", 7) == 0) only = std::atol(argv[i] + 7);
     else {
-      std::fprintf(stderr, "usage: million_calls [--calls=N] [--seed=S] [--max-cond=C] [--max-request=R] [--verbose=K]\n");
+      std::fprintf(stderr, "usage: million_calls [--calls=N] [--seed=S] [--max-cond=C] [--max-request=R] [--verbose=K] "
+                           "[--only=I]\n");
       return 2;
     }
   }
@@ -236,6 +239,7 @@ int main(int argc, char** argv) {
       VectorXd u_nom(m);
       for (int i = 0; i < m; ++i) u_nom(i) = N(rng) * uscale * 1.5;
       if (request_exponent > 0.0) u_nom *= log_uniform(rng, 0.0, request_exponent);  // beyond the limits
+      if (only >= 0 && done / 4 != only / 4) continue;  // (an episode is 4 calls)
       const Status st = filter.filter(J, x, u_nom, out);
       if (is_success(st)) ++successes;
       char where[160];
