@@ -552,32 +552,34 @@ bool SafetyFilter::hold_rates_within_tolerance(int first, Eigen::VectorXd& qdot)
   return held;
 }
 
-// Joint-rate rows in rad/s. The QP holds a row to feasibility_tolerance · ‖row‖, and a row of J†
-// has norm ≈ 1/σ_r, so an inactive row may exceed its limit by up to 1e-10/σ_r rad/s. A row that
-// exceeds it by more than the verification tolerance is exceeded by the optimum of the problem
-// without that row, so the optimum of the full problem has the row active: it is re-solved with
-// those rows as equalities q̇_i = ±q̇_lim,i. Each pass fixes at least one new row, so at most n
-// passes. Fixing several rows at once can be wrong (one row's excess may come from another's):
-// if a re-solve fails, the rows are released and the first answer is kept. A rate still beyond
-// its limit by no more than the QP's tolerance on its row is then held at the limit
-// (hold_rates_within_tolerance), and every barrier row is verified with the executed velocity.
-// Called when a rate is exceeded (rates_exceeded). First the same problem with the joint-rate rows held
-// to the verification's tolerance in rad/s (hold_rates_tighter; if that fails, the first problem
-// again); the passes that fix rows, and their release, solve with the same factors. Returns `status`
-// (the first solve's) or the status of the last re-solve; a failure leaves the output to the caller.
+// Joint-rate rows in rad/s; called when a rate exceeds its limit (rates_exceeded). The QP holds a row
+// to feasibility_tolerance · ‖row‖, and a row of J† has norm ≈ 1/σ_r, so an inactive row may exceed
+// its limit by up to 1e-10/σ_r rad/s. First the same problem is solved with the joint-rate rows held
+// to a tenth of the verification's tolerance in rad/s (hold_rates_tighter; if that solve fails, the
+// first problem again). A row that still exceeds its limit by more than the verification tolerance
+// is exceeded by the optimum of the problem without that row, so the optimum of the full problem has
+// the row active: it is re-solved with those rows as equalities q̇_i = ±q̇_lim,i. Each pass fixes at
+// least one new row, so at most n passes. Fixing several rows at once can be wrong (one row's excess
+// may come from another's): if a re-solve fails, the rows are released and the problem is solved as
+// before the passes. Every re-solve uses the same tolerance factors. A rate still beyond its limit by
+// no more than the QP's tolerance on its row is then held at the limit (hold_rates_within_tolerance);
+// the caller verifies every barrier row with the executed velocity. Returns `status` (the first
+// solve's) or the status of the last re-solve; a failure leaves the output to the caller.
 Status SafetyFilter::hold_joint_rates(const Eigen::Ref<const Eigen::MatrixXd>& J, int first, Status status,
                                       FilterOutput& out) noexcept {
   const int n = settings_.joint_dim;
-  // The joint-rate rows' tolerance factors of every re-solve below: those of hold_rates_tighter when
-  // that solve succeeded, else none.
-  const double* factors = hold_rates_tighter(first) ? ws_->row_tol.data() : nullptr;
-  status = factors ? solve_qp_again(out, factors) : Status::NumericalError;
-  if (!is_success(status)) {
-    factors = nullptr;
-    status = solve_qp_again(out);
+  const double* factors = nullptr;  // the joint-rate rows' tolerance factors of the re-solves below
+  if (hold_rates_tighter(first)) {
+    const Status tightened = solve_qp_again(out, ws_->row_tol.data());
+    if (is_success(tightened)) {
+      factors = ws_->row_tol.data();
+      status = tightened;
+    } else {
+      status = solve_qp_again(out);  // the first answer again
+      if (!is_success(status)) return status;
+    }
+    compute_velocities(J, out);
   }
-  if (!is_success(status)) return status;
-  compute_velocities(J, out);
   bool fixed_any = false;
   for (int pass = 0; pass < n; ++pass) {
     bool changed = false;
