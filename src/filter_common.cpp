@@ -286,7 +286,8 @@ bool verify_step(const FilterSettings& s, const std::vector<BarrierPtr>& barrier
                  const Eigen::Ref<const Eigen::VectorXd>& h, const Eigen::Ref<const Eigen::MatrixXd>& G,
                  const Eigen::Ref<const Eigen::MatrixXd>& barrier_rows,
                  const Eigen::Ref<const Eigen::VectorXd>& u_barrier, double request, double variable_scale,
-                 const FilterOutput& out, const Eigen::VectorXd* bound_offset) noexcept {
+                 const Eigen::Ref<const Eigen::MatrixXd>& J, const FilterOutput& out,
+                 const Eigen::VectorXd* bound_offset) noexcept {
   const double tau = s.verification_tolerance;
   double unused;
   if (!simd::scan_entries(out.u.data(), out.u.size(), 1, out.u.size(), unused) ||
@@ -299,11 +300,11 @@ bool verify_step(const FilterSettings& s, const std::vector<BarrierPtr>& barrier
     if (std::isfinite(lim(i)) && !(std::abs(out.qdot(i)) <= lim(i) + tau * std::max(1.0, lim(i)))) return false;
   const double row_tol = std::max(tau, 10.0 * s.qp.feasibility_tolerance);
   // Checked with u_exec = J q̇: its entry j carries the rounding of Σ_k J_jk q̇_k, at most
-  // n ε Σ_k |J_jk q̇_k| ≤ n ε ‖J_j‖ ‖q̇‖ ≤ n ε σ_max ‖q̇‖ (σ_max or its certified upper bound). On
-  // near-singular J a large q̇ makes this larger than τ (σ 1e-2 beside 1e6, q̇ ≈ 1e9: about 0.4 per
-  // entry), so row i allows it times Σ_j |∂h_i/∂x_j| (a factor 2 of margin). Formed only for a row
-  // that fails without it (-1: not yet).
-  double exec_rounding = u_barrier.data() == out.u_exec.data() ? -1.0 : 0.0;
+  // n ε Σ_k |J_jk q̇_k|. On near-singular J a large q̇ makes this larger than τ (σ 1e-2 beside 1e6,
+  // q̇ ≈ 1e9: about 0.4 per entry), so row i allows Σ_j |∂h_i/∂x_j| · 2n ε (|J| |q̇|)_j (a factor 2 of
+  // margin), formed only for a row that fails without it.
+  const bool executed = u_barrier.data() == out.u_exec.data();
+  const double exec_eps = 2.0 * static_cast<double>(out.qdot.size()) * std::numeric_limits<double>::epsilon();
   int i = 0;
   for (const BarrierPtr& b : barriers)
     for (int k = 0; k < b->num_rows(); ++k, ++i) {
@@ -324,13 +325,14 @@ bool verify_step(const FilterSettings& s, const std::vector<BarrierPtr>& barrier
       const double allowed = tau * (1.0 + std::abs(kh) + gu_abs) + request_rounding * g_abs * request +
                              row_tol * row_norm * row_scale(variable_scale, request, kh, row_norm);
       if (violation <= allowed) continue;
-      if (exec_rounding < 0.0) {
-        double qq = 0.0;
-        for (Eigen::Index k = 0; k < out.qdot.size(); ++k) qq += out.qdot(k) * out.qdot(k);
-        exec_rounding = 2.0 * static_cast<double>(out.qdot.size()) * std::numeric_limits<double>::epsilon() *
-                        out.sigma_max * std::sqrt(qq);
+      if (!executed) return false;
+      double exec_rounding = 0.0;  // Σ_j |∂h_i/∂x_j| (|J| |q̇|)_j
+      for (Eigen::Index j = 0; j < G.cols(); ++j) {
+        double jq = 0.0;
+        for (Eigen::Index k = 0; k < J.cols(); ++k) jq += std::abs(J(j, k) * out.qdot(k));
+        exec_rounding += std::abs(G(i, j)) * jq;
       }
-      if (!(violation <= allowed + exec_rounding * g_abs)) return false;
+      if (!(violation <= allowed + exec_eps * exec_rounding)) return false;
     }
   return true;
 }

@@ -131,7 +131,7 @@ Status JointSpaceFilter::filter(const Eigen::Ref<const Eigen::MatrixXd>& J,
   out.u_exec = out.u;
   out.hdot.noalias() = G_ * out.u_exec;
   const double request = u_nom.size() ? u_nom.cwiseAbs().maxCoeff() : 0.0;
-  if (!detail::verify_step(settings_, barriers_, hval_, G_, C_.topRows(nb), out.u_exec, request, scale, out)) {
+  if (!detail::verify_step(settings_, barriers_, hval_, G_, C_.topRows(nb), out.u_exec, request, scale, J, out)) {
     detail::set_fallback(out, Status::NumericalError);
     out.total_time_us = detail::elapsed_us(t0);
     return Status::NumericalError;

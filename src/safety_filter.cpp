@@ -455,7 +455,7 @@ Status SafetyFilter::run(const Eigen::Ref<const Eigen::MatrixXd>& J, const Eigen
   const bool shifted = relaxed || ws_->has_margin;
   if (shifted) set_bound_offsets(relaxed);
   if (!detail::verify_step(settings_, barriers_, ws_->hval, ws_->G, ws_->C.topLeftCorner(nb, ws_->nvar), none ? out.u : out.u_exec,
-                           request, ws_->velocity_scale, out, shifted ? &ws_->offset : nullptr) ||
+                           request, ws_->velocity_scale, J, out, shifted ? &ws_->offset : nullptr) ||
       (nc > 0 && !detail::verify_configuration(settings_, configuration_->row_kappa(), ws_->hc, ws_->Gc,
                                                ws_->C.block(nb + nl, 0, nc, ws_->nvar), out.qdot, request,
                                                ws_->velocity_scale, shifted ? &ws_->config_offset : nullptr))) {
