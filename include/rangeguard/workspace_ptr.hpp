@@ -27,7 +27,6 @@ class WorkspacePtr {
 
   T* operator->() const noexcept { return p_.get(); }
   T& operator*() const noexcept { return *p_; }
-  T* get() const noexcept { return p_.get(); }
 
  private:
   std::unique_ptr<T> p_;
