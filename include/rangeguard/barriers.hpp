@@ -119,7 +119,7 @@ using ConstraintFunction = std::function<double(const Eigen::Ref<const Eigen::Ve
 
 /// A barrier from a user constraint function on the whole task vector (GeneralInequality,
 /// RelaxedEquality): task_dim is exact (the function's gradient is a full row of ∂h/∂x).
-/// evaluate_checked() zeroes the rows, calls the function with row 0 as its gradient and leaves the
+/// evaluate_checked() zeroes the rows, calls the function with the first row as its gradient and leaves the
 /// rest to write_rows(); on a size mismatch (StateSize) or an exception of the function
 /// (BarrierCallbackFailed) h is NaN and the rows are zero. evaluate() is evaluate_checked() == None.
 class FunctionBarrier : public Barrier {
@@ -138,7 +138,7 @@ class FunctionBarrier : public Barrier {
   /// Checks c (not empty) and task_dim (>= 1); kind is a string literal, returned by kind().
   FunctionBarrier(ConstraintFunction c, int task_dim, double kappa, std::string name, const char* kind);
   /// Writes h (num_rows) and the rows of ∂h/∂x from the function's value c and the gradient it wrote
-  /// to row 0 of dh_dx. Returns whether they are finite.
+  /// to the first row of dh_dx. Returns whether they are finite.
   virtual bool write_rows(double c, Eigen::Ref<Eigen::VectorXd> h, Eigen::Ref<Eigen::MatrixXd> dh_dx) const noexcept = 0;
 
  private:
