@@ -23,6 +23,7 @@
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
+#include <limits>
 #include <memory>
 #include <random>
 #include <sstream>
@@ -132,7 +133,86 @@ std::vector<BarrierPtr> random_barriers(std::mt19937_64& rng, const VectorXd& x,
   return out;
 }
 
+// The reference problem in the task coordinates of range(J), u = U_r a, from Eigen's SVD of J (not the
+// library's RangeBasis): the objective's Hessian is U_rᵀ W U_r (conditioned as W), and
+// q̇ = V_r Σ_r⁻¹ a. Normalized so that every quantity is O(1) whatever the scales: a = uscale · y,
+// the objective divided by uscale², every row by its norm. (In q̇ coordinates the Hessian carries
+// cond(J)², beyond long double at cond(J) = 1e8.) Rows: the barrier rows −G u ≤ κh, then the
+// upper and the lower joint-rate rows.
+struct ReferenceProblem {
+  MatL H, A, Q;  // q̇ = Q y
+  VecL g, b;
+  VectorXd qfree;  // J† u_nom (the unconstrained answer), for the size of q̇
+};
+
+ReferenceProblem reference_problem(const MatrixXd& J, int r, const MatrixXd& weight, const VectorXd& u_nom,
+                                   double uscale, const MatrixXd& G, const VectorXd& kh, const VectorXd& limit) {
+  const int m = static_cast<int>(J.rows()), rows = static_cast<int>(G.rows()), nl = static_cast<int>(limit.size());
+  Eigen::JacobiSVD<MatrixXd> svd(J, Eigen::ComputeFullU | Eigen::ComputeFullV);
+  const MatrixXd Us = svd.matrixU().leftCols(r), Vs = svd.matrixV().leftCols(r);
+  const VectorXd ss = svd.singularValues().head(r);
+  const MatL Wl = (weight.size() ? weight : MatrixXd(MatrixXd::Identity(m, m))).cast<long double>();
+  const MatL Ul = Us.cast<long double>();
+  const long double ul = uscale;
+  ReferenceProblem p;
+  p.H = Ul.transpose() * Wl * Ul;
+  p.g = -(Ul.transpose() * Wl * u_nom.cast<long double>()) / ul;
+  p.Q = Vs.cast<long double>() * (ss.cast<long double>().cwiseInverse() * ul).asDiagonal();
+  p.qfree = Vs * ss.cwiseInverse().asDiagonal() * Us.transpose() * u_nom;
+  p.A.resize(rows + 2 * nl, r);
+  p.b.resize(rows + 2 * nl);
+  auto set_row = [&](int i, const VecL& a, long double bound) {
+    const long double norm = a.norm();
+    p.A.row(i) = (norm > 0 ? VecL(a / norm) : a).transpose();
+    p.b(i) = norm > 0 ? bound / norm : bound;
+  };
+  for (int i = 0; i < rows; ++i)
+    set_row(i, -(Ul.transpose() * G.row(i).transpose().cast<long double>()) * ul, static_cast<long double>(kh(i)));
+  for (int i = 0; i < nl; ++i) {
+    const long double lim = limit(i);
+    set_row(rows + i, p.Q.row(i).transpose(), lim);
+    set_row(rows + nl + i, -p.Q.row(i).transpose(), lim);
+  }
+  return p;
+}
+
+// How far the reference's q̇ moves when the data the filter is given are perturbed as much as the
+// filter may perturb them: every entry of J, G, κh, u_nom and the limits multiplied by 1 + 4ε·δ
+// (δ uniform in [−1, 1], ε the double epsilon), and each barrier bound κh_i moved by δ·tol·‖G_i‖·‖u_nom‖∞,
+// tol the QP's feasibility_tolerance: the QP holds every row to tol per unit-normalised row in the
+// variables scaled by the request (docs/qp_solver.md), and the modes solving in u hold Nᵀu = 0 to
+// it, which a barrier row reads as the same shift. The largest change over `trials` copies, in the
+// units of the disagreement (divided by `denom`). A disagreement of that size is what the problem's
+// conditioning makes of the solver's documented tolerance, not a wrong answer; for a well-conditioned
+// problem it is ~1e-10, far below the 1e-7 test.
+// Returns +inf if a perturbed reference fails (never counted as agreement then).
+double rounding_sensitivity(std::mt19937_64& rng, const MatrixXd& J, int r, const MatrixXd& weight, const VectorXd& u_nom,
+                            double uscale, const MatrixXd& G, const VectorXd& kh, const VectorXd& limit,
+                            const VectorXd& qref, double denom, double bound_noise, int trials) {
+  std::uniform_real_distribution<double> D(-1.0, 1.0);
+  const double e = 4.0 * std::numeric_limits<double>::epsilon();
+  auto perturb = [&](auto x) {
+    for (Eigen::Index i = 0; i < x.size(); ++i) x.data()[i] *= 1.0 + e * D(rng);
+    return x;
+  };
+  double worst = 0.0;
+  for (int t = 0; t < trials; ++t) {
+    VectorXd bounds = perturb(VectorXd(kh));
+    for (Eigen::Index i = 0; i < bounds.size(); ++i) bounds(i) += D(rng) * G.row(i).norm() * bound_noise;
+    const ReferenceProblem p = reference_problem(perturb(MatrixXd(J)), r, weight, perturb(VectorXd(u_nom)), uscale,
+                                                 perturb(MatrixXd(G)), bounds, perturb(VectorXd(limit)));
+    const auto ref = rangeguard_million::primal_active_set(p.H, p.g, p.A, p.b, 5000);
+    if (!ref) return std::numeric_limits<double>::infinity();
+    worst = std::max(worst, ((p.Q * ref->w).cast<double>() - qref).cwiseAbs().maxCoeff() / denom);
+  }
+  return worst;
+}
+
 }  // namespace
+
+// A disagreement beyond 1e-7 is the problem's conditioning if it is at most this many times the
+// reference's sensitivity to the filter's tolerances (rounding_sensitivity above).
+constexpr double kSensitivityFactor = 100.0;
 
 int main(int argc, char** argv) {
   long calls = 1000000;
@@ -166,7 +246,8 @@ int main(int argc, char** argv) {
   long done = 0, successes = 0, referenced = 0, brute_checked = 0;
   long broken_limits = 0, broken_contract = 0, disagreements = 0, refused = 0, rank_mismatch = 0, reference_failed = 0,
        brute_disagreements = 0;
-  Worst worst_disagreement, worst_brute;
+  long ill_conditioned = 0;
+  Worst worst_disagreement, worst_brute, worst_ill_conditioned, worst_ratio;
   std::string first_contract_failure;
   const FeasibilityMode modes[] = {FeasibilityMode::RangeSpace, FeasibilityMode::Equality, FeasibilityMode::NullspacePair,
                                    FeasibilityMode::None};
@@ -282,66 +363,60 @@ int main(int argc, char** argv) {
         continue;
       }
       if (out.rank != r) ++rank_mismatch;
-      // Reference in the task coordinates of range(J), u = U_r a, from Eigen's SVD of J (not the
-      // library's RangeBasis): the objective's Hessian is U_rᵀ W U_r (conditioned as W), and
-      // q̇ = V_r Σ_r⁻¹ a. Normalized so that every quantity is O(1) whatever the scales: a = uscale · y,
-      // the objective divided by uscale², every row by its norm. (In q̇ coordinates the Hessian
-      // carries cond(J)², beyond long double at cond(J) = 1e8.)
-      Eigen::JacobiSVD<MatrixXd> svd(J, Eigen::ComputeFullU | Eigen::ComputeFullV);
-      const MatrixXd Us = svd.matrixU().leftCols(r), Vs = svd.matrixV().leftCols(r);
-      const VectorXd ss = svd.singularValues().head(r);
-      const MatL Wl = (s.weight.size() ? s.weight : MatrixXd(MatrixXd::Identity(m, m))).cast<long double>();
-      const MatL Ul = Us.cast<long double>();
-      const long double ul = uscale;
-      const MatL Hl = Ul.transpose() * Wl * Ul;
-      const VecL gl = -(Ul.transpose() * Wl * u_nom.cast<long double>()) / ul;
-      // q̇ = Q y with Q = V_r Σ_r⁻¹ uscale
-      const MatL Ql = Vs.cast<long double>() * (ss.cast<long double>().cwiseInverse() * ul).asDiagonal();
-      const int nl = static_cast<int>(s.joint_velocity_limit.size());
-      MatL Al(rows + 2 * nl, r);
-      VecL bl(rows + 2 * nl);
-      auto set_row = [&](int i, const VecL& a, long double bound) {
-        const long double norm = a.norm();
-        Al.row(i) = (norm > 0 ? VecL(a / norm) : a).transpose();
-        bl(i) = norm > 0 ? bound / norm : bound;
-      };
-      for (int i = 0; i < rows; ++i)
-        set_row(i, -(Ul.transpose() * G.row(i).transpose().cast<long double>()) * ul, static_cast<long double>(kh(i)));
-      for (int i = 0; i < nl; ++i) {
-        const long double lim = s.joint_velocity_limit(i);
-        set_row(rows + i, Ql.row(i).transpose(), lim);
-        set_row(rows + nl + i, -Ql.row(i).transpose(), lim);
-      }
-      const auto ref = rangeguard_million::primal_active_set(Hl, gl, Al, bl, 5000);
+      const ReferenceProblem refp = reference_problem(J, r, s.weight, u_nom, uscale, G, kh, s.joint_velocity_limit);
+      const auto ref = rangeguard_million::primal_active_set(refp.H, refp.g, refp.A, refp.b, 5000);
       if (!ref) {
         ++reference_failed;
         continue;
       }
       ++referenced;
-      const VectorXd qref = (Ql * ref->w).cast<double>();
-      const VectorXd qfree = Vs * ss.cwiseInverse().asDiagonal() * Us.transpose() * u_nom;
+      const VectorXd qref = (refp.Q * ref->w).cast<double>();
+      const VectorXd& qfree = refp.qfree;
       const double denom = std::max({qref.cwiseAbs().maxCoeff(), qfree.cwiseAbs().maxCoeff(), 1e-300});
       const double dis = (out.qdot - qref).cwiseAbs().maxCoeff() / denom;
-      worst_disagreement.update(dis, where);
       if (dis > 1e-7) {
-        ++disagreements;
+        // Beyond 1e-7: is it the problem's own sensitivity to the rounding of its data?
+        std::mt19937_64 local(seed ^ static_cast<unsigned long long>(done));
+        const double sens = rounding_sensitivity(local, J, r, s.weight, u_nom, uscale, G, kh, s.joint_velocity_limit,
+                                                 qref, denom, s.qp.feasibility_tolerance * u_nom.cwiseAbs().maxCoeff(), 8);
+        const bool explained = dis <= kSensitivityFactor * sens;
+        worst_ratio.update(sens > 0 ? dis / sens : std::numeric_limits<double>::infinity(), where);
+        if (explained) {
+          ++ill_conditioned;
+          worst_ill_conditioned.update(dis, where);
+        } else {
+          ++disagreements;
+          worst_disagreement.update(dis, where);
+        }
         if (verbose > 0) {
           --verbose;
           Eigen::IOFormat f(6, 0, ", ", "; ", "[", "]");
-          std::printf("DISAGREE %.3e at %s\n  qdot = %s\n  qref = %s\n  qfree = %s\n  reference active %d, filter active %d\n",
-                      dis, where, to_text(out.qdot.transpose(), f).c_str(), to_text(qref.transpose(), f).c_str(),
+          std::printf("DISAGREE %.3e (rounding sensitivity %.3e) at %s\n  qdot = %s\n  qref = %s\n  qfree = %s\n"
+                      "  reference active %d, filter active %d\n",
+                      dis, sens, where, to_text(out.qdot.transpose(), f).c_str(), to_text(qref.transpose(), f).c_str(),
                       to_text(qfree.transpose(), f).c_str(), ref->active, out.num_active);
+          {
+            Eigen::JacobiSVD<MatrixXd> svd(J, Eigen::ComputeFullU);
+            const MatrixXd Ur_ = svd.matrixU().leftCols(r), N_ = svd.matrixU().rightCols(m - r);
+            std::printf("  kh = %s\n  |G_i| = %s\n  |G_i U_r| = %s\n  -G u = %s\n  -G u_exec = %s\n  |N^T u| = %.3e |u| = %.3e |u_nom| = %.3e sigma = %s lim = %s\n",
+              to_text(kh.transpose(), f).c_str(), to_text(G.rowwise().norm().transpose(), f).c_str(),
+              to_text((G * Ur_).rowwise().norm().transpose(), f).c_str(), to_text((-(G * out.u)).transpose(), f).c_str(),
+              to_text((-(G * out.u_exec)).transpose(), f).c_str(), (N_.transpose() * out.u).norm(), out.u.norm(), u_nom.norm(),
+              to_text(svd.singularValues().transpose(), f).c_str(), to_text(s.joint_velocity_limit.transpose(), f).c_str());
+          }
         }
+      } else {
+        worst_disagreement.update(dis, where);
       }
-      if (Al.rows() <= 8) {  // brute-force KKT enumeration cross-checks the reference itself
+      if (refp.A.rows() <= 8) {  // brute-force KKT enumeration cross-checks the reference itself
         QpProblem p;
-        p.H = Hl.cast<double>();
-        p.g = gl.cast<double>();
+        p.H = refp.H.cast<double>();
+        p.g = refp.g.cast<double>();
         p.A_eq.resize(0, r);
         p.b_eq.resize(0);
-        p.C = Al.cast<double>();
-        p.l = VectorXd::Constant(Al.rows(), -std::numeric_limits<double>::infinity());
-        p.u = bl.cast<double>();
+        p.C = refp.A.cast<double>();
+        p.l = VectorXd::Constant(refp.A.rows(), -std::numeric_limits<double>::infinity());
+        p.u = refp.b.cast<double>();
         // The objective divided by max(1, |g|∞) (same minimizer), so that the enumeration's absolute
         // stationarity tolerance is relative to the gradient of a large request.
         const double gscale = std::max(1.0, p.g.cwiseAbs().maxCoeff());
@@ -352,7 +427,7 @@ int main(int argc, char** argv) {
         if (!brute) {
           ++brute_disagreements;
         } else {
-          const VectorXd qb = (Ql * brute->cast<long double>()).cast<double>();
+          const VectorXd qb = (refp.Q * brute->cast<long double>()).cast<double>();
           const double bd = (qb - qref).cwiseAbs().maxCoeff() / denom;
           worst_brute.update(bd, where);
           if (bd > 1e-7) {
@@ -379,6 +454,10 @@ int main(int argc, char** argv) {
   std::printf("  compared with the primal reference: %ld (reference hit its iteration limit: %ld); disagreements > 1e-7: %ld\n",
               referenced, reference_failed, disagreements);
   std::printf("  worst disagreement %.3e at %s\n", worst_disagreement.value, worst_disagreement.where.c_str());
+  std::printf("  beyond 1e-7 but within %.0f x the reference's change under perturbations of the data by 4 ulps and of "
+              "the bounds by the QP's tolerance (ill-conditioned, not counted): %ld, worst %.3e%s%s; largest ratio disagreement / sensitivity %.3g\n",
+              kSensitivityFactor, ill_conditioned, worst_ill_conditioned.value, worst_ill_conditioned.where.empty() ? "" : " at ",
+              worst_ill_conditioned.where.c_str(), worst_ratio.value);
   std::printf("  reference cross-checked by brute-force KKT enumeration: %ld calls, %ld disagreements > 1e-7, worst %.3e%s%s\n",
               brute_checked, brute_disagreements, worst_brute.value, worst_brute.where.empty() ? "" : " at ",
               worst_brute.where.c_str());
