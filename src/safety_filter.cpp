@@ -31,6 +31,10 @@ int max_inequalities(const SafetyFilterSettings& s, int barrier_rows, int config
 }
 
 // Sizes of the least-violation QP (src/recovery.cpp): all rows plus σ ≥ 0 per soft row; none with Stop.
+// The factor on feasibility_tolerance of every inequality row when a step's verification fails: the
+// problem is solved once more with each row held 100 times tighter (SafetyFilter::run).
+constexpr double kRetryTolerance = 1e-2;
+
 bool recovers(const SafetyFilterSettings& s) { return s.infeasible == InfeasibleResponse::LeastViolation; }
 int relaxation_equalities(const SafetyFilterSettings& s) {
   return recovers(s) && s.mode == FeasibilityMode::Equality ? s.task_dim : 0;
@@ -436,32 +440,43 @@ Status SafetyFilter::run(const Eigen::Ref<const Eigen::MatrixXd>& J, const Eigen
     return status;
   }
 
-  compute_velocities(J, out);
-  if (nl > 0 && rates_exceeded(out.qdot)) {
-    status = hold_joint_rates(J, nb, status, out);  // joint-rate rows follow the barrier rows
-    if (!is_success(status)) {
-      detail::set_fallback(out, status);
-      out.total_time_us = detail::elapsed_us(t0);
-      return status;
-    }
-  }
-  detail::small_matvec(ws_->G, out.u_exec, out.hdot);
-  if (nc > 0) ConfigurationBarrierSet::rate(ws_->Gc, out.qdot, out.configuration_hdot);
   // Mode None executes J J† û, which may break the barriers by design: its barrier rows are checked
   // with the optimizer's û; every other mode with what the robot executes.
   const bool none = settings_.mode == FeasibilityMode::None;
   const double request = ws_->request;  // ‖u_nom‖∞ (assemble)
   // Rows with a margin or a slack are checked against their own bound κh − μ + s.
   const bool shifted = relaxed || ws_->has_margin;
-  if (shifted) set_bound_offsets(relaxed);
-  if (!detail::verify_step(settings_, barriers_, ws_->hval, ws_->G, ws_->C.topLeftCorner(nb, ws_->nvar), none ? out.u : out.u_exec,
-                           request, ws_->velocity_scale, J, out, shifted ? &ws_->offset : nullptr) ||
-      (nc > 0 && !detail::verify_configuration(settings_, configuration_->row_kappa(), ws_->hc, ws_->Gc,
-                                               ws_->C.block(nb + nl, 0, nc, ws_->nvar), out.qdot, request,
-                                               ws_->velocity_scale, shifted ? &ws_->config_offset : nullptr))) {
-    detail::set_fallback(out, Status::NumericalError);
+  bool retry = false;
+  for (;; retry = true) {
+    compute_velocities(J, out);
+    if (nl > 0 && rates_exceeded(out.qdot)) {
+      status = hold_joint_rates(J, nb, status, out, retry);  // joint-rate rows follow the barrier rows
+      if (!is_success(status)) break;
+    }
+    detail::small_matvec(ws_->G, out.u_exec, out.hdot);
+    if (nc > 0) ConfigurationBarrierSet::rate(ws_->Gc, out.qdot, out.configuration_hdot);
+    if (shifted) set_bound_offsets(relaxed);
+    if (detail::verify_step(settings_, barriers_, ws_->hval, ws_->G, ws_->C.topLeftCorner(nb, ws_->nvar),
+                            none ? out.u : out.u_exec, request, ws_->velocity_scale, J, out,
+                            shifted ? &ws_->offset : nullptr) &&
+        (nc == 0 || detail::verify_configuration(settings_, configuration_->row_kappa(), ws_->hc, ws_->Gc,
+                                                 ws_->C.block(nb + nl, 0, nc, ws_->nvar), out.qdot, request,
+                                                 ws_->velocity_scale, shifted ? &ws_->config_offset : nullptr)))
+      break;
+    status = Status::NumericalError;
+    if (retry || relaxed) break;
+    // Once: the same problem with every inequality row held to kRetryTolerance of the QP's tolerance
+    // (what the executed velocity adds to a row, J J† u − u, grows with the tolerance that the modes
+    // solving in u hold Nᵀu = 0 to, and a rate row's with 1/σ_r).
+    ws_->row_tol.head(ws_->nin).setConstant(kRetryTolerance);
+    status = solve_qp_again(out, ws_->row_tol.data());
+    if (!is_success(status)) break;
+  }
+  if (retry) ws_->row_tol.setOnes();
+  if (!is_success(status)) {
+    detail::set_fallback(out, status);
     out.total_time_us = detail::elapsed_us(t0);
-    return Status::NumericalError;
+    return status;
   }
   detail::report_active(ws_->result, nb, nl, out);
   if (nc > 0) detail::report_configuration_active(ws_->result, nb + nl, out);
@@ -566,16 +581,19 @@ bool SafetyFilter::hold_rates_within_tolerance(int first, Eigen::VectorXd& qdot)
 // the caller verifies every barrier row with the executed velocity. Returns `status` (the first
 // solve's) or the status of the last re-solve; a failure leaves the output to the caller.
 Status SafetyFilter::hold_joint_rates(const Eigen::Ref<const Eigen::MatrixXd>& J, int first, Status status,
-                                      FilterOutput& out) noexcept {
+                                      FilterOutput& out, bool retry) noexcept {
   const int n = settings_.joint_dim;
-  const double* factors = nullptr;  // the joint-rate rows' tolerance factors of the re-solves below
-  if (hold_rates_tighter(first)) {
+  // The tolerance factors of the re-solves below: the retry's on every row, else none (all 1).
+  const double* base = retry ? ws_->row_tol.data() : nullptr;
+  const double* factors = base;
+  if (hold_rates_tighter(first, retry ? kRetryTolerance : 1.0)) {
     const Status tightened = solve_qp_again(out, ws_->row_tol.data());
     if (is_success(tightened)) {
       factors = ws_->row_tol.data();
       status = tightened;
     } else {
-      status = solve_qp_again(out);  // the first answer again
+      if (retry) hold_rates_tighter(first, kRetryTolerance, true);  // the retry's factors again
+      status = solve_qp_again(out, base);  // the first answer again
       if (!is_success(status)) return status;
     }
     compute_velocities(J, out);
@@ -613,8 +631,13 @@ Status SafetyFilter::hold_joint_rates(const Eigen::Ref<const Eigen::MatrixXd>& J
 // the scaled variables, s the velocity scale), which near-singular J (‖C_i‖ ≈ 1/σ_r) with a large
 // request makes up to rad/s. Factors t_i = 0.1 τ max(1, q̇_lim,i) / (s tol ‖C_i‖) (at most 1) on
 // the joint-rate rows hold each to a tenth of the verification's tolerance τ in rad/s instead.
-// Returns false when no factor is below 1 (the same problem again).
-bool SafetyFilter::hold_rates_tighter(int first) noexcept {
+// Factors are capped at `cap` (1, or the retry's factor on every row); with `reset` the joint-rate rows
+// are set to `cap` instead. Returns false when no factor is below the cap (the same problem again).
+bool SafetyFilter::hold_rates_tighter(int first, double cap, bool reset) noexcept {
+  if (reset) {
+    ws_->row_tol.segment(first, settings_.joint_dim).setConstant(cap);
+    return false;
+  }
   const double tol = settings_.qp.feasibility_tolerance, tau = settings_.verification_tolerance;
   bool tighter = false;
   for (int i = 0; i < settings_.joint_dim; ++i) {
@@ -623,10 +646,10 @@ bool SafetyFilter::hold_rates_tighter(int first) noexcept {
     for (int j = 0; j < ws_->nvar; ++j) norm_sq += ws_->C(row, j) * ws_->C(row, j);
     const double lim = settings_.joint_velocity_limit(i);
     double t = 0.1 * tau * std::max(1.0, std::isfinite(lim) ? lim : 1.0) / (ws_->velocity_scale * tol * std::sqrt(norm_sq));
-    if (!(t < 1.0)) t = 1.0;  // (a zero row, or one held tightly enough already)
+    if (!(t < cap)) t = cap;  // (a zero row, or one held tightly enough already)
     t = std::max(t, 1e-250);
     ws_->row_tol(row) = t;
-    tighter = tighter || t < 1.0;
+    tighter = tighter || t < cap;
   }
   return tighter;
 }

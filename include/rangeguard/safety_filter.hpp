@@ -183,13 +183,13 @@ class SafetyFilter {
   // Holds a joint rate beyond its limit by no more than the QP's tolerance on its row at the limit.
   bool hold_rates_within_tolerance(int first, Eigen::VectorXd& qdot) noexcept;
   // The joint-rate rows of a solved step held to their limits in rad/s (re-solves; safety_filter.cpp).
-  Status hold_joint_rates(const Eigen::Ref<const Eigen::MatrixXd>& J, int first, Status status,
-                          FilterOutput& out) noexcept;
+  Status hold_joint_rates(const Eigen::Ref<const Eigen::MatrixXd>& J, int first, Status status, FilterOutput& out,
+                          bool retry) noexcept;
   // Whether joint i's finite rate limit (any joint's) is exceeded by more than half the verification tolerance.
   bool rate_exceeded(int i, double qdot) const noexcept;
   bool rates_exceeded(const Eigen::VectorXd& qdot) const noexcept;
-  // Tolerance factors that hold the joint-rate rows to the verification tolerance in rad/s.
-  bool hold_rates_tighter(int first) noexcept;
+  // Tolerance factors (at most cap) that hold the joint-rate rows to the verification tolerance in rad/s.
+  bool hold_rates_tighter(int first, double cap, bool reset = false) noexcept;
   // The assembled QP solved again (after its joint-rate bounds changed, or with per-row tolerance
   // factors), counted into out.
   Status solve_qp_again(FilterOutput& out, const double* row_tolerance_factor = nullptr) noexcept;
