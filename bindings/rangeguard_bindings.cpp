@@ -770,6 +770,34 @@ NB_MODULE(_core, m) {
            "filter() call; no allocation. ValueError for a wrong size, an entry <= 0 or NaN, or a filter built\n"
            "without limits (build it with limits, e.g. inf, to change them online).")
       .def(
+          "set_joint_velocity_bounds",
+          [](rg::SafetyFilter& f, const Eigen::Ref<const VectorXd>& lower, const Eigen::Ref<const VectorXd>& upper) {
+            rg::InputError error = rg::InputError::None;
+            const rg::Status status = f.set_joint_velocity_bounds(lower, upper, &error);
+            if (status == rg::Status::Busy)
+              throw std::runtime_error("set_joint_velocity_bounds: the filter is busy with a filter() call in another thread");
+            if (status != rg::Status::Solved) {
+              const std::string what = error == rg::InputError::JointLimitInvalid
+                                           ? "every joint needs -limit <= lower <= upper <= limit, without NaN"
+                                           : rg::describe(error);
+              std::string msg = "set_joint_velocity_bounds: " + what + " (" + rg::to_string(error) + ")";
+              if (error == rg::InputError::JointLimitSize)
+                msg += ": got " + std::to_string(lower.size()) + " and " + std::to_string(upper.size()) + ", need " +
+                       std::to_string(f.settings().joint_dim);
+              throw nb::value_error(msg.c_str());
+            }
+          },
+          "lower"_a, "upper"_a,
+          "Online joint-velocity bounds lower <= qdot <= upper (n entries each) within the limits\n"
+          "(-limit <= lower <= upper <= limit; the box need not contain 0), effective from the next filter() call\n"
+          "until the next set_joint_velocity_bounds() or set_joint_velocity_limit() (which resets them to\n"
+          "-limit, +limit). A box that no qdot = J^+ u reaches is Infeasible. ValueError for a wrong size, NaN,\n"
+          "lower > upper, a bound outside the limits, or a filter built without limits.")
+      .def_prop_ro("joint_velocity_lower", [](const rg::SafetyFilter& f) { return VectorXd(f.joint_velocity_lower()); },
+                   "The joint-velocity lower bounds in use (a copy; -limit unless set_joint_velocity_bounds).")
+      .def_prop_ro("joint_velocity_upper", [](const rg::SafetyFilter& f) { return VectorXd(f.joint_velocity_upper()); },
+                   "The joint-velocity upper bounds in use (a copy; +limit unless set_joint_velocity_bounds).")
+      .def(
           "build_relaxation_problem",
           [](rg::SafetyFilter& f, const Eigen::Ref<const MatrixXd>& J, const Eigen::Ref<const VectorXd>& x,
              const Eigen::Ref<const VectorXd>& u_nom) {

@@ -287,7 +287,8 @@ bool verify_step(const FilterSettings& s, const std::vector<BarrierPtr>& barrier
                  const Eigen::Ref<const Eigen::MatrixXd>& barrier_rows,
                  const Eigen::Ref<const Eigen::VectorXd>& u_barrier, double request, double variable_scale,
                  const Eigen::Ref<const Eigen::MatrixXd>& J, const FilterOutput& out,
-                 const Eigen::VectorXd* bound_offset) noexcept {
+                 const Eigen::VectorXd* bound_offset, const Eigen::VectorXd* rate_lower,
+                 const Eigen::VectorXd* rate_upper) noexcept {
   const double tau = s.verification_tolerance;
   double unused;
   if (!simd::scan_entries(out.u.data(), out.u.size(), 1, out.u.size(), unused) ||
@@ -296,8 +297,16 @@ bool verify_step(const FilterSettings& s, const std::vector<BarrierPtr>& barrier
       !simd::scan_entries(out.hdot.data(), out.hdot.size(), 1, out.hdot.size(), unused))
     return false;  // a non-finite velocity or rate
   const auto& lim = s.joint_velocity_limit;
-  for (Eigen::Index i = 0; i < lim.size(); ++i)
-    if (std::isfinite(lim(i)) && !(std::abs(out.qdot(i)) <= lim(i) + tau * std::max(1.0, lim(i)))) return false;
+  if (rate_lower) {
+    // (q̇ is finite here; an infinite side holds: inf + τ max(1, inf) is inf)
+    const double *lo = rate_lower->data(), *hi = rate_upper->data(), *q = out.qdot.data();
+    for (Eigen::Index i = 0; i < lim.size(); ++i)
+      if (!(q[i] <= hi[i] + tau * std::max(1.0, std::abs(hi[i]))) || !(q[i] >= lo[i] - tau * std::max(1.0, std::abs(lo[i]))))
+        return false;
+  } else {
+    for (Eigen::Index i = 0; i < lim.size(); ++i)
+      if (std::isfinite(lim(i)) && !(std::abs(out.qdot(i)) <= lim(i) + tau * std::max(1.0, lim(i)))) return false;
+  }
   const double row_tol = std::max(tau, 10.0 * s.qp.feasibility_tolerance);
   // Checked with u_exec = J q̇: its entry j carries the rounding of Σ_k J_jk q̇_k, at most
   // n ε Σ_k |J_jk q̇_k|. On near-singular J a large q̇ makes this larger than τ (σ 1e-2 beside 1e6,

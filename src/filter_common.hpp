@@ -106,12 +106,14 @@ Status set_joint_limit(BusyFlag& busy, FilterSettings& s, const Eigen::Ref<const
 /// (rounding in the solution is relative to it, also where the solution itself is near zero);
 /// variable_scale: the unit the QP was solved in (its tolerance per unit-normalised row is in it);
 /// J: the step's Jacobian (u_exec = J q̇, whose rounding a row checked with u_exec is allowed).
+/// rate_lower, rate_upper (both or neither): the joint-rate bounds, else ∓s.joint_velocity_limit.
 bool verify_step(const FilterSettings& s, const std::vector<BarrierPtr>& barriers,
                  const Eigen::Ref<const Eigen::VectorXd>& h, const Eigen::Ref<const Eigen::MatrixXd>& G,
                  const Eigen::Ref<const Eigen::MatrixXd>& barrier_rows,
                  const Eigen::Ref<const Eigen::VectorXd>& u_barrier, double request, double variable_scale,
                  const Eigen::Ref<const Eigen::MatrixXd>& J, const FilterOutput& out,
-                 const Eigen::VectorXd* bound_offset = nullptr) noexcept;
+                 const Eigen::VectorXd* bound_offset = nullptr, const Eigen::VectorXd* rate_lower = nullptr,
+                 const Eigen::VectorXd* rate_upper = nullptr) noexcept;
 
 /// Variables of the least-violation QP of SafetyFilter (task_dim + soft rows), or 0 when the
 /// settings' infeasible response is Stop (no recovery memory). src/recovery.cpp.

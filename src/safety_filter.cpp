@@ -78,16 +78,17 @@ RankSettings basis_settings(const SafetyFilterSettings& s) {
 // QP answer exact to rounding (an active row) cannot get below: at σ_r = 1e-7 and |v| = 10 that is
 // 2e-8 rad/s, beyond the 1e-9 rad/s verification. The executed velocity is computed from the held q̇
 // afterwards (u_exec = J q̇), so what is verified is what is executed.
-void hold_rates_at_limits(const Eigen::Ref<const Eigen::MatrixXd>& M, const double* v, const Eigen::VectorXd& limit,
-                          Eigen::VectorXd& qdot) noexcept {
-  const Eigen::Index rows = limit.size(), k = M.cols();
+void hold_rates_at_limits(const Eigen::Ref<const Eigen::MatrixXd>& M, const double* v, const Eigen::VectorXd& lower,
+                          const Eigen::VectorXd& upper, Eigen::VectorXd& qdot) noexcept {
+  const Eigen::Index rows = upper.size(), k = M.cols();
   for (Eigen::Index i = 0; i < rows; ++i) {
-    const double lim = limit[i], q = qdot[i];
-    if (!(std::abs(q) > lim)) continue;  // within the limit, an infinite limit, or NaN (verified later)
+    const double q = qdot[i];
+    // the side exceeded (neither for a rate within its bounds, an infinite bound, or NaN: verified later)
+    const double side = q > upper[i] ? upper[i] : q < lower[i] ? lower[i] : q;
+    if (!(side != q)) continue;
     double a = 0.0;
     for (Eigen::Index j = 0; j < k; ++j) a += std::abs(M(i, j) * v[j]);
-    if (std::abs(q) - lim <= 64.0 * static_cast<double>(k) * std::numeric_limits<double>::epsilon() * a)
-      qdot[i] = std::copysign(lim, q);
+    if (std::abs(q - side) <= 64.0 * static_cast<double>(k) * std::numeric_limits<double>::epsilon() * a) qdot[i] = side;
   }
 }
 
@@ -124,6 +125,8 @@ SafetyFilter::SafetyFilter(SafetyFilterSettings settings, std::vector<BarrierPtr
   ws_->l.setZero(rows);
   ws_->uvec.setZero(rows);
   ws_->row_tol.setOnes(rows);
+  ws_->rate_hi = settings_.joint_velocity_limit;
+  ws_->rate_lo = -settings_.joint_velocity_limit;
   ws_->Aeq.setZero(m, m);
   ws_->beq.setZero(m);
   ws_->WU.setZero(m, m);
@@ -307,12 +310,8 @@ Status SafetyFilter::assemble(const Eigen::Ref<const Eigen::MatrixXd>& J, const 
     double* c = ws_->C.data() + row;
     const Eigen::Index ldt = T.outerStride(), ldc = ws_->C.outerStride();
     for (int j = 0; j < ws_->nvar; ++j) simd::copy(c + j * ldc, t + j * ldt, n);
-    const double* lim = settings_.joint_velocity_limit.data();
-    double *lo = ws_->l.data() + row, *hi = ws_->uvec.data() + row;
-    for (int i = 0; i < n; ++i) {
-      lo[i] = -lim[i];
-      hi[i] = lim[i];
-    }
+    simd::copy(ws_->l.data() + row, ws_->rate_lo.data(), n);
+    simd::copy(ws_->uvec.data() + row, ws_->rate_hi.data(), n);
     row += n;
   }
   if (num_config_rows_ > 0) {
@@ -368,14 +367,23 @@ Status SafetyFilter::refilter(const Eigen::Ref<const Eigen::MatrixXd>& J, const 
   return run(J, x, u_nom, ConfigurationViews{&q, &points, &point_jacobians}, out, true);
 }
 
+namespace {
+// q̇ beyond [lo, hi] by more than half the verification tolerance τ (an infinite side is never exceeded:
+// inf + τ max(1, inf) is inf; NaN is not exceeded here, the verification refuses it).
+inline bool beyond(double q, double lo, double hi, double half_tau) noexcept {
+  return q > hi + half_tau * std::max(1.0, std::abs(hi)) || q < lo - half_tau * std::max(1.0, std::abs(lo));
+}
+}  // namespace
+
 inline bool SafetyFilter::rate_exceeded(int i, double qdot) const noexcept {
-  const double lim = settings_.joint_velocity_limit(i);
-  return std::isfinite(lim) && std::abs(qdot) > lim + 0.5 * settings_.verification_tolerance * std::max(1.0, lim);
+  return beyond(qdot, ws_->rate_lo(i), ws_->rate_hi(i), 0.5 * settings_.verification_tolerance);
 }
 
 inline bool SafetyFilter::rates_exceeded(const Eigen::VectorXd& qdot) const noexcept {
+  const double *lo = ws_->rate_lo.data(), *hi = ws_->rate_hi.data(), *q = qdot.data();
+  const double half_tau = 0.5 * settings_.verification_tolerance;
   for (int i = 0; i < settings_.joint_dim; ++i)
-    if (rate_exceeded(i, qdot(i))) return true;
+    if (beyond(q[i], lo[i], hi[i], half_tau)) return true;
   return false;
 }
 
@@ -458,7 +466,7 @@ Status SafetyFilter::run(const Eigen::Ref<const Eigen::MatrixXd>& J, const Eigen
     if (shifted) set_bound_offsets(relaxed);
     if (detail::verify_step(settings_, barriers_, ws_->hval, ws_->G, ws_->C.topLeftCorner(nb, ws_->nvar),
                             none ? out.u : out.u_exec, request, ws_->velocity_scale, J, out,
-                            shifted ? &ws_->offset : nullptr) &&
+                            shifted ? &ws_->offset : nullptr, &ws_->rate_lo, &ws_->rate_hi) &&
         (nc == 0 || detail::verify_configuration(settings_, configuration_->row_kappa(), ws_->hc, ws_->Gc,
                                                  ws_->C.block(nb + nl, 0, nc, ws_->nvar), out.qdot, request,
                                                  ws_->velocity_scale, shifted ? &ws_->config_offset : nullptr)))
@@ -521,7 +529,7 @@ void SafetyFilter::compute_velocities(const Eigen::Ref<const Eigen::MatrixXd>& J
     if (ws_->damped || !ws_->basis.range_to_joint_upper_triangular() ||
         !simd::dispatch(simd::TriangularJointMaps{}, static_cast<int>(T.rows()), triangular))
       detail::small_matvec(T, zs, out.qdot);
-    if (settings_.joint_velocity_limit.size() > 0) hold_rates_at_limits(T, ws_->zs.data(), settings_.joint_velocity_limit, out.qdot);
+    if (settings_.joint_velocity_limit.size() > 0) hold_rates_at_limits(T, ws_->zs.data(), ws_->rate_lo, ws_->rate_hi, out.qdot);
     if (ws_->implicit_range) {  // u = U_r z = J X z = J q̇ = u_exec
       detail::small_matvec(J, out.qdot, out.u_exec);
       out.u = out.u_exec;
@@ -532,7 +540,7 @@ void SafetyFilter::compute_velocities(const Eigen::Ref<const Eigen::MatrixXd>& J
     out.u = ws_->result.x() * ws_->velocity_scale;
     detail::small_matvec(ws_->basis.pinv(), out.u, out.qdot);
     if (settings_.joint_velocity_limit.size() > 0)
-      hold_rates_at_limits(ws_->basis.pinv(), out.u.data(), settings_.joint_velocity_limit, out.qdot);
+      hold_rates_at_limits(ws_->basis.pinv(), out.u.data(), ws_->rate_lo, ws_->rate_hi, out.qdot);
   }
   detail::small_matvec(J, out.qdot, out.u_exec);
 }
@@ -550,8 +558,9 @@ bool SafetyFilter::hold_rates_within_tolerance(int first, Eigen::VectorXd& qdot)
   const double* v = ws_->result.x().data();
   bool held = false;
   for (int i = 0; i < settings_.joint_dim; ++i) {
-    const double lim = settings_.joint_velocity_limit(i), q = qdot(i);
-    if (!(std::abs(q) > lim)) continue;  // within the limit, an infinite limit, or NaN (verified later)
+    const double q = qdot(i);
+    const double side = q > ws_->rate_hi(i) ? ws_->rate_hi(i) : q < ws_->rate_lo(i) ? ws_->rate_lo(i) : q;
+    if (!(side != q)) continue;  // within the bounds, an infinite bound, or NaN (verified later)
     const int row = first + i;
     double norm_sq = 0.0, terms = 0.0;
     for (int j = 0; j < ws_->nvar; ++j) {
@@ -559,8 +568,8 @@ bool SafetyFilter::hold_rates_within_tolerance(int first, Eigen::VectorXd& qdot)
       terms += std::abs(ws_->C(row, j) * v[j]);
     }
     const double allowed = ws_->velocity_scale * (tol * std::sqrt(norm_sq) + 1e3 * eps * terms);
-    if (std::abs(q) - lim <= allowed) {
-      qdot(i) = std::copysign(lim, q);
+    if (std::abs(q - side) <= allowed) {
+      qdot(i) = side;
       held = true;
     }
   }
@@ -603,8 +612,7 @@ Status SafetyFilter::hold_joint_rates(const Eigen::Ref<const Eigen::MatrixXd>& J
     bool changed = false;
     for (int i = 0; i < n; ++i) {
       if (!rate_exceeded(i, out.qdot(i))) continue;
-      const double lim = settings_.joint_velocity_limit(i);
-      const double side = (out.qdot(i) > 0.0 ? lim : -lim) / ws_->velocity_scale;
+      const double side = (out.qdot(i) > ws_->rate_hi(i) ? ws_->rate_hi(i) : ws_->rate_lo(i)) / ws_->velocity_scale;
       if (ws_->l(first + i) == side && ws_->uvec(first + i) == side) continue;  // fixed already
       ws_->l(first + i) = ws_->uvec(first + i) = side;
       changed = fixed_any = true;
@@ -613,8 +621,8 @@ Status SafetyFilter::hold_joint_rates(const Eigen::Ref<const Eigen::MatrixXd>& J
     status = solve_qp_again(out, factors);
     if (!is_success(status)) {
       for (int i = 0; i < n; ++i) {  // release every fixed row: the problem as solved before the passes
-        ws_->l(first + i) = -settings_.joint_velocity_limit(i) / ws_->velocity_scale;
-        ws_->uvec(first + i) = settings_.joint_velocity_limit(i) / ws_->velocity_scale;
+        ws_->l(first + i) = ws_->rate_lo(i) / ws_->velocity_scale;
+        ws_->uvec(first + i) = ws_->rate_hi(i) / ws_->velocity_scale;
       }
       status = solve_qp_again(out, factors);
       if (!is_success(status)) return status;
@@ -644,8 +652,11 @@ bool SafetyFilter::hold_rates_tighter(int first, double cap, bool reset) noexcep
     const int row = first + i;
     double norm_sq = 0.0;
     for (int j = 0; j < ws_->nvar; ++j) norm_sq += ws_->C(row, j) * ws_->C(row, j);
-    const double lim = settings_.joint_velocity_limit(i);
-    double t = 0.1 * tau * std::max(1.0, std::isfinite(lim) ? lim : 1.0) / (ws_->velocity_scale * tol * std::sqrt(norm_sq));
+    // the verification's slack on the row, τ max(1, |bound|), with the larger finite side
+    double bound = 1.0;
+    if (std::isfinite(ws_->rate_hi(i))) bound = std::max(bound, std::abs(ws_->rate_hi(i)));
+    if (std::isfinite(ws_->rate_lo(i))) bound = std::max(bound, std::abs(ws_->rate_lo(i)));
+    double t = 0.1 * tau * bound / (ws_->velocity_scale * tol * std::sqrt(norm_sq));
     if (!(t < cap)) t = cap;  // (a zero row, or one held tightly enough already)
     t = std::max(t, 1e-250);
     ws_->row_tol(row) = t;
@@ -695,8 +706,37 @@ void SafetyFilter::scale_problem() noexcept {
 
 Status SafetyFilter::set_joint_velocity_limit(const Eigen::Ref<const Eigen::VectorXd>& limit,
                                               InputError* error) noexcept {
-  return detail::set_joint_limit(busy_, settings_, limit, error);
+  detail::BusyGuard guard(busy_);
+  if (!guard.owned()) return Status::Busy;
+  const InputError e = detail::check_joint_limit(settings_, limit);
+  if (error) *error = e;
+  if (e != InputError::None) return Status::InvalidInput;
+  settings_.joint_velocity_limit = limit;  // same sizes: no allocation
+  ws_->rate_hi = limit;
+  ws_->rate_lo = -limit;
+  return Status::Solved;
 }
+
+Status SafetyFilter::set_joint_velocity_bounds(const Eigen::Ref<const Eigen::VectorXd>& lower,
+                                               const Eigen::Ref<const Eigen::VectorXd>& upper, InputError* error) noexcept {
+  detail::BusyGuard guard(busy_);
+  if (!guard.owned()) return Status::Busy;
+  const Eigen::VectorXd& lim = settings_.joint_velocity_limit;
+  InputError e = InputError::None;
+  if (lim.size() == 0) e = InputError::JointLimitsNotConfigured;
+  else if (lower.size() != lim.size() || upper.size() != lim.size()) e = InputError::JointLimitSize;
+  else
+    for (Eigen::Index i = 0; i < lim.size(); ++i)  // (false for NaN)
+      if (!(-lim(i) <= lower(i) && lower(i) <= upper(i) && upper(i) <= lim(i))) e = InputError::JointLimitInvalid;
+  if (error) *error = e;
+  if (e != InputError::None) return Status::InvalidInput;
+  ws_->rate_lo = lower;  // same sizes: no allocation
+  ws_->rate_hi = upper;
+  return Status::Solved;
+}
+
+const Eigen::VectorXd& SafetyFilter::joint_velocity_lower() const noexcept { return ws_->rate_lo; }
+const Eigen::VectorXd& SafetyFilter::joint_velocity_upper() const noexcept { return ws_->rate_hi; }
 
 QpProblem SafetyFilter::build(const Eigen::Ref<const Eigen::MatrixXd>& J, const Eigen::Ref<const Eigen::VectorXd>& x,
                               const Eigen::Ref<const Eigen::VectorXd>& u_nom, const ConfigurationViews& c,

@@ -25,6 +25,7 @@ struct SafetyFilter::Workspace {
   Eigen::Map<const Eigen::MatrixXd> hessian() const { return {H.data(), nvar, nvar}; }
   Eigen::VectorXd g, l, uvec, beq, wun;
   Eigen::VectorXd zs;  // m: the QP's solution times velocity_scale (compute_velocities)
+  Eigen::VectorXd rate_lo, rate_hi;  // n (or 0 without limits): the joint-rate rows' sides, ∓q̇_lim by default
   Eigen::VectorXd row_tol;  // rows: tolerance factors of the QP's rows for the joint-rate re-solve (1 elsewhere)
   Eigen::VectorXd wn;  // n: Jᵀ u_nom (assemble, implicit U_r)
   bool implicit_range = false;  // this step takes products with U_r through J R⁻¹ (assemble)

@@ -101,6 +101,22 @@ class SafetyFilter {
   /// On failure the limits are unchanged.
   Status set_joint_velocity_limit(const Eigen::Ref<const Eigen::VectorXd>& limit, InputError* error = nullptr) noexcept;
 
+  /// Online joint-velocity bounds lower ≤ q̇ ≤ upper (n entries each, rad/s or m/s), within the limits:
+  /// −q̇_lim ≤ lower ≤ upper ≤ q̇_lim entry by entry (±inf where the limit is inf; the box need not
+  /// contain 0), effective from the next filter() call until the next set_joint_velocity_bounds() or
+  /// set_joint_velocity_limit() (which resets them to ∓q̇_lim). They replace the joint-rate rows' sides,
+  /// are verified as the limits are (docs/robustness.md), and let a caller hold q̇ near the previous
+  /// command (joint acceleration and jerk limits). A box that no q̇ = J†u reaches is Infeasible (no
+  /// recovery relaxes it: the rows stay hard). Never allocates or throws. Returns Solved, or InvalidInput
+  /// with *error set to JointLimitsNotConfigured (a filter built without limits), JointLimitSize, or
+  /// JointLimitInvalid (NaN, lower > upper, or outside the limits); Busy during a filter() call. On
+  /// failure the bounds are unchanged.
+  Status set_joint_velocity_bounds(const Eigen::Ref<const Eigen::VectorXd>& lower,
+                                   const Eigen::Ref<const Eigen::VectorXd>& upper, InputError* error = nullptr) noexcept;
+  /// The joint-velocity bounds in use (n each; empty without limits): ∓q̇_lim unless set_joint_velocity_bounds.
+  const Eigen::VectorXd& joint_velocity_lower() const noexcept;
+  const Eigen::VectorXd& joint_velocity_upper() const noexcept;
+
   /// Online per-row margins μ ≥ 0 (h/s) that tighten the barrier rows to −∂h/∂x u ≤ κh − μ (task rows,
   /// num_barrier_rows() entries) and −∂c/∂q q̇ ≤ κc − μ (configuration rows, num_configuration_rows()
   /// entries), effective from the next filter() call until changed: the sampled-data margin of

@@ -10,7 +10,8 @@ add_library(rangeguard_test_main STATIC test_main.cpp alloc_counter.cpp test_ref
 target_link_libraries(rangeguard_test_main PUBLIC rangeguard GTest::gtest)
 target_include_directories(rangeguard_test_main PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 
-foreach(name status qp range_basis barriers safety_filter joint_space_filter se3 bad_input configuration_filter recovery
+foreach(name status qp range_basis barriers safety_filter joint_space_filter joint_velocity_bounds se3 bad_input
+    configuration_filter recovery
     singularity)
   add_executable(test_${name} test_${name}.cpp)
   target_link_libraries(test_${name} PRIVATE rangeguard_test_main)
