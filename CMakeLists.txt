@@ -44,7 +44,10 @@ add_library(rangeguard STATIC
   src/recovery.cpp
   src/joint_space_filter.cpp
   src/se3.cpp
-  src/configuration_barriers.cpp)
+  src/configuration_barriers.cpp
+  src/joint_command_limits.cpp
+  src/yaml_subset.cpp
+  src/command_check.cpp)
 target_include_directories(rangeguard PUBLIC
   $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>
   $<BUILD_INTERFACE:${CMAKE_CURRENT_BINARY_DIR}/generated>)
