@@ -11,11 +11,15 @@ target_link_libraries(rangeguard_test_main PUBLIC rangeguard GTest::gtest)
 target_include_directories(rangeguard_test_main PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 
 foreach(name status qp range_basis barriers safety_filter joint_space_filter se3 bad_input configuration_filter recovery
-    singularity)
+    singularity joint_command_limits command_check)
   add_executable(test_${name} test_${name}.cpp)
   target_link_libraries(test_${name} PRIVATE rangeguard_test_main)
   gtest_discover_tests(test_${name} DISCOVERY_TIMEOUT 60 EXTRA_ARGS ${RANGEGUARD_TEST_ARGS})
 endforeach()
+# The Panda's published joint limits, the data file the Python package ships (the environment variable of the same
+# name overrides the path).
+target_compile_definitions(test_joint_command_limits PRIVATE
+  RANGEGUARD_PANDA_JOINT_LIMITS_DEFAULT="${PROJECT_SOURCE_DIR}/python/rangeguard/data/panda_joint_limits.yaml")
 # The QP solver's SIMD kernels (a private header, src/simd/qp_kernels.hpp) against their scalar references.
 add_executable(test_simd_qp_kernels test_simd_qp_kernels.cpp)
 target_link_libraries(test_simd_qp_kernels PRIVATE rangeguard_test_main)
