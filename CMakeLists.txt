@@ -111,7 +111,8 @@ if(RANGEGUARD_BUILD_PYTHON)
   if(NOT TARGET rangeguard_robot)
     include(cmake/robot.cmake)
   endif()
-  nanobind_add_module(_core NB_STATIC bindings/rangeguard_bindings.cpp bindings/robot_bindings.cpp)
+  nanobind_add_module(_core NB_STATIC bindings/rangeguard_bindings.cpp bindings/robot_bindings.cpp
+                    bindings/command_check_bindings.cpp)
   target_link_libraries(_core PRIVATE rangeguard rangeguard_robot)
   # The C++ end-to-end filter timing loop (`rangeguard bench`'s "C++ timing loop") on the benchmark
   # cases of benchmarks/filter_cases.cpp: its own small module, so that _core holds no benchmark code.

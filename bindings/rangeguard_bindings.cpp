@@ -273,12 +273,14 @@ auto checked_log(Valid valid, Log log, const char* message) {
 
 }  // namespace
 
-void bind_robot(nb::module_& m);   // bindings/robot_bindings.cpp
+void bind_robot(nb::module_& m);          // bindings/robot_bindings.cpp
+void bind_command_check(nb::module_& m);  // bindings/command_check_bindings.cpp
 
 NB_MODULE(_core, m) {
   m.doc() = "rangeguard C++ core: QP solver, range basis, barriers, safety filters, SE(3)";
   m.attr("__version__") = rg::kVersion;
   bind_robot(m);
+  bind_command_check(m);
 
   auto status_enum =
       nb::enum_<rg::Status>(m, "Status",
