@@ -113,3 +113,34 @@ __all__ += [
     "LinkSphereObstacle",
     "LinkSpherePair",
 ]
+
+# Joint velocity, acceleration and jerk limits of a command stream as data (MoveIt's joint_limits.yaml
+# layout) and the offline command checker (docs/command_limits.md); the Panda's published limits and the
+# run-log reader: rangeguard.command_limits.
+from ._core import (  # noqa: E402
+    CommandCheckResult,
+    CommandCheckSettings,
+    CommandLimitKind,
+    CommandViolation,
+    JointCommandLimits,
+    all_command_limit_kinds,
+    check_commands,
+    command_limit_kind,
+    command_limit_kind_name,
+    load_joint_limits_yaml,
+    parse_joint_limits_yaml,
+)
+
+__all__ += [
+    "CommandCheckResult",
+    "CommandCheckSettings",
+    "CommandLimitKind",
+    "CommandViolation",
+    "JointCommandLimits",
+    "all_command_limit_kinds",
+    "check_commands",
+    "command_limit_kind",
+    "command_limit_kind_name",
+    "load_joint_limits_yaml",
+    "parse_joint_limits_yaml",
+]

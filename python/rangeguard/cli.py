@@ -220,6 +220,13 @@ def build_parser() -> argparse.ArgumentParser:
     singularity.add_singularity_arguments(p8)
     p8.set_defaults(func=singularity.run_singularity)
 
+    from rangeguard import command_limits
+
+    p9 = sub.add_parser("check-commands", help="check a run log's joint-velocity commands against velocity, "
+                                               "acceleration and jerk limits (a joint_limits.yaml, or the Panda's)")
+    command_limits.add_check_commands_arguments(p9)
+    p9.set_defaults(func=command_limits.run_check_commands)
+
     from rangeguard.replay import view
 
     p6 = sub.add_parser("view", help="3-D replay of saved runs (baseline beside proposed) as one offline HTML file")
