@@ -68,9 +68,9 @@ _UNITS = {"velocity": "rad/s", "acceleration": "rad/s^2", "jerk": "rad/s^3"}
 
 
 def panda_joint_limits(joint_names: Sequence[str] = PANDA_JOINTS) -> JointCommandLimits:
-    """The Panda's published limits (:data:`PANDA_JOINT_LIMITS_FILE`) for ``joint_names`` (default all seven,
-    in order panda_joint1..7)."""
-    return load_joint_limits_yaml(str(PANDA_JOINT_LIMITS_FILE), list(joint_names))
+    """The Panda's published limits (:data:`PANDA_JOINT_LIMITS_FILE`) for ``joint_names``, any of its seven joints
+    in any order (default all seven, panda_joint1..7)."""
+    return load_joint_limits_yaml(str(PANDA_JOINT_LIMITS_FILE), list(joint_names), allow_unlisted_joints=True)
 
 
 @dataclass

@@ -69,7 +69,7 @@ def properties(t):
 PLAIN = {
     "QpSettings", "QpProblem", "RankSettings", "FilterSettings", "SafetyFilterSettings", "JointSpaceFilterSettings",
     "SingularitySettings", "LinkSphere", "RobotModelSettings", "LinkPoint", "SampledDataSettings", "StrictSettings",
-    "ControllerSettings",
+    "ControllerSettings", "JointCommandLimits", "CommandCheckSettings",
 }
 # No constructor: covered through their subclasses' instances.
 ABSTRACT = {"Barrier", "ConfigurationBarrier", "Task", "FilterSettings"}
@@ -131,6 +131,15 @@ def _step(ctrl, q=Q0):
     return ctrl.step(q, XD, XDD)
 
 
+# A command stream (T = 3, n = 2) with violations of every kind under _command_limits().
+QDOT = np.array([[0.5, -0.2], [1.5, 0.1], [0.2, 0.1]])
+
+
+def _command_limits():
+    return core.JointCommandLimits(velocity=np.array([1.0, 1.0]), acceleration=np.array([50.0, 50.0]),
+                                   jerk=np.array([5000.0, 5000.0]))
+
+
 def subjects():
     """name -> list of (object, behaviour) for every read-only class; behaviour() is its next step."""
     robot = _panda(locked=["panda_joint5"])
@@ -167,6 +176,7 @@ def subjects():
     ctrl = _controller(full)
     P, PJ = _points()
     xa, xb = np.array([0.5, 0.0, 0.4, 0.1, 0.0, 0.2]), np.array([0.4, 0.1, 0.4, 0.0, 0.1, 0.2])
+    check = core.check_commands(QDOT, 0.01, _command_limits())
     return {
         "SphereObstacle": [(sphere, lambda: sphere.evaluate(X3))],
         "HalfSpace": [(wall, lambda: wall.evaluate(X3))],
@@ -197,6 +207,8 @@ def subjects():
         "LinkPoints": [(lps, lambda: lps.evaluate(robot, data))],
         "SafeVelocityController": [(ctrl, lambda: _step(ctrl))],
         "ControllerOutput": [(_step(ctrl), lambda: None)],
+        "CommandCheckResult": [(check, lambda: None)],
+        "CommandViolation": [(check.violations[0], lambda: None)],
     }
 
 
@@ -268,7 +280,17 @@ def plain_subjects():
         sd.enabled = True
         return sd
 
+    def command_limits_consumer(limits):
+        result = core.check_commands(QDOT, 0.01, limits)  # built from the limits
+        return lambda: result
+
+    def command_settings_consumer(settings):
+        result = core.check_commands(QDOT, 0.01, _command_limits(), settings=settings)
+        return lambda: result
+
     return {
+        "JointCommandLimits": (_command_limits, command_limits_consumer),
+        "CommandCheckSettings": (lambda: core.CommandCheckSettings(max_listed=3), command_settings_consumer),
         "QpSettings": (lambda: core.QpSettings(), qp_consumer),
         "QpProblem": (lambda: core.SafetyFilter(core.SafetyFilterSettings(task_dim=3, joint_dim=4), [
             core.HalfSpace(np.array([1.0, 0, 0]), -0.2, 5.0)]).build_problem(J34, X3, U3), problem_consumer),
