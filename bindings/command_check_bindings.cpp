@@ -72,12 +72,12 @@ void bind_command_check(nb::module_& m) {
           "velocity"_a = nb::none(), "acceleration"_a = nb::none(), "jerk"_a = nb::none())
       .def_prop_rw("velocity", limit_getter(&rg::JointCommandLimits::velocity),
                    limit_setter(&rg::JointCommandLimits::velocity), nb::rv_policy::move,
-                   "|qdot_i| <= velocity_i (n,), rad/s; None = not checked")
+                   "``|qdot_i| <= velocity_i`` (n,), rad/s; None = not checked")
       .def_prop_rw("acceleration", limit_getter(&rg::JointCommandLimits::acceleration),
                    limit_setter(&rg::JointCommandLimits::acceleration), nb::rv_policy::move,
-                   "|qddot_i| <= acceleration_i (n,), rad/s^2; None = not checked")
+                   "``|qddot_i| <= acceleration_i`` (n,), rad/s^2; None = not checked")
       .def_prop_rw("jerk", limit_getter(&rg::JointCommandLimits::jerk), limit_setter(&rg::JointCommandLimits::jerk),
-                   nb::rv_policy::move, "|jerk_i| <= jerk_i (n,), rad/s^3; None = not checked")
+                   nb::rv_policy::move, "``|d3q_i/dt3| <= jerk_i`` (n,), rad/s^3; None = not checked")
       .def("validate", &rg::JointCommandLimits::validate, "n"_a,
            "ValueError naming the field and entry unless every limit given has n entries, each > 0 or +inf")
       .def("empty", &rg::JointCommandLimits::empty, "True when no kind is limited")
@@ -130,7 +130,7 @@ void bind_command_check(nb::module_& m) {
           },
           "relative_tolerance"_a = rg::kCommandCheckTolerance, "max_listed"_a = -1)
       .def_rw("relative_tolerance", &rg::CommandCheckSettings::relative_tolerance,
-              "eps >= 0: a value exceeds its limit L when |value| > L (1 + eps); default 1e-9")
+              "eps >= 0: a value exceeds its limit L when ``|value| > L (1 + eps)``; default 1e-9")
       .def_rw("max_listed", &rg::CommandCheckSettings::max_listed,
               "at most this many violations listed (-1 = all); the counts cover every sample")
       .def("validate", &rg::CommandCheckSettings::validate)
@@ -166,7 +166,7 @@ void bind_command_check(nb::module_& m) {
       .def_prop_ro("counts", [](const rg::CommandCheckResult& r) { return per_kind(r.counts); },
                    "violations per kind, every sample counted")
       .def_prop_ro("max_ratio", [](const rg::CommandCheckResult& r) { return per_kind(r.max_ratio); },
-                   "max |value| / limit per kind (0 when not checked)")
+                   "``max |value| / limit`` per kind (0 when not checked)")
       .def_prop_ro("max_ratio_sample", [](const rg::CommandCheckResult& r) { return per_kind(r.max_ratio_sample); },
                    "sample of max_ratio per kind (-1 when 0)")
       .def_prop_ro("max_ratio_joint", [](const rg::CommandCheckResult& r) { return per_kind(r.max_ratio_joint); },
@@ -199,5 +199,5 @@ void bind_command_check(nb::module_& m) {
       "Every sample and joint of the command stream qdot (T, n) (rad/s, period dt in s) whose velocity,\n"
       "acceleration (qdot_k - qdot_{k-1}) / dt or jerk (a_k - a_{k-1}) / dt exceeds limits (JointCommandLimits),\n"
       "with qdot_{-1} = initial_velocity (n,) (None: 0, the arm at rest) and a_{-1} = 0; a value exceeds its\n"
-      "limit L when |value| > L (1 + settings.relative_tolerance). ValueError for non-finite or mis-sized input.");
+      "limit L when ``|value| > L (1 + settings.relative_tolerance)``. ValueError for non-finite or mis-sized input.");
 }

@@ -47,18 +47,19 @@ struct JointLimitsFileOptions {
 ///         has_jerk_limits: true
 ///         max_jerk: 7500.0
 ///
-/// Per kind (velocity, acceleration, jerk): has_<kind>_limits: true needs max_<kind> (a number > 0, or
-/// .inf); has_<kind>_limits: false gives +inf for that joint (max_<kind>, if present, is not used);
-/// max_<kind> without has_<kind>_limits is an error (MoveIt would ignore it silently). A kind that no
+/// Per kind K (velocity, acceleration, jerk): `has_K_limits: true` needs `max_K` (a number > 0, or
+/// .inf); `has_K_limits: false` gives +inf for that joint (`max_K`, if present, is not used);
+/// `max_K` without `has_K_limits` is an error (MoveIt would ignore it silently). A kind that no
 /// joint limits is an empty vector in the result; a kind some joints limit gives +inf for the others.
 /// MoveIt's other per-joint keys (position, effort, soft limits, angle_wraparound) are accepted and
-/// ignored; any other key is an error. The result follows the order of joint_names; every joint named
+/// ignored; `has_deceleration_limits: true` is refused (the acceleration limit applies to both signs);
+/// any other key is an error. The result follows the order of joint_names; every joint named
 /// there must be in the file.
 ///
 /// The YAML subset read: block mappings by indentation (spaces), `key: value` scalars (plain, 'single'
 /// or "double" quoted), `#` comments, a leading `---`. Anything else (sequences, flow collections,
 /// anchors, tags, multi-line scalars, tabs, duplicate keys) is refused. Errors are std::invalid_argument
-/// with "<source>:<line>: what is wrong".
+/// with "SOURCE:LINE: what is wrong" (SOURCE: the `source` argument, a file's path for load_joint_limits_yaml).
 JointCommandLimits parse_joint_limits_yaml(const std::string& text, const std::vector<std::string>& joint_names,
                                            const std::string& source = "<string>",
                                            const JointLimitsFileOptions& options = {});

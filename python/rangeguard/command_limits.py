@@ -33,25 +33,15 @@ from rangeguard._core import (
     parse_joint_limits_yaml,
 )
 
+# The module's own names (the C++ ones imported above are documented with ``rangeguard``).
 __all__ = [
-    "COMMAND_CHECK_TOLERANCE",
-    "CommandCheckResult",
-    "CommandCheckSettings",
-    "CommandLimitKind",
-    "CommandViolation",
-    "JointCommandLimits",
     "PANDA_JOINTS",
     "PANDA_JOINT_LIMITS_FILE",
+    "PANDA_PERIOD",
     "RunCommands",
-    "all_command_limit_kinds",
-    "check_commands",
-    "command_limit_kind",
-    "command_limit_kind_name",
     "format_report",
     "hold",
-    "load_joint_limits_yaml",
     "panda_joint_limits",
-    "parse_joint_limits_yaml",
     "read_run_commands",
     "add_check_commands_arguments",
     "run_check_commands",
@@ -151,7 +141,7 @@ def hold(qdot: np.ndarray, dt: float, period: float) -> np.ndarray:
 
 def format_report(result: CommandCheckResult, joint_names: Sequence[str], *, t0: float = 0.0, row_dt: float = 1.0,
                   row_of_sample: int = 1, max_lines: int = 20) -> str:
-    """A text report of ``result``: per kind the count and the largest |value| / limit, then the first
+    """A text report of ``result``: per kind the count and the largest ``|value| / limit``, then the first
     ``max_lines`` violations. Samples are shown as log rows ``sample // row_of_sample`` (``row_of_sample`` > 1
     for a held stream) at t = t0 + row · row_dt."""
 
