@@ -1,16 +1,11 @@
 #include "yaml_subset.hpp"
 
+#include <map>
 #include <stdexcept>
 #include <string>
 #include <vector>
 
 namespace rangeguard::detail {
-
-const YamlEntry* YamlNode::find(const std::string& key) const noexcept {
-  for (const YamlEntry& e : entries)
-    if (e.key == key) return &e;
-  return nullptr;
-}
 
 std::string yaml_where(const std::string& source, int line) {
   return line > 0 ? source + ":" + std::to_string(line) + ": " : source + ": ";
@@ -178,7 +173,11 @@ class LineParser {
 struct Frame {
   int indent;
   YamlNode* map;
+  std::map<std::string, int> keys;  // key -> line, for duplicates
 };
+
+// Deeper mappings are refused: no configuration file this reads nests more than a few levels.
+constexpr std::size_t kMaxDepth = 32;
 
 }  // namespace
 
@@ -222,11 +221,13 @@ YamlNode parse_yaml_subset(const std::string& text, const std::string& source) {
     }
     if (s.compare(indent, 3, "...") == 0) p.fail("'...' (a document end marker): not supported");
     const int ind = static_cast<int>(indent);
-    if (stack.empty()) stack.push_back({ind, &root});
+    if (stack.empty()) stack.push_back({ind, &root, {}});
     if (pending != nullptr) {
       if (ind > pending_indent) {
+        if (stack.size() >= kMaxDepth)
+          p.fail("mappings nested deeper than " + std::to_string(kMaxDepth) + " levels: not a configuration file");
         pending->kind = YamlNode::Kind::Map;
-        stack.push_back({ind, pending});
+        stack.push_back({ind, pending, {}});
       }
       pending = nullptr;
     }
@@ -242,8 +243,8 @@ YamlNode parse_yaml_subset(const std::string& text, const std::string& source) {
     std::string key = q.key(was_quoted);
     if (key.empty() && !was_quoted) q.fail("an empty key");
     YamlNode* map = stack.back().map;
-    if (const YamlEntry* dup = map->find(key))
-      q.fail("duplicate key '" + key + "' (first on line " + std::to_string(dup->line) + ")");
+    const auto seen = stack.back().keys.emplace(key, line);
+    if (!seen.second) q.fail("duplicate key '" + key + "' (first on line " + std::to_string(seen.first->second) + ")");
     map->entries.push_back(YamlEntry{key, line, YamlNode{}});
     YamlEntry& e = map->entries.back();
     e.value.line = line;

@@ -16,7 +16,6 @@ struct YamlNode {
   bool quoted = false;  // Scalar: written in quotes (a string, never a number or a bool)
   int line = 0;         // where the node starts (the line of its key for a map or a null)
   std::vector<YamlEntry> entries;  // Map: in file order, keys unique
-  const YamlEntry* find(const std::string& key) const noexcept;
 };
 
 struct YamlEntry {
@@ -26,6 +25,7 @@ struct YamlEntry {
 };
 
 // Throws std::invalid_argument "<source>:<line>: <what is wrong>". An empty document is an empty map.
+// Mappings nest at most 32 levels.
 YamlNode parse_yaml_subset(const std::string& text, const std::string& source);
 
 // "<source>:<line>: " (or "<source>: " for line 0).

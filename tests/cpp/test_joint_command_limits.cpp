@@ -185,6 +185,17 @@ TEST(JointLimitsYaml, NamesAndLineNumbersInErrors) {
   }
 }
 
+TEST(JointLimitsYaml, DeepNestingAndLongFilesAreRefusedOrReadQuickly) {
+  std::string deep;
+  for (int i = 0; i < 40; ++i) deep += std::string(static_cast<std::size_t>(i), ' ') + "k" + std::to_string(i) + ":\n";
+  EXPECT_EQ(error_of(deep).rfind("f.yaml:33: mappings nested deeper than 32 levels", 0), 0u) << error_of(deep);
+  // 20000 joints, the last one duplicated: found at once (no quadratic search).
+  std::string many = "joint_limits:\n";
+  for (int i = 0; i < 20000; ++i) many += "  j" + std::to_string(i) + ":\n    has_velocity_limits: false\n";
+  many += "  j7:\n";
+  EXPECT_EQ(error_of(many).rfind("f.yaml:40002: duplicate key 'j7' (first on line 16)", 0), 0u) << error_of(many);
+}
+
 TEST(JointLimitsYaml, UnlistedJointsCanBeSkippedButAreStillChecked) {
   const std::string text = std::string(kTwoJoints) + "  finger:\n    has_velocity_limits: true\n    max_velocity: 0.2\n";
   EXPECT_NE(error_of(text).find("joint 'finger' in the file is not among the joints"), std::string::npos);
