@@ -190,10 +190,9 @@ void bind_command_check(nb::module_& m) {
       "check_commands",
       [](const Eigen::Ref<const MatrixXd>& qdot, double dt, const rg::JointCommandLimits& limits,
          const std::optional<VectorXd>& initial_velocity, const std::optional<rg::CommandCheckSettings>& settings) {
-        const VectorXd v0 = or_empty(initial_velocity);
-        const rg::CommandCheckSettings s = settings.value_or(rg::CommandCheckSettings{});
-        nb::gil_scoped_release release;
-        return rg::check_commands(qdot, dt, limits, v0, s);
+        // The GIL stays held: the limits and the array are Python objects another thread could change.
+        return rg::check_commands(qdot, dt, limits, or_empty(initial_velocity),
+                                  settings.value_or(rg::CommandCheckSettings{}));
       },
       "qdot"_a, "dt"_a, "limits"_a, "initial_velocity"_a = nb::none(), "settings"_a = nb::none(),
       "Every sample and joint of the command stream qdot (T, n) (rad/s, period dt in s) whose velocity,\n"

@@ -175,8 +175,13 @@ JointEntry read_joint(const Reader& r, const YamlEntry& joint) {
   for (const YamlEntry& e : joint.value.entries) {
     bool known = false;
     for (int k = 0; k < 3; ++k) {
-      if (e.key == std::string("has_") + kKinds[k] + "_limits") has[k] = &e, known = true;
-      if (e.key == std::string("max_") + kKinds[k]) max[k] = &e, known = true;
+      if (e.key == std::string("has_") + kKinds[k] + "_limits") {
+        has[k] = &e;
+        known = true;
+      } else if (e.key == std::string("max_") + kKinds[k]) {
+        max[k] = &e;
+        known = true;
+      }
     }
     if (e.key == "has_deceleration_limits") {
       if (r.boolean(e, name))
@@ -185,10 +190,7 @@ JointEntry read_joint(const Reader& r, const YamlEntry& joint) {
       known = true;
     }
     if (e.key == "max_deceleration") known = true;  // only with has_deceleration_limits: false (checked above)
-    if (known) continue;
-    if (ignored_joint_keys().count(e.key)) {
-      continue;
-    }
+    if (known || ignored_joint_keys().count(e.key)) continue;
     r.fail(e.line, "unknown key '" + e.key + "' for joint '" + name + "'; allowed: has_velocity_limits, max_velocity, "
                    "has_acceleration_limits, max_acceleration, has_jerk_limits, max_jerk, and MoveIt's position, "
                    "effort and soft-limit keys (not used here)");

@@ -219,7 +219,8 @@ YamlNode parse_yaml_subset(const std::string& text, const std::string& source) {
       if (end == text.size()) break;
       continue;
     }
-    if (s.compare(indent, 3, "...") == 0) p.fail("'...' (a document end marker): not supported");
+    if (indent == 0 && s.compare(0, 3, "...") == 0 && (s.size() == 3 || s[3] == ' ' || s[3] == '\t'))
+      p.fail("'...' (a document end marker): not supported");
     const int ind = static_cast<int>(indent);
     if (stack.empty()) stack.push_back({ind, &root, {}});
     if (pending != nullptr) {
