@@ -258,9 +258,14 @@ def run_check_commands(args: argparse.Namespace) -> int:
     if len(names) != n:
         raise ValueError(f"--joints names {len(names)} joints, the log has {n} qdot columns")
     limits_path = str(PANDA_JOINT_LIMITS_FILE) if panda else args.limits
-    if not panda and not Path(limits_path).is_file():
+    if panda:
+        other = [nm for nm in names if nm not in PANDA_JOINTS]
+        if other:
+            raise ValueError(f"--limits panda: the log's joints {', '.join(other)} are not the Panda's (panda_joint1..7); "
+                             "give --joints to name the columns, or a joint_limits.yaml for this robot")
+    elif not Path(limits_path).is_file():
         raise FileNotFoundError(2, "No such joint limits file (a joint_limits.yaml, or 'panda')", limits_path)
-    limits = load_joint_limits_yaml(limits_path, list(names), allow_unlisted_joints=args.allow_unlisted_joints)
+    limits = load_joint_limits_yaml(limits_path, list(names), allow_unlisted_joints=panda or args.allow_unlisted_joints)
     qdot, period, per_row = run.qdot, run.dt, 1
     if args.hold_period is not None:
         qdot = hold(qdot, run.dt, args.hold_period)

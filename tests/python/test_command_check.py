@@ -369,7 +369,7 @@ def test_cli_without_a_scenario_takes_dt_from_the_t_column(run_log, tmp_path, ca
 @pytest.mark.parametrize("extra,message", [
     (["--limits", "nowhere.yaml"], "No such joint limits file"),
     (["--limits", "panda", "--joints", "a,b"], "--joints names 2 joints, the log has 7 qdot columns"),
-    (["--limits", "panda", "--joints", "a,b,c,d,e,f,g"], "in the file are not among the joints 'a', 'b'"),
+    (["--limits", "panda", "--joints", "a,b,c,d,e,f,g"], "the log's joints a, b, c, d, e, f, g are not the Panda's"),
     (["--limits", "panda", "--dt", "0.004"], "the t column steps by 0.005 s on line 3, not by the period 0.004 s"),
     (["--limits", "panda", "--hold-period", "0.003"], "not an integer multiple of the hold period"),
     (["--limits", "panda", "--tolerance", "-1"], "expected a finite number >= 0"),
