@@ -44,7 +44,10 @@ add_library(rangeguard STATIC
   src/recovery.cpp
   src/joint_space_filter.cpp
   src/se3.cpp
-  src/configuration_barriers.cpp)
+  src/configuration_barriers.cpp
+  src/joint_command_limits.cpp
+  src/yaml_subset.cpp
+  src/command_check.cpp)
 target_include_directories(rangeguard PUBLIC
   $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>
   $<BUILD_INTERFACE:${CMAKE_CURRENT_BINARY_DIR}/generated>)
@@ -108,7 +111,8 @@ if(RANGEGUARD_BUILD_PYTHON)
   if(NOT TARGET rangeguard_robot)
     include(cmake/robot.cmake)
   endif()
-  nanobind_add_module(_core NB_STATIC bindings/rangeguard_bindings.cpp bindings/robot_bindings.cpp)
+  nanobind_add_module(_core NB_STATIC bindings/rangeguard_bindings.cpp bindings/robot_bindings.cpp
+                    bindings/command_check_bindings.cpp)
   target_link_libraries(_core PRIVATE rangeguard rangeguard_robot)
   # The C++ end-to-end filter timing loop (`rangeguard bench`'s "C++ timing loop") on the benchmark
   # cases of benchmarks/filter_cases.cpp: its own small module, so that _core holds no benchmark code.
