@@ -37,9 +37,12 @@ add_library(rangeguard_robot STATIC
   src/robot/controller.cpp
   src/robot/sampled_data.cpp
   src/robot/strict.cpp
-  src/robot/urdf_log.cpp)
+  src/robot/urdf_log.cpp
+  src/robot/collision.cpp)
 add_library(rangeguard::robot ALIAS rangeguard_robot)
-target_link_libraries(rangeguard_robot PUBLIC rangeguard pinocchio::pinocchio_default pinocchio::pinocchio_parsers)
+# pinocchio_collision (coal): the collision barriers of src/robot/collision.cpp, the only TU that includes coal.
+target_link_libraries(rangeguard_robot PUBLIC rangeguard pinocchio::pinocchio_default pinocchio::pinocchio_parsers
+                      pinocchio::pinocchio_collision)
 # console_bridge (urdfdom's logger, in the same prefix as Pinocchio): URDF parse errors go into the
 # exception's message instead of stderr (src/robot/urdf_log.hpp). Without it they are printed.
 # Its config sits beside Pinocchio's in the same prefix (cmeel: lib/console_bridge/cmake).
@@ -77,7 +80,7 @@ if(RANGEGUARD_BUILD_TESTS)
     message(FATAL_ERROR "The robot tests need pybullet_data (pip install pybullet) in the Python found "
                         "(${Python_EXECUTABLE}); or set -DRANGEGUARD_PYBULLET_DATA=<dir>")
   endif()
-  foreach(name robot_model tasks link_points python_reference controller singularity_closed_loop)
+  foreach(name robot_model tasks link_points python_reference controller singularity_closed_loop collision)
     add_executable(test_robot_${name} tests/cpp/robot/test_${name}.cpp)
     target_link_libraries(test_robot_${name} PRIVATE rangeguard_robot rangeguard_test_main)
     target_include_directories(test_robot_${name} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/tests/cpp/robot)

@@ -1,0 +1,231 @@
+#pragma once
+/// \file collision.hpp
+/// Collision barriers from the robot's own geometry (docs/robot_layer.md, "Collision geometry"):
+/// the URDF's <collision> elements (sphere, box, cylinder, capsule, mesh as its convex hull) and
+/// world objects (sphere, box, capsule, cylinder, half-space, plane, convex mesh), with coal's
+/// signed distances. Per collision pair (a, b), a on the robot, b on the robot or in the world:
+///
+///     h = d(q) − margin                 d the signed distance (m; < 0 in penetration, coal's EPA)
+///     ∂h/∂q = nᵀ (J_b(p_b) − J_a(p_a))   1 × n_active
+///
+/// with p_a, p_b coal's witness points (world, m) on a and b, n the unit normal from a to b
+/// (p_b − p_a = d n) and J_x(p) the linear Jacobian (3 × n_active, active columns only, so locked
+/// joints never enter) of the point p moving with x's link; J_b = 0 for a world object. The gradient
+/// is exact where the witness points move smoothly; where they jump (two faces equally near), d is
+/// still Lipschitz and the row of either side's witness points is a valid first-order bound
+/// (docs/robot_layer.md).
+///
+/// Pairs: every two robot geometries on different, non-adjacent links (adjacent = parent and child
+/// of one URDF joint, fixed joints included) and not rigidly attached to each other, minus the SRDF's
+/// <disable_collisions>, or exactly CollisionSettings::self_pairs; and every robot geometry against
+/// every world object. Pairs whose distance no active joint changes (a fixed base against the world,
+/// two geometries moved by the same active joints) have a constant h and a zero gradient and are left
+/// out (an explicit self pair of that kind is refused). Pair order: self pairs (in the geometry order of the URDF), then world pairs
+/// (robot geometry major).
+///
+/// Model / data split as for RobotModel: a CollisionModel is immutable after construction (shareable
+/// between threads); a CollisionData is the work memory of one user (coal's solvers and results).
+/// Construction throws std::invalid_argument with a one-line message naming the item at fault; the
+/// per-step calls are noexcept, allocate nothing and return a Status.
+///
+/// The controller's use: SafeVelocityController takes a CollisionModel and adds one configuration row
+/// per pair through a CollisionBarrier, which it evaluates after its forward kinematics each step.
+
+#include <Eigen/Core>
+#include <Eigen/Geometry>
+#include <memory>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include "rangeguard/configuration_barriers.hpp"
+#include "rangeguard/robot/robot_model.hpp"
+#include "rangeguard/status.hpp"
+
+namespace rangeguard::robot {
+
+/// Shapes of world objects.
+enum class WorldShape : int {
+  Sphere = 0,      ///< radius
+  Box = 1,         ///< size (full side lengths along the pose's x, y, z)
+  Capsule = 2,     ///< radius, length (of the axis segment, along the pose's z; total length + 2 radius)
+  Cylinder = 3,    ///< radius, length (along the pose's z)
+  HalfSpace = 4,   ///< the solid {x : nᵀx ≤ offset} (world), free side nᵀx > offset; pose unused
+  Plane = 5,       ///< the thin plane {x : nᵀx = offset} (world), both sides free; pose unused
+  ConvexMesh = 6,  ///< convex hull of vertices (3 × V, in the pose's frame, m)
+};
+const char* to_string(WorldShape shape) noexcept;
+
+/// An obstacle fixed in the world. Use the factory functions; every length is in metres.
+struct WorldObject {
+  std::string name;
+  WorldShape shape = WorldShape::Sphere;
+  /// World placement of the shape's frame (its centre for sphere, box, capsule, cylinder).
+  Eigen::Isometry3d pose = Eigen::Isometry3d::Identity();
+  double radius = 0.0;
+  double length = 0.0;
+  Eigen::Vector3d size = Eigen::Vector3d::Zero();
+  Eigen::Vector3d normal = Eigen::Vector3d::UnitZ();  ///< half-space / plane (normalized at set-up)
+  double offset = 0.0;                                ///< half-space / plane, m along the normal
+  Eigen::Matrix3Xd vertices;                          ///< convex mesh
+
+  static WorldObject sphere(std::string name, const Eigen::Vector3d& center, double radius);
+  static WorldObject box(std::string name, const Eigen::Isometry3d& pose, const Eigen::Vector3d& size);
+  static WorldObject capsule(std::string name, const Eigen::Isometry3d& pose, double radius, double length);
+  static WorldObject cylinder(std::string name, const Eigen::Isometry3d& pose, double radius, double length);
+  static WorldObject half_space(std::string name, const Eigen::Vector3d& normal, double offset);
+  static WorldObject plane(std::string name, const Eigen::Vector3d& normal, double offset);
+  static WorldObject convex_mesh(std::string name, const Eigen::Isometry3d& pose, Eigen::Matrix3Xd vertices);
+};
+
+struct CollisionSettings {
+  /// Directories searched for the URDF's package:// and relative mesh paths (Pinocchio's package
+  /// directories; the URDF file's own directory is searched too when loading from a file).
+  std::vector<std::string> package_dirs;
+  /// SRDF (MoveIt format) whose <disable_collisions link1=".." link2=".."/> removes self pairs:
+  /// a file path, or the XML itself in srdf_xml (at most one of the two). Every link it names must
+  /// be a link of the URDF.
+  std::string srdf_path;
+  std::string srdf_xml;
+  /// Self-collision pairs at all (false: world pairs only).
+  bool self_collision = true;
+  /// Leave out the pairs of the links of one URDF joint (parent, child). Default on.
+  bool disable_adjacent = true;
+  /// Explicit self pairs by geometry name (Pinocchio's "<link>_<k>") or link name (every geometry of
+  /// the link); when non-empty, only these self pairs (no SRDF, no adjacency rule). A pair of a
+  /// geometry or link with itself is refused.
+  std::vector<std::pair<std::string, std::string>> self_pairs;
+  /// Obstacles; names unique, non-empty.
+  std::vector<WorldObject> world;
+  /// h = d − margin (m, finite, ≥ 0): the clearance every pair keeps.
+  double margin = 0.0;
+  /// Convergence tolerance of coal's GJK and EPA (m, finite, > 0; coal's own default is 1e-6), and
+  /// their iteration limits (>= 1).
+  double distance_tolerance = 1e-9;
+  int gjk_max_iterations = 256;
+  int epa_max_iterations = 256;
+  /// Class-K gain κ of every row (1/s, finite, > 0).
+  double kappa = 10.0;
+  std::string name = "collision";
+};
+
+/// One collision pair: robot geometry a against robot geometry b (b_world = false) or world object b.
+struct CollisionPair {
+  int a = 0;
+  int b = 0;
+  bool b_world = false;
+};
+
+class CollisionData;
+
+class CollisionModel {
+ public:
+  /// Geometry from the URDF file the robot was (or could have been) loaded from; the file's
+  /// directory is searched for meshes after settings.package_dirs.
+  static CollisionModel from_urdf_file(const RobotModel& robot, const std::string& urdf_path,
+                                       CollisionSettings settings = {});
+  /// Geometry from a URDF XML string (source_name names it in messages).
+  static CollisionModel from_urdf_string(const RobotModel& robot, const std::string& xml,
+                                         CollisionSettings settings = {},
+                                         const std::string& source_name = "<urdf string>");
+
+  CollisionData make_data() const;
+
+  int num_geometries() const noexcept;
+  /// Robot geometry names (Pinocchio's "<link>_<k>") and the link of each.
+  const std::vector<std::string>& geometry_names() const noexcept;
+  const std::vector<std::string>& geometry_links() const noexcept;
+  const std::vector<WorldObject>& world() const noexcept;
+  int num_pairs() const noexcept;
+  const std::vector<CollisionPair>& pairs() const noexcept;
+  /// "<a>|<b>" by geometry / object names, one per pair.
+  const std::vector<std::string>& pair_names() const noexcept;
+  const CollisionSettings& settings() const noexcept;
+  /// True if this model was built on robot (or a copy of it).
+  bool built_for(const RobotModel& robot) const noexcept;
+
+  /// h (num_pairs) and ∂h/∂q (num_pairs × n_active) at the last robot.update(data, q). Also fills
+  /// data's witness points, normals and distances. InvalidInput on wrong sizes, another model's data,
+  /// data without Jacobians; NumericalError when a distance query throws or returns a non-finite
+  /// value (data.failed_pair() names the pair).
+  Status evaluate(const RobotModel& robot, RobotData& data, CollisionData& cdata, Eigen::Ref<Eigen::VectorXd> h,
+                  Eigen::Ref<Eigen::MatrixXd> dh_dq) const noexcept;
+  /// h alone (num_pairs) at the last robot.update() or update_positions().
+  Status distances(const RobotModel& robot, const RobotData& data, CollisionData& cdata,
+                   Eigen::Ref<Eigen::VectorXd> h) const noexcept;
+
+  struct Impl;
+  const Impl& impl() const noexcept { return *impl_; }
+
+ private:
+  explicit CollisionModel(std::shared_ptr<const Impl> impl) : impl_(std::move(impl)) {}
+  std::shared_ptr<const Impl> impl_;
+};
+
+using CollisionModelPtr = std::shared_ptr<const CollisionModel>;
+
+/// Work memory of a CollisionModel (coal's distance solvers and results); movable, not copyable.
+class CollisionData {
+ public:
+  struct Impl;
+  explicit CollisionData(std::unique_ptr<Impl> impl);
+  CollisionData(CollisionData&&) noexcept;
+  CollisionData& operator=(CollisionData&&) noexcept;
+  ~CollisionData();
+  CollisionData(const CollisionData&) = delete;
+  CollisionData& operator=(const CollisionData&) = delete;
+
+  /// Of the last evaluate() / distances(), per pair: signed distance d (m), witness points on a and
+  /// b (world, m) and the unit normal from a to b.
+  const Eigen::VectorXd& distance() const noexcept;
+  const Eigen::Matrix3Xd& witness_a() const noexcept;
+  const Eigen::Matrix3Xd& witness_b() const noexcept;
+  const Eigen::Matrix3Xd& normal() const noexcept;
+  /// Index of the pair whose query failed in the last call, or -1.
+  int failed_pair() const noexcept;
+
+  Impl& impl() noexcept { return *impl_; }
+  const Impl& impl() const noexcept { return *impl_; }
+
+ private:
+  std::unique_ptr<Impl> impl_;
+};
+
+/// The rows of a CollisionModel as a configuration barrier (kind "collision", num_pairs rows, κ and
+/// name from the model's settings), for the filter's ConfigurationBarrierSet. Its owner computes the
+/// rows with the robot's kinematics before the filter reads them:
+///   update(robot, data, q_active)        h and ∂h/∂q at the last robot.update(data, q);
+///   update_values(robot, data, q_active) h alone at a second configuration (a predicted one).
+/// evaluate(q, ...) then writes the rows stored for that q (compared entry by entry with the q_active
+/// given to update / update_values; the gradient of update_values' rows is update's) and returns false
+/// for any other q. The stored rows make a CollisionBarrier the work memory of one owner:
+/// SafeVelocityController makes its own from the model it is given.
+class CollisionBarrier final : public ConfigurationBarrier {
+ public:
+  /// Throws std::invalid_argument if model is null.
+  explicit CollisionBarrier(CollisionModelPtr model, int n_active);
+
+  int num_rows() const noexcept override;
+  bool evaluate(const Eigen::Ref<const Eigen::VectorXd>& q, const Eigen::Ref<const Eigen::Matrix3Xd>& points,
+                const Eigen::Ref<const Eigen::MatrixXd>& point_jacobians, Eigen::Ref<Eigen::VectorXd> h,
+                Eigen::Ref<Eigen::MatrixXd> dh_dq) const noexcept override;
+  const char* kind() const noexcept override { return "collision"; }
+
+  Status update(const RobotModel& robot, RobotData& data, const Eigen::Ref<const Eigen::VectorXd>& q_active) noexcept;
+  Status update_values(const RobotModel& robot, const RobotData& data,
+                       const Eigen::Ref<const Eigen::VectorXd>& q_active) noexcept;
+
+  const CollisionModel& model() const noexcept { return *model_; }
+  /// The work memory of the last update() (witness points, normals, distances, failed pair).
+  const CollisionData& data() const noexcept { return data_; }
+  const CollisionData& predicted_data() const noexcept { return data_next_; }
+
+ private:
+  CollisionModelPtr model_;
+  CollisionData data_, data_next_;
+  Eigen::VectorXd q_, q_next_, h_, h_next_;
+  Eigen::MatrixXd dh_dq_;
+  bool valid_ = false, valid_next_ = false;
+};
+
+}  // namespace rangeguard::robot

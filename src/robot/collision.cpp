@@ -1,0 +1,676 @@
+// Collision barriers from the robot's geometry through coal (rangeguard/robot/collision.hpp). The
+// second translation unit of the robot layer that includes Pinocchio (its URDF geometry parser and
+// GeometryModel) and the only one that includes coal. The kinematics it needs (frame placements,
+// point Jacobians of the active joints) come from RobotModel's public calls, so the frame, offset and
+// locked-column conventions are exactly those of LinkPoints.
+#include <coal/BVH/BVH_model.h>
+#include <coal/collision_object.h>
+#include <coal/distance.h>
+#include <coal/shape/geometric_shapes.h>
+
+#include <pinocchio/geometry.hpp>
+#include <pinocchio/parsers/urdf.hpp>
+
+#include <boost/property_tree/ptree.hpp>
+#include <boost/property_tree/xml_parser.hpp>
+
+#include <algorithm>
+#include <cmath>
+#include <fstream>
+#include <limits>
+#include <map>
+#include <set>
+#include <sstream>
+#include <stdexcept>
+#include <utility>
+
+#include <Eigen/SVD>
+
+#include "rangeguard/robot/collision.hpp"
+#include "rangeguard/robot/pinocchio_access.hpp"
+#include "names.hpp"
+
+namespace rangeguard::robot {
+
+using detail::join_names;
+
+namespace {
+
+// A robot geometry: its shape (a mesh replaced by its convex hull) fixed in a Pinocchio frame.
+struct Geometry {
+  std::string name, link, mesh_path;
+  int frame = 0;
+  Eigen::Matrix3d R_fg = Eigen::Matrix3d::Identity();  // placement of the shape in the frame
+  Eigen::Vector3d t_fg = Eigen::Vector3d::Zero();
+  int joint = 0;  // Pinocchio joint the frame moves with
+  std::vector<int> moved_by;  // active joints (indices into q_active) that move it, ascending
+  std::shared_ptr<coal::CollisionGeometry> shape;
+};
+
+std::string one_line(std::string s) {
+  for (char& c : s)
+    if (c == '\n' || c == '\r') c = ' ';
+  while (!s.empty() && s.back() == ' ') s.pop_back();
+  return s;
+}
+
+std::string read_file(const std::string& path, const char* what) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) throw std::invalid_argument(std::string(what) + " '" + path + "' cannot be read (missing or unreadable)");
+  std::ostringstream ss;
+  ss << in.rdbuf();
+  return ss.str();
+}
+
+boost::property_tree::ptree parse_xml(const std::string& xml, const std::string& what) {
+  boost::property_tree::ptree tree;
+  std::istringstream in(xml);
+  try {
+    boost::property_tree::read_xml(in, tree);
+  } catch (const std::exception& e) {
+    throw std::invalid_argument(what + " does not parse as XML: " + one_line(e.what()));
+  }
+  return tree;
+}
+
+std::string attribute(const boost::property_tree::ptree& node, const char* name) {
+  return node.get<std::string>(std::string("<xmlattr>.") + name, "");
+}
+
+// Links and (parent, child) link pairs of every joint of a URDF.
+void urdf_links(const std::string& xml, const std::string& source, std::set<std::string>& links,
+                std::set<std::pair<std::string, std::string>>& adjacent) {
+  const auto tree = parse_xml(xml, "URDF '" + source + "'");
+  const auto robot = tree.get_child_optional("robot");
+  if (!robot) throw std::invalid_argument("URDF '" + source + "' has no <robot> element");
+  for (const auto& [tag, node] : *robot) {
+    if (tag == "link") links.insert(attribute(node, "name"));
+    if (tag == "joint") {
+      const std::string p = node.get<std::string>("parent.<xmlattr>.link", "");
+      const std::string c = node.get<std::string>("child.<xmlattr>.link", "");
+      adjacent.insert({std::min(p, c), std::max(p, c)});
+    }
+  }
+}
+
+void check_finite_pose(const Eigen::Isometry3d& pose, const std::string& where) {
+  const Eigen::Matrix3d R = pose.linear();
+  if (!pose.matrix().allFinite())
+    throw std::invalid_argument(where + ": pose is not finite; allowed: a finite rigid transform");
+  if (!((R.transpose() * R - Eigen::Matrix3d::Identity()).cwiseAbs().maxCoeff() <= 1e-9) || !(R.determinant() > 0.0))
+    throw std::invalid_argument(where + ": pose rotation is not a rotation (RᵀR ≠ I or det R < 0); allowed: a rotation");
+}
+
+void check_length(double v, const char* field, const std::string& where) {
+  if (!(v > 0.0) || !std::isfinite(v))
+    throw std::invalid_argument(where + ": " + field + " = " + std::to_string(v) + "; allowed: finite, > 0 (m)");
+}
+
+// The convex hull of points (3 × V) as a coal convex shape; throws if they span no volume.
+std::shared_ptr<coal::CollisionGeometry> convex_hull(const Eigen::Matrix3Xd& vertices, const std::string& where) {
+  if (vertices.cols() < 4 || !vertices.allFinite())
+    throw std::invalid_argument(where + ": " + std::to_string(vertices.cols()) +
+                                " vertices (or non-finite ones); allowed: >= 4 finite points spanning a volume");
+  const Eigen::Vector3d mean = vertices.rowwise().mean();
+  const Eigen::Matrix3Xd centred = vertices.colwise() - mean;
+  const Eigen::JacobiSVD<Eigen::MatrixXd> svd(centred.transpose());
+  const Eigen::Vector3d s = svd.singularValues();
+  if (!(s(2) > 1e-9 * s(0)))
+    throw std::invalid_argument(where + ": the vertices are (nearly) coplanar; allowed: points spanning a volume");
+  auto points = std::make_shared<std::vector<coal::Vec3s>>();
+  for (Eigen::Index i = 0; i < vertices.cols(); ++i) points->push_back(vertices.col(i));
+  try {
+    std::shared_ptr<coal::ConvexBase> hull(
+        coal::ConvexBase::convexHull(points, static_cast<unsigned int>(points->size()), false, "Qt"));
+    hull->computeLocalAABB();
+    return hull;
+  } catch (const std::exception& e) {
+    throw std::invalid_argument(where + ": convex hull failed: " + one_line(e.what()));
+  }
+}
+
+// A robot geometry's shape for the distance queries: primitives as they are, meshes as convex hulls.
+std::shared_ptr<coal::CollisionGeometry> robot_shape(const pinocchio::GeometryObject& g, const std::string& where) {
+  if (!g.geometry) throw std::invalid_argument(where + " has no shape");
+  const auto type = g.geometry->getObjectType();
+  if (type == coal::OT_GEOM) return g.geometry;
+  if (type == coal::OT_BVH) {
+    auto* bvh = dynamic_cast<coal::BVHModelBase*>(g.geometry.get());
+    if (!bvh || !bvh->vertices || bvh->num_vertices < 4)
+      throw std::invalid_argument(where + ": mesh '" + g.meshPath + "' has fewer than 4 vertices; allowed: a mesh "
+                                  "spanning a volume");
+    Eigen::Matrix3Xd v(3, bvh->num_vertices);
+    for (unsigned int i = 0; i < bvh->num_vertices; ++i) v.col(i) = (*bvh->vertices)[i];
+    return convex_hull(v, where + " (mesh '" + g.meshPath + "')");
+  }
+  throw std::invalid_argument(where + ": unsupported geometry type (octree or height field); allowed: sphere, box, "
+                              "cylinder, capsule, convex, mesh");
+}
+
+std::shared_ptr<coal::CollisionGeometry> world_shape(WorldObject& o, const std::string& where) {
+  std::shared_ptr<coal::CollisionGeometry> shape;
+  switch (o.shape) {
+    case WorldShape::Sphere:
+      check_length(o.radius, "radius", where);
+      shape = std::make_shared<coal::Sphere>(o.radius);
+      break;
+    case WorldShape::Box:
+      for (int k = 0; k < 3; ++k) check_length(o.size(k), k == 0 ? "size.x" : k == 1 ? "size.y" : "size.z", where);
+      shape = std::make_shared<coal::Box>(o.size(0), o.size(1), o.size(2));
+      break;
+    case WorldShape::Capsule:
+      check_length(o.radius, "radius", where);
+      check_length(o.length, "length", where);
+      shape = std::make_shared<coal::Capsule>(o.radius, o.length);
+      break;
+    case WorldShape::Cylinder:
+      check_length(o.radius, "radius", where);
+      check_length(o.length, "length", where);
+      shape = std::make_shared<coal::Cylinder>(o.radius, o.length);
+      break;
+    case WorldShape::HalfSpace:
+    case WorldShape::Plane: {
+      const double norm = o.normal.norm();
+      if (!(norm > 0.0) || !std::isfinite(norm) || !std::isfinite(o.offset))
+        throw std::invalid_argument(where + ": normal must be finite and nonzero and offset finite");
+      o.normal /= norm;
+      o.offset /= norm;
+      o.pose.setIdentity();
+      if (o.shape == WorldShape::HalfSpace)
+        shape = std::make_shared<coal::Halfspace>(o.normal, o.offset);
+      else
+        shape = std::make_shared<coal::Plane>(o.normal, o.offset);
+      break;
+    }
+    case WorldShape::ConvexMesh:
+      shape = convex_hull(o.vertices, where);
+      break;
+    default:
+      throw std::invalid_argument(where + ": unknown shape; allowed: sphere, box, capsule, cylinder, half_space, "
+                                  "plane, convex_mesh");
+  }
+  shape->computeLocalAABB();
+  return shape;
+}
+
+coal::Transform3s to_coal(const Eigen::Matrix3d& R, const Eigen::Vector3d& t) { return coal::Transform3s(R, t); }
+
+}  // namespace
+
+const char* to_string(WorldShape shape) noexcept {
+  switch (shape) {
+    case WorldShape::Sphere: return "sphere";
+    case WorldShape::Box: return "box";
+    case WorldShape::Capsule: return "capsule";
+    case WorldShape::Cylinder: return "cylinder";
+    case WorldShape::HalfSpace: return "half_space";
+    case WorldShape::Plane: return "plane";
+    case WorldShape::ConvexMesh: return "convex_mesh";
+  }
+  return "unknown";
+}
+
+WorldObject WorldObject::sphere(std::string name, const Eigen::Vector3d& center, double radius) {
+  WorldObject o;
+  o.name = std::move(name);
+  o.shape = WorldShape::Sphere;
+  o.pose.translation() = center;
+  o.radius = radius;
+  return o;
+}
+WorldObject WorldObject::box(std::string name, const Eigen::Isometry3d& pose, const Eigen::Vector3d& size) {
+  WorldObject o;
+  o.name = std::move(name);
+  o.shape = WorldShape::Box;
+  o.pose = pose;
+  o.size = size;
+  return o;
+}
+WorldObject WorldObject::capsule(std::string name, const Eigen::Isometry3d& pose, double radius, double length) {
+  WorldObject o;
+  o.name = std::move(name);
+  o.shape = WorldShape::Capsule;
+  o.pose = pose;
+  o.radius = radius;
+  o.length = length;
+  return o;
+}
+WorldObject WorldObject::cylinder(std::string name, const Eigen::Isometry3d& pose, double radius, double length) {
+  WorldObject o = capsule(std::move(name), pose, radius, length);
+  o.shape = WorldShape::Cylinder;
+  return o;
+}
+WorldObject WorldObject::half_space(std::string name, const Eigen::Vector3d& normal, double offset) {
+  WorldObject o;
+  o.name = std::move(name);
+  o.shape = WorldShape::HalfSpace;
+  o.normal = normal;
+  o.offset = offset;
+  return o;
+}
+WorldObject WorldObject::plane(std::string name, const Eigen::Vector3d& normal, double offset) {
+  WorldObject o = half_space(std::move(name), normal, offset);
+  o.shape = WorldShape::Plane;
+  return o;
+}
+WorldObject WorldObject::convex_mesh(std::string name, const Eigen::Isometry3d& pose, Eigen::Matrix3Xd vertices) {
+  WorldObject o;
+  o.name = std::move(name);
+  o.shape = WorldShape::ConvexMesh;
+  o.pose = pose;
+  o.vertices = std::move(vertices);
+  return o;
+}
+
+struct CollisionModel::Impl {
+  RobotModel robot;  // shares the robot's implementation: built_for() compares it
+  CollisionSettings settings;
+  std::vector<Geometry> geometries;
+  std::vector<std::string> geometry_names, geometry_links, pair_names;
+  std::vector<std::shared_ptr<coal::CollisionGeometry>> world_shapes;
+  std::vector<coal::Transform3s> world_tf;
+  std::vector<CollisionPair> pairs;
+  explicit Impl(const RobotModel& r) : robot(r) {}
+};
+
+struct CollisionData::Impl {
+  std::shared_ptr<const CollisionModel::Impl> owner;
+  std::vector<std::unique_ptr<coal::ComputeDistance>> queries;  // one per pair
+  std::vector<coal::DistanceResult> results;
+  std::vector<coal::Transform3s> tf;  // world placement of every robot geometry
+  std::vector<Eigen::Matrix3d> R_frame;
+  std::vector<Eigen::Vector3d> t_frame;
+  coal::DistanceRequest request;
+  Eigen::VectorXd distance;
+  Eigen::Matrix3Xd witness_a, witness_b, normal;
+  Eigen::MatrixXd Ja, Jb;  // 3 × n_active
+  int failed = -1;
+};
+
+namespace {
+
+std::shared_ptr<CollisionModel::Impl> build(const RobotModel& robot, const std::string& xml, const std::string& source,
+                                            CollisionSettings s, std::vector<std::string> dirs) {
+  auto impl = std::make_shared<CollisionModel::Impl>(robot);
+  const std::string where = "collision model of '" + source + "'";
+  if (!(s.margin >= 0.0) || !std::isfinite(s.margin))
+    throw std::invalid_argument(where + ": CollisionSettings.margin = " + std::to_string(s.margin) +
+                                "; allowed: finite, >= 0 (m)");
+  if (!(s.kappa > 0.0) || !std::isfinite(s.kappa))
+    throw std::invalid_argument(where + ": CollisionSettings.kappa = " + std::to_string(s.kappa) +
+                                "; allowed: finite, > 0 (1/s)");
+  if (!(s.distance_tolerance > 0.0) || !std::isfinite(s.distance_tolerance))
+    throw std::invalid_argument(where + ": CollisionSettings.distance_tolerance = " +
+                                std::to_string(s.distance_tolerance) + "; allowed: finite, > 0 (m)");
+  if (s.gjk_max_iterations < 1 || s.epa_max_iterations < 1)
+    throw std::invalid_argument(where + ": CollisionSettings.gjk_max_iterations / epa_max_iterations = " +
+                                std::to_string(s.gjk_max_iterations) + " / " + std::to_string(s.epa_max_iterations) +
+                                "; allowed: >= 1");
+  if (!s.srdf_path.empty() && !s.srdf_xml.empty())
+    throw std::invalid_argument(where + ": both CollisionSettings.srdf_path and srdf_xml are given; allowed: one");
+
+  // Robot geometry: Pinocchio's URDF parser with coal's mesh loader.
+  const pinocchio::Model& model = pinocchio_model(robot);
+  pinocchio::GeometryModel gm;
+  for (const auto& d : s.package_dirs) dirs.insert(dirs.begin(), d);
+  try {
+    std::istringstream in(xml);
+    pinocchio::urdf::buildGeom(model, in, pinocchio::COLLISION, gm, dirs);
+  } catch (const std::exception& e) {
+    throw std::invalid_argument(where + ": " + one_line(e.what()));
+  }
+  std::vector<int> active;  // Pinocchio joint id of every active joint, in the order of q_active
+  for (const int i : robot.joint_selection().active())
+    active.push_back(static_cast<int>(model.getJointId(robot.joint_names()[static_cast<std::size_t>(i)])));
+  for (const pinocchio::GeometryObject& g : gm.geometryObjects) {
+    const std::string gwhere = where + ", geometry '" + g.name + "'";
+    if (!g.meshPath.empty() && g.geometry && g.geometry->getObjectType() == coal::OT_BVH) {
+      std::ifstream mesh(g.meshPath);
+      if (!mesh) throw std::invalid_argument(gwhere + ": mesh '" + g.meshPath + "' cannot be read");
+    }
+    if (g.parentFrame >= model.frames.size() || model.frames[g.parentFrame].parentJoint != g.parentJoint)
+      throw std::invalid_argument(gwhere + ": its parent frame does not move with its parent joint");
+    Geometry geo;
+    geo.name = g.name;
+    geo.frame = static_cast<int>(g.parentFrame);
+    geo.link = model.frames[g.parentFrame].name;
+    geo.joint = static_cast<int>(g.parentJoint);
+    geo.mesh_path = g.meshPath;
+    const pinocchio::SE3 fMg = model.frames[g.parentFrame].placement.actInv(g.placement);
+    if (!fMg.toHomogeneousMatrix().allFinite())
+      throw std::invalid_argument(gwhere + ": placement is not finite");
+    geo.R_fg = fMg.rotation();
+    geo.t_fg = fMg.translation();
+    geo.shape = robot_shape(g, gwhere);
+    for (std::size_t i = 0; i < active.size(); ++i)
+      for (const auto j : model.supports[g.parentJoint])
+        if (static_cast<int>(j) == active[i]) geo.moved_by.push_back(static_cast<int>(i));
+    impl->geometry_names.push_back(geo.name);
+    impl->geometry_links.push_back(geo.link);
+    impl->geometries.push_back(std::move(geo));
+  }
+  const int G = static_cast<int>(impl->geometries.size());
+
+  // World objects.
+  std::set<std::string> names(impl->geometry_names.begin(), impl->geometry_names.end());
+  for (WorldObject& o : s.world) {
+    const std::string owhere = where + ", world object '" + o.name + "' (" + to_string(o.shape) + ")";
+    if (o.name.empty()) throw std::invalid_argument(where + ": a world object has no name; allowed: a unique name");
+    if (!names.insert(o.name).second)
+      throw std::invalid_argument(owhere + ": the name is used twice (objects and robot geometries); allowed: unique");
+    if (o.shape != WorldShape::HalfSpace && o.shape != WorldShape::Plane) check_finite_pose(o.pose, owhere);
+    impl->world_shapes.push_back(world_shape(o, owhere));
+    impl->world_tf.push_back(to_coal(o.pose.linear(), o.pose.translation()));
+  }
+
+  // Self pairs.
+  std::set<std::string> links;
+  std::set<std::pair<std::string, std::string>> adjacent, disabled;
+  urdf_links(xml, source, links, adjacent);
+  const std::vector<std::string> link_list(links.begin(), links.end());
+  // A pair whose distance no active joint changes (both sides moved by the same active joints, e.g. a
+  // fixed base against the world) has a constant h and a zero gradient: it is left out.
+  auto moves = [&](int a, int b) { return b < 0 ? !impl->geometries[a].moved_by.empty()
+                                                : impl->geometries[a].moved_by != impl->geometries[b].moved_by; };
+  auto add_pair = [&](int a, int b) {
+    if (!moves(a, b)) return;
+    for (const auto& p : impl->pairs)
+      if (!p.b_world && ((p.a == a && p.b == b) || (p.a == b && p.b == a))) return;
+    impl->pairs.push_back({std::min(a, b), std::max(a, b), false});
+  };
+  if (s.self_collision && !s.self_pairs.empty()) {
+    auto resolve = [&](const std::string& name) {
+      std::vector<int> ids;
+      for (int i = 0; i < G; ++i)
+        if (impl->geometries[i].name == name || impl->geometries[i].link == name) ids.push_back(i);
+      if (ids.empty())
+        throw std::invalid_argument(where + ": CollisionSettings.self_pairs names '" + name +
+                                    "', neither a geometry nor a link with geometry; geometries: " +
+                                    join_names(impl->geometry_names));
+      return ids;
+    };
+    for (const auto& [na, nb] : s.self_pairs) {
+      const std::vector<int> A = resolve(na), B = resolve(nb);
+      for (int a : A)
+        for (int b : B)
+          if (a == b)
+            throw std::invalid_argument(where + ": CollisionSettings.self_pairs ('" + na + "', '" + nb +
+                                        "') pairs geometry '" + impl->geometries[a].name +
+                                        "' with itself; allowed: two different geometries");
+      for (int a : A)
+        for (int b : B) {
+          if (!moves(a, b))
+            throw std::invalid_argument(where + ": CollisionSettings.self_pairs ('" + na + "', '" + nb + "'): geometries '" +
+                                        impl->geometries[a].name + "' and '" + impl->geometries[b].name +
+                                        "' move with the same active joints (constant distance); allowed: a pair "
+                                        "the active joints move relative to each other");
+          add_pair(a, b);
+        }
+    }
+  } else if (s.self_collision) {
+    if (!s.srdf_path.empty() || !s.srdf_xml.empty()) {
+      const std::string srdf_source = s.srdf_path.empty() ? "<srdf string>" : s.srdf_path;
+      const std::string srdf = s.srdf_path.empty() ? s.srdf_xml : read_file(s.srdf_path, "SRDF");
+      const auto tree = parse_xml(srdf, "SRDF '" + srdf_source + "'");
+      const auto root = tree.get_child_optional("robot");
+      if (!root) throw std::invalid_argument("SRDF '" + srdf_source + "' has no <robot> element");
+      for (const auto& [tag, node] : *root) {
+        if (tag != "disable_collisions") continue;
+        const std::string l1 = attribute(node, "link1"), l2 = attribute(node, "link2");
+        for (const std::string& l : {l1, l2})
+          if (!links.count(l))
+            throw std::invalid_argument("SRDF '" + srdf_source + "': disable_collisions names link '" + l +
+                                        "', which URDF '" + source + "' lacks; links: " + join_names(link_list));
+        disabled.insert({std::min(l1, l2), std::max(l1, l2)});
+      }
+    }
+    for (int a = 0; a < G; ++a)
+      for (int b = a + 1; b < G; ++b) {
+        const Geometry &ga = impl->geometries[a], &gb = impl->geometries[b];
+        if (ga.link == gb.link || ga.joint == gb.joint) continue;  // rigidly attached: constant distance
+        const std::pair<std::string, std::string> key{std::min(ga.link, gb.link), std::max(ga.link, gb.link)};
+        if (s.disable_adjacent && adjacent.count(key)) continue;
+        if (disabled.count(key)) continue;
+        add_pair(a, b);
+      }
+  }
+  // World pairs.
+  for (int a = 0; a < G; ++a)
+    for (int w = 0; w < static_cast<int>(s.world.size()); ++w)
+      if (moves(a, -1)) impl->pairs.push_back({a, w, true});
+  for (const CollisionPair& p : impl->pairs) {
+    const std::string pname = impl->geometries[p.a].name + "|" + (p.b_world ? s.world[p.b].name : impl->geometries[p.b].name);
+    const coal::CollisionGeometry* b = p.b_world ? impl->world_shapes[p.b].get() : impl->geometries[p.b].shape.get();
+    try {
+      coal::ComputeDistance check(impl->geometries[p.a].shape.get(), b);
+    } catch (const std::exception& e) {
+      throw std::invalid_argument(where + ": pair '" + pname + "' has no distance query in coal: " + one_line(e.what()));
+    }
+    impl->pair_names.push_back(pname);
+  }
+  impl->settings = std::move(s);
+  return impl;
+}
+
+}  // namespace
+
+CollisionModel CollisionModel::from_urdf_file(const RobotModel& robot, const std::string& urdf_path,
+                                              CollisionSettings settings) {
+  const std::string xml = read_file(urdf_path, "URDF");
+  std::vector<std::string> dirs;
+  const auto slash = urdf_path.find_last_of('/');
+  dirs.push_back(slash == std::string::npos ? "." : urdf_path.substr(0, slash));
+  return CollisionModel(build(robot, xml, urdf_path, std::move(settings), dirs));
+}
+
+CollisionModel CollisionModel::from_urdf_string(const RobotModel& robot, const std::string& xml,
+                                                CollisionSettings settings, const std::string& source_name) {
+  return CollisionModel(build(robot, xml, source_name, std::move(settings), {}));
+}
+
+CollisionData CollisionModel::make_data() const {
+  auto d = std::make_unique<CollisionData::Impl>();
+  const Impl& m = *impl_;
+  d->owner = impl_;
+  for (const CollisionPair& p : m.pairs) {
+    const coal::CollisionGeometry* b = p.b_world ? m.world_shapes[p.b].get() : m.geometries[p.b].shape.get();
+    d->queries.push_back(std::make_unique<coal::ComputeDistance>(m.geometries[p.a].shape.get(), b));
+  }
+  d->results.resize(m.pairs.size());
+  d->tf.resize(m.geometries.size());
+  d->R_frame.resize(m.geometries.size());
+  d->t_frame.resize(m.geometries.size());
+  d->request.enable_signed_distance = true;
+  d->request.gjk_tolerance = m.settings.distance_tolerance;
+  d->request.epa_tolerance = m.settings.distance_tolerance;
+  d->request.gjk_max_iterations = static_cast<std::size_t>(m.settings.gjk_max_iterations);
+  d->request.epa_max_iterations = static_cast<std::size_t>(m.settings.epa_max_iterations);
+  const auto P = static_cast<Eigen::Index>(m.pairs.size());
+  d->distance.setConstant(P, std::numeric_limits<double>::quiet_NaN());
+  d->witness_a.setConstant(3, P, std::numeric_limits<double>::quiet_NaN());
+  d->witness_b = d->witness_a;
+  d->normal = d->witness_a;
+  d->Ja.setZero(3, m.robot.n_active());
+  d->Jb.setZero(3, m.robot.n_active());
+  return CollisionData(std::move(d));
+}
+
+int CollisionModel::num_geometries() const noexcept { return static_cast<int>(impl_->geometries.size()); }
+const std::vector<std::string>& CollisionModel::geometry_names() const noexcept { return impl_->geometry_names; }
+const std::vector<std::string>& CollisionModel::geometry_links() const noexcept { return impl_->geometry_links; }
+const std::vector<WorldObject>& CollisionModel::world() const noexcept { return impl_->settings.world; }
+int CollisionModel::num_pairs() const noexcept { return static_cast<int>(impl_->pairs.size()); }
+const std::vector<CollisionPair>& CollisionModel::pairs() const noexcept { return impl_->pairs; }
+const std::vector<std::string>& CollisionModel::pair_names() const noexcept { return impl_->pair_names; }
+const CollisionSettings& CollisionModel::settings() const noexcept { return impl_->settings; }
+bool CollisionModel::built_for(const RobotModel& robot) const noexcept { return impl_->robot.same_model(robot); }
+
+namespace {
+
+// Placements of every robot geometry and the signed distance, witness points and normal of every pair.
+Status query(const CollisionModel::Impl& m, const RobotModel& robot, const RobotData& data,
+             CollisionData::Impl& d) noexcept {
+  d.failed = -1;
+  for (std::size_t g = 0; g < m.geometries.size(); ++g) {
+    const Geometry& geo = m.geometries[g];
+    if (robot.frame_pose(data, geo.frame, d.R_frame[g], d.t_frame[g]) != Status::Solved) return Status::InvalidInput;
+    d.tf[g] = coal::Transform3s(d.R_frame[g] * geo.R_fg, d.t_frame[g] + d.R_frame[g] * geo.t_fg);
+  }
+  for (std::size_t k = 0; k < m.pairs.size(); ++k) {
+    const CollisionPair& p = m.pairs[k];
+    coal::DistanceResult& r = d.results[k];
+    const auto col = static_cast<Eigen::Index>(k);
+    try {
+      r = coal::DistanceResult();
+      (*d.queries[k])(d.tf[static_cast<std::size_t>(p.a)],
+                      p.b_world ? m.world_tf[static_cast<std::size_t>(p.b)] : d.tf[static_cast<std::size_t>(p.b)],
+                      d.request, r);
+    } catch (...) {
+      d.failed = static_cast<int>(k);
+      return Status::NumericalError;
+    }
+    Eigen::Vector3d n = r.normal;
+    const Eigen::Vector3d sep = r.nearest_points[1] - r.nearest_points[0];
+    if (!n.allFinite() || !(std::abs(n.norm() - 1.0) < 1e-6)) {
+      // Some shape pairs leave the normal unset at a positive distance: the separation's direction.
+      const double len = sep.norm();
+      if (len > 0.0 && std::isfinite(len)) n = sep / len;
+    }
+    if (!std::isfinite(r.min_distance) || !r.nearest_points[0].allFinite() || !r.nearest_points[1].allFinite() ||
+        !n.allFinite() || !(std::abs(n.norm() - 1.0) < 1e-6)) {
+      d.failed = static_cast<int>(k);
+      return Status::NumericalError;
+    }
+    d.distance(col) = r.min_distance;
+    d.witness_a.col(col) = r.nearest_points[0];
+    d.witness_b.col(col) = r.nearest_points[1];
+    d.normal.col(col) = n;
+  }
+  return Status::Solved;
+}
+
+bool owned(const CollisionModel::Impl& m, const RobotModel& robot, const CollisionData::Impl& d) noexcept {
+  return d.owner.get() == &m && m.robot.same_model(robot);
+}
+
+}  // namespace
+
+Status CollisionModel::evaluate(const RobotModel& robot, RobotData& data, CollisionData& cdata,
+                                Eigen::Ref<Eigen::VectorXd> h, Eigen::Ref<Eigen::MatrixXd> dh_dq) const noexcept {
+  const Impl& m = *impl_;
+  CollisionData::Impl& d = cdata.impl();
+  const auto P = static_cast<Eigen::Index>(m.pairs.size());
+  if (!owned(m, robot, d) || h.size() != P || dh_dq.rows() != P || dh_dq.cols() != robot.n_active())
+    return Status::InvalidInput;
+  const Status st = query(m, robot, data, d);
+  if (st != Status::Solved) return st;
+  const double margin = m.settings.margin;
+  for (Eigen::Index k = 0; k < P; ++k) {
+    const CollisionPair& p = m.pairs[static_cast<std::size_t>(k)];
+    const Geometry& ga = m.geometries[static_cast<std::size_t>(p.a)];
+    const auto a = static_cast<std::size_t>(p.a);
+    Eigen::Vector3d pos;
+    // Witness point on a, fixed in a's frame: offset in the frame's axes.
+    const Eigen::Vector3d off_a = d.R_frame[a].transpose() * (d.witness_a.col(k) - d.t_frame[a]);
+    if (robot.point_jacobian(data, ga.frame, off_a, pos, d.Ja, true) != Status::Solved) return Status::InvalidInput;
+    h(k) = d.distance(k) - margin;
+    // ∂d/∂q = nᵀ (J_b(p_b) − J_a(p_a)), n from a to b.
+    for (Eigen::Index j = 0; j < dh_dq.cols(); ++j) dh_dq(k, j) = -d.normal.col(k).dot(d.Ja.col(j));
+    if (!p.b_world) {
+      const auto b = static_cast<std::size_t>(p.b);
+      const Eigen::Vector3d off_b = d.R_frame[b].transpose() * (d.witness_b.col(k) - d.t_frame[b]);
+      if (robot.point_jacobian(data, m.geometries[b].frame, off_b, pos, d.Jb, true) != Status::Solved)
+        return Status::InvalidInput;
+      for (Eigen::Index j = 0; j < dh_dq.cols(); ++j) dh_dq(k, j) += d.normal.col(k).dot(d.Jb.col(j));
+    }
+  }
+  return h.allFinite() && dh_dq.allFinite() ? Status::Solved : Status::NumericalError;
+}
+
+Status CollisionModel::distances(const RobotModel& robot, const RobotData& data, CollisionData& cdata,
+                                 Eigen::Ref<Eigen::VectorXd> h) const noexcept {
+  const Impl& m = *impl_;
+  CollisionData::Impl& d = cdata.impl();
+  if (!owned(m, robot, d) || h.size() != static_cast<Eigen::Index>(m.pairs.size())) return Status::InvalidInput;
+  const Status st = query(m, robot, data, d);
+  if (st != Status::Solved) return st;
+  h = (d.distance.array() - m.settings.margin).matrix();
+  return Status::Solved;
+}
+
+CollisionData::CollisionData(std::unique_ptr<Impl> impl) : impl_(std::move(impl)) {
+  if (!impl_) throw std::invalid_argument("CollisionData: empty implementation; allowed: CollisionModel::make_data()");
+}
+CollisionData::CollisionData(CollisionData&&) noexcept = default;
+CollisionData& CollisionData::operator=(CollisionData&&) noexcept = default;
+CollisionData::~CollisionData() = default;
+const Eigen::VectorXd& CollisionData::distance() const noexcept { return impl_->distance; }
+const Eigen::Matrix3Xd& CollisionData::witness_a() const noexcept { return impl_->witness_a; }
+const Eigen::Matrix3Xd& CollisionData::witness_b() const noexcept { return impl_->witness_b; }
+const Eigen::Matrix3Xd& CollisionData::normal() const noexcept { return impl_->normal; }
+int CollisionData::failed_pair() const noexcept { return impl_->failed; }
+
+namespace {
+const CollisionModel& require_model(const CollisionModelPtr& m) {
+  if (!m) throw std::invalid_argument("CollisionBarrier: the collision model is null; allowed: a CollisionModel");
+  return *m;
+}
+}  // namespace
+
+CollisionBarrier::CollisionBarrier(CollisionModelPtr model, int n_active)
+    : ConfigurationBarrier(require_model(model).settings().kappa, require_model(model).settings().name),
+      model_(std::move(model)),
+      data_(model_->make_data()),
+      data_next_(model_->make_data()) {
+  if (n_active != model_->impl().robot.n_active())
+    throw std::invalid_argument("CollisionBarrier '" + name() + "': n_active = " + std::to_string(n_active) +
+                                "; allowed: the robot's number of active joints " +
+                                std::to_string(model_->impl().robot.n_active()));
+  const int P = model_->num_pairs();
+  q_.setZero(n_active);
+  q_next_.setZero(n_active);
+  h_.setZero(P);
+  h_next_.setZero(P);
+  dh_dq_.setZero(P, n_active);
+}
+
+int CollisionBarrier::num_rows() const noexcept { return model_->num_pairs(); }
+
+bool CollisionBarrier::evaluate(const Eigen::Ref<const Eigen::VectorXd>& q, const Eigen::Ref<const Eigen::Matrix3Xd>& points,
+                                const Eigen::Ref<const Eigen::MatrixXd>& point_jacobians, Eigen::Ref<Eigen::VectorXd> h,
+                                Eigen::Ref<Eigen::MatrixXd> dh_dq) const noexcept {
+  if (!sizes_ok(q, points, point_jacobians, h, dh_dq) || q.size() != q_.size()) return false;
+  if (valid_ && q == q_) {
+    h = h_;
+  } else if (valid_next_ && q == q_next_) {
+    h = h_next_;
+  } else {
+    return false;  // rows of a configuration never given to update() / update_values()
+  }
+  dh_dq = dh_dq_;
+  return true;
+}
+
+Status CollisionBarrier::update(const RobotModel& robot, RobotData& data,
+                                const Eigen::Ref<const Eigen::VectorXd>& q_active) noexcept {
+  valid_ = valid_next_ = false;
+  if (q_active.size() != q_.size()) return Status::InvalidInput;
+  const Status st = model_->evaluate(robot, data, data_, h_, dh_dq_);
+  if (st != Status::Solved) return st;
+  q_ = q_active;
+  valid_ = true;
+  return st;
+}
+
+Status CollisionBarrier::update_values(const RobotModel& robot, const RobotData& data,
+                                       const Eigen::Ref<const Eigen::VectorXd>& q_active) noexcept {
+  valid_next_ = false;
+  if (q_active.size() != q_next_.size()) return Status::InvalidInput;
+  const Status st = model_->distances(robot, data, data_next_, h_next_);
+  if (st != Status::Solved) return st;
+  q_next_ = q_active;
+  valid_next_ = true;
+  return st;
+}
+
+}  // namespace rangeguard::robot
