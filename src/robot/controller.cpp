@@ -160,11 +160,21 @@ void invalidate(ControllerOutput& out, Status status, const char* reason, InputE
 
 // The configuration barriers under the filter's kappa rule (kappa <= 1/dt unless
 // allow_kappa_above_sample_bound), the one the filter applies to the task barriers.
-std::shared_ptr<const ConfigurationBarrierSet> make_set(std::vector<ConfigurationBarrierPtr> barriers, int n_active,
+std::shared_ptr<const ConfigurationBarrierSet> make_set(std::vector<ConfigurationBarrierPtr> barriers,
+                                                        const std::shared_ptr<CollisionBarrier>& collision, int n_active,
                                                         int num_points, const SafetyFilterSettings& filter) {
+  if (collision) barriers.push_back(collision);  // the collision rows come last
   if (barriers.empty()) return nullptr;  // the filter without configuration rows (the paper's QP)
   return std::make_shared<ConfigurationBarrierSet>(std::move(barriers), n_active, num_points, filter.dt,
                                                    filter.allow_kappa_above_sample_bound);
+}
+// The controller's own collision rows (their stored rows are per controller) from a model built on robot.
+std::shared_ptr<CollisionBarrier> make_collision(CollisionModelPtr model, const RobotModel& robot) {
+  if (!model) return nullptr;
+  if (!model->built_for(robot))
+    throw std::invalid_argument("SafeVelocityController: the collision model was built on another robot model; "
+                                "allowed: a CollisionModel built on this robot");
+  return std::make_shared<CollisionBarrier>(std::move(model), robot.n_active());
 }
 }  // namespace
 
@@ -186,14 +196,16 @@ VelocityLimitSource velocity_limit_source_from_string(const std::string& name) {
 SafeVelocityController::SafeVelocityController(const RobotModel& robot, TaskPtr task, ControllerSettings settings,
                                                std::vector<BarrierPtr> task_barriers,
                                                std::vector<LinkPoint> link_points,
-                                               std::vector<ConfigurationBarrierPtr> configuration_barriers)
+                                               std::vector<ConfigurationBarrierPtr> configuration_barriers,
+                                               CollisionModelPtr collision)
     : robot_(robot),
       data_(robot.make_data()),
       task_(std::move(task)),
       settings_(prepared(std::move(settings), robot_, task_, warnings_)),
       points_(link_points.empty() ? nullptr : std::make_unique<LinkPoints>(robot_, std::move(link_points))),
+      collision_(make_collision(std::move(collision), robot_)),
       filter_(settings_.filter, std::move(task_barriers),
-              make_set(std::move(configuration_barriers), robot_.n_active(), points_ ? points_->size() : 0,
+              make_set(std::move(configuration_barriers), collision_, robot_.n_active(), points_ ? points_->size() : 0,
                        settings_.filter)),
       data_next_(robot.make_data()) {
   const int m = task_->dim(), n = robot_.n_active(), P = points_ ? points_->size() : 0;
@@ -311,6 +323,9 @@ Status SafeVelocityController::run(const Eigen::Ref<const Eigen::VectorXd>& q,
   sel.select(q, q_active_);
   if (points_ && points_->evaluate(robot_, data_, positions_, point_jacobians_) != Status::Solved)
     return fail("link point evaluation failed at q");
+  if (collision_ && collision_->update(robot_, data_, q_active_) != Status::Solved)
+    return fail("collision distance query failed at q (collision()->data().failed_pair() names the pair)",
+                Status::NumericalError);
   if (x_desired) {
     if (task_->error(*x_desired, out.x, out.error) != Status::Solved) return fail("task error is not finite");
     out.u_nom = velocity;

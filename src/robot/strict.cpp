@@ -102,6 +102,7 @@ bool SafeVelocityController::predict(const Eigen::Ref<const Eigen::VectorXd>& q,
   if (const auto& set = filter_.configuration()) {
     sel.select(q_next_, q_next_active_);
     if (points_ && points_->positions(robot_, data_next_, positions_next_) != Status::Solved) return false;
+    if (collision_ && collision_->update_values(robot_, data_next_, q_next_active_) != Status::Solved) return false;
     if (!set->evaluate(q_next_active_, positions_next_, point_jacobians_next_, out.configuration_h_next, Gc_next_))
       return false;
   }

@@ -31,6 +31,7 @@
 
 #include "rangeguard/barriers.hpp"
 #include "rangeguard/configuration_barriers.hpp"
+#include "rangeguard/robot/collision.hpp"
 #include "rangeguard/robot/link_points.hpp"
 #include "rangeguard/robot/robot_model.hpp"
 #include "rangeguard/robot/tasks.hpp"
@@ -181,10 +182,16 @@ class SafeVelocityController {
   /// task: built on robot. task_barriers act on the task vector x; link_points are the collision
   /// sphere centres the configuration barriers index (LinkSphere::point); configuration_barriers
   /// act on q (joint position limits: make_joint_position_limits(robot, margin, kappa)).
+  /// collision (optional): collision pairs from the robot's geometry (CollisionModel, built on robot);
+  /// the controller evaluates them after its forward kinematics each step (and at the strict step's
+  /// predicted configurations) and adds one configuration row per pair after configuration_barriers
+  /// (κ = its settings' kappa, under the same κ ≤ 1/Δt rule). A failing distance query fails the step
+  /// (q̇ = 0, out.reason says so).
   /// Throws std::invalid_argument naming what is wrong and what is allowed.
   SafeVelocityController(const RobotModel& robot, TaskPtr task, ControllerSettings settings,
                          std::vector<BarrierPtr> task_barriers = {}, std::vector<LinkPoint> link_points = {},
-                         std::vector<ConfigurationBarrierPtr> configuration_barriers = {});
+                         std::vector<ConfigurationBarrierPtr> configuration_barriers = {},
+                         CollisionModelPtr collision = nullptr);
 
   /// One control step at joint positions q (nq) toward x_desired (m) with feed-forward
   /// xdot_desired (m). Never throws or allocates.
@@ -204,6 +211,9 @@ class SafeVelocityController {
   const TaskPtr& task() const noexcept { return task_; }
   const SafetyFilter& filter() const noexcept { return filter_; }
   const LinkPoints* link_points() const noexcept { return points_.get(); }
+  /// The collision rows (null without a collision model); its data() holds the last step's witness
+  /// points, normals and distances.
+  const CollisionBarrier* collision() const noexcept { return collision_.get(); }
   /// The joint-rate limits in use (n_active; empty for Unlimited).
   const Eigen::VectorXd& velocity_limit() const noexcept { return filter_.settings().joint_velocity_limit; }
   const ControllerSettings& settings() const noexcept { return settings_; }
@@ -255,6 +265,7 @@ class SafeVelocityController {
   ControllerSettings settings_;
   std::vector<NominalBlock> nominal_;
   std::unique_ptr<LinkPoints> points_;
+  std::shared_ptr<CollisionBarrier> collision_;  // before filter_: its configuration set holds it
   SafetyFilter filter_;
   // Work memory.
   Eigen::MatrixXd J_full_;
