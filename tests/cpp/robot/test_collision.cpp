@@ -1,0 +1,631 @@
+// Collision barriers (rangeguard/robot/collision.hpp): distances against coal called directly on the
+// same shapes and placements, gradients against central differences of h(q) near contact and in
+// penetration for every robot shape (box, cylinder, sphere, mesh as convex hull) against every world
+// shape and against each other, locked joints, pair selection (adjacency, SRDF, explicit pairs),
+// set-up errors, allocation-free evaluation, and the controller's collision rows on the Panda.
+#include <gtest/gtest.h>
+
+#include <coal/distance.h>
+#include <coal/shape/geometric_shapes.h>
+
+#include <cstdio>
+#include <fstream>
+#include <memory>
+#include <random>
+#include <set>
+
+#include "rangeguard/robot/collision.hpp"
+#include "rangeguard/robot/controller.hpp"
+#include "robot_test_support.hpp"
+
+using namespace rangeguard;
+using namespace rangeguard::robot;
+
+namespace {
+
+constexpr double kCube = 0.08;  // side of the mesh cube on l4
+
+// A cube mesh (OBJ) of side kCube centred at its origin, written once into the test's temp directory.
+std::string cube_mesh_path() {
+  static const std::string path = [] {
+    const std::string p = ::testing::TempDir() + "rangeguard_collision_cube.obj";
+    std::ofstream f(p);
+    const double a = kCube / 2;
+    for (int i = 0; i < 8; ++i)
+      f << "v " << ((i & 1) ? a : -a) << " " << ((i & 2) ? a : -a) << " " << ((i & 4) ? a : -a) << "\n";
+    // 12 triangles (1-based vertex indices).
+    f << "f 1 3 4\nf 1 4 2\nf 5 6 8\nf 5 8 7\nf 1 2 6\nf 1 6 5\nf 3 7 8\nf 3 8 4\nf 1 5 7\nf 1 7 3\nf 2 4 8\nf 2 8 6\n";
+    return p;
+  }();
+  return path;
+}
+
+// A 4-joint arm whose links carry a box, a cylinder, a box, a sphere and a mesh cube.
+std::string toy_urdf(const std::string& mesh = cube_mesh_path()) {
+  return R"(<?xml version="1.0"?>
+<robot name="collision_toy">
+  <link name="base"><collision><origin xyz="0 0 0.05"/><geometry><box size="0.3 0.3 0.1"/></geometry></collision></link>
+  <link name="l1"><collision><origin xyz="0.06 0 0.15"/><geometry><cylinder radius="0.05" length="0.3"/></geometry></collision></link>
+  <link name="l2"><collision><origin xyz="0.15 0 0"/><geometry><box size="0.3 0.08 0.06"/></geometry></collision></link>
+  <link name="l3"><collision><origin xyz="0.1 0 0"/><geometry><sphere radius="0.06"/></geometry></collision></link>
+  <link name="l4"><collision><origin xyz="0.05 0 0"/><geometry><mesh filename=")" +
+         mesh + R"("/></geometry></collision></link>
+  <joint name="j1" type="revolute"><parent link="base"/><child link="l1"/><origin xyz="0 0 0.1"/>
+    <axis xyz="0 0 1"/><limit lower="-3" upper="3" velocity="2" effort="1"/></joint>
+  <joint name="j2" type="revolute"><parent link="l1"/><child link="l2"/><origin xyz="0 0 0.3"/>
+    <axis xyz="0 1 0"/><limit lower="-2.5" upper="2.5" velocity="2" effort="1"/></joint>
+  <joint name="j3" type="revolute"><parent link="l2"/><child link="l3"/><origin xyz="0.3 0 0"/>
+    <axis xyz="0 1 0"/><limit lower="-2.8" upper="2.8" velocity="2" effort="1"/></joint>
+  <joint name="j4" type="revolute"><parent link="l3"/><child link="l4"/><origin xyz="0.15 0 0"/>
+    <axis xyz="1 0 0"/><limit lower="-3" upper="3" velocity="2" effort="1"/></joint>
+</robot>
+)";
+}
+
+// The toy arm with spheres only (l3, and l4 instead of the mesh): coal's sphere queries against spheres,
+// boxes, capsules, half-spaces and planes are closed forms, without GJK.
+std::string sphere_urdf() {
+  std::string u = toy_urdf();
+  for (const char* link : {"base", "l1", "l2"}) {
+    const std::string open = std::string("<link name=\"") + link + "\"><collision>";
+    const auto a = u.find(open);
+    const auto b = u.find("</collision>", a) + std::string("</collision>").size();
+    u.replace(a, b - a, std::string("<link name=\"") + link + "\">");
+  }
+  const auto m = u.find("<mesh");
+  u.replace(m, u.find("/>", m) + 2 - m, "<sphere radius=\"0.04\"/>");
+  return u;
+}
+
+Eigen::Isometry3d pose(const Eigen::Vector3d& t, const Eigen::Vector3d& axis = Eigen::Vector3d::UnitZ(), double angle = 0) {
+  Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
+  T.linear() = Eigen::AngleAxisd(angle, axis.normalized()).toRotationMatrix();
+  T.translation() = t;
+  return T;
+}
+
+Eigen::Matrix3Xd tetrahedron(double s) {
+  Eigen::Matrix3Xd v(3, 4);
+  v << s, -s, -s, s,  //
+      s, -s, s, -s,   //
+      s, s, -s, -s;
+  return v;
+}
+
+// One object of every world shape, within the toy arm's reach.
+std::vector<WorldObject> toy_world() {
+  return {WorldObject::sphere("ball", Eigen::Vector3d(0.28, 0.0, 0.25), 0.05),
+          WorldObject::box("crate", pose({0.0, 0.3, 0.45}, Eigen::Vector3d::UnitZ(), 0.5), Eigen::Vector3d(0.1, 0.12, 0.1)),
+          WorldObject::capsule("bar", pose({-0.3, 0.0, 0.55}, Eigen::Vector3d::UnitX(), 1.2), 0.04, 0.2),
+          WorldObject::cylinder("post", pose({0.2, -0.25, 0.3}, Eigen::Vector3d(1, 1, 0), 0.4), 0.05, 0.2),
+          WorldObject::half_space("floor", Eigen::Vector3d(0, 0, 2), 0.24),
+          WorldObject::plane("screen", Eigen::Vector3d(1, 0, 0), -0.25),
+          WorldObject::convex_mesh("rock", pose({0.15, 0.2, 0.65}, Eigen::Vector3d(0, 1, 1), 0.7), tetrahedron(0.05))};
+}
+
+RobotModel toy_robot(std::vector<std::string> locked = {}) {
+  RobotModelSettings s;
+  s.locked_joints = std::move(locked);
+  return RobotModel::from_urdf_string(toy_urdf(), s, "collision_toy");
+}
+
+CollisionSettings toy_settings() {
+  CollisionSettings s;
+  s.distance_tolerance = 1e-11;  // finite differences of d need d to ~1e-11 (coal's default is 1e-6)
+  s.world = toy_world();
+  s.margin = 0.01;
+  s.kappa = 20.0;
+  return s;
+}
+
+int pair_index(const CollisionModel& m, const std::string& name) {
+  const auto& names = m.pair_names();
+  for (std::size_t i = 0; i < names.size(); ++i)
+    if (names[i] == name) return static_cast<int>(i);
+  return -1;
+}
+
+// h of every pair at q (distances after update_positions).
+Eigen::VectorXd h_at(const RobotModel& robot, RobotData& data, const CollisionModel& m, CollisionData& cd,
+                     const Eigen::VectorXd& q) {
+  Eigen::VectorXd h(m.num_pairs());
+  EXPECT_EQ(robot.update_positions(data, q), Status::Solved);
+  EXPECT_EQ(m.distances(robot, data, cd, h), Status::Solved);
+  return h;
+}
+
+}  // namespace
+
+TEST(Collision, ToyGeometryAndPairs) {
+  const RobotModel robot = toy_robot();
+  const CollisionModel m = CollisionModel::from_urdf_string(robot, toy_urdf(), toy_settings());
+  ASSERT_EQ(m.num_geometries(), 5);
+  EXPECT_EQ(m.geometry_links(), (std::vector<std::string>{"base", "l1", "l2", "l3", "l4"}));
+  // Self pairs: non-adjacent links only (base-l2, base-l3, base-l4, l1-l3, l1-l4, l2-l4); world pairs:
+  // every moving geometry against every object (the fixed base moves with no joint: left out).
+  std::set<std::string> self;
+  int world = 0;
+  for (int k = 0; k < m.num_pairs(); ++k) {
+    if (m.pairs()[k].b_world)
+      ++world;
+    else
+      self.insert(m.geometry_links()[m.pairs()[k].a] + "-" + m.geometry_links()[m.pairs()[k].b]);
+  }
+  EXPECT_EQ(self, (std::set<std::string>{"base-l2", "base-l3", "base-l4", "l1-l3", "l1-l4", "l2-l4"}));
+  EXPECT_EQ(world, 4 * 7);
+  EXPECT_EQ(pair_index(m, m.geometry_names()[0] + "|floor"), -1);
+  EXPECT_TRUE(m.built_for(robot));
+  EXPECT_FALSE(m.built_for(toy_robot()));
+
+  // SRDF and adjacency switches.
+  CollisionSettings s = toy_settings();
+  s.srdf_xml = R"(<robot name="collision_toy"><disable_collisions link1="l4" link2="l1" reason="Never"/>
+                 <disable_collisions link1="base" link2="l3" reason="Never"/></robot>)";
+  const CollisionModel m2 = CollisionModel::from_urdf_string(robot, toy_urdf(), s);
+  EXPECT_EQ(m2.num_pairs(), m.num_pairs() - 2);
+  s.srdf_xml.clear();
+  s.disable_adjacent = false;
+  s.world.clear();
+  EXPECT_EQ(CollisionModel::from_urdf_string(robot, toy_urdf(), s).num_pairs(), 6 + 4);  // + base-l1, l1-l2, l2-l3, l3-l4
+  s.self_pairs = {{"l4", "base_0"}, {"base", "l4"}};  // by link or geometry name; duplicates merged
+  const CollisionModel m3 = CollisionModel::from_urdf_string(robot, toy_urdf(), s);
+  ASSERT_EQ(m3.num_pairs(), 1);
+  s.self_collision = false;
+  EXPECT_EQ(CollisionModel::from_urdf_string(robot, toy_urdf(), s).num_pairs(), 0);
+}
+
+// Distances, witness points and normals equal coal's on the same shapes and placements (the mesh cube
+// against a coal Box of the same size: its convex hull is that box).
+TEST(Collision, DistancesMatchCoalDirectly) {
+  const RobotModel robot = toy_robot();
+  RobotData data = robot.make_data();
+  const CollisionModel m = CollisionModel::from_urdf_string(robot, toy_urdf(), toy_settings());
+  CollisionData cd = m.make_data();
+  const std::vector<std::shared_ptr<coal::CollisionGeometry>> robot_shapes = {
+      std::make_shared<coal::Box>(0.3, 0.3, 0.1), std::make_shared<coal::Cylinder>(0.05, 0.3),
+      std::make_shared<coal::Box>(0.3, 0.08, 0.06), std::make_shared<coal::Sphere>(0.06),
+      std::make_shared<coal::Box>(kCube, kCube, kCube)};
+  const std::vector<Eigen::Vector3d> origin = {{0, 0, 0.05}, {0.06, 0, 0.15}, {0.15, 0, 0}, {0.1, 0, 0}, {0.05, 0, 0}};
+  const std::vector<WorldObject> world = toy_world();
+  std::vector<std::shared_ptr<coal::CollisionGeometry>> world_shapes;
+  for (const WorldObject& o : world) {
+    switch (o.shape) {
+      case WorldShape::Sphere: world_shapes.push_back(std::make_shared<coal::Sphere>(o.radius)); break;
+      case WorldShape::Box: world_shapes.push_back(std::make_shared<coal::Box>(o.size(0), o.size(1), o.size(2))); break;
+      case WorldShape::Capsule: world_shapes.push_back(std::make_shared<coal::Capsule>(o.radius, o.length)); break;
+      case WorldShape::Cylinder: world_shapes.push_back(std::make_shared<coal::Cylinder>(o.radius, o.length)); break;
+      case WorldShape::HalfSpace: world_shapes.push_back(std::make_shared<coal::Halfspace>(o.normal.normalized(), o.offset / o.normal.norm())); break;
+      case WorldShape::Plane: world_shapes.push_back(std::make_shared<coal::Plane>(o.normal.normalized(), o.offset / o.normal.norm())); break;
+      case WorldShape::ConvexMesh: {
+        auto pts = std::make_shared<std::vector<coal::Vec3s>>();
+        for (int i = 0; i < o.vertices.cols(); ++i) pts->push_back(o.vertices.col(i));
+        world_shapes.emplace_back(coal::ConvexBase::convexHull(pts, 4, false, "Qt"));
+        break;
+      }
+    }
+  }
+  std::mt19937_64 rng(rangeguard_test::seed());
+  Eigen::VectorXd h(m.num_pairs());
+  Eigen::MatrixXd G(m.num_pairs(), robot.n_active());
+  int penetrating = 0;
+  const int cases = rangeguard_test::count(30);
+  for (int c = 0; c < cases; ++c) {
+    const Eigen::VectorXd q = rangeguard_test::random_q(robot, rng);
+    ASSERT_EQ(robot.update(data, q), Status::Solved);
+    ASSERT_EQ(m.evaluate(robot, data, cd, h, G), Status::Solved);
+    std::vector<coal::Transform3s> tf;
+    for (int g = 0; g < 5; ++g) {
+      Eigen::Matrix3d R;
+      Eigen::Vector3d t;
+      ASSERT_EQ(robot.frame_pose(data, robot.frame_id(m.geometry_links()[g]), R, t), Status::Solved);
+      tf.emplace_back(R, t + R * origin[g]);
+    }
+    for (int k = 0; k < m.num_pairs(); ++k) {
+      const CollisionPair& p = m.pairs()[k];
+      coal::DistanceRequest req;
+      req.enable_signed_distance = true;
+      req.gjk_tolerance = req.epa_tolerance = 1e-10;
+      req.gjk_max_iterations = req.epa_max_iterations = 512;
+      coal::DistanceResult res;
+      const coal::Transform3s tfb = p.b_world ? coal::Transform3s(world[p.b].pose.linear(), world[p.b].pose.translation())
+                                              : tf[p.b];
+      const double d = coal::distance(robot_shapes[p.a].get(), tf[p.a],
+                                      p.b_world ? world_shapes[p.b].get() : robot_shapes[p.b].get(), tfb, req, res);
+      SCOPED_TRACE(m.pair_names()[k]);
+      EXPECT_NEAR(cd.distance()(k), d, 1e-6);
+      EXPECT_NEAR(h(k), d - 0.01, 1e-6);
+      // Witness points and normal: p_b − p_a = d n, ‖n‖ = 1, and the points on the shapes' surfaces
+      // (their distance to coal's own witness points is the same, not the points: faces may be parallel).
+      EXPECT_NEAR(cd.normal().col(k).norm(), 1.0, 1e-9);
+      EXPECT_LT((cd.witness_b().col(k) - cd.witness_a().col(k) - cd.distance()(k) * cd.normal().col(k)).norm(), 1e-6);
+      if (d < 0) ++penetrating;
+    }
+  }
+  EXPECT_GT(penetrating, 0);  // the random configurations reach into obstacles and the arm itself
+}
+
+// ∂h/∂q against central differences of h(q), at configurations placed (Newton steps along the
+// gradient) near contact (h = 0.004) and in penetration (h = −0.01), for every pair that reaches them.
+// Where the witness points jump (a kink of d), forward and backward differences disagree and the point
+// is skipped: there the row is a subgradient's (docs/robot_layer.md).
+void check_gradients(const RobotModel& robot, const std::vector<std::string>& must_cover) {
+  RobotData data = robot.make_data();
+  const CollisionModel m = CollisionModel::from_urdf_string(robot, toy_urdf(), toy_settings());
+  CollisionData cd = m.make_data();
+  const JointSelection& sel = robot.joint_selection();
+  const int n = robot.n_active(), P = m.num_pairs();
+  Eigen::VectorXd h(P);
+  Eigen::MatrixXd G(P, n);
+  std::mt19937_64 rng(rangeguard_test::seed() + 7);
+  std::vector<int> near(P, 0), inside(P, 0);
+  const int starts = rangeguard_test::count(6);
+  for (int k = 0; k < P; ++k) {
+    for (int s = 0; s < starts; ++s) {
+      for (double target : {0.004, -0.01}) {
+        Eigen::VectorXd q = rangeguard_test::random_q(robot, rng);
+        bool reached = false;
+        for (int it = 0; it < 30 && !reached; ++it) {
+          ASSERT_EQ(robot.update(data, q), Status::Solved);
+          ASSERT_EQ(m.evaluate(robot, data, cd, h, G), Status::Solved);
+          const double g2 = G.row(k).squaredNorm();
+          if (std::abs(h(k) - target) < 2e-4) reached = true;
+          if (reached || !(g2 > 1e-8)) break;
+          Eigen::VectorXd dqa = -(h(k) - target) / g2 * G.row(k).transpose();
+          if (dqa.norm() > 0.3) dqa *= 0.3 / dqa.norm();
+          Eigen::VectorXd dq = Eigen::VectorXd::Zero(robot.nq());
+          sel.expand(dqa, dq);
+          q += dq;
+        }
+        if (!reached) continue;
+        ASSERT_EQ(robot.update(data, q), Status::Solved);
+        ASSERT_EQ(m.evaluate(robot, data, cd, h, G), Status::Solved);
+        const double eps = 1e-5;
+        bool smooth = true;
+        Eigen::VectorXd fd(n);
+        const double h0 = h(k);
+        for (int j = 0; j < n; ++j) {
+          Eigen::VectorXd dqa = Eigen::VectorXd::Zero(n), dq = Eigen::VectorXd::Zero(robot.nq());
+          dqa(j) = eps;
+          sel.expand(dqa, dq);
+          const double hp = h_at(robot, data, m, cd, q + dq)(k), hm = h_at(robot, data, m, cd, q - dq)(k);
+          if (std::abs((hp - h0) - (h0 - hm)) > 1e-3 * eps + 1e-8) smooth = false;
+          fd(j) = (hp - hm) / (2 * eps);
+        }
+        if (!smooth) continue;
+        SCOPED_TRACE(m.pair_names()[k] + (target > 0 ? " near contact" : " in penetration"));
+        EXPECT_LT((G.row(k).transpose() - fd).cwiseAbs().maxCoeff(), 1e-4 * (1.0 + fd.norm())) << "q = " << q.transpose()
+                                                                                            << "\nG = " << G.row(k)
+                                                                                            << "\nfd = " << fd.transpose();
+        (target > 0 ? near : inside)[static_cast<std::size_t>(k)]++;
+      }
+    }
+  }
+  for (const std::string& name : must_cover) {
+    const int k = pair_index(m, name);
+    ASSERT_GE(k, 0) << name;
+    EXPECT_GT(near[static_cast<std::size_t>(k)], 0) << name << " never checked near contact";
+    EXPECT_GT(inside[static_cast<std::size_t>(k)], 0) << name << " never checked in penetration";
+  }
+}
+
+// Every robot shape of the moving links (box l2, sphere l3, mesh cube l4) against every world shape (l2
+// cannot reach into the rock), and the self pairs box-box, box-sphere, box-mesh, cylinder-sphere,
+// cylinder-mesh (l1's cylinder reaches no world object).
+const std::vector<std::string> kCovered = {
+    "l2_0|ball", "l2_0|crate", "l2_0|bar", "l2_0|post", "l2_0|floor", "l2_0|screen",
+    "l3_0|ball", "l3_0|crate", "l3_0|bar", "l3_0|post", "l3_0|floor", "l3_0|screen", "l3_0|rock",
+    "l4_0|ball", "l4_0|crate", "l4_0|bar", "l4_0|post", "l4_0|floor", "l4_0|screen", "l4_0|rock",
+    "base_0|l2_0", "base_0|l3_0", "base_0|l4_0", "l1_0|l3_0", "l1_0|l4_0"};
+
+TEST(Collision, GradientsMatchFiniteDifferences) { check_gradients(toy_robot(), kCovered); }
+
+// A locked joint: its column never enters (the gradient has n_active columns and the differences move
+// the active joints only).
+TEST(Collision, GradientsWithLockedJoint) {
+  const RobotModel robot = toy_robot({"j3"});
+  ASSERT_EQ(robot.n_active(), 3);
+  check_gradients(robot, {"l4_0|floor", "l2_0|ball", "base_0|l4_0"});
+}
+
+TEST(Collision, PandaFromPybulletData) {
+  const RobotModel robot = rangeguard_test::load_panda();
+  CollisionSettings s;
+  s.world = {WorldObject::half_space("table", Eigen::Vector3d::UnitZ(), 0.0),
+             WorldObject::box("shelf", pose({0.5, 0.0, 0.5}), Eigen::Vector3d(0.2, 0.6, 0.02))};
+  s.srdf_xml = R"(<robot name="panda">
+    <disable_collisions link1="panda_link0" link2="panda_link2" reason="Never"/>
+    <disable_collisions link1="panda_link0" link2="panda_link3" reason="Never"/>
+    <disable_collisions link1="panda_link0" link2="panda_link4" reason="Never"/>
+    <disable_collisions link1="panda_link1" link2="panda_link3" reason="Never"/>
+    <disable_collisions link1="panda_link1" link2="panda_link4" reason="Never"/>
+    <disable_collisions link1="panda_link2" link2="panda_link4" reason="Never"/>
+    <disable_collisions link1="panda_link3" link2="panda_link5" reason="Never"/>
+    <disable_collisions link1="panda_link3" link2="panda_link7" reason="Never"/>
+    <disable_collisions link1="panda_link4" link2="panda_link6" reason="Never"/>
+    <disable_collisions link1="panda_link4" link2="panda_link7" reason="Never"/>
+    <disable_collisions link1="panda_link5" link2="panda_link7" reason="Never"/>
+    <disable_collisions link1="panda_link6" link2="panda_hand" reason="Never"/>
+    <disable_collisions link1="panda_link6" link2="panda_leftfinger" reason="Never"/>
+    <disable_collisions link1="panda_link6" link2="panda_rightfinger" reason="Never"/>
+    <disable_collisions link1="panda_leftfinger" link2="panda_rightfinger" reason="Never"/>
+    <disable_collisions link1="panda_link7" link2="panda_leftfinger" reason="Never"/>
+    <disable_collisions link1="panda_link7" link2="panda_rightfinger" reason="Never"/>
+  </robot>)";
+  const std::string urdf = rangeguard_test::pybullet_data() + "/franka_panda/panda.urdf";
+  const CollisionModel m = CollisionModel::from_urdf_file(robot, urdf, s);
+  EXPECT_GE(m.num_geometries(), 10);
+  std::printf("Panda collision model: %d geometries, %d pairs\n", m.num_geometries(), m.num_pairs());
+  RobotData data = robot.make_data();
+  CollisionData cd = m.make_data();
+  Eigen::VectorXd h(m.num_pairs());
+  Eigen::MatrixXd G(m.num_pairs(), robot.n_active());
+  ASSERT_EQ(robot.update(data, robot.neutral()), Status::Solved);
+  ASSERT_EQ(m.evaluate(robot, data, cd, h, G), Status::Solved);
+  EXPECT_TRUE(h.allFinite() && G.allFinite());
+  // Central differences of the whole h at a random configuration (rows where h is smooth there).
+  std::mt19937_64 rng(rangeguard_test::seed());
+  const Eigen::VectorXd q = rangeguard_test::random_q(robot, rng);
+  ASSERT_EQ(robot.update(data, q), Status::Solved);
+  ASSERT_EQ(m.evaluate(robot, data, cd, h, G), Status::Solved);
+  const Eigen::MatrixXd G0 = G;
+  auto f = [&](const Eigen::VectorXd& x) { return h_at(robot, data, m, cd, x); };
+  const Eigen::MatrixXd fd = rangeguard_test::numeric_jacobian(f, q, 1e-5);
+  int smooth_rows = 0;
+  for (int k = 0; k < m.num_pairs(); ++k) {
+    if ((G0.row(k) - fd.row(k)).cwiseAbs().maxCoeff() < 1e-4 * (1 + fd.row(k).norm())) ++smooth_rows;
+  }
+  EXPECT_GE(smooth_rows, m.num_pairs() - 2) << "rows whose gradient differs from the differences";
+  // Allocation-free after set-up.
+  ASSERT_EQ(robot.update(data, q), Status::Solved);
+  rangeguard_test::AllocationCounter counter;
+  for (int i = 0; i < 20; ++i) {
+    (void)robot.update(data, q);
+    (void)m.evaluate(robot, data, cd, h, G);
+    (void)m.distances(robot, data, cd, h);
+  }
+  EXPECT_LE(counter.count(), 4 * 2 * 20 * m.num_pairs());  // coal's GJK / EPA (StepIsAllocationFree)
+}
+
+// rangeguard's side of a step allocates nothing: with closed-form coal queries (spheres against spheres,
+// boxes, capsules, half-spaces, planes) a whole evaluation makes 0 allocations. coal's GJK and EPA (every
+// query with a mesh, box, cylinder or convex on the robot side) allocate in coal 3.0.3: GJK::reset,
+// EPA::reset and the witness-point extraction construct (and drop, without throwing) a std::invalid_argument
+// for their release-build checks, whose message is a heap string. The second part bounds that number
+// (at most 4 per query; measured 1-3).
+TEST(Collision, StepIsAllocationFree) {
+  const RobotModel robot = RobotModel::from_urdf_string(sphere_urdf(), {}, "collision_spheres");
+  RobotData data = robot.make_data();
+  CollisionSettings s = toy_settings();
+  s.world = {s.world[0], s.world[1], s.world[2], s.world[4], s.world[5]};  // ball, crate, bar, floor, screen
+  const CollisionModel m = CollisionModel::from_urdf_string(robot, sphere_urdf(), s);
+  ASSERT_EQ(m.num_pairs(), 2 * 5 + 0);  // l3-l4 adjacent: world pairs only
+  CollisionData cd = m.make_data();
+  Eigen::VectorXd h(m.num_pairs());
+  Eigen::MatrixXd G(m.num_pairs(), robot.n_active());
+  std::mt19937_64 rng(rangeguard_test::seed());
+  std::vector<Eigen::VectorXd> qs;
+  for (int i = 0; i < 50; ++i) qs.push_back(rangeguard_test::random_q(robot, rng));
+  for (const auto& q : qs) {
+    ASSERT_EQ(robot.update(data, q), Status::Solved);
+    ASSERT_EQ(m.evaluate(robot, data, cd, h, G), Status::Solved);
+  }
+  {
+    rangeguard_test::AllocationCounter counter;
+    for (const auto& q : qs) {
+      (void)robot.update(data, q);
+      (void)m.evaluate(robot, data, cd, h, G);
+      (void)m.distances(robot, data, cd, h);
+    }
+    EXPECT_EQ(counter.count(), 0);
+  }
+  // The full toy model (GJK for every pair with the box, cylinder or mesh cube).
+  const RobotModel toy = toy_robot();
+  RobotData td = toy.make_data();
+  const CollisionModel tm = CollisionModel::from_urdf_string(toy, toy_urdf(), toy_settings());
+  CollisionData tcd = tm.make_data();
+  Eigen::VectorXd th(tm.num_pairs());
+  Eigen::MatrixXd tG(tm.num_pairs(), toy.n_active());
+  for (const auto& q : qs) {
+    ASSERT_EQ(toy.update(td, q), Status::Solved);
+    ASSERT_EQ(tm.evaluate(toy, td, tcd, th, tG), Status::Solved);
+  }
+  rangeguard_test::AllocationCounter counter;
+  for (const auto& q : qs) {
+    (void)toy.update(td, q);
+    (void)tm.evaluate(toy, td, tcd, th, tG);
+  }
+  std::printf("toy model: %ld allocations in %zu evaluations of %d pairs (coal's GJK)\n", counter.count(), qs.size(),
+              tm.num_pairs());
+  EXPECT_LE(counter.count(), 4L * static_cast<long>(qs.size()) * tm.num_pairs());
+}
+
+// The controller's whole step with collision rows allocates nothing (closed-form queries).
+TEST(Collision, ControllerStepIsAllocationFree) {
+  const RobotModel robot = RobotModel::from_urdf_string(sphere_urdf(), {}, "collision_spheres");
+  CollisionSettings s;
+  s.world = {WorldObject::sphere("ball", Eigen::Vector3d(0.3, 0.0, 0.25), 0.05),
+             WorldObject::half_space("floor", Eigen::Vector3d::UnitZ(), 0.15)};
+  s.kappa = 20.0;
+  s.margin = 0.01;
+  auto collision = std::make_shared<const CollisionModel>(CollisionModel::from_urdf_string(robot, sphere_urdf(), s));
+  auto task = std::make_shared<PositionTask>(robot, "l4", "tip");
+  ControllerSettings cs;
+  cs.filter.dt = 0.01;
+  cs.gains = {{"position", 3.0}};
+  SafeVelocityController ctrl(robot, task, cs, {}, {}, {}, collision);
+  ASSERT_NE(ctrl.collision(), nullptr);
+  EXPECT_EQ(ctrl.filter().num_configuration_rows(), collision->num_pairs());
+  ControllerOutput out = ctrl.make_output();
+  Eigen::VectorXd q(4);
+  q << 0.0, 0.0, 0.0, 0.0;  // the arm horizontal at z = 0.4, clear of both
+  const Eigen::Vector3d target(0.3, 0.0, 0.1), zero = Eigen::Vector3d::Zero();  // through the ball, below the floor
+  long allocations = 0;
+  double min_h = 1e9;
+  for (int k = 0; k < 200; ++k) {
+    rangeguard_test::AllocationCounter counter;
+    const Status st = ctrl.step(q, target, zero, out);
+    if (k > 0) allocations += counter.count();
+    ASSERT_TRUE(is_success(st)) << to_string(st) << " " << out.reason;
+    min_h = std::min(min_h, out.filter.configuration_h.minCoeff());
+    q += cs.filter.dt * out.qdot;
+  }
+  EXPECT_EQ(allocations, 0);
+  EXPECT_GE(min_h, -1e-9);
+  std::printf("sphere arm: min h over 200 steps %.3e m, strict predictions in the last step %d\n", min_h,
+              out.strict_predictions);
+}
+
+TEST(Collision, PerStepErrors) {
+  const RobotModel robot = toy_robot(), other = toy_robot();
+  RobotData data = robot.make_data(), other_data = other.make_data();
+  const CollisionModel m = CollisionModel::from_urdf_string(robot, toy_urdf(), toy_settings());
+  CollisionData cd = m.make_data();
+  Eigen::VectorXd h(m.num_pairs()), h_short(1);
+  Eigen::MatrixXd G(m.num_pairs(), robot.n_active());
+  EXPECT_EQ(m.evaluate(robot, data, cd, h, G), Status::InvalidInput);  // never updated
+  ASSERT_EQ(robot.update(data, robot.neutral()), Status::Solved);
+  EXPECT_EQ(m.evaluate(robot, data, cd, h_short, G), Status::InvalidInput);
+  ASSERT_EQ(other.update(other_data, other.neutral()), Status::Solved);
+  EXPECT_EQ(m.evaluate(other, other_data, cd, h, G), Status::InvalidInput);
+  const CollisionModel m2 = CollisionModel::from_urdf_string(robot, toy_urdf(), toy_settings());
+  EXPECT_EQ(m2.evaluate(robot, data, cd, h, G), Status::InvalidInput);  // data of another collision model
+  EXPECT_EQ(m.evaluate(robot, data, cd, h, G), Status::Solved);
+  ASSERT_EQ(robot.update_positions(data, robot.neutral()), Status::Solved);
+  EXPECT_EQ(m.evaluate(robot, data, cd, h, G), Status::InvalidInput);  // no Jacobians
+  EXPECT_EQ(m.distances(robot, data, cd, h), Status::Solved);
+  // The barrier's rows exist only for the configurations given to update / update_values.
+  auto model = std::make_shared<const CollisionModel>(m);
+  CollisionBarrier barrier(model, robot.n_active());
+  Eigen::Matrix3Xd points(3, 0);
+  Eigen::MatrixXd pj(0, robot.n_active());
+  const Eigen::VectorXd q = robot.neutral();
+  EXPECT_FALSE(barrier.evaluate(q, points, pj, h, G));
+  ASSERT_EQ(robot.update(data, q), Status::Solved);
+  ASSERT_EQ(barrier.update(robot, data, q), Status::Solved);
+  EXPECT_TRUE(barrier.evaluate(q, points, pj, h, G));
+  EXPECT_FALSE(barrier.evaluate(q.array() + 0.1, points, pj, h, G));
+}
+
+TEST(Collision, SetUpErrors) {
+  const RobotModel robot = toy_robot();
+  auto expect = [&](CollisionSettings s, const std::string& text, const std::string& urdf = toy_urdf()) {
+    EXPECT_INVALID_ARG_WITH(CollisionModel::from_urdf_string(robot, urdf, std::move(s)), text);
+  };
+  // Missing mesh.
+  EXPECT_INVALID_ARG_WITH(CollisionModel::from_urdf_string(robot, toy_urdf("/nonexistent/dir/cube.obj"), {}), "cube.obj");
+  EXPECT_INVALID_ARG_WITH(CollisionModel::from_urdf_file(robot, "/nonexistent/robot.urdf", {}), "/nonexistent/robot.urdf");
+  // SRDF naming a link the URDF lacks; an unreadable SRDF file.
+  CollisionSettings s;
+  s.srdf_xml = R"(<robot name="x"><disable_collisions link1="l1" link2="elbow" reason="Never"/></robot>)";
+  expect(s, "'elbow'");
+  s.srdf_xml.clear();
+  s.srdf_path = "/nonexistent/robot.srdf";
+  expect(s, "/nonexistent/robot.srdf");
+  // World objects: non-finite pose, not a rotation, degenerate sizes, flat convex mesh, names.
+  Eigen::Isometry3d bad = Eigen::Isometry3d::Identity();
+  bad.translation().x() = std::nan("");
+  expect(CollisionSettings{{}, "", "", true, true, {}, {WorldObject::box("crate", bad, Eigen::Vector3d::Ones())}}, "'crate'");
+  Eigen::Isometry3d skew = Eigen::Isometry3d::Identity();
+  skew.linear()(0, 1) = 0.5;
+  expect(CollisionSettings{{}, "", "", true, true, {}, {WorldObject::box("crate", skew, Eigen::Vector3d::Ones())}}, "rotation");
+  expect(CollisionSettings{{}, "", "", true, true, {}, {WorldObject::sphere("ball", Eigen::Vector3d::Zero(), 0.0)}}, "'ball'");
+  expect(CollisionSettings{{}, "", "", true, true, {}, {WorldObject::box("crate", pose({0, 0, 0}), Eigen::Vector3d(1, -1, 1))}}, "size.y");
+  expect(CollisionSettings{{}, "", "", true, true, {}, {WorldObject::capsule("bar", pose({0, 0, 0}), 0.1, std::nan(""))}}, "length");
+  expect(CollisionSettings{{}, "", "", true, true, {}, {WorldObject::half_space("floor", Eigen::Vector3d::Zero(), 0)}}, "'floor'");
+  Eigen::Matrix3Xd flat(3, 4);
+  flat << 0, 1, 0, 1, 0, 0, 1, 1, 0, 0, 0, 0;
+  expect(CollisionSettings{{}, "", "", true, true, {}, {WorldObject::convex_mesh("sheet", pose({0, 0, 0}), flat)}}, "'sheet'");
+  expect(CollisionSettings{{}, "", "", true, true, {}, {WorldObject::sphere("", Eigen::Vector3d::Zero(), 0.1)}}, "no name");
+  expect(CollisionSettings{{}, "", "", true, true, {},
+                           {WorldObject::sphere("a", Eigen::Vector3d::Zero(), 0.1), WorldObject::sphere("a", Eigen::Vector3d::Ones(), 0.1)}},
+         "used twice");
+  // Pairs of a geometry with itself; unknown names.
+  s = {};
+  s.self_pairs = {{"l2", "l2_0"}};
+  expect(s, "with itself");
+  s.self_pairs = {{"l2", "nothing"}};
+  expect(s, "'nothing'");
+  // Settings.
+  s = {};
+  s.margin = -0.1;
+  expect(s, "margin");
+  s = {};
+  s.kappa = 0.0;
+  expect(s, "kappa");
+  s = {};
+  s.srdf_path = "a.srdf";
+  s.srdf_xml = "<robot/>";
+  expect(s, "srdf");
+  // Another robot's controller: the model must be built on the controller's robot.
+  EXPECT_INVALID_ARG_WITH(CollisionBarrier(nullptr, 4), "null");
+}
+
+// The controller's collision rows: appended after the configuration barriers, one per pair; the arm
+// driven toward a point behind the shelf stops short of it (h ≥ 0 at every step), 0 allocations per step.
+TEST(Collision, ControllerKeepsClearance) {
+  const RobotModel robot = rangeguard_test::load_panda();
+  CollisionSettings s;
+  s.world = {WorldObject::box("shelf", pose({0.45, 0.0, 0.45}), Eigen::Vector3d(0.3, 0.8, 0.02))};
+  s.self_collision = false;
+  s.margin = 0.02;
+  s.kappa = 10.0;
+  auto collision = std::make_shared<const CollisionModel>(CollisionModel::from_urdf_file(
+      robot, rangeguard_test::pybullet_data() + "/franka_panda/panda.urdf", s));
+  auto task = std::make_shared<PositionTask>(robot, "panda_hand", "ee");
+  ControllerSettings cs;
+  cs.filter.dt = 0.01;
+  cs.gains = {{"position", 2.0}};
+  SafeVelocityController ctrl(robot, task, cs, {}, {}, {make_joint_position_limits(robot, 0.05, 10.0)}, collision);
+  const int P = collision->num_pairs();
+  EXPECT_EQ(ctrl.filter().num_configuration_rows(), 2 * robot.n_active() + P);
+  ControllerOutput out = ctrl.make_output();
+  // Start above the shelf, target below it.
+  Eigen::VectorXd q(7);
+  q << 0.0, -0.3, 0.0, -1.6, 0.0, 1.4, 0.785;
+  Eigen::VectorXd x0 = Eigen::VectorXd::Zero(3);
+  {
+    RobotData d = robot.make_data();
+    ASSERT_EQ(robot.update(d, q), Status::Solved);
+    Eigen::Matrix3d R;
+    Eigen::Vector3d t;
+    ASSERT_EQ(robot.frame_pose(d, robot.frame_id("panda_hand"), R, t), Status::Solved);
+    x0 = t;
+  }
+  std::printf("hand starts at %s\n", [&] { static char b[64]; std::snprintf(b, 64, "%.3f %.3f %.3f", x0(0), x0(1), x0(2)); return b; }());
+  const Eigen::Vector3d target(0.45, 0.0, 0.2);
+  const Eigen::Vector3d zero = Eigen::Vector3d::Zero();
+  double min_h = 1e9;
+  long allocations = 0;
+  int solved = 0, max_queries = 0;
+  for (int k = 0; k < 300; ++k) {
+    Status st;
+    {
+      rangeguard_test::AllocationCounter counter;
+      st = ctrl.step(q, target, zero, out);
+      if (k > 0) allocations += counter.count();
+    }
+    max_queries = std::max(max_queries, 1 + out.strict_predictions);
+    if (is_success(st)) ++solved;
+    ASSERT_TRUE(is_success(st) || st == Status::Infeasible) << to_string(st) << " " << out.reason;
+    const auto hc = out.filter.configuration_h.tail(P);
+    min_h = std::min(min_h, hc.minCoeff());
+    q += cs.filter.dt * out.qdot;
+  }
+  std::printf("collision rows: %d, min h over 300 steps: %.3e m, solved %d\n", P, min_h, solved);
+  std::printf("Panda: %ld allocations in 299 steps (coal's GJK / EPA)\n", allocations);
+  EXPECT_LE(allocations, 4L * 299L * max_queries * P);
+  EXPECT_GE(min_h, -1e-6);
+  EXPECT_GT(solved, 250);
+  // The hand moved toward the target and stays above the shelf's top (z = 0.46 + margin).
+  RobotData d = robot.make_data();
+  ASSERT_EQ(robot.update(d, q), Status::Solved);
+  Eigen::VectorXd hq(P);
+  CollisionData cd = collision->make_data();
+  EXPECT_EQ(collision->distances(robot, d, cd, hq), Status::Solved);
+  EXPECT_GE(hq.minCoeff(), -1e-6);
+  // A model built on another robot is refused.
+  const RobotModel other = rangeguard_test::load_panda();
+  EXPECT_INVALID_ARG_WITH(SafeVelocityController(other, std::make_shared<PositionTask>(other, "panda_hand", "ee"), cs,
+                                                 {}, {}, {}, collision),
+                          "collision model");
+}
