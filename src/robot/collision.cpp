@@ -317,7 +317,11 @@ std::shared_ptr<CollisionModel::Impl> build(const RobotModel& robot, const std::
     std::istringstream in(xml);
     pinocchio::urdf::buildGeom(model, in, pinocchio::COLLISION, gm, dirs);
   } catch (const std::exception& e) {
-    throw std::invalid_argument(where + ": " + one_line(e.what()));
+    // coal's loader prefixes its source location ("From file: ... message: "): keep the message.
+    std::string msg = one_line(e.what());
+    const auto k = msg.find("message: ");
+    if (k != std::string::npos) msg = msg.substr(k + 9);
+    throw std::invalid_argument(where + ": " + msg);
   }
   std::vector<int> active;  // Pinocchio joint id of every active joint, in the order of q_active
   for (const int i : robot.joint_selection().active())

@@ -10,6 +10,7 @@
 
 #include <cstdio>
 #include <fstream>
+#include <functional>
 #include <memory>
 #include <random>
 #include <set>
@@ -506,14 +507,30 @@ TEST(Collision, PerStepErrors) {
   EXPECT_FALSE(barrier.evaluate(q.array() + 0.1, points, pj, h, G));
 }
 
+// One line, naming the item, containing `text`; printed for the log.
+void expect_one_line(const std::function<void()>& make, const std::string& text) {
+  try {
+    make();
+    ADD_FAILURE() << "no std::invalid_argument (expected one naming " << text << ")";
+  } catch (const std::invalid_argument& e) {
+    const std::string what = e.what();
+    std::printf("  %s\n", what.c_str());
+    EXPECT_NE(what.find(text), std::string::npos) << what;
+    EXPECT_EQ(what.find('\n'), std::string::npos) << what;
+  }
+}
+
 TEST(Collision, SetUpErrors) {
   const RobotModel robot = toy_robot();
   auto expect = [&](CollisionSettings s, const std::string& text, const std::string& urdf = toy_urdf()) {
-    EXPECT_INVALID_ARG_WITH(CollisionModel::from_urdf_string(robot, urdf, std::move(s)), text);
+    expect_one_line([&] { CollisionModel::from_urdf_string(robot, urdf, s); }, text);
   };
-  // Missing mesh.
-  EXPECT_INVALID_ARG_WITH(CollisionModel::from_urdf_string(robot, toy_urdf("/nonexistent/dir/cube.obj"), {}), "cube.obj");
-  EXPECT_INVALID_ARG_WITH(CollisionModel::from_urdf_file(robot, "/nonexistent/robot.urdf", {}), "/nonexistent/robot.urdf");
+  // Missing mesh; a mesh that is not a mesh.
+  expect_one_line([&] { CollisionModel::from_urdf_string(robot, toy_urdf("/nonexistent/dir/cube.obj"), {}); }, "cube.obj");
+  const std::string junk = ::testing::TempDir() + "rangeguard_collision_junk.obj";
+  std::ofstream(junk) << "this is not a mesh\n";
+  expect_one_line([&] { CollisionModel::from_urdf_string(robot, toy_urdf(junk), {}); }, "junk.obj");
+  expect_one_line([&] { CollisionModel::from_urdf_file(robot, "/nonexistent/robot.urdf", {}); }, "/nonexistent/robot.urdf");
   // SRDF naming a link the URDF lacks; an unreadable SRDF file.
   CollisionSettings s;
   s.srdf_xml = R"(<robot name="x"><disable_collisions link1="l1" link2="elbow" reason="Never"/></robot>)";
