@@ -32,6 +32,7 @@
 #include <vector>
 
 #include "rangeguard/configuration_barriers.hpp"
+#include "rangeguard/robot/collision.hpp"
 #include "rangeguard/robot/controller.hpp"
 #include "rangeguard/robot/joint_selection.hpp"
 #include "rangeguard/robot/link_points.hpp"
@@ -719,6 +720,181 @@ void bind_robot(nb::module_& m) {
         "name"_a = "joint_position_limits",
         "JointPositionLimits of the robot's active joints from its URDF, with a margin (rad or m) and kappa (1/s)");
 
+  // ---- collision geometry (rangeguard/robot/collision.hpp) ----
+  nb::enum_<rb::WorldShape>(r, "WorldShape", "Shapes of world objects")
+      .value("Sphere", rb::WorldShape::Sphere)
+      .value("Box", rb::WorldShape::Box)
+      .value("Capsule", rb::WorldShape::Capsule)
+      .value("Cylinder", rb::WorldShape::Cylinder)
+      .value("HalfSpace", rb::WorldShape::HalfSpace)
+      .value("Plane", rb::WorldShape::Plane)
+      .value("ConvexMesh", rb::WorldShape::ConvexMesh);
+
+  // A world pose (4, 4) as an Eigen::Isometry3d; the bottom row must be [0, 0, 0, 1] (rotation and
+  // finiteness are checked by the CollisionModel, naming the object).
+  auto to_isometry = [](const Eigen::Matrix4d& T, const std::string& name) {
+    if (!(T.row(3) == Eigen::RowVector4d(0, 0, 0, 1)))
+      throw nb::value_error(("world object '" + name + "': pose must be a (4, 4) rigid transform with bottom row "
+                             "[0, 0, 0, 1]")
+                                .c_str());
+    Eigen::Isometry3d iso = Eigen::Isometry3d::Identity();
+    iso.linear() = T.topLeftCorner<3, 3>();
+    iso.translation() = T.topRightCorner<3, 1>();
+    return iso;
+  };
+  const Eigen::Matrix4d eye4 = Eigen::Matrix4d::Identity();
+  // 3-vectors from any sequence of 3 numbers (lists, tuples, numpy arrays).
+  auto vec3 = [](const std::vector<double>& v, const std::string& name, const char* arg) {
+    if (v.size() != 3)
+      throw nb::value_error(("world object '" + name + "': " + arg + " must have 3 entries, got " +
+                             std::to_string(v.size()))
+                                .c_str());
+    return Vector3d(v[0], v[1], v[2]);
+  };
+  nb::class_<rb::WorldObject>(r, "WorldObject",
+                              "An obstacle fixed in the world (m): make one with the static methods sphere, box, "
+                              "capsule, cylinder, half_space, plane, convex_mesh; pose is a (4, 4) world transform")
+      .def_static(
+          "sphere",
+          [vec3](std::string name, const std::vector<double>& center, double radius) {
+            return rb::WorldObject::sphere(name, vec3(center, name, "center"), radius);
+          },
+          "name"_a, "center"_a, "radius"_a, "Sphere: center (3,), radius")
+      .def_static(
+          "box",
+          [to_isometry, vec3](std::string name, const std::vector<double>& size, const Eigen::Matrix4d& pose) {
+            return rb::WorldObject::box(name, to_isometry(pose, name), vec3(size, name, "size"));
+          },
+          "name"_a, "size"_a, "pose"_a = eye4, "Box: full side lengths size (3,) along the pose's axes")
+      .def_static(
+          "capsule",
+          [to_isometry](std::string name, double radius, double length, const Eigen::Matrix4d& pose) {
+            return rb::WorldObject::capsule(name, to_isometry(pose, name), radius, length);
+          },
+          "name"_a, "radius"_a, "length"_a, "pose"_a = eye4, "Capsule: axis segment of `length` along the pose's z")
+      .def_static(
+          "cylinder",
+          [to_isometry](std::string name, double radius, double length, const Eigen::Matrix4d& pose) {
+            return rb::WorldObject::cylinder(name, to_isometry(pose, name), radius, length);
+          },
+          "name"_a, "radius"_a, "length"_a, "pose"_a = eye4, "Cylinder of `length` along the pose's z")
+      .def_static(
+          "half_space",
+          [vec3](std::string name, const std::vector<double>& normal, double offset) {
+            return rb::WorldObject::half_space(name, vec3(normal, name, "normal"), offset);
+          },
+          "name"_a, "normal"_a, "offset"_a,
+          "The solid {x : normal.x <= offset} (world); the free side is normal.x > offset")
+      .def_static(
+          "plane",
+          [vec3](std::string name, const std::vector<double>& normal, double offset) {
+            return rb::WorldObject::plane(name, vec3(normal, name, "normal"), offset);
+          },
+          "name"_a, "normal"_a, "offset"_a, "The thin plane {x : normal.x = offset}, both sides free")
+      .def_static(
+          "convex_mesh",
+          [to_isometry](std::string name, const Matrix3Xd& vertices, const Eigen::Matrix4d& pose) {
+            return rb::WorldObject::convex_mesh(name, to_isometry(pose, name), vertices);
+          },
+          "name"_a, "vertices"_a, "pose"_a = eye4, "Convex hull of vertices (3, V), V >= 4, in the pose's frame")
+      .def_ro("name", &rb::WorldObject::name)
+      .def_ro("shape", &rb::WorldObject::shape)
+      .def_prop_ro(
+          "pose", [](const rb::WorldObject& o) { return Eigen::Matrix4d(o.pose.matrix()); }, nb::rv_policy::move,
+          "(4, 4) world transform (a copy)")
+      .def_ro("radius", &rb::WorldObject::radius)
+      .def_ro("length", &rb::WorldObject::length)
+      .def_prop_ro(
+          "size", [](const rb::WorldObject& o) { return Vector3d(o.size); }, nb::rv_policy::move)
+      .def_prop_ro(
+          "normal", [](const rb::WorldObject& o) { return Vector3d(o.normal); }, nb::rv_policy::move)
+      .def_ro("offset", &rb::WorldObject::offset)
+      .def_prop_ro(
+          "vertices", [](const rb::WorldObject& o) { return Matrix3Xd(o.vertices); }, nb::rv_policy::move)
+      .def("__repr__", [](const rb::WorldObject& o) {
+        return "WorldObject(name='" + o.name + "', shape=" + rb::to_string(o.shape) + ")";
+      });
+
+  nb::class_<rb::CollisionSettings>(r, "CollisionSettings",
+                                    "How a CollisionModel is made: mesh directories, SRDF, pair selection, world "
+                                    "objects, margin (m), kappa (1/s), name, coal's GJK/EPA tolerance (m)")
+      .def(nb::init<>())
+      .def_rw("package_dirs", &rb::CollisionSettings::package_dirs)
+      .def_rw("srdf_path", &rb::CollisionSettings::srdf_path)
+      .def_rw("srdf_xml", &rb::CollisionSettings::srdf_xml)
+      .def_rw("self_collision", &rb::CollisionSettings::self_collision)
+      .def_rw("disable_adjacent", &rb::CollisionSettings::disable_adjacent)
+      .def_rw("self_pairs", &rb::CollisionSettings::self_pairs)
+      .def_rw("world", &rb::CollisionSettings::world)
+      .def_rw("margin", &rb::CollisionSettings::margin)
+      .def_rw("kappa", &rb::CollisionSettings::kappa)
+      .def_rw("name", &rb::CollisionSettings::name)
+      .def_rw("distance_tolerance", &rb::CollisionSettings::distance_tolerance)
+      .def_rw("gjk_max_iterations", &rb::CollisionSettings::gjk_max_iterations)
+      .def_rw("epa_max_iterations", &rb::CollisionSettings::epa_max_iterations);
+
+  nb::class_<rb::CollisionData>(r, "CollisionData",
+                                "Work memory of a CollisionModel; after evaluate()/distances(): per pair distance (P,) "
+                                "m, witness_a / witness_b (3, P) world m, normal (3, P) from a to b")
+      .def_prop_ro(
+          "distance", [](const rb::CollisionData& d) { return VectorXd(d.distance()); }, nb::rv_policy::move)
+      .def_prop_ro(
+          "witness_a", [](const rb::CollisionData& d) { return Matrix3Xd(d.witness_a()); }, nb::rv_policy::move)
+      .def_prop_ro(
+          "witness_b", [](const rb::CollisionData& d) { return Matrix3Xd(d.witness_b()); }, nb::rv_policy::move)
+      .def_prop_ro(
+          "normal", [](const rb::CollisionData& d) { return Matrix3Xd(d.normal()); }, nb::rv_policy::move)
+      .def_prop_ro("failed_pair", &rb::CollisionData::failed_pair, "pair whose query failed in the last call, or -1");
+
+  nb::class_<rb::CollisionModel>(r, "CollisionModel",
+                                 "Collision pairs from a URDF's <collision> geometry and world objects, through coal: "
+                                 "h = signed distance - margin per pair")
+      .def_static("from_urdf_file", &rb::CollisionModel::from_urdf_file, "robot"_a, "urdf_path"_a,
+                  "settings"_a = rb::CollisionSettings{}, "ValueError naming the item at fault")
+      .def_static("from_urdf_string", &rb::CollisionModel::from_urdf_string, "robot"_a, "xml"_a,
+                  "settings"_a = rb::CollisionSettings{}, "source_name"_a = "<urdf string>")
+      .def("make_data", &rb::CollisionModel::make_data)
+      .def_prop_ro("num_geometries", &rb::CollisionModel::num_geometries)
+      .def_prop_ro("geometry_names", &rb::CollisionModel::geometry_names, nb::rv_policy::copy)
+      .def_prop_ro("geometry_links", &rb::CollisionModel::geometry_links, nb::rv_policy::copy)
+      .def_prop_ro("world", &rb::CollisionModel::world, nb::rv_policy::copy)
+      .def_prop_ro("num_pairs", &rb::CollisionModel::num_pairs)
+      .def_prop_ro("pair_names", &rb::CollisionModel::pair_names, nb::rv_policy::copy, "'<a>|<b>' per pair")
+      .def_prop_ro(
+          "pairs",
+          [](const rb::CollisionModel& m) {
+            std::vector<std::tuple<int, int, bool>> v;
+            for (const auto& p : m.pairs()) v.emplace_back(p.a, p.b, p.b_world);
+            return v;
+          },
+          "(a, b, b_world) per pair: robot geometry a against robot geometry b or world object b")
+      .def_prop_ro("settings", &rb::CollisionModel::settings, nb::rv_policy::copy)
+      .def("built_for", &rb::CollisionModel::built_for, "robot"_a)
+      .def(
+          "evaluate",
+          [](const rb::CollisionModel& m, const rb::RobotModel& robot, rb::RobotData& data, rb::CollisionData& cd) {
+            need_updated(data, "CollisionModel.evaluate");
+            VectorXd h(m.num_pairs());
+            MatrixXd G(m.num_pairs(), robot.n_active());
+            check(m.evaluate(robot, data, cd, h, G), "CollisionModel.evaluate");
+            return std::make_pair(std::move(h), std::move(G));
+          },
+          "robot"_a, "data"_a, "collision_data"_a,
+          "(h (P,) m, dh_dq (P, n_active)) at the last robot.update(data, q)")
+      .def(
+          "distances",
+          [](const rb::CollisionModel& m, const rb::RobotModel& robot, rb::RobotData& data, rb::CollisionData& cd) {
+            need_updated(data, "CollisionModel.distances");
+            VectorXd h(m.num_pairs());
+            check(m.distances(robot, data, cd, h), "CollisionModel.distances");
+            return h;
+          },
+          "robot"_a, "data"_a, "collision_data"_a, "h (P,) m at the last robot.update(data, q)")
+      .def("__repr__", [](const rb::CollisionModel& m) {
+        return "CollisionModel(geometries=" + std::to_string(m.num_geometries()) +
+               ", pairs=" + std::to_string(m.num_pairs()) + ", name='" + m.settings().name + "')";
+      });
+
   // ---- SafeVelocityController (rangeguard/robot/controller.hpp) ----
   nb::enum_<rb::VelocityLimitSource>(r, "VelocityLimitSource",
                                      "Where the controller's joint-rate limits come from (default Urdf)")
@@ -839,18 +1015,22 @@ void bind_robot(nb::module_& m) {
           [](rb::SafeVelocityController* c, const rb::RobotModel& robot, const std::shared_ptr<rb::Task>& task,
              const rb::ControllerSettings& settings, const std::vector<std::shared_ptr<rg::Barrier>>& barriers,
              const std::vector<rb::LinkPoint>& link_points,
-             const std::vector<std::shared_ptr<rg::ConfigurationBarrier>>& configuration_barriers, bool warn) {
+             const std::vector<std::shared_ptr<rg::ConfigurationBarrier>>& configuration_barriers, bool warn,
+             const rb::CollisionModel* collision) {
             if (warn && settings.velocity_limits == rb::VelocityLimitSource::Unlimited &&
                 PyErr_WarnEx(PyExc_UserWarning, rb::kUnlimitedVelocityWarning, 1) != 0)
               throw nb::python_error();
             std::vector<rg::BarrierPtr> tb(barriers.begin(), barriers.end());
-            new (c) rb::SafeVelocityController(robot, task, settings, std::move(tb), link_points,
-                                               to_const(configuration_barriers));
+            new (c) rb::SafeVelocityController(
+                robot, task, settings, std::move(tb), link_points, to_const(configuration_barriers),
+                collision ? std::make_shared<const rb::CollisionModel>(*collision) : nullptr);
           },
           "robot"_a, "task"_a, "settings"_a, "barriers"_a = std::vector<std::shared_ptr<rg::Barrier>>{},
           "link_points"_a = std::vector<rb::LinkPoint>{},
           "configuration_barriers"_a = std::vector<std::shared_ptr<rg::ConfigurationBarrier>>{}, "warn"_a = true,
-          "barriers act on the task vector x; configuration_barriers on q (LinkSphere.point indexes link_points).\n"
+          "collision"_a = nb::none(),
+          "barriers act on the task vector x; configuration_barriers on q (LinkSphere.point indexes link_points);\n"
+          "collision (a CollisionModel built on robot) adds one configuration row per pair after them.\n"
           "ValueError naming what is wrong. warn=False: do not issue the UserWarnings of .warnings here (a caller\n"
           "that issues them itself, e.g. naming its scenario).")
       .def(
@@ -941,6 +1121,21 @@ void bind_robot(nb::module_& m) {
       .def_prop_ro("num_barrier_rows", [](const rb::SafeVelocityController& c) { return c.filter().num_barrier_rows(); })
       .def_prop_ro("num_configuration_rows",
                    [](const rb::SafeVelocityController& c) { return c.filter().num_configuration_rows(); })
+      .def_prop_ro(
+          "collision_data",
+          [](const rb::SafeVelocityController& c) -> nb::object {
+            if (!c.collision()) return nb::none();
+            const rb::CollisionData& d = c.collision()->data();
+            nb::dict out;
+            out["distance"] = VectorXd(d.distance());
+            out["witness_a"] = Matrix3Xd(d.witness_a());
+            out["witness_b"] = Matrix3Xd(d.witness_b());
+            out["normal"] = Matrix3Xd(d.normal());
+            out["failed_pair"] = d.failed_pair();
+            return out;
+          },
+          "the last step's collision queries (copies): {'distance' (P,), 'witness_a', 'witness_b', 'normal' (3, P),\n"
+          "'failed_pair'}; None without a collision model")
       .def("__repr__", [](const rb::SafeVelocityController& c) {
         return "SafeVelocityController(nq=" + std::to_string(c.nq()) + ", n_active=" + std::to_string(c.n_active()) +
                ", task_dim=" + std::to_string(c.task_dim()) + ", velocity_limits=" +

@@ -86,6 +86,11 @@ __all__ = [
     "velocity_limit_source",
     "DEFAULT_SINGULARITY_DAMPING",
     "DEFAULT_SINGULARITY_DAMPING_REGION",
+    # collision pairs from the robot's own geometry (coal)
+    "CollisionModel",
+    "CollisionSettings",
+    "WorldObject",
+    "WorldShape",
     # lower level: link points evaluated by hand
     "LinkPoint",
     "LinkPoints",
@@ -106,6 +111,14 @@ ControllerSettings = _cpp.ControllerSettings
 StrictSettings = _cpp.StrictSettings
 SampledDataSettings = _cpp.SampledDataSettings
 ControllerOutput = _cpp.ControllerOutput
+#: World obstacles of a :class:`CollisionModel` (m): ``WorldObject.sphere(name, center, radius)``,
+#: ``.box(name, size, pose)``, ``.capsule(name, radius, length, pose)``, ``.cylinder(...)``,
+#: ``.half_space(name, normal, offset)`` (the solid normal·x <= offset), ``.plane(...)``,
+#: ``.convex_mesh(name, vertices (3, V), pose)``; ``pose`` a (4, 4) world transform.
+WorldObject = _cpp.WorldObject
+WorldShape = _cpp.WorldShape
+#: The C++ settings a :class:`CollisionModel` is made with (its keyword arguments fill one in).
+CollisionSettings = _cpp.CollisionSettings
 VelocityLimitSource = _cpp.VelocityLimitSource
 velocity_limit_source = _cpp.velocity_limit_source
 #: ``ControllerSettings().filter.singularity.damping``: damped execution with λ = 0.05 by default
@@ -499,6 +512,95 @@ def _sphere(s, what: str) -> LinkSphere:
     return s
 
 
+# ---------------------------------------------------------------------- collision geometry
+class CollisionModel:
+    """Collision pairs from the robot's own URDF ``<collision>`` geometry (spheres, boxes, cylinders,
+    meshes as convex hulls) and world objects, through coal (the C++ ``rangeguard::robot::CollisionModel``,
+    docs/robot_layer.md "Collision geometry"). Per pair: h = signed distance − margin (m, < 0 in
+    penetration), ∂h/∂q = nᵀ(J_b(p_b) − J_a(p_a)) over the active joints.
+
+    Parameters
+    ----------
+    robot:
+        A :class:`RobotModel` (its URDF file is read again for the geometry; meshes are searched in
+        ``package_dirs`` and the URDF's directory).
+    world:
+        :class:`WorldObject` s (unique names).
+    srdf:
+        A MoveIt SRDF whose ``<disable_collisions>`` remove self pairs: a path, or the XML itself
+        (text starting with ``<``). Every link it names must be in the URDF.
+    self_pairs:
+        Explicit self pairs ``(a, b)`` by geometry name (``"<link>_<k>"``) or link name; when given, only these.
+    margin, kappa, name:
+        Clearance (m, >= 0), class-K gain (1/s) and barrier name of the rows.
+
+    Raises ``ValueError`` naming the item at fault (an unreadable mesh, an SRDF link the URDF lacks, a
+    world object with a non-finite pose or a degenerate size, a pair of a geometry with itself, ...).
+    Give it to :class:`SafeVelocityController` as ``collision=``.
+    """
+
+    def __init__(self, robot: RobotModel, world: Sequence = (), *, srdf: Optional[str] = None, margin: float = 0.0,
+                 kappa: float = 10.0, name: str = "collision", self_collision: bool = True,
+                 disable_adjacent: bool = True, self_pairs: Sequence[Tuple[str, str]] = (),
+                 package_dirs: Sequence[str] = (), distance_tolerance: float = 1e-9) -> None:
+        if not isinstance(robot, RobotModel):
+            raise TypeError(f"CollisionModel: robot must be a rangeguard.robot.RobotModel, got {type(robot).__name__}")
+        s = CollisionSettings()
+        s.world = list(world)
+        if srdf is not None:
+            if srdf.lstrip().startswith("<"):
+                s.srdf_xml = srdf
+            else:
+                s.srdf_path = srdf
+        s.margin = float(margin)
+        s.kappa = float(kappa)
+        s.name = name
+        s.self_collision = bool(self_collision)
+        s.disable_adjacent = bool(disable_adjacent)
+        s.self_pairs = [(str(a), str(b)) for a, b in self_pairs]
+        s.package_dirs = [str(d) for d in package_dirs]
+        s.distance_tolerance = float(distance_tolerance)
+        self.robot = robot
+        self.cpp = _cpp.CollisionModel.from_urdf_file(robot.cpp, robot.urdf_path, s)
+        self.cpp_data = self.cpp.make_data()
+
+    @property
+    def name(self) -> str:
+        return self.cpp.settings.name
+
+    @property
+    def num_pairs(self) -> int:
+        return self.cpp.num_pairs
+
+    @property
+    def pair_names(self) -> List[str]:
+        """``"<a>|<b>"`` per pair (rows of h), by geometry and world-object names."""
+        return self.cpp.pair_names
+
+    @property
+    def geometry_names(self) -> List[str]:
+        return self.cpp.geometry_names
+
+    def evaluate(self, q: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+        """(h (P,) m, dh_dq (P, n_active)) at q (n,)."""
+        self.robot.update(q)
+        return self.cpp.evaluate(self.robot.cpp, self.robot.cpp_data, self.cpp_data)
+
+    def distances(self, q: np.ndarray) -> Dict[str, float]:
+        """{pair name: h (m)} at q (n,)."""
+        h, _ = self.evaluate(q)
+        return dict(zip(self.pair_names, (float(v) for v in h)))
+
+    def witness_points(self, q: np.ndarray) -> Dict[str, np.ndarray]:
+        """The queries at q: {'distance' (P,), 'witness_a', 'witness_b' (3, P) world m, 'normal' (3, P) from a to b}."""
+        self.evaluate(q)
+        d = self.cpp_data
+        return {"distance": d.distance, "witness_a": d.witness_a, "witness_b": d.witness_b, "normal": d.normal}
+
+    def __repr__(self) -> str:
+        return f"CollisionModel(geometries={self.cpp.num_geometries}, pairs={self.num_pairs}, name='{self.name}')"
+
+
 # ---------------------------------------------------------------------- the controller
 class SafeVelocityController(_cpp.SafeVelocityController):
     """Robot, task, safety filter and nominal law u_nom = ẋ_d + sat(K e) in one object (the C++
@@ -518,6 +620,10 @@ class SafeVelocityController(_cpp.SafeVelocityController):
         block starts in x, :meth:`StackedTask.offset`) and on the configuration q
         (:class:`JointPositionLimits`, :class:`LinkSphereHalfSpace`, :class:`LinkSphereObstacle`,
         :class:`LinkSphereBox`, :class:`LinkSpherePair` on :class:`LinkSphere` s named by frame), in any order.
+    collision:
+        A :class:`CollisionModel` on ``robot``: one configuration row per pair (after the other
+        configuration barriers; named by the model's ``name`` in :meth:`h`); ``collision_data`` holds the
+        last step's witness points and normals.
     warn:
         False: do not issue the UserWarnings of :attr:`warnings` here (a caller that issues them itself).
 
@@ -533,7 +639,7 @@ class SafeVelocityController(_cpp.SafeVelocityController):
 
     def __init__(self, robot: RobotModel, task, settings: Optional["ControllerSettings"] = None, barriers: Sequence = (),
                  *, link_points: Sequence["LinkPoint"] = (), configuration_barriers: Sequence = (),
-                 warn: bool = True) -> None:
+                 collision: Optional[CollisionModel] = None, warn: bool = True) -> None:
         if not isinstance(robot, RobotModel):
             raise TypeError(f"SafeVelocityController: robot must be a rangeguard.robot.RobotModel, got {type(robot).__name__}")
         cpp_task = task.cpp_task(robot) if isinstance(task, Task) else task
@@ -562,8 +668,13 @@ class SafeVelocityController(_cpp.SafeVelocityController):
                 sphere_index[id(s)] = _core.LinkSphere(len(points), s.radius)
                 points.append(LinkPoint(s.frame, s.offset, s.name))
         config += [spec.build(robot, sphere_index) for spec in specs]
+        if collision is not None and not isinstance(collision, CollisionModel):
+            raise TypeError(f"SafeVelocityController: collision must be a rangeguard.robot.CollisionModel, got "
+                            f"{type(collision).__name__}")
         super().__init__(robot.cpp, cpp_task, ControllerSettings() if settings is None else settings,
-                         barriers=task_barriers, link_points=points, configuration_barriers=config, warn=warn)
+                         barriers=task_barriers, link_points=points, configuration_barriers=config, warn=warn,
+                         collision=None if collision is None else collision.cpp)
+        self.collision = collision
         self.robot = robot
         self.task = task
         self.barriers: List = task_barriers
@@ -575,6 +686,9 @@ class SafeVelocityController(_cpp.SafeVelocityController):
             for b in group:
                 rows.setdefault(b.name, []).append((where, slice(start, start + b.num_rows)))
                 start += b.num_rows
+        if collision is not None:  # its rows come after the configuration barriers
+            start = sum(b.num_rows for b in config)
+            rows.setdefault(collision.name, []).append(("configuration_h", slice(start, start + collision.num_pairs)))
         self._rows = rows
 
     @property

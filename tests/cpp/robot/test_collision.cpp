@@ -472,6 +472,11 @@ TEST(Collision, ControllerStepIsAllocationFree) {
   }
   EXPECT_EQ(allocations, 0);
   EXPECT_GE(min_h, -1e-9);
+  // The sampled-data guarantee's curvature bounds know link points only: refused with a collision model.
+  ControllerSettings sd = cs;
+  sd.strict.enabled = false;
+  sd.sampled_data.enabled = true;
+  EXPECT_INVALID_ARG_WITH(SafeVelocityController(robot, task, sd, {}, {}, {}, collision), "sampled_data");
   std::printf("sphere arm: min h over 200 steps %.3e m, strict predictions in the last step %d\n", min_h,
               out.strict_predictions);
 }
