@@ -26,7 +26,11 @@
 /// Model / data split as for RobotModel: a CollisionModel is immutable after construction (shareable
 /// between threads); a CollisionData is the work memory of one user (coal's solvers and results).
 /// Construction throws std::invalid_argument with a one-line message naming the item at fault; the
-/// per-step calls are noexcept, allocate nothing and return a Status.
+/// per-step calls are noexcept and return a Status; they allocate nothing themselves, and neither do
+/// coal's closed-form queries (sphere against sphere, box, capsule, half-space, plane), but coal 3.0.3's
+/// GJK and EPA allocate a few small strings per query (their release-build checks construct an exception
+/// object without throwing it): a step with GJK pairs (meshes, boxes, cylinders, convex shapes) is not
+/// allocation-free with that coal.
 ///
 /// The controller's use: SafeVelocityController takes a CollisionModel and adds one configuration row
 /// per pair through a CollisionBarrier, which it evaluates after its forward kinematics each step.

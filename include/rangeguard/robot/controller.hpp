@@ -186,7 +186,9 @@ class SafeVelocityController {
   /// the controller evaluates them after its forward kinematics each step (and at the strict step's
   /// predicted configurations) and adds one configuration row per pair after configuration_barriers
   /// (κ = its settings' kappa, under the same κ ≤ 1/Δt rule). A failing distance query fails the step
-  /// (q̇ = 0, out.reason says so).
+  /// (Status::NumericalError, q̇ = 0, out.reason says so). Not with the sampled-data guarantee (refused).
+  /// The step's no-allocation promise holds for the collision rows only as far as coal's queries keep it
+  /// (collision.hpp).
   /// Throws std::invalid_argument naming what is wrong and what is allowed.
   SafeVelocityController(const RobotModel& robot, TaskPtr task, ControllerSettings settings,
                          std::vector<BarrierPtr> task_barriers = {}, std::vector<LinkPoint> link_points = {},

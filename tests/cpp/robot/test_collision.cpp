@@ -363,6 +363,8 @@ TEST(Collision, PandaFromPybulletData) {
   ASSERT_EQ(robot.update(data, robot.neutral()), Status::Solved);
   ASSERT_EQ(m.evaluate(robot, data, cd, h, G), Status::Solved);
   EXPECT_TRUE(h.allFinite() && G.allFinite());
+  for (int k = 0; k < m.num_pairs(); ++k)  // the convex hulls of the meshes are larger than the links
+    if (h(k) < 0.0) std::printf("  at neutral: %s h = %.4f m\n", m.pair_names()[k].c_str(), h(k));
   // Central differences of the whole h at a random configuration (rows where h is smooth there).
   std::mt19937_64 rng(rangeguard_test::seed());
   const Eigen::VectorXd q = rangeguard_test::random_q(robot, rng);
