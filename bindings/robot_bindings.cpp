@@ -732,7 +732,8 @@ void bind_robot(nb::module_& m) {
 
   // A world pose (4, 4) as an Eigen::Isometry3d; the bottom row must be [0, 0, 0, 1] (rotation and
   // finiteness are checked by the CollisionModel, naming the object).
-  auto to_isometry = [](const Eigen::Matrix4d& T, const std::string& name) {
+  auto to_isometry = [](const std::optional<Eigen::Matrix4d>& pose, const std::string& name) {
+    const Eigen::Matrix4d T = pose ? *pose : Eigen::Matrix4d::Identity();
     if (!(T.row(3) == Eigen::RowVector4d(0, 0, 0, 1)))
       throw nb::value_error(("world object '" + name + "': pose must be a (4, 4) rigid transform with bottom row "
                              "[0, 0, 0, 1]")
@@ -742,7 +743,6 @@ void bind_robot(nb::module_& m) {
     iso.translation() = T.topRightCorner<3, 1>();
     return iso;
   };
-  const Eigen::Matrix4d eye4 = Eigen::Matrix4d::Identity();
   // 3-vectors from any sequence of 3 numbers (lists, tuples, numpy arrays).
   auto vec3 = [](const std::vector<double>& v, const std::string& name, const char* arg) {
     if (v.size() != 3)
@@ -753,7 +753,7 @@ void bind_robot(nb::module_& m) {
   };
   nb::class_<rb::WorldObject>(r, "WorldObject",
                               "An obstacle fixed in the world (m): make one with the static methods sphere, box, "
-                              "capsule, cylinder, half_space, plane, convex_mesh; pose is a (4, 4) world transform")
+                              "capsule, cylinder, half_space, plane, convex_mesh; pose is a (4, 4) world transform (None: identity)")
       .def_static(
           "sphere",
           [vec3](std::string name, const std::vector<double>& center, double radius) {
@@ -762,22 +762,22 @@ void bind_robot(nb::module_& m) {
           "name"_a, "center"_a, "radius"_a, "Sphere: center (3,), radius")
       .def_static(
           "box",
-          [to_isometry, vec3](std::string name, const std::vector<double>& size, const Eigen::Matrix4d& pose) {
+          [to_isometry, vec3](std::string name, const std::vector<double>& size, const std::optional<Eigen::Matrix4d>& pose) {
             return rb::WorldObject::box(name, to_isometry(pose, name), vec3(size, name, "size"));
           },
-          "name"_a, "size"_a, "pose"_a = eye4, "Box: full side lengths size (3,) along the pose's axes")
+          "name"_a, "size"_a, "pose"_a = nb::none(), "Box: full side lengths size (3,) along the pose's axes")
       .def_static(
           "capsule",
-          [to_isometry](std::string name, double radius, double length, const Eigen::Matrix4d& pose) {
+          [to_isometry](std::string name, double radius, double length, const std::optional<Eigen::Matrix4d>& pose) {
             return rb::WorldObject::capsule(name, to_isometry(pose, name), radius, length);
           },
-          "name"_a, "radius"_a, "length"_a, "pose"_a = eye4, "Capsule: axis segment of `length` along the pose's z")
+          "name"_a, "radius"_a, "length"_a, "pose"_a = nb::none(), "Capsule: axis segment of `length` along the pose's z")
       .def_static(
           "cylinder",
-          [to_isometry](std::string name, double radius, double length, const Eigen::Matrix4d& pose) {
+          [to_isometry](std::string name, double radius, double length, const std::optional<Eigen::Matrix4d>& pose) {
             return rb::WorldObject::cylinder(name, to_isometry(pose, name), radius, length);
           },
-          "name"_a, "radius"_a, "length"_a, "pose"_a = eye4, "Cylinder of `length` along the pose's z")
+          "name"_a, "radius"_a, "length"_a, "pose"_a = nb::none(), "Cylinder of `length` along the pose's z")
       .def_static(
           "half_space",
           [vec3](std::string name, const std::vector<double>& normal, double offset) {
@@ -793,10 +793,10 @@ void bind_robot(nb::module_& m) {
           "name"_a, "normal"_a, "offset"_a, "The thin plane {x : normal.x = offset}, both sides free")
       .def_static(
           "convex_mesh",
-          [to_isometry](std::string name, const Matrix3Xd& vertices, const Eigen::Matrix4d& pose) {
+          [to_isometry](std::string name, const Matrix3Xd& vertices, const std::optional<Eigen::Matrix4d>& pose) {
             return rb::WorldObject::convex_mesh(name, to_isometry(pose, name), vertices);
           },
-          "name"_a, "vertices"_a, "pose"_a = eye4, "Convex hull of vertices (3, V), V >= 4, in the pose's frame")
+          "name"_a, "vertices"_a, "pose"_a = nb::none(), "Convex hull of vertices (3, V), V >= 4, in the pose's frame")
       .def_ro("name", &rb::WorldObject::name)
       .def_ro("shape", &rb::WorldObject::shape)
       .def_prop_ro(

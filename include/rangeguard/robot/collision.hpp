@@ -1,7 +1,7 @@
 #pragma once
 /// \file collision.hpp
 /// Collision barriers from the robot's own geometry (docs/robot_layer.md, "Collision geometry"):
-/// the URDF's <collision> elements (sphere, box, cylinder, capsule, mesh as its convex hull) and
+/// the URDF's `<collision>` elements (sphere, box, cylinder, mesh as its convex hull) and
 /// world objects (sphere, box, capsule, cylinder, half-space, plane, convex mesh), with coal's
 /// signed distances. Per collision pair (a, b), a on the robot, b on the robot or in the world:
 ///
@@ -11,13 +11,13 @@
 /// with p_a, p_b coal's witness points (world, m) on a and b, n the unit normal from a to b
 /// (p_b − p_a = d n) and J_x(p) the linear Jacobian (3 × n_active, active columns only, so locked
 /// joints never enter) of the point p moving with x's link; J_b = 0 for a world object. The gradient
-/// is exact where the witness points move smoothly; where they jump (two faces equally near), d is
-/// still Lipschitz and the row of either side's witness points is a valid first-order bound
-/// (docs/robot_layer.md).
+/// is exact where the witness points move smoothly; where they jump (two features equally near), d is
+/// still Lipschitz and the row is the gradient of the feature coal returned (docs/robot_layer.md, "Where
+/// witness points switch"). In penetration coal's EPA is approximate on cylinders.
 ///
 /// Pairs: every two robot geometries on different, non-adjacent links (adjacent = parent and child
 /// of one URDF joint, fixed joints included) and not rigidly attached to each other, minus the SRDF's
-/// <disable_collisions>, or exactly CollisionSettings::self_pairs; and every robot geometry against
+/// `<disable_collisions>`, or exactly CollisionSettings::self_pairs; and every robot geometry against
 /// every world object. Pairs whose distance no active joint changes (a fixed base against the world,
 /// two geometries moved by the same active joints) have a constant h and a zero gradient and are left
 /// out (an explicit self pair of that kind is refused). Pair order: self pairs (in the geometry order of the URDF), then world pairs
@@ -86,7 +86,7 @@ struct CollisionSettings {
   /// Directories searched for the URDF's package:// and relative mesh paths (Pinocchio's package
   /// directories; the URDF file's own directory is searched too when loading from a file).
   std::vector<std::string> package_dirs;
-  /// SRDF (MoveIt format) whose <disable_collisions link1=".." link2=".."/> removes self pairs:
+  /// SRDF (MoveIt format) whose `<disable_collisions link1=".." link2=".."/>` removes self pairs:
   /// a file path, or the XML itself in srdf_xml (at most one of the two). Every link it names must
   /// be a link of the URDF.
   std::string srdf_path;
@@ -95,7 +95,7 @@ struct CollisionSettings {
   bool self_collision = true;
   /// Leave out the pairs of the links of one URDF joint (parent, child). Default on.
   bool disable_adjacent = true;
-  /// Explicit self pairs by geometry name (Pinocchio's "<link>_<k>") or link name (every geometry of
+  /// Explicit self pairs by geometry name (Pinocchio's `<link>_<k>`) or link name (every geometry of
   /// the link); when non-empty, only these self pairs (no SRDF, no adjacency rule). A pair of a
   /// geometry or link with itself is refused.
   std::vector<std::pair<std::string, std::string>> self_pairs;
@@ -136,13 +136,13 @@ class CollisionModel {
   CollisionData make_data() const;
 
   int num_geometries() const noexcept;
-  /// Robot geometry names (Pinocchio's "<link>_<k>") and the link of each.
+  /// Robot geometry names (Pinocchio's `<link>_<k>`) and the link of each.
   const std::vector<std::string>& geometry_names() const noexcept;
   const std::vector<std::string>& geometry_links() const noexcept;
   const std::vector<WorldObject>& world() const noexcept;
   int num_pairs() const noexcept;
   const std::vector<CollisionPair>& pairs() const noexcept;
-  /// "<a>|<b>" by geometry / object names, one per pair.
+  /// `<a>|<b>` by geometry / object names, one per pair.
   const std::vector<std::string>& pair_names() const noexcept;
   const CollisionSettings& settings() const noexcept;
   /// True if this model was built on robot (or a copy of it).

@@ -249,9 +249,16 @@ TEST(Collision, DistancesMatchCoalDirectly) {
 // gradient) near contact (h = 0.004) and in penetration (h = −0.01), for every pair that reaches them.
 // Where the witness points jump (a kink of d), forward and backward differences disagree and the point
 // is skipped: there the row is a subgradient's (docs/robot_layer.md).
-void check_gradients(const RobotModel& robot, const std::vector<std::string>& must_cover) {
+// approximate_epa: coal's EPA on a cylinder returns approximate penetration witnesses (its source says so;
+// more iterations do not change them), so there the checks in penetration are counted, not asserted, and at
+// least 3 in 4 of them must agree; near contact (GJK) every check is asserted.
+void check_gradients(const RobotModel& robot, const std::vector<std::string>& must_cover,
+                     const std::string& urdf = toy_urdf(), const CollisionSettings& settings = toy_settings(),
+                     bool approximate_epa = false) {
+  int epa_checked = 0, epa_agree = 0;
+  double epa_worst = 0.0;
   RobotData data = robot.make_data();
-  const CollisionModel m = CollisionModel::from_urdf_string(robot, toy_urdf(), toy_settings());
+  const CollisionModel m = CollisionModel::from_urdf_string(robot, urdf, settings);
   CollisionData cd = m.make_data();
   const JointSelection& sel = robot.joint_selection();
   const int n = robot.n_active(), P = m.num_pairs();
@@ -294,9 +301,14 @@ void check_gradients(const RobotModel& robot, const std::vector<std::string>& mu
         }
         if (!smooth) continue;
         SCOPED_TRACE(m.pair_names()[k] + (target > 0 ? " near contact" : " in penetration"));
-        EXPECT_LT((G.row(k).transpose() - fd).cwiseAbs().maxCoeff(), 1e-4 * (1.0 + fd.norm())) << "q = " << q.transpose()
-                                                                                            << "\nG = " << G.row(k)
-                                                                                            << "\nfd = " << fd.transpose();
+        const double err = (G.row(k).transpose() - fd).cwiseAbs().maxCoeff(), tol = 1e-4 * (1.0 + fd.norm());
+        if (approximate_epa && target < 0) {
+          ++epa_checked;
+          epa_agree += err < tol;
+          epa_worst = std::max(epa_worst, err);
+        } else {
+          EXPECT_LT(err, tol) << "q = " << q.transpose() << "\nG = " << G.row(k) << "\nfd = " << fd.transpose();
+        }
         (target > 0 ? near : inside)[static_cast<std::size_t>(k)]++;
       }
     }
@@ -306,6 +318,11 @@ void check_gradients(const RobotModel& robot, const std::vector<std::string>& mu
     ASSERT_GE(k, 0) << name;
     EXPECT_GT(near[static_cast<std::size_t>(k)], 0) << name << " never checked near contact";
     EXPECT_GT(inside[static_cast<std::size_t>(k)], 0) << name << " never checked in penetration";
+  }
+  if (approximate_epa) {
+    std::printf("EPA in penetration: %d of %d gradients within 1e-4 (1 + |fd|), worst difference %.2e\n", epa_agree,
+                epa_checked, epa_worst);
+    EXPECT_GE(4 * epa_agree, 3 * epa_checked);
   }
 }
 
@@ -319,6 +336,19 @@ const std::vector<std::string> kCovered = {
     "base_0|l2_0", "base_0|l3_0", "base_0|l4_0", "l1_0|l3_0", "l1_0|l4_0"};
 
 TEST(Collision, GradientsMatchFiniteDifferences) { check_gradients(toy_robot(), kCovered); }
+
+// A cylinder on the last link (instead of the mesh cube) against every world shape and the base's box. In
+// penetration coal's EPA is approximate on cylinders (counted, see check_gradients).
+TEST(Collision, CylinderGradientsMatchFiniteDifferences) {
+  std::string urdf = toy_urdf();
+  const auto m = urdf.find("<mesh");
+  urdf.replace(m, urdf.find("/>", m) + 2 - m, "<cylinder radius=\"0.03\" length=\"0.1\"/>");
+  const RobotModel robot = RobotModel::from_urdf_string(urdf, {}, "collision_cylinder");
+  check_gradients(robot,
+                  {"l4_0|ball", "l4_0|crate", "l4_0|bar", "l4_0|post", "l4_0|floor", "l4_0|screen", "l4_0|rock",
+                   "base_0|l4_0", "l2_0|l4_0", "l1_0|l4_0"},
+                  urdf, toy_settings(), true);
+}
 
 // A locked joint: its column never enters (the gradient has n_active columns and the differences move
 // the active joints only).
