@@ -504,6 +504,22 @@ TEST(Collision, ControllerStepIsAllocationFree) {
   }
   EXPECT_EQ(allocations, 0);
   EXPECT_GE(min_h, -1e-9);
+  // A query that returns a non-finite distance (a sphere at 1e200 m: its distance overflows) fails the step
+  // with a reason, q̇ = 0, and names the pair.
+  CollisionSettings far = s;
+  far.world.push_back(WorldObject::sphere("far", Eigen::Vector3d(1e200, 0.0, 0.0), 0.1));
+  auto bad = std::make_shared<const CollisionModel>(CollisionModel::from_urdf_string(robot, sphere_urdf(), far));
+  SafeVelocityController failing(robot, task, cs, {}, {}, {}, bad);
+  ControllerOutput fout = failing.make_output();
+  {
+    rangeguard_test::AllocationCounter counter;
+    EXPECT_EQ(failing.step(q, target, zero, fout), Status::NumericalError);
+    EXPECT_EQ(counter.count(), 0);
+  }
+  EXPECT_NE(std::string(fout.reason).find("collision distance query failed"), std::string::npos) << fout.reason;
+  EXPECT_TRUE(fout.qdot.isZero());
+  ASSERT_GE(failing.collision()->data().failed_pair(), 0);
+  EXPECT_NE(bad->pair_names()[failing.collision()->data().failed_pair()].find("far"), std::string::npos);
   // The sampled-data guarantee's curvature bounds know link points only: refused with a collision model.
   ControllerSettings sd = cs;
   sd.strict.enabled = false;
