@@ -308,6 +308,12 @@ std::shared_ptr<CollisionModel::Impl> build(const RobotModel& robot, const std::
                                 "; allowed: >= 1");
   if (!s.srdf_path.empty() && !s.srdf_xml.empty())
     throw std::invalid_argument(where + ": both CollisionSettings.srdf_path and srdf_xml are given; allowed: one");
+  if (!s.self_pairs.empty() && (!s.srdf_path.empty() || !s.srdf_xml.empty()))
+    throw std::invalid_argument(where + ": CollisionSettings.self_pairs and an SRDF are both given; allowed: one "
+                                "(explicit pairs are used as they are)");
+  if (!s.self_pairs.empty() && !s.self_collision)
+    throw std::invalid_argument(where + ": CollisionSettings.self_pairs is given with self_collision = false; "
+                                "allowed: self pairs only with self_collision = true");
 
   // Robot geometry: Pinocchio's URDF parser with coal's mesh loader.
   const pinocchio::Model& model = pinocchio_model(robot);
@@ -537,8 +543,8 @@ Status query(const CollisionModel::Impl& m, const RobotModel& robot, const Robot
     const Eigen::Vector3d sep = r.nearest_points[1] - r.nearest_points[0];
     if (!n.allFinite() || !(std::abs(n.norm() - 1.0) < 1e-6)) {
       // Some shape pairs leave the normal unset at a positive distance: the separation's direction.
-      const double len = sep.norm();
-      if (len > 0.0 && std::isfinite(len)) n = sep / len;
+      const double len = sep.norm();  // p_b − p_a = d n: the separation points against n in penetration
+      if (len > 0.0 && std::isfinite(len)) n = (r.min_distance < 0.0 ? -1.0 : 1.0) * sep / len;
     }
     if (!std::isfinite(r.min_distance) || !r.nearest_points[0].allFinite() || !r.nearest_points[1].allFinite() ||
         !n.allFinite() || !(std::abs(n.norm() - 1.0) < 1e-6)) {

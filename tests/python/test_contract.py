@@ -69,7 +69,7 @@ def properties(t):
 PLAIN = {
     "QpSettings", "QpProblem", "RankSettings", "FilterSettings", "SafetyFilterSettings", "JointSpaceFilterSettings",
     "SingularitySettings", "LinkSphere", "RobotModelSettings", "LinkPoint", "SampledDataSettings", "StrictSettings",
-    "ControllerSettings",
+    "ControllerSettings", "CollisionSettings",
 }
 # No constructor: covered through their subclasses' instances.
 ABSTRACT = {"Barrier", "ConfigurationBarrier", "Task", "FilterSettings"}
@@ -167,6 +167,16 @@ def subjects():
     ctrl = _controller(full)
     P, PJ = _points()
     xa, xb = np.array([0.5, 0.0, 0.4, 0.1, 0.0, 0.2]), np.array([0.4, 0.1, 0.4, 0.0, 0.1, 0.2])
+    cs = cr.CollisionSettings()
+    shelf = cr.WorldObject.box("shelf", [0.3, 0.8, 0.02], np.array([[1.0, 0, 0, 0.45], [0, 1, 0, 0], [0, 0, 1, 0.45],
+                                                                      [0, 0, 0, 1]]))
+    cs.world = [shelf, cr.WorldObject.half_space("table", [0.0, 0.0, 1.0], 0.0)]
+    cmodel = cr.CollisionModel.from_urdf_file(robot, PANDA, cs)
+    cdata = cmodel.make_data()
+
+    def collision_eval():
+        robot.update(data, Q0)
+        return cmodel.evaluate(robot, data, cdata), cdata.distance, cdata.normal
     return {
         "SphereObstacle": [(sphere, lambda: sphere.evaluate(X3))],
         "HalfSpace": [(wall, lambda: wall.evaluate(X3))],
@@ -195,6 +205,9 @@ def subjects():
         "StackedTask": [(stack, lambda: stack.evaluate(robot, data))],
         "PoseCoordinates": [(coords, lambda: coords.error(xa, xb))],
         "LinkPoints": [(lps, lambda: lps.evaluate(robot, data))],
+        "WorldObject": [(shelf, lambda: None)],
+        "CollisionModel": [(cmodel, collision_eval)],
+        "CollisionData": [(cdata, collision_eval)],
         "SafeVelocityController": [(ctrl, lambda: _step(ctrl))],
         "ControllerOutput": [(_step(ctrl), lambda: None)],
     }
@@ -246,6 +259,18 @@ def plain_subjects():
         robot.update(d, Q0)
         return lambda: lp.evaluate(robot, d)
 
+    def collision_consumer(s):
+        m = cr.CollisionModel.from_urdf_file(robot, PANDA, s)
+        d, cd = robot.make_data(), m.make_data()
+        robot.update(d, Q0)
+        return lambda: (m.evaluate(robot, d, cd), m.pair_names, m.settings.margin)
+
+    def collision_settings():
+        s = cr.CollisionSettings()
+        s.world = [cr.WorldObject.sphere("ball", [0.5, 0.0, 0.5], 0.1)]
+        s.margin = 0.01
+        return s
+
     def controller_consumer(s):
         c = _controller(robot, settings=s)
         return lambda: _step(c)
@@ -290,6 +315,7 @@ def plain_subjects():
         "ControllerSettings": (_controller_settings, controller_consumer),
         "SampledDataSettings": (sampled, with_sampled),
         "StrictSettings": (lambda: cr.StrictSettings(), with_strict),
+        "CollisionSettings": (collision_settings, collision_consumer),
     }
 
 

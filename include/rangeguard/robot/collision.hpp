@@ -96,8 +96,9 @@ struct CollisionSettings {
   /// Leave out the pairs of the links of one URDF joint (parent, child). Default on.
   bool disable_adjacent = true;
   /// Explicit self pairs by geometry name (Pinocchio's `<link>_<k>`) or link name (every geometry of
-  /// the link); when non-empty, only these self pairs (no SRDF, no adjacency rule). A pair of a
-  /// geometry or link with itself is refused.
+  /// the link); when non-empty, only these self pairs (no adjacency rule; an SRDF, or self_collision =
+  /// false, is refused beside them). A pair of a geometry or link with itself is refused, and so is one
+  /// that no active joint moves relative to each other.
   std::vector<std::pair<std::string, std::string>> self_pairs;
   /// Obstacles; names unique, non-empty.
   std::vector<WorldObject> world;

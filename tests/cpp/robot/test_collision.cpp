@@ -171,6 +171,7 @@ TEST(Collision, ToyGeometryAndPairs) {
   s.self_pairs = {{"l4", "base_0"}, {"base", "l4"}};  // by link or geometry name; duplicates merged
   const CollisionModel m3 = CollisionModel::from_urdf_string(robot, toy_urdf(), s);
   ASSERT_EQ(m3.num_pairs(), 1);
+  s.self_pairs.clear();
   s.self_collision = false;
   EXPECT_EQ(CollisionModel::from_urdf_string(robot, toy_urdf(), s).num_pairs(), 0);
 }
@@ -615,6 +616,12 @@ TEST(Collision, SetUpErrors) {
   expect(s, "with itself");
   s.self_pairs = {{"l2", "nothing"}};
   expect(s, "'nothing'");
+  s.self_pairs = {{"l2", "l4"}};
+  s.srdf_xml = "<robot/>";
+  expect(s, "both given");
+  s.srdf_xml.clear();
+  s.self_collision = false;
+  expect(s, "self_collision = false");
   // Settings.
   s = {};
   s.margin = -0.1;
