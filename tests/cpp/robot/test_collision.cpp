@@ -8,6 +8,8 @@
 #include <coal/distance.h>
 #include <coal/shape/geometric_shapes.h>
 
+#include <algorithm>
+#include <chrono>
 #include <cstdio>
 #include <fstream>
 #include <functional>
@@ -418,6 +420,15 @@ TEST(Collision, PandaFromPybulletData) {
     (void)m.distances(robot, data, cd, h);
   }
   EXPECT_LE(counter.count(), 4 * 2 * 20 * m.num_pairs());  // coal's GJK / EPA (StepIsAllocationFree)
+  // Time of one evaluation (every pair with h and ∂h/∂q), median of 200.
+  std::vector<double> us;
+  for (int i = 0; i < 200; ++i) {
+    const auto t0 = std::chrono::steady_clock::now();
+    (void)m.evaluate(robot, data, cd, h, G);
+    us.push_back(std::chrono::duration<double, std::micro>(std::chrono::steady_clock::now() - t0).count());
+  }
+  std::sort(us.begin(), us.end());
+  std::printf("Panda collision evaluate (%d pairs): median %.1f us, p99 %.1f us\n", m.num_pairs(), us[100], us[198]);
 }
 
 // rangeguard's side of a step allocates nothing: with closed-form coal queries (spheres against spheres,
@@ -674,6 +685,7 @@ TEST(Collision, ControllerKeepsClearance) {
   double min_h = 1e9;
   long allocations = 0;
   int solved = 0, max_queries = 0;
+  std::vector<double> step_us;
   for (int k = 0; k < 300; ++k) {
     Status st;
     {
@@ -682,13 +694,16 @@ TEST(Collision, ControllerKeepsClearance) {
       if (k > 0) allocations += counter.count();
     }
     max_queries = std::max(max_queries, 1 + out.strict_predictions);
+    step_us.push_back(out.total_time_us);
     if (is_success(st)) ++solved;
     ASSERT_TRUE(is_success(st) || st == Status::Infeasible) << to_string(st) << " " << out.reason;
     const auto hc = out.filter.configuration_h.tail(P);
     min_h = std::min(min_h, hc.minCoeff());
     q += cs.filter.dt * out.qdot;
   }
-  std::printf("collision rows: %d, min h over 300 steps: %.3e m, solved %d\n", P, min_h, solved);
+  std::sort(step_us.begin(), step_us.end());
+  std::printf("collision rows: %d, min h over 300 steps: %.3e m, solved %d, step median %.1f us, p99 %.1f us\n", P,
+              min_h, solved, step_us[150], step_us[296]);
   std::printf("Panda: %ld allocations in 299 steps (coal's GJK / EPA)\n", allocations);
   EXPECT_LE(allocations, 4L * 299L * max_queries * P);
   EXPECT_GE(min_h, -1e-6);
