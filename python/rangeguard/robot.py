@@ -14,6 +14,14 @@ pink and mink (tasks and barriers named by frame, one class per concept)::
     out = ctrl.step(q, x_desired, xdot_desired)        # send out.qdot
     ctrl.h(out)["panda_link4/table"]                   # that barrier's h rows (m); ctrl.min_h(out)
 
+Collision rows from the robot's own URDF geometry (coal), one per pair::
+
+    shelf = WorldObject.box("shelf", size=[0.3, 0.8, 0.02], pose=T_shelf)    # T_shelf (4, 4)
+    collision = CollisionModel(robot, [shelf, WorldObject.half_space("table", [0, 0, 1], 0.0)],
+                               srdf="panda.srdf", margin=0.02, kappa=10.0)
+    ctrl = SafeVelocityController(robot, task, settings, barriers, collision=collision)
+    ctrl.min_h(out)["collision"]                       # the closest pair's h (m)
+
 Everything here is the C++ robot layer (``rangeguard/robot/*.hpp``) underneath; the extension module
 ``rangeguard._core`` is not needed by a user. A scenario file's controller:
 :func:`rangeguard.scenarios.make_controller`.
