@@ -4,6 +4,7 @@
 // shape and against each other, locked joints, pair selection (adjacency, SRDF, explicit pairs),
 // set-up errors, allocation-free evaluation, and the controller's collision rows on the Panda.
 #include <gtest/gtest.h>
+#include <unistd.h>
 
 #include <coal/distance.h>
 #include <coal/shape/geometric_shapes.h>
@@ -28,10 +29,16 @@ namespace {
 
 constexpr double kCube = 0.08;  // side of the mesh cube on l4
 
+// A file name in the test's temp directory of this process only: ctest runs the cases of this file as
+// parallel processes, which must not write one another's files.
+std::string temp_file(const std::string& stem) {
+  return ::testing::TempDir() + stem + "_" + std::to_string(static_cast<long>(::getpid())) + ".obj";
+}
+
 // A cube mesh (OBJ) of side kCube centred at its origin, written once into the test's temp directory.
 std::string cube_mesh_path() {
   static const std::string path = [] {
-    const std::string p = ::testing::TempDir() + "rangeguard_collision_cube.obj";
+    const std::string p = temp_file("rangeguard_collision_cube");
     std::ofstream f(p);
     const double a = kCube / 2;
     for (int i = 0; i < 8; ++i)
@@ -592,9 +599,9 @@ TEST(Collision, SetUpErrors) {
   };
   // Missing mesh; a mesh that is not a mesh.
   expect_one_line([&] { CollisionModel::from_urdf_string(robot, toy_urdf("/nonexistent/dir/cube.obj"), {}); }, "cube.obj");
-  const std::string junk = ::testing::TempDir() + "rangeguard_collision_junk.obj";
+  const std::string junk = temp_file("rangeguard_collision_junk");
   std::ofstream(junk) << "this is not a mesh\n";
-  expect_one_line([&] { CollisionModel::from_urdf_string(robot, toy_urdf(junk), {}); }, "junk.obj");
+  expect_one_line([&] { CollisionModel::from_urdf_string(robot, toy_urdf(junk), {}); }, "rangeguard_collision_junk");
   expect_one_line([&] { CollisionModel::from_urdf_file(robot, "/nonexistent/robot.urdf", {}); }, "/nonexistent/robot.urdf");
   // SRDF naming a link the URDF lacks; an unreadable SRDF file.
   CollisionSettings s;
