@@ -3,7 +3,9 @@
 // columns). Configuration errors must be std::invalid_argument; every filter() output must pass
 // rangeguard_checks::check_filter_output. See fuzz/README.md.
 #include <cmath>
+#include <algorithm>
 #include <cstdint>
+#include <limits>
 #include <stdexcept>
 
 #include "fuzz_barriers.hpp"
@@ -42,6 +44,32 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
     FilterOutput out = filter.make_output(), out_qr = filter_qr.make_output();
     const int steps = in.integer(1, 3);
     for (int k = 0; k < steps; ++k) {
+      const rangeguard_fuzz::StepInput step = rangeguard_fuzz::decode_step(in, s);
+      rangeguard_fuzz::check_step(filter, ctx, step, out);
+      rangeguard_fuzz::check_step(filter_qr, ctx, step, out_qr);
+    }
+    // After the steps (so that the corpus keeps its meaning: reading past the end yields 0): with a
+    // set flag and joint-rate limits, a box within them from one byte per side (set_joint_velocity_bounds;
+    // it need not contain 0; ±inf where a limit is inf), then one more step checked against it.
+    if (in.flag() && s.joint_velocity_limit.size() > 0) {
+      const int n = s.joint_dim;
+      const double inf = std::numeric_limits<double>::infinity();
+      Eigen::VectorXd lo(n), hi(n);
+      for (int i = 0; i < n; ++i) {
+        const double lim = s.joint_velocity_limit(i);
+        auto side = [&] {
+          const double f = in.byte() / 255.0;
+          if (std::isfinite(lim)) return lim * (2.0 * f - 1.0);
+          return f < 0.1 ? -inf : f > 0.9 ? inf : 10.0 * (2.0 * f - 1.0);
+        };
+        const double a = side(), b = side();
+        lo(i) = std::min(a, b);
+        hi(i) = std::max(a, b);
+      }
+      RG_FUZZ_CHECK(filter.set_joint_velocity_bounds(lo, hi) == Status::Solved, "a box within the limits refused");
+      RG_FUZZ_CHECK(filter_qr.set_joint_velocity_bounds(lo, hi) == Status::Solved, "a box within the limits refused");
+      ctx.joint_velocity_lower = lo;
+      ctx.joint_velocity_upper = hi;
       const rangeguard_fuzz::StepInput step = rangeguard_fuzz::decode_step(in, s);
       rangeguard_fuzz::check_step(filter, ctx, step, out);
       rangeguard_fuzz::check_step(filter_qr, ctx, step, out_qr);

@@ -28,6 +28,8 @@ inline constexpr double kRelTol = 1e-9;
 struct CheckContext {
   std::vector<rangeguard::BarrierPtr> barriers;
   Eigen::VectorXd joint_velocity_limit;  // empty = none
+  /// Bounds set by SafetyFilter::set_joint_velocity_bounds (both empty: ∓joint_velocity_limit).
+  Eigen::VectorXd joint_velocity_lower, joint_velocity_upper;
   bool certifies_execution = true;       // false for FeasibilityMode::None
   /// Absolute slack of a certificate, in the units of ḣ: 0 (strictly relative; the million-call run)
   /// or the filters' documented verification floor τ = 1e-9 (the fuzzers, whose inputs include
@@ -66,6 +68,11 @@ inline const char* check_filter_output(const CheckContext& c, const Eigen::Ref<c
   if (lim.size() > 0)
     for (Eigen::Index i = 0; i < lim.size(); ++i)
       if (std::abs(out.qdot(i)) > lim(i) + kRelTol * std::max(1.0, lim(i))) return "joint-rate limit broken";
+  const auto &lo = c.joint_velocity_lower, &hi = c.joint_velocity_upper;
+  for (Eigen::Index i = 0; i < lo.size(); ++i)
+    if (out.qdot(i) > hi(i) + kRelTol * std::max(1.0, std::abs(hi(i))) ||
+        out.qdot(i) < lo(i) - kRelTol * std::max(1.0, std::abs(lo(i))))
+      return "joint-velocity bound broken";
   const Eigen::VectorXd& v = c.certifies_execution ? out.u_exec : out.u;
   const Eigen::VectorXd jq_terms = J.cwiseAbs() * out.qdot.cwiseAbs();  // (|J| |q̇|)_j
   const int m = static_cast<int>(x.size());
