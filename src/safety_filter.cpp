@@ -30,11 +30,11 @@ int max_inequalities(const SafetyFilterSettings& s, int barrier_rows, int config
   return rows;
 }
 
-// Sizes of the least-violation QP (src/recovery.cpp): all rows plus σ ≥ 0 per soft row; none with Stop.
 // The factor on feasibility_tolerance of every inequality row when a step's verification fails: the
 // problem is solved once more with each row held 100 times tighter (SafetyFilter::run).
 constexpr double kRetryTolerance = 1e-2;
 
+// Sizes of the least-violation QP (src/recovery.cpp): all rows plus σ ≥ 0 per soft row; none with Stop.
 bool recovers(const SafetyFilterSettings& s) { return s.infeasible == InfeasibleResponse::LeastViolation; }
 int relaxation_equalities(const SafetyFilterSettings& s) {
   return recovers(s) && s.mode == FeasibilityMode::Equality ? s.task_dim : 0;
@@ -459,7 +459,10 @@ Status SafetyFilter::run(const Eigen::Ref<const Eigen::MatrixXd>& J, const Eigen
     compute_velocities(J, out);
     if (nl > 0 && rates_exceeded(out.qdot)) {
       status = hold_joint_rates(J, nb, status, out, retry);  // joint-rate rows follow the barrier rows
-      if (!is_success(status)) break;
+      if (!is_success(status)) {
+        if (retry) status = Status::NumericalError;  // the first answer's failure: its verification
+        break;
+      }
     }
     detail::small_matvec(ws_->G, out.u_exec, out.hdot);
     if (nc > 0) ConfigurationBarrierSet::rate(ws_->Gc, out.qdot, out.configuration_hdot);
@@ -478,7 +481,10 @@ Status SafetyFilter::run(const Eigen::Ref<const Eigen::MatrixXd>& J, const Eigen
     // solving in u hold Nᵀu = 0 to, and a rate row's with 1/σ_r).
     ws_->row_tol.head(ws_->nin).setConstant(kRetryTolerance);
     status = solve_qp_again(out, ws_->row_tol.data());
-    if (!is_success(status)) break;
+    if (!is_success(status)) {
+      status = Status::NumericalError;  // (the first answer was found; it failed its verification)
+      break;
+    }
   }
   if (retry) ws_->row_tol.setOnes();
   if (!is_success(status)) {
