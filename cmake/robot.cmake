@@ -37,6 +37,7 @@ add_library(rangeguard_robot STATIC
   src/robot/controller.cpp
   src/robot/sampled_data.cpp
   src/robot/strict.cpp
+  src/robot/command_limits.cpp
   src/robot/urdf_log.cpp
   src/robot/collision.cpp)
 add_library(rangeguard::robot ALIAS rangeguard_robot)

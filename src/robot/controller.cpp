@@ -93,7 +93,9 @@ ControllerSettings prepared(ControllerSettings s, const RobotModel& robot, const
             "velocity_limits = custom");
       warnings.push_back(kUnlimitedVelocityWarning);
       // The sampled-data guarantee's speed box is a joint-rate row: the filter gets rows at +inf.
-      if (s.sampled_data.enabled) s.filter.joint_velocity_limit = Eigen::VectorXd::Constant(n, kInf);
+      // So are the bounds of the command limits (ControllerSettings::command_limits).
+      if (s.sampled_data.enabled || !s.command_limits.empty())
+        s.filter.joint_velocity_limit = Eigen::VectorXd::Constant(n, kInf);
       break;
     default:
       throw std::invalid_argument("ControllerSettings.velocity_limits is invalid; allowed: urdf, custom, unlimited");
@@ -236,6 +238,7 @@ SafeVelocityController::SafeVelocityController(const RobotModel& robot, TaskPtr 
   positions_.setZero(3, P);
   point_jacobians_.setZero(3 * P, n);
   last_qdot_.setZero(n);
+  prepare_command_limits();
   prepare_sampled_data(filter_.barriers());
   prepare_strict();
 }
@@ -253,6 +256,10 @@ ControllerOutput SafeVelocityController::make_output() const {
     out.speed_box.setZero(robot_.n_active());
     out.barrier_margin.setZero(filter_.num_barrier_rows());
     out.configuration_margin.setZero(filter_.num_configuration_rows());
+  }
+  if (command_limited_) {
+    out.command_lower = cmd_lo_;
+    out.command_upper = cmd_hi_;
   }
   if (strict_) {
     out.h_next.setZero(filter_.num_barrier_rows());
@@ -283,8 +290,19 @@ Status SafeVelocityController::run(const Eigen::Ref<const Eigen::VectorXd>& q,
   const int m = task_->dim(), n = robot_.n_active(), nq = robot_.nq();
   // A step that fails before the filter's result at this q (or that finds the controller busy): every
   // field of out is invalidated, whatever its size (no resizing, no allocation).
+  bool commanded = false;  // the box of this step is set: a failure commands its braking point
   auto fail = [&](const char* reason, Status status = Status::InvalidInput, InputError error = InputError::None) {
     invalidate(out, status, reason, error);
+    if (commanded) {  // with command limits: brake at the limits instead of q̇ = 0 (docs/command_limits.md)
+      robot_.joint_selection().expand(brake_, out.qdot);
+      out.max_abs_qdot = brake_.cwiseAbs().maxCoeff();
+      out.command_lower = cmd_lo_;
+      out.command_upper = cmd_hi_;
+      record_command(brake_);
+    } else {
+      out.command_lower.setConstant(std::numeric_limits<double>::quiet_NaN());
+      out.command_upper.setConstant(std::numeric_limits<double>::quiet_NaN());
+    }
     out.kinematics_time_us = elapsed_us(t0);
     out.total_time_us = out.kinematics_time_us;
     return status;
@@ -304,9 +322,17 @@ Status SafeVelocityController::run(const Eigen::Ref<const Eigen::VectorXd>& q,
       (strict_ && (out.h_next.size() != filter_.num_barrier_rows() ||
                    out.configuration_h_next.size() != filter_.num_configuration_rows() ||
                    out.strict_margin.size() != filter_.num_barrier_rows() ||
-                   out.strict_configuration_margin.size() != filter_.num_configuration_rows())))
+                   out.strict_configuration_margin.size() != filter_.num_configuration_rows())) ||
+      (command_limited_ && (out.command_lower.size() != n || out.command_upper.size() != n)))
     return fail("the output was not made by this controller's make_output()", Status::InvalidInput,
                 InputError::OutputSize);
+  if (command_limited_) {
+    // The box of the command limits from the history (the rate limits in use; the sampled-data guarantee
+    // intersects it with its speed box below). Every failure from here on commands its braking point.
+    if (apply_command_box(nullptr) != Status::Solved) return fail("command-limit box is not valid");
+    brake_full_ = brake_;
+    commanded = true;
+  }
   if (q.size() != nq)
     return fail("q must have nq entries (the controlled joints, locked ones included)", Status::InvalidInput,
                 InputError::ConfigurationSize);
@@ -374,13 +400,23 @@ Status SafeVelocityController::run(const Eigen::Ref<const Eigen::VectorXd>& q,
   if (is_success(status)) {
     sel.expand(out.filter.qdot, out.qdot);
     out.max_abs_qdot = out.filter.qdot.size() ? out.filter.qdot.cwiseAbs().maxCoeff() : 0.0;
-    last_qdot_ = out.filter.qdot;
+    record_command(out.filter.qdot);
   } else {
-    out.qdot.setZero();
-    out.max_abs_qdot = 0.0;
-    last_qdot_.setZero();
     // A failure decided after the filter (the strict step's): its output says so too, with q̇ = 0.
     if (out.filter.status != status) filter_fallback(out.filter, status, InputError::None);
+    if (command_limited_) {  // brake at the limits: the box's point closest to 0 (docs/command_limits.md)
+      sel.expand(brake_, out.qdot);
+      out.max_abs_qdot = brake_.cwiseAbs().maxCoeff();
+      record_command(brake_);
+    } else {
+      out.qdot.setZero();
+      out.max_abs_qdot = 0.0;
+      record_command(out.filter.qdot);  // 0
+    }
+  }
+  if (command_limited_) {
+    out.command_lower = cmd_lo_;
+    out.command_upper = cmd_hi_;
   }
   out.total_time_us = elapsed_us(t0);
   return status;
@@ -390,6 +426,7 @@ Status SafeVelocityController::reset() noexcept {
   detail::BusyGuard guard(busy_);
   if (!guard.owned()) return Status::Busy;
   last_qdot_.setZero();
+  last_accel_.setZero();
   return Status::Solved;
 }
 

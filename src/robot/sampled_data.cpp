@@ -124,6 +124,10 @@ Status SafeVelocityController::apply_sampled_data(ControllerOutput& out, double 
   const double dt = settings_.filter.dt;
   for (int i = 0; i < n; ++i)
     vbar_(i) = shrink * std::min(full_limit_(i), std::max(sd.speed_floor, sd.speed_growth * std::abs(last_qdot_(i))));
+  // With command limits the box never goes below the speed the arm can brake to in this step (its
+  // acceleration limits decide that, not the guarantee): v̄_i ≥ |braking command_i| (docs/command_limits.md).
+  if (command_limited_)
+    for (int i = 0; i < n; ++i) vbar_(i) = std::max(vbar_(i), std::abs(brake_full_(i)));
   // Task rows: f convex in the point p (linear, or ‖p − c‖² − ρ²), so over the step
   // f(p₁) ≥ f(p₀) + ∇f(p₀)ᵀ(p₁ − p₀) and p₁ − p₀ = Δt J_p q̇ + r with ‖r‖ ≤ ½ Δt² S: the row's change is
   // at least Δt ∇φ q̇ − ½ Δt² ‖∇f(p₀)‖ S, hence μ = ½ Δt ‖∇f(p₀)‖ S.
@@ -145,6 +149,8 @@ Status SafeVelocityController::apply_sampled_data(ControllerOutput& out, double 
   if (!margin_task_.allFinite() || !margin_config_.allFinite()) return Status::InvalidInput;
   if (filter_.set_joint_velocity_limit(vbar_) != Status::Solved) return Status::InvalidInput;
   if (filter_.set_barrier_margin(margin_task_, margin_config_) != Status::Solved) return Status::InvalidInput;
+  // set_joint_velocity_limit reset the bounds: the command limits' box again, intersected with v̄.
+  if (command_limited_ && apply_command_box(&vbar_) != Status::Solved) return Status::InvalidInput;
   out.speed_box = vbar_;
   out.barrier_margin = margin_task_;
   out.configuration_margin = margin_config_;

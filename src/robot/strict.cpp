@@ -85,8 +85,14 @@ bool SafeVelocityController::predict(const Eigen::Ref<const Eigen::VectorXd>& q,
                                      double scale) noexcept {
   const JointSelection& sel = robot_.joint_selection();
   const double step = settings_.filter.dt * scale;
-  sel.expand(out.filter.qdot, qdot_full_);
-  q_next_ = q + step * qdot_full_;
+  if (scale != 1.0 && braking_base()) {  // command limits: scaled back toward the braking command b, b + s (q̇ − b)
+    cmd_tmp_ = brake_ + scale * (out.filter.qdot - brake_);
+    sel.expand(cmd_tmp_, qdot_full_);
+    q_next_ = q + settings_.filter.dt * qdot_full_;
+  } else {
+    sel.expand(out.filter.qdot, qdot_full_);
+    q_next_ = q + step * qdot_full_;
+  }
   // Positions only (no Jacobians) where the task supports it, else the full update.
   if (robot_.update_positions(data_next_, q_next_) != Status::Solved) return false;
   if (task_->value(robot_, data_next_, x_next_) != Status::Solved &&
@@ -123,6 +129,7 @@ double SafeVelocityController::point_curvature_bound(const Eigen::Ref<const Eige
 // point_curvature_bound under |q̇_i| ≤ s|q̇_i| and L = ‖∇f‖. Exact for rows linear in q.
 bool SafeVelocityController::bound_next(ControllerOutput& out, double scale) noexcept {
   const FilterOutput& f = out.filter;
+  if (scale != 1.0 && braking_base()) return false;  // not along s q̇: forward kinematics decide
   const double step = settings_.filter.dt * scale;
   for (Eigen::Index k = 0; k < vbar_.size(); ++k) vbar_(k) = scale * std::abs(f.qdot(k));
   for (std::size_t i = 0; i < task_margin_rows_.size(); ++i) {
@@ -176,6 +183,27 @@ bool SafeVelocityController::tracking_allowance(ControllerOutput& out) noexcept 
   return lag_task_.allFinite() && lag_config_.allFinite();
 }
 
+bool SafeVelocityController::braking_base() const noexcept {
+  return command_limited_ && !brake_.isZero(0.0);
+}
+
+// ḣ_b = ∂h/∂x J b (task rows) and ∂c/∂q b (configuration rows) of the braking command b, at q.
+bool SafeVelocityController::braking_rates(ControllerOutput& out) noexcept {
+  int row = 0;
+  for (const BarrierPtr& b : filter_.barriers()) {
+    const int k = b->num_rows();
+    if (!b->evaluate(out.x, out.h_next.segment(row, k), G_next_.middleRows(row, k))) return false;
+    row += k;
+  }
+  x_next_.noalias() = out.J * brake_;
+  hb_task_.noalias() = G_next_ * x_next_;
+  if (const auto& set = filter_.configuration()) {
+    if (!set->evaluate(q_active_, positions_, point_jacobians_, out.configuration_h_next, Gc_next_)) return false;
+    hb_config_.noalias() = Gc_next_ * brake_;
+  }
+  return hb_task_.allFinite() && hb_config_.allFinite();
+}
+
 namespace {
 // Discrete-time targets of one row (docs/strict.md): what the re-solves aim at, and what a scaled-back
 // command must keep (reached by q̇ = 0 for the kinematic model).
@@ -208,6 +236,14 @@ Status SafeVelocityController::enforce_strict(const Eigen::Ref<const Eigen::Vect
     return status;
   }
   const FilterOutput& f = out.filter;
+  // With command limits whose box excludes 0, the scale-back runs toward the braking command b (the box's
+  // point closest to 0) instead of 0: b + s (q̇ − b) stays in the box. Its rates ḣ_b = ∂h/∂q b, from the
+  // gradients at q (before any prediction moves the collision data).
+  if (braking_base() && !braking_rates(out)) {
+    out.h_next.setConstant(kNaN);
+    out.configuration_h_next.setConstant(kNaN);
+    return Status::InvalidInput;
+  }
   auto task_row = [&](int i) { return RowCheck{f.h(i), kappa_task_(i), dt, f.slack(i)}; };
   auto config_row = [&](int i) { return RowCheck{f.configuration_h(i), (*kappa_c)(i), dt, f.configuration_slack(i)}; };
   // True if every row's h_next meets its target (safe = false) or its safe target (safe = true).
@@ -281,11 +317,24 @@ Status SafeVelocityController::enforce_strict(const Eigen::Ref<const Eigen::Vect
     }
   if (!safe) {
     scale = 0.0;
-    out.h_next = f.h;
-    out.configuration_h_next = f.configuration_h;
+    if (!braking_base()) {
+      out.h_next = f.h;
+      out.configuration_h_next = f.configuration_h;
+    } else if (!predict(q, out, 0.0)) {  // the braking command, whether or not it meets the rows
+      out.h_next.setConstant(kNaN);
+      out.configuration_h_next.setConstant(kNaN);
+    }
   }
   out.strict_scale = scale;
-  if (scale != 1.0) {
+  if (scale != 1.0 && braking_base()) {
+    FilterOutput& g = out.filter;
+    g.qdot = brake_ + scale * (g.qdot - brake_);
+    g.u_exec.noalias() = out.J * g.qdot;
+    g.u = g.u_exec;  // the executed task velocity (the QP's u is not along the line to b)
+    g.hdot = hb_task_ + scale * (g.hdot - hb_task_);
+    g.configuration_hdot = hb_config_ + scale * (g.configuration_hdot - hb_config_);
+    g.max_abs_qdot = g.qdot.size() ? g.qdot.cwiseAbs().maxCoeff() : 0.0;
+  } else if (scale != 1.0) {
     FilterOutput& g = out.filter;
     g.u *= scale;
     g.qdot *= scale;

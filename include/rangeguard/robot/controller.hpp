@@ -31,6 +31,7 @@
 
 #include "rangeguard/barriers.hpp"
 #include "rangeguard/configuration_barriers.hpp"
+#include "rangeguard/joint_command_limits.hpp"
 #include "rangeguard/robot/collision.hpp"
 #include "rangeguard/robot/link_points.hpp"
 #include "rangeguard/robot/robot_model.hpp"
@@ -142,7 +143,19 @@ struct ControllerSettings {
   /// The strict step (on by default; needs filter.dt > 0). strict.enabled = false gives the paper's
   /// first-order filter.
   StrictSettings strict;
+  /// Joint acceleration and jerk limits of the command stream, as hard rows (docs/command_limits.md,
+  /// "In the controller"); empty (default) = none. Each non-empty vector has n_active entries (the active
+  /// joints, in order), each > 0 or +inf (JointCommandLimits::validate); acceleration rad/s², jerk rad/s³.
+  /// velocity (optional) caps the rate limit in use (min with velocity_limits' limits), so that
+  /// load_joint_limits_yaml(path, active_joint_names(robot)) can be assigned as it is. Any non-empty
+  /// vector needs filter.dt > 0 (the differences are taken over dt). Per step the controller bounds q̇
+  /// to the box its previous commands allow (SafetyFilter::set_joint_velocity_bounds).
+  JointCommandLimits command_limits;
 };
+
+/// Names of the robot's active joints, in the order of the controller's q̇ of the active joints
+/// (the joint_names argument of load_joint_limits_yaml for ControllerSettings::command_limits).
+std::vector<std::string> active_joint_names(const RobotModel& robot);
 
 /// Output of one step; the caller owns it (SafeVelocityController::make_output()).
 struct ControllerOutput {
@@ -168,6 +181,10 @@ struct ControllerOutput {
   int strict_predictions = 0;
   /// 1 = the QP's command; < 1: the command was scaled back to this fraction to meet the rows; 0: stopped.
   double strict_scale = 1.0;
+  /// Command limits only (empty without ControllerSettings::command_limits): the box
+  /// command_lower ≤ q̇ ≤ command_upper (n_active, rad/s) the step's command was bound to, from the
+  /// previous commands and the acceleration / jerk / velocity limits (docs/command_limits.md).
+  Eigen::VectorXd command_lower, command_upper;
   double max_abs_qdot = 0.0;        ///< max_i |q̇_i|, rad/s
   /// The filter's FilterWarning bits (filter.warnings; 0 when the step failed before the filter ran).
   /// SafeVelocityController checks JointRateExtreme against the URDF limits unless
@@ -204,9 +221,20 @@ class SafeVelocityController {
                       ControllerOutput& out) noexcept;
 
   ControllerOutput make_output() const;
-  /// Forgets the previous command (the speed box of the sampled-data guarantee restarts at its floor).
+  /// Forgets the previous command (the speed box of the sampled-data guarantee restarts at its floor;
+  /// with command limits, the arm is at rest again: q̇_{−1} = 0, a_{−1} = 0).
   /// Busy (and nothing forgotten) while a step() runs in another thread; Solved otherwise.
   Status reset() noexcept;
+  /// Command history for the command limits (docs/command_limits.md): the next step starts from the
+  /// previous command qdot (q̇_{k−1}, n_active, rad/s) and acceleration accel (a_{k−1}, n_active, rad/s²),
+  /// e.g. an arm already moving when the controller takes over. InvalidInput (nothing changed) for
+  /// wrong sizes or non-finite entries; Busy while a step runs; Solved otherwise. Also the sampled-data
+  /// guarantee's previous command. Never allocates or throws.
+  Status reset_command_history(const Eigen::Ref<const Eigen::VectorXd>& qdot,
+                               const Eigen::Ref<const Eigen::VectorXd>& accel) noexcept;
+  /// The command history the next step starts from (n_active each): q̇_{k−1} and a_{k−1}.
+  const Eigen::VectorXd& previous_command() const noexcept { return last_qdot_; }
+  const Eigen::VectorXd& previous_acceleration() const noexcept { return last_accel_; }
   /// Configuration warnings (e.g. running without velocity limits); empty when none.
   const std::vector<std::string>& warnings() const noexcept { return warnings_; }
   const RobotModel& robot() const noexcept { return robot_; }
@@ -244,6 +272,17 @@ class SafeVelocityController {
   double point_curvature(const Eigen::Ref<const Eigen::MatrixXd>& Jp) noexcept;
   // Sets the speed box (the growth rule times `shrink`, 0 < shrink ≤ 1) and the margins it implies.
   Status apply_sampled_data(ControllerOutput& out, double shrink) noexcept;
+  // Command limits (src/robot/command_limits.cpp).
+  void prepare_command_limits();
+  // The box of this step from the history and the rate limit v (n_active) into cmd_lo_ / cmd_hi_ and
+  // the filter's bounds, and the braking command (the box's point closest to 0) into brake_.
+  // speed_box: the sampled-data guarantee's v̄ (intersected), or null.
+  Status apply_command_box(const Eigen::VectorXd* speed_box) noexcept;
+  // The command history after a step whose command (active joints) was qdot.
+  void record_command(const Eigen::Ref<const Eigen::VectorXd>& qdot) noexcept;
+  // True when the strict step scales back toward a braking command ≠ 0 (a box that excludes 0).
+  bool braking_base() const noexcept;
+  bool braking_rates(ControllerOutput& out) noexcept;
   // Strict step (src/robot/strict.cpp).
   void prepare_strict();
   // h of every row at q + Δt·scale·q̇ (the filter's q̇ in out) into out.h_next / configuration_h_next, and
@@ -287,6 +326,11 @@ class SafeVelocityController {
   Eigen::Matrix3Xd positions_next_;
   Eigen::MatrixXd point_jacobians_next_;
   FilterOutput strict_best_;
+  // Command limits (sized at construction when given): limits (+inf where none), the previous
+  // acceleration, the step's box and braking command.
+  bool command_limited_ = false;
+  Eigen::VectorXd cmd_accel_, cmd_jerk_, cmd_v_, last_accel_, cmd_lo_, cmd_hi_, brake_, brake_full_, cmd_tmp_,
+      hb_task_, hb_config_;
   detail::BusyFlag busy_;  // held by step() / step_nominal() / reset()
 };
 
