@@ -957,7 +957,15 @@ void bind_robot(nb::module_& m) {
       .def_rw("sampled_data", &rb::ControllerSettings::sampled_data,
               "SampledDataSettings (off by default; excludes strict.enabled)")
       .def_rw("strict", &rb::ControllerSettings::strict,
-              "StrictSettings (on by default; strict.enabled = False: the paper's first-order filter)");
+              "StrictSettings (on by default; strict.enabled = False: the paper's first-order filter)")
+      .def_rw("command_limits", &rb::ControllerSettings::command_limits,
+              "JointCommandLimits of the active joints (acceleration rad/s^2, jerk rad/s^3; velocity, if given, caps\n"
+              "the rate limits), hard bounds on each step's command from the previous ones; empty (default) = none.\n"
+              "From a MoveIt file: load_joint_limits_yaml(path, active_joint_names(robot)). Needs filter.dt > 0\n"
+              "(docs/command_limits.md)");
+  r.def("active_joint_names", &rb::active_joint_names, "robot"_a,
+        "Names of the robot's active joints in the order of the controller's active-joint vectors (the\n"
+        "joint_names of load_joint_limits_yaml for ControllerSettings.command_limits)");
 
   nb::class_<rb::ControllerOutput>(r, "ControllerOutput", "Output of one controller step")
       .def_prop_ro("qdot", rgb::copy_of(&rb::ControllerOutput::qdot), nb::rv_policy::move, "(nq,) joint velocity command, rad/s; 0 at locked joints and on failure")
@@ -975,6 +983,10 @@ void bind_robot(nb::module_& m) {
                        return std::string(rg::to_string(o.filter.input_error)) + ": " + rg::describe(o.filter.input_error);
                      return rg::is_success(o.status) ? std::string() : std::string(rg::to_string(o.status));
                    })
+      .def_prop_ro("command_lower", rgb::copy_of(&rb::ControllerOutput::command_lower), nb::rv_policy::move,
+                   "command limits: lower bound of this step's command (n_active,), rad/s; empty without them")
+      .def_prop_ro("command_upper", rgb::copy_of(&rb::ControllerOutput::command_upper), nb::rv_policy::move,
+                   "command limits: upper bound of this step's command (n_active,), rad/s; empty without them")
       .def_prop_ro("speed_box", rgb::copy_of(&rb::ControllerOutput::speed_box), nb::rv_policy::move, "sampled-data speed box (n_active,); empty when off")
       .def_prop_ro("barrier_margin", rgb::copy_of(&rb::ControllerOutput::barrier_margin), nb::rv_policy::move,
               "sampled-data margin per task-barrier row (h/s); empty when off")
@@ -1060,8 +1072,30 @@ void bind_robot(nb::module_& m) {
               throw std::runtime_error(
                   "SafeVelocityController.reset: the controller is busy with a step() in another thread");
           },
-          "Forget the previous command (the sampled-data speed box restarts at its floor). RuntimeError while\n"
-          "a step() runs in another thread.")
+          "Forget the previous command (the sampled-data speed box restarts at its floor; with command limits\n"
+          "the arm is at rest again). RuntimeError while a step() runs in another thread.")
+      .def(
+          "reset_command_history",
+          [](rb::SafeVelocityController& c, const CRefV& qdot, const CRefV& accel) {
+            const rg::Status st = c.reset_command_history(qdot, accel);
+            if (st == rg::Status::Busy)
+              throw std::runtime_error("SafeVelocityController.reset_command_history: the controller is busy with a "
+                                       "step() in another thread");
+            if (st != rg::Status::Solved)
+              throw nb::value_error(("SafeVelocityController.reset_command_history: qdot and accel must be finite, "
+                                     "with n_active = " + std::to_string(c.n_active()) + " entries each")
+                                        .c_str());
+          },
+          "qdot"_a, "accel"_a,
+          "The command history the next step starts from: previous command qdot (n_active,) rad/s and acceleration\n"
+          "accel (n_active,) rad/s^2 (default after construction and reset(): 0, the arm at rest).\n"
+          "ValueError for wrong sizes or non-finite entries; RuntimeError while a step() runs in another thread.")
+      .def_prop_ro("previous_command",
+                   [](const rb::SafeVelocityController& c) { return Eigen::VectorXd(c.previous_command()); },
+                   "q̇_{k-1} (n_active,), rad/s: the last command (the braking command after a failure)")
+      .def_prop_ro("previous_acceleration",
+                   [](const rb::SafeVelocityController& c) { return Eigen::VectorXd(c.previous_acceleration()); },
+                   "a_{k-1} = (q̇_{k-1} - q̇_{k-2}) / dt (n_active,), rad/s^2")
       .def(
           "time_steps",
           [](rb::SafeVelocityController& c, const CRefM& q, const CRefM& x_desired, const CRefM& xdot_desired) {

@@ -81,14 +81,16 @@ if(RANGEGUARD_BUILD_TESTS)
     message(FATAL_ERROR "The robot tests need pybullet_data (pip install pybullet) in the Python found "
                         "(${Python_EXECUTABLE}); or set -DRANGEGUARD_PYBULLET_DATA=<dir>")
   endif()
-  foreach(name robot_model tasks link_points python_reference controller singularity_closed_loop collision)
+  foreach(name robot_model tasks link_points python_reference controller singularity_closed_loop collision
+               command_limits)
     add_executable(test_robot_${name} tests/cpp/robot/test_${name}.cpp)
     target_link_libraries(test_robot_${name} PRIVATE rangeguard_robot rangeguard_test_main)
     target_include_directories(test_robot_${name} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/tests/cpp/robot)
     # Defaults of the data paths; the environment variables of the same names override them.
     target_compile_definitions(test_robot_${name} PRIVATE
       RANGEGUARD_PYBULLET_DATA_DEFAULT="${RANGEGUARD_PYBULLET_DATA}"
-      RANGEGUARD_ROBOT_REFERENCE_DEFAULT="${CMAKE_CURRENT_SOURCE_DIR}/tests/cpp/robot/python_reference.txt")
+      RANGEGUARD_ROBOT_REFERENCE_DEFAULT="${CMAKE_CURRENT_SOURCE_DIR}/tests/cpp/robot/python_reference.txt"
+      RANGEGUARD_SOURCE_DIR="${CMAKE_CURRENT_SOURCE_DIR}")
     gtest_discover_tests(test_robot_${name} DISCOVERY_TIMEOUT 60)
   endforeach()
 endif()

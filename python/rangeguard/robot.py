@@ -92,6 +92,8 @@ __all__ = [
     "ControllerOutput",
     "VelocityLimitSource",
     "velocity_limit_source",
+    "active_joint_names",
+    "load_command_limits",
     "DEFAULT_SINGULARITY_DAMPING",
     "DEFAULT_SINGULARITY_DAMPING_REGION",
     # collision pairs from the robot's own geometry (coal)
@@ -113,7 +115,9 @@ _LWA = _cpp.ReferenceFrame.LocalWorldAligned
 #: Settings of :class:`SafeVelocityController`: ``filter`` (a SafetyFilterSettings; the controller fills
 #: in its sizes), ``gains`` and ``saturation`` per task block, ``velocity_limits``
 #: (``VelocityLimitSource.Urdf``, the URDF's joint velocity limits, by default; ``Unlimited`` is the
-#: explicit choice without limits and warns when the controller is built), ``strict`` and ``sampled_data``.
+#: explicit choice without limits and warns when the controller is built), ``strict``, ``sampled_data`` and
+#: ``command_limits`` (a :class:`rangeguard.JointCommandLimits` of the active joints: acceleration and jerk
+#: limits as hard bounds on each step's command, docs/command_limits.md; :func:`load_command_limits`).
 ControllerSettings = _cpp.ControllerSettings
 #: ControllerSettings.strict (docs/strict.md) and ControllerSettings.sampled_data (docs/sampled_data.md)
 StrictSettings = _cpp.StrictSettings
@@ -369,6 +373,23 @@ from .tasks import JointSelection, PoseTask, PositionTask, StackedTask, Task  # 
 
 
 # ---------------------------------------------------------------------- configuration barriers by frame
+def active_joint_names(robot) -> List[str]:
+    """Names of the robot's active joints (controlled and not locked), in the order of the controller's
+    active-joint vectors (``out.filter.qdot``, ``out.command_lower``, ``ControllerSettings.command_limits``)."""
+    return list(_cpp.active_joint_names(_cpp_robot(robot)))
+
+
+def load_command_limits(robot, path, *, allow_unlisted_joints: bool = False) -> "_core.JointCommandLimits":
+    """The :class:`rangeguard.JointCommandLimits` of the robot's active joints from a MoveIt
+    ``joint_limits.yaml`` (``rangeguard.load_joint_limits_yaml`` by :func:`active_joint_names`), for
+    ``ControllerSettings.command_limits``: acceleration (rad/s²) and jerk (rad/s³) limits become hard bounds on
+    each step's command, and the file's velocity limits cap the rate limits (docs/command_limits.md).
+    ``allow_unlisted_joints``: skip joints of the file that are not active joints (a gripper's, locked ones).
+    Raises ``ValueError`` with the file and line."""
+    return _core.load_joint_limits_yaml(os.fspath(path), active_joint_names(robot),
+                                        allow_unlisted_joints=allow_unlisted_joints)
+
+
 def _vector(v, n: int, what: str) -> np.ndarray:
     a = np.asarray(v, dtype=float).reshape(-1)
     if a.shape[0] != n or not np.all(np.isfinite(a)):
