@@ -468,6 +468,10 @@ class Scenario:
     #: the methods ``rangeguard reproduce`` runs this scenario with when ``--method`` is not given
     #: (names of rangeguard.experiments.panda.METHODS, checked by reproduce); None = its defaults
     methods: Optional[List[str]] = None
+    #: joint acceleration and jerk limits of the controller's commands (docs/command_limits.md): None, or
+    #: the path of a MoveIt joint_limits.yaml (resolved against the scenario file's folder), "panda" for the
+    #: Panda's published limits shipped with the package
+    command_limits: Optional[str] = None
     path: Optional[str] = None
     raw: Dict[str, Any] = field(default_factory=dict)
 
@@ -554,7 +558,7 @@ class Scenario:
         _no_extra(d, ("name", "description", "robot", "tasks", "dt", "duration", "gains", "saturation",
                       "trajectories", "locked_joints", "barriers", "weight", "joint_velocity_limit",
                       "link_spheres", "configuration_barriers", "singularity", "decomposition", "infeasible",
-                      "tracking_error", "methods"), pre)
+                      "tracking_error", "methods", "command_limits"), pre)
         check_name(name, f"{pre}: name")
         dt = _number(d["dt"], f"{pre}: dt (s)", minimum=0.0, strict=True)
         duration = _number(d["duration"], f"{pre}: duration (s)", minimum=0.0, strict=True)
@@ -632,6 +636,19 @@ class Scenario:
                                     "kinematic")
             tracking[sim_name] = _number(v, f"{pre}: tracking_error.{sim_name} (rad/s)", minimum=0.0)
 
+        command_limits = d.get("command_limits")
+        if command_limits is not None:
+            if not isinstance(command_limits, str) or not command_limits:
+                raise ScenarioError(f"{pre}: command_limits must be \"panda\" or the path of a MoveIt joint_limits.yaml "
+                                    f"(relative to the scenario file), got {command_limits!r}")
+            if command_limits == "panda":
+                from .command_limits import PANDA_JOINT_LIMITS_FILE
+                command_limits = str(PANDA_JOINT_LIMITS_FILE)
+            elif path and not os.path.isabs(command_limits):
+                command_limits = os.path.join(os.path.dirname(os.path.abspath(path)), command_limits)
+            if check_files and not os.path.isfile(command_limits):
+                raise ScenarioError(f"{pre}: command_limits file {command_limits!r} does not exist")
+
         methods = d.get("methods")
         if methods is not None:
             methods = [check_name(m, f"{pre}: methods[{i}]") for i, m in
@@ -699,6 +716,7 @@ class Scenario:
             infeasible=infeasible,
             tracking_error=tracking,
             methods=methods,
+            command_limits=command_limits,
             path=path,
             raw=d,
         )
@@ -928,6 +946,9 @@ def make_controller(scenario: Scenario, robot=None, trajectory=None, method: str
         sd = s.sampled_data  # a copy: modified, then assigned back
         sd.enabled = True
         s.sampled_data = sd
+    if scenario.command_limits is not None:  # joints of the file that are locked or not the robot's: skipped
+        from rangeguard.robot import load_command_limits
+        s.command_limits = load_command_limits(robot, scenario.command_limits, allow_unlisted_joints=True)
     points, configuration = scenario.make_configuration_barriers(robot)
     ctrl = SafeVelocityController(robot, task, s, list(barriers), link_points=points,
                                   configuration_barriers=configuration, warn=False)

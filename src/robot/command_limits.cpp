@@ -7,7 +7,15 @@
 // intersected with the accelerations after which the jerk limit can still bring the acceleration back to
 // 0 before the velocity limit v: w + Δt F(a') ≤ v and w − Δt F(−a') ≥ −v, F(a) = a + Σ_{i≥1} max(0, a − iJΔt)
 // (the velocity gained while the acceleration falls by JΔt per step). Without a jerk limit F(a) = a, and the
-// box is the brief form max(−v, w + Δt max(−A, ·)) ≤ q̇ ≤ min(v, w + Δt min(A, ·)).
+// box is the plain form max(−v, w + Δt max(−A, a − JΔt)) ≤ q̇ ≤ min(v, w + Δt min(A, a + JΔt)).
+//
+// Never empty in exact arithmetic, by induction: suppose the previous command kept |a| ≤ A and
+// w + Δt S(a) ≤ v, w − Δt S(−a) ≥ −v (S(a) = F(a) − a for a ≥ 0, else 0), which holds at rest. The window is
+// not empty (|a| ≤ A). Its lowest point a_lo = max(−A, a − c) (c = JΔt) meets the upper condition: for a ≤ 0,
+// a_lo ≤ 0 and w + Δt a_lo ≤ w ≤ v; for a > 0, a_lo ≤ a − c and S(a) = max(0, a − c) + S(a − c), so
+// w + Δt F(a_lo) ≤ w + Δt (a − c) + Δt S(a − c) ≤ w + Δt S(a) ≤ v (F increasing). Likewise its highest point meets
+// the lower condition. The upper condition is a' ≤ U = F⁻¹((v − w)/Δt) with U ≥ 0 (|w| ≤ v), the lower one
+// a' ≥ L ≤ 0, so [max(a_lo, L), min(a_hi, U)] is not empty, and a command in it keeps the hypothesis.
 #include <algorithm>
 #include <cmath>
 #include <limits>
