@@ -332,3 +332,58 @@ TEST(CommandLimits, StepAllocatesNothing) {
   }
   EXPECT_EQ(counter.count(), 0);
 }
+
+TEST(CommandLimits, TowardAWallTheStreamKeepsItsLimits) {
+  // Target beyond a wall: the velocity-level barrier asks for a stop the box cannot give (braking is not
+  // in the barriers yet); recovery relaxes the barrier rows and the strict step scales back toward the
+  // braking command. Every command stays in its box, the stream within the limits, no allocations.
+  const RobotModel robot = load_panda();
+  auto task = std::make_shared<PositionTask>(robot, "panda_grasptarget");
+  ControllerSettings s = loop_settings(robot, true);
+  ControllerOutput probe;
+  Eigen::VectorXd q = panda_q0();
+  {
+    SafeVelocityController c0(robot, task, s, {});
+    probe = c0.make_output();
+    c0.step_nominal(q, Eigen::Vector3d::Zero(), probe);
+  }
+  const double wall_x = probe.x(0) + 0.03;
+  auto wall = std::make_shared<HalfSpace>(Eigen::Vector3d(-1, 0, 0), -wall_x, 200.0, 0, "wall");
+  std::vector<ConfigurationBarrierPtr> cb{make_joint_position_limits(robot, 0.05, 50.0)};
+  SafeVelocityController c(robot, task, s, {wall}, {}, cb);
+  ControllerOutput out = c.make_output();
+  const Eigen::Vector3d target(probe.x(0) + 0.3, probe.x(1), probe.x(2));
+  Eigen::MatrixXd qd(800, 7);
+  int scaled = 0, failed = 0, relaxed = 0, predictions = 0;
+  double min_h = 1e9;
+  c.step(q, target, Eigen::Vector3d::Zero(), out);
+  c.reset();
+  long allocations = 0;
+  const Eigen::Vector3d zero = Eigen::Vector3d::Zero();
+  {
+    for (int k = 0; k < 800; ++k) {
+      Status st;
+      {
+        rangeguard_test::AllocationCounter counter;
+        st = c.step(q, target, zero, out);  // a vector, not an expression: Ref would evaluate it into a temporary
+        allocations += counter.count();
+      }
+      failed += !is_success(st);
+      relaxed += st == Status::Relaxed;
+      scaled += out.strict_scale < 1.0;
+      predictions += out.strict_predictions;
+      for (int i = 0; i < 7; ++i) {
+        ASSERT_GE(out.qdot(i), out.command_lower(i) - 1e-12) << k;
+        ASSERT_LE(out.qdot(i), out.command_upper(i) + 1e-12) << k;
+      }
+      if (is_success(st)) min_h = std::min(min_h, out.filter.h(0));
+      qd.row(k) = out.qdot.transpose();
+      q += kDt * out.qdot;
+    }
+  }
+  EXPECT_EQ(allocations, 0);
+  const CommandCheckResult r = check_commands(qd, kDt, s.command_limits);
+  EXPECT_TRUE(r.ok()) << r.count(CommandLimitKind::Acceleration) << " " << r.count(CommandLimitKind::Jerk);
+  std::printf("[command limits toward a wall] failed %d, relaxed %d, scaled back %d of 800; min h %.2e m; "
+              "%d predictions, %ld allocations\n", failed, relaxed, scaled, min_h, predictions, allocations);
+}
