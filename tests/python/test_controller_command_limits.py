@@ -119,13 +119,15 @@ def test_scenario_key(tmp_path):
     d["command_limits"] = "panda"
     sc = scenarios.Scenario.from_dict(d)
     assert sc.command_limits == str(PANDA_JOINT_LIMITS_FILE)
-    ctrl = scenarios.make_controller(sc, method="strict")
+    with pytest.warns(UserWarning, match="unlimited"):  # S1 runs without joint-rate limits
+        ctrl = scenarios.make_controller(sc, method="strict")
     robot = scenarios.make_robot(sc)
     out = ctrl.step_nominal(np.asarray(sc.trajectory(0).q0, float), np.zeros(6))  # S1: a 6-D pose task
-    jerk = np.asarray(panda_joint_limits().jerk)
-    accel = np.asarray(panda_joint_limits().acceleration)
+    active = rr.active_joint_names(robot)  # S1 locks two joints: the file's entries for them are skipped
+    assert len(active) == len(np.asarray(out.command_upper)) < 7
+    limits = panda_joint_limits(active)
+    jerk, accel = np.asarray(limits.jerk), np.asarray(limits.acceleration)
     np.testing.assert_allclose(out.command_upper, sc.dt * np.minimum(accel, jerk * sc.dt), rtol=1e-12)
-    assert rr.active_joint_names(robot) == JOINTS
     d["command_limits"] = "missing.yaml"
     with pytest.raises(ValueError, match="command_limits"):
         scenarios.Scenario.from_dict(d, path=str(tmp_path / "s.json"))
