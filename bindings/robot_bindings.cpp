@@ -968,7 +968,8 @@ void bind_robot(nb::module_& m) {
         "joint_names of load_joint_limits_yaml for ControllerSettings.command_limits)");
 
   nb::class_<rb::ControllerOutput>(r, "ControllerOutput", "Output of one controller step")
-      .def_prop_ro("qdot", rgb::copy_of(&rb::ControllerOutput::qdot), nb::rv_policy::move, "(nq,) joint velocity command, rad/s; 0 at locked joints and on failure")
+      .def_prop_ro("qdot", rgb::copy_of(&rb::ControllerOutput::qdot), nb::rv_policy::move, "(nq,) joint velocity command, rad/s; 0 at locked joints; on failure 0, or with command limits the braking "
+                   "command (the point of the step's box closest to 0)")
       .def_prop_ro("x", rgb::copy_of(&rb::ControllerOutput::x), nb::rv_policy::move, "(m,) task state")
       .def_prop_ro("error", rgb::copy_of(&rb::ControllerOutput::error), nb::rv_policy::move, "(m,) task error e(x_d, x)")
       .def_prop_ro("u_nom", rgb::copy_of(&rb::ControllerOutput::u_nom), nb::rv_policy::move, "(m,) nominal task velocity")

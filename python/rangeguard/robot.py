@@ -643,7 +643,9 @@ class SafeVelocityController(_cpp.SafeVelocityController):
         A :class:`PositionTask`, :class:`PoseTask` or :class:`StackedTask` (built on ``robot`` here).
     settings:
         :class:`ControllerSettings` (default: ``ControllerSettings()``: URDF joint-rate limits, strict
-        rows on).
+        rows on). ``settings.command_limits`` (:func:`load_command_limits`) adds joint acceleration and jerk
+        limits: each step's command stays in ``out.command_lower`` .. ``out.command_upper`` (from the previous
+        commands, :meth:`reset_command_history`), and a failed step commands the braking point of that box.
     barriers:
         Barriers on the task vector x (``HalfSpace``, ``SphereObstacle``, ...; ``offset`` is where their
         block starts in x, :meth:`StackedTask.offset`) and on the configuration q

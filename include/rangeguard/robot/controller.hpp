@@ -12,7 +12,8 @@
 ///   u_nom → SafetyFilter (rows −∂h/∂x u ≤ κh on x, −∂c/∂q J†u ≤ κc on q, joint-rate limits) →
 ///   q̇ (all controlled joints, 0 at locked joints).
 /// The step is noexcept, allocates nothing, prints nothing; its status is the filter's, or
-/// InvalidInput (with out.reason) for a wrong q / x_d / ẋ_d; every failure leaves q̇ = 0, and a failure
+/// InvalidInput (with out.reason) for a wrong q / x_d / ẋ_d; every failure leaves q̇ = 0 (with
+/// ControllerSettings::command_limits: the braking command, the point of the step's box closest to 0), and a failure
 /// before the filter's result at this q invalidates every field of the output (x, e, u_nom, J, h, h_next
 /// NaN; out.filter.status = the step's status). One call at a time per controller: a concurrent or
 /// re-entrant step() or reset() returns Status::Busy (q̇ = 0, out.reason says why) and touches nothing
@@ -159,7 +160,9 @@ std::vector<std::string> active_joint_names(const RobotModel& robot);
 
 /// Output of one step; the caller owns it (SafeVelocityController::make_output()).
 struct ControllerOutput {
-  Eigen::VectorXd qdot;   ///< joint velocity command, all nq controlled joints, 0 at locked joints (0 on failure)
+  /// joint velocity command, all nq controlled joints, 0 at locked joints; on failure 0, or with command
+  /// limits the braking command (docs/command_limits.md)
+  Eigen::VectorXd qdot;
   Eigen::VectorXd x;      ///< task state x(q) (m)
   Eigen::VectorXd error;  ///< task error e(x_d, x) (m; 0 in step_nominal)
   Eigen::VectorXd u_nom;  ///< nominal task velocity given to the filter (m)
