@@ -44,8 +44,18 @@ struct Geometry {
   Eigen::Vector3d t_fg = Eigen::Vector3d::Zero();
   int joint = 0;  // Pinocchio joint the frame moves with
   std::vector<int> moved_by;  // active joints (indices into q_active) that move it, ascending
+  Eigen::VectorXd moves;      // n_active: 1 for the joints of moved_by, else 0
   std::shared_ptr<coal::CollisionGeometry> shape;
+  Eigen::Vector3d box_c = Eigen::Vector3d::Zero(), box_e = Eigen::Vector3d::Zero();  // local AABB centre, half extents
+  double radius = 0.0;  // of the sphere around the local AABB (centre box_c): contains the shape
 };
+
+// The world AABB (centre c, half extents e) of a box (centre, half extents) in local axes placed by (R, t).
+inline void place_box(const Eigen::Matrix3d& R, const Eigen::Vector3d& t, const Eigen::Vector3d& c_local,
+                      const Eigen::Vector3d& e_local, Eigen::Vector3d& c, Eigen::Vector3d& e) noexcept {
+  c = R * c_local + t;
+  e = R.cwiseAbs() * e_local;
+}
 
 std::string one_line(std::string s) {
   for (char& c : s)
@@ -269,6 +279,10 @@ struct CollisionModel::Impl {
   std::vector<std::string> geometry_names, geometry_links, pair_names;
   std::vector<std::shared_ptr<coal::CollisionGeometry>> world_shapes;
   std::vector<coal::Transform3s> world_tf;
+  // Per world object, for the broad phase: kind 0 = bounded (world AABB centre, half extents), 1 =
+  // half-space, 2 = plane (normal and offset of the settings).
+  std::vector<int> world_kind;
+  std::vector<Eigen::Vector3d> world_c, world_e;
   std::vector<CollisionPair> pairs;
   explicit Impl(const RobotModel& r) : robot(r) {}
 };
@@ -285,6 +299,16 @@ struct CollisionData::Impl {
   Eigen::Matrix3Xd witness_a, witness_b, normal;
   Eigen::MatrixXd Ja, Jb;  // 3 × n_active
   int failed = -1;
+  // Activation (collision.hpp): rate limits, sample time, per geometry its world AABB and the reach c_i
+  // (n_active × G), per pair the closing-speed bound, activation distance and the active flag.
+  bool limited = false;
+  Eigen::VectorXd rate;
+  double dt = 0.0;
+  Eigen::Matrix3Xd box_c, box_e;
+  Eigen::MatrixXd reach, Jf;  // n_active × G; 6 × n_active
+  Eigen::VectorXd speed, act_dist;
+  Eigen::VectorXi active;
+  int num_active = 0, num_queries = 0;
 };
 
 namespace {
@@ -302,6 +326,9 @@ std::shared_ptr<CollisionModel::Impl> build(const RobotModel& robot, const std::
   if (!(s.distance_tolerance > 0.0) || !std::isfinite(s.distance_tolerance))
     throw std::invalid_argument(where + ": CollisionSettings.distance_tolerance = " +
                                 std::to_string(s.distance_tolerance) + "; allowed: finite, > 0 (m)");
+  if (!(s.activation_distance >= 0.0) || std::isnan(s.activation_distance))
+    throw std::invalid_argument(where + ": CollisionSettings.activation_distance = " +
+                                std::to_string(s.activation_distance) + "; allowed: >= 0 (m, +inf = every pair active)");
   if (s.gjk_max_iterations < 1 || s.epa_max_iterations < 1)
     throw std::invalid_argument(where + ": CollisionSettings.gjk_max_iterations / epa_max_iterations = " +
                                 std::to_string(s.gjk_max_iterations) + " / " + std::to_string(s.epa_max_iterations) +
@@ -352,9 +379,22 @@ std::shared_ptr<CollisionModel::Impl> build(const RobotModel& robot, const std::
     geo.R_fg = fMg.rotation();
     geo.t_fg = fMg.translation();
     geo.shape = robot_shape(g, gwhere);
+    geo.shape->computeLocalAABB();
+    {
+      const coal::AABB& box = geo.shape->aabb_local;
+      geo.box_c = 0.5 * (box.min_ + box.max_);
+      geo.box_e = 0.5 * (box.max_ - box.min_);
+      geo.radius = geo.box_e.norm();
+      if (!geo.box_c.allFinite() || !geo.box_e.allFinite())
+        throw std::invalid_argument(gwhere + ": its bounding box is not finite");
+    }
+    geo.moves.setZero(static_cast<Eigen::Index>(active.size()));
     for (std::size_t i = 0; i < active.size(); ++i)
       for (const auto j : model.supports[g.parentJoint])
-        if (static_cast<int>(j) == active[i]) geo.moved_by.push_back(static_cast<int>(i));
+        if (static_cast<int>(j) == active[i]) {
+          geo.moved_by.push_back(static_cast<int>(i));
+          geo.moves(static_cast<Eigen::Index>(i)) = 1.0;
+        }
     impl->geometry_names.push_back(geo.name);
     impl->geometry_links.push_back(geo.link);
     impl->geometries.push_back(std::move(geo));
@@ -371,6 +411,15 @@ std::shared_ptr<CollisionModel::Impl> build(const RobotModel& robot, const std::
     if (o.shape != WorldShape::HalfSpace && o.shape != WorldShape::Plane) check_finite_pose(o.pose, owhere);
     impl->world_shapes.push_back(world_shape(o, owhere));
     impl->world_tf.push_back(to_coal(o.pose.linear(), o.pose.translation()));
+    const int kind = o.shape == WorldShape::HalfSpace ? 1 : o.shape == WorldShape::Plane ? 2 : 0;
+    Eigen::Vector3d c = Eigen::Vector3d::Zero(), e = Eigen::Vector3d::Zero();
+    if (kind == 0) {
+      const coal::AABB& box = impl->world_shapes.back()->aabb_local;
+      place_box(o.pose.linear(), o.pose.translation(), 0.5 * (box.min_ + box.max_), 0.5 * (box.max_ - box.min_), c, e);
+    }
+    impl->world_kind.push_back(kind);
+    impl->world_c.push_back(c);
+    impl->world_e.push_back(e);
   }
 
   // Self pairs.
@@ -502,6 +551,15 @@ CollisionData CollisionModel::make_data() const {
   d->normal = d->witness_a;
   d->Ja.setZero(3, m.robot.n_active());
   d->Jb.setZero(3, m.robot.n_active());
+  const auto G = static_cast<Eigen::Index>(m.geometries.size());
+  d->box_c.setZero(3, G);
+  d->box_e.setZero(3, G);
+  d->reach.setZero(m.robot.n_active(), G);
+  d->Jf.setZero(6, m.robot.n_active());
+  d->speed.setConstant(P, std::numeric_limits<double>::infinity());
+  d->act_dist.setConstant(P, std::numeric_limits<double>::infinity());
+  d->active.setOnes(P);
+  d->num_active = static_cast<int>(P);
   return CollisionData(std::move(d));
 }
 
@@ -517,44 +575,155 @@ bool CollisionModel::built_for(const RobotModel& robot) const noexcept { return 
 
 namespace {
 
-// Placements of every robot geometry and the signed distance, witness points and normal of every pair.
-Status query(const CollisionModel::Impl& m, const RobotModel& robot, const RobotData& data,
+// World placement and world AABB of every robot geometry.
+Status place(const CollisionModel::Impl& m, const RobotModel& robot, const RobotData& data,
              CollisionData::Impl& d) noexcept {
-  d.failed = -1;
   for (std::size_t g = 0; g < m.geometries.size(); ++g) {
     const Geometry& geo = m.geometries[g];
     if (robot.frame_pose(data, geo.frame, d.R_frame[g], d.t_frame[g]) != Status::Solved) return Status::InvalidInput;
-    d.tf[g] = coal::Transform3s(d.R_frame[g] * geo.R_fg, d.t_frame[g] + d.R_frame[g] * geo.t_fg);
+    const Eigen::Matrix3d R = d.R_frame[g] * geo.R_fg;
+    const Eigen::Vector3d t = d.t_frame[g] + d.R_frame[g] * geo.t_fg;
+    d.tf[g] = coal::Transform3s(R, t);
+    const auto col = static_cast<Eigen::Index>(g);
+    d.box_c.col(col) = R * geo.box_c + t;
+    d.box_e.col(col) = R.cwiseAbs() * geo.box_e;
   }
+  return Status::Solved;
+}
+
+// A lower bound of the distance of pair p from the world AABBs (a half-space or plane: the support of
+// the AABB along its normal). Negative or 0 where the boxes overlap.
+double lower_bound(const CollisionModel::Impl& m, const CollisionData::Impl& d, const CollisionPair& p) noexcept {
+  const auto a = static_cast<Eigen::Index>(p.a);
+  const Eigen::Vector3d ca = d.box_c.col(a), ea = d.box_e.col(a);
+  if (p.b_world) {
+    const auto w = static_cast<std::size_t>(p.b);
+    const int kind = m.world_kind[w];
+    if (kind != 0) {
+      const WorldObject& o = m.settings.world[w];
+      const double s = o.normal.dot(ca) - o.offset, support = o.normal.cwiseAbs().dot(ea);
+      return (kind == 1 ? s : std::abs(s)) - support;
+    }
+    return ((ca - m.world_c[w]).cwiseAbs() - ea - m.world_e[w]).cwiseMax(0.0).stableNorm();
+  }
+  const auto b = static_cast<Eigen::Index>(p.b);
+  return ((ca - d.box_c.col(b)).cwiseAbs() - ea - d.box_e.col(b)).cwiseMax(0.0).stableNorm();
+}
+
+// Marks pair k as not queried: the distance given (a lower bound, capped at kFarDistance so that κh stays
+// finite), no witness points or normal.
+constexpr double kFarDistance = 1e9;  // m; κh must stay below kMaxInputMagnitude (status.hpp)
+void skip(CollisionData::Impl& d, Eigen::Index k, double distance) noexcept {
+  constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
+  d.distance(k) = std::min(distance, kFarDistance);
+  d.witness_a.col(k).setConstant(kNaN);
+  d.witness_b.col(k).setConstant(kNaN);
+  d.normal.col(k).setConstant(kNaN);
+}
+
+// coal's signed distance, witness points and normal of pair k (at the placements of place()).
+Status narrow_phase(const CollisionModel::Impl& m, CollisionData::Impl& d, std::size_t k) noexcept {
+  const CollisionPair& p = m.pairs[k];
+  coal::DistanceResult& r = d.results[k];
+  const auto col = static_cast<Eigen::Index>(k);
+  ++d.num_queries;
+  try {
+    r = coal::DistanceResult();
+    (*d.queries[k])(d.tf[static_cast<std::size_t>(p.a)],
+                    p.b_world ? m.world_tf[static_cast<std::size_t>(p.b)] : d.tf[static_cast<std::size_t>(p.b)],
+                    d.request, r);
+  } catch (...) {
+    d.failed = static_cast<int>(k);
+    return Status::NumericalError;
+  }
+  Eigen::Vector3d n = r.normal;
+  const Eigen::Vector3d sep = r.nearest_points[1] - r.nearest_points[0];
+  if (!n.allFinite() || !(std::abs(n.norm() - 1.0) < 1e-6)) {
+    // Some shape pairs leave the normal unset at a positive distance: the separation's direction.
+    const double len = sep.norm();  // p_b − p_a = d n: the separation points against n in penetration
+    if (len > 0.0 && std::isfinite(len)) n = (r.min_distance < 0.0 ? -1.0 : 1.0) * sep / len;
+  }
+  if (!std::isfinite(r.min_distance) || !r.nearest_points[0].allFinite() || !r.nearest_points[1].allFinite() ||
+      !n.allFinite() || !(std::abs(n.norm() - 1.0) < 1e-6)) {
+    d.failed = static_cast<int>(k);
+    return Status::NumericalError;
+  }
+  d.distance(col) = r.min_distance;
+  d.witness_a.col(col) = r.nearest_points[0];
+  d.witness_b.col(col) = r.nearest_points[1];
+  d.normal.col(col) = n;
+  return Status::Solved;
+}
+
+// Every pair queried and active (no activation).
+Status query_all(const CollisionModel::Impl& m, const RobotModel& robot, const RobotData& data,
+                 CollisionData::Impl& d) noexcept {
+  d.failed = -1;
+  d.num_queries = 0;
+  d.active.setOnes();
+  d.num_active = static_cast<int>(m.pairs.size());
+  d.speed.setConstant(std::numeric_limits<double>::infinity());
+  d.act_dist.setConstant(std::numeric_limits<double>::infinity());
+  if (place(m, robot, data, d) != Status::Solved) return Status::InvalidInput;
+  for (std::size_t k = 0; k < m.pairs.size(); ++k)
+    if (narrow_phase(m, d, k) != Status::Solved) return Status::NumericalError;
+  return Status::Solved;
+}
+
+// Relative allowance on the closing-speed bound for the QP's tolerance on its joint-rate rows.
+constexpr double kRateAllowance = 1e-6;
+
+// With rate limits: per geometry its reach c_i = ‖J_i(c)‖ + ‖ω_i‖ ρ (c, ρ its bounding sphere), per pair
+// the closing-speed bound and activation distance, the broad phase and the narrow phase of the pairs it
+// keeps. Needs the Jacobians of the last robot.update().
+Status query_active(const CollisionModel::Impl& m, const RobotModel& robot, RobotData& data,
+                    CollisionData::Impl& d) noexcept {
+  d.failed = -1;
+  d.num_queries = 0;
+  d.num_active = 0;
+  if (place(m, robot, data, d) != Status::Solved) return Status::InvalidInput;
+  const Eigen::Index n = d.reach.rows();
+  for (std::size_t g = 0; g < m.geometries.size(); ++g) {
+    const Geometry& geo = m.geometries[g];
+    const auto col = static_cast<Eigen::Index>(g);
+    if (robot.frame_jacobian_active(data, geo.frame, ReferenceFrame::LocalWorldAligned, d.Jf) != Status::Solved)
+      return Status::InvalidInput;
+    const Eigen::Vector3d r = d.box_c.col(col) - d.t_frame[g];  // frame origin → bounding-sphere centre
+    for (Eigen::Index i = 0; i < n; ++i) {
+      if (geo.moves(i) == 0.0) {
+        d.reach(i, col) = 0.0;
+        continue;
+      }
+      const Eigen::Vector3d w = d.Jf.col(i).tail<3>();
+      d.reach(i, col) = (d.Jf.col(i).head<3>() + w.cross(r)).norm() + w.norm() * geo.radius;
+    }
+  }
+  const double tau = std::max(1.0 / m.settings.kappa, d.dt), margin = m.settings.margin;
   for (std::size_t k = 0; k < m.pairs.size(); ++k) {
     const CollisionPair& p = m.pairs[k];
-    coal::DistanceResult& r = d.results[k];
     const auto col = static_cast<Eigen::Index>(k);
-    try {
-      r = coal::DistanceResult();
-      (*d.queries[k])(d.tf[static_cast<std::size_t>(p.a)],
-                      p.b_world ? m.world_tf[static_cast<std::size_t>(p.b)] : d.tf[static_cast<std::size_t>(p.b)],
-                      d.request, r);
-    } catch (...) {
-      d.failed = static_cast<int>(k);
-      return Status::NumericalError;
+    const Geometry& ga = m.geometries[static_cast<std::size_t>(p.a)];
+    double s = 0.0;
+    for (Eigen::Index i = 0; i < n; ++i) {
+      const bool ma = ga.moves(i) != 0.0, mb = !p.b_world && m.geometries[static_cast<std::size_t>(p.b)].moves(i) != 0.0;
+      const double c = ma && !mb ? d.reach(i, p.a) : mb && !ma ? d.reach(i, p.b) : 0.0;
+      if (c > 0.0) s += d.rate(i) * c;  // joints that move both bodies, or neither, do not change d
     }
-    Eigen::Vector3d n = r.normal;
-    const Eigen::Vector3d sep = r.nearest_points[1] - r.nearest_points[0];
-    if (!n.allFinite() || !(std::abs(n.norm() - 1.0) < 1e-6)) {
-      // Some shape pairs leave the normal unset at a positive distance: the separation's direction.
-      const double len = sep.norm();  // p_b − p_a = d n: the separation points against n in penetration
-      if (len > 0.0 && std::isfinite(len)) n = (r.min_distance < 0.0 ? -1.0 : 1.0) * sep / len;
+    s *= 1.0 + kRateAllowance;
+    d.speed(col) = s;
+    const double act = std::max(m.settings.activation_distance, margin + tau * s);
+    d.act_dist(col) = std::isfinite(act) ? act : std::numeric_limits<double>::infinity();
+    if (m.settings.broad_phase && std::isfinite(act)) {
+      const double lb = lower_bound(m, d, p);
+      if (lb > act) {
+        skip(d, col, lb);
+        d.active(col) = 0;
+        continue;
+      }
     }
-    if (!std::isfinite(r.min_distance) || !r.nearest_points[0].allFinite() || !r.nearest_points[1].allFinite() ||
-        !n.allFinite() || !(std::abs(n.norm() - 1.0) < 1e-6)) {
-      d.failed = static_cast<int>(k);
-      return Status::NumericalError;
-    }
-    d.distance(col) = r.min_distance;
-    d.witness_a.col(col) = r.nearest_points[0];
-    d.witness_b.col(col) = r.nearest_points[1];
-    d.normal.col(col) = n;
+    if (narrow_phase(m, d, k) != Status::Solved) return Status::NumericalError;
+    d.active(col) = d.distance(col) <= act ? 1 : 0;
+    d.num_active += d.active(col);
   }
   return Status::Solved;
 }
@@ -572,18 +741,22 @@ Status CollisionModel::evaluate(const RobotModel& robot, RobotData& data, Collis
   const auto P = static_cast<Eigen::Index>(m.pairs.size());
   if (!owned(m, robot, d) || h.size() != P || dh_dq.rows() != P || dh_dq.cols() != robot.n_active())
     return Status::InvalidInput;
-  const Status st = query(m, robot, data, d);
+  const Status st = d.limited ? query_active(m, robot, data, d) : query_all(m, robot, data, d);
   if (st != Status::Solved) return st;
   const double margin = m.settings.margin;
   for (Eigen::Index k = 0; k < P; ++k) {
     const CollisionPair& p = m.pairs[static_cast<std::size_t>(k)];
     const Geometry& ga = m.geometries[static_cast<std::size_t>(p.a)];
     const auto a = static_cast<std::size_t>(p.a);
+    h(k) = d.distance(k) - margin;
+    if (!d.active(k)) {  // inactive: 0 · q̇ ≤ κh, h > 0 (collision.hpp, "Activation")
+      dh_dq.row(k).setZero();
+      continue;
+    }
     Eigen::Vector3d pos;
     // Witness point on a, fixed in a's frame: offset in the frame's axes.
     const Eigen::Vector3d off_a = d.R_frame[a].transpose() * (d.witness_a.col(k) - d.t_frame[a]);
     if (robot.point_jacobian(data, ga.frame, off_a, pos, d.Ja, true) != Status::Solved) return Status::InvalidInput;
-    h(k) = d.distance(k) - margin;
     // ∂d/∂q = nᵀ (J_b(p_b) − J_a(p_a)), n from a to b.
     for (Eigen::Index j = 0; j < dh_dq.cols(); ++j) dh_dq(k, j) = -d.normal.col(k).dot(d.Ja.col(j));
     if (!p.b_world) {
@@ -602,10 +775,38 @@ Status CollisionModel::distances(const RobotModel& robot, const RobotData& data,
   const Impl& m = *impl_;
   CollisionData::Impl& d = cdata.impl();
   if (!owned(m, robot, d) || h.size() != static_cast<Eigen::Index>(m.pairs.size())) return Status::InvalidInput;
-  const Status st = query(m, robot, data, d);
+  const Status st = query_all(m, robot, data, d);
   if (st != Status::Solved) return st;
   h = (d.distance.array() - m.settings.margin).matrix();
   return Status::Solved;
+}
+
+Status CollisionModel::predicted_distances(const RobotModel& robot, const RobotData& data, CollisionData& cdata,
+                                           const CollisionData& current, Eigen::Ref<Eigen::VectorXd> h) const noexcept {
+  const Impl& m = *impl_;
+  CollisionData::Impl& d = cdata.impl();
+  const CollisionData::Impl& c = current.impl();
+  if (!owned(m, robot, d) || c.owner.get() != &m || h.size() != static_cast<Eigen::Index>(m.pairs.size()))
+    return Status::InvalidInput;
+  if (!c.limited || !(c.dt > 0.0)) return distances(robot, data, cdata, h);  // no certified bound without Δt
+  d.failed = -1;
+  d.num_queries = 0;
+  d.num_active = c.num_active;
+  d.active = c.active;
+  d.speed = c.speed;
+  d.act_dist = c.act_dist;
+  if (place(m, robot, data, d) != Status::Solved) return Status::InvalidInput;
+  for (std::size_t k = 0; k < m.pairs.size(); ++k) {
+    const auto col = static_cast<Eigen::Index>(k);
+    if (c.active(col)) {
+      if (narrow_phase(m, d, k) != Status::Solved) return Status::NumericalError;
+    } else {
+      // d(q⁺) ≥ d(q) − Δt s_k(q) for |q⁺ − q| ≤ Δt v (collision.hpp), and ≥ the AABB bound at q⁺.
+      skip(d, col, std::max(lower_bound(m, d, m.pairs[k]), c.distance(col) - c.dt * c.speed(col)));
+    }
+  }
+  h = (d.distance.array() - m.settings.margin).matrix();
+  return h.allFinite() ? Status::Solved : Status::NumericalError;
 }
 
 CollisionData::CollisionData(std::unique_ptr<Impl> impl) : impl_(std::move(impl)) {
@@ -619,6 +820,29 @@ const Eigen::Matrix3Xd& CollisionData::witness_a() const noexcept { return impl_
 const Eigen::Matrix3Xd& CollisionData::witness_b() const noexcept { return impl_->witness_b; }
 const Eigen::Matrix3Xd& CollisionData::normal() const noexcept { return impl_->normal; }
 int CollisionData::failed_pair() const noexcept { return impl_->failed; }
+void CollisionData::set_rate_limits(const Eigen::VectorXd& rate_limit, double dt) {
+  const Eigen::Index n = impl_->reach.rows();
+  if (rate_limit.size() != n)
+    throw std::invalid_argument("CollisionData::set_rate_limits: " + std::to_string(rate_limit.size()) +
+                                " rate limits; allowed: one per active joint (" + std::to_string(n) + ")");
+  for (Eigen::Index i = 0; i < n; ++i)
+    if (!(rate_limit(i) > 0.0))
+      throw std::invalid_argument("CollisionData::set_rate_limits: rate limit " + std::to_string(i) + " = " +
+                                  std::to_string(rate_limit(i)) + "; allowed: > 0 (+inf = unbounded)");
+  if (!(dt >= 0.0) || !std::isfinite(dt))
+    throw std::invalid_argument("CollisionData::set_rate_limits: dt = " + std::to_string(dt) +
+                                "; allowed: finite, >= 0 (s; 0 = unknown)");
+  impl_->rate = rate_limit;
+  impl_->dt = dt;
+  impl_->limited = true;
+}
+void CollisionData::clear_rate_limits() noexcept { impl_->limited = false; }
+bool CollisionData::has_rate_limits() const noexcept { return impl_->limited; }
+const Eigen::VectorXi& CollisionData::active() const noexcept { return impl_->active; }
+const Eigen::VectorXd& CollisionData::closing_speed() const noexcept { return impl_->speed; }
+const Eigen::VectorXd& CollisionData::activation_distance() const noexcept { return impl_->act_dist; }
+int CollisionData::num_active() const noexcept { return impl_->num_active; }
+int CollisionData::num_queries() const noexcept { return impl_->num_queries; }
 
 namespace {
 const CollisionModel& require_model(const CollisionModelPtr& m) {
@@ -676,11 +900,17 @@ Status CollisionBarrier::update_values(const RobotModel& robot, const RobotData&
                                        const Eigen::Ref<const Eigen::VectorXd>& q_active) noexcept {
   valid_next_ = false;
   if (q_active.size() != q_next_.size()) return Status::InvalidInput;
-  const Status st = model_->distances(robot, data, data_next_, h_next_);
+  const Status st = model_->predicted_distances(robot, data, data_next_, data_, h_next_);
   if (st != Status::Solved) return st;
   q_next_ = q_active;
   valid_next_ = true;
   return st;
+}
+
+void CollisionBarrier::set_rate_limits(const Eigen::VectorXd& rate_limit, double dt) {
+  data_.set_rate_limits(rate_limit, dt);
+  data_next_.set_rate_limits(rate_limit, dt);
+  valid_ = valid_next_ = false;
 }
 
 }  // namespace rangeguard::robot

@@ -153,6 +153,8 @@ void invalidate(ControllerOutput& out, Status status, const char* reason, InputE
   out.strict_predictions = 0;
   out.strict_scale = 0.0;
   out.max_abs_qdot = 0.0;
+  out.collision_active_pairs = 0;
+  out.collision_queries = 0;
   out.warnings = 0u;
   out.kinematics_time_us = 0.0;
   out.total_time_us = 0.0;
@@ -169,12 +171,21 @@ std::shared_ptr<const ConfigurationBarrierSet> make_set(std::vector<Configuratio
                                                    filter.allow_kappa_above_sample_bound);
 }
 // The controller's own collision rows (their stored rows are per controller) from a model built on robot.
-std::shared_ptr<CollisionBarrier> make_collision(CollisionModelPtr model, const RobotModel& robot) {
+// With finite joint-rate limits the pairs are activated by the closing-speed bound at those limits plus
+// the actuator's tracking error (collision.hpp, "Activation"); without them every pair is active.
+std::shared_ptr<CollisionBarrier> make_collision(CollisionModelPtr model, const RobotModel& robot,
+                                                 const ControllerSettings& settings) {
   if (!model) return nullptr;
   if (!model->built_for(robot))
     throw std::invalid_argument("SafeVelocityController: the collision model was built on another robot model; "
                                 "allowed: a CollisionModel built on this robot");
-  return std::make_shared<CollisionBarrier>(std::move(model), robot.n_active());
+  auto barrier = std::make_shared<CollisionBarrier>(std::move(model), robot.n_active());
+  const Eigen::VectorXd& lim = settings.filter.joint_velocity_limit;
+  if (lim.size() == robot.n_active() && lim.allFinite() && (lim.array() > 0.0).all()) {
+    const double e = settings.strict.enabled ? settings.strict.tracking_error : 0.0;
+    barrier->set_rate_limits((lim.array() + e).matrix(), settings.filter.dt);
+  }
+  return barrier;
 }
 }  // namespace
 
@@ -203,7 +214,7 @@ SafeVelocityController::SafeVelocityController(const RobotModel& robot, TaskPtr 
       task_(std::move(task)),
       settings_(prepared(std::move(settings), robot_, task_, warnings_)),
       points_(link_points.empty() ? nullptr : std::make_unique<LinkPoints>(robot_, std::move(link_points))),
-      collision_(make_collision(std::move(collision), robot_)),
+      collision_(make_collision(std::move(collision), robot_, settings_)),
       filter_(settings_.filter, std::move(task_barriers),
               make_set(std::move(configuration_barriers), collision_, robot_.n_active(), points_ ? points_->size() : 0,
                        settings_.filter)),
@@ -326,6 +337,10 @@ Status SafeVelocityController::run(const Eigen::Ref<const Eigen::VectorXd>& q,
   if (collision_ && collision_->update(robot_, data_, q_active_) != Status::Solved)
     return fail("collision distance query failed at q (collision()->data().failed_pair() names the pair)",
                 Status::NumericalError);
+  if (collision_) {
+    out.collision_active_pairs = collision_->data().num_active();
+    out.collision_queries = collision_->data().num_queries();
+  }
   if (x_desired) {
     if (task_->error(*x_desired, out.x, out.error) != Status::Solved) return fail("task error is not finite");
     out.u_nom = velocity;

@@ -210,6 +210,10 @@ Status SafeVelocityController::enforce_strict(const Eigen::Ref<const Eigen::Vect
   const FilterOutput& f = out.filter;
   auto task_row = [&](int i) { return RowCheck{f.h(i), kappa_task_(i), dt, f.slack(i)}; };
   auto config_row = [&](int i) { return RowCheck{f.configuration_h(i), (*kappa_c)(i), dt, f.configuration_slack(i)}; };
+  // Inactive collision rows (the last rows, collision.hpp "Activation") meet h(q + Δt q̇) ≥ (1 − κΔt) h(q)
+  // for every command within the rate limits: not checked, never tightened.
+  const int first_collision = collision_ ? nc - collision_->num_rows() : nc;
+  auto inactive = [&](int i) { return i >= first_collision && !collision_->data().active()(i - first_collision); };
   // True if every row's h_next meets its target (safe = false) or its safe target (safe = true).
   auto rows_meet = [&](bool safe) {
     for (int i = 0; i < nb; ++i) {
@@ -217,6 +221,7 @@ Status SafeVelocityController::enforce_strict(const Eigen::Ref<const Eigen::Vect
       if (out.h_next(i) < (safe ? r.safe_target() : r.target(lag_task_(i), st.tolerance))) return false;
     }
     for (int i = 0; i < nc; ++i) {
+      if (inactive(i)) continue;
       const RowCheck r = config_row(i);
       if (out.configuration_h_next(i) < (safe ? r.safe_target() : r.target(lag_config_(i), st.tolerance)))
         return false;
@@ -250,7 +255,8 @@ Status SafeVelocityController::enforce_strict(const Eigen::Ref<const Eigen::Vect
     };
     for (int i = 0; i < nb; ++i) tighten(task_row(i), lag_task_(i), out.h_next(i), f.hdot(i), out.strict_margin(i));
     for (int i = 0; i < nc; ++i)
-      tighten(config_row(i), lag_config_(i), out.configuration_h_next(i), f.configuration_hdot(i),
+      if (!inactive(i))
+        tighten(config_row(i), lag_config_(i), out.configuration_h_next(i), f.configuration_hdot(i),
               out.strict_configuration_margin(i));
     if (!short_row) {
       accepted = true;

@@ -34,6 +34,22 @@
 ///
 /// The controller's use: SafeVelocityController takes a CollisionModel and adds one configuration row
 /// per pair through a CollisionBarrier, which it evaluates after its forward kinematics each step.
+///
+/// Activation and broad phase (docs/robot_layer.md, "Which pairs enter the QP"). With joint-rate bounds
+/// v (CollisionData::set_rate_limits: |q̇_i| ≤ v_i) every pair k gets at q the closing-speed bound
+///
+///     s_k(q) = Σ_i v_i c_i,   c_i = max over the points x of the one body joint i moves of ‖∂x/∂q_i‖
+///              (0 if joint i moves both bodies or neither), bounded by ‖J_i(c_X)‖ + ‖ω_i‖ ρ_X with
+///              c_X, ρ_X the centre and radius of the sphere around X's local AABB,
+///
+/// so |ḣ| ≤ s_k for every q̇ in the box and d(q + Δt q̇) ≥ d(q) − Δt s_k(q) (exact, not first order), and
+/// the activation distance d_act,k = max(activation_distance, margin + τ s_k), τ = max(1/κ, Δt). A pair
+/// with d > d_act,k is inactive: its row is written as 0 · q̇ ≤ κh (trivially met, h > 0), since its QP
+/// row κh + ∂h/∂q q̇ ≥ κh − s_k > 0 cannot bind and h(q + Δt q̇) ≥ (1 − κΔt) h(q) holds for every q̇ in
+/// the box. The broad phase compares a lower bound of d from world AABBs (half-spaces and planes: the
+/// AABB's support) with d_act,k and skips coal's narrow-phase query when the bound exceeds it; h is then
+/// that lower bound minus the margin. Without rate limits (or with an unbounded joint that moves the
+/// pair) every pair is active and queried.
 
 #include <Eigen/Core>
 #include <Eigen/Geometry>
@@ -111,6 +127,13 @@ struct CollisionSettings {
   int epa_max_iterations = 256;
   /// Class-K gain κ of every row (1/s, finite, > 0).
   double kappa = 10.0;
+  /// Floor of the activation distance (m, ≥ 0, +inf allowed = every pair active): a pair is active while
+  /// d ≤ max(activation_distance, margin + τ s_k) (header comment, "Activation"). The derived term is always
+  /// applied: a smaller value changes nothing. Without rate limits every pair is active whatever this is.
+  double activation_distance = 0.0;
+  /// Skip the narrow-phase query of a pair whose AABB lower bound exceeds its activation distance (only
+  /// with rate limits set; false: query every pair, then decide activation on the exact distance).
+  bool broad_phase = true;
   std::string name = "collision";
 };
 
@@ -155,9 +178,16 @@ class CollisionModel {
   /// value (data.failed_pair() names the pair).
   Status evaluate(const RobotModel& robot, RobotData& data, CollisionData& cdata, Eigen::Ref<Eigen::VectorXd> h,
                   Eigen::Ref<Eigen::MatrixXd> dh_dq) const noexcept;
-  /// h alone (num_pairs) at the last robot.update() or update_positions().
+  /// h alone (num_pairs) at the last robot.update() or update_positions(): every pair queried (exact),
+  /// whatever cdata's rate limits.
   Status distances(const RobotModel& robot, const RobotData& data, CollisionData& cdata,
                    Eigen::Ref<Eigen::VectorXd> h) const noexcept;
+  /// h at a second configuration q⁺ (after update_positions) for the row set of `current` (the data of the
+  /// last evaluate() at q, with rate limits and sample time set): pairs active at q are queried at q⁺; an
+  /// inactive pair gets the certified lower bound max(AABB bound at q⁺, d(q) − Δt s_k(q)) − margin
+  /// (> 0 for |q⁺ − q| ≤ Δt v), without a query. cdata.active() copies current's.
+  Status predicted_distances(const RobotModel& robot, const RobotData& data, CollisionData& cdata,
+                             const CollisionData& current, Eigen::Ref<Eigen::VectorXd> h) const noexcept;
 
   struct Impl;
   const Impl& impl() const noexcept { return *impl_; }
@@ -189,6 +219,23 @@ class CollisionData {
   /// Index of the pair whose query failed in the last call, or -1.
   int failed_pair() const noexcept;
 
+  /// Joint-rate bounds for the activation (n_active entries, rad/s or m/s, > 0, +inf allowed) and the
+  /// sample time dt (s, finite, ≥ 0; 0 = unknown, the horizon is then 1/κ). Throws std::invalid_argument
+  /// on a wrong size or value. Set-up call: it allocates.
+  void set_rate_limits(const Eigen::VectorXd& rate_limit, double dt);
+  /// Back to every pair active and queried.
+  void clear_rate_limits() noexcept;
+  bool has_rate_limits() const noexcept;
+  /// Of the last evaluate() / distances() / predicted_distances(), per pair: 1 if its row enters the QP,
+  /// 0 if inactive (row 0 · q̇ ≤ κh); closing-speed bound s_k (m/s, +inf without rate limits; evaluate()
+  /// only) and activation distance d_act,k (m, +inf: always active).
+  const Eigen::VectorXi& active() const noexcept;
+  const Eigen::VectorXd& closing_speed() const noexcept;
+  const Eigen::VectorXd& activation_distance() const noexcept;
+  /// Number of active pairs (rows that enter the QP) and of coal narrow-phase queries of the last call.
+  int num_active() const noexcept;
+  int num_queries() const noexcept;
+
   Impl& impl() noexcept { return *impl_; }
   const Impl& impl() const noexcept { return *impl_; }
 
@@ -219,6 +266,8 @@ class CollisionBarrier final : public ConfigurationBarrier {
   Status update(const RobotModel& robot, RobotData& data, const Eigen::Ref<const Eigen::VectorXd>& q_active) noexcept;
   Status update_values(const RobotModel& robot, const RobotData& data,
                        const Eigen::Ref<const Eigen::VectorXd>& q_active) noexcept;
+  /// Rate limits of the activation (CollisionData::set_rate_limits) for both work memories.
+  void set_rate_limits(const Eigen::VectorXd& rate_limit, double dt);
 
   const CollisionModel& model() const noexcept { return *model_; }
   /// The work memory of the last update() (witness points, normals, distances, failed pair).

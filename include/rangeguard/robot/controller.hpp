@@ -169,6 +169,10 @@ struct ControllerOutput {
   /// 1 = the QP's command; < 1: the command was scaled back to this fraction to meet the rows; 0: stopped.
   double strict_scale = 1.0;
   double max_abs_qdot = 0.0;        ///< max_i |q̇_i|, rad/s
+  /// Collision rows of this step (0 without a collision model): pairs whose row enters the QP (the others
+  /// are written 0 · q̇ ≤ κh, collision.hpp "Activation"), and coal narrow-phase queries at q.
+  int collision_active_pairs = 0;
+  int collision_queries = 0;
   /// The filter's FilterWarning bits (filter.warnings; 0 when the step failed before the filter ran).
   /// SafeVelocityController checks JointRateExtreme against the URDF limits unless
   /// ControllerSettings::filter.singularity.warning_joint_rate is given.

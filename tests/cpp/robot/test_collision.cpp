@@ -517,9 +517,19 @@ TEST(Collision, ControllerStepIsAllocationFree) {
   EXPECT_EQ(allocations, 0);
   EXPECT_GE(min_h, -1e-9);
   // A query that returns a non-finite distance (a sphere at 1e200 m: its distance overflows) fails the step
-  // with a reason, q̇ = 0, and names the pair.
+  // with a reason, q̇ = 0, and names the pair. The broad phase never queries it (its bound exceeds every
+  // activation distance): without it, the query runs.
   CollisionSettings far = s;
   far.world.push_back(WorldObject::sphere("far", Eigen::Vector3d(1e200, 0.0, 0.0), 0.1));
+  {
+    SafeVelocityController culled(robot, task, cs, {}, {}, {},
+                                  std::make_shared<const CollisionModel>(CollisionModel::from_urdf_string(robot, sphere_urdf(), far)));
+    ControllerOutput cout_ = culled.make_output();
+    const Status cst = culled.step(q, target, zero, cout_);
+    EXPECT_TRUE(is_success(cst)) << to_string(cst) << " " << cout_.reason << " filter " << to_string(cout_.filter.status);
+    EXPECT_LT(cout_.collision_queries, culled.collision()->num_rows());
+  }
+  far.broad_phase = false;
   auto bad = std::make_shared<const CollisionModel>(CollisionModel::from_urdf_string(robot, sphere_urdf(), far));
   SafeVelocityController failing(robot, task, cs, {}, {}, {}, bad);
   ControllerOutput fout = failing.make_output();
@@ -720,4 +730,277 @@ TEST(Collision, ControllerKeepsClearance) {
   EXPECT_INVALID_ARG_WITH(SafeVelocityController(other, std::make_shared<PositionTask>(other, "panda_hand", "ee"), cs,
                                                  {}, {}, {}, collision),
                           "collision model");
+}
+
+// ---------------------------------------------------------------- activation distance and broad phase
+
+namespace {
+
+const char* kPandaSrdf = R"(<robot name="panda">
+    <disable_collisions link1="panda_link0" link2="panda_link2" reason="Never"/>
+    <disable_collisions link1="panda_link0" link2="panda_link3" reason="Never"/>
+    <disable_collisions link1="panda_link0" link2="panda_link4" reason="Never"/>
+    <disable_collisions link1="panda_link1" link2="panda_link3" reason="Never"/>
+    <disable_collisions link1="panda_link1" link2="panda_link4" reason="Never"/>
+    <disable_collisions link1="panda_link2" link2="panda_link4" reason="Never"/>
+    <disable_collisions link1="panda_link3" link2="panda_link5" reason="Never"/>
+    <disable_collisions link1="panda_link3" link2="panda_link7" reason="Never"/>
+    <disable_collisions link1="panda_link4" link2="panda_link6" reason="Never"/>
+    <disable_collisions link1="panda_link4" link2="panda_link7" reason="Never"/>
+    <disable_collisions link1="panda_link5" link2="panda_link7" reason="Never"/>
+    <disable_collisions link1="panda_link5" link2="panda_hand" reason="Convex hulls overlap"/>
+    <disable_collisions link1="panda_link6" link2="panda_hand" reason="Never"/>
+    <disable_collisions link1="panda_link6" link2="panda_leftfinger" reason="Never"/>
+    <disable_collisions link1="panda_link6" link2="panda_rightfinger" reason="Never"/>
+    <disable_collisions link1="panda_leftfinger" link2="panda_rightfinger" reason="Never"/>
+    <disable_collisions link1="panda_link7" link2="panda_leftfinger" reason="Never"/>
+    <disable_collisions link1="panda_link7" link2="panda_rightfinger" reason="Never"/>
+  </robot>)";
+
+// Ten obstacles around the Panda (0.3-1.2 m from its base), shifted by `offset`.
+std::vector<WorldObject> panda_world(const Eigen::Vector3d& offset = Eigen::Vector3d::Zero()) {
+  std::vector<WorldObject> w = {
+      WorldObject::box("shelf", pose(Eigen::Vector3d(0.55, 0.0, 0.45) + offset), Eigen::Vector3d(0.3, 0.8, 0.02)),
+      WorldObject::box("wall", pose(Eigen::Vector3d(0.0, 0.75, 0.5) + offset), Eigen::Vector3d(1.5, 0.05, 1.0)),
+      WorldObject::sphere("ball", Eigen::Vector3d(0.4, -0.4, 0.3) + offset, 0.08),
+      WorldObject::sphere("lamp", Eigen::Vector3d(-0.3, -0.5, 1.0) + offset, 0.1),
+      WorldObject::capsule("bar", pose(Eigen::Vector3d(-0.5, 0.0, 0.6) + offset, Eigen::Vector3d::UnitX(), 1.57), 0.03, 0.6),
+      WorldObject::cylinder("post", pose(Eigen::Vector3d(0.6, 0.5, 0.4) + offset), 0.05, 0.8),
+      WorldObject::cylinder("pole", pose(Eigen::Vector3d(-0.6, -0.6, 0.4) + offset), 0.04, 0.8),
+      WorldObject::box("crate", pose(Eigen::Vector3d(-0.5, 0.4, 0.15) + offset, Eigen::Vector3d::UnitZ(), 0.4), Eigen::Vector3d(0.3, 0.3, 0.3)),
+      WorldObject::convex_mesh("rock", pose(Eigen::Vector3d(0.3, 0.3, 0.9) + offset), tetrahedron(0.06)),
+      WorldObject::box("table", pose(Eigen::Vector3d(0.0, 0.0, -0.05) + offset), Eigen::Vector3d(2.0, 2.0, 0.1))};
+  return w;
+}
+
+CollisionSettings panda_settings(const Eigen::Vector3d& offset = Eigen::Vector3d::Zero()) {
+  CollisionSettings s;
+  s.srdf_xml = kPandaSrdf;
+  s.world = panda_world(offset);
+  s.margin = 0.02;
+  s.kappa = 10.0;
+  return s;
+}
+
+Eigen::VectorXd panda_rate_limits(const RobotModel& robot) {
+  Eigen::VectorXd v(robot.n_active());
+  for (int i = 0; i < robot.n_active(); ++i) v(i) = robot.velocity_limits()(robot.joint_selection().active()[i]);
+  return v;
+}
+
+}  // namespace
+
+// The derivation checked by brute force: at random configurations, every pair that is inactive (skipped by
+// the broad phase or beyond its activation distance) keeps h(q + Δt q̇) ≥ (1 − κΔt) h(q) > 0 for random
+// commands and every corner of the rate box; its exact row ∂h/∂q q̇ never exceeds the closing-speed bound;
+// the broad phase's value is a lower bound of the exact distance, and so is the prediction's.
+TEST(Collision, ActivationBoundHoldsOnPanda) {
+  const RobotModel robot = rangeguard_test::load_panda();
+  const std::string urdf = rangeguard_test::pybullet_data() + "/franka_panda/panda.urdf";
+  const CollisionModel m = CollisionModel::from_urdf_file(robot, urdf, panda_settings());
+  const int n = robot.n_active(), P = m.num_pairs();
+  const double dt = 0.01, kappa = m.settings().kappa, margin = m.settings().margin;
+  const Eigen::VectorXd v = panda_rate_limits(robot);
+  RobotData data = robot.make_data(), data2 = robot.make_data();
+  CollisionData act = m.make_data(), exact = m.make_data(), next = m.make_data(), pred = m.make_data();
+  act.set_rate_limits(v, dt);
+  EXPECT_TRUE(act.has_rate_limits());
+  Eigen::VectorXd h(P), h_exact(P), h_next(P), h_pred(P);
+  Eigen::MatrixXd G(P, n), G_exact(P, n);
+  std::mt19937_64 rng(rangeguard_test::seed() + 35);
+  std::uniform_real_distribution<double> unit(-1.0, 1.0);
+  const int cases = rangeguard_test::count(40), commands = 24;
+  long inactive = 0, skipped = 0, checked = 0, total = 0;
+  double worst_ratio = 0.0, min_slack = 1e9;
+  for (int c = 0; c < cases; ++c) {
+    const Eigen::VectorXd q = rangeguard_test::random_q(robot, rng);
+    ASSERT_EQ(robot.update(data, q), Status::Solved);
+    ASSERT_EQ(m.evaluate(robot, data, act, h, G), Status::Solved);
+    ASSERT_EQ(m.evaluate(robot, data, exact, h_exact, G_exact), Status::Solved);
+    total += P;
+    int count = 0;
+    for (int k = 0; k < P; ++k) count += act.active()(k);
+    EXPECT_EQ(act.num_active(), count);
+    for (int k = 0; k < P; ++k) {
+      SCOPED_TRACE(m.pair_names()[k]);
+      const double s = act.closing_speed()(k);
+      ASSERT_TRUE(std::isfinite(s));
+      EXPECT_NEAR(act.activation_distance()(k), margin + s / kappa, 1e-12);
+      // The exact row at q is bounded by the closing speed at every corner of the box.
+      EXPECT_LE(G_exact.row(k).cwiseAbs().dot(v), s * (1 + 1e-9) + 1e-12);
+      EXPECT_LE(h(k), h_exact(k) + 1e-9);  // the broad phase's value is a lower bound
+      if (act.active()(k)) {
+        EXPECT_NEAR(h(k), h_exact(k), 1e-12);
+        EXPECT_LE(act.distance()(k), act.activation_distance()(k));
+        continue;
+      }
+      ++inactive;
+      if (!std::isfinite(act.witness_a()(0, k))) ++skipped;
+      EXPECT_GT(h_exact(k), s / kappa);  // κh > s_k ≥ |ḣ|: the row cannot bind
+      EXPECT_TRUE(G.row(k).isZero());
+    }
+    for (int r = 0; r < commands; ++r) {
+      Eigen::VectorXd qdot(n);
+      for (int i = 0; i < n; ++i) qdot(i) = v(i) * (r < 8 ? (unit(rng) < 0 ? -1.0 : 1.0) : unit(rng));
+      const Eigen::VectorXd q2 = q + dt * qdot;
+      ASSERT_EQ(robot.update_positions(data2, q2), Status::Solved);
+      ASSERT_EQ(m.distances(robot, data2, next, h_next), Status::Solved);
+      ASSERT_EQ(m.predicted_distances(robot, data2, pred, act, h_pred), Status::Solved);
+      for (int k = 0; k < P; ++k) {
+        if (act.active()(k)) {
+          EXPECT_NEAR(h_pred(k), h_next(k), 1e-12);
+          continue;
+        }
+        SCOPED_TRACE(m.pair_names()[k]);
+        ++checked;
+        EXPECT_GE(h_next(k), (1.0 - kappa * dt) * h_exact(k));
+        EXPECT_GT(h_next(k), 0.0);
+        EXPECT_LE(h_pred(k), h_next(k) + 1e-9);  // the prediction's certified lower bound
+        EXPECT_GT(h_pred(k), 0.0);
+        const double drop = h_exact(k) - h_next(k), bound = dt * act.closing_speed()(k);
+        worst_ratio = std::max(worst_ratio, drop / bound);
+        min_slack = std::min(min_slack, h_next(k) - (1.0 - kappa * dt) * h_exact(k));
+      }
+    }
+  }
+  std::printf("activation on the Panda (%d pairs): %ld of %ld pair-configurations inactive (%ld skipped by the broad "
+              "phase), %ld inactive pair-commands checked; largest one-step decrease / bound Δt s_k = %.3f; smallest "
+              "h⁺ − (1 − κΔt) h = %.4f m\n",
+              P, inactive, total, skipped, checked, worst_ratio, min_slack);
+  EXPECT_GT(inactive, total / 4);
+  EXPECT_GT(skipped, 0);
+  EXPECT_LE(worst_ratio, 1.0);
+  // Without rate limits every pair is active; the rate limits are validated.
+  act.clear_rate_limits();
+  ASSERT_EQ(m.evaluate(robot, data, act, h, G), Status::Solved);
+  EXPECT_EQ(act.num_active(), P);
+  EXPECT_EQ(act.num_queries(), P);
+  EXPECT_INVALID_ARG_WITH(act.set_rate_limits(Eigen::VectorXd::Ones(3), dt), "rate limits");
+  EXPECT_INVALID_ARG_WITH(act.set_rate_limits(Eigen::VectorXd::Zero(n), dt), "rate limit");
+  EXPECT_INVALID_ARG_WITH(act.set_rate_limits(v, -1.0), "dt");
+  CollisionSettings bad = panda_settings();
+  bad.activation_distance = -1.0;
+  EXPECT_INVALID_ARG_WITH(CollisionModel::from_urdf_file(robot, urdf, bad), "activation_distance");
+}
+
+// The number of narrow-phase queries falls when the world moves away; activation_distance = +inf (or no
+// rate limits) queries every pair. Median time of one evaluate() with and without the broad phase.
+TEST(Collision, BroadPhaseQueriesDropWithFarWorld) {
+  const RobotModel robot = rangeguard_test::load_panda();
+  const std::string urdf = rangeguard_test::pybullet_data() + "/franka_panda/panda.urdf";
+  const CollisionModel near_m = CollisionModel::from_urdf_file(robot, urdf, panda_settings());
+  const CollisionModel far_m = CollisionModel::from_urdf_file(robot, urdf, panda_settings(Eigen::Vector3d(6.0, 0, 0)));
+  CollisionSettings all_s = panda_settings();
+  all_s.activation_distance = std::numeric_limits<double>::infinity();
+  const CollisionModel all_m = CollisionModel::from_urdf_file(robot, urdf, all_s);
+  const int n = robot.n_active(), P = near_m.num_pairs();
+  const Eigen::VectorXd v = panda_rate_limits(robot);
+  RobotData data = robot.make_data();
+  CollisionData dn = near_m.make_data(), df = far_m.make_data(), da = all_m.make_data(), dx = near_m.make_data();
+  dn.set_rate_limits(v, 0.01);
+  df.set_rate_limits(v, 0.01);
+  da.set_rate_limits(v, 0.01);
+  Eigen::VectorXd h(P);
+  Eigen::MatrixXd G(P, n);
+  std::mt19937_64 rng(rangeguard_test::seed() + 36);
+  long qn = 0, qf = 0, an = 0, af = 0;
+  const int cases = rangeguard_test::count(30);
+  std::vector<Eigen::VectorXd> qs;
+  for (int c = 0; c < cases; ++c) {
+    const Eigen::VectorXd q = rangeguard_test::random_q(robot, rng);
+    qs.push_back(q);
+    ASSERT_EQ(robot.update(data, q), Status::Solved);
+    ASSERT_EQ(near_m.evaluate(robot, data, dn, h, G), Status::Solved);
+    qn += dn.num_queries();
+    an += dn.num_active();
+    ASSERT_EQ(far_m.evaluate(robot, data, df, h, G), Status::Solved);
+    qf += df.num_queries();
+    af += df.num_active();
+    ASSERT_EQ(all_m.evaluate(robot, data, da, h, G), Status::Solved);
+    EXPECT_EQ(da.num_queries(), P);
+    EXPECT_EQ(da.num_active(), P);
+  }
+  std::printf("Panda, %d pairs (%zu world objects): narrow-phase queries per evaluate %.1f near, %.1f with the world "
+              "6 m away; active pairs %.1f / %.1f\n",
+              P, near_m.world().size(), double(qn) / cases, double(qf) / cases, double(an) / cases, double(af) / cases);
+  EXPECT_LT(qf, qn);
+  EXPECT_LT(af, an);
+  EXPECT_LT(qn, long(P) * cases);
+  // Median time of one evaluate (h, ∂h/∂q) over the configurations: every pair vs. broad phase + activation.
+  auto median_us = [&](CollisionData& cd) {
+    std::vector<double> us;
+    for (int rep = 0; rep < 10; ++rep)
+      for (const auto& q : qs) {
+        (void)robot.update(data, q);
+        const auto t0 = std::chrono::steady_clock::now();
+        (void)near_m.evaluate(robot, data, cd, h, G);
+        us.push_back(std::chrono::duration<double, std::micro>(std::chrono::steady_clock::now() - t0).count());
+      }
+    std::sort(us.begin(), us.end());
+    return us[us.size() / 2];
+  };
+  const double t_all = median_us(dx), t_bp = median_us(dn);
+  std::printf("Panda collision evaluate, %d pairs, median over %zu configurations: every pair %.1f us, broad phase + "
+              "activation %.1f us (%.1f queries)\n",
+              P, 10 * qs.size(), t_all, t_bp, double(qn) / cases);
+  // Allocation-free on rangeguard's side: the broad phase adds none (the far world: self pairs only, GJK).
+  ASSERT_EQ(robot.update(data, qs[0]), Status::Solved);
+  ASSERT_EQ(far_m.evaluate(robot, data, df, h, G), Status::Solved);
+  const int queries = df.num_queries();
+  rangeguard_test::AllocationCounter counter;
+  for (int i = 0; i < 20; ++i) (void)far_m.evaluate(robot, data, df, h, G);
+  EXPECT_LE(counter.count(), 4L * 20 * queries);
+}
+
+// A scenario where no pair is near: the controller with activation and broad phase commands the same q̇ as
+// the one with every pair active (to 1e-12), while it queries fewer pairs.
+TEST(Collision, ControllerUnchangedWhenNoPairIsNear) {
+  const RobotModel robot = rangeguard_test::load_panda();
+  const std::string urdf = rangeguard_test::pybullet_data() + "/franka_panda/panda.urdf";
+  CollisionSettings s = panda_settings();
+  s.world = {WorldObject::box("far_wall", pose({1.6, 0.0, 0.5}), Eigen::Vector3d(0.05, 2.0, 1.0)),
+             WorldObject::sphere("far_ball", Eigen::Vector3d(-1.5, 0.5, 0.5), 0.1)};
+  CollisionSettings all = s;
+  all.activation_distance = std::numeric_limits<double>::infinity();
+  auto task = std::make_shared<PositionTask>(robot, "panda_hand", "ee");
+  ControllerSettings cs;
+  cs.filter.dt = 0.01;
+  cs.gains = {{"position", 2.0}};
+  SafeVelocityController a(robot, task, cs, {}, {}, {make_joint_position_limits(robot, 0.05, 10.0)},
+                           std::make_shared<const CollisionModel>(CollisionModel::from_urdf_file(robot, urdf, s)));
+  SafeVelocityController b(robot, task, cs, {}, {}, {make_joint_position_limits(robot, 0.05, 10.0)},
+                           std::make_shared<const CollisionModel>(CollisionModel::from_urdf_file(robot, urdf, all)));
+  ControllerOutput oa = a.make_output(), ob = b.make_output();
+  Eigen::VectorXd q(7);
+  q << 0.0, -0.3, 0.0, -1.6, 0.0, 1.4, 0.785;
+  const Eigen::Vector3d target(0.5, 0.3, 0.3), zero = Eigen::Vector3d::Zero();
+  double worst = 0.0;
+  long qa = 0, qb = 0, allocations = 0;
+  int min_active = 1 << 30, max_active = 0, max_predictions = 0;
+  for (int k = 0; k < 150; ++k) {
+    Status sa;
+    {
+      rangeguard_test::AllocationCounter counter;
+      sa = a.step(q, target, zero, oa);
+      if (k > 0) allocations += counter.count();
+    }
+    const Status sb = b.step(q, target, zero, ob);
+    ASSERT_EQ(sa, sb) << k;
+    ASSERT_TRUE(is_success(sa)) << to_string(sa) << " " << oa.reason;
+    worst = std::max(worst, (oa.qdot - ob.qdot).cwiseAbs().maxCoeff());
+    qa += oa.collision_queries;
+    qb += ob.collision_queries;
+    max_predictions = std::max(max_predictions, oa.strict_predictions);
+    min_active = std::min(min_active, oa.collision_active_pairs);
+    max_active = std::max(max_active, oa.collision_active_pairs);
+    EXPECT_EQ(ob.collision_active_pairs, b.collision()->num_rows());
+    EXPECT_EQ(oa.collision_active_pairs, a.collision()->data().num_active());
+    q += cs.filter.dt * oa.qdot;
+  }
+  std::printf("no pair near: largest |q̇ difference| %.2e over 150 steps; narrow-phase queries %ld vs %ld; active "
+              "pairs %d..%d of %d; %ld allocations (coal's GJK)\n",
+              worst, qa, qb, min_active, max_active, a.collision()->num_rows(), allocations);
+  EXPECT_LE(worst, 1e-12);
+  EXPECT_LT(qa, qb);
+  EXPECT_LE(allocations, 4L * 149 * (1 + max_predictions) * a.collision()->num_rows());
 }
