@@ -831,7 +831,11 @@ void bind_robot(nb::module_& m) {
       .def_rw("name", &rb::CollisionSettings::name)
       .def_rw("distance_tolerance", &rb::CollisionSettings::distance_tolerance)
       .def_rw("gjk_max_iterations", &rb::CollisionSettings::gjk_max_iterations)
-      .def_rw("epa_max_iterations", &rb::CollisionSettings::epa_max_iterations);
+      .def_rw("epa_max_iterations", &rb::CollisionSettings::epa_max_iterations)
+      .def_rw("activation_distance", &rb::CollisionSettings::activation_distance,
+              "floor of the activation distance (m, >= 0, inf = every pair active); the derived bound always applies")
+      .def_rw("broad_phase", &rb::CollisionSettings::broad_phase,
+              "skip coal's query of a pair whose AABB bound exceeds its activation distance (with rate limits)");
 
   nb::class_<rb::CollisionData>(r, "CollisionData",
                                 "Work memory of a CollisionModel; after evaluate()/distances(): per pair distance (P,) "
@@ -844,7 +848,22 @@ void bind_robot(nb::module_& m) {
           "witness_b", [](const rb::CollisionData& d) { return Matrix3Xd(d.witness_b()); }, nb::rv_policy::move)
       .def_prop_ro(
           "normal", [](const rb::CollisionData& d) { return Matrix3Xd(d.normal()); }, nb::rv_policy::move)
-      .def_prop_ro("failed_pair", &rb::CollisionData::failed_pair, "pair whose query failed in the last call, or -1");
+      .def_prop_ro("failed_pair", &rb::CollisionData::failed_pair, "pair whose query failed in the last call, or -1")
+      .def("set_rate_limits", &rb::CollisionData::set_rate_limits, "rate_limit"_a, "dt"_a,
+           "joint-rate bounds (n_active,) rad/s or m/s (> 0, inf allowed) and sample time dt (s, >= 0) of the activation")
+      .def("clear_rate_limits", &rb::CollisionData::clear_rate_limits, "every pair active and queried again")
+      .def_prop_ro("has_rate_limits", &rb::CollisionData::has_rate_limits)
+      .def_prop_ro(
+          "active", [](const rb::CollisionData& d) { return Eigen::VectorXi(d.active()); }, nb::rv_policy::move,
+          "(P,) 1 if the pair's row enters the QP, 0 if inactive (last call)")
+      .def_prop_ro(
+          "closing_speed", [](const rb::CollisionData& d) { return VectorXd(d.closing_speed()); }, nb::rv_policy::move,
+          "(P,) bound on how fast each distance can fall at the rate limits, m/s (inf without them)")
+      .def_prop_ro(
+          "activation_distance", [](const rb::CollisionData& d) { return VectorXd(d.activation_distance()); },
+          nb::rv_policy::move, "(P,) activation distance per pair, m (inf: always active)")
+      .def_prop_ro("num_active", &rb::CollisionData::num_active, "pairs whose row enters the QP (last call)")
+      .def_prop_ro("num_queries", &rb::CollisionData::num_queries, "coal narrow-phase queries of the last call");
 
   nb::class_<rb::CollisionModel>(r, "CollisionModel",
                                  "Collision pairs from a URDF's <collision> geometry and world objects, through coal: "
@@ -994,6 +1013,10 @@ void bind_robot(nb::module_& m) {
       .def_ro("strict_scale", &rb::ControllerOutput::strict_scale,
               "strict step: 1 = the QP's command; < 1 scaled back to meet the rows; 0 = stopped")
       .def_ro("max_abs_qdot", &rb::ControllerOutput::max_abs_qdot)
+      .def_ro("collision_active_pairs", &rb::ControllerOutput::collision_active_pairs,
+              "collision pairs whose row entered this step's QP (0 without a collision model)")
+      .def_ro("collision_queries", &rb::ControllerOutput::collision_queries,
+              "coal narrow-phase queries of this step at q")
       .def_ro("warnings", &rb::ControllerOutput::warnings, "the filter's FilterWarning bits (filter.warnings)")
       .def_ro("kinematics_time_us", &rb::ControllerOutput::kinematics_time_us)
       .def_ro("total_time_us", &rb::ControllerOutput::total_time_us)
@@ -1132,6 +1155,9 @@ void bind_robot(nb::module_& m) {
             out["witness_b"] = Matrix3Xd(d.witness_b());
             out["normal"] = Matrix3Xd(d.normal());
             out["failed_pair"] = d.failed_pair();
+            out["active"] = Eigen::VectorXi(d.active());
+            out["num_active"] = d.num_active();
+            out["num_queries"] = d.num_queries();
             return out;
           },
           "the last step's collision queries (copies): {'distance' (P,), 'witness_a', 'witness_b', 'normal' (3, P),\n"

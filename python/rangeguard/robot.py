@@ -541,6 +541,12 @@ class CollisionModel:
         Explicit self pairs ``(a, b)`` by geometry name (``"<link>_<k>"``) or link name; when given, only these.
     margin, kappa, name:
         Clearance (m, >= 0), class-K gain (1/s) and barrier name of the rows.
+    activation_distance, broad_phase:
+        In a controller with joint-rate limits a pair enters the QP only while its distance is at most
+        max(activation_distance, margin + max(1/kappa, dt) * s), s the bound on how fast it can close at
+        those limits (docs/robot_layer.md "Which pairs enter the QP"); ``activation_distance`` (m, >= 0,
+        ``inf`` = every pair active) can only raise it. ``broad_phase`` skips coal's query of a pair
+        whose AABB bound already exceeds it.
 
     Raises ``ValueError`` naming the item at fault (an unreadable mesh, an SRDF link the URDF lacks, a
     world object with a non-finite pose or a degenerate size, a pair of a geometry with itself, ...).
@@ -550,7 +556,8 @@ class CollisionModel:
     def __init__(self, robot: RobotModel, world: Sequence = (), *, srdf: Optional[str] = None, margin: float = 0.0,
                  kappa: float = 10.0, name: str = "collision", self_collision: bool = True,
                  disable_adjacent: bool = True, self_pairs: Sequence[Tuple[str, str]] = (),
-                 package_dirs: Sequence[str] = (), distance_tolerance: float = 1e-9) -> None:
+                 package_dirs: Sequence[str] = (), distance_tolerance: float = 1e-9,
+                 activation_distance: float = 0.0, broad_phase: bool = True) -> None:
         if not isinstance(robot, RobotModel):
             raise TypeError(f"CollisionModel: robot must be a rangeguard.robot.RobotModel, got {type(robot).__name__}")
         s = CollisionSettings()
@@ -568,6 +575,8 @@ class CollisionModel:
         s.self_pairs = [(str(a), str(b)) for a, b in self_pairs]
         s.package_dirs = [str(d) for d in package_dirs]
         s.distance_tolerance = float(distance_tolerance)
+        s.activation_distance = float(activation_distance)
+        s.broad_phase = bool(broad_phase)
         self.robot = robot
         self.cpp = _cpp.CollisionModel.from_urdf_file(robot.cpp, robot.urdf_path, s)
         self.cpp_data = self.cpp.make_data()
