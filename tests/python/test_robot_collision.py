@@ -75,6 +75,41 @@ def test_controller_rows_by_name(panda, shelf):
     assert ctrl.collision_data["distance"].shape == (shelf.num_pairs,)
 
 
+
+def test_activation_counts(panda, shelf):
+    # The controller's rows: pairs within their activation distance (from the URDF rate limits) enter the QP;
+    # the counts are reported per step and agree with collision_data; every pair active with inf.
+    s = ControllerSettings()
+    s.filter.dt = 0.01
+    s.gains = {"position": 2.0}
+    ctrl = SafeVelocityController(panda, PositionTask("panda_hand"), s, collision=shelf)
+    out = ctrl.step(Q0, np.array([0.45, 0.0, 0.2]), np.zeros(3))
+    assert out.ok, out.reason
+    data = ctrl.collision_data
+    assert out.collision_active_pairs == data["num_active"] == int(np.sum(data["active"]))
+    assert 0 < out.collision_active_pairs < shelf.num_pairs
+    assert out.collision_queries == data["num_queries"] <= shelf.num_pairs
+    world = [WorldObject.half_space("table", normal=[0, 0, 1], offset=0.0),
+             WorldObject.box("shelf", size=[0.3, 0.8, 0.02], pose=pose([0.45, 0.0, 0.45]))]
+    every = CollisionModel(panda, world, margin=0.02, kappa=10.0, self_collision=False,
+                           activation_distance=np.inf, broad_phase=False)
+    assert every.cpp.settings.activation_distance == np.inf and not every.cpp.settings.broad_phase
+    ctrl2 = SafeVelocityController(panda, PositionTask("panda_hand"), s, collision=every)
+    out2 = ctrl2.step(Q0, np.array([0.45, 0.0, 0.2]), np.zeros(3))
+    assert out2.collision_active_pairs == out2.collision_queries == every.num_pairs
+    np.testing.assert_allclose(out2.qdot, out.qdot, atol=1e-12)
+    # CollisionData with rate limits directly.
+    cd = shelf.cpp.make_data()
+    assert not cd.has_rate_limits
+    cd.set_rate_limits(np.full(7, 2.0), 0.01)
+    panda.update(Q0)
+    shelf.cpp.evaluate(panda.cpp, panda.cpp_data, cd)
+    assert cd.num_active == int(np.sum(cd.active)) and np.all(np.isfinite(cd.closing_speed))
+    assert np.all(cd.activation_distance >= 0.02)
+    with pytest.raises(ValueError, match="rate limit"):
+        cd.set_rate_limits(np.zeros(7), 0.01)
+
+
 def test_errors(panda):
     with pytest.raises(ValueError, match="'elbow'"):
         CollisionModel(panda, srdf='<robot name="p"><disable_collisions link1="panda_link1" link2="elbow"/></robot>')
