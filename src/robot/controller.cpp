@@ -181,7 +181,7 @@ std::shared_ptr<CollisionBarrier> make_collision(CollisionModelPtr model, const 
                                 "allowed: a CollisionModel built on this robot");
   auto barrier = std::make_shared<CollisionBarrier>(std::move(model), robot.n_active());
   const Eigen::VectorXd& lim = settings.filter.joint_velocity_limit;
-  if (lim.size() == robot.n_active() && lim.allFinite() && (lim.array() > 0.0).all()) {
+  if (lim.size() == robot.n_active() && (lim.array() > 0.0).all()) {  // +inf entries: those joints unbounded
     const double e = settings.strict.enabled ? settings.strict.tracking_error : 0.0;
     barrier->set_rate_limits((lim.array() + e).matrix(), settings.filter.dt);
   }
