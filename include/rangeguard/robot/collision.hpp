@@ -247,7 +247,8 @@ class CollisionData {
 /// name from the model's settings), for the filter's ConfigurationBarrierSet. Its owner computes the
 /// rows with the robot's kinematics before the filter reads them:
 ///   update(robot, data, q_active)        h and ∂h/∂q at the last robot.update(data, q);
-///   update_values(robot, data, q_active) h alone at a second configuration (a predicted one).
+///   update_values(robot, data, q_active) h alone at a second configuration (a predicted one), through
+///                                        CollisionModel::predicted_distances for update's row set.
 /// evaluate(q, ...) then writes the rows stored for that q (compared entry by entry with the q_active
 /// given to update / update_values; the gradient of update_values' rows is update's) and returns false
 /// for any other q. The stored rows make a CollisionBarrier the work memory of one owner:
