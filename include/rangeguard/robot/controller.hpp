@@ -189,6 +189,10 @@ struct ControllerOutput {
   /// previous commands and the acceleration / jerk / velocity limits (docs/command_limits.md).
   Eigen::VectorXd command_lower, command_upper;
   double max_abs_qdot = 0.0;        ///< max_i |q̇_i|, rad/s
+  /// Collision rows of this step (0 without a collision model): pairs whose row enters the QP (the others
+  /// are written 0 · q̇ ≤ κh, collision.hpp "Activation"), and coal narrow-phase queries at q.
+  int collision_active_pairs = 0;
+  int collision_queries = 0;
   /// The filter's FilterWarning bits (filter.warnings; 0 when the step failed before the filter ran).
   /// SafeVelocityController checks JointRateExtreme against the URDF limits unless
   /// ControllerSettings::filter.singularity.warning_joint_rate is given.
