@@ -131,7 +131,11 @@ Status JointSpaceFilter::filter(const Eigen::Ref<const Eigen::MatrixXd>& J,
   out.u_exec = out.u;
   out.hdot.noalias() = G_ * out.u_exec;
   const double request = u_nom.size() ? u_nom.cwiseAbs().maxCoeff() : 0.0;
-  if (!detail::verify_step(settings_, barriers_, hval_, G_, C_.topRows(nb), out.u_exec, request, scale, J, out)) {
+  // The QP's row tolerance is allowed in the task's units (the rows ∂h/∂x and the request), as for
+  // SafetyFilter: a row of −∂h/∂x J with an entry of 1e54 met to the QP's tolerance per unit-normalised
+  // row may still miss the certificate by far more than any double answer needs to (NumericalError).
+  if (!detail::verify_step(settings_, barriers_, hval_, G_, G_, out.u_exec, request,
+                           std::numeric_limits<double>::infinity(), J, out)) {
     detail::set_fallback(out, Status::NumericalError);
     out.total_time_us = detail::elapsed_us(t0);
     return Status::NumericalError;
