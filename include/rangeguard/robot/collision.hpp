@@ -226,9 +226,10 @@ class CollisionData {
   /// Back to every pair active and queried.
   void clear_rate_limits() noexcept;
   bool has_rate_limits() const noexcept;
-  /// Of the last evaluate() / distances() / predicted_distances(), per pair: 1 if its row enters the QP,
-  /// 0 if inactive (row 0 · q̇ ≤ κh); closing-speed bound s_k (m/s, +inf without rate limits; evaluate()
-  /// only) and activation distance d_act,k (m, +inf: always active).
+  /// Per pair, as computed by the most recent evaluate(), distances() or predicted_distances() call:
+  /// active() is 1 where the pair's row enters the QP and 0 where it is written as the zero row
+  /// 0 · q̇ ≤ κh; closing_speed() is the bound s_k on how fast the distance can fall (m/s, +inf without
+  /// rate limits; set by evaluate()); activation_distance() is d_act,k (m, +inf: always active).
   const Eigen::VectorXi& active() const noexcept;
   const Eigen::VectorXd& closing_speed() const noexcept;
   const Eigen::VectorXd& activation_distance() const noexcept;
