@@ -176,45 +176,8 @@ def format_report(result: CommandCheckResult, joint_names: Sequence[str], *, t0:
 # ---------------------------------------------------------------------- rangeguard check-commands
 
 
-def _positive_float(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not (v > 0 and math.isfinite(v)):
-        raise argparse.ArgumentTypeError(f"expected a finite number > 0, got {text!r}")
-    return v
-
-
-def _tolerance(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not (v >= 0 and math.isfinite(v)):
-        raise argparse.ArgumentTypeError(f"expected a finite number >= 0, got {text!r}")
-    return v
-
-
-def _count(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}") from None
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}")
-    return v
-
-
-def _names(text: str) -> List[str]:
-    names = [s.strip() for s in text.split(",")]
-    if not names or any(not s for s in names):
-        raise argparse.ArgumentTypeError(f"expected comma-separated joint names, got {text!r}")
-    return names
-
-
 def add_check_commands_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
-    from rangeguard.experiments.cliutil import set_description
+    from rangeguard.experiments.cliutil import finite_float, name_list, nonnegative_int, set_description
 
     set_description(parser, """Check the joint-velocity commands of a run log against velocity, acceleration and
         jerk limits: acceleration (q̇_k − q̇_{k−1})/Δt, jerk (a_k − a_{k−1})/Δt, from rest before the first
@@ -224,23 +187,23 @@ def add_check_commands_arguments(parser: argparse.ArgumentParser) -> argparse.Ar
                                                    "(<out>/runs/<simulator>/<scenario>_<trajectory>_<method>.csv)")
     parser.add_argument("--limits", required=True, metavar="FILE|panda",
                         help="a joint_limits.yaml in MoveIt's layout, or 'panda' for the Panda's published limits")
-    parser.add_argument("--joints", type=_names, default=None,
+    parser.add_argument("--joints", type=name_list, default=None,
                         help="comma-separated joint names of the columns qdot1..qdotn (default: the scenario's "
                              "joints; panda_joint1..7 with --limits panda)")
     parser.add_argument("--scenario", default=None,
                         help="scenario name or JSON file of the run (default: <out>/config.json of the reproduce "
                              "run, else the scenario named in the log's file name)")
-    parser.add_argument("--dt", type=_positive_float, default=None,
+    parser.add_argument("--dt", type=finite_float(0.0, strict=True), default=None,
                         help="period of the commands in s (default: the scenario's, else the steps of the t column)")
-    parser.add_argument("--hold-period", type=_positive_float, default=None, metavar="S",
+    parser.add_argument("--hold-period", type=finite_float(0.0, strict=True), default=None, metavar="S",
                         help="check the stream as a controller at period S receives it, each command held for dt/S "
                              "periods (dt a multiple of S; the Panda's limits are stated at 0.001 s)")
-    parser.add_argument("--tolerance", type=_tolerance, default=COMMAND_CHECK_TOLERANCE,
+    parser.add_argument("--tolerance", type=finite_float(0.0), default=COMMAND_CHECK_TOLERANCE,
                         help=f"relative tolerance: |value| > limit (1 + tolerance) is a violation "
                              f"(default {COMMAND_CHECK_TOLERANCE:g})")
     parser.add_argument("--allow-unlisted-joints", action="store_true",
                         help="skip joints of the limits file that are not among the log's joints (e.g. fingers)")
-    parser.add_argument("--max-lines", type=_count, default=20, help="violations listed (default 20; 0: counts only), in the text and the JSON")
+    parser.add_argument("--max-lines", type=nonnegative_int, default=20, help="violations listed (default 20; 0: counts only), in the text and the JSON")
     parser.add_argument("--json", action="store_true", help="print one JSON object instead of text")
     return parser
 
