@@ -35,6 +35,33 @@ std::string temp_file(const std::string& stem) {
   return ::testing::TempDir() + stem + "_" + std::to_string(static_cast<long>(::getpid())) + ".obj";
 }
 
+// The Panda's SRDF pairs that never collide (as MoveIt's setup assistant writes them), and `extra`
+// entries before its end.
+std::string panda_srdf(const std::string& extra = "") {
+  return R"(<robot name="panda">
+    <disable_collisions link1="panda_link0" link2="panda_link2" reason="Never"/>
+    <disable_collisions link1="panda_link0" link2="panda_link3" reason="Never"/>
+    <disable_collisions link1="panda_link0" link2="panda_link4" reason="Never"/>
+    <disable_collisions link1="panda_link1" link2="panda_link3" reason="Never"/>
+    <disable_collisions link1="panda_link1" link2="panda_link4" reason="Never"/>
+    <disable_collisions link1="panda_link2" link2="panda_link4" reason="Never"/>
+    <disable_collisions link1="panda_link3" link2="panda_link5" reason="Never"/>
+    <disable_collisions link1="panda_link3" link2="panda_link7" reason="Never"/>
+    <disable_collisions link1="panda_link4" link2="panda_link6" reason="Never"/>
+    <disable_collisions link1="panda_link4" link2="panda_link7" reason="Never"/>
+    <disable_collisions link1="panda_link5" link2="panda_link7" reason="Never"/>
+    <disable_collisions link1="panda_link6" link2="panda_hand" reason="Never"/>
+    <disable_collisions link1="panda_link6" link2="panda_leftfinger" reason="Never"/>
+    <disable_collisions link1="panda_link6" link2="panda_rightfinger" reason="Never"/>
+    <disable_collisions link1="panda_leftfinger" link2="panda_rightfinger" reason="Never"/>
+    <disable_collisions link1="panda_link7" link2="panda_leftfinger" reason="Never"/>
+    <disable_collisions link1="panda_link7" link2="panda_rightfinger" reason="Never"/>
+)" + extra + "  </robot>";
+}
+// With the convex hulls of the meshes, link 5 and the hand overlap at every configuration.
+const char* kHullOverlap = R"(    <disable_collisions link1="panda_link5" link2="panda_hand" reason="Convex hulls overlap"/>
+)";
+
 // A cube mesh (OBJ) of side kCube centred at its origin, written once into the test's temp directory.
 std::string cube_mesh_path() {
   static const std::string path = [] {
@@ -373,25 +400,7 @@ TEST(Collision, PandaFromPybulletData) {
   CollisionSettings s;
   s.world = {WorldObject::half_space("table", Eigen::Vector3d::UnitZ(), 0.0),
              WorldObject::box("shelf", pose({0.5, 0.0, 0.5}), Eigen::Vector3d(0.2, 0.6, 0.02))};
-  s.srdf_xml = R"(<robot name="panda">
-    <disable_collisions link1="panda_link0" link2="panda_link2" reason="Never"/>
-    <disable_collisions link1="panda_link0" link2="panda_link3" reason="Never"/>
-    <disable_collisions link1="panda_link0" link2="panda_link4" reason="Never"/>
-    <disable_collisions link1="panda_link1" link2="panda_link3" reason="Never"/>
-    <disable_collisions link1="panda_link1" link2="panda_link4" reason="Never"/>
-    <disable_collisions link1="panda_link2" link2="panda_link4" reason="Never"/>
-    <disable_collisions link1="panda_link3" link2="panda_link5" reason="Never"/>
-    <disable_collisions link1="panda_link3" link2="panda_link7" reason="Never"/>
-    <disable_collisions link1="panda_link4" link2="panda_link6" reason="Never"/>
-    <disable_collisions link1="panda_link4" link2="panda_link7" reason="Never"/>
-    <disable_collisions link1="panda_link5" link2="panda_link7" reason="Never"/>
-    <disable_collisions link1="panda_link6" link2="panda_hand" reason="Never"/>
-    <disable_collisions link1="panda_link6" link2="panda_leftfinger" reason="Never"/>
-    <disable_collisions link1="panda_link6" link2="panda_rightfinger" reason="Never"/>
-    <disable_collisions link1="panda_leftfinger" link2="panda_rightfinger" reason="Never"/>
-    <disable_collisions link1="panda_link7" link2="panda_leftfinger" reason="Never"/>
-    <disable_collisions link1="panda_link7" link2="panda_rightfinger" reason="Never"/>
-  </robot>)";
+  s.srdf_xml = panda_srdf();
   const std::string urdf = rangeguard_test::pybullet_data() + "/franka_panda/panda.urdf";
   const CollisionModel m = CollisionModel::from_urdf_file(robot, urdf, s);
   EXPECT_GE(m.num_geometries(), 10);
@@ -743,27 +752,6 @@ TEST(Collision, ControllerKeepsClearance) {
 
 namespace {
 
-const char* kPandaSrdf = R"(<robot name="panda">
-    <disable_collisions link1="panda_link0" link2="panda_link2" reason="Never"/>
-    <disable_collisions link1="panda_link0" link2="panda_link3" reason="Never"/>
-    <disable_collisions link1="panda_link0" link2="panda_link4" reason="Never"/>
-    <disable_collisions link1="panda_link1" link2="panda_link3" reason="Never"/>
-    <disable_collisions link1="panda_link1" link2="panda_link4" reason="Never"/>
-    <disable_collisions link1="panda_link2" link2="panda_link4" reason="Never"/>
-    <disable_collisions link1="panda_link3" link2="panda_link5" reason="Never"/>
-    <disable_collisions link1="panda_link3" link2="panda_link7" reason="Never"/>
-    <disable_collisions link1="panda_link4" link2="panda_link6" reason="Never"/>
-    <disable_collisions link1="panda_link4" link2="panda_link7" reason="Never"/>
-    <disable_collisions link1="panda_link5" link2="panda_link7" reason="Never"/>
-    <disable_collisions link1="panda_link5" link2="panda_hand" reason="Convex hulls overlap"/>
-    <disable_collisions link1="panda_link6" link2="panda_hand" reason="Never"/>
-    <disable_collisions link1="panda_link6" link2="panda_leftfinger" reason="Never"/>
-    <disable_collisions link1="panda_link6" link2="panda_rightfinger" reason="Never"/>
-    <disable_collisions link1="panda_leftfinger" link2="panda_rightfinger" reason="Never"/>
-    <disable_collisions link1="panda_link7" link2="panda_leftfinger" reason="Never"/>
-    <disable_collisions link1="panda_link7" link2="panda_rightfinger" reason="Never"/>
-  </robot>)";
-
 // Ten obstacles around the Panda (0.3-1.2 m from its base), shifted by `offset`.
 std::vector<WorldObject> panda_world(const Eigen::Vector3d& offset = Eigen::Vector3d::Zero()) {
   std::vector<WorldObject> w = {
@@ -782,7 +770,7 @@ std::vector<WorldObject> panda_world(const Eigen::Vector3d& offset = Eigen::Vect
 
 CollisionSettings panda_settings(const Eigen::Vector3d& offset = Eigen::Vector3d::Zero()) {
   CollisionSettings s;
-  s.srdf_xml = kPandaSrdf;
+  s.srdf_xml = panda_srdf(kHullOverlap);
   s.world = panda_world(offset);
   s.margin = 0.02;
   s.kappa = 10.0;
