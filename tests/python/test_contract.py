@@ -604,6 +604,7 @@ def test_concurrent_step_and_time_steps_are_busy_or_exact():
     def timer():
         while not stop.is_set():
             results["time_steps_busy"] += shared.time_steps(Q[:40], Xd[:40], Xdd[:40])["busy"]
+            stop.wait(0.002)  # gaps, so that steps also find the controller free on a loaded machine
 
     th = threading.Thread(target=timer)
     th.start()
