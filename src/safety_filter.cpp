@@ -607,7 +607,7 @@ Status SafetyFilter::hold_joint_rates(const Eigen::Ref<const Eigen::MatrixXd>& J
       factors = ws_->row_tol.data();
       status = tightened;
     } else {
-      if (retry) hold_rates_tighter(first, kRetryTolerance, true);  // the retry's factors again
+      if (retry) ws_->row_tol.segment(first, n).setConstant(kRetryTolerance);  // the retry's factors again
       status = solve_qp_again(out, base);  // the first answer again
       if (!is_success(status)) return status;
     }
@@ -645,13 +645,9 @@ Status SafetyFilter::hold_joint_rates(const Eigen::Ref<const Eigen::MatrixXd>& J
 // the scaled variables, s the velocity scale), which near-singular J (‖C_i‖ ≈ 1/σ_r) with a large
 // request makes up to rad/s. Factors t_i = 0.1 τ max(1, q̇_lim,i) / (s tol ‖C_i‖) (at most 1) on
 // the joint-rate rows hold each to a tenth of the verification's tolerance τ in rad/s instead.
-// Factors are capped at `cap` (1, or the retry's factor on every row); with `reset` the joint-rate rows
-// are set to `cap` instead. Returns false when no factor is below the cap (the same problem again).
-bool SafetyFilter::hold_rates_tighter(int first, double cap, bool reset) noexcept {
-  if (reset) {
-    ws_->row_tol.segment(first, settings_.joint_dim).setConstant(cap);
-    return false;
-  }
+// Factors are capped at `cap` (1, or the retry's factor on every row). Returns false when no factor is
+// below the cap (the same problem again).
+bool SafetyFilter::hold_rates_tighter(int first, double cap) noexcept {
   const double tol = settings_.qp.feasibility_tolerance, tau = settings_.verification_tolerance;
   bool tighter = false;
   for (int i = 0; i < settings_.joint_dim; ++i) {

@@ -205,7 +205,7 @@ class SafetyFilter {
   bool rate_exceeded(int i, double qdot) const noexcept;
   bool rates_exceeded(const Eigen::VectorXd& qdot) const noexcept;
   // Tolerance factors (at most cap) that hold the joint-rate rows to the verification tolerance in rad/s.
-  bool hold_rates_tighter(int first, double cap, bool reset = false) noexcept;
+  bool hold_rates_tighter(int first, double cap) noexcept;
   // The assembled QP solved again (after its joint-rate bounds changed, or with per-row tolerance
   // factors), counted into out.
   Status solve_qp_again(FilterOutput& out, const double* row_tolerance_factor = nullptr) noexcept;
